@@ -1,0 +1,46 @@
+"""``tgn``: one command with subcommands for the offline jobs.
+
+Each subcommand lives in its own module exposing ``main(argv: list[str]) -> int``; they are
+imported lazily so ``tgn --help`` is fast and a job's heavy imports stay with it.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import List, Optional
+
+SUBCOMMANDS = {
+    "simulate": ("tgn_ros.jobs.simulate", "run SUMO scenarios and record them as MCAP bags"),
+    "build-dataset": ("tgn_ros.jobs.build_dataset", "turn bags into sharded training samples"),
+    "train": ("tgn_ros.jobs.train", "train TrafficGraphNet / ablations / baselines"),
+    "evaluate": ("tgn_ros.jobs.evaluate", "evaluate models on held-out networks"),
+    "export": ("tgn_ros.jobs.export", "export a checkpoint to TorchScript"),
+    "replay": ("tgn_ros.jobs.replay", "replay an MCAP bag through the node"),
+    "whatif": ("tgn_ros.jobs.whatif", "counterfactual predictions (force interactions / lights)"),
+    "demo-scene": ("tgn_ros.jobs.demo_scene", "run the pipeline on a small built-in scene"),
+    "bench-graph": ("tgn_ros.jobs.bench_graph", "benchmark GraphBatch building"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: tgn <command> [options]", "", "commands:"]
+    for name, (_, text) in SUBCOMMANDS.items():
+        lines.append(f"  {name:<14} {text}")
+    return "\n".join(lines)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in SUBCOMMANDS:
+        print(f"tgn: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(SUBCOMMANDS[name][0])
+    return int(module.main(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

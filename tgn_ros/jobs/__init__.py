@@ -1,0 +1,1 @@
+"""Offline jobs behind the ``tgn`` command (one module per subcommand)."""

@@ -1,0 +1,1 @@
+"""TrafficGraphNet model, baselines, losses and export (torch; no ROS)."""

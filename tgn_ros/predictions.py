@@ -1,0 +1,65 @@
+"""Predictions: the model's outputs for one scene, in the map frame, keyed by ids (no ROS types).
+
+Produced by ``tgn_ros.model.postprocess.to_predictions`` (model outputs -> Predictions) and
+consumed by ``msg_adapters`` encoders (node outputs, replay bags) and by metrics.
+
+Shapes (A actors, T horizon steps = 12, E edges, L light nodes):
+
+* ``actor_ids``        list of A track ids
+* ``positions``        (A, T, 2) float64 predicted map-frame positions at stamp + (k+1) * dt
+* ``velocities``       (A, T, 2) float64 predicted map-frame velocities
+* ``edge_src`` / ``edge_dst``  lists of E node ids (track id, or ``"element:<id>"``)
+* ``edge_probs``       (E, 3) float64 IGNORING / GOING / YIELDING probabilities
+* ``light_ids``        list of L map light ids present in the graph
+* ``light_probs``      (L, 3) float64 RED / YELLOW / GREEN probabilities
+* ``light_input``      list of L ``LightState`` seen in the input (UNKNOWN when hidden/stale)
+* ``timings``          stage -> seconds, filled by whoever runs the pipeline
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Dict, List
+
+import numpy as np
+
+from .types import LightState
+
+
+@dataclass
+class Predictions:
+    stamp: float
+    frame_id: str
+    dt: float
+    actor_ids: List[str]
+    positions: np.ndarray
+    velocities: np.ndarray
+    edge_src: List[str]
+    edge_dst: List[str]
+    edge_probs: np.ndarray
+    light_ids: List[int]
+    light_probs: np.ndarray
+    light_input: List[LightState]
+    timings: Dict[str, float] = field(default_factory=dict)
+
+    @property
+    def edge_labels(self) -> np.ndarray:
+        """(E,) argmax ``Interaction`` per edge."""
+        return np.argmax(self.edge_probs, axis=1) if len(self.edge_probs) else np.zeros((0,), np.int64)
+
+    @property
+    def light_states(self) -> List[LightState]:
+        """Inferred state per light: the input state when known, else the head's argmax."""
+        out = []
+        for inp, p in zip(self.light_input, self.light_probs):
+            out.append(inp if inp != LightState.UNKNOWN else LightState(int(np.argmax(p))))
+        return out
+
+    @property
+    def light_inferred(self) -> List[bool]:
+        """True for lights whose state was unknown in the input (their state is the model's)."""
+        return [s == LightState.UNKNOWN for s in self.light_input]
+
+    @classmethod
+    def empty(cls, stamp: float, frame_id: str = "map", dt: float = 0.5, horizon: int = 12) -> "Predictions":
+        return cls(stamp, frame_id, dt, [], np.zeros((0, horizon, 2)), np.zeros((0, horizon, 2)),
+                   [], [], np.zeros((0, 3)), [], np.zeros((0, 3)), [])

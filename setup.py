@@ -1,13 +1,13 @@
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = "tgn_ros"
 
 setup(
     name=package_name,
     version="0.1.0",
-    packages=["tgn_ros", "tgn_ros.jobs", "tgn_ros.model", "msg_adapters"],
+    packages=find_packages(include=["tgn_ros", "tgn_ros.*", "msg_adapters", "msg_adapters.*"]),
     package_data={"tgn_ros": ["data/*"]},
     include_package_data=True,
     data_files=[

@@ -1,0 +1,3 @@
+/**:
+  ros__parameters:
+    fixed_frame: map

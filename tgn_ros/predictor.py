@@ -1,0 +1,67 @@
+"""ROS-free inference runner: pipeline -> scripted model -> Predictions.
+
+Used by the node (``tgn_ros.node``), by replay and by evaluation, so all three run the exact
+same code.  The pipeline configuration comes from the model's metadata: the node rasterizes what
+the model was trained on.
+"""
+from __future__ import annotations
+
+import time
+from typing import Dict, Optional
+
+import numpy as np
+import torch
+
+from .config import GraphSpec, PipelineConfig
+from .map_format import MapData
+from .model.export import LoadedModel
+from .model.postprocess import to_predictions
+from .pipeline import ScenePipeline
+from .predictions import Predictions
+
+
+class Predictor:
+    """Owns a ``ScenePipeline`` and a loaded TorchScript model.
+
+    ``graph_overrides``: GraphSpec fields to override (thresholds are node parameters; the
+    raster spec and history are fixed by the model).
+    """
+
+    def __init__(self, model: LoadedModel, map_data: MapData, fixed_frame: str = "map",
+                 torch_threads: int = 1, graph_overrides: Optional[Dict[str, object]] = None,
+                 history_overrides: Optional[Dict[str, object]] = None):
+        cfg = model.pipeline_config
+        if graph_overrides or history_overrides:
+            d = cfg.to_dict()
+            d["graph"].update(graph_overrides or {})
+            d["history"].update(history_overrides or {})
+            cfg = PipelineConfig.from_dict(d)
+        self.config = cfg
+        self.model = model
+        self.map = map_data
+        self.fixed_frame = fixed_frame
+        if torch_threads > 0:
+            torch.set_num_threads(int(torch_threads))
+        self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame)
+
+    def predict(self, stamp: float) -> Predictions:
+        """Predictions at ``stamp`` from everything fed to ``self.pipeline`` so far.
+
+        ``Predictions.timings`` holds seconds for history, graph, inference, postprocess.
+        """
+        batch, snap = self.pipeline.build(stamp)
+        timings = dict(self.pipeline.timings)
+        t0 = time.perf_counter()
+        if batch.num_nodes == 0:
+            pred = Predictions.empty(stamp, self.fixed_frame, self.config.history.dt, self.config.history.horizon)
+            timings.update(inference=0.0, postprocess=0.0)
+            pred.timings = timings
+            return pred
+        with torch.inference_mode():
+            outputs = self.model.module(**batch.to_tensors())
+        t1 = time.perf_counter()
+        pred = to_predictions(batch, outputs, frame_id=self.fixed_frame, dt=self.config.history.dt)[0]
+        t2 = time.perf_counter()
+        timings.update(inference=t1 - t0, postprocess=t2 - t1)
+        pred.timings = timings
+        return pred

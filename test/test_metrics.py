@@ -1,0 +1,109 @@
+"""tgn_ros.metrics: hand-computed ADE/FDE, disc geometry, collisions, classification report."""
+import math
+
+import numpy as np
+import pytest
+
+from tgn_ros.metrics import (actor_discs, ade_fde, classification_report, collision_rate,
+                             finite_or_none, trajectory_headings)
+
+
+def test_ade_fde_hand_computed_and_incomplete_actor_excluded():
+    t = 4
+    gt = np.zeros((3, t, 2))
+    gt[:, :, 0] = np.arange(1, t + 1)  # x = 1..4
+    pred = gt.copy()
+    pred[0, :, 1] += 3.0  # constant 3 m lateral error -> ade 3, fde 3
+    pred[1, :, 0] += np.array([0.0, 0.0, 0.0, 4.0])  # only the last step is off by 4 -> ade 1, fde 4
+    pred[2] += 100.0  # would dominate, but its future is incomplete
+    mask = np.ones((3, t), bool)
+    mask[2, 3] = False
+    ade, fde, n = ade_fde(pred, gt, mask)
+    assert n == 2
+    assert ade == pytest.approx((3.0 + 1.0) / 2)
+    assert fde == pytest.approx((3.0 + 4.0) / 2)
+
+
+def test_ade_fde_no_complete_actor_is_nan_and_shapes_checked():
+    ade, fde, n = ade_fde(np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), np.array([[True, False, True]]))
+    assert n == 0 and math.isnan(ade) and math.isnan(fde)
+    with pytest.raises(ValueError):
+        ade_fde(np.zeros((1, 3, 2)), np.zeros((1, 4, 2)), np.ones((1, 3), bool))
+
+
+def test_actor_discs_cover_the_box():
+    off, r = actor_discs(4.5, 1.8)
+    assert r == pytest.approx(0.9)
+    np.testing.assert_allclose(off, [-1.35, 0.0, 1.35])
+    off, r = actor_discs(1.0, 2.0)  # shorter than wide: one disc
+    assert r == pytest.approx(1.0) and off.tolist() == [0.0]
+
+
+def test_trajectory_headings_follow_motion_and_keep_last_when_stopped():
+    p = np.array([[[0, 0], [0, 1], [0, 1], [-1, 1]]], float)  # north, stop, west
+    h = trajectory_headings(p, yaw0=np.array([0.0]))
+    np.testing.assert_allclose(h[0], [math.pi / 2, math.pi / 2, math.pi / 2, math.pi])
+    still = np.zeros((1, 3, 2))
+    np.testing.assert_allclose(trajectory_headings(still, yaw0=np.array([0.7]))[0], [0.7] * 3)
+
+
+def test_collision_rate_head_on_side_by_side_and_scenes():
+    t = 3
+    # A drives east along y=0 from x=0; B drives west along y=0 towards it: they meet at step 2.
+    a = np.stack([np.array([0.0, 1.0, 2.0]), np.zeros(t)], -1)
+    b = np.stack([np.array([10.0, 7.0, 4.0]), np.zeros(t)], -1)
+    # front disc of A at x = 2 + 1.35 = 3.35, front disc of B at 4 - 1.35 = 2.65 -> overlap
+    # C drives east 2.0 m to the side of A: discs 0.9 + 0.9 = 1.8 < 2.0 apart -> no collision
+    c = a + np.array([0.0, 2.0])
+    # D in another scene sits exactly on A: different scene, never a collision
+    d = a.copy()
+    pos = np.stack([a, b, c, d])
+    sizes = np.tile([4.5, 1.8], (4, 1))
+    yaw0 = np.array([0.0, math.pi, 0.0, 0.0])
+    cr = collision_rate(pos, sizes, [0, 0, 0, 1], yaw0=yaw0)
+    assert cr == pytest.approx(2 / 4)  # A and B collide
+    # only C and D counted -> 0
+    assert collision_rate(pos, sizes, [0, 0, 0, 1], yaw0=yaw0, valid=[False, False, True, True]) == 0.0
+    # C moved to 1.7 m from A: 1.7 < 1.8 -> collides with A
+    pos2 = pos.copy()
+    pos2[2] = a + np.array([0.0, 1.7])
+    assert collision_rate(pos2, sizes, [0, 0, 0, 1], yaw0=yaw0) == pytest.approx(3 / 4)
+
+
+def test_collision_rate_end_to_end_gap_uses_heading():
+    # two cars in a queue heading east, 4.6 m between centres (> length 4.5): front discs of the
+    # rear car at +1.35 and rear disc of the front car at 4.6 - 1.35 = 3.25 -> 1.9 m apart > 1.8
+    t = 2
+    rear = np.zeros((t, 2))
+    front = np.tile([4.6, 0.0], (t, 1))
+    sizes = np.tile([4.5, 1.8], (2, 1))
+    assert collision_rate(np.stack([rear, front]), sizes, [0, 0], yaw0=np.zeros(2)) == 0.0
+    # 4.4 m between centres: discs at +1.35 and 4.4 - 1.35 = 3.05 are 1.7 m apart < 1.8 -> collide
+    front2 = np.tile([4.4, 0.0], (t, 1))
+    assert collision_rate(np.stack([rear, front2]), sizes, [0, 0], yaw0=np.zeros(2)) == 1.0
+    # heading north, the cars are side by side 4.4 m apart: no overlap
+    north = np.full(2, math.pi / 2)
+    assert collision_rate(np.stack([rear, front2]), sizes, [0, 0], yaw0=north) == 0.0
+
+
+def test_classification_report_hand_computed():
+    y_true = [0, 0, 1, 1, 2, -1]
+    y_pred = [0, 1, 1, 1, 0, 2]  # the -1 entry is ignored
+    rep = classification_report(y_true, y_pred, ["A", "B", "C"])
+    assert rep["count"] == 5
+    assert rep["accuracy"] == pytest.approx(3 / 5)
+    assert rep["confusion"] == [[1, 1, 0], [0, 2, 0], [1, 0, 0]]
+    a, b, c = (rep["per_class"][k] for k in "ABC")
+    assert a["precision"] == pytest.approx(0.5) and a["recall"] == pytest.approx(0.5) and a["f1"] == pytest.approx(0.5)
+    assert b["precision"] == pytest.approx(2 / 3) and b["recall"] == 1.0 and b["f1"] == pytest.approx(0.8)
+    assert math.isnan(c["precision"]) and c["recall"] == 0.0 and c["f1"] == 0.0 and c["support"] == 1
+    assert rep["macro_f1"] == pytest.approx((0.5 + 0.8 + 0.0) / 3)
+    empty = classification_report([], [], ["A"])
+    assert empty["count"] == 0 and math.isnan(empty["accuracy"])
+    with pytest.raises(ValueError):
+        classification_report([0, 3], [0, 0], ["A", "B"])
+
+
+def test_finite_or_none_for_json():
+    assert finite_or_none({"a": float("nan"), "b": [1.0, float("inf")], "c": np.int64(2)}) == \
+        {"a": None, "b": [1.0, None], "c": 2}

@@ -1,0 +1,199 @@
+"""Prediction metrics (ROS-free): ADE/FDE, collision rate, classification report.
+
+Used by ``tgn replay --metrics`` and by model evaluation, so both report the same numbers.
+
+* ``ade_fde``: paper 4 "ADE / FDE ... only for actors which have at least 6 s of future track":
+  an actor counts only when its ground truth is present at every horizon step.
+* ``collision_rate``: paper 4 "percentage of actors' predicted trajectories colliding in
+  space-time"; returned as a fraction in [0, 1] (multiply by 100 for %).  Geometry: each actor is
+  a row of discs of radius ``width / 2`` along its length (see ``actor_discs``); two actors collide
+  at step t when any of their discs overlap at that step (strictly: centre distance < r_i + r_j).
+* ``classification_report``: accuracy, per-class precision / recall / F1, confusion matrix.
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+MIN_MOTION = 0.05  # m: displacement below which a predicted step gives no heading
+
+
+def ade_fde(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> Tuple[float, float, int]:
+    """Average / final displacement error over actors whose ground truth is complete.
+
+    pred (A, T, 2), gt (A, T, 2) map-frame positions; mask (A, T) bool, True where ``gt`` is
+    known.  Only actors with ``mask`` all True count.  Returns ``(ade, fde, count)``: ADE = mean
+    over counted actors of the mean L2 error over the T steps, FDE = mean L2 error at step T-1;
+    ``(nan, nan, 0)`` when no actor counts.
+    """
+    pred = np.asarray(pred, np.float64)
+    gt = np.asarray(gt, np.float64)
+    mask = np.asarray(mask, bool)
+    if pred.shape != gt.shape or pred.ndim != 3 or pred.shape[2] != 2 or mask.shape != pred.shape[:2]:
+        raise ValueError(f"ade_fde: expected pred/gt (A, T, 2) and mask (A, T), got "
+                         f"{pred.shape}, {gt.shape}, {mask.shape}")
+    full = mask.all(axis=1) if mask.shape[1] else np.zeros(mask.shape[0], bool)
+    full &= np.isfinite(pred).all(axis=(1, 2)) & np.isfinite(gt).all(axis=(1, 2))
+    n = int(full.sum())
+    if n == 0:
+        return float("nan"), float("nan"), 0
+    err = np.linalg.norm(pred[full] - gt[full], axis=2)  # (n, T)
+    return float(err.mean(axis=1).mean()), float(err[:, -1].mean()), n
+
+
+def trajectory_headings(positions: np.ndarray, yaw0: Optional[np.ndarray] = None) -> np.ndarray:
+    """Heading per actor and step from the predicted motion.
+
+    positions (A, T, 2) -> (A, T) radians.  Step t uses the displacement from step t-1 to t
+    (for t = 0 from step 0 to 1).  Where an actor moves less than ``MIN_MOTION`` the previous
+    heading is kept; before any motion ``yaw0`` (A,) (current yaw) is used, else 0.
+    """
+    p = np.asarray(positions, np.float64)
+    a, t = p.shape[:2]
+    out = np.zeros((a, t))
+    if t == 0:
+        return out
+    prev = np.zeros(a) if yaw0 is None else np.asarray(yaw0, np.float64).copy()
+    d = np.zeros((a, t, 2))
+    if t > 1:
+        d[:, 1:] = p[:, 1:] - p[:, :-1]
+        d[:, 0] = d[:, 1]
+    moving = np.hypot(d[..., 0], d[..., 1]) >= MIN_MOTION
+    ang = np.arctan2(d[..., 1], d[..., 0])
+    for k in range(t):
+        prev = np.where(moving[:, k], ang[:, k], prev)
+        out[:, k] = prev
+    return out
+
+
+def actor_discs(length: float, width: float) -> Tuple[np.ndarray, float]:
+    """Disc cover of an actor box: (offsets along the heading (n,), radius).
+
+    Radius r = width / 2; n = ceil(length / width) discs (at least 1) spread evenly so the first
+    and last disc touch the box's front and rear (centres from -(L/2 - r) to +(L/2 - r)).
+    Example: 4.5 x 1.8 -> r = 0.9, 3 discs at -1.35, 0, +1.35.
+    """
+    length, width = float(length), float(width)
+    r = max(width, 1e-3) / 2.0
+    n = max(1, int(math.ceil(length / max(width, 1e-3) - 1e-9)))
+    half = max(length / 2.0 - r, 0.0)
+    offsets = np.linspace(-half, half, n) if n > 1 else np.zeros(1)
+    return offsets, r
+
+
+def collision_rate(positions: np.ndarray, sizes: np.ndarray, scene_ids: Sequence[int],
+                   yaw0: Optional[np.ndarray] = None, valid: Optional[np.ndarray] = None) -> float:
+    """Fraction of (valid) actors whose predicted trajectory collides with another actor's.
+
+    positions (A, T, 2) predicted map-frame positions; sizes (A, 2) (length, width);
+    scene_ids (A,) — only actors of the same scene can collide; yaw0 (A,) current yaw used for
+    headings until an actor moves (``trajectory_headings``); valid (A,) bool, the actors counted
+    (e.g. those with a full 6 s future; default all) — collisions are checked against every actor
+    of the scene.  Geometry: ``actor_discs`` along the heading at each step; a collision is any
+    overlap of two actors' discs at the same step.  Returns ``nan`` when no actor is counted.
+    """
+    p = np.asarray(positions, np.float64)
+    sizes = np.asarray(sizes, np.float64)
+    scene_ids = np.asarray(scene_ids)
+    a = p.shape[0]
+    if p.ndim != 3 or p.shape[2] != 2 or sizes.shape != (a, 2) or scene_ids.shape != (a,):
+        raise ValueError(f"collision_rate: expected positions (A, T, 2), sizes (A, 2), scene_ids (A,), "
+                         f"got {p.shape}, {sizes.shape}, {scene_ids.shape}")
+    valid = np.ones(a, bool) if valid is None else np.asarray(valid, bool)
+    if not valid.any():
+        return float("nan")
+    heading = trajectory_headings(p, yaw0)  # (A, T)
+    # discs per actor, padded to the largest count: centres (A, T, D, 2), radius (A,), used (A, D)
+    covers = [actor_discs(l, w) for l, w in sizes]
+    dmax = max(len(o) for o, _ in covers) if covers else 1
+    off = np.zeros((a, dmax))
+    used = np.zeros((a, dmax), bool)
+    rad = np.zeros(a)
+    for i, (o, r) in enumerate(covers):
+        off[i, :len(o)] = o
+        used[i, :len(o)] = True
+        rad[i] = r
+    direction = np.stack([np.cos(heading), np.sin(heading)], axis=-1)  # (A, T, 2)
+    centres = p[:, :, None, :] + off[:, None, :, None] * direction[:, :, None, :]
+    collided = np.zeros(a, bool)
+    for s in np.unique(scene_ids):
+        idx = np.nonzero(scene_ids == s)[0]
+        if len(idx) < 2:
+            continue
+        c = centres[idx]  # (n, T, D, 2)
+        u = used[idx]
+        r = rad[idx]
+        limit = r[:, None] + r[None, :]  # (n, n)
+        pair_used = u[:, None, :, None] & u[None, :, None, :]  # (n, n, D, D)
+        hit = np.zeros((len(idx), len(idx)), bool)
+        for k in range(p.shape[1]):
+            ck = c[:, k]  # (n, D, 2)
+            diff = ck[:, None, :, None, :] - ck[None, :, None, :, :]  # (n, n, D, D, 2)
+            dist = np.sqrt((diff ** 2).sum(-1))
+            close = (dist < limit[:, :, None, None]) & pair_used
+            hit |= close.any(axis=(2, 3))
+        np.fill_diagonal(hit, False)
+        finite = np.isfinite(c).all(axis=(1, 2, 3))
+        hit &= finite[:, None] & finite[None, :]
+        collided[idx] = hit.any(axis=1)
+    return float(collided[valid].mean())
+
+
+def classification_report(y_true: Sequence[int], y_pred: Sequence[int], names: Sequence[str]) -> Dict:
+    """Accuracy, per-class precision / recall / F1 / support and the confusion matrix.
+
+    y_true, y_pred (N,) class indices into ``names``; entries with ``y_true < 0`` (unlabelled) are
+    ignored.  Returns ``{"count", "accuracy", "per_class": {name: {precision, recall, f1,
+    support}}, "macro_f1", "confusion": [[...]] (rows = true, columns = predicted), "names"}``.
+    F1 = 2 TP / (2 TP + FP + FN).  Undefined ratios (precision without predictions, recall
+    without support, F1 of a class absent from both) are ``nan``; ``macro_f1`` averages F1 over
+    classes with support; accuracy is ``nan`` for N = 0.
+    """
+    y_true = np.asarray(y_true, np.int64).reshape(-1)
+    y_pred = np.asarray(y_pred, np.int64).reshape(-1)
+    if y_true.shape != y_pred.shape:
+        raise ValueError(f"classification_report: y_true {y_true.shape} and y_pred {y_pred.shape} differ")
+    k = len(names)
+    keep = y_true >= 0
+    y_true, y_pred = y_true[keep], y_pred[keep]
+    if len(y_true) and (y_true.max() >= k or y_pred.min() < 0 or y_pred.max() >= k):
+        raise ValueError(f"classification_report: labels outside 0..{k - 1}")
+    conf = np.zeros((k, k), np.int64)
+    np.add.at(conf, (y_true, y_pred), 1)
+    per: Dict[str, Dict[str, float]] = {}
+    f1s: List[float] = []
+    for i, name in enumerate(names):
+        tp = float(conf[i, i])
+        support = int(conf[i].sum())
+        predicted = float(conf[:, i].sum())
+        precision = tp / predicted if predicted else float("nan")
+        recall = tp / support if support else float("nan")
+        fp, fn = predicted - tp, support - tp
+        f1 = 2 * tp / (2 * tp + fp + fn) if (2 * tp + fp + fn) else float("nan")
+        per[str(name)] = {"precision": precision, "recall": recall, "f1": f1, "support": support}
+        if support:
+            f1s.append(f1)
+    n = int(len(y_true))
+    return {
+        "count": n,
+        "accuracy": float(np.trace(conf) / n) if n else float("nan"),
+        "per_class": per,
+        "macro_f1": float(np.mean(f1s)) if f1s else float("nan"),
+        "confusion": conf.tolist(),
+        "names": [str(x) for x in names],
+    }
+
+
+def finite_or_none(x):
+    """JSON helper: float(x) when finite, else None (JSON has no NaN)."""
+    if isinstance(x, dict):
+        return {k: finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [finite_or_none(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(float(x)) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x

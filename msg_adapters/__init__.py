@@ -1,0 +1,38 @@
+"""The only package that knows ROS message classes: decoders, encoders and MCAP bags.
+
+Everything past this package is ROS-free (``tgn_ros.types``, ``tgn_ros.predictions``).  Decoders
+never raise on bad content: they return a ``DecodeResult`` with the decoded items, a
+``drops`` Counter (reason -> count) and ``warnings``.  Serialization needs no ``rclpy`` context.
+
+Inputs
+    ``decode_marker_objects(MarkerArray, fixed_frame, default_stamp=None)``
+    ``decode_odometry(Odometry, fixed_frame, object_class="vehicle", ...)``
+    ``decode_marker_lights(MarkerArray, known_light_ids, default_stamp=None)``
+    ``encode_marker_objects`` / ``encode_odometry`` / ``encode_marker_lights`` (recorders, tests)
+Outputs (from ``Predictions``)
+    ``encode_trajectories`` (MultiDOFJointTrajectory) and ``decode_trajectories``,
+    ``encode_interactions`` / ``encode_light_states`` / ``encode_diagnostics`` (DiagnosticArray),
+    ``encode_markers`` (RViz MarkerArray)
+Bags
+    ``BagWriter`` / ``BagReader`` / ``BagReadError`` (rosbag2-compatible MCAP, CDR)
+Stamps
+    ``msg_adapters.stamps``: float seconds <-> Time / nanoseconds, quaternion <-> yaw
+"""
+from .bag import BagNotFoundError, BagReadError, BagReader, BagWriter, message_class, type_string
+from .lights import decode_marker_lights, encode_marker_lights
+from .objects import (DecodeResult, decode_marker_objects, decode_odometry, encode_marker_objects,
+                      encode_odometry)
+from .outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_STALE, LEVEL_WARN, decode_trajectories,
+                      decode_trajectory_headings, encode_diagnostics, encode_interactions,
+                      encode_light_states, encode_markers, encode_trajectories, level_bytes)
+from .stamps import from_time, quaternion_to_yaw, to_time, yaw_to_quaternion
+
+__all__ = [
+    "BagNotFoundError", "BagReadError", "BagReader", "BagWriter", "message_class", "type_string",
+    "decode_marker_lights", "encode_marker_lights",
+    "DecodeResult", "decode_marker_objects", "decode_odometry", "encode_marker_objects", "encode_odometry",
+    "LEVEL_ERROR", "LEVEL_OK", "LEVEL_STALE", "LEVEL_WARN", "decode_trajectories",
+    "decode_trajectory_headings", "encode_diagnostics", "encode_interactions", "encode_light_states",
+    "encode_markers", "encode_trajectories", "level_bytes",
+    "from_time", "quaternion_to_yaw", "to_time", "yaw_to_quaternion",
+]

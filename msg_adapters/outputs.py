@@ -1,0 +1,246 @@
+"""Node outputs: ``tgn_ros.predictions.Predictions`` -> ROS messages (and trajectories back).
+
+* ``encode_trajectories`` -> ``trajectory_msgs/MultiDOFJointTrajectory``: ``joint_names`` = actor
+  ids; one point per future step k with ``time_from_start = (k+1) * dt``; ``transforms[a]`` =
+  predicted position (z = 0) + heading quaternion, ``velocities[a].linear`` = predicted velocity
+  (map frame); ``accelerations`` empty.  Heading = direction of the predicted velocity when the
+  speed is at least ``min_heading_speed``; slower steps keep the previous step's heading; slow
+  steps before the first fast one take ``initial_yaw`` (per actor, e.g. the current yaw) when
+  given, else the first defined heading, else 0.
+* ``encode_interactions`` / ``encode_light_states`` / ``encode_diagnostics`` ->
+  ``diagnostic_msgs/DiagnosticArray`` (``DiagnosticStatus.level`` is a one-byte ``bytes``).
+* ``encode_markers`` -> ``visualization_msgs/MarkerArray`` for RViz: DELETEALL first, then a
+  LINE_STRIP per actor path, an ARROW per non-IGNORING edge (GOING green, YIELDING red), a TEXT
+  per light with its inferred state.
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, Pose, Transform, Twist, Vector3
+from std_msgs.msg import ColorRGBA, Header
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
+
+from tgn_ros.predictions import Predictions
+from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
+
+from .lights import LIGHT_COLOURS
+from .stamps import from_time, quaternion_to_yaw, to_duration, to_time, yaw_to_quaternion
+
+LEVEL_OK, LEVEL_WARN, LEVEL_ERROR, LEVEL_STALE = 0, 1, 2, 3
+HARDWARE_ID = "tgn_ros"
+ELEMENT_PREFIX = "element:"
+
+
+def _header(stamp: float, frame_id: str) -> Header:
+    return Header(stamp=to_time(stamp), frame_id=frame_id)
+
+
+def level_bytes(level: int) -> bytes:
+    """DiagnosticStatus level (0 OK, 1 WARN, 2 ERROR, 3 STALE) as the one-byte ``bytes`` rclpy wants."""
+    level = int(level)
+    if level not in (LEVEL_OK, LEVEL_WARN, LEVEL_ERROR, LEVEL_STALE):
+        raise ValueError(f"diagnostic level must be 0..3 (OK, WARN, ERROR, STALE), got {level}")
+    return bytes([level])
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v):.6g}"
+    return str(v)
+
+
+def _prob(p: float) -> str:
+    return f"{float(p):.4f}"
+
+
+# ------------------------------------------------------------------------------ trajectories
+
+def headings_from_velocities(velocities: np.ndarray, min_speed: float = 0.5,
+                             initial_yaw: Optional[Sequence[float]] = None) -> np.ndarray:
+    """``(A, T, 2)`` velocities -> ``(A, T)`` headings (rad) with the fallbacks of the module doc."""
+    vel = np.asarray(velocities, dtype=np.float64)
+    if vel.ndim != 3 or vel.shape[2] != 2:
+        raise ValueError(f"velocities must be (A, T, 2), got {vel.shape}")
+    A, T = vel.shape[:2]
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    raw = np.arctan2(vel[..., 1], vel[..., 0])
+    out = np.zeros((A, T))
+    for a in range(A):
+        fast = np.nonzero(speed[a] >= min_speed)[0]
+        if initial_yaw is not None and math.isfinite(float(initial_yaw[a])):
+            prev = float(initial_yaw[a])
+        elif len(fast):
+            prev = float(raw[a, fast[0]])
+        else:
+            prev = 0.0
+        for k in range(T):
+            if speed[a, k] >= min_speed:
+                prev = float(raw[a, k])
+            out[a, k] = prev
+    return out
+
+
+def encode_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
+                        initial_yaw: Optional[Sequence[float]] = None) -> MultiDOFJointTrajectory:
+    """Predictions -> MultiDOFJointTrajectory (see module doc). ``positions``: (A, T, 2)."""
+    pos = np.asarray(pred.positions, dtype=np.float64)
+    vel = np.asarray(pred.velocities, dtype=np.float64)
+    A = len(pred.actor_ids)
+    T = pos.shape[1] if pos.ndim == 3 else 0
+    if pos.shape != (A, T, 2) or vel.shape != (A, T, 2):
+        raise ValueError(f"Predictions positions {pos.shape} / velocities {vel.shape} do not match "
+                         f"{A} actor ids and (A, T, 2)")
+    yaw = headings_from_velocities(vel, min_heading_speed, initial_yaw)
+    msg = MultiDOFJointTrajectory()
+    msg.header = _header(pred.stamp, pred.frame_id)
+    msg.joint_names = [str(i) for i in pred.actor_ids]
+    if A == 0:
+        return msg
+    for k in range(T):
+        pt = MultiDOFJointTrajectoryPoint()
+        pt.time_from_start = to_duration((k + 1) * pred.dt)
+        pt.transforms = [Transform(translation=Vector3(x=float(pos[a, k, 0]), y=float(pos[a, k, 1]), z=0.0),
+                                   rotation=yaw_to_quaternion(yaw[a, k])) for a in range(A)]
+        pt.velocities = [Twist(linear=Vector3(x=float(vel[a, k, 0]), y=float(vel[a, k, 1]), z=0.0))
+                         for a in range(A)]
+        msg.points.append(pt)
+    return msg
+
+
+def decode_trajectories(msg: MultiDOFJointTrajectory) -> Tuple[List[str], np.ndarray, float]:
+    """MultiDOFJointTrajectory -> ``(ids, positions (A, T, 2), stamp)``; for tests and metrics.
+
+    Raises ``ValueError`` when a point does not have one transform per joint.
+    """
+    ids = list(msg.joint_names)
+    A, T = len(ids), len(msg.points)
+    pos = np.zeros((A, T, 2))
+    for k, pt in enumerate(msg.points):
+        if len(pt.transforms) != A:
+            raise ValueError(f"trajectory point {k} has {len(pt.transforms)} transforms for {A} joint names")
+        for a, tf in enumerate(pt.transforms):
+            pos[a, k] = (tf.translation.x, tf.translation.y)
+    return ids, pos, from_time(msg.header.stamp)
+
+
+def decode_trajectory_headings(msg: MultiDOFJointTrajectory) -> np.ndarray:
+    """``(A, T)`` yaw of each transform (companion of ``decode_trajectories``)."""
+    A, T = len(msg.joint_names), len(msg.points)
+    out = np.zeros((A, T))
+    for k, pt in enumerate(msg.points):
+        for a, tf in enumerate(pt.transforms[:A]):
+            out[a, k] = quaternion_to_yaw(tf.rotation)
+    return out
+
+
+# ------------------------------------------------------------------------------ diagnostics
+
+def _status(name: str, level: int, message: str, values: Mapping[str, object]) -> DiagnosticStatus:
+    return DiagnosticStatus(level=level_bytes(level), name=name, message=message, hardware_id=HARDWARE_ID,
+                            values=[KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()])
+
+
+def encode_interactions(pred: Predictions) -> DiagnosticArray:
+    """One DiagnosticStatus per edge: name ``"src->dst"``, message = label, values = probabilities."""
+    out = DiagnosticArray(header=_header(pred.stamp, pred.frame_id))
+    probs = np.asarray(pred.edge_probs, dtype=np.float64).reshape(-1, 3)
+    labels = pred.edge_labels
+    for e, (src, dst) in enumerate(zip(pred.edge_src, pred.edge_dst)):
+        st = _status(f"{src}->{dst}", LEVEL_OK, INTERACTION_NAMES[int(labels[e])], {})
+        st.values = [KeyValue(key=n, value=_prob(p)) for n, p in zip(INTERACTION_NAMES, probs[e])]
+        out.status.append(st)
+    return out
+
+
+def encode_light_states(pred: Predictions) -> DiagnosticArray:
+    """One status per light: ``light:<id>``, message = inferred state, values = probabilities,
+    ``input`` state and ``inferred`` (``true`` when the input was UNKNOWN and the model decided)."""
+    out = DiagnosticArray(header=_header(pred.stamp, pred.frame_id))
+    probs = np.asarray(pred.light_probs, dtype=np.float64).reshape(-1, 3)
+    for lid, p, inp, state, inferred in zip(pred.light_ids, probs, pred.light_input,
+                                            pred.light_states, pred.light_inferred):
+        st = _status(f"light:{lid}", LEVEL_OK, LightState(state).name, {})
+        st.values = [KeyValue(key=n, value=_prob(v)) for n, v in zip(LIGHT_CLASS_NAMES, p)]
+        st.values.append(KeyValue(key="input", value=LightState(inp).name))
+        st.values.append(KeyValue(key="inferred", value="true" if inferred else "false"))
+        out.status.append(st)
+    return out
+
+
+def encode_diagnostics(name: str, level: int, message: str, values: Mapping[str, object],
+                       stamp: float, hardware_id: str = HARDWARE_ID) -> DiagnosticArray:
+    """One-status DiagnosticArray (for ``/diagnostics``); values are formatted (floats ``%.6g``)."""
+    st = _status(name, level, message, values)
+    st.hardware_id = hardware_id
+    return DiagnosticArray(header=_header(stamp, ""), status=[st])
+
+
+# ------------------------------------------------------------------------------ RViz markers
+
+_PATH_COLOUR = (0.2, 0.5, 1.0)
+_EDGE_COLOURS = {Interaction.GOING: (0.0, 0.9, 0.0), Interaction.YIELDING: (1.0, 0.0, 0.0)}
+
+
+def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
+                   element_positions: Optional[Mapping[int, Tuple[float, float]]] = None,
+                   actor_positions: Optional[Mapping[str, Tuple[float, float]]] = None) -> MarkerArray:
+    """Predictions -> RViz MarkerArray.
+
+    Namespaces ``<prefix>/paths`` (LINE_STRIP per actor, id = actor index), ``<prefix>/interactions``
+    (ARROW src -> dst per GOING/YIELDING edge, id = edge index), ``<prefix>/lights`` (TEXT per
+    light, id = light id).  Arrow ends and light texts need node positions: actors use
+    ``actor_positions[id]`` (current position) when given, else their first predicted position;
+    ``element:<id>`` nodes and lights use ``element_positions[id]`` (from the map).  Edges or
+    lights without a known position are left out.
+    """
+    header = _header(pred.stamp, pred.frame_id)
+    out = MarkerArray()
+    out.markers.append(Marker(header=header, ns="", id=0, action=Marker.DELETEALL))
+    pos = np.asarray(pred.positions, dtype=np.float64)
+    elements = {int(k): v for k, v in (element_positions or {}).items()}
+    node_xy: Dict[str, Tuple[float, float]] = {}
+    for a, aid in enumerate(pred.actor_ids):
+        if actor_positions and aid in actor_positions:
+            node_xy[str(aid)] = tuple(map(float, actor_positions[aid]))
+        elif pos.shape[1]:
+            node_xy[str(aid)] = (float(pos[a, 0, 0]), float(pos[a, 0, 1]))
+        pts = ([Point(x=node_xy[str(aid)][0], y=node_xy[str(aid)][1], z=0.2)]
+               if actor_positions and aid in actor_positions else [])
+        pts += [Point(x=float(x), y=float(y), z=0.2) for x, y in pos[a]]
+        r, g, b = _PATH_COLOUR
+        out.markers.append(Marker(header=header, ns=f"{ns_prefix}/paths", id=a, type=Marker.LINE_STRIP,
+                                  action=Marker.ADD, pose=Pose(), scale=Vector3(x=0.3, y=0.0, z=0.0),
+                                  color=ColorRGBA(r=r, g=g, b=b, a=0.9), points=pts, text=str(aid)))
+    for lid, (x, y) in elements.items():
+        node_xy[f"{ELEMENT_PREFIX}{lid}"] = (float(x), float(y))
+    labels = pred.edge_labels
+    for e, (src, dst) in enumerate(zip(pred.edge_src, pred.edge_dst)):
+        label = Interaction(int(labels[e]))
+        if label == Interaction.IGNORING or src not in node_xy or dst not in node_xy:
+            continue
+        (x0, y0), (x1, y1) = node_xy[src], node_xy[dst]
+        r, g, b = _EDGE_COLOURS[label]
+        out.markers.append(Marker(header=header, ns=f"{ns_prefix}/interactions", id=e, type=Marker.ARROW,
+                                  action=Marker.ADD, pose=Pose(), scale=Vector3(x=0.2, y=0.6, z=0.6),
+                                  color=ColorRGBA(r=r, g=g, b=b, a=0.9),
+                                  points=[Point(x=x0, y=y0, z=0.5), Point(x=x1, y=y1, z=0.5)],
+                                  text=f"{src}->{dst} {label.name}"))
+    for lid, state, inferred in zip(pred.light_ids, pred.light_states, pred.light_inferred):
+        if int(lid) not in elements:
+            continue
+        x, y = elements[int(lid)]
+        r, g, b = LIGHT_COLOURS[LightState(state)]
+        text = LightState(state).name + ("?" if inferred else "")
+        out.markers.append(Marker(header=header, ns=f"{ns_prefix}/lights", id=int(lid),
+                                  type=Marker.TEXT_VIEW_FACING, action=Marker.ADD,
+                                  pose=Pose(position=Point(x=float(x), y=float(y), z=3.0)),
+                                  scale=Vector3(x=0.0, y=0.0, z=1.5), color=ColorRGBA(r=r, g=g, b=b, a=1.0),
+                                  text=text))
+    return out

@@ -154,6 +154,11 @@ class HistoryBuffer:
     def track_ids(self) -> List[str]:
         return sorted(self._slot)
 
+    def num_stored(self, track_id: str) -> int:
+        """Observations held for a track (<= ``capacity``); 0 for an unknown track."""
+        s = self._slot.get(str(track_id))
+        return 0 if s is None else int(self._count[s])
+
     def _grow(self) -> None:
         old = self._ts.shape[0]
         new = min(self.max_tracks, max(old * 2, 1))

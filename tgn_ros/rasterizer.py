@@ -27,9 +27,10 @@ Channels (``RasterSpec.channels``), values 0 or 255, no anti-aliasing:
 Implementation: the 7 map layers are bit-packed into one (Hg, Wg) uint8 canvas (bit c = channel
 c) at ``spec.resolution`` over the map bounds plus a margin of the crop's circumradius, with the
 grid aligned to multiples of the resolution.  ``crop`` does one ``cv2.warpAffine``
-(INTER_NEAREST, so bits survive) per node and unpacks the bits with one ``cv2.LUT`` per channel.
-Measured on the dev box for 80 nodes at 200x200: packed warp + LUT 9 ms, 4+3-channel warps +
-transpose 13 ms, one 7-channel warp + transpose 19 ms.
+(INTER_NEAREST, so bits survive) per node and unpacks the bits with one ``cv2.LUT`` per channel
+over all nodes.  Measured on the dev box for 80 nodes at 200x200: packed warp + LUT 8.5 ms (LUT
+per node and channel 9.8 ms), 4+3-channel warps + transpose 13 ms, one 7-channel warp +
+transpose 19 ms.
 
 Memory bound: the canvas costs Hg * Wg bytes (1 byte/px for all 7 channels); a map whose canvas
 would exceed ``max_canvas_px`` (default ``DEFAULT_MAX_CANVAS_PX`` = 400 Mpx = 400 MB) is refused
@@ -274,19 +275,22 @@ class MapRasterizer:
             raise ValueError("MapRasterizer.crop: poses contain NaN or inf")
         n = poses.shape[0]
         c_all, h, w = self.raster_shape
-        out = np.zeros((n, c_all, h, w), np.uint8)
         if n == 0:
-            return out
+            return np.zeros((0, c_all, h, w), np.uint8)
         affines = self.crop_affines(poses)
-        warped = np.empty((h, w), np.uint8)
+        warped = np.empty((n, h, w), np.uint8)
         flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
         for i in range(n):
-            cv2.warpAffine(self.canvas, affines[i], (w, h), dst=warped, flags=flags,
+            cv2.warpAffine(self.canvas, affines[i], (w, h), dst=warped[i], flags=flags,
                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            for ch in range(_NUM_MAP):
-                cv2.LUT(warped, self._luts[ch], dst=out[i, ch])
-        if self.spec.elements_in_raster and len(self._el_ids):
-            self._draw_elements(out, poses, light_states or {})
+        out = np.empty((n, c_all, h, w), np.uint8)
+        flat = warped.reshape(n * h, w)
+        for ch in range(_NUM_MAP):  # one LUT per channel over all nodes (faster than per node)
+            out[:, ch] = cv2.LUT(flat, self._luts[ch]).reshape(n, h, w)
+        if c_all > _NUM_MAP:
+            out[:, _NUM_MAP:] = 0
+            if len(self._el_ids):
+                self._draw_elements(out, poses, light_states or {})
         return out
 
     def _element_channels(self, light_states: Mapping[int, LightState]) -> np.ndarray:

@@ -1,0 +1,172 @@
+"""Baselines (paper 4.2, Appendix B) with TrafficGraphNet's forward signature and output dict.
+
+All take ``forward(node_types, node_poses, past_states, rasters, edge_index)`` and return
+``{"traj" (N, T, 4), "edge_logits" (E, 3), "edge_probs" (E, 3), "light_logits" (N, 3)}`` (edge
+and light logits are zeros: no interaction / light heads; edge_probs are uniform), and export
+``decode(..., edge_probs, node_type_override)`` (``edge_probs`` is ignored: no interaction
+types to override; ``node_type_override`` changes the type one-hot the encoder sees and which
+nodes count as traffic elements).  Traffic elements are not graph nodes for these models (the
+pipeline rasterizes them into extra channels): element nodes that are present anyway are
+dropped inside forward (their edges removed, their ``traj`` zeros = standing still).
+
+* ``RasterNet``: per-node encoders (same f_s, f_m, fuse as TGN) -> decoder without any graph
+  (``cfg.decoder``: "rnn", the recurrent decoder of Appendix B, or "mlp").
+* ``SpAGNN``: prediction-only SpAGNN-style model: same encoders, ``cfg.gnn_blocks`` rounds of
+  message passing over actor-actor edges only (edge MLP over [relative state, h_i, h_j], sum
+  aggregation, GRU-cell node update as in SpAGNN), no interaction types, then the decoder
+  (``cfg.decoder`` "mlp" one-shot or "rnn").
+* ``ConstantVelocity``: no parameters; p_k = p_0 + (k + 1) dt v_0, v_k = v_0 from the current
+  node-frame state.
+"""
+from __future__ import annotations
+
+from typing import Dict, Optional
+
+import torch
+from torch import Tensor, nn
+
+from .blocks import EdgeModel, edge_features
+from .config import ModelConfig
+from .encoders import NodeEncoder, prepare_states
+from .tgn import MLPDecoder, RNNDecoder, apply_type_override, check_inputs
+
+
+def _outputs(traj: Tensor, num_edges: int) -> Dict[str, Tensor]:
+    n = traj.shape[0]
+    zeros_e = torch.zeros((num_edges, 3), dtype=traj.dtype, device=traj.device)
+    return {"traj": traj, "edge_logits": zeros_e, "edge_probs": torch.softmax(zeros_e, dim=1),
+            "light_logits": torch.zeros((n, 3), dtype=traj.dtype, device=traj.device)}
+
+
+def _plain_decoder(cfg: ModelConfig) -> nn.Module:
+    if cfg.decoder == "rnn":
+        return RNNDecoder(cfg)
+    if cfg.decoder == "mlp":
+        return MLPDecoder(cfg)
+    raise ValueError(f"ModelConfig.decoder: {cfg.model_kind} supports 'rnn' or 'mlp', got {cfg.decoder!r}")
+
+
+class RasterNet(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        if cfg.model_kind != "rasternet":
+            raise ValueError(f"RasterNet needs model_kind 'rasternet', got {cfg.model_kind!r}")
+        self.encoder = NodeEncoder(cfg.hidden, 7, cfg.raster_channels, cfg.raster_height, cfg.raster_width,
+                                   cfg.cnn_layers, cfg.cnn_channels)
+        self.decoder = _plain_decoder(cfg)
+        self.history = cfg.history
+        self.channels = cfg.raster_channels
+        self.height = cfg.raster_height
+        self.width = cfg.raster_width
+        self.use_velocity = cfg.use_velocity
+        self.pos_scale = float(cfg.pos_scale)
+        self.vel_scale = float(cfg.vel_scale)
+
+    def forward(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
+                edge_index: Tensor) -> Dict[str, Tensor]:
+        return self.decode(node_types, node_poses, past_states, rasters, edge_index, None, None)
+
+    @torch.jit.export
+    def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
+               edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
+               ) -> Dict[str, Tensor]:
+        check_inputs(node_types, node_poses, past_states, rasters, edge_index, self.history,
+                     self.channels, self.height, self.width)
+        types = apply_type_override(node_types, node_type_override)
+        is_element = types[:, 0] < 0.5
+        s0 = past_states[:, -1, 0:4]
+        h = self.encoder(types, prepare_states(past_states, self.use_velocity, self.pos_scale, self.vel_scale),
+                         rasters)
+        probs = torch.zeros((0, 3), dtype=h.dtype, device=h.device)
+        traj = self.decoder(h, s0, node_poses, edge_index[:, 0:0], probs, is_element)
+        traj = traj * (~is_element).to(traj.dtype).reshape(-1, 1, 1)
+        return _outputs(traj, edge_index.shape[1])
+
+
+class MessageRound(nn.Module):
+    """One SpAGNN-style round: h_i <- GRU(sum_j EdgeModel(e_ji, h_j, h_i), h_i)."""
+
+    def __init__(self, edge_in: int, hidden: int, edge_hidden: int):
+        super().__init__()
+        self.edge = EdgeModel(edge_in, hidden, edge_hidden)
+        self.update = nn.GRUCell(edge_hidden, hidden)
+
+    def forward(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor) -> Tensor:
+        return self.update(self.edge.aggregated(e, h, src, dst), h)
+
+
+class SpAGNN(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        if cfg.model_kind != "spagnn":
+            raise ValueError(f"SpAGNN needs model_kind 'spagnn', got {cfg.model_kind!r}")
+        self.encoder = NodeEncoder(cfg.hidden, 7, cfg.raster_channels, cfg.raster_height, cfg.raster_width,
+                                   cfg.cnn_layers, cfg.cnn_channels)
+        self.rounds = nn.ModuleList([MessageRound(cfg.edge_dim, cfg.hidden, cfg.edge_hidden)
+                                     for _ in range(cfg.gnn_blocks)])
+        self.decoder = _plain_decoder(cfg)
+        self.history = cfg.history
+        self.channels = cfg.raster_channels
+        self.height = cfg.raster_height
+        self.width = cfg.raster_width
+        self.use_velocity = cfg.use_velocity
+        self.edge_velocity = cfg.edge_velocity
+        self.pos_scale = float(cfg.pos_scale)
+        self.vel_scale = float(cfg.vel_scale)
+
+    def forward(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
+                edge_index: Tensor) -> Dict[str, Tensor]:
+        return self.decode(node_types, node_poses, past_states, rasters, edge_index, None, None)
+
+    @torch.jit.export
+    def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
+               edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
+               ) -> Dict[str, Tensor]:
+        check_inputs(node_types, node_poses, past_states, rasters, edge_index, self.history,
+                     self.channels, self.height, self.width)
+        types = apply_type_override(node_types, node_type_override)
+        is_element = types[:, 0] < 0.5
+        is_actor = ~is_element
+        keep = is_actor[edge_index[0]] & is_actor[edge_index[1]]
+        ei = edge_index[:, keep]
+        src = ei[0]
+        dst = ei[1]
+        s0 = past_states[:, -1, 0:4]
+        h = self.encoder(types, prepare_states(past_states, self.use_velocity, self.pos_scale, self.vel_scale),
+                         rasters)
+        e = edge_features(node_poses, s0, ei, self.pos_scale, self.vel_scale, self.edge_velocity)
+        for message_round in self.rounds:
+            h = message_round(e, h, src, dst)
+        probs = torch.zeros((0, 3), dtype=h.dtype, device=h.device)
+        traj = self.decoder(h, s0, node_poses, ei, probs, is_element)
+        traj = traj * is_actor.to(traj.dtype).reshape(-1, 1, 1)
+        return _outputs(traj, edge_index.shape[1])
+
+
+class ConstantVelocity(nn.Module):
+    """No parameters: each node keeps its current node-frame velocity."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.history = cfg.history
+        self.horizon = cfg.horizon
+        self.dt = float(cfg.dt)
+        self.channels = cfg.raster_channels
+        self.height = cfg.raster_height
+        self.width = cfg.raster_width
+
+    def forward(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
+                edge_index: Tensor) -> Dict[str, Tensor]:
+        return self.decode(node_types, node_poses, past_states, rasters, edge_index, None, None)
+
+    @torch.jit.export
+    def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
+               edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
+               ) -> Dict[str, Tensor]:
+        check_inputs(node_types, node_poses, past_states, rasters, edge_index, self.history,
+                     self.channels, self.height, self.width)
+        s0 = past_states[:, -1, 0:4]
+        steps = torch.arange(1, self.horizon + 1, dtype=s0.dtype, device=s0.device).reshape(1, -1, 1) * self.dt
+        vel = s0[:, 2:4].unsqueeze(1).expand(-1, self.horizon, -1)
+        pos = s0[:, 0:2].unsqueeze(1) + steps * vel
+        return _outputs(torch.cat((pos, vel), dim=2), edge_index.shape[1])

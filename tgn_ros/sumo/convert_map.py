@@ -1,0 +1,254 @@
+"""SUMO ``.net.xml`` -> ``tgn_ros.map_format.MapData`` (format v1).
+
+Coordinates are SUMO's net coordinates (metres, x east, y north); ``ConvertedMap.net_offset`` is
+the net's ``netOffset`` (net = original + offset) so the frame can be traced back.  ``frame_id`` is
+``map``; the map name is the network name.
+
+Lanes (every lane of normal edges and every junction-internal lane; walking areas are skipped)
+* centreline = SUMO lane shape (consecutive duplicate points removed; a lane left with fewer than
+  2 points is dropped and counted in ``ConvertedMap.dropped``);
+* left / right boundary = the shape offset by +width/2 / -width/2, left = to the left of the
+  driving direction (miter joins, limited at sharp corners);
+* ``allows_vehicles`` = the lane permits SUMO vClass ``passenger``;
+* ``right_is_marker`` / ``left_is_marker``: True iff the boundary is shared with another lane of
+  the same edge (SUMO lane index 0 is the rightmost lane).  The outermost boundaries are road
+  edges -- including the leftmost boundary that faces the opposite direction (a centre line is
+  not a lane-change boundary).  Junction-internal lanes have no markers;
+* ``turn`` of internal lanes = direction of their connection: 'l'/'L'/'t' -> left, 'r'/'R' ->
+  right, 's' (and anything else) -> straight; normal lanes have ``None``.
+
+Turn regions: one polygon (left boundary + reversed right boundary) per internal lane whose turn is
+left or right.
+
+Traffic elements, per junction (sorted by id) and incoming edge (sorted by id):
+* a connection controlled by a traffic light (``tl`` attribute) -> one ``traffic_light`` per
+  (approach edge, tls);
+* otherwise, an approach with a connection in state 's' (stop, ``priority_stop``) or 'w'
+  (``allway_stop``) -> one ``stop_sign``; an approach with no 'M' (major) connection and at least
+  one 'm' (minor, yield) connection -> one ``yield_sign`` (a major road's left turn that yields to
+  oncoming traffic gets no sign).  '=' (right-before-left) and uncontrolled approaches get none.
+* position = mean of the approach lanes' shape ends (the stop line); control regions = one per
+  outgoing edge reached from the approach: start = the element, end = mean of the starts of the
+  target lanes (just after the junction);
+* ``source`` = JSON text ``{"junction", "edge", "tls", "links", "through", "states"}``: ``links``
+  are the tls link indices of the approach (sorted), ``through`` those of straight movements --
+  the recorder derives a light's state from the tls state string over them
+  (``parse_element_source``).
+* element ids: 1, 2, ... in the order above (deterministic for a given net).
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ..map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
+from ..types import ElementKind
+
+_LEFT_DIRS = ("l", "L", "t")
+_RIGHT_DIRS = ("r", "R")
+
+
+class NetConversionError(ValueError):
+    """The SUMO net cannot be read or converted (the message names the file)."""
+
+
+@dataclass
+class LightLinks:
+    """Which tls link indices make up one map light (an approach of a signalized junction)."""
+
+    element_id: int
+    tls_id: str
+    edge: str
+    links: List[int]
+    through: List[int]
+
+
+@dataclass
+class ConvertedMap:
+    map: MapData
+    lights: Dict[int, LightLinks]  # element id -> tls links
+    net_offset: Tuple[float, float]
+    junction_types: Dict[str, str]
+    dropped: Dict[str, int] = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------- geometry
+def dedupe_points(points: Sequence[Sequence[float]], eps: float = 1e-6) -> np.ndarray:
+    """Drop consecutive duplicate points. ``(P, 2)`` -> ``(P', 2)``."""
+    a = np.asarray(points, dtype=np.float64)[:, :2]
+    if len(a) == 0:
+        return a.reshape(0, 2)
+    keep = np.ones(len(a), bool)
+    keep[1:] = np.hypot(*np.diff(a, axis=0).T) > eps
+    return a[keep]
+
+
+def offset_polyline(points: np.ndarray, dist: float, max_miter: float = 3.0) -> np.ndarray:
+    """Offset a polyline sideways by ``dist`` (positive = to the LEFT of its direction).
+
+    ``points`` (P, 2) with P >= 2 and no duplicate consecutive points; returns (P, 2).  Interior
+    vertices use a miter join whose length is capped at ``max_miter * |dist|``.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    seg = np.diff(p, axis=0)
+    u = seg / np.linalg.norm(seg, axis=1, keepdims=True)
+    n = np.stack([-u[:, 1], u[:, 0]], axis=1)  # left normals per segment, (P-1, 2)
+    vn = np.empty_like(p)
+    vn[0], vn[-1] = n[0], n[-1]
+    if len(p) > 2:
+        m = n[:-1] + n[1:]
+        mlen = np.linalg.norm(m, axis=1, keepdims=True)
+        m = np.where(mlen > 1e-9, m / np.maximum(mlen, 1e-12), n[1:])
+        cos_half = np.sum(m * n[1:], axis=1, keepdims=True)
+        vn[1:-1] = m / np.maximum(cos_half, 1.0 / max_miter)
+    return p + dist * vn
+
+
+def _turn_of(direction: str) -> str:
+    if direction in _LEFT_DIRS:
+        return "left"
+    if direction in _RIGHT_DIRS:
+        return "right"
+    return "straight"
+
+
+def parse_element_source(source: str) -> Dict:
+    """Parse the JSON ``source`` text of an element written by ``convert_net``.
+
+    Returns a dict with keys junction, edge, tls (str or None), links, through (lists of int),
+    states (list of SUMO connection states); raises ValueError naming the problem.
+    """
+    try:
+        doc = json.loads(source)
+    except (TypeError, ValueError):
+        raise ValueError(f"element source is not SUMO JSON: {source!r}") from None
+    if not isinstance(doc, dict) or "links" not in doc:
+        raise ValueError(f"element source lacks 'links': {source!r}")
+    return doc
+
+
+# ---------------------------------------------------------------------------- conversion
+def convert_net(net_path: str, name: Optional[str] = None) -> ConvertedMap:
+    """Read a SUMO net (with internal lanes) and build the tgn map; see the module docstring."""
+    import sumolib  # heavy import kept local
+
+    if not os.path.isfile(net_path):
+        raise NetConversionError(f"SUMO net {net_path!r}: does not exist")
+    try:
+        net = sumolib.net.readNet(net_path, withInternal=True)
+    except Exception as exc:  # sumolib raises various parser errors
+        raise NetConversionError(f"SUMO net {net_path!r}: not readable: {exc}") from None
+    if name is None:
+        name = os.path.basename(net_path).split(".")[0]
+    dropped: Dict[str, int] = {}
+
+    def drop(why: str) -> None:
+        dropped[why] = dropped.get(why, 0) + 1
+
+    # direction of every internal lane from the connections that run through it
+    internal_dir: Dict[str, str] = {}
+    for edge in net.getEdges(withInternal=False):
+        for conns in edge.getOutgoing().values():
+            for c in conns:
+                via = c.getViaLaneID()
+                seen = 0
+                while via and seen < 16:
+                    internal_dir.setdefault(via, c.getDirection())
+                    lane = net.getLane(via)
+                    outs = lane.getOutgoing()
+                    via = outs[0].getViaLaneID() if outs else ""
+                    seen += 1
+
+    lanes: List[Lane] = []
+    regions: List[TurnRegion] = []
+    for edge in sorted(net.getEdges(withInternal=True), key=lambda e: e.getID()):
+        func = edge.getFunction()
+        if func == "walkingarea":
+            drop("walkingarea_lanes")
+            continue
+        n_lanes = edge.getLaneNumber()
+        internal = func == "internal"
+        for lane in edge.getLanes():
+            pts = dedupe_points(lane.getShape())
+            if len(pts) < 2:
+                drop("degenerate_lane_shape")
+                continue
+            half = lane.getWidth() / 2.0
+            left, right = offset_polyline(pts, half), offset_polyline(pts, -half)
+            idx = lane.getIndex()
+            turn = _turn_of(internal_dir.get(lane.getID(), "s")) if internal else None
+            lanes.append(Lane(
+                id=lane.getID(), centerline=pts, left_boundary=left, right_boundary=right,
+                allows_vehicles=bool(lane.allows("passenger")),
+                left_is_marker=(not internal) and func != "crossing" and idx < n_lanes - 1,
+                right_is_marker=(not internal) and func != "crossing" and idx > 0,
+                turn=turn))
+            if turn in ("left", "right"):
+                regions.append(TurnRegion(turn, np.concatenate([left, right[::-1]], axis=0)))
+
+    elements: List[TrafficElement] = []
+    lights: Dict[int, LightLinks] = {}
+    jtypes: Dict[str, str] = {}
+    next_id = 1
+    for node in sorted(net.getNodes(), key=lambda n: n.getID()):
+        jtypes[node.getID()] = node.getType()
+        incoming = sorted((e for e in node.getIncoming() if e.getFunction() == ""), key=lambda e: e.getID())
+        for edge in incoming:
+            conns = [c for cs in edge.getOutgoing().values() for c in cs
+                     if c.getJunction() is not None and c.getJunction().getID() == node.getID()]
+            conns.sort(key=lambda c: (c.getFromLane().getIndex(), c.getTo().getID(), c.getToLane().getIndex()))
+            if not conns:
+                continue
+            groups: List[Tuple[ElementKind, str, list]] = []
+            by_tls: Dict[str, list] = {}
+            for c in conns:
+                if c.getTLSID():
+                    by_tls.setdefault(c.getTLSID(), []).append(c)
+            for tls_id in sorted(by_tls):
+                groups.append((ElementKind.TRAFFIC_LIGHT, tls_id, by_tls[tls_id]))
+            rest = [c for c in conns if not c.getTLSID()]
+            states = {c.getState() for c in rest}
+            if states & {"s", "w"}:
+                groups.append((ElementKind.STOP_SIGN, "", rest))
+            elif "m" in states and "M" not in states:
+                groups.append((ElementKind.YIELD_SIGN, "", rest))
+            for kind, tls_id, gconns in groups:
+                from_lanes = sorted({c.getFromLane().getID() for c in gconns})
+                ends = [dedupe_points(net.getLane(l).getShape())[-1] for l in from_lanes]
+                pos = np.mean(ends, axis=0)
+                by_to: Dict[str, list] = {}
+                for c in gconns:
+                    by_to.setdefault(c.getTo().getID(), []).append(c)
+                crs = []
+                for to_id in sorted(by_to):
+                    starts = [dedupe_points(c.getToLane().getShape())[0]
+                              for c in sorted(by_to[to_id], key=lambda c: c.getToLane().getIndex())]
+                    end = np.mean(starts, axis=0)
+                    if float(np.hypot(*(end - pos))) < 1e-6:
+                        drop("zero_length_control_region")
+                        continue
+                    crs.append(ControlRegion(pos.copy(), end))
+                if not crs:
+                    drop(f"{kind.value}_without_control_region")
+                    continue
+                links = sorted({int(c.getTLLinkIndex()) for c in gconns if c.getTLLinkIndex() >= 0})
+                through = sorted({int(c.getTLLinkIndex()) for c in gconns
+                                  if c.getTLLinkIndex() >= 0 and c.getDirection() == "s"})
+                source = json.dumps({"junction": node.getID(), "edge": edge.getID(), "tls": tls_id or None,
+                                     "links": links, "through": through,
+                                     "states": sorted({c.getState() for c in gconns})}, sort_keys=True)
+                elements.append(TrafficElement(next_id, kind, pos, crs, source))
+                if kind == ElementKind.TRAFFIC_LIGHT:
+                    if not links:
+                        drop("traffic_light_without_links")
+                    lights[next_id] = LightLinks(next_id, tls_id, edge.getID(), links, through)
+                next_id += 1
+
+    off = net.getLocationOffset()
+    m = MapData(name=name, frame_id="map", lanes=lanes, turn_regions=regions, elements=elements,
+                source_path=net_path)
+    return ConvertedMap(m, lights, (float(off[0]), float(off[1])), jtypes, dropped)

@@ -1,0 +1,229 @@
+"""``tgn simulate``: SUMO scenarios (networks x densities x seeds) recorded as MCAP bags.
+
+    tgn simulate --preset {ci,demo,small,full} --out work_data/sim [--seed S] [--workers 2]
+                 [--split train|val|test] [--limit N]
+
+Output (``--out``):
+
+* ``<split>/<scenario>.mcap``            the bag (``tgn_ros.sumo.record`` lists the topics)
+* ``<split>/<scenario>.map.json.gz``     its map (tgn_map v1)
+* ``<split>/<scenario>.mcap.info.json``  the scenario info (same JSON as ``/scenario/info``, plus sizes)
+* ``manifest.json``                      every scenario of the preset: network, split, seed, density,
+                                         duration, paths, sizes, vehicles, actor-samples, wall time
+* ``_cache/``                            built networks and demand (reused)
+
+Presets (``preset_scenarios``; ``--seed S`` shifts every scenario seed):
+
+* ``ci``    one tiny network (signalized + all-way stop), 20 s after a 10 s warm-up (a few seconds)
+* ``demo``  the product demo: ``demo_corridor`` (one signalized and one all-way-stop intersection),
+            50 s, half of the lights hidden for the whole scene; bag ``test/demo.mcap``
+* ``small`` 4 train networks x 2 densities, 1 val, 2 test networks; 60 s each
+* ``full``  all 12 train networks x 3 densities x 2 seeds, 2 val x 3 x 1, 3 test x 3 x 2; 100 s each
+
+Deterministic from the seed (same seed -> same message payloads) and resumable: a scenario whose
+bag exists is skipped (the bag is renamed into place last, so it is complete).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Dict, List, Optional
+
+from ..sumo.networks import get_network, networks_for_split
+from ..sumo.record import OcclusionSpec, ScenarioSpec
+
+MANIFEST = "manifest.json"
+PRESETS = ("ci", "demo", "small", "full")
+DENSITY_NAMES = ("low", "medium", "high")
+
+
+def preset_scenarios(preset: str, seed: int = 0) -> List[ScenarioSpec]:
+    """The scenarios of a preset (see module docstring), deterministic from ``seed``."""
+    if preset == "ci":
+        return [ScenarioSpec("ci_tiny", "high", seed + 1, duration=20.0, warmup=10.0,
+                             occlusion=OcclusionSpec(0.5, 10.0), ego_min_lifetime=5.0)]
+    if preset == "demo":
+        return [ScenarioSpec("demo_corridor", "high", seed + 1, duration=50.0, warmup=20.0,
+                             occlusion=OcclusionSpec(0.5, 0.0), ego_min_lifetime=15.0, name="demo")]
+    if preset == "small":
+        plan = [(networks_for_split("train")[:4], ("medium", "high"), 1),
+                (networks_for_split("val")[:1], ("medium",), 1),
+                (networks_for_split("test")[:2], ("medium",), 1)]
+        duration, warmup = 60.0, 30.0
+    elif preset == "full":
+        plan = [(networks_for_split("train"), DENSITY_NAMES, 2),
+                (networks_for_split("val"), DENSITY_NAMES, 1),
+                (networks_for_split("test"), DENSITY_NAMES, 2)]
+        duration, warmup = 100.0, 40.0
+    else:
+        raise ValueError(f"unknown preset {preset!r}; expected one of {PRESETS}")
+    out = []
+    for nets, densities, n_seeds in plan:
+        for net in nets:
+            for dens in densities:
+                for k in range(n_seeds):
+                    out.append(ScenarioSpec(net.name, dens, seed + 1 + k, duration=duration, warmup=warmup))
+    return out
+
+
+def bag_path_for(out_dir: str, spec: ScenarioSpec) -> str:
+    split = get_network(spec.network).split
+    return os.path.join(out_dir, split, spec.scenario_name + ".mcap")
+
+
+def _entry(spec: ScenarioSpec, bag: str, out_dir: str, info: Optional[Dict], wall: Optional[float]) -> Dict:
+    net = get_network(spec.network)
+    e = {"name": spec.scenario_name, "network": spec.network, "split": net.split, "seed": spec.seed,
+         "density": spec.density, "duration_s": spec.duration, "warmup_s": spec.warmup,
+         "bag": os.path.relpath(bag, out_dir),
+         "map": os.path.relpath(bag[:-5] + ".map.json.gz", out_dir),
+         "info": os.path.relpath(bag + ".info.json", out_dir)}
+    if info is not None:
+        files = info.get("files", {})
+        stats = info.get("stats", {})
+        e.update({"bag_bytes": files.get("bag_bytes"), "map_bytes": files.get("map_bytes"),
+                  "messages": files.get("messages"), "vehicles": stats.get("vehicles"),
+                  "mean_vehicles": stats.get("mean_vehicles"), "actor_samples": stats.get("actor_samples"),
+                  "ego_track_id": info.get("ego_track_id"), "lights": len(info.get("lights", {}))})
+    if wall is not None:
+        e["wall_s"] = round(wall, 3)
+    return e
+
+
+def _run_one(spec: ScenarioSpec, bag: str, cache_dir: str) -> Dict:
+    """Worker: record one scenario; returns its info dict plus wall time."""
+    from ..sumo.record import record_scenario
+
+    t0 = time.perf_counter()
+    info = record_scenario(spec, bag, cache_dir)
+    info["wall_s"] = time.perf_counter() - t0
+    return info
+
+
+def _read_info(bag: str) -> Optional[Dict]:
+    try:
+        with open(bag + ".info.json", encoding="utf-8") as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def _write_manifest(out_dir: str, preset: str, seed: int, entries: List[Dict]) -> str:
+    done = [e for e in entries if "bag_bytes" in e]
+    doc = {"format": "tgn_sim_manifest", "version": 1, "preset": preset, "seed": seed,
+           "scenarios": entries,
+           "totals": {"scenarios": len(entries), "complete": len(done),
+                      "bag_bytes": sum(e["bag_bytes"] or 0 for e in done),
+                      "actor_samples": {s: sum(e.get("actor_samples") or 0 for e in done if e["split"] == s)
+                                        for s in ("train", "val", "test")},
+                      "wall_s": round(sum(e.get("wall_s", 0.0) for e in done), 2)}}
+    path = os.path.join(out_dir, MANIFEST)
+    with open(path + ".tmp", "w", encoding="utf-8") as f:
+        json.dump(doc, f, indent=1)
+    os.replace(path + ".tmp", path)
+    return path
+
+
+def simulate(preset: str, out_dir: str, seed: int = 0, workers: int = 1, split: Optional[str] = None,
+             limit: Optional[int] = None, progress: bool = True) -> Dict:
+    """Record every scenario of ``preset`` not yet complete under ``out_dir``; returns the manifest."""
+    from tqdm import tqdm
+
+    from ..sumo.networks import build_network
+
+    scenarios = preset_scenarios(preset, seed)
+    if split is not None:
+        scenarios = [s for s in scenarios if get_network(s.network).split == split]
+    if limit is not None:
+        scenarios = scenarios[:limit]
+    os.makedirs(out_dir, exist_ok=True)
+    cache_dir = os.path.join(out_dir, "_cache")
+    for name in sorted({s.network for s in scenarios}):  # build networks once, before the workers
+        build_network(get_network(name), os.path.join(cache_dir, "networks"))
+    old = {}
+    try:
+        with open(os.path.join(out_dir, MANIFEST), encoding="utf-8") as f:
+            old = {e["name"]: e for e in json.load(f).get("scenarios", [])}
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    bags = {s.scenario_name: bag_path_for(out_dir, s) for s in scenarios}
+    entries: Dict[str, Dict] = {}
+    todo = []
+    for s in scenarios:
+        bag = bags[s.scenario_name]
+        if os.path.isfile(bag) and _read_info(bag) is not None:
+            entries[s.scenario_name] = _entry(s, bag, out_dir, _read_info(bag), old.get(s.scenario_name, {}).get("wall_s"))
+        else:
+            todo.append(s)
+    failures = []
+    bar = tqdm(total=len(scenarios), initial=len(scenarios) - len(todo), desc=f"simulate {preset}", unit="scenario",
+               disable=not progress)
+
+    def finish(s: ScenarioSpec, info: Optional[Dict], err: Optional[str]) -> None:
+        bag = bags[s.scenario_name]
+        if err is not None:
+            e = _entry(s, bag, out_dir, None, None)
+            e["error"] = err
+            failures.append(f"{s.scenario_name}: {err}")
+        else:
+            e = _entry(s, bag, out_dir, info, info.get("wall_s"))
+            e["timing"] = info.get("timing")
+        entries[s.scenario_name] = e
+        bar.update(1)
+        _write_manifest(out_dir, preset, seed, [entries[x.scenario_name] for x in scenarios if x.scenario_name in entries])
+
+    if workers <= 1 or len(todo) <= 1:
+        for s in todo:
+            try:
+                finish(s, _run_one(s, bags[s.scenario_name], cache_dir), None)
+            except Exception as exc:  # noqa: BLE001 - one bad scenario must not stop the others
+                finish(s, None, f"{type(exc).__name__}: {exc}")
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            futs = {ex.submit(_run_one, s, bags[s.scenario_name], cache_dir): s for s in todo}
+            for fut in as_completed(futs):
+                s = futs[fut]
+                try:
+                    finish(s, fut.result(), None)
+                except Exception as exc:  # noqa: BLE001
+                    finish(s, None, f"{type(exc).__name__}: {exc}")
+    bar.close()
+    path = _write_manifest(out_dir, preset, seed, [entries[s.scenario_name] for s in scenarios])
+    with open(path, encoding="utf-8") as f:
+        doc = json.load(f)
+    doc["failures"] = failures
+    return doc
+
+
+def write_demo(out_dir: str, seed: int = 0) -> str:
+    """Record the product-demo scene (preset ``demo``); returns the bag path."""
+    simulate("demo", out_dir, seed=seed, workers=1, progress=False)
+    return bag_path_for(out_dir, preset_scenarios("demo", seed)[0])
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    p = argparse.ArgumentParser(prog="tgn simulate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", choices=PRESETS, default="ci")
+    p.add_argument("--out", default="work_data/sim", help="output folder (bags, maps, manifest)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (every scenario seed is derived from it)")
+    p.add_argument("--workers", type=int, default=1, help="parallel SUMO processes")
+    p.add_argument("--split", choices=("train", "val", "test"), default=None, help="only this split")
+    p.add_argument("--limit", type=int, default=None, help="only the first N scenarios (smoke runs)")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    doc = simulate(args.preset, args.out, args.seed, args.workers, args.split, args.limit, not args.no_progress)
+    tot = doc["totals"]
+    print(f"simulate {args.preset}: {tot['complete']}/{tot['scenarios']} scenarios in {args.out} "
+          f"({tot['bag_bytes'] / 1e6:.1f} MB of bags, actor-samples {tot['actor_samples']}, "
+          f"{time.perf_counter() - t0:.1f} s)")
+    for f in doc["failures"]:
+        print(f"  FAILED {f}", file=sys.stderr)
+    return 1 if doc["failures"] else 0

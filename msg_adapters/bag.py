@@ -44,7 +44,7 @@ from typing import Dict, Iterable, Iterator, List, Optional, Tuple, Type, Union
 
 import yaml
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-from mcap.records import Channel, Footer, Header, Message, Schema
+from mcap.records import Channel, Header, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from rclpy.serialization import deserialize_message, serialize_message
@@ -394,10 +394,29 @@ class BagWriter:
 
 # ------------------------------------------------------------------------------ reader
 
-def _reason(exc: BaseException, offset: Optional[int]) -> str:
-    at = f" at byte {offset}" if offset is not None else ""
+class _StrictFile:
+    """File wrapper for the MCAP stream reader: a short read is an ``EndOfFile`` (the reader
+    itself only notices a read of zero bytes, and would parse a cut-off record)."""
+
+    def __init__(self, f):
+        self._f = f
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._f.read(n)
+        if n is not None and n > 0 and len(data) < n:
+            raise EndOfFile()
+        return data
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+
+def _reason(exc: BaseException, offset: int, size: int) -> str:
+    at = f" at byte {offset}"
     if isinstance(exc, EndOfFile):
-        return f"file is truncated{at} (unexpected end of file inside a record)"
+        if size == 0:
+            return "file is empty (truncated before the MCAP header)"
+        return f"file is truncated: it ends at byte {size}, inside the record starting{at}"
     if isinstance(exc, InvalidMagic):
         return "not an MCAP file or its end is missing (bad magic bytes)"
     if isinstance(exc, McapError):
@@ -451,7 +470,7 @@ class BagReader:
     def _records(self) -> Iterator[object]:
         """Records in file order; any damage becomes ``BagReadError`` after the good prefix."""
         with open(self.path, "rb") as f:
-            reader = StreamReader(f, validate_crcs=True, record_size_limit=1 << 31)
+            reader = StreamReader(_StrictFile(f), validate_crcs=True, record_size_limit=1 << 31)
             it = reader.records
             while True:
                 offset = f.tell()
@@ -460,12 +479,10 @@ class BagReader:
                 except StopIteration:
                     return
                 except Exception as exc:  # noqa: BLE001 - any damage is reported with the path
-                    raise BagReadError(self.path, _reason(exc, offset)) from exc
+                    raise BagReadError(self.path, _reason(exc, offset, os.fstat(f.fileno()).st_size)) from exc
                 if isinstance(rec, Header):
                     self.profile = rec.profile
-                yield rec
-                if isinstance(rec, Footer):
-                    return
+                yield rec  # after the Footer the reader checks the closing magic, then stops
 
     def messages(self, topics: Optional[Iterable[str]] = None, raw: bool = False
                  ) -> Iterator[Tuple[str, object, int]]:

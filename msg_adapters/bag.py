@@ -13,7 +13,8 @@ What a written file holds (the layout ``ros2 bag record -s mcap`` produces on Ja
   prefix the Python package lives in; the PyPI Jazzy wheels install them under the venv).  Only
   when a ``.msg`` file is missing the text is generated from the message class's introspection
   (``SLOT_TYPES``): field types and names, no constants, defaults or comments (enough for every
-  CDR reader; ``definition_source`` tells which was used).
+  CDR reader; ``BagWriter.definition_sources`` says which was used per type).  Either way the
+  definitions reproduce the installed types' RIHS01 hashes (checked in ``test/test_bag.py``).
 * one channel per topic: message encoding ``cdr``; metadata ``offered_qos_profiles`` (the Jazzy /
   metadata v9 YAML list: history/depth/reliability/durability/deadline/lifespan/liveliness/
   liveliness_lease_duration/avoid_ros_namespace_conventions, policy names as strings) and
@@ -25,6 +26,11 @@ The bag is a single ``.mcap`` file (play with ``ros2 bag play file.mcap``; ``ros
 with ``rosbags.rosbag2.Reader(file)`` / ``AnyReader([file])``).  It is written to
 ``<path>.part`` and renamed to ``path`` when closed without error; after an exception inside the
 ``with`` block the (complete, readable) file stays at ``<path>.part``.
+
+Deadline, lifespan and liveliness lease are recorded as ``RMW_DURATION_INFINITE``
+(``sec: 9223372036, nsec: 854775807``), what rosbag2 stores for publishers with default QoS.
+Note: the CDR bytes of equal messages may differ (fastcdr leaves alignment padding unset), so
+compare decoded values, never serialized bytes.
 
 ``BagReader`` reads the record stream front to back without needing the summary, so a truncated
 or damaged file yields every message before the damage and then raises ``BagReadError`` (the

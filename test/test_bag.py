@@ -10,7 +10,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import MessageDefinitionFormat, QosDurability, QosHistory, QosReliability
 from rosbags.rosbag2 import Reader as Rosbag2Reader
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import get_types_from_msg
 from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import MarkerArray
 
@@ -346,3 +346,32 @@ def test_log_time_matches_header_stamp(bag_file):
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         assert abs(ns - stamp_ns) < 1_000_000, topic  # within 1 ms (float-second stamps)
         assert math.isfinite(ns)
+
+
+def test_foreign_channels_give_clear_errors(tmp_path):
+    """A bag (not ours) with a type this install lacks, or a non-CDR channel."""
+    from mcap.writer import Writer
+
+    def foreign(path, schema_name, encoding):
+        with open(path, "wb") as f:
+            w = Writer(f)
+            w.start(profile="ros2", library="test")
+            sid = w.register_schema(schema_name, "ros2msg", b"int32 x\n")
+            cid = w.register_channel("/foreign", encoding, sid)
+            w.add_message(cid, log_time=5, data=b"\x00\x01\x00\x00\x07\x00\x00\x00", publish_time=5)
+            w.finish()
+        return path
+
+    path = foreign(tmp_path / "f.mcap", "fancy_msgs/msg/Nope", "cdr")
+    r = BagReader(path)
+    assert r.topics() == {"/foreign": "fancy_msgs/msg/Nope"}
+    assert [(t, d, ns) for t, d, ns in r.messages(raw=True)] == [("/foreign", b"\x00\x01\x00\x00\x07\x00\x00\x00", 5)]
+    with pytest.raises(BagReadError, match="fancy_msgs/msg/Nope.*not available"):
+        list(r.messages())
+    assert list(r.messages(topics=["/other"])) == []
+    path = foreign(tmp_path / "j.mcap", "std_msgs/msg/Int32", "json")
+    with pytest.raises(BagReadError, match="message encoding 'json'"):
+        list(BagReader(path).messages())
+    path = foreign(tmp_path / "ok.mcap", "std_msgs/msg/Int32", "cdr")
+    ((_, msg, _),) = list(BagReader(path).messages())
+    assert msg.data == 7

@@ -14,7 +14,8 @@ All use the Krauss model with driver imperfection (``sigma``) and a speed-factor
 vehicles differ in how they follow, queue and accelerate.
 
 Densities are randomTrips ``--insertion-density`` values (vehicles per hour per km of lane): the
-number of vehicles in a scenario scales with the network.  ``high`` gives queues at lights and
+number of vehicles in a scenario scales with the network.  Departure times are drawn at random
+within each insertion period (``--random-depart``), so arrivals bunch up.  ``high`` gives queues at lights and
 stop signs and stop-and-go; ``low`` gives mostly free flow with some yielding.
 """
 from __future__ import annotations
@@ -108,7 +109,7 @@ def build_demand(net_path: str, density: str, seed: int, end: float, out_dir: st
         "--insertion-density", f"{spec.insertion_density:g}", "--fringe-factor", f"{spec.fringe_factor:g}",
         "--min-distance", f"{spec.min_distance:g}", "--vclass", "passenger", "--additional-files", vtypes,
         "--trip-attributes", 'type="mix" departLane="best" departSpeed="max" departPos="base"',
-        "--prefix", "v",
+        "--prefix", "v", "--random-depart",
     ]
     run_sumo(python_tool_cmd("randomTrips.py", args), f"demand {density!r} for {os.path.basename(net_path)}",
              cwd=out_dir)

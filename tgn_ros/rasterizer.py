@@ -227,22 +227,48 @@ class MapRasterizer:
                         cv2.fillPoly(tmp, [_fixed(poly - off)], 255, cv2.LINE_8, _SHIFT)
                 else:
                     draw_lines(tmp, [p - off for p in polys], self.thickness)
-                np.bitwise_or(stripe, np.bitwise_and(tmp, np.uint8(1 << bit)), out=stripe)
+                np.bitwise_and(tmp, np.uint8(1 << bit), out=tmp)
+                np.bitwise_or(stripe, tmp, out=stripe)
 
     def _prepare_elements(self) -> None:
+        """Element shapes in map metres, so a crop only applies its rigid transform to them.
+
+        Control-region strokes are the same shapes ``draw_lines`` makes (quads for thick lines,
+        2-point segments for 1-px lines), pre-built at this resolution.
+        """
         els = self.map.elements
         self._el_ids = np.array([e.id for e in els], np.int64)
         self._el_kinds = [e.kind for e in els]
-        rmax = max([len(e.control_regions) for e in els], default=0)
-        # (M, 1 + 2 * rmax, 2): position, then start/end of each region (padded with the position)
-        pts = np.zeros((len(els), 1 + 2 * rmax, 2))
-        self._el_nregions = np.array([len(e.control_regions) for e in els], np.int64)
+        self._el_pos = np.array([e.position for e in els], np.float64).reshape(-1, 2)
+        t, res = self.thickness, self.res
+        shapes, owner = [], []
         for m, e in enumerate(els):
-            pts[m, :] = e.position
-            for k, cr in enumerate(e.control_regions):
-                pts[m, 1 + 2 * k] = cr.start
-                pts[m, 2 + 2 * k] = cr.end
-        self._el_points = pts
+            for cr in e.control_regions:
+                p0, p1 = np.asarray(cr.start, float), np.asarray(cr.end, float)
+                d = p1 - p0
+                length = float(np.hypot(d[0], d[1]))
+                if length < 1e-9:
+                    continue
+                if t <= 1:
+                    shapes.append(np.stack([p0, p1]))
+                else:
+                    d = d / length
+                    hw = (t / 2.0 - 0.5) * res
+                    nrm = np.array([-d[1], d[0]]) * hw
+                    a, b = p0 - d * hw, p1 + d * hw
+                    shapes.append(np.stack([a + nrm, b + nrm, b - nrm, a - nrm]))
+                owner.append(m)
+        npts = 2 if t <= 1 else 4
+        self._el_shapes = np.array(shapes, np.float64).reshape(-1, npts, 2)   # (S, P, 2) map metres
+        self._el_shape_owner = np.array(owner, np.int64)
+        # reach of each element from its position (disc + strokes), for the visibility test
+        reach = np.full(len(els), ELEMENT_DISC_RADIUS_M)
+        if len(owner):
+            dist = np.hypot(*(self._el_shapes - self._el_pos[self._el_shape_owner][:, None, :]).transpose(2, 0, 1))
+            np.maximum.at(reach, self._el_shape_owner, dist.max(axis=1))
+        self._el_reach = reach + 2 * res * t
+        sp = self.spec
+        self._crop_radius = math.hypot(max(sp.ahead, sp.behind), sp.side)
 
     # ------------------------------------------------------------------ per cycle
     def crop_affines(self, poses: np.ndarray) -> np.ndarray:
@@ -307,27 +333,32 @@ class MapRasterizer:
         return chans
 
     def _draw_elements(self, out: np.ndarray, poses: np.ndarray, light_states: Mapping[int, LightState]) -> None:
+        """Draw discs and control-region strokes of the elements that can reach each crop."""
         from .geometry import map_to_node_points
 
-        n, m = len(poses), len(self._el_ids)
-        _, h, w = self.raster_shape
-        pts = np.broadcast_to(self._el_points[None], (n,) + self._el_points.shape)
-        node_pts = map_to_node_points(pts, poses[:, :2], poses[:, 2])       # (N, M, P, 2)
-        px = node_to_pixel(self.spec, node_pts)                              # (N, M, P, 2)
-        pad = max(ELEMENT_DISC_RADIUS_M / self.res, self.thickness) + 2
-        lo = px.min(axis=2)
-        hi = px.max(axis=2)
-        visible = (hi[..., 0] >= -pad) & (lo[..., 0] <= w - 1 + pad) & (hi[..., 1] >= -pad) & (lo[..., 1] <= h - 1 + pad)
+        d = np.hypot(poses[:, None, 0] - self._el_pos[None, :, 0], poses[:, None, 1] - self._el_pos[None, :, 1])
+        visible = d <= self._crop_radius + self._el_reach[None, :]        # (N, M), conservative
+        if not visible.any():
+            return
         chans = self._element_channels(light_states)
+        vi, vm = np.nonzero(visible)
+        centres = map_to_node_points(self._el_pos[vm][:, None, :], poses[vi, :2], poses[vi, 2])[:, 0]
+        centres = np.round(node_to_pixel(self.spec, centres) * _ONE).astype(np.int64)
         radius = max(1, int(round(ELEMENT_DISC_RADIUS_M / self.res * _ONE)))
-        fixed = np.round(px * _ONE).astype(np.int64)
-        for i, k in zip(*np.nonzero(visible)):
-            img = out[i, chans[k]]
-            cx, cy = int(fixed[i, k, 0, 0]), int(fixed[i, k, 0, 1])
-            cv2.circle(img, (cx, cy), radius, 255, -1, cv2.LINE_8, _SHIFT)
-            nr = int(self._el_nregions[k])
-            if nr:
-                draw_lines(img, [px[i, k, 1 + 2 * j: 3 + 2 * j] for j in range(nr)], self.thickness)
+        for i, m, (cx, cy) in zip(vi.tolist(), vm.tolist(), centres.tolist()):
+            cv2.circle(out[i, chans[m]], (cx, cy), radius, 255, -1, cv2.LINE_8, _SHIFT)
+        if not len(self._el_shape_owner):
+            return
+        si, ss = np.nonzero(visible[:, self._el_shape_owner])                # (node, shape) pairs
+        pts = map_to_node_points(self._el_shapes[ss], poses[si, :2], poses[si, 2])
+        fixed = np.round(node_to_pixel(self.spec, pts) * _ONE).astype(np.int32)  # (K, P, 2)
+        owner = self._el_shape_owner[ss]
+        if self.thickness <= 1:
+            for i, m, seg in zip(si.tolist(), owner.tolist(), fixed):
+                cv2.polylines(out[i, chans[m]], [seg.reshape(-1, 1, 2)], False, 255, 1, cv2.LINE_8, _SHIFT)
+        else:
+            for i, m, quad in zip(si.tolist(), owner.tolist(), fixed):
+                cv2.fillConvexPoly(out[i, chans[m]], quad, 255, cv2.LINE_8, _SHIFT)
 
 
 def composite(raster: np.ndarray, colours: Optional[Dict[int, Tuple[int, int, int]]] = None) -> np.ndarray:

@@ -43,14 +43,15 @@ come from the piecewise-linear position interpolant P over [s_0, s_n] with h = d
 central difference (P(g+h) - P(g-h)) / 2h when [g-h, g+h] is covered, else the second-order
 one-sided difference (3P(g) - 4P(g-h) + P(g-2h)) / 2h (or its forward mirror) when covered,
 else the chord slope over the covered part of [g-h, g+h]; a track with a single observation
-gets velocity 0 (counted ``velocity_unknown``).  The current heading ``yaw`` is the heading at
+gets velocity 0 (counted ``velocity_unknown`` per snapshot).  P bridges gaps linearly, so an
+estimate next to a long gap averages over it.  The current heading ``yaw`` is the heading at
 the current grid time: interpolated along the shorter arc (across +-pi) between the brackets
 in case 1, the anchor observation's heading in cases 2 and 3.  ``sizes`` and
 ``object_classes`` come from the newest observation.
 
 A track is an actor at ``t`` only if its current grid state (g = t) is observed
 (else counted ``no_current_state``) and it is not parked.  Parked rule: a track is parked
-(excluded, counted ``parked`` once per snapshot) if its newest observation carries
+(excluded; every snapshot counts its parked tracks under ``parked``) if its newest observation carries
 ``parked=True``, or if it is *stationary* and farther than ``spec.parked_lane_distance`` from
 every vehicle lane centreline (``VehicleLaneIndex``; without a lane index only the flag
 applies).  Stationary: every stored observation of the last ``spec.parked_min_history``
@@ -321,7 +322,8 @@ class HistoryBuffer:
         g = np.broadcast_to(grid, (a_n, hist))
 
         # ---- grid positions: brackets
-        lo, hi, lo_ok, hi_ok, w = _brackets(ts, first, g)
+        tl = _Timeline(ts, first, t)
+        lo, hi, lo_ok, hi_ok, w = tl.brackets(g)
         t_lo = ts[rows[:, None], lo]
         t_hi = ts[rows[:, None], hi]
         interp = lo_ok & hi_ok & ((t_hi - t_lo) <= spec.max_gap)
@@ -338,7 +340,7 @@ class HistoryBuffer:
         hasv = val[..., _HASV] > 0.5
         vin = val[..., [_VX, _VY]]
         tau = np.where(use_anchor, ts[rows[:, None], anchor], g)
-        v_est, v_unknown = self._estimate_velocity(ts, first, pos, s_old, s_new, tau)
+        v_est, v_unknown = self._estimate_velocity(tl, pos, s_old, s_new, tau)
         both_v = hasv[rows[:, None], lo] & hasv[rows[:, None], hi] & lo_ok & hi_ok
         wv = w[..., None]
         v_interp_in = (1 - wv) * vin[rows[:, None], lo] + wv * vin[rows[:, None], hi]
@@ -358,7 +360,7 @@ class HistoryBuffer:
         c_lo, c_hi, c_w, c_anchor = lo[:, -1], hi[:, -1], w[:, -1], anchor[:, -1]
         y0 = yaw_all[rows, c_lo]
         dy = _wrap(yaw_all[rows, c_hi] - y0)
-        yaw = np.where(use_anchor[:, -1], yaw_all[rows, c_anchor], _wrap(y0 + c_w * dy))
+        yaw = _wrap(np.where(use_anchor[:, -1], yaw_all[rows, c_anchor], y0 + c_w * dy))
 
         current = observed[:, -1]
         self._count_event("no_current_state", int((~current).sum()))
@@ -378,7 +380,7 @@ class HistoryBuffer:
             sizes=self._size[slots[idx]].copy(),
         )
 
-    def _estimate_velocity(self, ts, first, pos, s_old, s_new, tau):
+    def _estimate_velocity(self, tl, pos, s_old, s_new, tau):
         """Velocity (A, Q, 2) at times tau (A, Q) from the position interpolant; see module doc."""
         h = 0.5 * self.spec.dt
         eps = 1e-9
@@ -387,7 +389,7 @@ class HistoryBuffer:
         offs = np.array([-2 * h, -h, 0.0, h, 2 * h])
         q = tau[..., None] + offs                       # (A, Q, 5)
         a_n, n_q = tau.shape
-        p = _interp_clamped(ts, first, pos, q.reshape(a_n, -1)).reshape(a_n, n_q, 5, 2)
+        p = tl.interp_clamped(pos, q.reshape(a_n, -1)).reshape(a_n, n_q, 5, 2)
         central = (tau - h >= so - eps) & (tau + h <= sn + eps)
         backward = (tau - 2 * h >= so - eps) & (tau <= sn + eps)
         forward = (tau + 2 * h <= sn + eps) & (tau >= so - eps)
@@ -397,7 +399,7 @@ class HistoryBuffer:
         # chord over the covered part of [tau - h, tau + h]
         a = np.clip(tau - h, so, sn)
         b = np.clip(tau + h, so, sn)
-        pc = _interp_clamped(ts, first, pos, np.concatenate([a, b], axis=1))
+        pc = tl.interp_clamped(pos, np.concatenate([a, b], axis=1))
         span = b - a
         ok_chord = span > 1e-3
         v_ch = (pc[:, n_q:] - pc[:, :n_q]) / np.where(ok_chord, span, 1.0)[..., None]
@@ -440,37 +442,55 @@ def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _brackets(ts, first, q):
-    """Brackets of query times q (A, Q) in right-aligned sorted stamps ts (A, m).
+class _Timeline:
+    """Right-aligned sorted stamps ts (A, m) (-inf = unused) prepared for batched look-ups.
 
-    Returns lo, hi (A, Q) indices (clipped into range), lo_ok, hi_ok (A, Q) bool and the
-    interpolation weight w in [0, 1] (0 where a bracket is missing).
+    All rows are laid out on one sorted axis (row r shifted by r * span), so the brackets of
+    any (A, Q) query times come from a single ``np.searchsorted``.
     """
-    m = ts.shape[1]
-    u = (ts[:, :, None] <= q[:, None, :]).sum(axis=1)  # invalid (-inf) entries always count
-    lo_ok = (u - 1) >= first[:, None]
-    hi_ok = u < m
-    lo = np.clip(u - 1, 0, m - 1)
-    hi = np.clip(u, 0, m - 1)
-    rows = np.arange(ts.shape[0])[:, None]
-    t0 = ts[rows, lo]
-    t1 = ts[rows, hi]
-    both = lo_ok & hi_ok
-    w = np.where(both, (q - np.where(both, t0, 0.0)) / np.where(both, t1 - t0, 1.0), 0.0)
-    return lo, hi, lo_ok, hi_ok, w
 
+    def __init__(self, ts: np.ndarray, first: np.ndarray, t_ref: float):
+        self.ts = ts
+        self.first = first
+        a_n, m = ts.shape
+        self.m = m
+        rel = ts - t_ref
+        fin = np.isfinite(rel)
+        self.t_ref = t_ref
+        self.bound = (float(np.abs(rel[fin]).max()) if fin.any() else 0.0) + 2.0
+        self.span = 2.0 * self.bound + 4.0
+        self.offset = np.arange(a_n, dtype=np.float64)[:, None] * self.span
+        flat = np.where(fin, rel, -self.bound - 1.0) + self.offset
+        self.flat = flat.ravel()
+        self.row_start = (np.arange(a_n) * m)[:, None]
+        self.rows = np.arange(a_n)[:, None]
 
-def _interp_clamped(ts, first, vals, q):
-    """Piecewise-linear interpolation of vals (A, m, F) at q (A, Q), clamped to the data range."""
-    lo, hi, lo_ok, hi_ok, w = _brackets(ts, first, q)
-    rows = np.arange(ts.shape[0])[:, None]
-    firstv = vals[rows[:, 0], first][:, None, :]
-    lastv = vals[:, -1][:, None, :]
-    wv = w[..., None]
-    v = (1 - wv) * vals[rows, lo] + wv * vals[rows, hi]
-    v = np.where((~lo_ok)[..., None], firstv, v)
-    v = np.where((lo_ok & ~hi_ok)[..., None], lastv, v)
-    return v
+    def brackets(self, q: np.ndarray):
+        """q (A, Q) -> lo, hi (A, Q) indices (clipped), lo_ok, hi_ok (A, Q), weight w in [0, 1]."""
+        ts, m = self.ts, self.m
+        qr = np.clip(q - self.t_ref, -self.bound, self.bound) + self.offset
+        u = np.searchsorted(self.flat, qr.ravel(), side="right").reshape(q.shape) - self.row_start
+        lo_ok = (u - 1) >= self.first[:, None]
+        hi_ok = u < m
+        lo = np.clip(u - 1, 0, m - 1)
+        hi = np.clip(u, 0, m - 1)
+        t0 = ts[self.rows, lo]
+        t1 = ts[self.rows, hi]
+        both = lo_ok & hi_ok
+        w = np.where(both, (q - np.where(both, t0, 0.0)) / np.where(both, t1 - t0, 1.0), 0.0)
+        return lo, hi, lo_ok, hi_ok, w
+
+    def interp_clamped(self, vals: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Piecewise-linear interpolation of vals (A, m, F) at q (A, Q), clamped to the data."""
+        lo, hi, lo_ok, hi_ok, w = self.brackets(q)
+        rows = self.rows
+        firstv = vals[rows[:, 0], self.first][:, None, :]
+        lastv = vals[:, -1][:, None, :]
+        wv = w[..., None]
+        v = (1 - wv) * vals[rows, lo] + wv * vals[rows, hi]
+        v = np.where((~lo_ok)[..., None], firstv, v)
+        v = np.where((lo_ok & ~hi_ok)[..., None], lastv, v)
+        return v
 
 
 class LightStateBuffer:

@@ -1,0 +1,312 @@
+"""Training samples built from recorded bags through the node's own pipeline, and their loader.
+
+``build_scenario_samples`` replays one bag's decoded inputs through ``ScenePipeline`` (the exact
+code the node runs) and, at every ``stride`` seconds, stores the ``GraphBatch`` plus labels:
+
+* ``future`` (N, 12, 4) / ``future_mask`` (N, 12): true future (position, velocity) of every
+  actor in its node frame, from the same bag's later object observations (interpolated at
+  t + k*dt; masked where the track does not exist within ``LABEL_TOLERANCE`` of that time).
+  Element rows: zeros, mask True (elements are trained to stay still).
+* ``edge_labels`` (E,): autolabelled actor->actor interactions (``tgn_ros.autolabel``), -1 on
+  element edges and where the autolabeler cannot decide.
+* ``light_labels`` (N,): true light state (ground-truth topic) of light nodes, -1 elsewhere;
+  ``light_hidden`` marks lights that were UNKNOWN in the input.
+
+Samples are stored per scenario in one shard (pickle of a list of compact dicts; rasters are
+bit-packed since they hold only 0/255), so building is resumable scenario by scenario and the
+dataset is rebuilt bit-for-bit from the same bags.  ``GraphDataset`` loads the shards of a split
+for a PyTorch DataLoader (``collate_fn=tgn_ros.graph_batch.collate``).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pickle
+from dataclasses import dataclass, field
+from typing import Dict, Iterator, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .autolabel import label_interactions
+from .config import PipelineConfig
+from .geometry import map_to_node_points, map_to_node_vectors
+from .graph_batch import GraphBatch
+from .map_format import MapData, load_map
+from .pipeline import ScenePipeline
+from .types import LightState, NodeType, NUM_NODE_TYPES
+
+LABEL_TOLERANCE = 0.15  # s: a future state is labelled only if an observation lies this close
+SHARD_FORMAT = 1
+
+
+# ----------------------------------------------------------------------------- scenario input
+@dataclass
+class ScenarioRecord:
+    """Decoded content of one recorded bag (core types only).
+
+    * ``events``: time-ordered list of (stamp, kind, items): kind "objects" (ObjectObservation /
+      TrackEnd items) or "lights" (LightObservation items)
+    * ``tracks``: track id -> (stamps (K,), xy (K, 2)) of every object observation (labels)
+    * ``true_lights``: time-ordered list of (stamp, {light id: LightState}) ground truth
+    """
+
+    name: str
+    info: Dict[str, object]
+    map_data: MapData
+    events: List[Tuple[float, str, list]]
+    tracks: Dict[str, Tuple[np.ndarray, np.ndarray]]
+    true_lights: List[Tuple[float, Dict[int, LightState]]]
+    decode_drops: Dict[str, int] = field(default_factory=dict)
+
+    @property
+    def span(self) -> Tuple[float, float]:
+        if not self.events:
+            return (0.0, 0.0)
+        return (self.events[0][0], self.events[-1][0])
+
+
+def true_light_states_at(true_lights: Sequence[Tuple[float, Dict[int, LightState]]], stamp: float) -> Dict[int, LightState]:
+    """Latest ground-truth light states at or before ``stamp`` ({} before the first)."""
+    stamps = [s for s, _ in true_lights]
+    i = int(np.searchsorted(stamps, stamp + 1e-9, side="right")) - 1
+    return dict(true_lights[i][1]) if i >= 0 else {}
+
+
+def interpolate_track(stamps: np.ndarray, xy: np.ndarray, query: np.ndarray,
+                      tol: float = LABEL_TOLERANCE) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions and velocities of one track at ``query`` times.
+
+    stamps (K,), xy (K, 2), query (T,) -> positions (T, 2), velocities (T, 2), valid (T,) bool.
+    Valid where ``query`` lies inside the track's span and an observation is within ``tol``.
+    Velocity: central difference of the interpolated positions over +-0.25 s (clamped to span).
+    """
+    q = np.asarray(query, float)
+    pos = np.zeros((len(q), 2))
+    vel = np.zeros((len(q), 2))
+    if len(stamps) == 0:
+        return pos, vel, np.zeros(len(q), bool)
+    inside = (q >= stamps[0] - 1e-6) & (q <= stamps[-1] + 1e-6)
+    j = np.clip(np.searchsorted(stamps, q), 0, len(stamps) - 1)
+    near = np.minimum(np.abs(stamps[j] - q), np.abs(stamps[np.maximum(j - 1, 0)] - q)) <= tol
+    valid = inside & near
+    pos[:, 0] = np.interp(q, stamps, xy[:, 0])
+    pos[:, 1] = np.interp(q, stamps, xy[:, 1])
+    if len(stamps) > 1:
+        lo = np.clip(q - 0.25, stamps[0], stamps[-1])
+        hi = np.clip(q + 0.25, stamps[0], stamps[-1])
+        span = np.maximum(hi - lo, 1e-6)
+        for k in range(2):
+            vel[:, k] = (np.interp(hi, stamps, xy[:, k]) - np.interp(lo, stamps, xy[:, k])) / span
+        vel[(hi - lo) < 1e-3] = 0.0
+    return pos, vel, valid
+
+
+# ----------------------------------------------------------------------------- labels
+def attach_labels(batch: GraphBatch, record: ScenarioRecord, config: PipelineConfig) -> GraphBatch:
+    """Fill the label fields of a one-scene ``batch`` built at ``batch.scene_stamps[0]``."""
+    h = config.history
+    stamp = float(batch.scene_stamps[0])
+    n, e = batch.num_nodes, batch.num_edges
+    times = stamp + h.dt * np.arange(1, h.horizon + 1)
+    fut_map = np.zeros((n, h.horizon, 2))
+    vel_map = np.zeros((n, h.horizon, 2))
+    mask = np.zeros((n, h.horizon), bool)
+    cur = np.zeros((n, 2))
+    for row in np.flatnonzero(batch.is_actor):
+        tid = batch.node_ids[row]
+        if tid not in record.tracks:
+            continue
+        st, xy = record.tracks[tid]
+        fut_map[row], vel_map[row], mask[row] = interpolate_track(st, xy, times)
+        cur[row] = batch.node_poses[row, :2]
+    poses = batch.node_poses.astype(np.float64)
+    fut_node = map_to_node_points(fut_map, poses[:, :2], poses[:, 2]) if n else fut_map
+    vel_node = map_to_node_vectors(vel_map, poses[:, 2]) if n else vel_map
+    future = np.concatenate([fut_node, vel_node], axis=-1).astype(np.float32)
+    future[~mask] = 0.0
+    elem = ~batch.is_actor
+    future[elem] = 0.0
+    mask[elem] = True
+    batch.future = future
+    batch.future_mask = mask
+
+    edge_labels = np.full((e,), -1, np.int64)
+    if e:
+        src, dst = batch.edge_index
+        aa = batch.is_actor[src] & batch.is_actor[dst]
+        if aa.any():
+            # autolabel over the actor rows: current position followed by the 12 future ones
+            actors = np.flatnonzero(batch.is_actor)
+            remap = -np.ones(n, np.int64)
+            remap[actors] = np.arange(len(actors))
+            paths = np.concatenate([cur[actors, None, :], fut_map[actors]], axis=1)
+            pmask = np.concatenate([np.ones((len(actors), 1), bool), mask[actors]], axis=1)
+            sizes = batch.actor_sizes[actors] if batch.actor_sizes is not None else np.tile([4.5, 1.8], (len(actors), 1))
+            pairs = np.stack([remap[src[aa]], remap[dst[aa]]])
+            edge_labels[aa] = label_interactions(paths, pmask, sizes, pairs, dt=h.dt)
+    batch.edge_labels = edge_labels
+
+    light_labels = np.full((n,), -1, np.int64)
+    hidden = np.zeros((n,), bool)
+    truth = true_light_states_at(record.true_lights, stamp)
+    types = np.argmax(batch.node_types, axis=1)
+    for row in np.flatnonzero(elem):
+        t = types[row]
+        if t in (NodeType.RED_LIGHT, NodeType.GREEN_LIGHT, NodeType.YELLOW_LIGHT, NodeType.UNKNOWN_LIGHT):
+            s = truth.get(int(batch.element_ids[row]), LightState.UNKNOWN)
+            if s != LightState.UNKNOWN:
+                light_labels[row] = int(s)
+            hidden[row] = t == NodeType.UNKNOWN_LIGHT
+    batch.light_labels = light_labels
+    batch.light_hidden = hidden
+    return batch
+
+
+# ----------------------------------------------------------------------------- building
+def sample_stamps(record: ScenarioRecord, config: PipelineConfig, stride: float) -> np.ndarray:
+    """Sample times: from a full history after the first input until a full horizon before the end."""
+    t0, t1 = record.span
+    h = config.history
+    start = t0 + (h.history - 1) * h.dt
+    stop = t1 - h.horizon * h.dt
+    if stop < start:
+        return np.zeros((0,))
+    k = np.arange(0, int(np.floor((stop - start) / stride + 1e-9)) + 1)
+    return start + k * stride
+
+
+def build_scenario_samples(record: ScenarioRecord, config: PipelineConfig, stride: float = 0.5,
+                           ego_filter: bool = True) -> Iterator[GraphBatch]:
+    """Replay ``record`` through a fresh ``ScenePipeline`` and yield labelled one-scene batches."""
+    ego = str(record.info.get("ego_track_id")) if ego_filter and record.info.get("ego_track_id") is not None else None
+    pipe = ScenePipeline(record.map_data, config, fixed_frame=record.map_data.frame_id or "map", ego_id=ego)
+    events = record.events
+    i = 0
+    for t in sample_stamps(record, config, stride):
+        while i < len(events) and events[i][0] <= t + 1e-9:
+            _, kind, items = events[i]
+            if kind == "objects":
+                pipe.add_objects(items)
+            else:
+                pipe.add_lights(items)
+            i += 1
+        batch, _ = pipe.build(float(t))
+        if not batch.is_actor.any():
+            continue
+        yield attach_labels(batch, record, config)
+
+
+# ----------------------------------------------------------------------------- storage
+def pack_sample(b: GraphBatch) -> Dict[str, object]:
+    """Compact, exact storage of a one-scene labelled batch (rasters bit-packed)."""
+    r = b.rasters
+    return {
+        "node_type": np.argmax(b.node_types, axis=1).astype(np.uint8) if b.num_nodes else np.zeros((0,), np.uint8),
+        "node_poses": b.node_poses.astype(np.float32),
+        "past_states": b.past_states.astype(np.float32),
+        "raster_shape": tuple(r.shape),
+        "rasters": np.packbits(r > 0, axis=None),
+        "edge_index": b.edge_index.astype(np.int32),
+        "is_actor": b.is_actor.astype(bool),
+        "node_ids": list(b.node_ids),
+        "element_ids": b.element_ids.astype(np.int32),
+        "stamp": float(b.scene_stamps[0]),
+        "actor_sizes": (b.actor_sizes if b.actor_sizes is not None else np.zeros((b.num_nodes, 2))).astype(np.float32),
+        "future": b.future.astype(np.float32),
+        "future_mask": b.future_mask.astype(bool),
+        "edge_labels": b.edge_labels.astype(np.int8),
+        "light_labels": b.light_labels.astype(np.int8),
+        "light_hidden": b.light_hidden.astype(bool),
+    }
+
+
+def unpack_sample(s: Dict[str, object], scene: str = "") -> GraphBatch:
+    """Inverse of ``pack_sample``."""
+    shape = tuple(s["raster_shape"])
+    count = int(np.prod(shape))
+    rasters = (np.unpackbits(s["rasters"], count=count).reshape(shape) * np.uint8(255)).astype(np.uint8)
+    n = len(s["node_ids"])
+    types = np.zeros((n, NUM_NODE_TYPES), np.float32)
+    types[np.arange(n), s["node_type"]] = 1.0
+    return GraphBatch(
+        node_types=types, node_poses=s["node_poses"], past_states=s["past_states"], rasters=rasters,
+        edge_index=s["edge_index"].astype(np.int64), node_scene=np.zeros((n,), np.int64),
+        is_actor=s["is_actor"], node_ids=list(s["node_ids"]), element_ids=s["element_ids"].astype(np.int64),
+        scene_stamps=np.array([s["stamp"]]), scene_sizes=np.array([n], np.int64),
+        actor_sizes=s["actor_sizes"], future=s["future"], future_mask=s["future_mask"],
+        edge_labels=s["edge_labels"].astype(np.int64), light_labels=s["light_labels"].astype(np.int64),
+        light_hidden=s["light_hidden"], meta={"scene": scene})
+
+
+def write_shard(path: str, samples: List[Dict[str, object]], meta: Dict[str, object]) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        pickle.dump({"format": SHARD_FORMAT, "meta": meta, "samples": samples}, f, protocol=pickle.HIGHEST_PROTOCOL)
+    os.replace(tmp, path)
+
+
+def read_shard(path: str) -> Dict[str, object]:
+    try:
+        with open(path, "rb") as f:
+            doc = pickle.load(f)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a corrupt shard
+        raise ValueError(f"dataset shard {path!r} is unreadable: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("format") != SHARD_FORMAT:
+        raise ValueError(f"dataset shard {path!r}: unknown format")
+    return doc
+
+
+def manifest_hash(manifest: Dict[str, object]) -> str:
+    """Stable hash of a dataset manifest (goes into exported models)."""
+    return hashlib.sha256(json.dumps(manifest, sort_keys=True).encode()).hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------- loading
+class GraphDataset:
+    """Labelled samples of one split of a built dataset, for ``torch.utils.data.DataLoader``.
+
+    All shards of the split are loaded into memory (bit-packed rasters keep this small);
+    ``dataset[i]`` is a one-scene ``GraphBatch``.  Use ``collate_fn=graph_batch.collate``.
+    """
+
+    def __init__(self, root: str, split: str, max_samples: Optional[int] = None):
+        path = os.path.join(root, "manifest.json")
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"dataset {root!r}: no manifest.json (run `tgn build-dataset` first)")
+        with open(path) as f:
+            self.manifest = json.load(f)
+        self.root = root
+        self.split = split
+        self.samples: List[Dict[str, object]] = []
+        self.scene_names: List[str] = []
+        for entry in self.manifest["scenarios"]:
+            if entry.get("split") != split or not entry.get("shard"):
+                continue
+            doc = read_shard(os.path.join(root, entry["shard"]))
+            self.samples.extend(doc["samples"])
+            self.scene_names.extend([entry["name"]] * len(doc["samples"]))
+            if max_samples is not None and len(self.samples) >= max_samples:
+                self.samples = self.samples[:max_samples]
+                self.scene_names = self.scene_names[:max_samples]
+                break
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, i: int) -> GraphBatch:
+        return unpack_sample(self.samples[i], self.scene_names[i])
+
+    def node_counts(self) -> np.ndarray:
+        return np.array([len(s["node_ids"]) for s in self.samples])
+
+    def label_counts(self) -> Dict[str, np.ndarray]:
+        """Counts of interaction labels (3,) and known light labels (3,) over the split."""
+        inter = np.zeros(3, np.int64)
+        light = np.zeros(3, np.int64)
+        for s in self.samples:
+            el = s["edge_labels"]
+            inter += np.bincount(el[el >= 0].astype(np.int64), minlength=3)[:3]
+            ll = s["light_labels"]
+            light += np.bincount(ll[ll >= 0].astype(np.int64), minlength=3)[:3]
+        return {"interactions": inter, "lights": light}

@@ -1,0 +1,173 @@
+"""``tgn build-dataset``: recorded bags -> sharded, labelled training samples + a report.
+
+    tgn build-dataset --bags work_data/sim --out work_data/dataset [--stride 0.5]
+                      [--resolution 0.5] [--elements-in-raster] [--workers 2] [--no-report]
+
+Every bag (``*.mcap`` under ``--bags``; its split, network and seed come from the scenario info
+the simulator recorded) is replayed through the node's own pipeline (``ScenePipeline``) and
+turned into one shard.  Resumable: a bag whose shard is complete (listed in the partial manifest
+with the same parameters) is skipped.  The manifest records source bags (with size and sha256
+prefix), seeds, code version and parameters; its hash goes into exported models.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Dict, List, Optional
+
+from .. import __version__
+from ..config import HistorySpec, PipelineConfig, RasterSpec
+
+MANIFEST = "manifest.json"
+
+
+def _code_version() -> str:
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True,
+                             text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        rev = ""
+    return f"{__version__}+{rev}" if rev else __version__
+
+
+def _file_digest(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:16]
+
+
+def _build_one(bag: str, out_dir: str, config_dict: Dict, stride: float) -> Dict:
+    """Worker: one bag -> one shard; returns its manifest entry."""
+    import numpy as np
+
+    from msg_adapters.scenario import read_scenario
+    from ..dataset import build_scenario_samples, pack_sample, write_shard
+
+    config = PipelineConfig.from_dict(config_dict)
+    t0 = time.perf_counter()
+    record = read_scenario(bag)
+    samples, actors, full = [], 0, 0
+    inter = np.zeros(3, np.int64)
+    for b in build_scenario_samples(record, config, stride=stride):
+        samples.append(pack_sample(b))
+        actors += int(b.is_actor.sum())
+        full += int((b.future_mask.all(axis=1) & b.is_actor).sum())
+        el = b.edge_labels
+        inter += np.bincount(el[el >= 0], minlength=3)[:3]
+    shard = record.name + ".pkl"
+    write_shard(os.path.join(out_dir, shard), samples, {"bag": os.path.basename(bag), "name": record.name})
+    return {
+        "name": record.name, "bag": os.path.abspath(bag), "bag_bytes": os.path.getsize(bag),
+        "bag_sha256": _file_digest(bag), "split": str(record.info.get("split", "train")),
+        "network": record.info.get("network"), "seed": record.info.get("seed"),
+        "shard": shard, "samples": len(samples), "actor_samples": actors,
+        "actor_samples_full_future": full, "interaction_counts": inter.tolist(),
+        "decode_drops": record.decode_drops, "seconds": round(time.perf_counter() - t0, 3),
+    }
+
+
+def _pipeline_config(args) -> PipelineConfig:
+    return PipelineConfig(history=HistorySpec(), raster=RasterSpec(resolution=args.resolution,
+                                                                   elements_in_raster=args.elements_in_raster))
+
+
+def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, workers: int,
+          progress: bool = True) -> Dict:
+    """Build (or resume) a dataset; returns the manifest."""
+    os.makedirs(out_dir, exist_ok=True)
+    params = {"stride": stride, "pipeline_config": config.to_dict()}
+    mpath = os.path.join(out_dir, MANIFEST)
+    done: Dict[str, Dict] = {}
+    if os.path.isfile(mpath):
+        with open(mpath) as f:
+            old = json.load(f)
+        if old.get("params") == params:
+            done = {e["bag"]: e for e in old.get("scenarios", [])
+                    if os.path.isfile(os.path.join(out_dir, e["shard"]))}
+    todo = [b for b in bags if os.path.abspath(b) not in done]
+    entries = dict(done)
+
+    def save(final: bool) -> Dict:
+        ordered = [entries[os.path.abspath(b)] for b in bags if os.path.abspath(b) in entries]
+        manifest = {"format": "tgn_dataset", "version": 1, "code_version": _code_version(),
+                    "params": params, "complete": final and len(ordered) == len(bags),
+                    "scenarios": ordered}
+        tmp = mpath + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(manifest, f, indent=1)
+        os.replace(tmp, mpath)
+        return manifest
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(bags), initial=len(bags) - len(todo), desc="build-dataset", unit="bag",
+               disable=not progress)
+    t0 = time.perf_counter()
+    if workers <= 1:
+        for b in todo:
+            e = _build_one(b, out_dir, config.to_dict(), stride)
+            entries[e["bag"]] = e
+            save(False)
+            bar.update(1)
+            bar.set_postfix(samples=sum(x["samples"] for x in entries.values()))
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            futs = {ex.submit(_build_one, b, out_dir, config.to_dict(), stride): b for b in todo}
+            for fut in as_completed(futs):
+                e = fut.result()
+                entries[e["bag"]] = e
+                save(False)
+                bar.update(1)
+                bar.set_postfix(samples=sum(x["samples"] for x in entries.values()))
+    bar.close()
+    manifest = save(True)
+    manifest["build_seconds"] = round(time.perf_counter() - t0, 1)
+    return manifest
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    p = argparse.ArgumentParser(prog="tgn build-dataset", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--bags", required=True, help="folder with recorded *.mcap bags (searched recursively)")
+    p.add_argument("--out", required=True, help="output dataset folder")
+    p.add_argument("--stride", type=float, default=0.5, help="seconds between samples of a scenario")
+    p.add_argument("--resolution", type=float, default=0.5, help="raster resolution m/px (paper: 0.2)")
+    p.add_argument("--elements-in-raster", action="store_true",
+                   help="traffic elements as raster channels instead of graph nodes (Table 3 row 2)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--no-report", action="store_true", help="skip the Markdown/PNG report")
+    args = p.parse_args(argv)
+    bags = sorted(glob.glob(os.path.join(args.bags, "**", "*.mcap"), recursive=True))
+    if not bags:
+        print(f"tgn build-dataset: no .mcap bags under {args.bags!r}", file=sys.stderr)
+        return 2
+    config = _pipeline_config(args)
+    manifest = build(bags, args.out, config, args.stride, args.workers)
+    total = {k: sum(e[k] for e in manifest["scenarios"]) for k in ("samples", "actor_samples")}
+    by_split: Dict[str, int] = {}
+    for e in manifest["scenarios"]:
+        by_split[e["split"]] = by_split.get(e["split"], 0) + e["actor_samples"]
+    print(f"dataset {args.out}: {len(manifest['scenarios'])} scenarios, {total['samples']} scenes, "
+          f"{total['actor_samples']} actor-samples {by_split}, built in {manifest.get('build_seconds')} s")
+    if not args.no_report:
+        from ..dataset_report import write_report
+
+        md = write_report(args.out)
+        print(f"report: {md}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -335,3 +335,14 @@ def test_ci_is_deterministic_and_resumable(ci_runs):
     _, msgs_c = _messages(b / "seed5" / other["scenarios"][0]["bag"])
     objs = lambda ms: [raw for topic, _, raw, _ in ms if topic == "/tgn_node/input/objects"]  # noqa: E731
     assert objs(msgs_c) != objs(msgs_a)
+
+
+def test_simulate_cli_rejects_bad_occlusion(tmp_path, capsys):
+    from tgn_ros.jobs.simulate import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--preset", "ci", "--out", str(tmp_path), "--occlusion", "1.5"])
+    assert exc.value.code == 2 and "occlusion fraction" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="unknown preset"):
+        from tgn_ros.jobs.simulate import preset_scenarios
+        preset_scenarios("huge")

@@ -1,7 +1,7 @@
 """``tgn simulate``: SUMO scenarios (networks x densities x seeds) recorded as MCAP bags.
 
     tgn simulate --preset {ci,demo,small,full} --out work_data/sim [--seed S] [--workers 2]
-                 [--split train|val|test] [--limit N]
+                 [--split train|val|test] [--limit N] [--occlusion F] [--occlusion-episode S]
 
 Output (``--out``):
 
@@ -83,6 +83,7 @@ def _entry(spec: ScenarioSpec, bag: str, out_dir: str, info: Optional[Dict], wal
          "map": os.path.relpath(bag[:-5] + ".map.json.gz", out_dir),
          "info": os.path.relpath(bag + ".info.json", out_dir)}
     if info is not None:
+        e["occlusion"] = {k: info.get("occlusion", {}).get(k) for k in ("fraction", "episode_s")}
         files = info.get("files", {})
         stats = info.get("stats", {})
         e.update({"bag_bytes": files.get("bag_bytes"), "map_bytes": files.get("map_bytes"),
@@ -129,13 +130,22 @@ def _write_manifest(out_dir: str, preset: str, seed: int, entries: List[Dict]) -
 
 
 def simulate(preset: str, out_dir: str, seed: int = 0, workers: int = 1, split: Optional[str] = None,
-             limit: Optional[int] = None, progress: bool = True) -> Dict:
-    """Record every scenario of ``preset`` not yet complete under ``out_dir``; returns the manifest."""
+             limit: Optional[int] = None, progress: bool = True,
+             occlusion: Optional[OcclusionSpec] = None) -> Dict:
+    """Record every scenario of ``preset`` not yet complete under ``out_dir``; returns the manifest.
+
+    ``occlusion`` replaces the preset's occlusion settings (scenarios already recorded keep theirs:
+    the manifest lists each scenario's setting).
+    """
+    from dataclasses import replace
+
     from tqdm import tqdm
 
     from ..sumo.networks import build_network
 
     scenarios = preset_scenarios(preset, seed)
+    if occlusion is not None:
+        scenarios = [replace(s, occlusion=occlusion) for s in scenarios]
     if split is not None:
         scenarios = [s for s in scenarios if get_network(s.network).split == split]
     if limit is not None:
@@ -216,10 +226,22 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--workers", type=int, default=1, help="parallel SUMO processes")
     p.add_argument("--split", choices=("train", "val", "test"), default=None, help="only this split")
     p.add_argument("--limit", type=int, default=None, help="only the first N scenarios (smoke runs)")
+    p.add_argument("--occlusion", type=float, default=None,
+                   help="fraction of lights reported UNKNOWN (overrides the preset; default 0.3)")
+    p.add_argument("--occlusion-episode", type=float, default=None,
+                   help="seconds between re-draws of the hidden lights (0 = fixed per scenario)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
+    occ = None
+    if args.occlusion is not None or args.occlusion_episode is not None:
+        base = OcclusionSpec()
+        try:
+            occ = OcclusionSpec(base.fraction if args.occlusion is None else args.occlusion,
+                                base.episode_s if args.occlusion_episode is None else args.occlusion_episode)
+        except ValueError as exc:
+            p.error(str(exc))
     t0 = time.perf_counter()
-    doc = simulate(args.preset, args.out, args.seed, args.workers, args.split, args.limit, not args.no_progress)
+    doc = simulate(args.preset, args.out, args.seed, args.workers, args.split, args.limit, not args.no_progress, occ)
     tot = doc["totals"]
     print(f"simulate {args.preset}: {tot['complete']}/{tot['scenarios']} scenarios in {args.out} "
           f"({tot['bag_bytes'] / 1e6:.1f} MB of bags, actor-samples {tot['actor_samples']}, "

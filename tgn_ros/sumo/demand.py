@@ -100,6 +100,7 @@ def build_demand(net_path: str, density: str, seed: int, end: float, out_dir: st
     when no vehicle could be routed.
     """
     spec = get_density(density)
+    net_path, out_dir = os.path.abspath(net_path), os.path.abspath(out_dir)  # randomTrips runs in out_dir
     os.makedirs(out_dir, exist_ok=True)
     vtypes = write_vtypes(os.path.join(out_dir, f"{prefix}.vtypes.add.xml"), spec)
     trips = os.path.join(out_dir, f"{prefix}.trips.xml")

@@ -382,14 +382,14 @@ def write_recording(rec: Recording, conv: ConvertedMap, net_spec: NetworkSpec, b
     info = scenario_info(rec, net_spec, conv, os.path.basename(map_path))
     text = json.dumps(info, sort_keys=True)
     tmp_bag = bag_path + ".partial"
-    if os.path.exists(tmp_bag):
-        os.remove(tmp_bag)
+    for stale in (tmp_bag, tmp_bag + ".part"):
+        if os.path.exists(stale):
+            os.remove(stale)
     positions = {e.id: (float(e.position[0]), float(e.position[1])) for e in conv.map.elements}
     light_pos = {lid: positions[lid] for lid in conv.lights}
     n_msgs = 0
-    writer = BagWriter(tmp_bag)
-    try:
-        info_msg = _info_message(text)
+    info_msg = _info_message(text)
+    with BagWriter(tmp_bag) as writer:  # an exception leaves <tmp>.part behind, never the bag
         for topic, type_str in TOPIC_TYPES.items():
             if topic != TOPIC_INFO or info_msg is not None:
                 writer.add_topic(topic, type_str)
@@ -403,8 +403,6 @@ def write_recording(rec: Recording, conv: ConvertedMap, net_spec: NetworkSpec, b
             writer.write(TOPIC_LIGHTS, encode_marker_lights(rec.input_lights(fr), t, "map", positions=light_pos), log_ns)
             writer.write(TOPIC_TRUE_LIGHTS, encode_marker_lights(fr.lights, t, "map", positions=light_pos), log_ns)
             n_msgs += 3
-    finally:
-        writer.close()
     info["files"] = {"bag_bytes": os.path.getsize(tmp_bag), "map_bytes": os.path.getsize(map_path),
                      "messages": n_msgs, "info_topic": info_msg is not None}
     with open(info_path + ".tmp", "w", encoding="utf-8") as f:

@@ -254,3 +254,16 @@ def test_history_length_mismatch_is_a_clear_error():
     act = actors([("a", "car", 0.0, 0.0, 0.0)], T=4)
     with pytest.raises(ValueError, match="history length"):
         GraphBuilder(sign_map(), cfg()).build(SceneSnapshot(0.0, act))
+
+
+def test_demo_and_bench_jobs_run(tmp_path, capsys):
+    from tgn_ros.jobs import bench_graph, demo_scene
+
+    assert demo_scene.main(["--out", str(tmp_path), "--resolution", "1.0"]) == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["map.png", "raster_ego.png", "raster_element_2.png"]
+    out = capsys.readouterr().out
+    assert "nodes: 12 = VEHICLE 6" in out and "edges: 46 = 30 actor->actor + 8 element->actor" in out
+    assert bench_graph.main(["--reps", "2", "--resolutions", "1.0", "--big-grid", "0", "--cv-threads", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "40x40" in out and "   80  4278" in out

@@ -193,3 +193,29 @@ def test_canvas_limit_refuses_huge_maps_clearly():
     # the same map fits at 10 m/px
     r = MapRasterizer(big, RasterSpec(resolution=10.0, ahead=30, behind=10, side=20))
     assert r.canvas_bytes == r.canvas_shape[0] * r.canvas_shape[1] < 400e6
+
+
+@pytest.mark.parametrize("res", [0.2, 0.5])   # 2-px quads and 1-px cv2 lines
+def test_striped_drawing_equals_single_stripe(monkeypatch, res):
+    # big maps are drawn in horizontal stripes; lines and regions crossing stripe borders must
+    # come out exactly as when the canvas is drawn in one go
+    import tgn_ros.rasterizer as rz
+    from tgn_ros.builtin_scene import builtin_map
+
+    m = builtin_map()
+    spec = RasterSpec(resolution=res)
+    whole = MapRasterizer(m, spec).canvas
+    monkeypatch.setattr(rz, "_STRIPE_ROWS", 37)
+    striped = MapRasterizer(m, spec).canvas
+    assert whole.shape[0] > 37 * 5 and whole.any()
+    np.testing.assert_array_equal(striped, whole)
+
+
+def test_global_layer_matches_crop_of_axis_aligned_node():
+    lane = straight_lane("a", (-3.0, -60.0), (-3.0, 60.0))
+    r = MapRasterizer(MapData("t", "map", [lane]), RasterSpec())
+    g = r.global_layer(3)
+    col = r.map_to_canvas(np.array([-3.0, 0.0]))[0]         # continuous column of the centreline
+    assert sorted(np.nonzero(g.any(axis=0))[0].tolist()) == [int(np.floor(col)), int(np.ceil(col))]
+    with pytest.raises(ValueError):
+        r.global_layer(7)

@@ -15,7 +15,7 @@ Rules (thresholds from ``GraphSpec``):
 * Elements (graph nodes only when ``RasterSpec.elements_in_raster`` is False): an element is
   kept when some kept actor's current position is strictly closer than ``element_actor_radius``
   to the element position; its node type follows ``snapshot.light_states`` (missing key or an
-  invalid value = UNKNOWN; invalid values are counted as ``meta["bad_light_states"]``).
+  invalid value = UNKNOWN; entries with invalid values are counted as ``meta["bad_light_states"]``).
 * Nodes: kept actors first (input order), then kept elements (map order).
   Pose: actor (x, y, current yaw); element (position, ``TrafficElement.heading``).
 * Edges ``(2, E)``: first all ordered actor pairs i != j in row-major order (source-major:
@@ -106,13 +106,22 @@ class GraphBuilder:
             cand = cand[np.sort(nearest)]
         return cand.astype(np.int64), ego_pos is not None
 
-    def _light_state(self, states: Mapping[int, LightState], eid: int, bad: list) -> LightState:
-        value = states.get(int(eid), LightState.UNKNOWN)
+    @staticmethod
+    def _light_state(states: Mapping[int, LightState], eid: int) -> LightState:
         try:
-            return LightState(value)
+            return LightState(states.get(int(eid), LightState.UNKNOWN))
         except ValueError:
-            bad[0] += 1
             return LightState.UNKNOWN
+
+    @staticmethod
+    def _count_bad_states(states: Mapping[int, LightState]) -> int:
+        bad = 0
+        for v in states.values():
+            try:
+                LightState(v)
+            except ValueError:
+                bad += 1
+        return bad
 
     # ------------------------------------------------------------------ main
     def build(self, snapshot: SceneSnapshot) -> GraphBatch:
@@ -157,10 +166,9 @@ class GraphBuilder:
         # node types, poses, states
         node_types = np.zeros((n, NUM_NODE_TYPES), np.float32)
         node_types[:a, NodeType.VEHICLE] = 1.0
-        bad = [0]
-        for row, m in enumerate(el_keep):
+        for row, m in enumerate(el_keep.tolist()):
             kind = self._el_kinds[m]
-            state = self._light_state(snapshot.light_states, self._el_ids[m], bad) \
+            state = self._light_state(snapshot.light_states, self._el_ids[m]) \
                 if kind == ElementKind.TRAFFIC_LIGHT else LightState.UNKNOWN
             node_types[a + row, element_node_type(kind, state)] = 1.0
         poses = np.zeros((n, 3), np.float64)
@@ -197,10 +205,6 @@ class GraphBuilder:
         is_actor = np.zeros((n,), bool)
         is_actor[:a] = True
         self.last_actor_index = idx
-        if in_raster:  # light states still matter: count bad ones the rasterizer mapped to UNKNOWN
-            for m, kind in enumerate(self._el_kinds):
-                if kind == ElementKind.TRAFFIC_LIGHT:
-                    self._light_state(snapshot.light_states, self._el_ids[m], bad)
         batch = GraphBatch(
             node_types=node_types,
             node_poses=poses.astype(np.float32),
@@ -221,7 +225,7 @@ class GraphBuilder:
             "ego_found": ego_found,
             "dropped": dict(dropped),
             "non_vehicles": self._non_vehicles,
-            "bad_light_states": bad[0],
+            "bad_light_states": self._count_bad_states(snapshot.light_states),
             "nonfinite_states": nonfinite_states,
             "num_actors": a,
             "num_elements": k,

@@ -55,6 +55,7 @@ ELEMENT_DISC_RADIUS_M = 1.0
 _SHIFT = 4                      # cv2 drawing: fixed-point sub-pixel bits
 _ONE = 1 << _SHIFT
 _STRIPE_ROWS = 4096
+_STRIPE_PAD = 16
 _NUM_MAP = len(MAP_CHANNELS)
 # element channel index (within the full raster) per kind / light state
 _ELEMENT_CHANNEL = {
@@ -90,8 +91,11 @@ def node_to_pixel(spec: RasterSpec, xy: np.ndarray) -> np.ndarray:
     return np.stack([col, row], axis=-1)
 
 
-def draw_lines(img: np.ndarray, polylines: List[np.ndarray], thickness: int) -> None:
+def draw_lines(img: np.ndarray, polylines: List[np.ndarray], thickness: int, row_offset: int = 0) -> None:
     """Draw open polylines (each (P, 2) continuous pixel (col, row)) with value 255 into ``img``.
+
+    ``row_offset``: ``img`` is the part of a bigger image starting at that row (coordinates are
+    rounded to fixed point before the integer shift, so stripes match one whole drawing).
 
     Coverage: about the pixels whose centre lies within ``thickness / 2`` px of the line.
     ``thickness == 1`` uses ``cv2.polylines`` (sub-pixel endpoints, one pixel per step).  Thicker
@@ -103,8 +107,9 @@ def draw_lines(img: np.ndarray, polylines: List[np.ndarray], thickness: int) -> 
     polylines = [np.asarray(p, np.float64) for p in polylines if len(p) >= 2]
     if not polylines:
         return
+    shift = np.array([0, row_offset * _ONE], np.int32)
     if thickness <= 1:
-        cv2.polylines(img, [_fixed(p) for p in polylines], False, 255, 1, cv2.LINE_8, _SHIFT)
+        cv2.polylines(img, [_fixed(p) - shift for p in polylines], False, 255, 1, cv2.LINE_8, _SHIFT)
         return
     p0 = np.concatenate([p[:-1] for p in polylines])
     p1 = np.concatenate([p[1:] for p in polylines])
@@ -120,8 +125,8 @@ def draw_lines(img: np.ndarray, polylines: List[np.ndarray], thickness: int) -> 
     quads = np.stack([a + nrm, b + nrm, b - nrm, a - nrm], axis=1)  # (Q, 4, 2)
     h, w = img.shape[:2]
     lo, hi = quads.min(axis=1), quads.max(axis=1)
-    inside = (hi[:, 0] >= -1) & (lo[:, 0] <= w) & (hi[:, 1] >= -1) & (lo[:, 1] <= h)
-    fixed = np.round(quads[inside] * _ONE).astype(np.int32)
+    inside = (hi[:, 0] >= -1) & (lo[:, 0] <= w) & (hi[:, 1] >= row_offset - 1) & (lo[:, 1] <= row_offset + h)
+    fixed = np.round(quads[inside] * _ONE).astype(np.int32) - shift
     for q in fixed:
         cv2.fillConvexPoly(img, q, 255, cv2.LINE_8, _SHIFT)
 
@@ -210,25 +215,31 @@ class MapRasterizer:
         ]
 
     def _draw_map(self) -> None:
+        """Draw every layer, stripe by stripe: each stripe is drawn with ``_STRIPE_PAD`` extra rows
+        above and below (cv2 clips 1-px lines at the image edge slightly differently from an
+        unclipped line), and only its interior is kept, so stripes match one whole drawing."""
         hg, wg = self.canvas_shape
         shapes = [(bit, [self.map_to_canvas(p) for p in polys], filled)
                   for bit, polys, filled in self._map_shapes()]
         for r0 in range(0, hg, _STRIPE_ROWS):
             r1 = min(hg, r0 + _STRIPE_ROWS)
+            top = r0 - _STRIPE_PAD if r0 > 0 else 0
+            bottom = r1 + _STRIPE_PAD if r1 < hg else hg
             stripe = self.canvas[r0:r1]
-            tmp = np.zeros((r1 - r0, wg), np.uint8)
-            off = np.array([0.0, r0])
+            tmp = np.zeros((bottom - top, wg), np.uint8)
+            inner = tmp[r0 - top: r0 - top + (r1 - r0)]
+            shift = np.array([0, top * _ONE], np.int32)
             for bit, polys, filled in shapes:
                 if not polys:
                     continue
                 tmp[:] = 0
                 if filled:
                     for poly in polys:  # one call each: cv2.fillPoly XORs overlapping polygons
-                        cv2.fillPoly(tmp, [_fixed(poly - off)], 255, cv2.LINE_8, _SHIFT)
+                        cv2.fillPoly(tmp, [_fixed(poly) - shift], 255, cv2.LINE_8, _SHIFT)
                 else:
-                    draw_lines(tmp, [p - off for p in polys], self.thickness)
-                np.bitwise_and(tmp, np.uint8(1 << bit), out=tmp)
-                np.bitwise_or(stripe, tmp, out=stripe)
+                    draw_lines(tmp, polys, self.thickness, row_offset=top)
+                np.bitwise_and(inner, np.uint8(1 << bit), out=inner)
+                np.bitwise_or(stripe, inner, out=stripe)
 
     def _prepare_elements(self) -> None:
         """Element shapes in map metres, so a crop only applies its rigid transform to them.
@@ -240,6 +251,8 @@ class MapRasterizer:
         self._el_ids = np.array([e.id for e in els], np.int64)
         self._el_kinds = [e.kind for e in els]
         self._el_pos = np.array([e.position for e in els], np.float64).reshape(-1, 2)
+        # channel of stop / yield signs; -1 for lights (their channel follows the state per crop)
+        self._el_static_chan = np.array([_ELEMENT_CHANNEL.get(k, -1) for k in self._el_kinds], np.int64)
         t, res = self.thickness, self.res
         shapes, owner = [], []
         for m, e in enumerate(els):
@@ -319,17 +332,16 @@ class MapRasterizer:
                 self._draw_elements(out, poses, light_states or {})
         return out
 
-    def _element_channels(self, light_states: Mapping[int, LightState]) -> np.ndarray:
-        chans = np.empty(len(self._el_ids), np.int64)
-        for m, (eid, kind) in enumerate(zip(self._el_ids, self._el_kinds)):
-            if kind == ElementKind.TRAFFIC_LIGHT:
+    def _element_channels(self, light_states: Mapping[int, LightState], among: np.ndarray) -> np.ndarray:
+        """(M,) raster channel per element; lights only looked up for the elements in ``among``."""
+        chans = self._el_static_chan.copy()
+        for m in np.unique(among).tolist():
+            if chans[m] < 0:
                 try:
-                    state = LightState(light_states.get(int(eid), LightState.UNKNOWN))
+                    state = LightState(light_states.get(int(self._el_ids[m]), LightState.UNKNOWN))
                 except ValueError:
                     state = LightState.UNKNOWN
                 chans[m] = _LIGHT_CHANNEL[state]
-            else:
-                chans[m] = _ELEMENT_CHANNEL[kind]
         return chans
 
     def _draw_elements(self, out: np.ndarray, poses: np.ndarray, light_states: Mapping[int, LightState]) -> None:
@@ -340,8 +352,8 @@ class MapRasterizer:
         visible = d <= self._crop_radius + self._el_reach[None, :]        # (N, M), conservative
         if not visible.any():
             return
-        chans = self._element_channels(light_states)
         vi, vm = np.nonzero(visible)
+        chans = self._element_channels(light_states, vm)
         centres = map_to_node_points(self._el_pos[vm][:, None, :], poses[vi, :2], poses[vi, 2])[:, 0]
         centres = np.round(node_to_pixel(self.spec, centres) * _ONE).astype(np.int64)
         radius = max(1, int(round(ELEMENT_DISC_RADIUS_M / self.res * _ONE)))

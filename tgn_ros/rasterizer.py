@@ -16,7 +16,10 @@ Channels (``RasterSpec.channels``), values 0 or 255, no anti-aliasing:
   right of every lane), 1 left-turn regions (filled), 2 right-turn regions (filled), 3 all motion
   paths (every centreline), 4 left lane-marker boundaries (a lane's left boundary where
   ``left_is_marker``), 5 right lane-marker boundaries, 6 vehicle motion paths (centrelines of
-  lanes with ``allows_vehicles``).  Lines are ``max(1, round(line_width_m / res))`` px thick.
+  lanes with ``allows_vehicles``).  Lines are ``max(1, round(line_width_m / res))`` px thick:
+  the pixels whose centre lies within half that of the line (``draw_lines``).  Filled regions
+  cover the pixels whose centre is inside, and those up to half a pixel outside (cv2 fills
+  boundaries inclusively).  Overlapping regions are united (each polygon is filled on its own).
 * 7..12 only when ``RasterSpec.elements_in_raster`` (``config.ELEMENT_CHANNELS``): stop sign,
   yield sign, red / green / yellow / unknown light.  Each element is a filled disc of radius
   ``ELEMENT_DISC_RADIUS_M`` at its position plus its control-region segments (start -> end, line
@@ -34,8 +37,9 @@ transpose 19 ms.
 
 Memory bound: the canvas costs Hg * Wg bytes (1 byte/px for all 7 channels); a map whose canvas
 would exceed ``max_canvas_px`` (default ``DEFAULT_MAX_CANVAS_PX`` = 400 Mpx = 400 MB) is refused
-with ``MapRasterError`` (use a coarser resolution or split the map).  Drawing uses horizontal
-stripes so the peak extra memory is one stripe, not a second canvas.
+with ``MapRasterError`` (use a coarser resolution or split the map); the check runs before any
+allocation.  Drawing uses horizontal stripes of ``_STRIPE_ROWS`` rows (padded, so the result is
+identical to one drawing), so the peak extra memory is one stripe, not a second canvas.
 """
 from __future__ import annotations
 
@@ -158,6 +162,9 @@ class MapRasterizer:
         # lies on the canvas
         self.margin = math.hypot(max(spec.ahead, spec.behind), spec.side) + self.res
         xmin, ymin, xmax, ymax = map_data.bounds()
+        if not all(math.isfinite(v) for v in (xmin, ymin, xmax, ymax)):
+            raise MapRasterError(f"map {map_data.name!r} ({map_data.source_path or 'in memory'}): "
+                                 f"geometry contains NaN or inf")
         res = self.res
         self.origin_x = math.floor((xmin - self.margin) / res) * res
         self.top_y = math.ceil((ymax + self.margin) / res) * res

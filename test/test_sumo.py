@@ -267,11 +267,14 @@ def test_ci_bag_topics_stamps_and_lights(ci_runs):
     assert types["/tgn_node/input/traffic_lights"] == "visualization_msgs/msg/MarkerArray"
     assert types["/ground_truth/traffic_lights"] == "visualization_msgs/msg/MarkerArray"
     info = json.loads((a / e["info"]).read_text())
-    if info["files"]["info_topic"]:
-        assert types["/scenario/info"] == "std_msgs/msg/String"
+    assert types["/scenario/info"] == "std_msgs/msg/String" and info["files"]["info_topic"]
     per_topic = {}
     for topic, t, _, msg in msgs:
         per_topic.setdefault(topic, []).append((t, msg))
+    (t_info, info_msg), = per_topic["/scenario/info"]
+    in_bag = json.loads(info_msg.data)
+    assert in_bag == {k: v for k, v in info.items() if k != "files"}  # side file = topic + sizes
+    assert t_info == per_topic["/tgn_node/input/objects"][0][0] and msgs[0][0] == "/scenario/info"
     for topic in ("/tgn_node/input/objects", "/tgn_node/input/traffic_lights", "/ground_truth/traffic_lights"):
         ts = [t for t, _ in per_topic[topic]]
         assert len(ts) == 200 and all(b > a_ for a_, b in zip(ts, ts[1:]))  # 20 s at 10 Hz, increasing
@@ -293,6 +296,18 @@ def test_ci_bag_topics_stamps_and_lights(ci_runs):
     m = load_map(str(a / e["map"]))
     assert sorted(int(k) for k in info["lights"]) == m.light_ids()
     assert e["bag_bytes"] == os.path.getsize(bag) and e["vehicles"] >= 3
+
+
+def test_ci_bag_reads_through_the_dataset_reader(ci_runs):
+    """The bag decodes with msg_adapters.scenario.read_scenario (what build-dataset uses)."""
+    from msg_adapters.scenario import read_scenario
+
+    a, man, _, _ = ci_runs
+    e = man["scenarios"][0]
+    rec = read_scenario(str(a / e["bag"]))
+    assert rec.info["ego_track_id"] == e["ego_track_id"] and rec.info["split"] == "test"
+    assert len(rec.tracks) == e["vehicles"] and not rec.decode_drops
+    assert len(rec.true_lights) == 200 and len(rec.map_data.light_ids()) == 4
 
 
 def test_ci_vehicles_stay_on_lanes(ci_runs):

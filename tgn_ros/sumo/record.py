@@ -353,16 +353,10 @@ def scenario_info(rec: Recording, net_spec: NetworkSpec, conv: ConvertedMap, map
 
 # ---------------------------------------------------------------------------- bag output
 def _info_message(text: str):
-    """std_msgs/String for the info topic via msg_adapters, or None if it has no encoder yet."""
-    try:
-        from msg_adapters import scenario as _sc  # noqa: WPS433 (optional until it lands)
-    except ImportError:
-        return None
-    for name in ("encode_scenario_info", "encode_string", "encode_info"):
-        fn = getattr(_sc, name, None)
-        if fn is not None:
-            return fn(text)
-    return None
+    """std_msgs/String for the info topic (``msg_adapters.scenario.encode_scenario_info``)."""
+    from msg_adapters.scenario import encode_scenario_info
+
+    return encode_scenario_info(text)
 
 
 def write_recording(rec: Recording, conv: ConvertedMap, net_spec: NetworkSpec, bag_path: str) -> Dict:

@@ -1,0 +1,139 @@
+"""Training losses (paper eq. 7): Huber(trajectory) + CE(interactions) + CE(light states).
+
+Typical training step::
+
+    outputs = model(**batch.to_tensors())
+    loss, parts = total_loss(outputs, **batch_labels(batch), cfg=cfg)
+
+* Trajectory: Huber (``cfg.huber_delta``, metres / m/s) between ``outputs["traj"]`` (N, T, 4)
+  and ``future`` (N, T, 4), averaged over the observed (node, step) entries
+  (``future_mask`` (N, T)).  Traffic elements (``is_element`` (N,)) are forced to stand still:
+  their target is zeros at every step whatever ``future`` holds.  Without ``use_velocity``
+  only positions are compared.  Unobserved entries never reach the loss (NaN-safe).
+* Interactions: weighted CE over ``edge_labels`` (E,) (``Interaction`` or -1 = ignore, the
+  autolabeler labels actor->actor edges only), weights ``cfg.interaction_weights``; skipped
+  (0) without interaction prediction.
+* Lights: weighted CE over ``light_labels`` (N,) (``LightState`` 0..2 or -1 = ignore), weights
+  ``cfg.light_weights``; skipped (0) without light prediction.  ``batch_labels`` can drop the
+  labels of lights whose input state was hidden (the paper's semi-supervised setting) or keep
+  them (simulation knows their truth).
+
+The weighted CE is normalised like ``torch.nn.functional.cross_entropy(weight=...)``: sum of
+w[label] * CE / sum of w[label]; a batch without valid labels gives exactly 0 (never NaN).
+Each part is multiplied by its ``cfg.*_loss_weight``.
+"""
+from __future__ import annotations
+
+from typing import Dict, Sequence, Tuple
+
+import torch
+from torch import Tensor
+
+from .config import ModelConfig
+
+
+def class_weights_from_counts(counts: Sequence[float]) -> Tuple[float, ...]:
+    """Inverse-frequency class weights normalised so the largest weight is 1 (paper A).
+
+    ``counts`` per class; w_c = min_nonzero_count / count_c.  Classes with a zero count get 1.0
+    (they contribute nothing anyway).  E.g. (91, 4.5, 4.5) -> (0.0495, 1.0, 1.0).
+    """
+    counts = [float(c) for c in counts]
+    if any(c < 0 for c in counts):
+        raise ValueError(f"class counts must be >= 0, got {counts}")
+    nonzero = [c for c in counts if c > 0]
+    if not nonzero:
+        return tuple(1.0 for _ in counts)
+    lo = min(nonzero)
+    return tuple(lo / c if c > 0 else 1.0 for c in counts)
+
+
+def weighted_ce(logits: Tensor, labels: Tensor, weights: Tensor) -> Tensor:
+    """Weighted mean CE over entries with label >= 0; exactly 0 (with grad path) when none."""
+    valid = labels >= 0
+    if not bool(valid.any()):
+        return logits.sum() * 0.0
+    lg = logits[valid]
+    lb = labels[valid].long()
+    ce = torch.nn.functional.cross_entropy(lg, lb, reduction="none")
+    w = weights.to(lg.dtype)[lb]
+    denom = w.sum()
+    if not float(denom) > 0:
+        return logits.sum() * 0.0
+    return (w * ce).sum() / denom
+
+
+def trajectory_loss(traj: Tensor, future: Tensor, future_mask: Tensor, is_element: Tensor,
+                    state_dim: int, delta: float) -> Tensor:
+    """Masked Huber over (N, T, state_dim); elements' target = zeros, all steps counted."""
+    mask = future_mask.bool() | is_element.bool().unsqueeze(1)                  # (N, T)
+    keep = (future_mask.bool() & ~is_element.bool().unsqueeze(1)).unsqueeze(2)  # real targets
+    target = torch.where(keep, future[:, :, :state_dim].to(traj.dtype), torch.zeros_like(traj[:, :, :state_dim]))
+    per = torch.nn.functional.huber_loss(traj[:, :, :state_dim], target, reduction="none", delta=delta)
+    per = per * mask.unsqueeze(2).to(per.dtype)
+    count = mask.sum() * state_dim
+    if int(count) == 0:
+        return traj.sum() * 0.0
+    return per.sum() / count
+
+
+def total_loss(outputs: Dict[str, Tensor], future: Tensor, future_mask: Tensor, is_element: Tensor,
+               edge_labels: Tensor, light_labels: Tensor, cfg: ModelConfig) -> Tuple[Tensor, Dict[str, Tensor]]:
+    """-> (scalar loss, {"traj", "interaction", "light", "total"} detached parts).
+
+    outputs: the model's dict; future (N, T, 4); future_mask (N, T) bool; is_element (N,) bool;
+    edge_labels (E,) int64 (-1 ignore); light_labels (N,) int64 (-1 ignore).
+    """
+    traj = outputs["traj"]
+    if future.shape != traj.shape:
+        raise ValueError(f"future must be {tuple(traj.shape)}, got {tuple(future.shape)}")
+    if future_mask.shape != traj.shape[:2]:
+        raise ValueError(f"future_mask must be {tuple(traj.shape[:2])}, got {tuple(future_mask.shape)}")
+    if edge_labels.shape != outputs["edge_logits"].shape[:1]:
+        raise ValueError(f"edge_labels must be ({outputs['edge_logits'].shape[0]},), got {tuple(edge_labels.shape)}")
+    if light_labels.shape != outputs["light_logits"].shape[:1]:
+        raise ValueError(f"light_labels must be ({outputs['light_logits'].shape[0]},), got {tuple(light_labels.shape)}")
+    l_traj = trajectory_loss(traj, future, future_mask, is_element, cfg.state_dim, float(cfg.huber_delta))
+    zero = traj.sum() * 0.0
+    if cfg.interaction_prediction and cfg.model_kind == "tgn":
+        l_int = weighted_ce(outputs["edge_logits"], edge_labels, torch.tensor(cfg.interaction_weights))
+    else:
+        l_int = zero
+    if cfg.light_prediction and cfg.model_kind == "tgn":
+        l_light = weighted_ce(outputs["light_logits"], light_labels, torch.tensor(cfg.light_weights))
+    else:
+        l_light = zero
+    loss = (cfg.traj_loss_weight * l_traj + cfg.interaction_loss_weight * l_int
+            + cfg.light_loss_weight * l_light)
+    parts = {"traj": l_traj.detach(), "interaction": l_int.detach(), "light": l_light.detach(),
+             "total": loss.detach()}
+    return loss, parts
+
+
+def batch_labels(batch, hidden_light_labels: bool = True) -> Dict[str, Tensor]:
+    """Label tensors of a ``GraphBatch`` as keyword arguments for ``total_loss``.
+
+    ``hidden_light_labels`` False drops (-1) the light labels of lights whose input state was
+    UNKNOWN (paper: loss on known lights only).  Raises ValueError naming a missing label.
+    """
+    import numpy as np
+
+    for name in ("future", "future_mask", "edge_labels", "light_labels"):
+        if getattr(batch, name) is None:
+            raise ValueError(f"GraphBatch.{name} is None: this batch has no labels for training")
+    light = np.asarray(batch.light_labels, np.int64).copy()
+    if not hidden_light_labels and batch.light_hidden is not None:
+        light[np.asarray(batch.light_hidden, bool)] = -1
+    return {
+        "future": torch.from_numpy(np.ascontiguousarray(batch.future, np.float32)),
+        "future_mask": torch.from_numpy(np.ascontiguousarray(batch.future_mask, bool)),
+        "is_element": torch.from_numpy(~np.ascontiguousarray(batch.is_actor, bool)),
+        "edge_labels": torch.from_numpy(np.ascontiguousarray(batch.edge_labels, np.int64)),
+        "light_labels": torch.from_numpy(light),
+    }
+
+
+def loss_from_batch(outputs: Dict[str, Tensor], batch, cfg: ModelConfig,
+                    hidden_light_labels: bool = True) -> Tuple[Tensor, Dict[str, Tensor]]:
+    """``total_loss(outputs, **batch_labels(batch), cfg=cfg)``."""
+    return total_loss(outputs, cfg=cfg, **batch_labels(batch, hidden_light_labels))

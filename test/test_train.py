@@ -1,0 +1,86 @@
+"""Training job: runs, checkpoints, resumes deterministically, and scales out with torchrun (gloo)."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from tgn_ros.config import PipelineConfig, RasterSpec
+from tgn_ros.jobs.build_dataset import build
+from tgn_ros.jobs.train import TrainConfig, train
+from tgn_ros.model.export import load_checkpoint
+
+pytest.importorskip("msg_adapters.scenario")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(ci_bag, tmp_path_factory):
+    """The ci bag's samples as both a train and a val split (tests only; real splits are by network)."""
+    out = tmp_path_factory.mktemp("ds_train")
+    build([str(ci_bag)], str(out), PipelineConfig(raster=RasterSpec(resolution=2.0)), stride=1.0,
+          workers=1, progress=False)
+    path = out / "manifest.json"
+    m = json.loads(path.read_text())
+    e = m["scenarios"][0]
+    m["scenarios"] = [dict(e, split="train"), dict(e, split="val")]
+    path.write_text(json.dumps(m))
+    return out
+
+
+def _cfg(data, out, **kw):
+    base = dict(data=str(data), out=str(out), epochs=2, batch_scenes=4, workers=0, hidden=16,
+                max_train_samples=8, max_val_samples=4, threads=1, seed=3)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_train_checkpoints_and_resume_is_deterministic(tiny_dataset, tmp_path):
+    a = tmp_path / "a"
+    r = train(_cfg(tiny_dataset, a), progress=False)
+    assert r["done"] and (a / "last.pt").is_file() and (a / "best.pt").is_file()
+    ck = load_checkpoint(a / "last.pt")
+    assert ck["epoch"] == 2 and ck["model_config"].hidden == 16
+    assert ck["extra"]["train_config"]["seed"] == 3
+    w = ck["model_config"].interaction_weights
+    assert max(w) == pytest.approx(1.0), "class weights come from the training label counts"
+    log = (a / "log.csv").read_text().splitlines()
+    assert len(log) == 3 and log[0].startswith("epoch")
+
+    # the same run split in two (one epoch, then resume to two) ends with the same weights
+    b = tmp_path / "b"
+    train(_cfg(tiny_dataset, b, epochs=1), progress=False)
+    assert load_checkpoint(b / "last.pt")["epoch"] == 1
+    r2 = train(_cfg(tiny_dataset, b, epochs=2), progress=False)
+    assert r2["resumed"]
+    sa, sb = load_checkpoint(a / "last.pt")["model_state"], load_checkpoint(b / "last.pt")["model_state"]
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+    # finished: running again does nothing
+    assert train(_cfg(tiny_dataset, b, epochs=2), progress=False)["done"]
+
+
+def test_resume_refuses_another_preset(tiny_dataset, tmp_path):
+    train(_cfg(tiny_dataset, tmp_path, epochs=1), progress=False)
+    with pytest.raises(SystemExit):
+        train(_cfg(tiny_dataset, tmp_path, epochs=2, preset="table3_row8"), progress=False)
+
+
+def test_torchrun_two_processes_gloo(tiny_dataset, tmp_path):
+    torchrun = os.path.join(os.path.dirname(sys.executable), "torchrun")
+    if not os.path.exists(torchrun):
+        pytest.skip("torchrun not installed")
+    out = tmp_path / "ddp"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    proc = subprocess.run(
+        [torchrun, "--standalone", "--nproc_per_node", "2", "-m", "tgn_ros.cli", "train",
+         "--data", str(tiny_dataset), "--out", str(out), "--epochs", "1", "--batch-scenes", "2",
+         "--workers", "0", "--hidden", "16", "--max-train-samples", "8", "--max-val-samples", "4",
+         "--threads", "1"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    cfg = json.loads((out / "train_config.json").read_text())
+    assert cfg["world_size"] == 2
+    assert load_checkpoint(out / "last.pt")["epoch"] == 1

@@ -1,0 +1,273 @@
+"""``tgn train``: train TrafficGraphNet, a Table 3 ablation or a baseline on a built dataset.
+
+    tgn train --data work_data/dataset --preset tgn --out runs/tgn [--epochs 8]
+              [--batch-scenes 16] [--lr 1e-3] [--seed 0] [--workers 2] [--max-minutes M]
+
+* Config: ``TrainConfig`` (explicit, typed) + the preset's ``ModelConfig`` fitted to the
+  dataset's ``PipelineConfig``; both are saved in every checkpoint and in ``train_config.json``.
+  Interaction / light class weights come from the training split's label counts (paper A).
+* Deterministic from ``--seed``: the batch order of epoch k is a permutation seeded by
+  (seed, k); the model is initialised from the seed.
+* Checkpoints: ``last.pt`` every ``--ckpt-minutes`` and at each epoch end (with optimizer state,
+  epoch and step inside the epoch), ``best.pt`` on the best validation ADE.  Running the same
+  command again resumes from ``last.pt`` (``--max-minutes`` stops cleanly so a time-limited
+  session can continue next time); a finished run says so and exits.
+* Progress: tqdm with loss parts and the last validation ADE; ``log.csv`` per epoch.
+* Scale-out: launched by ``torchrun --nproc_per_node K -m tgn_ros.cli train ...`` each rank
+  trains on its share of every epoch's permutation under DistributedDataParallel (gloo on CPU,
+  nccl on GPUs); rank 0 validates and writes checkpoints.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Dict, List, Optional
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    data: str
+    out: str
+    preset: str = "tgn"
+    epochs: int = 8
+    batch_scenes: int = 16
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    grad_clip: float = 5.0
+    seed: int = 0
+    workers: int = 2
+    ckpt_minutes: float = 5.0
+    max_minutes: float = 0.0        # 0 = no limit
+    max_train_samples: int = 0      # 0 = all
+    max_val_samples: int = 2000
+    threads: int = 0                # torch intra-op threads (0 = torch default)
+    hidden: int = 0                 # 0 = preset's width; else override hidden/edge_hidden
+    hidden_light_labels: bool = False  # paper: light loss only on lights known in the input
+
+
+def _dist_info():
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    return world, rank
+
+
+def _batches(n: int, batch: int, seed: int, epoch: int, world: int, rank: int) -> List[np.ndarray]:
+    perm = np.random.default_rng([seed, epoch]).permutation(n)
+    per = (n // world) if world > 1 else n
+    mine = perm[rank * per:(rank + 1) * per] if world > 1 else perm
+    return [mine[i:i + batch] for i in range(0, len(mine), batch)]
+
+
+def evaluate_ade(model, dataset, batch_scenes: int = 16, collate=None) -> Dict[str, float]:
+    """Mean ADE / FDE (m, map frame) over actors with a full future, in ``dataset``."""
+    import torch
+
+    from ..geometry import node_to_map_points
+    from ..graph_batch import collate as _collate
+    from ..metrics import ade_fde
+
+    collate = collate or _collate
+    errs_a, errs_f, count = 0.0, 0.0, 0
+    model.eval()
+    with torch.inference_mode():
+        for i in range(0, len(dataset), batch_scenes):
+            b = collate([dataset[j] for j in range(i, min(i + batch_scenes, len(dataset)))])
+            out = model(**b.to_tensors())
+            act = np.flatnonzero(b.is_actor)
+            if not len(act):
+                continue
+            poses = b.node_poses[act].astype(np.float64)
+            pred = node_to_map_points(out["traj"][act, :, :2].numpy().astype(np.float64), poses[:, :2], poses[:, 2])
+            gt = node_to_map_points(b.future[act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
+            a, f, n = ade_fde(pred, gt, b.future_mask[act])
+            if n:
+                errs_a += a * n
+                errs_f += f * n
+                count += n
+    model.train()
+    return {"ade": errs_a / count if count else math.nan, "fde": errs_f / count if count else math.nan,
+            "count": count}
+
+
+def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
+    import torch
+    import torch.distributed as dist
+
+    from ..config import PipelineConfig
+    from ..dataset import GraphDataset, manifest_hash
+    from ..graph_batch import collate
+    from ..model.config import preset
+    from ..model.export import load_checkpoint, save_checkpoint
+    from ..model.losses import class_weights_from_counts, loss_from_batch
+    from ..model.tgn import build_model
+
+    world, rank = _dist_info()
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    os.makedirs(cfg.out, exist_ok=True)
+    train_ds = GraphDataset(cfg.data, "train", max_samples=cfg.max_train_samples or None)
+    val_ds = GraphDataset(cfg.data, "val", max_samples=cfg.max_val_samples or None)
+    if not len(train_ds):
+        raise SystemExit(f"tgn train: dataset {cfg.data!r} has no training samples")
+    pipe = PipelineConfig.from_dict(train_ds.manifest["params"]["pipeline_config"])
+    mhash = manifest_hash(train_ds.manifest)
+    last = os.path.join(cfg.out, "last.pt")
+    start_epoch, start_step, best = 0, 0, math.inf
+    torch.manual_seed(cfg.seed)
+    if os.path.isfile(last):
+        ckpt = load_checkpoint(last)
+        mcfg = ckpt["model_config"]
+        extra = ckpt.get("extra", {})
+        if extra.get("train_config", {}).get("preset") not in (None, cfg.preset):
+            raise SystemExit(f"tgn train: {last} was trained with preset {extra['train_config']['preset']!r}, "
+                             f"not {cfg.preset!r}; use another --out")
+        model = build_model(mcfg)
+        model.load_state_dict(ckpt["model_state"])
+        start_epoch, start_step = int(ckpt.get("epoch", 0)), int(ckpt.get("step", 0))
+        best = float(extra.get("best_val_ade", math.inf))
+        resumed = True
+    else:
+        counts = train_ds.label_counts()
+        overrides = {"interaction_weights": class_weights_from_counts(counts["interactions"]),
+                     "light_weights": class_weights_from_counts(counts["lights"])}
+        if cfg.hidden:
+            overrides.update(hidden=cfg.hidden, edge_hidden=cfg.hidden)
+        mcfg = preset(cfg.preset, pipe, **overrides)
+        model = build_model(mcfg)
+        ckpt = None
+        resumed = False
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    if not trainable:  # constant velocity: nothing to learn, export-ready as is
+        if rank == 0:
+            save_checkpoint(last, model, mcfg, pipe, mhash, epoch=cfg.epochs, step=0,
+                            extra={"train_config": dataclasses.asdict(cfg), "best_val_ade": math.nan, "done": True})
+            save_checkpoint(os.path.join(cfg.out, "best.pt"), model, mcfg, pipe, mhash, epoch=cfg.epochs,
+                            extra={"train_config": dataclasses.asdict(cfg)})
+        return {"done": True, "epochs": cfg.epochs, "note": "no trainable parameters"}
+    opt = torch.optim.Adam(trainable, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    if ckpt is not None and "optimizer_state" in ckpt:
+        opt.load_state_dict(ckpt["optimizer_state"])
+    ddp_model = model
+    if world > 1:
+        ddp_model = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
+    if rank == 0:
+        with open(os.path.join(cfg.out, "train_config.json"), "w") as f:
+            json.dump({"train": dataclasses.asdict(cfg), "model": mcfg.to_dict(), "pipeline": pipe.to_dict(),
+                       "manifest_hash": mhash, "train_samples": len(train_ds), "val_samples": len(val_ds),
+                       "world_size": world}, f, indent=1)
+    if start_epoch >= cfg.epochs:
+        if rank == 0:
+            print(f"tgn train: {cfg.out} already finished {cfg.epochs} epochs (best val ADE {best:.3f} m)")
+        return {"done": True, "epochs": start_epoch, "best_val_ade": best, "resumed": resumed}
+
+    from tqdm import tqdm
+
+    t_start = time.monotonic()
+    last_ckpt = t_start
+    val = {"ade": math.nan}
+    stopped = False
+
+    def checkpoint(epoch: int, step: int) -> None:
+        if rank == 0:
+            save_checkpoint(last, model, mcfg, pipe, mhash, optimizer=opt, epoch=epoch, step=step,
+                            extra={"train_config": dataclasses.asdict(cfg), "best_val_ade": best})
+
+    log_path = os.path.join(cfg.out, "log.csv")
+    model.train()
+    for epoch in range(start_epoch, cfg.epochs):
+        batches = _batches(len(train_ds), cfg.batch_scenes, cfg.seed, epoch, world, rank)
+        skip = start_step if epoch == start_epoch else 0
+        loader = torch.utils.data.DataLoader(
+            train_ds, batch_sampler=batches[skip:], num_workers=cfg.workers, collate_fn=collate,
+            persistent_workers=False)
+        bar = tqdm(total=len(batches), initial=skip, desc=f"{cfg.preset} epoch {epoch + 1}/{cfg.epochs}",
+                   disable=not progress or rank != 0, unit="batch", dynamic_ncols=True)
+        sums: Dict[str, float] = {}
+        nsum = 0
+        step = skip
+        for batch in loader:
+            outputs = ddp_model(**batch.to_tensors())
+            loss, parts = loss_from_batch(outputs, batch, mcfg, hidden_light_labels=cfg.hidden_light_labels)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(trainable, cfg.grad_clip)
+            opt.step()
+            step += 1
+            nsum += 1
+            for k, v in parts.items():
+                sums[k] = sums.get(k, 0.0) + float(v)
+            bar.update(1)
+            bar.set_postfix({k: f"{v / nsum:.3f}" for k, v in sums.items()} | {"val_ade": f"{val['ade']:.3f}"})
+            now = time.monotonic()
+            if now - last_ckpt > cfg.ckpt_minutes * 60:
+                checkpoint(epoch, step)
+                last_ckpt = now
+            if cfg.max_minutes and now - t_start > cfg.max_minutes * 60:
+                stopped = True
+                break
+        bar.close()
+        if stopped:
+            checkpoint(epoch, step)
+            if rank == 0:
+                print(f"tgn train: stopped after {cfg.max_minutes} min at epoch {epoch + 1} step {step}/"
+                      f"{len(batches)}; run the same command again to resume")
+            break
+        if rank == 0:
+            val = evaluate_ade(model, val_ds, cfg.batch_scenes) if len(val_ds) else {"ade": math.nan, "fde": math.nan}
+            improved = val["ade"] < best
+            if improved:
+                best = val["ade"]
+                save_checkpoint(os.path.join(cfg.out, "best.pt"), model, mcfg, pipe, mhash, epoch=epoch + 1,
+                                extra={"train_config": dataclasses.asdict(cfg), "val": val})
+            new = not os.path.isfile(log_path)
+            with open(log_path, "a", newline="") as f:
+                w = csv.writer(f)
+                if new:
+                    w.writerow(["epoch", "steps", "seconds"] + [f"train_{k}" for k in sorted(sums)] + ["val_ade", "val_fde"])
+                w.writerow([epoch + 1, step, round(time.monotonic() - t_start, 1)]
+                           + [round(sums[k] / max(nsum, 1), 5) for k in sorted(sums)]
+                           + [round(val["ade"], 4), round(val.get("fde", math.nan), 4)])
+            print(f"epoch {epoch + 1}: train loss {sums.get('total', 0) / max(nsum, 1):.4f}, val ADE {val['ade']:.3f} m, "
+                  f"FDE {val.get('fde', math.nan):.3f} m{' (best)' if improved else ''}")
+        checkpoint(epoch + 1, 0)
+        last_ckpt = time.monotonic()
+        if world > 1:
+            dist.barrier()
+    if world > 1 and dist.is_initialized():
+        dist.destroy_process_group()
+    return {"done": not stopped, "best_val_ade": best, "resumed": resumed}
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    p = argparse.ArgumentParser(prog="tgn train", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    for name, f in fields.items():
+        flag = "--" + name.replace("_", "-")
+        if name in ("data", "out"):
+            p.add_argument(flag, required=True)
+        elif f.type in ("bool", bool):
+            p.add_argument(flag, action="store_true", default=f.default)
+        else:
+            typ = {"int": int, "float": float, "str": str}.get(str(f.type), str)
+            p.add_argument(flag, type=typ, default=f.default)
+    args = vars(p.parse_args(argv))
+    cfg = TrainConfig(**args)
+    result = train(cfg)
+    return 0 if result.get("done") or result.get("best_val_ade") is not None else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

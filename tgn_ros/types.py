@@ -177,8 +177,8 @@ class SceneSnapshot:
 
     ``light_states`` maps map light id -> state seen in the input (lights absent or stale are
     UNKNOWN; the builder treats missing keys as UNKNOWN).  ``ego_id`` is the track id of the
-    self-driving vehicle if known (the 300 m filter centres on it; None = no filter centre, the
-    builder then uses the actor centroid).
+    self-driving vehicle if known (the 300 m filter centres on it; None or absent = no distance
+    filter, and the actor centroid only decides who survives the ``max_actors`` cap).
     """
 
     stamp: float

@@ -30,7 +30,10 @@ import json
 import os
 import tempfile
 import time
+import warnings
 import zipfile
+import zlib
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, Optional, Union
@@ -52,6 +55,14 @@ REQUIRED_META = ("format", "format_version", "tgn_ros_version", "model_config", 
                  "history", "horizon", "dt", "class_names", "manifest_hash")
 
 PathLike = Union[str, os.PathLike]
+
+
+@contextmanager
+def quiet_torchscript():
+    """Silence torch's "torch.jit.* is deprecated" DeprecationWarnings (expected, DESIGN.md)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`torch\.jit\.\w+` is deprecated", category=DeprecationWarning)
+        yield
 
 
 class ModelLoadError(RuntimeError):
@@ -139,11 +150,13 @@ def export_model(model: nn.Module, cfg: ModelConfig, pipeline_cfg, path: PathLik
     was_training = model.training
     model.eval()
     try:
-        scripted = torch.jit.script(model)
+        with quiet_torchscript():
+            scripted = torch.jit.script(model)
     finally:
         model.train(was_training)
     buf = io.BytesIO()  # in memory: the archive's inner folder is then "archive", not the tmp name
-    torch.jit.save(scripted, buf, _extra_files={META_NAME: text})
+    with quiet_torchscript():
+        torch.jit.save(scripted, buf, _extra_files={META_NAME: text})
     _atomic_write(path, lambda tmp: Path(tmp).write_bytes(buf.getvalue()))
     return path
 
@@ -198,11 +211,12 @@ def load_model(path: PathLike, map_location: str = "cpu") -> LoadedModel:
             bad = zf.testzip()
             if bad is not None:
                 raise ModelLoadError(f"model file {path}: corrupt archive member {bad}")
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+    except (zipfile.BadZipFile, OSError, EOFError, zlib.error, ValueError) as exc:
         raise ModelLoadError(f"model file {path}: corrupt archive ({exc})") from None
     extra = {META_NAME: ""}
     try:
-        module = torch.jit.load(str(path), map_location=map_location, _extra_files=extra)
+        with quiet_torchscript():
+            module = torch.jit.load(str(path), map_location=map_location, _extra_files=extra)
     except Exception as exc:  # torch raises RuntimeError / ValueError variants for bad archives
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ModelLoadError(f"model file {path}: not a loadable TorchScript model ({first})") from None

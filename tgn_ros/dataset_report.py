@@ -57,7 +57,9 @@ def render_scene(sample: Dict[str, object], map_path: str, out_png: str, title: 
     fig = plt.figure(figsize=(15, 6))
     ax = fig.add_subplot(1, 3, 1)
     actors = np.flatnonzero(b.is_actor)
-    centre = b.node_poses[actors, :2].mean(0) if len(actors) else np.zeros(2)
+    labelled = b.edge_index[:, b.edge_labels > 0].ravel() if b.num_edges else np.zeros(0, np.int64)
+    focus = labelled if len(labelled) else actors
+    centre = b.node_poses[focus, :2].mean(0) if len(focus) else np.zeros(2)
     if m is not None:
         for lane in m.lanes:
             ax.plot(*lane.left_boundary.T, color="0.8", lw=0.5)
@@ -80,7 +82,7 @@ def render_scene(sample: Dict[str, object], map_path: str, out_png: str, title: 
             fy = y - fut[:, 0] * np.cos(h) + fut[:, 1] * np.sin(h)
             ax.plot(fx[mask], fy[mask], color="tab:blue", lw=0.8, alpha=0.7)
             ax.plot(x, y, "s", color="tab:blue", ms=4)
-            ax.text(x, y, b.node_ids[row], fontsize=6)
+            ax.text(x, y, b.node_ids[row], fontsize=6, clip_on=True)
         else:
             t = int(np.argmax(b.node_types[row]))
             ax.plot(x, y, "o", color={1: "darkred", 2: "orange", 3: "red", 4: "green", 5: "gold", 6: "k"}.get(t, "k"), ms=5)
@@ -88,7 +90,8 @@ def render_scene(sample: Dict[str, object], map_path: str, out_png: str, title: 
     ax.set_ylim(centre[1] - 80, centre[1] + 80)
     ax.set_aspect("equal")
     ax.set_title(title or "scene: true futures (blue), GOING (green) / YIELDING (red) edges", fontsize=9)
-    for k, row in enumerate(actors[:2]):
+    shown = [r for r in dict.fromkeys(labelled.tolist()) if b.is_actor[r]][:2] or list(actors[:2])
+    for k, row in enumerate(shown):
         a2 = fig.add_subplot(1, 3, 2 + k)
         a2.imshow(_colour_raster(b.rasters[row]))
         a2.set_title(f"raster of actor {b.node_ids[row]} (up = heading)", fontsize=9)
@@ -180,7 +183,7 @@ def write_report(root: str) -> str:
         bag = best[2]["bag"]
         map_path = best[2].get("map") or os.path.splitext(bag)[0] + ".map.json.gz"
         render_scene(best[1], map_path, os.path.join(root, "report_scene.png"),
-                     f"{best[2]['name']} t={best[1]['stamp']:.1f}: true futures, GOING (green) / YIELDING (red)")
+                     f"{best[2]['name']}: true futures, GOING (green) / YIELDING (red)")
         lines += ["## One scene", "", f"Scenario `{best[2]['name']}` at t = {best[1]['stamp']:.1f} s: map, true "
                   "6 s futures, autolabelled GOING (green) / YIELDING (red) edges, and the rasters of two actors.",
                   "", "![scene](report_scene.png)", ""]

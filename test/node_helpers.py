@@ -79,10 +79,11 @@ def scene_observations(t: float, scene=SCENE, frame_id: str = "map"):
     return out
 
 
-def objects_msg(t: float, scene=SCENE, frame_id: str = "map"):
+def objects_msg(t: float, scene=SCENE, frame_id: str = "map", stamp: Optional[float] = None):
+    """MarkerArray of ``scene`` at scene time ``t``, stamped ``stamp`` (default ``t``)."""
     from msg_adapters.objects import encode_marker_objects
 
-    return encode_marker_objects(scene_observations(t, scene), t, frame_id)
+    return encode_marker_objects(scene_observations(t, scene), t if stamp is None else stamp, frame_id)
 
 
 def lights_msg(t: float, states: Optional[Dict[int, str]] = None):

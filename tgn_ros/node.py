@@ -184,7 +184,9 @@ class TgnNode(Node):
         self.element_positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in self.map.elements}
         self.light_ids = set(self.map.light_ids())
 
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()        # input buffers and counters
+        self._cycle_lock = threading.Lock()  # one cycle at a time; stop() waits on it
+        self._stopping = False
         self._counts: Counter = Counter()    # decode drops, messages, cycles (cumulative)
         self._base_counters: Counter = Counter()  # pipeline counters of pipelines replaced after a clock jump
         self._last_stamp: Optional[float] = None
@@ -334,12 +336,34 @@ class TgnNode(Node):
         self.get_logger().warning(f"clock jumped back to {stamp:.3f} s (last cycle {self._last_stamp:.3f} s); "
                                   "history cleared", throttle_duration_sec=WARN_THROTTLE_S)
 
+    def stop(self, timeout: float = 10.0) -> bool:
+        """Stop cycling (shutdown): no new cycle starts; waits for a running one to finish.
+
+        Returns False when the running cycle did not finish within ``timeout`` seconds.
+        """
+        self._stopping = True
+        try:
+            self.timer.cancel()
+        except Exception:  # the context may already be shut down (SIGINT): nothing to cancel
+            pass
+        if self._cycle_lock.acquire(timeout=timeout):
+            self._cycle_lock.release()
+            return True
+        return False
+
     def run_cycle(self, stamp: Optional[float] = None) -> CycleResult:
         """One prediction cycle at ``stamp`` (default: the node clock now); publishes everything.
 
         Never raises: an exception is logged, counted (``cycle_errors``) and reported in
-        ``/diagnostics`` with level ERROR.
+        ``/diagnostics`` with level ERROR.  After ``stop()`` it returns at once (nothing published).
         """
+        with self._cycle_lock:
+            if self._stopping:
+                return CycleResult(stamp=float("nan"), stamp_ns=-1, predictions=None, level=LEVEL_ERROR,
+                                   error="node stopped")
+            return self._run_cycle(stamp)
+
+    def _run_cycle(self, stamp: Optional[float]) -> CycleResult:
         t0 = time.perf_counter()
         if stamp is None:
             stamp_ns = int(self.get_clock().now().nanoseconds)
@@ -386,6 +410,8 @@ class TgnNode(Node):
             timings["publish"] = time.perf_counter() - t2
             result.predictions = pred
         except Exception as exc:
+            if self._stopping or not self.context.ok():  # shutting down under a running cycle
+                return result
             with self._lock:
                 self._counts["cycle_errors"] += 1
             result.level = LEVEL_ERROR
@@ -562,6 +588,8 @@ class SimTimeSession:
     def close(self) -> None:
         """Stop spinning, destroy the nodes and shut the private context down (idempotent)."""
         try:
+            if self.node is not None:
+                self.node.stop()
             if getattr(self, "executor", None) is not None:
                 self.executor.shutdown(timeout_sec=5.0)
             if self._thread is not None:
@@ -598,6 +626,7 @@ def main(args=None) -> int:
         rc = 1
     finally:
         if node is not None:
+            node.stop()
             node.destroy_node()
         rclpy.try_shutdown()
     return rc

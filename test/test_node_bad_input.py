@@ -1,0 +1,282 @@
+"""Bad input never kills tgn_node: each case is dropped or handled, counted in /diagnostics, and
+the node keeps publishing (in-process over DDS on sim time).  Bad model / map files are clear
+start-up errors naming the file."""
+import gzip
+import math
+
+import pytest
+
+from node_helpers import (SCENE, T0, Harness, diag_values, domain_for_test, lights_msg, make_map, make_model,
+                          objects_msg, stamp_ns)
+
+PERIOD = 0.5
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad_input")
+    return make_model(d), make_map(d)
+
+
+class Feed:
+    """Sim time moving forward in 0.1 s steps; ``cycle()`` runs to the next 0.5 s boundary."""
+
+    def __init__(self, h: Harness, t: float):
+        self.h, self.t = h, t
+
+    def step(self, objects=None, lights=None, stamp_objects: bool = True):
+        self.t = round(self.t + 0.1, 6)
+        self.h.advance(self.t)
+        if callable(objects):
+            objects = objects(self.t)
+        if callable(lights):
+            lights = lights(self.t)
+        self.h.publish(objects, lights)
+
+    def scene(self, steps: int = 3):
+        for _ in range(steps):
+            self.step(objects_msg, lights_msg)
+
+    def cycle(self):
+        """Advance to the next boundary (no inputs) and return that cycle's outputs and counters."""
+        nxt = round((math.floor(self.t / PERIOD + 1e-9) + 1) * PERIOD, 6)
+        self.t = nxt
+        self.h.advance(nxt)
+        out = self.h.wait_cycle(nxt)
+        return out, diag_values(out["diagnostics"])
+
+
+@pytest.fixture(scope="module")
+def feed(files):
+    model, map_path = files
+    h = Harness({"model_path": model, "map_path": map_path, "max_actors": 40}, domain_for_test(5))
+    f = Feed(h, T0)
+    h.advance(T0)
+    h.wait_cycle(T0)
+    f.scene(5)
+    try:
+        yield f
+    finally:
+        h.close()
+
+
+def _count(v, key):
+    return int(v.get(key, 0))
+
+
+def _healthy(out, v, actors=len(SCENE)):
+    """The cycle published trajectories for the scene and did not fail."""
+    assert _count(v, "cycle_errors") == 0
+    assert out["diagnostics"].status[0].level != b"\x02"
+    assert len(out["trajectories"].joint_names) == actors == _count(v, "actors")
+
+
+def _bad_marker(msg, index=0, **pose):
+    m = msg.markers[index]
+    for k, val in pose.items():
+        if k in ("x", "y"):
+            setattr(m.pose.position, k, val)
+        else:
+            setattr(m.pose.orientation, k, val)
+    return msg
+
+
+def test_nan_and_inf_poses_are_dropped_and_counted(feed):
+    _, v0 = feed.cycle()
+    feed.step(lambda t: _bad_marker(objects_msg(t), 0, x=float("nan")), lights_msg)
+    feed.step(lambda t: _bad_marker(objects_msg(t), 1, y=float("inf")), lights_msg)
+    feed.step(lambda t: _bad_marker(objects_msg(t), 2, w=float("-inf")), lights_msg)
+    feed.scene(1)
+    out, v = feed.cycle()
+    assert _count(v, "objects.decode.non_finite") - _count(v0, "objects.decode.non_finite") == 3
+    _healthy(out, v)
+
+
+def test_wrong_frame_is_dropped_and_counted(feed):
+    _, v0 = feed.cycle()
+    feed.step(lambda t: objects_msg(t, frame_id="odom"), lights_msg)
+    feed.scene(1)
+    out, v = feed.cycle()
+    assert _count(v, "objects.decode.wrong_frame") - _count(v0, "objects.decode.wrong_frame") == len(SCENE)
+    _healthy(out, v)
+
+
+def test_out_of_order_and_duplicate_stamps_are_dropped_and_counted(feed):
+    _, v0 = feed.cycle()
+    feed.scene(1)
+    t = feed.t
+    feed.step(objects_msg(t - 0.3, stamp=t - 0.3))  # older than the last accepted stamp
+    feed.step(objects_msg(t, stamp=t))  # the same stamp again
+    feed.scene(1)
+    out, v = feed.cycle()
+    assert _count(v, "objects.out_of_order") - _count(v0, "objects.out_of_order") == len(SCENE)
+    assert _count(v, "objects.duplicate") - _count(v0, "objects.duplicate") == len(SCENE)
+    _healthy(out, v)
+
+
+def test_unknown_light_ids_are_dropped_and_counted(feed):
+    _, v0 = feed.cycle()
+    feed.step(objects_msg, lambda t: lights_msg(t, {1: "GREEN", 999: "RED", 77: "YELLOW"}))
+    feed.scene(1)
+    out, v = feed.cycle()
+    assert _count(v, "lights.decode.unknown_light_id") - _count(v0, "lights.decode.unknown_light_id") == 2
+    _healthy(out, v)
+
+
+def test_bad_light_text_is_dropped_and_counted(feed):
+    _, v0 = feed.cycle()
+    def bad(t):
+        m = lights_msg(t)
+        m.markers[0].text = "BLUE"
+        return m
+
+    feed.step(objects_msg, bad)
+    out, v = feed.cycle()
+    assert _count(v, "lights.decode.bad_light_text") - _count(v0, "lights.decode.bad_light_text") == 1
+    _healthy(out, v)
+
+
+def test_empty_scene_keeps_publishing(feed):
+    from msg_adapters.node_types import Marker, MarkerArray
+    from msg_adapters.stamps import to_time
+
+    def delete_all(t):
+        m = Marker(action=Marker.DELETEALL)
+        m.header.stamp, m.header.frame_id = to_time(t), "map"
+        return MarkerArray(markers=[m])
+
+    feed.step(delete_all, lights_msg)
+    feed.step(MarkerArray(), lights_msg)  # an empty message
+    out, v = feed.cycle()
+    _healthy(out, v, actors=0)
+    assert out["trajectories"].points == [] and out["interactions"].status == []
+    assert out["markers"].markers[0].action == Marker.DELETEALL
+    out, v = feed.cycle()  # no input at all: still publishing
+    _healthy(out, v, actors=0)
+    feed.scene(5)  # the scene comes back
+    out, v = feed.cycle()
+    _healthy(out, v)
+
+
+def test_thousand_objects_in_one_message(feed):
+    from msg_adapters.objects import encode_marker_objects
+    from tgn_ros.types import ObjectObservation
+
+    def crowd(t):
+        obs = [ObjectObservation(str(1000 + k), "car", t, -90.0 + 6.0 * (k % 30), -90.0 + 6.0 * (k // 30), 0.0)
+               for k in range(1000)]
+        return encode_marker_objects(obs, t, "map")
+
+    _, v0 = feed.cycle()
+    feed.step(crowd)
+    out, v = feed.cycle()
+    assert _count(v, "cycle_errors") == 0
+    assert _count(v, "actors") == 40  # max_actors of this node
+    assert len(out["trajectories"].joint_names) == 40
+    assert _count(v, "graph.max_actors") - _count(v0, "graph.max_actors") >= 1000 - 40
+    assert _count(v, "actors_dropped") >= 1000 - 40
+
+
+def test_exception_in_a_cycle_is_caught_counted_and_the_next_cycle_runs(feed):
+    node = feed.h.node
+    real = node.predictor.predict
+    calls = []
+
+    def failing(stamp):
+        calls.append(stamp)
+        raise RuntimeError("injected failure")
+
+    _, v0 = feed.cycle()
+    node.predictor.predict = failing
+    try:
+        nxt = round(feed.t + PERIOD, 6)
+        feed.t = nxt
+        feed.h.advance(nxt)
+        want = int(round(nxt * 1e9))
+        feed.h.spin_until(lambda: any(stamp_ns(d) == want and d.status[0].level == b"\x02"
+                                      for d in feed.h.received["diagnostics"]), what="the failed cycle's diagnostics")
+    finally:
+        node.predictor.predict = real
+    assert calls
+    feed.scene(2)
+    out, v = feed.cycle()
+    assert _count(v, "cycle_errors") - _count(v0, "cycle_errors") == 1
+    assert out["diagnostics"].status[0].level == b"\x00"
+    failed = [d for d in feed.h.received["diagnostics"] if d.status[0].level == b"\x02"]
+    assert "injected failure" in failed[-1].status[0].message
+
+
+# ------------------------------------------------------------------------------ start-up
+@pytest.fixture
+def ctx():
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    c = Context()
+    rclpy.init(context=c, domain_id=domain_for_test(6), signal_handler_options=SignalHandlerOptions.NO)
+    yield c
+    rclpy.shutdown(context=c)
+
+
+def _start(ctx, **params):
+    from rclpy.parameter import Parameter
+
+    from tgn_ros.node import TgnNode
+
+    return TgnNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+
+
+def _start_error(ctx, **params) -> str:
+    from tgn_ros.node import StartupError
+
+    with pytest.raises(StartupError) as info:
+        _start(ctx, **params)
+    return str(info.value)
+
+
+def test_missing_and_corrupt_model_files_name_the_file(ctx, files, tmp_path):
+    model, map_path = files
+    missing = str(tmp_path / "nope.pt")
+    assert missing in _start_error(ctx, model_path=missing, map_path=map_path)
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a torchscript archive" * 10)
+    assert str(garbage) in _start_error(ctx, model_path=str(garbage), map_path=map_path)
+    cut = tmp_path / "truncated.pt"
+    data = open(model, "rb").read()
+    cut.write_bytes(data[: len(data) // 2])
+    assert str(cut) in _start_error(ctx, model_path=str(cut), map_path=map_path)
+
+
+def test_missing_and_corrupt_map_files_name_the_file(ctx, files, tmp_path):
+    model, map_path = files
+    missing = str(tmp_path / "nope.json.gz")
+    assert missing in _start_error(ctx, model_path=model, map_path=missing)
+    bad_gz = tmp_path / "bad.json.gz"
+    bad_gz.write_bytes(b"\x1f\x8b garbage")
+    assert str(bad_gz) in _start_error(ctx, model_path=model, map_path=str(bad_gz))
+    wrong = tmp_path / "wrong.json.gz"
+    with gzip.open(wrong, "wt") as f:
+        f.write('{"format": "tgn_map", "version": 1, "lanes": [{"id": "a"}]}')
+    msg = _start_error(ctx, model_path=model, map_path=str(wrong))
+    assert str(wrong) in msg and "centerline" in msg
+
+
+def test_invalid_parameters_are_start_up_errors(ctx, files):
+    model, map_path = files
+    assert "qos_reliability" in _start_error(ctx, model_path=model, map_path=map_path, qos_reliability="sometimes")
+    assert "objects_type" in _start_error(ctx, model_path=model, map_path=map_path, objects_type="lidar")
+    assert "rate_hz" in _start_error(ctx, model_path=model, map_path=map_path, rate_hz=-1.0)
+    assert "rate_hz" in _start_error(ctx, model_path=model, map_path=map_path, rate_hz="fast")
+
+
+def test_odometry_inputs_when_configured(ctx, files):
+    """objects_type=odometry subscribes nav_msgs/Odometry (one message per object)."""
+    from msg_adapters.node_types import Odometry
+
+    model, map_path = files
+    node = _start(ctx, model_path=model, map_path=map_path, objects_type="odometry")
+    try:
+        assert node.objects_sub.msg_type is Odometry
+    finally:
+        node.destroy_node()

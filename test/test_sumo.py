@@ -332,6 +332,38 @@ def test_ci_vehicles_stay_on_lanes(ci_runs):
     assert len(pts) > 0
 
 
+def test_ci_stopped_vehicles_front_at_stop_line(ci_runs):
+    """Marker pose is the CENTRE: a vehicle stopped at a stop line has its front bumper
+    (centre + length/2 along the yaw) just before the line, not length/2 past it."""
+    a, man, _, _ = ci_runs
+    e = man["scenarios"][0]
+    m = load_map(str(a / e["map"]))
+    _, msgs = _messages(a / e["bag"])
+    prev, fronts = {}, []
+    for topic, _, _, msg in msgs:
+        if topic != "/tgn_node/input/objects":
+            continue
+        cur = {}
+        for mk in msg.markers:
+            if mk.action != 0:
+                continue
+            x, y, L = mk.pose.position.x, mk.pose.position.y, mk.scale.x
+            q = mk.pose.orientation
+            yaw = 2 * math.atan2(q.z, q.w)
+            cur[mk.id] = (x, y)
+            if mk.id in prev and math.hypot(x - prev[mk.id][0], y - prev[mk.id][1]) < 1e-3:  # stopped
+                fx, fy = x + 0.5 * L * math.cos(yaw), y + 0.5 * L * math.sin(yaw)
+                for el in m.elements:
+                    h = el.heading
+                    dx, dy = fx - el.position[0], fy - el.position[1]
+                    along, lat = dx * math.cos(h) + dy * math.sin(h), -dx * math.sin(h) + dy * math.cos(h)
+                    if abs(lat) < 3.5 and -3 < along < 3 and abs((yaw - h + math.pi) % (2 * math.pi) - math.pi) < 0.3:
+                        fronts.append(along)
+        prev = cur
+    assert len(fronts) > 10
+    assert max(fronts) < 0.3 and np.median(fronts) > -2.0
+
+
 def test_ci_is_deterministic_and_resumable(ci_runs):
     a, ma, b, mb = ci_runs
     ea, eb = ma["scenarios"][0], mb["scenarios"][0]

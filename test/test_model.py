@@ -199,6 +199,8 @@ def test_node_type_override_flips_a_light():
         ref = model(**flipped)
     torch.testing.assert_close(green["traj"], ref["traj"])
     assert (green["traj"][:2] - red["traj"][:2]).abs().max() > 1e-5  # actors 0, 1 see the light
+    with pytest.raises(Exception, match="node_type_override"):
+        model.decode(*x.values(), None, torch.tensor([-1, -1, -1, 7]))
 
 
 def test_no_velocity_rows():
@@ -435,3 +437,32 @@ def test_to_predictions_by_hand():
     assert q0.light_input == [LightState.YELLOW]
     with pytest.raises(ValueError, match="traj"):
         to_predictions(batch, {**out, "traj": traj[:4]})
+
+
+def test_map_encoder_eval_chunks_match_one_batch():
+    from tgn_ros.model.encoders import MapEncoder
+
+    torch.manual_seed(0)
+    enc = MapEncoder(7, 40, 40, 16, cnn_channels=8)
+    enc.train()(torch.rand(6, 7, 40, 40))  # move the BatchNorm running statistics off their init
+    with torch.no_grad():
+        for block in enc.cnn:
+            block.bn.weight.uniform_(0.5, 2.0)
+            block.bn.bias.normal_()
+    enc.eval()
+    x = (torch.rand(7, 7, 40, 40) > 0.7).to(torch.uint8) * 255
+    with torch.no_grad():
+        whole = enc(x)
+        enc.eval_chunk = 3  # 7 nodes -> chunks of 3, 3, 1
+        chunked = enc(x)
+        scripted = torch.jit.script(enc)(x)
+    torch.testing.assert_close(chunked, whole)
+    torch.testing.assert_close(scripted, whole)
+    # eval mode folds BatchNorm into the conv: same as conv -> bn (running stats) -> relu
+    block = enc.cnn[0]
+    xf = x.float() / 255
+    with torch.no_grad():
+        ref = torch.relu(torch.nn.functional.batch_norm(block.conv(xf), block.bn.running_mean, block.bn.running_var,
+                                                        block.bn.weight, block.bn.bias, False, 0.0, block.bn.eps))
+        torch.testing.assert_close(block(xf), ref, rtol=1e-5, atol=1e-6)
+    assert MapEncoder(7, 200, 200, 16).eval_chunk == 4  # 32 x 100 x 100 floats per node

@@ -66,13 +66,13 @@ def edge_features(node_poses: Tensor, states: Tensor, edge_index: Tensor, pos_sc
     pos_map = node_poses[:, :2] + node_to_map_vec(states[:, 0:2], cos_h, sin_h)
     src = edge_index[0]
     dst = edge_index[1]
-    cd = cos_h[dst]
-    sd = sin_h[dst]
-    rel_p = map_to_node_vec(pos_map[src] - pos_map[dst], cd, sd) / pos_scale
+    cd = cos_h.index_select(0, dst)
+    sd = sin_h.index_select(0, dst)
+    rel_p = map_to_node_vec(pos_map.index_select(0, src) - pos_map.index_select(0, dst), cd, sd) / pos_scale
     if not with_velocity:
         return rel_p
     vel_map = node_to_map_vec(states[:, 2:4], cos_h, sin_h)
-    rel_v = map_to_node_vec(vel_map[src] - vel_map[dst], cd, sd) / vel_scale
+    rel_v = map_to_node_vec(vel_map.index_select(0, src) - vel_map.index_select(0, dst), cd, sd) / vel_scale
     return torch.cat((rel_p, rel_v), dim=1)
 
 
@@ -95,7 +95,7 @@ class EdgeModel(nn.Module):
 
     def hidden_act(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor) -> Tensor:
         """First layer + ReLU -> (E, hidden)."""
-        return torch.relu(self.lin_e(e) + self.lin_src(h)[src] + self.lin_dst(h)[dst])
+        return torch.relu(self.lin_e(e) + self.lin_src(h).index_select(0, src) + self.lin_dst(h).index_select(0, dst))
 
     def forward(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor) -> Tensor:
         """e (E, edge_in), h (N, node_dim), src/dst (E,) -> (E, hidden)."""
@@ -136,8 +136,8 @@ class TypedEdgeModel(nn.Module):
             w_s.append(model.lin_src.weight)
             w_d.append(model.lin_dst.weight)
         f = torch.nn.functional
-        z = f.linear(e, torch.cat(w_e, 0), torch.cat(b_e, 0)) + f.linear(h, torch.cat(w_s, 0))[src] \
-            + f.linear(h, torch.cat(w_d, 0))[dst]
+        z = f.linear(e, torch.cat(w_e, 0), torch.cat(b_e, 0)) + f.linear(h, torch.cat(w_s, 0)).index_select(0, src) \
+            + f.linear(h, torch.cat(w_d, 0)).index_select(0, dst)
         a = torch.relu(z).reshape(e.shape[0], self.num_types, self.hidden) * probs.unsqueeze(2)
         return a.reshape(e.shape[0], self.num_types * self.hidden)
 

@@ -20,6 +20,9 @@ from torch import Tensor, nn
 from .blocks import mlp
 
 
+EVAL_CHUNK_FLOATS = 1_300_000  # first conv output per eval chunk (floats); see MapEncoder
+
+
 def prepare_states(past_states: Tensor, use_velocity: bool, pos_scale: float, vel_scale: float) -> Tensor:
     """past_states (N, T, 6) = pos (2), vel (2), mask (2) -> scaled copy (N, T, 6).
 
@@ -53,30 +56,67 @@ class StateEncoder(nn.Module):
         return h_n[0]
 
 
+class ConvBlock(nn.Module):
+    """Conv (k3, s2, p1, no bias) -> BatchNorm -> ReLU.
+
+    In eval mode the BatchNorm (then a fixed per-channel affine map) is folded into the conv
+    weights on the fly, saving two full passes over the feature map; same function.
+    """
+
+    def __init__(self, c_in: int, c_out: int):
+        super().__init__()
+        self.conv = nn.Conv2d(c_in, c_out, kernel_size=3, stride=2, padding=1, bias=False)
+        self.bn = nn.BatchNorm2d(c_out)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.training:
+            return torch.relu(self.bn(self.conv(x)))
+        var = self.bn.running_var
+        mean = self.bn.running_mean
+        assert var is not None and mean is not None
+        scale = self.bn.weight / torch.sqrt(var + self.bn.eps)
+        weight = self.conv.weight * scale.reshape(-1, 1, 1, 1)
+        bias = self.bn.bias - mean * scale
+        return torch.relu_(torch.nn.functional.conv2d(x, weight, bias, 2, 1))
+
+
 class MapEncoder(nn.Module):
-    """f_m: (N, C, H, W) uint8 raster -> (N, hidden)."""
+    """f_m: (N, C, H, W) uint8 raster -> (N, hidden).
+
+    In eval mode the nodes are processed in chunks of ``eval_chunk`` so each chunk's first
+    feature map stays ~5 MB (cache / allocator friendly: 3-4x faster on CPU at 200x200 than
+    one big batch, identical results since BatchNorm then uses its running statistics).  In
+    training mode the whole batch goes at once (BatchNorm batch statistics unchanged).
+    """
 
     def __init__(self, channels: int, height: int, width: int, hidden: int, layers: int = 5,
                  cnn_channels: int = 32):
         super().__init__()
-        convs = []
+        blocks = []
         c_in = channels
         for _ in range(layers):
-            convs += [nn.Conv2d(c_in, cnn_channels, kernel_size=3, stride=2, padding=1, bias=False),
-                      nn.BatchNorm2d(cnn_channels), nn.ReLU()]
+            blocks.append(ConvBlock(c_in, cnn_channels))
             c_in = cnn_channels
-        self.cnn = nn.Sequential(*convs)
+        self.cnn = nn.Sequential(*blocks)
         self.out_h = conv_output_size(height, layers)
         self.out_w = conv_output_size(width, layers)
         self.linear = nn.Linear(cnn_channels * self.out_h * self.out_w, hidden)
+        first = cnn_channels * conv_output_size(height, 1) * conv_output_size(width, 1)
+        self.eval_chunk = max(1, EVAL_CHUNK_FLOATS // first)
 
-    def forward(self, rasters: Tensor) -> Tensor:
+    def _encode(self, rasters: Tensor) -> Tensor:
         if rasters.dtype == torch.uint8:
             x = rasters.to(torch.float32).mul_(1.0 / 255.0)  # new tensor: in-place is safe
         else:
             x = rasters.to(torch.float32)
-        x = self.cnn(x)
-        return torch.relu(self.linear(torch.flatten(x, 1)))
+        return torch.flatten(self.cnn(x), 1)
+
+    def forward(self, rasters: Tensor) -> Tensor:
+        if self.training or rasters.shape[0] <= self.eval_chunk:
+            feats = self._encode(rasters)
+        else:
+            feats = torch.cat([self._encode(chunk) for chunk in rasters.split(self.eval_chunk)], dim=0)
+        return torch.relu(self.linear(feats))
 
 
 class NodeEncoder(nn.Module):

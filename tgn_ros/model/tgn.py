@@ -72,6 +72,8 @@ def apply_type_override(node_types: Tensor, override: Optional[Tensor]) -> Tenso
         return node_types
     if override.dim() != 1 or override.shape[0] != node_types.shape[0]:
         raise ValueError("node_type_override must be (N,) int64, -1 = keep")
+    if bool((override > 6).any()):
+        raise ValueError("node_type_override values must be NodeType indices 0..6 or -1 (keep)")
     keep = override < 0
     onehot = torch.nn.functional.one_hot(override.clamp(0, 6).to(torch.int64),
                                          7).to(node_types.dtype)

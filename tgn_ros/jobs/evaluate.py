@@ -1,0 +1,351 @@
+"""``tgn evaluate``: compare models on the held-out test networks.
+
+    tgn evaluate --data work_data/ds_full [--data work_data/ds_full_er] \
+                 --model tgn=runs/tgn/best.pt --model rasternet=runs/rasternet/best.pt ... \
+                 [--constvel] --out results/ [--max-scenes 1500] [--split test]
+
+Each ``--model NAME=PATH`` is a training checkpoint or an exported TorchScript file; it is run
+on the dataset (among the ``--data`` folders) whose pipeline config matches the one it was
+trained with (elements as nodes vs raster channels, resolution).  Metrics (``tgn_ros.metrics``,
+the same code as ``tgn replay --metrics``):
+
+* ADE / FDE at 6 s and collision rate over actors with a full 6 s future, and the same on the
+  paper's "target" subset (future mean speed differs from past mean speed by >= 5 m/s);
+* interaction accuracy, per-class precision / recall / F1 on autolabelled actor-actor edges;
+* accuracy of inferred states of lights hidden in the input, beside the majority-class baseline
+  (most frequent known light state of the validation split).
+
+Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.png`` and a few
+rendered scenes ``scene_*.png`` (predicted vs true paths, predicted interaction arrows).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from ..config import PipelineConfig
+from ..geometry import node_to_map_points
+from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, NodeType
+
+TARGET_SPEED_CHANGE = 5.0
+
+
+class EvalModel:
+    """A model to evaluate: a torch module (eager or scripted) with its configs."""
+
+    def __init__(self, name: str, module, model_cfg, pipeline_cfg: PipelineConfig, path: str):
+        self.name, self.module, self.model_cfg, self.pipeline_cfg, self.path = name, module, model_cfg, pipeline_cfg, path
+
+
+def load_eval_model(name: str, path: str) -> EvalModel:
+    from ..model.export import ModelLoadError, load_model, model_from_checkpoint
+
+    try:
+        module, ckpt = model_from_checkpoint(path)
+        return EvalModel(name, module, ckpt["model_config"], ckpt["pipeline_config"], path)
+    except ModelLoadError as first:
+        try:
+            lm = load_model(path)
+        except ModelLoadError:
+            raise first from None
+        return EvalModel(name, lm.module, lm.model_config, lm.pipeline_config, path)
+
+
+def constvel_model(pipeline_cfg: PipelineConfig) -> EvalModel:
+    from ..model.config import preset
+    from ..model.tgn import build_model
+
+    cfg = preset("constvel", pipeline_cfg)
+    return EvalModel("constant velocity", build_model(cfg).eval(), cfg, pipeline_cfg, "")
+
+
+def _same_pipeline(a: PipelineConfig, b: PipelineConfig) -> bool:
+    return a.raster == b.raster and a.history == b.history
+
+
+def speed_stats(batch, rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Past / future mean speeds (m/s) of ``rows`` (observed past states, labelled future)."""
+    past = batch.past_states[rows]
+    pm = past[:, :, 4] > 0
+    ps = np.linalg.norm(past[:, :, 2:4], axis=-1)
+    fut = batch.future[rows]
+    fm = batch.future_mask[rows]
+    fs = np.linalg.norm(fut[:, :, 2:4], axis=-1)
+    p = (ps * pm).sum(1) / np.maximum(pm.sum(1), 1)
+    f = (fs * fm).sum(1) / np.maximum(fm.sum(1), 1)
+    return p, f
+
+
+class Accumulator:
+    """Running sums of one model's metrics over the test scenes."""
+
+    def __init__(self, horizon: int):
+        self.err = {"all": [], "target": []}
+        self.collided = {"all": 0, "target": 0}
+        self.counted = {"all": 0, "target": 0}
+        self.inter_true: List[np.ndarray] = []
+        self.inter_pred: List[np.ndarray] = []
+        self.light_true: List[np.ndarray] = []
+        self.light_pred: List[np.ndarray] = []
+        self.horizon = horizon
+
+    def add(self, batch, out: Dict[str, np.ndarray], has_interactions: bool, has_lights: bool) -> None:
+        from ..metrics import collision_rate
+
+        act = np.flatnonzero(batch.is_actor)
+        if len(act):
+            poses = batch.node_poses[act].astype(np.float64)
+            pred = node_to_map_points(out["traj"][act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
+            gt = node_to_map_points(batch.future[act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
+            full = batch.future_mask[act].all(axis=1)
+            pspeed, fspeed = speed_stats(batch, act)
+            target = full & (np.abs(fspeed - pspeed) >= TARGET_SPEED_CHANGE)
+            err = np.linalg.norm(pred - gt, axis=-1)  # (A, T)
+            sizes = batch.actor_sizes[act].astype(np.float64)
+            scenes = batch.node_scene[act]
+            for key, sel in (("all", full), ("target", target)):
+                if sel.any():
+                    self.err[key].append(err[sel])
+                    cr = collision_rate(pred, sizes, scenes, yaw0=poses[:, 2], valid=sel)
+                    self.collided[key] += int(round(cr * sel.sum()))
+                    self.counted[key] += int(sel.sum())
+        if has_interactions and batch.num_edges:
+            keep = batch.edge_labels >= 0
+            self.inter_true.append(batch.edge_labels[keep])
+            self.inter_pred.append(np.argmax(out["edge_probs"][keep], axis=1))
+        if has_lights:
+            keep = batch.light_hidden & (batch.light_labels >= 0)
+            self.light_true.append(batch.light_labels[keep])
+            self.light_pred.append(np.argmax(out["light_logits"][keep], axis=1))
+
+    def result(self) -> Dict[str, object]:
+        from ..metrics import classification_report
+
+        r: Dict[str, object] = {}
+        for key in ("all", "target"):
+            e = np.concatenate(self.err[key]) if self.err[key] else np.zeros((0, self.horizon))
+            r[key] = {"ade": float(e.mean()) if len(e) else math.nan,
+                      "fde": float(e[:, -1].mean()) if len(e) else math.nan,
+                      "cr": self.collided[key] / self.counted[key] if self.counted[key] else math.nan,
+                      "count": int(len(e)),
+                      "ade_by_horizon": e.mean(0).tolist() if len(e) else []}
+        if self.inter_true:
+            r["interactions"] = classification_report(np.concatenate(self.inter_true),
+                                                      np.concatenate(self.inter_pred), INTERACTION_NAMES)
+        if self.light_true:
+            r["hidden_lights"] = classification_report(np.concatenate(self.light_true),
+                                                       np.concatenate(self.light_pred), LIGHT_CLASS_NAMES)
+        return r
+
+
+def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int) -> Tuple[Dict[str, object], list]:
+    import torch
+
+    from ..graph_batch import collate
+
+    acc = Accumulator(m.model_cfg.horizon)
+    kept = []
+    n = min(len(dataset), max_scenes) if max_scenes else len(dataset)
+    has_i = m.model_cfg.model_kind == "tgn" and m.model_cfg.interaction_prediction
+    has_l = m.model_cfg.model_kind == "tgn" and m.model_cfg.light_prediction and m.model_cfg.elements_as_nodes
+    from tqdm import tqdm
+
+    with torch.inference_mode():
+        for i in tqdm(range(0, n, batch_scenes), desc=f"evaluate {m.name}", unit="batch"):
+            b = collate([dataset[j] for j in range(i, min(i + batch_scenes, n))])
+            out = {k: v.numpy() for k, v in m.module(**b.to_tensors()).items()}
+            acc.add(b, out, has_i, has_l)
+            if len(kept) < 3 and b.num_edges and (b.edge_labels > 0).any():
+                first = int(b.node_scene[b.edge_index[0, int(np.argmax(b.edge_labels > 0))]])
+                kept.append((b, out, dataset.scene_names[i + first]))
+    return acc.result(), kept
+
+
+def majority_light_baseline(val_ds, test_hidden: np.ndarray) -> Tuple[str, float]:
+    counts = val_ds.label_counts()["lights"] if len(val_ds) else np.ones(3)
+    k = int(np.argmax(counts))
+    acc = float(np.mean(test_hidden == k)) if len(test_hidden) else math.nan
+    return LIGHT_CLASS_NAMES[k], acc
+
+
+def render_prediction(batch, out, map_path: Optional[str], png: str, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..map_format import load_map
+
+    scene = int(batch.node_scene[np.flatnonzero(batch.edge_labels > 0)[0] if (batch.edge_labels > 0).any() else 0]) \
+        if batch.num_edges else 0
+    rows = np.flatnonzero(batch.node_scene == scene)
+    fig, ax = plt.subplots(figsize=(7, 7))
+    if map_path and os.path.isfile(map_path):
+        m = load_map(map_path)
+        for lane in m.lanes:
+            ax.plot(*lane.left_boundary.T, color="0.85", lw=0.5)
+            ax.plot(*lane.right_boundary.T, color="0.85", lw=0.5)
+    poses = batch.node_poses.astype(np.float64)
+    act = rows[batch.is_actor[rows]]
+    pred = node_to_map_points(out["traj"][act, :, :2].astype(np.float64), poses[act, :2], poses[act, 2])
+    gt = node_to_map_points(batch.future[act, :, :2].astype(np.float64), poses[act, :2], poses[act, 2])
+    for k, r in enumerate(act):
+        mk = batch.future_mask[r]
+        ax.plot(gt[k, mk, 0], gt[k, mk, 1], color="tab:blue", lw=1.2, alpha=0.8)
+        ax.plot(pred[k, :, 0], pred[k, :, 1], color="tab:orange", lw=1.2, ls="--")
+        ax.plot(*poses[r, :2], "s", color="k", ms=4)
+        ax.text(*poses[r, :2], batch.node_ids[r], fontsize=6, clip_on=True)
+    if "edge_probs" in out and batch.num_edges:
+        in_scene = np.isin(batch.edge_index[0], act) & np.isin(batch.edge_index[1], act)
+        labels = np.argmax(out["edge_probs"], axis=1)
+        for e in np.flatnonzero(in_scene & (labels > 0)):
+            i, j = batch.edge_index[:, e]
+            if labels[e] == 2:  # i yields to j: arrow from the yielder to who goes
+                ax.annotate("", xy=poses[j, :2], xytext=poses[i, :2],
+                            arrowprops=dict(arrowstyle="->", color="tab:red", lw=1.0))
+    for r in rows[~batch.is_actor[rows]]:
+        t = int(np.argmax(batch.node_types[r]))
+        ax.plot(*poses[r, :2], "o", color={1: "darkred", 2: "orange", 3: "red", 4: "green", 5: "gold", 6: "k"}.get(t, "k"), ms=5)
+    c = poses[act, :2].mean(0) if len(act) else np.zeros(2)
+    ax.set_xlim(c[0] - 90, c[0] + 90)
+    ax.set_ylim(c[1] - 90, c[1] + 90)
+    ax.set_aspect("equal")
+    ax.set_title(title + "\ntrue (blue) vs predicted (orange dashed); red arrow: predicted 'yields to'", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline: Tuple[str, float]) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..metrics import finite_or_none
+
+    os.makedirs(out_dir, exist_ok=True)
+    with open(os.path.join(out_dir, "eval.json"), "w") as f:
+        json.dump(finite_or_none({"results": results, "hidden_light_majority_baseline": list(baseline)}), f, indent=1)
+    cols = ["model", "ADE", "FDE", "CR %", "target ADE", "target FDE", "target CR %", "actors", "target actors",
+            "interaction acc", "GOING F1", "YIELDING F1", "hidden-light acc"]
+
+    def fmt(x, p=3):
+        return "" if x is None or (isinstance(x, float) and not math.isfinite(x)) else (f"{x:.{p}f}" if isinstance(x, float) else str(x))
+
+    rows = []
+    for name, r in results.items():
+        inter = r.get("interactions") or {}
+        pc = inter.get("per_class", {})
+        rows.append([name, fmt(r["all"]["ade"]), fmt(r["all"]["fde"]), fmt(100 * r["all"]["cr"], 2) if math.isfinite(r["all"]["cr"]) else "",
+                     fmt(r["target"]["ade"]), fmt(r["target"]["fde"]),
+                     fmt(100 * r["target"]["cr"], 2) if math.isfinite(r["target"]["cr"]) else "",
+                     str(r["all"]["count"]), str(r["target"]["count"]),
+                     fmt(inter.get("accuracy")), fmt(pc.get("GOING", {}).get("f1")), fmt(pc.get("YIELDING", {}).get("f1")),
+                     fmt((r.get("hidden_lights") or {}).get("accuracy"))])
+    with open(os.path.join(out_dir, "eval_table.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        w.writerows(rows)
+    md = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)] + ["| " + " | ".join(r) + " |" for r in rows]
+    md += ["", f"Hidden-light majority-class baseline (most frequent known state in val: {baseline[0]}): "
+           f"accuracy {fmt(baseline[1])} on the same hidden lights.", "",
+           "ADE/FDE in metres over actors with a full 6 s future on the held-out test networks; CR = share of "
+           "those actors whose predicted trajectory overlaps another actor's in space-time; target = future mean "
+           "speed differs from past mean speed by >= 5 m/s.", "", "![ADE by horizon](ade_by_horizon.png)"]
+    path = os.path.join(out_dir, "eval_table.md")
+    with open(path, "w") as f:
+        f.write("\n".join(md) + "\n")
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, r in results.items():
+        h = r["all"]["ade_by_horizon"]
+        if h:
+            ax.plot(0.5 * np.arange(1, len(h) + 1), h, marker=".", label=name)
+    ax.set_xlabel("horizon (s)")
+    ax.set_ylabel("displacement error (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out_dir, "ade_by_horizon.png"), dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    from ..dataset import GraphDataset
+
+    p = argparse.ArgumentParser(prog="tgn evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", action="append", required=True, help="built dataset folder(s)")
+    p.add_argument("--model", action="append", default=[], help="NAME=PATH (checkpoint or exported .pt)")
+    p.add_argument("--constvel", action="store_true", help="add the constant-velocity baseline")
+    p.add_argument("--out", required=True)
+    p.add_argument("--split", default="test")
+    p.add_argument("--max-scenes", type=int, default=0, help="0 = all scenes of the split")
+    p.add_argument("--batch-scenes", type=int, default=16)
+    p.add_argument("--threads", type=int, default=0)
+    args = p.parse_args(argv)
+    import torch
+
+    os.makedirs(args.out, exist_ok=True)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    datasets = []
+    for d in args.data:
+        with open(os.path.join(d, "manifest.json")) as f:
+            pipe = PipelineConfig.from_dict(json.load(f)["params"]["pipeline_config"])
+        datasets.append((d, pipe))
+    models: List[EvalModel] = []
+    if args.constvel:
+        models.append(constvel_model(datasets[0][1]))
+    for spec in args.model:
+        if "=" not in spec:
+            print(f"tgn evaluate: --model expects NAME=PATH, got {spec!r}", file=sys.stderr)
+            return 2
+        name, path = spec.split("=", 1)
+        models.append(load_eval_model(name, path))
+    loaded: Dict[str, object] = {}
+    results: Dict[str, Dict[str, object]] = {}
+    hidden_truth = np.zeros(0, np.int64)
+    for m in models:
+        match = [d for d, pipe in datasets if _same_pipeline(pipe, m.pipeline_cfg)]
+        if not match:
+            print(f"tgn evaluate: no --data folder matches the pipeline of {m.name} ({m.path})", file=sys.stderr)
+            return 2
+        if match[0] not in loaded:
+            loaded[match[0]] = GraphDataset(match[0], args.split)
+        ds = loaded[match[0]]
+        r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes)
+        results[m.name] = r
+        print(f"{m.name}: ADE {r['all']['ade']:.3f} FDE {r['all']['fde']:.3f} CR {100 * r['all']['cr']:.2f} % "
+              f"| target ADE {r['target']['ade']:.3f}")
+        if "hidden_lights" in r and not len(hidden_truth):
+            keep = []
+            n = min(len(ds), args.max_scenes) if args.max_scenes else len(ds)
+            for j in range(n):
+                b = ds[j]
+                keep.append(b.light_labels[b.light_hidden & (b.light_labels >= 0)])
+            hidden_truth = np.concatenate(keep) if keep else hidden_truth
+        if kept and m.model_cfg.model_kind == "tgn":
+            bags = {e["name"]: e["bag"] for e in ds.manifest["scenarios"]}
+            safe = "".join(ch if ch.isalnum() else "_" for ch in m.name)
+            for k, (b, out, scene_name) in enumerate(kept):
+                map_path = os.path.splitext(bags[scene_name])[0] + ".map.json.gz" if scene_name in bags else None
+                render_prediction(b, out, map_path, os.path.join(args.out, f"scene_{safe}_{k}.png"),
+                                  f"{m.name}: {scene_name}")
+    val = GraphDataset(datasets[0][0], "val", max_samples=3000)
+    baseline = majority_light_baseline(val, hidden_truth)
+    path = write_outputs(results, args.out, baseline)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -136,6 +136,24 @@ def test_bad_light_text_is_dropped_and_counted(feed):
     _healthy(out, v)
 
 
+def test_stale_light_states_count_as_unknown_and_are_inferred(feed):
+    feed.scene(2)
+    out, v0 = feed.cycle()
+    fresh = {st.name: {kv.key: kv.value for kv in st.values} for st in out["traffic_lights"].status}
+    assert fresh["light:1"]["inferred"] == "false"
+    for _ in range(12):  # 1.2 s of objects without any light message (max_light_age 1.0 s)
+        feed.step(objects_msg)
+    out, v = feed.cycle()
+    stale = {st.name: {kv.key: kv.value for kv in st.values} for st in out["traffic_lights"].status}
+    assert stale["light:1"]["inferred"] == "true" and stale["light:1"]["input"] == "UNKNOWN"
+    assert _count(v, "lights.stale") > _count(v0, "lights.stale")
+    _healthy(out, v)
+    feed.scene(1)  # a fresh light message makes it known again
+    out, v = feed.cycle()
+    back = {st.name: {kv.key: kv.value for kv in st.values} for st in out["traffic_lights"].status}
+    assert back["light:1"]["inferred"] == "false" and back["light:1"]["input"] == "GREEN"
+
+
 def test_empty_scene_keeps_publishing(feed):
     from msg_adapters.node_types import Marker, MarkerArray
     from msg_adapters.stamps import to_time

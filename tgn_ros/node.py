@@ -248,14 +248,15 @@ class TgnNode(Node):
         return predictor
 
     def _capture_builds(self, pipeline) -> None:
-        """Keep the last (GraphBatch, SceneSnapshot) of ``pipeline.build`` (current actor poses for
-        the outputs, graph-level drop counts for /diagnostics); ``Predictor.predict`` returns only
-        the Predictions."""
+        """Wrap ``pipeline.build``: hold the buffer lock while it reads the buffers (snapshot and
+        graph), and keep its last (GraphBatch, SceneSnapshot) for the outputs (current actor poses)
+        and /diagnostics (graph-level drops); ``Predictor.predict`` returns only the Predictions."""
         build = pipeline.build
 
         def capture(stamp):
-            batch, snap = build(stamp)
-            self._last_build = (batch, snap)
+            with self._lock:  # the input buffers are read here; inference runs outside the lock
+                batch, snap = build(stamp)
+                self._last_build = (batch, snap)
             return batch, snap
 
         pipeline.build = capture
@@ -268,6 +269,9 @@ class TgnNode(Node):
     def _count_decode(self, kind: str, res) -> None:
         for reason, n in res.drops.items():
             self._counts[f"{kind}.decode.{reason}"] += n
+
+    def _log_decode(self, kind: str, res) -> None:
+        """Throttled warnings for one decoded message (wrong frames separately from the rest)."""
         if res.drops.get("wrong_frame"):
             self.get_logger().warning(
                 f"{kind}: {res.drops['wrong_frame']} entries not in the fixed frame {self.fixed_frame!r} "
@@ -289,6 +293,7 @@ class TgnNode(Node):
                 self._counts["objects.messages"] += 1
                 self._count_decode("objects", res)
                 self.predictor.pipeline.add_objects(res.items)
+            self._log_decode("objects", res)
         except Exception as exc:  # never let one message kill the node
             self._input_error("objects", exc)
 
@@ -300,6 +305,7 @@ class TgnNode(Node):
                 self._counts["lights.messages"] += 1
                 self._count_decode("lights", res)
                 self.predictor.pipeline.add_lights(res.lights)
+            self._log_decode("lights", res)
         except Exception as exc:
             self._input_error("lights", exc)
 
@@ -378,7 +384,10 @@ class TgnNode(Node):
                     self._reset_pipeline_locked(stamp)
                 self._last_stamp = stamp
                 self._last_build = None
-                pred = self.predictor.predict(stamp)
+            # the buffers are read only inside pipeline.build, which holds the lock (see
+            # _capture_builds): inputs keep arriving while the model runs
+            pred = self.predictor.predict(stamp)
+            with self._lock:
                 built = self._last_build
                 if built is not None:
                     for reason, n in built[0].meta.get("dropped", {}).items():

@@ -257,8 +257,9 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     lock = threading.Lock()
     node = session.node
     period_ns = int(round(NS / float(node.params["rate_hz"])))
-    writer = BagWriter(out)
+    writer = None
     try:
+        writer = BagWriter(out)
         names = {"~/output/trajectories": node.pub_trajectories.topic_name,
                  "~/output/interactions": node.pub_interactions.topic_name,
                  "~/output/traffic_lights": node.pub_lights.topic_name,
@@ -333,8 +334,9 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
         try:
             session.close()
         finally:
-            with lock:
-                writer.close()
+            if writer is not None:
+                with lock:
+                    writer.close()  # also after Ctrl-C: the output is a complete, readable bag
     return result
 
 
@@ -531,6 +533,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     except BagReadError as exc:
         print(f"tgn replay: error: input bag unreadable: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(f"tgn replay: interrupted; {args.out} holds the cycles replayed so far", file=sys.stderr)
+        return 130
     wall = time.perf_counter() - t0
     print(f"replay: {res.messages_in} input messages, {res.cycles} cycles ({res.warn_cycles} overrun, "
           f"{res.error_cycles} failed), {res.messages_out} output messages in {wall:.1f} s -> {args.out}",

@@ -95,7 +95,10 @@ class EdgeModel(nn.Module):
 
     def hidden_act(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor) -> Tensor:
         """First layer + ReLU -> (E, hidden)."""
-        return torch.relu(self.lin_e(e) + self.lin_src(h).index_select(0, src) + self.lin_dst(h).index_select(0, dst))
+        f = torch.nn.functional
+        gathered = f.linear(h, self.lin_src.weight, self.lin_e.bias).index_select(0, src) \
+            + self.lin_dst(h).index_select(0, dst)  # bias added per node, not per edge
+        return torch.relu(torch.addmm(gathered, e, self.lin_e.weight.t()))
 
     def forward(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor) -> Tensor:
         """e (E, edge_in), h (N, node_dim), src/dst (E,) -> (E, hidden)."""
@@ -136,8 +139,9 @@ class TypedEdgeModel(nn.Module):
             w_s.append(model.lin_src.weight)
             w_d.append(model.lin_dst.weight)
         f = torch.nn.functional
-        z = f.linear(e, torch.cat(w_e, 0), torch.cat(b_e, 0)) + f.linear(h, torch.cat(w_s, 0)).index_select(0, src) \
-            + f.linear(h, torch.cat(w_d, 0)).index_select(0, dst)
+        gathered = f.linear(h, torch.cat(w_s, 0), torch.cat(b_e, 0)).index_select(0, src) \
+            + f.linear(h, torch.cat(w_d, 0)).index_select(0, dst)  # biases added per node
+        z = torch.addmm(gathered, e, torch.cat(w_e, 0).t())
         a = torch.relu(z).reshape(e.shape[0], self.num_types, self.hidden) * probs.unsqueeze(2)
         return a.reshape(e.shape[0], self.num_types * self.hidden)
 

@@ -213,6 +213,9 @@ PRESETS: Dict[str, ModelConfig] = {
     "table3_row7": _BASE.replace(decoder="rnn", interaction_prediction=False),
     "table3_row8": _BASE.replace(decoder="mlp"),
     "table3_row9": _BASE.replace(decoder="mlp", interaction_prediction=False),
+    # CPU-latency variant (not in the paper): 32-wide edge embeddings cut the decoder ~6x at
+    # E ~ 4200; pair it with a coarser raster (pipeline_for(cfg, resolution=0.5) -> 80x80)
+    "tgn_fast": _BASE.replace(edge_hidden=32),
     # baselines see traffic elements only through raster channels (Appendix B)
     "rasternet": _BASE.replace(model_kind="rasternet", decoder="rnn", interaction_prediction=False,
                                light_prediction=False, **_RASTER13),

@@ -15,7 +15,7 @@ from tgn_ros.model.blocks import (EdgeModel, TypedEdgeModel, aggregate, edge_fea
 from tgn_ros.model.config import PRESETS, ModelConfig, check_pipeline, pipeline_for, preset
 from tgn_ros.model.encoders import conv_output_size
 from tgn_ros.model.postprocess import to_predictions
-from tgn_ros.model.tgn import build_model
+from tgn_ros.model.tgn import build_model, force_interaction
 from tgn_ros.types import Interaction, LightState, NodeType
 
 torch.set_num_threads(1)
@@ -170,6 +170,18 @@ def test_edge_probs_override_changes_trajectories():
     torch.testing.assert_close(ign["edge_logits"], base["edge_logits"])  # logits stay the model's
     with pytest.raises(Exception, match="edge_probs"):
         model.decode(*x.values(), torch.ones(e + 1, 3) / 3, None)
+
+
+def test_force_interaction_sets_both_directions():
+    ei = torch.tensor([[0, 1, 0, 2], [1, 0, 2, 0]])
+    probs = torch.full((4, 3), 1 / 3)
+    out = force_interaction(ei, probs, 1, 0, int(Interaction.YIELDING))  # 1 yields to 0
+    torch.testing.assert_close(out[1], torch.tensor([0.0, 0.0, 1.0]))  # edge 1 -> 0 YIELDING
+    torch.testing.assert_close(out[0], torch.tensor([0.0, 1.0, 0.0]))  # edge 0 -> 1 GOING
+    torch.testing.assert_close(out[2:], probs[2:])
+    assert probs[0, 0] == 1 / 3  # input untouched
+    with pytest.raises(ValueError, match="no edge"):
+        force_interaction(ei, probs, 1, 2, 0)
 
 
 def test_untyped_decoder_ignores_edge_probs_override():

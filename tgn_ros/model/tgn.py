@@ -28,7 +28,10 @@ initialisation: a zero head output means "stay where you are / keep your velocit
 ``decode(..., edge_probs, node_type_override)`` runs the same model with the decoder's edge
 probabilities replaced (E, 3) and/or node types replaced ((N,) int64 ``NodeType`` per node,
 -1 = keep), for counterfactuals (paper 4.4: force "i yields to j", flip a red light to green).
-``forward`` is ``decode(..., None, None)``; neither has side effects.
+``forward`` is ``decode(..., None, None)``; neither has side effects.  The override only
+matters for the typed RecurrentGraphDecoder (the untyped one of rows 5 / 7 / 9 and the rnn /
+mlp decoders do not read edge probabilities).  ``force_interaction`` builds such an override
+for one actor pair (both directions, consistent labels).
 """
 from __future__ import annotations
 
@@ -304,6 +307,29 @@ class TrafficGraphNet(nn.Module):
             probs = edge_probs.to(h.dtype)
         traj = self.decoder(h, s0, node_poses, edge_index, probs, is_element)
         return {"traj": traj, "edge_logits": edge_logits, "edge_probs": probs, "light_logits": light_logits}
+
+
+_CONVERSE = {0: 0, 1: 2, 2: 1}  # IGNORING <-> IGNORING, GOING <-> YIELDING
+
+
+def force_interaction(edge_index: Tensor, edge_probs: Tensor, i: int, j: int, interaction: int) -> Tensor:
+    """Copy of ``edge_probs`` (E, 3) with edge i -> j set one-hot to ``interaction`` and edge
+    j -> i to the converse (i YIELDING to j means j is GOING ahead of i).  Node indices i, j.
+
+    Raises ValueError when the graph has neither edge.
+    """
+    if int(interaction) not in _CONVERSE:
+        raise ValueError(f"interaction must be 0 (IGNORING), 1 (GOING) or 2 (YIELDING), got {interaction}")
+    out = edge_probs.detach().clone()
+    src, dst = edge_index[0], edge_index[1]
+    fwd = (src == i) & (dst == j)
+    back = (src == j) & (dst == i)
+    if not bool(fwd.any()) and not bool(back.any()):
+        raise ValueError(f"no edge between nodes {i} and {j}")
+    eye = torch.eye(3, dtype=out.dtype)
+    out[fwd] = eye[int(interaction)]
+    out[back] = eye[_CONVERSE[int(interaction)]]
+    return out
 
 
 def build_model(cfg: ModelConfig) -> nn.Module:

@@ -242,6 +242,22 @@ def test_constant_velocity_by_hand():
     torch.testing.assert_close(traj[11], torch.tensor([1.0 + 0.5 * 6, 2.0 + 4.0 * 6, 0.5, 4.0]))
 
 
+@pytest.mark.parametrize("decoder", ["recgraph", "rnn", "mlp"])
+def test_zero_head_output_is_constant_velocity(decoder):
+    torch.manual_seed(0)
+    model = build_model(small(decoder=decoder)).eval()
+    with torch.no_grad():
+        model.decoder.head[2].weight.zero_()
+        model.decoder.head[2].bias.zero_()
+    x = make_inputs(3, 1, True)
+    with torch.no_grad():
+        traj = model(**x)["traj"]
+    s0 = x["past_states"][:, -1, :4]
+    k = torch.arange(1, 13).float().reshape(1, 12, 1) * 0.5
+    torch.testing.assert_close(traj[:, :, 0:2], s0[:, None, 0:2] + k * s0[:, None, 2:4])
+    torch.testing.assert_close(traj[:, :, 2:4], s0[:, None, 2:4].expand(-1, 12, -1))
+
+
 def test_baselines_drop_element_nodes():
     torch.manual_seed(0)
     model = build_model(small("spagnn")).eval()

@@ -13,10 +13,12 @@ node_types (N, 7) one-hot, node_poses (N, 3), past_states (N, T, 6) node frame, 
 * ``light_logits`` (N, 3) RED / YELLOW / GREEN logits (f_tl) for every node (the loss and the
                    postprocessing use light nodes only); zeros without light prediction
 
-Decoders (``cfg.decoder``), all predicting *deltas* from the previous state (stable at
-initialisation: a zero head output means "stay where you are / keep your velocity"):
-``p_k = p_{k-1} + pos_scale * out_p``, ``v_k = v_{k-1} + vel_scale * out_v``; without
-``use_velocity`` the head predicts positions only and ``v_k = (p_k - p_{k-1}) / dt``.
+Decoders (``cfg.decoder``), all predicting *deltas* from the previous state, with a
+kinematic prior so a zero head output means constant velocity (stable, sensible rollouts at
+initialisation; the head learns accelerations and corrections):
+``v_k = v_{k-1} + vel_scale * out_v``, ``p_k = p_{k-1} + dt (v_{k-1} + v_k) / 2 + pos_scale * out_p``.
+Without ``use_velocity`` the head predicts positions only, ``p_k = p_{k-1} + pos_scale * out_p``
+and ``v_k = (p_k - p_{k-1}) / dt`` (no velocity, hence no kinematic prior, in that ablation).
 
 * ``recgraph`` RecurrentGraphDecoder (eq. 5-6): per step, edge features from the current
   states (elements keep their initial state), N typed GNN blocks (weighted by edge_probs;
@@ -85,9 +87,12 @@ def apply_type_override(node_types: Tensor, override: Optional[Tensor]) -> Tenso
 
 def step_state(prev: Tensor, out: Tensor, use_velocity: bool, pos_scale: float, vel_scale: float,
                dt: float) -> Tensor:
-    """Next node-frame state (M, 4) from the previous (M, 4) and a head output (M, D) of deltas."""
+    """Next node-frame state (M, 4) from the previous (M, 4) and a head output (M, D) of deltas
+    (see the module docstring: constant velocity when ``out`` is zero)."""
     if use_velocity:
-        return torch.cat((prev[:, 0:2] + out[:, 0:2] * pos_scale, prev[:, 2:4] + out[:, 2:4] * vel_scale), dim=1)
+        vel = prev[:, 2:4] + out[:, 2:4] * vel_scale
+        pos = prev[:, 0:2] + (0.5 * dt) * (prev[:, 2:4] + vel) + out[:, 0:2] * pos_scale
+        return torch.cat((pos, vel), dim=1)
     dp = out[:, 0:2] * pos_scale
     return torch.cat((prev[:, 0:2] + dp, dp / dt), dim=1)
 
@@ -239,11 +244,14 @@ class MLPDecoder(nn.Module):
                 is_element: Tensor) -> Tensor:
         d = self.head(h).reshape(h.shape[0], self.horizon, self.state_dim)
         dp = d[:, :, 0:2] * self.pos_scale
-        pos = s0[:, 0:2].unsqueeze(1) + torch.cumsum(dp, dim=1)
         if self.use_velocity:
-            vel = s0[:, 2:4].unsqueeze(1) + torch.cumsum(d[:, :, 2:4] * self.vel_scale, dim=1)
+            v0 = s0[:, 2:4].unsqueeze(1)
+            vel = v0 + torch.cumsum(d[:, :, 2:4] * self.vel_scale, dim=1)
+            prev_vel = torch.cat((v0, vel[:, :-1]), dim=1)
+            dp = dp + (0.5 * self.dt) * (prev_vel + vel)
         else:
             vel = dp / self.dt
+        pos = s0[:, 0:2].unsqueeze(1) + torch.cumsum(dp, dim=1)
         return torch.cat((pos, vel), dim=2)
 
 

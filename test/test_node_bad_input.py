@@ -197,15 +197,15 @@ def test_thousand_objects_in_one_message(feed):
 
 def test_exception_in_a_cycle_is_caught_counted_and_the_next_cycle_runs(feed):
     node = feed.h.node
-    real = node.predictor.predict
+    real = node.predictor.infer
     calls = []
 
-    def failing(stamp):
+    def failing(batch, stamp, timings=None):
         calls.append(stamp)
         raise RuntimeError("injected failure")
 
     _, v0 = feed.cycle()
-    node.predictor.predict = failing
+    node.predictor.infer = failing
     try:
         nxt = round(feed.t + PERIOD, 6)
         feed.t = nxt
@@ -214,7 +214,7 @@ def test_exception_in_a_cycle_is_caught_counted_and_the_next_cycle_runs(feed):
         feed.h.spin_until(lambda: any(stamp_ns(d) == want and d.status[0].level == b"\x02"
                                       for d in feed.h.received["diagnostics"]), what="the failed cycle's diagnostics")
     finally:
-        node.predictor.predict = real
+        node.predictor.infer = real
     assert calls
     feed.scene(2)
     out, v = feed.cycle()

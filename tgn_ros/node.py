@@ -244,23 +244,7 @@ class TgnNode(Node):
                               torch_threads=int(prm["torch_threads"]), graph_overrides=graph,
                               history_overrides=history)
         predictor.pipeline.ego_id = prm["ego_id"] or None
-        self._capture_builds(predictor.pipeline)
         return predictor
-
-    def _capture_builds(self, pipeline) -> None:
-        """Wrap ``pipeline.build``: hold the buffer lock while it reads the buffers (snapshot and
-        graph), and keep its last (GraphBatch, SceneSnapshot) for the outputs (current actor poses)
-        and /diagnostics (graph-level drops); ``Predictor.predict`` returns only the Predictions."""
-        build = pipeline.build
-
-        def capture(stamp):
-            with self._lock:  # the input buffers are read here; inference runs outside the lock
-                batch, snap = build(stamp)
-                self._last_build = (batch, snap)
-            return batch, snap
-
-        pipeline.build = capture
-        self._last_build = None
 
     # ------------------------------------------------------------------ inputs
     def now_sec(self) -> float:
@@ -337,7 +321,6 @@ class TgnNode(Node):
         old = self.predictor.pipeline
         self._base_counters.update(old.counters)
         self.predictor.pipeline = ScenePipeline(self.map, self.config, fixed_frame=self.fixed_frame, ego_id=old.ego_id)
-        self._capture_builds(self.predictor.pipeline)
         self._counts["clock_jumps_back"] += 1
         self.get_logger().warning(f"clock jumped back to {stamp:.3f} s (last cycle {self._last_stamp:.3f} s); "
                                   "history cleared", throttle_duration_sec=WARN_THROTTLE_S)
@@ -383,17 +366,14 @@ class TgnNode(Node):
                 if self._last_stamp is not None and stamp < self._last_stamp - 1e-9:
                     self._reset_pipeline_locked(stamp)
                 self._last_stamp = stamp
-                self._last_build = None
-            # the buffers are read only inside pipeline.build, which holds the lock (see
-            # _capture_builds): inputs keep arriving while the model runs
-            pred = self.predictor.predict(stamp)
-            with self._lock:
-                built = self._last_build
-                if built is not None:
-                    for reason, n in built[0].meta.get("dropped", {}).items():
-                        self._counts[f"graph.{reason}"] += int(n)
-                    result.graph_dropped = {k: int(v) for k, v in built[0].meta.get("dropped", {}).items()}
-                    result.elements = int(built[0].meta.get("num_elements", 0))
+                # the input buffers are read only here; inputs keep arriving while the model runs
+                built = self.predictor.build(stamp)
+                build_timings = dict(self.predictor.pipeline.timings)
+                for reason, n in built[0].meta.get("dropped", {}).items():
+                    self._counts[f"graph.{reason}"] += int(n)
+                result.graph_dropped = {k: int(v) for k, v in built[0].meta.get("dropped", {}).items()}
+                result.elements = int(built[0].meta.get("num_elements", 0))
+            pred = self.predictor.infer(built[0], stamp, build_timings)
             timings.update(pred.timings)
             t1 = time.perf_counter()
             initial_yaw = actor_xy = None

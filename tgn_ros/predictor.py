@@ -44,13 +44,21 @@ class Predictor:
             torch.set_num_threads(int(torch_threads))
         self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame)
 
-    def predict(self, stamp: float) -> Predictions:
-        """Predictions at ``stamp`` from everything fed to ``self.pipeline`` so far.
+    def build(self, stamp: float):
+        """(GraphBatch, SceneSnapshot) at ``stamp`` from everything fed to ``self.pipeline``.
 
-        ``Predictions.timings`` holds seconds for history, graph, inference, postprocess.
+        This is the only step that reads the input buffers (a caller feeding inputs from other
+        threads holds its lock around this call only); ``infer`` then needs no lock.
         """
-        batch, snap = self.pipeline.build(stamp)
-        timings = dict(self.pipeline.timings)
+        return self.pipeline.build(stamp)
+
+    def infer(self, batch, stamp: float, timings: Optional[Dict[str, float]] = None) -> Predictions:
+        """Run the model on a one-scene ``batch`` and convert to ``Predictions``.
+
+        ``Predictions.timings`` holds seconds for the stages in ``timings`` plus inference and
+        postprocess.
+        """
+        timings = dict(timings or {})
         t0 = time.perf_counter()
         if batch.num_nodes == 0:
             pred = Predictions.empty(stamp, self.fixed_frame, self.config.history.dt, self.config.history.horizon)
@@ -65,3 +73,8 @@ class Predictor:
         timings.update(inference=t1 - t0, postprocess=t2 - t1)
         pred.timings = timings
         return pred
+
+    def predict(self, stamp: float) -> Predictions:
+        """``build`` then ``infer`` (timings: history, graph, inference, postprocess)."""
+        batch, _ = self.build(stamp)
+        return self.infer(batch, stamp, self.pipeline.timings)

@@ -76,6 +76,10 @@ def test_node_process_publishes_and_stops_cleanly_on_sigint(files):
                 ex.spin_once(timeout_sec=0.02)
             if any(sorted(t.joint_names) == ids for t in got["traj"]):
                 break
+        # /diagnostics of the same cycle may arrive just after the trajectories
+        end = time.monotonic() + 10.0
+        while not got["diag"] and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
         full = [t for t in got["traj"] if sorted(t.joint_names) == ids]
         assert full, f"no trajectory with all actors; got {[list(t.joint_names) for t in got['traj']][-3:]}"
         assert len(full[-1].points) == 12 and full[-1].header.frame_id == "map"

@@ -66,6 +66,14 @@ def test_round_trip_outputs_equal(name, tmp_path):
         for k in a:
             torch.testing.assert_close(a[k], b[k], rtol=1e-5, atol=1e-5)
     assert loaded.model_config == cfg and loaded.pipeline_config == pipe
+    fast = load_model(path, optimize=True)  # frozen + optimized for inference: same outputs
+    x = inputs(cfg, 3, 1)
+    with torch.no_grad():
+        a, b = model(**x), fast.module(**x)
+        c = fast.module.decode(*x.values(), None, None)
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(a[k], c[k], rtol=1e-4, atol=1e-5)
 
 
 def test_metadata_contents_and_decode(exported):

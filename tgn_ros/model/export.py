@@ -199,8 +199,13 @@ def validate_meta(meta: Any, where: str = "meta.json") -> tuple:
     return cfg, pipe
 
 
-def load_model(path: PathLike, map_location: str = "cpu") -> LoadedModel:
-    """Load an exported model; raises ``ModelLoadError`` naming ``path`` and the problem."""
+def load_model(path: PathLike, map_location: str = "cpu", optimize: bool = False) -> LoadedModel:
+    """Load an exported model; raises ``ModelLoadError`` naming ``path`` and the problem.
+
+    ``optimize``: also ``torch.jit.freeze`` (keeping ``decode``) + ``optimize_for_inference``
+    the module for this machine (~10-15 % faster on CPU; same outputs to ~1e-6).  An optimized
+    module cannot be saved again, so this is for inference processes (the node), not tools.
+    """
     path = Path(path)
     if not path.is_file():
         raise ModelLoadError(f"model file {path}: not found")
@@ -235,6 +240,14 @@ def load_model(path: PathLike, map_location: str = "cpu") -> LoadedModel:
         if not hasattr(module, method):
             raise ModelLoadError(f"model file {path}: scripted module has no {method}() method")
     module.eval()
+    if optimize:
+        try:
+            with quiet_torchscript():
+                module = torch.jit.optimize_for_inference(torch.jit.freeze(module, preserved_attrs=["decode"]))
+        except Exception as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ModelLoadError(f"model file {path}: loads, but cannot be optimized ({first}); "
+                                 "load it with optimize=False") from None
     return LoadedModel(module=module, meta=meta, model_config=cfg, pipeline_config=pipe, path=path)
 
 

@@ -14,6 +14,7 @@ SUBCOMMANDS = {
     "build-dataset": ("tgn_ros.jobs.build_dataset", "turn bags into sharded training samples"),
     "train": ("tgn_ros.jobs.train", "train TrafficGraphNet / ablations / baselines"),
     "evaluate": ("tgn_ros.jobs.evaluate", "evaluate models on held-out networks"),
+    "ablations": ("tgn_ros.jobs.ablations", "train + evaluate every Table 3 row and baseline on one budget"),
     "export": ("tgn_ros.jobs.export", "export a checkpoint to TorchScript"),
     "replay": ("tgn_ros.jobs.replay", "replay an MCAP bag through the node"),
     "whatif": ("tgn_ros.jobs.whatif", "counterfactual predictions (force interactions / lights)"),

@@ -51,6 +51,7 @@ class TrainConfig:
     max_val_samples: int = 2000
     threads: int = 0                # torch intra-op threads (0 = torch default)
     hidden: int = 0                 # 0 = preset's width; else override hidden/edge_hidden
+    edge_hidden: int = 0            # 0 = preset's (or ``hidden`` when that is set)
     hidden_light_labels: bool = False  # paper: light loss only on lights known in the input
 
 
@@ -143,6 +144,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                      "light_weights": class_weights_from_counts(counts["lights"])}
         if cfg.hidden:
             overrides.update(hidden=cfg.hidden, edge_hidden=cfg.hidden)
+        if cfg.edge_hidden:
+            overrides.update(edge_hidden=cfg.edge_hidden)
         mcfg = preset(cfg.preset, pipe, **overrides)
         model = build_model(mcfg)
         ckpt = None

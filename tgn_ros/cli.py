@@ -18,8 +18,10 @@ SUBCOMMANDS = {
     "export": ("tgn_ros.jobs.export", "export a checkpoint to TorchScript"),
     "replay": ("tgn_ros.jobs.replay", "replay an MCAP bag through the node"),
     "whatif": ("tgn_ros.jobs.whatif", "counterfactual predictions (force interactions / lights)"),
+    "demo": ("tgn_ros.jobs.demo", "replay the shipped demo bag through the node: predictions, metrics, picture"),
     "demo-scene": ("tgn_ros.jobs.demo_scene", "run the pipeline on a small built-in scene"),
     "bench-graph": ("tgn_ros.jobs.bench_graph", "benchmark GraphBatch building"),
+    "bench-node": ("tgn_ros.jobs.bench_node", "benchmark the node's prediction cycle and replay speed"),
 }
 
 

@@ -90,7 +90,25 @@ def _isfinite(v) -> bool:
         return False
 
 
-class HistoryBuffer:
+class _Counted:
+    """Drop / event counters by reason, readable for diagnostics (``self._counters`` dict)."""
+
+    _counters: Dict[str, int]
+
+    @property
+    def counters(self) -> Dict[str, int]:
+        """Copy of the drop / event counters (reason -> count)."""
+        return dict(self._counters)
+
+    def reset_counters(self) -> None:
+        self._counters.clear()
+
+    def _count_event(self, key: str, n: int = 1) -> None:
+        if n:
+            self._counters[key] = self._counters.get(key, 0) + int(n)
+
+
+class HistoryBuffer(_Counted):
     """Per-track ring buffers of observations; ``snapshot`` resamples them (module docstring).
 
     Parameters: ``spec`` (grid, gaps, ages, parked rule), ``fixed_frame`` (only this frame is
@@ -135,18 +153,6 @@ class HistoryBuffer:
         self._pflag = np.zeros((n0,), bool)
         self._used = 0  # slots ever handed out (high-water mark)
 
-    # ------------------------------------------------------------------ bookkeeping
-    @property
-    def counters(self) -> Dict[str, int]:
-        """Copy of the drop / event counters (reason -> count)."""
-        return dict(self._counters)
-
-    def reset_counters(self) -> None:
-        self._counters.clear()
-
-    def _count_event(self, key: str, n: int = 1) -> None:
-        if n:
-            self._counters[key] = self._counters.get(key, 0) + int(n)
 
     def __len__(self) -> int:
         return len(self._slot)
@@ -493,7 +499,7 @@ class _Timeline:
         return v
 
 
-class LightStateBuffer:
+class LightStateBuffer(_Counted):
     """Latest observed state per map traffic light.
 
     ``add`` drops (returns False, counts): an id not in ``light_ids`` (``unknown_light_id``), a
@@ -511,16 +517,6 @@ class LightStateBuffer:
         self._latest: Dict[int, tuple] = {}
         self._counters: Dict[str, int] = {}
 
-    @property
-    def counters(self) -> Dict[str, int]:
-        return dict(self._counters)
-
-    def reset_counters(self) -> None:
-        self._counters.clear()
-
-    def _count_event(self, key: str, n: int = 1) -> None:
-        if n:
-            self._counters[key] = self._counters.get(key, 0) + int(n)
 
     def add(self, obs: LightObservation) -> bool:
         lid = obs.light_id

@@ -27,7 +27,6 @@ subscription callbacks) and calls ``run_cycle`` at each cycle boundary of simula
 """
 from __future__ import annotations
 
-import importlib.resources
 import math
 import sys
 import threading
@@ -57,6 +56,7 @@ from msg_adapters.outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_WARN, encode_diag
                                   encode_trajectories)
 
 from .map_format import MapData, MapFormatError, load_map
+from .paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path  # noqa: F401 (re-exported)
 from .predictions import Predictions
 
 NODE_NAME = "tgn_node"
@@ -66,14 +66,6 @@ WARN_THROTTLE_S = 5.0
 class StartupError(RuntimeError):
     """The node cannot start (bad model / map file or parameter); the message names the cause."""
 
-
-def package_data_path(name: str) -> str:
-    """Path of a file shipped in ``tgn_ros/data`` (installed package data)."""
-    return str(importlib.resources.files("tgn_ros").joinpath("data", name))
-
-
-DEFAULT_MODEL = "model.pt"
-DEFAULT_MAP = "demo_map.json.gz"
 
 
 @dataclass(frozen=True)

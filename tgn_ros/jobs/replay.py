@@ -545,7 +545,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print("replay: counters: " + ", ".join(f"{k}={v}" for k, v in drops.items()), file=sys.stderr)
     if args.metrics:
         from tgn_ros.map_format import load_map
-        from tgn_ros.node import DEFAULT_MAP, package_data_path
+        from tgn_ros.paths import DEFAULT_MAP, package_data_path
 
         used_map = load_map(params["map_path"] or package_data_path(DEFAULT_MAP))
         fixed_frame = str(params.get("fixed_frame", "map"))

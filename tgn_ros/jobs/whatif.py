@@ -53,7 +53,7 @@ class WhatifError(RuntimeError):
 
 # ----------------------------------------------------------------------------- inputs
 def default_model_path() -> str:
-    from tgn_ros.node import DEFAULT_MODEL, package_data_path
+    from tgn_ros.paths import DEFAULT_MODEL, package_data_path
 
     return package_data_path(DEFAULT_MODEL)
 
@@ -61,7 +61,7 @@ def default_model_path() -> str:
 def default_map_path(bag: str) -> str:
     """The map recorded with the bag (``tgn replay``'s rule), else the node's shipped map."""
     from tgn_ros.jobs.replay import read_info, resolve_map
-    from tgn_ros.node import DEFAULT_MAP, package_data_path
+    from tgn_ros.paths import DEFAULT_MAP, package_data_path
 
     return resolve_map(bag, None, read_info(bag)) or package_data_path(DEFAULT_MAP)
 

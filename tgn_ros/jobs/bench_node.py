@@ -1,0 +1,670 @@
+"""``tgn bench-node``: cycle latency of the prediction node, measured through the node's own code.
+
+    tgn bench-node [--model M] [--vehicles 8,32,64,128] [--elements 16] [--cycles 60]
+                   [--warmup 10] [--threads 2] [--jit default] [--replay-bag B | --no-replay]
+                   [--out results/bench_node.md]
+
+For every vehicle count a fresh ``TgnNode`` runs in a ``SimTimeSession`` (private rclpy context,
+discovery off, simulated time), with ``--model`` (default: the shipped ``tgn_ros/data/model.pt``;
+when that does not exist a random-init ``tgn_fast`` at 1.0 m/px is exported into a temporary
+folder, and the output says so) and a synthetic map file: ``builtin_scene.grid_map`` with at
+least ``--elements`` traffic lights (4 per junction), saved with ``map_format.save_map``.
+
+Scene (``GridTraffic``, deterministic from ``--seed``): N vehicles drive along the grid's lane
+centrelines (lane successors by shared end points, a random movement at each junction), keep a
+7 m gap to the vehicle ahead on their lane, stop at the stop line of a red or yellow light, and
+leave at the dead ends (a new vehicle with a new id enters at a random entry lane, so N stays
+constant).  Lights cycle per junction (20 s green, 3 s yellow per axis, junctions offset); the
+input omits one light per junction (the south-bound approach), which the model must infer.
+Objects (MarkerArray, with DELETE markers for vehicles that left) and lights are fed at
+``--input-hz`` (10) through the node's subscription callbacks; cycles run at every 0.5 s
+boundary of sim time (``/clock`` set by the session, then ``run_cycle``), exactly as
+``tgn replay`` drives the node.  The first 2 s of input fill the history before any cycle.
+
+Per cycle it records the stage times the node publishes on ``/diagnostics`` (``time.history``,
+``time.graph``, ``time.inference``, ``time.postprocess``, ``time.encode``, ``time.publish``,
+``time.total``) plus the raster part of ``graph`` (the graph builder's own timing, read from the
+batch the node built), the node / edge counts and the wall time of feeding one objects message
+(decode + buffer; not part of the cycle).  The first ``--warmup`` cycles are reported separately
+(first cycle, and the slowest of the rest), the next ``--cycles`` give p50 / p95.  RSS after each
+size (``/proc/self/status`` VmRSS) and the peak (``getrusage`` ``ru_maxrss``) are reported.
+
+Replay speed: ``tgn_ros.jobs.replay.replay`` (the function behind ``tgn replay``, in this process)
+on the demo bag (``--replay-bag``; default ``tgn_ros/data/demo.mcap``, else
+``work_data/sim_demo/test/demo.mcap``, else skipped) with the same model: bag duration / wall
+time of the call (node start-up in the call included, interpreter start-up and imports not).
+
+``--jit`` sets TorchScript executor options before the model is loaded (process-wide), to measure
+the first-cycle behaviour: ``default`` (profiling executor), ``legacy`` (``torch._C.
+_jit_set_profiling_executor(False)``), ``static0`` (``torch.jit.set_fusion_strategy([("STATIC",
+0)])``), ``no-optimize`` (``torch._C._set_graph_executor_optimize(False)``).
+``--startup-warmup K`` runs K cycles on a throw-away scene right after the node is created (what a
+start-up warm-up in the node would do) before the measured scene starts.
+
+Goals (printed PASS / MISS beside the figures): 64 vehicles + 16 elements <= 50 ms p95 total,
+cost about linear in nodes (log-log slope of p50 total vs nodes <= 1.25), replay >= 20x real
+time, peak RSS <= 1.5 GB.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import resource
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+STAGES = ("history", "graph", "raster", "inference", "postprocess", "encode", "publish", "total")
+GOAL_VEHICLES = 64
+GOAL_ELEMENTS = 16
+GOAL_P95_MS = 50.0
+GOAL_SLOPE = 1.25
+GOAL_REPLAY_X = 20.0
+GOAL_RSS_MB = 1536.0
+NS = 1_000_000_000
+JIT_MODES = ("default", "legacy", "static0", "no-optimize")
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+DEV_DEMO_BAG = os.path.join(ROOT, "work_data", "sim_demo", "test", "demo.mcap")
+
+
+# ----------------------------------------------------------------------------- scene
+@dataclass
+class _Vehicle:
+    track_id: int
+    lane: int
+    s: float
+    speed: float  # desired speed (m/s)
+    v: float = 0.0  # current speed
+
+
+class GridTraffic:
+    """Vehicles driving on a map's vehicle lanes, lights cycling (see the module docstring).
+
+    ``step(dt)`` advances the scene; ``observations(t)`` -> ObjectObservations of every vehicle,
+    ``light_states(t)`` -> true state of every map light, ``ended`` -> ids that left in the last
+    step.  Deterministic from ``seed``.
+    """
+
+    GAP = 7.0            # m, bumper to bumper-ish gap kept to the vehicle ahead on the same lane
+    GREEN, YELLOW = 20.0, 3.0
+
+    def __init__(self, map_data, n_vehicles: int, seed: int = 0, t0: float = 0.0, first_id: int = 1):
+        from ..types import ElementKind
+
+        self.map = map_data
+        self.rng = np.random.default_rng(seed)
+        self.lanes = [l for l in map_data.lanes if l.allows_vehicles]
+        self.length = np.array([float(np.sum(np.hypot(*np.diff(l.centerline, axis=0).T))) for l in self.lanes])
+        starts = np.array([l.centerline[0] for l in self.lanes])
+        ends = np.array([l.centerline[-1] for l in self.lanes])
+        d = np.hypot(*(ends[:, None, :] - starts[None, :, :]).transpose(2, 0, 1))  # (L, L) end i -> start j
+        self.succ = [list(np.flatnonzero(d[i] < 0.5)) for i in range(len(self.lanes))]
+        has_pred = (d < 0.5).any(axis=0)
+        self.entries = list(np.flatnonzero(~has_pred)) or list(range(len(self.lanes)))
+        # the light controlling each lane (its end point is the element position)
+        self.lane_light: Dict[int, int] = {}
+        self.light_ids = []
+        for e in map_data.elements:
+            if e.kind != ElementKind.TRAFFIC_LIGHT:
+                continue
+            self.light_ids.append(int(e.id))
+            dist = np.hypot(*(ends - np.asarray(e.position)[None]).T)
+            for i in np.flatnonzero(dist < 0.5):
+                if self.lanes[i].turn is None:
+                    self.lane_light[int(i)] = int(e.id)
+        self.t = t0
+        self.next_id = int(first_id)
+        self.ended: List[str] = []
+        self.vehicles: List[_Vehicle] = []
+        # first one vehicle on each controlled approach, 5..25 m before the stop line, then random
+        order = sorted(self.lane_light)
+        for k in range(n_vehicles):
+            if k < len(order):
+                lane = order[k]
+                s = max(0.0, self.length[lane] - float(self.rng.uniform(5.0, 25.0)))
+            else:
+                lane = int(self.rng.integers(len(self.lanes)))
+                s = float(self.rng.uniform(0.0, self.length[lane]))
+            self.vehicles.append(self._new(lane, s))
+
+    def _new(self, lane: int, s: float) -> _Vehicle:
+        v = _Vehicle(self.next_id, int(lane), float(s), float(self.rng.uniform(6.0, 12.0)))
+        v.v = v.speed
+        self.next_id += 1
+        return v
+
+    def light_states(self, t: float) -> Dict[int, int]:
+        """Light id -> true LightState value (RED 0, YELLOW 1, GREEN 2) at ``t``."""
+        period = 2 * (self.GREEN + self.YELLOW)
+        out = {}
+        for lid in self.light_ids:
+            j, k = divmod(lid - 1, 4)        # junction index, heading index (0 E, 1 N, 2 W, 3 S)
+            ph = (t + 7.0 * j) % period
+            axis_ew = k in (0, 2)
+            first = ph < self.GREEN + self.YELLOW
+            mine = first == axis_ew
+            local = ph if first else ph - (self.GREEN + self.YELLOW)
+            out[lid] = (2 if local < self.GREEN else 1) if mine else 0
+        return out
+
+    def step(self, dt: float) -> None:
+        self.t += dt
+        lights = self.light_states(self.t)
+        self.ended = []
+        by_lane: Dict[int, List[_Vehicle]] = {}
+        for v in self.vehicles:
+            by_lane.setdefault(v.lane, []).append(v)
+        limit = {}
+        for lane, vs in by_lane.items():
+            vs.sort(key=lambda v: -v.s)
+            stop = math.inf
+            lid = self.lane_light.get(lane)
+            if lid is not None and lights[lid] != 2:
+                stop = self.length[lane] - 1.0
+            for v in vs:  # front to back
+                limit[id(v)] = stop
+                stop = v.s - self.GAP
+        for i, v in enumerate(self.vehicles):
+            lim = limit[id(v)]
+            want = v.s + v.speed * dt
+            if want > lim:  # stop behind the leader / at the stop line (never back up)
+                want = max(v.s, lim)
+            v.v = (want - v.s) / dt
+            v.s = want
+            while v.s > self.length[v.lane]:
+                nxt = self.succ[v.lane]
+                if not nxt:  # left the map: a new vehicle enters
+                    self.ended.append(str(v.track_id))
+                    lane = int(self.entries[int(self.rng.integers(len(self.entries)))])
+                    self.vehicles[i] = v = self._new(lane, 0.0)
+                    break
+                v.s -= self.length[v.lane]
+                v.lane = int(nxt[int(self.rng.integers(len(nxt)))])
+
+    def poses(self) -> List[Tuple[str, float, float, float]]:
+        """(track id, x, y, yaw) of every vehicle now."""
+        from ..builtin_scene import _along
+
+        out = []
+        for v in self.vehicles:
+            p, tan = _along(self.lanes[v.lane].centerline, np.array([v.s]))
+            out.append((str(v.track_id), float(p[0, 0]), float(p[0, 1]), math.atan2(tan[0, 1], tan[0, 0])))
+        return out
+
+    def observations(self):
+        from ..types import ObjectObservation
+
+        return [ObjectObservation(tid, "car", self.t, x, y, yaw, 4.5, 1.8) for tid, x, y, yaw in self.poses()]
+
+
+def grid_for_elements(elements: int) -> Tuple[int, int]:
+    """rows, cols of the smallest near-square grid of 4-light junctions with >= ``elements`` lights."""
+    n = max(1, -(-int(elements) // 4))
+    rows = max(1, int(math.floor(math.sqrt(n))))
+    cols = -(-n // rows)
+    return rows, cols
+
+
+# ----------------------------------------------------------------------------- measuring
+def rss_mb() -> float:
+    """Current resident set size (MB) from /proc/self/status (NaN where unavailable)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+def peak_rss_mb() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return r / 1024.0 if sys.platform != "darwin" else r / 1048576.0
+
+
+def set_jit_mode(mode: str) -> None:
+    """Process-wide TorchScript executor options (see the module docstring)."""
+    import torch
+
+    if mode == "default":
+        return
+    if mode == "legacy":
+        torch._C._jit_set_profiling_executor(False)
+    elif mode == "static0":
+        torch.jit.set_fusion_strategy([("STATIC", 0)])
+    elif mode == "no-optimize":
+        torch._C._set_graph_executor_optimize(False)
+    else:
+        raise ValueError(f"unknown --jit mode {mode!r}; one of {', '.join(JIT_MODES)}")
+
+
+@dataclass
+class SizeResult:
+    vehicles: int
+    cycles: List[Dict[str, float]] = field(default_factory=list)   # measured cycles: stage -> s
+    warmup: List[Dict[str, float]] = field(default_factory=list)   # warm-up cycles: stage -> s
+    nodes: List[int] = field(default_factory=list)
+    actors: List[int] = field(default_factory=list)
+    elements: List[int] = field(default_factory=list)
+    edges: List[int] = field(default_factory=list)
+    feed: List[float] = field(default_factory=list)                # s per objects message
+    startup_s: float = 0.0
+    startup_warmup_s: float = 0.0
+    rss_mb: float = float("nan")
+    errors: int = 0
+    labelled: List[int] = field(default_factory=list)              # non-IGNORING edges per cycle
+    encoders: Dict[str, float] = field(default_factory=dict)       # encoder -> s (last cycle, re-run)
+
+    def pct(self, stage: str, q: float) -> float:
+        vals = [c[stage] for c in self.cycles if stage in c]
+        return 1000.0 * float(np.percentile(vals, q)) if vals else float("nan")
+
+
+def _diag(msg) -> Dict[str, str]:
+    return {kv.key: kv.value for kv in msg.status[0].values}
+
+
+def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int, threads: int,
+             seed: int = 0, input_hz: float = 10.0, startup_warmup: int = 0, progress: bool = True) -> SizeResult:
+    """Bench one vehicle count on a fresh node (see the module docstring)."""
+    from tqdm import tqdm
+
+    from msg_adapters.lights import encode_marker_lights
+    from msg_adapters.objects import encode_marker_objects
+    from ..map_format import load_map
+    from ..node import SimTimeSession
+    from ..types import LightState
+
+    res = SizeResult(vehicles)
+    m = load_map(map_path)
+    t_start = time.perf_counter()
+    session = SimTimeSession({"model_path": model, "map_path": map_path, "torch_threads": int(threads)},
+                             node_name="tgn_node")
+    res.startup_s = time.perf_counter() - t_start
+    try:
+        node = session.node
+        raster_times: List[float] = []
+        orig_build = node.predictor.build
+
+        def build(stamp):  # observe (not change) the batch the node builds: its raster timing
+            out = orig_build(stamp)
+            raster_times.append(float(out[0].meta.get("timings", {}).get("raster", float("nan"))))
+            return out
+
+        node.predictor.build = build
+        topic_obj, topic_lights = sorted(session.input_topics, key=lambda t: "traffic_lights" in t)
+        period_ns = int(round(NS / float(node.params["rate_hz"])))
+        step_ns = int(round(NS / input_hz))
+        positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in m.elements}
+
+        def drive(traffic: GridTraffic, t_ns: int, n_cycles: int, record) -> int:
+            """Feed from ``t_ns`` on, run ``n_cycles`` cycles; ``record(i, result)`` each; -> end ns."""
+            done = 0
+            next_cycle = -(-(t_ns + 2 * NS) // period_ns) * period_ns  # 2 s of history first
+            while done < n_cycles:
+                while t_ns <= next_cycle:
+                    session.set_clock(t_ns)
+                    stamp = t_ns / NS
+                    obs = traffic.observations()
+                    msg = encode_marker_objects(obs, stamp, "map", ended=traffic.ended)
+                    truth = traffic.light_states(stamp)
+                    shown = {lid: LightState(s) for lid, s in truth.items() if (lid - 1) % 4 != 3}
+                    lmsg = encode_marker_lights(shown, stamp, "map", positions=positions)
+                    f0 = time.perf_counter()
+                    session.feed(topic_obj, msg)
+                    feed_s = time.perf_counter() - f0
+                    session.feed(topic_lights, lmsg)
+                    record(-1, feed_s)
+                    traffic.step(step_ns / NS)
+                    t_ns += step_ns
+                session.set_clock(next_cycle)
+                record(done, session.cycle())
+                done += 1
+                next_cycle += period_ns
+            return t_ns
+
+        t_ns = 1000 * NS
+        if startup_warmup > 0:  # a throw-away scene right after start-up (a node start-up warm-up)
+            w0 = time.perf_counter()
+            t_ns = drive(GridTraffic(m, max(2, vehicles // 2), seed=seed + 1000, t0=t_ns / NS, first_id=1_000_000), t_ns,
+                         startup_warmup, lambda i, r: None)
+            res.startup_warmup_s = time.perf_counter() - w0
+            t_ns += 10 * NS  # let those tracks expire
+        traffic = GridTraffic(m, vehicles, seed=seed, t0=t_ns / NS)
+        bar = tqdm(total=warmup + cycles, desc=f"bench {vehicles} vehicles", unit="cycle", disable=not progress,
+                   leave=False)
+
+        def record(i, r):
+            if i < 0:
+                if len(res.cycles) + len(res.warmup) >= warmup:
+                    res.feed.append(r)
+                return
+            bar.update(1)
+            d = _diag(r.messages[node.pub_diagnostics.topic_name])
+            stages = {k: float(d[f"time.{k}"]) for k in STAGES if f"time.{k}" in d}
+            if raster_times:
+                stages["raster"] = raster_times[-1]
+            if r.predictions is None:
+                res.errors += 1
+            (res.warmup if i < warmup else res.cycles).append(stages)
+            if i >= warmup:
+                if r.predictions is not None:
+                    res.labelled.append(int(np.count_nonzero(r.predictions.edge_labels)))
+                    last[0] = r.predictions
+                a, e = int(d.get("actors", 0)), int(d.get("elements", 0))
+                res.actors.append(a)
+                res.elements.append(e)
+                res.nodes.append(a + e)
+                res.edges.append(int(d.get("edges", 0)))
+
+        last = [None]
+        drive(traffic, t_ns, warmup + cycles, record)
+        bar.close()
+        if last[0] is not None:
+            res.encoders = time_encoders(last[0], positions)
+    finally:
+        session.close()
+    res.rss_mb = rss_mb()
+    return res
+
+
+def time_encoders(pred, element_positions: Dict[int, Tuple[float, float]], reps: int = 3) -> Dict[str, float]:
+    """Seconds per output encoder (``msg_adapters.outputs``, as the node calls them) on ``pred``
+    (best of ``reps``, outside the node): where the cycle's ``encode`` stage goes."""
+    from msg_adapters.outputs import encode_interactions, encode_light_states, encode_markers, encode_trajectories
+
+    calls = {"trajectories": lambda: encode_trajectories(pred),
+             "interactions": lambda: encode_interactions(pred),
+             "traffic_lights": lambda: encode_light_states(pred),
+             "markers": lambda: encode_markers(pred, element_positions=element_positions)}
+    out = {}
+    for name, fn in calls.items():
+        best = math.inf
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            fn()
+            best = min(best, time.perf_counter() - t0)
+        out[name] = best
+    return out
+
+
+def bag_duration(bag: str, topics: Sequence[str]) -> Tuple[float, int]:
+    """(seconds between the first and last message on ``topics``, message count)."""
+    from msg_adapters.bag import BagReader
+
+    first = last = None
+    n = 0
+    for _, _, log_ns in BagReader(bag).messages(topics=list(topics), raw=True):
+        first = log_ns if first is None else min(first, log_ns)
+        last = log_ns if last is None else max(last, log_ns)
+        n += 1
+    return ((last - first) / NS if n else 0.0), n
+
+
+def measure_replay(bag: str, model: str, threads: int, out_dir: str) -> Dict[str, object]:
+    """Replay ``bag`` in-process through ``replay.replay`` (no metrics); speed = duration / wall."""
+    from . import replay as rp
+
+    info = rp.read_info(bag)
+    params: Dict[str, object] = {"model_path": model, "map_path": rp.resolve_map(bag, None, info),
+                                 "torch_threads": int(threads)}
+    if info.get("ego_track_id") is not None:
+        params["ego_id"] = str(info["ego_track_id"])
+    duration, n = bag_duration(bag, [rp.TOPIC_OBJECTS, rp.TOPIC_LIGHTS])
+    out = os.path.join(out_dir, "bench_replay.mcap")
+    t0 = time.perf_counter()
+    res = rp.replay(bag, out, params, progress=False)
+    wall = time.perf_counter() - t0
+    return {"bag": bag, "duration_s": duration, "messages": n, "wall_s": wall, "cycles": res.cycles,
+            "speed": duration / wall if wall > 0 else float("nan"), "error": res.error,
+            "map": params["map_path"] or "(shipped)"}
+
+
+# ----------------------------------------------------------------------------- report
+def loglog_slope(nodes: Sequence[float], times: Sequence[float]) -> float:
+    """Least-squares slope of log(time) vs log(nodes) (1 = linear); NaN with < 2 distinct sizes."""
+    x, y = np.asarray(nodes, float), np.asarray(times, float)
+    ok = (x > 0) & (y > 0) & np.isfinite(y)
+    if len(np.unique(x[ok])) < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0])
+
+
+def _f(x: float, digits: int = 1) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _pf(ok: Optional[bool]) -> str:
+    return "n/a" if ok is None else ("PASS" if ok else "MISS")
+
+
+def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], meta: Dict[str, str],
+           goal_elements: int) -> Tuple[str, Dict[str, object]]:
+    """Markdown report and a dict of the goal verdicts."""
+    lines = ["# Node cycle benchmark (`tgn bench-node`)", ""]
+    lines += [f"- {k}: {v}" for k, v in meta.items()]
+    lines += ["", "Per-cycle stage times in ms, p50 / p95 over the measured cycles (after the warm-up); "
+              "`graph` includes `raster`; `total` is the node's whole cycle (build + inference + "
+              "postprocess + encode + publish + diagnostics); `feed` = one objects message through the "
+              "subscription callback (decode + buffer, outside the cycle).", ""]
+    head = ["vehicles", "nodes", "edges"] + list(STAGES) + ["feed", "RSS MB"]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in results:
+        nodes = f"{int(np.median(r.nodes))} ({int(np.median(r.actors))}+{int(np.median(r.elements))})" if r.nodes else "n/a"
+        edges = str(int(np.median(r.edges))) if r.edges else "n/a"
+        cells = [str(r.vehicles), nodes, edges]
+        cells += [f"{_f(r.pct(s, 50), 2)} / {_f(r.pct(s, 95), 2)}" for s in STAGES]
+        feed = 1000 * np.asarray(r.feed) if r.feed else None
+        cells.append(f"{_f(float(np.percentile(feed, 50)), 2)} / {_f(float(np.percentile(feed, 95)), 2)}"
+                     if feed is not None else "n/a")
+        cells.append(_f(r.rss_mb, 0))
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Encode split (ms): the node's encoders re-run on the last measured cycle's predictions "
+              "(best of 3, outside the node); `GOING/YIELDING` = median non-IGNORING edges per cycle "
+              "(each becomes an RViz arrow marker).", "",
+              "| vehicles | edges | GOING/YIELDING | trajectories | interactions | traffic_lights | markers |",
+              "|---|---|---|---|---|---|---|"]
+    for r in results:
+        enc = r.encoders
+        lines.append(f"| {r.vehicles} | {int(np.median(r.edges)) if r.edges else 'n/a'} | "
+                     f"{int(np.median(r.labelled)) if r.labelled else 'n/a'} | "
+                     + " | ".join(_f(1000 * enc[k], 2) if k in enc else "n/a"
+                                  for k in ("trajectories", "interactions", "traffic_lights", "markers")) + " |")
+    lines += ["", "Warm-up (excluded above): node start-up (model + map load, s), optional start-up "
+              "warm-up (s), total of each warm-up cycle in order (ms), p50 of the measured cycles (ms).", "",
+              "| vehicles | start-up s | start-up warm-up s | warm-up cycles ms | measured p50 ms | cycle errors |",
+              "|---|---|---|---|---|---|"]
+    for r in results:
+        w = [c["total"] * 1000 for c in r.warmup if "total" in c]
+        lines.append(f"| {r.vehicles} | {_f(r.startup_s, 2)} | {_f(r.startup_warmup_s, 2)} | "
+                     f"{', '.join(f'{v:.0f}' for v in w) or 'n/a'} | {_f(r.pct('total', 50))} | {r.errors} |")
+    # goals
+    verdict: Dict[str, object] = {}
+    goal = [r for r in results if r.vehicles == GOAL_VEHICLES]
+    if goal and goal_elements >= GOAL_ELEMENTS:
+        p95 = goal[0].pct("total", 95)
+        verdict["p95_64"] = (p95, p95 <= GOAL_P95_MS)
+    sizes = [(float(np.median(r.nodes)), r.pct("total", 50)) for r in results if r.nodes]
+    slope = loglog_slope([s[0] for s in sizes], [s[1] for s in sizes])
+    verdict["slope"] = (slope, (slope <= GOAL_SLOPE) if math.isfinite(slope) else None)
+    if replay_res is not None and not replay_res.get("error"):
+        verdict["replay"] = (replay_res["speed"], replay_res["speed"] >= GOAL_REPLAY_X)
+    peak = peak_rss_mb()
+    verdict["rss"] = (peak, peak <= GOAL_RSS_MB)
+    lines += ["", "## Goals", "", "| goal | measured | verdict |", "|---|---|---|"]
+    if "p95_64" in verdict:
+        v, ok = verdict["p95_64"]
+        lines.append(f"| {GOAL_VEHICLES} vehicles + {GOAL_ELEMENTS} elements: total p95 <= {GOAL_P95_MS:g} ms "
+                     f"| {_f(v)} ms | {_pf(ok)} |")
+    else:
+        lines.append(f"| {GOAL_VEHICLES} vehicles + {GOAL_ELEMENTS} elements: total p95 <= {GOAL_P95_MS:g} ms "
+                     f"| not measured (needs --vehicles {GOAL_VEHICLES} and --elements >= {GOAL_ELEMENTS}) | n/a |")
+    v, ok = verdict["slope"]
+    per_node = ", ".join(f"{t / n:.2f}" for n, t in sizes if n > 0)
+    lines.append(f"| cost about linear in nodes: log-log slope of p50 total vs nodes <= {GOAL_SLOPE:g} "
+                 f"| slope {_f(v, 2)} (ms per node: {per_node}) | {_pf(ok)} |")
+    if replay_res is None:
+        lines.append(f"| replay >= {GOAL_REPLAY_X:g}x real time | skipped ({meta.get('replay', 'no bag')}) | n/a |")
+    elif replay_res.get("error"):
+        lines.append(f"| replay >= {GOAL_REPLAY_X:g}x real time | error: {replay_res['error']} | MISS |")
+    else:
+        v, ok = verdict["replay"]
+        lines.append(f"| replay >= {GOAL_REPLAY_X:g}x real time | {_f(v)}x ({replay_res['duration_s']:.1f} s of bag, "
+                     f"{replay_res['cycles']} cycles in {replay_res['wall_s']:.2f} s) | {_pf(ok)} |")
+    v, ok = verdict["rss"]
+    lines.append(f"| peak RSS <= {GOAL_RSS_MB / 1024:g} GB | {_f(v, 0)} MB | {_pf(ok)} |")
+    if replay_res is not None:
+        lines += ["", f"Replay: `{replay_res['bag']}` (map {replay_res['map']}), {replay_res['messages']} input "
+                  "messages, through `tgn_ros.jobs.replay.replay` in this process (node start-up included)."]
+    return "\n".join(lines) + "\n", verdict
+
+
+# ----------------------------------------------------------------------------- CLI
+def default_model_path() -> str:
+    from ..node import DEFAULT_MODEL, package_data_path
+
+    return package_data_path(DEFAULT_MODEL)
+
+
+def default_replay_bag() -> Optional[str]:
+    from ..node import package_data_path
+
+    for c in (package_data_path("demo.mcap"), DEV_DEMO_BAG):
+        if os.path.isfile(c):
+            return c
+    return None
+
+
+def _int_list(text: str) -> List[int]:
+    try:
+        out = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not out or min(out) < 1:
+        raise argparse.ArgumentTypeError(f"vehicle counts must be >= 1, got {text!r}")
+    return out
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tgn bench-node", description=__doc__.split("\n\n")[0])
+    p.add_argument("--model", default="", help="exported model (default: tgn_ros/data/model.pt, else a random-init tgn_fast)")
+    p.add_argument("--vehicles", type=_int_list, default=[8, 32, 64, 128], help="comma-separated counts (8,32,64,128)")
+    p.add_argument("--elements", type=int, default=16, help="traffic lights in the grid map, >= (16)")
+    p.add_argument("--cycles", type=int, default=60, help="measured cycles per count (60)")
+    p.add_argument("--warmup", type=int, default=10, help="warm-up cycles per count, excluded (10)")
+    p.add_argument("--threads", type=int, default=2, help="node parameter torch_threads (2)")
+    p.add_argument("--input-hz", type=float, default=10.0, help="object / light input rate (10)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jit", choices=JIT_MODES, default="default", help="TorchScript executor options")
+    p.add_argument("--startup-warmup", type=int, default=0, help="throw-away cycles after node start-up (0)")
+    p.add_argument("--replay-bag", default=None, help="bag for the replay speed (default: the demo bag)")
+    p.add_argument("--no-replay", action="store_true", help="skip the replay speed measurement")
+    p.add_argument("--out", default="results/bench_node.md", help="Markdown report (results/bench_node.md)")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.cycles < 1 or args.warmup < 1 or args.elements < 1 or args.threads < 0 or args.input_hz <= 0:
+        print("tgn bench-node: error: --cycles, --warmup, --elements must be >= 1, --threads >= 0, "
+              "--input-hz > 0", file=sys.stderr)
+        return 2
+    set_jit_mode(args.jit)
+    import torch
+
+    from ..builtin_scene import grid_map
+    from ..map_format import save_map
+    from ..model.export import ModelLoadError, load_model
+    from ..node import StartupError
+
+    tmp = tempfile.TemporaryDirectory(prefix="tgn_bench_node_")
+    try:
+        model, model_note = args.model, ""
+        if not model:
+            model = default_model_path()
+            if not os.path.isfile(model):
+                from .export import main as export_main
+
+                model = os.path.join(tmp.name, "random_tgn_fast_r1.pt")
+                if export_main(["--random-init", "--config", "tgn_fast", "--resolution", "1.0", "--out", model]) != 0:
+                    return 2
+                model_note = " (tgn_ros/data/model.pt does not exist: random-init tgn_fast, 1.0 m/px, exported for this run)"
+        try:
+            lm = load_model(model)
+        except ModelLoadError as exc:
+            print(f"tgn bench-node: error: {exc}", file=sys.stderr)
+            return 2
+        c = lm.model_config
+        rows, cols = grid_for_elements(args.elements)
+        gm = grid_map(rows, cols)
+        map_path = os.path.join(tmp.name, f"{gm.name}.json.gz")
+        save_map(gm, map_path)
+        del lm
+        replay_bag = None if args.no_replay else (args.replay_bag or default_replay_bag())
+        meta = {
+            "model": f"`{model}`{model_note}: {c.model_kind}, decoder {c.decoder}, hidden {c.hidden}, "
+                     f"edge_hidden {c.edge_hidden}, raster {c.raster_channels}x{c.raster_height}x{c.raster_width}",
+            "map": f"grid_map({rows}, {cols}): {len(gm.lanes)} lanes, {len(gm.elements)} traffic lights "
+                   "(one per junction hidden in the input)",
+            "scene": f"vehicles on the grid lanes, input {args.input_hz:g} Hz, cycles every 0.5 s of sim time, "
+                     f"{args.warmup} warm-up + {args.cycles} measured cycles per count, seed {args.seed}",
+            "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
+                       f"torch_threads {args.threads}, jit mode {args.jit}"
+                       + (f", start-up warm-up {args.startup_warmup} cycles" if args.startup_warmup else ""),
+            "load": "load average %.2f %.2f %.2f at the start" % os.getloadavg(),
+            "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+        }
+        if model_note:
+            print(f"bench-node: model{model_note}", file=sys.stderr)
+        results = []
+        for n in args.vehicles:
+            try:
+                r = run_size(model, map_path, n, args.cycles, args.warmup, args.threads, seed=args.seed,
+                             input_hz=args.input_hz, startup_warmup=args.startup_warmup,
+                             progress=not args.no_progress)
+            except StartupError as exc:
+                print(f"tgn bench-node: error: {exc}", file=sys.stderr)
+                return 2
+            results.append(r)
+            print(f"bench-node: {n} vehicles: {int(np.median(r.nodes)) if r.nodes else 0} nodes, "
+                  f"total p50 {_f(r.pct('total', 50))} ms, p95 {_f(r.pct('total', 95))} ms, "
+                  f"RSS {_f(r.rss_mb, 0)} MB", file=sys.stderr)
+        replay_res = None
+        if args.no_replay:
+            meta["replay"] = "--no-replay"
+        elif replay_bag is None:
+            meta["replay"] = "no demo bag (tgn_ros/data/demo.mcap, work_data/sim_demo/test/demo.mcap)"
+            print("bench-node: replay speed skipped: no demo bag (tgn_ros/data/demo.mcap or "
+                  "work_data/sim_demo/test/demo.mcap)", file=sys.stderr)
+        elif not os.path.isfile(replay_bag):
+            print(f"tgn bench-node: error: replay bag {replay_bag!r} does not exist", file=sys.stderr)
+            return 2
+        else:
+            try:
+                replay_res = measure_replay(replay_bag, model, args.threads, tmp.name)
+            except StartupError as exc:
+                print(f"tgn bench-node: error: replay: {exc}", file=sys.stderr)
+                return 2
+        text, _ = report(results, replay_res, meta, len(gm.elements))
+        print(text)
+        if args.out:
+            os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+            with open(args.out + ".tmp", "w", encoding="utf-8") as f:
+                f.write(text)
+            os.replace(args.out + ".tmp", args.out)
+            print(f"bench-node: wrote {args.out}", file=sys.stderr)
+        return 0
+    finally:
+        tmp.cleanup()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

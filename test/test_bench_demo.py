@@ -147,14 +147,14 @@ def test_demo_on_the_ci_bag_writes_predictions_metrics_and_picture(ci_bag, model
 
 
 def test_demo_missing_files_exit_2_naming_them(tmp_path, monkeypatch, capsys, model):
-    import tgn_ros.node as node
+    import tgn_ros.paths as paths
     from tgn_ros.jobs.demo import main
 
     missing = tmp_path / "nope.mcap"
     assert main(["--model", model, "--bag", str(missing), "--out", str(tmp_path / "o")]) == 2
     assert str(missing) in capsys.readouterr().err
     # the defaults are package data: with an empty package data folder the first missing one is named
-    monkeypatch.setattr(node, "package_data_path", lambda name: str(tmp_path / "data" / name))
+    monkeypatch.setattr(paths, "package_data_path", lambda name: str(tmp_path / "data" / name))
     assert main(["--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "shipped default model" in err and str(tmp_path / "data" / "model.pt") in err

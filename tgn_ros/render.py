@@ -13,7 +13,7 @@ draws, in the map frame:
 * interaction arrows of the actor -> actor edges, src -> dst, coloured by the predicted label:
   GOING green ("src goes before dst"), YIELDING red ("src yields to dst"); IGNORING edges and
   edges with a traffic element are not drawn (interactions are labelled between actors only);
-  when both directions of a pair are drawn they bend apart;
+  when both directions of a pair are drawn they bend apart (more than 40 arrows: straight, light);
 * traffic lights as discs coloured by their inferred state (``Predictions.light_states``); a
   light that was hidden in the input (``light_inferred``) is a ring in that colour with a ``?``
   ("inferred"); map lights that are not in the graph are small grey dots; stop signs are red
@@ -173,14 +173,20 @@ def _draw_dynamic(ax, m: MapData, pred: Predictions, truth, sc: _Scene) -> List[
     shown = [e for e, (src, dst) in enumerate(zip(pred.edge_src, pred.edge_dst))
              if int(labels[e]) != Interaction.IGNORING and src in sc.poses and dst in sc.poses
              and not src.startswith(ELEMENT_PREFIX) and not dst.startswith(ELEMENT_PREFIX)]
-    busy = len(shown) > 40  # many arrows (e.g. an untrained model): thinner and lighter
+    if len(shown) > 40:  # many arrows (e.g. an untrained model): one light, straight quiver
+        a = np.array([sc.poses[pred.edge_src[e]][:2] for e in shown])
+        b = np.array([sc.poses[pred.edge_dst[e]][:2] for e in shown])
+        colours = [EDGE_COLOURS[Interaction(int(labels[e]))] for e in shown]
+        arts.append(ax.quiver(a[:, 0], a[:, 1], b[:, 0] - a[:, 0], b[:, 1] - a[:, 1], color=colours, angles="xy",
+                              scale_units="xy", scale=1.0, width=0.0015, headwidth=6, headlength=8, alpha=0.45,
+                              zorder=6))
+        shown = []
     for e in shown:
         src, dst = pred.edge_src[e], pred.edge_dst[e]
         label = Interaction(int(labels[e]))
         rad = 0.2 if (dst, src) in drawn else 0.0
         arts.append(ax.add_patch(FancyArrowPatch(sc.poses[src][:2], sc.poses[dst][:2], arrowstyle="-|>",
-                                                 mutation_scale=10, color=EDGE_COLOURS[label],
-                                                 lw=0.7 if busy else 1.3, alpha=0.45 if busy else 0.9,
+                                                 mutation_scale=10, color=EDGE_COLOURS[label], lw=1.3, alpha=0.9,
                                                  shrinkA=4, shrinkB=4, connectionstyle=f"arc3,rad={rad}",
                                                  zorder=6)))
     states = {int(l): (LightState(int(s)), bool(inf))
@@ -300,10 +306,16 @@ def render_replay_gif(frames: Sequence[RenderFrame], out_gif: str, fps: float = 
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
         _legend(ax)
+        ax.set_title(" \n ", fontsize=8)
+        fig.canvas.draw()  # the static part once; each frame restores it and draws its own artists
+        background = fig.canvas.copy_from_bbox(fig.bbox)
         for f, sc in zip(frames, scenes):
+            fig.canvas.restore_region(background)
             arts = _draw_dynamic(ax, map_data, f.predictions, f.truth, sc)
             ax.set_title(_title(f.predictions, f.title, f.time_origin), fontsize=8)
-            fig.canvas.draw()
+            for a in sorted(arts, key=lambda a: a.get_zorder()):
+                ax.draw_artist(a)
+            fig.draw_artist(ax.title)
             rgba = np.asarray(fig.canvas.buffer_rgba())
             images.append(Image.fromarray(rgba[..., :3].copy()).quantize(colors=128))
             for a in arts:

@@ -528,15 +528,15 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
 
 # ----------------------------------------------------------------------------- CLI
 def default_model_path() -> str:
-    from ..node import DEFAULT_MODEL, package_data_path
+    from ..paths import DEFAULT_MODEL, package_data_path
 
     return package_data_path(DEFAULT_MODEL)
 
 
 def default_replay_bag() -> Optional[str]:
-    from ..node import package_data_path
+    from ..paths import DEFAULT_DEMO_BAG, package_data_path
 
-    for c in (package_data_path("demo.mcap"), DEV_DEMO_BAG):
+    for c in (package_data_path(DEFAULT_DEMO_BAG), DEV_DEMO_BAG):
         if os.path.isfile(c):
             return c
     return None

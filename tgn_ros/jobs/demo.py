@@ -31,7 +31,6 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 DEFAULT_OUT = os.path.join("work_data", "demo")
-DEMO_BAG = "demo.mcap"
 PREDICTIONS_BAG = "demo_predictions.mcap"
 
 
@@ -41,8 +40,11 @@ class DemoError(RuntimeError):
 
 def resolve_inputs(model: str, bag: str, map_path: str) -> Tuple[str, str, str, Dict[str, object]]:
     """(model, bag, map, scenario info) after defaults; raises ``DemoError`` naming a missing file."""
-    from ..node import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
+    from .. import paths
     from .replay import read_info, resolve_map
+
+    package_data_path = paths.package_data_path
+    DEFAULT_MAP, DEFAULT_MODEL = paths.DEFAULT_MAP, paths.DEFAULT_MODEL
 
     def need(path: str, what: str, default: bool, hint: str) -> str:
         if not os.path.isfile(path):
@@ -52,11 +54,11 @@ def resolve_inputs(model: str, bag: str, map_path: str) -> Tuple[str, str, str, 
 
     model = need(model or package_data_path(DEFAULT_MODEL), "model", not model,
                  "pass --model, e.g. one made by `tgn export --random-init --config tgn_fast --resolution 1.0 --out m.pt`")
-    bag = need(bag or package_data_path(DEMO_BAG), "demo bag", not bag,
+    bag = need(bag or package_data_path(paths.DEFAULT_DEMO_BAG), "demo bag", not bag,
                "pass --bag, e.g. work_data/sim_demo/test/demo.mcap from `tgn simulate`")
     info = read_info(bag)
     if not map_path:
-        map_path = resolve_map(bag, None, info) if bag != package_data_path(DEMO_BAG) else ""
+        map_path = resolve_map(bag, None, info) if bag != package_data_path(paths.DEFAULT_DEMO_BAG) else ""
         default_map = not map_path
         map_path = map_path or package_data_path(DEFAULT_MAP)
     else:

@@ -39,7 +39,9 @@ the first-cycle behaviour: ``default`` (profiling executor), ``legacy`` (``torch
 _jit_set_profiling_executor(False)``), ``static0`` (``torch.jit.set_fusion_strategy([("STATIC",
 0)])``), ``no-optimize`` (``torch._C._set_graph_executor_optimize(False)``).
 ``--startup-warmup K`` runs K cycles on a throw-away scene right after the node is created (what a
-start-up warm-up in the node would do) before the measured scene starts.
+start-up warm-up in the node would do) before the measured scene starts.  ``--gc-freeze``
+(``gc.freeze()`` after start-up) and ``--optimize-model`` (the node's model swapped for
+``load_model(path, optimize=True)``) measure what those changes in the node would give.
 
 Goals (printed PASS / MISS beside the figures): 64 vehicles + 16 elements <= 50 ms p95 total,
 cost about linear in nodes (log-log slope of p50 total vs nodes <= 1.25), replay >= 20x real
@@ -272,8 +274,14 @@ def _diag(msg) -> Dict[str, str]:
 
 
 def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int, threads: int,
-             seed: int = 0, input_hz: float = 10.0, startup_warmup: int = 0, progress: bool = True) -> SizeResult:
-    """Bench one vehicle count on a fresh node (see the module docstring)."""
+             seed: int = 0, input_hz: float = 10.0, startup_warmup: int = 0, progress: bool = True,
+             gc_freeze: bool = False, optimize_model: bool = False) -> SizeResult:
+    """Bench one vehicle count on a fresh node (see the module docstring).
+
+    Experiments (what a change in the node would do): ``optimize_model`` swaps the node's model for
+    ``load_model(path, optimize=True)`` right after start-up; ``gc_freeze`` calls ``gc.freeze()``
+    after start-up (start-up objects leave the collected generations).
+    """
     from tqdm import tqdm
 
     from msg_adapters.lights import encode_marker_lights
@@ -287,9 +295,18 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
     t_start = time.perf_counter()
     session = SimTimeSession({"model_path": model, "map_path": map_path, "torch_threads": int(threads)},
                              node_name="tgn_node")
-    res.startup_s = time.perf_counter() - t_start
     try:
         node = session.node
+        if optimize_model:
+            from ..model.export import load_model
+
+            node.predictor.model = load_model(model, optimize=True)
+        res.startup_s = time.perf_counter() - t_start
+        if gc_freeze:
+            import gc
+
+            gc.collect()
+            gc.freeze()
         raster_times: List[float] = []
         orig_build = node.predictor.build
 
@@ -371,6 +388,10 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
             res.encoders = time_encoders(last[0], positions)
     finally:
         session.close()
+        if gc_freeze:
+            import gc
+
+            gc.unfreeze()
     res.rss_mb = rss_mb()
     return res
 
@@ -508,8 +529,10 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
                      f"| not measured (needs --vehicles {GOAL_VEHICLES} and --elements >= {GOAL_ELEMENTS}) | n/a |")
     v, ok = verdict["slope"]
     per_node = ", ".join(f"{t / n:.2f}" for n, t in sizes if n > 0)
+    edge_sizes = [(float(np.median(r.edges)), r.pct("total", 50)) for r in results if r.edges]
+    edge_slope = loglog_slope([s[0] for s in edge_sizes], [s[1] for s in edge_sizes])
     lines.append(f"| cost about linear in nodes: log-log slope of p50 total vs nodes <= {GOAL_SLOPE:g} "
-                 f"| slope {_f(v, 2)} (ms per node: {per_node}) | {_pf(ok)} |")
+                 f"| slope {_f(v, 2)} (ms per node: {per_node}; slope vs edges {_f(edge_slope, 2)}) | {_pf(ok)} |")
     if replay_res is None:
         lines.append(f"| replay >= {GOAL_REPLAY_X:g}x real time | skipped ({meta.get('replay', 'no bag')}) | n/a |")
     elif replay_res.get("error"):
@@ -564,6 +587,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jit", choices=JIT_MODES, default="default", help="TorchScript executor options")
     p.add_argument("--startup-warmup", type=int, default=0, help="throw-away cycles after node start-up (0)")
+    p.add_argument("--gc-freeze", action="store_true", help="experiment: gc.freeze() after node start-up")
+    p.add_argument("--optimize-model", action="store_true",
+                   help="experiment: the node's model replaced by load_model(optimize=True) (freeze + optimize_for_inference)")
     p.add_argument("--replay-bag", default=None, help="bag for the replay speed (default: the demo bag)")
     p.add_argument("--no-replay", action="store_true", help="skip the replay speed measurement")
     p.add_argument("--out", default="results/bench_node.md", help="Markdown report (results/bench_node.md)")
@@ -618,7 +644,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                      f"{args.warmup} warm-up + {args.cycles} measured cycles per count, seed {args.seed}",
             "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
                        f"torch_threads {args.threads}, jit mode {args.jit}"
-                       + (f", start-up warm-up {args.startup_warmup} cycles" if args.startup_warmup else ""),
+                       + (f", start-up warm-up {args.startup_warmup} cycles" if args.startup_warmup else "")
+                       + (", gc.freeze() after start-up" if args.gc_freeze else "")
+                       + (", model load_model(optimize=True)" if args.optimize_model else ""),
             "load": "load average %.2f %.2f %.2f at the start" % os.getloadavg(),
             "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
         }
@@ -629,6 +657,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             try:
                 r = run_size(model, map_path, n, args.cycles, args.warmup, args.threads, seed=args.seed,
                              input_hz=args.input_hz, startup_warmup=args.startup_warmup,
+                             gc_freeze=args.gc_freeze, optimize_model=args.optimize_model,
                              progress=not args.no_progress)
             except StartupError as exc:
                 print(f"tgn bench-node: error: {exc}", file=sys.stderr)
@@ -653,6 +682,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             except StartupError as exc:
                 print(f"tgn bench-node: error: replay: {exc}", file=sys.stderr)
                 return 2
+        meta["load"] += ", %.2f %.2f %.2f at the end" % os.getloadavg()
         text, _ = report(results, replay_res, meta, len(gm.elements))
         print(text)
         if args.out:

@@ -84,3 +84,27 @@ def test_torchrun_two_processes_gloo(tiny_dataset, tmp_path):
     cfg = json.loads((out / "train_config.json").read_text())
     assert cfg["world_size"] == 2
     assert load_checkpoint(out / "last.pt")["epoch"] == 1
+
+
+def test_mask_lights_hides_visible_lights_keeps_labels():
+    import numpy as np
+
+    from tgn_ros.graph_batch import GraphBatch
+    from tgn_ros.jobs.train import mask_lights
+    from tgn_ros.types import NodeType
+
+    types = [NodeType.VEHICLE, NodeType.RED_LIGHT, NodeType.GREEN_LIGHT, NodeType.UNKNOWN_LIGHT, NodeType.STOP_SIGN]
+    n = len(types)
+    onehot = np.eye(7, dtype=np.float32)[types]
+    b = GraphBatch(onehot, np.zeros((n, 3), np.float32), np.zeros((n, 5, 6), np.float32),
+                   np.zeros((n, 1, 2, 2), np.uint8), np.zeros((2, 0), np.int64), np.zeros(n, np.int64),
+                   np.array([True, False, False, False, False]), [str(i) for i in range(n)],
+                   np.arange(n), np.zeros(1), np.array([n]), light_labels=np.array([-1, 0, 2, 1, -1]),
+                   light_hidden=np.array([False, False, False, True, False]))
+    assert mask_lights(b, np.random.default_rng(0), 1.0) == 2
+    t = np.argmax(b.node_types, axis=1)
+    assert t.tolist() == [NodeType.VEHICLE, NodeType.UNKNOWN_LIGHT, NodeType.UNKNOWN_LIGHT,
+                          NodeType.UNKNOWN_LIGHT, NodeType.STOP_SIGN]
+    assert b.light_labels.tolist() == [-1, 0, 2, 1, -1] and np.allclose(b.node_types.sum(1), 1)
+    assert mask_lights(b, np.random.default_rng(0), 0.0) == 0
+    assert onehot[1, NodeType.RED_LIGHT] == 1.0, "the caller's arrays are not modified"

@@ -53,6 +53,7 @@ class TrainConfig:
     hidden: int = 0                 # 0 = preset's width; else override hidden/edge_hidden
     edge_hidden: int = 0            # 0 = preset's (or ``hidden`` when that is set)
     hidden_light_labels: bool = False  # paper: light loss only on lights known in the input
+    light_mask_prob: float = 0.3    # share of visible lights shown as UNKNOWN (label kept), see mask_lights
 
 
 def _dist_info():
@@ -66,6 +67,27 @@ def _batches(n: int, batch: int, seed: int, epoch: int, world: int, rank: int) -
     per = (n // world) if world > 1 else n
     mine = perm[rank * per:(rank + 1) * per] if world > 1 else perm
     return [mine[i:i + batch] for i in range(0, len(mine), batch)]
+
+
+def mask_lights(batch, rng: np.random.Generator, prob: float) -> int:
+    """Show a random share of the visible, labelled lights as UNKNOWN lights (in place).
+
+    Their label (the state they showed) stays, so the light head learns to infer a state from
+    the rest of the graph -- what it must do at run time for hidden lights -- from input data
+    alone (no hidden-light ground truth needed).  Returns how many were masked.
+    """
+    from ..types import NodeType
+
+    if prob <= 0 or batch.light_labels is None or batch.num_nodes == 0:
+        return 0
+    types = np.argmax(batch.node_types, axis=1)
+    visible = np.isin(types, (NodeType.RED_LIGHT, NodeType.GREEN_LIGHT, NodeType.YELLOW_LIGHT)) & (batch.light_labels >= 0)
+    sel = visible & (rng.random(batch.num_nodes) < prob)
+    if sel.any():
+        batch.node_types = batch.node_types.copy()
+        batch.node_types[sel] = 0.0
+        batch.node_types[sel, NodeType.UNKNOWN_LIGHT] = 1.0
+    return int(sel.sum())
 
 
 def evaluate_ade(model, dataset, batch_scenes: int = 16, collate=None) -> Dict[str, float]:
@@ -200,6 +222,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         nsum = 0
         step = skip
         for batch in loader:
+            if mcfg.model_kind == "tgn" and mcfg.elements_as_nodes:
+                mask_lights(batch, np.random.default_rng([cfg.seed, epoch, step, rank]), cfg.light_mask_prob)
             outputs = ddp_model(**batch.to_tensors())
             loss, parts = loss_from_batch(outputs, batch, mcfg, hidden_light_labels=cfg.hidden_light_labels)
             opt.zero_grad(set_to_none=True)

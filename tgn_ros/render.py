@@ -194,7 +194,7 @@ def _draw_dynamic(ax, m: MapData, pred: Predictions, truth, sc: _Scene) -> List[
     for el in m.elements:
         x, y = (float(v) for v in el.position[:2])
         if el.kind == ElementKind.STOP_SIGN:
-            arts += ax.plot(x, y, marker="8", color="firebrick", ms=8, mec="k", mew=0.5, zorder=7)
+            arts += ax.plot(x, y, marker="8", color="firebrick", ms=9, mec="white", mew=0.8, zorder=7)
         elif el.kind == ElementKind.YIELD_SIGN:
             arts += ax.plot(x, y, marker="v", color="white", ms=8, mec="red", mew=1.2, zorder=7)
         elif int(el.id) in states:
@@ -211,7 +211,7 @@ def _draw_dynamic(ax, m: MapData, pred: Predictions, truth, sc: _Scene) -> List[
     return arts
 
 
-def _legend(ax) -> None:
+def _legend(ax, m: Optional[MapData] = None) -> None:
     from matplotlib.lines import Line2D
 
     h = [Line2D([], [], color=PRED_COLOUR, ls="--", lw=1.6, label="predicted path"),
@@ -221,6 +221,11 @@ def _legend(ax) -> None:
                 label="i -> j YIELDING (i yields)"),
          Line2D([], [], ls="", marker="o", ms=8, color="limegreen", mec="k", mew=0.5, label="light (input state)"),
          Line2D([], [], ls="", marker="o", ms=8, mfc="white", mec="red", mew=2.0, label="light inferred (hidden)")]
+    kinds = {e.kind for e in m.elements} if m is not None else set()
+    if ElementKind.STOP_SIGN in kinds:
+        h.append(Line2D([], [], ls="", marker="8", ms=8, color="firebrick", mec="white", mew=0.8, label="stop sign"))
+    if ElementKind.YIELD_SIGN in kinds:
+        h.append(Line2D([], [], ls="", marker="v", ms=8, color="white", mec="red", mew=1.2, label="yield sign"))
     ax.legend(handles=h, loc="upper right", fontsize=6.5, framealpha=0.85)
 
 
@@ -269,7 +274,7 @@ def render_predictions_png(map_data: MapData, predictions: Predictions, out_png:
         ax.set_ylim(y0, y1)
         ax.set_xlabel("x (m)", fontsize=7)
         ax.set_ylabel("y (m)", fontsize=7)
-        _legend(ax)
+        _legend(ax, map_data)
         ax.set_title(_title(predictions, title, time_origin), fontsize=8)
         fig.savefig(out_png, dpi=dpi)
     finally:
@@ -305,7 +310,7 @@ def render_replay_gif(frames: Sequence[RenderFrame], out_gif: str, fps: float = 
         _draw_map(ax, map_data)
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
-        _legend(ax)
+        _legend(ax, map_data)
         ax.set_title(" \n ", fontsize=8)
         fig.canvas.draw()  # the static part once; each frame restores it and draws its own artists
         background = fig.canvas.copy_from_bbox(fig.bbox)

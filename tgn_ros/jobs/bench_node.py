@@ -1,7 +1,7 @@
 """``tgn bench-node``: cycle latency of the prediction node, measured through the node's own code.
 
     tgn bench-node [--model M] [--vehicles 8,32,64,128] [--elements 16] [--cycles 60]
-                   [--warmup 10] [--threads 2] [--jit default] [--replay-bag B | --no-replay]
+                   [--warmup 10] [--threads 2] [--jit node] [--replay-bag B | --no-replay]
                    [--out results/bench_node.md]
 
 For every vehicle count a fresh ``TgnNode`` runs in a ``SimTimeSession`` (private rclpy context,
@@ -34,14 +34,17 @@ on the demo bag (``--replay-bag``; default ``tgn_ros/data/demo.mcap``, else
 ``work_data/sim_demo/test/demo.mcap``, else skipped) with the same model: bag duration / wall
 time of the call (node start-up in the call included, interpreter start-up and imports not).
 
-``--jit`` sets TorchScript executor options before the model is loaded (process-wide), to measure
-the first-cycle behaviour: ``default`` (profiling executor), ``legacy`` (``torch._C.
-_jit_set_profiling_executor(False)``), ``static0`` (``torch.jit.set_fusion_strategy([("STATIC",
-0)])``), ``no-optimize`` (``torch._C._set_graph_executor_optimize(False)``).
+``--jit`` sets TorchScript executor options (process-wide) right after each node start-up, before
+its first cycle, to compare the first-cycle and steady-state behaviour: ``node`` (what the node
+sets: ``Predictor`` turns graph-executor optimisation off), ``profiling`` (optimisation on: torch's
+default profiling executor), ``legacy`` (on, with ``torch._C._jit_set_profiling_executor(False)``),
+``static0`` (on, with ``torch.jit.set_fusion_strategy([("STATIC", 0)])``).  The replay speed
+measurement always runs with the node's own setting.
 ``--startup-warmup K`` runs K cycles on a throw-away scene right after the node is created (what a
 start-up warm-up in the node would do) before the measured scene starts.  ``--gc-freeze``
 (``gc.freeze()`` after start-up) and ``--optimize-model`` (the node's model swapped for
-``load_model(path, optimize=True)``) measure what those changes in the node would give.
+``load_model(path, optimize=True)``; needs graph-executor optimisation, so it implies ``--jit
+profiling`` unless another optimised mode is given) measure what those changes would give.
 
 Goals (printed PASS / MISS beside the figures): 64 vehicles + 16 elements <= 50 ms p95 total,
 cost about linear in nodes (log-log slope of p50 total vs nodes <= 1.25), replay >= 20x real
@@ -70,7 +73,7 @@ GOAL_SLOPE = 1.25
 GOAL_REPLAY_X = 20.0
 GOAL_RSS_MB = 1536.0
 NS = 1_000_000_000
-JIT_MODES = ("default", "legacy", "static0", "no-optimize")
+JIT_MODES = ("node", "profiling", "legacy", "static0")
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DEV_DEMO_BAG = os.path.join(ROOT, "work_data", "sim_demo", "test", "demo.mcap")
 
@@ -232,19 +235,18 @@ def peak_rss_mb() -> float:
 
 
 def set_jit_mode(mode: str) -> None:
-    """Process-wide TorchScript executor options (see the module docstring)."""
+    """Process-wide TorchScript executor options (see the module docstring); ``node`` = leave them."""
     import torch
 
-    if mode == "default":
+    if mode not in JIT_MODES:
+        raise ValueError(f"unknown --jit mode {mode!r}; one of {', '.join(JIT_MODES)}")
+    if mode == "node":
         return
+    torch._C._set_graph_executor_optimize(True)
     if mode == "legacy":
         torch._C._jit_set_profiling_executor(False)
     elif mode == "static0":
         torch.jit.set_fusion_strategy([("STATIC", 0)])
-    elif mode == "no-optimize":
-        torch._C._set_graph_executor_optimize(False)
-    else:
-        raise ValueError(f"unknown --jit mode {mode!r}; one of {', '.join(JIT_MODES)}")
 
 
 @dataclass
@@ -275,7 +277,7 @@ def _diag(msg) -> Dict[str, str]:
 
 def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int, threads: int,
              seed: int = 0, input_hz: float = 10.0, startup_warmup: int = 0, progress: bool = True,
-             gc_freeze: bool = False, optimize_model: bool = False) -> SizeResult:
+             gc_freeze: bool = False, optimize_model: bool = False, jit: str = "node") -> SizeResult:
     """Bench one vehicle count on a fresh node (see the module docstring).
 
     Experiments (what a change in the node would do): ``optimize_model`` swaps the node's model for
@@ -297,6 +299,7 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
                              node_name="tgn_node")
     try:
         node = session.node
+        set_jit_mode(jit)  # after the node's own settings, before its first cycle
         if optimize_model:
             from ..model.export import load_model
 
@@ -585,7 +588,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=2, help="node parameter torch_threads (2)")
     p.add_argument("--input-hz", type=float, default=10.0, help="object / light input rate (10)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jit", choices=JIT_MODES, default="default", help="TorchScript executor options")
+    p.add_argument("--jit", choices=JIT_MODES, default="node", help="TorchScript executor options (node)")
     p.add_argument("--startup-warmup", type=int, default=0, help="throw-away cycles after node start-up (0)")
     p.add_argument("--gc-freeze", action="store_true", help="experiment: gc.freeze() after node start-up")
     p.add_argument("--optimize-model", action="store_true",
@@ -603,7 +606,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         print("tgn bench-node: error: --cycles, --warmup, --elements must be >= 1, --threads >= 0, "
               "--input-hz > 0", file=sys.stderr)
         return 2
-    set_jit_mode(args.jit)
+    if args.optimize_model and args.jit == "node":
+        args.jit = "profiling"  # an optimize_for_inference module does not run without optimisation
     import torch
 
     from ..builtin_scene import grid_map
@@ -657,7 +661,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             try:
                 r = run_size(model, map_path, n, args.cycles, args.warmup, args.threads, seed=args.seed,
                              input_hz=args.input_hz, startup_warmup=args.startup_warmup,
-                             gc_freeze=args.gc_freeze, optimize_model=args.optimize_model,
+                             gc_freeze=args.gc_freeze, optimize_model=args.optimize_model, jit=args.jit,
                              progress=not args.no_progress)
             except StartupError as exc:
                 print(f"tgn bench-node: error: {exc}", file=sys.stderr)

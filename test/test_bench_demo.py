@@ -24,17 +24,6 @@ def _domain():
         os.environ["ROS_DOMAIN_ID"] = old
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _restore_torchscript_executor():
-    # the node's Predictor switches TorchScript graph-executor optimisation off process-wide; do not
-    # leak that into later test files (load_model(optimize=True) modules do not run without it)
-    import torch
-
-    old = torch._C._get_graph_executor_optimize()
-    yield
-    torch._C._set_graph_executor_optimize(old)
-
-
 @pytest.fixture(scope="module")
 def model(tmp_path_factory):
     from tgn_ros.jobs.export import main as export_main

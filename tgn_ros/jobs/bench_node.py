@@ -356,7 +356,9 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
             t_ns = drive(GridTraffic(m, max(2, vehicles // 2), seed=seed + 1000, t0=t_ns / NS, first_id=1_000_000), t_ns,
                          startup_warmup, lambda i, r: None)
             res.startup_warmup_s = time.perf_counter() - w0
-            t_ns += 10 * NS  # let those tracks expire
+            # those tracks expire (max_track_age 1 s) before the measured scene's first cycle; keep the
+            # gap below the history buffer's max_future (10 s), beyond which it drops every input
+            t_ns += 2 * NS
         traffic = GridTraffic(m, vehicles, seed=seed, t0=t_ns / NS)
         bar = tqdm(total=warmup + cycles, desc=f"bench {vehicles} vehicles", unit="cycle", disable=not progress,
                    leave=False)

@@ -312,3 +312,26 @@ def test_vehicle_lane_index_matches_brute_force():
     near = best <= idx.max_distance
     np.testing.assert_allclose(got[near], best[near], atol=1e-9)
     assert np.isinf(got[~near]).all()
+
+
+def test_input_outage_longer_than_max_future_does_not_block_later_input():
+    """After a >10 s gap the next observations are accepted again (they were once all dropped
+    as future_stamp until a restart)."""
+    from tgn_ros.config import HistorySpec
+    from tgn_ros.history import HistoryBuffer
+    from tgn_ros.types import ObjectObservation
+
+    buf = HistoryBuffer(HistorySpec(), max_future=10.0)
+    ob = lambda t, x: ObjectObservation("1", "vehicle", t, x, 0.0, 0.0)
+    assert buf.add(ob(100.0, 0.0)) and buf.add(ob(100.5, 5.0))
+    # no snapshot in between (e.g. a paused consumer): the buffer still holds the old track
+    assert buf.add(ob(115.5, 150.0)) is False
+    assert buf.counters.get("future_stamp") == 1
+    # the consumer's clock moves on: its snapshot expires the old track and re-anchors the check
+    assert len(buf.snapshot(115.6)) == 0 and len(buf.snapshot(129.9)) == 0
+    for k in range(6):
+        assert buf.add(ob(130.0 + 0.5 * k, 10.0 * k)), k
+    snap = buf.snapshot(132.5)
+    assert snap.track_ids == ["1"] and snap.mask[0].all()
+    # a garbage far-future stamp is still refused
+    assert buf.add(ob(1e6, 0.0)) is False

@@ -12,9 +12,10 @@ Input checks (``HistoryBuffer.add``): an observation is dropped -- never stored,
   inf: ``non_finite``;  ``length`` or ``width`` <= 0: ``bad_size``;
 * its stamp equals the last accepted stamp of its track: ``duplicate``; is earlier:
   ``out_of_order``;
-* its stamp lies more than ``max_future`` seconds after the newest stamp accepted so far (any
-  track): ``future_stamp`` (``max_future=None`` disables the check; the first observation
-  ever cannot be judged);
+* its stamp lies more than ``max_future`` seconds after the reference time -- the newest stamp
+  accepted so far (any track) or the latest ``snapshot`` stamp, whichever is later:
+  ``future_stamp`` (``max_future=None`` disables the check; with no track stored the reference
+  is forgotten, so the first observation after an input outage is always accepted);
 * it would start a new track while ``max_tracks`` tracks exist (after expiring tracks older
   than ``max_track_age`` relative to the newest stamp): ``too_many_tracks``.
 
@@ -142,6 +143,7 @@ class HistoryBuffer(_Counted):
         self._slot: Dict[str, int] = {}  # track id -> slot
         self._free: List[int] = []
         self._newest_seen = -math.inf
+        self._query_time = -math.inf  # stamp of the latest snapshot (the consumer's clock)
         n0 = min(64, self.max_tracks)
         self._ts = np.full((n0, self.capacity), -np.inf)
         self._val = np.zeros((n0, self.capacity, _NF))
@@ -223,8 +225,8 @@ class HistoryBuffer(_Counted):
             self._count_event("bad_size")
             return False
         stamp = float(obs.stamp)
-        if self.max_future is not None and self._newest_seen > -math.inf and \
-                stamp > self._newest_seen + self.max_future:
+        ref = max(self._newest_seen, self._query_time) if self._slot else self._query_time
+        if self.max_future is not None and ref > -math.inf and stamp > ref + self.max_future:
             self._count_event("future_stamp")
             return False
         tid = str(obs.track_id)
@@ -297,6 +299,7 @@ class HistoryBuffer(_Counted):
         if not _isfinite(stamp):
             raise ValueError(f"HistoryBuffer.snapshot: stamp must be finite, got {stamp!r}")
         t = float(stamp)
+        self._query_time = t
         spec = self.spec
         hist = spec.history
         self._expire_older_than(t - spec.max_track_age)

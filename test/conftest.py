@@ -24,13 +24,3 @@ def ci_bag(ci_sim_dir):
     assert bags, "simulate --preset ci wrote no bag"
     return bags[0]
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _restore_torchscript_executor():
-    """The Predictor turns TorchScript's graph-executor optimisation off process-wide (see
-    tgn_ros/predictor.py); give every test module the setting it started with."""
-    import torch
-
-    before = torch._C._get_graph_executor_optimize()
-    yield
-    torch._C._set_graph_executor_optimize(before)

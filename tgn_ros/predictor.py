@@ -42,10 +42,6 @@ class Predictor:
         self.fixed_frame = fixed_frame
         if torch_threads > 0:
             torch.set_num_threads(int(torch_threads))
-        # Graph sizes change every cycle; TorchScript's profiling optimizer re-specialises on new
-        # shapes, which cost 100-300 ms spikes per cycle (64 vehicles: inference p95 336 ms).
-        # Without it the steady state is as fast and the spikes go (p95 78 ms); process-wide.
-        torch._C._set_graph_executor_optimize(False)
         self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame)
 
     def build(self, stamp: float):
@@ -69,7 +65,10 @@ class Predictor:
             timings.update(inference=0.0, postprocess=0.0)
             pred.timings = timings
             return pred
-        with torch.inference_mode():
+        # Graph sizes change every cycle; TorchScript's profiling optimizer re-specialises on new
+        # shapes, which cost 100-300 ms spikes (64 vehicles: inference p95 336 ms). Without it the
+        # steady state is as fast and the spikes go (p95 78 ms); scoped to this call only.
+        with torch.inference_mode(), torch.jit.optimized_execution(False):
             outputs = self.model.module(**batch.to_tensors())
         t1 = time.perf_counter()
         pred = to_predictions(batch, outputs, frame_id=self.fixed_frame, dt=self.config.history.dt)[0]

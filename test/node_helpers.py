@@ -7,6 +7,7 @@ The model is a randomly initialised TrafficGraphNet exported by the real export 
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -21,6 +22,20 @@ TRAINED_MODEL = os.path.join(ROOT, "tgn_ros", "data", "model.pt")
 def domain_for_test(offset: int = 0) -> int:
     """A ROS domain in 100..199 for this test process (parallel test processes do not cross-talk)."""
     return 100 + (os.getpid() * 7 + offset) % 100
+
+
+@contextlib.contextmanager
+def ros_domain(offset: int = 0):
+    """Set ``ROS_DOMAIN_ID`` to ``domain_for_test(offset)`` for the block, then restore it."""
+    old = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = str(domain_for_test(offset))
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("ROS_DOMAIN_ID", None)
+        else:
+            os.environ["ROS_DOMAIN_ID"] = old
 
 
 def make_model(directory: str, resolution: float = 1.0, seed: int = 0) -> str:

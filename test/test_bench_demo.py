@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from node_helpers import domain_for_test
+from node_helpers import ros_domain
 
 OUTPUT_TOPICS = ("/tgn_node/output/trajectories", "/tgn_node/output/interactions",
                  "/tgn_node/output/traffic_lights", "/tgn_node/output/markers", "/diagnostics")
@@ -15,13 +15,8 @@ OUTPUT_TOPICS = ("/tgn_node/output/trajectories", "/tgn_node/output/interactions
 
 @pytest.fixture(scope="module", autouse=True)
 def _domain():
-    old = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = str(domain_for_test(11))
-    yield
-    if old is None:
-        os.environ.pop("ROS_DOMAIN_ID", None)
-    else:
-        os.environ["ROS_DOMAIN_ID"] = old
+    with ros_domain(11):
+        yield
 
 
 @pytest.fixture(scope="module")

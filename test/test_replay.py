@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from node_helpers import domain_for_test, make_model
+from node_helpers import make_model, ros_domain
 
 OUTPUT_TOPICS = {
     "/tgn_node/output/trajectories": "trajectory_msgs/msg/MultiDOFJointTrajectory",
@@ -23,13 +23,8 @@ OUTPUT_TOPICS = {
 @pytest.fixture(scope="module", autouse=True)
 def _domain():
     # replay isolates itself (discovery off); a test domain anyway, in case that ever regresses
-    old = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = str(domain_for_test(7))
-    yield
-    if old is None:
-        os.environ.pop("ROS_DOMAIN_ID", None)
-    else:
-        os.environ["ROS_DOMAIN_ID"] = old
+    with ros_domain(7):
+        yield
 
 
 @pytest.fixture(scope="module")

@@ -329,6 +329,11 @@ def test_class_weights_from_counts():
     assert w == pytest.approx((4.5 / 91, 1.0, 1.0))
     assert losses.class_weights_from_counts([10, 0, 5]) == pytest.approx((0.5, 1.0, 1.0))
     assert losses.class_weights_from_counts([0, 0, 0]) == (1.0, 1.0, 1.0)
+    # softer: square-root inverse frequency; power 0 = unweighted
+    assert losses.class_weights_from_counts([100, 1, 4], power=0.5) == pytest.approx((0.1, 1.0, 0.5))
+    assert losses.class_weights_from_counts([100, 1, 4], power=0.0) == (1.0, 1.0, 1.0)
+    with pytest.raises(ValueError):
+        losses.class_weights_from_counts([1, 2, 3], power=2.0)
 
 
 def test_loss_without_labels_is_zero_not_nan():

@@ -63,6 +63,26 @@ def test_train_checkpoints_and_resume_is_deterministic(tiny_dataset, tmp_path):
     assert train(_cfg(tiny_dataset, b, epochs=2), progress=False)["done"]
 
 
+def test_actor_edge_limits_and_weight_power_reach_the_checkpoint(tiny_dataset, tmp_path):
+    """--actor-edge-radius / --max-actor-neighbors restrict the stored graphs and are saved with
+    the model (so the node builds the same graph); --class-weight-power softens the weights."""
+    from tgn_ros.dataset import GraphDataset
+
+    out = tmp_path / "lim"
+    r = train(_cfg(tiny_dataset, out, epochs=1, actor_edge_radius=30.0, max_actor_neighbors=4,
+                   class_weight_power=0.5), progress=False)
+    assert r["done"]
+    ck = load_checkpoint(out / "last.pt")
+    g = ck["pipeline_config"].graph
+    assert (g.actor_edge_radius, g.max_actor_neighbors) == (30.0, 4)
+    counts = GraphDataset(str(tiny_dataset), "train", max_samples=8, graph=g).label_counts()["interactions"]
+    full = GraphDataset(str(tiny_dataset), "train", max_samples=8).label_counts()["interactions"]
+    assert counts.sum() < full.sum()
+    lo = min(c for c in counts if c > 0)
+    expect = tuple((lo / c) ** 0.5 if c > 0 else 1.0 for c in counts)
+    assert ck["model_config"].interaction_weights == pytest.approx(expect)
+
+
 def test_resume_refuses_another_preset(tiny_dataset, tmp_path):
     train(_cfg(tiny_dataset, tmp_path, epochs=1), progress=False)
     with pytest.raises(SystemExit):

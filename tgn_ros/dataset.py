@@ -29,7 +29,8 @@ from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .autolabel import label_interactions
-from .config import PipelineConfig
+from .config import GraphSpec, PipelineConfig
+from .edge_limits import edge_keep, has_actor_edge_limits
 from .geometry import map_to_node_points, map_to_node_vectors
 from .graph_batch import GraphBatch
 from .map_format import MapData, load_map
@@ -270,13 +271,15 @@ class GraphDataset:
     ``dataset[i]`` is a one-scene ``GraphBatch``.  Use ``collate_fn=graph_batch.collate``.
     """
 
-    def __init__(self, root: str, split: str, max_samples: Optional[int] = None):
+    def __init__(self, root: str, split: str, max_samples: Optional[int] = None,
+                 graph: Optional[GraphSpec] = None):
         path = os.path.join(root, "manifest.json")
         if not os.path.isfile(path):
             raise FileNotFoundError(f"dataset {root!r}: no manifest.json (run `tgn build-dataset` first)")
         with open(path) as f:
             self.manifest = json.load(f)
         self.root = root
+        self.edge_limits = self._edge_limits(graph)
         self.split = split
         self.samples: List[Dict[str, object]] = []
         self.scene_names: List[str] = []
@@ -291,11 +294,40 @@ class GraphDataset:
                 self.scene_names = self.scene_names[:max_samples]
                 break
 
+    def _edge_limits(self, graph: Optional[GraphSpec]) -> Optional[Tuple[float, int]]:
+        """(radius, k) to apply to the stored all-pairs graphs, or None (use them as built).
+
+        ``graph``: the GraphSpec a model is trained / evaluated with.  Only its actor-edge limits
+        matter here; a dataset built with limits can serve only those same limits (removed
+        edges cannot be restored).
+        """
+        if graph is None:
+            return None
+        built = PipelineConfig.from_dict(self.manifest["params"]["pipeline_config"]).graph
+        want = (float(graph.actor_edge_radius), int(graph.max_actor_neighbors))
+        have = (float(built.actor_edge_radius), int(built.max_actor_neighbors))
+        if want == have:
+            return None
+        if has_actor_edge_limits(*have):
+            raise ValueError(f"dataset {self.root!r}: built with actor edge limits "
+                             f"(radius, k) = {have}; cannot serve {want} (rebuild it without limits)")
+        return want
+
+    def _keep(self, s: Dict[str, object]) -> Optional[np.ndarray]:
+        if self.edge_limits is None:
+            return None
+        return edge_keep(s["edge_index"], s["node_poses"], int(np.sum(s["is_actor"])), *self.edge_limits)
+
     def __len__(self) -> int:
         return len(self.samples)
 
     def __getitem__(self, i: int) -> GraphBatch:
-        return unpack_sample(self.samples[i], self.scene_names[i])
+        b = unpack_sample(self.samples[i], self.scene_names[i])
+        keep = self._keep(self.samples[i])
+        if keep is not None:
+            b.edge_index = b.edge_index[:, keep]
+            b.edge_labels = b.edge_labels[keep]
+        return b
 
     def node_counts(self) -> np.ndarray:
         return np.array([len(s["node_ids"]) for s in self.samples])
@@ -306,6 +338,9 @@ class GraphDataset:
         light = np.zeros(3, np.int64)
         for s in self.samples:
             el = s["edge_labels"]
+            keep = self._keep(s)
+            if keep is not None:
+                el = el[keep]
             inter += np.bincount(el[el >= 0].astype(np.int64), minlength=3)[:3]
             ll = s["light_labels"]
             light += np.bincount(ll[ll >= 0].astype(np.int64), minlength=3)[:3]

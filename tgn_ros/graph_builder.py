@@ -19,7 +19,8 @@ Rules (thresholds from ``GraphSpec``):
 * Nodes: kept actors first (input order), then kept elements (map order).
   Pose: actor (x, y, current yaw); element (position, ``TrafficElement.heading``).
 * Edges ``(2, E)``: first all ordered actor pairs i != j in row-major order (source-major:
-  (0,1), (0,2), ..., (1,0), ...), then element -> actor for every connected pair (element-major),
+  (0,1), (0,2), ..., (1,0), ...) -- only those passing ``GraphSpec.actor_edge_radius`` /
+  ``max_actor_neighbors`` when set (``tgn_ros.edge_limits``; default all pairs) --, then element -> actor for every connected pair (element-major),
   then actor -> element for the same pairs in the same order.
 * ``past_states`` (N, T, 6): positions relative to the node's CURRENT pose and velocities
   rotated into the node frame (``tgn_ros.geometry``), mask twice; unobserved (padded) states
@@ -43,6 +44,7 @@ from typing import Dict, Mapping, Optional
 import numpy as np
 
 from .config import PipelineConfig
+from .edge_limits import actor_pair_keep, has_actor_edge_limits
 from .geometry import map_to_node_points, map_to_node_vectors
 from .graph_batch import GraphBatch
 from .map_format import MapData
@@ -156,6 +158,10 @@ class GraphBuilder:
         if a > 1:
             off = ~np.eye(a, dtype=bool)
             src_aa, dst_aa = np.nonzero(off)
+            gs = spec.graph
+            if has_actor_edge_limits(gs.actor_edge_radius, gs.max_actor_neighbors):
+                keep = actor_pair_keep(src_aa, dst_aa, cur, gs.actor_edge_radius, gs.max_actor_neighbors)
+                src_aa, dst_aa = src_aa[keep], dst_aa[keep]
         else:
             src_aa = dst_aa = np.zeros((0,), np.int64)
         ke, ka = np.nonzero(conn)

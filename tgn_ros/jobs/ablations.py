@@ -56,6 +56,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--max-minutes", type=float, default=0.0)
     p.add_argument("--max-eval-scenes", type=int, default=0)
+    p.add_argument("--actor-edge-radius", type=float, default=-1.0, help="m; -1 = the dataset's graph")
+    p.add_argument("--max-actor-neighbors", type=int, default=-1, help="-1 = the dataset's graph")
+    p.add_argument("--class-weight-power", type=float, default=1.0)
     p.add_argument("--only", nargs="*", default=None)
     p.add_argument("--shipped", default="", help="also evaluate this exported model (full budget)")
     p.add_argument("--no-eval", action="store_true")
@@ -73,7 +76,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         cfg = TrainConfig(data=args.data_er if er else args.data, out=out, preset=preset, epochs=args.epochs,
                           batch_scenes=args.batch_scenes, seed=args.seed, workers=args.workers,
                           max_train_samples=args.train_scenes, max_val_samples=600, threads=args.threads,
-                          edge_hidden=args.edge_hidden, max_minutes=max(left, 0.0))
+                          edge_hidden=args.edge_hidden, max_minutes=max(left, 0.0),
+                          actor_edge_radius=args.actor_edge_radius, max_actor_neighbors=args.max_actor_neighbors,
+                          class_weight_power=args.class_weight_power)
         print(f"== {name} ({preset}{', elements in raster' if er else ''})")
         r = train(cfg)
         if not r.get("done"):

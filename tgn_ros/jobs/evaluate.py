@@ -11,7 +11,8 @@ the same code as ``tgn replay --metrics``):
 
 * ADE / FDE at 6 s and collision rate over actors with a full 6 s future, and the same on the
   paper's "target" subset (future mean speed differs from past mean speed by >= 5 m/s);
-* interaction accuracy, per-class precision / recall / F1 on autolabelled actor-actor edges;
+* interaction accuracy, per-class precision / recall / F1 on autolabelled actor-actor edges
+  of the model's own graph (its ``GraphSpec`` actor-edge limits applied to the stored graphs);
 * accuracy of inferred states of lights hidden in the input, beside the majority-class baseline
   (most frequent known light state of the validation split).
 
@@ -319,9 +320,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         if not match:
             print(f"tgn evaluate: no --data folder matches the pipeline of {m.name} ({m.path})", file=sys.stderr)
             return 2
-        if match[0] not in loaded:
-            loaded[match[0]] = GraphDataset(match[0], args.split)
-        ds = loaded[match[0]]
+        g = m.pipeline_cfg.graph
+        key = (match[0], g.actor_edge_radius, g.max_actor_neighbors)
+        if key not in loaded:  # the model's actor-edge limits applied to the stored graphs
+            loaded[key] = GraphDataset(match[0], args.split, graph=g)
+        ds = loaded[key]
         r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes)
         results[m.name] = r
         print(f"{m.name}: ADE {r['all']['ade']:.3f} FDE {r['all']['fde']:.3f} CR {100 * r['all']['cr']:.2f} % "

@@ -54,6 +54,21 @@ class TrainConfig:
     edge_hidden: int = 0            # 0 = preset's (or ``hidden`` when that is set)
     hidden_light_labels: bool = False  # paper: light loss only on lights known in the input
     light_mask_prob: float = 0.3    # share of visible lights shown as UNKNOWN (label kept), see mask_lights
+    class_weight_power: float = 1.0  # class weights ~ frequency^-power (1 = inverse frequency, paper)
+    actor_edge_radius: float = -1.0  # GraphSpec actor-edge limits for the model (-1 = the dataset's)
+    max_actor_neighbors: int = -1
+
+
+def train_pipeline(cfg: "TrainConfig", manifest: Dict[str, object]):
+    """The dataset's ``PipelineConfig`` with the actor-edge limits of ``cfg`` (saved with the model)."""
+    from ..config import PipelineConfig
+
+    d = PipelineConfig.from_dict(manifest["params"]["pipeline_config"]).to_dict()
+    if cfg.actor_edge_radius >= 0:
+        d["graph"]["actor_edge_radius"] = float(cfg.actor_edge_radius)
+    if cfg.max_actor_neighbors >= 0:
+        d["graph"]["max_actor_neighbors"] = int(cfg.max_actor_neighbors)
+    return PipelineConfig.from_dict(d)
 
 
 def _dist_info():
@@ -125,7 +140,6 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
     import torch
     import torch.distributed as dist
 
-    from ..config import PipelineConfig
     from ..dataset import GraphDataset, manifest_hash
     from ..graph_batch import collate
     from ..model.config import preset
@@ -139,11 +153,15 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     os.makedirs(cfg.out, exist_ok=True)
-    train_ds = GraphDataset(cfg.data, "train", max_samples=cfg.max_train_samples or None)
-    val_ds = GraphDataset(cfg.data, "val", max_samples=cfg.max_val_samples or None)
+    manifest_path = os.path.join(cfg.data, "manifest.json")
+    if not os.path.isfile(manifest_path):
+        raise SystemExit(f"tgn train: dataset {cfg.data!r} has no manifest.json (run `tgn build-dataset` first)")
+    with open(manifest_path) as f:
+        pipe = train_pipeline(cfg, json.load(f))
+    train_ds = GraphDataset(cfg.data, "train", max_samples=cfg.max_train_samples or None, graph=pipe.graph)
+    val_ds = GraphDataset(cfg.data, "val", max_samples=cfg.max_val_samples or None, graph=pipe.graph)
     if not len(train_ds):
         raise SystemExit(f"tgn train: dataset {cfg.data!r} has no training samples")
-    pipe = PipelineConfig.from_dict(train_ds.manifest["params"]["pipeline_config"])
     mhash = manifest_hash(train_ds.manifest)
     last = os.path.join(cfg.out, "last.pt")
     start_epoch, start_step, best = 0, 0, math.inf
@@ -162,8 +180,9 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         resumed = True
     else:
         counts = train_ds.label_counts()
-        overrides = {"interaction_weights": class_weights_from_counts(counts["interactions"]),
-                     "light_weights": class_weights_from_counts(counts["lights"])}
+        power = cfg.class_weight_power
+        overrides = {"interaction_weights": class_weights_from_counts(counts["interactions"], power),
+                     "light_weights": class_weights_from_counts(counts["lights"], power)}
         if cfg.hidden:
             overrides.update(hidden=cfg.hidden, edge_hidden=cfg.hidden)
         if cfg.edge_hidden:

@@ -32,12 +32,15 @@ from torch import Tensor
 from .config import ModelConfig
 
 
-def class_weights_from_counts(counts: Sequence[float]) -> Tuple[float, ...]:
+def class_weights_from_counts(counts: Sequence[float], power: float = 1.0) -> Tuple[float, ...]:
     """Inverse-frequency class weights normalised so the largest weight is 1 (paper A).
 
-    ``counts`` per class; w_c = min_nonzero_count / count_c.  Classes with a zero count get 1.0
-    (they contribute nothing anyway).  E.g. (91, 4.5, 4.5) -> (0.0495, 1.0, 1.0).
+    ``counts`` per class; w_c = (min_nonzero_count / count_c) ** power.  Classes with a zero count
+    get 1.0 (they contribute nothing anyway).  E.g. (91, 4.5, 4.5) -> (0.0495, 1.0, 1.0);
+    ``power`` 0.5 (square-root inverse frequency) -> (0.222, 1.0, 1.0); 0 -> all 1.
     """
+    if not (0.0 <= power <= 1.0):
+        raise ValueError(f"class weight power must be in [0, 1], got {power}")
     counts = [float(c) for c in counts]
     if any(c < 0 for c in counts):
         raise ValueError(f"class counts must be >= 0, got {counts}")
@@ -45,7 +48,7 @@ def class_weights_from_counts(counts: Sequence[float]) -> Tuple[float, ...]:
     if not nonzero:
         return tuple(1.0 for _ in counts)
     lo = min(nonzero)
-    return tuple(lo / c if c > 0 else 1.0 for c in counts)
+    return tuple((lo / c) ** power if c > 0 else 1.0 for c in counts)
 
 
 def weighted_ce(logits: Tensor, labels: Tensor, weights: Tensor) -> Tensor:

@@ -41,10 +41,11 @@ default profiling executor), ``legacy`` (on, with ``torch._C._jit_set_profiling_
 ``static0`` (on, with ``torch.jit.set_fusion_strategy([("STATIC", 0)])``).  The replay speed
 measurement always runs with the node's own setting.
 ``--startup-warmup K`` runs K cycles on a throw-away scene right after the node is created (what a
-start-up warm-up in the node would do) before the measured scene starts.  ``--gc-freeze``
-(``gc.freeze()`` after start-up) and ``--optimize-model`` (the node's model swapped for
+start-up warm-up in the node would do) before the measured scene starts.  Like ``tgn_node``'s
+``main()``, each size calls ``gc.freeze()`` after the node's start-up (``--no-gc-freeze`` to
+measure without it; unfrozen again after the size).  ``--optimize-model`` (the node's model swapped for
 ``load_model(path, optimize=True)``; needs graph-executor optimisation, so it implies ``--jit
-profiling`` unless another optimised mode is given) measure what those changes would give.
+profiling`` unless another optimised mode is given) measures what that change would give.
 
 Goals (printed PASS / MISS beside the figures): 64 vehicles + 16 elements <= 50 ms p95 total,
 cost about linear in nodes (log-log slope of p50 total vs nodes <= 1.25), replay >= 20x real
@@ -277,7 +278,7 @@ def _diag(msg) -> Dict[str, str]:
 
 def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int, threads: int,
              seed: int = 0, input_hz: float = 10.0, startup_warmup: int = 0, progress: bool = True,
-             gc_freeze: bool = False, optimize_model: bool = False, jit: str = "node") -> SizeResult:
+             gc_freeze: bool = True, optimize_model: bool = False, jit: str = "node") -> SizeResult:
     """Bench one vehicle count on a fresh node (see the module docstring).
 
     Experiments (what a change in the node would do): ``optimize_model`` swaps the node's model for
@@ -305,11 +306,10 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
 
             node.predictor.model = load_model(model, optimize=True)
         res.startup_s = time.perf_counter() - t_start
-        if gc_freeze:
-            import gc
+        if gc_freeze:  # as tgn_node's main() does after start-up
+            from ..node import freeze_startup_objects
 
-            gc.collect()
-            gc.freeze()
+            freeze_startup_objects()
         raster_times: List[float] = []
         orig_build = node.predictor.build
 
@@ -592,7 +592,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jit", choices=JIT_MODES, default="node", help="TorchScript executor options (node)")
     p.add_argument("--startup-warmup", type=int, default=0, help="throw-away cycles after node start-up (0)")
-    p.add_argument("--gc-freeze", action="store_true", help="experiment: gc.freeze() after node start-up")
+    p.add_argument("--no-gc-freeze", dest="gc_freeze", action="store_false",
+                   help="skip the gc.freeze() after node start-up that tgn_node's main() does")
     p.add_argument("--optimize-model", action="store_true",
                    help="experiment: the node's model replaced by load_model(optimize=True) (freeze + optimize_for_inference)")
     p.add_argument("--replay-bag", default=None, help="bag for the replay speed (default: the demo bag)")

@@ -1,0 +1,459 @@
+"""Node outputs straight to serialized CDR bytes (for ``Publisher.publish(bytes)``), built with numpy.
+
+Contract: for every ``Predictions`` the object encoders of ``msg_adapters.outputs`` accept,
+
+    deserialize_message(serialize_X(pred, ...), T) == roundtrip(encode_X(pred, ...))
+
+where ``roundtrip(m) = deserialize_message(serialize_message(m), type(m))`` is what a subscriber
+receives (the two differ only in float32 fields such as ``ColorRGBA``, which the object holds as
+a Python float and CDR rounds to float32).  The object encoders stay the reference; these are the
+fast path of the node.  ``test/test_cdr.py`` checks the contract and the byte layout.
+
+* ``serialize_trajectories(pred, min_heading_speed=0.5, initial_yaw=None)`` ->
+  ``trajectory_msgs/MultiDOFJointTrajectory``
+* ``serialize_interactions(pred)`` / ``serialize_light_states(pred)`` -> ``diagnostic_msgs/DiagnosticArray``
+* ``serialize_markers(pred, ns_prefix="tgn", element_positions=None, actor_positions=None)`` ->
+  ``visualization_msgs/MarkerArray`` (Jazzy's Marker, incl. texture / uv_coordinates / mesh_file)
+
+Wire format (what rmw_fastrtps writes and rclpy's ``serialize_message`` returns): a 4-byte
+encapsulation header ``00 01 00 00`` (CDR, little endian), then XCDR1 plain CDR: every primitive
+aligned to its own size (1, 4, 8) counted from the byte after the header; ``string`` = uint32
+length incl. the NUL, the UTF-8 bytes, NUL; ``sequence<T>`` = uint32 count, then the elements (an
+empty sequence adds no padding); nested messages are their fields in order, no extra alignment.
+Padding bytes are written as zeros (rclpy leaves them uninitialised; readers ignore them).
+"""
+from __future__ import annotations
+
+import math
+import struct
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from tgn_ros.predictions import Predictions
+from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
+
+from .lights import LIGHT_COLOURS
+from .outputs import (_EDGE_COLOURS, _PATH_COLOUR, ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK,
+                      headings_from_velocities)
+from .stamps import split_seconds
+
+__all__ = ["CdrWriter", "ENCAPSULATION", "format_probs", "headings_vectorized", "serialize_interactions",
+           "serialize_light_states", "serialize_markers", "serialize_trajectories"]
+
+ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, options 0
+_PAD = (b"", b"\x00", b"\x00\x00", b"\x00\x00\x00", b"\x00" * 4, b"\x00" * 5, b"\x00" * 6, b"\x00" * 7)
+_U32 = struct.Struct("<I")
+_I32 = struct.Struct("<i")
+_TIME = struct.Struct("<iI")
+
+# Marker constants (visualization_msgs/Marker)
+_ARROW, _LINE_STRIP, _TEXT_VIEW_FACING = 0, 4, 9
+_ADD, _DELETEALL = 0, 3
+
+
+class CdrWriter:
+    """Little-endian XCDR1 writer into one ``bytearray`` (starts with the encapsulation header).
+
+    Alignment is relative to the byte after the header (``offset``).  ``raw`` appends bytes built
+    elsewhere; the caller guarantees they were laid out for the current alignment.
+    """
+
+    __slots__ = ("buf",)
+
+    def __init__(self) -> None:
+        self.buf = bytearray(ENCAPSULATION)
+
+    @property
+    def offset(self) -> int:
+        return len(self.buf) - 4
+
+    def align(self, n: int) -> None:
+        pad = -(len(self.buf) - 4) % n
+        if pad:
+            self.buf += _PAD[pad]
+
+    def octet(self, v: int) -> None:
+        self.buf.append(v)
+
+    def boolean(self, v: bool) -> None:
+        self.buf.append(1 if v else 0)
+
+    def u32(self, v: int) -> None:
+        self.align(4)
+        self.buf += _U32.pack(v)
+
+    def i32(self, v: int) -> None:
+        self.align(4)
+        self.buf += _I32.pack(v)
+
+    def time(self, t: float) -> None:
+        """``builtin_interfaces/Time`` or ``Duration`` (int32 sec, uint32 nanosec) from float seconds."""
+        self.align(4)
+        self.buf += _TIME.pack(*split_seconds(t))
+
+    def string(self, s) -> None:
+        """``str`` (UTF-8) or ``bytes`` as a CDR string."""
+        b = s.encode("utf-8") if isinstance(s, str) else bytes(s)
+        self.align(4)
+        self.buf += _U32.pack(len(b) + 1)
+        self.buf += b
+        self.buf.append(0)
+
+    def strings(self, items: Sequence) -> None:
+        """``sequence<string>``."""
+        self.u32(len(items))
+        for s in items:
+            self.string(s)
+
+    def packed(self, st: struct.Struct, align: int, *values) -> None:
+        """Fixed-layout fields in one ``struct.Struct`` (``<``, no implicit padding) at ``align``."""
+        self.align(align)
+        self.buf += st.pack(*values)
+
+    def array(self, arr: np.ndarray, dtype: str = "<f8") -> None:
+        """Elements of a sequence / nested structs: ``arr`` as contiguous ``dtype`` bytes,
+        aligned to the item size (nothing written and no padding for an empty array)."""
+        a = np.ascontiguousarray(arr, dtype=dtype)
+        if a.size:
+            self.align(a.dtype.itemsize)
+            self.buf += a.tobytes()
+
+    def raw(self, b: bytes) -> None:
+        self.buf += b
+
+    def getvalue(self) -> bytes:
+        return bytes(self.buf)
+
+
+def _string_blob(b: bytes) -> bytes:
+    """CDR string starting at a 4-aligned offset, padded to a multiple of 4 (position-independent)."""
+    return _U32.pack(len(b) + 1) + b + _PAD[1 + (-(len(b) + 1)) % 4]
+
+
+def _header_blob(stamp: float, frame_id: str) -> bytes:
+    """``std_msgs/Header`` at a 4-aligned offset, padded to a multiple of 4."""
+    return _TIME.pack(*split_seconds(stamp)) + _string_blob(str(frame_id).encode("utf-8"))
+
+
+def _write_header(w: CdrWriter, pred: Predictions) -> None:
+    w.time(pred.stamp)
+    w.string(str(pred.frame_id))
+
+
+# ------------------------------------------------------------------------------ trajectories
+
+def headings_vectorized(velocities: np.ndarray, min_speed: float = 0.5,
+                        initial_yaw: Optional[Sequence[float]] = None) -> np.ndarray:
+    """``(A, T, 2)`` -> ``(A, T)``: the same values as ``outputs.headings_from_velocities`` (the
+    same ``arctan2`` outputs, forward-filled with numpy instead of a Python loop)."""
+    vel = np.asarray(velocities, dtype=np.float64)
+    if vel.ndim != 3 or vel.shape[2] != 2:
+        raise ValueError(f"velocities must be (A, T, 2), got {vel.shape}")
+    A, T = vel.shape[:2]
+    if A == 0 or T == 0:
+        return np.zeros((A, T))
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    raw = np.arctan2(vel[..., 1], vel[..., 0])
+    fast = speed >= min_speed
+    steps = np.broadcast_to(np.arange(T), (A, T))
+    last = np.maximum.accumulate(np.where(fast, steps, -1), axis=1)  # (A, T) last fast step so far
+    rows = np.arange(A)
+    first = np.argmax(fast, axis=1)  # first fast step (0 when none; masked below)
+    init = np.where(fast.any(axis=1), raw[rows, first], 0.0)
+    if initial_yaw is not None:
+        iy = np.asarray(initial_yaw, dtype=np.float64).reshape(-1)
+        if iy.shape[0] < A:
+            raise ValueError(f"initial_yaw has {iy.shape[0]} values for {A} actors")
+        iy = iy[:A]
+        init = np.where(np.isfinite(iy), iy, init)
+    return np.where(last >= 0, raw[rows[:, None], np.maximum(last, 0)], init[:, None])
+
+
+def serialize_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
+                           initial_yaw: Optional[Sequence[float]] = None) -> bytes:
+    """Predictions -> serialized ``MultiDOFJointTrajectory`` (content of ``encode_trajectories``).
+
+    One ``(A, 7)`` float64 block per point for the transforms (x, y, 0, qx=0, qy=0, qz, qw) and one
+    ``(A, 6)`` block for the twists (vx, vy, 0, 0, 0, 0); quaternions from ``math.sin``/``math.cos``
+    of half the heading, exactly as ``stamps.yaw_to_quaternion``.
+    """
+    pos = np.asarray(pred.positions, dtype=np.float64)
+    vel = np.asarray(pred.velocities, dtype=np.float64)
+    A = len(pred.actor_ids)
+    T = pos.shape[1] if pos.ndim == 3 else 0
+    if pos.shape != (A, T, 2) or vel.shape != (A, T, 2):
+        raise ValueError(f"Predictions positions {pos.shape} / velocities {vel.shape} do not match "
+                         f"{A} actor ids and (A, T, 2)")
+    w = CdrWriter()
+    _write_header(w, pred)
+    w.strings([str(i) for i in pred.actor_ids])
+    if A == 0:
+        w.u32(0)
+        return w.getvalue()
+    yaw = headings_vectorized(vel, min_heading_speed, initial_yaw)  # (A, T)
+    half = (0.5 * yaw).T.ravel().tolist()  # (T * A) step-major
+    tf = np.zeros((T, A, 7))
+    tf[:, :, 0:2] = pos.transpose(1, 0, 2)
+    tf[:, :, 5] = np.fromiter(map(math.sin, half), np.float64, T * A).reshape(T, A)
+    tf[:, :, 6] = np.fromiter(map(math.cos, half), np.float64, T * A).reshape(T, A)
+    tw = np.zeros((T, A, 6))
+    tw[:, :, 0:2] = vel.transpose(1, 0, 2)
+    tf_b, tw_b = tf.tobytes(), tw.tobytes()
+    n_tf, n_tw = A * 56, A * 48
+    count = _U32.pack(A)
+    w.u32(T)
+    for k in range(T):
+        w.u32(A)  # transforms
+        w.align(8)
+        w.raw(tf_b[k * n_tf:(k + 1) * n_tf])
+        w.raw(count)  # velocities (offset is 8-aligned after the doubles)
+        w.align(8)
+        w.raw(tw_b[k * n_tw:(k + 1) * n_tw])
+        w.raw(b"\x00\x00\x00\x00")  # accelerations: empty
+        w.raw(_TIME.pack(*split_seconds((k + 1) * pred.dt)))  # time_from_start
+    return w.getvalue()
+
+
+# ------------------------------------------------------------------------------ diagnostics
+
+def _prob_digits(p: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Flat float64 ``(N,)`` -> ``(N, 6)`` ASCII of ``f"{v:.4f}"`` and an ``(N,)`` mask of the rows
+    that are valid: the usual 0 <= v < 9.99995 away from rounding ties (within 1e-6 of a tie,
+    negatives incl. -0.0 and non-finite values are left to Python's formatting)."""
+    p = np.asarray(p, dtype=np.float64).reshape(-1)
+    with np.errstate(all="ignore"):
+        q = p * 10000.0  # within 1e-11 of the exact product: rint is exact unless q is near a tie
+        ok = np.isfinite(p) & ~np.signbit(p) & (q < 99999.0)
+        q = np.where(ok, q, 0.0)
+        ok &= np.abs(q - np.floor(q) - 0.5) > 1e-6
+        n = np.rint(q).astype(np.int64)
+    digits = np.empty((p.size, 6), np.uint8)
+    digits[:, 0] = 48 + n // 10000
+    digits[:, 1] = 46  # "."
+    for col, div in ((2, 1000), (3, 100), (4, 10), (5, 1)):
+        digits[:, col] = 48 + (n // div) % 10
+    return digits, ok
+
+
+def format_probs(p: np.ndarray) -> List[str]:
+    """Flat float64 -> ``[f"{v:.4f}", ...]`` (vectorised; the same strings as Python's format)."""
+    p = np.asarray(p, dtype=np.float64).reshape(-1)
+    digits, ok = _prob_digits(p)
+    flat = digits.tobytes().decode("ascii")
+    out = [flat[6 * i:6 * i + 6] for i in range(p.size)]
+    for i in np.nonzero(~ok)[0].tolist():
+        out[i] = f"{float(p[i]):.4f}"
+    return out
+
+
+def _keyvalues_blob(keys: Sequence[bytes], values: Sequence[str]) -> bytes:
+    """``hardware_id`` + ``values`` of a DiagnosticStatus from a 4-aligned offset (unpadded end)."""
+    w = CdrWriter()
+    w.string(HARDWARE_ID)
+    w.u32(len(keys))
+    for k, v in zip(keys, values):
+        w.string(k)
+        w.string(v)
+    return bytes(w.buf[4:])
+
+
+_INTERACTION_KEYS = tuple(n.encode() for n in INTERACTION_NAMES)
+_INTERACTION_MSG = tuple(_string_blob(n.encode()) for n in INTERACTION_NAMES)
+
+
+def _tail_template(keys: Sequence[bytes]) -> Tuple[np.ndarray, List[int]]:
+    """Tail bytes for values of 6 characters, and the offsets where each value's text starts."""
+    tpl = np.frombuffer(_keyvalues_blob(keys, ["@@@@@@"] * len(keys)), np.uint8).copy()
+    at = np.nonzero(tpl == ord("@"))[0]
+    return tpl, [int(i) for i in at[::6]]
+
+
+_INTERACTION_TAIL = _tail_template(_INTERACTION_KEYS)
+
+
+def serialize_interactions(pred: Predictions) -> bytes:
+    """Predictions -> serialized ``DiagnosticArray`` (content of ``encode_interactions``): per edge
+    level OK, name ``"src->dst"``, message = label, values = the three probabilities (``%.4f``).
+
+    Raises ``ValueError`` when ``edge_src`` / ``edge_dst`` / ``edge_probs`` differ in length.
+    """
+    probs = np.asarray(pred.edge_probs, dtype=np.float64).reshape(-1, 3)
+    E = len(pred.edge_src)
+    if len(pred.edge_dst) != E or probs.shape[0] != E:
+        raise ValueError(f"Predictions edge_src ({E}), edge_dst ({len(pred.edge_dst)}) and edge_probs "
+                         f"({probs.shape[0]} rows) must have one entry per edge")
+    labels = pred.edge_labels.tolist()
+    w = CdrWriter()
+    _write_header(w, pred)
+    w.u32(E)
+    if E == 0:
+        return w.getvalue()
+    flat = probs.reshape(-1)
+    digits, ok = _prob_digits(flat)
+    odd: Dict[int, str] = {}  # flat index -> text that is not 6 characters long
+    for i in np.nonzero(~ok)[0].tolist():
+        text = f"{float(flat[i]):.4f}"
+        if len(text) == 6:
+            digits[i] = np.frombuffer(text.encode("ascii"), np.uint8)
+        else:
+            odd[i] = text
+    tpl, at = _INTERACTION_TAIL  # values of 6 characters: one (E, n) template with the digits filled in
+    tails = np.broadcast_to(tpl, (E, tpl.size)).copy()
+    d = digits.reshape(E, 3, 6)
+    for j, start in enumerate(at):
+        tails[:, start:start + 6] = d[:, j]
+    tail_b, n = tails.tobytes(), tpl.size
+    tail_list = [tail_b[e * n:(e + 1) * n] for e in range(E)]
+    for e in sorted({i // 3 for i in odd}):
+        texts = [odd.get(3 * e + j) or digits[3 * e + j].tobytes().decode("ascii") for j in range(3)]
+        tail_list[e] = _keyvalues_blob(_INTERACTION_KEYS, texts)
+    buf = w.buf
+    level = bytes([LEVEL_OK])
+    u32, pads = _U32.pack, _PAD
+    for src, dst, label, tail in zip(pred.edge_src, pred.edge_dst, labels, tail_list):
+        buf += level
+        pad = -(len(buf) - 4) % 4
+        if pad:
+            buf += pads[pad]
+        name = f"{src}->{dst}".encode("utf-8")
+        buf += u32(len(name) + 1)
+        buf += name
+        buf += pads[1 + (-(len(name) + 1)) % 4]
+        buf += _INTERACTION_MSG[label]
+        buf += tail
+    return w.getvalue()
+
+
+def serialize_light_states(pred: Predictions) -> bytes:
+    """Predictions -> serialized ``DiagnosticArray`` (content of ``encode_light_states``)."""
+    probs = np.asarray(pred.light_probs, dtype=np.float64).reshape(-1, 3)
+    w = CdrWriter()
+    _write_header(w, pred)
+    rows = list(zip(pred.light_ids, probs, pred.light_input, pred.light_states, pred.light_inferred))
+    w.u32(len(rows))
+    keys = list(LIGHT_CLASS_NAMES) + ["input", "inferred"]
+    for lid, p, inp, state, inferred in rows:
+        w.octet(LEVEL_OK)
+        w.string(f"light:{lid}")
+        w.string(LightState(state).name)
+        w.string(HARDWARE_ID)
+        values = [f"{float(v):.4f}" for v in p] + [LightState(inp).name, "true" if inferred else "false"]
+        w.u32(len(keys))
+        for k, v in zip(keys, values):
+            w.string(k)
+            w.string(v)
+    return w.getvalue()
+
+
+# ------------------------------------------------------------------------------ RViz markers
+
+# id, type, action (int32); pose (7 float64: position, orientation); scale (3 float64);
+# color (4 float32); lifetime (int32 sec, uint32 nanosec); frame_locked (bool).  The pose is
+# 8-aligned: 4 bytes of padding when the ints start 8-aligned, none when they start at 4 mod 8.
+_MARKER_FIXED = {0: struct.Struct("<iii4x7d3d4fiI?"), 4: struct.Struct("<iii7d3d4fiI?")}
+# after frame_locked (offset 1 mod 8): pad to 4, then points count (its elements are 8-aligned)
+# colors (empty), texture_resource "", texture (Header 0 s 0 ns "", format "", data []), uv_coordinates []
+_MARKER_MID = _U32.pack(0) + _string_blob(b"") + _TIME.pack(0, 0) + _string_blob(b"") + _string_blob(b"") \
+    + _U32.pack(0) + _U32.pack(0)
+# after text (4-aligned): mesh_resource "", mesh_file (filename "", data []), mesh_use_embedded_materials
+_MARKER_END = _string_blob(b"") + _string_blob(b"") + _U32.pack(0) + b"\x00"
+_IDENTITY = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+_POINT = struct.Struct("<3d")
+
+
+def _marker(buf: bytearray, header: bytes, ns: bytes, mid: int, mtype: int, action: int,
+            pose: Tuple[float, ...], scale: Tuple[float, float, float], rgba: Tuple[float, ...],
+            n_points: int, points: bytes, text: bytes) -> None:
+    """Append one Marker (``header`` / ``ns`` / ``text`` from ``_header_blob`` / ``_string_blob``)."""
+    pad = -(len(buf) - 4) % 4
+    if pad:
+        buf += _PAD[pad]
+    buf += header
+    buf += ns
+    buf += _MARKER_FIXED[(len(buf) - 4) % 8].pack(mid, mtype, action, *pose, *scale, *rgba, 0, 0, False)
+    buf += b"\x00\x00\x00"
+    buf += _U32.pack(n_points)
+    buf += points
+    buf += _MARKER_MID
+    buf += text
+    buf += _MARKER_END
+
+
+def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
+                      element_positions: Optional[Mapping[int, Tuple[float, float]]] = None,
+                      actor_positions: Optional[Mapping[str, Tuple[float, float]]] = None) -> bytes:
+    """Predictions -> serialized ``MarkerArray`` (content of ``encode_markers``, see there):
+    DELETEALL, a LINE_STRIP per actor path, an ARROW per GOING/YIELDING edge with known ends, a
+    TEXT_VIEW_FACING per light with a map position.  Path points come from one ``(A, T, 3)`` array.
+    """
+    pos = np.asarray(pred.positions, dtype=np.float64)
+    A = len(pred.actor_ids)
+    if pos.ndim != 3 or pos.shape[0] != A or pos.shape[2] != 2:
+        raise ValueError(f"Predictions positions {pos.shape} do not match {A} actor ids and (A, T, 2)")
+    T = pos.shape[1]
+    header = _header_blob(pred.stamp, pred.frame_id)
+    elements = {int(k): v for k, v in (element_positions or {}).items()}
+    labels = pred.edge_labels
+    probs_ok = len(labels) >= min(len(pred.edge_src), len(pred.edge_dst))
+    if not probs_ok:
+        raise ValueError(f"Predictions edge_probs has {len(labels)} rows for {len(pred.edge_src)} edges")
+    arrows = np.nonzero(labels[:min(len(pred.edge_src), len(pred.edge_dst))] != Interaction.IGNORING)[0]
+
+    w = CdrWriter()
+    buf = w.buf
+    buf += b"\x00\x00\x00\x00"  # marker count, filled in at the end
+    n_markers = 1
+    _marker(buf, header, _string_blob(b""), 0, _ARROW, _DELETEALL, _IDENTITY, (0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0, 0.0), 0, b"", _string_blob(b""))
+
+    pts = np.empty((A, T, 3))
+    pts[:, :, 0:2] = pos
+    pts[:, :, 2] = 0.2
+    pts_b = pts.tobytes()
+    n_pt = T * 24
+    ns_paths = _string_blob(f"{ns_prefix}/paths".encode("utf-8"))
+    path_rgba = (*_PATH_COLOUR, 0.9)
+    node_xy: Dict[str, Tuple[float, float]] = {}
+    for a, aid in enumerate(pred.actor_ids):
+        current = bool(actor_positions) and aid in actor_positions
+        if current:
+            x, y = map(float, actor_positions[aid])
+            node_xy[str(aid)] = (x, y)
+            points = _POINT.pack(x, y, 0.2) + pts_b[a * n_pt:(a + 1) * n_pt]
+        else:
+            if T:
+                node_xy[str(aid)] = (float(pos[a, 0, 0]), float(pos[a, 0, 1]))
+            points = pts_b[a * n_pt:(a + 1) * n_pt]
+        _marker(buf, header, ns_paths, a, _LINE_STRIP, _ADD, _IDENTITY, (0.3, 0.0, 0.0), path_rgba,
+                T + current, points, _string_blob(str(aid).encode("utf-8")))
+        n_markers += 1
+    for lid, (x, y) in elements.items():
+        node_xy[f"{ELEMENT_PREFIX}{lid}"] = (float(x), float(y))
+
+    ns_arrows = _string_blob(f"{ns_prefix}/interactions".encode("utf-8"))
+    src_l, dst_l = pred.edge_src, pred.edge_dst
+    for e in arrows.tolist():
+        src, dst = src_l[e], dst_l[e]
+        if src not in node_xy or dst not in node_xy:
+            continue
+        label = Interaction(int(labels[e]))
+        (x0, y0), (x1, y1) = node_xy[src], node_xy[dst]
+        _marker(buf, header, ns_arrows, e, _ARROW, _ADD, _IDENTITY, (0.2, 0.6, 0.6),
+                (*_EDGE_COLOURS[label], 0.9), 2, struct.pack("<6d", x0, y0, 0.5, x1, y1, 0.5),
+                _string_blob(f"{src}->{dst} {label.name}".encode("utf-8")))
+        n_markers += 1
+
+    ns_lights = _string_blob(f"{ns_prefix}/lights".encode("utf-8"))
+    for lid, state, inferred in zip(pred.light_ids, pred.light_states, pred.light_inferred):
+        if int(lid) not in elements:
+            continue
+        x, y = elements[int(lid)]
+        state = LightState(state)
+        text = state.name + ("?" if inferred else "")
+        _marker(buf, header, ns_lights, int(lid), _TEXT_VIEW_FACING, _ADD,
+                (float(x), float(y), 3.0, 0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 1.5), (*LIGHT_COLOURS[state], 1.0),
+                0, b"", _string_blob(text.encode("utf-8")))
+        n_markers += 1
+    buf[4:8] = _U32.pack(n_markers)
+    return bytes(buf)

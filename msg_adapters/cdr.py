@@ -34,8 +34,7 @@ from tgn_ros.predictions import Predictions
 from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
 
 from .lights import LIGHT_COLOURS
-from .outputs import (_EDGE_COLOURS, _PATH_COLOUR, ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK,
-                      headings_from_velocities)
+from .outputs import _EDGE_COLOURS, _PATH_COLOUR, ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK
 from .stamps import split_seconds
 
 __all__ = ["CdrWriter", "ENCAPSULATION", "format_probs", "headings_vectorized", "serialize_interactions",
@@ -219,7 +218,7 @@ def serialize_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
 
 def _prob_digits(p: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Flat float64 ``(N,)`` -> ``(N, 6)`` ASCII of ``f"{v:.4f}"`` and an ``(N,)`` mask of the rows
-    that are valid: the usual 0 <= v < 9.99995 away from rounding ties (within 1e-6 of a tie,
+    that are valid (the others hold "0.0000"): the usual 0 <= v < 9.99995 away from rounding ties (within 1e-6 of a tie,
     negatives incl. -0.0 and non-finite values are left to Python's formatting)."""
     p = np.asarray(p, dtype=np.float64).reshape(-1)
     with np.errstate(all="ignore"):
@@ -395,10 +394,11 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
     header = _header_blob(pred.stamp, pred.frame_id)
     elements = {int(k): v for k, v in (element_positions or {}).items()}
     labels = pred.edge_labels
-    probs_ok = len(labels) >= min(len(pred.edge_src), len(pred.edge_dst))
-    if not probs_ok:
-        raise ValueError(f"Predictions edge_probs has {len(labels)} rows for {len(pred.edge_src)} edges")
-    arrows = np.nonzero(labels[:min(len(pred.edge_src), len(pred.edge_dst))] != Interaction.IGNORING)[0]
+    E = len(pred.edge_src)
+    if len(pred.edge_dst) != E or len(labels) != E:
+        raise ValueError(f"Predictions edge_src ({E}), edge_dst ({len(pred.edge_dst)}) and edge_probs "
+                         f"({len(labels)} rows) must have one entry per edge")
+    arrows = np.nonzero(labels != Interaction.IGNORING)[0]
 
     w = CdrWriter()
     buf = w.buf

@@ -239,8 +239,9 @@ def test_bad_input_raises():
             f(p)
     p = _small()
     p.edge_dst = ["b"]
-    with pytest.raises(ValueError, match="edge_dst"):
-        cdr.serialize_interactions(p)
+    for f in (cdr.serialize_interactions, cdr.serialize_markers):
+        with pytest.raises(ValueError, match="edge_dst"):
+            f(p)
     with pytest.raises(ValueError, match="initial_yaw"):
         cdr.serialize_trajectories(_small(), initial_yaw=[0.0])
 

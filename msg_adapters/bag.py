@@ -329,12 +329,23 @@ class BagWriter:
 
     def write(self, topic: str, msg, log_time_ns: Optional[int] = None,
               publish_time_ns: Optional[int] = None) -> None:
-        """Serialize ``msg`` (CDR) onto ``topic`` at ``log_time_ns`` (default: its header stamp)."""
+        """Serialize ``msg`` (CDR) onto ``topic`` at ``log_time_ns`` (default: its header stamp).
+
+        ``msg`` may also be the message already serialized (``bytes`` in CDR, e.g. what the node
+        published with ``serialize_outputs``); it is stored as it is and the header stamp is
+        read from the bytes when ``log_time_ns`` is not given.
+        """
         self._check_open()
         info = self._topics.get(topic)
         if info is None:
             raise ValueError(f"topic {topic!r} was not added (call add_topic first)")
-        if not isinstance(msg, info["cls"]):
+        if isinstance(msg, (bytes, bytearray)):
+            data = bytes(msg)
+            if log_time_ns is None:
+                msg = deserialize_message(data, info["cls"])
+        else:
+            data = None
+        if not isinstance(msg, (bytes, info["cls"])):
             raise TypeError(f"topic {topic!r} carries {info['type']}, got {type(msg).__name__}")
         if log_time_ns is None:
             header = getattr(msg, "header", None)
@@ -346,7 +357,8 @@ class BagWriter:
             raise ValueError(f"log time must be >= 0 ns, got {log_time_ns}")
         publish = log_time_ns if publish_time_ns is None else int(publish_time_ns)
         self._counts[topic] += 1
-        self._mcap.add_message(info["channel"], log_time=log_time_ns, data=serialize_message(msg),
+        self._mcap.add_message(info["channel"], log_time=log_time_ns,
+                               data=serialize_message(msg) if data is None else data,
                                publish_time=publish, sequence=self._counts[topic])
         self._t0 = log_time_ns if self._t0 is None else min(self._t0, log_time_ns)
         self._t1 = log_time_ns if self._t1 is None else max(self._t1, log_time_ns)

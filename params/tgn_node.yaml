@@ -30,3 +30,5 @@
     max_actors: 512
     # message type of ~/input/objects: markers (MarkerArray) | odometry (nav_msgs/Odometry)
     objects_type: markers
+    # publish outputs as CDR bytes built with numpy (msg_adapters.cdr); false = rclpy message objects
+    serialize_outputs: true

@@ -66,7 +66,9 @@ def test_bench_node_writes_a_table_with_a_row_per_count(model, tmp_path, capsys)
         infer_p50 = float(cells[3 + STAGES.index("inference")].split("/")[0])
         assert 0 < infer_p50 < total_p50
     _, enc = table(["vehicles", "edges", "GOING/YIELDING"])
-    assert [r[0] for r in enc] == ["4", "8"] and all(float(v) >= 0 for r in enc for v in r[3:])
+    # cells "objects / cdr" ms per output
+    assert [r[0] for r in enc] == ["4", "8"] and all(float(v) >= 0 for r in enc for c in r[3:] for v in c.split(" / "))
+    assert all(len(c.split(" / ")) == 2 for r in enc for c in r[3:])
     _, warm = table(["vehicles", "start-up s"])
     assert [r[0] for r in warm] == ["4", "8"] and all(len(r[3].split(",")) == 2 for r in warm)  # --warmup 2
     assert any(l.startswith("| peak RSS <= 1.5 GB |") and ("PASS" in l or "MISS" in l) for l in lines)

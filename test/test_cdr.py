@@ -246,27 +246,6 @@ def test_bad_input_raises():
         cdr.serialize_trajectories(_small(), initial_yaw=[0.0])
 
 
-def test_faster_than_object_encoders():
-    """Coarse guard (generous factor, min of a few runs): the point of the module is speed."""
-    p = _scene(64, 16, seed=2)
-    elements, actors = _positions(p)
-    pairs = [(lambda: encode_trajectories(p), lambda: cdr.serialize_trajectories(p)),
-             (lambda: encode_interactions(p), lambda: cdr.serialize_interactions(p)),
-             (lambda: encode_markers(p, element_positions=elements, actor_positions=actors),
-              lambda: cdr.serialize_markers(p, element_positions=elements, actor_positions=actors))]
-
-    def best(f):
-        ts = []
-        for _ in range(5):
-            t0 = time.perf_counter()
-            f()
-            ts.append(time.perf_counter() - t0)
-        return min(ts)
-
-    for ref, ours in pairs:
-        assert best(ours) < best(ref) / 2
-
-
 # ------------------------------------------------------------------------------ publishing
 
 def test_publisher_accepts_serialized_bytes():

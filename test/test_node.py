@@ -158,3 +158,31 @@ def test_trained_model_predicts_a_straight_driving_vehicle_ahead(tmp_path):
     assert local[-1, 1] > 20.0
     assert abs(local[-1, 0]) < 3.0
     assert np.all(np.diff(local[:, 1]) > 0)
+
+
+def test_serialized_outputs_equal_the_message_objects(files):
+    """serialize_outputs on (CDR bytes, the default) and off (rclpy objects): the same content."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from tgn_ros.node import SimTimeSession
+
+    model, map_path = files
+    got = {}
+    for flag in (True, False):
+        with SimTimeSession({"model_path": model, "map_path": map_path, "serialize_outputs": flag},
+                            domain_id=domain_for_test(3)) as s:
+            for k in range(21):
+                t = T0 + 0.1 * k
+                s.set_clock(int(round(t * 1e9)))
+                s.feed("/tgn_node/input/objects", objects_msg(t))
+                s.feed("/tgn_node/input/traffic_lights", lights_msg(t))
+            r = s.cycle()
+            assert r.predictions is not None and len(r.predictions.edge_src) > 0
+            got[flag] = {topic: m for topic, m in r.messages.items() if topic != "/diagnostics"}
+    assert set(got[True]) == set(got[False]) and len(got[True]) == 4
+    for topic, data in got[True].items():
+        assert isinstance(data, bytes), topic
+        ref = got[False][topic]
+        assert not isinstance(ref, bytes)
+        # float32 fields (marker colours) compare after the same CDR round trip
+        assert deserialize_message(data, type(ref)) == deserialize_message(serialize_message(ref), type(ref)), topic

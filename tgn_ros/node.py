@@ -45,6 +45,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from msg_adapters import cdr
 from msg_adapters.lights import decode_marker_lights
 from msg_adapters.node_types import (OBJECT_MESSAGE_TYPES, DiagnosticArray, FloatingPointRange,
                                      IntegerRange, MarkerArray, MultiDOFJointTrajectory,
@@ -93,6 +94,8 @@ PARAMS = (
     ParamSpec("ego_radius", 300.0, "m: actors farther than this from the ego vehicle are dropped", 0.0, 1e6),
     ParamSpec("max_actors", 512, "hard cap on actors per graph (nearest to the ego kept)", 1, 100000),
     ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=("markers", "odometry")),
+    ParamSpec("serialize_outputs", True, "publish the outputs as CDR bytes built with numpy (msg_adapters.cdr, "
+              "~20x faster); false = rclpy message objects (same content)"),
 )
 
 
@@ -120,7 +123,9 @@ class CycleResult:
     """What one cycle produced (given to ``cycle_listeners``; replay records it).
 
     ``stamp`` / ``stamp_ns``: the cycle time (float s / exact ns of the node clock);
-    ``messages``: resolved topic -> message, in publish order; ``predictions`` None when the
+    ``messages``: resolved topic -> what was published, in publish order: a message object, or
+    its serialized CDR ``bytes`` (the four prediction outputs when ``serialize_outputs`` is on;
+    ``rclpy.serialization.deserialize_message`` turns them back); ``predictions`` None when the
     cycle failed (then only ``/diagnostics`` was published).
     """
 
@@ -166,6 +171,7 @@ class TgnNode(Node):
         if not self.fixed_frame:
             raise StartupError("parameter 'fixed_frame' must not be empty")
         self.period = 1.0 / float(prm["rate_hz"])
+        self.serialize_outputs = bool(prm["serialize_outputs"])
 
         model_path = prm["model_path"] or package_data_path(DEFAULT_MODEL)
         map_path = prm["map_path"] or package_data_path(DEFAULT_MAP)
@@ -376,13 +382,22 @@ class TgnNode(Node):
                     r = np.array([rows[a] for a in pred.actor_ids], np.int64)
                     initial_yaw = batch.node_poses[r, 2].astype(np.float64)
                     actor_xy = {a: batch.node_poses[rows[a], :2].astype(np.float64) for a in pred.actor_ids}
-            outputs = [
-                (self.pub_trajectories, encode_trajectories(pred, initial_yaw=initial_yaw)),
-                (self.pub_interactions, encode_interactions(pred)),
-                (self.pub_lights, encode_light_states(pred)),
-                (self.pub_markers, encode_markers(pred, element_positions=self.element_positions,
-                                                  actor_positions=actor_xy)),
-            ]
+            if self.serialize_outputs:  # bytes, same content as the message encoders (msg_adapters.cdr)
+                outputs = [
+                    (self.pub_trajectories, cdr.serialize_trajectories(pred, initial_yaw=initial_yaw)),
+                    (self.pub_interactions, cdr.serialize_interactions(pred)),
+                    (self.pub_lights, cdr.serialize_light_states(pred)),
+                    (self.pub_markers, cdr.serialize_markers(pred, element_positions=self.element_positions,
+                                                             actor_positions=actor_xy)),
+                ]
+            else:
+                outputs = [
+                    (self.pub_trajectories, encode_trajectories(pred, initial_yaw=initial_yaw)),
+                    (self.pub_interactions, encode_interactions(pred)),
+                    (self.pub_lights, encode_light_states(pred)),
+                    (self.pub_markers, encode_markers(pred, element_positions=self.element_positions,
+                                                      actor_positions=actor_xy)),
+                ]
             timings["encode"] = time.perf_counter() - t1
             t2 = time.perf_counter()
             for pub, msg in outputs:

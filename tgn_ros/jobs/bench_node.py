@@ -402,14 +402,22 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
 
 
 def time_encoders(pred, element_positions: Dict[int, Tuple[float, float]], reps: int = 3) -> Dict[str, float]:
-    """Seconds per output encoder (``msg_adapters.outputs``, as the node calls them) on ``pred``
-    (best of ``reps``, outside the node): where the cycle's ``encode`` stage goes."""
-    from msg_adapters.outputs import encode_interactions, encode_light_states, encode_markers, encode_trajectories
+    """Seconds per output on ``pred`` (best of ``reps``, outside the node): ``<name>`` = the
+    message-object encoder (``msg_adapters.outputs``) plus ``serialize_message`` (what
+    ``serialize_outputs: false`` costs before the DDS write), ``<name>.cdr`` = the numpy CDR
+    serializer (``msg_adapters.cdr``, the default path)."""
+    from msg_adapters import cdr
+    from msg_adapters.outputs import (encode_interactions, encode_light_states, encode_markers,
+                                      encode_trajectories, serialize as serialize_message)
 
-    calls = {"trajectories": lambda: encode_trajectories(pred),
-             "interactions": lambda: encode_interactions(pred),
-             "traffic_lights": lambda: encode_light_states(pred),
-             "markers": lambda: encode_markers(pred, element_positions=element_positions)}
+    calls = {"trajectories": lambda: serialize_message(encode_trajectories(pred)),
+             "interactions": lambda: serialize_message(encode_interactions(pred)),
+             "traffic_lights": lambda: serialize_message(encode_light_states(pred)),
+             "markers": lambda: serialize_message(encode_markers(pred, element_positions=element_positions)),
+             "trajectories.cdr": lambda: cdr.serialize_trajectories(pred),
+             "interactions.cdr": lambda: cdr.serialize_interactions(pred),
+             "traffic_lights.cdr": lambda: cdr.serialize_light_states(pred),
+             "markers.cdr": lambda: cdr.serialize_markers(pred, element_positions=element_positions)}
     out = {}
     for name, fn in calls.items():
         best = math.inf
@@ -492,16 +500,18 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
                      if feed is not None else "n/a")
         cells.append(_f(r.rss_mb, 0))
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Encode split (ms): the node's encoders re-run on the last measured cycle's predictions "
-              "(best of 3, outside the node); `GOING/YIELDING` = median non-IGNORING edges per cycle "
-              "(each becomes an RViz arrow marker).", "",
+    lines += ["", "Encode split (ms, `objects / cdr`): the last measured cycle's predictions re-encoded "
+              "outside the node (best of 3): rclpy message objects + `serialize_message` "
+              "(`serialize_outputs: false`) / the numpy CDR serializers of `msg_adapters.cdr` (default); "
+              "`GOING/YIELDING` = median non-IGNORING edges per cycle (each becomes an RViz arrow marker).", "",
               "| vehicles | edges | GOING/YIELDING | trajectories | interactions | traffic_lights | markers |",
               "|---|---|---|---|---|---|---|"]
     for r in results:
         enc = r.encoders
         lines.append(f"| {r.vehicles} | {int(np.median(r.edges)) if r.edges else 'n/a'} | "
                      f"{int(np.median(r.labelled)) if r.labelled else 'n/a'} | "
-                     + " | ".join(_f(1000 * enc[k], 2) if k in enc else "n/a"
+                     + " | ".join(f"{_f(1000 * enc[k], 2)} / {_f(1000 * enc[k + '.cdr'], 2)}"
+                                  if k in enc and k + ".cdr" in enc else "n/a"
                                   for k in ("trajectories", "interactions", "traffic_lights", "markers")) + " |")
     lines += ["", "Warm-up (excluded above): node start-up (model + map load, s), optional start-up "
               "warm-up (s), total of each warm-up cycle in order (ms), p50 of the measured cycles (ms).", "",

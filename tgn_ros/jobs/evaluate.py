@@ -236,10 +236,13 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
     with open(os.path.join(out_dir, "eval.json"), "w") as f:
         json.dump(finite_or_none({"results": results, "hidden_light_majority_baseline": list(baseline)}), f, indent=1)
     cols = ["model", "ADE", "FDE", "CR %", "target ADE", "target FDE", "target CR %", "actors", "target actors",
-            "interaction acc", "GOING F1", "YIELDING F1", "hidden-light acc"]
+            "interaction acc", "GOING P / R / F1", "YIELDING P / R / F1", "hidden-light acc"]
 
     def fmt(x, p=3):
         return "" if x is None or (isinstance(x, float) and not math.isfinite(x)) else (f"{x:.{p}f}" if isinstance(x, float) else str(x))
+
+    def prf(c):
+        return "" if not c else " / ".join(fmt(c.get(k), 2) for k in ("precision", "recall", "f1"))
 
     rows = []
     for name, r in results.items():
@@ -249,7 +252,7 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
                      fmt(r["target"]["ade"]), fmt(r["target"]["fde"]),
                      fmt(100 * r["target"]["cr"], 2) if math.isfinite(r["target"]["cr"]) else "",
                      str(r["all"]["count"]), str(r["target"]["count"]),
-                     fmt(inter.get("accuracy")), fmt(pc.get("GOING", {}).get("f1")), fmt(pc.get("YIELDING", {}).get("f1")),
+                     fmt(inter.get("accuracy")), prf(pc.get("GOING")), prf(pc.get("YIELDING")),
                      fmt((r.get("hidden_lights") or {}).get("accuracy"))])
     with open(os.path.join(out_dir, "eval_table.csv"), "w", newline="") as f:
         w = csv.writer(f)

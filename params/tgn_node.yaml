@@ -30,5 +30,9 @@
     max_actors: 512
     # message type of ~/input/objects: markers (MarkerArray) | odometry (nav_msgs/Odometry)
     objects_type: markers
+    # the model runs on graphs padded to a multiple of this many nodes / edges (1 = no padding):
+    # new input shapes cost slow runs
+    node_bucket: 16
+    edge_bucket: 128
     # publish outputs as CDR bytes built with numpy (msg_adapters.cdr); false = rclpy message objects
     serialize_outputs: true

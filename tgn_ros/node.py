@@ -94,6 +94,9 @@ PARAMS = (
     ParamSpec("ego_radius", 300.0, "m: actors farther than this from the ego vehicle are dropped", 0.0, 1e6),
     ParamSpec("max_actors", 512, "hard cap on actors per graph (nearest to the ego kept)", 1, 100000),
     ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=("markers", "odometry")),
+    ParamSpec("node_bucket", 16, "the model runs on graphs padded to a multiple of this many nodes "
+              "(new input shapes cost slow runs); 1 = no padding", 1, 4096),
+    ParamSpec("edge_bucket", 128, "the same for edges (padding edges are self-loops on a padding node)", 1, 1 << 20),
     ParamSpec("serialize_outputs", True, "publish the outputs as CDR bytes built with numpy (msg_adapters.cdr, "
               "~20x faster); false = rclpy message objects (same content)"),
 )
@@ -240,7 +243,8 @@ class TgnNode(Node):
         history = {"max_light_age": float(prm["max_light_age"]), "max_track_age": float(prm["max_track_age"])}
         predictor = Predictor(model, self.map, fixed_frame=self.fixed_frame,
                               torch_threads=int(prm["torch_threads"]), graph_overrides=graph,
-                              history_overrides=history)
+                              history_overrides=history, node_bucket=int(prm["node_bucket"]),
+                              edge_bucket=int(prm["edge_bucket"]))
         predictor.pipeline.ego_id = prm["ego_id"] or None
         return predictor
 

@@ -25,11 +25,19 @@ class Predictor:
 
     ``graph_overrides``: GraphSpec fields to override (thresholds are node parameters; the
     raster spec and history are fixed by the model).
+    ``node_bucket`` / ``edge_bucket``: the model runs on graphs padded to a multiple of this many
+    nodes / edges (1 = no padding).  oneDNN / TorchScript prepare kernels per input shape, and a
+    run at a shape not seen lately costs up to 2-5x a normal one (64 vehicles: 120 ms instead of
+    23 ms; the edge count changes every cycle); buckets make new shapes rare.  Padding nodes are
+    isolated except for the padding edges, which are self-loops on the first padding node, so the
+    real nodes' outputs do not change (message passing only follows edges; normalisation layers
+    run in eval mode); both are cut from the outputs.
     """
 
     def __init__(self, model: LoadedModel, map_data: MapData, fixed_frame: str = "map",
                  torch_threads: int = 1, graph_overrides: Optional[Dict[str, object]] = None,
-                 history_overrides: Optional[Dict[str, object]] = None):
+                 history_overrides: Optional[Dict[str, object]] = None, node_bucket: int = 16,
+                 edge_bucket: int = 128):
         cfg = model.pipeline_config
         if graph_overrides or history_overrides:
             d = cfg.to_dict()
@@ -40,6 +48,10 @@ class Predictor:
         self.model = model
         self.map = map_data
         self.fixed_frame = fixed_frame
+        if int(node_bucket) < 1 or int(edge_bucket) < 1:
+            raise ValueError(f"node_bucket and edge_bucket must be >= 1, got {node_bucket}, {edge_bucket}")
+        self.node_bucket = int(node_bucket)
+        self.edge_bucket = int(edge_bucket)
         if torch_threads > 0:
             torch.set_num_threads(int(torch_threads))
         self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame)
@@ -69,13 +81,39 @@ class Predictor:
         # shapes, which cost 100-300 ms spikes (64 vehicles: inference p95 336 ms). Without it the
         # steady state is as fast and the spikes go (p95 78 ms); scoped to this call only.
         with torch.inference_mode(), torch.jit.optimized_execution(False):
-            outputs = self.model.module(**batch.to_tensors())
+            outputs = self.run_model(batch.to_tensors())
         t1 = time.perf_counter()
         pred = to_predictions(batch, outputs, frame_id=self.fixed_frame, dt=self.config.history.dt)[0]
         t2 = time.perf_counter()
         timings.update(inference=t1 - t0, postprocess=t2 - t1)
         pred.timings = timings
         return pred
+
+    def run_model(self, inputs: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
+        """The model on ``inputs`` (``GraphBatch.to_tensors()``, N nodes), padded to the node bucket.
+
+        Returns the model's outputs for the N real nodes: ``traj`` (N, T, 4), ``light_logits``
+        (N, 3), ``edge_logits`` / ``edge_probs`` (E, 3).
+        """
+        n = int(inputs["node_types"].shape[0])
+        e = int(inputs["edge_index"].shape[1])
+        pad_n = (-n) % self.node_bucket
+        pad_e = (-e) % self.edge_bucket
+        if pad_e and not pad_n:
+            pad_n = self.node_bucket if self.node_bucket > 1 else 1  # a node to hold the padding edges
+        if not pad_n and not pad_e:
+            return self.model.module(**inputs)
+        padded = dict(inputs)
+        for key in ("node_types", "node_poses", "past_states", "rasters"):
+            t = inputs[key]
+            padded[key] = torch.cat([t, t.new_zeros((pad_n,) + tuple(t.shape[1:]))], dim=0)
+        padded["node_types"][n:, 1] = 1.0  # a valid one-hot type (stop sign)
+        if pad_e:
+            loops = torch.full((2, pad_e), n, dtype=inputs["edge_index"].dtype)
+            padded["edge_index"] = torch.cat([inputs["edge_index"], loops], dim=1)
+        out = self.model.module(**padded)
+        return {k: (v[:n] if k in ("traj", "light_logits") else v[:e] if k in ("edge_logits", "edge_probs") else v)
+                for k, v in out.items()}
 
     def predict(self, stamp: float) -> Predictions:
         """``build`` then ``infer`` (timings: history, graph, inference, postprocess)."""

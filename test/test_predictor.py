@@ -1,0 +1,63 @@
+"""Predictor: padding the graph to a node bucket leaves the real nodes' outputs unchanged."""
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from node_helpers import T0, TRAINED_MODEL, make_map, make_model, scene_observations
+from tgn_ros.map_format import load_map
+from tgn_ros.model.export import load_model
+from tgn_ros.predictor import Predictor
+
+
+@pytest.fixture(scope="module", params=["random", "shipped"])
+def predictor_and_batch(request, tmp_path_factory):
+    d = tmp_path_factory.mktemp("pred")
+    if request.param == "shipped":
+        if not os.path.isfile(TRAINED_MODEL):
+            pytest.skip("no shipped model")
+        path = TRAINED_MODEL
+    else:
+        path = make_model(d)
+    p = Predictor(load_model(path), load_map(make_map(d)), torch_threads=1, node_bucket=1, edge_bucket=1)
+    for k in range(21):
+        p.pipeline.add_objects(scene_observations(T0 + 0.1 * k))
+    batch, _ = p.build(T0 + 2.0)
+    assert batch.num_nodes > 1 and batch.num_edges > 0
+    return p, batch
+
+
+@pytest.mark.parametrize("nodes,edges", [(1, 1), (7, 1), (16, 1), (64, 1), (1, 128), (16, 128), (7, 5)])
+def test_padding_does_not_change_outputs(predictor_and_batch, nodes, edges):
+    p, batch = predictor_and_batch
+    with torch.inference_mode(), torch.jit.optimized_execution(False):
+        ref = p.model.module(**batch.to_tensors())
+        p.node_bucket, p.edge_bucket = nodes, edges
+        try:
+            out = p.run_model(batch.to_tensors())
+        finally:
+            p.node_bucket = p.edge_bucket = 1
+    n, e = batch.num_nodes, batch.num_edges
+    assert out["traj"].shape[0] == n and out["light_logits"].shape[0] == n and out["edge_probs"].shape[0] == e
+    for k in ref:
+        np.testing.assert_allclose(out[k].numpy(), ref[k].numpy(), atol=1e-4, rtol=1e-4, err_msg=k)
+
+
+def test_predictions_with_and_without_buckets_agree(predictor_and_batch):
+    p, batch = predictor_and_batch
+    a = p.infer(batch, T0 + 2.0)
+    p.node_bucket, p.edge_bucket = 16, 128
+    try:
+        b = p.infer(batch, T0 + 2.0)
+    finally:
+        p.node_bucket = p.edge_bucket = 1
+    assert a.actor_ids == b.actor_ids
+    np.testing.assert_allclose(a.positions, b.positions, atol=1e-3)
+    np.testing.assert_array_equal(a.edge_labels, b.edge_labels)
+
+
+def test_bad_bucket_is_an_error(tmp_path):
+    for kw in ({"node_bucket": 0}, {"edge_bucket": 0}):
+        with pytest.raises(ValueError, match="bucket"):
+            Predictor(load_model(make_model(tmp_path)), load_map(make_map(tmp_path)), **kw)

@@ -34,7 +34,7 @@ from tgn_ros.predictions import Predictions
 from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
 
 from .lights import LIGHT_COLOURS
-from .outputs import _EDGE_COLOURS, _PATH_COLOUR, ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK
+from .outputs import _EDGE_COLOURS, _PATH_COLOUR, ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, trajectory_arrays
 from .stamps import split_seconds
 
 __all__ = ["CdrWriter", "ENCAPSULATION", "format_probs", "headings_vectorized", "serialize_interactions",
@@ -177,13 +177,7 @@ def serialize_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
     ``(A, 6)`` block for the twists (vx, vy, 0, 0, 0, 0); quaternions from ``math.sin``/``math.cos``
     of half the heading, exactly as ``stamps.yaw_to_quaternion``.
     """
-    pos = np.asarray(pred.positions, dtype=np.float64)
-    vel = np.asarray(pred.velocities, dtype=np.float64)
-    A = len(pred.actor_ids)
-    T = pos.shape[1] if pos.ndim == 3 else 0
-    if pos.shape != (A, T, 2) or vel.shape != (A, T, 2):
-        raise ValueError(f"Predictions positions {pos.shape} / velocities {vel.shape} do not match "
-                         f"{A} actor ids and (A, T, 2)")
+    pos, vel, A, T = trajectory_arrays(pred)
     w = CdrWriter()
     _write_header(w, pred)
     w.strings([str(i) for i in pred.actor_ids])

@@ -95,9 +95,9 @@ def headings_from_velocities(velocities: np.ndarray, min_speed: float = 0.5,
     return out
 
 
-def encode_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
-                        initial_yaw: Optional[Sequence[float]] = None) -> MultiDOFJointTrajectory:
-    """Predictions -> MultiDOFJointTrajectory (see module doc). ``positions``: (A, T, 2)."""
+def trajectory_arrays(pred: Predictions) -> Tuple[np.ndarray, np.ndarray, int, int]:
+    """``(positions, velocities, A, T)`` of ``pred`` as float64 ``(A, T, 2)`` arrays; ValueError
+    when they do not match the actor ids."""
     pos = np.asarray(pred.positions, dtype=np.float64)
     vel = np.asarray(pred.velocities, dtype=np.float64)
     A = len(pred.actor_ids)
@@ -105,6 +105,13 @@ def encode_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
     if pos.shape != (A, T, 2) or vel.shape != (A, T, 2):
         raise ValueError(f"Predictions positions {pos.shape} / velocities {vel.shape} do not match "
                          f"{A} actor ids and (A, T, 2)")
+    return pos, vel, A, T
+
+
+def encode_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
+                        initial_yaw: Optional[Sequence[float]] = None) -> MultiDOFJointTrajectory:
+    """Predictions -> MultiDOFJointTrajectory (see module doc). ``positions``: (A, T, 2)."""
+    pos, vel, A, T = trajectory_arrays(pred)
     yaw = headings_from_velocities(vel, min_heading_speed, initial_yaw)
     msg = MultiDOFJointTrajectory()
     msg.header = _header(pred.stamp, pred.frame_id)

@@ -266,3 +266,27 @@ class Harness:
         finally:
             if self.context.ok():
                 self.rclpy.shutdown(context=self.context)
+
+
+# ------------------------------------------------------------------------------ predictions
+def small_predictions():
+    """Two actors ("a" along +x at 2 m/s; "b" standing, then moving +y), three edges (GOING,
+    YIELDING, IGNORING incl. an element edge), two lights (7 hidden in the input, 8 GREEN); T = 4."""
+    import numpy as np
+
+    from tgn_ros.predictions import Predictions
+    from tgn_ros.types import LightState
+
+    T = 4
+    pos = np.zeros((2, T, 2))
+    vel = np.zeros((2, T, 2))
+    pos[0, :, 0] = np.arange(1, T + 1)
+    vel[0, :, 0] = 2.0
+    pos[1] = [[5.0, 0.0], [5.0, 0.0], [5.0, 1.0], [5.0, 2.0]]
+    vel[1] = [[0.0, 0.0], [0.0, 0.0], [0.0, 2.0], [0.0, 2.0]]
+    return Predictions(
+        stamp=100.25, frame_id="map", dt=0.5, actor_ids=["a", "b"], positions=pos, velocities=vel,
+        edge_src=["a", "b", "element:7"], edge_dst=["b", "a", "a"],
+        edge_probs=np.array([[0.1, 0.7, 0.2], [0.2, 0.1, 0.7], [0.9, 0.05, 0.05]]),
+        light_ids=[7, 8], light_probs=np.array([[0.1, 0.2, 0.7], [0.6, 0.3, 0.1]]),
+        light_input=[LightState.UNKNOWN, LightState.GREEN])

@@ -15,6 +15,7 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
+from node_helpers import small_predictions
 from msg_adapters import cdr
 from msg_adapters.outputs import (encode_interactions, encode_light_states, encode_markers,
                                   encode_trajectories, headings_from_velocities)
@@ -42,21 +43,7 @@ def assert_same(ours: bytes, ref_msg, msg_type):
 # ------------------------------------------------------------------------------ predictions
 
 def _small():
-    """Two actors (one standing, then moving), three edges (GOING, YIELDING, IGNORING), two lights
-    (test_msg_adapters._pred)."""
-    T = 4
-    pos = np.zeros((2, T, 2))
-    vel = np.zeros((2, T, 2))
-    pos[0, :, 0] = np.arange(1, T + 1)
-    vel[0, :, 0] = 2.0
-    pos[1] = [[5.0, 0.0], [5.0, 0.0], [5.0, 1.0], [5.0, 2.0]]
-    vel[1] = [[0.0, 0.0], [0.0, 0.0], [0.0, 2.0], [0.0, 2.0]]
-    return Predictions(
-        stamp=100.25, frame_id="map", dt=0.5, actor_ids=["a", "b"], positions=pos, velocities=vel,
-        edge_src=["a", "b", "element:7"], edge_dst=["b", "a", "a"],
-        edge_probs=np.array([[0.1, 0.7, 0.2], [0.2, 0.1, 0.7], [0.9, 0.05, 0.05]]),
-        light_ids=[7, 8], light_probs=np.array([[0.1, 0.2, 0.7], [0.6, 0.3, 0.1]]),
-        light_input=[LightState.UNKNOWN, LightState.GREEN])
+    return small_predictions()
 
 
 def _one_actor():

@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+from node_helpers import small_predictions
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Quaternion
@@ -241,20 +242,7 @@ def test_lights_empty_message_stamps():
 # ------------------------------------------------------------------------------ outputs
 
 def _pred():
-    T = 4
-    # actor "a": along +x at 2 m/s (dt 0.5 -> 1 m per step); actor "b": standing, then moving +y
-    pos = np.zeros((2, T, 2))
-    vel = np.zeros((2, T, 2))
-    pos[0, :, 0] = np.arange(1, T + 1)
-    vel[0, :, 0] = 2.0
-    pos[1] = [[5.0, 0.0], [5.0, 0.0], [5.0, 1.0], [5.0, 2.0]]
-    vel[1] = [[0.0, 0.0], [0.0, 0.0], [0.0, 2.0], [0.0, 2.0]]
-    return Predictions(
-        stamp=100.25, frame_id="map", dt=0.5, actor_ids=["a", "b"], positions=pos, velocities=vel,
-        edge_src=["a", "b", "element:7"], edge_dst=["b", "a", "a"],
-        edge_probs=np.array([[0.1, 0.7, 0.2], [0.2, 0.1, 0.7], [0.9, 0.05, 0.05]]),
-        light_ids=[7, 8], light_probs=np.array([[0.1, 0.2, 0.7], [0.6, 0.3, 0.1]]),
-        light_input=[LightState.UNKNOWN, LightState.GREEN])
+    return small_predictions()
 
 
 def test_trajectories_roundtrip_and_headings():

@@ -32,7 +32,7 @@ bench: $(STAMP)
 model: $(STAMP)
 	$(TGN) simulate --preset full --out work_data/sim --workers 2
 	$(TGN) build-dataset --bags work_data/sim --out work_data/ds_full --resolution 1.0 --stride 1.0 --workers 2
-	$(TGN) train --data work_data/ds_full --preset tgn_fast --out runs/tgn_r80k8 --epochs 5 --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5
+	$(TGN) train --data work_data/ds_full --preset tgn_fast --out runs/tgn_r80k8 --epochs 7 --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5
 	$(TGN) export runs/tgn_r80k8/best.pt --out tgn_ros/data/model.pt
 
 # Table 3 rows and baselines on one equal budget (needs the datasets of `make model` plus the

@@ -339,10 +339,12 @@ class BagWriter:
         info = self._topics.get(topic)
         if info is None:
             raise ValueError(f"topic {topic!r} was not added (call add_topic first)")
-        if isinstance(msg, (bytes, bytearray)):
+        if isinstance(msg, (bytes, bytearray, memoryview)):
             data = bytes(msg)
-            if log_time_ns is None:
-                msg = deserialize_message(data, info["cls"])
+            if data[:4] not in (b"\x00\x01\x00\x00", b"\x00\x00\x00\x00"):
+                raise ValueError(f"topic {topic!r}: bytes are not a CDR message (encapsulation header {data[:4]!r})")
+            # the content is trusted (not decoded) unless the header stamp is needed
+            msg = deserialize_message(data, info["cls"]) if log_time_ns is None else data
         else:
             data = None
         if not isinstance(msg, (bytes, info["cls"])):

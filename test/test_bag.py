@@ -245,6 +245,23 @@ def test_writer_errors_and_defaults(tmp_path, msgs):
         BagWriter(tmp_path / "z.mcap", compression="gzip")
 
 
+def test_writer_takes_serialized_bytes(tmp_path, msgs):
+    from rclpy.serialization import serialize_message
+
+    odom = msgs[1][1]
+    path = tmp_path / "raw.mcap"
+    with BagWriter(path, compression=None) as w:
+        w.add_topic("/odom", TOPICS["/odom"])
+        w.write("/odom", serialize_message(odom))                        # stamp read from the bytes
+        w.write("/odom", bytearray(serialize_message(odom)), 5)          # bytearray + explicit time
+        with pytest.raises(ValueError, match="CDR"):
+            w.write("/odom", b"not cdr at all", 1)
+    got = list(BagReader(path).messages())
+    assert [m for _, m, _ in got] == [odom, odom]
+    stamp = odom.header.stamp.sec * 1_000_000_000 + odom.header.stamp.nanosec
+    assert sorted(ns for _, _, ns in got) == sorted([stamp, 5])
+
+
 def test_exception_inside_with_keeps_part_file(tmp_path, msgs):
     path = tmp_path / "crash.mcap"
     with pytest.raises(RuntimeError):

@@ -83,6 +83,17 @@ def test_actor_edge_limits_and_weight_power_reach_the_checkpoint(tiny_dataset, t
     assert ck["model_config"].interaction_weights == pytest.approx(expect)
 
 
+def test_resume_refuses_other_edge_limits_or_weight_power(tiny_dataset, tmp_path):
+    out = tmp_path / "r"
+    train(_cfg(tiny_dataset, out, epochs=1, actor_edge_radius=30.0, class_weight_power=0.5), progress=False)
+    with pytest.raises(SystemExit, match="graphs"):
+        train(_cfg(tiny_dataset, out, epochs=2, class_weight_power=0.5), progress=False)  # flags forgotten
+    with pytest.raises(SystemExit, match="class-weight-power"):
+        train(_cfg(tiny_dataset, out, epochs=2, actor_edge_radius=30.0), progress=False)
+    assert train(_cfg(tiny_dataset, out, epochs=2, actor_edge_radius=30.0, class_weight_power=0.5),
+                 progress=False)["resumed"]
+
+
 def test_resume_refuses_another_preset(tiny_dataset, tmp_path):
     train(_cfg(tiny_dataset, tmp_path, epochs=1), progress=False)
     with pytest.raises(SystemExit):

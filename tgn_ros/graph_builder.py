@@ -160,7 +160,9 @@ class GraphBuilder:
             src_aa, dst_aa = np.nonzero(off)
             gs = spec.graph
             if has_actor_edge_limits(gs.actor_edge_radius, gs.max_actor_neighbors):
-                keep = actor_pair_keep(src_aa, dst_aa, cur, gs.actor_edge_radius, gs.max_actor_neighbors)
+                # float32 like the stored node poses, so a dataset restricted later keeps the same edges
+                keep = actor_pair_keep(src_aa, dst_aa, cur.astype(np.float32), gs.actor_edge_radius,
+                                       gs.max_actor_neighbors)
                 src_aa, dst_aa = src_aa[keep], dst_aa[keep]
         else:
             src_aa = dst_aa = np.zeros((0,), np.int64)

@@ -324,10 +324,19 @@ def main(argv: Optional[List[str]] = None) -> int:
             print(f"tgn evaluate: no --data folder matches the pipeline of {m.name} ({m.path})", file=sys.stderr)
             return 2
         g = m.pipeline_cfg.graph
-        key = (match[0], g.actor_edge_radius, g.max_actor_neighbors)
-        if key not in loaded:  # the model's actor-edge limits applied to the stored graphs
-            loaded[key] = GraphDataset(match[0], args.split, graph=g)
-        ds = loaded[key]
+        ds = None
+        for d in match:  # the first dataset that can serve the model's actor-edge limits
+            key = (d, g.actor_edge_radius, g.max_actor_neighbors)
+            try:
+                if key not in loaded:
+                    loaded[key] = GraphDataset(d, args.split, graph=g)
+            except ValueError as exc:
+                print(f"tgn evaluate: {m.name}: {exc}", file=sys.stderr)
+                continue
+            ds = loaded[key]
+            break
+        if ds is None:
+            return 2
         r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes)
         results[m.name] = r
         print(f"{m.name}: ADE {r['all']['ade']:.3f} FDE {r['all']['fde']:.3f} CR {100 * r['all']['cr']:.2f} % "

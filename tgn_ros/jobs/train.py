@@ -173,6 +173,14 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         if extra.get("train_config", {}).get("preset") not in (None, cfg.preset):
             raise SystemExit(f"tgn train: {last} was trained with preset {extra['train_config']['preset']!r}, "
                              f"not {cfg.preset!r}; use another --out")
+        saved = ckpt["pipeline_config"]
+        if saved.graph != pipe.graph:
+            raise SystemExit(f"tgn train: {last} was trained on graphs with {saved.graph}, this command asks for "
+                             f"{pipe.graph}; give the same --actor-edge-radius / --max-actor-neighbors or use another --out")
+        power = extra.get("train_config", {}).get("class_weight_power", 1.0)
+        if float(power) != float(cfg.class_weight_power):
+            raise SystemExit(f"tgn train: {last} was trained with --class-weight-power {power}, not "
+                             f"{cfg.class_weight_power}; use the same or another --out")
         model = build_model(mcfg)
         model.load_state_dict(ckpt["model_state"])
         start_epoch, start_step = int(ckpt.get("epoch", 0)), int(ckpt.get("step", 0))

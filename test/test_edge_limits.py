@@ -104,6 +104,8 @@ def test_dataset_serves_limits_of_a_model(tmp_path):
     built = GraphDataset(str(tmp_path / "lim"), "train", graph=want)[0]
     assert np.array_equal(served.edge_index, built.edge_index)
     assert np.array_equal(served.edge_labels, built.edge_labels)
+    assert served.meta["dropped_edge_labels"].tolist() == [8, 0, 0]   # 12 labelled pairs, 4 kept
+    assert "dropped_edge_labels" not in built.meta
     assert GraphDataset(str(tmp_path / "full"), "train", graph=want).label_counts()["interactions"][0] == 4
     assert GraphDataset(str(tmp_path / "full"), "train").label_counts()["interactions"][0] == 12
     with pytest.raises(ValueError, match="cannot serve"):

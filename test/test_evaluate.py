@@ -60,3 +60,28 @@ def test_evaluate_rejects_mismatched_pipeline(trained, tmp_path, capsys):
     (other / "manifest.json").write_text(json.dumps(m))
     rc = evaluate.main(["--data", str(other), "--model", f"tgn={run / 'best.pt'}", "--out", str(tmp_path / "r")])
     assert rc == 2 and "no --data folder matches" in capsys.readouterr().err
+
+
+def test_pairs_dropped_by_edge_limits_count_as_missed():
+    """A model whose graph left out labelled pairs is scored as if it predicted IGNORING there."""
+    import numpy as np
+
+    from tgn_ros.graph_batch import GraphBatch
+    from tgn_ros.jobs.evaluate import Accumulator
+
+    b = GraphBatch(node_types=np.eye(7, dtype=np.float32)[[0, 0]], node_poses=np.zeros((2, 3), np.float32),
+                   past_states=np.zeros((2, 5, 6), np.float32), rasters=np.zeros((2, 7, 4, 4), np.uint8),
+                   edge_index=np.array([[0, 1], [1, 0]]), node_scene=np.zeros(2, np.int64),
+                   is_actor=np.ones(2, bool), node_ids=["a", "b"], element_ids=np.full(2, -1),
+                   scene_stamps=np.zeros(1), scene_sizes=np.array([2]), actor_sizes=np.ones((2, 2), np.float32),
+                   future=np.zeros((2, 12, 4), np.float32), future_mask=np.zeros((2, 12), bool),
+                   edge_labels=np.array([1, 2]), light_labels=np.full(2, -1), light_hidden=np.zeros(2, bool))
+    out = {"traj": np.zeros((2, 12, 4), np.float32), "edge_probs": np.array([[0, 1, 0], [0, 0, 1]], np.float32),
+           "light_logits": np.zeros((2, 3), np.float32)}
+    acc = Accumulator(12)
+    acc.add(b, out, True, False, dropped_edge_labels=np.array([5, 2, 0]))
+    r = acc.result()["interactions"]
+    assert r["count"] == 9
+    assert r["per_class"]["GOING"]["recall"] == pytest.approx(1 / 3)      # 1 on the graph, 2 left out
+    assert r["per_class"]["YIELDING"]["recall"] == pytest.approx(1.0)
+    assert r["per_class"]["GOING"]["precision"] == pytest.approx(1.0)

@@ -325,6 +325,9 @@ class GraphDataset:
         b = unpack_sample(self.samples[i], self.scene_names[i])
         keep = self._keep(self.samples[i])
         if keep is not None:
+            dropped = b.edge_labels[~keep]
+            # labels of the pairs the limits removed (3,): evaluation counts them as predicted IGNORING
+            b.meta["dropped_edge_labels"] = np.bincount(dropped[dropped >= 0], minlength=3)[:3]
             b.edge_index = b.edge_index[:, keep]
             b.edge_labels = b.edge_labels[keep]
         return b

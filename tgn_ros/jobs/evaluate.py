@@ -11,8 +11,10 @@ the same code as ``tgn replay --metrics``):
 
 * ADE / FDE at 6 s and collision rate over actors with a full 6 s future, and the same on the
   paper's "target" subset (future mean speed differs from past mean speed by >= 5 m/s);
-* interaction accuracy, per-class precision / recall / F1 on autolabelled actor-actor edges
-  of the model's own graph (its ``GraphSpec`` actor-edge limits applied to the stored graphs);
+* interaction accuracy, per-class precision / recall / F1 on autolabelled actor-actor pairs:
+  the edges of the model's own graph (its ``GraphSpec`` actor-edge limits applied to the stored
+  all-pairs graphs) plus the labelled pairs those limits removed, counted as predicted IGNORING
+  (so models on different graphs are scored on the same pairs);
 * accuracy of inferred states of lights hidden in the input, beside the majority-class baseline
   (most frequent known light state of the validation split).
 
@@ -97,7 +99,10 @@ class Accumulator:
         self.light_pred: List[np.ndarray] = []
         self.horizon = horizon
 
-    def add(self, batch, out: Dict[str, np.ndarray], has_interactions: bool, has_lights: bool) -> None:
+    def add(self, batch, out: Dict[str, np.ndarray], has_interactions: bool, has_lights: bool,
+            dropped_edge_labels: Optional[np.ndarray] = None) -> None:
+        """``dropped_edge_labels`` (3,): labelled actor pairs the model's edge limits left out of its
+        graph; they count as predicted IGNORING, so models on different graphs compare fairly."""
         from ..metrics import collision_rate
 
         act = np.flatnonzero(batch.is_actor)
@@ -121,6 +126,10 @@ class Accumulator:
             keep = batch.edge_labels >= 0
             self.inter_true.append(batch.edge_labels[keep])
             self.inter_pred.append(np.argmax(out["edge_probs"][keep], axis=1))
+        if has_interactions and dropped_edge_labels is not None and np.sum(dropped_edge_labels):
+            missed = np.repeat(np.arange(3), np.asarray(dropped_edge_labels, np.int64))
+            self.inter_true.append(missed)
+            self.inter_pred.append(np.zeros_like(missed))
         if has_lights:
             keep = batch.light_hidden & (batch.light_labels >= 0)
             self.light_true.append(batch.light_labels[keep])
@@ -160,9 +169,12 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int) -> Tupl
 
     with torch.inference_mode():
         for i in tqdm(range(0, n, batch_scenes), desc=f"evaluate {m.name}", unit="batch"):
-            b = collate([dataset[j] for j in range(i, min(i + batch_scenes, n))])
+            items = [dataset[j] for j in range(i, min(i + batch_scenes, n))]
+            dropped = sum((it.meta.get("dropped_edge_labels", np.zeros(3, np.int64)) for it in items),
+                          np.zeros(3, np.int64))
+            b = collate(items)
             out = {k: v.numpy() for k, v in m.module(**b.to_tensors()).items()}
-            acc.add(b, out, has_i, has_l)
+            acc.add(b, out, has_i, has_l, dropped)
             if len(kept) < 3 and b.num_edges and (b.edge_labels > 0).any():
                 first = int(b.node_scene[b.edge_index[0, int(np.argmax(b.edge_labels > 0))]])
                 kept.append((b, out, dataset.scene_names[i + first]))

@@ -39,7 +39,7 @@ model: $(STAMP)
 # elements-in-raster variant), then the comparison table in results/ablations/
 ablations: $(STAMP)
 	$(TGN) build-dataset --bags work_data/sim --out work_data/ds_full_er --resolution 1.0 --stride 1.0 --elements-in-raster --workers 2 --no-report
-	$(TGN) ablations --data work_data/ds_full --data-er work_data/ds_full_er --out runs/ablations --results results/ablations --shipped tgn_ros/data/model.pt
+	$(TGN) ablations --data work_data/ds_full --data-er work_data/ds_full_er --out runs/abl2 --results results/ablations --shipped tgn_ros/data/model.pt --train-scenes 2500 --epochs 3 --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5 --max-eval-scenes 800
 
 clean:
 	rm -rf $(VENV) build install log

@@ -25,7 +25,6 @@ import argparse
 import math
 import os
 import sys
-import time
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
@@ -132,11 +131,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = _parser().parse_args(argv)
-    from msg_adapters.bag import BagReadError
-
     from ..map_format import MapFormatError, load_map
-    from ..node import StartupError
-    from .replay import collect_ground_truth, compute_metrics, metrics_table, replay, write_metrics
+    from .replay import collect_ground_truth, compute_metrics, metrics_table, replay_command, write_metrics
 
     try:
         model, bag, map_path, info = resolve_inputs(args.model, args.bag, args.map)
@@ -156,18 +152,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     if info.get("ego_track_id") is not None:
         params["ego_id"] = str(info["ego_track_id"])
     print(f"demo: {bag} (map {map_path}) through the node with {model}", file=sys.stderr)
-    t0 = time.perf_counter()
-    try:
-        res = replay(bag, out_bag, params, keep_predictions=True, progress=not args.no_progress)
-    except StartupError as exc:
-        print(f"tgn demo: error: {exc}", file=sys.stderr)
-        return 2
-    except BagReadError as exc:
-        print(f"tgn demo: error: input bag unreadable: {exc}", file=sys.stderr)
-        return 1
-    wall = time.perf_counter() - t0
-    print(f"demo: {res.messages_in} input messages, {res.cycles} cycles ({res.warn_cycles} overrun, "
-          f"{res.error_cycles} failed) in {wall:.1f} s -> {out_bag}", file=sys.stderr)
+    res, rc = replay_command("tgn demo", bag, out_bag, params, keep_predictions=True, progress=not args.no_progress)
+    if res is None:
+        return rc
 
     try:
         m_data = load_map(map_path)

@@ -340,6 +340,34 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     return result
 
 
+def replay_command(prog: str, bag: str, out: str, params: Dict[str, object],
+                   **kwargs) -> Tuple[Optional[ReplayResult], int]:
+    """``replay`` for a command line (``tgn replay``, ``tgn demo``): a bad model / map or an
+    unreadable bag is printed as ``<prog>: error: ...`` and gives ``(None, exit code)`` (2, 1;
+    130 on Ctrl-C, with what was replayed so far kept in ``out``); otherwise the one-line summary
+    is printed and ``(result, 0)`` returned."""
+    from msg_adapters.bag import BagReadError
+    from tgn_ros.node import StartupError
+
+    t0 = time.perf_counter()
+    try:
+        res = replay(bag, out, params, **kwargs)
+    except StartupError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return None, 2
+    except BagReadError as exc:
+        print(f"{prog}: error: input bag unreadable: {exc}", file=sys.stderr)
+        return None, 1
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted; {out} holds the cycles replayed so far", file=sys.stderr)
+        return None, 130
+    wall = time.perf_counter() - t0
+    print(f"{prog.split()[-1]}: {res.messages_in} input messages, {res.cycles} cycles ({res.warn_cycles} overrun, "
+          f"{res.error_cycles} failed), {res.messages_out} output messages in {wall:.1f} s -> {out}",
+          file=sys.stderr)
+    return res, 0
+
+
 def _pace(session, wall0: float, sim0: int, target_ns: int, speed: float) -> None:
     """Publish the sim clock following the wall clock until it reaches ``target_ns``."""
     while True:
@@ -490,9 +518,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
 
-    from msg_adapters.bag import BagReadError
-    from tgn_ros.node import StartupError
-
     bag = args.bag
     if not os.path.isfile(bag):
         print(f"tgn replay: error: input bag {bag!r} does not exist", file=sys.stderr)
@@ -523,23 +548,10 @@ def main(argv: Optional[List[str]] = None) -> int:
         params["ego_id"] = str(info["ego_track_id"])
     print(f"replay {bag} -> {args.out}: map {map_path or '(shipped)'}, model {args.model or '(shipped)'}"
           f"{', realtime' if args.realtime else ''}", file=sys.stderr)
-    t0 = time.perf_counter()
-    try:
-        res = replay(bag, args.out, params, realtime=args.realtime, keep_predictions=args.metrics,
-                     progress=not args.no_progress, speed=args.speed)
-    except StartupError as exc:
-        print(f"tgn replay: error: {exc}", file=sys.stderr)
-        return 2
-    except BagReadError as exc:
-        print(f"tgn replay: error: input bag unreadable: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"tgn replay: interrupted; {args.out} holds the cycles replayed so far", file=sys.stderr)
-        return 130
-    wall = time.perf_counter() - t0
-    print(f"replay: {res.messages_in} input messages, {res.cycles} cycles ({res.warn_cycles} overrun, "
-          f"{res.error_cycles} failed), {res.messages_out} output messages in {wall:.1f} s -> {args.out}",
-          file=sys.stderr)
+    res, rc = replay_command("tgn replay", bag, args.out, params, realtime=args.realtime,
+                             keep_predictions=args.metrics, progress=not args.no_progress, speed=args.speed)
+    if res is None:
+        return rc
     drops = {k: v for k, v in res.counters.items() if v and not k.endswith(".messages") and k not in ("cycles",)}
     if drops:
         print("replay: counters: " + ", ".join(f"{k}={v}" for k, v in drops.items()), file=sys.stderr)

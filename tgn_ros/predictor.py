@@ -90,7 +90,8 @@ class Predictor:
         return pred
 
     def run_model(self, inputs: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
-        """The model on ``inputs`` (``GraphBatch.to_tensors()``, N nodes), padded to the node bucket.
+        """The model on ``inputs`` (``GraphBatch.to_tensors()``, N nodes, E edges), padded to the
+        node / edge buckets.
 
         Returns the model's outputs for the N real nodes: ``traj`` (N, T, 4), ``light_logits``
         (N, 3), ``edge_logits`` / ``edge_probs`` (E, 3).
@@ -100,7 +101,7 @@ class Predictor:
         pad_n = (-n) % self.node_bucket
         pad_e = (-e) % self.edge_bucket
         if pad_e and not pad_n:
-            pad_n = self.node_bucket if self.node_bucket > 1 else 1  # a node to hold the padding edges
+            pad_n = self.node_bucket  # a node to hold the padding edges
         if not pad_n and not pad_e:
             return self.model.module(**inputs)
         padded = dict(inputs)

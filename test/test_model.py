@@ -10,8 +10,7 @@ import torch
 from tgn_ros.geometry import node_to_map_vectors
 from tgn_ros.graph_batch import GraphBatch
 from tgn_ros.model import losses
-from tgn_ros.model.blocks import (EdgeModel, TypedEdgeModel, aggregate, edge_features, map_to_node_vec,
-                                  node_to_map_vec)
+from tgn_ros.model.blocks import EdgeModel, TypedEdgeModel, aggregate, edge_features, edge_frames
 from tgn_ros.model.config import PRESETS, ModelConfig, check_pipeline, pipeline_for, preset
 from tgn_ros.model.encoders import conv_output_size
 from tgn_ros.model.postprocess import to_predictions
@@ -125,11 +124,76 @@ def test_edge_features_hand_case():
 def test_frame_rotation_matches_geometry():
     rng = np.random.default_rng(1)
     v, h = rng.normal(size=(6, 2)), rng.uniform(-3, 3, size=6)
-    ref = node_to_map_vectors(v, h)
-    c, s = torch.cos(torch.tensor(h)), torch.sin(torch.tensor(h))
-    got = node_to_map_vec(torch.tensor(v), c, s)
-    np.testing.assert_allclose(got.numpy(), ref, atol=1e-12)
-    np.testing.assert_allclose(map_to_node_vec(got, c, s).numpy(), v, atol=1e-12)
+    poses = torch.tensor(np.c_[rng.normal(size=(6, 2)), h])
+    fr = edge_frames(poses, torch.tensor([[0, 1, 2, 3, 4, 5], [0, 1, 2, 3, 4, 5]]), 1.0, 1.0)
+    got = torch.tensor(v).unsqueeze(1).bmm(fr.rot_t).squeeze(1)  # node frame -> map, row form
+    np.testing.assert_allclose(got.numpy(), node_to_map_vectors(v, h), atol=1e-12)
+    back = got.unsqueeze(1).bmm(fr.rot_dst).squeeze(1)  # map -> (destination) node frame
+    np.testing.assert_allclose(back.numpy(), v, atol=1e-12)
+
+
+def _reference_rollout(dec, h, s0, poses, ei, probs, is_element, use_velocity, pos_scale, vel_scale, dt):
+    """RecurrentGraphDecoder by the paper's per-step definition: edge features from the current
+    states (elements at s0), the blocks' own forward / nodes_only, GRU, head, the state update
+    of the tgn module docstring."""
+    src, dst = ei[0], ei[1]
+    s, out = s0, []
+    for _ in range(dec.horizon):
+        e = edge_features(poses, torch.where(is_element.unsqueeze(1), s0, s), ei, pos_scale, vel_scale,
+                          dec.edge_velocity)
+        for block in dec.blocks:
+            e, h = block(e, h, src, dst, probs)
+        h = dec.last[0].nodes_only(e, h, src, dst, probs)
+        v_in = s[:, 2:4] / vel_scale if use_velocity else torch.zeros_like(s[:, 2:4])
+        h = dec.gru(torch.cat([s[:, 0:2] / pos_scale, v_in], 1), h)
+        d = dec.head(h)
+        if use_velocity:
+            vel = s[:, 2:4] + d[:, 2:4] * vel_scale
+            pos = s[:, 0:2] + 0.5 * dt * (s[:, 2:4] + vel) + d[:, 0:2] * pos_scale
+        else:
+            pos = s[:, 0:2] + d[:, 0:2] * pos_scale
+            vel = d[:, 0:2] * pos_scale / dt
+        s = torch.cat([pos, vel], 1)
+        out.append(s)
+    return torch.stack(out, 1)
+
+
+@pytest.mark.parametrize("name", ["tgn", "table3_row5", "table3_row3", "table3_row4"])
+@pytest.mark.parametrize("graph", [(4, 2, True), (3, 0, False)])
+def test_decoder_rollout_matches_per_step_definition(name, graph):
+    """The decoder's prepared-weights rollout (eager and scripted) is the per-step definition,
+    with and without edges, typed (edge probabilities) and untyped, with and without velocity;
+    gradients agree too (float64, so only the order of operations differs)."""
+    torch.manual_seed(3)
+    cfg = small(name, decoder_blocks=3)
+    torch.set_default_dtype(torch.float64)  # constants such as 1 / pos_scale made in float64 too
+    try:
+        model = build_model(cfg).train()
+    finally:
+        torch.set_default_dtype(torch.float32)
+    for p in model.decoder.head[2].parameters():  # undo the small output init: a real rollout
+        torch.nn.init.normal_(p, std=0.3)
+    dec = model.decoder
+    x = {k: v.double() if v.is_floating_point() else v for k, v in make_inputs(*graph).items()}
+    n, ei = x["node_types"].shape[0], x["edge_index"]
+    h = torch.randn(n, cfg.hidden, dtype=torch.float64, requires_grad=True)
+    s0 = x["past_states"][:, -1, 0:4]
+    probs = torch.softmax(torch.randn(ei.shape[1], 3, dtype=torch.float64), 1)
+    is_element = x["node_types"][:, 0] < 0.5
+    args = (cfg.use_velocity, float(cfg.pos_scale), float(cfg.vel_scale), float(cfg.dt))
+    ref = _reference_rollout(dec, h, s0, x["node_poses"], ei, probs, is_element, *args)
+    got = dec(h, s0, x["node_poses"], ei, probs, is_element)
+    torch.testing.assert_close(got, ref, rtol=1e-9, atol=1e-9)
+    g_ref = torch.autograd.grad(ref.square().sum(), [h] + list(dec.parameters()), allow_unused=True)
+    g_got = torch.autograd.grad(got.square().sum(), [h] + list(dec.parameters()), allow_unused=True)
+    for a, b in zip(g_ref, g_got):
+        assert (a is None) == (b is None)
+        if a is not None:
+            torch.testing.assert_close(b, a, rtol=1e-9, atol=1e-9)
+    scripted = torch.jit.script(dec.eval())
+    with torch.no_grad():
+        # (TorchScript makes its float constants in float32: 1e-8 relative)
+        torch.testing.assert_close(scripted(h, s0, x["node_poses"], ei, probs, is_element), ref, rtol=1e-6, atol=1e-6)
 
 
 def test_typed_edge_model_equals_weighted_sum_of_its_models():

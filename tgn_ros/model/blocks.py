@@ -21,9 +21,8 @@ Edge features (paper 3.2): relative position and velocity of the SOURCE node exp
 DESTINATION node's frame, from node poses and node-frame states (see ``edge_features``),
 divided by ``pos_scale`` (m) and ``vel_scale`` (m/s) so typical values are O(1).
 """
-from __future__ import annotations
 
-from typing import List, Tuple
+from typing import List, NamedTuple, Tuple
 
 import torch
 from torch import Tensor, nn
@@ -35,45 +34,54 @@ def mlp(in_dim: int, hidden: int, out_dim: int) -> nn.Sequential:
 
 
 # ------------------------------------------------------------------------------------ frames
-def node_to_map_vec(v: Tensor, cos_h: Tensor, sin_h: Tensor) -> Tensor:
-    """Rotate node-frame vectors (M, 2) to the map frame; cos_h/sin_h (M,) of the node heading.
+class EdgeFrames(NamedTuple):
+    """Loop-invariant geometry of one graph for ``frame_edge_features`` (``edge_frames``).
+
+    States are handled as (N, 2, 2) row pairs [[px, py], [vx, vy]]; a node-frame row ``v`` is
+    ``v @ rot_t`` in the map frame and a map-frame row ``m`` is ``m @ rot`` in the node frame.
+    """
+    rot_t: Tensor   # (N, 2, 2) node -> map rotation of every node, transposed (row form)
+    rot_dst: Tensor  # (E, 2, 2) map -> node rotation of each edge's destination (row form)
+    offset: Tensor   # (N, 2, 2) [[x, y], [0, 0]]: the node frame's map position
+    scale: Tensor    # (1, 2, 2) [[1 / pos_scale] * 2, [1 / vel_scale] * 2]
+
+
+def edge_frames(node_poses: Tensor, edge_index: Tensor, pos_scale: float, vel_scale: float) -> EdgeFrames:
+    """node_poses (N, 3) map-frame (x, y, heading), edge_index (2, E) -> ``EdgeFrames``.
 
     Node frame: y-axis along the heading, x to the right, so x_hat = (sin h, -cos h) and
-    y_hat = (cos h, sin h) in map coordinates (``tgn_ros.geometry``).
+    y_hat = (cos h, sin h) in map coordinates (``tgn_ros.geometry``): map = M v with
+    M = [[sin h, cos h], [-cos h, sin h]], node = M^T m.
     """
-    vx = v[:, 0]
-    vy = v[:, 1]
-    return torch.stack((vx * sin_h + vy * cos_h, vy * sin_h - vx * cos_h), dim=1)
+    c = torch.cos(node_poses[:, 2])
+    s = torch.sin(node_poses[:, 2])
+    rot = torch.stack((torch.stack((s, c), dim=1), torch.stack((-c, s), dim=1)), dim=1)  # (N, 2, 2) M
+    offset = torch.cat((node_poses[:, 0:2].unsqueeze(1), torch.zeros_like(node_poses[:, 0:2]).unsqueeze(1)), dim=1)
+    scale = torch.tensor([[1.0 / pos_scale, 1.0 / pos_scale], [1.0 / vel_scale, 1.0 / vel_scale]],
+                         dtype=node_poses.dtype, device=node_poses.device).unsqueeze(0)
+    return EdgeFrames(rot.transpose(1, 2), rot.index_select(0, edge_index[1]), offset, scale)
 
 
-def map_to_node_vec(v: Tensor, cos_h: Tensor, sin_h: Tensor) -> Tensor:
-    """Rotate map-frame vectors (M, 2) into node frames (inverse of ``node_to_map_vec``)."""
-    mx = v[:, 0]
-    my = v[:, 1]
-    return torch.stack((mx * sin_h - my * cos_h, mx * cos_h + my * sin_h), dim=1)
+def frame_edge_features(frames: EdgeFrames, states: Tensor, src: Tensor, dst: Tensor,
+                        with_velocity: bool) -> Tensor:
+    """Relative state of each edge's source in its destination's frame.
+
+    states (N, 4) node-frame (position, velocity) of every node; src / dst (E,) the edge ends.
+    Returns (E, 4) = [dx, dy] / pos_scale ++ [dvx, dvy] / vel_scale, or (E, 2) without velocity.
+    """
+    in_map = torch.baddbmm(frames.offset, states.reshape(-1, 2, 2), frames.rot_t)  # (N, 2, 2)
+    diff = in_map.index_select(0, src) - in_map.index_select(0, dst)  # (E, 2, 2)
+    rel = torch.bmm(diff, frames.rot_dst) * frames.scale
+    if not with_velocity:
+        return rel[:, 0, :]
+    return rel.reshape(-1, 4)
 
 
 def edge_features(node_poses: Tensor, states: Tensor, edge_index: Tensor, pos_scale: float,
                   vel_scale: float, with_velocity: bool) -> Tensor:
-    """Relative state of each edge's source in its destination's frame.
-
-    node_poses (N, 3) map-frame (x, y, heading) of the node frames; states (N, 4) node-frame
-    (position, velocity) of every node; edge_index (2, E).  Returns (E, 4) =
-    [dx, dy] / pos_scale ++ [dvx, dvy] / vel_scale, or (E, 2) without velocity.
-    """
-    cos_h = torch.cos(node_poses[:, 2])
-    sin_h = torch.sin(node_poses[:, 2])
-    pos_map = node_poses[:, :2] + node_to_map_vec(states[:, 0:2], cos_h, sin_h)
-    src = edge_index[0]
-    dst = edge_index[1]
-    cd = cos_h.index_select(0, dst)
-    sd = sin_h.index_select(0, dst)
-    rel_p = map_to_node_vec(pos_map.index_select(0, src) - pos_map.index_select(0, dst), cd, sd) / pos_scale
-    if not with_velocity:
-        return rel_p
-    vel_map = node_to_map_vec(states[:, 2:4], cos_h, sin_h)
-    rel_v = map_to_node_vec(vel_map.index_select(0, src) - vel_map.index_select(0, dst), cd, sd) / vel_scale
-    return torch.cat((rel_p, rel_v), dim=1)
+    """``frame_edge_features`` of node_poses (N, 3), states (N, 4), edge_index (2, E) -> (E, 4 | 2)."""
+    return frame_edge_features(edge_frames(node_poses, edge_index, pos_scale, vel_scale), states,
+                               edge_index[0], edge_index[1], with_velocity)
 
 
 def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
@@ -83,6 +91,16 @@ def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
 
 
 # ------------------------------------------------------------------------------------ models
+class EdgeWeights(NamedTuple):
+    """The weights of P edge models stacked along the hidden axis (P = 1 for ``EdgeModel``)."""
+    w_src: Tensor  # (P * He, node_dim)
+    w_dst: Tensor  # (P * He, node_dim)
+    w_e: Tensor    # (P * He, edge_in)
+    b_e: Tensor    # (P * He,)
+    w_out: Tensor  # (He, P * He)  [W_out_1 .. W_out_P]
+    b_out: Tensor  # (P, He)
+
+
 class EdgeModel(nn.Module):
     """e'_ij = MLP([e_ij, h_i, h_j]) (2 layers), first layer decomposed per node (exact)."""
 
@@ -111,14 +129,19 @@ class EdgeModel(nn.Module):
         deg = aggregate(torch.ones((dst.shape[0], 1), dtype=h.dtype, device=h.device), dst, h.shape[0])
         return torch.nn.functional.linear(a, self.lin_out.weight) + deg * self.lin_out.bias
 
+    def stacked(self) -> EdgeWeights:
+        """This model's weights as ``EdgeWeights`` with P = 1."""
+        return EdgeWeights(self.lin_src.weight, self.lin_dst.weight, self.lin_e.weight, self.lin_e.bias,
+                           self.lin_out.weight, self.lin_out.bias.unsqueeze(0))
+
 
 class TypedEdgeModel(nn.Module):
     """Paper eq. 5: e'_ij = sum_p probs_ij[p] * EdgeModel_p(e_ij, h_i, h_j).
 
     The P edge models live in ``self.models`` (one ``EdgeModel`` each: parameters, and the
-    reference definition); the forward stacks their weights so the P first layers are one
-    (E, P * hidden) product / gather and the P probability-weighted output layers one matmul
-    (``sum_p l_p (W_p a_p + b_p) = [W_1 .. W_P] [l_1 a_1; ..; l_P a_P] + sum_p l_p b_p``).
+    reference definition); the forward stacks their weights (``stacked``) so the P first layers
+    are one (E, P * hidden) product / gather and the P probability-weighted output layers one
+    matmul (``sum_p l_p (W_p a_p + b_p) = [W_1 .. W_P] [l_1 a_1; ..; l_P a_P] + sum_p l_p b_p``).
     """
 
     def __init__(self, edge_in: int, node_dim: int, hidden: int, num_types: int):
@@ -127,44 +150,72 @@ class TypedEdgeModel(nn.Module):
         self.hidden = hidden
         self.num_types = num_types
 
-    def _weighted_act(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor, probs: Tensor) -> Tensor:
-        """[l_p * relu(first layer_p)]_p -> (E, P * hidden)."""
-        w_e: List[Tensor] = []
-        b_e: List[Tensor] = []
+    def stacked(self) -> EdgeWeights:
         w_s: List[Tensor] = []
         w_d: List[Tensor] = []
-        for p, model in enumerate(self.models):
-            w_e.append(model.lin_e.weight)
-            b_e.append(model.lin_e.bias)
+        w_e: List[Tensor] = []
+        b_e: List[Tensor] = []
+        w_o: List[Tensor] = []
+        b_o: List[Tensor] = []
+        for model in self.models:
             w_s.append(model.lin_src.weight)
             w_d.append(model.lin_dst.weight)
+            w_e.append(model.lin_e.weight)
+            b_e.append(model.lin_e.bias)
+            w_o.append(model.lin_out.weight)
+            b_o.append(model.lin_out.bias)
+        return EdgeWeights(torch.cat(w_s, 0), torch.cat(w_d, 0), torch.cat(w_e, 0), torch.cat(b_e, 0),
+                           torch.cat(w_o, 1), torch.stack(b_o, 0))
+
+    def _weighted_act(self, w: EdgeWeights, e: Tensor, h: Tensor, src: Tensor, dst: Tensor,
+                      probs: Tensor) -> Tensor:
+        """[l_p * relu(first layer_p)]_p -> (E, P * hidden)."""
         f = torch.nn.functional
-        gathered = f.linear(h, torch.cat(w_s, 0), torch.cat(b_e, 0)).index_select(0, src) \
-            + f.linear(h, torch.cat(w_d, 0)).index_select(0, dst)  # biases added per node
-        z = torch.addmm(gathered, e, torch.cat(w_e, 0).t())
+        gathered = f.linear(h, w.w_src, w.b_e).index_select(0, src) \
+            + f.linear(h, w.w_dst).index_select(0, dst)  # biases added per node
+        z = torch.addmm(gathered, e, w.w_e.t())
         a = torch.relu(z).reshape(e.shape[0], self.num_types, self.hidden) * probs.unsqueeze(2)
         return a.reshape(e.shape[0], self.num_types * self.hidden)
 
-    def _out_weights(self) -> Tuple[Tensor, Tensor]:
-        """([W_out_1 .. W_out_P] (hidden, P * hidden), stacked biases (P, hidden))."""
-        ws: List[Tensor] = []
-        bs: List[Tensor] = []
-        for p, model in enumerate(self.models):
-            ws.append(model.lin_out.weight)
-            bs.append(model.lin_out.bias)
-        return torch.cat(ws, 1), torch.stack(bs, 0)
-
     def forward(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor, probs: Tensor) -> Tensor:
         """probs (E, P) edge-type weights -> (E, hidden)."""
-        w, b = self._out_weights()
-        return torch.nn.functional.linear(self._weighted_act(e, h, src, dst, probs), w) + probs.matmul(b)
+        w = self.stacked()
+        return torch.nn.functional.linear(self._weighted_act(w, e, h, src, dst, probs), w.w_out) \
+            + probs.matmul(w.b_out)
 
     def aggregated(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor, probs: Tensor) -> Tensor:
         """``aggregate(forward(...), dst, N)`` -> (N, hidden) without the per-edge output layer."""
-        w, b = self._out_weights()
+        w = self.stacked()
         n = h.shape[0]
-        a = aggregate(self._weighted_act(e, h, src, dst, probs), dst, n)
-        return torch.nn.functional.linear(a, w) + aggregate(probs, dst, n).matmul(b)
+        a = aggregate(self._weighted_act(w, e, h, src, dst, probs), dst, n)
+        return torch.nn.functional.linear(a, w.w_out) + aggregate(probs, dst, n).matmul(w.b_out)
+
+
+class StepWeights(NamedTuple):
+    """Loop-invariant tensors of one GNN block for a whole decoder rollout (``NodeModel.prepare_step``).
+
+    The block's function is unchanged; what does not depend on the step (stacked weights, the
+    probability-weighted output biases, the node MLP's first layer split into its h and
+    aggregate parts, and for the last block that layer folded into the edge output layer) is
+    computed once per forward instead of once per step.  Shapes: N nodes, E edges, H node
+    hidden, He edge hidden, P edge types (1 for an untyped block).
+    """
+    w_hd: Tensor     # (2 P He, H)  [W_src_1..P ; W_dst_1..P]
+    b_hd: Tensor     # (2 P He,)    [b_e_1..P ; 0]
+    w_e_t: Tensor    # (F, P He)    first-layer edge-feature weights, transposed
+    gate: Tensor     # (E, P He)    probs_ij[p] repeated He times
+    w_out_t: Tensor  # (P He, He)   [W_out_1 .. W_out_P], transposed
+    e_bias: Tensor   # (E, He)      sum_p probs_ij[p] b_out_p
+    w1h_t: Tensor    # (H, H)       node MLP first layer, h part, transposed
+    w1a_t: Tensor    # (He, H)      node MLP first layer, aggregate part, transposed
+    b1: Tensor       # (H,)
+    w_na_t: Tensor   # (P He, H)    (W1_a W_out)^T: aggregate part folded into the edge output
+    n_bias: Tensor   # (N, H)       b1 + W1_a sum_j e_bias_ij
+    w2_t: Tensor     # (H, H)
+    b2: Tensor       # (H,)
+    ln_w: Tensor     # (H,)
+    ln_b: Tensor     # (H,)
+    eps: float
 
 
 class NodeModel(nn.Module):
@@ -178,13 +229,57 @@ class NodeModel(nn.Module):
     def forward(self, h: Tensor, aggregated: Tensor) -> Tensor:
         return self.norm(self.net(torch.cat((h, aggregated), dim=1)))
 
+    def prepare_step(self, w: EdgeWeights, probs: Tensor, dst: Tensor, num_nodes: int) -> StepWeights:
+        """``StepWeights`` of a block with edge weights ``w`` and this node model; probs (E, P)."""
+        he = w.b_out.shape[1]
+        h = w.w_src.shape[1]
+        w1 = self.net[0].weight  # (H, H + He)
+        b1 = self.net[0].bias
+        w1a = w1[:, h:]
+        agg_probs = aggregate(probs, dst, num_nodes)  # (N, P)
+        return StepWeights(
+            torch.cat((w.w_src, w.w_dst), 0), torch.cat((w.b_e, torch.zeros_like(w.b_e)), 0), w.w_e.t(),
+            probs.repeat_interleave(he, dim=1), w.w_out.t(), probs.matmul(w.b_out), w1[:, :h].t(), w1a.t(),
+            b1, w1a.matmul(w.w_out).t(), torch.addmm(b1, agg_probs, w.b_out.matmul(w1a.t())),
+            self.net[2].weight.t(), self.net[2].bias, self.norm.weight, self.norm.bias, self.norm.eps)
 
+
+# ------------------------------------------------------------------------ decoder step path
+def _gated_act(w: StepWeights, e: Tensor, h: Tensor, src: Tensor, dst: Tensor) -> Tensor:
+    """probs-weighted first-layer activations of the P edge models -> (E, P He)."""
+    k = w.w_e_t.shape[1]
+    hh = torch.nn.functional.linear(h, w.w_hd, w.b_hd)  # (N, 2 P He), per node
+    gathered = hh[:, :k].index_select(0, src) + hh[:, k:].index_select(0, dst)
+    return torch.relu(torch.addmm(gathered, e, w.w_e_t)) * w.gate
+
+
+def _node_out(w: StepWeights, pre: Tensor) -> Tensor:
+    """Node MLP after its first layer's pre-activation (N, H): ReLU, Linear, LayerNorm."""
+    x = torch.addmm(w.b2, torch.relu(pre), w.w2_t)
+    return torch.nn.functional.layer_norm(x, [w.ln_w.shape[0]], w.ln_w, w.ln_b, w.eps)
+
+
+def step_block(w: StepWeights, e: Tensor, h: Tensor, src: Tensor, dst: Tensor) -> Tuple[Tensor, Tensor]:
+    """The block's ``forward`` on prepared weights: e (E, F), h (N, H) -> (e' (E, He), h' (N, H))."""
+    e_new = torch.addmm(w.e_bias, _gated_act(w, e, h, src, dst), w.w_out_t)
+    agg = aggregate(e_new, dst, h.shape[0])
+    return e_new, _node_out(w, torch.addmm(torch.addmm(w.b1, h, w.w1h_t), agg, w.w1a_t))
+
+
+def step_block_nodes(w: StepWeights, e: Tensor, h: Tensor, src: Tensor, dst: Tensor) -> Tensor:
+    """The block's ``nodes_only`` on prepared weights -> h' (N, H); edge outputs never formed."""
+    a = aggregate(_gated_act(w, e, h, src, dst), dst, h.shape[0])
+    return _node_out(w, torch.addmm(torch.addmm(w.n_bias, h, w.w1h_t), a, w.w_na_t))
+
+
+# ------------------------------------------------------------------------------------ blocks
 class GNNBlock(nn.Module):
     """One untyped block (paper eq. 2-3): edge update, sum aggregation, node update.
 
     ``probs`` is accepted and ignored so typed and untyped blocks share one signature.
     ``forward`` returns the new edge embeddings too; ``nodes_only`` (last block of a decoder
-    step, whose edge embeddings nobody reads) skips materialising them.
+    step, whose edge embeddings nobody reads) skips materialising them.  ``prepare`` gives the
+    ``StepWeights`` for ``step_block`` / ``step_block_nodes`` (the same two functions).
     """
 
     def __init__(self, edge_in: int, hidden: int, edge_hidden: int):
@@ -199,6 +294,10 @@ class GNNBlock(nn.Module):
 
     def nodes_only(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor, probs: Tensor) -> Tensor:
         return self.node(h, self.edge.aggregated(e, h, src, dst))
+
+    def prepare(self, probs: Tensor, dst: Tensor, num_nodes: int) -> StepWeights:
+        ones = torch.ones((dst.shape[0], 1), dtype=probs.dtype, device=probs.device)
+        return self.node.prepare_step(self.edge.stacked(), ones, dst, num_nodes)
 
 
 class TypedGNNBlock(nn.Module):
@@ -216,3 +315,6 @@ class TypedGNNBlock(nn.Module):
 
     def nodes_only(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor, probs: Tensor) -> Tensor:
         return self.node(h, self.edge.aggregated(e, h, src, dst, probs))
+
+    def prepare(self, probs: Tensor, dst: Tensor, num_nodes: int) -> StepWeights:
+        return self.node.prepare_step(self.edge.stacked(), probs, dst, num_nodes)

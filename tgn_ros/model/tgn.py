@@ -42,7 +42,8 @@ from typing import Dict, List, Optional, Tuple
 import torch
 from torch import Tensor, nn
 
-from .blocks import GNNBlock, TypedGNNBlock, edge_features, mlp
+from .blocks import (GNNBlock, StepWeights, TypedGNNBlock, edge_features, edge_frames, frame_edge_features, mlp,
+                     step_block, step_block_nodes)
 from .config import ModelConfig
 from .encoders import NodeEncoder, prepare_states
 
@@ -85,24 +86,43 @@ def apply_type_override(node_types: Tensor, override: Optional[Tensor]) -> Tenso
     return torch.where(keep.unsqueeze(1), node_types, onehot)
 
 
-def step_state(prev: Tensor, out: Tensor, use_velocity: bool, pos_scale: float, vel_scale: float,
-               dt: float) -> Tensor:
-    """Next node-frame state (M, 4) from the previous (M, 4) and a head output (M, D) of deltas
-    (see the module docstring: constant velocity when ``out`` is zero)."""
+def state_transition(use_velocity: bool, pos_scale: float, vel_scale: float, dt: float
+                     ) -> Tuple[Tensor, Tensor, Tensor]:
+    """The decoders' state update as matrices: ``(A (4, 4), B (D, 4), in_scale (4,))``.
+
+    ``step_state``: next = prev A + out B for a node-frame state prev (M, 4) and a head output of
+    deltas out (M, D), i.e. (module docstring) with velocity v' = v + vel_scale out_v,
+    p' = p + dt v + (dt / 2) vel_scale out_v + pos_scale out_p; without it p' = p + pos_scale out_p,
+    v' = pos_scale out_p / dt.  Recurrent-module input: s * in_scale (velocity zeroed
+    without use_velocity).
+    """
+    eye = torch.eye(2)
+    zero = torch.zeros(2, 2)
     if use_velocity:
-        vel = prev[:, 2:4] + out[:, 2:4] * vel_scale
-        pos = prev[:, 0:2] + (0.5 * dt) * (prev[:, 2:4] + vel) + out[:, 0:2] * pos_scale
-        return torch.cat((pos, vel), dim=1)
-    dp = out[:, 0:2] * pos_scale
-    return torch.cat((prev[:, 0:2] + dp, dp / dt), dim=1)
+        a = torch.cat((torch.cat((eye, zero), 1), torch.cat((dt * eye, eye), 1)), 0)
+        b = torch.cat((torch.cat((pos_scale * eye, zero), 1),
+                       torch.cat((0.5 * dt * vel_scale * eye, vel_scale * eye), 1)), 0)
+        v_in = 1.0 / vel_scale
+    else:
+        a = torch.cat((torch.cat((eye, zero), 1), torch.cat((zero, zero), 1)), 0)
+        b = torch.cat((pos_scale * eye, (pos_scale / dt) * eye), 1)
+        v_in = 0.0
+    return a, b, torch.tensor([1.0 / pos_scale, 1.0 / pos_scale, v_in, v_in])
 
 
-def scaled_state(s: Tensor, use_velocity: bool, pos_scale: float, vel_scale: float) -> Tensor:
-    """(M, 4) metres / m/s -> recurrent-module input (M, 4); velocity zeroed without use_velocity."""
-    v = s[:, 2:4] / vel_scale
-    if not use_velocity:
-        v = torch.zeros_like(v)
-    return torch.cat((s[:, 0:2] / pos_scale, v), dim=1)
+def register_state_transition(module: nn.Module, cfg: ModelConfig) -> None:
+    """``state_transition`` of ``cfg`` as non-persistent buffers step_a / step_b / state_scale
+    (not in the state dict: derived from the config)."""
+    a, b, scale = state_transition(cfg.use_velocity, float(cfg.pos_scale), float(cfg.vel_scale), float(cfg.dt))
+    module.register_buffer("step_a", a, persistent=False)
+    module.register_buffer("step_b", b, persistent=False)
+    module.register_buffer("state_scale", scale, persistent=False)
+
+
+def step_state(prev: Tensor, out: Tensor, step_a: Tensor, step_b: Tensor) -> Tensor:
+    """Next node-frame state (M, 4) from the previous (M, 4) and a head output (M, D) of deltas
+    (``state_transition``: constant velocity when ``out`` is zero)."""
+    return torch.addmm(prev.matmul(step_a), out, step_b)
 
 
 def small_init_(layer: nn.Linear, gain: float = 0.1) -> None:
@@ -157,7 +177,11 @@ class NoLightHead(nn.Module):
 class RecurrentGraphDecoder(nn.Module):
     """Paper eq. 5-6.  forward(h, s0, node_poses, edge_index, probs, is_element) -> (N, T, 4).
 
-    The last of the N blocks runs ``nodes_only`` (its edge embeddings are never read).
+    The last of the N blocks runs ``nodes_only`` (its edge embeddings are never read).  The
+    rollout runs the blocks through ``step_block`` / ``step_block_nodes`` on ``StepWeights``
+    prepared once per forward, the edge geometry once (``edge_frames``), and the head's output
+    layer folded into the state update (``state_transition``): the same function as the
+    blocks' own ``forward`` / ``nodes_only`` per step, in about a third of the operations.
     """
 
     def __init__(self, cfg: ModelConfig, typed: bool):
@@ -174,9 +198,8 @@ class RecurrentGraphDecoder(nn.Module):
         self.gru = nn.GRUCell(4, cfg.hidden)
         self.head = mlp(cfg.hidden, cfg.hidden, cfg.state_dim)
         small_init_(self.head[2])
+        register_state_transition(self, cfg)
         self.horizon = cfg.horizon
-        self.dt = float(cfg.dt)
-        self.use_velocity = cfg.use_velocity
         self.edge_velocity = cfg.edge_velocity
         self.pos_scale = float(cfg.pos_scale)
         self.vel_scale = float(cfg.vel_scale)
@@ -185,18 +208,29 @@ class RecurrentGraphDecoder(nn.Module):
                 is_element: Tensor) -> Tensor:
         src = edge_index[0]
         dst = edge_index[1]
+        n = h.shape[0]
+        frames = edge_frames(node_poses, edge_index, self.pos_scale, self.vel_scale)
+        mid: List[StepWeights] = []
+        for block in self.blocks:
+            mid.append(block.prepare(probs, dst, n))
+        last: List[StepWeights] = []
+        for block in self.last:
+            last.append(block.prepare(probs, dst, n))
+        w1_t = self.head[0].weight.t()
+        b1 = self.head[0].bias
+        w2_b = self.head[2].weight.t().matmul(self.step_b)  # head output layer -> state update
+        b2_b = self.head[2].bias.matmul(self.step_b)
         fixed = is_element.unsqueeze(1)
         s = s0
         out: List[Tensor] = []
         for _ in range(self.horizon):
-            e = edge_features(node_poses, torch.where(fixed, s0, s), edge_index, self.pos_scale,
-                              self.vel_scale, self.edge_velocity)
-            for block in self.blocks:
-                e, h = block(e, h, src, dst, probs)
-            for block in self.last:
-                h = block.nodes_only(e, h, src, dst, probs)
-            h = self.gru(scaled_state(s, self.use_velocity, self.pos_scale, self.vel_scale), h)
-            s = step_state(s, self.head(h), self.use_velocity, self.pos_scale, self.vel_scale, self.dt)
+            e = frame_edge_features(frames, torch.where(fixed, s0, s), src, dst, self.edge_velocity)
+            for w in mid:
+                e, h = step_block(w, e, h, src, dst)
+            for w in last:
+                h = step_block_nodes(w, e, h, src, dst)
+            h = self.gru(s * self.state_scale, h)
+            s = torch.addmm(torch.addmm(b2_b, s, self.step_a), torch.relu(torch.addmm(b1, h, w1_t)), w2_b)
             out.append(s)
         return torch.stack(out, dim=1)
 
@@ -209,19 +243,16 @@ class RNNDecoder(nn.Module):
         self.gru = nn.GRUCell(4, cfg.hidden)
         self.head = mlp(cfg.hidden, cfg.hidden, cfg.state_dim)
         small_init_(self.head[2])
+        register_state_transition(self, cfg)
         self.horizon = cfg.horizon
-        self.dt = float(cfg.dt)
-        self.use_velocity = cfg.use_velocity
-        self.pos_scale = float(cfg.pos_scale)
-        self.vel_scale = float(cfg.vel_scale)
 
     def forward(self, h: Tensor, s0: Tensor, node_poses: Tensor, edge_index: Tensor, probs: Tensor,
                 is_element: Tensor) -> Tensor:
         s = s0
         out: List[Tensor] = []
         for _ in range(self.horizon):
-            h = self.gru(scaled_state(s, self.use_velocity, self.pos_scale, self.vel_scale), h)
-            s = step_state(s, self.head(h), self.use_velocity, self.pos_scale, self.vel_scale, self.dt)
+            h = self.gru(s * self.state_scale, h)
+            s = step_state(s, self.head(h), self.step_a, self.step_b)
             out.append(s)
         return torch.stack(out, dim=1)
 

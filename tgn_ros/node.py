@@ -56,6 +56,7 @@ from msg_adapters.outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_WARN, encode_diag
                                   encode_interactions, encode_light_states, encode_markers,
                                   encode_trajectories)
 
+from .allocator import keep_freed_memory
 from .map_format import MapData, MapFormatError, load_map
 from .paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path  # noqa: F401 (re-exported)
 from .predictions import Predictions
@@ -622,6 +623,7 @@ def freeze_startup_objects() -> None:
 
 def main(args=None) -> int:
     """Entry point of ``tgn_node`` / ``python -m tgn_ros.node``: exit 0 on SIGINT, 1 on start-up errors."""
+    keep_freed_memory()  # before the first tensors: no page faults on each cycle's buffers
     rclpy.init(args=args)
     node = None
     rc = 0

@@ -43,7 +43,8 @@ measurement always runs with the node's own setting.
 ``--startup-warmup K`` runs K cycles on a throw-away scene right after the node is created (what a
 start-up warm-up in the node would do) before the measured scene starts.  Like ``tgn_node``'s
 ``main()``, each size calls ``gc.freeze()`` after the node's start-up (``--no-gc-freeze`` to
-measure without it; unfrozen again after the size).  ``--optimize-model`` (the node's model swapped for
+measure without it; unfrozen again after the size), and the process raises glibc's malloc
+thresholds first (``tgn_ros.allocator``; ``--no-malloc-tuning`` to measure without).  ``--optimize-model`` (the node's model swapped for
 ``load_model(path, optimize=True)``; needs graph-executor optimisation, so it implies ``--jit
 profiling`` unless another optimised mode is given) measures what that change would give.
 
@@ -604,6 +605,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--startup-warmup", type=int, default=0, help="throw-away cycles after node start-up (0)")
     p.add_argument("--no-gc-freeze", dest="gc_freeze", action="store_false",
                    help="skip the gc.freeze() after node start-up that tgn_node's main() does")
+    p.add_argument("--no-malloc-tuning", dest="malloc_tuning", action="store_false",
+                   help="skip the glibc malloc thresholds that tgn_node's main() sets (tgn_ros.allocator)")
     p.add_argument("--optimize-model", action="store_true",
                    help="experiment: the node's model replaced by load_model(optimize=True) (freeze + optimize_for_inference)")
     p.add_argument("--replay-bag", default=None, help="bag for the replay speed (default: the demo bag)")
@@ -621,6 +624,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     if args.optimize_model and args.jit == "node":
         args.jit = "profiling"  # an optimize_for_inference module does not run without optimisation
+    from ..allocator import keep_freed_memory
+
+    malloc_tuned = keep_freed_memory() if args.malloc_tuning else False  # as tgn_node's main() does
     import torch
 
     from ..builtin_scene import grid_map
@@ -663,6 +669,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                        f"torch_threads {args.threads}, jit mode {args.jit}"
                        + (f", start-up warm-up {args.startup_warmup} cycles" if args.startup_warmup else "")
                        + (", gc.freeze() after start-up" if args.gc_freeze else "")
+                       + (", malloc thresholds raised" if malloc_tuned else ", glibc malloc defaults")
                        + (", model load_model(optimize=True)" if args.optimize_model else ""),
             "load": "load average %.2f %.2f %.2f at the start" % os.getloadavg(),
             "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),

@@ -347,8 +347,10 @@ def replay_command(prog: str, bag: str, out: str, params: Dict[str, object],
     130 on Ctrl-C, with what was replayed so far kept in ``out``); otherwise the one-line summary
     is printed and ``(result, 0)`` returned."""
     from msg_adapters.bag import BagReadError
+    from tgn_ros.allocator import keep_freed_memory
     from tgn_ros.node import StartupError
 
+    keep_freed_memory()  # as tgn_node's main() does
     t0 = time.perf_counter()
     try:
         res = replay(bag, out, params, **kwargs)

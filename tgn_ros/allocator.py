@@ -1,0 +1,38 @@
+"""Process-wide malloc tuning for the prediction cycle (glibc only; a no-op elsewhere).
+
+Each inference allocates and frees ~15 MB of tensors (the raster batch as float, the first conv
+layer's output, per-step decoder buffers).  With glibc's defaults the freed top of the heap is
+handed back to the kernel (``M_TRIM_THRESHOLD``) and large blocks are ``mmap``ed afresh
+(``M_MMAP_THRESHOLD``), so every cycle page-faults the same memory in again: about 3,600 minor
+faults per 64-vehicle inference, 3-5 ms of its ~25 ms.  ``keep_freed_memory`` raises both
+thresholds so the heap keeps (and reuses) that memory; peak RSS grows by at most the working set.
+
+A user who sets glibc's own ``MALLOC_MMAP_THRESHOLD_`` / ``MALLOC_TRIM_THRESHOLD_`` environment
+variables keeps them: the function then changes nothing.
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+
+M_TRIM_THRESHOLD = -1  # glibc malloc.h
+M_MMAP_THRESHOLD = -3
+ENV_VARS = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")
+
+
+def keep_freed_memory(mmap_threshold_mb: int = 64, trim_threshold_mb: int = 256) -> bool:
+    """Set glibc's mmap / trim thresholds (MiB); True when applied, False when not glibc, when the
+    user set the environment variables, or when ``mallopt`` refused."""
+    if any(v in os.environ for v in ENV_VARS):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    ok_mmap = mallopt(M_MMAP_THRESHOLD, int(mmap_threshold_mb) << 20) == 1
+    ok_trim = mallopt(M_TRIM_THRESHOLD, int(trim_threshold_mb) << 20) == 1
+    return ok_mmap and ok_trim

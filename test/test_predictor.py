@@ -44,6 +44,29 @@ def test_padding_does_not_change_outputs(predictor_and_batch, nodes, edges):
         np.testing.assert_allclose(out[k].numpy(), ref[k].numpy(), atol=1e-4, rtol=1e-4, err_msg=k)
 
 
+def test_padded_sizes(predictor_and_batch):
+    """Nodes pad up to the bucket; when only edges need padding, one node holds them."""
+    p, batch = predictor_and_batch
+    n, e = batch.num_nodes, batch.num_edges
+    seen = []
+    real = p.model
+
+    class Spy:
+        def module(self, **inputs):
+            seen.append((inputs["node_types"].shape[0], inputs["edge_index"].shape[1]))
+            return real.module(**inputs)
+
+    p.model = Spy()
+    try:
+        with torch.inference_mode(), torch.jit.optimized_execution(False):
+            for nodes, edges in [(n, e + 3), (n + 5, e + 3), (n, e), (n + 5, e)]:
+                p.node_bucket, p.edge_bucket = nodes, edges
+                p.run_model(batch.to_tensors())
+    finally:
+        p.model, p.node_bucket, p.edge_bucket = real, 1, 1
+    assert seen == [(n + 1, e + 3), (n + 5, e + 3), (n, e), (n + 5, e)]
+
+
 def test_predictions_with_and_without_buckets_agree(predictor_and_batch):
     p, batch = predictor_and_batch
     a = p.infer(batch, T0 + 2.0)

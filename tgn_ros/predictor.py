@@ -26,7 +26,8 @@ class Predictor:
     ``graph_overrides``: GraphSpec fields to override (thresholds are node parameters; the
     raster spec and history are fixed by the model).
     ``node_bucket`` / ``edge_bucket``: the model runs on graphs padded to a multiple of this many
-    nodes / edges (1 = no padding).  oneDNN / TorchScript prepare kernels per input shape, and a
+    nodes / edges (1 = no padding); a graph whose node count already is a multiple but whose
+    edges need padding gets one padding node (k * node_bucket + 1 nodes).  oneDNN / TorchScript prepare kernels per input shape, and a
     run at a shape not seen lately costs up to 2-5x a normal one (64 vehicles: 120 ms instead of
     23 ms; the edge count changes every cycle); buckets make new shapes rare.  Padding nodes are
     isolated except for the padding edges, which are self-loops on the first padding node, so the
@@ -101,7 +102,7 @@ class Predictor:
         pad_n = (-n) % self.node_bucket
         pad_e = (-e) % self.edge_bucket
         if pad_e and not pad_n:
-            pad_n = self.node_bucket  # a node to hold the padding edges
+            pad_n = 1  # a node to hold the padding edges (a whole bucket would cost 16 nodes' work)
         if not pad_n and not pad_e:
             return self.model.module(**inputs)
         padded = dict(inputs)

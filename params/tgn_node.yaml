@@ -36,3 +36,5 @@
     edge_bucket: 128
     # publish outputs as CDR bytes built with numpy (msg_adapters.cdr); false = rclpy message objects
     serialize_outputs: true
+    # CNN precision: auto = bfloat16 where the CPU has AMX / AVX512-BF16, else float32
+    map_encoder_precision: auto

@@ -100,6 +100,8 @@ PARAMS = (
     ParamSpec("edge_bucket", 128, "the same for edges (padding edges are self-loops on a padding node)", 1, 1 << 20),
     ParamSpec("serialize_outputs", True, "publish the outputs as CDR bytes built with numpy (msg_adapters.cdr, "
               "~20x faster); false = rclpy message objects (same content)"),
+    ParamSpec("map_encoder_precision", "auto", "CNN precision: auto = bfloat16 where the CPU has AMX / "
+              "AVX512-BF16, else float32", choices=("auto", "float32", "bfloat16")),
 )
 
 
@@ -218,7 +220,8 @@ class TgnNode(Node):
                                        autostart=start_timer)
         self.get_logger().info(
             f"model {model_path}, map {map_path} ({len(self.map.lanes)} lanes, {len(self.map.elements)} "
-            f"elements), fixed frame {self.fixed_frame!r}, {prm['rate_hz']} Hz, objects as {self.objects_type}")
+            f"elements), fixed frame {self.fixed_frame!r}, {prm['rate_hz']} Hz, objects as {self.objects_type}, "
+            f"map encoder {self.predictor.map_encoder_precision}")
 
     def _load_map(self, path: str) -> MapData:
         try:
@@ -245,7 +248,8 @@ class TgnNode(Node):
         predictor = Predictor(model, self.map, fixed_frame=self.fixed_frame,
                               torch_threads=int(prm["torch_threads"]), graph_overrides=graph,
                               history_overrides=history, node_bucket=int(prm["node_bucket"]),
-                              edge_bucket=int(prm["edge_bucket"]))
+                              edge_bucket=int(prm["edge_bucket"]),
+                              map_encoder_precision=str(prm["map_encoder_precision"]))
         predictor.pipeline.ego_id = prm["ego_id"] or None
         return predictor
 

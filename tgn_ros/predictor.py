@@ -15,6 +15,7 @@ import torch
 from .config import GraphSpec, PipelineConfig
 from .map_format import MapData
 from .model.export import LoadedModel
+from .model.precision import set_map_encoder_precision
 from .model.postprocess import to_predictions
 from .pipeline import ScenePipeline
 from .predictions import Predictions
@@ -33,12 +34,14 @@ class Predictor:
     isolated except for the padding edges, which are self-loops on the first padding node, so the
     real nodes' outputs do not change (message passing only follows edges; normalisation layers
     run in eval mode); both are cut from the outputs.
+    ``map_encoder_precision``: ``tgn_ros.model.precision`` (the node passes its parameter, default
+    auto; the library default float32 is the reference evaluation's).
     """
 
     def __init__(self, model: LoadedModel, map_data: MapData, fixed_frame: str = "map",
                  torch_threads: int = 1, graph_overrides: Optional[Dict[str, object]] = None,
                  history_overrides: Optional[Dict[str, object]] = None, node_bucket: int = 16,
-                 edge_bucket: int = 128):
+                 edge_bucket: int = 128, map_encoder_precision: str = "float32"):
         cfg = model.pipeline_config
         if graph_overrides or history_overrides:
             d = cfg.to_dict()
@@ -55,6 +58,8 @@ class Predictor:
         self.edge_bucket = int(edge_bucket)
         if torch_threads > 0:
             torch.set_num_threads(int(torch_threads))
+        # the precision in effect (float32 for models without a CNN or exported without the option)
+        self.map_encoder_precision = set_map_encoder_precision(model.module, map_encoder_precision)
         self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame)
 
     def build(self, stamp: float):

@@ -279,7 +279,8 @@ def _diag(msg) -> Dict[str, str]:
 
 def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int, threads: int,
              seed: int = 0, input_hz: float = 10.0, startup_warmup: int = 0, progress: bool = True,
-             gc_freeze: bool = True, optimize_model: bool = False, jit: str = "node") -> SizeResult:
+             gc_freeze: bool = True, optimize_model: bool = False, jit: str = "node",
+             precision: str = "auto") -> SizeResult:
     """Bench one vehicle count on a fresh node (see the module docstring).
 
     Experiments (what a change in the node would do): ``optimize_model`` swaps the node's model for
@@ -297,7 +298,8 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
     res = SizeResult(vehicles)
     m = load_map(map_path)
     t_start = time.perf_counter()
-    session = SimTimeSession({"model_path": model, "map_path": map_path, "torch_threads": int(threads)},
+    session = SimTimeSession({"model_path": model, "map_path": map_path, "torch_threads": int(threads),
+                              "map_encoder_precision": precision},
                              node_name="tgn_node")
     try:
         node = session.node
@@ -443,13 +445,13 @@ def bag_duration(bag: str, topics: Sequence[str]) -> Tuple[float, int]:
     return ((last - first) / NS if n else 0.0), n
 
 
-def measure_replay(bag: str, model: str, threads: int, out_dir: str) -> Dict[str, object]:
+def measure_replay(bag: str, model: str, threads: int, out_dir: str, precision: str = "auto") -> Dict[str, object]:
     """Replay ``bag`` in-process through ``replay.replay`` (no metrics); speed = duration / wall."""
     from . import replay as rp
 
     info = rp.read_info(bag)
     params: Dict[str, object] = {"model_path": model, "map_path": rp.resolve_map(bag, None, info),
-                                 "torch_threads": int(threads)}
+                                 "torch_threads": int(threads), "map_encoder_precision": precision}
     if info.get("ego_track_id") is not None:
         params["ego_id"] = str(info["ego_track_id"])
     duration, n = bag_duration(bag, [rp.TOPIC_OBJECTS, rp.TOPIC_LIGHTS])
@@ -605,6 +607,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--startup-warmup", type=int, default=0, help="throw-away cycles after node start-up (0)")
     p.add_argument("--no-gc-freeze", dest="gc_freeze", action="store_false",
                    help="skip the gc.freeze() after node start-up that tgn_node's main() does")
+    p.add_argument("--map-encoder-precision", choices=("auto", "float32", "bfloat16"), default="auto",
+                   help="node parameter map_encoder_precision (auto, the node's default)")
     p.add_argument("--no-malloc-tuning", dest="malloc_tuning", action="store_false",
                    help="skip the glibc malloc thresholds that tgn_node's main() sets (tgn_ros.allocator)")
     p.add_argument("--optimize-model", action="store_true",
@@ -625,6 +629,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.optimize_model and args.jit == "node":
         args.jit = "profiling"  # an optimize_for_inference module does not run without optimisation
     from ..allocator import keep_freed_memory
+    from ..model import precision
 
     malloc_tuned = keep_freed_memory() if args.malloc_tuning else False  # as tgn_node's main() does
     import torch
@@ -666,7 +671,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             "scene": f"vehicles on the grid lanes, input {args.input_hz:g} Hz, cycles every 0.5 s of sim time, "
                      f"{args.warmup} warm-up + {args.cycles} measured cycles per count, seed {args.seed}",
             "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
-                       f"torch_threads {args.threads}, jit mode {args.jit}"
+                       f"torch_threads {args.threads}, jit mode {args.jit}, "
+                       f"map encoder {precision.resolve(args.map_encoder_precision)}"
                        + (f", start-up warm-up {args.startup_warmup} cycles" if args.startup_warmup else "")
                        + (", gc.freeze() after start-up" if args.gc_freeze else "")
                        + (", malloc thresholds raised" if malloc_tuned else ", glibc malloc defaults")
@@ -682,7 +688,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 r = run_size(model, map_path, n, args.cycles, args.warmup, args.threads, seed=args.seed,
                              input_hz=args.input_hz, startup_warmup=args.startup_warmup,
                              gc_freeze=args.gc_freeze, optimize_model=args.optimize_model, jit=args.jit,
-                             progress=not args.no_progress)
+                             progress=not args.no_progress, precision=args.map_encoder_precision)
             except StartupError as exc:
                 print(f"tgn bench-node: error: {exc}", file=sys.stderr)
                 return 2
@@ -702,7 +708,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             return 2
         else:
             try:
-                replay_res = measure_replay(replay_bag, model, args.threads, tmp.name)
+                replay_res = measure_replay(replay_bag, model, args.threads, tmp.name, args.map_encoder_precision)
             except StartupError as exc:
                 print(f"tgn bench-node: error: replay: {exc}", file=sys.stderr)
                 return 2

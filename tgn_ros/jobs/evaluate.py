@@ -307,8 +307,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--max-scenes", type=int, default=0, help="0 = all scenes of the split")
     p.add_argument("--batch-scenes", type=int, default=16)
     p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--map-encoder-precision", choices=("float32", "bfloat16", "auto"), default="float32",
+                   help="CNN precision of every model (tgn_ros.model.precision; float32 = the reference, "
+                        "the node defaults to auto)")
     args = p.parse_args(argv)
     import torch
+
+    from ..model.precision import set_map_encoder_precision
 
     os.makedirs(args.out, exist_ok=True)
     if args.threads:
@@ -327,6 +332,9 @@ def main(argv: Optional[List[str]] = None) -> int:
             return 2
         name, path = spec.split("=", 1)
         models.append(load_eval_model(name, path))
+        used = set_map_encoder_precision(models[-1].module, args.map_encoder_precision)
+        if used != "float32":
+            print(f"tgn evaluate: {name}: map encoder in {used}", file=sys.stderr)
     loaded: Dict[str, object] = {}
     results: Dict[str, Dict[str, object]] = {}
     hidden_truth = np.zeros(0, np.int64)

@@ -51,6 +51,23 @@ def test_evaluate_writes_comparable_table(trained, tmp_path):
     assert (out / "ade_by_horizon.png").stat().st_size > 1000
 
 
+def test_resume_reuses_metrics_of_unchanged_models_only(trained, tmp_path, capsys):
+    data, run = trained
+    out = tmp_path / "results"
+    args = ["--data", str(data), "--model", f"tgn={run / 'best.pt'}", "--constvel", "--out", str(out),
+            "--batch-scenes", "4", "--threads", "1", "--resume"]
+    assert evaluate.main(args) == 0
+    first = (out / "eval_table.md").read_text()
+    assert len(list((out / "cache").glob("*.json"))) == 2 and "metrics from" not in capsys.readouterr().err
+    assert evaluate.main(args) == 0
+    assert capsys.readouterr().err.count("metrics from") == 2
+    assert (out / "eval_table.md").read_text() == first
+    # another scene limit is another key: run again, not reused
+    assert evaluate.main(args + ["--max-scenes", "1"]) == 0
+    assert "metrics from" not in capsys.readouterr().err
+    assert len(list((out / "cache").glob("*.json"))) == 4
+
+
 def test_evaluate_rejects_mismatched_pipeline(trained, tmp_path, capsys):
     data, run = trained
     other = tmp_path / "other"

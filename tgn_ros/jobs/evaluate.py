@@ -20,11 +20,17 @@ the same code as ``tgn replay --metrics``):
 
 Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.png`` and a few
 rendered scenes ``scene_*.png`` (predicted vs true paths, predicted interaction arrows).
+
+``--resume``: each model's metrics are also kept in ``OUT/cache/`` under a key of everything they
+depend on (model file bytes, dataset manifest, split, scene limit, precision, package version); a
+later run with ``--resume`` reuses them instead of running that model again (its scene renders are
+not redrawn), so a comparison can grow one model at a time as trainings finish.
 """
 from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import math
 import os
@@ -59,6 +65,23 @@ def load_eval_model(name: str, path: str) -> EvalModel:
         except ModelLoadError:
             raise first from None
         return EvalModel(name, lm.module, lm.model_config, lm.pipeline_config, path)
+
+
+def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, precision: str) -> str:
+    """Hex digest of everything a model's metrics depend on (see the module docstring)."""
+    from .. import __version__
+
+    h = hashlib.sha256()
+    if m.path:
+        with open(m.path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+    with open(os.path.join(dataset_dir, "manifest.json"), "rb") as f:
+        h.update(f.read())
+    h.update(json.dumps([m.name, m.model_cfg.to_dict() if hasattr(m.model_cfg, "to_dict") else str(m.model_cfg),
+                         m.pipeline_cfg.to_dict(), split, int(max_scenes), precision, __version__],
+                        sort_keys=True, default=str).encode())
+    return h.hexdigest()[:20]
 
 
 def constvel_model(pipeline_cfg: PipelineConfig) -> EvalModel:
@@ -307,6 +330,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--max-scenes", type=int, default=0, help="0 = all scenes of the split")
     p.add_argument("--batch-scenes", type=int, default=16)
     p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--resume", action="store_true",
+                   help="reuse per-model metrics cached in OUT/cache by an earlier run (same model file, data, split)")
     p.add_argument("--map-encoder-precision", choices=("float32", "bfloat16", "auto"), default="float32",
                    help="CNN precision of every model (tgn_ros.model.precision; float32 = the reference, "
                         "the node defaults to auto)")
@@ -357,7 +382,18 @@ def main(argv: Optional[List[str]] = None) -> int:
             break
         if ds is None:
             return 2
-        r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes)
+        key = cache_key(m, d, args.split, args.max_scenes, args.map_encoder_precision)
+        cached = os.path.join(args.out, "cache", f"{key}.json")
+        if args.resume and os.path.isfile(cached):
+            with open(cached, encoding="utf-8") as f:
+                r, kept = json.load(f), []
+            print(f"tgn evaluate: {m.name}: metrics from {cached}", file=sys.stderr)
+        else:
+            r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes)
+            os.makedirs(os.path.dirname(cached), exist_ok=True)
+            with open(cached + ".tmp", "w", encoding="utf-8") as f:
+                json.dump(r, f, default=lambda o: o.tolist())  # numpy scalars / arrays; NaN kept
+            os.replace(cached + ".tmp", cached)
         results[m.name] = r
         print(f"{m.name}: ADE {r['all']['ade']:.3f} FDE {r['all']['fde']:.3f} CR {100 * r['all']['cr']:.2f} % "
               f"| target ADE {r['target']['ade']:.3f}")

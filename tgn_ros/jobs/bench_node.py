@@ -464,6 +464,29 @@ def measure_replay(bag: str, model: str, threads: int, out_dir: str, precision: 
             "map": params["map_path"] or "(shipped)"}
 
 
+def machine_noise(reps: int = 60) -> str:
+    """How steady this machine is right now: a fixed single-threaded numpy workload (~15 ms)
+    timed ``reps`` times back to back -> 'min / p50 / p95 ms, p95 / p50'.  On a quiet dedicated
+    core p95 / p50 is ~1.0; a shared VM shows more, and the node's p95 inherits it."""
+    a = np.random.default_rng(0).normal(size=(160, 160))
+
+    def work():
+        x = a
+        for _ in range(40):
+            x = np.tanh(x * 0.5) + np.sin(x)  # elementwise only: no BLAS threads involved
+        return x
+
+    work()
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        work()
+        ts.append((time.perf_counter() - t0) * 1e3)
+    ts.sort()
+    p50, p95 = ts[len(ts) // 2], ts[int(0.95 * (len(ts) - 1))]
+    return f"fixed numpy workload x{reps}: min {ts[0]:.1f} / p50 {p50:.1f} / p95 {p95:.1f} ms, p95 / p50 {p95 / p50:.2f}"
+
+
 # ----------------------------------------------------------------------------- report
 def loglog_slope(nodes: Sequence[float], times: Sequence[float]) -> float:
     """Least-squares slope of log(time) vs log(nodes) (1 = linear); NaN with < 2 distinct sizes."""
@@ -713,6 +736,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 print(f"tgn bench-node: error: replay: {exc}", file=sys.stderr)
                 return 2
         meta["load"] += ", %.2f %.2f %.2f at the end" % os.getloadavg()
+        meta["machine noise"] = machine_noise()
         text, _ = report(results, replay_res, meta, len(gm.elements))
         print(text)
         if args.out:

@@ -21,9 +21,10 @@ M_MMAP_THRESHOLD = -3
 ENV_VARS = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")
 
 
-def keep_freed_memory(mmap_threshold_mb: int = 64, trim_threshold_mb: int = 256) -> bool:
-    """Set glibc's mmap / trim thresholds (MiB); True when applied, False when not glibc, when the
-    user set the environment variables, or when ``mallopt`` refused."""
+def keep_freed_memory(mmap_threshold_mb: int = 32, trim_threshold_mb: int = 256) -> bool:
+    """Set glibc's mmap / trim thresholds (MiB; 32 is the documented maximum of the mmap threshold
+    on 64-bit); True when both were applied, False when not glibc, when the user set the
+    environment variables, or when ``mallopt`` refused either."""
     if any(v in os.environ for v in ENV_VARS):
         return False
     try:

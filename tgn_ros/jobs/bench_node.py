@@ -267,6 +267,7 @@ class SizeResult:
     errors: int = 0
     labelled: List[int] = field(default_factory=list)              # non-IGNORING edges per cycle
     encoders: Dict[str, float] = field(default_factory=dict)       # encoder -> s (last cycle, re-run)
+    precision: str = ""                                            # map encoder precision in effect
 
     def pct(self, stage: str, q: float) -> float:
         vals = [c[stage] for c in self.cycles if stage in c]
@@ -307,8 +308,13 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
         if optimize_model:
             from ..model.export import load_model
 
+            from ..model.precision import set_map_encoder_precision
+
             node.predictor.model = load_model(model, optimize=True)
+            node.predictor.map_encoder_precision = set_map_encoder_precision(node.predictor.model.module,
+                                                                             precision)
         res.startup_s = time.perf_counter() - t_start
+        res.precision = node.predictor.map_encoder_precision
         if gc_freeze:  # as tgn_node's main() does after start-up
             from ..node import freeze_startup_objects
 
@@ -652,7 +658,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.optimize_model and args.jit == "node":
         args.jit = "profiling"  # an optimize_for_inference module does not run without optimisation
     from ..allocator import keep_freed_memory
-    from ..model import precision
 
     malloc_tuned = keep_freed_memory() if args.malloc_tuning else False  # as tgn_node's main() does
     import torch
@@ -695,7 +700,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                      f"{args.warmup} warm-up + {args.cycles} measured cycles per count, seed {args.seed}",
             "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
                        f"torch_threads {args.threads}, jit mode {args.jit}, "
-                       f"map encoder {precision.resolve(args.map_encoder_precision)}"
+                       f"map_encoder_precision {args.map_encoder_precision}"
                        + (f", start-up warm-up {args.startup_warmup} cycles" if args.startup_warmup else "")
                        + (", gc.freeze() after start-up" if args.gc_freeze else "")
                        + (", malloc thresholds raised" if malloc_tuned else ", glibc malloc defaults")
@@ -737,6 +742,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                 return 2
         meta["load"] += ", %.2f %.2f %.2f at the end" % os.getloadavg()
         meta["machine noise"] = machine_noise()
+        used = sorted({r.precision for r in results if r.precision})
+        meta["machine"] += f" (map encoder in {' / '.join(used) or 'n/a'})"
         text, _ = report(results, replay_res, meta, len(gm.elements))
         print(text)
         if args.out:

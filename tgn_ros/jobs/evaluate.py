@@ -22,7 +22,8 @@ Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.
 rendered scenes ``scene_*.png`` (predicted vs true paths, predicted interaction arrows).
 
 ``--resume``: each model's metrics are also kept in ``OUT/cache/`` under a key of everything they
-depend on (model file bytes, dataset manifest, split, scene limit, precision, package version); a
+depend on (model file bytes, dataset manifest, split, scene limit, precision in effect, the
+source of tgn_ros / msg_adapters and the torch version); a
 later run with ``--resume`` reuses them instead of running that model again (its scene renders are
 not redrawn), so a comparison can grow one model at a time as trainings finish.
 """
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import hashlib
 import json
 import math
@@ -51,6 +53,7 @@ class EvalModel:
 
     def __init__(self, name: str, module, model_cfg, pipeline_cfg: PipelineConfig, path: str):
         self.name, self.module, self.model_cfg, self.pipeline_cfg, self.path = name, module, model_cfg, pipeline_cfg, path
+        self.precision = "float32"  # map encoder precision in effect (tgn_ros.model.precision)
 
 
 def load_eval_model(name: str, path: str) -> EvalModel:
@@ -67,11 +70,30 @@ def load_eval_model(name: str, path: str) -> EvalModel:
         return EvalModel(name, lm.module, lm.model_config, lm.pipeline_config, path)
 
 
-def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, precision: str) -> str:
-    """Hex digest of everything a model's metrics depend on (see the module docstring)."""
-    from .. import __version__
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """sha256 of every ``.py`` file of the tgn_ros and msg_adapters packages (evaluation, metrics,
+    dataset and model code), with the torch version: part of the ``--resume`` key."""
+    import torch
 
-    h = hashlib.sha256()
+    h = hashlib.sha256(torch.__version__.encode())
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    for pkg in ("tgn_ros", "msg_adapters"):
+        for dirpath, dirnames, filenames in sorted(os.walk(os.path.join(root, pkg))):
+            dirnames.sort()
+            for name in sorted(filenames):
+                if name.endswith(".py"):
+                    path = os.path.join(dirpath, name)
+                    h.update(os.path.relpath(path, root).encode())
+                    with open(path, "rb") as f:
+                        h.update(f.read())
+    return h.hexdigest()
+
+
+def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, precision: str) -> str:
+    """Hex digest of everything a model's metrics depend on (see the module docstring);
+    ``precision`` = the map-encoder precision in effect."""
+    h = hashlib.sha256(code_digest().encode())
     if m.path:
         with open(m.path, "rb") as f:
             for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -79,7 +101,7 @@ def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, preci
     with open(os.path.join(dataset_dir, "manifest.json"), "rb") as f:
         h.update(f.read())
     h.update(json.dumps([m.name, m.model_cfg.to_dict() if hasattr(m.model_cfg, "to_dict") else str(m.model_cfg),
-                         m.pipeline_cfg.to_dict(), split, int(max_scenes), precision, __version__],
+                         m.pipeline_cfg.to_dict(), split, int(max_scenes), precision],
                         sort_keys=True, default=str).encode())
     return h.hexdigest()[:20]
 
@@ -358,6 +380,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         name, path = spec.split("=", 1)
         models.append(load_eval_model(name, path))
         used = set_map_encoder_precision(models[-1].module, args.map_encoder_precision)
+        models[-1].precision = used
         if used != "float32":
             print(f"tgn evaluate: {name}: map encoder in {used}", file=sys.stderr)
     loaded: Dict[str, object] = {}
@@ -382,7 +405,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             break
         if ds is None:
             return 2
-        key = cache_key(m, d, args.split, args.max_scenes, args.map_encoder_precision)
+        key = cache_key(m, d, args.split, args.max_scenes, m.precision)
         cached = os.path.join(args.out, "cache", f"{key}.json")
         if args.resume and os.path.isfile(cached):
             with open(cached, encoding="utf-8") as f:

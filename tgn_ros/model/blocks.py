@@ -43,7 +43,7 @@ class EdgeFrames(NamedTuple):
     rot_t: Tensor   # (N, 2, 2) node -> map rotation of every node, transposed (row form)
     rot_dst: Tensor  # (E, 2, 2) map -> node rotation of each edge's destination (row form)
     offset: Tensor   # (N, 2, 2) [[x, y], [0, 0]]: the node frame's map position
-    scale: Tensor    # (1, 2, 2) [[1 / pos_scale] * 2, [1 / vel_scale] * 2]
+    scale: Tensor    # (1, 2, 2) [[pos_scale] * 2, [vel_scale] * 2] (divisors: exact in any dtype)
 
 
 def edge_frames(node_poses: Tensor, edge_index: Tensor, pos_scale: float, vel_scale: float) -> EdgeFrames:
@@ -57,8 +57,8 @@ def edge_frames(node_poses: Tensor, edge_index: Tensor, pos_scale: float, vel_sc
     s = torch.sin(node_poses[:, 2])
     rot = torch.stack((torch.stack((s, c), dim=1), torch.stack((-c, s), dim=1)), dim=1)  # (N, 2, 2) M
     offset = torch.cat((node_poses[:, 0:2].unsqueeze(1), torch.zeros_like(node_poses[:, 0:2]).unsqueeze(1)), dim=1)
-    scale = torch.tensor([[1.0 / pos_scale, 1.0 / pos_scale], [1.0 / vel_scale, 1.0 / vel_scale]],
-                         dtype=node_poses.dtype, device=node_poses.device).unsqueeze(0)
+    ones = torch.ones((1, 1, 2), dtype=node_poses.dtype, device=node_poses.device)
+    scale = torch.cat((ones * pos_scale, ones * vel_scale), dim=1)
     return EdgeFrames(rot.transpose(1, 2), rot.index_select(0, edge_index[1]), offset, scale)
 
 
@@ -71,7 +71,7 @@ def frame_edge_features(frames: EdgeFrames, states: Tensor, src: Tensor, dst: Te
     """
     in_map = torch.baddbmm(frames.offset, states.reshape(-1, 2, 2), frames.rot_t)  # (N, 2, 2)
     diff = in_map.index_select(0, src) - in_map.index_select(0, dst)  # (E, 2, 2)
-    rel = torch.bmm(diff, frames.rot_dst) * frames.scale
+    rel = torch.bmm(diff, frames.rot_dst) / frames.scale
     if not with_velocity:
         return rel[:, 0, :]
     return rel.reshape(-1, 4)

@@ -112,7 +112,9 @@ def state_transition(use_velocity: bool, pos_scale: float, vel_scale: float, dt:
 
 def register_state_transition(module: nn.Module, cfg: ModelConfig) -> None:
     """``state_transition`` of ``cfg`` as non-persistent buffers step_a / step_b / state_scale
-    (not in the state dict: derived from the config)."""
+    (not in the state dict: derived from the config).  They are made in the default dtype: a
+    float64 model should be built under ``torch.set_default_dtype(torch.float64)``, not
+    converted with ``.double()`` (which keeps 1 / pos_scale rounded to float32)."""
     a, b, scale = state_transition(cfg.use_velocity, float(cfg.pos_scale), float(cfg.vel_scale), float(cfg.dt))
     module.register_buffer("step_a", a, persistent=False)
     module.register_buffer("step_b", b, persistent=False)

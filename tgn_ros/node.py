@@ -58,6 +58,7 @@ from msg_adapters.outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_WARN, encode_diag
 
 from .allocator import keep_freed_memory
 from .map_format import MapData, MapFormatError, load_map
+from .model.precision import PRECISIONS
 from .paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path  # noqa: F401 (re-exported)
 from .predictions import Predictions
 
@@ -101,7 +102,7 @@ PARAMS = (
     ParamSpec("serialize_outputs", True, "publish the outputs as CDR bytes built with numpy (msg_adapters.cdr, "
               "~20x faster); false = rclpy message objects (same content)"),
     ParamSpec("map_encoder_precision", "auto", "CNN precision: auto = bfloat16 where the CPU has AMX / "
-              "AVX512-BF16, else float32", choices=("auto", "float32", "bfloat16")),
+              "AVX512-BF16, else float32", choices=PRECISIONS),
 )
 
 

@@ -28,9 +28,10 @@ class Predictor:
     raster spec and history are fixed by the model).
     ``node_bucket`` / ``edge_bucket``: the model runs on graphs padded to a multiple of this many
     nodes / edges (1 = no padding); a graph whose node count already is a multiple but whose
-    edges need padding gets one padding node (k * node_bucket + 1 nodes).  oneDNN / TorchScript prepare kernels per input shape, and a
-    run at a shape not seen lately costs up to 2-5x a normal one (64 vehicles: 120 ms instead of
-    23 ms; the edge count changes every cycle); buckets make new shapes rare.  Padding nodes are
+    edges need padding gets one padding node (k * node_bucket + 1 nodes).  oneDNN / TorchScript
+    prepare kernels per input shape, and a run at a shape not seen lately costs up to 2-5x a
+    normal one (64 vehicles: 120 ms instead of 23 ms; the edge count changes every cycle);
+    buckets make new shapes rare.  Padding nodes are
     isolated except for the padding edges, which are self-loops on the first padding node, so the
     real nodes' outputs do not change (message passing only follows edges; normalisation layers
     run in eval mode); both are cut from the outputs.

@@ -67,6 +67,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..model.precision import PRECISIONS
+
 STAGES = ("history", "graph", "raster", "inference", "postprocess", "encode", "publish", "total")
 GOAL_VEHICLES = 64
 GOAL_ELEMENTS = 16
@@ -636,7 +638,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--startup-warmup", type=int, default=0, help="throw-away cycles after node start-up (0)")
     p.add_argument("--no-gc-freeze", dest="gc_freeze", action="store_false",
                    help="skip the gc.freeze() after node start-up that tgn_node's main() does")
-    p.add_argument("--map-encoder-precision", choices=("auto", "float32", "bfloat16"), default="auto",
+    p.add_argument("--map-encoder-precision", choices=PRECISIONS, default="auto",
                    help="node parameter map_encoder_precision (auto, the node's default)")
     p.add_argument("--no-malloc-tuning", dest="malloc_tuning", action="store_false",
                    help="skip the glibc malloc thresholds that tgn_node's main() sets (tgn_ros.allocator)")

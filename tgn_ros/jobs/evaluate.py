@@ -43,6 +43,7 @@ import numpy as np
 
 from ..config import PipelineConfig
 from ..geometry import node_to_map_points
+from ..model.precision import PRECISIONS
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, NodeType
 
 TARGET_SPEED_CHANGE = 5.0
@@ -354,7 +355,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--resume", action="store_true",
                    help="reuse per-model metrics cached in OUT/cache by an earlier run (same model file, data, split)")
-    p.add_argument("--map-encoder-precision", choices=("float32", "bfloat16", "auto"), default="float32",
+    p.add_argument("--map-encoder-precision", choices=PRECISIONS, default="float32",
                    help="CNN precision of every model (tgn_ros.model.precision; float32 = the reference, "
                         "the node defaults to auto)")
     args = p.parse_args(argv)

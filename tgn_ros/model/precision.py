@@ -7,13 +7,13 @@ unless asked otherwise; the node and replay default to ``auto``.
 """
 from __future__ import annotations
 
-import torch
-
 PRECISIONS = ("auto", "float32", "bfloat16")
 
 
 def native_bf16() -> bool:
     """True when this CPU has bfloat16 instructions (AMX tiles or AVX512-BF16)."""
+    import torch  # here, so that PRECISIONS is importable without torch (command-line parsers)
+
     try:
         return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
     except AttributeError:  # private helpers of torch.cpu; without them assume none

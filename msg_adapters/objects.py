@@ -18,9 +18,10 @@ MarkerArray (one marker per tracked object, as trackers publish for RViz):
 * velocity: a Marker has no velocity field and there is no common convention for carrying one,
   so ``vx``/``vy`` are None (the history buffer differentiates positions).  Use Odometry inputs
   when the tracker estimates velocity.
-* ``action`` ADD/MODIFY -> ``ObjectObservation``; DELETE -> ``TrackEnd(id)``; DELETEALL ->
-  ``TrackEnd(None)`` (a DELETEALL restricted to an ns still ends every track: ``TrackEnd`` cannot
-  express a class; a warning says so).  DELETE/DELETEALL may carry an empty frame_id.
+* ``action`` ADD/MODIFY -> ``ObjectObservation``; DELETE -> ``TrackEnd(id)``; DELETEALL with an
+  empty ns -> ``TrackEnd(None)`` (every track); DELETEALL with an ns -> ``TrackEnd(None,
+  object_class=ns)``: only the tracks of that class end, as RViz deletes only that namespace.
+  DELETE/DELETEALL may carry an empty frame_id.
 * only body shapes are objects (CUBE, SPHERE, CYLINDER, MESH_RESOURCE); text labels, arrows,
   lines in the same array are dropped as ``unsupported_type`` so they are never mistaken for
   vehicles.
@@ -134,7 +135,7 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
                           default_stamp: Optional[float] = None) -> DecodeResult:
     """MarkerArray of tracked objects -> ``ObjectObservation`` / ``TrackEnd`` (see module doc)."""
     res = DecodeResult()
-    seen_ids = set()
+    seen_ids = {}  # track id -> ns of the marker that added it in this array
     for k, m in enumerate(msg.markers):
         what = f"marker[{k}] id {m.id} ns {m.ns!r}"
         frame = m.header.frame_id
@@ -148,11 +149,10 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
                 continue
             if m.action == Marker.DELETE:
                 res.items.append(TrackEnd(str(m.id), stamp))
-            else:
-                if m.ns:
-                    res.warn(f"{what}: DELETEALL for ns {m.ns!r} ends all tracks (tracks are keyed by id only)")
-                res.items.append(TrackEnd(None, stamp))
-                seen_ids.clear()
+            else:  # a later marker may reuse an id that this DELETEALL ended
+                res.items.append(TrackEnd(None, stamp, object_class=m.ns or None))
+                for tid in [t for t, ns in seen_ids.items() if not m.ns or ns == m.ns]:
+                    del seen_ids[tid]
             continue
         if m.action != Marker.ADD:  # ADD == MODIFY == 0
             res.drop("unknown_action", f"{what}: action {m.action} is not ADD/MODIFY, DELETE or DELETEALL")
@@ -175,7 +175,7 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
         if track_id in seen_ids:
             res.drop("duplicate_id", f"{what}: a marker with this id already appeared in this array")
             continue
-        seen_ids.add(track_id)
+        seen_ids[track_id] = m.ns
         length, width = float(m.scale.x), float(m.scale.y)
         if not (_finite(length, width) and length > 0.0 and width > 0.0):
             res.warn(f"{what}: scale {length}x{width} is not a positive size; using the default "

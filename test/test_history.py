@@ -219,6 +219,16 @@ def test_expiry_and_track_end():
     assert hb.add(obs("new", 0.5, 1.0, 1.0))
 
 
+def test_track_end_of_one_class():
+    hb = HistoryBuffer(SPEC)
+    hb.add(obs("car", 1.0, 0.0, 0.0))
+    hb.add(obs("truck", 1.0, 5.0, 0.0, cls="truck"))
+    hb.end_track(TrackEnd(None, 1.1, object_class="car"))
+    assert hb.track_ids == ["truck"] and hb.counters["deleted"] == 1
+    hb.end_track(TrackEnd(None, 1.1, object_class="bus"))  # no such tracks: nothing happens
+    assert hb.track_ids == ["truck"] and hb.counters["deleted"] == 1
+
+
 def test_time_jump_back_expires_future_tracks():
     hb = HistoryBuffer(SPEC, max_future=10.0)
     hb.add(obs("a", 100.0, 0.0, 0.0))

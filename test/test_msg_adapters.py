@@ -153,6 +153,20 @@ def test_marker_objects_stamp_fallback_delete_all_and_default_size():
     assert res.drops == {"wrong_frame": 1} and not res.items
 
 
+def test_marker_objects_delete_all_in_a_namespace_ends_only_that_class():
+    # RViz: DELETEALL with an ns deletes that namespace only; here: the tracks of that class
+    truck = _marker(2)
+    truck.ns = "truck"
+    ns_delete = Marker(action=Marker.DELETEALL)
+    ns_delete.ns = "vehicle"
+    arr = MarkerArray(markers=[_marker(1), truck, ns_delete, _marker(1, x=3.0), _marker(2)])
+    res = decode_marker_objects(arr, "map", default_stamp=5.0)
+    assert res.items[2] == TrackEnd(None, 5.0, object_class="vehicle")
+    # id 1 was ended by the DELETEALL and may come back; id 2 (a truck) was not, so it is a duplicate
+    assert [o.track_id for o in res.observations] == ["1", "2", "1"]
+    assert res.drops == {"duplicate_id": 1}
+
+
 def test_odometry_roundtrip_rotates_twist():
     # heading 90 deg, moving along +y of the map at 5 m/s: body twist is (5, 0)
     obs = _obs("ego", 3.0, 4.0, math.pi / 2, vx=0.0, vy=5.0, stamp=2.25)

@@ -277,12 +277,14 @@ class HistoryBuffer(_Counted):
         return True
 
     def end_track(self, end: TrackEnd) -> None:
-        """Remove one track (``end.track_id``) or all tracks (``track_id`` None)."""
+        """Remove one track (``end.track_id``), all tracks (``track_id`` None) or all tracks of one
+        class (``track_id`` None, ``object_class`` set)."""
         if end.track_id is None:
-            n = len(self._slot)
-            for tid in list(self._slot):
+            gone = [tid for tid, s in self._slot.items()
+                    if end.object_class is None or self._cls[s] == end.object_class]
+            for tid in gone:
                 self._remove(tid)
-            self._count_event("deleted", n)
+            self._count_event("deleted", len(gone))
         elif str(end.track_id) in self._slot:
             self._remove(str(end.track_id))
             self._count_event("deleted")

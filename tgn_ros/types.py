@@ -117,10 +117,12 @@ class ObjectObservation:
 
 @dataclass(frozen=True)
 class TrackEnd:
-    """The input says a track ended (marker DELETE); ``track_id`` None means all (DELETEALL)."""
+    """The input says a track ended (marker DELETE); ``track_id`` None means all (DELETEALL), or,
+    with ``object_class`` set, all tracks of that class (a DELETEALL restricted to a namespace)."""
 
     track_id: Optional[str]
     stamp: float
+    object_class: Optional[str] = None
 
 
 @dataclass(frozen=True)

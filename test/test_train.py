@@ -49,6 +49,9 @@ def test_train_checkpoints_and_resume_is_deterministic(tiny_dataset, tmp_path):
     assert max(w) == pytest.approx(1.0), "class weights come from the training label counts"
     log = (a / "log.csv").read_text().splitlines()
     assert len(log) == 3 and log[0].startswith("epoch")
+    head = log[0].split(",")
+    # the checkpoint keeps the latest validation ADE so a resumed progress bar can show it
+    assert ck["extra"]["last_val_ade"] == pytest.approx(float(log[2].split(",")[head.index("val_ade")]), abs=1e-4)
 
     # the same run split in two (one epoch, then resume to two) ends with the same weights
     b = tmp_path / "b"

@@ -185,6 +185,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         model.load_state_dict(ckpt["model_state"])
         start_epoch, start_step = int(ckpt.get("epoch", 0)), int(ckpt.get("step", 0))
         best = float(extra.get("best_val_ade", math.inf))
+        last_val_ade = float(extra.get("last_val_ade", math.nan))
         resumed = True
     else:
         counts = train_ds.label_counts()
@@ -198,6 +199,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         mcfg = preset(cfg.preset, pipe, **overrides)
         model = build_model(mcfg)
         ckpt = None
+        last_val_ade = math.nan
         resumed = False
     trainable = [p for p in model.parameters() if p.requires_grad]
     if not trainable:  # constant velocity: nothing to learn, export-ready as is
@@ -227,13 +229,14 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
 
     t_start = time.monotonic()
     last_ckpt = t_start
-    val = {"ade": math.nan}
+    val = {"ade": last_val_ade}  # the progress bar shows the latest validation ADE, also after a resume
     stopped = False
 
     def checkpoint(epoch: int, step: int) -> None:
         if rank == 0:
             save_checkpoint(last, model, mcfg, pipe, mhash, optimizer=opt, epoch=epoch, step=step,
-                            extra={"train_config": dataclasses.asdict(cfg), "best_val_ade": best})
+                            extra={"train_config": dataclasses.asdict(cfg), "best_val_ade": best,
+                                   "last_val_ade": float(val["ade"])})
 
     log_path = os.path.join(cfg.out, "log.csv")
     model.train()

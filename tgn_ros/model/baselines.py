@@ -28,7 +28,7 @@ from torch import Tensor, nn
 from .blocks import EdgeModel, edge_features
 from .config import ModelConfig
 from .encoders import NodeEncoder, prepare_states
-from .tgn import MLPDecoder, RNNDecoder, apply_type_override, check_inputs
+from .tgn import MLPDecoder, RNNDecoder, ScriptedModel, apply_type_override
 
 
 def _outputs(traj: Tensor, num_edges: int) -> Dict[str, Tensor]:
@@ -46,32 +46,20 @@ def _plain_decoder(cfg: ModelConfig) -> nn.Module:
     raise ValueError(f"ModelConfig.decoder: {cfg.model_kind} supports 'rnn' or 'mlp', got {cfg.decoder!r}")
 
 
-class RasterNet(nn.Module):
+class RasterNet(ScriptedModel):
     def __init__(self, cfg: ModelConfig):
-        super().__init__()
+        super().__init__(cfg)
         if cfg.model_kind != "rasternet":
             raise ValueError(f"RasterNet needs model_kind 'rasternet', got {cfg.model_kind!r}")
         self.encoder = NodeEncoder(cfg.hidden, 7, cfg.raster_channels, cfg.raster_height, cfg.raster_width,
                                    cfg.cnn_layers, cfg.cnn_channels)
         self.decoder = _plain_decoder(cfg)
-        self.history = cfg.history
-        self.channels = cfg.raster_channels
-        self.height = cfg.raster_height
-        self.width = cfg.raster_width
-        self.use_velocity = cfg.use_velocity
-        self.pos_scale = float(cfg.pos_scale)
-        self.vel_scale = float(cfg.vel_scale)
-
-    def forward(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
-                edge_index: Tensor) -> Dict[str, Tensor]:
-        return self.decode(node_types, node_poses, past_states, rasters, edge_index, None, None)
 
     @torch.jit.export
     def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
                edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
                ) -> Dict[str, Tensor]:
-        check_inputs(node_types, node_poses, past_states, rasters, edge_index, self.history,
-                     self.channels, self.height, self.width)
+        self.check(node_types, node_poses, past_states, rasters, edge_index)
         types = apply_type_override(node_types, node_type_override)
         is_element = types[:, 0] < 0.5
         s0 = past_states[:, -1, 0:4]
@@ -95,9 +83,9 @@ class MessageRound(nn.Module):
         return self.update(self.edge.aggregated(e, h, src, dst), h)
 
 
-class SpAGNN(nn.Module):
+class SpAGNN(ScriptedModel):
     def __init__(self, cfg: ModelConfig):
-        super().__init__()
+        super().__init__(cfg)
         if cfg.model_kind != "spagnn":
             raise ValueError(f"SpAGNN needs model_kind 'spagnn', got {cfg.model_kind!r}")
         self.encoder = NodeEncoder(cfg.hidden, 7, cfg.raster_channels, cfg.raster_height, cfg.raster_width,
@@ -105,25 +93,12 @@ class SpAGNN(nn.Module):
         self.rounds = nn.ModuleList([MessageRound(cfg.edge_dim, cfg.hidden, cfg.edge_hidden)
                                      for _ in range(cfg.gnn_blocks)])
         self.decoder = _plain_decoder(cfg)
-        self.history = cfg.history
-        self.channels = cfg.raster_channels
-        self.height = cfg.raster_height
-        self.width = cfg.raster_width
-        self.use_velocity = cfg.use_velocity
-        self.edge_velocity = cfg.edge_velocity
-        self.pos_scale = float(cfg.pos_scale)
-        self.vel_scale = float(cfg.vel_scale)
-
-    def forward(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
-                edge_index: Tensor) -> Dict[str, Tensor]:
-        return self.decode(node_types, node_poses, past_states, rasters, edge_index, None, None)
 
     @torch.jit.export
     def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
                edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
                ) -> Dict[str, Tensor]:
-        check_inputs(node_types, node_poses, past_states, rasters, edge_index, self.history,
-                     self.channels, self.height, self.width)
+        self.check(node_types, node_poses, past_states, rasters, edge_index)
         types = apply_type_override(node_types, node_type_override)
         is_element = types[:, 0] < 0.5
         is_actor = ~is_element
@@ -143,28 +118,14 @@ class SpAGNN(nn.Module):
         return _outputs(traj, edge_index.shape[1])
 
 
-class ConstantVelocity(nn.Module):
+class ConstantVelocity(ScriptedModel):
     """No parameters: each node keeps its current node-frame velocity."""
-
-    def __init__(self, cfg: ModelConfig):
-        super().__init__()
-        self.history = cfg.history
-        self.horizon = cfg.horizon
-        self.dt = float(cfg.dt)
-        self.channels = cfg.raster_channels
-        self.height = cfg.raster_height
-        self.width = cfg.raster_width
-
-    def forward(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
-                edge_index: Tensor) -> Dict[str, Tensor]:
-        return self.decode(node_types, node_poses, past_states, rasters, edge_index, None, None)
 
     @torch.jit.export
     def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
                edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
                ) -> Dict[str, Tensor]:
-        check_inputs(node_types, node_poses, past_states, rasters, edge_index, self.history,
-                     self.channels, self.height, self.width)
+        self.check(node_types, node_poses, past_states, rasters, edge_index)
         s0 = past_states[:, -1, 0:4]
         steps = torch.arange(1, self.horizon + 1, dtype=s0.dtype, device=s0.device).reshape(1, -1, 1) * self.dt
         vel = s0[:, 2:4].unsqueeze(1).expand(-1, self.horizon, -1)

@@ -72,6 +72,40 @@ def check_inputs(node_types: Tensor, node_poses: Tensor, past_states: Tensor, ra
         raise ValueError("edge_index must be (2, E)")
 
 
+class ScriptedModel(nn.Module):
+    """What every exported model shares (TrafficGraphNet, the baselines): the input-shape constants
+    from ``ModelConfig``, ``check`` on them, and ``forward`` = ``decode(..., None, None)``.
+    Subclasses implement ``decode`` (``@torch.jit.export``) with the signature below."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.history = cfg.history
+        self.horizon = cfg.horizon
+        self.dt = float(cfg.dt)
+        self.channels = cfg.raster_channels
+        self.height = cfg.raster_height
+        self.width = cfg.raster_width
+        self.use_velocity = cfg.use_velocity
+        self.edge_velocity = cfg.edge_velocity
+        self.pos_scale = float(cfg.pos_scale)
+        self.vel_scale = float(cfg.vel_scale)
+
+    def check(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
+              edge_index: Tensor) -> None:
+        """``check_inputs`` against this model's history length and raster shape."""
+        check_inputs(node_types, node_poses, past_states, rasters, edge_index, self.history,
+                     self.channels, self.height, self.width)
+
+    def forward(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
+                edge_index: Tensor) -> Dict[str, Tensor]:
+        return self.decode(node_types, node_poses, past_states, rasters, edge_index, None, None)
+
+    def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
+               edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
+               ) -> Dict[str, Tensor]:
+        raise NotImplementedError("ScriptedModel subclasses implement decode")
+
+
 def apply_type_override(node_types: Tensor, override: Optional[Tensor]) -> Tensor:
     """node_types (N, 7) one-hot; override (N,) int64 type index, -1 = keep -> (N, 7)."""
     if override is None:
@@ -297,11 +331,11 @@ def make_decoder(cfg: ModelConfig) -> nn.Module:
 
 
 # ------------------------------------------------------------------------------ the model
-class TrafficGraphNet(nn.Module):
+class TrafficGraphNet(ScriptedModel):
     """TrafficGraphNet and its Table 3 ablations (all selected by ``ModelConfig``)."""
 
     def __init__(self, cfg: ModelConfig):
-        super().__init__()
+        super().__init__(cfg)
         if cfg.model_kind != "tgn":
             raise ValueError(f"TrafficGraphNet needs model_kind 'tgn', got {cfg.model_kind!r}")
         self.encoder = NodeEncoder(cfg.hidden, NUM_NODE_TYPES, cfg.raster_channels, cfg.raster_height,
@@ -312,26 +346,13 @@ class TrafficGraphNet(nn.Module):
             self.interaction = NoInteraction()
         self.light_head = LightHead(cfg.hidden) if cfg.light_prediction else NoLightHead()
         self.decoder = make_decoder(cfg)
-        self.history = cfg.history
-        self.channels = cfg.raster_channels
-        self.height = cfg.raster_height
-        self.width = cfg.raster_width
-        self.use_velocity = cfg.use_velocity
-        self.edge_velocity = cfg.edge_velocity
-        self.pos_scale = float(cfg.pos_scale)
-        self.vel_scale = float(cfg.vel_scale)
-
-    def forward(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
-                edge_index: Tensor) -> Dict[str, Tensor]:
-        return self.decode(node_types, node_poses, past_states, rasters, edge_index, None, None)
 
     @torch.jit.export
     def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
                edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
                ) -> Dict[str, Tensor]:
         """Forward with optional overrides: edge_probs (E, 3) for the decoder, node types (N,)."""
-        check_inputs(node_types, node_poses, past_states, rasters, edge_index, self.history,
-                     self.channels, self.height, self.width)
+        self.check(node_types, node_poses, past_states, rasters, edge_index)
         types = apply_type_override(node_types, node_type_override)
         is_element = types[:, 0] < 0.5
         s0 = past_states[:, -1, 0:4]

@@ -20,7 +20,8 @@ MarkerArray (one marker per tracked object, as trackers publish for RViz):
   when the tracker estimates velocity.
 * ``action`` ADD/MODIFY -> ``ObjectObservation``; DELETE -> ``TrackEnd(id)``; DELETEALL with an
   empty ns -> ``TrackEnd(None)`` (every track); DELETEALL with an ns -> ``TrackEnd(None,
-  object_class=ns)``: only the tracks of that class end, as RViz deletes only that namespace.
+  object_class=ns)``: only the tracks of that class end, as RViz deletes only that namespace
+  (ns ``unknown`` also ends the tracks of empty-ns markers, whose class is ``unknown``).
   DELETE/DELETEALL may carry an empty frame_id.
 * only body shapes are objects (CUBE, SPHERE, CYLINDER, MESH_RESOURCE); text labels, arrows,
   lines in the same array are dropped as ``unsupported_type`` so they are never mistaken for
@@ -135,7 +136,7 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
                           default_stamp: Optional[float] = None) -> DecodeResult:
     """MarkerArray of tracked objects -> ``ObjectObservation`` / ``TrackEnd`` (see module doc)."""
     res = DecodeResult()
-    seen_ids = {}  # track id -> ns of the marker that added it in this array
+    seen_ids = {}  # track id -> class of the track that a marker of this array added
     for k, m in enumerate(msg.markers):
         what = f"marker[{k}] id {m.id} ns {m.ns!r}"
         frame = m.header.frame_id
@@ -147,11 +148,13 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
             if stamp is None:
                 res.drop("zero_stamp", f"{what}: header stamp is zero and no default stamp was given")
                 continue
+            # a later marker in this array may reuse an id that this DELETE / DELETEALL ended
             if m.action == Marker.DELETE:
                 res.items.append(TrackEnd(str(m.id), stamp))
-            else:  # a later marker may reuse an id that this DELETEALL ended
+                seen_ids.pop(str(m.id), None)
+            else:
                 res.items.append(TrackEnd(None, stamp, object_class=m.ns or None))
-                for tid in [t for t, ns in seen_ids.items() if not m.ns or ns == m.ns]:
+                for tid in [t for t, cls in seen_ids.items() if not m.ns or cls == m.ns]:
                     del seen_ids[tid]
             continue
         if m.action != Marker.ADD:  # ADD == MODIFY == 0
@@ -175,7 +178,7 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
         if track_id in seen_ids:
             res.drop("duplicate_id", f"{what}: a marker with this id already appeared in this array")
             continue
-        seen_ids[track_id] = m.ns
+        seen_ids[track_id] = m.ns or "unknown"
         length, width = float(m.scale.x), float(m.scale.y)
         if not (_finite(length, width) and length > 0.0 and width > 0.0):
             res.warn(f"{what}: scale {length}x{width} is not a positive size; using the default "

@@ -165,6 +165,16 @@ def test_marker_objects_delete_all_in_a_namespace_ends_only_that_class():
     # id 1 was ended by the DELETEALL and may come back; id 2 (a truck) was not, so it is a duplicate
     assert [o.track_id for o in res.observations] == ["1", "2", "1"]
     assert res.drops == {"duplicate_id": 1}
+    # a DELETE frees its id too; an empty-ns marker has class "unknown" for a DELETEALL's ns
+    anon = _marker(3)
+    anon.ns = ""
+    unknown_delete = Marker(action=Marker.DELETEALL)
+    unknown_delete.ns = "unknown"
+    arr = MarkerArray(markers=[_marker(1), Marker(id=1, action=Marker.DELETE), _marker(1, x=3.0),
+                               anon, unknown_delete, _marker(3)])
+    res = decode_marker_objects(arr, "map", default_stamp=5.0)
+    assert not res.drops and [o.track_id for o in res.observations] == ["1", "1", "3", "3"]
+    assert res.items[4] == TrackEnd(None, 5.0, object_class="unknown")
 
 
 def test_odometry_roundtrip_rotates_twist():

@@ -1,5 +1,6 @@
 """Training job: runs, checkpoints, resumes deterministically, and scales out with torchrun (gloo)."""
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -56,7 +57,8 @@ def test_train_checkpoints_and_resume_is_deterministic(tiny_dataset, tmp_path):
     # the same run split in two (one epoch, then resume to two) ends with the same weights
     b = tmp_path / "b"
     train(_cfg(tiny_dataset, b, epochs=1), progress=False)
-    assert load_checkpoint(b / "last.pt")["epoch"] == 1
+    ck_b = load_checkpoint(b / "last.pt")
+    assert ck_b["epoch"] == 1 and math.isfinite(ck_b["extra"]["last_val_ade"])
     r2 = train(_cfg(tiny_dataset, b, epochs=2), progress=False)
     assert r2["resumed"]
     sa, sb = load_checkpoint(a / "last.pt")["model_state"], load_checkpoint(b / "last.pt")["model_state"]

@@ -118,7 +118,8 @@ class ObjectObservation:
 @dataclass(frozen=True)
 class TrackEnd:
     """The input says a track ended (marker DELETE); ``track_id`` None means all (DELETEALL), or,
-    with ``object_class`` set, all tracks of that class (a DELETEALL restricted to a namespace)."""
+    with ``object_class`` set, all tracks of that class (a DELETEALL restricted to a namespace).
+    ``object_class`` is ignored when ``track_id`` is set."""
 
     track_id: Optional[str]
     stamp: float

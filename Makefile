@@ -42,16 +42,20 @@ ablations: $(STAMP)
 	$(TGN) ablations --data work_data/ds_full --data-er work_data/ds_full_er --out runs/abl2 --results results/ablations --shipped tgn_ros/data/model.pt --train-scenes 2500 --epochs 3 --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5 --max-eval-scenes 800
 
 # every Table 3 row and baseline at the shipped model's first 7 epochs (about 30 min each here),
-# then SpAGNN trained on to 10 epochs like the shipped model; one table on the whole test split in
+# then SpAGNN and row 5 (the two ahead of row 0 at 7 epochs) trained on to 10 epochs like the
+# shipped model; one table on the whole test split in
 # results/ablations_full/ (every step resumes; evaluate --resume reuses models already scored)
 ABL = --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5
 ablations-full: $(STAMP)
 	$(TGN) ablations --data work_data/ds_full --data-er work_data/ds_full_er --out runs/abl_full --train-scenes 0 --epochs 7 $(ABL) --no-eval
 	mkdir -p runs/ext10 && ( [ -d runs/ext10/spagnn ] || cp -r runs/abl_full/spagnn runs/ext10/spagnn )
 	$(TGN) train --data work_data/ds_full_er --preset spagnn --edge-hidden 32 --out runs/ext10/spagnn --epochs 10 --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 $(ABL)
+	( [ -d runs/ext10/row5_no_interaction ] || cp -r runs/abl_full/row5_no_interaction runs/ext10/row5_no_interaction )
+	$(TGN) train --data work_data/ds_full --preset table3_row5 --edge-hidden 32 --out runs/ext10/row5_no_interaction --epochs 10 --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 $(ABL)
 	$(TGN) evaluate --data work_data/ds_full --data work_data/ds_full_er --constvel --resume --threads 1 --out results/ablations_full \
 	  --model "row0_full (7 ep)=runs/abl_full/row0_full/best.pt" --model "row1_no_light_pred (7 ep)=runs/abl_full/row1_no_light_pred/best.pt" --model "row2_elements_in_raster (7 ep)=runs/abl_full/row2_elements_in_raster/best.pt" --model "row3_no_velocity (7 ep)=runs/abl_full/row3_no_velocity/best.pt" --model "row4_no_velocity_no_edge_vel (7 ep)=runs/abl_full/row4_no_velocity_no_edge_vel/best.pt" --model "row5_no_interaction (7 ep)=runs/abl_full/row5_no_interaction/best.pt" --model "row6_rnn_decoder (7 ep)=runs/abl_full/row6_rnn_decoder/best.pt" --model "row7_rnn_no_interaction (7 ep)=runs/abl_full/row7_rnn_no_interaction/best.pt" --model "row8_mlp_decoder (7 ep)=runs/abl_full/row8_mlp_decoder/best.pt" --model "row9_mlp_no_interaction (7 ep)=runs/abl_full/row9_mlp_no_interaction/best.pt" --model "rasternet (7 ep)=runs/abl_full/rasternet/best.pt" --model "spagnn (7 ep)=runs/abl_full/spagnn/best.pt" \
-	  --model "row0_full (shipped) (10 ep)=runs/tgn_r80k8/best.pt" --model "spagnn (10 ep)=runs/ext10/spagnn/best.pt"
+	  --model "row0_full (shipped) (10 ep)=runs/tgn_r80k8/best.pt" --model "spagnn (10 ep)=runs/ext10/spagnn/best.pt" \
+	  --model "row5_no_interaction (10 ep)=runs/ext10/row5_no_interaction/best.pt"
 
 clean:
 	rm -rf $(VENV) build install log

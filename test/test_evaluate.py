@@ -102,3 +102,26 @@ def test_pairs_dropped_by_edge_limits_count_as_missed():
     assert r["per_class"]["GOING"]["recall"] == pytest.approx(1 / 3)      # 1 on the graph, 2 left out
     assert r["per_class"]["YIELDING"]["recall"] == pytest.approx(1.0)
     assert r["per_class"]["GOING"]["precision"] == pytest.approx(1.0)
+
+
+def test_oracle_edge_probs_replace_labelled_edges_only():
+    pred = np.full((3, 3), 1.0 / 3.0, np.float32)
+    probs = evaluate.oracle_edge_probs(pred, np.array([2, -1, 0]))
+    assert probs.tolist()[0] == [0.0, 0.0, 1.0] and probs.tolist()[2] == [1.0, 0.0, 0.0]
+    assert np.array_equal(probs[1], pred[1]) and pred[0, 2] == pytest.approx(1.0 / 3.0)
+
+
+def test_oracle_edge_probs_change_the_decoder_input_not_the_interaction_scores(trained, tmp_path):
+    data, run = trained
+    docs = {}
+    for mode in ("predicted", "oracle"):
+        out = tmp_path / mode
+        assert evaluate.main(["--data", str(data), "--model", f"tgn={run / 'best.pt'}", "--constvel",
+                              "--out", str(out), "--batch-scenes", "4", "--threads", "1", "--resume",
+                              "--edge-probs", mode]) == 0
+        docs[mode] = json.loads((out / "eval.json").read_text())["results"]
+    pred, oracle = docs["predicted"], docs["oracle"]
+    assert oracle["constant velocity"]["all"] == pred["constant velocity"]["all"]
+    assert oracle["tgn"]["interactions"] == pred["tgn"]["interactions"]
+    assert oracle["tgn"]["all"]["count"] == pred["tgn"]["all"]["count"]
+    assert oracle["tgn"]["all"]["ade"] != pred["tgn"]["all"]["ade"], "the typed decoder reads the override"

@@ -21,8 +21,14 @@ the same code as ``tgn replay --metrics``):
 Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.png`` and a few
 rendered scenes ``scene_*.png`` (predicted vs true paths, predicted interaction arrows).
 
+``--edge-probs oracle`` (a diagnostic; use it on the validation split): models with a typed
+RecurrentGraphDecoder get the autolabelled interaction of every labelled actor pair as a one-hot
+edge-probability override (``decode``; the model's own probabilities on the other edges), so the
+trajectory columns show what the decoder makes of correct interactions.  The interaction columns
+stay those of the model's own predictions.
+
 ``--resume``: each model's metrics are also kept in ``OUT/cache/`` under a key of everything they
-depend on (model file bytes, dataset manifest, split, scene limit, precision in effect, the
+depend on (model file bytes, dataset manifest, split, scene limit, precision in effect, edge probs, the
 source of tgn_ros / msg_adapters and the torch version); a
 later run with ``--resume`` reuses them instead of running that model again (its scene renders are
 not redrawn), so a comparison can grow one model at a time as trainings finish.
@@ -91,7 +97,8 @@ def code_digest() -> str:
     return h.hexdigest()
 
 
-def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, precision: str) -> str:
+def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, precision: str,
+              edge_probs: str = "predicted") -> str:
     """Hex digest of everything a model's metrics depend on (see the module docstring);
     ``precision`` = the map-encoder precision in effect."""
     h = hashlib.sha256(code_digest().encode())
@@ -102,7 +109,8 @@ def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, preci
     with open(os.path.join(dataset_dir, "manifest.json"), "rb") as f:
         h.update(f.read())
     h.update(json.dumps([m.name, m.model_cfg.to_dict() if hasattr(m.model_cfg, "to_dict") else str(m.model_cfg),
-                         m.pipeline_cfg.to_dict(), split, int(max_scenes), precision],
+                         m.pipeline_cfg.to_dict(), split, int(max_scenes), precision]
+                        + ([] if edge_probs == "predicted" else [edge_probs]),
                         sort_keys=True, default=str).encode())
     return h.hexdigest()[:20]
 
@@ -201,7 +209,23 @@ class Accumulator:
         return r
 
 
-def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int) -> Tuple[Dict[str, object], list]:
+def uses_edge_probs(cfg) -> bool:
+    """Whether the model's decoder reads edge probabilities (the typed RecurrentGraphDecoder)."""
+    return cfg.model_kind == "tgn" and cfg.interaction_prediction and cfg.decoder == "recgraph"
+
+
+def oracle_edge_probs(predicted: np.ndarray, edge_labels: np.ndarray) -> np.ndarray:
+    """(E, 3) edge probabilities: one-hot autolabels where ``edge_labels`` (E,) >= 0, else ``predicted``."""
+    probs = np.array(predicted, np.float32, copy=True)
+    lab = edge_labels >= 0
+    probs[lab] = np.eye(3, dtype=np.float32)[edge_labels[lab]]
+    return probs
+
+
+def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
+              edge_probs: str = "predicted") -> Tuple[Dict[str, object], list]:
+    """Metrics of one model over the first ``max_scenes`` scenes (0 = all); ``edge_probs``
+    "oracle": the decoder gets the autolabels (module docstring)."""
     import torch
 
     from ..graph_batch import collate
@@ -211,6 +235,9 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int) -> Tupl
     n = min(len(dataset), max_scenes) if max_scenes else len(dataset)
     has_i = m.model_cfg.model_kind == "tgn" and m.model_cfg.interaction_prediction
     has_l = m.model_cfg.model_kind == "tgn" and m.model_cfg.light_prediction and m.model_cfg.elements_as_nodes
+    if edge_probs not in ("predicted", "oracle"):
+        raise ValueError(f"edge_probs must be 'predicted' or 'oracle', got {edge_probs!r}")
+    oracle = edge_probs == "oracle" and uses_edge_probs(m.model_cfg)
     from tqdm import tqdm
 
     with torch.inference_mode():
@@ -219,7 +246,13 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int) -> Tupl
             dropped = sum((it.meta.get("dropped_edge_labels", np.zeros(3, np.int64)) for it in items),
                           np.zeros(3, np.int64))
             b = collate(items)
-            out = {k: v.numpy() for k, v in m.module(**b.to_tensors()).items()}
+            tensors = b.to_tensors()
+            out = {k: v.numpy() for k, v in m.module(**tensors).items()}
+            if oracle and b.num_edges:
+                probs = torch.from_numpy(oracle_edge_probs(out["edge_probs"], b.edge_labels))
+                forced = m.module.decode(tensors["node_types"], tensors["node_poses"], tensors["past_states"],
+                                         tensors["rasters"], tensors["edge_index"], probs, None)
+                out["traj"] = forced["traj"].numpy()  # interaction / light columns: the model's own
             acc.add(b, out, has_i, has_l, dropped)
             if len(kept) < 3 and b.num_edges and (b.edge_labels > 0).any():
                 first = int(b.node_scene[b.edge_index[0, int(np.argmax(b.edge_labels > 0))]])
@@ -358,6 +391,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--map-encoder-precision", choices=PRECISIONS, default="float32",
                    help="CNN precision of every model (tgn_ros.model.precision; float32 = the reference, "
                         "the node defaults to auto)")
+    p.add_argument("--edge-probs", choices=("predicted", "oracle"), default="predicted",
+                   help="oracle: the typed decoder gets the autolabelled interactions (a diagnostic for the "
+                        "validation split; module docstring)")
     args = p.parse_args(argv)
     import torch
 
@@ -406,14 +442,14 @@ def main(argv: Optional[List[str]] = None) -> int:
             break
         if ds is None:
             return 2
-        key = cache_key(m, d, args.split, args.max_scenes, m.precision)
+        key = cache_key(m, d, args.split, args.max_scenes, m.precision, args.edge_probs)
         cached = os.path.join(args.out, "cache", f"{key}.json")
         if args.resume and os.path.isfile(cached):
             with open(cached, encoding="utf-8") as f:
                 r, kept = json.load(f), []
             print(f"tgn evaluate: {m.name}: metrics from {cached}", file=sys.stderr)
         else:
-            r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes)
+            r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes, args.edge_probs)
             os.makedirs(os.path.dirname(cached), exist_ok=True)
             with open(cached + ".tmp", "w", encoding="utf-8") as f:
                 json.dump(r, f, default=lambda o: o.tolist())  # numpy scalars / arrays; NaN kept

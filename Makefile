@@ -5,7 +5,7 @@ VPY := $(VENV)/bin/python
 TGN := $(VPY) -m tgn_ros.cli
 STAMP := $(VENV)/.installed
 
-.PHONY: ablations-full venv demo test bench model ablations clean
+.PHONY: ablations-full oracle-val venv demo test bench model ablations clean
 
 venv: $(STAMP)
 
@@ -56,6 +56,16 @@ ablations-full: $(STAMP)
 	  --model "row0_full (7 ep)=runs/abl_full/row0_full/best.pt" --model "row1_no_light_pred (7 ep)=runs/abl_full/row1_no_light_pred/best.pt" --model "row2_elements_in_raster (7 ep)=runs/abl_full/row2_elements_in_raster/best.pt" --model "row3_no_velocity (7 ep)=runs/abl_full/row3_no_velocity/best.pt" --model "row4_no_velocity_no_edge_vel (7 ep)=runs/abl_full/row4_no_velocity_no_edge_vel/best.pt" --model "row5_no_interaction (7 ep)=runs/abl_full/row5_no_interaction/best.pt" --model "row6_rnn_decoder (7 ep)=runs/abl_full/row6_rnn_decoder/best.pt" --model "row7_rnn_no_interaction (7 ep)=runs/abl_full/row7_rnn_no_interaction/best.pt" --model "row8_mlp_decoder (7 ep)=runs/abl_full/row8_mlp_decoder/best.pt" --model "row9_mlp_no_interaction (7 ep)=runs/abl_full/row9_mlp_no_interaction/best.pt" --model "rasternet (7 ep)=runs/abl_full/rasternet/best.pt" --model "spagnn (7 ep)=runs/abl_full/spagnn/best.pt" \
 	  --model "row0_full (shipped) (10 ep)=runs/tgn_r80k8/best.pt" --model "spagnn (10 ep)=runs/ext10/spagnn/best.pt" \
 	  --model "row5_no_interaction (10 ep)=runs/ext10/row5_no_interaction/best.pt"
+
+# diagnostic on the validation split: the full model with its own interaction probabilities vs the
+# autolabelled interactions fed to its decoder (results/oracle_val/{predicted,oracle})
+oracle-val: $(STAMP)
+	for mode in predicted oracle; do \
+	  $(TGN) evaluate --data work_data/ds_full --split val --constvel --threads 1 --resume --edge-probs $$mode \
+	    --model "row0_full (7 ep)=runs/tgn_r80k8_e7/best.pt" --model "row0_full (shipped) (10 ep)=runs/tgn_r80k8/best.pt" \
+	    --model "row5_no_interaction (7 ep)=runs/abl_full/row5_no_interaction/best.pt" --out results/oracle_val/$$mode \
+	  && rm -f results/oracle_val/$$mode/scene_*.png || exit 1; \
+	done
 
 clean:
 	rm -rf $(VENV) build install log

@@ -58,9 +58,10 @@ ablations-full: $(STAMP)
 	  --model "row5_no_interaction (10 ep)=runs/ext10/row5_no_interaction/best.pt"
 
 # diagnostic on the validation split: the full model with its own interaction probabilities vs the
-# autolabelled interactions fed to its decoder (results/oracle_val/{predicted,oracle})
+# autolabelled interactions (oracle) or the one-hot of its own (hard) fed to its decoder
+# (results/oracle_val/{predicted,oracle,hard})
 oracle-val: $(STAMP)
-	for mode in predicted oracle; do \
+	for mode in predicted oracle hard; do \
 	  $(TGN) evaluate --data work_data/ds_full --split val --constvel --threads 1 --resume --edge-probs $$mode \
 	    --model "row0_full (7 ep)=runs/tgn_r80k8_e7/best.pt" --model "row0_full (shipped) (10 ep)=runs/tgn_r80k8/best.pt" \
 	    --model "row5_no_interaction (7 ep)=runs/abl_full/row5_no_interaction/best.pt" --out results/oracle_val/$$mode \

@@ -104,24 +104,31 @@ def test_pairs_dropped_by_edge_limits_count_as_missed():
     assert r["per_class"]["GOING"]["precision"] == pytest.approx(1.0)
 
 
-def test_oracle_edge_probs_replace_labelled_edges_only():
-    pred = np.full((3, 3), 1.0 / 3.0, np.float32)
+def test_oracle_and_hard_edge_probs():
+    pred = np.array([[0.2, 0.3, 0.5], [0.6, 0.3, 0.1], [0.1, 0.8, 0.1]], np.float32)
     probs = evaluate.oracle_edge_probs(pred, np.array([2, -1, 0]))
     assert probs.tolist()[0] == [0.0, 0.0, 1.0] and probs.tolist()[2] == [1.0, 0.0, 0.0]
-    assert np.array_equal(probs[1], pred[1]) and pred[0, 2] == pytest.approx(1.0 / 3.0)
+    assert np.array_equal(probs[1], pred[1]) and pred[0, 2] == pytest.approx(0.5)
+    assert evaluate.hard_edge_probs(pred).tolist() == [[0, 0, 1], [1, 0, 0], [0, 1, 0]]
+    assert evaluate.hard_edge_probs(np.zeros((0, 3), np.float32)).shape == (0, 3)
 
 
-def test_oracle_edge_probs_change_the_decoder_input_not_the_interaction_scores(trained, tmp_path):
+def test_edge_probs_overrides_change_the_decoder_input_not_the_interaction_scores(trained, tmp_path, capsys):
     data, run = trained
+    out = tmp_path / "results"  # one folder: a mode must never reuse another mode's cached metrics
     docs = {}
-    for mode in ("predicted", "oracle"):
-        out = tmp_path / mode
+    for mode in ("predicted", "oracle", "hard"):
         assert evaluate.main(["--data", str(data), "--model", f"tgn={run / 'best.pt'}", "--constvel",
                               "--out", str(out), "--batch-scenes", "4", "--threads", "1", "--resume",
                               "--edge-probs", mode]) == 0
-        docs[mode] = json.loads((out / "eval.json").read_text())["results"]
-    pred, oracle = docs["predicted"], docs["oracle"]
-    assert oracle["constant velocity"]["all"] == pred["constant velocity"]["all"]
-    assert oracle["tgn"]["interactions"] == pred["tgn"]["interactions"]
-    assert oracle["tgn"]["all"]["count"] == pred["tgn"]["all"]["count"]
-    assert oracle["tgn"]["all"]["ade"] != pred["tgn"]["all"]["ade"], "the typed decoder reads the override"
+        assert "metrics from" not in capsys.readouterr().err
+        docs[mode] = json.loads((out / "eval.json").read_text())
+        assert docs[mode]["edge_probs"] == mode and docs[mode]["split"] == "test"
+    assert f"--edge-probs hard" in (out / "eval_table.md").read_text()
+    pred = docs["predicted"]["results"]
+    for mode in ("oracle", "hard"):
+        other = docs[mode]["results"]
+        assert other["constant velocity"]["all"]["ade"] == pred["constant velocity"]["all"]["ade"]
+        assert other["tgn"]["interactions"] == pred["tgn"]["interactions"]
+        assert other["tgn"]["all"]["count"] == pred["tgn"]["all"]["count"]
+        assert other["tgn"]["all"]["ade"] != pred["tgn"]["all"]["ade"], "the typed decoder reads the override"

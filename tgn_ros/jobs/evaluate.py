@@ -21,11 +21,13 @@ the same code as ``tgn replay --metrics``):
 Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.png`` and a few
 rendered scenes ``scene_*.png`` (predicted vs true paths, predicted interaction arrows).
 
-``--edge-probs oracle`` (a diagnostic; use it on the validation split): models with a typed
-RecurrentGraphDecoder get the autolabelled interaction of every labelled actor pair as a one-hot
-edge-probability override (``decode``; the model's own probabilities on the other edges), so the
-trajectory columns show what the decoder makes of correct interactions.  The interaction columns
-stay those of the model's own predictions.
+``--edge-probs`` (a diagnostic; use it on the validation split) changes what models with a typed
+RecurrentGraphDecoder get as edge probabilities (an override through ``decode``): ``oracle`` = the
+autolabelled interaction of every labelled edge of the model's graph, one-hot (the model's own
+probabilities on the other edges); ``hard`` = the one-hot of the model's own most likely class on
+every edge (the control: one-hot inputs the decoder never saw in training, without new
+information).  The trajectory columns show what the decoder makes of them; the interaction
+columns stay those of the model's own predictions.  Other models run unchanged.
 
 ``--resume``: each model's metrics are also kept in ``OUT/cache/`` under a key of everything they
 depend on (model file bytes, dataset manifest, split, scene limit, precision in effect, edge probs, the
@@ -53,6 +55,7 @@ from ..model.precision import PRECISIONS
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, NodeType
 
 TARGET_SPEED_CHANGE = 5.0
+EDGE_PROBS = ("predicted", "oracle", "hard")  # --edge-probs (module docstring)
 
 
 class EvalModel:
@@ -222,10 +225,16 @@ def oracle_edge_probs(predicted: np.ndarray, edge_labels: np.ndarray) -> np.ndar
     return probs
 
 
+def hard_edge_probs(predicted: np.ndarray) -> np.ndarray:
+    """(E, 3) one-hot of the most likely class of ``predicted`` (E, 3) on every edge."""
+    return np.eye(3, dtype=np.float32)[np.argmax(predicted, axis=1)] if len(predicted) \
+        else np.zeros((0, 3), np.float32)
+
+
 def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
               edge_probs: str = "predicted") -> Tuple[Dict[str, object], list]:
     """Metrics of one model over the first ``max_scenes`` scenes (0 = all); ``edge_probs``
-    "oracle": the decoder gets the autolabels (module docstring)."""
+    "oracle" / "hard": what the typed decoder gets instead of its own probabilities (module docstring)."""
     import torch
 
     from ..graph_batch import collate
@@ -235,9 +244,9 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
     n = min(len(dataset), max_scenes) if max_scenes else len(dataset)
     has_i = m.model_cfg.model_kind == "tgn" and m.model_cfg.interaction_prediction
     has_l = m.model_cfg.model_kind == "tgn" and m.model_cfg.light_prediction and m.model_cfg.elements_as_nodes
-    if edge_probs not in ("predicted", "oracle"):
-        raise ValueError(f"edge_probs must be 'predicted' or 'oracle', got {edge_probs!r}")
-    oracle = edge_probs == "oracle" and uses_edge_probs(m.model_cfg)
+    if edge_probs not in EDGE_PROBS:
+        raise ValueError(f"edge_probs must be one of {EDGE_PROBS}, got {edge_probs!r}")
+    override = edge_probs != "predicted" and uses_edge_probs(m.model_cfg)
     from tqdm import tqdm
 
     with torch.inference_mode():
@@ -248,8 +257,9 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
             b = collate(items)
             tensors = b.to_tensors()
             out = {k: v.numpy() for k, v in m.module(**tensors).items()}
-            if oracle and b.num_edges:
-                probs = torch.from_numpy(oracle_edge_probs(out["edge_probs"], b.edge_labels))
+            if override and b.num_edges:
+                probs = torch.from_numpy(oracle_edge_probs(out["edge_probs"], b.edge_labels)
+                                         if edge_probs == "oracle" else hard_edge_probs(out["edge_probs"]))
                 forced = m.module.decode(tensors["node_types"], tensors["node_poses"], tensors["past_states"],
                                          tensors["rasters"], tensors["edge_index"], probs, None)
                 out["traj"] = forced["traj"].numpy()  # interaction / light columns: the model's own
@@ -315,7 +325,11 @@ def render_prediction(batch, out, map_path: Optional[str], png: str, title: str)
     plt.close(fig)
 
 
-def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline: Tuple[str, float]) -> str:
+_SPLIT_WORDS = {"test": "held-out test networks", "val": "validation networks", "train": "training networks"}
+
+
+def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline: Tuple[str, float],
+                  split: str = "test", edge_probs: str = "predicted") -> str:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -325,7 +339,8 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
 
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "eval.json"), "w") as f:
-        json.dump(finite_or_none({"results": results, "hidden_light_majority_baseline": list(baseline)}), f, indent=1)
+        json.dump(finite_or_none({"results": results, "hidden_light_majority_baseline": list(baseline),
+                                  "split": split, "edge_probs": edge_probs}), f, indent=1)
     cols = ["model", "ADE", "FDE", "CR %", "target ADE", "target FDE", "target CR %", "actors", "target actors",
             "interaction acc", "GOING P / R / F1", "YIELDING P / R / F1", "hidden-light acc"]
 
@@ -352,9 +367,13 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
     md = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)] + ["| " + " | ".join(r) + " |" for r in rows]
     md += ["", f"Hidden-light majority-class baseline (most frequent known state in val: {baseline[0]}): "
            f"accuracy {fmt(baseline[1])} on the same hidden lights.", "",
-           "ADE/FDE in metres over actors with a full 6 s future on the held-out test networks; CR = share of "
-           "those actors whose predicted trajectory overlaps another actor's in space-time; target = future mean "
-           "speed differs from past mean speed by >= 5 m/s.", "", "![ADE by horizon](ade_by_horizon.png)"]
+           f"ADE/FDE in metres over actors with a full 6 s future on the {_SPLIT_WORDS.get(split, split + ' split')}; "
+           "CR = share of those actors whose predicted trajectory overlaps another actor's in space-time; target = "
+           "future mean speed differs from past mean speed by >= 5 m/s."
+           + ("" if edge_probs == "predicted" else
+              f" Typed RecurrentGraphDecoders got `--edge-probs {edge_probs}` edge probabilities (the interaction "
+              "columns are the models' own predictions)."),
+           "", "![ADE by horizon](ade_by_horizon.png)"]
     path = os.path.join(out_dir, "eval_table.md")
     with open(path, "w") as f:
         f.write("\n".join(md) + "\n")
@@ -391,9 +410,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--map-encoder-precision", choices=PRECISIONS, default="float32",
                    help="CNN precision of every model (tgn_ros.model.precision; float32 = the reference, "
                         "the node defaults to auto)")
-    p.add_argument("--edge-probs", choices=("predicted", "oracle"), default="predicted",
-                   help="oracle: the typed decoder gets the autolabelled interactions (a diagnostic for the "
-                        "validation split; module docstring)")
+    p.add_argument("--edge-probs", choices=EDGE_PROBS, default="predicted",
+                   help="oracle: the typed decoder gets the autolabelled interactions, hard: the one-hot of its "
+                        "own (a diagnostic for the validation split; module docstring)")
     args = p.parse_args(argv)
     import torch
 
@@ -469,11 +488,13 @@ def main(argv: Optional[List[str]] = None) -> int:
             safe = "".join(ch if ch.isalnum() else "_" for ch in m.name)
             for k, (b, out, scene_name) in enumerate(kept):
                 map_path = os.path.splitext(bags[scene_name])[0] + ".map.json.gz" if scene_name in bags else None
+                mode = "" if args.edge_probs == "predicted" or not uses_edge_probs(m.model_cfg) else \
+                    f" [decoder: {args.edge_probs} edge probs]"
                 render_prediction(b, out, map_path, os.path.join(args.out, f"scene_{safe}_{k}.png"),
-                                  f"{m.name}: {scene_name}")
+                                  f"{m.name}{mode}: {scene_name}")
     val = GraphDataset(datasets[0][0], "val", max_samples=3000)
     baseline = majority_light_baseline(val, hidden_truth)
-    path = write_outputs(results, args.out, baseline)
+    path = write_outputs(results, args.out, baseline, args.split, args.edge_probs)
     print(f"wrote {path}")
     return 0
 

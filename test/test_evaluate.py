@@ -124,7 +124,7 @@ def test_edge_probs_overrides_change_the_decoder_input_not_the_interaction_score
         assert "metrics from" not in capsys.readouterr().err
         docs[mode] = json.loads((out / "eval.json").read_text())
         assert docs[mode]["edge_probs"] == mode and docs[mode]["split"] == "test"
-    assert f"--edge-probs hard" in (out / "eval_table.md").read_text()
+    assert "--edge-probs hard" in (out / "eval_table.md").read_text()
     pred = docs["predicted"]["results"]
     for mode in ("oracle", "hard"):
         other = docs[mode]["results"]

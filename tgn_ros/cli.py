@@ -10,6 +10,7 @@ import sys
 from typing import List, Optional
 
 SUBCOMMANDS = {
+    "import": ("tgn_ros.jobs.import_data", "import real maps and recordings (Lanelet2, INTERACTION CSV, CommonRoad)"),
     "simulate": ("tgn_ros.jobs.simulate", "run SUMO scenarios and record them as MCAP bags"),
     "build-dataset": ("tgn_ros.jobs.build_dataset", "turn bags into sharded training samples"),
     "train": ("tgn_ros.jobs.train", "train TrafficGraphNet / ablations / baselines"),

@@ -26,7 +26,10 @@ A map is one JSON document (optionally gzip-compressed, ``.json.gz``)::
          "position": [x, y],          # the element (stop line of its approach)
          "control_regions": [{"start": [x, y], "end": [x, y]}, ...],  # >= 1
          "source": "free text, e.g. SUMO tls id and link indices"}
-      ]
+      ],
+      "projection": {                 # optional: how the metric frame relates to WGS84
+        "type": "local_cartesian" | "utm",  # (tgn import of a lat/lon Lanelet2 map writes it;
+        "origin_lat": 49.01, "origin_lon": 8.43}  # tracks in the same frame line up with it)
     }
 
 Heading of an element = direction of the mean of its control-region unit vectors
@@ -117,6 +120,7 @@ class MapData:
     turn_regions: List[TurnRegion] = field(default_factory=list)
     elements: List[TrafficElement] = field(default_factory=list)
     source_path: str = ""
+    projection: Dict[str, Any] = field(default_factory=dict)
 
     def element_by_id(self) -> Dict[int, TrafficElement]:
         return {e.id: e for e in self.elements}
@@ -140,7 +144,7 @@ class MapData:
         def pl(a):
             return [[round(float(x), 3), round(float(y), 3)] for x, y in np.asarray(a)]
 
-        return {
+        doc = {
             "format": MAP_FORMAT,
             "version": MAP_VERSION,
             "name": self.name,
@@ -155,6 +159,9 @@ class MapData:
                                               for c in e.control_regions],
                           "source": e.source} for e in self.elements],
         }
+        if self.projection:
+            doc["projection"] = dict(self.projection)
+        return doc
 
 
 def save_map(m: MapData, path: str) -> None:
@@ -259,8 +266,12 @@ def map_from_dict(doc: Any, path: str = "<memory>") -> MapData:
                for k, c in enumerate(crs_raw)]
         elements.append(TrafficElement(raw_id, kinds[kind], _point(path, f"{w}.position", _require(path, e, "position", w)),
                                        crs, str(e.get("source", ""))))
+    projection = doc.get("projection") or {}
+    if not isinstance(projection, dict):
+        raise _err(path, "projection", "expected a JSON object")
     return MapData(name=str(doc.get("name", "")), frame_id=str(doc.get("frame_id", "map")),
-                   lanes=lanes, turn_regions=regions, elements=elements, source_path=path)
+                   lanes=lanes, turn_regions=regions, elements=elements, source_path=path,
+                   projection=dict(projection))
 
 
 def load_map(path: str) -> MapData:

@@ -1,0 +1,64 @@
+"""A recorded scenario through the node's inference path (``tgn_ros.predictor.Predictor``).
+
+``predict_record`` feeds a ``ScenarioRecord``'s decoded inputs to a fresh ``Predictor`` and runs a
+prediction cycle at every multiple of ``period`` seconds from the first input to the last, each
+seeing exactly the inputs stamped at or before it -- the cycle rule of ``tgn replay`` (which runs
+the same Predictor inside the ROS node), without ROS in the loop.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import List, Optional
+
+import numpy as np
+
+from ..dataset import ScenarioRecord
+from ..model.export import LoadedModel, ModelLoadError, load_model, model_from_checkpoint
+from ..predictions import Predictions
+from ..predictor import Predictor
+
+
+def load_any_model(path: str) -> LoadedModel:
+    """An exported model, or a training checkpoint wrapped as one (eager module)."""
+    try:
+        return load_model(path)
+    except ModelLoadError as exported_err:
+        try:
+            module, ckpt = model_from_checkpoint(path)
+        except ModelLoadError:
+            raise exported_err from None
+        module.eval()
+        return LoadedModel(module=module, meta={}, model_config=ckpt["model_config"],
+                           pipeline_config=ckpt["pipeline_config"], path=Path(path))
+
+
+def cycle_stamps(record: ScenarioRecord, period: float) -> np.ndarray:
+    """Multiples of ``period`` from the first input stamp (rounded up) to the last."""
+    t0, t1 = record.span
+    k0 = math.ceil(t0 / period - 1e-9)
+    k1 = math.floor(t1 / period + 1e-9)
+    return np.arange(k0, k1 + 1) * period
+
+
+def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0.5,
+                   predictor: Optional[Predictor] = None) -> List[Predictions]:
+    """``Predictions`` of every cycle of ``record`` (module docstring)."""
+    pred = predictor or Predictor(model, record.map_data, fixed_frame=record.map_data.frame_id or "map",
+                                  torch_threads=0, node_bucket=1, edge_bucket=1)
+    ego = record.info.get("ego_track_id")
+    pred.pipeline.ego_id = str(ego) if ego is not None else None
+    out: List[Predictions] = []
+    events = record.events
+    i = 0
+    for t in cycle_stamps(record, period):
+        while i < len(events) and events[i][0] <= t + 1e-9:
+            _, kind, items = events[i]
+            if kind == "objects":
+                pred.pipeline.add_objects(items)
+            else:
+                pred.pipeline.add_lights(items)
+            i += 1
+        batch, _ = pred.build(float(t))
+        out.append(pred.infer(batch, float(t)))
+    return out

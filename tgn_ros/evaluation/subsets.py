@@ -1,0 +1,87 @@
+"""Metrics of every model on the subsets of a ``SampleSet`` (one table: model rows, subset blocks).
+
+Subsets (of the scored samples):
+
+* ``all`` vehicles;
+* ``moving``: speed at t above ``MOVING_SPEED`` (1 m/s);
+* ``stationary``: the true future stays within ``STATIONARY_RADIUS`` (0.5 m) of the position at t
+  for the whole horizon; besides ADE / FDE it reports the share of samples predicted within
+  ``STATIONARY_HIT`` (1 m) at the last step;
+* ``speed change``: |mean future speed - mean past speed| >= ``SPEED_CHANGE`` (5 m/s), the
+  target rule of ``tgn evaluate``;
+* ``near element, moving``: moving and within ``ELEMENT_RADIUS`` (25 m) of a traffic element.
+
+Collision rate per subset: the share of the subset's samples whose predicted path collides with
+another predicted path of the same cycle (``tgn_ros.metrics.collision_rate``; every predicted
+actor of the cycle takes part).
+"""
+from __future__ import annotations
+
+from typing import Dict, List, Sequence
+
+import numpy as np
+
+from ..metrics import ade_fde, collision_rate
+from .samples import SampleSet
+
+MOVING_SPEED = 1.0
+STATIONARY_RADIUS = 0.5
+STATIONARY_HIT = 1.0
+SPEED_CHANGE = 5.0
+ELEMENT_RADIUS = 25.0
+SUBSETS = ("all", "moving", "stationary", "speed change", "near element, moving")
+
+
+def subset_masks(s: SampleSet) -> Dict[str, np.ndarray]:
+    moving = s.speed > MOVING_SPEED
+    return {
+        "all": s.scored.copy(),
+        "moving": s.scored & moving,
+        "stationary": s.scored & (s.max_displacement <= STATIONARY_RADIUS),
+        "speed change": s.scored & (s.speed_change >= SPEED_CHANGE),
+        "near element, moving": s.scored & moving & (s.element_distance <= ELEMENT_RADIUS),
+    }
+
+
+def subset_metrics(s: SampleSet, with_collisions: bool = True) -> Dict[str, Dict[str, Dict[str, float]]]:
+    """{subset: {model: {n, ade, fde, collision_rate, within_1m}}} (NaN where a subset is empty)."""
+    masks = subset_masks(s)
+    out: Dict[str, Dict[str, Dict[str, float]]] = {}
+    for name, m in masks.items():
+        out[name] = {}
+        for model, pred in s.pred.items():
+            full = np.ones(pred.shape[:2], bool)
+            if m.any():
+                ade, fde, n = ade_fde(pred[m], s.gt[m], full[m])
+                fe = np.hypot(*(pred[m][:, -1] - s.gt[m][:, -1]).T)
+                within = float((fe <= STATIONARY_HIT).mean())
+                cr = (collision_rate(pred, s.sizes, s.scene, yaw0=s.yaw0, valid=m)
+                      if with_collisions else float("nan"))
+            else:
+                ade = fde = within = cr = float("nan")
+                n = 0
+            out[name][model] = {"n": int(n), "ade": ade, "fde": fde, "collision_rate": cr, "within_1m": within}
+    return out
+
+
+def _f(x: float, digits: int = 3) -> str:
+    return "" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def markdown_table(metrics: Dict[str, Dict[str, Dict[str, float]]], reference: str = "constant velocity") -> List[str]:
+    """Markdown lines: one block per subset, a row per model, ADE / FDE change against ``reference``."""
+    lines = ["| subset | model | samples | ADE (m) | FDE (m) | ADE vs CV | FDE vs CV | CR % | within 1 m at 6 s |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for subset, rows in metrics.items():
+        ref = rows.get(reference, {})
+        for model, r in rows.items():
+            rel = []
+            for k in ("ade", "fde"):
+                if model != reference and ref.get(k) and np.isfinite(ref.get(k, np.nan)) and np.isfinite(r[k]):
+                    rel.append(f"{100 * (r[k] / ref[k] - 1):+.1f} %")
+                else:
+                    rel.append("")
+            within = _f(100 * r["within_1m"], 1) if subset == "stationary" else ""
+            lines.append(f"| {subset} | {model} | {r['n']} | {_f(r['ade'])} | {_f(r['fde'])} | {rel[0]} | {rel[1]} | "
+                         f"{_f(100 * r['collision_rate'], 2)} | {within} |")
+    return lines

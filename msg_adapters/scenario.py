@@ -1,7 +1,8 @@
 """Recorded scenarios: the ``/scenario/info`` String and a whole bag decoded into core types.
 
-``read_scenario(bag)`` is how dataset building reads a SUMO bag: every input message goes
-through the same decoders the node uses (``decode_marker_objects`` / ``decode_marker_lights``),
+``read_scenario(bag)`` is how dataset building reads a recorded bag: every input message goes
+through the same decoders the node uses (``decode_marker_objects`` or ``decode_odometry``,
+``decode_marker_lights``),
 so training sees exactly what the node sees.  The result is a ROS-free
 ``tgn_ros.dataset.ScenarioRecord``.
 """
@@ -20,7 +21,8 @@ from tgn_ros.map_format import load_map
 
 from .bag import BagReader
 from .lights import decode_marker_lights
-from .objects import decode_marker_objects
+from .node_types import Odometry
+from .objects import decode_marker_objects, decode_odometry
 
 TOPIC_INFO = "/scenario/info"
 TOPIC_OBJECTS = "/tgn_node/input/objects"
@@ -84,7 +86,8 @@ def read_scenario(bag_path: str, map_path: Optional[str] = None) -> ScenarioReco
     for topic, msg, log_ns in raw:
         t = log_ns * 1e-9
         if topic == TOPIC_OBJECTS:
-            res = decode_marker_objects(msg, frame, default_stamp=t)
+            res = (decode_odometry(msg, frame, default_stamp=t) if isinstance(msg, Odometry)
+                   else decode_marker_objects(msg, frame, default_stamp=t))
             drops.update({f"objects.{k}": v for k, v in res.drops.items()})
             events.append((t, "objects", res.items))
             for o in res.observations:

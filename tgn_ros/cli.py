@@ -17,6 +17,7 @@ SUBCOMMANDS = {
     "evaluate": ("tgn_ros.jobs.evaluate", "evaluate models on held-out networks"),
     "ablations": ("tgn_ros.jobs.ablations", "train + evaluate every Table 3 row and baseline on one budget"),
     "export": ("tgn_ros.jobs.export", "export a checkpoint to TorchScript"),
+    "real-eval": ("tgn_ros.jobs.real_eval", "score models against kinematic baselines on imported real recordings"),
     "replay": ("tgn_ros.jobs.replay", "replay an MCAP bag through the node"),
     "whatif": ("tgn_ros.jobs.whatif", "counterfactual predictions (force interactions / lights)"),
     "demo": ("tgn_ros.jobs.demo", "replay the shipped demo bag through the node: predictions, metrics, picture"),

@@ -329,3 +329,29 @@ def render_replay_gif(frames: Sequence[RenderFrame], out_gif: str, fps: float = 
         plt.close(fig)
     images[0].save(out_gif, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
     return True
+
+
+def bar_chart(out_png: str, groups: Sequence[str], series: Sequence[str], values: Sequence[Sequence[float]],
+              ylabel: str = "", title: str = "") -> None:
+    """Grouped bar chart: ``values[s][g]`` for series s in group g (NaN bars left out) -> PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # matplotlib loads only where a picture is drawn
+
+    fig, ax = plt.subplots(figsize=(10, 5.2), dpi=100)
+    n = max(len(series), 1)
+    width = 0.8 / n
+    x = np.arange(len(groups))
+    for i, (name, vals) in enumerate(zip(series, values)):
+        v = np.array([np.nan if x is None else float(x) for x in vals])
+        ax.bar(x - 0.4 + (i + 0.5) * width, np.nan_to_num(v, nan=0.0), width, label=name)
+    ax.set_xticks(x)
+    ax.set_xticklabels(groups)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_png)
+    plt.close(fig)

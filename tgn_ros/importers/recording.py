@@ -25,6 +25,7 @@ from lanelet2.projection import LocalCartesianProjector
 
 from msg_adapters.recording import InputFrame, write_input_bag
 
+from ..config import GraphSpec
 from ..map_format import MapData, save_map
 from .lanelet2_map import import_lanelet2
 from .signal_phases import SignalPhases, element_states, read_kml_lanes, read_signal_phases, signal_elements
@@ -75,9 +76,17 @@ def import_track_file(tracks_csv: str, map_data: MapData, map_file: str, out_bag
     bag's folder, recorded in the info.  Returns the info document (with ``warnings``)."""
     tbl = read_tracks_csv(tracks_csv)
     warnings = check_tracks(tbl, map_data)
+    vehicle_classes = set(GraphSpec().vehicle_classes)
+    if objects_type == "odometry":
+        others = sorted({c for c in tbl.cls if c not in vehicle_classes})
+        if others:
+            warnings.append(f"{tracks_csv}: nav_msgs/Odometry carries no object class (the node reads every "
+                            f"odometry track as a vehicle): {', '.join(others)} tracks left out")
     frames = []
     t0_ns = int(round(start_stamp_s * 1e9))
     for stamp_ns, obs, ended in tracks_to_observations(tbl, start_stamp_s, map_data.frame_id or "map"):
+        if objects_type == "odometry":
+            obs = [o for o in obs if o.object_class in vehicle_classes]
         fr = InputFrame(stamp_ns, obs, ended)
         if phases is not None and element_groups:
             states = element_states(element_groups, phases, (stamp_ns - t0_ns) / 1e6)

@@ -12,6 +12,12 @@
   epoch and step inside the epoch), ``best.pt`` on the best validation ADE.  Running the same
   command again resumes from ``last.pt`` (``--max-minutes`` stops cleanly so a time-limited
   session can continue next time); a finished run says so and exits.
+* Fine-tuning: ``--init MODEL`` starts from an exported model (``tgn export``) or a checkpoint,
+  with its model config and weights (the dataset must use the same raster and history); the
+  preset then only names the run.
+* Augmentations (``tgn_ros.augment``, off by default): ``--element-drop-prob`` scenes without
+  traffic elements, ``--state-noise-pos`` / ``--state-noise-vel`` tracker noise,
+  ``--state-drop-prob`` gaps in the past; drawn from (seed, epoch, step), so a run is repeatable.
 * Progress: tqdm with loss parts and the last validation ADE; ``log.csv`` per epoch.
 * Scale-out: launched by ``torchrun --nproc_per_node K -m tgn_ros.cli train ...`` each rank
   trains on its share of every epoch's permutation under DistributedDataParallel (gloo on CPU,
@@ -31,6 +37,8 @@ from dataclasses import dataclass
 from typing import Dict, List, Optional
 
 import numpy as np
+
+from ..augment import drop_elements, drop_states, jitter_states
 
 
 @dataclass(frozen=True)
@@ -57,6 +65,12 @@ class TrainConfig:
     class_weight_power: float = 1.0  # class weights ~ frequency^-power (1 = inverse frequency, paper)
     actor_edge_radius: float = -1.0  # GraphSpec actor-edge limits for the model (-1 = the dataset's)
     max_actor_neighbors: int = -1
+    init: str = ""                  # start from this exported model / checkpoint (its model config, weights)
+    element_drop_prob: float = 0.0  # share of scenes shown without traffic elements (tgn_ros.augment)
+    state_noise_pos: float = 0.0    # m: max std of tracker position noise on past actor states
+    state_noise_vel: float = 0.0    # m/s: max std of velocity noise on past actor states
+    state_drop_prob: float = 0.0    # share of observed past actor states shown as gaps
+    keep_epochs: bool = False       # also keep epoch_<k>.pt after each epoch (model selection on other data)
 
 
 def train_pipeline(cfg: "TrainConfig", manifest: Dict[str, object]):
@@ -82,6 +96,25 @@ def _batches(n: int, batch: int, seed: int, epoch: int, world: int, rank: int) -
     per = (n // world) if world > 1 else n
     mine = perm[rank * per:(rank + 1) * per] if world > 1 else perm
     return [mine[i:i + batch] for i in range(0, len(mine), batch)]
+
+
+def init_weights(path: str):
+    """(ModelConfig, state dict) of an exported model or a training checkpoint."""
+    from ..model.export import ModelLoadError, load_checkpoint, load_model
+
+    try:
+        ckpt = load_checkpoint(path)
+        return ckpt["model_config"], ckpt["model_state"]
+    except ModelLoadError as ckpt_err:
+        try:
+            lm = load_model(path)
+        except ModelLoadError:
+            raise SystemExit(f"tgn train: --init {path}: {ckpt_err}") from None
+        # a scripted module also lists the non-persistent buffers (derived from the config)
+        from ..model.tgn import build_model
+
+        wanted = set(build_model(lm.model_config).state_dict())
+        return lm.model_config, {k: v.clone() for k, v in lm.module.state_dict().items() if k in wanted}
 
 
 def mask_lights(batch, rng: np.random.Generator, prob: float) -> int:
@@ -196,8 +229,19 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
             overrides.update(hidden=cfg.hidden, edge_hidden=cfg.hidden)
         if cfg.edge_hidden:
             overrides.update(edge_hidden=cfg.edge_hidden)
-        mcfg = preset(cfg.preset, pipe, **overrides)
-        model = build_model(mcfg)
+        if cfg.init:
+            mcfg, state = init_weights(cfg.init)
+            if mcfg.raster_channels != pipe.raster.channels or mcfg.raster_height != pipe.raster.height \
+                    or mcfg.history != pipe.history.history:
+                raise SystemExit(f"tgn train: --init {cfg.init} expects rasters {mcfg.raster_channels}x"
+                                 f"{mcfg.raster_height}x{mcfg.raster_width} and history {mcfg.history}; the dataset "
+                                 f"{cfg.data!r} has {pipe.raster.channels}x{pipe.raster.height}x{pipe.raster.width}, "
+                                 f"{pipe.history.history}")
+            model = build_model(mcfg)
+            model.load_state_dict(state)
+        else:
+            mcfg = preset(cfg.preset, pipe, **overrides)
+            model = build_model(mcfg)
         ckpt = None
         last_val_ade = math.nan
         resumed = False
@@ -254,6 +298,11 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         for batch in loader:
             if mcfg.model_kind == "tgn" and mcfg.elements_as_nodes:
                 mask_lights(batch, np.random.default_rng([cfg.seed, epoch, step, rank]), cfg.light_mask_prob)
+            aug = np.random.default_rng([cfg.seed, epoch, step, rank, 1])
+            if mcfg.elements_as_nodes:
+                batch = drop_elements(batch, aug, cfg.element_drop_prob)
+            jitter_states(batch, aug, cfg.state_noise_pos, cfg.state_noise_vel)
+            drop_states(batch, aug, cfg.state_drop_prob)
             outputs = ddp_model(**batch.to_tensors())
             loss, parts = loss_from_batch(outputs, batch, mcfg, hidden_light_labels=cfg.hidden_light_labels)
             opt.zero_grad(set_to_none=True)
@@ -296,6 +345,9 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                 w.writerow([epoch + 1, step, round(time.monotonic() - t_start, 1)]
                            + [round(sums[k] / max(nsum, 1), 5) for k in sorted(sums)]
                            + [round(val["ade"], 4), round(val.get("fde", math.nan), 4)])
+            if cfg.keep_epochs:
+                save_checkpoint(os.path.join(cfg.out, f"epoch_{epoch + 1}.pt"), model, mcfg, pipe, mhash,
+                                epoch=epoch + 1, extra={"train_config": dataclasses.asdict(cfg), "val": val})
             print(f"epoch {epoch + 1}: train loss {sums.get('total', 0) / max(nsum, 1):.4f}, val ADE {val['ade']:.3f} m, "
                   f"FDE {val.get('fde', math.nan):.3f} m{' (best)' if improved else ''}")
         checkpoint(epoch + 1, 0)

@@ -1,0 +1,148 @@
+"""``tgn real-eval``: models against kinematic baselines on imported real recordings.
+
+    tgn real-eval --data DIR [--tafbw TAFBW_DIR] [--split val|test|all] --model NAME=PATH ... --out OUT
+
+``--tafbw``: import the TAF-BW dataset folder into ``DIR`` first (``tgn import tafbw``; skipped
+when ``DIR`` already holds its bags).  Every bag under ``DIR`` with a ``<bag>.info.json`` whose
+``split`` matches is read through the node's decoders (``msg_adapters.scenario.read_scenario``)
+and run through the node's inference path at 2 Hz (``tgn_ros.evaluation.runner``) with every
+model; the samples are the predicted actors with a full 6 s future (``tgn_ros.evaluation
+.samples``), scored on the same samples for every model and for the constant-velocity,
+constant-acceleration and CTRV baselines (``tgn_ros.evaluation.kinematic``) in one table per
+subset (``tgn_ros.evaluation.subsets``).  Models with different pipeline settings can see
+different actors: only samples that every model predicted are scored.
+
+Writes ``OUT/eval_table.md``, ``OUT/eval.json`` and ``OUT/fde_by_subset.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import sys
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from msg_adapters.scenario import read_scenario
+
+from ..evaluation.ground_truth import GroundTruth
+from ..evaluation.runner import load_any_model, predict_record
+from ..evaluation.samples import SampleSet, collect_samples, concat
+from ..evaluation.subsets import SUBSETS, markdown_table, subset_metrics
+from ..evaluation.kinematic import BASELINES
+from ..importers.recording import import_tafbw
+from ..metrics import finite_or_none
+from ..render import bar_chart
+from ..paths import DEFAULT_MODEL, package_data_path
+
+
+def find_bags(data: str, split: str) -> List[str]:
+    """Bags under ``data`` whose info's split matches (``all``: every bag with an info file)."""
+    out = []
+    for bag in sorted(glob.glob(os.path.join(data, "**", "*.mcap"), recursive=True)):
+        side = bag + ".info.json"
+        if not os.path.isfile(side):
+            continue
+        with open(side, encoding="utf-8") as f:
+            info = json.load(f)
+        if split == "all" or str(info.get("split", "")) == split:
+            out.append(bag)
+    return out
+
+
+def _keys(s: SampleSet) -> List[Tuple[str, int, str]]:
+    return list(zip(s.recording, s.scene.tolist(), s.actor_ids))
+
+
+def merge_models(per_model: Dict[str, SampleSet]) -> SampleSet:
+    """One ``SampleSet`` holding every model's and baseline's predictions on the samples all models
+    share (baselines from the first model's set)."""
+    names = list(per_model)
+    first = per_model[names[0]]
+    common = set(_keys(first))
+    for n in names[1:]:
+        common &= set(_keys(per_model[n]))
+    idx = {n: {k: i for i, k in enumerate(_keys(per_model[n]))} for n in names}
+    rows = [i for i, k in enumerate(_keys(first)) if k in common]
+    sel = np.asarray(rows, np.int64)
+    keys = [_keys(first)[i] for i in rows]
+    pred = {}
+    scored = first.scored[sel].copy()
+    for n in names:  # a sample is scored only where every model could score it
+        order = np.asarray([idx[n][k] for k in keys], np.int64)
+        pred[n] = per_model[n].pred[n][order]
+        scored &= per_model[n].scored[order]
+    for b in BASELINES:
+        pred[b] = first.pred[b][sel]
+    return SampleSet(first.scene[sel], [first.actor_ids[i] for i in rows], scored, first.gt[sel], pred,
+                     first.sizes[sel], first.yaw0[sel], first.speed[sel], first.speed_change[sel],
+                     first.max_displacement[sel], first.element_distance[sel], [first.recording[i] for i in rows])
+
+
+def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True) -> SampleSet:
+    """Every bag through every model (module docstring); the merged ``SampleSet``."""
+    loaded = {name: load_any_model(path) for name, path in models.items()}
+    per_model: Dict[str, List[SampleSet]] = {n: [] for n in models}
+    for bag in tqdm(bags, desc="real-eval", unit="bag", disable=not progress):
+        rec = read_scenario(bag)
+        gt = GroundTruth.from_events(rec.events, rec.true_lights)
+        elems = np.array([e.position for e in rec.map_data.elements]).reshape(-1, 2)
+        for name, lm in loaded.items():
+            with torch.inference_mode():
+                preds = predict_record(rec, lm)
+            per_model[name].append(collect_samples(preds, gt, name, elems, recording=os.path.relpath(bag)))
+    return merge_models({n: concat(v) for n, v in per_model.items()})
+
+
+def _model_arg(text: str) -> Tuple[str, str]:
+    if "=" in text:
+        name, path = text.split("=", 1)
+        return name.strip(), path.strip()
+    return os.path.splitext(os.path.basename(text))[0], text
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="tgn real-eval", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", required=True, help="folder of imported bags (tgn import)")
+    ap.add_argument("--tafbw", default=None, help="TAF-BW dataset folder to import into --data first")
+    ap.add_argument("--split", default="test", help="val, test or all (the info's split)")
+    ap.add_argument("--model", action="append", type=_model_arg, default=[],
+                    help="NAME=PATH (exported model or checkpoint); default the shipped model")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(max(1, args.threads))
+    if args.tafbw and not find_bags(args.data, "all"):
+        import_tafbw(args.tafbw, args.data, log=lambda s: print(f"tgn real-eval: import: {s}", file=sys.stderr))
+    bags = find_bags(args.data, args.split)
+    if not bags:
+        print(f"tgn real-eval: error: no bags with split {args.split!r} under {args.data!r} "
+              "(import them with tgn import, or pass --tafbw)", file=sys.stderr)
+        return 1
+    models = dict(args.model) or {"shipped": package_data_path(DEFAULT_MODEL)}
+    t0 = time.perf_counter()
+    samples = evaluate_bags(bags, models, progress=not args.no_progress)
+    metrics = subset_metrics(samples)
+    wall = time.perf_counter() - t0
+    os.makedirs(args.out, exist_ok=True)
+    lines = [f"# Real traffic: {args.split} split", "",
+             f"{len(bags)} recordings, {int(samples.scored.sum())} scored samples (actors with a full 6 s future "
+             f"and a position 0.5 s before), {wall:.0f} s.", ""] + markdown_table(metrics)
+    with open(os.path.join(args.out, "eval_table.md"), "w", encoding="utf-8") as f:
+        f.write("\n".join(lines) + "\n")
+    doc = {"split": args.split, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
+           "scored_samples": int(samples.scored.sum()), "metrics": metrics}
+    with open(os.path.join(args.out, "eval.json"), "w", encoding="utf-8") as f:
+        json.dump(finite_or_none(doc), f, indent=1)
+    names = list(models) + list(BASELINES)
+    bar_chart(os.path.join(args.out, "fde_by_subset.png"), SUBSETS, names,
+              [[metrics[s][n]["fde"] for s in SUBSETS] for n in names], ylabel="FDE @ 6 s (m)",
+              title=f"Real traffic ({args.split}): FDE by subset")
+    print("\n".join(lines))
+    return 0

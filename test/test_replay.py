@@ -97,7 +97,11 @@ def test_metrics_and_determinism(replayed, ci_bag, model, tmp_path):
     assert 0.0 <= m["collision_rate"] <= 1.0
     assert m["interactions"]["count"] > 0 and 0.0 <= m["interactions"]["accuracy"] <= 1.0
     assert m["hidden_lights"]["count"] >= 0
-    assert "| ADE @ 6 s (m) |" in (mdir / "metrics.md").read_text()
+    text = (mdir / "metrics.md").read_text()
+    assert "| ADE @ 6 s (m), model / constant velocity |" in text
+    cv = m["constant_velocity"]  # the baseline on the same samples
+    assert math.isfinite(cv["ade"]) and cv["ade"] > 0 and 0.0 <= cv["collision_rate"] <= 1.0
+    assert f"{m['ade']:.3f} / {cv['ade']:.3f}" in text
     # as fast as possible is deterministic: the same predictions as the first replay
     a = _trajectories(_rosbags(replayed)[1]["/tgn_node/output/trajectories"])
     b = _trajectories(_rosbags(out)[1]["/tgn_node/output/trajectories"])

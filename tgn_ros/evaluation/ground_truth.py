@@ -1,8 +1,8 @@
 """Ground truth of a recording: every object track with its poses and sizes, and true light states.
 
-Built from the same decoded observations the node sees (``from_events``: a
-``tgn_ros.dataset.ScenarioRecord``'s events; ``tgn_ros.jobs.replay`` builds it from a bag through
-the node's decoders).  Positions at query times use ``tgn_ros.dataset.interpolate_track``, the
+Built from the same decoded observations the node sees: ``from_events`` (a
+``tgn_ros.dataset.ScenarioRecord``'s events) or ``from_bag`` (a bag through the node's decoders,
+as ``tgn replay --metrics`` and ``tgn demo`` read it).  Positions at query times use ``tgn_ros.dataset.interpolate_track``, the
 rule of the training labels.
 """
 from __future__ import annotations
@@ -12,6 +12,12 @@ from dataclasses import dataclass, field
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
+
+from msg_adapters.bag import BagReader, BagReadError
+from msg_adapters.lights import decode_marker_lights
+from msg_adapters.node_types import Odometry
+from msg_adapters.objects import decode_marker_objects, decode_odometry
+from msg_adapters.scenario import TOPIC_OBJECTS, TOPIC_TRUE_LIGHTS
 
 from ..dataset import interpolate_track
 from ..types import LightState, ObjectObservation
@@ -75,6 +81,29 @@ class GroundTruth:
         lights = [(t, {int(k): int(v) for k, v in s.items() if v != LightState.UNKNOWN}) for t, s in true_lights]
         return cls.build(obs, lights)
 
+    @classmethod
+    def from_bag(cls, bag: str, fixed_frame: str, light_ids: Iterable[int], objects_topic: str = TOPIC_OBJECTS,
+                 true_lights_topic: str = TOPIC_TRUE_LIGHTS) -> "GroundTruth":
+        """Every object observation (the node's decoders, MarkerArray or Odometry) and the true
+        light states of a bag; reading stops at damage (``error`` set)."""
+        observations: List[ObjectObservation] = []
+        lights: List[Tuple[float, Dict[int, int]]] = []
+        error = ""
+        ids = set(light_ids)
+        try:
+            for topic, msg, log_ns in BagReader(bag).messages(topics=[objects_topic, true_lights_topic]):
+                t = log_ns * 1e-9
+                if topic == objects_topic:
+                    res = (decode_odometry(msg, fixed_frame, default_stamp=t) if isinstance(msg, Odometry)
+                           else decode_marker_objects(msg, fixed_frame, default_stamp=t))
+                    observations.extend(o for o in res.items if isinstance(o, ObjectObservation))
+                else:
+                    res = decode_marker_lights(msg, ids, default_stamp=t)
+                    lights.append((t, {l.light_id: int(l.state) for l in res.lights if l.state != LightState.UNKNOWN}))
+        except BagReadError as exc:
+            error = str(exc)
+        return cls.build(observations, lights, error)
+
     def positions_at(self, track_id: str, query: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """(T, 2) positions and (T,) validity of ``track_id`` at ``query`` (T,) times."""
         tr = self.tracks.get(track_id)
@@ -85,11 +114,13 @@ class GroundTruth:
         return pos, valid
 
     def state_at(self, track_id: str, t: float) -> Optional[Tuple[float, float, float]]:
-        """(yaw, length, width) of the observation nearest to ``t``, None for an unknown track."""
+        """(yaw, length, width) of the latest observation at or before ``t`` (None if none)."""
         tr = self.tracks.get(track_id)
-        if tr is None or not len(tr[0]):
+        if tr is None:
             return None
-        i = int(np.argmin(np.abs(tr[0] - t)))
+        i = int(np.searchsorted(tr[0], t + 1e-9, side="right")) - 1
+        if i < 0:
+            return None
         return float(tr[2][i]), float(tr[3][i, 0]), float(tr[3][i, 1])
 
     def light_states_at(self, t: float) -> Dict[int, int]:

@@ -9,7 +9,8 @@ t - dt, ``p2`` at t - 2 dt (``ok2`` (A,) False where t - 2 dt is not observed). 
   without p2), p_k = p0 + v0 tau + a tau^2 / 2; the speed along the heading is not allowed to turn
   negative (a braking car stops, it does not reverse).
 * ``ctrv``: constant turn rate (from the change of the motion direction between v1 and v0, zero
-  below 1 m/s) and constant speed |v0|.
+  below 1 m/s) and constant speed |v0|; the chord direction of v0 is advanced by half a step of
+  turn to give the heading at t.
 """
 from __future__ import annotations
 
@@ -55,6 +56,7 @@ def ctrv(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, ok2: np.ndarray, horizo
     s1 = np.hypot(v1[:, 0], v1[:, 1])
     turn_ok = (speed > MIN_TURN_SPEED) & (s1 > MIN_TURN_SPEED)
     w = np.where(turn_ok, ((th0 - th1 + np.pi) % (2 * np.pi) - np.pi) / dt, 0.0)
+    th0 = th0 + 0.5 * dt * w  # the chord p1 -> p0 points along the heading at t - dt / 2
     tau = dt * np.arange(1, horizon + 1)
     th = th0[:, None] + w[:, None] * tau[None, :]
     small = np.abs(w) < 1e-4

@@ -3,7 +3,8 @@
 A sample is one actor of one prediction cycle.  ``collect_samples`` takes the ``Predictions`` of
 the cycles of one recording and its ``GroundTruth`` and returns a ``SampleSet`` of S rows (every
 predicted actor of every cycle, T = 12 steps); rows with ``scored`` True have the true position
-at t - dt and at every horizon step, and only those enter the metrics.  Actors without
+at every horizon step, and only those enter the metrics (the paper's rule).  The baselines use
+the true positions at t, t - dt and t - 2 dt; where t - dt is not observed the velocity is zero.  Actors without
 ``scored`` still take part in the collision test of their cycle.
 
 Per row: ``gt`` (S, T, 2) true future, ``pred`` {model name: (S, T, 2)} (the model and every
@@ -102,7 +103,7 @@ def collect_samples(predictions: Sequence[Predictions], gt: GroundTruth, model_n
         ok2 = pmask[:, 2]
         p2 = np.where(ok2[:, None], past[:, 2], p1)
         kin = kinematic_predictions(p0, p1, p2, ok2, horizon, dt)
-        scored = pmask[:, 4] & pmask[:, 3] & fmask.all(axis=1) & np.isfinite(p.positions).all(axis=(1, 2))
+        scored = fmask.all(axis=1) & np.isfinite(p.positions).all(axis=(1, 2))
         speed = np.hypot(*((p0 - p1) / dt).T)
         past_steps = np.hypot(*np.diff(past, axis=1).transpose(2, 0, 1)) / dt      # (a, 4)
         past_ok = pmask[:, 1:] & pmask[:, :-1]

@@ -11,7 +11,7 @@ What it does -- the code of ``tgn replay --metrics``, in this process:
 
 1. ``tgn_ros.jobs.replay.replay``: the bag's inputs through a ``TgnNode`` on simulated time,
    deterministic cycles every 0.5 s; every output topic written to ``OUT/demo_predictions.mcap``;
-2. ``replay.collect_ground_truth`` / ``compute_metrics`` / ``write_metrics``: ADE / FDE at 6 s,
+2. ``evaluation.ground_truth.GroundTruth.from_bag`` / ``evaluation.replay_metrics``: ADE / FDE at 6 s,
    collision rate, interaction accuracy against the autolabeler on the true paths, accuracy of
    the lights hidden in the input -> ``OUT/metrics.json``, ``OUT/metrics.md``, printed;
 3. ``OUT/demo.png`` (``tgn_ros.render``): the cycle with the most GOING / YIELDING actor-actor
@@ -132,7 +132,9 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Optional[List[str]] = None) -> int:
     args = _parser().parse_args(argv)
     from ..map_format import MapFormatError, load_map
-    from .replay import collect_ground_truth, compute_metrics, metrics_table, replay_command, write_metrics
+    from ..evaluation.ground_truth import GroundTruth
+    from ..evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
+    from .replay import replay_command
 
     try:
         model, bag, map_path, info = resolve_inputs(args.model, args.bag, args.map)
@@ -161,7 +163,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     except MapFormatError as exc:  # the node loaded it a moment ago; only a race could get here
         print(f"tgn demo: error: {exc}", file=sys.stderr)
         return 2
-    gt = collect_ground_truth(bag, "map", m_data.light_ids())
+    gt = GroundTruth.from_bag(bag, "map", m_data.light_ids())
     dt = res.predictions[0].dt if res.predictions else 0.5
     metrics = compute_metrics(res.predictions, gt, dt)
     metrics.update(bag=bag, model=model, map=map_path, input_error=res.error or gt.error or None, realtime=False)

@@ -33,22 +33,12 @@ the scenario info (``/scenario/info`` or ``<bag>.info.json``) when present.
 A truncated or corrupt input bag: everything before the damage is replayed, the output bag is
 closed properly (readable), the error is printed and the exit status is 1.
 
-``--metrics`` (needs ground truth in the bag): first pass over the bag collects every object track
-(the same decoders as the node) and the true light states (``/ground_truth/traffic_lights``);
-then per cycle, for the predicted actors:
-
-* ADE / FDE over the horizon (6 s) for actors whose true future exists at every step
-  (``tgn_ros.metrics.ade_fde``; true positions by ``tgn_ros.dataset.interpolate_track``, the
-  rule of the training labels);
-* collision rate of the predicted trajectories, same actors (``tgn_ros.metrics.collision_rate``,
-  sizes from the observation, scenes = cycles);
-* interaction accuracy of actor -> actor edges against ``tgn_ros.autolabel.label_interactions``
-  on the true current + future positions (unlabelled edges skipped);
-* hidden-light state accuracy: lights that were UNKNOWN in the input, predicted state vs the true
-  state at the cycle stamp.
-
-It prints a table and writes ``metrics.json`` and ``metrics.md`` to ``--metrics-out`` (default:
-the output bag's folder).
+``--metrics`` (needs ground truth in the bag): ``tgn_ros.evaluation.replay_metrics`` scores the
+predicted actors of every cycle against the bag's own tracks (read through the same decoders as
+the node, ``GroundTruth.from_bag``): ADE / FDE at 6 s and collision rate, beside constant
+velocity on the same samples; interaction accuracy against the autolabeler on the true paths;
+hidden-light accuracy.  It prints a table and writes ``metrics.json`` and ``metrics.md`` to
+``--metrics-out`` (default: the output bag's folder).
 """
 from __future__ import annotations
 
@@ -63,6 +53,9 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
+
+from tgn_ros.evaluation.ground_truth import GroundTruth
+from tgn_ros.evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
 
 TOPIC_OBJECTS = "/tgn_node/input/objects"
 TOPIC_LIGHTS = "/tgn_node/input/traffic_lights"
@@ -114,101 +107,6 @@ def read_info(bag: str) -> Dict[str, object]:
     except (BagReadError, ValueError, AttributeError):
         pass
     return {}
-
-
-@dataclass
-class Track:
-    stamps: List[float] = field(default_factory=list)
-    xy: List[Tuple[float, float]] = field(default_factory=list)
-    yaw: List[float] = field(default_factory=list)
-    size: List[Tuple[float, float]] = field(default_factory=list)
-
-
-@dataclass
-class GroundTruth:
-    """Object tracks and true light states of one bag (``--metrics``).
-
-    ``tracks``: id -> stamps (K,), xy (K, 2), yaw (K,), sizes (K, 2) (time-sorted);
-    ``lights``: time-sorted (stamp, {light id: LightState}); ``error``: read error or "".
-    """
-
-    tracks: Dict[str, Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
-    lights: List[Tuple[float, Dict[int, int]]]
-    error: str = ""
-
-    def positions_at(self, track_id: str, query: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """(T, 2) positions and (T,) valid at ``query`` seconds: ``tgn_ros.dataset.interpolate_track``,
-        the rule the training labels use (valid inside the track's span with an observation within
-        ``LABEL_TOLERANCE``)."""
-        from tgn_ros.dataset import interpolate_track
-
-        q = np.asarray(query, float)
-        tr = self.tracks.get(track_id)
-        if tr is None or len(tr[0]) == 0:
-            return np.zeros((len(q), 2)), np.zeros(len(q), bool)
-        pos, _, valid = interpolate_track(tr[0], tr[1], q)
-        return pos, valid
-
-    def state_at(self, track_id: str, t: float) -> Optional[Tuple[float, float, float]]:
-        """(yaw, length, width) of the latest observation at or before ``t`` (None if none)."""
-        tr = self.tracks.get(track_id)
-        if tr is None:
-            return None
-        i = int(np.searchsorted(tr[0], t + 1e-9, side="right")) - 1
-        if i < 0:
-            return None
-        return float(tr[2][i]), float(tr[3][i, 0]), float(tr[3][i, 1])
-
-    def light_states_at(self, t: float) -> Dict[int, int]:
-        stamps = [s for s, _ in self.lights]
-        i = int(np.searchsorted(stamps, t + 1e-9, side="right")) - 1
-        return dict(self.lights[i][1]) if i >= 0 else {}
-
-
-def collect_ground_truth(bag: str, fixed_frame: str, light_ids, objects_topic: str = TOPIC_OBJECTS,
-                         true_lights_topic: str = TOPIC_TRUE_LIGHTS) -> GroundTruth:
-    """First pass over the bag (same decoders as the node); stops at damage (``error`` set)."""
-    from msg_adapters.bag import BagReader, BagReadError
-    from msg_adapters.lights import decode_marker_lights
-    from msg_adapters.objects import decode_marker_objects, decode_odometry
-    from msg_adapters.node_types import Odometry
-    from tgn_ros.types import LightState, ObjectObservation
-
-    tracks: Dict[str, Track] = {}
-    lights: List[Tuple[float, Dict[int, int]]] = []
-    error = ""
-    try:
-        for topic, msg, log_ns in BagReader(bag).messages(topics=[objects_topic, true_lights_topic]):
-            t = log_ns / NS
-            if topic == objects_topic:
-                res = (decode_odometry(msg, fixed_frame, default_stamp=t) if isinstance(msg, Odometry)
-                       else decode_marker_objects(msg, fixed_frame, default_stamp=t))
-                for o in res.items:
-                    if not isinstance(o, ObjectObservation):
-                        continue
-                    if not all(math.isfinite(v) for v in (o.stamp, o.x, o.y, o.yaw)):
-                        continue
-                    tr = tracks.setdefault(o.track_id, Track())
-                    tr.stamps.append(o.stamp)
-                    tr.xy.append((o.x, o.y))
-                    tr.yaw.append(o.yaw)
-                    tr.size.append((o.length, o.width))
-            else:
-                res = decode_marker_lights(msg, set(light_ids), default_stamp=t)
-                lights.append((t, {l.light_id: int(l.state) for l in res.lights if l.state != LightState.UNKNOWN}))
-    except BagReadError as exc:
-        error = str(exc)
-    out = {}
-    for tid, tr in tracks.items():
-        st = np.asarray(tr.stamps, float)
-        order = np.argsort(st, kind="stable")
-        st = st[order]
-        keep = np.concatenate([[True], np.diff(st) > 0]) if len(st) else np.zeros(0, bool)
-        idx = order[keep]
-        out[tid] = (st[keep], np.asarray(tr.xy, float)[idx], np.asarray(tr.yaw, float)[idx],
-                    np.asarray(tr.size, float)[idx])
-    lights.sort(key=lambda x: x[0])
-    return GroundTruth(out, lights, error)
 
 
 # ----------------------------------------------------------------------------- replay
@@ -381,129 +279,6 @@ def _pace(session, wall0: float, sim0: int, target_ns: int, speed: float) -> Non
         time.sleep(min(0.01, (target_ns - sim) / NS / speed))
 
 
-# ----------------------------------------------------------------------------- metrics
-def compute_metrics(predictions: list, gt: GroundTruth, dt: float) -> Dict[str, object]:
-    """Metrics over the replayed cycles (see module doc); JSON-ready except for NaN."""
-    from tgn_ros.autolabel import label_interactions
-    from tgn_ros.metrics import ade_fde, classification_report, collision_rate
-    from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, LightState
-
-    pred_all, gt_all, mask_all, sizes_all, yaw_all, scene_all = [], [], [], [], [], []
-    y_edge_true, y_edge_pred = [], []
-    y_light_true, y_light_pred = [], []
-    for c, p in enumerate(predictions):
-        a = len(p.actor_ids)
-        if a:
-            horizon = p.positions.shape[1]
-            times = p.stamp + dt * np.arange(1, horizon + 1)
-            fut = np.zeros((a, horizon, 2))
-            fmask = np.zeros((a, horizon), bool)
-            cur = np.zeros((a, 2))
-            cur_ok = np.zeros(a, bool)
-            sizes = np.tile([4.5, 1.8], (a, 1))
-            yaw0 = np.zeros(a)
-            for i, tid in enumerate(p.actor_ids):
-                fut[i], fmask[i] = gt.positions_at(tid, times)
-                cpos, cvalid = gt.positions_at(tid, np.array([p.stamp]))
-                cur[i], cur_ok[i] = cpos[0], cvalid[0]
-                st = gt.state_at(tid, p.stamp)
-                if st is not None:
-                    yaw0[i], sizes[i, 0], sizes[i, 1] = st
-            pred_all.append(p.positions)
-            gt_all.append(fut)
-            mask_all.append(fmask)
-            sizes_all.append(sizes)
-            yaw_all.append(yaw0)
-            scene_all.append(np.full(a, c))
-            # interactions: actor -> actor edges against the autolabeler on the true paths
-            index = {tid: i for i, tid in enumerate(p.actor_ids)}
-            pairs = [(index[s], index[d], e) for e, (s, d) in enumerate(zip(p.edge_src, p.edge_dst))
-                     if s in index and d in index]
-            if pairs:
-                paths = np.concatenate([cur[:, None], fut], axis=1)
-                pmask = np.concatenate([cur_ok[:, None], fmask], axis=1)
-                edges = np.array([[i for i, _, _ in pairs], [j for _, j, _ in pairs]], np.int64)
-                labels = label_interactions(paths, pmask, sizes, edges, dt=dt)
-                pl = p.edge_labels
-                for (_, _, e), lab in zip(pairs, labels):
-                    if lab >= 0:
-                        y_edge_true.append(int(lab))
-                        y_edge_pred.append(int(pl[e]))
-        truth = gt.light_states_at(p.stamp)
-        for lid, probs, inferred in zip(p.light_ids, p.light_probs, p.light_inferred):
-            true_state = truth.get(int(lid))
-            if inferred and true_state is not None and true_state != int(LightState.UNKNOWN):
-                y_light_true.append(int(true_state))
-                y_light_pred.append(int(np.argmax(probs)))
-    if pred_all:
-        pred_cat, gt_cat, mask_cat = (np.concatenate(x) for x in (pred_all, gt_all, mask_all))
-        ade, fde, count = ade_fde(pred_cat, gt_cat, mask_cat)
-        full = mask_cat.all(axis=1)
-        cr = collision_rate(pred_cat, np.concatenate(sizes_all), np.concatenate(scene_all),
-                            yaw0=np.concatenate(yaw_all), valid=full) if full.any() else float("nan")
-        actor_samples = int(len(pred_cat))
-    else:
-        ade = fde = cr = float("nan")
-        count = actor_samples = 0
-    return {
-        "cycles": len(predictions),
-        "actor_samples": actor_samples,
-        "actors_with_full_future": int(count),
-        "horizon_s": float(dt * (predictions[0].positions.shape[1] if predictions and len(predictions[0].positions.shape) == 3 else 12)),
-        "ade": ade,
-        "fde": fde,
-        "collision_rate": cr,
-        "interactions": classification_report(y_edge_true, y_edge_pred, INTERACTION_NAMES),
-        "hidden_lights": classification_report(y_light_true, y_light_pred, LIGHT_CLASS_NAMES),
-    }
-
-
-def _f(x, digits: int = 3) -> str:
-    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
-
-
-def metrics_table(m: Dict[str, object]) -> List[Tuple[str, str]]:
-    inter, lights = m["interactions"], m["hidden_lights"]
-    rows = [
-        ("cycles", str(m["cycles"])),
-        ("actor samples (with full 6 s future)", f"{m['actor_samples']} ({m['actors_with_full_future']})"),
-        (f"ADE @ {m['horizon_s']:g} s (m)", _f(m["ade"])),
-        (f"FDE @ {m['horizon_s']:g} s (m)", _f(m["fde"])),
-        ("collision rate (%)", _f(100 * m["collision_rate"] if math.isfinite(m["collision_rate"]) else float("nan"), 2)),
-        (f"interaction accuracy ({inter['count']} edges)", _f(inter["accuracy"])),
-        ("interaction macro F1", _f(inter["macro_f1"])),
-        (f"hidden-light accuracy ({lights['count']} lights)", _f(lights["accuracy"])),
-    ]
-    for name, r in inter["per_class"].items():
-        rows.append((f"  {name} P / R / F1 (n={r['support']})",
-                     f"{_f(r['precision'])} / {_f(r['recall'])} / {_f(r['f1'])}"))
-    return rows
-
-
-def write_metrics(m: Dict[str, object], out_dir: str) -> Tuple[str, str]:
-    from tgn_ros.metrics import finite_or_none
-
-    os.makedirs(out_dir, exist_ok=True)
-    jpath, mpath = os.path.join(out_dir, "metrics.json"), os.path.join(out_dir, "metrics.md")
-    with open(jpath + ".tmp", "w", encoding="utf-8") as f:
-        json.dump(finite_or_none(m), f, indent=1, sort_keys=True)
-    os.replace(jpath + ".tmp", jpath)
-    lines = ["# Replay metrics", "", f"bag: `{m.get('bag', '')}`, model: `{m.get('model', '')}`, map: `{m.get('map', '')}`", "",
-             "| metric | value |", "|---|---|"]
-    lines += [f"| {k.strip()} | {v} |" for k, v in metrics_table(m)]
-    inter = m["interactions"]
-    lines += ["", "Interaction confusion (rows = autolabel, columns = predicted): " + ", ".join(inter["names"]), ""]
-    lines += ["| | " + " | ".join(inter["names"]) + " |", "|---" * (len(inter["names"]) + 1) + "|"]
-    for name, row in zip(inter["names"], inter["confusion"]):
-        lines.append(f"| {name} | " + " | ".join(str(v) for v in row) + " |")
-    if m.get("input_error"):
-        lines += ["", f"**Input bag damaged**: {m['input_error']} (metrics cover the part before the damage)"]
-    with open(mpath + ".tmp", "w", encoding="utf-8") as f:
-        f.write("\n".join(lines) + "\n")
-    os.replace(mpath + ".tmp", mpath)
-    return jpath, mpath
-
-
 # ----------------------------------------------------------------------------- CLI
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="tgn replay", description=__doc__.split("\n\n")[0])
@@ -563,7 +338,7 @@ def main(argv: Optional[List[str]] = None) -> int:
 
         used_map = load_map(params["map_path"] or package_data_path(DEFAULT_MAP))
         fixed_frame = str(params.get("fixed_frame", "map"))
-        gt = collect_ground_truth(bag, fixed_frame, used_map.light_ids())
+        gt = GroundTruth.from_bag(bag, fixed_frame, used_map.light_ids())
         dt = res.predictions[0].dt if res.predictions else 0.5
         m = compute_metrics(res.predictions, gt, dt)
         m.update(bag=bag, model=params["model_path"] or "(shipped)", map=params["map_path"] or "(shipped)",

@@ -1,0 +1,70 @@
+"""Evaluation library: kinematic baselines, samples against ground truth, subset metrics."""
+import math
+
+import numpy as np
+
+from tgn_ros.evaluation.ground_truth import GroundTruth
+from tgn_ros.evaluation.kinematic import constant_acceleration, constant_velocity, ctrv
+from tgn_ros.evaluation.samples import collect_samples
+from tgn_ros.evaluation.subsets import markdown_table, subset_masks, subset_metrics
+from tgn_ros.predictions import Predictions
+from tgn_ros.types import ObjectObservation
+
+DT = 0.5
+
+
+def test_constant_velocity_and_acceleration():
+    p0, p1, p2 = np.array([[10.0, 0.0]]), np.array([[5.0, 0.0]]), np.array([[0.0, 0.0]])
+    cv = constant_velocity(p0, p1, 12, DT)
+    np.testing.assert_allclose(cv[0, :, 0], 10 + 10 * DT * np.arange(1, 13))
+    # braking 10 -> 8 m/s in 0.5 s (a = -4 m/s^2): stops after 2 s, 10 + 8 * 2 - 4 * 4 / 2 = 18 m
+    ca = constant_acceleration(p0, np.array([[6.0, 0.0]]), np.array([[1.0, 0.0]]), np.array([True]), 12, DT)
+    np.testing.assert_allclose(ca[0, -1], [18.0, 0.0], atol=1e-9)
+    assert (np.diff(ca[0, :, 0]) >= -1e-12).all()  # never reverses
+
+
+def test_ctrv_follows_a_circle():
+    r, w = 20.0, 0.2  # 4 m/s on a circle of 20 m
+    ang = lambda t: w * t
+    pos = lambda t: np.array([[r * math.sin(ang(t)), r - r * math.cos(ang(t))]])
+    pred = ctrv(pos(0.0), pos(-DT), pos(-2 * DT), np.array([True]), 12, DT)
+    truth = np.concatenate([pos(DT * k) for k in range(1, 13)])
+    # speed from the chord is slightly short of the arc: within 0.1 m after 6 s
+    assert np.linalg.norm(pred[0] - truth, axis=1).max() < 0.1
+
+
+def _gt(tracks):
+    obs = []
+    for tid, (speed, stop) in tracks.items():
+        for k in range(0, 200):
+            t = 100.0 + 0.1 * k
+            x = speed * min(t - 100.0, stop)
+            obs.append(ObjectObservation(tid, "car", t, x, 5.0 * int(tid), 0.0))
+    return GroundTruth.build(obs)
+
+
+def _pred(stamp, ids, gt, offset):
+    a = len(ids)
+    pos = np.zeros((a, 12, 2))
+    for i, tid in enumerate(ids):
+        pos[i], _ = gt.positions_at(tid, stamp + DT * np.arange(1, 13))
+    pos[:, :, 0] += offset
+    return Predictions(stamp, "map", DT, list(ids), pos, np.zeros_like(pos), [], [], np.zeros((0, 3)), [],
+                       np.zeros((0, 3)), [])
+
+
+def test_samples_subsets_and_baselines():
+    gt = _gt({"1": (10.0, 99.0), "2": (0.0, 0.0), "3": (10.0, 4.0)})  # moving, standing, braking at 104 s
+    preds = [_pred(102.0, ["1", "2", "3"], gt, 0.5), _pred(102.5, ["1", "2", "3"], gt, 0.5)]
+    s = collect_samples(preds, gt, "m", element_xy=np.array([[20.0, 5.0]]))
+    assert len(s) == 6 and s.scored.all()
+    np.testing.assert_allclose(s.speed, [10, 0, 10] * 2, atol=1e-6)
+    masks = subset_masks(s)
+    assert masks["stationary"].tolist() == [False, True, False] * 2
+    assert masks["speed change"].tolist() == [False, False, True] * 2
+    m = subset_metrics(s)
+    assert abs(m["all"]["m"]["ade"] - 0.5) < 1e-6 and abs(m["all"]["m"]["fde"] - 0.5) < 1e-6
+    assert m["moving"]["constant velocity"]["ade"] > 1.0     # the braking car
+    assert m["stationary"]["constant velocity"]["ade"] < 1e-6 and m["stationary"]["m"]["within_1m"] == 1.0
+    lines = markdown_table(m)
+    assert any(l.startswith("| all | m | 6 | 0.500 |") for l in lines)

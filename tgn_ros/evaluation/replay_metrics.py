@@ -1,0 +1,162 @@
+"""Metrics of replayed prediction cycles against a recording's ground truth (``tgn replay
+--metrics``, ``tgn demo``), with constant velocity on the same samples.
+
+For the predicted actors of every cycle (``tgn_ros.evaluation.samples``):
+
+* ADE / FDE over the horizon (6 s) for actors whose true future exists at every step
+  (``tgn_ros.metrics.ade_fde``; true positions by ``tgn_ros.dataset.interpolate_track``, the
+  rule of the training labels);
+* collision rate of the predicted trajectories, same actors (``tgn_ros.metrics.collision_rate``,
+  sizes from the observation, scenes = cycles);
+* the same three for constant velocity from the true positions at t and t - 0.5 s
+  (``tgn_ros.evaluation.kinematic``), so a user sees whether the model beats it;
+* interaction accuracy of actor -> actor edges against ``tgn_ros.autolabel.label_interactions``
+  on the true current + future positions (unlabelled edges skipped);
+* hidden-light state accuracy: lights that were UNKNOWN in the input, predicted state vs the true
+  state at the cycle stamp.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from typing import Dict, List, Sequence, Tuple
+
+import numpy as np
+
+from ..autolabel import label_interactions
+from ..metrics import ade_fde, classification_report, collision_rate, finite_or_none
+from ..predictions import Predictions
+from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, LightState
+from .ground_truth import GroundTruth
+from .samples import collect_samples
+
+MODEL = "model"
+REFERENCE = "constant velocity"
+
+
+def trajectory_metrics(predictions: Sequence[Predictions], gt: GroundTruth) -> Dict[str, Dict[str, float]]:
+    """{"model" | "constant velocity": {ade, fde, collision_rate, count}} on the same samples."""
+    s = collect_samples(predictions, gt, MODEL)
+    out = {}
+    for name in (MODEL, REFERENCE):
+        pred = s.pred[name]
+        mask = np.repeat(s.scored[:, None], pred.shape[1], axis=1) if len(s) else np.zeros((0, 12), bool)
+        if s.scored.any():
+            ade, fde, n = ade_fde(pred, s.gt, mask)
+            cr = collision_rate(pred, s.sizes, s.scene, yaw0=s.yaw0, valid=s.scored)
+        else:
+            ade = fde = cr = float("nan")
+            n = 0
+        out[name] = {"ade": ade, "fde": fde, "collision_rate": cr, "count": int(n), "samples": len(s)}
+    return out
+
+
+def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: List[int], y_pred: List[int]) -> None:
+    a = len(p.actor_ids)
+    index = {tid: i for i, tid in enumerate(p.actor_ids)}
+    pairs = [(index[s], index[d], e) for e, (s, d) in enumerate(zip(p.edge_src, p.edge_dst))
+             if s in index and d in index]
+    if not pairs:
+        return
+    horizon = p.positions.shape[1]
+    times = p.stamp + dt * np.arange(0, horizon + 1)
+    paths = np.zeros((a, horizon + 1, 2))
+    pmask = np.zeros((a, horizon + 1), bool)
+    sizes = np.tile([4.5, 1.8], (a, 1))
+    for i, tid in enumerate(p.actor_ids):
+        paths[i], pmask[i] = gt.positions_at(tid, times)
+        st = gt.state_at(tid, p.stamp)
+        if st is not None:
+            sizes[i] = st[1], st[2]
+    edges = np.array([[i for i, _, _ in pairs], [j for _, j, _ in pairs]], np.int64)
+    labels = label_interactions(paths, pmask, sizes, edges, dt=dt)
+    pl = p.edge_labels
+    for (_, _, e), lab in zip(pairs, labels):
+        if lab >= 0:
+            y_true.append(int(lab))
+            y_pred.append(int(pl[e]))
+
+
+def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: float) -> Dict[str, object]:
+    """Metrics over the replayed cycles (module docstring); JSON-ready except for NaN."""
+    traj = trajectory_metrics(predictions, gt)
+    y_edge_true: List[int] = []
+    y_edge_pred: List[int] = []
+    y_light_true: List[int] = []
+    y_light_pred: List[int] = []
+    for p in predictions:
+        if len(p.actor_ids):
+            _interactions(p, gt, dt, y_edge_true, y_edge_pred)
+        truth = gt.light_states_at(p.stamp)
+        for lid, probs, inferred in zip(p.light_ids, p.light_probs, p.light_inferred):
+            true_state = truth.get(int(lid))
+            if inferred and true_state is not None and true_state != int(LightState.UNKNOWN):
+                y_light_true.append(int(true_state))
+                y_light_pred.append(int(np.argmax(probs)))
+    horizon = predictions[0].positions.shape[1] if predictions and predictions[0].positions.ndim == 3 else 12
+    model = traj[MODEL]
+    return {
+        "cycles": len(predictions),
+        "actor_samples": model["samples"],
+        "actors_with_full_future": model["count"],
+        "horizon_s": float(dt * horizon),
+        "ade": model["ade"],
+        "fde": model["fde"],
+        "collision_rate": model["collision_rate"],
+        "constant_velocity": {k: traj[REFERENCE][k] for k in ("ade", "fde", "collision_rate")},
+        "interactions": classification_report(y_edge_true, y_edge_pred, INTERACTION_NAMES),
+        "hidden_lights": classification_report(y_light_true, y_light_pred, LIGHT_CLASS_NAMES),
+    }
+
+
+def _f(x, digits: int = 3) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
+
+
+def _pct(x) -> str:
+    return _f(100 * x if x is not None and math.isfinite(x) else float("nan"), 2)
+
+
+def metrics_table(m: Dict[str, object]) -> List[Tuple[str, str]]:
+    """(label, value) rows of ``compute_metrics``' result, constant velocity beside the model."""
+    inter, lights = m["interactions"], m["hidden_lights"]
+    cv = m.get("constant_velocity") or {}
+    h = f"{m['horizon_s']:g}"
+    rows = [
+        ("cycles", str(m["cycles"])),
+        ("actor samples (with full 6 s future)", f"{m['actor_samples']} ({m['actors_with_full_future']})"),
+        (f"ADE @ {h} s (m), model / constant velocity", f"{_f(m['ade'])} / {_f(cv.get('ade'))}"),
+        (f"FDE @ {h} s (m), model / constant velocity", f"{_f(m['fde'])} / {_f(cv.get('fde'))}"),
+        ("collision rate (%), model / constant velocity", f"{_pct(m['collision_rate'])} / {_pct(cv.get('collision_rate'))}"),
+        (f"interaction accuracy ({inter['count']} edges)", _f(inter["accuracy"])),
+        ("interaction macro F1", _f(inter["macro_f1"])),
+        (f"hidden-light accuracy ({lights['count']} lights)", _f(lights["accuracy"])),
+    ]
+    for name, r in inter["per_class"].items():
+        rows.append((f"  {name} P / R / F1 (n={r['support']})",
+                     f"{_f(r['precision'])} / {_f(r['recall'])} / {_f(r['f1'])}"))
+    return rows
+
+
+def write_metrics(m: Dict[str, object], out_dir: str) -> Tuple[str, str]:
+    """``metrics.json`` and ``metrics.md`` in ``out_dir``; returns their paths."""
+    os.makedirs(out_dir, exist_ok=True)
+    jpath, mpath = os.path.join(out_dir, "metrics.json"), os.path.join(out_dir, "metrics.md")
+    with open(jpath + ".tmp", "w", encoding="utf-8") as f:
+        json.dump(finite_or_none(m), f, indent=1, sort_keys=True)
+    os.replace(jpath + ".tmp", jpath)
+    lines = ["# Replay metrics", "", f"bag: `{m.get('bag', '')}`, model: `{m.get('model', '')}`, map: `{m.get('map', '')}`", "",
+             "| metric | value |", "|---|---|"]
+    lines += [f"| {k.strip()} | {v} |" for k, v in metrics_table(m)]
+    inter = m["interactions"]
+    lines += ["", "Interaction confusion (rows = autolabel, columns = predicted): " + ", ".join(inter["names"]), ""]
+    lines += ["| | " + " | ".join(inter["names"]) + " |", "|---" * (len(inter["names"]) + 1) + "|"]
+    for name, row in zip(inter["names"], inter["confusion"]):
+        lines.append(f"| {name} | " + " | ".join(str(v) for v in row) + " |")
+    if m.get("input_error"):
+        lines += ["", f"**Input bag damaged**: {m['input_error']} (metrics cover the part before the damage)"]
+    with open(mpath + ".tmp", "w", encoding="utf-8") as f:
+        f.write("\n".join(lines) + "\n")
+    os.replace(mpath + ".tmp", mpath)
+    return jpath, mpath

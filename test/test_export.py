@@ -10,7 +10,7 @@ from tgn_ros.jobs import export as export_job
 from tgn_ros.model.config import pipeline_for, preset
 from tgn_ros.model.export import (ModelLoadError, build_meta, export_model, load_checkpoint, load_model,
                                   model_from_checkpoint, quiet_torchscript, save_checkpoint)
-from tgn_ros.model.tgn import build_model
+from tgn_ros.model.registry import build_model
 from tgn_ros.types import NodeType
 
 torch.set_num_threads(1)

@@ -72,3 +72,64 @@ def test_colcon_build_installs_ros2_run_entry(tmp_path):
     assert (install / "share" / "ament_index" / "resource_index" / "packages" / "tgn_ros").is_file()
     assert (install / "share" / "tgn_ros" / "package.xml").is_file()
     assert (install / "share" / "tgn_ros" / "params" / "tgn_node.yaml").is_file()
+
+
+def _module_imports():
+    """{module: modules of tgn_ros / msg_adapters it imports at module level}."""
+    def name(p: Path) -> str:
+        parts = list(p.relative_to(ROOT).with_suffix("").parts)
+        return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+    files = {name(p): p for pkg in ("tgn_ros", "msg_adapters") for p in (ROOT / pkg).rglob("*.py")}
+    graph = {}
+    for mod, path in files.items():
+        pkg = mod if path.name == "__init__.py" else mod.rsplit(".", 1)[0]
+        deps = set()
+        for node in ast.parse(path.read_text(encoding="utf-8")).body:
+            if isinstance(node, ast.ImportFrom):
+                base = pkg.split(".")[:len(pkg.split(".")) - node.level + 1] if node.level else []
+                target = ".".join(base + ([node.module] if node.module else []))
+                names = [target] + [f"{target}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            deps.update(n for n in names if n in files and n != mod)
+        graph[mod] = deps
+    return graph
+
+
+def _cycle(graph):
+    """One import cycle as a list of modules, or None."""
+    state = {}
+    path = []
+
+    def visit(v):
+        state[v] = 1
+        path.append(v)
+        for w in sorted(graph[v]):
+            if state.get(w) == 1:
+                return path[path.index(w):] + [w]
+            if w not in state:
+                found = visit(w)
+                if found:
+                    return found
+        state[v] = 2
+        path.pop()
+        return None
+
+    for v in sorted(graph):
+        if v not in state:
+            found = visit(v)
+            if found:
+                return found
+    return None
+
+
+def test_no_import_cycle():
+    graph = _module_imports()
+    assert "tgn_ros.model.tgn" not in graph["tgn_ros.model.baselines"]
+    assert "tgn_ros.model.baselines" not in graph["tgn_ros.model.tgn"]
+    cycle = _cycle(graph)
+    assert cycle is None, "import cycle: " + " -> ".join(cycle)
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]

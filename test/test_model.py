@@ -10,11 +10,13 @@ import torch
 from tgn_ros.geometry import node_to_map_vectors
 from tgn_ros.graph_batch import GraphBatch
 from tgn_ros.model import losses
-from tgn_ros.model.blocks import EdgeModel, TypedEdgeModel, aggregate, edge_features, edge_frames
-from tgn_ros.model.config import PRESETS, ModelConfig, check_pipeline, pipeline_for, preset
+from tgn_ros.model.blocks import (GNNBlock, TypedEdgeModel, TypedGNNBlock, aggregate, edge_features, edge_frames,
+                                  step_block, step_block_nodes)
+from tgn_ros.model.config import MODEL_KINDS, PRESETS, ModelConfig, check_pipeline, pipeline_for, preset
 from tgn_ros.model.encoders import conv_output_size
 from tgn_ros.model.postprocess import to_predictions
-from tgn_ros.model.tgn import build_model, force_interaction
+from tgn_ros.model.registry import MODELS, build_model
+from tgn_ros.model.tgn import force_interaction
 from tgn_ros.types import Interaction, LightState, NodeType
 
 torch.set_num_threads(1)
@@ -132,18 +134,33 @@ def test_frame_rotation_matches_geometry():
     np.testing.assert_allclose(back.numpy(), v, atol=1e-12)
 
 
+# ------------------------------------------------------------------ reference definitions
+def typed_edge_reference(edge, e, h, src, dst, probs):
+    """Paper eq. 5 by definition: sum_p probs[:, p] * EdgeModel_p(e, h_src, h_dst) -> (E, He)."""
+    return sum(probs[:, p:p + 1] * m(e, h, src, dst) for p, m in enumerate(edge.models))
+
+
+def block_reference(block, e, h, src, dst, probs):
+    """One GNN block by definition (eq. 2-3, typed eq. 5-6): edge update, sum aggregation of
+    the new edge embeddings, node update -> (e' (E, He), h' (N, H))."""
+    if isinstance(block.edge, TypedEdgeModel):
+        e_new = typed_edge_reference(block.edge, e, h, src, dst, probs)
+    else:
+        e_new = block.edge(e, h, src, dst)
+    return e_new, block.node(h, aggregate(e_new, dst, h.shape[0]))
+
+
 def _reference_rollout(dec, h, s0, poses, ei, probs, is_element, use_velocity, pos_scale, vel_scale, dt):
     """RecurrentGraphDecoder by the paper's per-step definition: edge features from the current
-    states (elements at s0), the blocks' own forward / nodes_only, GRU, head, the state update
-    of the tgn module docstring."""
+    states (elements at s0), every block by ``block_reference``, GRU, head, the state update
+    of the decoders module docstring."""
     src, dst = ei[0], ei[1]
     s, out = s0, []
     for _ in range(dec.horizon):
         e = edge_features(poses, torch.where(is_element.unsqueeze(1), s0, s), ei, pos_scale, vel_scale,
                           dec.edge_velocity)
-        for block in dec.blocks:
-            e, h = block(e, h, src, dst, probs)
-        h = dec.last[0].nodes_only(e, h, src, dst, probs)
+        for block in list(dec.blocks) + list(dec.last):
+            e, h = block_reference(block, e, h, src, dst, probs)
         v_in = s[:, 2:4] / vel_scale if use_velocity else torch.zeros_like(s[:, 2:4])
         h = dec.gru(torch.cat([s[:, 0:2] / pos_scale, v_in], 1), h)
         d = dec.head(h)
@@ -196,26 +213,56 @@ def test_decoder_rollout_matches_per_step_definition(name, graph):
         torch.testing.assert_close(scripted(h, s0, x["node_poses"], ei, probs, is_element), ref, rtol=1e-6, atol=1e-6)
 
 
-def test_typed_edge_model_equals_weighted_sum_of_its_models():
+@pytest.mark.parametrize("typed", [True, False])
+def test_step_block_is_the_block_definition(typed):
+    """``prepare`` + ``step_block`` / ``step_block_nodes`` (the decoder's path) give the block's
+    definition, typed (weighted sum of its P edge models) and untyped; no edges give zeros."""
+    torch.manual_seed(0)
+    n, e = 5, 9
+    h = torch.randn(n, 8, dtype=torch.float64)
+    ef = torch.randn(e, 4, dtype=torch.float64)
+    src, dst = torch.randint(0, n, (e,)), torch.randint(0, n, (e,))
+    probs = torch.softmax(torch.randn(e, 3, dtype=torch.float64), 1)
+    block = (TypedGNNBlock(4, 8, 6, 3) if typed else GNNBlock(4, 8, 6)).double()
+    for p in block.node.norm.parameters():  # off the LayerNorm's identity init
+        torch.nn.init.normal_(p)
+    ref_e, ref_h = block_reference(block, ef, h, src, dst, probs)
+    w = block.prepare(probs, dst, n)
+    got_e, got_h = step_block(w, ef, h, src, dst)
+    torch.testing.assert_close(got_e, ref_e, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(got_h, ref_h, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(step_block_nodes(w, ef, h, src, dst), ref_h, rtol=1e-12, atol=1e-12)
+    if not typed:
+        torch.testing.assert_close(block(ef, h, src, dst, probs)[1], ref_h, rtol=1e-12, atol=1e-12)
+    empty = torch.zeros(0, dtype=torch.int64)
+    w0 = block.prepare(probs[:0], empty, n)
+    torch.testing.assert_close(step_block_nodes(w0, ef[:0], h, empty, empty),
+                               block.node(h, torch.zeros(n, 6, dtype=torch.float64)))
+
+
+def test_edge_model_is_a_linear_over_the_concatenation():
     torch.manual_seed(0)
     n, e = 5, 9
     h = torch.randn(n, 8)
     ef = torch.randn(e, 4)
     src, dst = torch.randint(0, n, (e,)), torch.randint(0, n, (e,))
-    probs = torch.softmax(torch.randn(e, 3), 1)
-    typed = TypedEdgeModel(4, 8, 6, 3)
-    ref = sum(probs[:, p:p + 1] * m(ef, h, src, dst) for p, m in enumerate(typed.models))
-    torch.testing.assert_close(typed(ef, h, src, dst, probs), ref)
-    torch.testing.assert_close(typed.aggregated(ef, h, src, dst, probs), aggregate(ref, dst, n))
+    m = TypedEdgeModel(4, 8, 6, 3).models[0]
     # the decomposed first layer is a Linear over [e, h_src, h_dst]
-    m = typed.models[0]
     w = torch.cat([m.lin_e.weight, m.lin_src.weight, m.lin_dst.weight], 1)
     full = torch.relu(torch.cat([ef, h[src], h[dst]], 1) @ w.t() + m.lin_e.bias) @ m.lin_out.weight.t() + m.lin_out.bias
     torch.testing.assert_close(m(ef, h, src, dst), full)
     torch.testing.assert_close(m.aggregated(ef, h, src, dst), aggregate(full, dst, n))
     # no edges: zeros, no special case
     empty = torch.zeros(0, dtype=torch.int64)
-    assert typed.aggregated(ef[:0], h, empty, empty, probs[:0]).abs().sum() == 0
+    assert m.aggregated(ef[:0], h, empty, empty).abs().sum() == 0
+
+
+def test_registry_covers_every_model_kind():
+    assert set(MODELS) == set(MODEL_KINDS)
+    for kind, cls in MODELS.items():
+        assert type(build_model(small(kind))) is cls
+    with pytest.raises(ValueError, match="TrafficGraphNet needs model_kind 'tgn', got 'rasternet'"):
+        MODELS["tgn"](small("rasternet"))
 
 
 def test_edge_probs_override_changes_trajectories():

@@ -5,7 +5,7 @@ import torch
 
 from test_model import make_inputs, small
 from tgn_ros.model import precision
-from tgn_ros.model.tgn import build_model
+from tgn_ros.model.registry import build_model
 
 pytestmark = [pytest.mark.filterwarnings(f"ignore:`torch.jit.{f}` is deprecated:DeprecationWarning")
               for f in ("script", "save", "load")]

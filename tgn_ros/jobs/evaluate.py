@@ -120,7 +120,7 @@ def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, preci
 
 def constvel_model(pipeline_cfg: PipelineConfig) -> EvalModel:
     from ..model.config import preset
-    from ..model.tgn import build_model
+    from ..model.registry import build_model
 
     cfg = preset("constvel", pipeline_cfg)
     return EvalModel("constant velocity", build_model(cfg).eval(), cfg, pipeline_cfg, "")

@@ -61,7 +61,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     from ..config import PipelineConfig, RasterSpec
     from ..model.config import PRESETS, pipeline_for, preset
     from ..model.export import ModelLoadError, export_model, load_model, model_from_checkpoint
-    from ..model.tgn import build_model
+    from ..model.registry import build_model
 
     try:
         if args.random_init:

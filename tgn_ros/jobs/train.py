@@ -145,7 +145,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
     from ..model.config import preset
     from ..model.export import load_checkpoint, save_checkpoint
     from ..model.losses import class_weights_from_counts, loss_from_batch
-    from ..model.tgn import build_model
+    from ..model.registry import build_model
 
     world, rank = _dist_info()
     if world > 1 and not dist.is_initialized():

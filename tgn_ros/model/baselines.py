@@ -25,10 +25,10 @@ from typing import Dict, Optional
 import torch
 from torch import Tensor, nn
 
+from .base import EncodedModel, ScriptedModel
 from .blocks import EdgeModel, edge_features
 from .config import ModelConfig
-from .encoders import NodeEncoder, prepare_states
-from .tgn import MLPDecoder, RNNDecoder, ScriptedModel, apply_type_override
+from .decoders import plain_decoder
 
 
 def _outputs(traj: Tensor, num_edges: int) -> Dict[str, Tensor]:
@@ -38,33 +38,17 @@ def _outputs(traj: Tensor, num_edges: int) -> Dict[str, Tensor]:
             "light_logits": torch.zeros((n, 3), dtype=traj.dtype, device=traj.device)}
 
 
-def _plain_decoder(cfg: ModelConfig) -> nn.Module:
-    if cfg.decoder == "rnn":
-        return RNNDecoder(cfg)
-    if cfg.decoder == "mlp":
-        return MLPDecoder(cfg)
-    raise ValueError(f"ModelConfig.decoder: {cfg.model_kind} supports 'rnn' or 'mlp', got {cfg.decoder!r}")
-
-
-class RasterNet(ScriptedModel):
+class RasterNet(EncodedModel):
     def __init__(self, cfg: ModelConfig):
-        super().__init__(cfg)
-        if cfg.model_kind != "rasternet":
-            raise ValueError(f"RasterNet needs model_kind 'rasternet', got {cfg.model_kind!r}")
-        self.encoder = NodeEncoder(cfg.hidden, 7, cfg.raster_channels, cfg.raster_height, cfg.raster_width,
-                                   cfg.cnn_layers, cfg.cnn_channels)
-        self.decoder = _plain_decoder(cfg)
+        super().__init__(cfg, "rasternet")
+        self.decoder = plain_decoder(cfg)
 
     @torch.jit.export
     def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
                edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
                ) -> Dict[str, Tensor]:
-        self.check(node_types, node_poses, past_states, rasters, edge_index)
-        types = apply_type_override(node_types, node_type_override)
-        is_element = types[:, 0] < 0.5
-        s0 = past_states[:, -1, 0:4]
-        h = self.encoder(types, prepare_states(past_states, self.use_velocity, self.pos_scale, self.vel_scale),
-                         rasters)
+        h, s0, is_element = self.encode(node_types, node_poses, past_states, rasters, edge_index,
+                                        node_type_override)
         probs = torch.zeros((0, 3), dtype=h.dtype, device=h.device)
         traj = self.decoder(h, s0, node_poses, edge_index[:, 0:0], probs, is_element)
         traj = traj * (~is_element).to(traj.dtype).reshape(-1, 1, 1)
@@ -83,32 +67,24 @@ class MessageRound(nn.Module):
         return self.update(self.edge.aggregated(e, h, src, dst), h)
 
 
-class SpAGNN(ScriptedModel):
+class SpAGNN(EncodedModel):
     def __init__(self, cfg: ModelConfig):
-        super().__init__(cfg)
-        if cfg.model_kind != "spagnn":
-            raise ValueError(f"SpAGNN needs model_kind 'spagnn', got {cfg.model_kind!r}")
-        self.encoder = NodeEncoder(cfg.hidden, 7, cfg.raster_channels, cfg.raster_height, cfg.raster_width,
-                                   cfg.cnn_layers, cfg.cnn_channels)
+        super().__init__(cfg, "spagnn")
         self.rounds = nn.ModuleList([MessageRound(cfg.edge_dim, cfg.hidden, cfg.edge_hidden)
                                      for _ in range(cfg.gnn_blocks)])
-        self.decoder = _plain_decoder(cfg)
+        self.decoder = plain_decoder(cfg)
 
     @torch.jit.export
     def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
                edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
                ) -> Dict[str, Tensor]:
-        self.check(node_types, node_poses, past_states, rasters, edge_index)
-        types = apply_type_override(node_types, node_type_override)
-        is_element = types[:, 0] < 0.5
+        h, s0, is_element = self.encode(node_types, node_poses, past_states, rasters, edge_index,
+                                        node_type_override)
         is_actor = ~is_element
         keep = is_actor[edge_index[0]] & is_actor[edge_index[1]]
         ei = edge_index[:, keep]
         src = ei[0]
         dst = ei[1]
-        s0 = past_states[:, -1, 0:4]
-        h = self.encoder(types, prepare_states(past_states, self.use_velocity, self.pos_scale, self.vel_scale),
-                         rasters)
         e = edge_features(node_poses, s0, ei, self.pos_scale, self.vel_scale, self.edge_velocity)
         for message_round in self.rounds:
             h = message_round(e, h, src, dst)

@@ -13,7 +13,10 @@ source i, row 1 = destination j (information flows i -> j); edge embeddings ``e`
   neighbours this keeps node embeddings bounded whatever the degree.  Edge outputs are left
   linear, so a block whose edge embeddings are not read again (the last block of a decoder
   step) can sum the hidden activations first and apply the output layer per node
-  (``nodes_only``; same function, ~1/3 less work per decoder step).
+  (``EdgeModel.aggregated``, ``step_block_nodes``; same function, ~1/3 less work).
+* The decoder runs every block on ``StepWeights`` (``prepare`` once per rollout, then
+  ``step_block`` per step); the per-step definition they implement (edge model, aggregate,
+  node model) is the reference of the model tests.
 * ``TypedEdgeModel`` (paper eq. 5): P edge models, outputs weighted by the edge-type
   probabilities (E, P) and summed.
 
@@ -138,10 +141,10 @@ class EdgeModel(nn.Module):
 class TypedEdgeModel(nn.Module):
     """Paper eq. 5: e'_ij = sum_p probs_ij[p] * EdgeModel_p(e_ij, h_i, h_j).
 
-    The P edge models live in ``self.models`` (one ``EdgeModel`` each: parameters, and the
-    reference definition); the forward stacks their weights (``stacked``) so the P first layers
-    are one (E, P * hidden) product / gather and the P probability-weighted output layers one
-    matmul (``sum_p l_p (W_p a_p + b_p) = [W_1 .. W_P] [l_1 a_1; ..; l_P a_P] + sum_p l_p b_p``).
+    The P edge models live in ``self.models`` (one ``EdgeModel`` each: the parameters); the
+    decoder runs them through ``stacked`` weights (``StepWeights``, ``step_block``) so the P
+    first layers are one (E, P * hidden) product / gather and the P probability-weighted output
+    layers one matmul (``sum_p l_p (W_p a_p + b_p) = [W_1 .. W_P] [l_1 a_1; ..; l_P a_P] + sum_p l_p b_p``).
     """
 
     def __init__(self, edge_in: int, node_dim: int, hidden: int, num_types: int):
@@ -151,6 +154,7 @@ class TypedEdgeModel(nn.Module):
         self.num_types = num_types
 
     def stacked(self) -> EdgeWeights:
+        """The P models' weights as ``EdgeWeights``."""
         w_s: List[Tensor] = []
         w_d: List[Tensor] = []
         w_e: List[Tensor] = []
@@ -166,29 +170,6 @@ class TypedEdgeModel(nn.Module):
             b_o.append(model.lin_out.bias)
         return EdgeWeights(torch.cat(w_s, 0), torch.cat(w_d, 0), torch.cat(w_e, 0), torch.cat(b_e, 0),
                            torch.cat(w_o, 1), torch.stack(b_o, 0))
-
-    def _weighted_act(self, w: EdgeWeights, e: Tensor, h: Tensor, src: Tensor, dst: Tensor,
-                      probs: Tensor) -> Tensor:
-        """[l_p * relu(first layer_p)]_p -> (E, P * hidden)."""
-        f = torch.nn.functional
-        gathered = f.linear(h, w.w_src, w.b_e).index_select(0, src) \
-            + f.linear(h, w.w_dst).index_select(0, dst)  # biases added per node
-        z = torch.addmm(gathered, e, w.w_e.t())
-        a = torch.relu(z).reshape(e.shape[0], self.num_types, self.hidden) * probs.unsqueeze(2)
-        return a.reshape(e.shape[0], self.num_types * self.hidden)
-
-    def forward(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor, probs: Tensor) -> Tensor:
-        """probs (E, P) edge-type weights -> (E, hidden)."""
-        w = self.stacked()
-        return torch.nn.functional.linear(self._weighted_act(w, e, h, src, dst, probs), w.w_out) \
-            + probs.matmul(w.b_out)
-
-    def aggregated(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor, probs: Tensor) -> Tensor:
-        """``aggregate(forward(...), dst, N)`` -> (N, hidden) without the per-edge output layer."""
-        w = self.stacked()
-        n = h.shape[0]
-        a = aggregate(self._weighted_act(w, e, h, src, dst, probs), dst, n)
-        return torch.nn.functional.linear(a, w.w_out) + aggregate(probs, dst, n).matmul(w.b_out)
 
 
 class StepWeights(NamedTuple):
@@ -267,7 +248,9 @@ def step_block(w: StepWeights, e: Tensor, h: Tensor, src: Tensor, dst: Tensor) -
 
 
 def step_block_nodes(w: StepWeights, e: Tensor, h: Tensor, src: Tensor, dst: Tensor) -> Tensor:
-    """The block's ``nodes_only`` on prepared weights -> h' (N, H); edge outputs never formed."""
+    """The block's new node embeddings only, on prepared weights -> h' (N, H): the edge hidden
+    activations are summed per node before the (linear) edge output layer, so no (E, He) edge
+    output is formed (the last block of a decoder step)."""
     a = aggregate(_gated_act(w, e, h, src, dst), dst, h.shape[0])
     return _node_out(w, torch.addmm(torch.addmm(w.n_bias, h, w.w1h_t), a, w.w_na_t))
 
@@ -276,10 +259,10 @@ def step_block_nodes(w: StepWeights, e: Tensor, h: Tensor, src: Tensor, dst: Ten
 class GNNBlock(nn.Module):
     """One untyped block (paper eq. 2-3): edge update, sum aggregation, node update.
 
-    ``probs`` is accepted and ignored so typed and untyped blocks share one signature.
-    ``forward`` returns the new edge embeddings too; ``nodes_only`` (last block of a decoder
-    step, whose edge embeddings nobody reads) skips materialising them.  ``prepare`` gives the
-    ``StepWeights`` for ``step_block`` / ``step_block_nodes`` (the same two functions).
+    ``forward`` runs it once (the interaction module; ``probs`` is accepted and ignored);
+    ``prepare`` gives the ``StepWeights`` with which the decoder runs it every step
+    (``step_block``, or ``step_block_nodes`` for the last block of a step, whose edge
+    embeddings nobody reads).
     """
 
     def __init__(self, edge_in: int, hidden: int, edge_hidden: int):
@@ -292,29 +275,20 @@ class GNNBlock(nn.Module):
         e_new = self.edge(e, h, src, dst)
         return e_new, self.node(h, aggregate(e_new, dst, h.shape[0]))
 
-    def nodes_only(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor, probs: Tensor) -> Tensor:
-        return self.node(h, self.edge.aggregated(e, h, src, dst))
-
     def prepare(self, probs: Tensor, dst: Tensor, num_nodes: int) -> StepWeights:
         ones = torch.ones((dst.shape[0], 1), dtype=probs.dtype, device=probs.device)
         return self.node.prepare_step(self.edge.stacked(), ones, dst, num_nodes)
 
 
 class TypedGNNBlock(nn.Module):
-    """One typed block of the RecurrentGraphDecoder (paper eq. 5-6)."""
+    """One typed block of the RecurrentGraphDecoder (paper eq. 5-6): typed edge update
+    (``TypedEdgeModel``), sum aggregation, node update.  The decoder runs it through
+    ``prepare`` and ``step_block`` / ``step_block_nodes`` only."""
 
     def __init__(self, edge_in: int, hidden: int, edge_hidden: int, num_types: int):
         super().__init__()
         self.edge = TypedEdgeModel(edge_in, hidden, edge_hidden, num_types)
         self.node = NodeModel(hidden, edge_hidden, hidden)
-
-    def forward(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor, probs: Tensor) -> Tuple[Tensor, Tensor]:
-        """probs (E, P) -> (e' (E, edge_hidden), h' (N, hidden))."""
-        e_new = self.edge(e, h, src, dst, probs)
-        return e_new, self.node(h, aggregate(e_new, dst, h.shape[0]))
-
-    def nodes_only(self, e: Tensor, h: Tensor, src: Tensor, dst: Tensor, probs: Tensor) -> Tensor:
-        return self.node(h, self.edge.aggregated(e, h, src, dst, probs))
 
     def prepare(self, probs: Tensor, dst: Tensor, num_nodes: int) -> StepWeights:
         return self.node.prepare_step(self.edge.stacked(), probs, dst, num_nodes)

@@ -30,6 +30,8 @@ import dataclasses
 from dataclasses import dataclass, fields
 from typing import Any, Dict, Tuple
 
+from ..config import PipelineConfig, RasterSpec
+
 MODEL_KINDS = ("tgn", "rasternet", "spagnn", "constvel")
 DECODERS = ("recgraph", "rnn", "mlp")
 
@@ -156,8 +158,6 @@ class ModelConfig:
 
 
 def _as_pipeline(pipeline_cfg):
-    from ..config import PipelineConfig
-
     if isinstance(pipeline_cfg, PipelineConfig):
         return pipeline_cfg
     return PipelineConfig.from_dict(pipeline_cfg)
@@ -191,8 +191,6 @@ def pipeline_for(cfg: ModelConfig, resolution: float = 0.2):
 
     ``resolution`` m/px (0.2 = paper, 200x200).  Returns a ``PipelineConfig``.
     """
-    from ..config import PipelineConfig, RasterSpec
-
     elements_in_raster = (not cfg.elements_as_nodes) if cfg.model_kind == "tgn" else True
     return PipelineConfig(raster=RasterSpec(resolution=resolution, elements_in_raster=elements_in_raster))
 

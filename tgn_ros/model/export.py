@@ -13,7 +13,7 @@ saved with ``_extra_files={"meta.json": ...}``.  ``meta.json`` (format version 1
 
 The scripted module has ``forward(node_types, node_poses, past_states, rasters, edge_index)``
 and ``decode(..., edge_probs: Optional[Tensor], node_type_override: Optional[Tensor])``
-(see ``tgn_ros.model.tgn``).  ``load_model`` validates the metadata against this code's
+(see ``tgn_ros.model.base`` and ``tgn_ros.model.tgn``).  ``load_model`` validates the metadata against this code's
 conventions and raises ``ModelLoadError`` (naming the file) for a missing file, a file that is
 not a TorchScript zip (or is truncated / corrupt), a missing ``meta.json`` or bad metadata.
 
@@ -45,6 +45,7 @@ from .. import __version__
 from ..config import PipelineConfig
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, NODE_TYPE_NAMES
 from .config import ModelConfig, check_pipeline
+from .registry import build_model
 
 MODEL_FORMAT = "tgn_ros.model"
 MODEL_FORMAT_VERSION = 1
@@ -315,8 +316,6 @@ def load_checkpoint(path: PathLike) -> Dict[str, Any]:
 
 def model_from_checkpoint(path: PathLike) -> tuple:
     """-> (model in eval mode with the checkpoint's weights, checkpoint dict)."""
-    from .tgn import build_model
-
     ckpt = load_checkpoint(path)
     model = build_model(ckpt["model_config"])
     try:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from typing import Dict, Sequence, Tuple
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -119,8 +120,6 @@ def batch_labels(batch, hidden_light_labels: bool = True) -> Dict[str, Tensor]:
     ``hidden_light_labels`` False drops (-1) the light labels of lights whose input state was
     UNKNOWN (paper: loss on known lights only).  Raises ValueError naming a missing label.
     """
-    import numpy as np
-
     for name in ("future", "future_mask", "edge_labels", "light_labels"):
         if getattr(batch, name) is None:
             raise ValueError(f"GraphBatch.{name} is None: this batch has no labels for training")

@@ -30,6 +30,7 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from tgn_ros.geometry import motion_headings
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
 
@@ -37,7 +38,7 @@ from .lights import LIGHT_COLOURS
 from .outputs import _EDGE_COLOURS, _PATH_COLOUR, ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, trajectory_arrays
 from .stamps import split_seconds
 
-__all__ = ["CdrWriter", "ENCAPSULATION", "format_probs", "headings_vectorized", "serialize_interactions",
+__all__ = ["CdrWriter", "ENCAPSULATION", "format_probs", "serialize_interactions",
            "serialize_light_states", "serialize_markers", "serialize_trajectories"]
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, options 0
@@ -142,33 +143,6 @@ def _write_header(w: CdrWriter, pred: Predictions) -> None:
 
 # ------------------------------------------------------------------------------ trajectories
 
-def headings_vectorized(velocities: np.ndarray, min_speed: float = 0.5,
-                        initial_yaw: Optional[Sequence[float]] = None) -> np.ndarray:
-    """``(A, T, 2)`` -> ``(A, T)``: the same values as ``outputs.headings_from_velocities`` (the
-    same ``arctan2`` outputs, forward-filled with numpy instead of a Python loop)."""
-    vel = np.asarray(velocities, dtype=np.float64)
-    if vel.ndim != 3 or vel.shape[2] != 2:
-        raise ValueError(f"velocities must be (A, T, 2), got {vel.shape}")
-    A, T = vel.shape[:2]
-    if A == 0 or T == 0:
-        return np.zeros((A, T))
-    speed = np.hypot(vel[..., 0], vel[..., 1])
-    raw = np.arctan2(vel[..., 1], vel[..., 0])
-    fast = speed >= min_speed
-    steps = np.broadcast_to(np.arange(T), (A, T))
-    last = np.maximum.accumulate(np.where(fast, steps, -1), axis=1)  # (A, T) last fast step so far
-    rows = np.arange(A)
-    first = np.argmax(fast, axis=1)  # first fast step (0 when none; masked below)
-    init = np.where(fast.any(axis=1), raw[rows, first], 0.0)
-    if initial_yaw is not None:
-        iy = np.asarray(initial_yaw, dtype=np.float64).reshape(-1)
-        if iy.shape[0] < A:
-            raise ValueError(f"initial_yaw has {iy.shape[0]} values for {A} actors")
-        iy = iy[:A]
-        init = np.where(np.isfinite(iy), iy, init)
-    return np.where(last >= 0, raw[rows[:, None], np.maximum(last, 0)], init[:, None])
-
-
 def serialize_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
                            initial_yaw: Optional[Sequence[float]] = None) -> bytes:
     """Predictions -> serialized ``MultiDOFJointTrajectory`` (content of ``encode_trajectories``).
@@ -184,7 +158,7 @@ def serialize_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
     if A == 0:
         w.u32(0)
         return w.getvalue()
-    yaw = headings_vectorized(vel, min_heading_speed, initial_yaw)  # (A, T)
+    yaw = motion_headings(vel, min_heading_speed, initial_yaw)  # (A, T)
     half = (0.5 * yaw).T.ravel().tolist()  # (T * A) step-major
     tf = np.zeros((T, A, 7))
     tf[:, :, 0:2] = pos.transpose(1, 0, 2)

@@ -3,10 +3,9 @@
 * ``encode_trajectories`` -> ``trajectory_msgs/MultiDOFJointTrajectory``: ``joint_names`` = actor
   ids; one point per future step k with ``time_from_start = (k+1) * dt``; ``transforms[a]`` =
   predicted position (z = 0) + heading quaternion, ``velocities[a].linear`` = predicted velocity
-  (map frame); ``accelerations`` empty.  Heading = direction of the predicted velocity when the
-  speed is at least ``min_heading_speed``; slower steps keep the previous step's heading; slow
-  steps before the first fast one take ``initial_yaw`` (per actor, e.g. the current yaw) when
-  given, else the first defined heading, else 0.
+  (map frame); ``accelerations`` empty.  Heading: ``tgn_ros.geometry.motion_headings`` of the
+  predicted velocities with ``min_heading_speed`` (slower steps keep the previous heading; slow
+  steps before the first fast one take ``initial_yaw``, per actor, e.g. the current yaw).
 * ``encode_interactions`` / ``encode_light_states`` / ``encode_diagnostics`` ->
   ``diagnostic_msgs/DiagnosticArray`` (``DiagnosticStatus.level`` is a one-byte ``bytes``).
 * ``encode_markers`` -> ``visualization_msgs/MarkerArray`` for RViz: DELETEALL first, then a
@@ -15,7 +14,6 @@
 """
 from __future__ import annotations
 
-import math
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
@@ -25,6 +23,7 @@ from std_msgs.msg import ColorRGBA, Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from tgn_ros.geometry import motion_headings
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
 
@@ -70,31 +69,6 @@ def _prob(p: float) -> str:
 
 # ------------------------------------------------------------------------------ trajectories
 
-def headings_from_velocities(velocities: np.ndarray, min_speed: float = 0.5,
-                             initial_yaw: Optional[Sequence[float]] = None) -> np.ndarray:
-    """``(A, T, 2)`` velocities -> ``(A, T)`` headings (rad) with the fallbacks of the module doc."""
-    vel = np.asarray(velocities, dtype=np.float64)
-    if vel.ndim != 3 or vel.shape[2] != 2:
-        raise ValueError(f"velocities must be (A, T, 2), got {vel.shape}")
-    A, T = vel.shape[:2]
-    speed = np.hypot(vel[..., 0], vel[..., 1])
-    raw = np.arctan2(vel[..., 1], vel[..., 0])
-    out = np.zeros((A, T))
-    for a in range(A):
-        fast = np.nonzero(speed[a] >= min_speed)[0]
-        if initial_yaw is not None and math.isfinite(float(initial_yaw[a])):
-            prev = float(initial_yaw[a])
-        elif len(fast):
-            prev = float(raw[a, fast[0]])
-        else:
-            prev = 0.0
-        for k in range(T):
-            if speed[a, k] >= min_speed:
-                prev = float(raw[a, k])
-            out[a, k] = prev
-    return out
-
-
 def trajectory_arrays(pred: Predictions) -> Tuple[np.ndarray, np.ndarray, int, int]:
     """``(positions, velocities, A, T)`` of ``pred`` as float64 ``(A, T, 2)`` arrays; ValueError
     when they do not match the actor ids."""
@@ -112,7 +86,7 @@ def encode_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
                         initial_yaw: Optional[Sequence[float]] = None) -> MultiDOFJointTrajectory:
     """Predictions -> MultiDOFJointTrajectory (see module doc). ``positions``: (A, T, 2)."""
     pos, vel, A, T = trajectory_arrays(pred)
-    yaw = headings_from_velocities(vel, min_heading_speed, initial_yaw)
+    yaw = motion_headings(vel, min_heading_speed, initial_yaw)
     msg = MultiDOFJointTrajectory()
     msg.header = _header(pred.stamp, pred.frame_id)
     msg.joint_names = [str(i) for i in pred.actor_ids]

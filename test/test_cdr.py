@@ -17,8 +17,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from node_helpers import small_predictions
 from msg_adapters import cdr
-from msg_adapters.outputs import (encode_interactions, encode_light_states, encode_markers,
-                                  encode_trajectories, headings_from_velocities)
+from msg_adapters.outputs import encode_interactions, encode_light_states, encode_markers, encode_trajectories
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import Interaction, LightState
 
@@ -200,22 +199,6 @@ def test_format_probs_matches_python():
                            [0.0, -0.0, 1.0, 0.99995, 0.00005, 0.03125, 9.99994, 9.99995, 10.0, 123.4, -0.1,
                             float("nan"), float("inf"), -float("inf"), 1e300, 5e-324]])
     assert cdr.format_probs(vals) == [f"{v:.4f}" for v in vals.tolist()]
-
-
-def test_headings_vectorized_identical():
-    rng = np.random.default_rng(1)
-    vel = rng.normal(0.0, 1.0, (30, 12, 2))
-    vel[:5] *= 0.1
-    vel[5, 3] = np.nan
-    vel[6, 0] = [np.inf, 1.0]
-    yaw0 = rng.normal(0.0, 2.0, 30)
-    yaw0[::4] = np.nan
-    for iy in (None, yaw0):
-        for ms in (0.0, 0.5, 1.2, 10.0):
-            a = cdr.headings_vectorized(vel, ms, iy)
-            b = headings_from_velocities(vel, ms, iy)
-            assert a.shape == b.shape and a.tobytes() == b.tobytes()
-    assert cdr.headings_vectorized(np.zeros((0, 12, 2))).shape == (0, 12)
 
 
 def test_bad_input_raises():

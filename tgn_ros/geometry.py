@@ -5,6 +5,8 @@ are ``y_hat = (cos h, sin h)`` and ``x_hat = (sin h, -cos h)``.
 """
 from __future__ import annotations
 
+from typing import Optional, Sequence
+
 import numpy as np
 
 
@@ -48,5 +50,33 @@ def node_to_map_vectors(vectors: np.ndarray, heading: np.ndarray) -> np.ndarray:
     return np.einsum("nij,n...j->n...i", r, vectors)
 
 
-def wrap_angle(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+def motion_headings(vectors: np.ndarray, min_norm: float,
+                    initial_yaw: Optional[Sequence[float]] = None) -> np.ndarray:
+    """The heading rule of every output and metric: vectors (A, T, 2) (velocities or
+    displacements, map frame) -> (A, T) headings in radians.
+
+    A step whose vector is at least ``min_norm`` long takes its direction (``arctan2``); a
+    shorter (or non-finite) one keeps the previous step's heading; steps before the first long
+    vector take ``initial_yaw`` (A,) (e.g. the current yaw) where it is finite, else the first long
+    vector's direction, else 0.  ValueError for a bad shape or fewer ``initial_yaw`` values than A.
+    """
+    vec = np.asarray(vectors, dtype=np.float64)
+    if vec.ndim != 3 or vec.shape[2] != 2:
+        raise ValueError(f"vectors must be (A, T, 2), got {vec.shape}")
+    a, t = vec.shape[:2]
+    if a == 0 or t == 0:
+        return np.zeros((a, t))
+    long_enough = np.hypot(vec[..., 0], vec[..., 1]) >= min_norm  # NaN compares False
+    raw = np.arctan2(vec[..., 1], vec[..., 0])
+    steps = np.broadcast_to(np.arange(t), (a, t))
+    last = np.maximum.accumulate(np.where(long_enough, steps, -1), axis=1)  # (A, T) last long step so far
+    rows = np.arange(a)
+    first = np.argmax(long_enough, axis=1)  # first long step (0 when none; masked below)
+    init = np.where(long_enough.any(axis=1), raw[rows, first], 0.0)
+    if initial_yaw is not None:
+        given = np.asarray(initial_yaw, dtype=np.float64).reshape(-1)
+        if given.shape[0] < a:
+            raise ValueError(f"initial_yaw has {given.shape[0]} values for {a} actors")
+        given = given[:a]
+        init = np.where(np.isfinite(given), given, init)
+    return np.where(last >= 0, raw[rows[:, None], np.maximum(last, 0)], init[:, None])

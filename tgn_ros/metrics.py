@@ -17,6 +17,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .geometry import motion_headings
+
 MIN_MOTION = 0.05  # m: displacement below which a predicted step gives no heading
 
 
@@ -46,15 +48,17 @@ def ade_fde(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> Tuple[float, 
 def trajectory_headings(positions: np.ndarray, yaw0: Optional[np.ndarray] = None) -> np.ndarray:
     """Heading per actor and step from the predicted motion.
 
-    positions (A, T, 2) -> (A, T) radians.  Step t uses the displacement from step t-1 to t
-    (for t = 0 from step 0 to 1).  Where an actor moves less than ``MIN_MOTION`` the previous
-    heading is kept; before any motion ``yaw0`` (A,) (current yaw) is used, else 0.
+    positions (A, T, 2) -> (A, T) radians: ``geometry.motion_headings`` of the displacements
+    (step t from step t-1 to t, step 0 from step 0 to 1) with ``MIN_MOTION``: where an actor
+    moves less the previous heading is kept; before any motion ``yaw0`` (A,) (current yaw).
     """
     p = np.asarray(positions, np.float64)
     a, t = p.shape[:2]
-    out = np.zeros((a, t))
-    if t == 0:
-        return out
+    d = np.zeros((a, t, 2))
+    if t > 1:
+        d[:, 1:] = p[:, 1:] - p[:, :-1]
+        d[:, 0] = d[:, 1]
+    return motion_headings(d, MIN_MOTION, yaw0)
     prev = np.zeros(a) if yaw0 is None else np.asarray(yaw0, np.float64).copy()
     d = np.zeros((a, t, 2))
     if t > 1:

@@ -548,8 +548,3 @@ class BagReader:
         except (ImportError, ValueError) as exc:
             raise BagReadError(self.path, f"message type {schema.name!r} of topic {ch.topic} is not "
                                f"available in this install: {exc}") from exc
-
-
-def read_all(path: PathLike, topics: Optional[Iterable[str]] = None) -> List[Tuple[str, object, int]]:
-    """All messages of a bag as a list (raises ``BagReadError`` like ``BagReader.messages``)."""
-    return list(BagReader(path).messages(topics))

@@ -44,7 +44,6 @@ __all__ = ["CdrWriter", "ENCAPSULATION", "format_probs", "serialize_interactions
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, options 0
 _PAD = (b"", b"\x00", b"\x00\x00", b"\x00\x00\x00", b"\x00" * 4, b"\x00" * 5, b"\x00" * 6, b"\x00" * 7)
 _U32 = struct.Struct("<I")
-_I32 = struct.Struct("<i")
 _TIME = struct.Struct("<iI")
 
 # Marker constants (visualization_msgs/Marker)
@@ -82,10 +81,6 @@ class CdrWriter:
     def u32(self, v: int) -> None:
         self.align(4)
         self.buf += _U32.pack(v)
-
-    def i32(self, v: int) -> None:
-        self.align(4)
-        self.buf += _I32.pack(v)
 
     def time(self, t: float) -> None:
         """``builtin_interfaces/Time`` or ``Duration`` (int32 sec, uint32 nanosec) from float seconds."""

@@ -2,7 +2,6 @@
 MCAP, metrics, picture; missing defaults -> exit 2 naming the file) and tgn_ros.render."""
 import json
 import math
-import os
 
 import numpy as np
 import pytest

@@ -32,7 +32,7 @@ Labels (training / evaluation; None when unknown, e.g. in the live node):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np

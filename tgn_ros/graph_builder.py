@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from typing import Dict, Mapping, Optional
+from typing import Mapping, Optional
 
 import numpy as np
 

@@ -46,7 +46,7 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -277,8 +277,3 @@ def load_map(path: str) -> MapData:
     except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise MapFormatError(f"map file {path!r}: not readable as JSON: {exc}") from None
     return map_from_dict(doc, path)
-
-
-def polyline_length(points: Sequence[Sequence[float]]) -> float:
-    a = np.asarray(points, float)
-    return float(np.sum(np.hypot(*np.diff(a, axis=0).T))) if len(a) > 1 else 0.0

@@ -16,7 +16,7 @@ from .graph_builder import GraphBuilder
 from .history import HistoryBuffer, LightStateBuffer
 from .lane_index import VehicleLaneIndex
 from .map_format import MapData
-from .types import LightObservation, ObjectObservation, SceneSnapshot, TrackEnd
+from .types import LightObservation, SceneSnapshot, TrackEnd
 
 
 class ScenePipeline:
@@ -39,9 +39,6 @@ class ScenePipeline:
         self.timings: Dict[str, float] = {}
 
     # ---------------------------------------------------------------- inputs
-    def add_object(self, obs: ObjectObservation) -> bool:
-        return self.history.add(obs)
-
     def add_objects(self, observations: Iterable) -> int:
         """Add ObjectObservation / TrackEnd items in order; returns how many were accepted."""
         n = 0
@@ -51,9 +48,6 @@ class ScenePipeline:
             elif self.history.add(item):
                 n += 1
         return n
-
-    def add_light(self, obs: LightObservation) -> bool:
-        return self.lights.add(obs)
 
     def add_lights(self, observations: Iterable[LightObservation]) -> int:
         return sum(1 for o in observations if self.lights.add(o))

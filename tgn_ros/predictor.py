@@ -9,10 +9,9 @@ from __future__ import annotations
 import time
 from typing import Dict, Optional
 
-import numpy as np
 import torch
 
-from .config import GraphSpec, PipelineConfig
+from .config import PipelineConfig
 from .map_format import MapData
 from .model.export import LoadedModel
 from .model.precision import set_map_encoder_precision
@@ -122,8 +121,3 @@ class Predictor:
         out = self.model.module(**padded)
         return {k: (v[:n] if k in ("traj", "light_logits") else v[:e] if k in ("edge_logits", "edge_probs") else v)
                 for k, v in out.items()}
-
-    def predict(self, stamp: float) -> Predictions:
-        """``build`` then ``infer`` (timings: history, graph, inference, postprocess)."""
-        batch, _ = self.build(stamp)
-        return self.infer(batch, stamp, self.pipeline.timings)

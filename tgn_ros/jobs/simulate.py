@@ -211,12 +211,6 @@ def simulate(preset: str, out_dir: str, seed: int = 0, workers: int = 1, split: 
     return doc
 
 
-def write_demo(out_dir: str, seed: int = 0) -> str:
-    """Record the product-demo scene (preset ``demo``); returns the bag path."""
-    simulate("demo", out_dir, seed=seed, workers=1, progress=False)
-    return bag_path_for(out_dir, preset_scenarios("demo", seed)[0])
-
-
 def main(argv: Optional[List[str]] = None) -> int:
     p = argparse.ArgumentParser(prog="tgn simulate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -28,8 +28,8 @@ import random
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
-from dataclasses import asdict, dataclass, field
-from typing import Dict, List, Optional, Sequence, Tuple
+from dataclasses import asdict, dataclass
+from typing import Dict, List, Sequence, Tuple
 
 from . import SumoError, run_sumo, sumo_binary
 

@@ -5,7 +5,7 @@ VPY := $(VENV)/bin/python
 TGN := $(VPY) -m tgn_ros.cli
 STAMP := $(VENV)/.installed
 
-.PHONY: ablations-full oracle-val venv demo test bench model ablations clean
+.PHONY: ablations-full oracle-val venv demo test bench model model-e7 ablations clean
 
 venv: $(STAMP)
 
@@ -23,48 +23,70 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VPY) -m pytest -q test
 
-# figures, not pass/fail: graph building, node cycle latency per scene size, replay speed, RSS
+# figures, not pass/fail: graph building, node cycle latency per scene size, replay speed, RSS.
+# The report goes to work_data/; `make bench BENCH_OUT=results/bench_node.md` updates the
+# committed one.
+BENCH_OUT ?= work_data/bench/bench_node.md
 bench: $(STAMP)
 	$(TGN) bench-graph
-	$(TGN) bench-node --out results/bench_node.md
+	$(TGN) bench-node --out $(BENCH_OUT)
+
+# training flags of the shipped model and of every full-budget comparison
+GRAPH := --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5
+TRAIN := --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 $(GRAPH)
 
 # the shipped model from seeds (each step resumes where it stopped)
 model: $(STAMP)
 	$(TGN) simulate --preset full --out work_data/sim --workers 2
 	$(TGN) build-dataset --bags work_data/sim --out work_data/ds_full --resolution 1.0 --stride 1.0 --workers 2
-	$(TGN) train --data work_data/ds_full --preset tgn_fast --out runs/tgn_r80k8 --epochs 10 --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5
+	$(TGN) train --data work_data/ds_full --preset tgn_fast --out runs/tgn_r80k8 --epochs 10 $(TRAIN)
 	$(TGN) export runs/tgn_r80k8/best.pt --out tgn_ros/data/model.pt
+
+# the shipped model's run stopped after 7 epochs (same data, flags and seed; the learning rate is
+# constant, so these are its first 7 epochs): the 7-epoch row 0 of oracle-val (needs `make model`'s
+# dataset)
+model-e7: $(STAMP)
+	$(TGN) train --data work_data/ds_full --preset tgn_fast --out runs/tgn_r80k8_e7 --epochs 7 $(TRAIN)
 
 # Table 3 rows and baselines on one equal budget (needs the datasets of `make model` plus the
 # elements-in-raster variant), then the comparison table in results/ablations/
 ablations: $(STAMP)
 	$(TGN) build-dataset --bags work_data/sim --out work_data/ds_full_er --resolution 1.0 --stride 1.0 --elements-in-raster --workers 2 --no-report
-	$(TGN) ablations --data work_data/ds_full --data-er work_data/ds_full_er --out runs/abl2 --results results/ablations --shipped tgn_ros/data/model.pt --train-scenes 2500 --epochs 3 --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5 --max-eval-scenes 800
+	$(TGN) ablations --data work_data/ds_full --data-er work_data/ds_full_er --out runs/abl2 --results results/ablations \
+	  --shipped tgn_ros/data/model.pt --train-scenes 2500 --epochs 3 $(GRAPH) --max-eval-scenes 800
 
 # every Table 3 row and baseline at the shipped model's first 7 epochs (about 30 min each here),
 # then SpAGNN and row 5 (the two ahead of row 0 at 7 epochs) trained on to 10 epochs like the
 # shipped model; one table on the whole test split in
 # results/ablations_full/ (every step resumes; evaluate --resume reuses models already scored)
-ABL = --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5
+ABL_RUNS := runs/abl_full
+ABL_ROWS := row0_full row1_no_light_pred row2_elements_in_raster row3_no_velocity row4_no_velocity_no_edge_vel \
+  row5_no_interaction row6_rnn_decoder row7_rnn_no_interaction row8_mlp_decoder row9_mlp_no_interaction \
+  rasternet spagnn
+ABL_MODELS_7EP := $(foreach row,$(ABL_ROWS),--model "$(row) (7 ep)=$(ABL_RUNS)/$(row)/best.pt")
+ABL_MODELS_10EP := --model "row0_full (shipped) (10 ep)=runs/tgn_r80k8/best.pt" \
+  --model "spagnn (10 ep)=runs/ext10/spagnn/best.pt" \
+  --model "row5_no_interaction (10 ep)=runs/ext10/row5_no_interaction/best.pt"
 ablations-full: $(STAMP)
-	$(TGN) ablations --data work_data/ds_full --data-er work_data/ds_full_er --out runs/abl_full --train-scenes 0 --epochs 7 $(ABL) --no-eval
-	mkdir -p runs/ext10 && ( [ -d runs/ext10/spagnn ] || cp -r runs/abl_full/spagnn runs/ext10/spagnn )
-	$(TGN) train --data work_data/ds_full_er --preset spagnn --edge-hidden 32 --out runs/ext10/spagnn --epochs 10 --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 $(ABL)
-	( [ -d runs/ext10/row5_no_interaction ] || cp -r runs/abl_full/row5_no_interaction runs/ext10/row5_no_interaction )
-	$(TGN) train --data work_data/ds_full --preset table3_row5 --edge-hidden 32 --out runs/ext10/row5_no_interaction --epochs 10 --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 $(ABL)
+	$(TGN) ablations --data work_data/ds_full --data-er work_data/ds_full_er --out $(ABL_RUNS) --train-scenes 0 --epochs 7 $(GRAPH) --no-eval
+	mkdir -p runs/ext10 && ( [ -d runs/ext10/spagnn ] || cp -r $(ABL_RUNS)/spagnn runs/ext10/spagnn )
+	$(TGN) train --data work_data/ds_full_er --preset spagnn --edge-hidden 32 --out runs/ext10/spagnn --epochs 10 $(TRAIN)
+	( [ -d runs/ext10/row5_no_interaction ] || cp -r $(ABL_RUNS)/row5_no_interaction runs/ext10/row5_no_interaction )
+	$(TGN) train --data work_data/ds_full --preset table3_row5 --edge-hidden 32 --out runs/ext10/row5_no_interaction --epochs 10 $(TRAIN)
 	$(TGN) evaluate --data work_data/ds_full --data work_data/ds_full_er --constvel --resume --threads 1 --out results/ablations_full \
-	  --model "row0_full (7 ep)=runs/abl_full/row0_full/best.pt" --model "row1_no_light_pred (7 ep)=runs/abl_full/row1_no_light_pred/best.pt" --model "row2_elements_in_raster (7 ep)=runs/abl_full/row2_elements_in_raster/best.pt" --model "row3_no_velocity (7 ep)=runs/abl_full/row3_no_velocity/best.pt" --model "row4_no_velocity_no_edge_vel (7 ep)=runs/abl_full/row4_no_velocity_no_edge_vel/best.pt" --model "row5_no_interaction (7 ep)=runs/abl_full/row5_no_interaction/best.pt" --model "row6_rnn_decoder (7 ep)=runs/abl_full/row6_rnn_decoder/best.pt" --model "row7_rnn_no_interaction (7 ep)=runs/abl_full/row7_rnn_no_interaction/best.pt" --model "row8_mlp_decoder (7 ep)=runs/abl_full/row8_mlp_decoder/best.pt" --model "row9_mlp_no_interaction (7 ep)=runs/abl_full/row9_mlp_no_interaction/best.pt" --model "rasternet (7 ep)=runs/abl_full/rasternet/best.pt" --model "spagnn (7 ep)=runs/abl_full/spagnn/best.pt" \
-	  --model "row0_full (shipped) (10 ep)=runs/tgn_r80k8/best.pt" --model "spagnn (10 ep)=runs/ext10/spagnn/best.pt" \
-	  --model "row5_no_interaction (10 ep)=runs/ext10/row5_no_interaction/best.pt"
+	  $(ABL_MODELS_7EP) $(ABL_MODELS_10EP)
 
 # diagnostic on the validation split: the full model with its own interaction probabilities vs the
 # autolabelled interactions (oracle) or the one-hot of its own (hard) fed to its decoder
-# (results/oracle_val/{predicted,oracle,hard})
-oracle-val: $(STAMP)
+# (results/oracle_val/{predicted,oracle,hard}); needs the runs of `make model`, `make model-e7`
+# and `make ablations-full` (row 5)
+ORACLE_MODELS := --model "row0_full (7 ep)=runs/tgn_r80k8_e7/best.pt" \
+  --model "row0_full (shipped) (10 ep)=runs/tgn_r80k8/best.pt" \
+  --model "row5_no_interaction (7 ep)=$(ABL_RUNS)/row5_no_interaction/best.pt"
+oracle-val: model-e7
 	for mode in predicted oracle hard; do \
 	  $(TGN) evaluate --data work_data/ds_full --split val --constvel --threads 1 --resume --edge-probs $$mode \
-	    --model "row0_full (7 ep)=runs/tgn_r80k8_e7/best.pt" --model "row0_full (shipped) (10 ep)=runs/tgn_r80k8/best.pt" \
-	    --model "row5_no_interaction (7 ep)=runs/abl_full/row5_no_interaction/best.pt" --out results/oracle_val/$$mode \
+	    $(ORACLE_MODELS) --out results/oracle_val/$$mode \
 	  && rm -f results/oracle_val/$$mode/scene_*.png || exit 1; \
 	done
 

@@ -3,8 +3,8 @@
 Each inference allocates and frees ~15 MB of tensors (the raster batch as float, the first conv
 layer's output, per-step decoder buffers).  With glibc's defaults the freed top of the heap is
 handed back to the kernel (``M_TRIM_THRESHOLD``) and large blocks are ``mmap``ed afresh
-(``M_MMAP_THRESHOLD``), so every cycle page-faults the same memory in again: about 3,600 minor
-faults per 64-vehicle inference, 3-5 ms of its ~25 ms.  ``keep_freed_memory`` raises both
+(``M_MMAP_THRESHOLD``), so every cycle page-faults the same memory in again (thousands of
+minor faults per inference of a busy scene).  ``keep_freed_memory`` raises both
 thresholds so the heap keeps (and reuses) that memory; peak RSS grows by at most the working set.
 
 A user who sets glibc's own ``MALLOC_MMAP_THRESHOLD_`` / ``MALLOC_TRIM_THRESHOLD_`` environment

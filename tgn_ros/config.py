@@ -1,6 +1,6 @@
 """Typed pipeline configuration (saved next to datasets and inside exported models).
 
-Defaults are the paper's numbers (DESIGN.md).  Every field is explicit; ``to_dict`` /
+Defaults are the paper's numbers (docs/design.md).  Every field is explicit; ``to_dict`` /
 ``from_dict`` round-trip them through JSON so a model carries the spec it was trained with and
 the node rasterizes exactly what the model expects.
 """

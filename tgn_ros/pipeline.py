@@ -1,4 +1,4 @@
-"""The one path from observations to model tensors (DESIGN.md "One path for data").
+"""The one path from observations to model tensors (docs/design.md "One path for data").
 
 ``ScenePipeline`` owns the history buffers and the graph builder for one map.  The live node,
 MCAP replay and dataset building all feed it core observations (decoded by ``msg_adapters``) and

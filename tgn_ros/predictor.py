@@ -28,9 +28,9 @@ class Predictor:
     ``node_bucket`` / ``edge_bucket``: the model runs on graphs padded to a multiple of this many
     nodes / edges (1 = no padding); a graph whose node count already is a multiple but whose
     edges need padding gets one padding node (k * node_bucket + 1 nodes).  oneDNN / TorchScript
-    prepare kernels per input shape, and a run at a shape not seen lately costs up to 2-5x a
-    normal one (64 vehicles: 120 ms instead of 23 ms; the edge count changes every cycle);
-    buckets make new shapes rare.  Padding nodes are
+    prepare kernels per input shape and a run at a shape not seen lately is several times
+    slower than a normal one; the edge count changes every cycle, so buckets keep the shapes
+    few.  Padding nodes are
     isolated except for the padding edges, which are self-loops on the first padding node, so the
     real nodes' outputs do not change (message passing only follows edges; normalisation layers
     run in eval mode); both are cut from the outputs.
@@ -83,9 +83,9 @@ class Predictor:
             timings.update(inference=0.0, postprocess=0.0)
             pred.timings = timings
             return pred
-        # Graph sizes change every cycle; TorchScript's profiling optimizer re-specialises on new
-        # shapes, which cost 100-300 ms spikes (64 vehicles: inference p95 336 ms). Without it the
-        # steady state is as fast and the spikes go (p95 78 ms); scoped to this call only.
+        # Graph sizes change every cycle and TorchScript's profiling optimizer re-specialises the
+        # graph on every new shape (a slow run each time); without it the steady state is as
+        # fast. Switched off for this call only.
         with torch.inference_mode(), torch.jit.optimized_execution(False):
             outputs = self.run_model(batch.to_tensors())
         t1 = time.perf_counter()

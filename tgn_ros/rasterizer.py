@@ -31,9 +31,8 @@ Implementation: the 7 map layers are bit-packed into one (Hg, Wg) uint8 canvas (
 c) at ``spec.resolution`` over the map bounds plus a margin of the crop's circumradius, with the
 grid aligned to multiples of the resolution.  ``crop`` does one ``cv2.warpAffine``
 (INTER_NEAREST, so bits survive) per node and unpacks the bits with one ``cv2.LUT`` per channel
-over all nodes.  Measured on the dev box for 80 nodes at 200x200: packed warp + LUT 8.5 ms (LUT
-per node and channel 9.8 ms), 4+3-channel warps + transpose 13 ms, one 7-channel warp +
-transpose 19 ms.
+over all nodes: one warp moves all 7 channels, and no per-channel warp or channel transpose is
+needed.
 
 Memory bound: the canvas costs Hg * Wg bytes (1 byte/px for all 7 channels); a map whose canvas
 would exceed ``max_canvas_px`` (default ``DEFAULT_MAX_CANVAS_PX`` = 400 Mpx = 400 MB) is refused

@@ -2,7 +2,7 @@
 
     tgn bench-node [--model M] [--vehicles 8,32,64,128] [--elements 16] [--cycles 60]
                    [--warmup 10] [--threads 2] [--jit node] [--replay-bag B | --no-replay]
-                   [--out results/bench_node.md]
+                   [--out work_data/bench/bench_node.md]
 
 For every vehicle count a fresh ``TgnNode`` runs in a ``SimTimeSession`` (private rclpy context,
 discovery off, simulated time), with ``--model`` (default: the shipped ``tgn_ros/data/model.pt``;
@@ -505,6 +505,13 @@ def loglog_slope(nodes: Sequence[float], times: Sequence[float]) -> float:
     return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0])
 
 
+def shown_path(path: str) -> str:
+    """``path`` relative to the working directory when it lies under it (reports name files
+    the way the commands do, not by where the checkout happens to be)."""
+    rel = os.path.relpath(os.path.abspath(path))
+    return path if rel.startswith("..") else rel
+
+
 def _f(x: float, digits: int = 1) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
@@ -593,7 +600,7 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
     v, ok = verdict["rss"]
     lines.append(f"| peak RSS <= {GOAL_RSS_MB / 1024:g} GB | {_f(v, 0)} MB | {_pf(ok)} |")
     if replay_res is not None:
-        lines += ["", f"Replay: `{replay_res['bag']}` (map {replay_res['map']}), {replay_res['messages']} input "
+        lines += ["", f"Replay: `{shown_path(str(replay_res['bag']))}` (map {replay_res['map']}), {replay_res['messages']} input "
                   "messages, through `tgn_ros.jobs.replay.replay` in this process (node start-up included)."]
     return "\n".join(lines) + "\n", verdict
 
@@ -646,7 +653,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="experiment: the node's model replaced by load_model(optimize=True) (freeze + optimize_for_inference)")
     p.add_argument("--replay-bag", default=None, help="bag for the replay speed (default: the demo bag)")
     p.add_argument("--no-replay", action="store_true", help="skip the replay speed measurement")
-    p.add_argument("--out", default="results/bench_node.md", help="Markdown report (results/bench_node.md)")
+    p.add_argument("--out", default="work_data/bench/bench_node.md",
+                   help="Markdown report (default work_data/bench/bench_node.md; the committed one is results/bench_node.md)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -694,7 +702,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         del lm
         replay_bag = None if args.no_replay else (args.replay_bag or default_replay_bag())
         meta = {
-            "model": f"`{model}`{model_note}: {c.model_kind}, decoder {c.decoder}, hidden {c.hidden}, "
+            "model": f"`{shown_path(model)}`{model_note}: {c.model_kind}, decoder {c.decoder}, hidden {c.hidden}, "
                      f"edge_hidden {c.edge_hidden}, raster {c.raster_channels}x{c.raster_height}x{c.raster_width}",
             "map": f"grid_map({rows}, {cols}): {len(gm.lanes)} lanes, {len(gm.elements)} traffic lights "
                    "(one per junction hidden in the input)",

@@ -84,15 +84,15 @@ class MapEncoder(nn.Module):
     """f_m: (N, C, H, W) uint8 raster -> (N, hidden).
 
     In eval mode the nodes are processed in chunks of ``eval_chunk`` so each chunk's first
-    feature map stays ~5 MB (cache / allocator friendly: 3-4x faster on CPU at 200x200 than
-    one big batch, identical results since BatchNorm then uses its running statistics), in
+    feature map stays ~5 MB (it stays in cache and the allocator reuses it; the results are
+    those of one big batch, since BatchNorm then uses its running statistics), in
     channels-last layout (oneDNN's faster convolutions; same results to float rounding).  In
     training mode the whole batch goes at once (BatchNorm batch statistics unchanged).
 
     ``bf16`` (eval mode only; set by ``tgn_ros.model.precision``, not saved in checkpoints): the
-    convolutions run in bfloat16, the flattened features and the linear layer in float32.  On a
-    CPU with AMX / AVX512-BF16 that is ~2x faster (64-vehicle scene: 5.5 -> 3.1 ms); the
-    features differ by ~0.3 % of their mean magnitude.
+    convolutions run in bfloat16, the flattened features and the linear layer in float32 (for
+    CPUs with AMX / AVX512-BF16, where bfloat16 convolutions are the faster ones); the features
+    differ by ~0.3 % of their mean magnitude.
     """
 
     def __init__(self, channels: int, height: int, width: int, hidden: int, layers: int = 5,

@@ -60,7 +60,7 @@ PathLike = Union[str, os.PathLike]
 
 @contextmanager
 def quiet_torchscript():
-    """Silence torch's "torch.jit.* is deprecated" DeprecationWarnings (expected, DESIGN.md)."""
+    """Silence torch's "torch.jit.* is deprecated" DeprecationWarnings (expected, docs/design.md)."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"`torch\.jit\.\w+` is deprecated", category=DeprecationWarning)
         yield

@@ -95,7 +95,7 @@ class GraphBatch:
 
     def to_tensors(self):
         """Model inputs as torch tensors (rasters stay uint8; the model scales them)."""
-        import torch
+        import torch  # heavy: only callers that run a model pay for it (graph building needs no torch)
 
         return {
             "node_types": torch.from_numpy(np.ascontiguousarray(self.node_types, np.float32)),

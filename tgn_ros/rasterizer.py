@@ -50,6 +50,7 @@ import cv2
 import numpy as np
 
 from .config import ELEMENT_CHANNELS, MAP_CHANNELS, RasterSpec
+from .geometry import map_to_node_points
 from .map_format import MapData
 from .types import ElementKind, LightState
 
@@ -352,8 +353,6 @@ class MapRasterizer:
 
     def _draw_elements(self, out: np.ndarray, poses: np.ndarray, light_states: Mapping[int, LightState]) -> None:
         """Draw discs and control-region strokes of the elements that can reach each crop."""
-        from .geometry import map_to_node_points
-
         d = np.hypot(poses[:, None, 0] - self._el_pos[None, :, 0], poses[:, None, 1] - self._el_pos[None, :, 1])
         visible = d <= self._crop_radius + self._el_reach[None, :]        # (N, M), conservative
         if not visible.any():

@@ -55,6 +55,7 @@ time, peak RSS <= 1.5 GB.
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import os
 import platform
@@ -66,8 +67,26 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
-from ..model.precision import PRECISIONS
+from msg_adapters import cdr
+from msg_adapters.bag import BagReader
+from msg_adapters.lights import encode_marker_lights
+from msg_adapters.objects import encode_marker_objects
+from msg_adapters.outputs import (encode_interactions, encode_light_states, encode_markers, encode_trajectories,
+                                  serialize as serialize_message)
+
+from ..allocator import keep_freed_memory
+from ..builtin_scene import _along, grid_map
+from ..map_format import load_map, save_map
+from ..model.export import ModelLoadError, load_model
+from ..model.precision import PRECISIONS, set_map_encoder_precision
+from ..node import SimTimeSession, StartupError, freeze_startup_objects
+from ..paths import DEFAULT_DEMO_BAG, DEFAULT_MODEL, package_data_path
+from ..types import ElementKind, LightState, ObjectObservation
+from . import replay as rp
+from .export import main as export_main
 
 STAGES = ("history", "graph", "raster", "inference", "postprocess", "encode", "publish", "total")
 GOAL_VEHICLES = 64
@@ -104,8 +123,6 @@ class GridTraffic:
     GREEN, YELLOW = 20.0, 3.0
 
     def __init__(self, map_data, n_vehicles: int, seed: int = 0, t0: float = 0.0, first_id: int = 1):
-        from ..types import ElementKind
-
         self.map = map_data
         self.rng = np.random.default_rng(seed)
         self.lanes = [l for l in map_data.lanes if l.allows_vehicles]
@@ -198,8 +215,6 @@ class GridTraffic:
 
     def poses(self) -> List[Tuple[str, float, float, float]]:
         """(track id, x, y, yaw) of every vehicle now."""
-        from ..builtin_scene import _along
-
         out = []
         for v in self.vehicles:
             p, tan = _along(self.lanes[v.lane].centerline, np.array([v.s]))
@@ -207,8 +222,6 @@ class GridTraffic:
         return out
 
     def observations(self):
-        from ..types import ObjectObservation
-
         return [ObjectObservation(tid, "car", self.t, x, y, yaw, 4.5, 1.8) for tid, x, y, yaw in self.poses()]
 
 
@@ -240,8 +253,6 @@ def peak_rss_mb() -> float:
 
 def set_jit_mode(mode: str) -> None:
     """Process-wide TorchScript executor options (see the module docstring); ``node`` = leave them."""
-    import torch
-
     if mode not in JIT_MODES:
         raise ValueError(f"unknown --jit mode {mode!r}; one of {', '.join(JIT_MODES)}")
     if mode == "node":
@@ -290,14 +301,6 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
     ``load_model(path, optimize=True)`` right after start-up; ``gc_freeze`` calls ``gc.freeze()``
     after start-up (start-up objects leave the collected generations).
     """
-    from tqdm import tqdm
-
-    from msg_adapters.lights import encode_marker_lights
-    from msg_adapters.objects import encode_marker_objects
-    from ..map_format import load_map
-    from ..node import SimTimeSession
-    from ..types import LightState
-
     res = SizeResult(vehicles)
     m = load_map(map_path)
     t_start = time.perf_counter()
@@ -308,18 +311,12 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
         node = session.node
         set_jit_mode(jit)  # after the node's own settings, before its first cycle
         if optimize_model:
-            from ..model.export import load_model
-
-            from ..model.precision import set_map_encoder_precision
-
             node.predictor.model = load_model(model, optimize=True)
             node.predictor.map_encoder_precision = set_map_encoder_precision(node.predictor.model.module,
                                                                              precision)
         res.startup_s = time.perf_counter() - t_start
         res.precision = node.predictor.map_encoder_precision
         if gc_freeze:  # as tgn_node's main() does after start-up
-            from ..node import freeze_startup_objects
-
             freeze_startup_objects()
         raster_times: List[float] = []
         orig_build = node.predictor.build
@@ -405,8 +402,6 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
     finally:
         session.close()
         if gc_freeze:
-            import gc
-
             gc.unfreeze()
     res.rss_mb = rss_mb()
     return res
@@ -417,10 +412,6 @@ def time_encoders(pred, element_positions: Dict[int, Tuple[float, float]], reps:
     message-object encoder (``msg_adapters.outputs``) plus ``serialize_message`` (what
     ``serialize_outputs: false`` costs before the DDS write), ``<name>.cdr`` = the numpy CDR
     serializer (``msg_adapters.cdr``, the default path)."""
-    from msg_adapters import cdr
-    from msg_adapters.outputs import (encode_interactions, encode_light_states, encode_markers,
-                                      encode_trajectories, serialize as serialize_message)
-
     calls = {"trajectories": lambda: serialize_message(encode_trajectories(pred)),
              "interactions": lambda: serialize_message(encode_interactions(pred)),
              "traffic_lights": lambda: serialize_message(encode_light_states(pred)),
@@ -442,8 +433,6 @@ def time_encoders(pred, element_positions: Dict[int, Tuple[float, float]], reps:
 
 def bag_duration(bag: str, topics: Sequence[str]) -> Tuple[float, int]:
     """(seconds between the first and last message on ``topics``, message count)."""
-    from msg_adapters.bag import BagReader
-
     first = last = None
     n = 0
     for _, _, log_ns in BagReader(bag).messages(topics=list(topics), raw=True):
@@ -455,8 +444,6 @@ def bag_duration(bag: str, topics: Sequence[str]) -> Tuple[float, int]:
 
 def measure_replay(bag: str, model: str, threads: int, out_dir: str, precision: str = "auto") -> Dict[str, object]:
     """Replay ``bag`` in-process through ``replay.replay`` (no metrics); speed = duration / wall."""
-    from . import replay as rp
-
     info = rp.read_info(bag)
     params: Dict[str, object] = {"model_path": model, "map_path": rp.resolve_map(bag, None, info),
                                  "torch_threads": int(threads), "map_encoder_precision": precision}
@@ -607,14 +594,10 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
 
 # ----------------------------------------------------------------------------- CLI
 def default_model_path() -> str:
-    from ..paths import DEFAULT_MODEL, package_data_path
-
     return package_data_path(DEFAULT_MODEL)
 
 
 def default_replay_bag() -> Optional[str]:
-    from ..paths import DEFAULT_DEMO_BAG, package_data_path
-
     for c in (package_data_path(DEFAULT_DEMO_BAG), DEV_DEMO_BAG):
         if os.path.isfile(c):
             return c
@@ -667,24 +650,13 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     if args.optimize_model and args.jit == "node":
         args.jit = "profiling"  # an optimize_for_inference module does not run without optimisation
-    from ..allocator import keep_freed_memory
-
     malloc_tuned = keep_freed_memory() if args.malloc_tuning else False  # as tgn_node's main() does
-    import torch
-
-    from ..builtin_scene import grid_map
-    from ..map_format import save_map
-    from ..model.export import ModelLoadError, load_model
-    from ..node import StartupError
-
     tmp = tempfile.TemporaryDirectory(prefix="tgn_bench_node_")
     try:
         model, model_note = args.model, ""
         if not model:
             model = default_model_path()
             if not os.path.isfile(model):
-                from .export import main as export_main
-
                 model = os.path.join(tmp.name, "random_tgn_fast_r1.pt")
                 if export_main(["--random-init", "--config", "tgn_fast", "--resolution", "1.0", "--out", model]) != 0:
                     return 2

@@ -17,10 +17,15 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
+import torch
+
+from ..config import PipelineConfig, RasterSpec
+from ..model.config import PRESETS, ModelConfig, pipeline_for, preset
+from ..model.export import ModelLoadError, export_model, load_model, model_from_checkpoint
+from ..model.registry import build_model
+
 
 def _parse_set(items: List[str]) -> dict:
-    from ..model.config import ModelConfig
-
     defaults = ModelConfig()
     out = {}
     for item in items:
@@ -55,14 +60,6 @@ def main(argv: Optional[List[str]] = None) -> int:
                     help="override a ModelConfig field for --random-init (repeatable)")
     ap.add_argument("--manifest-hash", default="", help="training data manifest hash to record (--random-init)")
     args = ap.parse_args(argv)
-
-    import torch
-
-    from ..config import PipelineConfig, RasterSpec
-    from ..model.config import PRESETS, pipeline_for, preset
-    from ..model.export import ModelLoadError, export_model, load_model, model_from_checkpoint
-    from ..model.registry import build_model
-
     try:
         if args.random_init:
             if args.checkpoint:

@@ -27,14 +27,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
 from typing import Dict, List, Optional
 
-from ..sumo.networks import get_network, networks_for_split
-from ..sumo.record import OcclusionSpec, ScenarioSpec
+from tqdm import tqdm
+
+from ..sumo.networks import build_network, get_network, networks_for_split
+from ..sumo.record import OcclusionSpec, ScenarioSpec, record_scenario
 
 MANIFEST = "manifest.json"
 PRESETS = ("ci", "demo", "small", "full")
@@ -97,8 +101,6 @@ def _entry(spec: ScenarioSpec, bag: str, out_dir: str, info: Optional[Dict], wal
 
 def _run_one(spec: ScenarioSpec, bag: str, cache_dir: str) -> Dict:
     """Worker: record one scenario; returns its info dict plus wall time."""
-    from ..sumo.record import record_scenario
-
     t0 = time.perf_counter()
     info = record_scenario(spec, bag, cache_dir)
     info["wall_s"] = time.perf_counter() - t0
@@ -137,12 +139,6 @@ def simulate(preset: str, out_dir: str, seed: int = 0, workers: int = 1, split: 
     ``occlusion`` replaces the preset's occlusion settings (scenarios already recorded keep theirs:
     the manifest lists each scenario's setting).
     """
-    from dataclasses import replace
-
-    from tqdm import tqdm
-
-    from ..sumo.networks import build_network
-
     scenarios = preset_scenarios(preset, seed)
     if occlusion is not None:
         scenarios = [replace(s, occlusion=occlusion) for s in scenarios]
@@ -193,8 +189,6 @@ def simulate(preset: str, out_dir: str, seed: int = 0, workers: int = 1, split: 
             except Exception as exc:  # noqa: BLE001 - one bad scenario must not stop the others
                 finish(s, None, f"{type(exc).__name__}: {exc}")
     else:
-        import multiprocessing as mp
-
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
             futs = {ex.submit(_run_one, s, bags[s.scenario_name], cache_dir): s for s in todo}
             for fut in as_completed(futs):

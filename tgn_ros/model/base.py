@@ -91,7 +91,8 @@ class ScriptedModel(nn.Module):
 
 class EncodedModel(ScriptedModel):
     """A ``ScriptedModel`` whose ``decode`` starts with the node encoder (paper eq. 1):
-    TrafficGraphNet, RasterNet and SpAGNN.  ``kind`` is the ``ModelConfig.model_kind`` the
+    TrafficGraphNet, RasterNet and SpAGNN.  ``decode`` = ``encode``, then the subclass's
+    ``predict`` on the node embeddings.  ``kind`` is the ``ModelConfig.model_kind`` the
     subclass implements (checked)."""
 
     def __init__(self, cfg: ModelConfig, kind: str):
@@ -113,3 +114,18 @@ class EncodedModel(ScriptedModel):
         h = self.encoder(types, prepare_states(past_states, self.use_velocity, self.pos_scale, self.vel_scale),
                          rasters)
         return h, s0, is_element
+
+    @torch.jit.export
+    def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
+               edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
+               ) -> Dict[str, Tensor]:
+        """Forward with optional overrides: edge_probs (E, 3) for the decoder, node types (N,)."""
+        h, s0, is_element = self.encode(node_types, node_poses, past_states, rasters, edge_index,
+                                        node_type_override)
+        return self.predict(h, s0, is_element, node_poses, edge_index, edge_probs)
+
+    def predict(self, h: Tensor, s0: Tensor, is_element: Tensor, node_poses: Tensor, edge_index: Tensor,
+                edge_probs: Optional[Tensor]) -> Dict[str, Tensor]:
+        """The model after the encoder: h (N, hidden), s0 (N, 4), is_element (N,), node_poses
+        (N, 3), edge_index (2, E), edge_probs (E, 3) override or None -> the output dict."""
+        raise NotImplementedError("EncodedModel subclasses implement predict")

@@ -43,12 +43,9 @@ class RasterNet(EncodedModel):
         super().__init__(cfg, "rasternet")
         self.decoder = plain_decoder(cfg)
 
-    @torch.jit.export
-    def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
-               edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
-               ) -> Dict[str, Tensor]:
-        h, s0, is_element = self.encode(node_types, node_poses, past_states, rasters, edge_index,
-                                        node_type_override)
+    def predict(self, h: Tensor, s0: Tensor, is_element: Tensor, node_poses: Tensor, edge_index: Tensor,
+                edge_probs: Optional[Tensor]) -> Dict[str, Tensor]:
+        """The graph-free decoder on the encoded nodes (``EncodedModel.decode``)."""
         probs = torch.zeros((0, 3), dtype=h.dtype, device=h.device)
         traj = self.decoder(h, s0, node_poses, edge_index[:, 0:0], probs, is_element)
         traj = traj * (~is_element).to(traj.dtype).reshape(-1, 1, 1)
@@ -74,12 +71,9 @@ class SpAGNN(EncodedModel):
                                      for _ in range(cfg.gnn_blocks)])
         self.decoder = plain_decoder(cfg)
 
-    @torch.jit.export
-    def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
-               edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
-               ) -> Dict[str, Tensor]:
-        h, s0, is_element = self.encode(node_types, node_poses, past_states, rasters, edge_index,
-                                        node_type_override)
+    def predict(self, h: Tensor, s0: Tensor, is_element: Tensor, node_poses: Tensor, edge_index: Tensor,
+                edge_probs: Optional[Tensor]) -> Dict[str, Tensor]:
+        """Message passing over actor-actor edges, then the decoder (``EncodedModel.decode``)."""
         is_actor = ~is_element
         keep = is_actor[edge_index[0]] & is_actor[edge_index[1]]
         ei = edge_index[:, keep]

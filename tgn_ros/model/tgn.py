@@ -92,13 +92,9 @@ class TrafficGraphNet(EncodedModel):
         self.light_head = LightHead(cfg.hidden) if cfg.light_prediction else NoLightHead()
         self.decoder = graph_decoder(cfg)
 
-    @torch.jit.export
-    def decode(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
-               edge_index: Tensor, edge_probs: Optional[Tensor], node_type_override: Optional[Tensor]
-               ) -> Dict[str, Tensor]:
-        """Forward with optional overrides: edge_probs (E, 3) for the decoder, node types (N,)."""
-        h, s0, is_element = self.encode(node_types, node_poses, past_states, rasters, edge_index,
-                                        node_type_override)
+    def predict(self, h: Tensor, s0: Tensor, is_element: Tensor, node_poses: Tensor, edge_index: Tensor,
+                edge_probs: Optional[Tensor]) -> Dict[str, Tensor]:
+        """Interaction GNN, heads and decoder on the encoded nodes (``EncodedModel.decode``)."""
         e0 = edge_features(node_poses, s0, edge_index, self.pos_scale, self.vel_scale, self.edge_velocity)
         h, edge_logits = self.interaction(h, e0, edge_index[0], edge_index[1])
         light_logits = self.light_head(h)

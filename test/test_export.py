@@ -1,5 +1,6 @@
 """TorchScript export / load round trip, named load errors, checkpoints, the ``tgn export`` job."""
 import json
+import os
 import zipfile
 
 import pytest
@@ -11,6 +12,7 @@ from tgn_ros.model.config import pipeline_for, preset
 from tgn_ros.model.export import (ModelLoadError, build_meta, export_model, load_checkpoint, load_model,
                                   model_from_checkpoint, quiet_torchscript, save_checkpoint)
 from tgn_ros.model.registry import build_model
+from tgn_ros.paths import DEFAULT_MODEL, package_data_path
 from tgn_ros.types import NodeType
 
 torch.set_num_threads(1)
@@ -247,3 +249,23 @@ def test_export_job_from_checkpoint_and_errors(tmp_path, capsys):
     assert export_job.main(["--random-init", "--set", "hidden", "--out", str(tmp_path / "x.pt")]) == 2
     assert export_job.main(["--out", str(tmp_path / "x.pt")]) == 2
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_shipped_model_weights_fit_this_code(tmp_path):
+    """The shipped model's weights load strictly into ``build_model`` of its config, and that
+    model (eager, and scripted again by this code) gives the shipped module's outputs."""
+    path = package_data_path(DEFAULT_MODEL)
+    if not os.path.isfile(path):
+        pytest.skip("tgn_ros/data/model.pt (the trained shipped model) does not exist yet")
+    shipped = load_model(path)
+    model = build_model(shipped.model_config).eval()
+    derived = set(dict(model.named_buffers())) - set(model.state_dict())  # non-persistent: from the config
+    state = {k: v for k, v in shipped.module.state_dict().items() if k not in derived}
+    model.load_state_dict(state, strict=True)
+    again = load_model(export_model(model, shipped.model_config, shipped.pipeline_config, tmp_path / "again.pt"))
+    x = inputs(shipped.model_config, n_actors=6, n_elements=2)
+    with torch.no_grad():
+        ref = shipped.module(**x)
+        for out in (model(**x), again.module(**x)):
+            for k in ref:
+                torch.testing.assert_close(out[k], ref[k], rtol=1e-6, atol=1e-6)

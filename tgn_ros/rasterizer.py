@@ -31,9 +31,8 @@ Implementation: the 7 map layers are bit-packed into one (Hg, Wg) uint8 canvas (
 c) at ``spec.resolution`` over the map bounds plus a margin of the crop's circumradius, with the
 grid aligned to multiples of the resolution.  ``crop`` does one ``cv2.warpAffine``
 (INTER_NEAREST, so bits survive) per node and unpacks the bits with one ``cv2.LUT`` per channel
-over all nodes.  Measured on the dev box for 80 nodes at 200x200: packed warp + LUT 8.5 ms (LUT
-per node and channel 9.8 ms), 4+3-channel warps + transpose 13 ms, one 7-channel warp +
-transpose 19 ms.
+over all nodes: one warp moves all 7 channels, and no per-channel warp or channel transpose is
+needed.
 
 Memory bound: the canvas costs Hg * Wg bytes (1 byte/px for all 7 channels); a map whose canvas
 would exceed ``max_canvas_px`` (default ``DEFAULT_MAX_CANVAS_PX`` = 400 Mpx = 400 MB) is refused
@@ -51,6 +50,7 @@ import cv2
 import numpy as np
 
 from .config import ELEMENT_CHANNELS, MAP_CHANNELS, RasterSpec
+from .geometry import map_to_node_points
 from .map_format import MapData
 from .types import ElementKind, LightState
 
@@ -353,8 +353,6 @@ class MapRasterizer:
 
     def _draw_elements(self, out: np.ndarray, poses: np.ndarray, light_states: Mapping[int, LightState]) -> None:
         """Draw discs and control-region strokes of the elements that can reach each crop."""
-        from .geometry import map_to_node_points
-
         d = np.hypot(poses[:, None, 0] - self._el_pos[None, :, 0], poses[:, None, 1] - self._el_pos[None, :, 1])
         visible = d <= self._crop_radius + self._el_reach[None, :]        # (N, M), conservative
         if not visible.any():

@@ -111,7 +111,7 @@ def init_weights(path: str):
         except ModelLoadError:
             raise SystemExit(f"tgn train: --init {path}: {ckpt_err}") from None
         # a scripted module also lists the non-persistent buffers (derived from the config)
-        from ..model.tgn import build_model
+        from ..model.registry import build_model
 
         wanted = set(build_model(lm.model_config).state_dict())
         return lm.model_config, {k: v.clone() for k, v in lm.module.state_dict().items() if k in wanted}

@@ -59,6 +59,8 @@ class TrackTable:
 
     ``track_id`` (R,) int64, ``t_ms`` (R,) int64, ``cls`` list of R class names, ``x``, ``y``,
     ``psi``, ``length``, ``width`` (R,) float64, ``vx``, ``vy`` (R,) float64 or None.
+    ``source`` / ``heading_name``: how the checks' messages name the input and its heading field
+    (other importers fill a table from their own format and reuse the checks).
     """
 
     path: str
@@ -73,6 +75,8 @@ class TrackTable:
     vx: Optional[np.ndarray] = None
     vy: Optional[np.ndarray] = None
     warnings: List[str] = field(default_factory=list)
+    source: str = "track file"
+    heading_name: str = "psi_rad"
 
     def __len__(self) -> int:
         return int(self.track_id.shape[0])
@@ -146,7 +150,8 @@ def _drop_duplicates(tbl: TrackTable) -> TrackTable:
     first = int(np.flatnonzero(dup)[0])
     out = TrackTable(tbl.path, tbl.track_id[keep], tbl.t_ms[keep], [c for c, k in zip(tbl.cls, keep) if k],
                      *(a[keep] for a in (tbl.x, tbl.y, tbl.psi, tbl.length, tbl.width)),
-                     None if tbl.vx is None else tbl.vx[keep], None if tbl.vy is None else tbl.vy[keep])
+                     None if tbl.vx is None else tbl.vx[keep], None if tbl.vy is None else tbl.vy[keep],
+                     source=tbl.source, heading_name=tbl.heading_name)
     out.warnings.append(f"{tbl.path}: {int(dup.sum())} rows repeat a (track_id, timestamp) already seen "
                         f"(first: track {int(tbl.track_id[first])} at {int(tbl.t_ms[first])} ms); kept the first")
     return out
@@ -175,8 +180,8 @@ def check_tracks(tbl: TrackTable, map_data: Optional[MapData] = None, far_margin
     """Plausibility checks (module docstring); raises ``TrackCsvError``, returns warnings."""
     warnings: List[str] = list(tbl.warnings)
     if np.abs(tbl.psi).max() > 2 * np.pi + 1e-6:
-        raise TrackCsvError(f"track file {tbl.path!r}: psi_rad reaches {np.abs(tbl.psi).max():.1f}, outside "
-                            "[-2 pi, 2 pi]: headings look like degrees, the column must hold radians")
+        raise TrackCsvError(f"{tbl.source} {tbl.path!r}: {tbl.heading_name} reaches {np.abs(tbl.psi).max():.1f}, "
+                            "outside [-2 pi, 2 pi]: headings look like degrees, they must be radians")
     err, n = heading_error_deg(tbl)
     if n and err > HEADING_TOLERANCE_DEG:
         hint = ""
@@ -185,7 +190,7 @@ def check_tracks(tbl: TrackTable, map_data: Optional[MapData] = None, far_margin
             alt, _ = heading_error_deg(tbl, psi)
             if alt <= HEADING_TOLERANCE_DEG:
                 hint = f"; read as {name} they would agree ({alt:.1f} deg)"
-        raise TrackCsvError(f"track file {tbl.path!r}: psi_rad differs from the direction of motion by "
+        raise TrackCsvError(f"{tbl.source} {tbl.path!r}: {tbl.heading_name} differs from the direction of motion by "
                             f"{err:.1f} deg (median over {n} moving samples){hint}")
     if map_data is not None and map_data.lanes:
         x0, y0, x1, y1 = map_data.bounds()

@@ -100,10 +100,14 @@ def main(argv: Optional[List[str]] = None) -> int:
                                  log=lambda s: print(f"tgn import: {s}", file=sys.stderr))
             print(f"tgn import: {len(infos)} recordings -> {args.out}")
         elif args.kind == "commonroad":
-            from ..importers.commonroad import import_commonroad  # commonroad-io is imported only here
+            from ..importers.commonroad import CommonRoadImportError, import_commonroad  # commonroad-io only here
 
             for path in args.xml:
-                doc = import_commonroad(path, args.out, objects_type=args.objects_type, split=args.split)
+                try:
+                    doc = import_commonroad(path, args.out, objects_type=args.objects_type, split=args.split)
+                except CommonRoadImportError as exc:
+                    print(f"tgn import: error: {exc}", file=sys.stderr)
+                    return 1
                 for w in doc.get("warnings", []):
                     print(f"tgn import: warning: {w}", file=sys.stderr)
                 print(f"tgn import: {path} -> {doc['bag']}")

@@ -22,7 +22,7 @@ from commonroad.scenario.traffic_light import (TrafficLight, TrafficLightCycle, 
 from commonroad.scenario.traffic_sign import TrafficSign, TrafficSignElement, TrafficSignIDUsa
 from commonroad.scenario.trajectory import Trajectory
 
-from msg_adapters.bag import read_all
+from msg_adapters.bag import BagReader
 from msg_adapters.objects import decode_odometry
 from msg_adapters.scenario import TOPIC_OBJECTS, read_scenario
 from tgn_ros.importers.commonroad import CommonRoadImportError, import_commonroad
@@ -218,7 +218,7 @@ def test_bag_tracks_stamps_and_lights(imported):
 def test_odometry_carries_velocity_along_heading(tmp_path):
     doc = import_commonroad(_write(tmp_path, [_truck()]), str(tmp_path / "out"), objects_type="odometry")
     assert doc["tracker_velocity"] is True
-    msgs = [m for topic, m, _ in read_all(doc["bag"], [TOPIC_OBJECTS])]
+    msgs = [m for topic, m, _ in BagReader(doc["bag"]).messages(topics=[TOPIC_OBJECTS])]
     assert len(msgs) == 21
     obs = decode_odometry(msgs[0], "map").observations[0]
     a = math.radians(30.0)

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import collections
 import math
+import struct
 from dataclasses import dataclass, field
 from typing import Iterable, List, Optional, Sequence, Union
 
@@ -128,6 +129,28 @@ def _pose_yaw(pose, res: DecodeResult, what: str) -> Optional[float]:
         res.drop("bad_quaternion", f"{what}: orientation quaternion has zero norm")
         return None
     return quaternion_to_yaw(q)
+
+
+def marker_array_length(data: bytes) -> int:
+    """Number of markers in a CDR-serialized ``MarkerArray`` without deserializing it.
+
+    The wire format starts with the 4-byte encapsulation header (byte 1: 0 = big, 1 = little
+    endian; ``msg_adapters.cdr``), then the ``uint32`` length of the ``markers`` sequence.
+    Raises ``ValueError`` for data too short or not plain CDR.
+    """
+    if len(data) < 8 or data[0] != 0 or data[1] not in (0, 1):
+        raise ValueError(f"not a CDR-serialized MarkerArray ({len(data)} bytes)")
+    return int(struct.unpack_from("<I" if data[1] == 1 else ">I", data, 4)[0])
+
+
+def object_count(msg) -> int:
+    """Entries in an input message: markers of a MarkerArray, objects of a message with an
+    ``objects`` sequence, else 1 (one message per object, e.g. Odometry)."""
+    for attr in ("markers", "objects"):
+        seq = getattr(msg, attr, None)
+        if seq is not None:
+            return len(seq)
+    return 1
 
 
 # ------------------------------------------------------------------------------ decoders

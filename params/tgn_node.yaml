@@ -16,10 +16,14 @@
     max_track_age: 1.0
     # track id of the self-driving vehicle (centre of the ego_radius filter); "" = none
     ego_id: ""
-    # history depth of the input subscriptions and the output publishers
-    qos_depth: 10
-    # input subscription reliability: reliable | best_effort
-    qos_reliability: reliable
+    # history depth of the input subscriptions (50: 2.5 s of a 20 Hz input while a cycle holds the executor)
+    qos_depth: 50
+    # input subscription reliability: best_effort (matches RELIABLE and BEST_EFFORT publishers) | reliable
+    qos_reliability: best_effort
+    # history depth of the output publishers (always RELIABLE)
+    output_qos_depth: 10
+    # durability of the four prediction outputs: volatile | transient_local (late joiners get the latest)
+    output_durability: volatile
     # torch intra-op threads for inference (0 = torch default)
     torch_threads: 1
     # metres: traffic element <-> actor edges when closer than this
@@ -28,6 +32,17 @@
     ego_radius: 300.0
     # hard cap on actors per graph (nearest to the ego kept)
     max_actors: 512
+    # input plausibility (violations are dropped and counted by reason in /diagnostics):
+    # metres outside the map's extent beyond which an object is implausible_position
+    position_margin: 1000.0
+    # metres: objects longer or wider than this are implausible_size
+    max_object_size: 50.0
+    # m/s: objects with a faster input velocity are implausible_speed
+    max_speed: 100.0
+    # an objects / lights message with more entries is rejected whole before decoding (message_too_large)
+    max_objects_per_message: 1000
+    # seconds: /diagnostics WARN when input stamps lag or lead the node clock by more than this
+    max_stamp_skew: 0.5
     # message type of ~/input/objects: markers (MarkerArray) | odometry (nav_msgs/Odometry)
     objects_type: markers
     # the model runs on graphs padded to a multiple of this many nodes / edges (1 = no padding):

@@ -10,6 +10,11 @@ Input checks (``HistoryBuffer.add``): an observation is dropped -- never stored,
 * ``frame_id`` differs from the buffer's fixed frame: ``wrong_frame``;
 * ``stamp``, ``x``, ``y``, ``yaw``, ``length``, ``width`` or a given ``vx``/``vy`` is NaN or
   inf: ``non_finite``;  ``length`` or ``width`` <= 0: ``bad_size``;
+* ``x`` or ``y`` lies outside ``bounds.extent`` (the map's extent plus a margin, when set) or
+  beyond ``bounds.max_abs_coordinate`` in absolute value: ``implausible_position``;
+  ``length`` or ``width`` above ``bounds.max_size``: ``implausible_size``; a given velocity
+  faster than ``bounds.max_speed``: ``implausible_speed`` (``InputBounds``; the defaults only
+  reject what no real scene holds, the node passes its parameters);
 * its stamp equals the last accepted stamp of its track: ``duplicate``; is earlier:
   ``out_of_order``;
 * its stamp lies more than ``max_future`` seconds after the reference time -- the newest stamp
@@ -71,7 +76,8 @@ Object classes are not filtered here (the graph builder keeps the vehicle classe
 from __future__ import annotations
 
 import math
-from typing import Dict, Iterable, List, Optional
+from dataclasses import dataclass
+from typing import Dict, Iterable, List, Optional, Tuple
 
 import numpy as np
 
@@ -89,6 +95,45 @@ def _isfinite(v) -> bool:
         return math.isfinite(v)
     except TypeError:
         return False
+
+
+@dataclass(frozen=True)
+class InputBounds:
+    """Plausibility bounds of one observation (``HistoryBuffer.add`` drops what lies outside).
+
+    ``extent``: (xmin, ymin, xmax, ymax) in the fixed frame, None = no extent check;
+    ``max_abs_coordinate``: m, bound on ``|x|`` and ``|y|`` (1e8 m is beyond any Earth frame);
+    ``max_size``: m, bound on ``length`` and ``width``; ``max_speed``: m/s, bound on a given
+    velocity's norm.
+    """
+
+    extent: Optional[Tuple[float, float, float, float]] = None
+    max_abs_coordinate: float = 1e8
+    max_size: float = 100.0
+    max_speed: float = 150.0
+
+    @classmethod
+    def around(cls, bounds: Tuple[float, float, float, float], margin: float, **kwargs) -> "InputBounds":
+        """Bounds of a map's ``(xmin, ymin, xmax, ymax)`` grown by ``margin`` metres on each side."""
+        xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+        m = float(margin)
+        return cls(extent=(xmin - m, ymin - m, xmax + m, ymax + m), **kwargs)
+
+    def violation(self, x: float, y: float, length: float, width: float,
+                  vx: Optional[float] = None, vy: Optional[float] = None) -> Optional[str]:
+        """The drop reason for finite values outside the bounds, else None."""
+        lim = self.max_abs_coordinate
+        if not (abs(x) <= lim and abs(y) <= lim):
+            return "implausible_position"
+        if self.extent is not None:
+            xmin, ymin, xmax, ymax = self.extent
+            if not (xmin <= x <= xmax and ymin <= y <= ymax):
+                return "implausible_position"
+        if not (length <= self.max_size and width <= self.max_size):
+            return "implausible_size"
+        if vx is not None and vy is not None and not math.hypot(vx, vy) <= self.max_speed:
+            return "implausible_speed"
+        return None
 
 
 class _Counted:
@@ -115,13 +160,15 @@ class HistoryBuffer(_Counted):
     Parameters: ``spec`` (grid, gaps, ages, parked rule), ``fixed_frame`` (only this frame is
     accepted), ``lane_index`` (for the parked rule), ``max_tracks`` (bound on live tracks),
     ``max_future`` (s, future-stamp check, None = off), ``match_tolerance`` (s),
-    ``max_extrapolation`` (s, default ``spec.max_gap``), ``min_store_interval`` (s).
+    ``max_extrapolation`` (s, default ``spec.max_gap``), ``min_store_interval`` (s),
+    ``bounds`` (``InputBounds``, default ``InputBounds()``; the attribute may be replaced).
     """
 
     def __init__(self, spec: HistorySpec, fixed_frame: str = "map",
                  lane_index: Optional[VehicleLaneIndex] = None, max_tracks: int = 4096,
                  max_future: Optional[float] = 10.0, match_tolerance: float = 0.05,
-                 max_extrapolation: Optional[float] = None, min_store_interval: float = 0.05):
+                 max_extrapolation: Optional[float] = None, min_store_interval: float = 0.05,
+                 bounds: Optional[InputBounds] = None):
         if spec.history < 1 or not spec.dt > 0:
             raise ValueError(f"HistoryBuffer: spec.history must be >= 1 and spec.dt > 0, got {spec}")
         if max_tracks < 1:
@@ -136,6 +183,7 @@ class HistoryBuffer(_Counted):
         self.match_tolerance = float(match_tolerance)
         self.max_extrapolation = float(spec.max_gap if max_extrapolation is None else max_extrapolation)
         self.min_store_interval = float(min_store_interval)
+        self.bounds = InputBounds() if bounds is None else bounds
         self.window = max((spec.history - 1) * spec.dt + spec.max_gap + spec.max_track_age,
                           spec.parked_min_history + spec.max_gap) + 0.5
         self.capacity = int(math.ceil(self.window / self.min_store_interval)) + 4
@@ -223,6 +271,11 @@ class HistoryBuffer(_Counted):
             return False
         if not (obs.length > 0 and obs.width > 0):
             self._count_event("bad_size")
+            return False
+        reason = self.bounds.violation(obs.x, obs.y, obs.length, obs.width,
+                                       obs.vx if has_v else None, obs.vy if has_v else None)
+        if reason is not None:
+            self._count_event(reason)
             return False
         stamp = float(obs.stamp)
         ref = max(self._newest_seen, self._query_time) if self._slot else self._query_time

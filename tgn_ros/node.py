@@ -27,6 +27,7 @@ subscription callbacks) and calls ``run_cycle`` at each cycle boundary of simula
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import threading
@@ -41,22 +42,26 @@ import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_policy_name_from_kind
+from rclpy.serialization import deserialize_message
 
 from msg_adapters import cdr
 from msg_adapters.lights import decode_marker_lights
 from msg_adapters.node_types import (OBJECT_MESSAGE_TYPES, DiagnosticArray, FloatingPointRange,
                                      IntegerRange, MarkerArray, MultiDOFJointTrajectory,
                                      ParameterDescriptor, ParameterType)
-from msg_adapters.objects import decode_marker_objects, decode_odometry
+from msg_adapters.objects import decode_marker_objects, decode_odometry, marker_array_length, object_count
 from msg_adapters.stamps import ns_to_seconds
 from msg_adapters.outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_WARN, encode_diagnostics,
                                   encode_interactions, encode_light_states, encode_markers,
                                   encode_trajectories)
 
 from .allocator import keep_freed_memory
+from .history import InputBounds
 from .map_format import MapData, MapFormatError, load_map
 from .model.precision import PRECISIONS
 from .paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path  # noqa: F401 (re-exported)
@@ -89,12 +94,29 @@ PARAMS = (
     ParamSpec("max_light_age", 1.0, "s: a light state older than this counts as UNKNOWN", 0.0, 3600.0),
     ParamSpec("max_track_age", 1.0, "s without an observation before a track expires", 0.0, 3600.0),
     ParamSpec("ego_id", "", "track id of the self-driving vehicle (centre of the ego_radius filter); empty = none"),
-    ParamSpec("qos_depth", 10, "history depth of the input subscriptions and the output publishers", 1, 10000),
-    ParamSpec("qos_reliability", "reliable", "input subscription reliability", choices=("reliable", "best_effort")),
+    ParamSpec("qos_depth", 50, "history depth of the input subscriptions (50: 2.5 s of a 20 Hz input "
+              "while a cycle holds the executor)", 1, 10000),
+    ParamSpec("qos_reliability", "best_effort", "input subscription reliability: best_effort matches both "
+              "RELIABLE and BEST_EFFORT publishers; reliable matches only RELIABLE ones",
+              choices=("reliable", "best_effort")),
+    ParamSpec("output_qos_depth", 10, "history depth of the output publishers (RELIABLE)", 1, 10000),
+    ParamSpec("output_durability", "volatile", "durability of the four prediction outputs: transient_local "
+              "keeps the latest output_qos_depth messages for late-joining TRANSIENT_LOCAL subscribers",
+              choices=("volatile", "transient_local")),
     ParamSpec("torch_threads", 1, "torch intra-op threads for inference (0 = torch default)", 0, 256),
     ParamSpec("element_actor_radius", 25.0, "m: traffic element <-> actor edges when closer than this", 0.0, 1e4),
     ParamSpec("ego_radius", 300.0, "m: actors farther than this from the ego vehicle are dropped", 0.0, 1e6),
     ParamSpec("max_actors", 512, "hard cap on actors per graph (nearest to the ego kept)", 1, 100000),
+    ParamSpec("position_margin", 1000.0, "m: objects farther than this outside the map's extent are dropped "
+              "(implausible_position)", 0.0, 1e7),
+    ParamSpec("max_object_size", 50.0, "m: objects longer or wider than this are dropped (implausible_size)",
+              0.1, 1e4),
+    ParamSpec("max_speed", 100.0, "m/s: objects with a faster input velocity are dropped (implausible_speed)",
+              0.1, 1e5),
+    ParamSpec("max_objects_per_message", 1000, "an objects or lights message with more entries is rejected "
+              "whole, before it is decoded (message_too_large)", 1, 1000000),
+    ParamSpec("max_stamp_skew", 0.5, "s: /diagnostics WARN when input stamps lag or lead the node clock by "
+              "more than this", 0.0, 3600.0),
     ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=("markers", "odometry")),
     ParamSpec("node_bucket", 16, "the model runs on graphs padded to a multiple of this many nodes "
               "(new input shapes cost slow runs); 1 = no padding", 1, 4096),
@@ -133,7 +155,9 @@ class CycleResult:
     ``messages``: resolved topic -> what was published, in publish order: a message object, or
     its serialized CDR ``bytes`` (the four prediction outputs when ``serialize_outputs`` is on;
     ``rclpy.serialization.deserialize_message`` turns them back); ``predictions`` None when the
-    cycle failed (then only ``/diagnostics`` was published).
+    cycle failed (then only ``/diagnostics`` was published).  ``level``: ERROR for a failed
+    cycle, WARN for an overrun; ``warnings``: the other WARN lines of ``/diagnostics`` (stamp
+    skew, no actors while inputs arrive, non-finite outputs dropped).
     """
 
     stamp: float
@@ -142,6 +166,7 @@ class CycleResult:
     messages: Dict[str, object] = field(default_factory=dict)
     level: int = LEVEL_OK
     error: str = ""
+    warnings: List[str] = field(default_factory=list)
     elements: int = 0
     graph_dropped: Dict[str, int] = field(default_factory=dict)
 
@@ -164,12 +189,24 @@ class TgnNode(Node):
 
     # ------------------------------------------------------------------ set-up
     def _setup(self, start_timer: bool) -> None:
+        # rclpy keeps the --params-file / -p / parameter_overrides values in this dict (no public
+        # accessor): an integer given for a float parameter (rate_hz:=5) is turned into a float
+        overrides = getattr(self, "_parameter_overrides", {})
+        for p in PARAMS:
+            ov = overrides.get(p.name)
+            if isinstance(p.default, float) and ov is not None and ov.type_ == Parameter.Type.INTEGER:
+                overrides[p.name] = Parameter(p.name, value=float(ov.value))
         for p in PARAMS:
             try:
                 self.declare_parameter(p.name, p.default, _descriptor(p))
             except (ParameterException, InvalidParameterTypeException, InvalidParameterValueException) as exc:
                 raise StartupError(f"parameter {p.name!r}: {exc}") from None
         self.params = {p.name: self.get_parameter(p.name).value for p in PARAMS}
+        self.unknown_parameters = sorted(n for n in overrides if not self.has_parameter(n)
+                                         and not n.startswith("qos_overrides."))
+        if self.unknown_parameters:
+            self.get_logger().warning(f"unknown parameters ignored: {', '.join(self.unknown_parameters)} "
+                                      f"(known: {', '.join(p.name for p in PARAMS)})")
         for p in PARAMS:
             if p.choices and self.params[p.name] not in p.choices:
                 raise StartupError(f"parameter {p.name!r}: {self.params[p.name]!r} is not one of {list(p.choices)}")
@@ -179,6 +216,8 @@ class TgnNode(Node):
             raise StartupError("parameter 'fixed_frame' must not be empty")
         self.period = 1.0 / float(prm["rate_hz"])
         self.serialize_outputs = bool(prm["serialize_outputs"])
+        self.max_objects_per_message = int(prm["max_objects_per_message"])
+        self.max_stamp_skew = float(prm["max_stamp_skew"])
 
         model_path = prm["model_path"] or package_data_path(DEFAULT_MODEL)
         map_path = prm["map_path"] or package_data_path(DEFAULT_MAP)
@@ -188,6 +227,10 @@ class TgnNode(Node):
         self.config = self.predictor.config
         self.element_positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in self.map.elements}
         self.light_ids = set(self.map.light_ids())
+        self.input_bounds = InputBounds.around(self.map.bounds(), float(prm["position_margin"]),
+                                               max_size=float(prm["max_object_size"]),
+                                               max_speed=float(prm["max_speed"]))
+        self.predictor.pipeline.history.bounds = self.input_bounds
 
         self._lock = threading.Lock()        # input buffers and counters
         self._cycle_lock = threading.Lock()  # one cycle at a time; stop() waits on it
@@ -195,34 +238,93 @@ class TgnNode(Node):
         self._counts: Counter = Counter()    # decode drops, messages, cycles (cumulative)
         self._base_counters: Counter = Counter()  # pipeline counters of pipelines replaced after a clock jump
         self._last_stamp: Optional[float] = None
+        self._prev_counters: Dict[str, int] = {}  # counters at the previous cycle (per-cycle deltas)
+        self._skew: Dict[str, float] = {}         # input kind -> largest |stamp skew| since the last cycle
         self.cycle_listeners: List[Callable[[CycleResult], None]] = []
         self.last_result: Optional[CycleResult] = None
 
-        depth = int(prm["qos_depth"])
         reliability = (ReliabilityPolicy.RELIABLE if prm["qos_reliability"] == "reliable"
                        else ReliabilityPolicy.BEST_EFFORT)
-        in_qos = QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=reliability)
-        out_qos = QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+        in_qos = QoSProfile(depth=int(prm["qos_depth"]), history=HistoryPolicy.KEEP_LAST, reliability=reliability)
+        durability = (DurabilityPolicy.TRANSIENT_LOCAL if prm["output_durability"] == "transient_local"
+                      else DurabilityPolicy.VOLATILE)
+        out_qos = QoSProfile(depth=int(prm["output_qos_depth"]), history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.RELIABLE, durability=durability)
         self._input_group = MutuallyExclusiveCallbackGroup()
         self._cycle_group = MutuallyExclusiveCallbackGroup()
         self.objects_type = str(prm["objects_type"])
-        self.objects_sub = self.create_subscription(
-            OBJECT_MESSAGE_TYPES[self.objects_type], "~/input/objects", self.on_objects, in_qos,
-            callback_group=self._input_group)
-        self.lights_sub = self.create_subscription(
-            MarkerArray, "~/input/traffic_lights", self.on_traffic_lights, in_qos,
-            callback_group=self._input_group)
-        self.pub_trajectories = self.create_publisher(MultiDOFJointTrajectory, "~/output/trajectories", out_qos)
-        self.pub_interactions = self.create_publisher(DiagnosticArray, "~/output/interactions", out_qos)
-        self.pub_lights = self.create_publisher(DiagnosticArray, "~/output/traffic_lights", out_qos)
-        self.pub_markers = self.create_publisher(MarkerArray, "~/output/markers", out_qos)
-        self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        objects_cls = OBJECT_MESSAGE_TYPES[self.objects_type]
+        # MarkerArray inputs arrive as CDR bytes: the entry count is read before deserializing, so
+        # an oversized message costs no Python objects (10,000 markers: ~0.9 s to deserialize)
+        raw_objects = objects_cls is MarkerArray
+        self.objects_sub = self._input_subscription(
+            objects_cls, "~/input/objects", self._on_objects_raw if raw_objects else self.on_objects, in_qos,
+            raw=raw_objects)
+        self.lights_sub = self._input_subscription(
+            MarkerArray, "~/input/traffic_lights", self._on_lights_raw, in_qos, raw=True)
+        pub_events = PublisherEventCallbacks(incompatible_qos=self._on_output_incompatible_qos)
+        self.pub_trajectories = self.create_publisher(MultiDOFJointTrajectory, "~/output/trajectories", out_qos,
+                                                      event_callbacks=pub_events)
+        self.pub_interactions = self.create_publisher(DiagnosticArray, "~/output/interactions", out_qos,
+                                                      event_callbacks=pub_events)
+        self.pub_lights = self.create_publisher(DiagnosticArray, "~/output/traffic_lights", out_qos,
+                                                event_callbacks=pub_events)
+        self.pub_markers = self.create_publisher(MarkerArray, "~/output/markers", out_qos,
+                                                 event_callbacks=pub_events)
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10,
+                                                     event_callbacks=pub_events)
         self.timer = self.create_timer(self.period, self._on_timer, callback_group=self._cycle_group,
                                        autostart=start_timer)
         self.get_logger().info(
             f"model {model_path}, map {map_path} ({len(self.map.lanes)} lanes, {len(self.map.elements)} "
             f"elements), fixed frame {self.fixed_frame!r}, {prm['rate_hz']} Hz, objects as {self.objects_type}, "
-            f"map encoder {self.predictor.map_encoder_precision}")
+            f"map encoder {self.predictor.map_encoder_precision}, inputs {prm['qos_reliability']} "
+            f"depth {prm['qos_depth']}, outputs reliable {prm['output_durability']} depth {prm['output_qos_depth']}")
+
+    def _input_subscription(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False):
+        """An input subscription whose incompatible-QoS / wrong-type / lost-message events are
+        counted (``qos.*`` in /diagnostics) and logged."""
+        def cb(kind):
+            return lambda info: self._on_input_qos_event(topic, kind, info)
+
+        kwargs = dict(incompatible_qos=cb("incompatible_qos"), incompatible_type=cb("incompatible_type"))
+        try:
+            events = SubscriptionEventCallbacks(message_lost=cb("messages_lost"), **kwargs)
+            return self.create_subscription(msg_type, topic, callback, qos, callback_group=self._input_group,
+                                            event_callbacks=events, raw=raw)
+        except UnsupportedEventTypeError:  # the RMW does not report lost messages
+            events = SubscriptionEventCallbacks(**kwargs)
+            return self.create_subscription(msg_type, topic, callback, qos, callback_group=self._input_group,
+                                            event_callbacks=events, raw=raw)
+
+    def _on_input_qos_event(self, topic: str, kind: str, info) -> None:
+        name = topic.rsplit("/", 1)[-1]
+        if kind == "messages_lost":
+            n = int(getattr(info, "total_count_change", 1))
+            with self._lock:
+                self._counts[f"qos.{name}.messages_lost"] += n
+            self.get_logger().warning(f"{topic}: {n} messages lost in DDS (total {info.total_count})",
+                                      throttle_duration_sec=WARN_THROTTLE_S)
+            return
+        with self._lock:
+            self._counts[f"qos.{name}.{kind}"] += 1
+        if kind == "incompatible_qos":
+            policy = qos_policy_name_from_kind(info.last_policy_kind)
+            self.get_logger().warning(
+                f"{topic}: a publisher offers QoS incompatible with this subscription ({policy}); nothing from it "
+                f"is received (inputs subscribe {self.params['qos_reliability']}, volatile)")
+        else:
+            self.get_logger().warning(f"{topic}: a publisher of another message type was found; nothing from it "
+                                      "is received")
+
+    def _on_output_incompatible_qos(self, info) -> None:
+        with self._lock:
+            self._counts["qos.output.incompatible_subscribers"] += 1
+        policy = qos_policy_name_from_kind(info.last_policy_kind)
+        hint = (" (set output_durability: transient_local for TRANSIENT_LOCAL subscribers)"
+                if policy == "DURABILITY_QOS_POLICY" else "")
+        self.get_logger().warning(f"an output subscriber requests QoS this node does not offer ({policy}); it "
+                                  f"receives nothing{hint}")
 
     def _load_map(self, path: str) -> MapData:
         try:
@@ -273,16 +375,67 @@ class TgnNode(Node):
             self.get_logger().warning(f"{kind}: {other[0]}" + (f" (+{len(other) - 1} more)" if len(other) > 1 else ""),
                                       throttle_duration_sec=WARN_THROTTLE_S)
 
-    def on_objects(self, msg) -> None:
-        """Subscription callback of ``~/input/objects`` (MarkerArray or Odometry)."""
+    def _reject_large(self, kind: str, n: int) -> bool:
+        """Count and log a message with more than ``max_objects_per_message`` entries (True: rejected)."""
+        if n <= self.max_objects_per_message:
+            return False
+        with self._lock:
+            self._counts[f"{kind}.messages"] += 1
+            self._counts[f"{kind}.message_too_large"] += 1
+        self.get_logger().warning(f"{kind}: message with {n} entries rejected whole (max_objects_per_message "
+                                  f"{self.max_objects_per_message})", throttle_duration_sec=WARN_THROTTLE_S)
+        return True
+
+    def _note_skew(self, kind: str, now: float, res) -> None:
+        """Largest |node clock - input stamp| of this message (s, > 0: the input lags), kept for the
+        cycle's diagnostics; messages beyond ``max_stamp_skew`` counted as ``<kind>.stamp_skew``."""
+        stamps = [i.stamp for i in res.items if math.isfinite(getattr(i, "stamp", math.nan))]
+        if not stamps:
+            return
+        lag = now - max(stamps) if now >= max(stamps) else now - min(stamps)
+        with self._lock:
+            prev = self._skew.get(kind)
+            if prev is None or abs(lag) > abs(prev):
+                self._skew[kind] = lag
+            if abs(lag) > self.max_stamp_skew:
+                self._counts[f"{kind}.stamp_skew"] += 1
+
+    def _on_objects_raw(self, data: bytes) -> None:
+        """Raw (CDR) subscription callback of a MarkerArray ``~/input/objects``."""
         try:
+            if self._reject_large("objects", marker_array_length(data)):
+                return
+            msg = deserialize_message(data, MarkerArray)
+        except Exception as exc:
+            self._input_error("objects", exc)
+            return
+        self.on_objects(msg)
+
+    def _on_lights_raw(self, data: bytes) -> None:
+        """Raw (CDR) subscription callback of ``~/input/traffic_lights``."""
+        try:
+            if self._reject_large("lights", marker_array_length(data)):
+                return
+            msg = deserialize_message(data, MarkerArray)
+        except Exception as exc:
+            self._input_error("lights", exc)
+            return
+        self.on_traffic_lights(msg)
+
+    def on_objects(self, msg) -> None:
+        """Subscription callback of ``~/input/objects`` (MarkerArray or Odometry message objects)."""
+        try:
+            if self._reject_large("objects", object_count(msg)):
+                return
             now = self.now_sec()
             if self.objects_type == "markers":
                 res = decode_marker_objects(msg, self.fixed_frame, default_stamp=now)
             else:
                 res = decode_odometry(msg, self.fixed_frame, default_stamp=now)
+            self._note_skew("objects", now, res)
             with self._lock:
                 self._counts["objects.messages"] += 1
+                self._counts["objects.observations"] += len(res.observations)
                 self._count_decode("objects", res)
                 self.predictor.pipeline.add_objects(res.items)
             self._log_decode("objects", res)
@@ -290,9 +443,13 @@ class TgnNode(Node):
             self._input_error("objects", exc)
 
     def on_traffic_lights(self, msg) -> None:
-        """Subscription callback of ``~/input/traffic_lights`` (MarkerArray)."""
+        """Subscription callback of ``~/input/traffic_lights`` (MarkerArray message object)."""
         try:
-            res = decode_marker_lights(msg, self.light_ids, default_stamp=self.now_sec())
+            if self._reject_large("lights", object_count(msg)):
+                return
+            now = self.now_sec()
+            res = decode_marker_lights(msg, self.light_ids, default_stamp=now)
+            self._note_skew("lights", now, res)
             with self._lock:
                 self._counts["lights.messages"] += 1
                 self._count_decode("lights", res)
@@ -329,6 +486,7 @@ class TgnNode(Node):
         old = self.predictor.pipeline
         self._base_counters.update(old.counters)
         self.predictor.pipeline = ScenePipeline(self.map, self.config, fixed_frame=self.fixed_frame, ego_id=old.ego_id)
+        self.predictor.pipeline.history.bounds = self.input_bounds
         self._counts["clock_jumps_back"] += 1
         self.get_logger().warning(f"clock jumped back to {stamp:.3f} s (last cycle {self._last_stamp:.3f} s); "
                                   "history cleared", throttle_duration_sec=WARN_THROTTLE_S)
@@ -382,6 +540,12 @@ class TgnNode(Node):
                 result.graph_dropped = {k: int(v) for k, v in built[0].meta.get("dropped", {}).items()}
                 result.elements = int(built[0].meta.get("num_elements", 0))
             pred = self.predictor.infer(built[0], stamp, build_timings)
+            pred, non_finite = drop_non_finite(pred)
+            if non_finite:
+                with self._lock:
+                    self._counts.update(non_finite)
+                result.warnings.append("non-finite outputs dropped: " + ", ".join(
+                    f"{k.split('.', 1)[1]} {v}" for k, v in sorted(non_finite.items())))
             timings.update(pred.timings)
             t1 = time.perf_counter()
             initial_yaw = actor_xy = None
@@ -443,6 +607,9 @@ class TgnNode(Node):
                 if overrun:
                     self._counts["cycle_overruns"] += 1
                 counters = self._counters_locked()
+                skew, self._skew = self._skew, {}
+            delta = {k: v - self._prev_counters.get(k, 0) for k, v in counters.items()}
+            self._prev_counters = counters
             pred = result.predictions
             values: Dict[str, object] = {f"time.{k}": float(v) for k, v in timings.items()}
             values["period"] = self.period
@@ -454,22 +621,73 @@ class TgnNode(Node):
                 values["lights"] = len(pred.light_ids)
                 values["lights_inferred"] = int(sum(pred.light_inferred))
             values["actors_dropped"] = int(sum(result.graph_dropped.values()))
+            for kind, lag in sorted(skew.items()):
+                values[f"{kind}.stamp_lag"] = float(lag)
             values.update(counters)
             values.setdefault("cycle_errors", 0)
+            result.warnings.extend(self._input_warnings(pred, delta, skew))
             if result.level == LEVEL_ERROR:
                 level, message = LEVEL_ERROR, f"cycle failed: {result.error}"
-            elif overrun:
-                level = LEVEL_WARN
-                message = f"cycle took {total * 1e3:.0f} ms, longer than the {self.period * 1e3:.0f} ms period"
-                result.level = LEVEL_WARN
             else:
-                level, message = LEVEL_OK, f"{values.get('actors', 0)} actors, {values.get('edges', 0)} edges"
+                problems = list(result.warnings)
+                if overrun:
+                    problems.insert(0, f"cycle took {total * 1e3:.0f} ms, longer than the "
+                                       f"{self.period * 1e3:.0f} ms period")
+                    result.level = LEVEL_WARN
+                level = LEVEL_WARN if problems else LEVEL_OK
+                message = ("; ".join(problems) if problems
+                           else f"{values.get('actors', 0)} actors, {values.get('edges', 0)} edges")
             msg = encode_diagnostics(f"{self.get_name()}: prediction", level, message, values, result.stamp)
             msg.header.frame_id = self.fixed_frame
             self.pub_diagnostics.publish(msg)
             result.messages[self.pub_diagnostics.topic_name] = msg
         except Exception as exc:
             self.get_logger().error(f"diagnostics failed: {exc!r}", throttle_duration_sec=WARN_THROTTLE_S)
+
+    def _input_warnings(self, pred: Optional[Predictions], delta: Dict[str, int],
+                        skew: Dict[str, float]) -> List[str]:
+        """WARN lines of one cycle: input stamps off the node clock by more than ``max_stamp_skew``
+        (the largest since the last cycle), and no actors although object observations arrived
+        since the last cycle (with the drop reasons counted since then)."""
+        out = []
+        for kind, lag in sorted(skew.items()):
+            if abs(lag) > self.max_stamp_skew:
+                way = "lag" if lag > 0 else "lead"
+                out.append(f"{kind} stamps {way} the node clock by {abs(lag):.3f} s "
+                           f"(max_stamp_skew {self.max_stamp_skew:g} s)")
+        arrived = delta.get("objects.observations", 0)
+        if pred is not None and not pred.actor_ids and arrived > 0:
+            skip = ("objects.messages", "objects.observations", "objects.velocity_unknown")
+            reasons = sorted(((v, k) for k, v in delta.items()
+                              if v > 0 and k not in skip and k.startswith(("objects.", "graph."))),
+                             reverse=True)
+            why = ", ".join(f"{k} {v}" for v, k in reasons[:4]) or "no drop counted"
+            out.append(f"no actors although {arrived} object observations arrived since the last cycle ({why})")
+        return out
+
+
+def drop_non_finite(pred: Predictions):
+    """``pred`` without what holds NaN/inf: actors whose positions or velocities (A, T, 2) are not
+    all finite (and their edges), edges whose probabilities (E, 3) are not, lights whose
+    probabilities (L, 3) are not.  Returns ``(predictions, {"output.non_finite_<what>": n})``."""
+    ok_a = (np.isfinite(pred.positions).all(axis=(1, 2)) & np.isfinite(pred.velocities).all(axis=(1, 2))
+            if len(pred.actor_ids) else np.ones((0,), bool))
+    ok_e = np.isfinite(pred.edge_probs).all(axis=1) if len(pred.edge_src) else np.ones((0,), bool)
+    ok_l = np.isfinite(pred.light_probs).all(axis=1) if len(pred.light_ids) else np.ones((0,), bool)
+    if ok_a.all() and ok_e.all() and ok_l.all():
+        return pred, {}
+    gone = {a for a, ok in zip(pred.actor_ids, ok_a) if not ok}
+    ok_e = ok_e & np.array([s not in gone and d not in gone for s, d in zip(pred.edge_src, pred.edge_dst)], bool)
+    drops = {"output.non_finite_actor": int((~ok_a).sum()), "output.non_finite_edge": int((~ok_e).sum()),
+             "output.non_finite_light": int((~ok_l).sum())}
+    ia, ie, il = np.flatnonzero(ok_a), np.flatnonzero(ok_e), np.flatnonzero(ok_l)
+    pred = dataclasses.replace(
+        pred, actor_ids=[pred.actor_ids[i] for i in ia], positions=pred.positions[ia],
+        velocities=pred.velocities[ia], edge_src=[pred.edge_src[i] for i in ie],
+        edge_dst=[pred.edge_dst[i] for i in ie], edge_probs=pred.edge_probs[ie],
+        light_ids=[pred.light_ids[i] for i in il], light_probs=pred.light_probs[il],
+        light_input=[pred.light_input[i] for i in il])
+    return pred, {k: v for k, v in drops.items() if v}
 
 
 class SimTimeSession:

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import re
 import sys
 import threading
 import time
@@ -327,6 +329,8 @@ class TgnNode(Node):
                                   f"receives nothing{hint}")
 
     def _load_map(self, path: str) -> MapData:
+        if os.path.isdir(path):
+            raise StartupError(f"map_path {path!r} is a directory, not a map file")
         try:
             m = load_map(path)
         except MapFormatError as exc:
@@ -340,6 +344,8 @@ class TgnNode(Node):
         from .model.export import ModelLoadError, load_model
         from .predictor import Predictor
 
+        if os.path.isdir(path):
+            raise StartupError(f"model_path {path!r} is a directory, not a model file")
         try:
             model = load_model(path)
         except ModelLoadError as exc:
@@ -708,11 +714,8 @@ class SimTimeSession:
 
     def __init__(self, parameters: Optional[Dict[str, object]] = None, *, isolated: bool = True,
                  timer: bool = False, domain_id: Optional[int] = None, node_name: str = NODE_NAME):
-        import os
-
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.parameter import Parameter
         from rclpy.signals import SignalHandlerOptions
 
         from msg_adapters.node_types import Clock
@@ -847,7 +850,12 @@ def freeze_startup_objects() -> None:
 def main(args=None) -> int:
     """Entry point of ``tgn_node`` / ``python -m tgn_ros.node``: exit 0 on SIGINT, 1 on start-up errors."""
     keep_freed_memory()  # before the first tensors: no page faults on each cycle's buffers
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # bad --ros-args (e.g. a --params-file that is missing or not YAML)
+        reason = re.sub(r", at \S+:\d+", "", str(exc))  # rcl appends C source locations
+        rclpy.logging.get_logger(NODE_NAME).fatal(f"cannot start: {reason}")
+        return 1
     node = None
     rc = 0
     try:

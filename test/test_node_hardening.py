@@ -1,0 +1,248 @@
+"""tgn_node under implausible and oversized input (in-process over DDS on sim time): bounds
+violations dropped and counted by reason, no non-finite number in any output, oversized messages
+rejected whole while the valid actors stay, stamp skew and empty outputs reported as WARN.
+Plus the core pieces (``InputBounds``, ``drop_non_finite``, ``marker_array_length``)."""
+import math
+
+import numpy as np
+import pytest
+
+from node_helpers import (SCENE, T0, Harness, diag_values, domain_for_test, lights_msg, make_map, make_model,
+                          objects_msg)
+
+PERIOD = 0.5
+WARN, OK = b"\x01", b"\x00"
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("hardening")
+    return make_model(d), make_map(d)
+
+
+class Feed:
+    """Sim time moving forward in 0.1 s steps; ``cycle()`` runs to the next 0.5 s boundary."""
+
+    def __init__(self, h: Harness, t: float):
+        self.h, self.t = h, t
+
+    def step(self, objects=None, lights=None):
+        self.t = round(self.t + 0.1, 6)
+        self.h.advance(self.t)
+        self.h.publish(objects(self.t) if callable(objects) else objects,
+                       lights(self.t) if callable(lights) else lights)
+
+    def scene(self, steps: int = 3):
+        for _ in range(steps):
+            self.step(objects_msg, lights_msg)
+
+    def cycle(self):
+        nxt = round((math.floor(self.t / PERIOD + 1e-9) + 1) * PERIOD, 6)
+        self.t = nxt
+        self.h.advance(nxt)
+        out = self.h.wait_cycle(nxt)
+        return out, diag_values(out["diagnostics"])
+
+
+@pytest.fixture(scope="module")
+def feed(files):
+    model, map_path = files
+    h = Harness({"model_path": model, "map_path": map_path, "position_margin": 100.0,
+                 "max_objects_per_message": 2000}, domain_for_test(21))
+    f = Feed(h, T0)
+    h.advance(T0)
+    h.wait_cycle(T0)
+    f.scene(5)
+    try:
+        yield f
+    finally:
+        h.close()
+
+
+def _n(v, key):
+    return int(v.get(key, 0))
+
+
+def _all_finite(out) -> bool:
+    """Every number of every output of one cycle is finite (the diagnostics' values too)."""
+    nums = []
+    for p in out["trajectories"].points:
+        for tr in p.transforms:
+            nums += [tr.translation.x, tr.translation.y, tr.translation.z, tr.rotation.x, tr.rotation.y,
+                     tr.rotation.z, tr.rotation.w]
+        for vel in p.velocities:
+            nums += [vel.linear.x, vel.linear.y, vel.angular.z]
+    for m in out["markers"].markers:
+        nums += [m.pose.position.x, m.pose.position.y, m.pose.orientation.w, m.scale.x, m.scale.y]
+        nums += [c for pt in m.points for c in (pt.x, pt.y, pt.z)]
+    for key in ("interactions", "traffic_lights", "diagnostics"):
+        for st in out[key].status:
+            for kv in st.values:
+                try:
+                    nums.append(float(kv.value))
+                except ValueError:
+                    pass  # names and states
+    return bool(nums) and all(math.isfinite(x) for x in nums)
+
+
+def _healthy(out, v):
+    assert _n(v, "cycle_errors") == 0
+    assert sorted(out["trajectories"].joint_names) == sorted(str(s[0]) for s in SCENE)
+    assert _all_finite(out)
+
+
+def test_huge_and_far_positions_are_dropped_and_never_reach_an_output(feed):
+    from msg_adapters.objects import encode_marker_objects
+    from tgn_ros.types import ObjectObservation
+
+    node = feed.h.node
+    xmax = node.map.bounds()[2]
+
+    def bad(t):
+        m = objects_msg(t)
+        extra = [ObjectObservation(str(900 + k), "car", t, x, 0.0, 0.0) for k, x in
+                 enumerate((1e300, 1e12, -1e12, xmax + 150.0))]
+        m.markers.extend(encode_marker_objects(extra, t, "map").markers)
+        return m
+
+    _, v0 = feed.cycle()
+    for _ in range(3):
+        feed.step(bad, lights_msg)
+    out, v = feed.cycle()
+    assert _n(v, "objects.implausible_position") - _n(v0, "objects.implausible_position") == 12
+    _healthy(out, v)
+    assert out["diagnostics"].status[0].level == OK
+
+
+def test_huge_sizes_are_dropped_and_counted(feed):
+    def bad(t):
+        m = objects_msg(t)
+        m.markers[0].scale.x = 1e9
+        return m
+
+    _, v0 = feed.cycle()
+    feed.step(bad, lights_msg)
+    feed.scene(1)
+    out, v = feed.cycle()
+    assert _n(v, "objects.implausible_size") - _n(v0, "objects.implausible_size") == 1
+    _healthy(out, v)
+
+
+def test_non_finite_predictions_are_dropped_counted_and_warned(feed):
+    node = feed.h.node
+    real = node.predictor.infer
+
+    def poisoned(batch, stamp, timings=None):
+        pred = real(batch, stamp, timings)
+        pred.positions[0, 3, 0] = np.inf
+        pred.velocities[1, 0, 1] = np.nan
+        return pred
+
+    _, v0 = feed.cycle()
+    node.predictor.infer = poisoned
+    try:
+        feed.scene(2)
+        out, v = feed.cycle()
+    finally:
+        node.predictor.infer = real
+    assert _n(v, "output.non_finite_actor") - _n(v0, "output.non_finite_actor") == 2
+    assert len(out["trajectories"].joint_names) == len(SCENE) - 2
+    assert _all_finite(out)
+    st = out["diagnostics"].status[0]
+    assert st.level == WARN and "non-finite outputs dropped" in st.message
+    feed.scene(1)
+    out, v = feed.cycle()
+    _healthy(out, v)
+
+
+def test_oversized_message_is_rejected_whole_and_the_valid_actors_stay(feed):
+    from rclpy.serialization import serialize_message
+
+    from msg_adapters.objects import encode_marker_objects
+    from tgn_ros.types import ObjectObservation
+
+    crowd = [ObjectObservation(str(10000 + k), "car", feed.t, -90.0 + 2.0 * (k % 100), -90.0 + 2.0 * (k // 100), 0.0)
+             for k in range(10000)]
+    big = serialize_message(encode_marker_objects(crowd, feed.t, "map"))  # published as CDR bytes
+    _, v0 = feed.cycle()
+    feed.step(objects_msg, lights_msg)
+    feed.step(big)
+    feed.step(objects_msg, lights_msg)
+    out, v = feed.cycle()
+    assert _n(v, "objects.message_too_large") - _n(v0, "objects.message_too_large") == 1
+    assert _n(v, "objects.observations") - _n(v0, "objects.observations") == 2 * len(SCENE)
+    _healthy(out, v)
+
+
+def test_lagging_sender_clock_warns_with_the_skew_and_the_vanished_actors(feed):
+    _, v0 = feed.cycle()
+    for _ in range(15):  # the sender's clock 2 s behind the node's
+        feed.step(lambda t: objects_msg(t, stamp=round(t - 2.0, 6)), lights_msg)
+    out, v = feed.cycle()
+    st = out["diagnostics"].status[0]
+    assert st.level == WARN
+    assert "objects stamps lag the node clock by 2.0" in st.message
+    assert float(v["objects.stamp_lag"]) == pytest.approx(2.0, abs=0.11)
+    assert _n(v, "objects.stamp_skew") - _n(v0, "objects.stamp_skew") == 15
+    assert _n(v, "actors") == 0
+    assert "no actors although" in st.message and "objects.expired" in st.message
+    assert _all_finite(out)
+    feed.scene(3)
+    out, v = feed.cycle()
+    _healthy(out, v)
+    assert out["diagnostics"].status[0].level == OK
+
+
+def test_bounds_unit_checks():
+    from tgn_ros.config import HistorySpec
+    from tgn_ros.history import HistoryBuffer, InputBounds
+    from tgn_ros.types import ObjectObservation
+
+    b = InputBounds.around((0.0, 0.0, 100.0, 50.0), 10.0, max_size=30.0, max_speed=60.0)
+    assert b.extent == (-10.0, -10.0, 110.0, 60.0)
+    assert b.violation(105.0, -5.0, 4.5, 1.8) is None
+    assert b.violation(111.0, 0.0, 4.5, 1.8) == "implausible_position"
+    assert b.violation(0.0, 0.0, 31.0, 1.8) == "implausible_size"
+    assert b.violation(0.0, 0.0, 4.5, 1.8, 50.0, 40.0) == "implausible_speed"
+    assert b.violation(0.0, 0.0, 4.5, 1.8, 30.0, 40.0) is None
+    assert InputBounds().violation(1e300, 0.0, 4.5, 1.8) == "implausible_position"
+    buf = HistoryBuffer(HistorySpec(), bounds=b)
+    assert buf.add(ObjectObservation("1", "car", 1.0, 5.0, 5.0, 0.0, vx=1.0, vy=0.0))
+    assert not buf.add(ObjectObservation("2", "car", 1.0, 5.0, 5.0, 0.0, vx=100.0, vy=0.0))
+    assert not buf.add(ObjectObservation("3", "car", 1.0, 500.0, 5.0, 0.0))
+    assert buf.counters == {"implausible_speed": 1, "implausible_position": 1}
+
+
+def test_drop_non_finite_removes_actors_their_edges_and_bad_lights():
+    from tgn_ros.node import drop_non_finite
+    from tgn_ros.predictions import Predictions
+    from tgn_ros.types import LightState
+
+    pos = np.zeros((3, 12, 2))
+    pos[1, 5, 0] = np.inf
+    probs = np.full((3, 3), 1 / 3)
+    probs[2, 0] = np.nan
+    lp = np.full((2, 3), 1 / 3)
+    lp[0, 1] = np.nan
+    pred = Predictions(0.0, "map", 0.5, ["a", "b", "c"], pos, np.zeros((3, 12, 2)), ["a", "b", "c"],
+                       ["b", "c", "a"], probs, [1, 2], lp, [LightState.RED, LightState.UNKNOWN])
+    out, drops = drop_non_finite(pred)
+    assert out.actor_ids == ["a", "c"] and out.positions.shape == (2, 12, 2)
+    assert out.edge_src == [] and out.edge_probs.shape == (0, 3)  # a->b, b->c touch b; c->a is NaN
+    assert out.light_ids == [2] and out.light_input == [LightState.UNKNOWN]
+    assert drops == {"output.non_finite_actor": 1, "output.non_finite_edge": 3, "output.non_finite_light": 1}
+    same, none = drop_non_finite(out)
+    assert same is out and none == {}
+
+
+def test_marker_array_length_reads_the_cdr_sequence_length():
+    from rclpy.serialization import serialize_message
+
+    from msg_adapters.objects import marker_array_length
+    from msg_adapters.node_types import MarkerArray
+
+    for n in (0, 1, 7):
+        data = serialize_message(objects_msg(T0, scene=SCENE[:1] * n) if n else MarkerArray())
+        assert marker_array_length(data) == n
+    with pytest.raises(ValueError):
+        marker_array_length(b"\x00\x01")

@@ -298,3 +298,66 @@ def test_odometry_inputs_when_configured(ctx, files):
         assert node.objects_sub.msg_type is Odometry
     finally:
         node.destroy_node()
+
+
+def test_an_integer_for_a_float_parameter_is_accepted(ctx, files):
+    model, map_path = files
+    node = _start(ctx, model_path=model, map_path=map_path, rate_hz=5, max_track_age=2)
+    try:
+        assert node.period == pytest.approx(0.2)
+        assert node.get_parameter("rate_hz").value == 5.0 and isinstance(node.get_parameter("rate_hz").value, float)
+        assert node.params["max_track_age"] == 2.0
+    finally:
+        node.destroy_node()
+
+
+def test_unknown_parameters_are_reported(ctx, files):
+    model, map_path = files
+    node = _start(ctx, model_path=model, map_path=map_path, rate_hz=2.0, rate_Hz=4.0, qos_dept=3)
+    try:
+        assert node.unknown_parameters == ["qos_dept", "rate_Hz"]
+    finally:
+        node.destroy_node()
+
+
+def test_a_directory_as_model_or_map_path_is_named_as_such(ctx, files, tmp_path):
+    model, map_path = files
+    msg = _start_error(ctx, model_path=str(tmp_path), map_path=map_path)
+    assert str(tmp_path) in msg and "is a directory" in msg
+    msg = _start_error(ctx, model_path=model, map_path=str(tmp_path))
+    assert str(tmp_path) in msg and "is a directory" in msg
+
+
+def test_transient_local_outputs_reach_a_late_subscriber(ctx, files):
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from rclpy.parameter import Parameter
+
+    from msg_adapters.node_types import MultiDOFJointTrajectory
+    from tgn_ros.node import TgnNode
+
+    model, map_path = files
+    params = dict(model_path=model, map_path=map_path, output_durability="transient_local")
+    # no timer: the one cycle below is the only output
+    node = TgnNode(context=ctx, start_timer=False, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    late = Node("late_subscriber", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    try:
+        node.run_cycle()
+        got = []
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        late.create_subscription(MultiDOFJointTrajectory, "/tgn_node/output/trajectories", got.append, qos)
+        ex.add_node(late)
+        ex.add_node(node)
+        deadline = time.monotonic() + 5.0
+        while not got and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        assert len(got) == 1 and got[0].header.frame_id == "map"
+    finally:
+        ex.shutdown()
+        late.destroy_node()
+        node.destroy_node()

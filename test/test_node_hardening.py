@@ -246,3 +246,105 @@ def test_marker_array_length_reads_the_cdr_sequence_length():
         assert marker_array_length(data) == n
     with pytest.raises(ValueError):
         marker_array_length(b"\x00\x01")
+
+
+# ------------------------------------------------------------------------------ processes
+def test_node_process_takes_best_effort_inputs_and_counts_an_incompatible_subscriber(files):
+    """Default QoS across processes: BEST_EFFORT publishers reach the node; a TRANSIENT_LOCAL
+    subscriber of the (volatile) outputs is counted and logged; an integer rate and an unknown
+    parameter from the command line are accepted / warned about."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+
+    from msg_adapters.node_types import DiagnosticArray, MarkerArray, MultiDOFJointTrajectory
+    from node_helpers import ROOT
+
+    model, map_path = files
+    domain = domain_for_test(22)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tgn_ros.node", "--ros-args", "-p", f"model_path:={model}",
+         "-p", f"map_path:={map_path}", "-p", "rate_hz:=4", "-p", "bogus_param:=1"],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    node = Node("qos_feeder", context=ctx)
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    got = {"traj": [], "diag": [], "latched": []}
+    node.create_subscription(MultiDOFJointTrajectory, "/tgn_node/output/trajectories", got["traj"].append, reliable)
+    node.create_subscription(MultiDOFJointTrajectory, "/tgn_node/output/trajectories", got["latched"].append, latched)
+    node.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda m: got["diag"].append(m) if m.status and m.status[0].name == "tgn_node: prediction"
+                             else None, reliable)
+    objects_pub = node.create_publisher(MarkerArray, "/tgn_node/input/objects", best_effort)
+    lights_pub = node.create_publisher(MarkerArray, "/tgn_node/input/traffic_lights", best_effort)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ids = sorted(str(s[0]) for s in SCENE)
+
+    def counted():
+        return any(int(diag_values(d).get("qos.output.incompatible_subscribers", 0)) >= 1 for d in got["diag"])
+
+    try:
+        deadline = time.monotonic() + 60.0
+        t0 = None
+        while time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()[1][-3000:]
+            if objects_pub.get_subscription_count():
+                now = time.time()
+                t0 = now if t0 is None else t0
+                objects_pub.publish(objects_msg(T0 + (now - t0), stamp=now))
+                lights_pub.publish(lights_msg(now))
+            end = time.monotonic() + 0.1
+            while time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.02)
+            if any(sorted(t.joint_names) == ids for t in got["traj"]) and counted():
+                break
+        assert any(sorted(t.joint_names) == ids for t in got["traj"]), "best-effort inputs did not reach the node"
+        assert counted(), "the TRANSIENT_LOCAL subscriber was not counted"
+        assert not got["latched"]
+        assert float(diag_values(got["diag"][-1])["period"]) == pytest.approx(0.25)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        try:
+            _, err = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+            pytest.fail("tgn_node did not exit within 20 s of SIGINT")
+    assert proc.returncode == 0, err[-3000:]
+    assert "Traceback" not in err, err[-3000:]
+    assert "unknown parameters ignored: bogus_param" in err
+    assert "(DURABILITY)" in err and "output_durability: transient_local" in err
+
+
+def test_missing_params_file_is_fatal_without_a_traceback(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from node_helpers import ROOT
+
+    missing = str(tmp_path / "no_such_params.yaml")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_for_test(23)))
+    proc = subprocess.run([sys.executable, "-m", "tgn_ros.node", "--ros-args", "--params-file", missing],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert "FATAL" in proc.stderr and missing in proc.stderr
+    assert "Traceback" not in proc.stderr

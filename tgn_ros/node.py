@@ -324,7 +324,7 @@ class TgnNode(Node):
             self._counts["qos.output.incompatible_subscribers"] += 1
         policy = qos_policy_name_from_kind(info.last_policy_kind)
         hint = (" (set output_durability: transient_local for TRANSIENT_LOCAL subscribers)"
-                if policy == "DURABILITY_QOS_POLICY" else "")
+                if policy == "DURABILITY" else "")
         self.get_logger().warning(f"an output subscriber requests QoS this node does not offer ({policy}); it "
                                   f"receives nothing{hint}")
 

@@ -212,6 +212,29 @@ def collect_ground_truth(bag: str, fixed_frame: str, light_ids, objects_topic: s
 
 
 # ----------------------------------------------------------------------------- replay
+class ReplayInputError(ValueError):
+    """The bag cannot feed the node: no input topic, or an input topic of another type."""
+
+
+def _type_name(cls) -> str:
+    """``pkg/msg/Type`` of a ROS message class (its module is ``pkg.msg._type``)."""
+    return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+
+
+def check_input_topics(bag_topics: Dict[str, str], inputs: Dict[str, type]) -> None:
+    """Raise ``ReplayInputError`` when ``bag_topics`` (topic -> ``pkg/msg/Type``) has none of the
+    node's ``inputs`` (topic -> message class) or has one of them with another type."""
+    present = [t for t in sorted(inputs) if t in bag_topics]
+    if not present:
+        raise ReplayInputError(f"the bag has none of the node's input topics ({', '.join(sorted(inputs))}); "
+                               f"its topics: {', '.join(sorted(bag_topics)) or 'none'}")
+    for topic in present:
+        want = _type_name(inputs[topic])
+        if bag_topics[topic] != want:
+            raise ReplayInputError(f"input topic {topic} has type {bag_topics[topic]} in the bag; the node "
+                                   f"expects {want} there (see the objects_type parameter)")
+
+
 @dataclass
 class ReplayResult:
     cycles: int = 0
@@ -259,6 +282,10 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     period_ns = int(round(NS / float(node.params["rate_hz"])))
     writer = None
     try:
+        check_input_topics(topics, session.input_topics)
+        missing = sorted(set(session.input_topics) - set(topics))
+        if missing:
+            print(f"replay: warning: the bag has no {', '.join(missing)}", file=sys.stderr)
         writer = BagWriter(out)
         names = {"~/output/trajectories": node.pub_trajectories.topic_name,
                  "~/output/interactions": node.pub_interactions.topic_name,
@@ -342,9 +369,10 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
 
 def replay_command(prog: str, bag: str, out: str, params: Dict[str, object],
                    **kwargs) -> Tuple[Optional[ReplayResult], int]:
-    """``replay`` for a command line (``tgn replay``, ``tgn demo``): a bad model / map or an
-    unreadable bag is printed as ``<prog>: error: ...`` and gives ``(None, exit code)`` (2, 1;
-    130 on Ctrl-C, with what was replayed so far kept in ``out``); otherwise the one-line summary
+    """``replay`` for a command line (``tgn replay``, ``tgn demo``): a bad model / map, an
+    unreadable bag or a bag without usable input topics (``ReplayInputError``: none present, or
+    one of another type) is printed as ``<prog>: error: ...`` and gives ``(None, exit code)`` (2,
+    1, 1; 130 on Ctrl-C, with what was replayed so far kept in ``out``); otherwise the one-line summary
     is printed and ``(result, 0)`` returned."""
     from msg_adapters.bag import BagReadError
     from tgn_ros.allocator import keep_freed_memory
@@ -359,6 +387,9 @@ def replay_command(prog: str, bag: str, out: str, params: Dict[str, object],
         return None, 2
     except BagReadError as exc:
         print(f"{prog}: error: input bag unreadable: {exc}", file=sys.stderr)
+        return None, 1
+    except ReplayInputError as exc:
+        print(f"{prog}: error: {exc}; nothing replayed", file=sys.stderr)
         return None, 1
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; {out} holds the cycles replayed so far", file=sys.stderr)

@@ -14,7 +14,10 @@ code the node runs) and, at every ``stride`` seconds, stores the ``GraphBatch`` 
 
 Samples are stored per scenario in one shard (pickle of a list of compact dicts; rasters are
 bit-packed since they hold only 0/255), so building is resumable scenario by scenario and the
-dataset is rebuilt bit-for-bit from the same bags.  ``GraphDataset`` loads the shards of a split
+dataset is rebuilt bit-for-bit from the same bags.  ``read_shard`` unpickles with a restricted
+unpickler that resolves only the numpy names an array needs (``ndarray``, ``dtype`` and their
+reconstructors), so a crafted shard cannot run code (a plain ``pickle.load`` would call any
+function it names); shards written before keep loading.  ``GraphDataset`` loads the shards of a split
 for a PyTorch DataLoader (``collate_fn=tgn_ros.graph_batch.collate``).
 """
 from __future__ import annotations
@@ -247,10 +250,32 @@ def write_shard(path: str, samples: List[Dict[str, object]], meta: Dict[str, obj
     os.replace(tmp, path)
 
 
+# the only globals a shard of numpy arrays, lists, dicts, tuples, strings and numbers refers to
+# (numpy 1.x names its core ``numpy.core``, 2.x ``numpy._core``)
+_SHARD_GLOBALS = frozenset({
+    ("numpy", "dtype"), ("numpy", "ndarray"),
+    ("numpy._core.numeric", "_frombuffer"), ("numpy.core.numeric", "_frombuffer"),
+    ("numpy._core.multiarray", "_reconstruct"), ("numpy.core.multiarray", "_reconstruct"),
+    ("numpy._core.multiarray", "scalar"), ("numpy.core.multiarray", "scalar"),
+})
+
+
+class _ShardUnpickler(pickle.Unpickler):
+    """Unpickler resolving only ``_SHARD_GLOBALS`` (the Python docs' "restricting globals")."""
+
+    def find_class(self, module: str, name: str):
+        if (module, name) not in _SHARD_GLOBALS:
+            raise pickle.UnpicklingError(f"refers to {module}.{name}, which a dataset shard never holds "
+                                         "(only numpy arrays are allowed)")
+        return super().find_class(module, name)
+
+
 def read_shard(path: str) -> Dict[str, object]:
+    """Load a shard written by ``write_shard``; ``ValueError`` naming the file when it is unreadable,
+    of another format, or refers to anything but numpy arrays (never executed)."""
     try:
         with open(path, "rb") as f:
-            doc = pickle.load(f)
+            doc = _ShardUnpickler(f).load()
     except Exception as exc:  # noqa: BLE001 - any unpickling failure is a corrupt shard
         raise ValueError(f"dataset shard {path!r} is unreadable: {exc}") from None
     if not isinstance(doc, dict) or doc.get("format") != SHARD_FORMAT:

@@ -38,6 +38,8 @@ centrelines), 4 left lane-marker boundaries, 5 right lane-marker boundaries, 6 v
 paths (centrelines of lanes that allow vehicles).
 
 Any problem while loading raises ``MapFormatError`` whose message names the file and the field.
+A map file larger than ``MAX_MAP_BYTES`` (the JSON text: after decompression for ``.gz``) is
+refused before it is parsed, so a small gzip file cannot expand into gigabytes.
 """
 from __future__ import annotations
 
@@ -54,6 +56,7 @@ from .types import ElementKind
 
 MAP_FORMAT = "tgn_map"
 MAP_VERSION = 1
+MAX_MAP_BYTES = 256 * 1024 * 1024  # JSON text; a city-scale lane map is tens of MB
 
 
 class MapFormatError(ValueError):
@@ -263,17 +266,18 @@ def map_from_dict(doc: Any, path: str = "<memory>") -> MapData:
                    lanes=lanes, turn_regions=regions, elements=elements, source_path=path)
 
 
-def load_map(path: str) -> MapData:
-    """Load and validate a map file; raises ``MapFormatError`` naming the file and the field."""
+def load_map(path: str, max_bytes: int = MAX_MAP_BYTES) -> MapData:
+    """Load and validate a map file; raises ``MapFormatError`` naming the file and the field
+    (also for JSON text larger than ``max_bytes``)."""
     if not os.path.isfile(path):
         raise MapFormatError(f"map file {path!r}: does not exist or is not a file")
     try:
-        if path.endswith(".gz"):
-            with gzip.open(path, "rt", encoding="utf-8") as f:
-                doc = json.load(f)
-        else:
-            with open(path, "r", encoding="utf-8") as f:
-                doc = json.load(f)
+        with (gzip.open(path, "rb") if path.endswith(".gz") else open(path, "rb")) as f:
+            raw = f.read(max_bytes + 1)
+        if len(raw) > max_bytes:
+            raise MapFormatError(f"map file {path!r}: larger than {max_bytes} bytes of JSON"
+                                 f"{' once decompressed' if path.endswith('.gz') else ''}; refused")
+        doc = json.loads(raw.decode("utf-8"))
     except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise MapFormatError(f"map file {path!r}: not readable as JSON: {exc}") from None
     return map_from_dict(doc, path)

@@ -9,7 +9,8 @@ from typing import Dict, Iterable, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -20,7 +21,7 @@ from .stamps import to_time
 __all__ = [
     "Clock", "DiagnosticArray", "DiagnosticStatus", "FloatingPointRange", "Header", "IntegerRange",
     "KeyValue", "Marker", "MarkerArray", "MultiDOFJointTrajectory", "Odometry", "ParameterDescriptor",
-    "ParameterType", "DIAG_OK", "DIAG_WARN", "DIAG_ERROR", "clock_msg", "diagnostic_status",
+    "ParameterType", "SetParametersResult", "DIAG_OK", "DIAG_WARN", "DIAG_ERROR", "clock_msg", "diagnostic_status",
     "OBJECT_MESSAGE_TYPES",
 ]
 

@@ -43,6 +43,9 @@
     max_objects_per_message: 1000
     # seconds: /diagnostics WARN when input stamps lag or lead the node clock by more than this
     max_stamp_skew: 0.5
+    # seconds: when a cycle takes longer, the next cycles keep fewer actors (nearest to the ego first)
+    # until cycles fit again; 0 = off
+    cycle_budget: 0.0
     # message type of ~/input/objects: markers (MarkerArray) | odometry (nav_msgs/Odometry)
     objects_type: markers
     # the model runs on graphs padded to a multiple of this many nodes / edges (1 = no padding):

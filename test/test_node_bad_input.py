@@ -361,3 +361,46 @@ def test_transient_local_outputs_reach_a_late_subscriber(ctx, files):
         ex.shutdown()
         late.destroy_node()
         node.destroy_node()
+
+
+def test_run_time_parameter_changes(ctx, files):
+    from rclpy.parameter import Parameter
+
+    model, map_path = files
+    node = _start(ctx, model_path=model, map_path=map_path)
+    try:
+        res = node.set_parameters([Parameter("rate_hz", value=4), Parameter("max_actors", value=8),
+                                   Parameter("ego_radius", value=50.0), Parameter("position_margin", value=10.0)])
+        assert all(r.successful for r in res), [r.reason for r in res]
+        assert node.period == pytest.approx(0.25) and node.timer.timer_period_ns == 250_000_000
+        graph = node.predictor.pipeline.builder.config.graph
+        assert graph.max_actors == 8 and graph.ego_radius == 50.0
+        assert node.predictor.pipeline.history.bounds.extent[2] == pytest.approx(node.map.bounds()[2] + 10.0)
+        frame = node.set_parameters([Parameter("fixed_frame", value="odom")])[0]
+        assert not frame.successful and "read-only" in frame.reason and node.fixed_frame == "map"
+        skew = node.set_parameters([Parameter("max_stamp_skew", value=-1.0)])[0]
+        assert not skew.successful and node.max_stamp_skew == 0.5
+    finally:
+        node.destroy_node()
+
+
+def test_cycle_budget_lowers_and_restores_the_actor_cap(ctx, files):
+    from rclpy.parameter import Parameter
+
+    model, map_path = files
+    node = _start(ctx, model_path=model, map_path=map_path, max_actors=200)
+    try:
+        assert node._adapt_actor_cap(10.0, 150) is None  # off by default
+        assert node.set_parameters([Parameter("cycle_budget", value=0.1)])[0].successful
+        line = node._adapt_actor_cap(0.2, 150)  # twice the budget: 80 % of the half that fits
+        assert "actor cap 60 of max_actors 200" in line
+        assert node.predictor.pipeline.builder.config.graph.max_actors == 60
+        assert node._adapt_actor_cap(0.2, 20) == line.replace("60", "16", 1)  # never below MIN_ACTOR_CAP
+        caps = []
+        while node._adapt_actor_cap(0.01, 10) is not None:  # fast cycles: 25 % more each time
+            caps.append(node.predictor.pipeline.builder.config.graph.max_actors)
+        assert caps[0] == 21 and caps == sorted(caps) and caps[-1] < 200
+        assert node.predictor.pipeline.builder.config.graph.max_actors == 200
+        assert node.counters()["actor_cap_changes"] == len(caps) + 3
+    finally:
+        node.destroy_node()

@@ -193,6 +193,52 @@ def test_lagging_sender_clock_warns_with_the_skew_and_the_vanished_actors(feed):
     assert out["diagnostics"].status[0].level == OK
 
 
+def test_cycle_budget_set_at_run_time_caps_the_actors_and_is_undone(feed):
+    from rclpy.parameter import Parameter
+
+    from msg_adapters.objects import encode_marker_objects
+    from tgn_ros.types import ObjectObservation
+
+    def crowd(t):
+        m = objects_msg(t)
+        obs = [ObjectObservation(str(500 + k), "car", t, -60.0 + 6.0 * (k % 20), -60.0 + 6.0 * (k // 20), 0.0)
+               for k in range(100)]
+        m.markers.extend(encode_marker_objects(obs, t, "map").markers)
+        return m
+
+    node = feed.h.node
+    assert node.set_parameters([Parameter("cycle_budget", value=1e-4)])[0].successful
+    try:
+        feed.step(crowd, lights_msg)
+        out, v = feed.cycle()  # over budget: the next cycles keep at most 16 actors
+        assert _n(v, "actors") == 100 + len(SCENE)
+        for _ in range(5):
+            feed.step(crowd, lights_msg)
+        out, v = feed.cycle()
+        st = out["diagnostics"].status[0]
+        assert _n(v, "actors") == 16 == len(out["trajectories"].joint_names)
+        assert st.level == WARN and "actor cap 16 of max_actors 512" in st.message
+    finally:
+        assert node.set_parameters([Parameter("cycle_budget", value=0.0)])[0].successful
+    for _ in range(5):
+        feed.step(crowd, lights_msg)
+    out, v = feed.cycle()
+    assert _n(v, "actors") == 100 + len(SCENE)
+    feed.step(_delete_all)  # the crowd leaves
+    feed.scene(5)
+    out, v = feed.cycle()
+    _healthy(out, v)
+
+
+def _delete_all(t):
+    from msg_adapters.node_types import Marker, MarkerArray
+    from msg_adapters.stamps import to_time
+
+    m = Marker(action=Marker.DELETEALL)
+    m.header.stamp, m.header.frame_id = to_time(t), "map"
+    return MarkerArray(markers=[m])
+
+
 def test_bounds_unit_checks():
     from tgn_ros.config import HistorySpec
     from tgn_ros.history import HistoryBuffer, InputBounds

@@ -55,7 +55,7 @@ from msg_adapters import cdr
 from msg_adapters.lights import decode_marker_lights
 from msg_adapters.node_types import (OBJECT_MESSAGE_TYPES, DiagnosticArray, FloatingPointRange,
                                      IntegerRange, MarkerArray, MultiDOFJointTrajectory,
-                                     ParameterDescriptor, ParameterType)
+                                     ParameterDescriptor, ParameterType, SetParametersResult)
 from msg_adapters.objects import decode_marker_objects, decode_odometry, marker_array_length, object_count
 from msg_adapters.stamps import ns_to_seconds
 from msg_adapters.outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_WARN, encode_diagnostics,
@@ -119,6 +119,8 @@ PARAMS = (
               "whole, before it is decoded (message_too_large)", 1, 1000000),
     ParamSpec("max_stamp_skew", 0.5, "s: /diagnostics WARN when input stamps lag or lead the node clock by "
               "more than this", 0.0, 3600.0),
+    ParamSpec("cycle_budget", 0.0, "s: when a cycle takes longer, the next cycles keep fewer actors (nearest "
+              "to the ego first) until cycles fit again; 0 = off (every cycle keeps up to max_actors)", 0.0, 60.0),
     ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=("markers", "odometry")),
     ParamSpec("node_bucket", 16, "the model runs on graphs padded to a multiple of this many nodes "
               "(new input shapes cost slow runs); 1 = no padding", 1, 4096),
@@ -130,8 +132,17 @@ PARAMS = (
 )
 
 
+# parameters a running node accepts through the parameter service; the others are read-only
+# (they shape the subscriptions, the model or the history buffers: restart the node)
+RUNTIME_PARAMS = frozenset({
+    "rate_hz", "ego_id", "element_actor_radius", "ego_radius", "max_actors", "position_margin",
+    "max_object_size", "max_speed", "max_objects_per_message", "max_stamp_skew", "cycle_budget",
+})
+MIN_ACTOR_CAP = 16  # cycle_budget never lowers the actor cap below this
+
+
 def _descriptor(p: ParamSpec) -> ParameterDescriptor:
-    d = ParameterDescriptor(name=p.name, description=p.description, read_only=True)
+    d = ParameterDescriptor(name=p.name, description=p.description, read_only=p.name not in RUNTIME_PARAMS)
     if isinstance(p.default, bool):
         d.type = ParameterType.PARAMETER_BOOL
     elif isinstance(p.default, int):
@@ -220,6 +231,8 @@ class TgnNode(Node):
         self.serialize_outputs = bool(prm["serialize_outputs"])
         self.max_objects_per_message = int(prm["max_objects_per_message"])
         self.max_stamp_skew = float(prm["max_stamp_skew"])
+        self.cycle_budget = float(prm["cycle_budget"])
+        self._actor_cap: Optional[int] = None  # lowered by cycle_budget; None = max_actors
 
         model_path = prm["model_path"] or package_data_path(DEFAULT_MODEL)
         map_path = prm["map_path"] or package_data_path(DEFAULT_MAP)
@@ -232,7 +245,7 @@ class TgnNode(Node):
         self.input_bounds = InputBounds.around(self.map.bounds(), float(prm["position_margin"]),
                                                max_size=float(prm["max_object_size"]),
                                                max_speed=float(prm["max_speed"]))
-        self.predictor.pipeline.history.bounds = self.input_bounds
+        self._use_config(self.config)
 
         self._lock = threading.Lock()        # input buffers and counters
         self._cycle_lock = threading.Lock()  # one cycle at a time; stop() waits on it
@@ -277,11 +290,94 @@ class TgnNode(Node):
                                                      event_callbacks=pub_events)
         self.timer = self.create_timer(self.period, self._on_timer, callback_group=self._cycle_group,
                                        autostart=start_timer)
+        self.add_pre_set_parameters_callback(self._coerce_parameters)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"model {model_path}, map {map_path} ({len(self.map.lanes)} lanes, {len(self.map.elements)} "
             f"elements), fixed frame {self.fixed_frame!r}, {prm['rate_hz']} Hz, objects as {self.objects_type}, "
             f"map encoder {self.predictor.map_encoder_precision}, inputs {prm['qos_reliability']} "
             f"depth {prm['qos_depth']}, outputs reliable {prm['output_durability']} depth {prm['output_qos_depth']}")
+
+    # ------------------------------------------------------------------ run-time parameters
+    @staticmethod
+    def _coerce_parameters(params: List[Parameter]) -> List[Parameter]:
+        """An integer set for a float parameter becomes that float (``ros2 param set ... rate_hz 5``)."""
+        floats = {p.name for p in PARAMS if isinstance(p.default, float)}
+        return [Parameter(q.name, value=float(q.value)) if q.name in floats and q.type_ == Parameter.Type.INTEGER
+                else q for q in params]
+
+    def _on_set_parameters(self, params: List[Parameter]) -> SetParametersResult:
+        """Apply run-time changes of ``RUNTIME_PARAMS`` (types, ranges and read-only were checked by
+        rclpy against the descriptors before this is called)."""
+        new = dict(self.params)
+        new.update({q.name: q.value for q in params if q.name in new})
+        try:
+            with self._lock:
+                self._apply_parameters(new)
+        except Exception as exc:  # noqa: BLE001 - reported to the caller, nothing changed
+            return SetParametersResult(successful=False, reason=f"{type(exc).__name__}: {exc}")
+        changed = ", ".join(f"{q.name}={q.value!r}" for q in params)
+        self.get_logger().info(f"parameters changed: {changed}")
+        return SetParametersResult(successful=True)
+
+    def _graph_config(self, prm: Dict[str, object], cap: Optional[int]):
+        g = dataclasses.replace(self.config.graph, element_actor_radius=float(prm["element_actor_radius"]),
+                                ego_radius=float(prm["ego_radius"]),
+                                max_actors=int(prm["max_actors"]) if cap is None else cap)
+        return dataclasses.replace(self.config, graph=g)
+
+    def _apply_parameters(self, prm: Dict[str, object]) -> None:
+        """Make the node follow ``prm`` (the run-time parameters); called with ``_lock`` held."""
+        bounds = InputBounds.around(self.map.bounds(), float(prm["position_margin"]),
+                                    max_size=float(prm["max_object_size"]), max_speed=float(prm["max_speed"]))
+        cap = self._actor_cap if self._actor_cap is None or self._actor_cap < int(prm["max_actors"]) else None
+        config = self._graph_config(prm, cap)
+        period = 1.0 / float(prm["rate_hz"])
+        if period != self.period:
+            self.timer.timer_period_ns = int(round(period * 1e9))
+        self.period = period
+        self.params = prm
+        self.input_bounds = bounds
+        self.max_objects_per_message = int(prm["max_objects_per_message"])
+        self.max_stamp_skew = float(prm["max_stamp_skew"])
+        self.cycle_budget = float(prm["cycle_budget"])
+        if self.cycle_budget <= 0:
+            cap = None
+            config = self._graph_config(prm, None)
+        self._actor_cap = cap
+        self._use_config(config)
+        self.predictor.pipeline.ego_id = prm["ego_id"] or None
+
+    def _use_config(self, config) -> None:
+        """The pipeline configuration for the next cycles (graph thresholds / actor cap changed)."""
+        self.config = self.predictor.config = config
+        pipe = self.predictor.pipeline
+        pipe.config = pipe.builder.config = config
+        pipe.history.bounds = self.input_bounds
+
+    def _adapt_actor_cap(self, total: float, actors: int) -> Optional[str]:
+        """``cycle_budget``: after a cycle over budget, keep fewer actors next time (80 % of the count
+        that would have fit, at least ``MIN_ACTOR_CAP``); after one under half the budget, 25 % more,
+        up to ``max_actors``.  Returns the diagnostics line while the cap is below ``max_actors``."""
+        budget = self.cycle_budget
+        if budget <= 0:
+            return None
+        limit = int(self.params["max_actors"])
+        cap = limit if self._actor_cap is None else self._actor_cap
+        new = cap
+        if total > budget and actors > MIN_ACTOR_CAP:
+            new = max(MIN_ACTOR_CAP, min(cap, int(actors * 0.8 * budget / total)))
+        elif total < 0.5 * budget and cap < limit:
+            new = min(limit, int(cap * 1.25) + 1)
+        if new != cap:
+            with self._lock:
+                self._counts["actor_cap_changes"] += 1
+                self._actor_cap = None if new >= limit else new
+                self._use_config(self._graph_config(self.params, self._actor_cap))
+        if self._actor_cap is None:
+            return None
+        return (f"actor cap {self._actor_cap} of max_actors {limit} (nearest to the ego kept): cycles over the "
+                f"{budget * 1e3:.0f} ms cycle_budget")
 
     def _input_subscription(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False):
         """An input subscription whose incompatible-QoS / wrong-type / lost-message events are
@@ -492,7 +588,7 @@ class TgnNode(Node):
         old = self.predictor.pipeline
         self._base_counters.update(old.counters)
         self.predictor.pipeline = ScenePipeline(self.map, self.config, fixed_frame=self.fixed_frame, ego_id=old.ego_id)
-        self.predictor.pipeline.history.bounds = self.input_bounds
+        self._use_config(self.config)
         self._counts["clock_jumps_back"] += 1
         self.get_logger().warning(f"clock jumped back to {stamp:.3f} s (last cycle {self._last_stamp:.3f} s); "
                                   "history cleared", throttle_duration_sec=WARN_THROTTLE_S)
@@ -596,6 +692,9 @@ class TgnNode(Node):
                                     f"{traceback.format_exc()}", throttle_duration_sec=WARN_THROTTLE_S)
         total = time.perf_counter() - t0
         timings["total"] = total
+        capped = self._adapt_actor_cap(total, len(result.predictions.actor_ids) if result.predictions else 0)
+        if capped:
+            result.warnings.append(capped)
         self._publish_diagnostics(result, timings, total)
         self.last_result = result
         for listener in list(self.cycle_listeners):

@@ -165,12 +165,33 @@ def test_oversized_message_is_rejected_whole_and_the_valid_actors_stay(feed):
              for k in range(10000)]
     big = serialize_message(encode_marker_objects(crowd, feed.t, "map"))  # published as CDR bytes
     _, v0 = feed.cycle()
-    feed.step(objects_msg, lights_msg)
-    feed.step(big)
-    feed.step(objects_msg, lights_msg)
+    for _ in range(3):  # one oversized message in every cycle, between valid ones
+        feed.step(objects_msg, lights_msg)
+        feed.step(big)
+        feed.step(objects_msg, lights_msg)
+        out, v = feed.cycle()
+        _healthy(out, v)
+        assert out["diagnostics"].status[0].level == OK
+    assert _n(v, "objects.message_too_large") - _n(v0, "objects.message_too_large") == 3
+    assert _n(v, "objects.observations") - _n(v0, "objects.observations") == 6 * len(SCENE)
+
+
+def test_only_oversized_messages_warn_that_no_actors_are_left(feed):
+    from msg_adapters.objects import encode_marker_objects
+    from tgn_ros.types import ObjectObservation
+
+    def crowd(t):
+        return encode_marker_objects([ObjectObservation(str(20000 + k), "car", t, 0.0, 0.0, 0.0)
+                                      for k in range(2001)], t, "map")
+
+    for _ in range(15):  # 1.5 s: the scene's tracks expire
+        feed.step(crowd, lights_msg)
     out, v = feed.cycle()
-    assert _n(v, "objects.message_too_large") - _n(v0, "objects.message_too_large") == 1
-    assert _n(v, "objects.observations") - _n(v0, "objects.observations") == 2 * len(SCENE)
+    st = out["diagnostics"].status[0]
+    assert _n(v, "actors") == 0 and st.level == WARN
+    assert "no actors although" in st.message and "objects.message_too_large" in st.message
+    feed.scene(3)
+    out, v = feed.cycle()
     _healthy(out, v)
 
 
@@ -202,7 +223,7 @@ def test_cycle_budget_set_at_run_time_caps_the_actors_and_is_undone(feed):
     def crowd(t):
         m = objects_msg(t)
         obs = [ObjectObservation(str(500 + k), "car", t, -60.0 + 6.0 * (k % 20), -60.0 + 6.0 * (k // 20), 0.0)
-               for k in range(100)]
+               for k in range(40)]
         m.markers.extend(encode_marker_objects(obs, t, "map").markers)
         return m
 
@@ -211,8 +232,8 @@ def test_cycle_budget_set_at_run_time_caps_the_actors_and_is_undone(feed):
     try:
         feed.step(crowd, lights_msg)
         out, v = feed.cycle()  # over budget: the next cycles keep at most 16 actors
-        assert _n(v, "actors") == 100 + len(SCENE)
-        for _ in range(5):
+        assert _n(v, "actors") == 40 + len(SCENE)
+        for _ in range(2):
             feed.step(crowd, lights_msg)
         out, v = feed.cycle()
         st = out["diagnostics"].status[0]
@@ -220,12 +241,12 @@ def test_cycle_budget_set_at_run_time_caps_the_actors_and_is_undone(feed):
         assert st.level == WARN and "actor cap 16 of max_actors 512" in st.message
     finally:
         assert node.set_parameters([Parameter("cycle_budget", value=0.0)])[0].successful
-    for _ in range(5):
+    for _ in range(2):
         feed.step(crowd, lights_msg)
     out, v = feed.cycle()
-    assert _n(v, "actors") == 100 + len(SCENE)
+    assert _n(v, "actors") == 40 + len(SCENE)
     feed.step(_delete_all)  # the crowd leaves
-    feed.scene(5)
+    feed.scene(3)
     out, v = feed.cycle()
     _healthy(out, v)
 

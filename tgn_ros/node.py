@@ -752,8 +752,9 @@ class TgnNode(Node):
     def _input_warnings(self, pred: Optional[Predictions], delta: Dict[str, int],
                         skew: Dict[str, float]) -> List[str]:
         """WARN lines of one cycle: input stamps off the node clock by more than ``max_stamp_skew``
-        (the largest since the last cycle), and no actors although object observations arrived
-        since the last cycle (with the drop reasons counted since then)."""
+        (the largest since the last cycle), and no actors although object observations (or objects
+        messages that were rejected or failed) arrived since the last cycle, with the drop reasons
+        counted since then."""
         out = []
         for kind, lag in sorted(skew.items()):
             if abs(lag) > self.max_stamp_skew:
@@ -761,13 +762,15 @@ class TgnNode(Node):
                 out.append(f"{kind} stamps {way} the node clock by {abs(lag):.3f} s "
                            f"(max_stamp_skew {self.max_stamp_skew:g} s)")
         arrived = delta.get("objects.observations", 0)
-        if pred is not None and not pred.actor_ids and arrived > 0:
+        refused = delta.get("objects.message_too_large", 0) + delta.get("objects.input_errors", 0)
+        if pred is not None and not pred.actor_ids and (arrived > 0 or refused > 0):
             skip = ("objects.messages", "objects.observations", "objects.velocity_unknown")
             reasons = sorted(((v, k) for k, v in delta.items()
                               if v > 0 and k not in skip and k.startswith(("objects.", "graph."))),
                              reverse=True)
             why = ", ".join(f"{k} {v}" for v, k in reasons[:4]) or "no drop counted"
-            out.append(f"no actors although {arrived} object observations arrived since the last cycle ({why})")
+            out.append(f"no actors although {delta.get('objects.messages', 0)} objects messages with {arrived} "
+                       f"observations arrived since the last cycle ({why})")
         return out
 
 

@@ -16,9 +16,17 @@ Every cycle publishes all five with the same header stamp (the node clock at the
 works) in its own mutually exclusive callback group; subscriptions are in another group and a
 lock guards the pipeline buffers, so a ``MultiThreadedExecutor`` is safe.
 
-Input handling: decoding (``msg_adapters``) and buffering (``ScenePipeline``) drop bad entries
-and count them by reason (``/diagnostics``); a cycle that raises is logged, counted as
-``cycle_errors`` and the next cycle runs.  A missing or invalid model / map file is fatal at
+Input handling: decoding (``msg_adapters``) and buffering (``ScenePipeline``; plausibility
+bounds from the map extent and the ``position_margin`` / ``max_object_size`` / ``max_speed``
+parameters) drop bad entries and count them by reason (``/diagnostics``).  MarkerArray inputs are
+taken as CDR bytes: a message with more than ``max_objects_per_message`` entries is rejected
+whole before it is deserialized.  Outputs are checked finite before publishing (a non-finite
+actor, edge or light is dropped and counted).  ``/diagnostics`` is WARN, with the reason, on an
+overrun, on input stamps off the node clock by more than ``max_stamp_skew``, when no actor is left
+although objects arrive, and while ``cycle_budget`` holds the actor cap down.  Input QoS events
+(incompatible QoS or type, messages lost) and output subscribers with incompatible QoS are counted
+(``qos.*``) and logged.  A cycle that raises is logged, counted as ``cycle_errors`` and the next
+cycle runs.  A missing or invalid model / map file is fatal at
 start-up: ``TgnNode`` raises ``StartupError`` naming the file, ``main`` logs FATAL, exits 1.
 
 Replay (``tgn_ros.jobs.replay``) uses this same class: it constructs it with
@@ -489,12 +497,13 @@ class TgnNode(Node):
         return True
 
     def _note_skew(self, kind: str, now: float, res) -> None:
-        """Largest |node clock - input stamp| of this message (s, > 0: the input lags), kept for the
-        cycle's diagnostics; messages beyond ``max_stamp_skew`` counted as ``<kind>.stamp_skew``."""
+        """Skew of one message: node clock - its newest stamp (s; > 0: the input lags, < 0: it
+        leads).  The largest |skew| since the last cycle goes into its diagnostics; messages beyond
+        ``max_stamp_skew`` are counted as ``<kind>.stamp_skew``."""
         stamps = [i.stamp for i in res.items if math.isfinite(getattr(i, "stamp", math.nan))]
         if not stamps:
             return
-        lag = now - max(stamps) if now >= max(stamps) else now - min(stamps)
+        lag = now - max(stamps)
         with self._lock:
             prev = self._skew.get(kind)
             if prev is None or abs(lag) > abs(prev):

@@ -39,7 +39,8 @@
     max_object_size: 50.0
     # m/s: objects with a faster input velocity are implausible_speed
     max_speed: 100.0
-    # an objects / lights message with more entries is rejected whole before decoding (message_too_large)
+    # an objects message with more entries is rejected whole before decoding (message_too_large);
+    # a lights message above this or twice the map's light count
     max_objects_per_message: 1000
     # seconds: /diagnostics WARN when input stamps lag or lead the node clock by more than this
     max_stamp_skew: 0.5

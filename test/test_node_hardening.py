@@ -415,3 +415,18 @@ def test_missing_params_file_is_fatal_without_a_traceback(tmp_path):
     assert proc.returncode == 1
     assert "FATAL" in proc.stderr and missing in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_oversized_lights_message_is_rejected_whole(feed):
+    from msg_adapters.lights import encode_marker_lights
+    from tgn_ros.types import LightState
+
+    node = feed.h.node
+    assert node.max_objects_per_message == 2000 and len(node.light_ids) < 1000
+    _, v0 = feed.cycle()
+    feed.step(objects_msg, lambda t: encode_marker_lights({k: LightState.RED for k in range(2001)}, t, "map"))
+    feed.scene(1)
+    out, v = feed.cycle()
+    assert _n(v, "lights.message_too_large") - _n(v0, "lights.message_too_large") == 1
+    assert _n(v, "lights.decode.unknown_light_id") == _n(v0, "lights.decode.unknown_light_id")  # never decoded
+    _healthy(out, v)

@@ -123,8 +123,9 @@ PARAMS = (
               0.1, 1e4),
     ParamSpec("max_speed", 100.0, "m/s: objects with a faster input velocity are dropped (implausible_speed)",
               0.1, 1e5),
-    ParamSpec("max_objects_per_message", 1000, "an objects or lights message with more entries is rejected "
-              "whole, before it is decoded (message_too_large)", 1, 1000000),
+    ParamSpec("max_objects_per_message", 1000, "an objects message with more entries is rejected whole, "
+              "before it is decoded (message_too_large); lights messages: this or twice the map's lights",
+              1, 1000000),
     ParamSpec("max_stamp_skew", 0.5, "s: /diagnostics WARN when input stamps lag or lead the node clock by "
               "more than this", 0.0, 3600.0),
     ParamSpec("cycle_budget", 0.0, "s: when a cycle takes longer, the next cycles keep fewer actors (nearest "
@@ -486,14 +487,18 @@ class TgnNode(Node):
                                       throttle_duration_sec=WARN_THROTTLE_S)
 
     def _reject_large(self, kind: str, n: int) -> bool:
-        """Count and log a message with more than ``max_objects_per_message`` entries (True: rejected)."""
-        if n <= self.max_objects_per_message:
+        """Count and log a message with more entries than allowed (True: rejected): objects
+        ``max_objects_per_message``; lights that or twice the map's light count, if more."""
+        limit = self.max_objects_per_message
+        if kind == "lights":
+            limit = max(limit, 2 * len(self.light_ids))
+        if n <= limit:
             return False
         with self._lock:
             self._counts[f"{kind}.messages"] += 1
             self._counts[f"{kind}.message_too_large"] += 1
-        self.get_logger().warning(f"{kind}: message with {n} entries rejected whole (max_objects_per_message "
-                                  f"{self.max_objects_per_message})", throttle_duration_sec=WARN_THROTTLE_S)
+        self.get_logger().warning(f"{kind}: message with {n} entries rejected whole (more than {limit}, "
+                                  "max_objects_per_message)", throttle_duration_sec=WARN_THROTTLE_S)
         return True
 
     def _note_skew(self, kind: str, now: float, res) -> None:

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -16,7 +17,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 __all__ = [
     "Clock", "DiagnosticArray", "DiagnosticStatus", "FloatingPointRange", "Header", "IntegerRange",
     "KeyValue", "Marker", "MarkerArray", "MultiDOFJointTrajectory", "Odometry", "ParameterDescriptor",
-    "ParameterType", "OBJECT_MESSAGE_TYPES",
+    "ParameterType", "SetParametersResult", "OBJECT_MESSAGE_TYPES",
 ]
 
 # ``objects_type`` parameter value -> message class of ``~/input/objects``

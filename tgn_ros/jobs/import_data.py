@@ -4,7 +4,8 @@
     tgn import tracks TRACKS.csv --map MAP.json.gz --out BAG.mcap [--signals PHASES.csv --lane-links LANES.kml
                       --origin LAT,LON] [--objects-type markers|odometry] [--start-stamp S]
     tgn import tafbw DATASET_DIR --out DIR [--only k729_2022-03-16 ...] [--objects-type ...]
-    tgn import commonroad SCENARIO.xml [...] --out DIR
+    tgn import commonroad SCENARIO.xml [...] --out DIR [--split S]
+    tgn import ngsim NGSIM_DIR --out DIR [--splits train val test] [--us101]
 
 The bags carry the node's input topics (``msg_adapters.recording``) and a ``<bag>.info.json``
 that names the map, so ``tgn replay BAG --metrics`` and ``tgn build-dataset --bags DIR`` work on
@@ -19,7 +20,9 @@ import sys
 from typing import List, Optional, Tuple
 
 from ..map_format import MapFormatError, load_map, save_map
+from ..importers.commonroad import CommonRoadImportError, import_commonroad
 from ..importers.lanelet2_map import PROJECTIONS, Lanelet2ImportError, import_lanelet2
+from ..importers.ngsim import import_ngsim
 from ..importers.recording import import_tafbw, import_track_file, local_projector
 from ..importers.signal_phases import SignalImportError, read_kml_lanes, read_signal_phases, signal_elements
 from ..importers.tracks_csv import TrackCsvError
@@ -57,6 +60,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("root")
     p.add_argument("--out", required=True)
     p.add_argument("--only", nargs="*", default=None)
+    p.add_argument("--objects-type", choices=("markers", "odometry"), default="markers")
+    p = sub.add_parser("ngsim", help="the NGSIM CommonRoad scenario folder with its train / val / test splits")
+    p.add_argument("root")
+    p.add_argument("--out", required=True)
+    p.add_argument("--splits", nargs="*", default=["train", "val", "test"])
+    p.add_argument("--us101", action="store_true", help="also the unverified US-101 scenarios (val)")
     p.add_argument("--objects-type", choices=("markers", "odometry"), default="markers")
     p = sub.add_parser("commonroad", help="CommonRoad scenario XML -> map + input bag")
     p.add_argument("xml", nargs="+")
@@ -99,19 +108,18 @@ def main(argv: Optional[List[str]] = None) -> int:
             infos = import_tafbw(args.root, args.out, objects_type=args.objects_type, only=args.only,
                                  log=lambda s: print(f"tgn import: {s}", file=sys.stderr))
             print(f"tgn import: {len(infos)} recordings -> {args.out}")
+        elif args.kind == "ngsim":
+            infos = import_ngsim(args.root, args.out, splits=args.splits, objects_type=args.objects_type,
+                                 us101=args.us101, log=lambda s: print(f"tgn import: {s}", file=sys.stderr))
+            print(f"tgn import: {len(infos)} scenarios -> {args.out}")
         elif args.kind == "commonroad":
-            from ..importers.commonroad import CommonRoadImportError, import_commonroad  # commonroad-io only here
-
             for path in args.xml:
-                try:
-                    doc = import_commonroad(path, args.out, objects_type=args.objects_type, split=args.split)
-                except CommonRoadImportError as exc:
-                    print(f"tgn import: error: {exc}", file=sys.stderr)
-                    return 1
+                doc = import_commonroad(path, args.out, objects_type=args.objects_type, split=args.split)
                 for w in doc.get("warnings", []):
                     print(f"tgn import: warning: {w}", file=sys.stderr)
                 print(f"tgn import: {path} -> {doc['bag']}")
-    except (Lanelet2ImportError, TrackCsvError, SignalImportError, MapFormatError, FileNotFoundError) as exc:
+    except (Lanelet2ImportError, TrackCsvError, SignalImportError, CommonRoadImportError, MapFormatError,
+            FileNotFoundError) as exc:
         print(f"tgn import: error: {exc}", file=sys.stderr)
         return 1
     return 0

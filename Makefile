@@ -3,17 +3,24 @@ PY ?= python3
 VENV := .venv
 VPY := $(VENV)/bin/python
 TGN := $(VPY) -m tgn_ros.cli
-STAMP := $(VENV)/.installed
+PIP_STAMP := $(VENV)/.installed
+# the venv is ready once the vendored interface packages (interfaces/) are built into it
+STAMP := $(VENV)/.interfaces
+INTERFACE_SOURCES := $(shell find interfaces -type f -not -path '*/__pycache__/*')
 
 .PHONY: ablations-full oracle-val venv demo test bench model ablations clean
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt setup.py
+$(PIP_STAMP): requirements.txt setup.py
 	test -x $(VPY) || $(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
 	$(VPY) -m pip install -q -r requirements.txt
 	$(VPY) -m pip install -q --no-deps --no-build-isolation -e .
+	touch $(PIP_STAMP)
+
+$(STAMP): $(PIP_STAMP) $(INTERFACE_SOURCES)
+	$(VPY) interfaces/build.py --prefix $(VENV)
 	touch $(STAMP)
 
 # main job on the shipped defaults: demo bag -> node -> predictions MCAP, metrics, picture

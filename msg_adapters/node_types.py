@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import Dict, Iterable, Tuple
 
+from autoware_perception_msgs.msg import PredictedObjects, TrackedObjects, TrafficLightGroupArray
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
@@ -21,7 +22,7 @@ __all__ = [
     "Clock", "DiagnosticArray", "DiagnosticStatus", "FloatingPointRange", "Header", "IntegerRange",
     "KeyValue", "Marker", "MarkerArray", "MultiDOFJointTrajectory", "Odometry", "ParameterDescriptor",
     "ParameterType", "DIAG_OK", "DIAG_WARN", "DIAG_ERROR", "clock_msg", "diagnostic_status",
-    "OBJECT_MESSAGE_TYPES",
+    "OBJECT_MESSAGE_TYPES", "LIGHT_MESSAGE_TYPES", "PredictedObjects", "TrackedObjects", "TrafficLightGroupArray",
 ]
 
 # DiagnosticStatus.level is a one-byte ``bytes`` in rclpy (byte field)
@@ -30,7 +31,9 @@ DIAG_WARN = DiagnosticStatus.WARN
 DIAG_ERROR = DiagnosticStatus.ERROR
 
 # ``objects_type`` parameter value -> message class of ``~/input/objects``
-OBJECT_MESSAGE_TYPES = {"markers": MarkerArray, "odometry": Odometry}
+OBJECT_MESSAGE_TYPES = {"markers": MarkerArray, "odometry": Odometry, "autoware": TrackedObjects}
+# ``lights_type`` parameter value -> message class of ``~/input/traffic_lights``
+LIGHT_MESSAGE_TYPES = {"markers": MarkerArray, "autoware": TrafficLightGroupArray}
 
 
 def clock_msg(t: float) -> Clock:

@@ -28,8 +28,14 @@
     ego_radius: 300.0
     # hard cap on actors per graph (nearest to the ego kept)
     max_actors: 512
-    # message type of ~/input/objects: markers (MarkerArray) | odometry (nav_msgs/Odometry)
+    # message type of ~/input/objects: markers (MarkerArray) | odometry (nav_msgs/Odometry) |
+    # autoware (autoware_perception_msgs/TrackedObjects)
     objects_type: markers
+    # message type of ~/input/traffic_lights: markers (MarkerArray) |
+    # autoware (autoware_perception_msgs/TrafficLightGroupArray)
+    lights_type: markers
+    # lights_type autoware: light elements less confident than this count as UNKNOWN
+    light_min_confidence: 0.0
     # the model runs on graphs padded to a multiple of this many nodes / edges (1 = no padding):
     # new input shapes cost slow runs
     node_bucket: 16

@@ -127,7 +127,7 @@ def stamp_ns(msg) -> int:
 
 
 # ------------------------------------------------------------------------------ harness
-OUTPUTS = ("trajectories", "interactions", "traffic_lights", "markers")
+OUTPUTS = ("trajectories", "interactions", "traffic_lights", "markers", "objects")
 
 
 class Harness:
@@ -147,7 +147,8 @@ class Harness:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
 
-        from msg_adapters.node_types import Clock, DiagnosticArray, MarkerArray, MultiDOFJointTrajectory
+        from msg_adapters.node_types import (Clock, DiagnosticArray, MarkerArray, MultiDOFJointTrajectory,
+                                             PredictedObjects)
         from tgn_ros.node import TgnNode
 
         self.rclpy = rclpy
@@ -162,10 +163,11 @@ class Harness:
         self.clock_pub = self.driver.create_publisher(Clock, "/clock", 10)
         self.objects_pub = self.driver.create_publisher(
             self.node.objects_sub.msg_type, f"/{node_name}/input/objects", qos)
-        self.lights_pub = self.driver.create_publisher(MarkerArray, f"/{node_name}/input/traffic_lights", qos)
+        self.lights_pub = self.driver.create_publisher(
+            self.node.lights_sub.msg_type, f"/{node_name}/input/traffic_lights", qos)
         self.received: Dict[str, List] = {k: [] for k in OUTPUTS + ("diagnostics",)}
         types = {"trajectories": MultiDOFJointTrajectory, "interactions": DiagnosticArray,
-                 "traffic_lights": DiagnosticArray, "markers": MarkerArray}
+                 "traffic_lights": DiagnosticArray, "markers": MarkerArray, "objects": PredictedObjects}
         for key, cls in types.items():
             self.driver.create_subscription(cls, f"/{node_name}/output/{key}",
                                             lambda m, k=key: self.received[k].append(m), qos)

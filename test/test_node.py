@@ -179,7 +179,7 @@ def test_serialized_outputs_equal_the_message_objects(files):
             r = s.cycle()
             assert r.predictions is not None and len(r.predictions.edge_src) > 0
             got[flag] = {topic: m for topic, m in r.messages.items() if topic != "/diagnostics"}
-    assert set(got[True]) == set(got[False]) and len(got[True]) == 4
+    assert set(got[True]) == set(got[False]) and len(got[True]) == 5
     for topic, data in got[True].items():
         assert isinstance(data, bytes), topic
         ref = got[False][topic]

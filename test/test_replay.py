@@ -16,6 +16,7 @@ OUTPUT_TOPICS = {
     "/tgn_node/output/interactions": "diagnostic_msgs/msg/DiagnosticArray",
     "/tgn_node/output/traffic_lights": "diagnostic_msgs/msg/DiagnosticArray",
     "/tgn_node/output/markers": "visualization_msgs/msg/MarkerArray",
+    "/tgn_node/output/objects": "autoware_perception_msgs/msg/PredictedObjects",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
 

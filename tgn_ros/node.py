@@ -2,16 +2,21 @@
 
 Topics (relative to the node name, default ``/tgn_node/...``):
 
-* in  ``~/input/objects``         MarkerArray (``objects_type: markers``) or Odometry
-                                  (``objects_type: odometry``) — decoded by ``msg_adapters``
-* in  ``~/input/traffic_lights``  MarkerArray, one text marker per map light
+* in  ``~/input/objects``         MarkerArray (``objects_type: markers``), Odometry
+                                  (``objects_type: odometry``) or Autoware TrackedObjects
+                                  (``objects_type: autoware``) — decoded by ``msg_adapters``
+* in  ``~/input/traffic_lights``  MarkerArray, one text marker per map light (``lights_type:
+                                  markers``), or Autoware TrafficLightGroupArray (``autoware``)
 * out ``~/output/trajectories``   MultiDOFJointTrajectory, every actor, ``horizon`` (12) steps
 * out ``~/output/interactions``   DiagnosticArray, one status per edge (label + probabilities)
 * out ``~/output/traffic_lights`` DiagnosticArray, inferred state + probabilities per light
 * out ``~/output/markers``        MarkerArray for RViz (DELETEALL first)
+* out ``~/output/objects``        Autoware PredictedObjects: one path per predicted actor, the
+                                  tracked objects' UUID / class / shape / kinematics carried
+                                  (``msg_adapters.autoware``)
 * out ``/diagnostics``            DiagnosticArray: stage timings, counts, drops by reason
 
-Every cycle publishes all five with the same header stamp (the node clock at the cycle) and the
+Every cycle publishes all six with the same header stamp (the node clock at the cycle) and the
 ``fixed_frame``.  The cycle runs on a timer of the node clock (``use_sim_time`` + ``/clock``
 works) in its own mutually exclusive callback group; subscriptions are in another group and a
 lock guards the pipeline buffers, so a ``MultiThreadedExecutor`` is safe.
@@ -46,10 +51,12 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from msg_adapters import cdr
+from msg_adapters.autoware import (decode_tracked_objects, decode_traffic_light_groups, encode_predicted_objects,
+                                   live_objects, remember_objects, serialize_predicted_objects)
 from msg_adapters.lights import decode_marker_lights
-from msg_adapters.node_types import (OBJECT_MESSAGE_TYPES, DiagnosticArray, FloatingPointRange,
-                                     IntegerRange, MarkerArray, MultiDOFJointTrajectory,
-                                     ParameterDescriptor, ParameterType)
+from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, DiagnosticArray,
+                                     FloatingPointRange, IntegerRange, MarkerArray, MultiDOFJointTrajectory,
+                                     ParameterDescriptor, ParameterType, PredictedObjects)
 from msg_adapters.objects import decode_marker_objects, decode_odometry
 from msg_adapters.stamps import ns_to_seconds
 from msg_adapters.outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_WARN, encode_diagnostics,
@@ -95,7 +102,10 @@ PARAMS = (
     ParamSpec("element_actor_radius", 25.0, "m: traffic element <-> actor edges when closer than this", 0.0, 1e4),
     ParamSpec("ego_radius", 300.0, "m: actors farther than this from the ego vehicle are dropped", 0.0, 1e6),
     ParamSpec("max_actors", 512, "hard cap on actors per graph (nearest to the ego kept)", 1, 100000),
-    ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=("markers", "odometry")),
+    ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=tuple(OBJECT_MESSAGE_TYPES)),
+    ParamSpec("lights_type", "markers", "message type of ~/input/traffic_lights", choices=tuple(LIGHT_MESSAGE_TYPES)),
+    ParamSpec("light_min_confidence", 0.0, "lights_type autoware: light elements less confident than this "
+              "count as UNKNOWN (the model infers the state)", 0.0, 1.0),
     ParamSpec("node_bucket", 16, "the model runs on graphs padded to a multiple of this many nodes "
               "(new input shapes cost slow runs); 1 = no padding", 1, 4096),
     ParamSpec("edge_bucket", 128, "the same for edges (padding edges are self-loops on a padding node)", 1, 1 << 20),
@@ -197,6 +207,7 @@ class TgnNode(Node):
         self._last_stamp: Optional[float] = None
         self.cycle_listeners: List[Callable[[CycleResult], None]] = []
         self.last_result: Optional[CycleResult] = None
+        self._objects: Dict[str, tuple] = {}  # track id -> (stamp, latest TrackedObject / observation)
 
         depth = int(prm["qos_depth"])
         reliability = (ReliabilityPolicy.RELIABLE if prm["qos_reliability"] == "reliable"
@@ -209,13 +220,15 @@ class TgnNode(Node):
         self.objects_sub = self.create_subscription(
             OBJECT_MESSAGE_TYPES[self.objects_type], "~/input/objects", self.on_objects, in_qos,
             callback_group=self._input_group)
+        self.lights_type = str(prm["lights_type"])
         self.lights_sub = self.create_subscription(
-            MarkerArray, "~/input/traffic_lights", self.on_traffic_lights, in_qos,
+            LIGHT_MESSAGE_TYPES[self.lights_type], "~/input/traffic_lights", self.on_traffic_lights, in_qos,
             callback_group=self._input_group)
         self.pub_trajectories = self.create_publisher(MultiDOFJointTrajectory, "~/output/trajectories", out_qos)
         self.pub_interactions = self.create_publisher(DiagnosticArray, "~/output/interactions", out_qos)
         self.pub_lights = self.create_publisher(DiagnosticArray, "~/output/traffic_lights", out_qos)
         self.pub_markers = self.create_publisher(MarkerArray, "~/output/markers", out_qos)
+        self.pub_objects = self.create_publisher(PredictedObjects, "~/output/objects", out_qos)
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.timer = self.create_timer(self.period, self._on_timer, callback_group=self._cycle_group,
                                        autostart=start_timer)
@@ -279,20 +292,27 @@ class TgnNode(Node):
             now = self.now_sec()
             if self.objects_type == "markers":
                 res = decode_marker_objects(msg, self.fixed_frame, default_stamp=now)
+            elif self.objects_type == "autoware":
+                res = decode_tracked_objects(msg, self.fixed_frame, default_stamp=now)
             else:
                 res = decode_odometry(msg, self.fixed_frame, default_stamp=now)
             with self._lock:
                 self._counts["objects.messages"] += 1
                 self._count_decode("objects", res)
                 self.predictor.pipeline.add_objects(res.items)
+                remember_objects(self._objects, res.items, getattr(res, "tracked", {}))
             self._log_decode("objects", res)
         except Exception as exc:  # never let one message kill the node
             self._input_error("objects", exc)
 
     def on_traffic_lights(self, msg) -> None:
-        """Subscription callback of ``~/input/traffic_lights`` (MarkerArray)."""
+        """Subscription callback of ``~/input/traffic_lights`` (MarkerArray or TrafficLightGroupArray)."""
         try:
-            res = decode_marker_lights(msg, self.light_ids, default_stamp=self.now_sec())
+            if self.lights_type == "autoware":
+                res = decode_traffic_light_groups(msg, self.light_ids, float(self.params["light_min_confidence"]),
+                                                  default_stamp=self.now_sec())
+            else:
+                res = decode_marker_lights(msg, self.light_ids, default_stamp=self.now_sec())
             with self._lock:
                 self._counts["lights.messages"] += 1
                 self._count_decode("lights", res)
@@ -330,6 +350,7 @@ class TgnNode(Node):
         self._base_counters.update(old.counters)
         self.predictor.pipeline = ScenePipeline(self.map, self.config, fixed_frame=self.fixed_frame, ego_id=old.ego_id)
         self._counts["clock_jumps_back"] += 1
+        self._objects.clear()
         self.get_logger().warning(f"clock jumped back to {stamp:.3f} s (last cycle {self._last_stamp:.3f} s); "
                                   "history cleared", throttle_duration_sec=WARN_THROTTLE_S)
 
@@ -381,10 +402,12 @@ class TgnNode(Node):
                     self._counts[f"graph.{reason}"] += int(n)
                 result.graph_dropped = {k: int(v) for k, v in built[0].meta.get("dropped", {}).items()}
                 result.elements = int(built[0].meta.get("num_elements", 0))
+                objects = live_objects(self._objects, stamp, float(self.params["max_track_age"]))
             pred = self.predictor.infer(built[0], stamp, build_timings)
             timings.update(pred.timings)
             t1 = time.perf_counter()
             initial_yaw = actor_xy = None
+            current = {}
             if built is not None:
                 batch = built[0]
                 rows = {nid: r for r, nid in enumerate(batch.node_ids[:len(pred.actor_ids)])}
@@ -392,6 +415,7 @@ class TgnNode(Node):
                     r = np.array([rows[a] for a in pred.actor_ids], np.int64)
                     initial_yaw = batch.node_poses[r, 2].astype(np.float64)
                     actor_xy = {a: batch.node_poses[rows[a], :2].astype(np.float64) for a in pred.actor_ids}
+                    current = {a: tuple(float(v) for v in batch.node_poses[rows[a], :3]) for a in pred.actor_ids}
             if self.serialize_outputs:  # bytes, same content as the message encoders (msg_adapters.cdr)
                 outputs = [
                     (self.pub_trajectories, cdr.serialize_trajectories(pred, initial_yaw=initial_yaw)),
@@ -399,6 +423,7 @@ class TgnNode(Node):
                     (self.pub_lights, cdr.serialize_light_states(pred)),
                     (self.pub_markers, cdr.serialize_markers(pred, element_positions=self.element_positions,
                                                              actor_positions=actor_xy)),
+                    (self.pub_objects, serialize_predicted_objects(pred, objects, current)),
                 ]
             else:
                 outputs = [
@@ -407,6 +432,7 @@ class TgnNode(Node):
                     (self.pub_lights, encode_light_states(pred)),
                     (self.pub_markers, encode_markers(pred, element_positions=self.element_positions,
                                                       actor_positions=actor_xy)),
+                    (self.pub_objects, encode_predicted_objects(pred, objects, current)),
                 ]
             timings["encode"] = time.perf_counter() - t1
             t2 = time.perf_counter()

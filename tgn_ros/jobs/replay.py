@@ -3,11 +3,12 @@
     tgn replay IN.mcap --out OUT.mcap [--model M] [--map MAP] [--realtime] [--metrics]
                [--metrics-out DIR] [--no-progress]
 
-The bag's input topics (``/tgn_node/input/objects``, ``/tgn_node/input/traffic_lights``) go
-through the same ``tgn_ros.node.TgnNode`` class the live node runs, in this process, in a private
+The bag's input topics (``/tgn_node/input/objects``, ``/tgn_node/input/traffic_lights``; their
+recorded types pick ``objects_type`` / ``lights_type``: MarkerArray, Odometry or Autoware's
+TrackedObjects / TrafficLightGroupArray) go through the same ``tgn_ros.node.TgnNode`` class the live node runs, in this process, in a private
 rclpy context (discovery off: nothing outside the process is seen or disturbed) on simulated
 time (``use_sim_time``, ``/clock``).  Every output topic (``~/output/trajectories``,
-``~/output/interactions``, ``~/output/traffic_lights``, ``~/output/markers``, ``/diagnostics``)
+``~/output/interactions``, ``~/output/traffic_lights``, ``~/output/markers``, ``~/output/objects``, ``/diagnostics``)
 is written to OUT.mcap (rosbag2-compatible MCAP, ``msg_adapters.bag.BagWriter``; log time = the
 header stamp).
 
@@ -68,6 +69,12 @@ TOPIC_OBJECTS = "/tgn_node/input/objects"
 TOPIC_LIGHTS = "/tgn_node/input/traffic_lights"
 TOPIC_TRUE_LIGHTS = "/ground_truth/traffic_lights"
 TOPIC_INFO = "/scenario/info"
+# recorded input type -> the node parameter that makes the node subscribe with it
+INPUT_TYPE_PARAMS = {
+    (TOPIC_OBJECTS, "nav_msgs/msg/Odometry"): ("objects_type", "odometry"),
+    (TOPIC_OBJECTS, "autoware_perception_msgs/msg/TrackedObjects"): ("objects_type", "autoware"),
+    (TOPIC_LIGHTS, "autoware_perception_msgs/msg/TrafficLightGroupArray"): ("lights_type", "autoware"),
+}
 NS = 1_000_000_000
 
 
@@ -168,10 +175,11 @@ class GroundTruth:
 def collect_ground_truth(bag: str, fixed_frame: str, light_ids, objects_topic: str = TOPIC_OBJECTS,
                          true_lights_topic: str = TOPIC_TRUE_LIGHTS) -> GroundTruth:
     """First pass over the bag (same decoders as the node); stops at damage (``error`` set)."""
+    from msg_adapters.autoware import decode_tracked_objects
     from msg_adapters.bag import BagReader, BagReadError
     from msg_adapters.lights import decode_marker_lights
     from msg_adapters.objects import decode_marker_objects, decode_odometry
-    from msg_adapters.node_types import Odometry
+    from msg_adapters.node_types import Odometry, TrackedObjects
     from tgn_ros.types import LightState, ObjectObservation
 
     tracks: Dict[str, Track] = {}
@@ -181,8 +189,12 @@ def collect_ground_truth(bag: str, fixed_frame: str, light_ids, objects_topic: s
         for topic, msg, log_ns in BagReader(bag).messages(topics=[objects_topic, true_lights_topic]):
             t = log_ns / NS
             if topic == objects_topic:
-                res = (decode_odometry(msg, fixed_frame, default_stamp=t) if isinstance(msg, Odometry)
-                       else decode_marker_objects(msg, fixed_frame, default_stamp=t))
+                if isinstance(msg, TrackedObjects):
+                    res = decode_tracked_objects(msg, fixed_frame, default_stamp=t)
+                elif isinstance(msg, Odometry):
+                    res = decode_odometry(msg, fixed_frame, default_stamp=t)
+                else:
+                    res = decode_marker_objects(msg, fixed_frame, default_stamp=t)
                 for o in res.items:
                     if not isinstance(o, ObjectObservation):
                         continue
@@ -230,6 +242,7 @@ def _output_types() -> Dict[str, str]:
             "~/output/interactions": "diagnostic_msgs/msg/DiagnosticArray",
             "~/output/traffic_lights": "diagnostic_msgs/msg/DiagnosticArray",
             "~/output/markers": "visualization_msgs/msg/MarkerArray",
+            "~/output/objects": "autoware_perception_msgs/msg/PredictedObjects",
             "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
 
 
@@ -251,8 +264,9 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     result = ReplayResult()
     reader = BagReader(bag)
     topics = reader.topics()
-    if "objects_type" not in params and topics.get(TOPIC_OBJECTS) == "nav_msgs/msg/Odometry":
-        params = dict(params, objects_type="odometry")
+    for (topic, type_str), (name, value) in INPUT_TYPE_PARAMS.items():
+        if name not in params and topics.get(topic) == type_str:
+            params = dict(params, **{name: value})
     session = SimTimeSession(params, timer=realtime)
     lock = threading.Lock()
     node = session.node
@@ -264,6 +278,7 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
                  "~/output/interactions": node.pub_interactions.topic_name,
                  "~/output/traffic_lights": node.pub_lights.topic_name,
                  "~/output/markers": node.pub_markers.topic_name,
+                 "~/output/objects": node.pub_objects.topic_name,
                  "/diagnostics": node.pub_diagnostics.topic_name}
         for key, type_str in _output_types().items():
             writer.add_topic(names[key], type_str)

@@ -1,0 +1,510 @@
+"""Autoware perception messages (``autoware_perception_msgs`` 1.12.0) <-> core types.
+
+Inputs (decoders; conventions for whoever feeds the node):
+
+``TrackedObjects`` (``decode_tracked_objects``), one message = the tracker's whole object list:
+
+* ``object_id.uuid`` (16 bytes) -> track id = its 32-character lower-case hex string.  A second
+  object with the same UUID in one message is dropped (``duplicate_id``).
+* ``classification``: the entry with the highest ``probability`` gives the class name
+  (``CLASS_NAMES``: CAR -> ``car``, TRUCK -> ``truck``, BUS, TRAILER, MOTORCYCLE, BICYCLE,
+  PEDESTRIAN, ...; an empty list gives ``unknown``).  The graph takes car, truck, bus, trailer and
+  motorcycle as vehicles (``GraphSpec.vehicle_classes``).
+* ``header.frame_id`` must be the fixed frame (leading ``/`` ignored), else every object is dropped
+  (``wrong_frame``); stamp = ``header.stamp`` (zero -> ``default_stamp``, else ``zero_stamp``).
+* ``kinematics.pose_with_covariance.pose`` -> x, y and the yaw of the quaternion (normalised;
+  ``non_finite`` / ``bad_quaternion`` drop the object).
+* ``kinematics.twist_with_covariance.twist.linear`` is in the object's own frame (x forward, as
+  Autoware's trackers publish it): rotated into the map frame with the yaw.  A twist covariance
+  ``[0] == -1`` means "no velocity estimate" (the project's convention, as for Odometry;
+  ``encode_tracked_objects`` writes it for unknown velocities) -> ``vx``/``vy`` None; a
+  non-finite twist also gives None (with a warning).
+* ``shape``: BOUNDING_BOX -> length = ``dimensions.x``, width = ``dimensions.y``; CYLINDER ->
+  both = ``dimensions.x`` (the diameter); POLYGON -> the extent of the ``footprint`` along the
+  object's x / y axes (``dimensions`` when the footprint has fewer than 3 finite points).  A
+  non-positive or non-finite size falls back to the ``ObjectObservation`` defaults (a warning).
+* ``existence_probability`` is not an input of the model; it and the whole message of each
+  object are kept in ``TrackedDecodeResult.tracked`` so ``PredictedObjects`` can carry them.
+
+``TrafficLightGroupArray`` (``decode_traffic_light_groups``):
+
+* ``traffic_light_group_id`` = the map's traffic-light element id (a Lanelet2 regulatory element
+  id; groups the map does not have are dropped as ``unknown_light_id``, duplicates as
+  ``duplicate_id``).
+* state of a group from its ``elements``: elements that are SOLID_OFF, or whose ``confidence``
+  is below ``min_confidence``, or whose colour is UNKNOWN / WHITE (no meaning for vehicles) are
+  ignored; of the rest the most confident CIRCLE (or UNKNOWN-shape) element decides, else the most
+  confident arrow; RED -> RED, AMBER -> YELLOW, GREEN -> GREEN; no usable element -> UNKNOWN.
+* every light of the map is reported in every message (lights the message lacks come back
+  UNKNOWN), like ``decode_marker_lights``; stamp = ``msg.stamp`` (zero -> ``default_stamp``).
+
+Output ``PredictedObjects`` (``encode_predicted_objects``, and ``serialize_predicted_objects`` for
+the same content straight to CDR bytes): header = prediction stamp + frame; one
+``PredictedObject`` per predicted actor with one ``PredictedPath`` (``time_step`` = ``pred.dt``,
+0.5 s, ``confidence`` 1.0: the model predicts one path).  Autoware reads ``path[i]`` as the pose at
+header stamp + ``i * time_step``, so the path holds the actor's current pose followed by the
+``T`` (12) predicted poses: ``T + 1`` poses; orientation = direction of the path segment that
+ends at the pose (steps shorter than ``min_heading_speed * dt`` keep the previous heading; the
+current pose keeps the current yaw).  UUID, existence probability, classification, shape and the
+kinematics (pose / twist / acceleration with covariance) are those of the latest tracked object
+with that track id; other tracked objects (not vehicles, parked, or not in the graph) follow with
+their kinematics and an empty ``predicted_paths``, so a planner still sees them.  An actor whose
+predicted positions are not all finite gets no path.
+"""
+from __future__ import annotations
+
+import math
+import struct
+import uuid
+from dataclasses import dataclass, field
+from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Set, Tuple, Union
+
+import numpy as np
+from autoware_perception_msgs.msg import (ObjectClassification, PredictedObject, PredictedObjectKinematics,
+                                          PredictedObjects, PredictedPath, Shape, TrackedObject,
+                                          TrackedObjectKinematics, TrackedObjects, TrafficLightElement,
+                                          TrafficLightGroup, TrafficLightGroupArray)
+from geometry_msgs.msg import Point, Pose, Vector3
+from std_msgs.msg import Header
+
+from tgn_ros.predictions import Predictions
+from tgn_ros.types import LightObservation, LightState, ObjectObservation, TrackEnd
+
+from .cdr import CdrWriter
+from .objects import UNKNOWN_VELOCITY_COVARIANCE, DecodeResult, _pose_yaw, _stamp, same_frame
+from .outputs import trajectory_arrays
+from .stamps import from_time, is_zero_time, split_seconds, to_duration, to_time, yaw_to_quaternion
+
+__all__ = [
+    "CLASS_NAMES", "TrackedDecodeResult", "decode_tracked_objects", "decode_traffic_light_groups",
+    "encode_tracked_objects", "encode_traffic_light_groups", "encode_predicted_objects",
+    "serialize_predicted_objects", "predicted_path_arrays", "track_uuid", "uuid_hex", "group_state",
+    "tracked_object", "live_objects", "remember_objects",
+    "PredictedObjects", "TrackedObjects", "TrafficLightGroupArray",
+]
+
+# ObjectClassification.label -> class name used in the core (lower case)
+CLASS_NAMES = {
+    ObjectClassification.UNKNOWN: "unknown", ObjectClassification.CAR: "car",
+    ObjectClassification.TRUCK: "truck", ObjectClassification.BUS: "bus",
+    ObjectClassification.TRAILER: "trailer", ObjectClassification.MOTORCYCLE: "motorcycle",
+    ObjectClassification.BICYCLE: "bicycle", ObjectClassification.PEDESTRIAN: "pedestrian",
+    ObjectClassification.ANIMAL: "animal", ObjectClassification.HAZARD: "hazard",
+    ObjectClassification.OVER_DRIVABLE: "over_drivable", ObjectClassification.UNDER_DRIVABLE: "under_drivable",
+}
+_CLASS_LABELS = {name: label for label, name in CLASS_NAMES.items()}
+_CLASS_LABELS.update({"vehicle": ObjectClassification.CAR, "passenger": ObjectClassification.CAR})
+
+_DEFAULT_LENGTH = ObjectObservation.__dataclass_fields__["length"].default
+_DEFAULT_WIDTH = ObjectObservation.__dataclass_fields__["width"].default
+_OBJECT_HEIGHT = 1.5
+# track ids that are not already 32 hex digits get a name-based UUID (RFC 4122 version 5) in this namespace
+_TRACK_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "tgn_ros/track_id")
+
+_LIGHT_FROM_COLOUR = {TrafficLightElement.RED: LightState.RED, TrafficLightElement.AMBER: LightState.YELLOW,
+                      TrafficLightElement.GREEN: LightState.GREEN}
+_COLOUR_FROM_LIGHT = {LightState.RED: TrafficLightElement.RED, LightState.YELLOW: TrafficLightElement.AMBER,
+                      LightState.GREEN: TrafficLightElement.GREEN, LightState.UNKNOWN: TrafficLightElement.UNKNOWN}
+_MAIN_SHAPES = (TrafficLightElement.CIRCLE, TrafficLightElement.UNKNOWN)
+
+TrackedItem = Union[TrackedObject, ObjectObservation]
+
+
+# ------------------------------------------------------------------------------ ids
+
+def uuid_hex(msg_uuid) -> str:
+    """``unique_identifier_msgs/UUID`` -> 32 lower-case hex digits (the core's track id)."""
+    return bytes(np.asarray(msg_uuid.uuid, dtype=np.uint8)).hex()
+
+
+def track_uuid(track_id: str) -> bytes:
+    """Track id -> 16 UUID bytes: the id itself when it is 32 hex digits (a decoded Autoware id),
+    else the version-5 UUID of the id (stable: the same id always gets the same UUID)."""
+    tid = str(track_id)
+    if len(tid) == 32:
+        try:
+            return bytes.fromhex(tid)
+        except ValueError:
+            pass
+    return uuid.uuid5(_TRACK_NAMESPACE, tid).bytes
+
+
+# ------------------------------------------------------------------------------ decoders
+
+@dataclass
+class TrackedDecodeResult(DecodeResult):
+    """``DecodeResult`` plus ``tracked``: track id -> the ``TrackedObject`` message of each
+    decoded observation (for ``PredictedObjects``)."""
+
+    tracked: Dict[str, TrackedObject] = field(default_factory=dict)
+
+
+def _finite(*vals: float) -> bool:
+    return all(math.isfinite(v) for v in vals)
+
+
+def _best_class(classification) -> str:
+    best, best_p = None, -math.inf
+    for c in classification:
+        p = float(c.probability)
+        if math.isfinite(p) and p > best_p:
+            best, best_p = c, p
+    if best is None:
+        return "unknown"
+    return CLASS_NAMES.get(int(best.label), "unknown")
+
+
+def _shape_size(shape, res: DecodeResult, what: str) -> Tuple[float, float]:
+    d = shape.dimensions
+    if shape.type == Shape.CYLINDER:
+        length = width = float(d.x)
+    elif shape.type == Shape.POLYGON:
+        pts = [(p.x, p.y) for p in shape.footprint.points if _finite(p.x, p.y)]
+        if len(pts) >= 3:
+            xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+            length, width = float(max(xs) - min(xs)), float(max(ys) - min(ys))
+        else:
+            length, width = float(d.x), float(d.y)
+    else:
+        length, width = float(d.x), float(d.y)
+    if not (_finite(length, width) and length > 0.0 and width > 0.0):
+        res.warn(f"{what}: shape size {length}x{width} is not a positive size; using the default "
+                 f"{_DEFAULT_LENGTH}x{_DEFAULT_WIDTH} m")
+        return _DEFAULT_LENGTH, _DEFAULT_WIDTH
+    return length, width
+
+
+def decode_tracked_objects(msg: TrackedObjects, fixed_frame: str,
+                           default_stamp: Optional[float] = None) -> TrackedDecodeResult:
+    """``TrackedObjects`` -> one ``ObjectObservation`` per valid object (see module doc)."""
+    res = TrackedDecodeResult()
+    n = len(msg.objects)
+    if not n:
+        return res
+    frame = msg.header.frame_id
+    if not same_frame(frame, fixed_frame):
+        res.drops["wrong_frame"] += n
+        res.warnings.append(f"dropped (wrong_frame): {n} tracked objects in frame {frame!r}, "
+                            f"not the fixed frame {fixed_frame!r}")
+        return res
+    stamp = _stamp(msg.header.stamp, default_stamp)
+    if stamp is None:
+        res.drops["zero_stamp"] += n
+        res.warnings.append(f"dropped (zero_stamp): {n} tracked objects; header stamp is zero and "
+                            "no default stamp was given")
+        return res
+    for k, o in enumerate(msg.objects):
+        track_id = uuid_hex(o.object_id)
+        what = f"tracked object[{k}] {track_id}"
+        if track_id in res.tracked:
+            res.drop("duplicate_id", f"{what}: an object with this UUID already appeared in this message")
+            continue
+        kin = o.kinematics
+        pose = kin.pose_with_covariance.pose
+        yaw = _pose_yaw(pose, res, what)
+        if yaw is None:
+            continue
+        length, width = _shape_size(o.shape, res, what)
+        vx = vy = None
+        lin = kin.twist_with_covariance.twist.linear
+        if kin.twist_with_covariance.covariance[0] == UNKNOWN_VELOCITY_COVARIANCE:
+            pass  # the producer says it has no velocity estimate
+        elif not _finite(lin.x, lin.y):
+            res.warn(f"{what}: twist is NaN/inf; velocity left unknown")
+        else:
+            c, s = math.cos(yaw), math.sin(yaw)
+            vx, vy = c * lin.x - s * lin.y, s * lin.x + c * lin.y
+        res.items.append(ObjectObservation(
+            track_id=track_id, object_class=_best_class(o.classification), stamp=stamp,
+            x=float(pose.position.x), y=float(pose.position.y), yaw=yaw, length=length, width=width,
+            vx=vx, vy=vy, frame_id=fixed_frame))
+        res.tracked[track_id] = o
+    return res
+
+
+def group_state(elements, min_confidence: float = 0.0) -> LightState:
+    """State of one traffic-light group from its elements (rule in the module doc)."""
+    best: Dict[bool, Tuple[float, LightState]] = {}
+    for e in elements:
+        conf = float(e.confidence)
+        state = _LIGHT_FROM_COLOUR.get(int(e.color))
+        if state is None or e.status == TrafficLightElement.SOLID_OFF:
+            continue
+        if not math.isfinite(conf) or conf < min_confidence:
+            continue
+        main = int(e.shape) in _MAIN_SHAPES
+        if main not in best or conf > best[main][0]:
+            best[main] = (conf, state)
+    for main in (True, False):
+        if main in best:
+            return best[main][1]
+    return LightState.UNKNOWN
+
+
+def decode_traffic_light_groups(msg: TrafficLightGroupArray, known_light_ids: Set[int],
+                                min_confidence: float = 0.0,
+                                default_stamp: Optional[float] = None) -> DecodeResult:
+    """``TrafficLightGroupArray`` -> one ``LightObservation`` per known light (see module doc)."""
+    res = DecodeResult()
+    known = {int(i) for i in known_light_ids}
+    if is_zero_time(msg.stamp):
+        stamp = None if default_stamp is None else float(default_stamp)
+    else:
+        stamp = from_time(msg.stamp)
+    if stamp is None:
+        if msg.traffic_light_groups or known:
+            res.warn("traffic light message has a zero stamp and no default stamp was given; ignored")
+        return res
+    states: Dict[int, LightState] = {}
+    for k, g in enumerate(msg.traffic_light_groups):
+        gid = int(g.traffic_light_group_id)
+        what = f"traffic light group[{k}] id {gid}"
+        if gid not in known:
+            res.drop("unknown_light_id", f"{what}: the map has no traffic light with this id")
+            continue
+        if gid in states:
+            res.drop("duplicate_id", f"{what}: group already reported in this message; first one kept")
+            continue
+        states[gid] = group_state(g.elements, min_confidence)
+    for lid in sorted(known):
+        res.items.append(LightObservation(lid, states.get(lid, LightState.UNKNOWN), stamp))
+    return res
+
+
+# ------------------------------------------------------------------------------ encoders (recorders, tests)
+
+def _pose(x: float, y: float, yaw: float, z: float = 0.0) -> Pose:
+    return Pose(position=Point(x=float(x), y=float(y), z=float(z)), orientation=yaw_to_quaternion(yaw))
+
+
+def tracked_object(obs: ObjectObservation, existence_probability: float = 1.0) -> TrackedObject:
+    """One observation as a ``TrackedObject`` (UUID ``track_uuid``, one classification with
+    probability 1, bounding box, twist in the object frame or covariance[0] = -1 when unknown)."""
+    o = TrackedObject()
+    o.object_id.uuid = np.frombuffer(track_uuid(obs.track_id), dtype=np.uint8).copy()
+    o.existence_probability = float(existence_probability)
+    label = _CLASS_LABELS.get(str(obs.object_class).lower(), ObjectClassification.UNKNOWN)
+    o.classification = [ObjectClassification(label=label, probability=1.0)]
+    kin = TrackedObjectKinematics()
+    kin.pose_with_covariance.pose = _pose(obs.x, obs.y, obs.yaw)
+    if obs.vx is None or obs.vy is None:
+        cov = np.zeros(36)
+        cov[0] = UNKNOWN_VELOCITY_COVARIANCE
+        kin.twist_with_covariance.covariance = cov
+    else:
+        c, s = math.cos(obs.yaw), math.sin(obs.yaw)
+        kin.twist_with_covariance.twist.linear = Vector3(x=c * obs.vx + s * obs.vy, y=-s * obs.vx + c * obs.vy, z=0.0)
+    kin.orientation_availability = TrackedObjectKinematics.AVAILABLE
+    o.kinematics = kin
+    o.shape = Shape(type=Shape.BOUNDING_BOX,
+                    dimensions=Vector3(x=float(obs.length), y=float(obs.width), z=_OBJECT_HEIGHT))
+    return o
+
+
+def encode_tracked_objects(observations: Sequence[ObjectObservation], stamp: float,
+                           frame_id: str) -> TrackedObjects:
+    """Observations -> ``TrackedObjects`` (``tracked_object`` each; ``obs.stamp`` is not used:
+    one message = one tracker snapshot at ``stamp``)."""
+    return TrackedObjects(header=Header(stamp=to_time(stamp), frame_id=frame_id),
+                          objects=[tracked_object(o) for o in observations])
+
+
+def encode_traffic_light_groups(states: Mapping[int, LightState], stamp: float) -> TrafficLightGroupArray:
+    """Light states -> ``TrafficLightGroupArray``: one group per light (id = map light id) with one
+    solid CIRCLE element of the state's colour, confidence 1 (UNKNOWN: colour UNKNOWN, confidence 0)."""
+    out = TrafficLightGroupArray(stamp=to_time(stamp))
+    for lid in sorted(states):
+        state = LightState(states[lid])
+        known = state != LightState.UNKNOWN
+        el = TrafficLightElement(color=_COLOUR_FROM_LIGHT[state], shape=TrafficLightElement.CIRCLE,
+                                 status=TrafficLightElement.SOLID_ON if known else TrafficLightElement.UNKNOWN,
+                                 confidence=1.0 if known else 0.0)
+        out.traffic_light_groups.append(TrafficLightGroup(traffic_light_group_id=int(lid), elements=[el]))
+    return out
+
+
+# ------------------------------------------------------------------------------ PredictedObjects
+
+def predicted_path_arrays(pred: Predictions, current: Mapping[str, Tuple[float, float, float]],
+                          min_heading_speed: float = 0.5) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Paths of the predicted actors as Autoware reads them.
+
+    ``current``: track id -> (x, y, yaw) at the prediction stamp (actors missing here start at
+    their first predicted position with the heading of their first segment).  Returns
+    ``positions`` (A, T + 1, 2) (current pose, then the T predicted positions), ``yaw`` (A, T + 1)
+    along the path (module doc) and ``valid`` (A,) bool: all positions finite.
+    """
+    pos, _, A, T = trajectory_arrays(pred)
+    out = np.zeros((A, T + 1, 2))
+    yaw = np.zeros((A, T + 1))
+    valid = np.isfinite(pos).all(axis=(1, 2)) if A else np.zeros(0, bool)
+    if A == 0 or T == 0:
+        return out, yaw, valid
+    out[:, 1:] = np.where(valid[:, None, None], pos, 0.0)
+    init = np.full(A, np.nan)
+    for a, aid in enumerate(pred.actor_ids):
+        cur = current.get(aid)
+        if cur is not None and _finite(*cur):
+            out[a, 0] = cur[0], cur[1]
+            init[a] = cur[2]
+        else:
+            out[a, 0] = out[a, 1]
+    seg = np.diff(out, axis=1)  # (A, T, 2): segment ending at path point k + 1
+    step = np.hypot(seg[..., 0], seg[..., 1])
+    raw = np.arctan2(seg[..., 1], seg[..., 0])
+    fast = step >= min_heading_speed * float(pred.dt)
+    steps = np.broadcast_to(np.arange(T), (A, T))
+    last = np.maximum.accumulate(np.where(fast, steps, -1), axis=1)
+    rows = np.arange(A)
+    first = np.argmax(fast, axis=1)
+    fallback = np.where(fast.any(axis=1), raw[rows, first], 0.0)
+    init = np.where(np.isfinite(init), init, fallback)
+    yaw[:, 0] = init
+    yaw[:, 1:] = np.where(last >= 0, raw[rows[:, None], np.maximum(last, 0)], init[:, None])
+    return out, yaw, valid
+
+
+def _as_tracked(item: TrackedItem) -> TrackedObject:
+    return tracked_object(item) if isinstance(item, ObjectObservation) else item
+
+
+def _ordered_objects(pred: Predictions, objects: Mapping[str, TrackedItem]) -> List[Tuple[str, int]]:
+    """(track id, actor row or -1): predicted actors first, then the other tracked objects."""
+    rows = {aid: a for a, aid in enumerate(pred.actor_ids)}
+    out = [(aid, a) for a, aid in enumerate(pred.actor_ids)]
+    out += [(tid, -1) for tid in objects if tid not in rows]
+    return out
+
+
+def _placeholder(track_id: str, x: float, y: float, yaw: float) -> TrackedObject:
+    """Carried fields for a predicted actor without a tracked object (class unknown, default box)."""
+    return tracked_object(ObjectObservation(track_id=track_id, object_class="unknown", stamp=0.0,
+                                            x=x, y=y, yaw=yaw))
+
+
+def encode_predicted_objects(pred: Predictions, objects: Mapping[str, TrackedItem],
+                             current: Optional[Mapping[str, Tuple[float, float, float]]] = None,
+                             min_heading_speed: float = 0.5) -> PredictedObjects:
+    """Predictions + the tracked objects -> ``PredictedObjects`` (module doc).
+
+    ``objects``: track id -> latest ``TrackedObject`` (Autoware input) or ``ObjectObservation``
+    (other inputs; converted with ``tracked_object``); ``current``: track id -> (x, y, yaw) of the
+    actors at ``pred.stamp`` (the model's current state).
+    """
+    paths, yaw, valid = predicted_path_arrays(pred, current or {}, min_heading_speed)
+    out = PredictedObjects(header=Header(stamp=to_time(pred.stamp), frame_id=str(pred.frame_id)))
+    step = to_duration(pred.dt)
+    for tid, a in _ordered_objects(pred, objects):
+        item = objects.get(tid)
+        src = _as_tracked(item) if item is not None else _placeholder(tid, paths[a, 0, 0], paths[a, 0, 1], yaw[a, 0])
+        kin = src.kinematics
+        po = PredictedObject(object_id=src.object_id, existence_probability=src.existence_probability,
+                             classification=list(src.classification), shape=src.shape)
+        pk = PredictedObjectKinematics(initial_pose_with_covariance=kin.pose_with_covariance,
+                                       initial_twist_with_covariance=kin.twist_with_covariance,
+                                       initial_acceleration_with_covariance=kin.acceleration_with_covariance)
+        if a >= 0 and valid[a]:
+            pk.predicted_paths = [PredictedPath(
+                path=[_pose(x, y, h) for (x, y), h in zip(paths[a], yaw[a])], time_step=step, confidence=1.0)]
+        po.kinematics = pk
+        out.objects.append(po)
+    return out
+
+
+_F32 = struct.Struct("<f")
+_U32 = struct.Struct("<I")
+_CLASS = struct.Struct("<B3xf")  # label, padding, probability (4-aligned start)
+_TIME = struct.Struct("<iI")
+
+
+def _pose_cov(w: CdrWriter, pose, cov) -> None:
+    """``geometry_msgs/PoseWithCovariance`` (8-aligned)."""
+    p, q = pose.position, pose.orientation
+    w.array(np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w]))
+    w.array(np.asarray(cov, dtype=np.float64))
+
+
+def _twist_cov(w: CdrWriter, twist, cov) -> None:
+    """``geometry_msgs/TwistWithCovariance`` or ``AccelWithCovariance`` (8-aligned)."""
+    lin, ang = twist.linear, twist.angular
+    w.array(np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]))
+    w.array(np.asarray(cov, dtype=np.float64))
+
+
+def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, TrackedItem],
+                                current: Optional[Mapping[str, Tuple[float, float, float]]] = None,
+                                min_heading_speed: float = 0.5) -> bytes:
+    """The content of ``encode_predicted_objects`` as serialized CDR bytes (the node's fast path):
+    ``deserialize_message(serialize_predicted_objects(...), PredictedObjects)`` equals the
+    round trip of ``encode_predicted_objects(...)`` (``test/test_autoware.py``)."""
+    paths, yaw, valid = predicted_path_arrays(pred, current or {}, min_heading_speed)
+    A, P = paths.shape[:2]
+    poses = np.zeros((A, P, 7))
+    poses[:, :, 0:2] = paths
+    half = (0.5 * yaw).ravel().tolist()
+    poses[:, :, 5] = np.fromiter(map(math.sin, half), np.float64, A * P).reshape(A, P)
+    poses[:, :, 6] = np.fromiter(map(math.cos, half), np.float64, A * P).reshape(A, P)
+    step = _TIME.pack(*split_seconds(pred.dt))
+    w = CdrWriter()
+    w.time(pred.stamp)
+    w.string(str(pred.frame_id))
+    order = _ordered_objects(pred, objects)
+    w.u32(len(order))
+    for tid, a in order:
+        item = objects.get(tid)
+        src = _as_tracked(item) if item is not None else _placeholder(tid, paths[a, 0, 0], paths[a, 0, 1], yaw[a, 0])
+        w.raw(bytes(np.asarray(src.object_id.uuid, dtype=np.uint8)))  # uint8[16], no alignment
+        w.align(4)
+        w.raw(_F32.pack(src.existence_probability))
+        w.u32(len(src.classification))
+        for c in src.classification:
+            w.align(4)
+            w.raw(_CLASS.pack(int(c.label), c.probability))
+        kin = src.kinematics
+        _pose_cov(w, kin.pose_with_covariance.pose, kin.pose_with_covariance.covariance)
+        _twist_cov(w, kin.twist_with_covariance.twist, kin.twist_with_covariance.covariance)
+        _twist_cov(w, kin.acceleration_with_covariance.accel, kin.acceleration_with_covariance.covariance)
+        if a >= 0 and valid[a]:
+            w.u32(1)
+            w.u32(P)
+            w.array(poses[a])
+            w.align(4)
+            w.raw(step)
+            w.raw(_F32.pack(1.0))
+        else:
+            w.u32(0)
+        shape = src.shape
+        w.octet(int(shape.type))
+        pts = shape.footprint.points
+        w.u32(len(pts))
+        if len(pts):
+            w.array(np.array([[p.x, p.y, p.z] for p in pts], dtype=np.float64), dtype="<f4")
+        d = shape.dimensions
+        w.array(np.array([d.x, d.y, d.z]))
+    return w.getvalue()
+
+
+def live_objects(objects: Dict[str, Tuple[float, TrackedItem]], stamp: float,
+                 max_age: float) -> Dict[str, TrackedItem]:
+    """Prune ``objects`` (track id -> (stamp, item)) to items not older than ``max_age`` at
+    ``stamp`` (in place) and return track id -> item."""
+    for tid in [t for t, (s, _) in objects.items() if stamp - s > max_age]:
+        del objects[tid]
+    return {tid: item for tid, (_, item) in objects.items()}
+
+
+def remember_objects(objects: Dict[str, Tuple[float, TrackedItem]], items: Iterable,
+                     tracked: Mapping[str, TrackedObject]) -> None:
+    """Update ``objects`` (track id -> (stamp, TrackedObject or ObjectObservation)) from decoded
+    items: observations replace the entry (with the ``TrackedObject`` from ``tracked`` when there
+    is one), a ``TrackEnd`` removes its track (all tracks, or those of one class, for a DELETEALL)."""
+    for it in items:
+        if isinstance(it, ObjectObservation):
+            objects[it.track_id] = (it.stamp, tracked.get(it.track_id, it))
+        elif isinstance(it, TrackEnd):
+            if it.track_id is not None:
+                objects.pop(it.track_id, None)
+            else:
+                for tid in [t for t, (_, o) in objects.items()
+                            if it.object_class is None or getattr(o, "object_class", None) == it.object_class]:
+                    del objects[tid]

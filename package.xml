@@ -16,6 +16,9 @@
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>unique_identifier_msgs</exec_depend>
+  <!-- vendored in interfaces/ (built by make venv, or by colcon with the interfaces folder as a base path) -->
+  <exec_depend>autoware_perception_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ROS_MODULES = {
     "rclpy", "std_msgs", "geometry_msgs", "nav_msgs", "visualization_msgs", "trajectory_msgs",
     "diagnostic_msgs", "builtin_interfaces", "rosgraph_msgs", "sensor_msgs", "rosidl_runtime_py",
-    "rosidl_parser", "rcl_interfaces", "std_srvs",
+    "rosidl_parser", "rcl_interfaces", "std_srvs", "autoware_perception_msgs", "unique_identifier_msgs",
 }
 NODE_MODULE = ROOT / "tgn_ros" / "node.py"
 

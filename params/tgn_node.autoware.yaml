@@ -1,0 +1,22 @@
+# tgn_node in an Autoware stack: Autoware's perception messages in and out.  Use it with the
+# topic remappings of README.md ("Autoware"):
+#   ros2 run tgn_ros tgn_node --ros-args --params-file params/tgn_node.autoware.yaml \
+#     -r ~/input/objects:=/perception/object_recognition/tracking/objects \
+#     -r ~/input/traffic_lights:=/perception/traffic_light_recognition/traffic_signals \
+#     -r ~/output/objects:=/perception/object_recognition/objects
+# Parameters not set here keep the defaults of params/tgn_node.yaml.
+/**:
+  ros__parameters:
+    # tgn_map of the area; its traffic-light element ids must be the Lanelet2 traffic-light
+    # regulatory element ids that Autoware publishes as traffic_light_group_id
+    map_path: ""
+    # Autoware's tracker publishes in the map frame
+    fixed_frame: map
+    # autoware_perception_msgs/TrackedObjects in, TrafficLightGroupArray for the lights
+    objects_type: autoware
+    lights_type: autoware
+    # light elements the recognizer is less than 50 % sure of count as UNKNOWN: the model infers them
+    light_min_confidence: 0.5
+    # Autoware's perception topics are reliable, volatile, keep-last 1
+    qos_depth: 1
+    qos_reliability: reliable

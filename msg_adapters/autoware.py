@@ -379,7 +379,7 @@ def _ordered_objects(pred: Predictions, objects: Mapping[str, TrackedItem]) -> L
 def _placeholder(track_id: str, x: float, y: float, yaw: float) -> TrackedObject:
     """Carried fields for a predicted actor without a tracked object (class unknown, default box)."""
     return tracked_object(ObjectObservation(track_id=track_id, object_class="unknown", stamp=0.0,
-                                            x=x, y=y, yaw=yaw))
+                                            x=float(x), y=float(y), yaw=float(yaw)))
 
 
 def encode_predicted_objects(pred: Predictions, objects: Mapping[str, TrackedItem],
@@ -415,6 +415,69 @@ _F32 = struct.Struct("<f")
 _U32 = struct.Struct("<I")
 _CLASS = struct.Struct("<B3xf")  # label, padding, probability (4-aligned start)
 _TIME = struct.Struct("<iI")
+_D7 = struct.Struct("<7d")
+_D6 = struct.Struct("<6d")
+_D3 = struct.Struct("<3d")
+_ZERO_COV = bytes(36 * 8)
+_UNKNOWN_TWIST_COV = struct.pack("<d", UNKNOWN_VELOCITY_COVARIANCE) + bytes(35 * 8)
+_ZERO_TWIST = bytes(6 * 8)
+
+
+def _head_from_observation(w: CdrWriter, obs: ObjectObservation) -> None:
+    """The fields of ``tracked_object(obs)`` up to the acceleration, written without building the
+    message (same values: one classification, zero covariances, object-frame twist)."""
+    w.raw(track_uuid(obs.track_id))
+    w.align(4)
+    w.raw(_F32.pack(1.0))
+    w.u32(1)
+    w.raw(_CLASS.pack(_CLASS_LABELS.get(str(obs.object_class).lower(), ObjectClassification.UNKNOWN), 1.0))
+    yaw = float(obs.yaw)
+    w.align(8)
+    w.raw(_D7.pack(float(obs.x), float(obs.y), 0.0, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)))
+    w.raw(_ZERO_COV)
+    if obs.vx is None or obs.vy is None:
+        w.raw(_ZERO_TWIST)
+        w.raw(_UNKNOWN_TWIST_COV)
+    else:
+        c, s = math.cos(obs.yaw), math.sin(obs.yaw)
+        w.raw(_D6.pack(c * obs.vx + s * obs.vy, -s * obs.vx + c * obs.vy, 0.0, 0.0, 0.0, 0.0))
+        w.raw(_ZERO_COV)
+    w.raw(_ZERO_TWIST)  # acceleration
+    w.raw(_ZERO_COV)
+
+
+def _tail_from_observation(w: CdrWriter, obs: ObjectObservation) -> None:
+    """``Shape`` of ``tracked_object(obs)``: bounding box, no footprint."""
+    w.octet(Shape.BOUNDING_BOX)
+    w.u32(0)
+    w.align(8)
+    w.raw(_D3.pack(float(obs.length), float(obs.width), _OBJECT_HEIGHT))
+
+
+def _head_from_tracked(w: CdrWriter, src: TrackedObject) -> None:
+    """The fields of a ``TrackedObject`` carried into ``PredictedObject`` up to the acceleration."""
+    w.raw(bytes(np.asarray(src.object_id.uuid, dtype=np.uint8)))  # uint8[16], no alignment
+    w.align(4)
+    w.raw(_F32.pack(src.existence_probability))
+    w.u32(len(src.classification))
+    for c in src.classification:
+        w.align(4)
+        w.raw(_CLASS.pack(int(c.label), c.probability))
+    kin = src.kinematics
+    _pose_cov(w, kin.pose_with_covariance.pose, kin.pose_with_covariance.covariance)
+    _twist_cov(w, kin.twist_with_covariance.twist, kin.twist_with_covariance.covariance)
+    _twist_cov(w, kin.acceleration_with_covariance.accel, kin.acceleration_with_covariance.covariance)
+
+
+def _tail_from_tracked(w: CdrWriter, src: TrackedObject) -> None:
+    shape = src.shape
+    w.octet(int(shape.type))
+    pts = shape.footprint.points
+    w.u32(len(pts))
+    if len(pts):
+        w.array(np.array([[p.x, p.y, p.z] for p in pts], dtype=np.float64), dtype="<f4")
+    d = shape.dimensions
+    w.array(np.array([d.x, d.y, d.z]))
 
 
 def _pose_cov(w: CdrWriter, pose, cov) -> None:
@@ -451,19 +514,12 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
     order = _ordered_objects(pred, objects)
     w.u32(len(order))
     for tid, a in order:
-        item = objects.get(tid)
-        src = _as_tracked(item) if item is not None else _placeholder(tid, paths[a, 0, 0], paths[a, 0, 1], yaw[a, 0])
-        w.raw(bytes(np.asarray(src.object_id.uuid, dtype=np.uint8)))  # uint8[16], no alignment
-        w.align(4)
-        w.raw(_F32.pack(src.existence_probability))
-        w.u32(len(src.classification))
-        for c in src.classification:
-            w.align(4)
-            w.raw(_CLASS.pack(int(c.label), c.probability))
-        kin = src.kinematics
-        _pose_cov(w, kin.pose_with_covariance.pose, kin.pose_with_covariance.covariance)
-        _twist_cov(w, kin.twist_with_covariance.twist, kin.twist_with_covariance.covariance)
-        _twist_cov(w, kin.acceleration_with_covariance.accel, kin.acceleration_with_covariance.covariance)
+        src = objects.get(tid)
+        if src is None:
+            src = ObjectObservation(track_id=tid, object_class="unknown", stamp=0.0, x=float(paths[a, 0, 0]),
+                                    y=float(paths[a, 0, 1]), yaw=float(yaw[a, 0]))  # as _placeholder
+        from_obs = isinstance(src, ObjectObservation)
+        (_head_from_observation if from_obs else _head_from_tracked)(w, src)
         if a >= 0 and valid[a]:
             w.u32(1)
             w.u32(P)
@@ -473,14 +529,7 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
             w.raw(_F32.pack(1.0))
         else:
             w.u32(0)
-        shape = src.shape
-        w.octet(int(shape.type))
-        pts = shape.footprint.points
-        w.u32(len(pts))
-        if len(pts):
-            w.array(np.array([[p.x, p.y, p.z] for p in pts], dtype=np.float64), dtype="<f4")
-        d = shape.dimensions
-        w.array(np.array([d.x, d.y, d.z]))
+        (_tail_from_observation if from_obs else _tail_from_tracked)(w, src)
     return w.getvalue()
 
 

@@ -53,6 +53,7 @@ predicted positions are not all finite gets no path.
 """
 from __future__ import annotations
 
+import collections
 import math
 import struct
 import uuid
@@ -79,7 +80,7 @@ __all__ = [
     "CLASS_NAMES", "TrackedDecodeResult", "decode_tracked_objects", "decode_traffic_light_groups",
     "encode_tracked_objects", "encode_traffic_light_groups", "encode_predicted_objects",
     "serialize_predicted_objects", "predicted_path_arrays", "track_uuid", "uuid_hex", "group_state",
-    "tracked_object", "live_objects", "remember_objects",
+    "tracked_object", "live_objects", "remember_objects", "CarriedObject", "decode_tracked_objects_cdr",
     "PredictedObjects", "TrackedObjects", "TrafficLightGroupArray",
 ]
 
@@ -107,7 +108,7 @@ _COLOUR_FROM_LIGHT = {LightState.RED: TrafficLightElement.RED, LightState.YELLOW
                       LightState.GREEN: TrafficLightElement.GREEN, LightState.UNKNOWN: TrafficLightElement.UNKNOWN}
 _MAIN_SHAPES = (TrafficLightElement.CIRCLE, TrafficLightElement.UNKNOWN)
 
-TrackedItem = Union[TrackedObject, ObjectObservation]
+TrackedItem = Union[TrackedObject, "CarriedObject", ObjectObservation]
 
 
 # ------------------------------------------------------------------------------ ids
@@ -177,37 +178,42 @@ def _shape_size(shape, res: DecodeResult, what: str) -> Tuple[float, float]:
 def decode_tracked_objects(msg: TrackedObjects, fixed_frame: str,
                            default_stamp: Optional[float] = None) -> TrackedDecodeResult:
     """``TrackedObjects`` -> one ``ObjectObservation`` per valid object (see module doc)."""
+    views = [(uuid_hex(o.object_id), o.kinematics.pose_with_covariance.pose,
+              o.kinematics.twist_with_covariance.twist.linear, o.kinematics.twist_with_covariance.covariance[0],
+              o.shape, o.classification, o) for o in msg.objects]
+    return _decode_views(views, msg.header.frame_id, msg.header.stamp, fixed_frame, default_stamp)
+
+
+def _decode_views(views, frame: str, header_stamp, fixed_frame: str,
+                  default_stamp: Optional[float]) -> TrackedDecodeResult:
+    """The decoding rules of the module doc over ``(track id, pose, twist linear, twist covariance
+    [0], shape, classification, carried)`` per object (from message objects or CDR bytes)."""
     res = TrackedDecodeResult()
-    n = len(msg.objects)
+    n = len(views)
     if not n:
         return res
-    frame = msg.header.frame_id
     if not same_frame(frame, fixed_frame):
         res.drops["wrong_frame"] += n
         res.warnings.append(f"dropped (wrong_frame): {n} tracked objects in frame {frame!r}, "
                             f"not the fixed frame {fixed_frame!r}")
         return res
-    stamp = _stamp(msg.header.stamp, default_stamp)
+    stamp = _stamp(header_stamp, default_stamp)
     if stamp is None:
         res.drops["zero_stamp"] += n
         res.warnings.append(f"dropped (zero_stamp): {n} tracked objects; header stamp is zero and "
                             "no default stamp was given")
         return res
-    for k, o in enumerate(msg.objects):
-        track_id = uuid_hex(o.object_id)
+    for k, (track_id, pose, lin, twist_cov0, shape, classification, carried) in enumerate(views):
         what = f"tracked object[{k}] {track_id}"
         if track_id in res.tracked:
             res.drop("duplicate_id", f"{what}: an object with this UUID already appeared in this message")
             continue
-        kin = o.kinematics
-        pose = kin.pose_with_covariance.pose
         yaw = _pose_yaw(pose, res, what)
         if yaw is None:
             continue
-        length, width = _shape_size(o.shape, res, what)
+        length, width = _shape_size(shape, res, what)
         vx = vy = None
-        lin = kin.twist_with_covariance.twist.linear
-        if kin.twist_with_covariance.covariance[0] == UNKNOWN_VELOCITY_COVARIANCE:
+        if twist_cov0 == UNKNOWN_VELOCITY_COVARIANCE:
             pass  # the producer says it has no velocity estimate
         elif not _finite(lin.x, lin.y):
             res.warn(f"{what}: twist is NaN/inf; velocity left unknown")
@@ -215,11 +221,147 @@ def decode_tracked_objects(msg: TrackedObjects, fixed_frame: str,
             c, s = math.cos(yaw), math.sin(yaw)
             vx, vy = c * lin.x - s * lin.y, s * lin.x + c * lin.y
         res.items.append(ObjectObservation(
-            track_id=track_id, object_class=_best_class(o.classification), stamp=stamp,
+            track_id=track_id, object_class=_best_class(classification), stamp=stamp,
             x=float(pose.position.x), y=float(pose.position.y), yaw=yaw, length=length, width=width,
             vx=vx, vy=vy, frame_id=fixed_frame))
-        res.tracked[track_id] = o
+        res.tracked[track_id] = carried
     return res
+
+
+# ------------------------------------------------------------------------------ TrackedObjects from CDR bytes
+
+_XYZ = collections.namedtuple("_XYZ", "x y z")
+_Quat = collections.namedtuple("_Quat", "x y z w")
+_PoseView = collections.namedtuple("_PoseView", "position orientation")
+_Class = collections.namedtuple("_Class", "label probability")
+_Polygon = collections.namedtuple("_Polygon", "points")
+_ShapeView = collections.namedtuple("_ShapeView", "type footprint dimensions")
+_Stamp = collections.namedtuple("_Stamp", "sec nanosec")
+# pose, covariance, twist, covariance, acceleration, covariance: 127 float64 in a row
+_F64_127 = struct.Struct("<127d")
+_U8 = struct.Struct("<B")
+_MIN_TRACKED_OBJECT = 16 + 4 + 4 + _F64_127.size + 2 + 1 + 4 + 24  # bytes of an object with empty sequences
+
+
+@dataclass(frozen=True)
+class CarriedObject:
+    """The fields of one ``TrackedObject`` that ``PredictedObjects`` carries, kept as decoded from
+    CDR (``decode_tracked_objects_cdr``): ``kinematics`` = the 127 little-endian float64 of pose,
+    pose covariance, twist, twist covariance, acceleration, acceleration covariance (contiguous
+    in both messages); ``footprint`` = the polygon's Point32 (3 x float32 each)."""
+
+    uuid: bytes
+    existence_probability: float
+    classification: Tuple[Tuple[int, float], ...]
+    kinematics: bytes
+    shape_type: int
+    footprint: bytes
+    dimensions: Tuple[float, float, float]
+    orientation_availability: int = 0
+    is_stationary: bool = False
+
+    def to_message(self) -> TrackedObject:
+        """The same fields as a ``TrackedObject`` message (for the message encoders)."""
+        from geometry_msgs.msg import Point32  # only the message path needs it
+
+        o = TrackedObject()
+        o.object_id.uuid = np.frombuffer(self.uuid, dtype=np.uint8).copy()
+        o.existence_probability = self.existence_probability
+        o.classification = [ObjectClassification(label=l, probability=p) for l, p in self.classification]
+        v = np.frombuffer(self.kinematics, dtype="<f8")
+        kin = o.kinematics
+        p = kin.pose_with_covariance.pose
+        p.position.x, p.position.y, p.position.z = (float(x) for x in v[0:3])
+        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = (float(x) for x in v[3:7])
+        kin.pose_with_covariance.covariance = v[7:43].copy()
+        for target, field_name, start in ((kin.twist_with_covariance, "twist", 43),
+                                          (kin.acceleration_with_covariance, "accel", 85)):
+            t = getattr(target, field_name)
+            t.linear.x, t.linear.y, t.linear.z = (float(x) for x in v[start:start + 3])
+            t.angular.x, t.angular.y, t.angular.z = (float(x) for x in v[start + 3:start + 6])
+            target.covariance = v[start + 6:start + 42].copy()
+        kin.orientation_availability = self.orientation_availability
+        kin.is_stationary = self.is_stationary
+        pts = np.frombuffer(self.footprint, dtype="<f4").reshape(-1, 3)
+        o.shape = Shape(type=self.shape_type, dimensions=Vector3(x=self.dimensions[0], y=self.dimensions[1],
+                                                                 z=self.dimensions[2]))
+        o.shape.footprint.points = [Point32(x=float(a), y=float(b), z=float(c)) for a, b, c in pts]
+        return o
+
+
+class _Cdr:
+    """Bounds-checked little-endian XCDR1 reader (alignment relative to the byte after the header)."""
+
+    __slots__ = ("data", "pos")
+
+    def __init__(self, data: bytes) -> None:
+        if len(data) < 4 or data[:2] != b"\x00\x01":
+            raise ValueError("not little-endian plain CDR (encapsulation header is not 00 01)")
+        self.data, self.pos = data, 4
+
+    def take(self, n: int, align: int = 1) -> int:
+        """Aligned start offset of the next ``n`` bytes (advances past them)."""
+        start = self.pos + (-(self.pos - 4) % align)
+        if start + n > len(self.data):
+            raise ValueError(f"message ends at byte {len(self.data)}, {n} more bytes needed at {start}")
+        self.pos = start + n
+        return start
+
+    def unpack(self, st: struct.Struct, align: int):
+        return st.unpack_from(self.data, self.take(st.size, align))
+
+    def u32(self) -> int:
+        return _U32.unpack_from(self.data, self.take(4, 4))[0]
+
+    def count(self, item_size: int) -> int:
+        """A sequence length, checked against the bytes left (each item at least ``item_size``)."""
+        n = self.u32()
+        if n * item_size > len(self.data) - self.pos:
+            raise ValueError(f"sequence of {n} items does not fit the {len(self.data) - self.pos} bytes left")
+        return n
+
+
+def decode_tracked_objects_cdr(data: bytes, fixed_frame: str,
+                               default_stamp: Optional[float] = None) -> TrackedDecodeResult:
+    """Serialized ``TrackedObjects`` (what a ``raw=True`` subscription receives) -> the same
+    observations as ``decode_tracked_objects``, with ``CarriedObject`` in ``tracked``; much
+    faster than rclpy's conversion to message objects.  Bytes that are not a well-formed
+    TrackedObjects drop the message (``bad_cdr``)."""
+    try:
+        r = _Cdr(bytes(data))
+        sec, nanosec = r.unpack(_TIME, 4)
+        n = r.count(1)
+        start = r.take(n)
+        frame = r.data[start:start + n - 1].decode("utf-8") if n else ""
+        views = []
+        for _ in range(r.count(_MIN_TRACKED_OBJECT)):
+            uuid_b = r.data[r.take(16):r.pos]
+            (existence,) = r.unpack(_F32, 4)
+            classes = []
+            for _ in range(r.count(8)):
+                (label,) = r.unpack(_U8, 1)
+                (prob,) = r.unpack(_F32, 4)
+                classes.append((int(label), float(prob)))
+            start = r.take(_F64_127.size, 8)
+            kin = r.data[start:r.pos]
+            v = _F64_127.unpack_from(r.data, start)
+            flags = r.take(2)  # orientation_availability, is_stationary
+            shape_type = r.data[r.take(1)]
+            k = r.count(12)
+            fp_start = r.take(12 * k, 4) if k else r.pos
+            footprint = r.data[fp_start:fp_start + 12 * k]
+            dims = r.unpack(_D3, 8)
+            pts = [_XYZ(*xyz) for xyz in struct.iter_unpack("<3f", footprint)]
+            shape = _ShapeView(shape_type, _Polygon(pts), _XYZ(*dims))
+            carried = CarriedObject(uuid_b, float(existence), tuple(classes), kin, int(shape_type), footprint,
+                                    tuple(float(d) for d in dims), r.data[flags], bool(r.data[flags + 1]))
+            views.append((uuid_b.hex(), _PoseView(_XYZ(*v[0:3]), _Quat(*v[3:7])), _XYZ(*v[43:46]), v[49], shape,
+                          [_Class(l, p) for l, p in classes], carried))
+    except (ValueError, UnicodeDecodeError, struct.error) as exc:
+        res = TrackedDecodeResult()
+        res.drop("bad_cdr", f"TrackedObjects bytes not decodable: {exc}")
+        return res
+    return _decode_views(views, frame, _Stamp(sec, nanosec), fixed_frame, default_stamp)
 
 
 def group_state(elements, min_confidence: float = 0.0) -> LightState:
@@ -365,7 +507,11 @@ def predicted_path_arrays(pred: Predictions, current: Mapping[str, Tuple[float, 
 
 
 def _as_tracked(item: TrackedItem) -> TrackedObject:
-    return tracked_object(item) if isinstance(item, ObjectObservation) else item
+    if isinstance(item, ObjectObservation):
+        return tracked_object(item)
+    if isinstance(item, CarriedObject):
+        return item.to_message()
+    return item
 
 
 def _ordered_objects(pred: Predictions, objects: Mapping[str, TrackedItem]) -> List[Tuple[str, int]]:
@@ -469,6 +615,25 @@ def _head_from_tracked(w: CdrWriter, src: TrackedObject) -> None:
     _twist_cov(w, kin.acceleration_with_covariance.accel, kin.acceleration_with_covariance.covariance)
 
 
+def _head_from_carried(w: CdrWriter, src: CarriedObject) -> None:
+    w.raw(src.uuid)
+    w.align(4)
+    w.raw(_F32.pack(src.existence_probability))
+    w.u32(len(src.classification))
+    for label, prob in src.classification:
+        w.raw(_CLASS.pack(label, prob))
+    w.align(8)
+    w.raw(src.kinematics)
+
+
+def _tail_from_carried(w: CdrWriter, src: CarriedObject) -> None:
+    w.octet(src.shape_type)
+    w.u32(len(src.footprint) // 12)
+    w.raw(src.footprint)  # float32s, 4-aligned after the count
+    w.align(8)
+    w.raw(_D3.pack(*src.dimensions))
+
+
 def _tail_from_tracked(w: CdrWriter, src: TrackedObject) -> None:
     shape = src.shape
     w.octet(int(shape.type))
@@ -479,6 +644,11 @@ def _tail_from_tracked(w: CdrWriter, src: TrackedObject) -> None:
     d = shape.dimensions
     w.array(np.array([d.x, d.y, d.z]))
 
+
+# item type -> (head, tail) writer of its carried fields in serialize_predicted_objects
+_WRITERS = {ObjectObservation: (_head_from_observation, _tail_from_observation),
+            TrackedObject: (_head_from_tracked, _tail_from_tracked),
+            CarriedObject: (_head_from_carried, _tail_from_carried)}
 
 def _pose_cov(w: CdrWriter, pose, cov) -> None:
     """``geometry_msgs/PoseWithCovariance`` (8-aligned)."""
@@ -518,8 +688,8 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
         if src is None:
             src = ObjectObservation(track_id=tid, object_class="unknown", stamp=0.0, x=float(paths[a, 0, 0]),
                                     y=float(paths[a, 0, 1]), yaw=float(yaw[a, 0]))  # as _placeholder
-        from_obs = isinstance(src, ObjectObservation)
-        (_head_from_observation if from_obs else _head_from_tracked)(w, src)
+        head, tail = _WRITERS[type(src)]
+        head(w, src)
         if a >= 0 and valid[a]:
             w.u32(1)
             w.u32(P)
@@ -529,7 +699,7 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
             w.raw(_F32.pack(1.0))
         else:
             w.u32(0)
-        (_tail_from_observation if from_obs else _tail_from_tracked)(w, src)
+        tail(w, src)
     return w.getvalue()
 
 
@@ -557,3 +727,4 @@ def remember_objects(objects: Dict[str, Tuple[float, TrackedItem]], items: Itera
                 for tid in [t for t, (_, o) in objects.items()
                             if it.object_class is None or getattr(o, "object_class", None) == it.object_class]:
                     del objects[tid]
+

@@ -271,3 +271,65 @@ def test_message_types_are_the_autoware_ones():
     assert type_string(PredictedObjects) == "autoware_perception_msgs/msg/PredictedObjects"
     assert type_string(TrackedObjects) == "autoware_perception_msgs/msg/TrackedObjects"
     assert type_string(TrafficLightGroupArray) == "autoware_perception_msgs/msg/TrafficLightGroupArray"
+
+
+# ------------------------------------------------------------------------------ TrackedObjects from CDR bytes
+def _varied_tracked_msg():
+    """Polygon footprint, several classifications, unknown twist, a NaN pose, a duplicate UUID."""
+    from autoware_perception_msgs.msg import ObjectClassification, Shape
+    from geometry_msgs.msg import Point32
+
+    objects = _objects_for(["1", "2", "3"])
+    msg = encode_tracked_objects([obs("4", vx=None, vy=None), obs("5")], 12.25, "map")
+    msg.objects += [o for o in objects.values() if not isinstance(o, ObjectObservation)]
+    msg.objects[1].kinematics.pose_with_covariance.pose.position.y = float("nan")
+    msg.objects[2].classification.append(ObjectClassification(label=ObjectClassification.BUS, probability=0.9))
+    msg.objects[3].shape = Shape(type=Shape.POLYGON, footprint=msg.objects[-1].shape.footprint)
+    msg.objects[3].shape.footprint.points.append(Point32(x=1.5, y=-0.25, z=0.125))
+    msg.objects.append(msg.objects[2])  # duplicate UUID
+    return msg
+
+
+def test_cdr_decoder_gives_the_message_decoders_result():
+    from msg_adapters.autoware import CarriedObject, decode_tracked_objects_cdr
+
+    for msg in (_varied_tracked_msg(), _tracked_msg(), _tracked_msg(frame="odom"), _tracked_msg(stamp=0.0),
+                TrackedObjects()):
+        data = serialize_message(msg)
+        ref = decode_tracked_objects(roundtrip(msg), "map", default_stamp=3.0)
+        got = decode_tracked_objects_cdr(data, "map", default_stamp=3.0)
+        assert got.items == ref.items and got.drops == ref.drops and got.warnings == ref.warnings
+        assert set(got.tracked) == set(ref.tracked)
+        for tid, carried in got.tracked.items():
+            assert isinstance(carried, CarriedObject)
+            assert roundtrip(carried.to_message()) == ref.tracked[tid]
+    msg = _varied_tracked_msg()
+    got = decode_tracked_objects_cdr(serialize_message(msg), "map")
+    assert got.drops == {"non_finite": 1, "duplicate_id": 1} and len(got.observations) == 5
+
+
+def test_predicted_objects_from_cdr_decoded_objects_are_the_same_bytes():
+    from msg_adapters.autoware import decode_tracked_objects_cdr
+
+    msg = _varied_tracked_msg()
+    by_msg = decode_tracked_objects(roundtrip(msg), "map")
+    by_cdr = decode_tracked_objects_cdr(serialize_message(msg), "map")
+    ids = [o.track_id for o in by_msg.observations][:3]
+    pred = _predictions(ids, seed=3)
+    current = {ids[0]: (0.0, 1.0, 2.0)}
+    data = serialize_predicted_objects(pred, by_cdr.tracked, current)
+    assert data == serialize_predicted_objects(pred, by_msg.tracked, current)
+    assert deserialize_message(data, PredictedObjects) == roundtrip(encode_predicted_objects(pred, by_cdr.tracked,
+                                                                                             current))
+
+
+def test_malformed_cdr_is_dropped_not_raised():
+    import struct
+
+    from msg_adapters.autoware import decode_tracked_objects_cdr
+
+    data = serialize_message(_varied_tracked_msg())
+    for bad in (data[:-5], data[:40], b"", b"\x00\x00\x00\x00" + data[4:],
+                data[:20] + struct.pack("<I", 10 ** 9) + data[24:]):
+        res = decode_tracked_objects_cdr(bad, "map")
+        assert res.items == [] and res.drops.get("bad_cdr") == 1, bad[:24]

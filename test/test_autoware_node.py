@@ -58,6 +58,7 @@ def test_tracked_objects_and_light_groups_in_predicted_objects_out(files):
     model, map_path = files
     params = dict(AUTOWARE, model_path=model, map_path=map_path, light_min_confidence=0.5)
     h = Harness(params, domain_for_test(21))
+    assert h.node.objects_sub.raw  # TrackedObjects arrive as CDR bytes (decode_tracked_objects_cdr)
     try:
         # light 1 is published GREEN but with confidence 0.1: it counts as UNKNOWN and is inferred
         cycles = h.drive(T0, T0 + 2.0, 0.1, objects_fn=tracked_msg,

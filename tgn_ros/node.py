@@ -51,8 +51,9 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from msg_adapters import cdr
-from msg_adapters.autoware import (decode_tracked_objects, decode_traffic_light_groups, encode_predicted_objects,
-                                   live_objects, remember_objects, serialize_predicted_objects)
+from msg_adapters.autoware import (decode_tracked_objects, decode_tracked_objects_cdr, decode_traffic_light_groups,
+                                   encode_predicted_objects, live_objects, remember_objects,
+                                   serialize_predicted_objects)
 from msg_adapters.lights import decode_marker_lights
 from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, DiagnosticArray,
                                      FloatingPointRange, IntegerRange, MarkerArray, MultiDOFJointTrajectory,
@@ -217,9 +218,11 @@ class TgnNode(Node):
         self._input_group = MutuallyExclusiveCallbackGroup()
         self._cycle_group = MutuallyExclusiveCallbackGroup()
         self.objects_type = str(prm["objects_type"])
+        # Autoware objects arrive as CDR bytes (decode_tracked_objects_cdr: several times faster than
+        # rclpy's conversion of a whole TrackedObjects into message objects)
         self.objects_sub = self.create_subscription(
             OBJECT_MESSAGE_TYPES[self.objects_type], "~/input/objects", self.on_objects, in_qos,
-            callback_group=self._input_group)
+            callback_group=self._input_group, raw=self.objects_type == "autoware")
         self.lights_type = str(prm["lights_type"])
         self.lights_sub = self.create_subscription(
             LIGHT_MESSAGE_TYPES[self.lights_type], "~/input/traffic_lights", self.on_traffic_lights, in_qos,
@@ -287,13 +290,14 @@ class TgnNode(Node):
                                       throttle_duration_sec=WARN_THROTTLE_S)
 
     def on_objects(self, msg) -> None:
-        """Subscription callback of ``~/input/objects`` (MarkerArray or Odometry)."""
+        """Subscription callback of ``~/input/objects`` (MarkerArray, Odometry, TrackedObjects or its CDR bytes)."""
         try:
             now = self.now_sec()
             if self.objects_type == "markers":
                 res = decode_marker_objects(msg, self.fixed_frame, default_stamp=now)
             elif self.objects_type == "autoware":
-                res = decode_tracked_objects(msg, self.fixed_frame, default_stamp=now)
+                decode = decode_tracked_objects_cdr if isinstance(msg, bytes) else decode_tracked_objects
+                res = decode(msg, self.fixed_frame, default_stamp=now)
             else:
                 res = decode_odometry(msg, self.fixed_frame, default_stamp=now)
             with self._lock:

@@ -25,6 +25,9 @@ Inputs (decoders; conventions for whoever feeds the node):
   non-positive or non-finite size falls back to the ``ObjectObservation`` defaults (a warning).
 * ``existence_probability`` is not an input of the model; it and the whole message of each
   object are kept in ``TrackedDecodeResult.tracked`` so ``PredictedObjects`` can carry them.
+* ``decode_tracked_objects_cdr`` applies the same rules to the serialized message (the node's
+  raw subscription) without building rclpy message objects; its ``tracked`` holds
+  ``CarriedObject`` (the carried fields as CDR pieces).  Malformed bytes: ``bad_cdr``.
 
 ``TrafficLightGroupArray`` (``decode_traffic_light_groups``):
 

@@ -2,6 +2,7 @@
 out (in process, sim time); tgn_node as its own process with params/tgn_node.autoware.yaml and
 Autoware's topic names; an Autoware-format bag through ``tgn replay`` predicts the same paths as the
 MarkerArray bag of the same scene."""
+import json
 import os
 import signal
 import subprocess
@@ -206,13 +207,20 @@ def test_autoware_bag_replays_to_the_paths_of_the_markerarray_bag(files, tmp_pat
 
     model, map_path = files
     markers_bag, autoware_bag = str(tmp_path / "markers.mcap"), str(tmp_path / "autoware.mcap")
-    _write_scene_bag(markers_bag, objects_msg, lights_msg)
-    _write_scene_bag(autoware_bag, tracked_msg, groups_msg)
+    # 8 s: the first cycles have the whole 6 s future in the bag (--metrics)
+    _write_scene_bag(markers_bag, objects_msg, lights_msg, t_end=T0 + 8.0)
+    _write_scene_bag(autoware_bag, tracked_msg, groups_msg, t_end=T0 + 8.0)
     outs = {}
     with ros_domain(23):
         for name, bag in (("markers", markers_bag), ("autoware", autoware_bag)):
             outs[name] = str(tmp_path / f"{name}.out.mcap")
-            assert replay_main([bag, "--out", outs[name], "--model", model, "--map", map_path, "--no-progress"]) == 0
+            assert replay_main([bag, "--out", outs[name], "--model", model, "--map", map_path, "--no-progress",
+                                "--metrics", "--metrics-out", str(tmp_path / name)]) == 0
+    # --metrics reads the ground truth of either bag with the same decoders: the same figures
+    metrics = {name: json.loads((tmp_path / name / "metrics.json").read_text()) for name in outs}
+    assert metrics["autoware"]["actor_samples"] == metrics["markers"]["actor_samples"] > 0
+    assert metrics["autoware"]["actors_with_full_future"] == metrics["markers"]["actors_with_full_future"] > 0
+    assert metrics["autoware"]["ade"] == pytest.approx(metrics["markers"]["ade"], abs=1e-3)
     types, aw = _read(outs["autoware"])
     assert types["/tgn_node/output/objects"] == "autoware_perception_msgs/msg/PredictedObjects"
     _, mk = _read(outs["markers"])
@@ -234,7 +242,7 @@ def test_autoware_bag_replays_to_the_paths_of_the_markerarray_bag(files, tmp_pat
             ref = strips[(log_ns, hex_of[tid])]
             assert np.abs(xy - ref).max() < 1e-3, (log_ns, tid)
             compared += 1
-    assert compared >= 4 * 6  # every vehicle in most of the 9 cycles
+    assert compared >= 4 * 14  # every vehicle in most of the 17 cycles
     # the MarkerArray bag's own PredictedObjects carry the same UUIDs and paths
     by_cycle = {log_ns: {uuid_hex(o.object_id): o for o in m.objects} for log_ns, m in mk["/tgn_node/output/objects"]}
     for log_ns, msg in aw["/tgn_node/output/objects"]:

@@ -142,7 +142,7 @@ class CycleResult:
 
     ``stamp`` / ``stamp_ns``: the cycle time (float s / exact ns of the node clock);
     ``messages``: resolved topic -> what was published, in publish order: a message object, or
-    its serialized CDR ``bytes`` (the four prediction outputs when ``serialize_outputs`` is on;
+    its serialized CDR ``bytes`` (the five prediction outputs when ``serialize_outputs`` is on;
     ``rclpy.serialization.deserialize_message`` turns them back); ``predictions`` None when the
     cycle failed (then only ``/diagnostics`` was published).
     """

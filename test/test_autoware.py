@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from msg_adapters.autoware import (CLASS_NAMES, PredictedObjects, TrackedObjects, TrafficLightGroupArray,
-                                   decode_tracked_objects, decode_traffic_light_groups, encode_predicted_objects,
-                                   encode_tracked_objects, encode_traffic_light_groups, group_state,
-                                   live_objects, predicted_path_arrays, remember_objects,
-                                   serialize_predicted_objects, track_uuid, tracked_object, uuid_hex)
+from msg_adapters.autoware import (CLASS_NAMES, TrackedObjects, TrafficLightGroupArray, decode_tracked_objects,
+                                   decode_traffic_light_groups, encode_tracked_objects, encode_traffic_light_groups,
+                                   group_state, track_uuid, tracked_object, uuid_hex)
+from msg_adapters.autoware_outputs import (PredictedObjects, encode_predicted_objects, live_objects,
+                                           predicted_path_arrays, remember_objects, serialize_predicted_objects)
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import LightState, ObjectObservation, TrackEnd
 

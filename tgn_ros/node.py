@@ -13,7 +13,7 @@ Topics (relative to the node name, default ``/tgn_node/...``):
 * out ``~/output/markers``        MarkerArray for RViz (DELETEALL first)
 * out ``~/output/objects``        Autoware PredictedObjects: one path per predicted actor, the
                                   tracked objects' UUID / class / shape / kinematics carried
-                                  (``msg_adapters.autoware``)
+                                  (``msg_adapters.autoware_outputs``)
 * out ``/diagnostics``            DiagnosticArray: stage timings, counts, drops by reason
 
 Every cycle publishes all six with the same header stamp (the node clock at the cycle) and the
@@ -51,9 +51,9 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from msg_adapters import cdr
-from msg_adapters.autoware import (decode_tracked_objects, decode_tracked_objects_cdr, decode_traffic_light_groups,
-                                   encode_predicted_objects, live_objects, remember_objects,
-                                   serialize_predicted_objects)
+from msg_adapters.autoware import decode_tracked_objects, decode_tracked_objects_cdr, decode_traffic_light_groups
+from msg_adapters.autoware_outputs import (encode_predicted_objects, live_objects, remember_objects,
+                                           serialize_predicted_objects)
 from msg_adapters.lights import decode_marker_lights
 from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, DiagnosticArray,
                                      FloatingPointRange, IntegerRange, MarkerArray, MultiDOFJointTrajectory,

@@ -1,0 +1,303 @@
+"""Autoware ``PredictedObjects`` from the core ``Predictions`` (``encode_predicted_objects``, and ``serialize_predicted_objects`` for
+the same content straight to CDR bytes): header = prediction stamp + frame; one
+``PredictedObject`` per predicted actor with one ``PredictedPath`` (``time_step`` = ``pred.dt``,
+0.5 s, ``confidence`` 1.0: the model predicts one path).  Autoware reads ``path[i]`` as the pose at
+header stamp + ``i * time_step``, so the path holds the actor's current pose followed by the
+``T`` (12) predicted poses: ``T + 1`` poses; orientation = direction of the path segment that
+ends at the pose (steps shorter than ``min_heading_speed * dt`` keep the previous heading; the
+current pose keeps the current yaw).  UUID, existence probability, classification, shape and the
+kinematics (pose / twist / acceleration with covariance) are those of the latest tracked object
+with that track id; other tracked objects (not vehicles, parked, or not in the graph) follow with
+their kinematics and an empty ``predicted_paths``, so a planner still sees them.  An actor whose
+predicted positions are not all finite gets no path.
+
+The node keeps the latest tracked item per track id (``remember_objects`` / ``live_objects``):
+a ``TrackedObject`` message, a ``CarriedObject`` (CDR input) or an ``ObjectObservation`` (other
+inputs; its carried fields are those of ``autoware.tracked_object``).
+"""
+from __future__ import annotations
+
+import math
+import struct
+from typing import Dict, Iterable, List, Mapping, Optional, Tuple
+
+import numpy as np
+from autoware_perception_msgs.msg import (ObjectClassification, PredictedObject, PredictedObjectKinematics,
+                                          PredictedObjects, PredictedPath, Shape, TrackedObject)
+from std_msgs.msg import Header
+
+from tgn_ros.predictions import Predictions
+from tgn_ros.types import ObjectObservation, TrackEnd
+
+from .autoware import (_CLASS_LABELS, _OBJECT_HEIGHT, CarriedObject, TrackedItem, _finite, _pose, track_uuid,
+                       tracked_object)
+from .cdr import CdrWriter
+from .objects import UNKNOWN_VELOCITY_COVARIANCE
+from .outputs import trajectory_arrays
+from .stamps import split_seconds, to_duration, to_time
+
+__all__ = ["PredictedObjects", "encode_predicted_objects", "live_objects", "predicted_path_arrays",
+           "remember_objects", "serialize_predicted_objects"]
+
+_F32 = struct.Struct("<f")
+_CLASS = struct.Struct("<B3xf")  # label, padding, probability (4-aligned start)
+_TIME = struct.Struct("<iI")
+_D7 = struct.Struct("<7d")
+_D6 = struct.Struct("<6d")
+_D3 = struct.Struct("<3d")
+
+
+def predicted_path_arrays(pred: Predictions, current: Mapping[str, Tuple[float, float, float]],
+                          min_heading_speed: float = 0.5) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Paths of the predicted actors as Autoware reads them.
+
+    ``current``: track id -> (x, y, yaw) at the prediction stamp (actors missing here start at
+    their first predicted position with the heading of their first segment).  Returns
+    ``positions`` (A, T + 1, 2) (current pose, then the T predicted positions), ``yaw`` (A, T + 1)
+    along the path (module doc) and ``valid`` (A,) bool: all positions finite.
+    """
+    pos, _, A, T = trajectory_arrays(pred)
+    out = np.zeros((A, T + 1, 2))
+    yaw = np.zeros((A, T + 1))
+    valid = np.isfinite(pos).all(axis=(1, 2)) if A else np.zeros(0, bool)
+    if A == 0 or T == 0:
+        return out, yaw, valid
+    out[:, 1:] = np.where(valid[:, None, None], pos, 0.0)
+    init = np.full(A, np.nan)
+    for a, aid in enumerate(pred.actor_ids):
+        cur = current.get(aid)
+        if cur is not None and _finite(*cur):
+            out[a, 0] = cur[0], cur[1]
+            init[a] = cur[2]
+        else:
+            out[a, 0] = out[a, 1]
+    seg = np.diff(out, axis=1)  # (A, T, 2): segment ending at path point k + 1
+    step = np.hypot(seg[..., 0], seg[..., 1])
+    raw = np.arctan2(seg[..., 1], seg[..., 0])
+    fast = step >= min_heading_speed * float(pred.dt)
+    steps = np.broadcast_to(np.arange(T), (A, T))
+    last = np.maximum.accumulate(np.where(fast, steps, -1), axis=1)
+    rows = np.arange(A)
+    first = np.argmax(fast, axis=1)
+    fallback = np.where(fast.any(axis=1), raw[rows, first], 0.0)
+    init = np.where(np.isfinite(init), init, fallback)
+    yaw[:, 0] = init
+    yaw[:, 1:] = np.where(last >= 0, raw[rows[:, None], np.maximum(last, 0)], init[:, None])
+    return out, yaw, valid
+
+
+def _as_tracked(item: TrackedItem) -> TrackedObject:
+    if isinstance(item, ObjectObservation):
+        return tracked_object(item)
+    if isinstance(item, CarriedObject):
+        return item.to_message()
+    return item
+
+
+def _ordered_objects(pred: Predictions, objects: Mapping[str, TrackedItem]) -> List[Tuple[str, int]]:
+    """(track id, actor row or -1): predicted actors first, then the other tracked objects."""
+    rows = {aid: a for a, aid in enumerate(pred.actor_ids)}
+    out = [(aid, a) for a, aid in enumerate(pred.actor_ids)]
+    out += [(tid, -1) for tid in objects if tid not in rows]
+    return out
+
+
+def _placeholder(track_id: str, x: float, y: float, yaw: float) -> TrackedObject:
+    """Carried fields for a predicted actor without a tracked object (class unknown, default box)."""
+    return tracked_object(ObjectObservation(track_id=track_id, object_class="unknown", stamp=0.0,
+                                            x=float(x), y=float(y), yaw=float(yaw)))
+
+
+def encode_predicted_objects(pred: Predictions, objects: Mapping[str, TrackedItem],
+                             current: Optional[Mapping[str, Tuple[float, float, float]]] = None,
+                             min_heading_speed: float = 0.5) -> PredictedObjects:
+    """Predictions + the tracked objects -> ``PredictedObjects`` (module doc).
+
+    ``objects``: track id -> latest ``TrackedObject`` (Autoware input) or ``ObjectObservation``
+    (other inputs; converted with ``tracked_object``); ``current``: track id -> (x, y, yaw) of the
+    actors at ``pred.stamp`` (the model's current state).
+    """
+    paths, yaw, valid = predicted_path_arrays(pred, current or {}, min_heading_speed)
+    out = PredictedObjects(header=Header(stamp=to_time(pred.stamp), frame_id=str(pred.frame_id)))
+    step = to_duration(pred.dt)
+    for tid, a in _ordered_objects(pred, objects):
+        item = objects.get(tid)
+        src = _as_tracked(item) if item is not None else _placeholder(tid, paths[a, 0, 0], paths[a, 0, 1], yaw[a, 0])
+        kin = src.kinematics
+        po = PredictedObject(object_id=src.object_id, existence_probability=src.existence_probability,
+                             classification=list(src.classification), shape=src.shape)
+        pk = PredictedObjectKinematics(initial_pose_with_covariance=kin.pose_with_covariance,
+                                       initial_twist_with_covariance=kin.twist_with_covariance,
+                                       initial_acceleration_with_covariance=kin.acceleration_with_covariance)
+        if a >= 0 and valid[a]:
+            pk.predicted_paths = [PredictedPath(
+                path=[_pose(x, y, h) for (x, y), h in zip(paths[a], yaw[a])], time_step=step, confidence=1.0)]
+        po.kinematics = pk
+        out.objects.append(po)
+    return out
+
+
+_ZERO_COV = bytes(36 * 8)
+_UNKNOWN_TWIST_COV = struct.pack("<d", UNKNOWN_VELOCITY_COVARIANCE) + bytes(35 * 8)
+_ZERO_TWIST = bytes(6 * 8)
+
+
+def _head_from_observation(w: CdrWriter, obs: ObjectObservation) -> None:
+    """The fields of ``tracked_object(obs)`` up to the acceleration, written without building the
+    message (same values: one classification, zero covariances, object-frame twist)."""
+    w.raw(track_uuid(obs.track_id))
+    w.align(4)
+    w.raw(_F32.pack(1.0))
+    w.u32(1)
+    w.raw(_CLASS.pack(_CLASS_LABELS.get(str(obs.object_class).lower(), ObjectClassification.UNKNOWN), 1.0))
+    yaw = float(obs.yaw)
+    w.align(8)
+    w.raw(_D7.pack(float(obs.x), float(obs.y), 0.0, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)))
+    w.raw(_ZERO_COV)
+    if obs.vx is None or obs.vy is None:
+        w.raw(_ZERO_TWIST)
+        w.raw(_UNKNOWN_TWIST_COV)
+    else:
+        c, s = math.cos(obs.yaw), math.sin(obs.yaw)
+        w.raw(_D6.pack(c * obs.vx + s * obs.vy, -s * obs.vx + c * obs.vy, 0.0, 0.0, 0.0, 0.0))
+        w.raw(_ZERO_COV)
+    w.raw(_ZERO_TWIST)  # acceleration
+    w.raw(_ZERO_COV)
+
+
+def _tail_from_observation(w: CdrWriter, obs: ObjectObservation) -> None:
+    """``Shape`` of ``tracked_object(obs)``: bounding box, no footprint."""
+    w.octet(Shape.BOUNDING_BOX)
+    w.u32(0)
+    w.align(8)
+    w.raw(_D3.pack(float(obs.length), float(obs.width), _OBJECT_HEIGHT))
+
+
+def _head_from_tracked(w: CdrWriter, src: TrackedObject) -> None:
+    """The fields of a ``TrackedObject`` carried into ``PredictedObject`` up to the acceleration."""
+    w.raw(bytes(np.asarray(src.object_id.uuid, dtype=np.uint8)))  # uint8[16], no alignment
+    w.align(4)
+    w.raw(_F32.pack(src.existence_probability))
+    w.u32(len(src.classification))
+    for c in src.classification:
+        w.align(4)
+        w.raw(_CLASS.pack(int(c.label), c.probability))
+    kin = src.kinematics
+    _pose_cov(w, kin.pose_with_covariance.pose, kin.pose_with_covariance.covariance)
+    _twist_cov(w, kin.twist_with_covariance.twist, kin.twist_with_covariance.covariance)
+    _twist_cov(w, kin.acceleration_with_covariance.accel, kin.acceleration_with_covariance.covariance)
+
+
+def _head_from_carried(w: CdrWriter, src: CarriedObject) -> None:
+    w.raw(src.uuid)
+    w.align(4)
+    w.raw(_F32.pack(src.existence_probability))
+    w.u32(len(src.classification))
+    for label, prob in src.classification:
+        w.raw(_CLASS.pack(label, prob))
+    w.align(8)
+    w.raw(src.kinematics)
+
+
+def _tail_from_carried(w: CdrWriter, src: CarriedObject) -> None:
+    w.octet(src.shape_type)
+    w.u32(len(src.footprint) // 12)
+    w.raw(src.footprint)  # float32s, 4-aligned after the count
+    w.align(8)
+    w.raw(_D3.pack(*src.dimensions))
+
+
+def _tail_from_tracked(w: CdrWriter, src: TrackedObject) -> None:
+    shape = src.shape
+    w.octet(int(shape.type))
+    pts = shape.footprint.points
+    w.u32(len(pts))
+    if len(pts):
+        w.array(np.array([[p.x, p.y, p.z] for p in pts], dtype=np.float64), dtype="<f4")
+    d = shape.dimensions
+    w.array(np.array([d.x, d.y, d.z]))
+
+
+# item type -> (head, tail) writer of its carried fields in serialize_predicted_objects
+_WRITERS = {ObjectObservation: (_head_from_observation, _tail_from_observation),
+            TrackedObject: (_head_from_tracked, _tail_from_tracked),
+            CarriedObject: (_head_from_carried, _tail_from_carried)}
+
+def _pose_cov(w: CdrWriter, pose, cov) -> None:
+    """``geometry_msgs/PoseWithCovariance`` (8-aligned)."""
+    p, q = pose.position, pose.orientation
+    w.array(np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w]))
+    w.array(np.asarray(cov, dtype=np.float64))
+
+
+def _twist_cov(w: CdrWriter, twist, cov) -> None:
+    """``geometry_msgs/TwistWithCovariance`` or ``AccelWithCovariance`` (8-aligned)."""
+    lin, ang = twist.linear, twist.angular
+    w.array(np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]))
+    w.array(np.asarray(cov, dtype=np.float64))
+
+
+def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, TrackedItem],
+                                current: Optional[Mapping[str, Tuple[float, float, float]]] = None,
+                                min_heading_speed: float = 0.5) -> bytes:
+    """The content of ``encode_predicted_objects`` as serialized CDR bytes (the node's fast path):
+    ``deserialize_message(serialize_predicted_objects(...), PredictedObjects)`` equals the
+    round trip of ``encode_predicted_objects(...)`` (``test/test_autoware.py``)."""
+    paths, yaw, valid = predicted_path_arrays(pred, current or {}, min_heading_speed)
+    A, P = paths.shape[:2]
+    poses = np.zeros((A, P, 7))
+    poses[:, :, 0:2] = paths
+    half = (0.5 * yaw).ravel().tolist()
+    poses[:, :, 5] = np.fromiter(map(math.sin, half), np.float64, A * P).reshape(A, P)
+    poses[:, :, 6] = np.fromiter(map(math.cos, half), np.float64, A * P).reshape(A, P)
+    step = _TIME.pack(*split_seconds(pred.dt))
+    w = CdrWriter()
+    w.time(pred.stamp)
+    w.string(str(pred.frame_id))
+    order = _ordered_objects(pred, objects)
+    w.u32(len(order))
+    for tid, a in order:
+        src = objects.get(tid)
+        if src is None:
+            src = ObjectObservation(track_id=tid, object_class="unknown", stamp=0.0, x=float(paths[a, 0, 0]),
+                                    y=float(paths[a, 0, 1]), yaw=float(yaw[a, 0]))  # as _placeholder
+        head, tail = _WRITERS[type(src)]
+        head(w, src)
+        if a >= 0 and valid[a]:
+            w.u32(1)
+            w.u32(P)
+            w.array(poses[a])
+            w.align(4)
+            w.raw(step)
+            w.raw(_F32.pack(1.0))
+        else:
+            w.u32(0)
+        tail(w, src)
+    return w.getvalue()
+
+
+def live_objects(objects: Dict[str, Tuple[float, TrackedItem]], stamp: float,
+                 max_age: float) -> Dict[str, TrackedItem]:
+    """Prune ``objects`` (track id -> (stamp, item)) to items not older than ``max_age`` at
+    ``stamp`` (in place) and return track id -> item."""
+    for tid in [t for t, (s, _) in objects.items() if stamp - s > max_age]:
+        del objects[tid]
+    return {tid: item for tid, (_, item) in objects.items()}
+
+
+def remember_objects(objects: Dict[str, Tuple[float, TrackedItem]], items: Iterable,
+                     tracked: Mapping[str, TrackedObject]) -> None:
+    """Update ``objects`` (track id -> (stamp, TrackedObject or ObjectObservation)) from decoded
+    items: observations replace the entry (with the ``TrackedObject`` from ``tracked`` when there
+    is one), a ``TrackEnd`` removes its track (all tracks, or those of one class, for a DELETEALL)."""
+    for it in items:
+        if isinstance(it, ObjectObservation):
+            objects[it.track_id] = (it.stamp, tracked.get(it.track_id, it))
+        elif isinstance(it, TrackEnd):
+            if it.track_id is not None:
+                objects.pop(it.track_id, None)
+            else:
+                for tid in [t for t, (_, o) in objects.items()
+                            if it.object_class is None or getattr(o, "object_class", None) == it.object_class]:
+                    del objects[tid]
+

@@ -13,6 +13,9 @@ Outputs (from ``Predictions``)
     ``encode_trajectories`` (MultiDOFJointTrajectory) and ``decode_trajectories``,
     ``encode_interactions`` / ``encode_light_states`` / ``encode_diagnostics`` (DiagnosticArray),
     ``encode_markers`` (RViz MarkerArray)
+Autoware (``autoware_perception_msgs``, vendored in ``interfaces/``)
+    ``msg_adapters.autoware``: ``TrackedObjects`` / ``TrafficLightGroupArray`` in (and encoders);
+    ``msg_adapters.autoware_outputs``: ``PredictedObjects`` out
 Bags
     ``BagWriter`` / ``BagReader`` / ``BagReadError`` (rosbag2-compatible MCAP, CDR)
 Stamps

@@ -1,5 +1,7 @@
-"""Autoware ``PredictedObjects`` from the core ``Predictions`` (``encode_predicted_objects``, and ``serialize_predicted_objects`` for
-the same content straight to CDR bytes): header = prediction stamp + frame; one
+"""Autoware ``PredictedObjects`` from the core ``Predictions``.
+
+``encode_predicted_objects`` (message objects) and ``serialize_predicted_objects`` (the same
+content straight to CDR bytes, the node's fast path): header = prediction stamp + frame; one
 ``PredictedObject`` per predicted actor with one ``PredictedPath`` (``time_step`` = ``pred.dt``,
 0.5 s, ``confidence`` 1.0: the model predicts one path).  Autoware reads ``path[i]`` as the pose at
 header stamp + ``i * time_step``, so the path holds the actor's current pose followed by the

@@ -2,16 +2,21 @@
 
 Topics (relative to the node name, default ``/tgn_node/...``):
 
-* in  ``~/input/objects``         MarkerArray (``objects_type: markers``) or Odometry
-                                  (``objects_type: odometry``) — decoded by ``msg_adapters``
-* in  ``~/input/traffic_lights``  MarkerArray, one text marker per map light
+* in  ``~/input/objects``         MarkerArray (``objects_type: markers``), Odometry
+                                  (``objects_type: odometry``) or Autoware TrackedObjects
+                                  (``objects_type: autoware``) — decoded by ``msg_adapters``
+* in  ``~/input/traffic_lights``  MarkerArray, one text marker per map light (``lights_type:
+                                  markers``), or Autoware TrafficLightGroupArray (``autoware``)
 * out ``~/output/trajectories``   MultiDOFJointTrajectory, every actor, ``horizon`` (12) steps
 * out ``~/output/interactions``   DiagnosticArray, one status per edge (label + probabilities)
 * out ``~/output/traffic_lights`` DiagnosticArray, inferred state + probabilities per light
 * out ``~/output/markers``        MarkerArray for RViz (DELETEALL first)
+* out ``~/output/objects``        Autoware PredictedObjects: one path per predicted actor, the
+                                  tracked objects' UUID / class / shape / kinematics carried
+                                  (``msg_adapters.autoware_outputs``)
 * out ``/diagnostics``            DiagnosticArray: stage timings, counts, drops by reason
 
-Every cycle publishes all five with the same header stamp (the node clock at the cycle) and the
+Every cycle publishes all six with the same header stamp (the node clock at the cycle) and the
 ``fixed_frame``.  The cycle runs on a timer of the node clock (``use_sim_time`` + ``/clock``
 works) in its own mutually exclusive callback group; subscriptions are in another group and a
 lock guards the pipeline buffers, so a ``MultiThreadedExecutor`` is safe.
@@ -60,10 +65,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message
 
 from msg_adapters import cdr
+from msg_adapters.autoware import decode_tracked_objects, decode_tracked_objects_cdr, decode_traffic_light_groups
+from msg_adapters.autoware_outputs import (encode_predicted_objects, live_objects, remember_objects,
+                                           serialize_predicted_objects)
 from msg_adapters.lights import decode_marker_lights
-from msg_adapters.node_types import (OBJECT_MESSAGE_TYPES, DiagnosticArray, FloatingPointRange,
-                                     IntegerRange, MarkerArray, MultiDOFJointTrajectory,
-                                     ParameterDescriptor, ParameterType, SetParametersResult)
+from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, DiagnosticArray,
+                                     FloatingPointRange, IntegerRange, MarkerArray, MultiDOFJointTrajectory,
+                                     ParameterDescriptor, ParameterType, PredictedObjects, SetParametersResult)
 from msg_adapters.objects import decode_marker_objects, decode_odometry, marker_array_length, object_count
 from msg_adapters.stamps import ns_to_seconds
 from msg_adapters.outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_WARN, encode_diagnostics,
@@ -130,7 +138,10 @@ PARAMS = (
               "more than this", 0.0, 3600.0),
     ParamSpec("cycle_budget", 0.0, "s: when a cycle takes longer, the next cycles keep fewer actors (nearest "
               "to the ego first) until cycles fit again; 0 = off (every cycle keeps up to max_actors)", 0.0, 60.0),
-    ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=("markers", "odometry")),
+    ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=tuple(OBJECT_MESSAGE_TYPES)),
+    ParamSpec("lights_type", "markers", "message type of ~/input/traffic_lights", choices=tuple(LIGHT_MESSAGE_TYPES)),
+    ParamSpec("light_min_confidence", 0.0, "lights_type autoware: light elements less confident than this "
+              "count as UNKNOWN (the model infers the state)", 0.0, 1.0),
     ParamSpec("node_bucket", 16, "the model runs on graphs padded to a multiple of this many nodes "
               "(new input shapes cost slow runs); 1 = no padding", 1, 4096),
     ParamSpec("edge_bucket", 128, "the same for edges (padding edges are self-loops on a padding node)", 1, 1 << 20),
@@ -175,7 +186,7 @@ class CycleResult:
 
     ``stamp`` / ``stamp_ns``: the cycle time (float s / exact ns of the node clock);
     ``messages``: resolved topic -> what was published, in publish order: a message object, or
-    its serialized CDR ``bytes`` (the four prediction outputs when ``serialize_outputs`` is on;
+    its serialized CDR ``bytes`` (the five prediction outputs when ``serialize_outputs`` is on;
     ``rclpy.serialization.deserialize_message`` turns them back); ``predictions`` None when the
     cycle failed (then only ``/diagnostics`` was published).  ``level``: ERROR for a failed
     cycle, WARN for an overrun; ``warnings``: the other WARN lines of ``/diagnostics`` (stamp
@@ -266,6 +277,7 @@ class TgnNode(Node):
         self._skew: Dict[str, float] = {}         # input kind -> largest |stamp skew| since the last cycle
         self.cycle_listeners: List[Callable[[CycleResult], None]] = []
         self.last_result: Optional[CycleResult] = None
+        self._objects: Dict[str, tuple] = {}  # track id -> (stamp, latest TrackedObject / observation)
 
         reliability = (ReliabilityPolicy.RELIABLE if prm["qos_reliability"] == "reliable"
                        else ReliabilityPolicy.BEST_EFFORT)
@@ -279,13 +291,21 @@ class TgnNode(Node):
         self.objects_type = str(prm["objects_type"])
         objects_cls = OBJECT_MESSAGE_TYPES[self.objects_type]
         # MarkerArray inputs arrive as CDR bytes: the entry count is read before deserializing, so
-        # an oversized message costs no Python objects (10,000 markers: ~0.9 s to deserialize)
-        raw_objects = objects_cls is MarkerArray
-        self.objects_sub = self._input_subscription(
-            objects_cls, "~/input/objects", self._on_objects_raw if raw_objects else self.on_objects, in_qos,
-            raw=raw_objects)
+        # an oversized message costs no Python objects (10,000 markers: ~0.9 s to deserialize);
+        # Autoware objects arrive as CDR bytes too (decode_tracked_objects_cdr: several times faster
+        # than rclpy's conversion of a whole TrackedObjects into message objects)
+        if objects_cls is MarkerArray:
+            objects_cb, raw_objects = self._on_objects_raw, True
+        else:
+            objects_cb, raw_objects = self.on_objects, self.objects_type == "autoware"
+        self.objects_sub = self._input_subscription(objects_cls, "~/input/objects", objects_cb, in_qos,
+                                                    raw=raw_objects)
+        self.lights_type = str(prm["lights_type"])
+        lights_cls = LIGHT_MESSAGE_TYPES[self.lights_type]
         self.lights_sub = self._input_subscription(
-            MarkerArray, "~/input/traffic_lights", self._on_lights_raw, in_qos, raw=True)
+            lights_cls, "~/input/traffic_lights",
+            self._on_lights_raw if lights_cls is MarkerArray else self.on_traffic_lights, in_qos,
+            raw=lights_cls is MarkerArray)
         pub_events = PublisherEventCallbacks(incompatible_qos=self._on_output_incompatible_qos)
         self.pub_trajectories = self.create_publisher(MultiDOFJointTrajectory, "~/output/trajectories", out_qos,
                                                       event_callbacks=pub_events)
@@ -294,6 +314,8 @@ class TgnNode(Node):
         self.pub_lights = self.create_publisher(DiagnosticArray, "~/output/traffic_lights", out_qos,
                                                 event_callbacks=pub_events)
         self.pub_markers = self.create_publisher(MarkerArray, "~/output/markers", out_qos,
+                                                 event_callbacks=pub_events)
+        self.pub_objects = self.create_publisher(PredictedObjects, "~/output/objects", out_qos,
                                                  event_callbacks=pub_events)
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10,
                                                      event_callbacks=pub_events)
@@ -539,13 +561,18 @@ class TgnNode(Node):
         self.on_traffic_lights(msg)
 
     def on_objects(self, msg) -> None:
-        """Subscription callback of ``~/input/objects`` (MarkerArray or Odometry message objects)."""
+        """Subscription callback of ``~/input/objects`` (MarkerArray, Odometry, TrackedObjects or its CDR bytes)."""
         try:
-            if self._reject_large("objects", object_count(msg)):
+            if not isinstance(msg, bytes) and self._reject_large("objects", object_count(msg)):
                 return
             now = self.now_sec()
             if self.objects_type == "markers":
                 res = decode_marker_objects(msg, self.fixed_frame, default_stamp=now)
+            elif self.objects_type == "autoware":
+                decode = decode_tracked_objects_cdr if isinstance(msg, bytes) else decode_tracked_objects
+                res = decode(msg, self.fixed_frame, default_stamp=now)
+                if self._reject_large("objects", len(res.items)):
+                    return
             else:
                 res = decode_odometry(msg, self.fixed_frame, default_stamp=now)
             self._note_skew("objects", now, res)
@@ -554,17 +581,22 @@ class TgnNode(Node):
                 self._counts["objects.observations"] += len(res.observations)
                 self._count_decode("objects", res)
                 self.predictor.pipeline.add_objects(res.items)
+                remember_objects(self._objects, res.items, getattr(res, "tracked", {}))
             self._log_decode("objects", res)
         except Exception as exc:  # never let one message kill the node
             self._input_error("objects", exc)
 
     def on_traffic_lights(self, msg) -> None:
-        """Subscription callback of ``~/input/traffic_lights`` (MarkerArray message object)."""
+        """Subscription callback of ``~/input/traffic_lights`` (MarkerArray or TrafficLightGroupArray)."""
         try:
             if self._reject_large("lights", object_count(msg)):
                 return
             now = self.now_sec()
-            res = decode_marker_lights(msg, self.light_ids, default_stamp=now)
+            if self.lights_type == "autoware":
+                res = decode_traffic_light_groups(msg, self.light_ids, float(self.params["light_min_confidence"]),
+                                                  default_stamp=now)
+            else:
+                res = decode_marker_lights(msg, self.light_ids, default_stamp=now)
             self._note_skew("lights", now, res)
             with self._lock:
                 self._counts["lights.messages"] += 1
@@ -604,6 +636,7 @@ class TgnNode(Node):
         self.predictor.pipeline = ScenePipeline(self.map, self.config, fixed_frame=self.fixed_frame, ego_id=old.ego_id)
         self._use_config(self.config)
         self._counts["clock_jumps_back"] += 1
+        self._objects.clear()
         self.get_logger().warning(f"clock jumped back to {stamp:.3f} s (last cycle {self._last_stamp:.3f} s); "
                                   "history cleared", throttle_duration_sec=WARN_THROTTLE_S)
 
@@ -655,6 +688,7 @@ class TgnNode(Node):
                     self._counts[f"graph.{reason}"] += int(n)
                 result.graph_dropped = {k: int(v) for k, v in built[0].meta.get("dropped", {}).items()}
                 result.elements = int(built[0].meta.get("num_elements", 0))
+                objects = live_objects(self._objects, stamp, float(self.params["max_track_age"]))
             pred = self.predictor.infer(built[0], stamp, build_timings)
             pred, non_finite = drop_non_finite(pred)
             if non_finite:
@@ -665,6 +699,7 @@ class TgnNode(Node):
             timings.update(pred.timings)
             t1 = time.perf_counter()
             initial_yaw = actor_xy = None
+            current = {}
             if built is not None:
                 batch = built[0]
                 rows = {nid: r for r, nid in enumerate(batch.node_ids[:len(pred.actor_ids)])}
@@ -672,6 +707,7 @@ class TgnNode(Node):
                     r = np.array([rows[a] for a in pred.actor_ids], np.int64)
                     initial_yaw = batch.node_poses[r, 2].astype(np.float64)
                     actor_xy = {a: batch.node_poses[rows[a], :2].astype(np.float64) for a in pred.actor_ids}
+                    current = {a: tuple(float(v) for v in batch.node_poses[rows[a], :3]) for a in pred.actor_ids}
             if self.serialize_outputs:  # bytes, same content as the message encoders (msg_adapters.cdr)
                 outputs = [
                     (self.pub_trajectories, cdr.serialize_trajectories(pred, initial_yaw=initial_yaw)),
@@ -679,6 +715,7 @@ class TgnNode(Node):
                     (self.pub_lights, cdr.serialize_light_states(pred)),
                     (self.pub_markers, cdr.serialize_markers(pred, element_positions=self.element_positions,
                                                              actor_positions=actor_xy)),
+                    (self.pub_objects, serialize_predicted_objects(pred, objects, current)),
                 ]
             else:
                 outputs = [
@@ -687,6 +724,7 @@ class TgnNode(Node):
                     (self.pub_lights, encode_light_states(pred)),
                     (self.pub_markers, encode_markers(pred, element_positions=self.element_positions,
                                                       actor_positions=actor_xy)),
+                    (self.pub_objects, encode_predicted_objects(pred, objects, current)),
                 ]
             timings["encode"] = time.perf_counter() - t1
             t2 = time.perf_counter()

@@ -13,9 +13,10 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from msg_adapters.autoware import decode_tracked_objects
 from msg_adapters.bag import BagReader, BagReadError
 from msg_adapters.lights import decode_marker_lights
-from msg_adapters.node_types import Odometry
+from msg_adapters.node_types import Odometry, TrackedObjects
 from msg_adapters.objects import decode_marker_objects, decode_odometry
 from msg_adapters.scenario import TOPIC_OBJECTS, TOPIC_TRUE_LIGHTS
 
@@ -85,7 +86,7 @@ class GroundTruth:
     def from_bag(cls, bag: str, fixed_frame: str, light_ids: Iterable[int], objects_topic: str = TOPIC_OBJECTS,
                  true_lights_topic: str = TOPIC_TRUE_LIGHTS) -> "GroundTruth":
         """Every object observation (the node's decoders, MarkerArray or Odometry) and the true
-        light states of a bag; reading stops at damage (``error`` set)."""
+        light states of a bag (MarkerArray, Odometry or Autoware TrackedObjects); reading stops at damage (``error`` set)."""
         observations: List[ObjectObservation] = []
         lights: List[Tuple[float, Dict[int, int]]] = []
         error = ""
@@ -94,8 +95,12 @@ class GroundTruth:
             for topic, msg, log_ns in BagReader(bag).messages(topics=[objects_topic, true_lights_topic]):
                 t = log_ns * 1e-9
                 if topic == objects_topic:
-                    res = (decode_odometry(msg, fixed_frame, default_stamp=t) if isinstance(msg, Odometry)
-                           else decode_marker_objects(msg, fixed_frame, default_stamp=t))
+                    if isinstance(msg, TrackedObjects):
+                        res = decode_tracked_objects(msg, fixed_frame, default_stamp=t)
+                    elif isinstance(msg, Odometry):
+                        res = decode_odometry(msg, fixed_frame, default_stamp=t)
+                    else:
+                        res = decode_marker_objects(msg, fixed_frame, default_stamp=t)
                     observations.extend(o for o in res.items if isinstance(o, ObjectObservation))
                 else:
                     res = decode_marker_lights(msg, ids, default_stamp=t)

@@ -4,6 +4,9 @@
   ros__parameters:
     # TorchScript model from `tgn export`; "" = the shipped tgn_ros/data/model.pt
     model_path: ""
+    # torchscript, or onnx: ONNX Runtime runs model_path if it ends in .onnx, else the .onnx beside it
+    # (model.pt -> model.onnx, made by `tgn export MODEL --format onnx --out model.onnx`)
+    inference_backend: torchscript
     # tgn_map file (.json / .json.gz); "" = the shipped tgn_ros/data/demo_map.json.gz
     map_path: ""
     # frame of every input and output (no tf2: inputs in other frames are dropped with a warning)

@@ -98,6 +98,9 @@ class ParamSpec:
 
 PARAMS = (
     ParamSpec("model_path", "", "TorchScript model file (tgn export); empty = the shipped tgn_ros/data/model.pt"),
+    ParamSpec("inference_backend", "torchscript", "torchscript, or onnx: ONNX Runtime on the CPU runs model_path "
+              "if it ends in .onnx, else the .onnx beside it (model.pt -> model.onnx; tgn export --format onnx)",
+              choices=("torchscript", "onnx")),
     ParamSpec("map_path", "", "tgn_map file (.json / .json.gz); empty = the shipped tgn_ros/data/demo_map.json.gz"),
     ParamSpec("fixed_frame", "map", "frame of every input and output; inputs in other frames are dropped"),
     ParamSpec("rate_hz", 2.0, "prediction cycles per second (node clock)", 0.01, 100.0),
@@ -302,8 +305,9 @@ class TgnNode(Node):
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
-            f"model {model_path}, map {map_path} ({len(self.map.lanes)} lanes, {len(self.map.elements)} "
-            f"elements), fixed frame {self.fixed_frame!r}, {prm['rate_hz']} Hz, objects as {self.objects_type}, "
+            f"model {self.predictor.model.path} ({prm['inference_backend']}), map {map_path} "
+            f"({len(self.map.lanes)} lanes, {len(self.map.elements)} elements), fixed frame {self.fixed_frame!r}, "
+            f"{prm['rate_hz']} Hz, objects as {self.objects_type}, "
             f"map encoder {self.predictor.map_encoder_precision}, inputs {prm['qos_reliability']} "
             f"depth {prm['qos_depth']}, outputs reliable {prm['output_durability']} depth {prm['output_qos_depth']}")
 
@@ -447,12 +451,16 @@ class TgnNode(Node):
 
     def _load_predictor(self, path: str):
         from .model.export import ModelLoadError, load_model
+        from .model.onnx_runtime import load_onnx_model, onnx_model_path
         from .predictor import Predictor
 
         if os.path.isdir(path):
             raise StartupError(f"model_path {path!r} is a directory, not a model file")
         try:
-            model = load_model(path)
+            if self.params["inference_backend"] == "onnx":
+                model = load_onnx_model(onnx_model_path(path), threads=int(self.params["torch_threads"]))
+            else:
+                model = load_model(path)
         except ModelLoadError as exc:
             raise StartupError(f"cannot load model_path {path!r}: {exc}") from None
         prm = self.params

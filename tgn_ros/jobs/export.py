@@ -1,8 +1,16 @@
-"""``tgn export``: checkpoint -> TorchScript model file (with meta.json), or a random-init model.
+"""``tgn export``: checkpoint or model file -> TorchScript (with meta.json) or ONNX model file.
 
     tgn export CHECKPOINT --out model.pt
+    tgn export CHECKPOINT_OR_MODEL --format onnx --out model.onnx
     tgn export --random-init --config tgn --out model.pt [--seed 0] [--resolution 0.5]
-               [--pipeline-config pipeline.json] [--set edge_hidden=32 ...]
+               [--pipeline-config pipeline.json] [--set edge_hidden=32 ...] [--format onnx]
+
+The input is a training checkpoint or a model file exported before (its weights are loaded into
+the eager model built from its ``meta.json``; e.g. the shipped ``tgn_ros/data/model.pt``).
+``--format onnx`` writes an ONNX model for ``inference_backend: onnx``
+(``tgn_ros.model.onnx_export``: dynamic node / edge counts, the same metadata in the ONNX
+file's metadata_props), loads it with ONNX Runtime and checks its outputs against the eager
+model's on two small graphs (max |difference| <= ``ONNX_CHECK_TOL``).
 
 ``--random-init`` exports a seeded, untrained model of a preset (``tgn_ros.model.config.PRESETS``)
 so the node can be tested before training exists.  Its pipeline config is the default one fitted
@@ -21,8 +29,28 @@ import torch
 
 from ..config import PipelineConfig, RasterSpec
 from ..model.config import PRESETS, ModelConfig, pipeline_for, preset
-from ..model.export import ModelLoadError, export_model, load_model, model_from_checkpoint
+from ..model.export import ModelLoadError, export_model, load_model
+from ..model.onnx_export import eager_from_file, example_inputs, export_onnx
+from ..model.onnx_runtime import load_onnx_model
 from ..model.registry import build_model
+
+ONNX_CHECK_TOL = 1e-4
+FORMATS = ("torchscript", "onnx")
+
+
+def check_onnx(model, cfg, loaded) -> float:
+    """Max |eager - ONNX| over the outputs on two small graphs (5 nodes with edges; one node,
+    no edges)."""
+    worst = 0.0
+    for n_actors, n_elements in ((3, 2), (1, 0)):
+        x = example_inputs(cfg, n_actors, n_elements, seed=1)
+        with torch.no_grad():
+            ref = model.eval()(**x)
+        got = loaded.module(**x)
+        for k, v in ref.items():
+            if v.numel():
+                worst = max(worst, float((v - got[k]).abs().max()))
+    return worst
 
 
 def _parse_set(items: List[str]) -> dict:
@@ -48,8 +76,11 @@ def _parse_set(items: List[str]) -> dict:
 
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="tgn export", description=__doc__.split("\n\n")[0])
-    ap.add_argument("checkpoint", nargs="?", help="training checkpoint (tgn_ros.model.export.save_checkpoint)")
-    ap.add_argument("--out", required=True, help="output TorchScript file (.pt)")
+    ap.add_argument("checkpoint", nargs="?", metavar="CHECKPOINT_OR_MODEL",
+                    help="training checkpoint (tgn_ros.model.export.save_checkpoint) or exported model file")
+    ap.add_argument("--out", required=True, help="output file (.pt for TorchScript, .onnx for ONNX)")
+    ap.add_argument("--format", choices=FORMATS, default="torchscript",
+                    help="torchscript (default; the node's default backend) or onnx")
     ap.add_argument("--random-init", action="store_true", help="export an untrained, seeded model")
     ap.add_argument("--config", default="tgn", help="model preset for --random-init (default tgn)")
     ap.add_argument("--seed", type=int, default=0, help="seed for --random-init (default 0)")
@@ -86,24 +117,27 @@ def main(argv: Optional[List[str]] = None) -> int:
             model = build_model(cfg)
             extra = {"manifest_hash": args.manifest_hash, "random_init": True, "seed": args.seed,
                      "preset": args.config}
+            meta = None
         else:
             if not args.checkpoint:
-                raise ValueError("CHECKPOINT is required unless --random-init is given")
-            model, ckpt = model_from_checkpoint(args.checkpoint)
-            cfg, pipe = ckpt["model_config"], ckpt["pipeline_config"]
-            extra = dict(ckpt.get("extra") or {})
-            extra.update({"manifest_hash": ckpt["manifest_hash"], "random_init": False,
-                          "checkpoint": str(args.checkpoint)})
-            for key in ("epoch", "step"):
-                if key in ckpt:
-                    extra[key] = ckpt[key]
-        out = export_model(model, cfg, pipe, args.out, extra_meta=extra)
-        loaded = load_model(out)  # round-trip check: what we wrote must load
+                raise ValueError("CHECKPOINT_OR_MODEL is required unless --random-init is given")
+            model, cfg, pipe, meta = eager_from_file(args.checkpoint)
+            extra = dict(meta.get("extra") or {}, manifest_hash=meta["manifest_hash"])
+        if args.format == "onnx":
+            out = export_onnx(model, cfg, pipe, args.out, extra_meta=extra, meta=meta)
+            loaded = load_onnx_model(out)  # round-trip check: what we wrote must load and match
+            diff = check_onnx(model, cfg, loaded)
+            if not diff <= ONNX_CHECK_TOL:
+                raise ValueError(f"{out}: ONNX outputs differ from the model's by {diff:.3g} "
+                                 f"(> {ONNX_CHECK_TOL:g})")
+        else:
+            out = export_model(model, cfg, pipe, args.out, extra_meta=extra)
+            loaded = load_model(out)  # round-trip check: what we wrote must load
     except (ValueError, OSError, ModelLoadError) as exc:
         print(f"tgn export: error: {exc}", file=sys.stderr)
         return 2
     c = loaded.model_config
-    print(f"wrote {out} ({c.model_kind}, decoder={c.decoder}, raster {c.raster_channels}x{c.raster_height}"
+    print(f"wrote {out} ({args.format}, {c.model_kind}, decoder={c.decoder}, raster {c.raster_channels}x{c.raster_height}"
           f"x{c.raster_width}, history {c.history}, horizon {c.horizon})")
     return 0
 

@@ -1,0 +1,252 @@
+"""ONNX backend: ``tgn export --format onnx`` against the TorchScript model on graphs of several
+sizes (one node, no edges, repeated destinations), the metadata, load errors, the Predictor's
+padded path, and the node with ``inference_backend: onnx``."""
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from node_helpers import T0, domain_for_test, lights_msg, make_map, objects_msg
+from tgn_ros.jobs import export as export_job
+from tgn_ros.model.config import pipeline_for, preset
+from tgn_ros.model.export import ModelLoadError, export_model, load_model
+from tgn_ros.model.onnx_export import META_KEY, eager_from_file, example_inputs, export_onnx
+from tgn_ros.model.onnx_runtime import load_onnx_model, onnx_model_path
+from tgn_ros.model.registry import build_model
+from tgn_ros.paths import DEFAULT_MODEL, package_data_path
+
+torch.set_num_threads(1)
+pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
+
+RES = 2.0  # 20 x 20 rasters
+TRAJ_TOL = 1e-4  # m
+PROB_TOL = 1e-4
+# (actors, elements): one node; an element alone; no edges between two elements; the traced
+# size; larger graphs (every actor pair an edge: repeated sources and destinations)
+SIZES = ((1, 0), (0, 1), (0, 2), (3, 2), (2, 5), (9, 4), (24, 6))
+
+
+def small(name="tgn", **kw):
+    pipe = pipeline_for(preset(name), resolution=RES)
+    return preset(name, pipe, hidden=16, edge_hidden=8, cnn_channels=8, **kw), pipe
+
+
+def assert_outputs_match(ref, got, what=""):
+    assert set(got) == set(ref), what
+    for k, v in ref.items():
+        assert got[k].shape == v.shape and got[k].dtype == torch.float32, (what, k)
+        assert bool(torch.isfinite(got[k]).all()), (what, k)
+        if v.numel():
+            tol = TRAJ_TOL if k == "traj" else PROB_TOL
+            if k in ("edge_logits", "light_logits"):
+                tol = 1e-4 * max(1.0, float(v.abs().max()))  # logits: relative to their size
+            diff = float((v - got[k]).abs().max())
+            assert diff <= tol, f"{what} {k}: max |TorchScript - ONNX| = {diff:.3g} > {tol:g}"
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    """A small random-init TrafficGraphNet as TorchScript (``model.pt``) and ONNX (``model.onnx``
+    beside it, converted from the .pt by ``tgn export --format onnx``)."""
+    d = tmp_path_factory.mktemp("onnx")
+    cfg, pipe = small()
+    torch.manual_seed(0)
+    pt = export_model(build_model(cfg), cfg, pipe, d / "model.pt", extra_meta={"manifest_hash": "h7"})
+    assert export_job.main([str(pt), "--format", "onnx", "--out", str(d / "model.onnx")]) == 0
+    return load_model(pt), load_onnx_model(d / "model.onnx"), d
+
+
+@pytest.mark.parametrize("n_actors,n_elements", SIZES)
+def test_onnx_matches_torchscript_on_graphs_of_several_sizes(pair, n_actors, n_elements):
+    ts, ox, _ = pair
+    x = example_inputs(ts.model_config, n_actors, n_elements, seed=11 * n_actors + n_elements)
+    with torch.no_grad():
+        ref = ts.module(**x)
+    got = ox.module(**x)
+    assert_outputs_match(ref, got, f"{n_actors}+{n_elements} nodes, {x['edge_index'].shape[1]} edges")
+    assert got["traj"].shape == (n_actors + n_elements, ts.model_config.horizon, 4)
+
+
+def test_repeated_destinations_are_summed(pair):
+    """Many edges into one node (the aggregation's repeated indices) and parallel edges."""
+    ts, ox, _ = pair
+    x = example_inputs(ts.model_config, 6, 0, seed=5)
+    src = torch.tensor([1, 2, 3, 4, 5, 1, 1, 0], dtype=torch.int64)
+    dst = torch.tensor([0, 0, 0, 0, 0, 0, 2, 3], dtype=torch.int64)
+    x["edge_index"] = torch.stack([src, dst])
+    with torch.no_grad():
+        ref = ts.module(**x)
+    assert_outputs_match(ref, ox.module(**x), "star graph")
+
+
+def test_metadata_is_the_torchscript_meta(pair):
+    ts, ox, d = pair
+    assert ox.model_config == ts.model_config and ox.pipeline_config == ts.pipeline_config
+    assert ox.manifest_hash == "h7"
+    for key in ("model_config", "pipeline_config", "history", "horizon", "dt", "raster", "class_names"):
+        assert ox.meta[key] == ts.meta[key], key
+    assert ox.meta["extra"]["converted_from"] == "model.pt"
+    import onnx
+
+    props = {p.key: p.value for p in onnx.load(str(d / "model.onnx")).metadata_props}
+    assert json.loads(props[META_KEY]) == ox.meta
+
+
+@pytest.mark.parametrize("name", ["table3_row5", "table3_row6", "table3_row8"])
+def test_ablation_decoders_export(tmp_path, name):
+    """Without interaction prediction (untyped decoder), the rnn and the mlp decoders."""
+    cfg, pipe = small(name)
+    torch.manual_seed(1)
+    model = build_model(cfg).eval()
+    path = export_onnx(model, cfg, pipe, tmp_path / "m.onnx")
+    ox = load_onnx_model(path)
+    for n_a, n_e in ((1, 0), (4, 2)):
+        x = example_inputs(cfg, n_a, n_e, seed=3)
+        with torch.no_grad():
+            ref = model(**x)
+        assert_outputs_match(ref, ox.module(**x), f"{name} {n_a}+{n_e}")
+    assert not model.training
+
+
+def test_predictor_runs_onnx_through_the_padded_path(pair):
+    """``Predictor.run_model`` (node / edge bucket padding) gives the same outputs on both backends."""
+    from tgn_ros.builtin_scene import builtin_map
+    from tgn_ros.predictor import Predictor
+
+    ts, ox, _ = pair
+    x = example_inputs(ts.model_config, 5, 2, seed=9)
+    m = builtin_map()
+    out = {}
+    for name, model in (("ts", ts), ("onnx", ox)):
+        p = Predictor(model, m, node_bucket=16, edge_bucket=128, torch_threads=1)
+        assert p.map_encoder_precision == "float32"
+        with torch.inference_mode():
+            out[name] = p.run_model(x)
+    assert out["onnx"]["traj"].shape[0] == 7 and out["onnx"]["edge_probs"].shape[0] == x["edge_index"].shape[1]
+    assert_outputs_match(out["ts"], out["onnx"], "padded")
+
+
+def test_bad_inputs_raise_value_error(pair):
+    _, ox, _ = pair
+    x = example_inputs(ox.model_config, 2, 1)
+    with pytest.raises(ValueError, match="rasters"):
+        ox.module(**dict(x, rasters=x["rasters"][:, :, :5]))
+    with pytest.raises(ValueError, match="uint8"):
+        ox.module(**dict(x, rasters=x["rasters"].float() / 255.0))
+    with pytest.raises(ValueError, match="node_poses"):
+        ox.module(**dict(x, node_poses=x["node_poses"][:1]))
+
+
+def test_load_errors_name_the_file(tmp_path, pair):
+    _, _, d = pair
+    with pytest.raises(ModelLoadError, match="missing.onnx.*not found"):
+        load_onnx_model(tmp_path / "missing.onnx")
+    (tmp_path / "junk.onnx").write_bytes(b"not a model")
+    with pytest.raises(ModelLoadError, match="junk.onnx.*not a loadable ONNX model"):
+        load_onnx_model(tmp_path / "junk.onnx")
+    import onnx
+
+    proto = onnx.load(str(d / "model.onnx"))
+    del proto.metadata_props[:]
+    onnx.save(proto, str(tmp_path / "bare.onnx"))
+    with pytest.raises(ModelLoadError, match="bare.onnx.*no tgn_ros.meta"):
+        load_onnx_model(tmp_path / "bare.onnx")
+    assert onnx_model_path("a/model.pt") == onnx_model_path("a/model.onnx")
+    assert str(onnx_model_path("a/model.pt")).endswith(os.path.join("a", "model.onnx"))
+
+
+def test_export_job_random_init_onnx_and_errors(tmp_path, capsys):
+    args = ["--random-init", "--resolution", str(RES), "--set", "hidden=16", "--set", "edge_hidden=8",
+            "--set", "cnn_channels=8", "--seed", "2", "--format", "onnx"]
+    assert export_job.main(args + ["--out", str(tmp_path / "r.onnx")]) == 0
+    assert "wrote" in capsys.readouterr().out
+    ox = load_onnx_model(tmp_path / "r.onnx")
+    assert ox.meta["extra"]["random_init"] is True and ox.meta["extra"]["seed"] == 2
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    assert export_job.main([str(tmp_path / "junk.pt"), "--format", "onnx", "--out", str(tmp_path / "x.onnx")]) == 2
+    err = capsys.readouterr().err
+    assert "junk.pt" in err and "neither a training checkpoint" in err
+    assert not (tmp_path / "x.onnx").exists()
+
+
+def test_shipped_model_exports_to_onnx(tmp_path):
+    """The shipped TorchScript model converts; on graphs the pipeline builds (the node tests'
+    scene; 64 vehicles on a grid map) and on a single node ONNX gives its outputs.
+
+    (On random, physically meaningless inputs the two float32 implementations drift apart by up
+    to ~3e-4 m over the 12-step rollout, each about as far from a float64 run: float rounding
+    amplified by the recurrent decoder, not an export error.)"""
+    from tgn_ros.builtin_scene import builtin_map, grid_map
+    from tgn_ros.jobs.bench_node import GridTraffic
+    from tgn_ros.pipeline import ScenePipeline
+
+    from node_helpers import scene_observations
+
+    path = package_data_path(DEFAULT_MODEL)
+    if not os.path.isfile(path):
+        pytest.skip("tgn_ros/data/model.pt (the trained shipped model) does not exist yet")
+    model, cfg, pipe, meta = eager_from_file(path)
+    out = export_onnx(model, cfg, pipe, tmp_path / "model.onnx", meta=meta)
+    ts, ox = load_model(path), load_onnx_model(out)
+    assert ox.model_config == ts.model_config and ox.manifest_hash == ts.manifest_hash
+    graphs = {"one node": example_inputs(cfg, 1, 0, seed=4)}
+    p = ScenePipeline(builtin_map(), ts.pipeline_config)
+    for k in range(21):
+        p.add_objects(scene_observations(T0 + 0.1 * k))
+    graphs["node test scene"] = p.build(T0 + 2.0)[0].to_tensors()
+    gm = grid_map(2, 2)
+    p = ScenePipeline(gm, ts.pipeline_config)
+    traffic = GridTraffic(gm, 64, seed=1, t0=1000.0)
+    for _ in range(25):
+        p.add_objects(traffic.observations())
+        traffic.step(0.1)
+    graphs["64 vehicles"] = p.build(traffic.t - 0.1)[0].to_tensors()
+    assert graphs["64 vehicles"]["edge_index"].shape[1] > 300
+    for what, x in graphs.items():
+        with torch.no_grad():
+            ref = ts.module(**x)
+        assert_outputs_match(ref, ox.module(**x), f"shipped, {what}")
+
+
+# ------------------------------------------------------------------------------ node
+def _node_predictions(params, domain):
+    from tgn_ros.node import SimTimeSession
+
+    with SimTimeSession(params, domain_id=domain) as s:
+        backend = s.node.params["inference_backend"]
+        loaded = str(s.node.predictor.model.path)
+        for k in range(21):
+            t = T0 + 0.1 * k
+            s.set_clock(int(round(t * 1e9)))
+            s.feed("/tgn_node/input/objects", objects_msg(t))
+            s.feed("/tgn_node/input/traffic_lights", lights_msg(t))
+        r = s.cycle()
+    assert r.predictions is not None, backend
+    return r.predictions, loaded
+
+
+def test_node_with_onnx_backend_predicts_what_torchscript_predicts(tmp_path):
+    """The node on a tiny exported model: inference_backend onnx loads the .onnx beside
+    model_path and publishes the TorchScript node's predictions (same scene, same inputs)."""
+    from tgn_ros.node import StartupError
+
+    pt = tmp_path / "tiny.pt"
+    rc = export_job.main(["--random-init", "--resolution", "4.0", "--set", "hidden=16", "--set", "edge_hidden=8",
+                          "--set", "cnn_channels=8", "--out", str(pt)])
+    assert rc == 0
+    map_path = make_map(tmp_path)
+    params = {"model_path": str(pt), "map_path": map_path}
+    with pytest.raises(StartupError, match="tiny.onnx.*not found"):  # not exported yet
+        _node_predictions(dict(params, inference_backend="onnx"), domain_for_test(21))
+    assert export_job.main([str(pt), "--format", "onnx", "--out", str(tmp_path / "tiny.onnx")]) == 0
+    ref, ref_path = _node_predictions(params, domain_for_test(22))
+    got, got_path = _node_predictions(dict(params, inference_backend="onnx"), domain_for_test(23))
+    assert ref_path.endswith("tiny.pt") and got_path.endswith("tiny.onnx")
+    assert got.actor_ids == ref.actor_ids and len(got.actor_ids) == 4
+    assert (got.edge_src, got.edge_dst) == (ref.edge_src, ref.edge_dst) and len(got.edge_src) > 0
+    assert np.abs(got.positions - ref.positions).max() <= TRAJ_TOL
+    assert np.abs(got.velocities - ref.velocities).max() <= TRAJ_TOL
+    assert np.abs(got.edge_probs - ref.edge_probs).max() <= PROB_TOL
+    assert got.light_ids == ref.light_ids and np.abs(got.light_probs - ref.light_probs).max() <= PROB_TOL

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from node_helpers import T0, domain_for_test, lights_msg, make_map, objects_msg
+from node_helpers import T0, domain_for_test, lights_msg, make_map, objects_msg, ros_domain
 from tgn_ros.jobs import export as export_job
 from tgn_ros.model.config import pipeline_for, preset
 from tgn_ros.model.export import ModelLoadError, export_model, load_model
@@ -250,3 +250,27 @@ def test_node_with_onnx_backend_predicts_what_torchscript_predicts(tmp_path):
     assert np.abs(got.velocities - ref.velocities).max() <= TRAJ_TOL
     assert np.abs(got.edge_probs - ref.edge_probs).max() <= PROB_TOL
     assert got.light_ids == ref.light_ids and np.abs(got.light_probs - ref.light_probs).max() <= PROB_TOL
+
+
+def test_bench_node_backend_both_times_both_side_by_side(tmp_path, capsys):
+    """``tgn bench-node --backend both``: a row per backend and vehicle count, and the side-by-side
+    table with finite ratios (the .onnx converted for the run: none beside the model)."""
+    from tgn_ros.jobs.bench_node import main
+
+    pt = tmp_path / "tiny.pt"
+    assert export_job.main(["--random-init", "--resolution", "4.0", "--set", "hidden=16", "--set", "edge_hidden=8",
+                            "--set", "cnn_channels=8", "--out", str(pt)]) == 0
+    out = tmp_path / "bench.md"
+    with ros_domain(24):
+        rc = main(["--model", str(pt), "--vehicles", "3", "--cycles", "3", "--warmup", "1", "--backend", "both",
+                   "--no-replay", "--no-progress", "--out", str(out)])
+    assert rc == 0
+    capsys.readouterr()
+    lines = out.read_text().splitlines()
+    rows = [[c.strip() for c in l.strip("|").split("|")] for l in lines if l.startswith("| 3 |")]
+    assert [r[1] for r in rows[:2]] == ["torchscript", "onnx"]  # the stage table, one row per backend
+    side = next(r for r in rows if len(r) == 9)  # vehicles, nodes, edges, 2 x (TS, ONNX, ratio)
+    for cell in (side[5], side[8]):
+        assert 0 < float(cell) < 100
+    assert any(l.startswith("- backend: torchscript") and "onnxruntime" in l for l in lines)
+    assert not (tmp_path / "tiny.onnx").exists()

@@ -2,7 +2,7 @@
 
     tgn bench-node [--model M] [--vehicles 8,32,64,128] [--elements 16] [--cycles 60]
                    [--warmup 10] [--threads 2] [--jit node] [--replay-bag B | --no-replay]
-                   [--out work_data/bench/bench_node.md]
+                   [--backend torchscript|onnx|both] [--out work_data/bench/bench_node.md]
 
 For every vehicle count a fresh ``TgnNode`` runs in a ``SimTimeSession`` (private rclpy context,
 discovery off, simulated time), with ``--model`` (default: the shipped ``tgn_ros/data/model.pt``;
@@ -48,6 +48,12 @@ thresholds first (``tgn_ros.allocator``; ``--no-malloc-tuning`` to measure witho
 ``load_model(path, optimize=True)``; needs graph-executor optimisation, so it implies ``--jit
 profiling`` unless another optimised mode is given) measures what that change would give.
 
+``--backend`` (node parameter ``inference_backend``): ``onnx`` runs the model in ONNX Runtime
+(the ``.onnx`` beside ``--model`` when there is one, else converted by ``tgn export --format
+onnx`` into the temporary folder for this run); ``both`` runs every vehicle count twice, TorchScript
+then ONNX Runtime, on the same scene (same seed, fresh node each), and adds a side-by-side table
+of the inference and total times; the goals and the replay speed are then TorchScript's.
+
 Goals (printed PASS / MISS beside the figures): 64 vehicles + 16 elements <= 50 ms p95 total,
 cost about linear in nodes (log-log slope of p50 total vs nodes <= 1.25), replay >= 20x real
 time, peak RSS <= 1.5 GB.
@@ -81,6 +87,7 @@ from ..allocator import keep_freed_memory
 from ..builtin_scene import _along, grid_map
 from ..map_format import load_map, save_map
 from ..model.export import ModelLoadError, load_model
+from ..model.onnx_runtime import onnx_model_path
 from ..model.precision import PRECISIONS, set_map_encoder_precision
 from ..node import SimTimeSession, StartupError, freeze_startup_objects
 from ..paths import DEFAULT_DEMO_BAG, DEFAULT_MODEL, package_data_path
@@ -97,6 +104,7 @@ GOAL_REPLAY_X = 20.0
 GOAL_RSS_MB = 1536.0
 NS = 1_000_000_000
 JIT_MODES = ("node", "profiling", "legacy", "static0")
+BACKENDS = ("torchscript", "onnx")
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DEV_DEMO_BAG = os.path.join(ROOT, "work_data", "sim_demo", "test", "demo.mcap")
 
@@ -281,6 +289,7 @@ class SizeResult:
     labelled: List[int] = field(default_factory=list)              # non-IGNORING edges per cycle
     encoders: Dict[str, float] = field(default_factory=dict)       # encoder -> s (last cycle, re-run)
     precision: str = ""                                            # map encoder precision in effect
+    backend: str = "torchscript"                                   # node parameter inference_backend
 
     def pct(self, stage: str, q: float) -> float:
         vals = [c[stage] for c in self.cycles if stage in c]
@@ -294,18 +303,23 @@ def _diag(msg) -> Dict[str, str]:
 def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int, threads: int,
              seed: int = 0, input_hz: float = 10.0, startup_warmup: int = 0, progress: bool = True,
              gc_freeze: bool = True, optimize_model: bool = False, jit: str = "node",
-             precision: str = "auto") -> SizeResult:
-    """Bench one vehicle count on a fresh node (see the module docstring).
+             precision: str = "auto", backend: str = "torchscript") -> SizeResult:
+    """Bench one vehicle count on a fresh node (see the module docstring); ``model`` is the file
+    for ``backend`` (a ``.onnx`` file for ``onnx``).
 
     Experiments (what a change in the node would do): ``optimize_model`` swaps the node's model for
     ``load_model(path, optimize=True)`` right after start-up; ``gc_freeze`` calls ``gc.freeze()``
     after start-up (start-up objects leave the collected generations).
     """
-    res = SizeResult(vehicles)
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
+    if optimize_model and backend != "torchscript":
+        raise ValueError("optimize_model is a TorchScript experiment")
+    res = SizeResult(vehicles, backend=backend)
     m = load_map(map_path)
     t_start = time.perf_counter()
     session = SimTimeSession({"model_path": model, "map_path": map_path, "torch_threads": int(threads),
-                              "map_encoder_precision": precision},
+                              "map_encoder_precision": precision, "inference_backend": backend},
                              node_name="tgn_node")
     try:
         node = session.node
@@ -442,11 +456,13 @@ def bag_duration(bag: str, topics: Sequence[str]) -> Tuple[float, int]:
     return ((last - first) / NS if n else 0.0), n
 
 
-def measure_replay(bag: str, model: str, threads: int, out_dir: str, precision: str = "auto") -> Dict[str, object]:
+def measure_replay(bag: str, model: str, threads: int, out_dir: str, precision: str = "auto",
+                   backend: str = "torchscript") -> Dict[str, object]:
     """Replay ``bag`` in-process through ``replay.replay`` (no metrics); speed = duration / wall."""
     info = rp.read_info(bag)
     params: Dict[str, object] = {"model_path": model, "map_path": rp.resolve_map(bag, None, info),
-                                 "torch_threads": int(threads), "map_encoder_precision": precision}
+                                 "torch_threads": int(threads), "map_encoder_precision": precision,
+                                 "inference_backend": backend}
     if info.get("ego_track_id") is not None:
         params["ego_id"] = str(info["ego_track_id"])
     duration, n = bag_duration(bag, [rp.TOPIC_OBJECTS, rp.TOPIC_LIGHTS])
@@ -507,27 +523,59 @@ def _pf(ok: Optional[bool]) -> str:
     return "n/a" if ok is None else ("PASS" if ok else "MISS")
 
 
+def backend_table(results: List[SizeResult]) -> List[str]:
+    """Markdown lines: TorchScript and ONNX Runtime side by side per vehicle count (``--backend
+    both``), inference and total p50 / p95 ms and ONNX Runtime's time as a share of TorchScript's."""
+    by = {(r.vehicles, r.backend): r for r in results}
+    sizes = sorted({r.vehicles for r in results})
+    lines = ["## Backends side by side", "",
+             "Same scene per vehicle count (same seed), a fresh node per backend, TorchScript first; ms "
+             "p50 / p95 over the measured cycles; `ratio` = ONNX Runtime p50 / TorchScript p50 (< 1: "
+             "ONNX Runtime faster).", "",
+             "| vehicles | nodes | edges | inference TorchScript | inference ONNX Runtime | ratio | "
+             "total TorchScript | total ONNX Runtime | ratio |", "|---|---|---|---|---|---|---|---|---|"]
+    for n in sizes:
+        ts, ox = by.get((n, "torchscript")), by.get((n, "onnx"))
+        if ts is None or ox is None:
+            continue
+        cells = [str(n), str(int(np.median(ts.nodes))) if ts.nodes else "n/a",
+                 str(int(np.median(ts.edges))) if ts.edges else "n/a"]
+        for stage in ("inference", "total"):
+            a, b = ts.pct(stage, 50), ox.pct(stage, 50)
+            cells += [f"{_f(a, 2)} / {_f(ts.pct(stage, 95), 2)}", f"{_f(b, 2)} / {_f(ox.pct(stage, 95), 2)}",
+                      _f(b / a, 2) if a > 0 else "n/a"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], meta: Dict[str, str],
            goal_elements: int) -> Tuple[str, Dict[str, object]]:
-    """Markdown report and a dict of the goal verdicts."""
+    """Markdown report and a dict of the goal verdicts (on the first backend's results when
+    more than one backend ran)."""
+    backends = list(dict.fromkeys(r.backend for r in results))
     lines = ["# Node cycle benchmark (`tgn bench-node`)", ""]
     lines += [f"- {k}: {v}" for k, v in meta.items()]
     lines += ["", "Per-cycle stage times in ms, p50 / p95 over the measured cycles (after the warm-up); "
               "`graph` includes `raster`; `total` is the node's whole cycle (build + inference + "
               "postprocess + encode + publish + diagnostics); `feed` = one objects message through the "
               "subscription callback (decode + buffer, outside the cycle).", ""]
-    head = ["vehicles", "nodes", "edges"] + list(STAGES) + ["feed", "RSS MB"]
+    head = ["vehicles"] + (["backend"] if len(backends) > 1 else []) + ["nodes", "edges"] + list(STAGES) \
+        + ["feed", "RSS MB"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results:
         nodes = f"{int(np.median(r.nodes))} ({int(np.median(r.actors))}+{int(np.median(r.elements))})" if r.nodes else "n/a"
         edges = str(int(np.median(r.edges))) if r.edges else "n/a"
-        cells = [str(r.vehicles), nodes, edges]
+        cells = [str(r.vehicles)] + ([r.backend] if len(backends) > 1 else []) + [nodes, edges]
         cells += [f"{_f(r.pct(s, 50), 2)} / {_f(r.pct(s, 95), 2)}" for s in STAGES]
         feed = 1000 * np.asarray(r.feed) if r.feed else None
         cells.append(f"{_f(float(np.percentile(feed, 50)), 2)} / {_f(float(np.percentile(feed, 95)), 2)}"
                      if feed is not None else "n/a")
         cells.append(_f(r.rss_mb, 0))
         lines.append("| " + " | ".join(cells) + " |")
+    if len(backends) > 1:
+        lines += [""] + backend_table(results)
+        results = [r for r in results if r.backend == backends[0]]
+        lines += ["", f"The tables below and the goals: {backends[0]}."]
     lines += ["", "Encode split (ms, `objects / cdr`): the last measured cycle's predictions re-encoded "
               "outside the node (best of 3): rclpy message objects + `serialize_message` "
               "(`serialize_outputs: false`) / the numpy CDR serializers of `msg_adapters.cdr` (default); "
@@ -593,6 +641,15 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
 
 
 # ----------------------------------------------------------------------------- CLI
+def _backend_note(backend: str, path: str, onnx_note: str) -> str:
+    """'torchscript (`model.pt`)' / 'onnx (`model.onnx`..., onnxruntime 1.x)' for the report."""
+    if backend == "torchscript":
+        return f"torchscript (`{shown_path(path)}`)"
+    import onnxruntime  # only when the ONNX backend is benchmarked
+
+    return f"onnx (`{os.path.basename(path)}`{onnx_note}, onnxruntime {onnxruntime.__version__}, CPU)"
+
+
 def default_model_path() -> str:
     return package_data_path(DEFAULT_MODEL)
 
@@ -634,6 +691,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="skip the glibc malloc thresholds that tgn_node's main() sets (tgn_ros.allocator)")
     p.add_argument("--optimize-model", action="store_true",
                    help="experiment: the node's model replaced by load_model(optimize=True) (freeze + optimize_for_inference)")
+    p.add_argument("--backend", choices=BACKENDS + ("both",), default="torchscript",
+                   help="node parameter inference_backend; both = TorchScript and ONNX Runtime side by side")
     p.add_argument("--replay-bag", default=None, help="bag for the replay speed (default: the demo bag)")
     p.add_argument("--no-replay", action="store_true", help="skip the replay speed measurement")
     p.add_argument("--out", default="work_data/bench/bench_node.md",
@@ -647,6 +706,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.cycles < 1 or args.warmup < 1 or args.elements < 1 or args.threads < 0 or args.input_hz <= 0:
         print("tgn bench-node: error: --cycles, --warmup, --elements must be >= 1, --threads >= 0, "
               "--input-hz > 0", file=sys.stderr)
+        return 2
+    if args.optimize_model and args.backend != "torchscript":
+        print("tgn bench-node: error: --optimize-model is a TorchScript experiment (--backend torchscript)",
+              file=sys.stderr)
         return 2
     if args.optimize_model and args.jit == "node":
         args.jit = "profiling"  # an optimize_for_inference module does not run without optimisation
@@ -667,6 +730,16 @@ def main(argv: Optional[List[str]] = None) -> int:
             print(f"tgn bench-node: error: {exc}", file=sys.stderr)
             return 2
         c = lm.model_config
+        backends = list(BACKENDS) if args.backend == "both" else [args.backend]
+        files = {"torchscript": model}
+        onnx_note = ""
+        if "onnx" in backends:
+            files["onnx"] = str(onnx_model_path(model))
+            if not os.path.isfile(files["onnx"]):
+                files["onnx"] = os.path.join(tmp.name, "model.onnx")
+                if export_main([model, "--format", "onnx", "--out", files["onnx"]]) != 0:
+                    return 2
+                onnx_note = ", converted by tgn export --format onnx for this run"
         rows, cols = grid_for_elements(args.elements)
         gm = grid_map(rows, cols)
         map_path = os.path.join(tmp.name, f"{gm.name}.json.gz")
@@ -687,6 +760,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                        + (", gc.freeze() after start-up" if args.gc_freeze else "")
                        + (", malloc thresholds raised" if malloc_tuned else ", glibc malloc defaults")
                        + (", model load_model(optimize=True)" if args.optimize_model else ""),
+            "backend": ", ".join(_backend_note(b, files[b], onnx_note) for b in backends),
             "load": "load average %.2f %.2f %.2f at the start" % os.getloadavg(),
             "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
         }
@@ -694,18 +768,20 @@ def main(argv: Optional[List[str]] = None) -> int:
             print(f"bench-node: model{model_note}", file=sys.stderr)
         results = []
         for n in args.vehicles:
-            try:
-                r = run_size(model, map_path, n, args.cycles, args.warmup, args.threads, seed=args.seed,
-                             input_hz=args.input_hz, startup_warmup=args.startup_warmup,
-                             gc_freeze=args.gc_freeze, optimize_model=args.optimize_model, jit=args.jit,
-                             progress=not args.no_progress, precision=args.map_encoder_precision)
-            except StartupError as exc:
-                print(f"tgn bench-node: error: {exc}", file=sys.stderr)
-                return 2
-            results.append(r)
-            print(f"bench-node: {n} vehicles: {int(np.median(r.nodes)) if r.nodes else 0} nodes, "
-                  f"total p50 {_f(r.pct('total', 50))} ms, p95 {_f(r.pct('total', 95))} ms, "
-                  f"RSS {_f(r.rss_mb, 0)} MB", file=sys.stderr)
+            for backend in backends:
+                try:
+                    r = run_size(files[backend], map_path, n, args.cycles, args.warmup, args.threads, seed=args.seed,
+                                 input_hz=args.input_hz, startup_warmup=args.startup_warmup,
+                                 gc_freeze=args.gc_freeze, optimize_model=args.optimize_model, jit=args.jit,
+                                 progress=not args.no_progress, precision=args.map_encoder_precision,
+                                 backend=backend)
+                except StartupError as exc:
+                    print(f"tgn bench-node: error: {exc}", file=sys.stderr)
+                    return 2
+                results.append(r)
+                print(f"bench-node: {n} vehicles ({backend}): {int(np.median(r.nodes)) if r.nodes else 0} nodes, "
+                      f"inference p50 {_f(r.pct('inference', 50))} ms, total p50 {_f(r.pct('total', 50))} ms, "
+                      f"p95 {_f(r.pct('total', 95))} ms, RSS {_f(r.rss_mb, 0)} MB", file=sys.stderr)
         replay_res = None
         if args.no_replay:
             meta["replay"] = "--no-replay"
@@ -718,7 +794,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             return 2
         else:
             try:
-                replay_res = measure_replay(replay_bag, model, args.threads, tmp.name, args.map_encoder_precision)
+                replay_res = measure_replay(replay_bag, files[backends[0]], args.threads, tmp.name,
+                                            args.map_encoder_precision, backends[0])
             except StartupError as exc:
                 print(f"tgn bench-node: error: replay: {exc}", file=sys.stderr)
                 return 2

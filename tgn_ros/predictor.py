@@ -21,7 +21,8 @@ from .predictions import Predictions
 
 
 class Predictor:
-    """Owns a ``ScenePipeline`` and a loaded TorchScript model.
+    """Owns a ``ScenePipeline`` and a loaded model: TorchScript (``load_model``) or ONNX Runtime
+    (``tgn_ros.model.onnx_runtime.load_onnx_model``), both called the same way in ``run_model``.
 
     ``graph_overrides``: GraphSpec fields to override (thresholds are node parameters; the
     raster spec and history are fixed by the model).

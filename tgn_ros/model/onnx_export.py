@@ -14,12 +14,18 @@ File format: an ONNX model (opset ``ONNX_OPSET``) with
 
 Only ``forward`` is exported (no ``decode`` overrides: counterfactuals need TorchScript).
 
-The eager model is traced by torch's TorchScript-based ONNX exporter (``dynamo=False``) in eval
-mode, with the map encoder's per-chunk evaluation off (``MapEncoder.eval_chunk`` raised for the
-trace, so the convolutions see all N rasters at once; same function) and float32 convolutions.
-Message passing sums with ``index_add_``; torch's own ONNX translation of it is wrong for
-repeated indices (it warns so), and every node with two incoming edges repeats one, so
-``_index_add_symbolic`` translates it to ``ScatterElements(reduction="add")`` (opset >= 16).
+The eager model is traced by torch's TorchScript-based ONNX exporter (``dynamo=False``; torch
+warns that it is deprecated, like TorchScript itself: its successor, the ``torch.export``-based
+exporter, needs ``onnxscript`` and protobuf >= 4, which commonroad-io's protobuf 3.20 pin rules
+out here) in eval mode, with the map encoder's per-chunk evaluation off
+(``MapEncoder.eval_chunk`` raised for the trace, so the convolutions see all N rasters at once;
+same function) and float32 convolutions.  The trace records no data-dependent branch of the
+model (the input checks only raise), and the tests check the exported graph against the
+scripted model on other node and edge counts than the traced ones.  Message passing sums with
+``index_add_``; torch's own ONNX translation of it is wrong for repeated indices (it warns so),
+and every node with two incoming edges repeats one, so ``_index_add_symbolic`` translates it to
+``ScatterND(reduction="add")`` over rows (opset >= 16; ``ScatterElements`` would be the
+element-wise form, ~30x slower in ONNX Runtime).
 
 A model file exported by ``tgn export`` (TorchScript) is converted by building the eager model
 from its ``meta.json`` and loading the scripted module's weights (``eager_from_loaded``).
@@ -66,7 +72,7 @@ class _OutputTuple(nn.Module):
 
 
 def _index_add_symbolic(g, self, dim, index, source, alpha=None):
-    """aten::index_add(self, 0, index (E,), source (E, ...)) -> ScatterElements(reduction add)."""
+    """aten::index_add(self (N, ...), 0, index (E,), source (E, ...)) -> ScatterND(reduction add)."""
     from torch.onnx import symbolic_helper as sh  # the exporter's helpers: needed at export only
 
     if sh._maybe_get_const(dim, "i") != 0:
@@ -123,8 +129,8 @@ def onnx_bytes(model: nn.Module, cfg: ModelConfig) -> bytes:
     x = example_inputs(cfg)
     buf = io.BytesIO()
     with _export_mode(model), warnings.catch_warnings(), torch.no_grad():
-        # the tracer warns about every Python branch on a shape (the input checks): expected, the
-        # exported graph is checked against the scripted model on other sizes by the tests
+        # expected warnings: the legacy exporter's deprecation, the tracer's note on every Python
+        # branch on a shape (the input checks), torch's index_add note (replaced, see above)
         warnings.simplefilter("ignore")
         torch.onnx.export(_OutputTuple(model).eval(), tuple(x[k] for k in INPUT_NAMES), buf, dynamo=False,
                           input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES),

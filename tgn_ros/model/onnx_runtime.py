@@ -77,9 +77,12 @@ def load_onnx_model(path: PathLike, threads: int = 1) -> LoadedModel:
     ``threads``: intra-op threads (0 = ONNX Runtime's default, one per core); the pool's
     threads do not spin between runs (the node runs one inference per cycle).
     """
-    import onnxruntime as ort  # optional backend: only loaded when ONNX is asked for
-
     path = Path(path)
+    try:
+        import onnxruntime as ort  # optional backend: only loaded when ONNX is asked for
+    except ImportError as exc:
+        raise ModelLoadError(f"ONNX model file {path}: onnxruntime cannot be imported ({exc}); "
+                             "install requirements.txt") from None
     if not path.is_file():
         raise ModelLoadError(f"ONNX model file {path}: not found")
     opts = ort.SessionOptions()

@@ -545,6 +545,9 @@ def backend_table(results: List[SizeResult]) -> List[str]:
             cells += [f"{_f(a, 2)} / {_f(ts.pct(stage, 95), 2)}", f"{_f(b, 2)} / {_f(ox.pct(stage, 95), 2)}",
                       _f(b / a, 2) if a > 0 else "n/a"]
         lines.append("| " + " | ".join(cells) + " |")
+    used = {b: sorted({r.precision for r in results if r.backend == b and r.precision}) for b in BACKENDS}
+    lines += ["", "Map encoder (CNN) precision: TorchScript " + (" / ".join(used["torchscript"]) or "n/a")
+              + ", ONNX Runtime " + (" / ".join(used["onnx"]) or "n/a") + " (the ONNX model is float32)."]
     return lines
 
 

@@ -132,3 +132,69 @@ def test_edge_probs_overrides_change_the_decoder_input_not_the_interaction_score
         assert other["tgn"]["interactions"] == pred["tgn"]["interactions"]
         assert other["tgn"]["all"]["count"] == pred["tgn"]["all"]["count"]
         assert other["tgn"]["all"]["ade"] != pred["tgn"]["all"]["ade"], "the typed decoder reads the override"
+
+
+def _with_pair_labels(src, dst):
+    """Copy of dataset ``src`` where every 4th labelled actor pair is GOING / YIELDING (the short
+    ci recording has hardly any interactions; calibration needs some to fit on)."""
+    import shutil
+
+    from tgn_ros.dataset import read_shard, write_shard
+
+    dst.mkdir()
+    shutil.copy(src / "manifest.json", dst / "manifest.json")
+    for shard in {e["shard"] for e in json.loads((src / "manifest.json").read_text())["scenarios"]}:
+        doc = read_shard(str(src / shard))
+        k = 0
+        for s in doc["samples"]:
+            ei, lab = s["edge_index"], s["edge_labels"].copy()
+            index = {(int(a), int(b)): e for e, (a, b) in enumerate(ei.T)}
+            for e, (a, b) in enumerate(ei.T):
+                r = index.get((int(b), int(a)))
+                if a < b and r is not None and lab[e] >= 0 and lab[r] >= 0:
+                    k += 1
+                    if k % 4 == 0:
+                        lab[e], lab[r] = 1, 2
+            s["edge_labels"] = lab
+        write_shard(str(dst / shard), doc["samples"], doc["meta"])
+    return dst
+
+
+def test_calibrate_writes_a_rule_that_evaluate_and_the_node_use(trained, tmp_path, capsys):
+    """tgn calibrate on the val split: a new model file with the rule (weights unchanged), scored by
+    tgn evaluate with the rule's labels: every labelled pair gets converse labels."""
+    from tgn_ros.interaction_decision import InteractionDecision
+    from tgn_ros.jobs import calibrate
+    from tgn_ros.jobs.export import main as export_main
+    from tgn_ros.model.export import load_model
+
+    src, run = trained
+    data = _with_pair_labels(src, tmp_path / "ds_pairs")
+    model = tmp_path / "m.pt"
+    assert export_main([str(run / "best.pt"), "--out", str(model)]) == 0
+    out = tmp_path / "m_cal.pt"
+    assert calibrate.main([str(model), "--data", str(data), "--out", str(model), "--threads", "1"]) == 2
+    assert "--out must differ" in capsys.readouterr().err
+    rc = calibrate.main([str(model), "--data", str(data), "--out", str(out), "--threads", "1",
+                         "--batch-scenes", "4", "--report", str(tmp_path / "cal.json")])
+    assert rc == 0, capsys.readouterr().err
+    rep = json.loads((tmp_path / "cal.json").read_text())
+    rule = InteractionDecision.from_meta(load_model(out).meta)
+    assert rule is not None and rule.threshold == pytest.approx(rep["decision"]["threshold"])
+    assert rule.fitted["split"] == "val" and rule.fitted["labelled_edges"] > 0
+    fitted = rep["rows"]["pair rule, fitted"]["going_yielding_macro_f1"]
+    assert fitted >= rep["rows"]["pair rule, threshold 0"]["going_yielding_macro_f1"] - 1e-12
+    assert InteractionDecision.from_meta(load_model(model).meta) is None
+    # tgn evaluate scores the calibrated model with its rule: the fitted val figures come back
+    res = tmp_path / "res"
+    assert evaluate.main(["--data", str(data), "--model", f"raw={model}", "--model", f"cal={out}",
+                          "--split", "val", "--out", str(res), "--batch-scenes", "4", "--threads", "1"]) == 0
+    doc = json.loads((res / "eval.json").read_text())["results"]
+    assert doc["raw"]["interaction_rule"] == "argmax" and doc["cal"]["interaction_rule"].startswith("calibrated")
+    pc = doc["cal"]["interactions"]["per_class"]
+    want = rep["rows"]["pair rule, fitted"]["per_class"]
+    for c in ("GOING", "YIELDING"):
+        assert pc[c]["support"] == want[c]["support"]
+        for k in ("precision", "recall", "f1"):
+            assert (pc[c][k] is None and want[c][k] is None) or pc[c][k] == pytest.approx(want[c][k])
+    assert doc["raw"]["all"]["ade"] == pytest.approx(doc["cal"]["all"]["ade"])  # same weights

@@ -15,6 +15,7 @@ SUBCOMMANDS = {
     "build-dataset": ("tgn_ros.jobs.build_dataset", "turn bags into sharded training samples"),
     "train": ("tgn_ros.jobs.train", "train TrafficGraphNet / ablations / baselines"),
     "evaluate": ("tgn_ros.jobs.evaluate", "evaluate models on held-out networks"),
+    "calibrate": ("tgn_ros.jobs.calibrate", "fit an exported model's interaction decision rule on validation data"),
     "ablations": ("tgn_ros.jobs.ablations", "train + evaluate every Table 3 row and baseline on one budget"),
     "export": ("tgn_ros.jobs.export", "export a checkpoint to TorchScript"),
     "real-eval": ("tgn_ros.jobs.real_eval", "score models against kinematic baselines on imported real recordings"),

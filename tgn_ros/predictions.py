@@ -14,15 +14,20 @@ Shapes (A actors, T horizon steps = 12, E edges, L light nodes):
 * ``light_probs``      (L, 3) float64 RED / YELLOW / GREEN probabilities
 * ``light_input``      list of L ``LightState`` seen in the input (UNKNOWN when hidden/stale)
 * ``timings``          stage -> seconds, filled by whoever runs the pipeline
+* ``interaction_decision``  the model's calibrated ``InteractionDecision`` (``tgn_ros.interaction_decision``)
+                       or None; ``edge_labels`` uses it (the ``Predictor`` sets it from the model's metadata)
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 import numpy as np
 
+from .interaction_decision import InteractionDecision, decide
 from .types import LightState
+
+ELEMENT_PREFIX = "element:"  # node id prefix of traffic elements (``GraphBatch.node_ids``)
 
 
 @dataclass
@@ -40,11 +45,19 @@ class Predictions:
     light_probs: np.ndarray
     light_input: List[LightState]
     timings: Dict[str, float] = field(default_factory=dict)
+    interaction_decision: Optional[InteractionDecision] = None
 
     @property
     def edge_labels(self) -> np.ndarray:
-        """(E,) argmax ``Interaction`` per edge."""
-        return np.argmax(self.edge_probs, axis=1) if len(self.edge_probs) else np.zeros((0,), np.int64)
+        """(E,) int64 ``Interaction`` per edge: the argmax of ``edge_probs`` without a calibrated
+        rule; with one, one decision per actor pair (the two directions each other's converse,
+        edges with a traffic element IGNORING; ``tgn_ros.interaction_decision``)."""
+        if self.interaction_decision is None:
+            return np.argmax(self.edge_probs, axis=1) if len(self.edge_probs) else np.zeros((0,), np.int64)
+        actor_edge = np.array([not (str(s).startswith(ELEMENT_PREFIX) or str(d).startswith(ELEMENT_PREFIX))
+                               for s, d in zip(self.edge_src, self.edge_dst)], bool)
+        return decide(list(map(str, self.edge_src)), list(map(str, self.edge_dst)), self.edge_probs,
+                      self.interaction_decision, actor_edge)
 
     @property
     def light_states(self) -> List[LightState]:

@@ -12,6 +12,7 @@ from typing import Dict, Optional
 import torch
 
 from .config import PipelineConfig
+from .interaction_decision import InteractionDecision
 from .map_format import MapData
 from .model.export import LoadedModel
 from .model.precision import set_map_encoder_precision
@@ -61,6 +62,8 @@ class Predictor:
         # the precision in effect (float32 for models without a CNN or exported without the option)
         self.map_encoder_precision = set_map_encoder_precision(model.module, map_encoder_precision)
         self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame)
+        # the calibrated interaction rule of the model's metadata (None: argmax labels)
+        self.interaction_decision = InteractionDecision.from_meta(model.meta)
 
     def build(self, stamp: float):
         """(GraphBatch, SceneSnapshot) at ``stamp`` from everything fed to ``self.pipeline``.
@@ -90,6 +93,7 @@ class Predictor:
             outputs = self.run_model(batch.to_tensors())
         t1 = time.perf_counter()
         pred = to_predictions(batch, outputs, frame_id=self.fixed_frame, dt=self.config.history.dt)[0]
+        pred.interaction_decision = self.interaction_decision
         t2 = time.perf_counter()
         timings.update(inference=t1 - t0, postprocess=t2 - t1)
         pred.timings = timings

@@ -14,7 +14,9 @@ the same code as ``tgn replay --metrics``):
 * interaction accuracy, per-class precision / recall / F1 on autolabelled actor-actor pairs:
   the edges of the model's own graph (its ``GraphSpec`` actor-edge limits applied to the stored
   all-pairs graphs) plus the labelled pairs those limits removed, counted as predicted IGNORING
-  (so models on different graphs are scored on the same pairs);
+  (so models on different graphs are scored on the same pairs); a model whose metadata holds a
+  calibrated interaction rule (``tgn calibrate``, ``tgn_ros.interaction_decision``) is scored with
+  that rule's labels (the ones the node publishes), other models with the argmax;
 * accuracy of inferred states of lights hidden in the input, beside the majority-class baseline
   (most frequent known light state of the validation split).
 
@@ -26,7 +28,7 @@ RecurrentGraphDecoder get as edge probabilities (an override through ``decode``)
 autolabelled interaction of every labelled edge of the model's graph, one-hot (the model's own
 probabilities on the other edges); ``hard`` = the one-hot of the model's own most likely class on
 every edge (the control: one-hot inputs the decoder never saw in training, without new
-information).  The trajectory columns show what the decoder makes of them; the interaction
+information; "most likely" = the model's own decision, its calibrated rule when it has one).  The trajectory columns show what the decoder makes of them; the interaction
 columns stay those of the model's own predictions.  Other models run unchanged.
 
 ``--resume``: each model's metrics are also kept in ``OUT/cache/`` under a key of everything they
@@ -51,6 +53,7 @@ import numpy as np
 
 from ..config import PipelineConfig
 from ..geometry import node_to_map_points
+from ..interaction_decision import InteractionDecision, decide, pair_margins
 from ..model.precision import PRECISIONS
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, NodeType
 
@@ -61,9 +64,11 @@ EDGE_PROBS = ("predicted", "oracle", "hard")  # --edge-probs (module docstring)
 class EvalModel:
     """A model to evaluate: a torch module (eager or scripted) with its configs."""
 
-    def __init__(self, name: str, module, model_cfg, pipeline_cfg: PipelineConfig, path: str):
+    def __init__(self, name: str, module, model_cfg, pipeline_cfg: PipelineConfig, path: str,
+                 decision: Optional[InteractionDecision] = None):
         self.name, self.module, self.model_cfg, self.pipeline_cfg, self.path = name, module, model_cfg, pipeline_cfg, path
         self.precision = "float32"  # map encoder precision in effect (tgn_ros.model.precision)
+        self.decision = decision  # calibrated interaction rule from the metadata, None = argmax
 
 
 def load_eval_model(name: str, path: str) -> EvalModel:
@@ -77,7 +82,8 @@ def load_eval_model(name: str, path: str) -> EvalModel:
             lm = load_model(path)
         except ModelLoadError:
             raise first from None
-        return EvalModel(name, lm.module, lm.model_config, lm.pipeline_config, path)
+        return EvalModel(name, lm.module, lm.model_config, lm.pipeline_config, path,
+                         InteractionDecision.from_meta(lm.meta))
 
 
 @functools.lru_cache(maxsize=1)
@@ -143,10 +149,25 @@ def speed_stats(batch, rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     return p, f
 
 
-class Accumulator:
-    """Running sums of one model's metrics over the test scenes."""
+def batch_edge_labels(batch, edge_probs: np.ndarray, decision: Optional[InteractionDecision]) -> np.ndarray:
+    """(E,) the model's interaction decision on every edge of ``batch``: ``decision``'s pair rule
+    (actor -> actor edges; edges with an element IGNORING), or the argmax without one."""
+    ei = np.asarray(batch.edge_index, np.int64)
+    actor_edge = batch.is_actor[ei[0]] & batch.is_actor[ei[1]] if ei.shape[1] else np.zeros((0,), bool)
+    return decide(ei[0], ei[1], edge_probs, decision, actor_edge)
 
-    def __init__(self, horizon: int):
+
+class Accumulator:
+    """Running sums of one model's metrics over the test scenes.
+
+    ``decision``: the model's calibrated interaction rule (None = argmax).  ``collect_margins``:
+    also keep, per labelled actor -> actor edge, the pair margin and direction of
+    ``tgn_ros.interaction_decision.pair_margins`` with its label (``margins``, ``directions``,
+    ``margin_labels``) and the labelled pairs outside the graph (``missed`` (3,)), for fitting a rule.
+    """
+
+    def __init__(self, horizon: int, decision: Optional[InteractionDecision] = None,
+                 collect_margins: bool = False):
         self.err = {"all": [], "target": []}
         self.collided = {"all": 0, "target": 0}
         self.counted = {"all": 0, "target": 0}
@@ -155,6 +176,12 @@ class Accumulator:
         self.light_true: List[np.ndarray] = []
         self.light_pred: List[np.ndarray] = []
         self.horizon = horizon
+        self.decision = decision
+        self.collect_margins = collect_margins
+        self.margins: List[np.ndarray] = []
+        self.directions: List[np.ndarray] = []
+        self.margin_labels: List[np.ndarray] = []
+        self.missed = np.zeros(3, np.int64)
 
     def add(self, batch, out: Dict[str, np.ndarray], has_interactions: bool, has_lights: bool,
             dropped_edge_labels: Optional[np.ndarray] = None) -> None:
@@ -182,11 +209,19 @@ class Accumulator:
         if has_interactions and batch.num_edges:
             keep = batch.edge_labels >= 0
             self.inter_true.append(batch.edge_labels[keep])
-            self.inter_pred.append(np.argmax(out["edge_probs"][keep], axis=1))
+            self.inter_pred.append(batch_edge_labels(batch, out["edge_probs"], self.decision)[keep])
+            if self.collect_margins:
+                ei = np.asarray(batch.edge_index, np.int64)
+                margin, direction = pair_margins(ei[0], ei[1], out["edge_probs"],
+                                                 batch.is_actor[ei[0]] & batch.is_actor[ei[1]])
+                self.margins.append(margin[keep])
+                self.directions.append(direction[keep])
+                self.margin_labels.append(batch.edge_labels[keep])
         if has_interactions and dropped_edge_labels is not None and np.sum(dropped_edge_labels):
             missed = np.repeat(np.arange(3), np.asarray(dropped_edge_labels, np.int64))
             self.inter_true.append(missed)
             self.inter_pred.append(np.zeros_like(missed))
+            self.missed += np.bincount(missed, minlength=3)[:3]
         if has_lights:
             keep = batch.light_hidden & (batch.light_labels >= 0)
             self.light_true.append(batch.light_labels[keep])
@@ -225,21 +260,26 @@ def oracle_edge_probs(predicted: np.ndarray, edge_labels: np.ndarray) -> np.ndar
     return probs
 
 
-def hard_edge_probs(predicted: np.ndarray) -> np.ndarray:
-    """(E, 3) one-hot of the most likely class of ``predicted`` (E, 3) on every edge."""
-    return np.eye(3, dtype=np.float32)[np.argmax(predicted, axis=1)] if len(predicted) \
-        else np.zeros((0, 3), np.float32)
+def hard_edge_probs(predicted: np.ndarray, labels: Optional[np.ndarray] = None) -> np.ndarray:
+    """(E, 3) one-hot of ``labels`` (E,) (the model's decisions), or of the most likely class of
+    ``predicted`` (E, 3) when None, on every edge."""
+    if not len(predicted):
+        return np.zeros((0, 3), np.float32)
+    return np.eye(3, dtype=np.float32)[np.argmax(predicted, axis=1) if labels is None else labels]
 
 
 def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
-              edge_probs: str = "predicted") -> Tuple[Dict[str, object], list]:
+              edge_probs: str = "predicted", accumulator: Optional[Accumulator] = None
+              ) -> Tuple[Dict[str, object], list]:
     """Metrics of one model over the first ``max_scenes`` scenes (0 = all); ``edge_probs``
-    "oracle" / "hard": what the typed decoder gets instead of its own probabilities (module docstring)."""
+    "oracle" / "hard": what the typed decoder gets instead of its own probabilities (module docstring).
+    ``accumulator``: the ``Accumulator`` to fill (e.g. one collecting margins), default a new one
+    with the model's decision rule."""
     import torch
 
     from ..graph_batch import collate
 
-    acc = Accumulator(m.model_cfg.horizon)
+    acc = accumulator if accumulator is not None else Accumulator(m.model_cfg.horizon, m.decision)
     kept = []
     n = min(len(dataset), max_scenes) if max_scenes else len(dataset)
     has_i = m.model_cfg.model_kind == "tgn" and m.model_cfg.interaction_prediction
@@ -259,15 +299,21 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
             out = {k: v.numpy() for k, v in m.module(**tensors).items()}
             if override and b.num_edges:
                 probs = torch.from_numpy(oracle_edge_probs(out["edge_probs"], b.edge_labels)
-                                         if edge_probs == "oracle" else hard_edge_probs(out["edge_probs"]))
+                                         if edge_probs == "oracle" else
+                                         hard_edge_probs(out["edge_probs"],
+                                                         batch_edge_labels(b, out["edge_probs"], m.decision)))
                 forced = m.module.decode(tensors["node_types"], tensors["node_poses"], tensors["past_states"],
                                          tensors["rasters"], tensors["edge_index"], probs, None)
                 out["traj"] = forced["traj"].numpy()  # interaction / light columns: the model's own
             acc.add(b, out, has_i, has_l, dropped)
             if len(kept) < 3 and b.num_edges and (b.edge_labels > 0).any():
                 first = int(b.node_scene[b.edge_index[0, int(np.argmax(b.edge_labels > 0))]])
-                kept.append((b, out, dataset.scene_names[i + first]))
-    return acc.result(), kept
+                kept.append((b, dict(out, edge_labels=batch_edge_labels(b, out["edge_probs"], m.decision)),
+                             dataset.scene_names[i + first]))
+    r = acc.result()
+    if "interactions" in r:
+        r["interaction_rule"] = f"calibrated (threshold {m.decision.threshold:.3f})" if m.decision else "argmax"
+    return r, kept
 
 
 def majority_light_baseline(val_ds, test_hidden: np.ndarray) -> Tuple[str, float]:
@@ -285,7 +331,8 @@ def render_prediction(batch, out, map_path: Optional[str], png: str, title: str)
 
     from ..map_format import load_map
 
-    scene = int(batch.node_scene[np.flatnonzero(batch.edge_labels > 0)[0] if (batch.edge_labels > 0).any() else 0]) \
+    scene = int(batch.node_scene[batch.edge_index[0, np.flatnonzero(batch.edge_labels > 0)[0]
+                                                  if (batch.edge_labels > 0).any() else 0]]) \
         if batch.num_edges else 0
     rows = np.flatnonzero(batch.node_scene == scene)
     fig, ax = plt.subplots(figsize=(7, 7))
@@ -306,7 +353,7 @@ def render_prediction(batch, out, map_path: Optional[str], png: str, title: str)
         ax.text(*poses[r, :2], batch.node_ids[r], fontsize=6, clip_on=True)
     if "edge_probs" in out and batch.num_edges:
         in_scene = np.isin(batch.edge_index[0], act) & np.isin(batch.edge_index[1], act)
-        labels = np.argmax(out["edge_probs"], axis=1)
+        labels = out["edge_labels"] if "edge_labels" in out else np.argmax(out["edge_probs"], axis=1)
         for e in np.flatnonzero(in_scene & (labels > 0)):
             i, j = batch.edge_index[:, e]
             if labels[e] == 2:  # i yields to j: arrow from the yielder to who goes
@@ -370,6 +417,8 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
            f"ADE/FDE in metres over actors with a full 6 s future on the {_SPLIT_WORDS.get(split, split + ' split')}; "
            "CR = share of those actors whose predicted trajectory overlaps another actor's in space-time; target = "
            "future mean speed differs from past mean speed by >= 5 m/s."
+           + ("".join(f" {name}: interaction labels from its calibrated rule ({r['interaction_rule']})."
+                      for name, r in results.items() if str(r.get("interaction_rule", "")).startswith("calibrated")))
            + ("" if edge_probs == "predicted" else
               f" Typed RecurrentGraphDecoders got `--edge-probs {edge_probs}` edge probabilities (the interaction "
               "columns are the models' own predictions)."),

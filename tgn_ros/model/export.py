@@ -9,7 +9,11 @@ saved with ``_extra_files={"meta.json": ...}``.  ``meta.json`` (format version 1
      "history": 5, "horizon": 12, "dt": 0.5,
      "raster": {"channels": 7, "height": 200, "width": 200, "resolution": 0.2},
      "class_names": {"interaction": [...], "light": [...], "node_type": [...]},
-     "manifest_hash": "<training data manifest hash or ''>", "extra": {...}}
+     "manifest_hash": "<training data manifest hash or ''>", "extra": {...},
+     "interaction_decision": {...}}   # optional: the calibrated rule (tgn_ros.interaction_decision)
+
+``write_meta(src, dst, updates)`` saves a copy of an exported model with top-level metadata fields
+added or replaced (the scripted module and its weights unchanged; ``tgn calibrate`` uses it).
 
 The scripted module has ``forward(node_types, node_poses, past_states, rasters, edge_index)``
 and ``decode(..., edge_probs: Optional[Tensor], node_type_override: Optional[Tensor])``
@@ -43,6 +47,8 @@ from torch import nn
 
 from .. import __version__
 from ..config import PipelineConfig
+from ..interaction_decision import META_KEY as DECISION_META_KEY
+from ..interaction_decision import InteractionDecision
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, NODE_TYPE_NAMES
 from .config import ModelConfig, check_pipeline
 from .registry import build_model
@@ -102,7 +108,8 @@ def build_meta(cfg: ModelConfig, pipeline_cfg, extra_meta: Optional[Dict[str, An
     check_pipeline(cfg, pipe)
     p = PipelineConfig.from_dict(pipe)
     extra = dict(extra_meta or {})
-    return {
+    decision = extra.pop(DECISION_META_KEY, None)
+    meta = {
         "format": MODEL_FORMAT,
         "format_version": MODEL_FORMAT_VERSION,
         "tgn_ros_version": __version__,
@@ -119,6 +126,9 @@ def build_meta(cfg: ModelConfig, pipeline_cfg, extra_meta: Optional[Dict[str, An
         "manifest_hash": str(extra.pop("manifest_hash", "")),
         "extra": extra,
     }
+    if decision is not None:  # stored at the top level, validated
+        meta[DECISION_META_KEY] = InteractionDecision.from_meta({DECISION_META_KEY: decision}).to_meta()
+    return meta
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -197,6 +207,10 @@ def validate_meta(meta: Any, where: str = "meta.json") -> tuple:
                          "(the model was trained with another class order)")
     if not isinstance(meta["manifest_hash"], str):
         raise ValueError(f"{where}: manifest_hash must be a string")
+    try:
+        InteractionDecision.from_meta(meta)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
     return cfg, pipe
 
 
@@ -250,6 +264,24 @@ def load_model(path: PathLike, map_location: str = "cpu", optimize: bool = False
             raise ModelLoadError(f"model file {path}: loads, but cannot be optimized ({first}); "
                                  "load it with optimize=False") from None
     return LoadedModel(module=module, meta=meta, model_config=cfg, pipeline_config=pipe, path=path)
+
+
+def write_meta(src: PathLike, dst: PathLike, updates: Dict[str, Any]) -> Path:
+    """Copy the exported model ``src`` to ``dst`` (atomic) with top-level ``meta.json`` fields
+    ``updates`` added or replaced; the scripted module (weights, code) is saved unchanged.
+    Raises ``ModelLoadError`` for an unusable ``src`` and ValueError for metadata that would not
+    validate."""
+    lm = load_model(src)
+    meta = dict(lm.meta)
+    meta.update(updates)
+    validate_meta(meta, "updated meta.json")
+    text = json.dumps(meta, indent=1, sort_keys=True)
+    buf = io.BytesIO()
+    with quiet_torchscript():
+        torch.jit.save(lm.module, buf, _extra_files={META_NAME: text})
+    dst = Path(dst)
+    _atomic_write(dst, lambda tmp: Path(tmp).write_bytes(buf.getvalue()))
+    return dst
 
 
 # ------------------------------------------------------------------------------ checkpoints

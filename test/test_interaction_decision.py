@@ -1,0 +1,159 @@
+"""Calibrated interaction decisions: one decision per actor pair, fitted threshold, metadata."""
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from tgn_ros.interaction_decision import (META_KEY, InteractionDecision, decide, fit_threshold, labels_at,
+                                          pair_margins, prior_threshold)
+from tgn_ros.predictions import Predictions
+
+IGN, GO, YLD = 0, 1, 2
+CONVERSE = {IGN: IGN, GO: YLD, YLD: GO}
+
+
+def _random_graph(rng, a=9, drop=0.0):
+    src, dst = np.nonzero(~np.eye(a, dtype=bool))
+    keep = rng.random(len(src)) >= drop
+    probs = rng.dirichlet([1.0, 1.0, 1.0], size=int(keep.sum()))
+    return src[keep], dst[keep], probs
+
+
+@pytest.mark.parametrize("threshold", [-2.0, 0.0, 0.5, 3.0])
+def test_every_pair_gets_one_decision_reverse_labels_are_converse(threshold):
+    rng = np.random.default_rng(3)
+    src, dst, probs = _random_graph(rng)
+    lab = decide(src, dst, probs, InteractionDecision(threshold))
+    index = {(int(s), int(d)): e for e, (s, d) in enumerate(zip(src, dst))}
+    for e, (s, d) in enumerate(zip(src, dst)):
+        assert lab[index[(int(d), int(s))]] == CONVERSE[int(lab[e])]
+    # a low threshold makes every pair interact, a high one none
+    assert (lab > 0).all() if threshold == -2.0 else True
+    assert (lab == 0).all() if threshold == 3.0 else True
+
+
+def test_ties_and_string_ids_stay_consistent():
+    """Identical probabilities on both edges (s_go == s_yld): still one direction per pair."""
+    p = np.array([[0.1, 0.45, 0.45], [0.1, 0.45, 0.45]])
+    for ids in (["b", "a"], ["a", "b"]):
+        lab = decide([ids[0], ids[1]], [ids[1], ids[0]], p, InteractionDecision(0.0))
+        assert sorted(lab.tolist()) == [GO, YLD]
+        assert lab[ids.index("a")] == GO  # the endpoint first in sorted order goes
+
+
+def test_pair_scores_use_both_edges():
+    """i -> j says GOING weakly, j -> i says GOING strongly: j goes, i yields."""
+    p = np.array([[0.2, 0.45, 0.35],   # 0 -> 1
+                  [0.1, 0.85, 0.05]])  # 1 -> 0
+    lab = decide([0, 1], [1, 0], p, InteractionDecision(0.0))
+    assert lab.tolist() == [YLD, GO]
+    m, d = pair_margins([0, 1], [1, 0], p)
+    assert m[0] == m[1]
+    s_go = 0.5 * (math.log(0.45) + math.log(0.05))
+    s_yld = 0.5 * (math.log(0.35) + math.log(0.85))
+    s_ign = 0.5 * (math.log(0.2) + math.log(0.1))
+    assert m[0] == pytest.approx(np.logaddexp(s_go, s_yld) - s_ign)
+    # a threshold above the margin: IGNORING both ways
+    assert decide([0, 1], [1, 0], p, InteractionDecision(float(m[0]) + 1e-6)).tolist() == [IGN, IGN]
+
+
+def test_single_edge_without_reverse_uses_its_own_probabilities():
+    lab = decide([0], [1], np.array([[0.3, 0.1, 0.6]]), InteractionDecision(0.0))
+    assert lab.tolist() == [YLD]
+    assert decide([0], [1], np.array([[0.8, 0.1, 0.1]]), InteractionDecision(0.0)).tolist() == [IGN]
+
+
+def test_element_edges_self_edges_and_nonfinite_are_ignoring():
+    p = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [np.nan, 0.5, 0.5], [0.0, 1.0, 0.0]])
+    lab = decide([0, 1, 2, 3], [1, 0, 3, 3], p, InteractionDecision(-5.0),
+                 actor_edge=np.array([False, False, True, True]))
+    assert lab.tolist() == [IGN, IGN, IGN, IGN]
+
+
+def test_without_rule_argmax_and_predictions_use_the_rule():
+    probs = np.array([[0.2, 0.5, 0.3], [0.2, 0.5, 0.3], [0.1, 0.1, 0.8], [0.1, 0.1, 0.8]])
+    pred = Predictions(0.0, "map", 0.5, ["1", "2"], np.zeros((2, 12, 2)), np.zeros((2, 12, 2)),
+                       ["1", "2", "element:7", "1"], ["2", "1", "1", "element:7"], probs, [], np.zeros((0, 3)), [])
+    assert pred.edge_labels.tolist() == [GO, GO, YLD, YLD]  # argmax: inconsistent pair, element arrows
+    pred.interaction_decision = InteractionDecision(0.0)
+    lab = pred.edge_labels
+    assert sorted(lab[:2].tolist()) == [GO, YLD] and lab[2:].tolist() == [IGN, IGN]
+    empty = Predictions.empty(0.0)
+    empty.interaction_decision = InteractionDecision(0.0)
+    assert empty.edge_labels.shape == (0,)
+
+
+def test_fit_threshold_finds_the_best_cut():
+    rng = np.random.default_rng(0)
+    n = 400
+    labels = rng.choice([IGN, GO, YLD], size=n, p=[0.8, 0.1, 0.1])
+    margin = rng.normal(size=n) + 2.0 * (labels > 0)
+    direction = np.where(rng.random(n) < 0.9, np.where(labels == YLD, YLD, GO), np.where(labels == YLD, GO, YLD))
+    missed = np.array([3, 2, 1])
+    thr, f1 = fit_threshold(margin, direction, labels, missed)
+
+    def macro(t):
+        pred = np.concatenate([labels_at(margin, direction, t), np.zeros(6, np.int64)])
+        true = np.concatenate([labels, [0, 0, 0, 1, 1, 2]])
+        out = []
+        for c in (GO, YLD):
+            tp = np.sum((pred == c) & (true == c))
+            out.append(2 * tp / (np.sum(pred == c) + np.sum(true == c)))
+        return float(np.mean(out))
+
+    assert macro(thr) == pytest.approx(f1)
+    grid = np.concatenate([np.sort(margin) - 1e-9, [margin.max() + 1]])
+    assert f1 >= max(macro(t) for t in grid) - 1e-12
+    assert 0.0 < thr < 2.5
+    with pytest.raises(ValueError, match="no GOING"):
+        fit_threshold(margin, direction, np.zeros(n, np.int64))
+
+
+def test_prior_threshold_undoes_class_weights():
+    assert prior_threshold([1.0, 1.0, 1.0]) == 0.0
+    assert prior_threshold([0.1, 1.0, 1.0]) == pytest.approx(-math.log(0.1))
+    with pytest.raises(ValueError):
+        prior_threshold([0.0, 1.0, 1.0])
+
+
+def test_meta_round_trip_and_validation():
+    d = InteractionDecision(0.75, {"split": "val"})
+    assert InteractionDecision.from_meta({META_KEY: d.to_meta()}) == d
+    assert InteractionDecision.from_meta({}) is None and InteractionDecision.from_meta(None) is None
+    for bad in ({"rule": "other", "version": 1, "threshold": 0.0}, {"rule": "pair_margin", "version": 1},
+                {"rule": "pair_margin", "version": 1, "threshold": float("nan")},
+                {"rule": "pair_margin", "version": 1, "threshold": "1"}, [1, 2]):
+        with pytest.raises(ValueError):
+            InteractionDecision.from_meta({META_KEY: bad})
+
+
+def test_write_meta_keeps_weights_and_the_node_predictor_reads_the_rule(tmp_path):
+    from node_helpers import make_map, make_model
+
+    from tgn_ros.map_format import load_map
+    from tgn_ros.model.export import META_NAME, ModelLoadError, load_model, quiet_torchscript, write_meta
+    from tgn_ros.predictor import Predictor
+
+    src = make_model(tmp_path)
+    dst = tmp_path / "calibrated.pt"
+    write_meta(src, dst, {META_KEY: InteractionDecision(0.5, {"split": "val"}).to_meta()})
+    a, b = load_model(src), load_model(dst)
+    assert InteractionDecision.from_meta(a.meta) is None
+    assert InteractionDecision.from_meta(b.meta).threshold == 0.5
+    sa, sb = a.module.state_dict(), b.module.state_dict()
+    assert sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert Predictor(b, load_map(make_map(tmp_path)), torch_threads=1).interaction_decision.threshold == 0.5
+    with pytest.raises(ValueError, match="interaction_decision"):
+        write_meta(src, tmp_path / "bad.pt", {META_KEY: {"rule": "pair_margin", "version": 1}})
+    # a model file whose stored rule is malformed is refused at load time, naming the field
+    meta = dict(a.meta)
+    meta[META_KEY] = {"rule": "pair_margin", "version": 7, "threshold": 0.0}
+    buf = io.BytesIO()
+    with quiet_torchscript():
+        torch.jit.save(a.module, buf, _extra_files={META_NAME: json.dumps(meta)})
+    (tmp_path / "tampered.pt").write_bytes(buf.getvalue())
+    with pytest.raises(ModelLoadError, match="interaction_decision"):
+        load_model(tmp_path / "tampered.pt")

@@ -8,7 +8,9 @@ code the node runs) and, at every ``stride`` seconds, stores the ``GraphBatch`` 
   t + k*dt; masked where the track does not exist within ``LABEL_TOLERANCE`` of that time).
   Element rows: zeros, mask True (elements are trained to stay still).
 * ``edge_labels`` (E,): autolabelled actor->actor interactions (``tgn_ros.autolabel``), -1 on
-  element edges and where the autolabeler cannot decide.
+  element edges and where the autolabeler cannot decide.  ``labels`` = "v1" (default) labels the
+  current + 6 s horizon; "v2" (``label_interactions_v2``) the current state + ``LOOKAHEAD`` (12 s)
+  where the recording has the tracks, with the actors' current yaws.
 * ``light_labels`` (N,): true light state (ground-truth topic) of light nodes, -1 elsewhere;
   ``light_hidden`` marks lights that were UNKNOWN in the input.
 
@@ -31,7 +33,7 @@ from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .autolabel import label_interactions
+from .autolabel import LABEL_VERSIONS, LOOKAHEAD, label_interactions, label_interactions_v2
 from .config import GraphSpec, PipelineConfig
 from .edge_limits import edge_keep, has_actor_edge_limits
 from .geometry import map_to_node_points, map_to_node_vectors
@@ -107,8 +109,12 @@ def interpolate_track(stamps: np.ndarray, xy: np.ndarray, query: np.ndarray,
 
 
 # ----------------------------------------------------------------------------- labels
-def attach_labels(batch: GraphBatch, record: ScenarioRecord, config: PipelineConfig) -> GraphBatch:
-    """Fill the label fields of a one-scene ``batch`` built at ``batch.scene_stamps[0]``."""
+def attach_labels(batch: GraphBatch, record: ScenarioRecord, config: PipelineConfig,
+                  labels: str = "v1") -> GraphBatch:
+    """Fill the label fields of a one-scene ``batch`` built at ``batch.scene_stamps[0]``;
+    ``labels``: interaction autolabeler version (``tgn_ros.autolabel.LABEL_VERSIONS``)."""
+    if labels not in LABEL_VERSIONS:
+        raise ValueError(f"labels must be one of {LABEL_VERSIONS}, got {labels!r}")
     h = config.history
     stamp = float(batch.scene_stamps[0])
     n, e = batch.num_nodes, batch.num_edges
@@ -148,7 +154,13 @@ def attach_labels(batch: GraphBatch, record: ScenarioRecord, config: PipelineCon
             pmask = np.concatenate([np.ones((len(actors), 1), bool), mask[actors]], axis=1)
             sizes = batch.actor_sizes[actors] if batch.actor_sizes is not None else np.tile([4.5, 1.8], (len(actors), 1))
             pairs = np.stack([remap[src[aa]], remap[dst[aa]]])
-            edge_labels[aa] = label_interactions(paths, pmask, sizes, pairs, dt=h.dt)
+            if labels == "v1":
+                edge_labels[aa] = label_interactions(paths, pmask, sizes, pairs, dt=h.dt)
+            else:  # v2: the look-ahead window where the recording has the tracks
+                la, la_mask = lookahead_paths(batch, record, actors, h.dt)
+                edge_labels[aa] = label_interactions_v2(la, la_mask, sizes, pairs, dt=h.dt,
+                                                        headings=batch.node_poses[actors, 2].astype(np.float64),
+                                                        horizon=h.horizon * h.dt)
     batch.edge_labels = edge_labels
 
     light_labels = np.full((n,), -1, np.int64)
@@ -180,9 +192,30 @@ def sample_stamps(record: ScenarioRecord, config: PipelineConfig, stride: float)
     return start + k * stride
 
 
+def lookahead_paths(batch: GraphBatch, record: ScenarioRecord, actors: np.ndarray, dt: float,
+                    lookahead: float = LOOKAHEAD) -> Tuple[np.ndarray, np.ndarray]:
+    """Autolabel v2 input: (A, 1 + L, 2) map-frame positions of the graph rows ``actors`` (A,) at
+    the batch stamp + k * dt, k = 0..L (L = lookahead / dt; index 0 = the current node pose), and
+    the (A, 1 + L) mask of the steps the recording has."""
+    stamp = float(batch.scene_stamps[0])
+    steps = int(round(lookahead / dt))
+    times = stamp + dt * np.arange(1, steps + 1)
+    pos = np.zeros((len(actors), 1 + steps, 2))
+    mask = np.zeros((len(actors), 1 + steps), bool)
+    pos[:, 0] = batch.node_poses[actors, :2]
+    mask[:, 0] = True
+    for k, row in enumerate(actors):
+        tid = batch.node_ids[row]
+        if tid in record.tracks:
+            st, xy = record.tracks[tid]
+            pos[k, 1:], _, mask[k, 1:] = interpolate_track(st, xy, times)
+    return pos, mask
+
+
 def build_scenario_samples(record: ScenarioRecord, config: PipelineConfig, stride: float = 0.5,
-                           ego_filter: bool = True) -> Iterator[GraphBatch]:
-    """Replay ``record`` through a fresh ``ScenePipeline`` and yield labelled one-scene batches."""
+                           ego_filter: bool = True, labels: str = "v1") -> Iterator[GraphBatch]:
+    """Replay ``record`` through a fresh ``ScenePipeline`` and yield labelled one-scene batches
+    (``labels``: interaction autolabeler version, ``attach_labels``)."""
     ego = str(record.info.get("ego_track_id")) if ego_filter and record.info.get("ego_track_id") is not None else None
     pipe = ScenePipeline(record.map_data, config, fixed_frame=record.map_data.frame_id or "map", ego_id=ego)
     events = record.events
@@ -198,7 +231,7 @@ def build_scenario_samples(record: ScenarioRecord, config: PipelineConfig, strid
         batch, _ = pipe.build(float(t))
         if not batch.is_actor.any():
             continue
-        yield attach_labels(batch, record, config)
+        yield attach_labels(batch, record, config, labels)
 
 
 # ----------------------------------------------------------------------------- storage

@@ -4,17 +4,28 @@ Figures: scenes and actor-samples per split, interaction label shares (vs the pa
 4.5 % IGNORING / GOING / YIELDING), light-state shares and hidden-light share, speed
 distribution, the paper's "target" subset (future mean speed differs from past mean speed by
 >= 5 m/s), and one rendered scene: its map, two node rasters and the autolabelled edges.
+
+Label comparison (``compare_labels``; ``python -m tgn_ros.dataset_report compare-labels --bags
+B.mcap ... --out DIR [--stride 2.0]``): the interaction autolabels v1 and v2
+(``tgn_ros.autolabel``) on the same samples of a few recorded bags -> ``DIR/labels_v1_v2.md`` and
+``DIR/labels_gaps.png``: label shares of both (with the unlabelled share), the v1 -> v2 confusion,
+histograms of the arrival-time gap of v1's GOING / YIELDING pairs and of v2's conflicts (split by
+whether the later actor gave way), and for candidate gap windows the share of give-way and of other
+conflicts inside them (the table ``GAP_WINDOW`` was chosen from).
 """
 from __future__ import annotations
 
+import argparse
 import json
 import os
-from typing import Dict, List
+import sys
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .config import MAP_CHANNELS
-from .dataset import read_shard, unpack_sample
+from .autolabel import GAP_WINDOW, conflict_times, label_interactions_v2
+from .config import MAP_CHANNELS, PipelineConfig, RasterSpec
+from .dataset import build_scenario_samples, lookahead_paths, read_shard, unpack_sample
 from .map_format import load_map
 from .types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
 
@@ -191,3 +202,157 @@ def write_report(root: str) -> str:
     with open(path, "w") as f:
         f.write("\n".join(lines))
     return path
+
+
+# ------------------------------------------------------------------------------ v1 vs v2 labels
+GAP_BINS = np.arange(0.0, 12.5, 0.5)
+WINDOWS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0)
+
+
+def label_samples(record, config: PipelineConfig, stride: float):
+    """Per sample of ``record`` (built with the v1 labels): (v1 labels (K,), v2 labels (K,), v1 gaps (K,),
+    v2 diagnostics) over its K actor -> actor edges."""
+    for b in build_scenario_samples(record, config, stride=stride, labels="v1"):
+        if not b.num_edges:
+            continue
+        src, dst = b.edge_index
+        aa = b.is_actor[src] & b.is_actor[dst]
+        if not aa.any():
+            continue
+        actors = np.flatnonzero(b.is_actor)
+        remap = -np.ones(b.num_nodes, np.int64)
+        remap[actors] = np.arange(len(actors))
+        pairs = np.stack([remap[src[aa]], remap[dst[aa]]])
+        sizes = b.actor_sizes[actors] if b.actor_sizes is not None else np.tile([4.5, 1.8], (len(actors), 1))
+        dt = config.history.dt
+        pos, mask = lookahead_paths(b, record, actors, dt)
+        h = 1 + config.history.horizon
+        t1 = conflict_times(pos[:, :h], mask[:, :h], sizes, pairs, dt=dt)
+        diag: Dict[str, np.ndarray] = {}
+        v2 = label_interactions_v2(pos, mask, sizes, pairs, dt=dt, headings=b.node_poses[actors, 2].astype(np.float64),
+                                   horizon=config.history.horizon * dt, diagnostics=diag)
+        yield b.edge_labels[aa], v2, np.abs(t1[:, 0] - t1[:, 1]), diag
+
+
+def compare_labels(bags: Sequence[str], out_dir: str, stride: float = 2.0,
+                   config: Optional[PipelineConfig] = None) -> str:
+    """Write the v1 / v2 label comparison of ``bags`` into ``out_dir`` (module docstring); -> the .md path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from msg_adapters.scenario import read_scenario  # bag decoding lives in msg_adapters (optional here)
+
+    config = config or PipelineConfig(raster=RasterSpec(resolution=2.0))
+    os.makedirs(out_dir, exist_ok=True)
+    counts = {"v1": np.zeros(4, np.int64), "v2": np.zeros(4, np.int64)}  # IGN, GO, YLD, unlabelled
+    confusion = np.zeros((4, 4), np.int64)
+    gaps_v1: List[np.ndarray] = []
+    gaps_conf: List[np.ndarray] = []
+    gave_way: List[np.ndarray] = []
+    gaps_v2_pos: List[np.ndarray] = []
+    stops = 0
+    scenes = 0
+    names = []
+    for bag in bags:
+        record = read_scenario(bag)
+        names.append(record.name)
+        for v1, v2, g1, d in label_samples(record, config, stride):
+            scenes += 1
+            k1 = np.where(v1 < 0, 3, v1)
+            k2 = np.where(v2 < 0, 3, v2)
+            counts["v1"] += np.bincount(k1, minlength=4)[:4]
+            counts["v2"] += np.bincount(k2, minlength=4)[:4]
+            np.add.at(confusion, (k1, k2), 1)
+            # one entry per unordered pair: the GOING edge (labels are antisymmetric)
+            gaps_v1.append(g1[v1 == 1])
+            c = d["conflict"] & ~d["following"] & (d["first"] <= config.history.horizon * config.history.dt)
+            gaps_conf.append(d["gap"][c])
+            gave_way.append(d["later_gave_way"][c])
+            gaps_v2_pos.append(d["gap"][(v2 == 1) & np.isfinite(d["gap"])])
+            stops += int(np.sum((v2 == 1) & (d["waits"][:, 0] | d["waits"][:, 1])))
+    g1 = np.concatenate(gaps_v1) if gaps_v1 else np.zeros(0)
+    gc = np.concatenate(gaps_conf) if gaps_conf else np.zeros(0)
+    gw = np.concatenate(gave_way) if gave_way else np.zeros(0, bool)
+    g2 = np.concatenate(gaps_v2_pos) if gaps_v2_pos else np.zeros(0)
+    # conflicts come twice (both directions): halve the pair counts by keeping every value (same shares)
+    cls = ["IGNORING", "GOING", "YIELDING", "unlabelled"]
+    lines = ["# Interaction labels v1 vs v2", "",
+             f"{len(bags)} bags ({', '.join(names)}), {scenes} samples every {stride:g} s, actor -> actor edges "
+             "of the all-pairs graph.  v1: any paths crossing within 6 s, first to arrive goes.  v2: "
+             f"`tgn_ros.autolabel.label_interactions_v2` (gap window {GAP_WINDOW:g} s, 12 s look-ahead, stop "
+             "rule, same-lane followers IGNORING, unlabelled class).", "",
+             "| label | v1 count | v1 share | v2 count | v2 share |", "|---|---|---|---|---|"]
+    for k, name in enumerate(cls):
+        t1, t2 = max(int(counts["v1"].sum()), 1), max(int(counts["v2"].sum()), 1)
+        lines.append(f"| {name} | {int(counts['v1'][k])} | {100 * counts['v1'][k] / t1:.3f} % | "
+                     f"{int(counts['v2'][k])} | {100 * counts['v2'][k] / t2:.3f} % |")
+    lines += ["", "Confusion (rows v1, columns v2):", "", "| v1 \\ v2 | " + " | ".join(cls) + " |",
+              "|---|" + "---|" * 4]
+    for k, name in enumerate(cls):
+        lines.append(f"| {name} | " + " | ".join(str(int(x)) for x in confusion[k]) + " |")
+    lines += ["", f"v2 GOING edges from the stop rule (a waiting actor): {stops}.", "",
+              "## Arrival-time gaps", ""]
+
+    def q(x, p):
+        return f"{np.percentile(x, p):.2f}" if len(x) else "n/a"
+
+    lines += [f"v1 GOING / YIELDING pairs: {len(g1)}, gap median {q(g1, 50)} s, share over 3 s "
+              f"{100 * np.mean(g1 > 3.0) if len(g1) else float('nan'):.1f} %.",
+              f"v2 conflicts (centrelines within 0.5 m, not following, first arrival within 6 s, 12 s look-ahead; "
+              f"each pair counted once per direction): {len(gc)}, of which the later actor gave way "
+              f"(slowed below half its speed / 1 m/s before arriving): {int(gw.sum())}; gap median give-way "
+              f"{q(gc[gw], 50)} s, other {q(gc[~gw], 50)} s.", "",
+              "| window (s) | give-way conflicts inside | other conflicts inside |", "|---|---|---|"]
+    for w in WINDOWS:
+        a = 100 * np.mean(gc[gw] <= w) if gw.any() else float("nan")
+        b = 100 * np.mean(gc[~gw] <= w) if (~gw).any() else float("nan")
+        lines.append(f"| {w:g} | {a:.1f} % | {b:.1f} % |")
+    fig, axs = plt.subplots(1, 2, figsize=(12, 4))
+    axs[0].hist(g1, bins=GAP_BINS, color="tab:blue", alpha=0.8, label="v1 GOING / YIELDING")
+    axs[0].hist(g2, bins=GAP_BINS, color="tab:red", alpha=0.6, label="v2 GOING / YIELDING")
+    axs[0].set_xlabel("arrival-time gap |t_i - t_j| (s)")
+    axs[0].set_ylabel("edges")
+    axs[0].legend(fontsize=8)
+    axs[1].hist([gc[gw], gc[~gw]], bins=GAP_BINS, stacked=True, color=["tab:green", "0.6"],
+                label=["later actor gave way", "other"])
+    axs[1].axvline(GAP_WINDOW, color="k", ls="--", lw=1, label=f"window {GAP_WINDOW:g} s")
+    axs[1].set_xlabel("v2 conflict gap (s), 12 s look-ahead")
+    axs[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out_dir, "labels_gaps.png"), dpi=100)
+    plt.close(fig)
+    lines += ["", "![gaps](labels_gaps.png)", ""]
+    path = os.path.join(out_dir, "labels_v1_v2.md")
+    with open(path, "w") as f:
+        f.write("\n".join(lines))
+    return path
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tgn_ros.dataset_report", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("report", help="the report of a built dataset (written into it)")
+    r.add_argument("dataset")
+    c = sub.add_parser("compare-labels", help="interaction labels v1 vs v2 on a few bags")
+    c.add_argument("--bags", nargs="+", required=True, help="recorded .mcap bags")
+    c.add_argument("--out", required=True)
+    c.add_argument("--stride", type=float, default=2.0, help="seconds between samples")
+    args = p.parse_args(argv)
+    if args.cmd == "report":
+        print(write_report(args.dataset))
+        return 0
+    missing = [b for b in args.bags if not os.path.isfile(b)]
+    if missing:
+        print(f"dataset_report: no such bag(s): {missing}", file=sys.stderr)
+        return 2
+    path = compare_labels(args.bags, args.out, args.stride)
+    with open(path) as f:
+        print(f.read())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,13 +1,16 @@
 """``tgn build-dataset``: recorded bags -> sharded, labelled training samples + a report.
 
     tgn build-dataset --bags work_data/sim --out work_data/dataset [--stride 0.5]
-                      [--resolution 0.5] [--elements-in-raster] [--workers 2] [--no-report]
+                      [--resolution 0.5] [--elements-in-raster] [--labels v1|v2] [--workers 2]
+                      [--no-report]
 
 Every bag (``*.mcap`` under ``--bags``; its split, network and seed come from the scenario info
 the simulator recorded) is replayed through the node's own pipeline (``ScenePipeline``) and
 turned into one shard.  Resumable: a bag whose shard is complete (listed in the partial manifest
 with the same parameters) is skipped.  The manifest records source bags (with size and sha256
-prefix), seeds, code version and parameters; its hash goes into exported models.
+prefix), seeds, code version and parameters (stride, pipeline config and, for v2, the
+interaction label version: a dataset built with other labels is rebuilt); its hash goes into
+exported models.  ``--labels``: the interaction autolabeler (``tgn_ros.autolabel``; v1 default).
 """
 from __future__ import annotations
 
@@ -46,7 +49,7 @@ def _file_digest(path: str) -> str:
     return h.hexdigest()[:16]
 
 
-def _build_one(bag: str, out_dir: str, config_dict: Dict, stride: float) -> Dict:
+def _build_one(bag: str, out_dir: str, config_dict: Dict, stride: float, labels: str = "v1") -> Dict:
     """Worker: one bag -> one shard; returns its manifest entry."""
     import numpy as np
 
@@ -58,7 +61,7 @@ def _build_one(bag: str, out_dir: str, config_dict: Dict, stride: float) -> Dict
     record = read_scenario(bag)
     samples, actors, full = [], 0, 0
     inter = np.zeros(3, np.int64)
-    for b in build_scenario_samples(record, config, stride=stride):
+    for b in build_scenario_samples(record, config, stride=stride, labels=labels):
         samples.append(pack_sample(b))
         actors += int(b.is_actor.sum())
         full += int((b.future_mask.all(axis=1) & b.is_actor).sum())
@@ -82,10 +85,17 @@ def _pipeline_config(args) -> PipelineConfig:
 
 
 def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, workers: int,
-          progress: bool = True) -> Dict:
-    """Build (or resume) a dataset; returns the manifest."""
+          progress: bool = True, labels: str = "v1") -> Dict:
+    """Build (or resume) a dataset; returns the manifest.  ``labels``: "v1" | "v2" autolabeler
+    (stored in the manifest params only for v2, so v1 manifests stay as they were)."""
+    from ..autolabel import LABEL_VERSIONS
+
+    if labels not in LABEL_VERSIONS:
+        raise ValueError(f"labels must be one of {LABEL_VERSIONS}, got {labels!r}")
     os.makedirs(out_dir, exist_ok=True)
     params = {"stride": stride, "pipeline_config": config.to_dict()}
+    if labels != "v1":
+        params["labels"] = labels
     mpath = os.path.join(out_dir, MANIFEST)
     done: Dict[str, Dict] = {}
     if os.path.isfile(mpath):
@@ -115,7 +125,7 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
     t0 = time.perf_counter()
     if workers <= 1:
         for b in todo:
-            e = _build_one(b, out_dir, config.to_dict(), stride)
+            e = _build_one(b, out_dir, config.to_dict(), stride, labels)
             entries[e["bag"]] = e
             save(False)
             bar.update(1)
@@ -124,7 +134,7 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
         import multiprocessing as mp
 
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            futs = {ex.submit(_build_one, b, out_dir, config.to_dict(), stride): b for b in todo}
+            futs = {ex.submit(_build_one, b, out_dir, config.to_dict(), stride, labels): b for b in todo}
             for fut in as_completed(futs):
                 e = fut.result()
                 entries[e["bag"]] = e
@@ -146,6 +156,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--resolution", type=float, default=0.5, help="raster resolution m/px (paper: 0.2)")
     p.add_argument("--elements-in-raster", action="store_true",
                    help="traffic elements as raster channels instead of graph nodes (Table 3 row 2)")
+    p.add_argument("--labels", choices=("v1", "v2"), default="v1",
+                   help="interaction autolabeler (tgn_ros.autolabel; v2: gap window, 12 s look-ahead, stop rule)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--no-report", action="store_true", help="skip the Markdown/PNG report")
     args = p.parse_args(argv)
@@ -154,7 +166,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"tgn build-dataset: no .mcap bags under {args.bags!r}", file=sys.stderr)
         return 2
     config = _pipeline_config(args)
-    manifest = build(bags, args.out, config, args.stride, args.workers)
+    manifest = build(bags, args.out, config, args.stride, args.workers, labels=args.labels)
     total = {k: sum(e[k] for e in manifest["scenarios"]) for k in ("samples", "actor_samples")}
     by_split: Dict[str, int] = {}
     for e in manifest["scenarios"]:

@@ -1,0 +1,152 @@
+"""Autolabeler v2: gap window, look-ahead, stop before the conflict point, same-lane followers."""
+import math
+
+import numpy as np
+import pytest
+
+from tgn_ros.autolabel import GAP_WINDOW, label_interactions, label_interactions_v2, label_version_interactions
+from tgn_ros.types import Interaction
+
+IGN, GO, YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)
+DT = 0.5
+T = 25  # current state + 12 s look-ahead
+TIMES = np.arange(T) * DT
+
+
+def speed_profile(p0, heading, speeds):
+    """(T, 2) positions from p0 along ``heading`` with per-step speeds (T - 1,) m/s."""
+    s = np.concatenate([[0.0], np.cumsum(np.asarray(speeds, float) * DT)])
+    d = np.array([math.cos(heading), math.sin(heading)])
+    return np.asarray(p0, float) + s[:, None] * d
+
+
+def const(p0, heading, v):
+    return speed_profile(p0, heading, np.full(T - 1, v))
+
+
+def pair_labels(a, b, headings=None, mask=None, **kw):
+    p = np.stack([a, b])
+    m = np.ones((2, T), bool) if mask is None else mask
+    lab = label_interactions_v2(p, m, np.tile([4.5, 1.8], (2, 1)), np.array([[0, 1], [1, 0]]), DT,
+                                headings=headings, **kw)
+    return lab.tolist()
+
+
+def test_crossing_inside_the_gap_window_first_arrival_goes():
+    a = const([-20.0, 0.0], 0.0, 10.0)            # at the crossing (0, 0) at 2 s
+    b = const([0.0, -30.0], math.pi / 2, 10.0)    # at 3 s: gap 1 s
+    assert pair_labels(a, b, [0.0, math.pi / 2]) == [GO, YLD]
+    assert pair_labels(b, a, [math.pi / 2, 0.0]) == [YLD, GO]
+
+
+@pytest.mark.parametrize("b_start, want", [(-45.0, [-1, -1]),   # gap 2.5 s: ambiguous, unlabelled
+                                           (-60.0, [IGN, IGN])])  # gap 4 s: the space used in turn
+def test_long_gaps_are_not_interactions(b_start, want):
+    a = const([-20.0, 0.0], 0.0, 10.0)
+    b = const([0.0, b_start], math.pi / 2, 10.0)
+    assert pair_labels(a, b, [0.0, math.pi / 2]) == want
+    # v1 calls both GOING / YIELDING (any order within the horizon)
+    p = np.stack([a, b])[:, :13]
+    assert label_interactions(p, np.ones((2, 13), bool), np.tile([4.5, 1.8], (2, 1)),
+                              np.array([[0, 1], [1, 0]]), DT).tolist() == [GO, YLD]
+
+
+def test_waiting_before_the_crossing_for_the_whole_horizon_is_yielding():
+    """b stands 6 m before a's path for the whole window while a passes: v1 IGNORING, v2 YIELDING."""
+    a = const([-30.0, 0.0], 0.0, 10.0)
+    b = np.tile([0.0, -6.0], (T, 1))
+    assert pair_labels(a, b, [0.0, math.pi / 2]) == [GO, YLD]
+    assert label_interactions(np.stack([a, b])[:, :13], np.ones((2, 13), bool), np.tile([4.5, 1.8], (2, 1)),
+                              np.array([[0, 1], [1, 0]]), DT).tolist() == [IGN, IGN]
+    # without a heading for the standing car the rule cannot aim its ray: no label from it
+    assert pair_labels(a, b, None) == [IGN, IGN]
+
+
+def test_creeping_short_of_a_crossing_path_is_yielding_not_going():
+    """b creeps to 1.5 m short of a's path (within v1's corridor): v1 GOING for b, v2 YIELDING."""
+    a = const([-40.0, 0.0], 0.0, 8.0)   # passes x = 0 at 5 s
+    b = speed_profile([0.0, -3.0], math.pi / 2, np.r_[np.full(6, 0.5), np.zeros(T - 7)])  # stops at y = -1.5
+    assert pair_labels(b, a, [math.pi / 2, 0.0]) == [YLD, GO]
+    v1 = label_interactions(np.stack([b, a])[:, :13], np.ones((2, 13), bool), np.tile([4.5, 1.8], (2, 1)),
+                            np.array([[0, 1], [1, 0]]), DT)
+    assert v1.tolist() == [GO, YLD]
+
+
+def test_look_ahead_sees_a_yield_completed_after_the_horizon():
+    """b slows, waits 7 m short from 1.5 s to 7 s while a passes at 5 s, then crosses at ~8 s."""
+    a = const([-50.0, 0.0], 0.0, 10.0)
+    sp = np.r_[[8.0, 6.0, 2.0], np.zeros(11), np.full(T - 15, 4.0)]
+    b = speed_profile([0.0, -15.0], math.pi / 2, sp)
+    assert pair_labels(a, b, [0.0, math.pi / 2]) == [GO, YLD]
+    # the same future cut at the 6 s horizon (positions after it masked): the wait is still seen
+    m = np.ones((2, T), bool)
+    m[:, 13:] = False
+    assert pair_labels(a, b, [0.0, math.pi / 2], mask=m) == [GO, YLD]
+
+
+def test_same_lane_follower_behind_a_turning_leader_is_ignoring():
+    lead = np.concatenate([const([0.0, 0.0], 0.0, 6.0)[:5], np.zeros((T - 5, 2))])
+    lead[5:] = lead[4] + np.outer(np.arange(1, T - 4) * 3.0, [0.0, 1.0])  # turns left at 2 s
+    follow = const([-12.0, 0.0], 0.0, 6.0)
+    assert pair_labels(follow, lead, [0.0, 0.0]) == [IGN, IGN]
+
+
+def test_gap_window_and_versions():
+    assert 1.0 <= GAP_WINDOW <= 3.0
+    a = const([-20.0, 0.0], 0.0, 10.0)
+    b = const([0.0, -30.0], math.pi / 2, 10.0)
+    p = np.stack([a, b])
+    args = (p, np.ones((2, T), bool), np.tile([4.5, 1.8], (2, 1)), np.array([[0, 1], [1, 0]]))
+    assert label_version_interactions("v2", *args, dt=DT, headings=np.array([0.0, math.pi / 2])).tolist() == [GO, YLD]
+    assert label_version_interactions("v1", *args, dt=DT).tolist() == [GO, YLD]
+    with pytest.raises(ValueError, match="label version"):
+        label_version_interactions("v3", *args)
+    with pytest.raises(ValueError, match="gap_window"):
+        label_interactions_v2(*args, dt=DT, gap_window=float("nan"))
+
+
+def test_unusable_actors_and_empty_edges():
+    a = const([-20.0, 0.0], 0.0, 10.0)
+    b = const([0.0, -30.0], math.pi / 2, 10.0)
+    m = np.ones((2, T), bool)
+    m[1, 1:] = False
+    assert pair_labels(a, b, [0.0, 1.0], mask=m) == [-1, -1]
+    out = label_interactions_v2(np.stack([a, b]), np.ones((2, T), bool), np.tile([4.5, 1.8], (2, 1)),
+                                np.zeros((2, 0), np.int64), DT)
+    assert out.shape == (0,)
+
+
+def test_build_dataset_labels_option_and_label_report(ci_bag, tmp_path, monkeypatch):
+    """--labels v2 is stored in the manifest params (a v1 build of the folder rebuilds it); v2 labels
+    take -1 for unlabelled pairs; the v1 / v2 report lists both label sets on the same samples."""
+    pytest.importorskip("msg_adapters.scenario")
+    import json
+
+    from tgn_ros.config import PipelineConfig, RasterSpec
+    from tgn_ros.dataset import GraphDataset
+    from tgn_ros.dataset_report import main as report_main
+    from tgn_ros.jobs import build_dataset
+    from tgn_ros.jobs.build_dataset import build
+
+    calls = []
+    real = build_dataset._build_one
+    monkeypatch.setattr(build_dataset, "_build_one", lambda *a: calls.append(a[-1]) or real(*a))
+    cfg = PipelineConfig(raster=RasterSpec(resolution=2.0))
+    out = tmp_path / "ds"
+    m2 = build([str(ci_bag)], str(out), cfg, stride=2.0, workers=1, progress=False, labels="v2")
+    assert m2["params"]["labels"] == "v2" and m2["complete"]
+    build([str(ci_bag)], str(out), cfg, stride=2.0, workers=1, progress=False, labels="v2")  # resumed
+    m1 = build([str(ci_bag)], str(out), cfg, stride=2.0, workers=1, progress=False)  # other labels: rebuilt
+    assert "labels" not in m1["params"] and calls == ["v2", "v1"]
+    with pytest.raises(ValueError, match="labels"):
+        build([str(ci_bag)], str(out), cfg, stride=2.0, workers=1, progress=False, labels="v9")
+    m = json.loads((out / "manifest.json").read_text())
+    m["scenarios"][0]["split"] = "train"
+    (out / "manifest.json").write_text(json.dumps(m))
+    ds = GraphDataset(str(out), "train")
+    assert len(ds) and all(set(np.unique(ds[i].edge_labels)) <= {-1, 0, 1, 2} for i in range(len(ds)))
+    rep = tmp_path / "rep"
+    assert report_main(["compare-labels", "--bags", str(ci_bag), "--out", str(rep), "--stride", "2.0"]) == 0
+    text = (rep / "labels_v1_v2.md").read_text()
+    assert "| unlabelled |" in text and "window (s)" in text and (rep / "labels_gaps.png").stat().st_size > 1000
+    assert report_main(["compare-labels", "--bags", str(tmp_path / "none.mcap"), "--out", str(rep)]) == 2

@@ -487,7 +487,8 @@ def label_interactions_v2(positions: np.ndarray, mask: np.ndarray, sizes: np.nda
     # 3. conflict
     c = tight & near
     lab[c & (gap <= amb)] = -1
-    lab[c & (gap <= win) & (gap > tie_time) & (first <= horizon)] = order_lab[c & (gap <= win) & (gap > tie_time) & (first <= horizon)]
+    ordered = c & (gap <= win) & (gap > tie_time) & (first <= horizon)
+    lab[ordered] = order_lab[ordered]
     # 2. stop before the conflict point (over a conflict unless the waiting actor went first)
     j_waits, i_waits = waits[:, 1], waits[:, 0]
     went_first_i = c & (gap <= win) & (t_i < t_j)  # i arrived first: it did not wait for j

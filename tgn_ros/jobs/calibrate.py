@@ -103,8 +103,8 @@ def format_report(rep: Dict[str, object]) -> str:
     def f(x) -> str:
         return "" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3f}"
 
-    lines = [f"interaction decision on {rep['decision']['fitted']['split']} "
-             f"({rep['decision']['fitted']['scenes']} scenes, {rep['decision']['fitted']['labelled_edges']} labelled edges)",
+    fit = rep["decision"]["fitted"]
+    lines = [f"interaction decision on {fit['split']} ({fit['scenes']} scenes, {fit['labelled_edges']} labelled edges)",
              "", "| rule | threshold | GOING P / R / F1 | YIELDING P / R / F1 | macro F1 (G, Y) |",
              "|---|---|---|---|---|"]
     for name, r in rep["rows"].items():

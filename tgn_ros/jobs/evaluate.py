@@ -28,8 +28,9 @@ RecurrentGraphDecoder get as edge probabilities (an override through ``decode``)
 autolabelled interaction of every labelled edge of the model's graph, one-hot (the model's own
 probabilities on the other edges); ``hard`` = the one-hot of the model's own most likely class on
 every edge (the control: one-hot inputs the decoder never saw in training, without new
-information; "most likely" = the model's own decision, its calibrated rule when it has one).  The trajectory columns show what the decoder makes of them; the interaction
-columns stay those of the model's own predictions.  Other models run unchanged.
+information; "most likely" = the model's own decision, its calibrated rule when it has one).
+The trajectory columns show what the decoder makes of them; the interaction columns stay those
+of the model's own predictions.  Other models run unchanged.
 
 ``--resume``: each model's metrics are also kept in ``OUT/cache/`` under a key of everything they
 depend on (model file bytes, dataset manifest, split, scene limit, precision in effect, edge probs, the

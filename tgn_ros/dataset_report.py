@@ -211,7 +211,8 @@ WINDOWS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0)
 
 def label_samples(record, config: PipelineConfig, stride: float):
     """Per sample of ``record`` (built with the v1 labels): (v1 labels (K,), v2 labels (K,), v1 gaps (K,),
-    v2 diagnostics) over its K actor -> actor edges."""
+    v2 diagnostics, (look-ahead positions (A, 1 + L, 2), mask (A, 1 + L), pairs (2, K), stamp)) over
+    its K actor -> actor edges."""
     for b in build_scenario_samples(record, config, stride=stride, labels="v1"):
         if not b.num_edges:
             continue
@@ -231,7 +232,7 @@ def label_samples(record, config: PipelineConfig, stride: float):
         diag: Dict[str, np.ndarray] = {}
         v2 = label_interactions_v2(pos, mask, sizes, pairs, dt=dt, headings=b.node_poses[actors, 2].astype(np.float64),
                                    horizon=config.history.horizon * dt, diagnostics=diag)
-        yield b.edge_labels[aa], v2, np.abs(t1[:, 0] - t1[:, 1]), diag
+        yield b.edge_labels[aa], v2, np.abs(t1[:, 0] - t1[:, 1]), diag, (pos, mask, pairs, float(b.scene_stamps[0]))
 
 
 def compare_labels(bags: Sequence[str], out_dir: str, stride: float = 2.0,
@@ -254,12 +255,20 @@ def compare_labels(bags: Sequence[str], out_dir: str, stride: float = 2.0,
     gaps_v2_pos: List[np.ndarray] = []
     stops = 0
     scenes = 0
+    examples: Dict[str, tuple] = {}
     names = []
     for bag in bags:
         record = read_scenario(bag)
         names.append(record.name)
-        for v1, v2, g1, d in label_samples(record, config, stride):
+        for v1, v2, g1, d, (pos, mask, pairs, stamp) in label_samples(record, config, stride):
             scenes += 1
+            for key, sel in _example_kinds(v1, v2, d):
+                hit = np.flatnonzero(sel)
+                if key not in examples and len(hit):
+                    e = int(hit[0])
+                    i, j = pairs[:, e]
+                    examples[key] = (record.map_data, pos[[i, j]], mask[[i, j]], int(v1[e]), int(v2[e]),
+                                     float(d["gap"][e]), f"{record.name} t={stamp:.0f} s")
             k1 = np.where(v1 < 0, 3, v1)
             k2 = np.where(v2 < 0, 3, v2)
             counts["v1"] += np.bincount(k1, minlength=4)[:4]
@@ -324,10 +333,67 @@ def compare_labels(bags: Sequence[str], out_dir: str, stride: float = 2.0,
     fig.savefig(os.path.join(out_dir, "labels_gaps.png"), dpi=100)
     plt.close(fig)
     lines += ["", "![gaps](labels_gaps.png)", ""]
+    if examples:
+        _render_examples(examples, os.path.join(out_dir, "labels_examples.png"))
+        lines += ["## Examples", "", "One pair per kind (the first met): both actors' look-ahead paths (12 s), the "
+                  "dot at the current position, the cross at 6 s; labels of the first actor towards the second.",
+                  "", "![examples](labels_examples.png)", ""]
     path = os.path.join(out_dir, "labels_v1_v2.md")
     with open(path, "w") as f:
         f.write("\n".join(lines))
     return path
+
+
+_KINDS = ("v2 GOING by the gap window", "v2 GOING by the stop rule", "v1 GOING, v2 IGNORING",
+          "v1 GOING, v2 unlabelled", "v2 IGNORING, same-lane following", "v2 unlabelled, near miss")
+_NAMES = {-1: "unlabelled", 0: "IGNORING", 1: "GOING", 2: "YIELDING"}
+
+
+def _example_kinds(v1, v2, d):
+    """(kind, (K,) bool) for the example pictures."""
+    waits = d["waits"][:, 0] | d["waits"][:, 1]
+    return [(_KINDS[0], (v2 == 1) & ~waits), (_KINDS[1], (v2 == 1) & waits), (_KINDS[2], (v1 == 1) & (v2 == 0)),
+            (_KINDS[3], (v1 == 1) & (v2 < 0)), (_KINDS[4], (v2 == 0) & d["following"] & d["near"]),
+            (_KINDS[5], (v2 < 0) & d["near"] & ~d["conflict"])]
+
+
+def _render_examples(examples: Dict[str, tuple], png: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    kinds = [k for k in _KINDS if k in examples]
+    cols = 3
+    rows = (len(kinds) + cols - 1) // cols
+    fig, axs = plt.subplots(rows, cols, figsize=(5 * cols, 5 * rows), squeeze=False)
+    for ax in axs.ravel():
+        ax.set_axis_off()
+    for ax, kind in zip(axs.ravel(), kinds):
+        map_data, pos, mask, l1, l2, gap, where = examples[kind]
+        ax.set_axis_on()
+        pts = pos[mask]
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        half = 0.5 * float(np.max(hi - lo)) + 10.0
+        for lane in map_data.lanes:
+            for bnd in (lane.left_boundary, lane.right_boundary):
+                if np.min(np.max(np.abs(bnd - centre), axis=1)) < 1.5 * half:
+                    ax.plot(*bnd.T, color="0.85", lw=0.5)
+        for k, colour in ((0, "tab:blue"), (1, "tab:orange")):
+            p = pos[k, mask[k]]
+            ax.plot(*p.T, color=colour, lw=1.5)
+            ax.plot(*pos[k, 0], "o", color=colour, ms=6)
+            if mask[k, 12]:
+                ax.plot(*pos[k, 12], "x", color=colour, ms=7)
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_aspect("equal")
+        gap_text = f", gap {gap:.1f} s" if np.isfinite(gap) else ""
+        ax.set_title(f"{kind}\n{where}\nblue towards orange: v1 {_NAMES[l1]}, v2 {_NAMES[l2]}{gap_text}", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
 
 
 def main(argv: Optional[List[str]] = None) -> int:

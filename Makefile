@@ -8,7 +8,7 @@ PIP_STAMP := $(VENV)/.installed
 STAMP := $(VENV)/.interfaces
 INTERFACE_SOURCES := $(shell find interfaces -type f -not -path '*/__pycache__/*')
 
-.PHONY: ablations-full oracle-val venv demo test bench model model-e7 ablations clean
+.PHONY: ablations-full oracle-val venv demo test bench model model-e7 ablations real-eval clean
 
 venv: $(STAMP)
 
@@ -42,12 +42,34 @@ bench: $(STAMP)
 GRAPH := --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5
 TRAIN := --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 $(GRAPH)
 
-# the shipped model from seeds (each step resumes where it stopped)
+# real-traffic robustness of the shipped model's fine-tuning (tgn_ros.augment; chosen on validation)
+AUGMENT := --element-drop-prob 0.3 --state-noise-pos 0.2 --state-noise-vel 0.3 --state-drop-prob 0.1
+
+# the shipped model from seeds (each step resumes where it stopped): 10 epochs on SUMO, 3 epochs of
+# fine-tuning with the augmentations at a third of the learning rate, export, interaction rule
+# fitted on the validation split
 model: $(STAMP)
 	$(TGN) simulate --preset full --out work_data/sim --workers 2
 	$(TGN) build-dataset --bags work_data/sim --out work_data/ds_full --resolution 1.0 --stride 1.0 --workers 2
 	$(TGN) train --data work_data/ds_full --preset tgn_fast --out runs/tgn_r80k8 --epochs 10 $(TRAIN)
-	$(TGN) export runs/tgn_r80k8/best.pt --out tgn_ros/data/model.pt
+	$(TGN) train --data work_data/ds_full --preset tgn_fast --init runs/tgn_r80k8/best.pt --out runs/ft_aug \
+	  --epochs 3 --lr 3e-4 --keep-epochs $(TRAIN) --threads 1 $(AUGMENT)
+	$(TGN) export runs/ft_aug/best.pt --out work_data/model_uncalibrated.pt
+	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_full --out tgn_ros/data/model.pt
+
+# real traffic (the data is not in the repository; see results/real/README.md):
+#   make real-eval TAFBW=<TAF-BW dataset folder> NGSIM=<NGSIM CommonRoad folder>
+# imports both, then scores the shipped model against constant velocity / acceleration / CTRV on
+# the validation and test splits into results/real/
+real-eval: $(STAMP)
+	@test -n "$(TAFBW)" -a -n "$(NGSIM)" || { echo "usage: make real-eval TAFBW=<folder> NGSIM=<folder>"; exit 2; }
+	$(TGN) import tafbw $(TAFBW) --out work_data/real/tafbw
+	$(TGN) import ngsim $(NGSIM) --out work_data/real/ngsim
+	for split in val test; do \
+	  $(TGN) real-eval --data work_data/real/tafbw --split $$split --out results/real/tafbw_$$split --no-progress && \
+	  $(TGN) real-eval --data work_data/real/ngsim --split $$split --out results/real/ngsim_$$split --no-progress \
+	  || exit 1; \
+	done
 
 # the shipped model's run stopped after 7 epochs (same data, flags and seed; the learning rate is
 # constant, so these are its first 7 epochs): the 7-epoch row 0 of oracle-val (needs `make model`'s

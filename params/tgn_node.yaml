@@ -50,6 +50,11 @@
     # seconds: when a cycle takes longer, the next cycles keep fewer actors (nearest to the ego first)
     # until cycles fit again; 0 = off
     cycle_budget: 0.0
+    # m/s^2: a predicted path that gets farther than a vehicle accelerating at this rate from its
+    # current speed is replaced by constant velocity (counted: output.fallback_implausible); 0 = off
+    max_predicted_accel: 2.0
+    # constant velocity for actors whose map raster shows no vehicle lane (output.fallback_off_map)
+    off_map_fallback: false
     # message type of ~/input/objects: markers (MarkerArray) | odometry (nav_msgs/Odometry) |
     # autoware (autoware_perception_msgs/TrackedObjects)
     objects_type: markers

@@ -81,6 +81,7 @@ from msg_adapters.outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_WARN, encode_diag
 from .allocator import keep_freed_memory
 from .history import InputBounds
 from .map_format import MapData, MapFormatError, load_map
+from .model.kinematic_fallback import FallbackSpec
 from .model.precision import PRECISIONS
 from .paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path  # noqa: F401 (re-exported)
 from .predictions import Predictions
@@ -152,6 +153,11 @@ PARAMS = (
               "~20x faster); false = rclpy message objects (same content)"),
     ParamSpec("map_encoder_precision", "auto", "CNN precision: auto = bfloat16 where the CPU has AMX / "
               "AVX512-BF16, else float32", choices=PRECISIONS),
+    ParamSpec("max_predicted_accel", FallbackSpec.max_accel, "m/s^2: a predicted path that gets farther than a "
+              "vehicle accelerating at this rate is replaced by constant velocity (output.fallback_implausible); "
+              "0 = off", 0.0, 100.0),
+    ParamSpec("off_map_fallback", FallbackSpec.off_map, "constant velocity for actors whose map raster shows "
+              "no vehicle lane (output.fallback_off_map)"),
 )
 
 
@@ -160,6 +166,7 @@ PARAMS = (
 RUNTIME_PARAMS = frozenset({
     "rate_hz", "ego_id", "element_actor_radius", "ego_radius", "max_actors", "position_margin",
     "max_object_size", "max_speed", "max_objects_per_message", "max_stamp_skew", "cycle_budget",
+    "max_predicted_accel", "off_map_fallback",
 })
 MIN_ACTOR_CAP = 16  # cycle_budget never lowers the actor cap below this
 
@@ -382,6 +389,7 @@ class TgnNode(Node):
         self._actor_cap = cap
         self._use_config(config)
         self.predictor.pipeline.ego_id = prm["ego_id"] or None
+        self.predictor.fallback = fallback_spec(prm)
 
     def _use_config(self, config) -> None:
         """The pipeline configuration for the next cycles (graph thresholds / actor cap changed)."""
@@ -493,7 +501,8 @@ class TgnNode(Node):
                               torch_threads=int(prm["torch_threads"]), graph_overrides=graph,
                               history_overrides=history, node_bucket=int(prm["node_bucket"]),
                               edge_bucket=int(prm["edge_bucket"]),
-                              map_encoder_precision=str(prm["map_encoder_precision"]))
+                              map_encoder_precision=str(prm["map_encoder_precision"]),
+                              fallback=fallback_spec(prm))
         predictor.pipeline.ego_id = prm["ego_id"] or None
         return predictor
 
@@ -698,6 +707,9 @@ class TgnNode(Node):
                 result.elements = int(built[0].meta.get("num_elements", 0))
                 objects = live_objects(self._objects, stamp, float(self.params["max_track_age"]))
             pred = self.predictor.infer(built[0], stamp, build_timings)
+            if pred.fallback:
+                with self._lock:
+                    self._counts.update(Counter(f"output.fallback_{r}" for r in pred.fallback if r))
             pred, non_finite = drop_non_finite(pred)
             if non_finite:
                 with self._lock:
@@ -834,6 +846,11 @@ class TgnNode(Node):
         return out
 
 
+def fallback_spec(prm: Dict[str, object]) -> FallbackSpec:
+    """The kinematic fallback of the node parameters ``max_predicted_accel`` / ``off_map_fallback``."""
+    return FallbackSpec(max_accel=float(prm["max_predicted_accel"]), off_map=bool(prm["off_map_fallback"]))
+
+
 def drop_non_finite(pred: Predictions):
     """``pred`` without what holds NaN/inf: actors whose positions or velocities (A, T, 2) are not
     all finite (and their edges), edges whose probabilities (E, 3) are not, lights whose
@@ -854,7 +871,8 @@ def drop_non_finite(pred: Predictions):
         velocities=pred.velocities[ia], edge_src=[pred.edge_src[i] for i in ie],
         edge_dst=[pred.edge_dst[i] for i in ie], edge_probs=pred.edge_probs[ie],
         light_ids=[pred.light_ids[i] for i in il], light_probs=pred.light_probs[il],
-        light_input=[pred.light_input[i] for i in il])
+        light_input=[pred.light_input[i] for i in il],
+        fallback=[pred.fallback[i] for i in ia] if pred.fallback else [])
     return pred, {k: v for k, v in drops.items() if v}
 
 

@@ -14,6 +14,9 @@ Shapes (A actors, T horizon steps = 12, E edges, L light nodes):
 * ``light_probs``      (L, 3) float64 RED / YELLOW / GREEN probabilities
 * ``light_input``      list of L ``LightState`` seen in the input (UNKNOWN when hidden/stale)
 * ``timings``          stage -> seconds, filled by whoever runs the pipeline
+* ``fallback``         per actor "" (the model's prediction), or why the path is the kinematic
+                       fallback instead ("implausible", "off_map"; ``tgn_ros.model.kinematic_fallback``);
+                       empty when no fallback was applied
 * ``interaction_decision``  the model's calibrated ``InteractionDecision`` (``tgn_ros.interaction_decision``)
                        or None; ``edge_labels`` uses it (the ``Predictor`` sets it from the model's metadata)
 """
@@ -45,6 +48,7 @@ class Predictions:
     light_probs: np.ndarray
     light_input: List[LightState]
     timings: Dict[str, float] = field(default_factory=dict)
+    fallback: List[str] = field(default_factory=list)
     interaction_decision: Optional[InteractionDecision] = None
 
     @property

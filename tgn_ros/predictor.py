@@ -9,12 +9,14 @@ from __future__ import annotations
 import time
 from typing import Dict, Optional
 
+import numpy as np
 import torch
 
 from .config import PipelineConfig
 from .interaction_decision import InteractionDecision
 from .map_format import MapData
 from .model.export import LoadedModel
+from .model.kinematic_fallback import FallbackSpec, apply_fallback, reason_names
 from .model.precision import set_map_encoder_precision
 from .model.postprocess import to_predictions
 from .pipeline import ScenePipeline
@@ -38,12 +40,15 @@ class Predictor:
     run in eval mode); both are cut from the outputs.
     ``map_encoder_precision``: ``tgn_ros.model.precision`` (the node passes its parameter, default
     auto; the library default float32 is the reference evaluation's).
+    ``fallback``: when the output of an actor is replaced by constant velocity
+    (``tgn_ros.model.kinematic_fallback``; ``Predictions.fallback`` names the reason).
     """
 
     def __init__(self, model: LoadedModel, map_data: MapData, fixed_frame: str = "map",
                  torch_threads: int = 1, graph_overrides: Optional[Dict[str, object]] = None,
                  history_overrides: Optional[Dict[str, object]] = None, node_bucket: int = 16,
-                 edge_bucket: int = 128, map_encoder_precision: str = "float32"):
+                 edge_bucket: int = 128, map_encoder_precision: str = "float32",
+                 fallback: FallbackSpec = FallbackSpec()):
         cfg = model.pipeline_config
         if graph_overrides or history_overrides:
             d = cfg.to_dict()
@@ -63,6 +68,7 @@ class Predictor:
         # the precision in effect (float32 for models without a CNN or exported without the option)
         self.map_encoder_precision = set_map_encoder_precision(model.module, map_encoder_precision)
         self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame)
+        self.fallback = fallback
         # the calibrated interaction rule of the model's metadata (None: argmax labels)
         self.interaction_decision = InteractionDecision.from_meta(model.meta)
 
@@ -93,7 +99,12 @@ class Predictor:
         with torch.inference_mode(), torch.jit.optimized_execution(False):
             outputs = self.run_model(batch.to_tensors())
         t1 = time.perf_counter()
+        outputs = dict(outputs)
+        outputs["traj"], reason = apply_fallback(outputs["traj"].numpy(), batch.past_states, batch.rasters,
+                                                 batch.is_actor, self.config.history.dt, self.fallback)
         pred = to_predictions(batch, outputs, frame_id=self.fixed_frame, dt=self.config.history.dt)[0]
+        if reason.any():
+            pred.fallback = reason_names(reason[np.asarray(batch.is_actor, bool)])
         pred.interaction_decision = self.interaction_decision
         t2 = time.perf_counter()
         timings.update(inference=t1 - t0, postprocess=t2 - t1)

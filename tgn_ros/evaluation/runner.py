@@ -15,6 +15,7 @@ import numpy as np
 
 from ..dataset import ScenarioRecord
 from ..model.export import LoadedModel, ModelLoadError, load_model, model_from_checkpoint
+from ..model.kinematic_fallback import FallbackSpec
 from ..predictions import Predictions
 from ..predictor import Predictor
 
@@ -42,10 +43,12 @@ def cycle_stamps(record: ScenarioRecord, period: float) -> np.ndarray:
 
 
 def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0.5,
-                   predictor: Optional[Predictor] = None) -> List[Predictions]:
-    """``Predictions`` of every cycle of ``record`` (module docstring)."""
+                   predictor: Optional[Predictor] = None, fallback: FallbackSpec = FallbackSpec()
+                   ) -> List[Predictions]:
+    """``Predictions`` of every cycle of ``record`` (module docstring); ``fallback``: the
+    kinematic fallback of the Predictor (``tgn_ros.model.kinematic_fallback``)."""
     pred = predictor or Predictor(model, record.map_data, fixed_frame=record.map_data.frame_id or "map",
-                                  torch_threads=0, node_bucket=1, edge_bucket=1)
+                                  torch_threads=0, node_bucket=1, edge_bucket=1, fallback=fallback)
     ego = record.info.get("ego_track_id")
     pred.pipeline.ego_id = str(ego) if ego is not None else None
     out: List[Predictions] = []

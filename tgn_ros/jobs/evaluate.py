@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import functools
 import hashlib
 import json
@@ -55,6 +56,7 @@ import numpy as np
 from ..config import PipelineConfig
 from ..geometry import node_to_map_points
 from ..interaction_decision import InteractionDecision, decide, pair_margins
+from ..model.kinematic_fallback import FallbackSpec, apply_fallback
 from ..model.precision import PRECISIONS
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, NodeType
 
@@ -108,7 +110,8 @@ def code_digest() -> str:
 
 
 def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, precision: str,
-              edge_probs: str = "predicted") -> str:
+              edge_probs: str = "predicted", fallback: FallbackSpec = FallbackSpec(max_accel=0.0, off_map=False)
+              ) -> str:
     """Hex digest of everything a model's metrics depend on (see the module docstring);
     ``precision`` = the map-encoder precision in effect."""
     h = hashlib.sha256(code_digest().encode())
@@ -120,7 +123,8 @@ def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, preci
         h.update(f.read())
     h.update(json.dumps([m.name, m.model_cfg.to_dict() if hasattr(m.model_cfg, "to_dict") else str(m.model_cfg),
                          m.pipeline_cfg.to_dict(), split, int(max_scenes), precision]
-                        + ([] if edge_probs == "predicted" else [edge_probs]),
+                        + ([] if edge_probs == "predicted" else [edge_probs])
+                        + ([] if not fallback.active else [dataclasses.asdict(fallback)]),
                         sort_keys=True, default=str).encode())
     return h.hexdigest()[:20]
 
@@ -270,7 +274,8 @@ def hard_edge_probs(predicted: np.ndarray, labels: Optional[np.ndarray] = None) 
 
 
 def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
-              edge_probs: str = "predicted", accumulator: Optional[Accumulator] = None
+              edge_probs: str = "predicted", accumulator: Optional[Accumulator] = None,
+              fallback: FallbackSpec = FallbackSpec(max_accel=0.0, off_map=False)
               ) -> Tuple[Dict[str, object], list]:
     """Metrics of one model over the first ``max_scenes`` scenes (0 = all); ``edge_probs``
     "oracle" / "hard": what the typed decoder gets instead of its own probabilities (module docstring).
@@ -306,6 +311,9 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
                 forced = m.module.decode(tensors["node_types"], tensors["node_poses"], tensors["past_states"],
                                          tensors["rasters"], tensors["edge_index"], probs, None)
                 out["traj"] = forced["traj"].numpy()  # interaction / light columns: the model's own
+            if m.model_cfg.model_kind != "constvel":
+                out["traj"], _ = apply_fallback(out["traj"], b.past_states, b.rasters, b.is_actor,
+                                                m.model_cfg.dt, fallback)
             acc.add(b, out, has_i, has_l, dropped)
             if len(kept) < 3 and b.num_edges and (b.edge_labels > 0).any():
                 first = int(b.node_scene[b.edge_index[0, int(np.argmax(b.edge_labels > 0))]])
@@ -460,6 +468,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--map-encoder-precision", choices=PRECISIONS, default="float32",
                    help="CNN precision of every model (tgn_ros.model.precision; float32 = the reference, "
                         "the node defaults to auto)")
+    p.add_argument("--max-predicted-accel", type=float, default=FallbackSpec.max_accel,
+                   help="kinematic fallback envelope (m/s^2, 0 = off; default: the node's "
+                        "max_predicted_accel), tgn_ros.model.kinematic_fallback")
+    p.add_argument("--off-map-fallback", action="store_true",
+                   help="constant velocity where the raster shows no vehicle lane (the node's off_map_fallback)")
     p.add_argument("--edge-probs", choices=EDGE_PROBS, default="predicted",
                    help="oracle: the typed decoder gets the autolabelled interactions, hard: the one-hot of its "
                         "own (a diagnostic for the validation split; module docstring)")
@@ -511,14 +524,15 @@ def main(argv: Optional[List[str]] = None) -> int:
             break
         if ds is None:
             return 2
-        key = cache_key(m, d, args.split, args.max_scenes, m.precision, args.edge_probs)
+        fallback = FallbackSpec(max_accel=args.max_predicted_accel, off_map=args.off_map_fallback)
+        key = cache_key(m, d, args.split, args.max_scenes, m.precision, args.edge_probs, fallback)
         cached = os.path.join(args.out, "cache", f"{key}.json")
         if args.resume and os.path.isfile(cached):
             with open(cached, encoding="utf-8") as f:
                 r, kept = json.load(f), []
             print(f"tgn evaluate: {m.name}: metrics from {cached}", file=sys.stderr)
         else:
-            r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes, args.edge_probs)
+            r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes, args.edge_probs, fallback=fallback)
             os.makedirs(os.path.dirname(cached), exist_ok=True)
             with open(cached + ".tmp", "w", encoding="utf-8") as f:
                 json.dump(r, f, default=lambda o: o.tolist())  # numpy scalars / arrays; NaN kept

@@ -37,6 +37,7 @@ from ..evaluation.subsets import SUBSETS, markdown_table, subset_metrics
 from ..evaluation.kinematic import BASELINES
 from ..importers.recording import import_tafbw
 from ..metrics import finite_or_none
+from ..model.kinematic_fallback import FallbackSpec
 from ..render import bar_chart
 from ..paths import DEFAULT_MODEL, package_data_path
 
@@ -84,7 +85,8 @@ def merge_models(per_model: Dict[str, SampleSet]) -> SampleSet:
                      first.max_displacement[sel], first.element_distance[sel], [first.recording[i] for i in rows])
 
 
-def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True) -> SampleSet:
+def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True,
+                  fallback: FallbackSpec = FallbackSpec()) -> SampleSet:
     """Every bag through every model (module docstring); the merged ``SampleSet``."""
     loaded = {name: load_any_model(path) for name, path in models.items()}
     per_model: Dict[str, List[SampleSet]] = {n: [] for n in models}
@@ -94,7 +96,7 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
         elems = np.array([e.position for e in rec.map_data.elements]).reshape(-1, 2)
         for name, lm in loaded.items():
             with torch.inference_mode():
-                preds = predict_record(rec, lm)
+                preds = predict_record(rec, lm, fallback=fallback)
             per_model[name].append(collect_samples(preds, gt, name, elems, recording=os.path.relpath(bag)))
     return merge_models({n: concat(v) for n, v in per_model.items()})
 
@@ -115,6 +117,10 @@ def main(argv: Optional[List[str]] = None) -> int:
                     help="NAME=PATH (exported model or checkpoint); default the shipped model")
     ap.add_argument("--out", required=True)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--max-predicted-accel", type=float, default=FallbackSpec.max_accel,
+                    help="kinematic fallback envelope (m/s^2, 0 = off; the node's max_predicted_accel)")
+    ap.add_argument("--off-map-fallback", action="store_true",
+                    help="constant velocity where the map shows no vehicle lane (the node's off_map_fallback)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     torch.set_num_threads(max(1, args.threads))
@@ -127,16 +133,18 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 1
     models = dict(args.model) or {"shipped": package_data_path(DEFAULT_MODEL)}
     t0 = time.perf_counter()
-    samples = evaluate_bags(bags, models, progress=not args.no_progress)
+    fallback = FallbackSpec(max_accel=args.max_predicted_accel, off_map=args.off_map_fallback)
+    samples = evaluate_bags(bags, models, progress=not args.no_progress, fallback=fallback)
     metrics = subset_metrics(samples)
     wall = time.perf_counter() - t0
     os.makedirs(args.out, exist_ok=True)
     lines = [f"# Real traffic: {args.split} split", "",
-             f"{len(bags)} recordings, {int(samples.scored.sum())} scored samples (actors with a full 6 s future "
-             f"and a position 0.5 s before), {wall:.0f} s.", ""] + markdown_table(metrics)
+             f"{len(bags)} recordings, {int(samples.scored.sum())} scored samples (predicted actors with a full "
+             f"6 s future), kinematic fallback: max_predicted_accel {fallback.max_accel:g} m/s^2, off-map "
+             f"{'on' if fallback.off_map else 'off'}; {wall:.0f} s.", ""] + markdown_table(metrics)
     with open(os.path.join(args.out, "eval_table.md"), "w", encoding="utf-8") as f:
         f.write("\n".join(lines) + "\n")
-    doc = {"split": args.split, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
+    doc = {"split": args.split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map}, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
            "scored_samples": int(samples.scored.sum()), "metrics": metrics}
     with open(os.path.join(args.out, "eval.json"), "w", encoding="utf-8") as f:
         json.dump(finite_or_none(doc), f, indent=1)

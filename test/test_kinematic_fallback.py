@@ -1,0 +1,48 @@
+"""Kinematic fallback of implausible or off-map predictions (tgn_ros.model.kinematic_fallback)."""
+import numpy as np
+
+from tgn_ros.model.kinematic_fallback import FallbackSpec, apply_fallback, fallback_reasons
+
+DT = 0.5
+T = DT * np.arange(1, 13)
+
+
+def _inputs(speeds):
+    n = len(speeds)
+    past = np.zeros((n, 5, 6), np.float32)
+    past[:, :, 4:6] = 1.0
+    past[:, -1, 3] = speeds                      # velocity along the heading (node frame y)
+    rasters = np.zeros((n, 7, 8, 8), np.uint8)
+    rasters[:, 6, 4, 4] = 255                     # a vehicle lane in every raster
+    return past, rasters
+
+
+def test_implausible_paths_fall_back_to_constant_velocity():
+    past, rasters = _inputs([0.0, 10.0, 10.0])
+    traj = np.zeros((3, 12, 4), np.float32)
+    traj[0, :, 1] = 0.5 * 4.0 * T ** 2                # a standing car at 4 m/s^2: beyond 2 m/s^2
+    traj[1, :, 1] = 10.0 * T + 0.5 * 1.0 * T ** 2     # 10 m/s gently accelerating: plausible
+    traj[2, :, 1] = 10.0 * T + 0.5 * 3.0 * T ** 2     # 10 m/s at 3 m/s^2: beyond
+    out, reason = apply_fallback(traj, past, rasters, np.ones(3, bool), DT, FallbackSpec(max_accel=2.0))
+    assert reason.tolist() == [1, 0, 1]
+    np.testing.assert_allclose(out[0], 0.0)
+    np.testing.assert_allclose(out[1], traj[1])
+    np.testing.assert_allclose(out[2, :, 1], 10.0 * T, rtol=1e-6)
+    np.testing.assert_allclose(out[2, :, 3], 10.0)
+    # off: nothing changes
+    same, none = apply_fallback(traj, past, rasters, np.ones(3, bool), DT, FallbackSpec(max_accel=0.0))
+    assert not none.any() and same is traj
+
+
+def test_off_map_and_elements():
+    past, rasters = _inputs([5.0, 5.0])
+    rasters[0] = 0                                   # no vehicle lane around actor 0
+    traj = np.zeros((2, 12, 4), np.float32)
+    traj[:, :, 1] = 5.0 * T
+    spec = FallbackSpec(max_accel=2.0, off_map=True)
+    assert fallback_reasons(traj, past, rasters, np.array([True, True]), DT, spec).tolist() == [2, 0]
+    # elements are never changed
+    assert fallback_reasons(traj, past, rasters, np.array([False, False]), DT, spec).tolist() == [0, 0]
+    nan = traj.copy()
+    nan[1, 3, 0] = np.nan
+    assert fallback_reasons(nan, past, rasters, np.array([True, True]), DT, FallbackSpec()).tolist() == [0, 1]

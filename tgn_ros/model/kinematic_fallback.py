@@ -1,0 +1,87 @@
+"""Kinematic fallback: constant velocity for actors whose learned prediction is not to be trusted.
+
+Applied to the model's node-frame output (``traj`` (N, T, 4)) by every consumer of model outputs
+-- the ``Predictor`` (node, replay, real-traffic evaluation) and ``tgn evaluate`` -- through
+``apply_fallback``.  An actor falls back (``FallbackSpec``) when
+
+* ``implausible``: its predicted path gets farther from the current position than a vehicle can
+  go, |p_k| > |v0| t_k + a t_k^2 / 2 + ``margin`` at some step k, with v0 the current velocity
+  estimate of the input and a = ``max_accel`` (m/s^2; 0 = no check): a rollout that left the
+  training distribution (a standing car sent off at full throttle).  A new track without an
+  input velocity has v0 = 0 (the history cannot estimate it yet), so its envelope is that of a
+  standing car: real trackers start many tracks on standing cars, and with a tracker velocity in
+  the input (Odometry, Autoware) v0 is known from the first observation;
+* ``off_map``: its map raster has no vehicle motion path (channel ``VEHICLE_PATHS``): the map does
+  not cover where it drives, so the map-based prediction has nothing to go on.
+
+The fallback is constant velocity in the actor's node frame: p_k = v0 t_k, v_k = v0.  Elements are
+never changed.  ``Predictions.fallback`` names the reason per actor ("" when the model's
+prediction is used), and the node counts them in ``/diagnostics``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import List, Tuple
+
+import numpy as np
+
+VEHICLE_PATHS = 6  # index of "vehicle_motion_paths" in config.MAP_CHANNELS
+REASONS = ("", "implausible", "off_map")
+
+
+@dataclass(frozen=True)
+class FallbackSpec:
+    max_accel: float = 2.0      # m/s^2 envelope of a plausible path; 0 = no plausibility check
+    margin: float = 1.0         # m added to the envelope
+    off_map: bool = False       # constant velocity where the raster shows no vehicle lane
+
+    @property
+    def active(self) -> bool:
+        return self.max_accel > 0 or self.off_map
+
+
+def fallback_reasons(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndarray, is_actor: np.ndarray,
+                     dt: float, spec: FallbackSpec) -> np.ndarray:
+    """(N,) index into ``REASONS`` per node: traj (N, T, 4), past_states (N, H, 6), rasters
+    (N, C, H', W') uint8, is_actor (N,) bool."""
+    n, horizon = traj.shape[:2]
+    reason = np.zeros(n, np.int64)
+    if n == 0 or not spec.active:
+        return reason
+    actor = np.asarray(is_actor, bool)
+    if spec.off_map and rasters.shape[1] > VEHICLE_PATHS:
+        empty = ~(np.asarray(rasters[:, VEHICLE_PATHS]) > 0).reshape(n, -1).any(axis=1)
+        reason[actor & empty] = 2
+    if spec.max_accel > 0:
+        v0 = np.hypot(past_states[:, -1, 2], past_states[:, -1, 3]).astype(np.float64)
+        t = dt * np.arange(1, horizon + 1)
+        reach = v0[:, None] * t[None, :] + 0.5 * spec.max_accel * t[None, :] ** 2 + spec.margin
+        dist = np.hypot(traj[:, :, 0], traj[:, :, 1])
+        bad = actor & ((dist > reach).any(axis=1) | ~np.isfinite(traj).all(axis=(1, 2))) & (reason == 0)
+        reason[bad] = 1
+    return reason
+
+
+def constant_velocity_traj(past_states: np.ndarray, horizon: int, dt: float) -> np.ndarray:
+    """(N, T, 4) node-frame constant velocity from the current velocity of ``past_states``."""
+    v0 = past_states[:, -1, 2:4].astype(np.float64)
+    t = dt * np.arange(1, horizon + 1)
+    pos = v0[:, None, :] * t[None, :, None]
+    return np.concatenate([pos, np.broadcast_to(v0[:, None, :], pos.shape)], axis=2)
+
+
+def apply_fallback(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndarray, is_actor: np.ndarray,
+                   dt: float, spec: FallbackSpec) -> Tuple[np.ndarray, np.ndarray]:
+    """(traj with fallback rows replaced (N, T, 4), reason index per node (N,))."""
+    traj = np.asarray(traj)
+    reason = fallback_reasons(traj, past_states, rasters, is_actor, dt, spec)
+    if not reason.any():
+        return traj, reason
+    out = np.array(traj, dtype=np.float64, copy=True)
+    rows = np.flatnonzero(reason)
+    out[rows] = constant_velocity_traj(past_states[rows], traj.shape[1], dt)
+    return out.astype(traj.dtype), reason
+
+
+def reason_names(reason: np.ndarray) -> List[str]:
+    return [REASONS[int(r)] for r in reason]

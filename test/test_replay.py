@@ -178,3 +178,18 @@ def test_realtime_replay_paces_by_the_wall_clock(ci_bag, model, tmp_path):
 def test_bad_arguments(tmp_path, capsys):
     assert _replay([str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "o.mcap")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_replay_writes_a_foxglove_scene(replayed):
+    """The Foxglove SceneUpdate file beside the output bag: one update per cycle with paths."""
+    from mcap.reader import make_reader
+
+    from tgn_ros.jobs.replay import foxglove_path
+
+    path = foxglove_path(str(replayed))
+    assert os.path.isfile(path)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        schemas = {s.name for s in reader.get_summary().schemas.values()}
+        n = sum(1 for _ in reader.iter_messages())
+    assert "foxglove.SceneUpdate" in schemas and n > 0

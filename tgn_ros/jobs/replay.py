@@ -10,7 +10,9 @@ rclpy context (discovery off: nothing outside the process is seen or disturbed) 
 time (``use_sim_time``, ``/clock``).  Every output topic (``~/output/trajectories``,
 ``~/output/interactions``, ``~/output/traffic_lights``, ``~/output/markers``, ``~/output/objects``, ``/diagnostics``)
 is written to OUT.mcap (rosbag2-compatible MCAP, ``msg_adapters.bag.BagWriter``; log time = the
-header stamp).
+header stamp), and the predictions as Foxglove ``SceneUpdate`` messages (paths, interaction
+arrows, light states; Foxglove / Lichtblick's 3D panel does not draw ``MultiDOFJointTrajectory``)
+to ``<OUT stem>.foxglove.mcap`` (``tgn_ros.foxglove_scene``).
 
 Timing (cycle period P = 1 / ``rate_hz`` of the node, 0.5 s; boundaries are the multiples of P
 in bag log time, integer nanoseconds):
@@ -56,6 +58,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from tgn_ros.evaluation.ground_truth import GroundTruth
+from tgn_ros.foxglove_scene import SceneWriter, scene_update
 from tgn_ros.evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
 
 TOPIC_OBJECTS = "/tgn_node/input/objects"
@@ -163,8 +166,11 @@ def _output_types() -> Dict[str, str]:
 
 
 def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False,
-           keep_predictions: bool = False, progress: bool = True, speed: float = 1.0) -> ReplayResult:
+           keep_predictions: bool = False, progress: bool = True, speed: float = 1.0,
+           foxglove: bool = True) -> ReplayResult:
     """Replay ``bag`` through a ``TgnNode`` into ``out`` (see module doc); never leaves ``out`` open.
+    ``foxglove``: also write the predictions as Foxglove ``SceneUpdate`` messages to
+    ``foxglove_path(out)`` (``tgn_ros.foxglove_scene``; Foxglove / Lichtblick's 3D panel).
 
     Raises ``StartupError`` (from the node) for a bad model / map; a damaged input bag ends the
     replay early with ``ReplayResult.error`` set.
@@ -188,6 +194,7 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     node = session.node
     period_ns = int(round(NS / float(node.params["rate_hz"])))
     writer = None
+    scene = None
     try:
         check_input_topics(topics, session.input_topics)
         missing = sorted(set(session.input_topics) - set(topics))
@@ -202,6 +209,8 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
                  "/diagnostics": node.pub_diagnostics.topic_name}
         for key, type_str in _output_types().items():
             writer.add_topic(names[key], type_str)
+        if foxglove:
+            scene = SceneWriter(foxglove_path(out))
         wanted = set(session.input_topics)
 
         def record(res) -> None:
@@ -215,6 +224,8 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
                 result.error_cycles += int(res.level == LEVEL_ERROR)
                 if keep_predictions and res.predictions is not None:
                     result.predictions.append(res.predictions)
+                if scene is not None and res.predictions is not None:
+                    scene.write(scene_update(res.predictions, element_positions=node.element_positions), res.stamp_ns)
 
         node.cycle_listeners.append(record)
         bar = tqdm(desc="replay", unit="msg", disable=not progress, total=None)
@@ -269,10 +280,18 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
         try:
             session.close()
         finally:
-            if writer is not None:
-                with lock:
+            with lock:
+                if writer is not None:
                     writer.close()  # also after Ctrl-C: the output is a complete, readable bag
+                if scene is not None:
+                    scene.close()
     return result
+
+
+def foxglove_path(out: str) -> str:
+    """``<out stem>.foxglove.mcap``: the Foxglove scene file written beside a replay's output bag."""
+    stem = out[:-5] if out.endswith(".mcap") else out
+    return stem + ".foxglove.mcap"
 
 
 def replay_command(prog: str, bag: str, out: str, params: Dict[str, object],

@@ -10,10 +10,13 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import signal
+import subprocess
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional
 
 import numpy as np
+import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAINED_MODEL = os.path.join(ROOT, "tgn_ros", "data", "model.pt")
@@ -292,3 +295,42 @@ def small_predictions():
         edge_probs=np.array([[0.1, 0.7, 0.2], [0.2, 0.1, 0.7], [0.9, 0.05, 0.05]]),
         light_ids=[7, 8], light_probs=np.array([[0.1, 0.2, 0.7], [0.6, 0.3, 0.1]]),
         light_input=[LightState.UNKNOWN, LightState.GREEN])
+
+
+class Feed:
+    """Sim time of a ``Harness`` moving forward in 0.1 s steps; ``cycle()`` runs to the next
+    ``period`` boundary and returns that cycle's outputs and ``/diagnostics`` values."""
+
+    def __init__(self, h: "Harness", t: float, period: float = 0.5):
+        self.h, self.t, self.period = h, t, period
+
+    def step(self, objects=None, lights=None):
+        self.t = round(self.t + 0.1, 6)
+        self.h.advance(self.t)
+        self.h.publish(objects(self.t) if callable(objects) else objects,
+                       lights(self.t) if callable(lights) else lights)
+
+    def scene(self, steps: int = 3):
+        for _ in range(steps):
+            self.step(objects_msg, lights_msg)
+
+    def cycle(self):
+        nxt = round((math.floor(self.t / self.period + 1e-9) + 1) * self.period, 6)
+        self.t = nxt
+        self.h.advance(nxt)
+        out = self.h.wait_cycle(nxt)
+        return out, diag_values(out["diagnostics"])
+
+
+def stop_node_process(proc, timeout: float = 20.0) -> str:
+    """SIGINT a ``tgn_node`` subprocess and return its stderr; fails the test when it does not
+    exit within ``timeout`` s."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        pytest.fail(f"tgn_node did not exit within {timeout:g} s of SIGINT")
+    return err

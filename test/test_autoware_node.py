@@ -4,7 +4,6 @@ Autoware's topic names; an Autoware-format bag through ``tgn replay`` predicts t
 MarkerArray bag of the same scene."""
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -13,7 +12,8 @@ import numpy as np
 import pytest
 
 from node_helpers import (HIDDEN_LIGHT, INPUT_LIGHTS, ROOT, SCENE, T0, Harness, diag_values, domain_for_test,
-                          lights_msg, make_map, make_model, objects_msg, ros_domain, scene_observations)
+                          lights_msg, make_map, make_model, objects_msg, ros_domain, scene_observations,
+                          stop_node_process)
 
 AUTOWARE = {"objects_type": "autoware", "lights_type": "autoware"}
 AUTOWARE_TOPICS = {"objects": "/perception/object_recognition/tracking/objects",
@@ -163,14 +163,7 @@ def test_node_process_with_the_autoware_params_file_and_topic_names(files):
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            _, err = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
-            pytest.fail("tgn_node did not exit within 20 s of SIGINT")
+        err = stop_node_process(proc)
     assert proc.returncode == 0 and "Traceback" not in err, err[-3000:]
     assert "objects as autoware" in err
 

@@ -1,5 +1,4 @@
 """Dataset building from a real SUMO bag through the node's pipeline, labels and loading."""
-import json
 import os
 
 import numpy as np

@@ -14,7 +14,7 @@ DT = 0.5
 
 
 def test_constant_velocity_and_acceleration():
-    p0, p1, p2 = np.array([[10.0, 0.0]]), np.array([[5.0, 0.0]]), np.array([[0.0, 0.0]])
+    p0, p1 = np.array([[10.0, 0.0]]), np.array([[5.0, 0.0]])
     cv = constant_velocity(p0, p1, 12, DT)
     np.testing.assert_allclose(cv[0, :, 0], 10 + 10 * DT * np.arange(1, 13))
     # braking 10 -> 8 m/s in 0.5 s (a = -4 m/s^2): stops after 2 s, 10 + 8 * 2 - 4 * 4 / 2 = 18 m

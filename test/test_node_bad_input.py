@@ -2,11 +2,10 @@
 the node keeps publishing (in-process over DDS on sim time).  Bad model / map files are clear
 start-up errors naming the file."""
 import gzip
-import math
 
 import pytest
 
-from node_helpers import (SCENE, T0, Harness, diag_values, domain_for_test, lights_msg, make_map, make_model,
+from node_helpers import (SCENE, T0, Feed, Harness, domain_for_test, lights_msg, make_map, make_model,
                           objects_msg, stamp_ns)
 
 PERIOD = 0.5
@@ -16,34 +15,6 @@ PERIOD = 0.5
 def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("bad_input")
     return make_model(d), make_map(d)
-
-
-class Feed:
-    """Sim time moving forward in 0.1 s steps; ``cycle()`` runs to the next 0.5 s boundary."""
-
-    def __init__(self, h: Harness, t: float):
-        self.h, self.t = h, t
-
-    def step(self, objects=None, lights=None, stamp_objects: bool = True):
-        self.t = round(self.t + 0.1, 6)
-        self.h.advance(self.t)
-        if callable(objects):
-            objects = objects(self.t)
-        if callable(lights):
-            lights = lights(self.t)
-        self.h.publish(objects, lights)
-
-    def scene(self, steps: int = 3):
-        for _ in range(steps):
-            self.step(objects_msg, lights_msg)
-
-    def cycle(self):
-        """Advance to the next boundary (no inputs) and return that cycle's outputs and counters."""
-        nxt = round((math.floor(self.t / PERIOD + 1e-9) + 1) * PERIOD, 6)
-        self.t = nxt
-        self.h.advance(nxt)
-        out = self.h.wait_cycle(nxt)
-        return out, diag_values(out["diagnostics"])
 
 
 @pytest.fixture(scope="module")

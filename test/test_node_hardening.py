@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from node_helpers import (SCENE, T0, Harness, diag_values, domain_for_test, lights_msg, make_map, make_model,
-                          objects_msg)
+from node_helpers import (SCENE, T0, Feed, Harness, diag_values, domain_for_test, lights_msg, make_map,
+                          make_model, objects_msg, stop_node_process)
 
 PERIOD = 0.5
 WARN, OK = b"\x01", b"\x00"
@@ -18,30 +18,6 @@ WARN, OK = b"\x01", b"\x00"
 def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("hardening")
     return make_model(d), make_map(d)
-
-
-class Feed:
-    """Sim time moving forward in 0.1 s steps; ``cycle()`` runs to the next 0.5 s boundary."""
-
-    def __init__(self, h: Harness, t: float):
-        self.h, self.t = h, t
-
-    def step(self, objects=None, lights=None):
-        self.t = round(self.t + 0.1, 6)
-        self.h.advance(self.t)
-        self.h.publish(objects(self.t) if callable(objects) else objects,
-                       lights(self.t) if callable(lights) else lights)
-
-    def scene(self, steps: int = 3):
-        for _ in range(steps):
-            self.step(objects_msg, lights_msg)
-
-    def cycle(self):
-        nxt = round((math.floor(self.t / PERIOD + 1e-9) + 1) * PERIOD, 6)
-        self.t = nxt
-        self.h.advance(nxt)
-        out = self.h.wait_cycle(nxt)
-        return out, diag_values(out["diagnostics"])
 
 
 @pytest.fixture(scope="module")
@@ -321,7 +297,6 @@ def test_node_process_takes_best_effort_inputs_and_counts_an_incompatible_subscr
     subscriber of the (volatile) outputs is counted and logged; an integer rate and an unknown
     parameter from the command line are accepted / warned about."""
     import os
-    import signal
     import subprocess
     import sys
     import time
@@ -387,14 +362,7 @@ def test_node_process_takes_best_effort_inputs_and_counts_an_incompatible_subscr
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            _, err = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
-            pytest.fail("tgn_node did not exit within 20 s of SIGINT")
+        err = stop_node_process(proc)
     assert proc.returncode == 0, err[-3000:]
     assert "Traceback" not in err, err[-3000:]
     assert "unknown parameters ignored: bogus_param" in err

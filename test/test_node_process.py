@@ -1,7 +1,6 @@
 """tgn_node as its own process (``python -m tgn_ros.node --ros-args --params-file ...``), fed over
 DDS from this test process, outputs checked, stopped with SIGINT: exit 0, no traceback."""
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -10,7 +9,7 @@ import pytest
 import yaml
 
 from node_helpers import (ROOT, SCENE, diag_values, domain_for_test, lights_msg, make_map, make_model,
-                          objects_msg)
+                          objects_msg, stop_node_process)
 
 
 @pytest.fixture(scope="module")
@@ -90,14 +89,7 @@ def test_node_process_publishes_and_stops_cleanly_on_sigint(files):
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            out, err = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, err = proc.communicate()
-            pytest.fail("tgn_node did not exit within 20 s of SIGINT")
+        err = stop_node_process(proc)
     assert proc.returncode == 0, err[-3000:]
     assert "Traceback" not in err, err[-3000:]
     assert "model " in err  # the start-up line names the model and map

@@ -38,7 +38,7 @@ from .config import GraphSpec, PipelineConfig
 from .edge_limits import edge_keep, has_actor_edge_limits
 from .geometry import map_to_node_points, map_to_node_vectors
 from .graph_batch import GraphBatch
-from .map_format import MapData, load_map
+from .map_format import MapData
 from .pipeline import ScenePipeline
 from .types import LightState, NodeType, NUM_NODE_TYPES
 

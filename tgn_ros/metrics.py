@@ -59,17 +59,6 @@ def trajectory_headings(positions: np.ndarray, yaw0: Optional[np.ndarray] = None
         d[:, 1:] = p[:, 1:] - p[:, :-1]
         d[:, 0] = d[:, 1]
     return motion_headings(d, MIN_MOTION, yaw0)
-    prev = np.zeros(a) if yaw0 is None else np.asarray(yaw0, np.float64).copy()
-    d = np.zeros((a, t, 2))
-    if t > 1:
-        d[:, 1:] = p[:, 1:] - p[:, :-1]
-        d[:, 0] = d[:, 1]
-    moving = np.hypot(d[..., 0], d[..., 1]) >= MIN_MOTION
-    ang = np.arctan2(d[..., 1], d[..., 0])
-    for k in range(t):
-        prev = np.where(moving[:, k], ang[:, k], prev)
-        out[:, k] = prev
-    return out
 
 
 def actor_discs(length: float, width: float) -> Tuple[np.ndarray, float]:

@@ -17,7 +17,7 @@ actor of the cycle takes part).
 """
 from __future__ import annotations
 
-from typing import Dict, List, Sequence
+from typing import Dict, List
 
 import numpy as np
 

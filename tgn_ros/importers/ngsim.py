@@ -16,7 +16,7 @@ from __future__ import annotations
 import glob
 import os
 import re
-from typing import Callable, Dict, List, Optional
+from typing import Callable, Dict, List
 
 from .commonroad import import_commonroad
 

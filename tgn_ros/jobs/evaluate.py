@@ -58,7 +58,7 @@ from ..geometry import node_to_map_points
 from ..interaction_decision import InteractionDecision, decide, pair_margins
 from ..model.kinematic_fallback import FallbackSpec, apply_fallback
 from ..model.precision import PRECISIONS
-from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, NodeType
+from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
 
 TARGET_SPEED_CHANGE = 5.0
 EDGE_PROBS = ("predicted", "oracle", "hard")  # --edge-probs (module docstring)

@@ -47,15 +47,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
-from collections import Counter
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
-
-import numpy as np
 
 from tgn_ros.evaluation.ground_truth import GroundTruth
 from tgn_ros.foxglove_scene import SceneWriter, scene_update

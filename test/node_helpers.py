@@ -322,6 +322,15 @@ class Feed:
         return out, diag_values(out["diagnostics"])
 
 
+def started_feed(h: "Harness", steps: int = 5) -> Feed:
+    """A ``Feed`` at ``T0`` after the first cycle and ``steps`` steps of the scene."""
+    f = Feed(h, T0)
+    h.advance(T0)
+    h.wait_cycle(T0)
+    f.scene(steps)
+    return f
+
+
 def stop_node_process(proc, timeout: float = 20.0) -> str:
     """SIGINT a ``tgn_node`` subprocess and return its stderr; fails the test when it does not
     exit within ``timeout`` s."""

@@ -5,8 +5,8 @@ import gzip
 
 import pytest
 
-from node_helpers import (SCENE, T0, Feed, Harness, domain_for_test, lights_msg, make_map, make_model,
-                          objects_msg, stamp_ns)
+from node_helpers import (SCENE, Harness, domain_for_test, lights_msg, make_map, make_model,
+                          objects_msg, stamp_ns, started_feed)
 
 PERIOD = 0.5
 
@@ -21,12 +21,8 @@ def files(tmp_path_factory):
 def feed(files):
     model, map_path = files
     h = Harness({"model_path": model, "map_path": map_path, "max_actors": 40}, domain_for_test(5))
-    f = Feed(h, T0)
-    h.advance(T0)
-    h.wait_cycle(T0)
-    f.scene(5)
     try:
-        yield f
+        yield started_feed(h)
     finally:
         h.close()
 

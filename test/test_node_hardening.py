@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from node_helpers import (SCENE, T0, Feed, Harness, diag_values, domain_for_test, lights_msg, make_map,
-                          make_model, objects_msg, stop_node_process)
+from node_helpers import (ROOT, SCENE, T0, Harness, diag_values, domain_for_test, lights_msg, make_map,
+                          make_model, objects_msg, started_feed, stop_node_process)
 
 PERIOD = 0.5
 WARN, OK = b"\x01", b"\x00"
@@ -25,12 +25,8 @@ def feed(files):
     model, map_path = files
     h = Harness({"model_path": model, "map_path": map_path, "position_margin": 100.0,
                  "max_objects_per_message": 2000}, domain_for_test(21))
-    f = Feed(h, T0)
-    h.advance(T0)
-    h.wait_cycle(T0)
-    f.scene(5)
     try:
-        yield f
+        yield started_feed(h)
     finally:
         h.close()
 
@@ -309,8 +305,6 @@ def test_node_process_takes_best_effort_inputs_and_counts_an_incompatible_subscr
     from rclpy.signals import SignalHandlerOptions
 
     from msg_adapters.node_types import DiagnosticArray, MarkerArray, MultiDOFJointTrajectory
-    from node_helpers import ROOT
-
     model, map_path = files
     domain = domain_for_test(22)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
@@ -373,8 +367,6 @@ def test_missing_params_file_is_fatal_without_a_traceback(tmp_path):
     import os
     import subprocess
     import sys
-
-    from node_helpers import ROOT
 
     missing = str(tmp_path / "no_such_params.yaml")
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_for_test(23)))

@@ -42,19 +42,24 @@ bench: $(STAMP)
 GRAPH := --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5
 TRAIN := --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 $(GRAPH)
 
-# real-traffic robustness of the shipped model's fine-tuning (tgn_ros.augment; chosen on validation)
-AUGMENT := --element-drop-prob 0.3 --state-noise-pos 0.2 --state-noise-vel 0.3 --state-drop-prob 0.1
+# real-traffic robustness of the shipped model's fine-tuning (tgn_ros.augment): a mild first stage
+# and a strong second one; every choice was made on validation (results/real/README.md)
+AUGMENT1 := --element-drop-prob 0.3 --state-noise-pos 0.2 --state-noise-vel 0.3 --state-drop-prob 0.1
+AUGMENT2 := --element-drop-prob 0.7 --state-noise-pos 0.3 --state-noise-vel 1.0 --state-drop-prob 0.1
+FINETUNE := --lr 3e-4 --keep-epochs $(TRAIN) --threads 1
 
 # the shipped model from seeds (each step resumes where it stopped): 10 epochs on SUMO, 3 epochs of
-# fine-tuning with the augmentations at a third of the learning rate, export, interaction rule
-# fitted on the validation split
+# fine-tuning with AUGMENT1 and 2 with AUGMENT2 (seed 1; epoch 2 was picked on the TAF-BW
+# validation split), export, interaction rule fitted on the validation split
 model: $(STAMP)
 	$(TGN) simulate --preset full --out work_data/sim --workers 2
 	$(TGN) build-dataset --bags work_data/sim --out work_data/ds_full --resolution 1.0 --stride 1.0 --workers 2
 	$(TGN) train --data work_data/ds_full --preset tgn_fast --out runs/tgn_r80k8 --epochs 10 $(TRAIN)
 	$(TGN) train --data work_data/ds_full --preset tgn_fast --init runs/tgn_r80k8/best.pt --out runs/ft_aug \
-	  --epochs 3 --lr 3e-4 --keep-epochs $(TRAIN) --threads 1 $(AUGMENT)
-	$(TGN) export runs/ft_aug/best.pt --out work_data/model_uncalibrated.pt
+	  --epochs 3 $(FINETUNE) $(AUGMENT1)
+	$(TGN) train --data work_data/ds_full --preset tgn_fast --init runs/ft_aug/epoch_3.pt --out runs/s2_strong \
+	  --epochs 2 --seed 1 $(FINETUNE) $(AUGMENT2)
+	$(TGN) export runs/s2_strong/epoch_2.pt --out work_data/model_uncalibrated.pt
 	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_full --out tgn_ros/data/model.pt
 
 # real traffic (the data is not in the repository; see results/real/README.md):

@@ -139,6 +139,15 @@ def metrics_table(m: Dict[str, object]) -> List[Tuple[str, str]]:
     return rows
 
 
+def display_path(path: str) -> str:
+    """``path`` relative to the working directory when it lies below it (reports that name no
+    machine's folders), else as given."""
+    if not path or not os.path.isabs(path):
+        return path
+    rel = os.path.relpath(path)
+    return rel if not rel.startswith("..") else path
+
+
 def write_metrics(m: Dict[str, object], out_dir: str) -> Tuple[str, str]:
     """``metrics.json`` and ``metrics.md`` in ``out_dir``; returns their paths."""
     os.makedirs(out_dir, exist_ok=True)
@@ -146,7 +155,8 @@ def write_metrics(m: Dict[str, object], out_dir: str) -> Tuple[str, str]:
     with open(jpath + ".tmp", "w", encoding="utf-8") as f:
         json.dump(finite_or_none(m), f, indent=1, sort_keys=True)
     os.replace(jpath + ".tmp", jpath)
-    lines = ["# Replay metrics", "", f"bag: `{m.get('bag', '')}`, model: `{m.get('model', '')}`, map: `{m.get('map', '')}`", "",
+    names = {k: display_path(str(m.get(k, ""))) for k in ("bag", "model", "map")}
+    lines = ["# Replay metrics", "", f"bag: `{names['bag']}`, model: `{names['model']}`, map: `{names['map']}`", "",
              "| metric | value |", "|---|---|"]
     lines += [f"| {k.strip()} | {v} |" for k, v in metrics_table(m)]
     inter = m["interactions"]

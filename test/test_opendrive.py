@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from tgn_ros.importers.opendrive import OpenDriveImportError, import_opendrive
+from tgn_ros.jobs.import_data import main as import_main
 from tgn_ros.map_format import load_map
 from tgn_ros.sumo import run_sumo, sumo_binary
 from tgn_ros.sumo.convert_map import convert_net
@@ -66,3 +67,14 @@ def test_bad_opendrive_files_raise_naming_the_file(tiny_xodr, tmp_path):
     with pytest.raises(OpenDriveImportError, match="broken.xodr"):
         import_opendrive(str(broken), str(tmp_path / "b.json"))
     assert not os.path.exists(tmp_path / "b.json")
+
+
+def test_tgn_import_opendrive_command(tiny_xodr, tmp_path, capsys):
+    _, xodr = tiny_xodr
+    out = tmp_path / "od.json.gz"
+    assert import_main(["opendrive", str(xodr), "--out", str(out)]) == 0
+    assert len(load_map(str(out)).lanes) > 0
+    bad = tmp_path / "bad.xodr"
+    bad.write_text("<OpenDRIVE>")
+    assert import_main(["opendrive", str(bad), "--out", str(tmp_path / "x.json.gz")]) == 1
+    assert "error" in capsys.readouterr().err

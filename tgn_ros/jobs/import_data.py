@@ -1,6 +1,7 @@
 """``tgn import``: real maps and recordings -> the project's map format and input bags.
 
     tgn import lanelet2 MAP.osm --out MAP.json.gz [--origin LAT,LON] [--projection local_cartesian|utm]
+    tgn import opendrive MAP.xodr --out MAP.json.gz
     tgn import tracks TRACKS.csv --map MAP.json.gz --out BAG.mcap [--signals PHASES.csv --lane-links LANES.kml
                       --origin LAT,LON] [--objects-type markers|odometry] [--start-stamp S]
     tgn import tafbw DATASET_DIR --out DIR [--only k729_2022-03-16 ...] [--objects-type ...]
@@ -23,6 +24,7 @@ from ..map_format import MapFormatError, load_map, save_map
 from ..importers.commonroad import CommonRoadImportError, import_commonroad
 from ..importers.lanelet2_map import PROJECTIONS, Lanelet2ImportError, import_lanelet2
 from ..importers.ngsim import import_ngsim
+from ..importers.opendrive import OpenDriveImportError, import_opendrive
 from ..importers.recording import import_tafbw, import_track_file, local_projector
 from ..importers.signal_phases import SignalImportError, read_kml_lanes, read_signal_phases, signal_elements
 from ..importers.tracks_csv import TrackCsvError
@@ -46,6 +48,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--origin", type=_origin, default=None, help="LAT,LON of the metric frame's origin")
     p.add_argument("--projection", choices=PROJECTIONS, default="local_cartesian")
+    p = sub.add_parser("opendrive", help="OpenDRIVE .xodr map -> map file (SUMO's netconvert)")
+    p.add_argument("xodr")
+    p.add_argument("--out", required=True)
     p = sub.add_parser("tracks", help="INTERACTION-format track CSV -> input bag")
     p.add_argument("csv")
     p.add_argument("--map", required=True, help="map file (tgn import lanelet2) in the tracks' frame")
@@ -83,6 +88,9 @@ def main(argv: Optional[List[str]] = None) -> int:
             os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
             save_map(m, args.out)
             print(f"tgn import: {len(m.lanes)} lanes, {len(m.elements)} elements -> {args.out}")
+        elif args.kind == "opendrive":
+            m = import_opendrive(args.xodr, args.out)
+            print(f"tgn import: {len(m.lanes)} lanes, {len(m.elements)} elements -> {args.out}")
         elif args.kind == "tracks":
             m = load_map(args.map)
             phases = groups = None
@@ -118,8 +126,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                 for w in doc.get("warnings", []):
                     print(f"tgn import: warning: {w}", file=sys.stderr)
                 print(f"tgn import: {path} -> {doc['bag']}")
-    except (Lanelet2ImportError, TrackCsvError, SignalImportError, CommonRoadImportError, MapFormatError,
-            FileNotFoundError) as exc:
+    except (Lanelet2ImportError, TrackCsvError, SignalImportError, CommonRoadImportError, OpenDriveImportError,
+            MapFormatError, FileNotFoundError) as exc:
         print(f"tgn import: error: {exc}", file=sys.stderr)
         return 1
     return 0

@@ -349,6 +349,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="extra node parameter (YAML value), e.g. --param rate_hz=2.0 (repeatable)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--no-foxglove", action="store_true", help="do not write <out stem>.foxglove.mcap")
     args = ap.parse_args(argv)
 
     bag = args.bag
@@ -382,7 +383,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     print(f"replay {bag} -> {args.out}: map {map_path or '(shipped)'}, model {args.model or '(shipped)'}"
           f"{', realtime' if args.realtime else ''}", file=sys.stderr)
     res, rc = replay_command("tgn replay", bag, args.out, params, realtime=args.realtime,
-                             keep_predictions=args.metrics, progress=not args.no_progress, speed=args.speed)
+                             keep_predictions=args.metrics, progress=not args.no_progress, speed=args.speed,
+                             foxglove=not args.no_foxglove)
     if res is None:
         return rc
     drops = {k: v for k, v in res.counters.items() if v and not k.endswith(".messages") and k not in ("cycles",)}

@@ -1019,8 +1019,8 @@ class SimTimeSession:
 def freeze_startup_objects() -> None:
     """``gc.freeze()`` after start-up: the model, map and rclpy objects made so far move to the
     permanent generation, so the cyclic collector no longer rescans them in the cycles (each cycle
-    allocates thousands of message objects, which triggers collections; bench-node measured
-    64-vehicle p95 266 -> 170 ms on the session-1 model)."""
+    allocates thousands of message objects, which triggers collections; ``tgn bench-node
+    --no-gc-freeze`` shows what it saves)."""
     import gc
 
     gc.collect()

@@ -5,7 +5,7 @@ import numpy as np
 
 from tgn_ros.evaluation.ground_truth import GroundTruth
 from tgn_ros.evaluation.kinematic import constant_acceleration, constant_velocity, ctrv
-from tgn_ros.evaluation.samples import collect_samples
+from tgn_ros.evaluation.samples import collect_samples, concat
 from tgn_ros.evaluation.subsets import markdown_table, subset_masks, subset_metrics
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import ObjectObservation
@@ -68,3 +68,23 @@ def test_samples_subsets_and_baselines():
     assert m["stationary"]["constant velocity"]["ade"] < 1e-6 and m["stationary"]["m"]["within_1m"] == 1.0
     lines = markdown_table(m)
     assert any(l.startswith("| all | m | 6 | 0.500 |") for l in lines)
+
+
+def test_concat_and_merge_keep_cycles_aligned_across_models():
+    """Scene ids follow the cycles of each recording, whatever cycles a model left empty, so
+    ``merge_models`` pairs the same samples of every model."""
+    from tgn_ros.jobs.real_eval import merge_models
+
+    gt = _gt({"1": (10.0, 99.0), "2": (0.0, 0.0)})
+    empty = Predictions.empty(102.0)
+    a = [_pred(102.0, ["1", "2"], gt, 0.5), _pred(102.5, ["1", "2"], gt, 0.5)]
+    b = [empty, _pred(102.5, ["1", "2"], gt, 1.0)]             # no actors in the first cycle
+    sa = [collect_samples(a, gt, "a", recording="r1"), collect_samples(a, gt, "a", recording="r2")]
+    sb = [collect_samples(b, gt, "b", recording="r1"), collect_samples(a, gt, "b", recording="r2")]
+    ca, cb = concat(sa), concat(sb)
+    assert ca.num_scenes == cb.num_scenes == 4
+    assert ca.scene.tolist() == [0, 0, 1, 1, 2, 2, 3, 3] and cb.scene.tolist() == [1, 1, 2, 2, 3, 3]
+    m = merge_models({"a": ca, "b": cb})
+    assert len(m) == 6 and m.scene.tolist() == [1, 1, 2, 2, 3, 3]
+    np.testing.assert_allclose(m.pred["a"][:2, :, 0] + 0.5, m.pred["b"][:2, :, 0])
+    assert set(m.pred) == {"a", "b", "constant velocity", "constant acceleration", "CTRV"}

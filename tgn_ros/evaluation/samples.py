@@ -12,18 +12,19 @@ baseline of ``tgn_ros.evaluation.kinematic`` from the true positions at t, t - d
 ``speed`` (S,) at t (from t - dt to t), ``speed_change`` (S,) |mean future speed - mean past
 speed over the 2 s history|, ``max_displacement`` (S,) the farthest the true future gets from the
 position at t, ``element_distance`` (S,) to the nearest traffic element (inf without one),
-``sizes`` (S, 2), ``yaw0`` (S,), ``scene`` (S,) cycle index.
+``sizes`` (S, 2), ``yaw0`` (S,), ``scene`` (S,) cycle index (of ``num_scenes`` cycles, so the
+same cycle has the same index for every model run on the same recording).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
 from ..predictions import Predictions
 from .ground_truth import GroundTruth
-from .kinematic import kinematic_predictions
+from .kinematic import BASELINES, kinematic_predictions
 
 DEFAULT_SIZE = (4.5, 1.8)
 
@@ -42,41 +43,55 @@ class SampleSet:
     max_displacement: np.ndarray
     element_distance: np.ndarray
     recording: List[str] = field(default_factory=list)
+    num_scenes: int = 0
 
     def __len__(self) -> int:
         return int(self.scene.shape[0])
 
     @classmethod
-    def empty(cls, names: Sequence[str], horizon: int = 12) -> "SampleSet":
+    def empty(cls, names: Sequence[str], horizon: int = 12, num_scenes: int = 0) -> "SampleSet":
         z = np.zeros((0,))
         return cls(np.zeros((0,), np.int64), [], np.zeros((0,), bool), np.zeros((0, horizon, 2)),
-                   {n: np.zeros((0, horizon, 2)) for n in names}, np.zeros((0, 2)), z, z, z, z, z, [])
+                   {n: np.zeros((0, horizon, 2)) for n in names}, np.zeros((0, 2)), z, z, z, z, z, [], num_scenes)
+
+    def select(self, idx: np.ndarray) -> "SampleSet":
+        """The rows ``idx`` (K,) of every field, predictions included."""
+        idx = np.asarray(idx, np.int64)
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.ndarray):
+                out[f.name] = v[idx]
+            elif isinstance(v, list):
+                out[f.name] = [v[i] for i in idx]
+            elif isinstance(v, dict):
+                out[f.name] = {k: a[idx] for k, a in v.items()}
+            else:
+                out[f.name] = v
+        return SampleSet(**out)
 
 
-def concat(sets: Sequence[SampleSet]) -> SampleSet:
-    """Rows of every set in order; scene ids are renumbered so they stay distinct."""
-    sets = [s for s in sets if len(s)]
-    if not sets:
-        return SampleSet.empty([])
-    names = list(sets[0].pred)
-    offset, scenes = 0, []
-    for s in sets:
-        scenes.append(s.scene + offset)
-        offset += int(s.scene.max()) + 1
-    cat = np.concatenate
-    return SampleSet(cat(scenes), [a for s in sets for a in s.actor_ids], cat([s.scored for s in sets]),
-                     cat([s.gt for s in sets]), {n: cat([s.pred[n] for s in sets]) for n in names},
-                     cat([s.sizes for s in sets]), cat([s.yaw0 for s in sets]), cat([s.speed for s in sets]),
-                     cat([s.speed_change for s in sets]), cat([s.max_displacement for s in sets]),
-                     cat([s.element_distance for s in sets]), [r for s in sets for r in s.recording])
+def concat(sets: Sequence[SampleSet], offset_scenes: bool = True) -> SampleSet:
+    """Rows of every set in order.  ``offset_scenes``: each set's scene ids are moved past the
+    previous sets' ``num_scenes`` (sets of different recordings), else kept (parts of one)."""
+    offsets = np.cumsum([0] + [s.num_scenes for s in sets[:-1]]) if offset_scenes else np.zeros(len(sets), int)
+    total = int(sum(s.num_scenes for s in sets)) if offset_scenes else max((s.num_scenes for s in sets), default=0)
+    kept = [(s, int(o)) for s, o in zip(sets, offsets) if len(s)]
+    if not kept:
+        return SampleSet.empty(list(sets[0].pred) if sets else [], num_scenes=total)
+    names = list(kept[0][0].pred)
+    cat = lambda name: np.concatenate([getattr(s, name) for s, _ in kept])
+    return SampleSet(np.concatenate([s.scene + o for s, o in kept]), [a for s, _ in kept for a in s.actor_ids],
+                     cat("scored"), cat("gt"), {n: np.concatenate([s.pred[n] for s, _ in kept]) for n in names},
+                     cat("sizes"), cat("yaw0"), cat("speed"), cat("speed_change"), cat("max_displacement"),
+                     cat("element_distance"), [r for s, _ in kept for r in s.recording], total)
 
 
 def collect_samples(predictions: Sequence[Predictions], gt: GroundTruth, model_name: str,
                     element_xy: Optional[np.ndarray] = None, recording: str = "") -> SampleSet:
     """``SampleSet`` of the predicted actors of ``predictions`` (module docstring)."""
     elems = np.zeros((0, 2)) if element_xy is None else np.asarray(element_xy, float).reshape(-1, 2)
-    rows: List[dict] = []
-    names: List[str] = []
+    parts: List[SampleSet] = []
     horizon = 12
     for c, p in enumerate(predictions):
         a = len(p.actor_ids)
@@ -118,18 +133,8 @@ def collect_samples(predictions: Sequence[Predictions], gt: GroundTruth, model_n
             ed = np.full(a, np.inf)
         pred = {model_name: np.asarray(p.positions, float)}
         pred.update(kin)
-        names = list(pred)
-        rows.append(dict(scene=np.full(a, c), ids=list(p.actor_ids), scored=scored, gt=fut, pred=pred, sizes=sizes,
-                         yaw0=yaw0, speed=speed, speed_change=np.abs(fut_speed - past_speed), max_disp=max_disp,
-                         ed=ed))
-    if not rows:
-        return SampleSet.empty([model_name] + list(kinematic_predictions(np.zeros((0, 2)), np.zeros((0, 2)),
-                                                                         np.zeros((0, 2)), np.zeros(0, bool),
-                                                                         horizon, 0.5)), horizon)
-    cat = np.concatenate
-    return SampleSet(cat([r["scene"] for r in rows]), [i for r in rows for i in r["ids"]],
-                     cat([r["scored"] for r in rows]), cat([r["gt"] for r in rows]),
-                     {n: cat([r["pred"][n] for r in rows]) for n in names}, cat([r["sizes"] for r in rows]),
-                     cat([r["yaw0"] for r in rows]), cat([r["speed"] for r in rows]),
-                     cat([r["speed_change"] for r in rows]), cat([r["max_disp"] for r in rows]),
-                     cat([r["ed"] for r in rows]), [recording] * sum(len(r["ids"]) for r in rows))
+        parts.append(SampleSet(np.full(a, c), list(p.actor_ids), scored, fut, pred, sizes, yaw0, speed,
+                               np.abs(fut_speed - past_speed), max_disp, ed, [recording] * a, len(predictions)))
+    if not parts:
+        return SampleSet.empty([model_name, *BASELINES], horizon, len(predictions))
+    return concat(parts, offset_scenes=False)

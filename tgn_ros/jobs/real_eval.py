@@ -62,27 +62,20 @@ def _keys(s: SampleSet) -> List[Tuple[str, int, str]]:
 
 def merge_models(per_model: Dict[str, SampleSet]) -> SampleSet:
     """One ``SampleSet`` holding every model's and baseline's predictions on the samples all models
-    share (baselines from the first model's set)."""
+    share (baselines from the first model's set); a sample is scored only where every model could
+    score it."""
     names = list(per_model)
     first = per_model[names[0]]
-    common = set(_keys(first))
-    for n in names[1:]:
-        common &= set(_keys(per_model[n]))
-    idx = {n: {k: i for i, k in enumerate(_keys(per_model[n]))} for n in names}
-    rows = [i for i, k in enumerate(_keys(first)) if k in common]
-    sel = np.asarray(rows, np.int64)
-    keys = [_keys(first)[i] for i in rows]
-    pred = {}
-    scored = first.scored[sel].copy()
-    for n in names:  # a sample is scored only where every model could score it
-        order = np.asarray([idx[n][k] for k in keys], np.int64)
-        pred[n] = per_model[n].pred[n][order]
-        scored &= per_model[n].scored[order]
-    for b in BASELINES:
-        pred[b] = first.pred[b][sel]
-    return SampleSet(first.scene[sel], [first.actor_ids[i] for i in rows], scored, first.gt[sel], pred,
-                     first.sizes[sel], first.yaw0[sel], first.speed[sel], first.speed_change[sel],
-                     first.max_displacement[sel], first.element_distance[sel], [first.recording[i] for i in rows])
+    index = {n: {k: i for i, k in enumerate(_keys(per_model[n]))} for n in names}
+    keys = [k for k in _keys(first) if all(k in index[n] for n in names[1:])]
+    out = first.select([index[names[0]][k] for k in keys])
+    pred = {b: out.pred[b] for b in BASELINES}
+    for n in names:
+        rows = np.asarray([index[n][k] for k in keys], np.int64)
+        pred[n] = per_model[n].pred[n][rows]
+        out.scored &= per_model[n].scored[rows]
+    out.pred = {n: pred[n] for n in names + list(BASELINES)}
+    return out
 
 
 def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True,

@@ -134,11 +134,13 @@ def read_tracks_csv(path: str) -> TrackTable:
 
 def _check_order(tbl: TrackTable, tid_file: np.ndarray, t_file: np.ndarray) -> None:
     """A track's timestamps must not decrease in file order (raises ``TrackCsvError``)."""
-    for t in np.unique(tid_file):
-        ts = t_file[tid_file == t]
-        if (np.diff(ts) < 0).any():
-            raise TrackCsvError(f"track file {tbl.path!r}: timestamps of track {int(t)} are not increasing "
-                                "in file order")
+    order = np.argsort(tid_file, kind="stable")  # rows grouped by track, file order kept inside
+    tid, ts = tid_file[order], t_file[order]
+    back = (np.diff(tid) == 0) & (np.diff(ts) < 0)
+    if back.any():
+        t = int(tid[int(np.argmax(back))])
+        raise TrackCsvError(f"track file {tbl.path!r}: timestamps of track {t} are not increasing "
+                            "in file order")
 
 
 def _drop_duplicates(tbl: TrackTable) -> TrackTable:

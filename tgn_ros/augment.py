@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import node_to_map_vectors
 from .graph_batch import GraphBatch
 
 _NODE_ARRAYS = ("node_types", "node_poses", "past_states", "rasters", "node_scene", "is_actor", "element_ids",
@@ -81,14 +82,9 @@ def jitter_states(batch: GraphBatch, rng: np.random.Generator, pos_sigma: float,
         if batch.future_mask is not None:
             fut[~batch.future_mask] = 0.0
         batch.future = fut
-    # node frame: y along the heading, x to the right (tgn_ros.types); map offset of ``shift``
-    yaw = batch.node_poses[:, 2].astype(np.float64)
-    c, s = np.cos(yaw), np.sin(yaw)
-    dx = shift[:, 0] * s + shift[:, 1] * c
-    dy = -shift[:, 0] * c + shift[:, 1] * s
+    offset = node_to_map_vectors(shift, batch.node_poses[:, 2].astype(np.float64))  # (N, 2) map frame
     poses = batch.node_poses.astype(np.float32, copy=True)
-    poses[:, 0] += dx
-    poses[:, 1] += dy
+    poses[:, 0:2] += offset
     batch.node_poses = poses
 
 

@@ -29,7 +29,7 @@ from ..metrics import ade_fde, classification_report, collision_rate, finite_or_
 from ..predictions import Predictions
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, LightState
 from .ground_truth import GroundTruth
-from .samples import collect_samples
+from .samples import DEFAULT_SIZE, collect_samples
 
 MODEL = "model"
 REFERENCE = "constant velocity"
@@ -63,7 +63,7 @@ def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: List[int],
     times = p.stamp + dt * np.arange(0, horizon + 1)
     paths = np.zeros((a, horizon + 1, 2))
     pmask = np.zeros((a, horizon + 1), bool)
-    sizes = np.tile([4.5, 1.8], (a, 1))
+    sizes = np.tile(DEFAULT_SIZE, (a, 1)).astype(float)
     for i, tid in enumerate(p.actor_ids):
         paths[i], pmask[i] = gt.positions_at(tid, times)
         st = gt.state_at(tid, p.stamp)

@@ -393,3 +393,64 @@ def test_simulate_cli_rejects_bad_occlusion(tmp_path, capsys):
     with pytest.raises(ValueError, match="unknown preset"):
         from tgn_ros.jobs.simulate import preset_scenarios
         preset_scenarios("huge")
+
+
+# ------------------------------------------------------------------------------ halts
+
+def _stops(routes):
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(routes).getroot()
+    return {v.get("id"): (v.find("route").get("edges").split(), dict(v.find("stop").attrib))
+            for v in root.iter("vehicle") if v.find("stop") is not None}, sum(1 for _ in root.iter("vehicle"))
+
+
+def test_halts_are_seeded_and_placed_inside_interior_lanes(tmp_path):
+    from tgn_ros.sumo.demand import (HALT_DURATION, HALT_JUNCTION_CLEARANCE, HALT_MIN_LANE, build_demand,
+                                     lane_lengths)
+    from tgn_ros.sumo.networks import build_network
+
+    net = build_network(CI_NETWORK, str(tmp_path / "net"))
+    lengths = lane_lengths(net)
+    a = build_demand(net, "high", 3, 60.0, str(tmp_path / "a"), halt_share=1.0)
+    b = build_demand(net, "high", 3, 60.0, str(tmp_path / "b"), halt_share=1.0)
+    none = build_demand(net, "high", 3, 60.0, str(tmp_path / "c"), halt_share=0.0)
+    stops_a, n_a = _stops(a["routes"])
+    assert stops_a == _stops(b["routes"])[0]  # same seed, same halts
+    assert _stops(none["routes"])[0] == {}
+    assert len(stops_a) >= n_a // 2 > 0
+    for edges, stop in stops_a.values():
+        edge, lane = stop["lane"].rsplit("_", 1)
+        assert lane == "0" and edge in edges[1:-1]
+        assert lengths[edge] >= HALT_MIN_LANE
+        assert HALT_JUNCTION_CLEARANCE <= float(stop["endPos"]) <= lengths[edge] - HALT_JUNCTION_CLEARANCE
+        assert HALT_DURATION[0] <= float(stop["duration"]) <= HALT_DURATION[1]
+    with pytest.raises(ValueError, match="halt share"):
+        build_demand(net, "high", 3, 60.0, str(tmp_path / "d"), halt_share=1.5)
+
+
+def _standing_away_from_elements(tmp_path, share):
+    """Vehicles of a recorded ci_tiny scenario that stand still for 10 s or more farther than
+    10 m from every traffic element."""
+    from msg_adapters.scenario import read_scenario
+    from tgn_ros.sumo.record import record_scenario
+
+    spec = ScenarioSpec("ci_tiny", "high", 1, duration=30.0, warmup=10.0, occlusion=OcclusionSpec(0.0, 0.0),
+                        ego_min_lifetime=5.0, halt_share=share, name=f"ci_halts_{share:g}")
+    bag = tmp_path / f"{spec.name}.mcap"
+    info = record_scenario(spec, str(bag), str(tmp_path / "cache"))
+    assert info["halt_share"] == share
+    rec = read_scenario(str(bag))
+    elements = np.array([e.position for e in rec.map_data.elements])
+    standing = 0
+    for _, xy in rec.tracks.values():
+        still = np.flatnonzero(np.hypot(*np.diff(xy, axis=0).T) < 0.01)
+        if len(still) < 100:  # 10 s at 10 Hz
+            continue
+        far = np.min(np.hypot(*(xy[still][:, None] - elements[None]).transpose(2, 0, 1)), axis=1) > 10.0
+        standing += int(far.sum() >= 100)
+    return standing
+
+
+def test_halting_vehicles_stand_still_away_from_elements(tmp_path):
+    assert _standing_away_from_elements(tmp_path, 1.0) > _standing_away_from_elements(tmp_path, 0.0)

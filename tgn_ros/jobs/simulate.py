@@ -19,6 +19,11 @@ Presets (``preset_scenarios``; ``--seed S`` shifts every scenario seed):
             50 s, half of the lights hidden for the whole scene; bag ``test/demo.mcap``
 * ``small`` 4 train networks x 2 densities, 1 val, 2 test networks; 60 s each
 * ``full``  all 12 train networks x 3 densities x 2 seeds, 2 val x 3 x 1, 3 test x 3 x 2; 100 s each
+* ``varied`` extra training traffic for real roads (train split only, seeds after ``full``'s,
+            100 s each): the 12 train networks x medium / high with a fifth of the vehicles
+            halting once on their way for 15-90 s (``tgn_ros.sumo.demand.add_halts``; scenarios
+            ``<network>__<density>__s<seed>__halts``), and the 3 highway-like networks
+            (``tgn_ros.sumo.networks.HIGHWAY_SPECS``) x medium / high x 2 seeds
 
 Deterministic from the seed (same seed -> same message payloads) and resumable: a scenario whose
 bag exists is skipped (the bag is renamed into place last, so it is complete).
@@ -37,11 +42,12 @@ from typing import Dict, List, Optional
 
 from tqdm import tqdm
 
-from ..sumo.networks import build_network, get_network, networks_for_split
+from ..sumo.networks import HIGHWAY_SPECS, build_network, get_network, networks_for_split
 from ..sumo.record import OcclusionSpec, ScenarioSpec, record_scenario
 
 MANIFEST = "manifest.json"
-PRESETS = ("ci", "demo", "small", "full")
+PRESETS = ("ci", "demo", "small", "full", "varied")
+HALT_SHARE = 0.2
 DENSITY_NAMES = ("low", "medium", "high")
 
 
@@ -58,6 +64,12 @@ def preset_scenarios(preset: str, seed: int = 0) -> List[ScenarioSpec]:
                 (networks_for_split("val")[:1], ("medium",), 1),
                 (networks_for_split("test")[:2], ("medium",), 1)]
         duration, warmup = 60.0, 30.0
+    elif preset == "varied":
+        halts = [ScenarioSpec(net.name, dens, seed + 3, duration=100.0, warmup=40.0, halt_share=HALT_SHARE,
+                              name=f"{net.name}__{dens}__s{seed + 3}__halts")
+                 for net in networks_for_split("train") for dens in ("medium", "high")]
+        return halts + [ScenarioSpec(net.name, dens, seed + 3 + k, duration=100.0, warmup=40.0)
+                        for net in HIGHWAY_SPECS for dens in ("medium", "high") for k in range(2)]
     elif preset == "full":
         plan = [(networks_for_split("train"), DENSITY_NAMES, 2),
                 (networks_for_split("val"), DENSITY_NAMES, 1),

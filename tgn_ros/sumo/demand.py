@@ -17,13 +17,21 @@ Densities are randomTrips ``--insertion-density`` values (vehicles per hour per 
 number of vehicles in a scenario scales with the network.  Departure times are drawn at random
 within each insertion period (``--random-depart``), so arrivals bunch up.  ``high`` gives queues at lights and
 stop signs and stop-and-go; ``low`` gives mostly free flow with some yielding.
+
+Halts (``add_halts``, ``halt_share`` > 0): a share of the vehicles stops once on the rightmost
+lane of an interior edge of its route, away from any junction, for a random duration (a delivery
+van, a car dropping someone off, a driver waiting at the kerb): vehicles that stand still with no
+traffic element ahead, and the queues and lane changes behind them, which recorded city traffic
+holds and plain trips do not.
 """
 from __future__ import annotations
 
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from typing import Dict, List
+from typing import Dict, List, Tuple
+
+import numpy as np
 
 from . import SumoError, python_tool_cmd, run_sumo
 
@@ -93,11 +101,61 @@ def write_vtypes(path: str, spec: DemandSpec) -> str:
     return path
 
 
-def build_demand(net_path: str, density: str, seed: int, end: float, out_dir: str, prefix: str = "demand") -> Dict[str, str]:
+HALT_DURATION = (15.0, 90.0)   # s, uniform
+HALT_MIN_LANE = 40.0           # m: lanes shorter than this get no halt
+HALT_JUNCTION_CLEARANCE = 15.0  # m kept free at both ends of the lane
+
+
+def lane_lengths(net_path: str) -> Dict[str, float]:
+    """Length (m) of the rightmost lane (index 0) of every normal edge of a SUMO network."""
+    out: Dict[str, float] = {}
+    for _, el in ET.iterparse(net_path):
+        if el.tag == "edge" and el.get("function") in (None, "normal"):
+            for lane in el.findall("lane"):
+                if lane.get("index") == "0":
+                    out[el.get("id")] = float(lane.get("length"))
+        if el.tag in ("edge", "junction", "connection"):
+            el.clear()
+    return out
+
+
+def add_halts(routes_path: str, net_path: str, share: float, seed: int,
+              duration: Tuple[float, float] = HALT_DURATION) -> int:
+    """Give ``share`` of the vehicles in ``routes_path`` (rewritten in place) one ``<stop>`` on
+    the rightmost lane of a random interior edge of their route (not the first or last edge, at
+    least ``HALT_MIN_LANE`` long, ``HALT_JUNCTION_CLEARANCE`` from both ends), for a duration
+    uniform in ``duration``; deterministic from ``seed``.  Returns the number of halts."""
+    if not 0.0 <= share <= 1.0:
+        raise ValueError(f"halt share must be within [0, 1], got {share}")
+    lengths = lane_lengths(net_path)
+    rng = np.random.default_rng(int(seed) + 7919)
+    tree = ET.parse(routes_path)
+    n = 0
+    for veh in tree.getroot().iter("vehicle"):
+        route = veh.find("route")
+        if route is None or rng.random() >= share:
+            continue
+        edges = [e for e in route.get("edges", "").split()[1:-1]
+                 if lengths.get(e, 0.0) >= HALT_MIN_LANE]
+        if not edges:
+            continue
+        edge = edges[int(rng.integers(len(edges)))]
+        length = lengths[edge]
+        pos = float(rng.uniform(HALT_JUNCTION_CLEARANCE, length - HALT_JUNCTION_CLEARANCE))
+        ET.SubElement(veh, "stop", lane=f"{edge}_0", endPos=f"{pos:.1f}",
+                      duration=f"{float(rng.uniform(*duration)):.1f}")
+        n += 1
+    tree.write(routes_path, encoding="utf-8", xml_declaration=True)
+    return n
+
+
+def build_demand(net_path: str, density: str, seed: int, end: float, out_dir: str, prefix: str = "demand",
+                 halt_share: float = 0.0) -> Dict[str, str]:
     """Generate routes for ``[0, end]`` s; returns ``{"routes": path, "vtypes": path}``.
 
-    Deterministic from ``seed`` (randomTrips and duarouter are seeded).  Raises ``SumoError``
-    when no vehicle could be routed.
+    Deterministic from ``seed`` (randomTrips and duarouter are seeded).  ``halt_share``: the
+    share of vehicles that halt once on their way (``add_halts``).  Raises ``SumoError`` when no
+    vehicle could be routed.
     """
     spec = get_density(density)
     net_path, out_dir = os.path.abspath(net_path), os.path.abspath(out_dir)  # randomTrips runs in out_dir
@@ -119,4 +177,6 @@ def build_demand(net_path: str, density: str, seed: int, end: float, out_dir: st
     n = sum(1 for _, el in ET.iterparse(routes) if el.tag == "vehicle")
     if n == 0:
         raise SumoError(f"demand {density!r}: no routable vehicle in {routes}")
+    if halt_share > 0:
+        add_halts(routes, net_path, halt_share, seed)
     return {"routes": routes, "vtypes": vtypes, "trips": trips}

@@ -7,7 +7,7 @@ Each network is built in three SUMO steps, all deterministic from the spec:
 2. the plain files are edited with a ``random.Random(seed)``: every *inner* junction (>= 3
    neighbouring junctions, not on the fringe) gets a type drawn from ``junction_mix`` (each type of
    the mix at least once when there are enough junctions; ``forced_junctions`` override), and every
-   road (both directions together) gets a class -> lane count (1-3), speed limit and priority
+   road (both directions together) gets a class -> lane count (1-4), speed limit and priority
    (higher classes are the major roads at priority junctions);
 3. ``netconvert`` builds the final ``.net.xml`` (internal junction lanes on, no turnarounds,
    static signal programs with the spec's cycle time).
@@ -36,11 +36,13 @@ from . import SumoError, run_sumo, sumo_binary
 JUNCTION_TYPES = ("traffic_light", "allway_stop", "priority_stop", "priority")
 SPLITS = ("train", "val", "test")
 
-# road classes: (name, weight, lane choices, speed choices m/s, priority)
+# road classes: (name, weight, lane choices, speed choices m/s, priority); ``highway`` (multi-lane,
+# 90-110 km/h) is drawn only by networks whose ``road_classes`` give it a weight
 ROAD_CLASSES = (
     ("arterial", 0.25, (2, 3), (13.89, 16.67), 3),
     ("collector", 0.45, (1, 2), (11.11, 13.89), 2),
     ("local", 0.30, (1,), (8.33, 11.11), 1),
+    ("highway", 0.0, (3, 4), (25.0, 30.56), 4),
 )
 
 
@@ -51,7 +53,7 @@ class NetworkSpec:
     ``options``: netgenerate options without the leading ``--`` as (key, value) pairs, e.g.
     ``(("grid.number", "3"), ("grid.length", "150"))``; ``generator`` adds ``--grid`` etc.
     ``junction_mix``: (junction type, weight) pairs drawn for inner junctions.
-    ``road_classes``: weights of (arterial, collector, local) roads.
+    ``road_classes``: weights of (arterial, collector, local[, highway]) roads.
     ``forced_junctions``: (junction id, type) pairs that override the draw.
     """
 
@@ -62,7 +64,7 @@ class NetworkSpec:
     split: str = "train"
     junction_mix: Tuple[Tuple[str, float], ...] = (
         ("traffic_light", 0.35), ("allway_stop", 0.2), ("priority_stop", 0.2), ("priority", 0.25))
-    road_classes: Tuple[float, float, float] = (0.25, 0.45, 0.30)
+    road_classes: Tuple[float, ...] = (0.25, 0.45, 0.30)
     tls_cycle: float = 60.0
     forced_junctions: Tuple[Tuple[str, str], ...] = ()
     netconvert_options: Tuple[str, ...] = ()
@@ -146,7 +148,22 @@ DEMO_NETWORK = NetworkSpec("demo_corridor", "grid", 11, _o(grid_x__number=2, gri
                            (("traffic_light", 1.0),), road_classes=(0.5, 0.5, 0.0), tls_cycle=40.0,
                            forced_junctions=(("A0", "traffic_light"), ("B0", "allway_stop")))
 
-NETWORKS: Dict[str, NetworkSpec] = {s.name: s for s in _SPECS + [CI_NETWORK, DEMO_NETWORK]}
+# extra training networks (``tgn simulate --preset varied``, not in the ``full`` preset): long, fast
+# multi-lane roads with sparse junctions where minor roads yield -- freeway-like traffic at 20-30 m/s
+# with no traffic element ahead for hundreds of metres
+NO_LIGHTS = (("priority", 0.75), ("priority_stop", 0.25))
+HIGHWAY_SPECS: List[NetworkSpec] = [
+    NetworkSpec("hw_rand_m", "rand", 121, _o(rand_iterations=12, rand_min__distance=450, rand_max__distance=900,
+                                             rand_min__angle=60), "train", NO_LIGHTS,
+                road_classes=(0.15, 0.15, 0.0, 0.7)),
+    NetworkSpec("hw_grid_n", "grid", 122, _o(grid_x__number=4, grid_y__number=2, grid_x__length=600,
+                                             grid_y__length=400, grid_attach__length=150), "train", NO_LIGHTS,
+                road_classes=(0.2, 0.1, 0.0, 0.7)),
+    NetworkSpec("hw_spider_o", "spider", 123, _o(spider_arm__number=3, spider_circle__number=1,
+                                                 spider_space__radius=700, spider_attach__length=200), "train",
+                NO_LIGHTS, road_classes=(0.2, 0.1, 0.0, 0.7)),
+]
+NETWORKS: Dict[str, NetworkSpec] = {s.name: s for s in _SPECS + HIGHWAY_SPECS + [CI_NETWORK, DEMO_NETWORK]}
 
 
 def get_network(name: str) -> NetworkSpec:
@@ -209,7 +226,7 @@ def assign_types(spec: NetworkSpec, nodes: Sequence[ET.Element], edges: Sequence
             n.set("type", "priority")
     # road classes per undirected road
     roads = sorted({tuple(sorted((e.get("from"), e.get("to")))) for e in edges})
-    weights = list(spec.road_classes)
+    weights = list(spec.road_classes) + [0.0] * (len(ROAD_CLASSES) - len(spec.road_classes))
     road_attr: Dict[Tuple[str, str], Tuple[int, float, int]] = {}
     for r in roads:
         cname, _, lanes, speeds, prio = rng.choices(ROAD_CLASSES, weights)[0]

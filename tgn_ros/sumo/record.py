@@ -141,6 +141,7 @@ class ScenarioSpec:
     occlusion: OcclusionSpec = field(default_factory=OcclusionSpec)
     ego_min_lifetime: float = 30.0
     name: str = ""               # default: <network>__<density>__s<seed>
+    halt_share: float = 0.0      # share of vehicles that halt once on their way (demand.add_halts)
 
     @property
     def scenario_name(self) -> str:
@@ -334,7 +335,7 @@ def scenario_info(rec: Recording, net_spec: NetworkSpec, conv: ConvertedMap, map
     return {
         "format": INFO_FORMAT, "version": INFO_VERSION,
         "name": spec.scenario_name, "network": net_spec.name, "split": net_spec.split,
-        "seed": int(spec.seed), "density": spec.density,
+        "seed": int(spec.seed), "density": spec.density, "halt_share": spec.halt_share,
         "generator": net_spec.generator, "network_seed": net_spec.seed,
         "duration_s": spec.duration, "warmup_s": spec.warmup, "step_s": 0.1,
         "start_stamp_ns": rec.frames[0].stamp_ns if rec.frames else None,
@@ -417,7 +418,8 @@ def record_scenario(spec: ScenarioSpec, bag_path: str, cache_dir: str) -> Dict:
     conv = convert_net(net_path, net_spec.name)
     t1 = time.perf_counter()
     dem_dir = os.path.join(cache_dir, "demand", spec.scenario_name)
-    dem = build_demand(net_path, spec.density, spec.seed, spec.warmup + spec.duration, dem_dir)
+    dem = build_demand(net_path, spec.density, spec.seed, spec.warmup + spec.duration, dem_dir,
+                       halt_share=spec.halt_share)
     t2 = time.perf_counter()
     rec = run_simulation(spec, net_path, dem["routes"], conv)
     t3 = time.perf_counter()

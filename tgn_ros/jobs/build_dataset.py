@@ -1,10 +1,11 @@
 """``tgn build-dataset``: recorded bags -> sharded, labelled training samples + a report.
 
-    tgn build-dataset --bags work_data/sim --out work_data/dataset [--stride 0.5]
-                      [--resolution 0.5] [--elements-in-raster] [--labels v1|v2] [--workers 2]
-                      [--no-report]
+    tgn build-dataset --bags work_data/sim [MORE_FOLDERS ...] --out work_data/dataset [--stride 0.5]
+                      [--include GLOB ...] [--resolution 0.5] [--elements-in-raster] [--labels v1|v2]
+                      [--workers 2] [--no-report]
 
-Every bag (``*.mcap`` under ``--bags``; its split, network and seed come from the scenario info
+Every bag (``*.mcap`` under the ``--bags`` folders whose name matches an ``--include`` pattern,
+when given; its split, network and seed come from the scenario info
 the simulator recorded) is replayed through the node's own pipeline (``ScenePipeline``) and
 turned into one shard.  Resumable: a bag whose shard is complete (listed in the partial manifest
 with the same parameters) is skipped.  The manifest records source bags (with size and sha256
@@ -15,6 +16,7 @@ exported models.  ``--labels``: the interaction autolabeler (``tgn_ros.autolabel
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import glob
 import hashlib
 import json
@@ -23,7 +25,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence
 
 from .. import __version__
 from ..config import HistorySpec, PipelineConfig, RasterSpec
@@ -147,10 +149,23 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
     return manifest
 
 
+def select_bags(folders: Sequence[str], include: Sequence[str] = ()) -> List[str]:
+    """Every *.mcap under ``folders`` (recursively) whose file name matches one of ``include``
+    (fnmatch patterns; empty = all), sorted."""
+    bags = sorted({b for d in folders for b in glob.glob(os.path.join(d, "**", "*.mcap"), recursive=True)})
+    if include:
+        bags = [b for b in bags if any(fnmatch.fnmatch(os.path.basename(b), pat) for pat in include)]
+    return bags
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     p = argparse.ArgumentParser(prog="tgn build-dataset", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--bags", required=True, help="folder with recorded *.mcap bags (searched recursively)")
+    p.add_argument("--bags", required=True, nargs="+",
+                   help="folders with recorded *.mcap bags (searched recursively)")
+    p.add_argument("--include", action="append", default=[], metavar="GLOB",
+                   help="only bags whose file name matches one of these patterns (fnmatch, e.g. "
+                        "'*__medium__s1.mcap'); default every bag")
     p.add_argument("--out", required=True, help="output dataset folder")
     p.add_argument("--stride", type=float, default=0.5, help="seconds between samples of a scenario")
     p.add_argument("--resolution", type=float, default=0.5, help="raster resolution m/px (paper: 0.2)")
@@ -161,9 +176,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--no-report", action="store_true", help="skip the Markdown/PNG report")
     args = p.parse_args(argv)
-    bags = sorted(glob.glob(os.path.join(args.bags, "**", "*.mcap"), recursive=True))
+    bags = select_bags(args.bags, args.include)
     if not bags:
-        print(f"tgn build-dataset: no .mcap bags under {args.bags!r}", file=sys.stderr)
+        print(f"tgn build-dataset: no .mcap bags under {' '.join(args.bags)!r}"
+              + (f" matching {' '.join(args.include)!r}" if args.include else ""), file=sys.stderr)
         return 2
     config = _pipeline_config(args)
     manifest = build(bags, args.out, config, args.stride, args.workers, labels=args.labels)

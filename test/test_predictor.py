@@ -8,7 +8,7 @@ import torch
 from node_helpers import T0, TRAINED_MODEL, make_map, make_model, scene_observations
 from tgn_ros.map_format import load_map
 from tgn_ros.model.export import load_model
-from tgn_ros.predictor import Predictor
+from tgn_ros.predictor import Predictor, run_model
 
 
 @pytest.fixture(scope="module", params=["random", "shipped"])
@@ -84,3 +84,33 @@ def test_bad_bucket_is_an_error(tmp_path):
     for kw in ({"node_bucket": 0}, {"edge_bucket": 0}):
         with pytest.raises(ValueError, match="bucket"):
             Predictor(load_model(make_model(tmp_path)), load_map(make_map(tmp_path)), **kw)
+
+
+@pytest.mark.parametrize("nodes,edges", [(1, 1), (16, 128), (7, 5)])
+def test_overrides_pass_through_the_padding(predictor_and_batch, nodes, edges):
+    """``run_model`` with decode overrides: padded rows get no override, real rows the same outputs."""
+    p, batch = predictor_and_batch
+    x = batch.to_tensors()
+    probs = torch.zeros((batch.num_edges, 3))
+    probs[:, 2] = 1.0  # every edge YIELDING
+    override = torch.full((batch.num_nodes,), -1, dtype=torch.int64)
+    with torch.inference_mode(), torch.jit.optimized_execution(False):
+        ref = p.model.module.decode(x["node_types"], x["node_poses"], x["past_states"], x["rasters"],
+                                    x["edge_index"], probs, override)
+        own = run_model(p.model, x)
+        out = run_model(p.model, x, probs, override, node_bucket=nodes, edge_bucket=edges)
+    for k in ref:
+        np.testing.assert_allclose(out[k].numpy(), ref[k].numpy(), atol=1e-4, rtol=1e-4, err_msg=k)
+    assert np.abs(out["traj"].numpy() - own["traj"].numpy()).max() > 1e-4  # the override took effect
+
+
+def test_overrides_need_decode(predictor_and_batch):
+    p, batch = predictor_and_batch
+
+    def forward_only(**inputs):
+        return p.model.module(**inputs)
+
+    x = batch.to_tensors()
+    assert run_model(forward_only, x)["traj"].shape[0] == batch.num_nodes
+    with pytest.raises(ValueError, match="decode"):
+        run_model(forward_only, x, edge_probs=torch.zeros((batch.num_edges, 3)))

@@ -3,7 +3,8 @@ joint interaction "scenarios" (ROS-free; used by ``tgn whatif``).
 
 All functions work on a loaded exported model (``tgn_ros.model.export.LoadedModel``, or its
 scripted ``module``) and a **one-scene** ``GraphBatch`` (what ``Predictor.build`` returns), and
-re-run the model through its ``decode(..., edge_probs, node_type_override)`` method:
+re-run the model through its ``decode(..., edge_probs, node_type_override)`` method
+(``tgn_ros.predictor.run_model``, the model call of the node and ``tgn evaluate``):
 
 * ``edge_probs`` (E, 3) replaces the IGNORING / GOING / YIELDING probabilities the
   RecurrentGraphDecoder weights its typed edge models with (the interaction head itself still
@@ -64,6 +65,7 @@ from .graph_batch import GraphBatch
 from .model.postprocess import to_predictions
 from .model.tgn import force_interaction
 from .predictions import Predictions
+from .predictor import run_model
 from .types import Interaction, LightState, NodeType, element_node_type, ElementKind
 
 ForceSpec = Tuple[str, Interaction, str]
@@ -138,12 +140,10 @@ def _as_lights(lights: Iterable[Union[str, LightSpec]]) -> List[LightSpec]:
 
 
 # ------------------------------------------------------------------------------ helpers
-def _module(model):
-    """LoadedModel or scripted module -> the module with ``decode``."""
-    mod = getattr(model, "module", model)
-    if not hasattr(mod, "decode"):
+def _check_decode(model) -> None:
+    """LoadedModel or scripted module: ValueError unless its module has ``decode``."""
+    if not hasattr(getattr(model, "module", model), "decode"):
         raise ValueError("model has no decode() method (export it with tgn export)")
-    return mod
 
 
 def _dt(model) -> float:
@@ -177,12 +177,6 @@ def light_index(batch: GraphBatch) -> Dict[int, int]:
 def _edge_rows(batch: GraphBatch, i: int, j: int) -> Tuple[np.ndarray, np.ndarray]:
     src, dst = np.asarray(batch.edge_index)
     return np.flatnonzero((src == i) & (dst == j)), np.flatnonzero((src == j) & (dst == i))
-
-
-def _run(module, tensors, edge_probs: Optional[torch.Tensor], override: Optional[torch.Tensor]):
-    with torch.no_grad():
-        return module.decode(tensors["node_types"], tensors["node_poses"], tensors["past_states"],
-                             tensors["rasters"], tensors["edge_index"], edge_probs, override)
 
 
 def _predictions(batch, outputs, model, frame_id: str, lights: Sequence[LightSpec]) -> Predictions:
@@ -266,17 +260,16 @@ def counterfactual_outputs(model, batch: GraphBatch, forces: Iterable[Union[str,
     """Base run (``forward``) and perturbed run (``decode`` with the overrides; see the module
     docstring for the order: lights, then forces over the flipped scene's edge probabilities)."""
     _check_batch(batch)
-    module = _module(model)
+    _check_decode(model)
     forces_p, lights_p = _as_forces(forces), _as_lights(lights)
     tensors = batch.to_tensors()
-    with torch.no_grad():
-        base_out = module(**tensors)
+    base_out = run_model(model, tensors)
     # validate everything before the second run (clear errors first)
     probs, override = apply_overrides(batch, base_out, forces_p, lights_p)
     if lights_p:
-        flipped = _run(module, tensors, None, override)
+        flipped = run_model(model, tensors, node_type_override=override)
         probs, override = apply_overrides(batch, flipped, forces_p, lights_p)
-    pert_out = _run(module, tensors, probs if forces_p else None, override if lights_p else None)
+    pert_out = run_model(model, tensors, probs if forces_p else None, override if lights_p else None)
     return CounterfactualResult(
         base_outputs=base_out, perturbed_outputs=pert_out, edge_probs=pert_out["edge_probs"],
         node_type_override=override,
@@ -389,11 +382,11 @@ def joint_assignments(model, batch: GraphBatch, top_k: int = 5, max_edges: int =
     if not 0 <= int(max_edges) <= MAX_ENUMERATED_EDGES:
         raise ValueError(f"max_edges must be 0..{MAX_ENUMERATED_EDGES} (3**max_edges assignments), got {max_edges}")
     _check_batch(batch)
-    module = _module(model)
+    _check_decode(model)
     forces_p, lights_p = _as_forces(forces), _as_lights(lights)
     tensors = batch.to_tensors()
     _, override = apply_overrides(batch, {"edge_probs": torch.zeros((batch.num_edges, 3))}, forces_p, lights_p)
-    base_out = _run(module, tensors, None, override if lights_p else None)
+    base_out = run_model(model, tensors, None, override if lights_p else None)
     probs, _ = apply_overrides(batch, base_out, forces_p, lights_p)
     actors = actor_index(batch)
     forced_rows = [(actors[s], actors[d]) for s, _, d in forces_p]
@@ -417,7 +410,7 @@ def joint_assignments(model, batch: GraphBatch, top_k: int = 5, max_edges: int =
             p = force_interaction(edge_index, p, v.i, v.j, int(label))
             assignment[(v.src_id, v.dst_id)] = label
             assignment[(v.dst_id, v.src_id)] = _CONVERSE[label]
-        outputs = _run(module, tensors, p, override if lights_p else None)
+        outputs = run_model(model, tensors, p, override if lights_p else None)
         out.append(JointAssignment(float(mass), assignment, _predictions(batch, outputs, model, frame_id, lights_p)))
     return out
 

@@ -1,8 +1,10 @@
-"""ROS-free inference runner: pipeline -> scripted model -> Predictions.
+"""ROS-free inference runner: pipeline -> model -> Predictions.
 
-Used by the node (``tgn_ros.node``), by replay and by evaluation, so all three run the exact
-same code.  The pipeline configuration comes from the model's metadata: the node rasterizes what
-the model was trained on.
+``Predictor`` is the path from inputs to ``Predictions`` of the node (``tgn_ros.node``), replay
+and ``tgn_ros.evaluation.runner``; ``run_model`` is the one call of a model (``forward``, or
+``decode`` with overrides) for the Predictor, ``tgn evaluate`` and ``tgn_ros.counterfactual``.
+The pipeline configuration comes from the model's metadata: the node rasterizes what the model
+was trained on.
 """
 from __future__ import annotations
 
@@ -112,28 +114,58 @@ class Predictor:
         return pred
 
     def run_model(self, inputs: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
-        """The model on ``inputs`` (``GraphBatch.to_tensors()``, N nodes, E edges), padded to the
-        node / edge buckets.
+        """``run_model`` (module function) with this Predictor's model and node / edge buckets."""
+        return run_model(self.model, inputs, node_bucket=self.node_bucket, edge_bucket=self.edge_bucket)
 
-        Returns the model's outputs for the N real nodes: ``traj`` (N, T, 4), ``light_logits``
-        (N, 3), ``edge_logits`` / ``edge_probs`` (E, 3).
-        """
-        n = int(inputs["node_types"].shape[0])
-        e = int(inputs["edge_index"].shape[1])
-        pad_n = (-n) % self.node_bucket
-        pad_e = (-e) % self.edge_bucket
-        if pad_e and not pad_n:
-            pad_n = 1  # a node to hold the padding edges (a whole bucket would cost 16 nodes' work)
-        if not pad_n and not pad_e:
-            return self.model.module(**inputs)
-        padded = dict(inputs)
+
+def run_model(model, inputs: Dict[str, torch.Tensor], edge_probs: Optional[torch.Tensor] = None,
+              node_type_override: Optional[torch.Tensor] = None, node_bucket: int = 1,
+              edge_bucket: int = 1) -> Dict[str, torch.Tensor]:
+    """The model on ``inputs`` (``GraphBatch.to_tensors()``, N nodes, E edges): the one call of a
+    model's ``forward`` / ``decode`` (node, replay, evaluation, counterfactuals).
+
+    ``model``: a ``LoadedModel`` (TorchScript or ONNX Runtime) or a module (scripted or eager).
+    ``edge_probs`` (E, 3) / ``node_type_override`` (N,) int64 (-1 = keep): the overrides of the
+    model's ``decode`` (``tgn_ros.counterfactual``); without them the model's ``forward`` runs.
+    A model without ``decode`` (the ONNX file holds ``forward`` only) raises ValueError for them.
+    ``node_bucket`` / ``edge_bucket``: pad the graph to multiples of this many nodes / edges
+    (``Predictor``; 1 = no padding).  Runs without autograd; the caller chooses inference mode
+    and the TorchScript executor settings.
+
+    Returns the model's outputs for the N real nodes and E real edges: ``traj`` (N, T, 4),
+    ``light_logits`` (N, 3), ``edge_logits`` / ``edge_probs`` (E, 3).
+    """
+    module = getattr(model, "module", model)
+    overridden = edge_probs is not None or node_type_override is not None
+    if overridden and not hasattr(module, "decode"):
+        raise ValueError("edge_probs / node_type_override need the model's decode(), which this model lacks "
+                         "(an ONNX file holds forward only: use the TorchScript file of tgn export)")
+    n = int(inputs["node_types"].shape[0])
+    e = int(inputs["edge_index"].shape[1])
+    pad_n = (-n) % int(node_bucket)
+    pad_e = (-e) % int(edge_bucket)
+    if pad_e and not pad_n:
+        pad_n = 1  # a node to hold the padding edges (a whole bucket would cost 16 nodes' work)
+    padded = dict(inputs)
+    if pad_n:
         for key in ("node_types", "node_poses", "past_states", "rasters"):
             t = inputs[key]
             padded[key] = torch.cat([t, t.new_zeros((pad_n,) + tuple(t.shape[1:]))], dim=0)
         padded["node_types"][n:, 1] = 1.0  # a valid one-hot type (stop sign)
-        if pad_e:
-            loops = torch.full((2, pad_e), n, dtype=inputs["edge_index"].dtype)
-            padded["edge_index"] = torch.cat([inputs["edge_index"], loops], dim=1)
-        out = self.model.module(**padded)
-        return {k: (v[:n] if k in ("traj", "light_logits") else v[:e] if k in ("edge_logits", "edge_probs") else v)
-                for k, v in out.items()}
+        if node_type_override is not None:
+            node_type_override = torch.cat([node_type_override, node_type_override.new_full((pad_n,), -1)])
+    if pad_e:
+        loops = torch.full((2, pad_e), n, dtype=inputs["edge_index"].dtype)
+        padded["edge_index"] = torch.cat([inputs["edge_index"], loops], dim=1)
+        if edge_probs is not None:
+            edge_probs = torch.cat([edge_probs, edge_probs.new_zeros((pad_e, edge_probs.shape[1]))], dim=0)
+    with torch.no_grad():
+        if overridden:
+            out = module.decode(padded["node_types"], padded["node_poses"], padded["past_states"],
+                                padded["rasters"], padded["edge_index"], edge_probs, node_type_override)
+        else:
+            out = module(**padded)
+    if not pad_n and not pad_e:
+        return out
+    return {k: (v[:n] if k in ("traj", "light_logits") else v[:e] if k in ("edge_logits", "edge_probs") else v)
+            for k, v in out.items()}

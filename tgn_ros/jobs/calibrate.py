@@ -3,7 +3,7 @@
     tgn calibrate MODEL --data DATASET --out MODEL_OUT [--split val] [--max-scenes 0]
                   [--batch-scenes 16] [--threads 0] [--report REPORT.json]
 
-Runs the model on the split (``tgn evaluate``'s ``run_model``, the same inference and the same
+Runs the model on the split (``tgn evaluate``'s ``evaluate_model``, the same inference and the same
 labelled pairs: the model's graph plus the labelled pairs its edge limits removed, counted as
 IGNORING), computes every labelled actor edge's pair margin (``tgn_ros.interaction_decision``)
 and picks the threshold that maximises the GOING / YIELDING macro F1 there.  MODEL_OUT is
@@ -54,7 +54,7 @@ def calibrate(model_path: str, data: str, out: str, split: str = "val", max_scen
     labels on the split."""
     from ..dataset import GraphDataset
     from ..model.export import load_model, write_meta
-    from .evaluate import Accumulator, EvalModel, _same_pipeline, run_model
+    from .evaluate import Accumulator, EvalModel, _same_pipeline, evaluate_model
 
     lm = load_model(model_path)
     cfg = lm.model_config
@@ -70,7 +70,7 @@ def calibrate(model_path: str, data: str, out: str, split: str = "val", max_scen
         raise ValueError(f"dataset {data!r} has no {split!r} scenes")
     m = EvalModel("model", lm.module, cfg, lm.pipeline_config, model_path, decision=None)
     acc = Accumulator(cfg.horizon, decision=None, collect_margins=True)
-    run_model(m, ds, batch_scenes, max_scenes, accumulator=acc)
+    evaluate_model(m, ds, batch_scenes, max_scenes, accumulator=acc)
     margin = np.concatenate(acc.margins) if acc.margins else np.zeros(0)
     direction = np.concatenate(acc.directions) if acc.directions else np.zeros(0, np.int64)
     labels = np.concatenate(acc.margin_labels) if acc.margin_labels else np.zeros(0, np.int64)

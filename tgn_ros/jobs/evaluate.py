@@ -57,7 +57,9 @@ from ..config import PipelineConfig
 from ..geometry import node_to_map_points
 from ..interaction_decision import InteractionDecision, decide, pair_margins
 from ..model.kinematic_fallback import FallbackSpec, apply_fallback
+from ..model.postprocess import to_predictions
 from ..model.precision import PRECISIONS
+from ..predictor import run_model
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
 
 TARGET_SPEED_CHANGE = 5.0
@@ -162,6 +164,18 @@ def batch_edge_labels(batch, edge_probs: np.ndarray, decision: Optional[Interact
     return decide(ei[0], ei[1], edge_probs, decision, actor_edge)
 
 
+def predicted_map_positions(batch, out: Dict[str, np.ndarray]) -> np.ndarray:
+    """(N, T, 2) float64 map-frame predicted positions of the actor rows of ``batch`` (zeros on
+    element rows), from ``to_predictions`` (the model-output-to-map step the node publishes)."""
+    traj = np.asarray(out["traj"])
+    pos = np.zeros((batch.num_nodes, traj.shape[1], 2), np.float64)
+    scene = np.asarray(batch.node_scene, np.int64)
+    is_actor = np.asarray(batch.is_actor, bool)
+    for s, p in enumerate(to_predictions(batch, out)):
+        pos[np.flatnonzero((scene == s) & is_actor)] = p.positions
+    return pos
+
+
 class Accumulator:
     """Running sums of one model's metrics over the test scenes.
 
@@ -197,7 +211,7 @@ class Accumulator:
         act = np.flatnonzero(batch.is_actor)
         if len(act):
             poses = batch.node_poses[act].astype(np.float64)
-            pred = node_to_map_points(out["traj"][act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
+            pred = predicted_map_positions(batch, out)[act]
             gt = node_to_map_points(batch.future[act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
             full = batch.future_mask[act].all(axis=1)
             pspeed, fspeed = speed_stats(batch, act)
@@ -273,7 +287,7 @@ def hard_edge_probs(predicted: np.ndarray, labels: Optional[np.ndarray] = None) 
     return np.eye(3, dtype=np.float32)[np.argmax(predicted, axis=1) if labels is None else labels]
 
 
-def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
+def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
               edge_probs: str = "predicted", accumulator: Optional[Accumulator] = None,
               fallback: FallbackSpec = FallbackSpec(max_accel=0.0, off_map=False)
               ) -> Tuple[Dict[str, object], list]:
@@ -302,14 +316,13 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
                           np.zeros(3, np.int64))
             b = collate(items)
             tensors = b.to_tensors()
-            out = {k: v.numpy() for k, v in m.module(**tensors).items()}
+            out = {k: v.numpy() for k, v in run_model(m.module, tensors).items()}
             if override and b.num_edges:
                 probs = torch.from_numpy(oracle_edge_probs(out["edge_probs"], b.edge_labels)
                                          if edge_probs == "oracle" else
                                          hard_edge_probs(out["edge_probs"],
                                                          batch_edge_labels(b, out["edge_probs"], m.decision)))
-                forced = m.module.decode(tensors["node_types"], tensors["node_poses"], tensors["past_states"],
-                                         tensors["rasters"], tensors["edge_index"], probs, None)
+                forced = run_model(m.module, tensors, edge_probs=probs)
                 out["traj"] = forced["traj"].numpy()  # interaction / light columns: the model's own
             if m.model_cfg.model_kind != "constvel":
                 out["traj"], _ = apply_fallback(out["traj"], b.past_states, b.rasters, b.is_actor,
@@ -532,7 +545,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 r, kept = json.load(f), []
             print(f"tgn evaluate: {m.name}: metrics from {cached}", file=sys.stderr)
         else:
-            r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes, args.edge_probs, fallback=fallback)
+            r, kept = evaluate_model(m, ds, args.batch_scenes, args.max_scenes, args.edge_probs, fallback=fallback)
             os.makedirs(os.path.dirname(cached), exist_ok=True)
             with open(cached + ".tmp", "w", encoding="utf-8") as f:
                 json.dump(r, f, default=lambda o: o.tolist())  # numpy scalars / arrays; NaN kept

@@ -33,6 +33,7 @@ from ..model.export import ModelLoadError, export_model, load_model
 from ..model.onnx_export import eager_from_file, example_inputs, export_onnx
 from ..model.onnx_runtime import load_onnx_model
 from ..model.registry import build_model
+from ..predictor import run_model
 
 ONNX_CHECK_TOL = 1e-4
 FORMATS = ("torchscript", "onnx")
@@ -46,7 +47,7 @@ def check_onnx(model, cfg, loaded) -> float:
         x = example_inputs(cfg, n_actors, n_elements, seed=1)
         with torch.no_grad():
             ref = model.eval()(**x)
-        got = loaded.module(**x)
+        got = run_model(loaded, x)
         for k, v in ref.items():
             if v.numel():
                 worst = max(worst, float((v - got[k]).abs().max()))

@@ -14,7 +14,8 @@ ROS_MODULES = {
     "diagnostic_msgs", "builtin_interfaces", "rosgraph_msgs", "sensor_msgs", "rosidl_runtime_py",
     "rosidl_parser", "rcl_interfaces", "std_srvs", "autoware_perception_msgs", "unique_identifier_msgs",
 }
-NODE_MODULE = ROOT / "tgn_ros" / "node.py"
+# the ROS wiring: the node and its simulated-time harness (replay, benchmarks, tests)
+RCLPY_MODULES = {ROOT / "tgn_ros" / "node.py", ROOT / "tgn_ros" / "sim_session.py"}
 
 
 def _imported_roots(path: Path):
@@ -31,10 +32,10 @@ def test_only_msg_adapters_and_node_import_ros():
     offenders = []
     for path in sorted((ROOT / "tgn_ros").rglob("*.py")):
         for mod, line in _imported_roots(path):
-            if mod in ROS_MODULES and not (path == NODE_MODULE and mod == "rclpy"):
+            if mod in ROS_MODULES and not (path in RCLPY_MODULES and mod == "rclpy"):
                 offenders.append(f"{path.relative_to(ROOT)}:{line} imports {mod}")
-    # the node module may use rclpy, but ROS message classes only through msg_adapters
-    assert not offenders, "ROS imports outside msg_adapters/ and the node module:\n" + "\n".join(offenders)
+    # the node modules may use rclpy, but ROS message classes only through msg_adapters
+    assert not offenders, "ROS imports outside msg_adapters/ and the node modules:\n" + "\n".join(offenders)
 
 
 def test_msg_adapters_do_not_import_rclpy_node_api():

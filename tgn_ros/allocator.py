@@ -1,4 +1,6 @@
-"""Process-wide malloc tuning for the prediction cycle (glibc only; a no-op elsewhere).
+"""Process-wide memory tuning for the prediction cycle: glibc's malloc thresholds
+(``keep_freed_memory``, glibc only; a no-op elsewhere) and the garbage collector
+(``freeze_startup_objects``).
 
 Each inference allocates and frees ~15 MB of tensors (the raster batch as float, the first conv
 layer's output, per-step decoder buffers).  With glibc's defaults the freed top of the heap is
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import gc
 import os
 
 M_TRIM_THRESHOLD = -1  # glibc malloc.h
@@ -37,3 +40,12 @@ def keep_freed_memory(mmap_threshold_mb: int = 32, trim_threshold_mb: int = 256)
     ok_mmap = mallopt(M_MMAP_THRESHOLD, int(mmap_threshold_mb) << 20) == 1
     ok_trim = mallopt(M_TRIM_THRESHOLD, int(trim_threshold_mb) << 20) == 1
     return ok_mmap and ok_trim
+
+
+def freeze_startup_objects() -> None:
+    """``gc.freeze()`` after start-up: the model, map and rclpy objects made so far move to the
+    permanent generation, so the cyclic collector no longer rescans them in the cycles (each cycle
+    allocates thousands of message objects, which triggers collections; ``tgn bench-node
+    --no-gc-freeze`` shows what it saves)."""
+    gc.collect()
+    gc.freeze()

@@ -34,13 +34,16 @@ although objects arrive, and while ``cycle_budget`` holds the actor cap down.  I
 cycle runs.  A missing or invalid model / map file is fatal at
 start-up: ``TgnNode`` raises ``StartupError`` naming the file, ``main`` logs FATAL, exits 1.
 
-Replay (``tgn_ros.jobs.replay``) uses this same class: it constructs it with
-``start_timer=False``, feeds messages through ``on_objects`` / ``on_traffic_lights`` (the
-subscription callbacks) and calls ``run_cycle`` at each cycle boundary of simulated time.
+The node is wiring: parameters (``tgn_ros.node_params``), subscriptions that decode inputs
+(``msg_adapters``) into the ``Predictor`` (``tgn_ros.predictor``: inputs, graph, model, output
+checks), the encoders of the outputs and ``/diagnostics`` (``tgn_ros.cycle_report``).  Replay
+(``tgn_ros.jobs.replay``) uses this same class through ``tgn_ros.sim_session.SimTimeSession``: it
+constructs it with ``start_timer=False``, feeds messages through ``on_objects`` /
+``on_traffic_lights`` (the subscription callbacks) and calls ``run_cycle`` at each cycle boundary
+of simulated time.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import re
@@ -49,10 +52,8 @@ import threading
 import time
 import traceback
 from collections import Counter
-from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional
 
-import numpy as np
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
@@ -73,18 +74,21 @@ from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, 
                                      FloatingPointRange, IntegerRange, MarkerArray, MultiDOFJointTrajectory,
                                      ParameterDescriptor, ParameterType, PredictedObjects, SetParametersResult)
 from msg_adapters.objects import decode_marker_objects, decode_odometry, marker_array_length, object_count
+from msg_adapters.outputs import (LEVEL_ERROR, encode_diagnostics, encode_interactions, encode_light_states,
+                                  encode_markers, encode_trajectories)
 from msg_adapters.stamps import ns_to_seconds
-from msg_adapters.outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_WARN, encode_diagnostics,
-                                  encode_interactions, encode_light_states, encode_markers,
-                                  encode_trajectories)
 
-from .allocator import keep_freed_memory
-from .history import InputBounds
+from .allocator import freeze_startup_objects, keep_freed_memory
+from .cycle_report import (CycleResult, actor_cap_warning, cycle_status, cycle_values, input_warnings,
+                           next_actor_cap)
 from .map_format import MapData, MapFormatError, load_map
-from .model.kinematic_fallback import FallbackSpec
-from .model.precision import PRECISIONS
+from .model.export import ModelLoadError, load_model
+from .model.onnx_runtime import load_onnx_model, onnx_model_path
+from .node_params import (PARAMS, RUNTIME_PARAMS, ParamSpec, fallback_spec, graph_config, input_bounds,
+                          startup_overrides)
 from .paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path  # noqa: F401 (re-exported)
-from .predictions import Predictions
+from .predictions import drop_non_finite  # noqa: F401 (re-exported)
+from .predictor import Predictor
 
 NODE_NAME = "tgn_node"
 WARN_THROTTLE_S = 5.0
@@ -92,83 +96,6 @@ WARN_THROTTLE_S = 5.0
 
 class StartupError(RuntimeError):
     """The node cannot start (bad model / map file or parameter); the message names the cause."""
-
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    name: str
-    default: object
-    description: str
-    low: Optional[float] = None
-    high: Optional[float] = None
-    choices: Optional[tuple] = None
-
-
-PARAMS = (
-    ParamSpec("model_path", "", "TorchScript model file (tgn export); empty = the shipped tgn_ros/data/model.pt"),
-    ParamSpec("inference_backend", "torchscript", "torchscript, or onnx: ONNX Runtime on the CPU runs model_path "
-              "if it ends in .onnx, else the .onnx beside it (model.pt -> model.onnx; tgn export --format onnx)",
-              choices=("torchscript", "onnx")),
-    ParamSpec("map_path", "", "tgn_map file (.json / .json.gz); empty = the shipped tgn_ros/data/demo_map.json.gz"),
-    ParamSpec("fixed_frame", "map", "frame of every input and output; inputs in other frames are dropped"),
-    ParamSpec("rate_hz", 2.0, "prediction cycles per second (node clock)", 0.01, 100.0),
-    ParamSpec("max_light_age", 1.0, "s: a light state older than this counts as UNKNOWN", 0.0, 3600.0),
-    ParamSpec("max_track_age", 1.0, "s without an observation before a track expires", 0.0, 3600.0),
-    ParamSpec("ego_id", "", "track id of the self-driving vehicle (centre of the ego_radius filter); empty = none"),
-    ParamSpec("qos_depth", 50, "history depth of the input subscriptions (50: 2.5 s of a 20 Hz input "
-              "while a cycle holds the executor)", 1, 10000),
-    ParamSpec("qos_reliability", "best_effort", "input subscription reliability: best_effort matches both "
-              "RELIABLE and BEST_EFFORT publishers; reliable matches only RELIABLE ones",
-              choices=("reliable", "best_effort")),
-    ParamSpec("output_qos_depth", 10, "history depth of the output publishers (RELIABLE)", 1, 10000),
-    ParamSpec("output_durability", "volatile", "durability of the four prediction outputs: transient_local "
-              "keeps the latest output_qos_depth messages for late-joining TRANSIENT_LOCAL subscribers",
-              choices=("volatile", "transient_local")),
-    ParamSpec("torch_threads", 1, "torch intra-op threads for inference (0 = torch default)", 0, 256),
-    ParamSpec("element_actor_radius", 25.0, "m: traffic element <-> actor edges when closer than this", 0.0, 1e4),
-    ParamSpec("ego_radius", 300.0, "m: actors farther than this from the ego vehicle are dropped", 0.0, 1e6),
-    ParamSpec("max_actors", 512, "hard cap on actors per graph (nearest to the ego kept)", 1, 100000),
-    ParamSpec("position_margin", 1000.0, "m: objects farther than this outside the map's extent are dropped "
-              "(implausible_position)", 0.0, 1e7),
-    ParamSpec("max_object_size", 50.0, "m: objects longer or wider than this are dropped (implausible_size)",
-              0.1, 1e4),
-    ParamSpec("max_speed", 100.0, "m/s: objects with a faster input velocity are dropped (implausible_speed)",
-              0.1, 1e5),
-    ParamSpec("max_objects_per_message", 1000, "an objects message with more entries is rejected whole, "
-              "before it is decoded (message_too_large); lights messages: this or twice the map's lights",
-              1, 1000000),
-    ParamSpec("max_stamp_skew", 0.5, "s: /diagnostics WARN when input stamps lag or lead the node clock by "
-              "more than this", 0.0, 3600.0),
-    ParamSpec("cycle_budget", 0.0, "s: when a cycle takes longer, the next cycles keep fewer actors (nearest "
-              "to the ego first) until cycles fit again; 0 = off (every cycle keeps up to max_actors)", 0.0, 60.0),
-    ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=tuple(OBJECT_MESSAGE_TYPES)),
-    ParamSpec("lights_type", "markers", "message type of ~/input/traffic_lights", choices=tuple(LIGHT_MESSAGE_TYPES)),
-    ParamSpec("light_min_confidence", 0.0, "lights_type autoware: light elements less confident than this "
-              "count as UNKNOWN (the model infers the state)", 0.0, 1.0),
-    ParamSpec("node_bucket", 16, "the model runs on graphs padded to a multiple of this many nodes "
-              "(new input shapes cost slow runs); 1 = no padding", 1, 4096),
-    ParamSpec("edge_bucket", 128, "the same for edges (padding edges are self-loops on a padding node)", 1, 1 << 20),
-    ParamSpec("serialize_outputs", True, "publish the outputs as CDR bytes built with numpy (msg_adapters.cdr, "
-              "~20x faster); false = rclpy message objects (same content)"),
-    ParamSpec("map_encoder_precision", "auto", "CNN precision: auto = bfloat16 where the CPU has AMX / "
-              "AVX512-BF16, else float32", choices=PRECISIONS),
-    ParamSpec("max_predicted_accel", FallbackSpec.max_accel, "m/s^2: a predicted path that gets farther than a "
-              "vehicle accelerating at this rate is replaced by constant velocity (output.fallback_implausible); "
-              "0 = off", 0.0, 100.0),
-    ParamSpec("off_map_fallback", FallbackSpec.off_map, "constant velocity for actors whose map raster shows "
-              "no vehicle lane (output.fallback_off_map)"),
-)
-
-
-# parameters a running node accepts through the parameter service; the others are read-only
-# (they shape the subscriptions, the model or the history buffers: restart the node)
-RUNTIME_PARAMS = frozenset({
-    "rate_hz", "ego_id", "element_actor_radius", "ego_radius", "max_actors", "position_margin",
-    "max_object_size", "max_speed", "max_objects_per_message", "max_stamp_skew", "cycle_budget",
-    "max_predicted_accel", "off_map_fallback",
-})
-MIN_ACTOR_CAP = 16  # cycle_budget never lowers the actor cap below this
 
 
 def _descriptor(p: ParamSpec) -> ParameterDescriptor:
@@ -188,30 +115,6 @@ def _descriptor(p: ParamSpec) -> ParameterDescriptor:
         if p.choices:
             d.additional_constraints = "one of: " + ", ".join(p.choices)
     return d
-
-
-@dataclass
-class CycleResult:
-    """What one cycle produced (given to ``cycle_listeners``; replay records it).
-
-    ``stamp`` / ``stamp_ns``: the cycle time (float s / exact ns of the node clock);
-    ``messages``: resolved topic -> what was published, in publish order: a message object, or
-    its serialized CDR ``bytes`` (the five prediction outputs when ``serialize_outputs`` is on;
-    ``rclpy.serialization.deserialize_message`` turns them back); ``predictions`` None when the
-    cycle failed (then only ``/diagnostics`` was published).  ``level``: ERROR for a failed
-    cycle, WARN for an overrun; ``warnings``: the other WARN lines of ``/diagnostics`` (stamp
-    skew, no actors while inputs arrive, non-finite outputs dropped).
-    """
-
-    stamp: float
-    stamp_ns: int
-    predictions: Optional[Predictions]
-    messages: Dict[str, object] = field(default_factory=dict)
-    level: int = LEVEL_OK
-    error: str = ""
-    warnings: List[str] = field(default_factory=list)
-    elements: int = 0
-    graph_dropped: Dict[str, int] = field(default_factory=dict)
 
 
 class TgnNode(Node):
@@ -272,16 +175,12 @@ class TgnNode(Node):
         self.config = self.predictor.config
         self.element_positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in self.map.elements}
         self.light_ids = set(self.map.light_ids())
-        self.input_bounds = InputBounds.around(self.map.bounds(), float(prm["position_margin"]),
-                                               max_size=float(prm["max_object_size"]),
-                                               max_speed=float(prm["max_speed"]))
-        self._use_config(self.config)
+        self.predictor.configure(self.config, input_bounds(self.map, prm))
 
         self._lock = threading.Lock()        # input buffers and counters
         self._cycle_lock = threading.Lock()  # one cycle at a time; stop() waits on it
         self._stopping = False
         self._counts: Counter = Counter()    # decode drops, messages, cycles (cumulative)
-        self._base_counters: Counter = Counter()  # pipeline counters of pipelines replaced after a clock jump
         self._last_stamp: Optional[float] = None
         self._prev_counters: Dict[str, int] = {}  # counters at the previous cycle (per-cycle deltas)
         self._skew: Dict[str, float] = {}         # input kind -> largest |stamp skew| since the last cycle
@@ -362,65 +261,44 @@ class TgnNode(Node):
         self.get_logger().info(f"parameters changed: {changed}")
         return SetParametersResult(successful=True)
 
-    def _graph_config(self, prm: Dict[str, object], cap: Optional[int]):
-        g = dataclasses.replace(self.config.graph, element_actor_radius=float(prm["element_actor_radius"]),
-                                ego_radius=float(prm["ego_radius"]),
-                                max_actors=int(prm["max_actors"]) if cap is None else cap)
-        return dataclasses.replace(self.config, graph=g)
-
     def _apply_parameters(self, prm: Dict[str, object]) -> None:
         """Make the node follow ``prm`` (the run-time parameters); called with ``_lock`` held."""
-        bounds = InputBounds.around(self.map.bounds(), float(prm["position_margin"]),
-                                    max_size=float(prm["max_object_size"]), max_speed=float(prm["max_speed"]))
+        bounds = input_bounds(self.map, prm)
         cap = self._actor_cap if self._actor_cap is None or self._actor_cap < int(prm["max_actors"]) else None
-        config = self._graph_config(prm, cap)
+        config = graph_config(self.config, prm, cap)
         period = 1.0 / float(prm["rate_hz"])
         if period != self.period:
             self.timer.timer_period_ns = int(round(period * 1e9))
         self.period = period
         self.params = prm
-        self.input_bounds = bounds
         self.max_objects_per_message = int(prm["max_objects_per_message"])
         self.max_stamp_skew = float(prm["max_stamp_skew"])
         self.cycle_budget = float(prm["cycle_budget"])
         if self.cycle_budget <= 0:
             cap = None
-            config = self._graph_config(prm, None)
+            config = graph_config(self.config, prm, None)
         self._actor_cap = cap
-        self._use_config(config)
-        self.predictor.pipeline.ego_id = prm["ego_id"] or None
+        self.config = config
+        self.predictor.configure(config, bounds)
+        self.predictor.ego_id = prm["ego_id"] or None
         self.predictor.fallback = fallback_spec(prm)
 
-    def _use_config(self, config) -> None:
-        """The pipeline configuration for the next cycles (graph thresholds / actor cap changed)."""
-        self.config = self.predictor.config = config
-        pipe = self.predictor.pipeline
-        pipe.config = pipe.builder.config = config
-        pipe.history.bounds = self.input_bounds
-
     def _adapt_actor_cap(self, total: float, actors: int) -> Optional[str]:
-        """``cycle_budget``: after a cycle over budget, keep fewer actors next time (80 % of the count
-        that would have fit, at least ``MIN_ACTOR_CAP``); after one under half the budget, 25 % more,
-        up to ``max_actors``.  Returns the diagnostics line while the cap is below ``max_actors``."""
+        """``cycle_budget`` (``tgn_ros.cycle_report.next_actor_cap``): the actor cap of the next
+        cycles after one of ``total`` s with ``actors`` actors.  Returns the diagnostics line while
+        the cap is below ``max_actors``."""
         budget = self.cycle_budget
         if budget <= 0:
             return None
         limit = int(self.params["max_actors"])
-        cap = limit if self._actor_cap is None else self._actor_cap
-        new = cap
-        if total > budget and actors > MIN_ACTOR_CAP:
-            new = max(MIN_ACTOR_CAP, min(cap, int(actors * 0.8 * budget / total)))
-        elif total < 0.5 * budget and cap < limit:
-            new = min(limit, int(cap * 1.25) + 1)
-        if new != cap:
+        new = next_actor_cap(self._actor_cap, limit, budget, total, actors)
+        if new != self._actor_cap:
             with self._lock:
                 self._counts["actor_cap_changes"] += 1
-                self._actor_cap = None if new >= limit else new
-                self._use_config(self._graph_config(self.params, self._actor_cap))
-        if self._actor_cap is None:
-            return None
-        return (f"actor cap {self._actor_cap} of max_actors {limit} (nearest to the ego kept): cycles over the "
-                f"{budget * 1e3:.0f} ms cycle_budget")
+                self._actor_cap = new
+                self.config = graph_config(self.config, self.params, new)
+                self.predictor.configure(self.config)
+        return None if self._actor_cap is None else actor_cap_warning(self._actor_cap, limit, budget)
 
     def _input_subscription(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False):
         """An input subscription whose incompatible-QoS / wrong-type / lost-message events are
@@ -479,11 +357,7 @@ class TgnNode(Node):
                                f"{self.fixed_frame!r} (no tf2 here: they must be the same)")
         return m
 
-    def _load_predictor(self, path: str):
-        from .model.export import ModelLoadError, load_model
-        from .model.onnx_runtime import load_onnx_model, onnx_model_path
-        from .predictor import Predictor
-
+    def _load_predictor(self, path: str) -> Predictor:
         if os.path.isdir(path):
             raise StartupError(f"model_path {path!r} is a directory, not a model file")
         try:
@@ -494,16 +368,12 @@ class TgnNode(Node):
         except ModelLoadError as exc:
             raise StartupError(f"cannot load model_path {path!r}: {exc}") from None
         prm = self.params
-        graph = {"element_actor_radius": float(prm["element_actor_radius"]),
-                 "ego_radius": float(prm["ego_radius"]), "max_actors": int(prm["max_actors"])}
-        history = {"max_light_age": float(prm["max_light_age"]), "max_track_age": float(prm["max_track_age"])}
         predictor = Predictor(model, self.map, fixed_frame=self.fixed_frame,
-                              torch_threads=int(prm["torch_threads"]), graph_overrides=graph,
-                              history_overrides=history, node_bucket=int(prm["node_bucket"]),
+                              torch_threads=int(prm["torch_threads"]), node_bucket=int(prm["node_bucket"]),
                               edge_bucket=int(prm["edge_bucket"]),
                               map_encoder_precision=str(prm["map_encoder_precision"]),
-                              fallback=fallback_spec(prm))
-        predictor.pipeline.ego_id = prm["ego_id"] or None
+                              fallback=fallback_spec(prm), **startup_overrides(prm))
+        predictor.ego_id = prm["ego_id"] or None
         return predictor
 
     # ------------------------------------------------------------------ inputs
@@ -597,7 +467,7 @@ class TgnNode(Node):
                 self._counts["objects.messages"] += 1
                 self._counts["objects.observations"] += len(res.observations)
                 self._count_decode("objects", res)
-                self.predictor.pipeline.add_objects(res.items)
+                self.predictor.add_objects(res.items)
                 remember_objects(self._objects, res.items, getattr(res, "tracked", {}))
             self._log_decode("objects", res)
         except Exception as exc:  # never let one message kill the node
@@ -618,7 +488,7 @@ class TgnNode(Node):
             with self._lock:
                 self._counts["lights.messages"] += 1
                 self._count_decode("lights", res)
-                self.predictor.pipeline.add_lights(res.lights)
+                self.predictor.add_lights(res.lights)
             self._log_decode("lights", res)
         except Exception as exc:
             self._input_error("lights", exc)
@@ -640,18 +510,12 @@ class TgnNode(Node):
 
     def _counters_locked(self) -> Dict[str, int]:
         c = Counter(self._counts)
-        c.update(self._base_counters)
-        c.update(self.predictor.pipeline.counters)
+        c.update(self.predictor.counters)
         return dict(sorted(c.items()))
 
     def _reset_pipeline_locked(self, stamp: float) -> None:
         """The clock went backwards (bag loop / restart): start from empty buffers."""
-        from .pipeline import ScenePipeline
-
-        old = self.predictor.pipeline
-        self._base_counters.update(old.counters)
-        self.predictor.pipeline = ScenePipeline(self.map, self.config, fixed_frame=self.fixed_frame, ego_id=old.ego_id)
-        self._use_config(self.config)
+        self.predictor.reset()
         self._counts["clock_jumps_back"] += 1
         self._objects.clear()
         self.get_logger().warning(f"clock jumped back to {stamp:.3f} s (last cycle {self._last_stamp:.3f} s); "
@@ -699,35 +563,26 @@ class TgnNode(Node):
                     self._reset_pipeline_locked(stamp)
                 self._last_stamp = stamp
                 # the input buffers are read only here; inputs keep arriving while the model runs
-                built = self.predictor.build(stamp)
-                build_timings = dict(self.predictor.pipeline.timings)
-                for reason, n in built[0].meta.get("dropped", {}).items():
-                    self._counts[f"graph.{reason}"] += int(n)
-                result.graph_dropped = {k: int(v) for k, v in built[0].meta.get("dropped", {}).items()}
-                result.elements = int(built[0].meta.get("num_elements", 0))
+                batch, _ = self.predictor.build(stamp)
+                result.graph_dropped = {k: int(v) for k, v in batch.meta.get("dropped", {}).items()}
+                result.elements = int(batch.meta.get("num_elements", 0))
                 objects = live_objects(self._objects, stamp, float(self.params["max_track_age"]))
-            pred = self.predictor.infer(built[0], stamp, build_timings)
-            if pred.fallback:
+            cycle = self.predictor.predict(batch, stamp)
+            pred = cycle.predictions
+            if cycle.counts:
                 with self._lock:
-                    self._counts.update(Counter(f"output.fallback_{r}" for r in pred.fallback if r))
-            pred, non_finite = drop_non_finite(pred)
-            if non_finite:
-                with self._lock:
-                    self._counts.update(non_finite)
+                    self._counts.update(cycle.counts)
+            if cycle.non_finite:
                 result.warnings.append("non-finite outputs dropped: " + ", ".join(
-                    f"{k.split('.', 1)[1]} {v}" for k, v in sorted(non_finite.items())))
+                    f"{k.split('.', 1)[1]} {v}" for k, v in sorted(cycle.non_finite.items())))
             timings.update(pred.timings)
             t1 = time.perf_counter()
             initial_yaw = actor_xy = None
             current = {}
-            if built is not None:
-                batch = built[0]
-                rows = {nid: r for r, nid in enumerate(batch.node_ids[:len(pred.actor_ids)])}
-                if all(a in rows for a in pred.actor_ids):
-                    r = np.array([rows[a] for a in pred.actor_ids], np.int64)
-                    initial_yaw = batch.node_poses[r, 2].astype(np.float64)
-                    actor_xy = {a: batch.node_poses[rows[a], :2].astype(np.float64) for a in pred.actor_ids}
-                    current = {a: tuple(float(v) for v in batch.node_poses[rows[a], :3]) for a in pred.actor_ids}
+            if pred.current_poses is not None:
+                initial_yaw = pred.current_poses[:, 2]
+                actor_xy = {a: pred.current_poses[k, :2] for k, a in enumerate(pred.actor_ids)}
+                current = {a: tuple(float(v) for v in pred.current_poses[k]) for k, a in enumerate(pred.actor_ids)}
             if self.serialize_outputs:  # bytes, same content as the message encoders (msg_adapters.cdr)
                 outputs = [
                     (self.pub_trajectories, cdr.serialize_trajectories(pred, initial_yaw=initial_yaw)),
@@ -780,251 +635,21 @@ class TgnNode(Node):
         try:
             with self._lock:
                 self._counts["cycles"] += 1
-                overrun = total > self.period
-                if overrun:
+                if total > self.period:
                     self._counts["cycle_overruns"] += 1
                 counters = self._counters_locked()
                 skew, self._skew = self._skew, {}
             delta = {k: v - self._prev_counters.get(k, 0) for k, v in counters.items()}
             self._prev_counters = counters
-            pred = result.predictions
-            values: Dict[str, object] = {f"time.{k}": float(v) for k, v in timings.items()}
-            values["period"] = self.period
-            values["stamp"] = f"{result.stamp:.9f}"
-            if pred is not None:
-                values["actors"] = len(pred.actor_ids)
-                values["elements"] = result.elements
-                values["edges"] = len(pred.edge_src)
-                values["lights"] = len(pred.light_ids)
-                values["lights_inferred"] = int(sum(pred.light_inferred))
-            values["actors_dropped"] = int(sum(result.graph_dropped.values()))
-            for kind, lag in sorted(skew.items()):
-                values[f"{kind}.stamp_lag"] = float(lag)
-            values.update(counters)
-            values.setdefault("cycle_errors", 0)
-            result.warnings.extend(self._input_warnings(pred, delta, skew))
-            if result.level == LEVEL_ERROR:
-                level, message = LEVEL_ERROR, f"cycle failed: {result.error}"
-            else:
-                problems = list(result.warnings)
-                if overrun:
-                    problems.insert(0, f"cycle took {total * 1e3:.0f} ms, longer than the "
-                                       f"{self.period * 1e3:.0f} ms period")
-                    result.level = LEVEL_WARN
-                level = LEVEL_WARN if problems else LEVEL_OK
-                message = ("; ".join(problems) if problems
-                           else f"{values.get('actors', 0)} actors, {values.get('edges', 0)} edges")
+            values = cycle_values(result, timings, counters, skew, self.period)
+            result.warnings.extend(input_warnings(result.predictions, delta, skew, self.max_stamp_skew))
+            level, message = cycle_status(result, values, total, self.period)
             msg = encode_diagnostics(f"{self.get_name()}: prediction", level, message, values, result.stamp)
             msg.header.frame_id = self.fixed_frame
             self.pub_diagnostics.publish(msg)
             result.messages[self.pub_diagnostics.topic_name] = msg
         except Exception as exc:
             self.get_logger().error(f"diagnostics failed: {exc!r}", throttle_duration_sec=WARN_THROTTLE_S)
-
-    def _input_warnings(self, pred: Optional[Predictions], delta: Dict[str, int],
-                        skew: Dict[str, float]) -> List[str]:
-        """WARN lines of one cycle: input stamps off the node clock by more than ``max_stamp_skew``
-        (the largest since the last cycle), and no actors although object observations (or objects
-        messages that were rejected or failed) arrived since the last cycle, with the drop reasons
-        counted since then."""
-        out = []
-        for kind, lag in sorted(skew.items()):
-            if abs(lag) > self.max_stamp_skew:
-                way = "lag" if lag > 0 else "lead"
-                out.append(f"{kind} stamps {way} the node clock by {abs(lag):.3f} s "
-                           f"(max_stamp_skew {self.max_stamp_skew:g} s)")
-        arrived = delta.get("objects.observations", 0)
-        refused = delta.get("objects.message_too_large", 0) + delta.get("objects.input_errors", 0)
-        if pred is not None and not pred.actor_ids and (arrived > 0 or refused > 0):
-            skip = ("objects.messages", "objects.observations", "objects.velocity_unknown")
-            reasons = sorted(((v, k) for k, v in delta.items()
-                              if v > 0 and k not in skip and k.startswith(("objects.", "graph."))),
-                             reverse=True)
-            why = ", ".join(f"{k} {v}" for v, k in reasons[:4]) or "no drop counted"
-            out.append(f"no actors although {delta.get('objects.messages', 0)} objects messages with {arrived} "
-                       f"observations arrived since the last cycle ({why})")
-        return out
-
-
-def fallback_spec(prm: Dict[str, object]) -> FallbackSpec:
-    """The kinematic fallback of the node parameters ``max_predicted_accel`` / ``off_map_fallback``."""
-    return FallbackSpec(max_accel=float(prm["max_predicted_accel"]), off_map=bool(prm["off_map_fallback"]))
-
-
-def drop_non_finite(pred: Predictions):
-    """``pred`` without what holds NaN/inf: actors whose positions or velocities (A, T, 2) are not
-    all finite (and their edges), edges whose probabilities (E, 3) are not, lights whose
-    probabilities (L, 3) are not.  Returns ``(predictions, {"output.non_finite_<what>": n})``."""
-    ok_a = (np.isfinite(pred.positions).all(axis=(1, 2)) & np.isfinite(pred.velocities).all(axis=(1, 2))
-            if len(pred.actor_ids) else np.ones((0,), bool))
-    ok_e = np.isfinite(pred.edge_probs).all(axis=1) if len(pred.edge_src) else np.ones((0,), bool)
-    ok_l = np.isfinite(pred.light_probs).all(axis=1) if len(pred.light_ids) else np.ones((0,), bool)
-    if ok_a.all() and ok_e.all() and ok_l.all():
-        return pred, {}
-    gone = {a for a, ok in zip(pred.actor_ids, ok_a) if not ok}
-    ok_e = ok_e & np.array([s not in gone and d not in gone for s, d in zip(pred.edge_src, pred.edge_dst)], bool)
-    drops = {"output.non_finite_actor": int((~ok_a).sum()), "output.non_finite_edge": int((~ok_e).sum()),
-             "output.non_finite_light": int((~ok_l).sum())}
-    ia, ie, il = np.flatnonzero(ok_a), np.flatnonzero(ok_e), np.flatnonzero(ok_l)
-    pred = dataclasses.replace(
-        pred, actor_ids=[pred.actor_ids[i] for i in ia], positions=pred.positions[ia],
-        velocities=pred.velocities[ia], edge_src=[pred.edge_src[i] for i in ie],
-        edge_dst=[pred.edge_dst[i] for i in ie], edge_probs=pred.edge_probs[ie],
-        light_ids=[pred.light_ids[i] for i in il], light_probs=pred.light_probs[il],
-        light_input=[pred.light_input[i] for i in il],
-        fallback=[pred.fallback[i] for i in ia] if pred.fallback else [])
-    return pred, {k: v for k, v in drops.items() if v}
-
-
-class SimTimeSession:
-    """A ``TgnNode`` in a private rclpy context on simulated time (``tgn replay``, tests).
-
-    ``parameters``: node parameter overrides (``use_sim_time`` is forced True).  ``isolated``:
-    the context is created with ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` (restored right after
-    ``rclpy.init``), so nothing outside this process is discovered: no foreign ``/clock`` or
-    inputs can leak in, nothing leaks out.  ``timer``: start the node's cycle timer (realtime
-    replay) or leave it cancelled (deterministic replay calls ``cycle``).
-
-    Deterministic use: ``set_clock(t_ns)`` publishes ``rosgraph_msgs/Clock`` on ``/clock`` and
-    spins until the node clock reads exactly ``t_ns``; ``feed(topic, msg)`` calls the node's
-    subscription callback of that topic (the same code the DDS subscription runs); ``cycle()``
-    runs one cycle at the node clock.  Realtime use: ``spin_in_background()``, then
-    ``publish_clock`` / ``publish_input`` go over DDS and the node's timer fires on the sim clock.
-    """
-
-    def __init__(self, parameters: Optional[Dict[str, object]] = None, *, isolated: bool = True,
-                 timer: bool = False, domain_id: Optional[int] = None, node_name: str = NODE_NAME):
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        from msg_adapters.node_types import Clock
-
-        self._Clock = Clock
-        self.context = Context()
-        key = "ROS_AUTOMATIC_DISCOVERY_RANGE"
-        old = os.environ.get(key)
-        if isolated:
-            os.environ[key] = "OFF"
-        try:
-            rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-        finally:
-            if isolated:
-                if old is None:
-                    os.environ.pop(key, None)
-                else:
-                    os.environ[key] = old
-        self.node: Optional[TgnNode] = None
-        self.helper: Optional[Node] = None
-        self._thread: Optional[threading.Thread] = None
-        try:
-            params = dict(parameters or {})
-            params["use_sim_time"] = True
-            overrides = [Parameter(k, value=v) for k, v in params.items()]
-            self.node = TgnNode(node_name, context=self.context, parameter_overrides=overrides, start_timer=timer)
-            self.helper = Node(f"{node_name}_replay_driver", context=self.context)
-            self.clock_pub = self.helper.create_publisher(Clock, "/clock", 10)
-            self._input_pubs: Dict[str, object] = {}
-            self._callbacks = {self.node.objects_sub.topic_name: self.node.on_objects,
-                               self.node.lights_sub.topic_name: self.node.on_traffic_lights}
-            self._types = {self.node.objects_sub.topic_name: self.node.objects_sub.msg_type,
-                           self.node.lights_sub.topic_name: self.node.lights_sub.msg_type}
-            self.executor = (MultiThreadedExecutor(num_threads=2, context=self.context) if timer
-                             else SingleThreadedExecutor(context=self.context))
-            self.executor.add_node(self.node)
-            self.executor.add_node(self.helper)
-        except BaseException:
-            self.close()
-            raise
-
-    @property
-    def input_topics(self) -> Dict[str, type]:
-        """Resolved input topic -> message class the node expects there."""
-        return dict(self._types)
-
-    def now_ns(self) -> int:
-        return int(self.node.get_clock().now().nanoseconds)
-
-    def set_clock(self, t_ns: int, timeout: float = 5.0) -> None:
-        """Publish ``/clock`` = ``t_ns`` and spin until the node clock reads it (RuntimeError on timeout)."""
-        from msg_adapters.stamps import ns_to_time
-
-        msg = self._Clock(clock=ns_to_time(int(t_ns)))
-        deadline = time.monotonic() + timeout
-        while self.now_ns() != int(t_ns):
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"node clock did not reach {t_ns} ns within {timeout} s (reads {self.now_ns()})")
-            self.clock_pub.publish(msg)
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def feed(self, topic: str, msg) -> None:
-        """Hand ``msg`` to the node's subscription callback of ``topic`` (KeyError if not an input)."""
-        self._callbacks[topic](msg)
-
-    def cycle(self) -> CycleResult:
-        return self.node.run_cycle()
-
-    # ---------------------------------------------------------------- realtime
-    def spin_in_background(self) -> None:
-        self._thread = threading.Thread(target=self._spin, name="tgn_replay_executor", daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except (ExternalShutdownException, KeyboardInterrupt):
-            pass
-        except Exception as exc:  # the context was shut down under us: nothing to spin any more
-            if self.context.ok():
-                raise
-            del exc
-
-    def publish_clock(self, t_ns: int) -> None:
-        from msg_adapters.stamps import ns_to_time
-
-        self.clock_pub.publish(self._Clock(clock=ns_to_time(int(t_ns))))
-
-    def publish_input(self, topic: str, msg) -> None:
-        """Publish ``msg`` on the node's input ``topic`` over DDS (reliable, deep queue)."""
-        pub = self._input_pubs.get(topic)
-        if pub is None:
-            qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
-            pub = self._input_pubs[topic] = self.helper.create_publisher(self._types[topic], topic, qos)
-        pub.publish(msg)
-
-    def close(self) -> None:
-        """Stop spinning, destroy the nodes and shut the private context down (idempotent)."""
-        try:
-            if self.node is not None:
-                self.node.stop()
-            if getattr(self, "executor", None) is not None:
-                self.executor.shutdown(timeout_sec=5.0)
-            if self._thread is not None:
-                self._thread.join(timeout=5.0)
-            for n in (self.helper, self.node):
-                if n is not None:
-                    n.destroy_node()
-        finally:
-            self.helper = self.node = None
-            if self.context.ok():
-                rclpy.shutdown(context=self.context)
-
-    def __enter__(self) -> "SimTimeSession":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def freeze_startup_objects() -> None:
-    """``gc.freeze()`` after start-up: the model, map and rclpy objects made so far move to the
-    permanent generation, so the cyclic collector no longer rescans them in the cycles (each cycle
-    allocates thousands of message objects, which triggers collections; ``tgn bench-node
-    --no-gc-freeze`` shows what it saves)."""
-    import gc
-
-    gc.collect()
-    gc.freeze()
 
 
 def main(args=None) -> int:
@@ -1059,3 +684,12 @@ def main(args=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def __getattr__(name: str):
+    """``SimTimeSession`` lives in ``tgn_ros.sim_session`` (which imports this module)."""
+    if name == "SimTimeSession":
+        from .sim_session import SimTimeSession
+
+        return SimTimeSession
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

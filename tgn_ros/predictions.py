@@ -17,11 +17,14 @@ Shapes (A actors, T horizon steps = 12, E edges, L light nodes):
 * ``fallback``         per actor "" (the model's prediction), or why the path is the kinematic
                        fallback instead ("implausible", "off_map"; ``tgn_ros.model.kinematic_fallback``);
                        empty when no fallback was applied
+* ``current_poses``    (A, 3) float64 map-frame x, y, yaw of every actor at ``stamp`` (the graph's
+                       node poses; set by the ``Predictor``), or None
 * ``interaction_decision``  the model's calibrated ``InteractionDecision`` (``tgn_ros.interaction_decision``)
                        or None; ``edge_labels`` uses it (the ``Predictor`` sets it from the model's metadata)
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional
 
@@ -50,6 +53,7 @@ class Predictions:
     timings: Dict[str, float] = field(default_factory=dict)
     fallback: List[str] = field(default_factory=list)
     interaction_decision: Optional[InteractionDecision] = None
+    current_poses: Optional[np.ndarray] = None
 
     @property
     def edge_labels(self) -> np.ndarray:
@@ -80,3 +84,29 @@ class Predictions:
     def empty(cls, stamp: float, frame_id: str = "map", dt: float = 0.5, horizon: int = 12) -> "Predictions":
         return cls(stamp, frame_id, dt, [], np.zeros((0, horizon, 2)), np.zeros((0, horizon, 2)),
                    [], [], np.zeros((0, 3)), [], np.zeros((0, 3)), [])
+
+
+def drop_non_finite(pred: Predictions):
+    """``pred`` without what holds NaN/inf: actors whose positions or velocities (A, T, 2) are not
+    all finite (and their edges), edges whose probabilities (E, 3) are not, lights whose
+    probabilities (L, 3) are not.  Returns ``(predictions, {"output.non_finite_<what>": n})``."""
+    ok_a = (np.isfinite(pred.positions).all(axis=(1, 2)) & np.isfinite(pred.velocities).all(axis=(1, 2))
+            if len(pred.actor_ids) else np.ones((0,), bool))
+    ok_e = np.isfinite(pred.edge_probs).all(axis=1) if len(pred.edge_src) else np.ones((0,), bool)
+    ok_l = np.isfinite(pred.light_probs).all(axis=1) if len(pred.light_ids) else np.ones((0,), bool)
+    if ok_a.all() and ok_e.all() and ok_l.all():
+        return pred, {}
+    gone = {a for a, ok in zip(pred.actor_ids, ok_a) if not ok}
+    ok_e = ok_e & np.array([s not in gone and d not in gone for s, d in zip(pred.edge_src, pred.edge_dst)], bool)
+    drops = {"output.non_finite_actor": int((~ok_a).sum()), "output.non_finite_edge": int((~ok_e).sum()),
+             "output.non_finite_light": int((~ok_l).sum())}
+    ia, ie, il = np.flatnonzero(ok_a), np.flatnonzero(ok_e), np.flatnonzero(ok_l)
+    pred = dataclasses.replace(
+        pred, actor_ids=[pred.actor_ids[i] for i in ia], positions=pred.positions[ia],
+        velocities=pred.velocities[ia], edge_src=[pred.edge_src[i] for i in ie],
+        edge_dst=[pred.edge_dst[i] for i in ie], edge_probs=pred.edge_probs[ie],
+        light_ids=[pred.light_ids[i] for i in il], light_probs=pred.light_probs[il],
+        light_input=[pred.light_input[i] for i in il],
+        fallback=[pred.fallback[i] for i in ia] if pred.fallback else [],
+        current_poses=pred.current_poses[ia] if pred.current_poses is not None else None)
+    return pred, {k: v for k, v in drops.items() if v}

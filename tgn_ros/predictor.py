@@ -9,12 +9,15 @@ was trained on.
 from __future__ import annotations
 
 import time
+from collections import Counter
+from dataclasses import dataclass, field
 from typing import Dict, Optional
 
 import numpy as np
 import torch
 
 from .config import PipelineConfig
+from .history import InputBounds
 from .interaction_decision import InteractionDecision
 from .map_format import MapData
 from .model.export import LoadedModel
@@ -22,7 +25,19 @@ from .model.kinematic_fallback import FallbackSpec, apply_fallback, reason_names
 from .model.precision import set_map_encoder_precision
 from .model.postprocess import to_predictions
 from .pipeline import ScenePipeline
-from .predictions import Predictions
+from .predictions import Predictions, drop_non_finite
+
+
+@dataclass
+class Cycle:
+    """What ``Predictor.predict`` made of one batch: ``predictions`` (finite outputs only, with
+    ``current_poses``), ``non_finite`` (``output.non_finite_<what>`` -> dropped count) and
+    ``counts`` (those and ``output.fallback_<reason>``: for the caller's diagnostics; the graph's
+    drops are in ``Predictor.counters``)."""
+
+    predictions: Predictions
+    non_finite: Dict[str, int] = field(default_factory=dict)
+    counts: Dict[str, int] = field(default_factory=dict)
 
 
 class Predictor:
@@ -70,17 +85,87 @@ class Predictor:
         # the precision in effect (float32 for models without a CNN or exported without the option)
         self.map_encoder_precision = set_map_encoder_precision(model.module, map_encoder_precision)
         self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame)
+        self.input_bounds: Optional[InputBounds] = None  # None: the pipeline's default bounds
+        self._base_counters: Counter = Counter()  # counters of the pipelines replaced by reset
         self.fallback = fallback
         # the calibrated interaction rule of the model's metadata (None: argmax labels)
         self.interaction_decision = InteractionDecision.from_meta(model.meta)
 
-    def build(self, stamp: float):
-        """(GraphBatch, SceneSnapshot) at ``stamp`` from everything fed to ``self.pipeline``.
+    # ------------------------------------------------------------------ inputs and state
+    # A caller feeding inputs from other threads holds one lock around add_objects, add_lights,
+    # build, configure, reset and counters (they touch the input buffers); infer and predict
+    # then need no lock.
+    def add_objects(self, items) -> int:
+        """ObjectObservation / TrackEnd items in arrival order; returns how many were accepted."""
+        return self.pipeline.add_objects(items)
 
-        This is the only step that reads the input buffers (a caller feeding inputs from other
-        threads holds its lock around this call only); ``infer`` then needs no lock.
+    def add_lights(self, lights) -> int:
+        """LightObservation items; returns how many were accepted."""
+        return self.pipeline.add_lights(lights)
+
+    @property
+    def ego_id(self) -> Optional[str]:
+        """Track id of the self-driving vehicle (centre of the ego-radius filter), None = none."""
+        return self.pipeline.ego_id
+
+    @ego_id.setter
+    def ego_id(self, value: Optional[str]) -> None:
+        self.pipeline.ego_id = value
+
+    def configure(self, config: PipelineConfig, input_bounds: Optional[InputBounds] = None) -> None:
+        """The pipeline configuration of the next cycles (graph thresholds, actor cap) and, when
+        given, the plausibility bounds of new observations; the history buffers are kept."""
+        self.config = self.pipeline.config = self.pipeline.builder.config = config
+        if input_bounds is not None:
+            self.input_bounds = input_bounds
+        if self.input_bounds is not None:
+            self.pipeline.history.bounds = self.input_bounds
+
+    def reset(self) -> None:
+        """Empty input buffers (the clock went backwards); configuration, ego id and the
+        cumulative ``counters`` are kept."""
+        old = self.pipeline
+        self._base_counters.update(old.counters)
+        self.pipeline = ScenePipeline(self.map, self.config, fixed_frame=self.fixed_frame, ego_id=old.ego_id)
+        self.configure(self.config)
+
+    @property
+    def counters(self) -> Dict[str, int]:
+        """Cumulative counts by reason over every ``reset``: dropped / expired / stale inputs
+        (``objects.*``, ``lights.*``) and actors the graphs left out (``graph.*``)."""
+        c = Counter(self._base_counters)
+        c.update(self.pipeline.counters)
+        return dict(c)
+
+    # ------------------------------------------------------------------ cycles
+    def build(self, stamp: float):
+        """(GraphBatch, SceneSnapshot) at ``stamp`` from every input fed so far; the batch's
+        ``meta["build_timings"]`` holds the seconds of its stages.
+
+        This is the only step that reads the input buffers.
         """
-        return self.pipeline.build(stamp)
+        batch, snap = self.pipeline.build(stamp)
+        batch.meta["build_timings"] = dict(self.pipeline.timings)
+        self._base_counters.update({f"graph.{k}": int(v) for k, v in batch.meta.get("dropped", {}).items()})
+        return batch, snap
+
+    def step(self, stamp: float) -> "Cycle":
+        """``build`` then ``predict`` at ``stamp`` (callers that feed inputs from the same thread)."""
+        batch, _ = self.build(stamp)
+        return self.predict(batch, stamp)
+
+    def predict(self, batch, stamp: float) -> "Cycle":
+        """``infer`` on a batch of ``build``, then the output checks: the actors' current poses
+        joined, non-finite actors / edges / lights dropped (``drop_non_finite``), everything
+        counted (``Cycle.counts``)."""
+        pred = self.infer(batch, stamp, batch.meta.get("build_timings"))
+        counts = Counter(f"output.fallback_{r}" for r in pred.fallback if r)
+        rows = {nid: r for r, nid in enumerate(batch.node_ids)}
+        if all(a in rows for a in pred.actor_ids):
+            pred.current_poses = np.asarray(batch.node_poses, np.float64)[[rows[a] for a in pred.actor_ids], :3]
+        pred, non_finite = drop_non_finite(pred)
+        counts.update(non_finite)
+        return Cycle(pred, non_finite, dict(counts))
 
     def infer(self, batch, stamp: float, timings: Optional[Dict[str, float]] = None) -> Predictions:
         """Run the model on a one-scene ``batch`` and convert to ``Predictions``.

@@ -50,7 +50,7 @@ def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0
     pred = predictor or Predictor(model, record.map_data, fixed_frame=record.map_data.frame_id or "map",
                                   torch_threads=0, node_bucket=1, edge_bucket=1, fallback=fallback)
     ego = record.info.get("ego_track_id")
-    pred.pipeline.ego_id = str(ego) if ego is not None else None
+    pred.ego_id = str(ego) if ego is not None else None
     out: List[Predictions] = []
     events = record.events
     i = 0
@@ -58,9 +58,9 @@ def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0
         while i < len(events) and events[i][0] <= t + 1e-9:
             _, kind, items = events[i]
             if kind == "objects":
-                pred.pipeline.add_objects(items)
+                pred.add_objects(items)
             else:
-                pred.pipeline.add_lights(items)
+                pred.add_lights(items)
             i += 1
         batch, _ = pred.build(float(t))
         out.append(pred.infer(batch, float(t)))

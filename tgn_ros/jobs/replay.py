@@ -177,7 +177,7 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
 
     from msg_adapters.bag import BagReader, BagReadError, BagWriter
     from msg_adapters.outputs import LEVEL_ERROR, LEVEL_WARN
-    from tgn_ros.node import SimTimeSession
+    from tgn_ros.sim_session import SimTimeSession
 
     result = ReplayResult()
     reader = BagReader(bag)

@@ -85,14 +85,14 @@ def build_graph(record, model, stamp: float, threads: int = 1):
     frame = record.map_data.frame_id or "map"
     predictor = Predictor(model, record.map_data, fixed_frame=frame, torch_threads=threads)
     ego = record.info.get("ego_track_id")
-    predictor.pipeline.ego_id = str(ego) if ego is not None else None
+    predictor.ego_id = str(ego) if ego is not None else None
     for t, kind, items in record.events:
         if t > stamp + 1e-9:
             break
         if kind == "objects":
-            predictor.pipeline.add_objects(items)
+            predictor.add_objects(items)
         else:
-            predictor.pipeline.add_lights(items)
+            predictor.add_lights(items)
     batch, _ = predictor.build(stamp)
     if not np.asarray(batch.is_actor).any():
         raise WhatifError(f"no actors in the graph at stamp {stamp:.3f}")

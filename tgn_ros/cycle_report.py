@@ -56,6 +56,11 @@ def actor_cap_warning(cap: int, max_actors: int, budget: float) -> str:
             f"{budget * 1e3:.0f} ms cycle_budget")
 
 
+def non_finite_warning(non_finite: Mapping[str, int]) -> str:
+    """The WARN line of outputs dropped as non-finite (``output.non_finite_<what>`` -> count)."""
+    return "non-finite outputs dropped: " + ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in sorted(non_finite.items()))
+
+
 def input_warnings(pred: Optional[Predictions], delta: Mapping[str, int], skew: Mapping[str, float],
                    max_stamp_skew: float) -> List[str]:
     """WARN lines of one cycle: input stamps off the node clock by more than ``max_stamp_skew``

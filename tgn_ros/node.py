@@ -1,4 +1,5 @@
-"""``tgn_node``: TrafficGraphNet prediction as a ROS 2 node (the only module importing rclpy).
+"""``tgn_node``: TrafficGraphNet prediction as a ROS 2 node (with ``tgn_ros.sim_session``, the only
+modules importing rclpy).
 
 Topics (relative to the node name, default ``/tgn_node/...``):
 
@@ -21,18 +22,16 @@ Every cycle publishes all six with the same header stamp (the node clock at the 
 works) in its own mutually exclusive callback group; subscriptions are in another group and a
 lock guards the pipeline buffers, so a ``MultiThreadedExecutor`` is safe.
 
-Input handling: decoding (``msg_adapters``) and buffering (``ScenePipeline``; plausibility
-bounds from the map extent and the ``position_margin`` / ``max_object_size`` / ``max_speed``
-parameters) drop bad entries and count them by reason (``/diagnostics``).  MarkerArray inputs are
-taken as CDR bytes: a message with more than ``max_objects_per_message`` entries is rejected
-whole before it is deserialized.  Outputs are checked finite before publishing (a non-finite
-actor, edge or light is dropped and counted).  ``/diagnostics`` is WARN, with the reason, on an
-overrun, on input stamps off the node clock by more than ``max_stamp_skew``, when no actor is left
-although objects arrive, and while ``cycle_budget`` holds the actor cap down.  Input QoS events
-(incompatible QoS or type, messages lost) and output subscribers with incompatible QoS are counted
-(``qos.*``) and logged.  A cycle that raises is logged, counted as ``cycle_errors`` and the next
-cycle runs.  A missing or invalid model / map file is fatal at
-start-up: ``TgnNode`` raises ``StartupError`` naming the file, ``main`` logs FATAL, exits 1.
+Bad input is dropped and counted by reason (``/diagnostics``): by the decoders
+(``msg_adapters``), by the Predictor's buffers (plausibility bounds from the map extent and the
+``position_margin`` / ``max_object_size`` / ``max_speed`` parameters) and, for messages with more
+than ``max_objects_per_message`` entries, whole before they are deserialized (MarkerArray inputs
+arrive as CDR bytes).  Non-finite outputs are dropped and counted by the Predictor.
+``/diagnostics`` is WARN, with the reason, on an overrun, on input stamps off the node clock by
+more than ``max_stamp_skew``, when no actor is left although objects arrive, and while
+``cycle_budget`` holds the actor cap down.  QoS events (``qos.*``) are counted and logged.  A cycle
+that raises is logged and counted (``cycle_errors``); the next cycle runs.  A missing or invalid
+model / map file is fatal: ``TgnNode`` raises ``StartupError`` naming the file, ``main`` exits 1.
 
 The node is wiring: parameters (``tgn_ros.node_params``), subscriptions that decode inputs
 (``msg_adapters``) into the ``Predictor`` (``tgn_ros.predictor``: inputs, graph, model, output
@@ -44,7 +43,6 @@ of simulated time.
 """
 from __future__ import annotations
 
-import math
 import os
 import re
 import sys
@@ -65,26 +63,22 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_policy_name_from_kind
 from rclpy.serialization import deserialize_message
 
-from msg_adapters import cdr
-from msg_adapters.autoware import decode_tracked_objects, decode_tracked_objects_cdr, decode_traffic_light_groups
-from msg_adapters.autoware_outputs import (encode_predicted_objects, live_objects, remember_objects,
-                                           serialize_predicted_objects)
-from msg_adapters.lights import decode_marker_lights
-from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, DiagnosticArray,
-                                     FloatingPointRange, IntegerRange, MarkerArray, MultiDOFJointTrajectory,
-                                     ParameterDescriptor, ParameterType, PredictedObjects, SetParametersResult)
-from msg_adapters.objects import decode_marker_objects, decode_odometry, marker_array_length, object_count
-from msg_adapters.outputs import (LEVEL_ERROR, encode_diagnostics, encode_interactions, encode_light_states,
-                                  encode_markers, encode_trajectories)
+from msg_adapters.autoware_outputs import live_objects, remember_objects
+from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, DiagnosticArray, MarkerArray,
+                                     MultiDOFJointTrajectory, PredictedObjects, SetParametersResult)
+from msg_adapters.objects import marker_array_length, object_count
+from msg_adapters.outputs import LEVEL_ERROR, encode_diagnostics
+from msg_adapters.parameters import parameter_descriptor
 from msg_adapters.stamps import ns_to_seconds
 
 from .allocator import freeze_startup_objects, keep_freed_memory
 from .cycle_report import (CycleResult, actor_cap_warning, cycle_status, cycle_values, input_warnings,
-                           next_actor_cap)
+                           next_actor_cap, non_finite_warning)
 from .map_format import MapData, MapFormatError, load_map
 from .model.export import ModelLoadError, load_model
 from .model.onnx_runtime import load_onnx_model, onnx_model_path
-from .node_params import (PARAMS, RUNTIME_PARAMS, ParamSpec, fallback_spec, graph_config, input_bounds,
+from .node_io import decode_lights, decode_objects, decode_warnings, encode_outputs, stamp_lag
+from .node_params import (PARAMS, RUNTIME_PARAMS, fallback_spec, graph_config, input_bounds, invalid_choice,
                           startup_overrides)
 from .paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path  # noqa: F401 (re-exported)
 from .predictions import drop_non_finite  # noqa: F401 (re-exported)
@@ -96,25 +90,6 @@ WARN_THROTTLE_S = 5.0
 
 class StartupError(RuntimeError):
     """The node cannot start (bad model / map file or parameter); the message names the cause."""
-
-
-def _descriptor(p: ParamSpec) -> ParameterDescriptor:
-    d = ParameterDescriptor(name=p.name, description=p.description, read_only=p.name not in RUNTIME_PARAMS)
-    if isinstance(p.default, bool):
-        d.type = ParameterType.PARAMETER_BOOL
-    elif isinstance(p.default, int):
-        d.type = ParameterType.PARAMETER_INTEGER
-        if p.low is not None:
-            d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=0)]
-    elif isinstance(p.default, float):
-        d.type = ParameterType.PARAMETER_DOUBLE
-        if p.low is not None:
-            d.floating_point_range = [FloatingPointRange(from_value=float(p.low), to_value=float(p.high), step=0.0)]
-    else:
-        d.type = ParameterType.PARAMETER_STRING
-        if p.choices:
-            d.additional_constraints = "one of: " + ", ".join(p.choices)
-    return d
 
 
 class TgnNode(Node):
@@ -138,13 +113,11 @@ class TgnNode(Node):
         # rclpy keeps the --params-file / -p / parameter_overrides values in this dict (no public
         # accessor): an integer given for a float parameter (rate_hz:=5) is turned into a float
         overrides = getattr(self, "_parameter_overrides", {})
-        for p in PARAMS:
-            ov = overrides.get(p.name)
-            if isinstance(p.default, float) and ov is not None and ov.type_ == Parameter.Type.INTEGER:
-                overrides[p.name] = Parameter(p.name, value=float(ov.value))
+        overrides.update({q.name: q for q in self._coerce_parameters(list(overrides.values()))})
         for p in PARAMS:
             try:
-                self.declare_parameter(p.name, p.default, _descriptor(p))
+                self.declare_parameter(p.name, p.default,
+                                       parameter_descriptor(p, read_only=p.name not in RUNTIME_PARAMS))
             except (ParameterException, InvalidParameterTypeException, InvalidParameterValueException) as exc:
                 raise StartupError(f"parameter {p.name!r}: {exc}") from None
         self.params = {p.name: self.get_parameter(p.name).value for p in PARAMS}
@@ -153,9 +126,9 @@ class TgnNode(Node):
         if self.unknown_parameters:
             self.get_logger().warning(f"unknown parameters ignored: {', '.join(self.unknown_parameters)} "
                                       f"(known: {', '.join(p.name for p in PARAMS)})")
-        for p in PARAMS:
-            if p.choices and self.params[p.name] not in p.choices:
-                raise StartupError(f"parameter {p.name!r}: {self.params[p.name]!r} is not one of {list(p.choices)}")
+        bad_choice = invalid_choice(self.params)
+        if bad_choice:
+            raise StartupError(bad_choice)
         prm = self.params
         self.fixed_frame = str(prm["fixed_frame"])
         if not self.fixed_frame:
@@ -386,14 +359,8 @@ class TgnNode(Node):
 
     def _log_decode(self, kind: str, res) -> None:
         """Throttled warnings for one decoded message (wrong frames separately from the rest)."""
-        if res.drops.get("wrong_frame"):
-            self.get_logger().warning(
-                f"{kind}: {res.drops['wrong_frame']} entries not in the fixed frame {self.fixed_frame!r} "
-                f"dropped (no tf2: publish in {self.fixed_frame!r})", throttle_duration_sec=WARN_THROTTLE_S)
-        other = [w for w in res.warnings if "(wrong_frame)" not in w]
-        if other:
-            self.get_logger().warning(f"{kind}: {other[0]}" + (f" (+{len(other) - 1} more)" if len(other) > 1 else ""),
-                                      throttle_duration_sec=WARN_THROTTLE_S)
+        for line in decode_warnings(kind, res, self.fixed_frame):
+            self.get_logger().warning(line, throttle_duration_sec=WARN_THROTTLE_S)
 
     def _reject_large(self, kind: str, n: int) -> bool:
         """Count and log a message with more entries than allowed (True: rejected): objects
@@ -414,10 +381,9 @@ class TgnNode(Node):
         """Skew of one message: node clock - its newest stamp (s; > 0: the input lags, < 0: it
         leads).  The largest |skew| since the last cycle goes into its diagnostics; messages beyond
         ``max_stamp_skew`` are counted as ``<kind>.stamp_skew``."""
-        stamps = [i.stamp for i in res.items if math.isfinite(getattr(i, "stamp", math.nan))]
-        if not stamps:
+        lag = stamp_lag(now, res)
+        if lag is None:
             return
-        lag = now - max(stamps)
         with self._lock:
             prev = self._skew.get(kind)
             if prev is None or abs(lag) > abs(prev):
@@ -453,15 +419,9 @@ class TgnNode(Node):
             if not isinstance(msg, bytes) and self._reject_large("objects", object_count(msg)):
                 return
             now = self.now_sec()
-            if self.objects_type == "markers":
-                res = decode_marker_objects(msg, self.fixed_frame, default_stamp=now)
-            elif self.objects_type == "autoware":
-                decode = decode_tracked_objects_cdr if isinstance(msg, bytes) else decode_tracked_objects
-                res = decode(msg, self.fixed_frame, default_stamp=now)
-                if self._reject_large("objects", len(res.items)):
-                    return
-            else:
-                res = decode_odometry(msg, self.fixed_frame, default_stamp=now)
+            res = decode_objects(msg, self.objects_type, self.fixed_frame, now)
+            if self.objects_type == "autoware" and self._reject_large("objects", len(res.items)):
+                return
             self._note_skew("objects", now, res)
             with self._lock:
                 self._counts["objects.messages"] += 1
@@ -479,11 +439,8 @@ class TgnNode(Node):
             if self._reject_large("lights", object_count(msg)):
                 return
             now = self.now_sec()
-            if self.lights_type == "autoware":
-                res = decode_traffic_light_groups(msg, self.light_ids, float(self.params["light_min_confidence"]),
-                                                  default_stamp=now)
-            else:
-                res = decode_marker_lights(msg, self.light_ids, default_stamp=now)
+            res = decode_lights(msg, self.lights_type, self.light_ids, float(self.params["light_min_confidence"]),
+                                now)
             self._note_skew("lights", now, res)
             with self._lock:
                 self._counts["lights.messages"] += 1
@@ -573,34 +530,12 @@ class TgnNode(Node):
                 with self._lock:
                     self._counts.update(cycle.counts)
             if cycle.non_finite:
-                result.warnings.append("non-finite outputs dropped: " + ", ".join(
-                    f"{k.split('.', 1)[1]} {v}" for k, v in sorted(cycle.non_finite.items())))
+                result.warnings.append(non_finite_warning(cycle.non_finite))
             timings.update(pred.timings)
             t1 = time.perf_counter()
-            initial_yaw = actor_xy = None
-            current = {}
-            if pred.current_poses is not None:
-                initial_yaw = pred.current_poses[:, 2]
-                actor_xy = {a: pred.current_poses[k, :2] for k, a in enumerate(pred.actor_ids)}
-                current = {a: tuple(float(v) for v in pred.current_poses[k]) for k, a in enumerate(pred.actor_ids)}
-            if self.serialize_outputs:  # bytes, same content as the message encoders (msg_adapters.cdr)
-                outputs = [
-                    (self.pub_trajectories, cdr.serialize_trajectories(pred, initial_yaw=initial_yaw)),
-                    (self.pub_interactions, cdr.serialize_interactions(pred)),
-                    (self.pub_lights, cdr.serialize_light_states(pred)),
-                    (self.pub_markers, cdr.serialize_markers(pred, element_positions=self.element_positions,
-                                                             actor_positions=actor_xy)),
-                    (self.pub_objects, serialize_predicted_objects(pred, objects, current)),
-                ]
-            else:
-                outputs = [
-                    (self.pub_trajectories, encode_trajectories(pred, initial_yaw=initial_yaw)),
-                    (self.pub_interactions, encode_interactions(pred)),
-                    (self.pub_lights, encode_light_states(pred)),
-                    (self.pub_markers, encode_markers(pred, element_positions=self.element_positions,
-                                                      actor_positions=actor_xy)),
-                    (self.pub_objects, encode_predicted_objects(pred, objects, current)),
-                ]
+            outputs = zip((self.pub_trajectories, self.pub_interactions, self.pub_lights, self.pub_markers,
+                           self.pub_objects),
+                          encode_outputs(pred, objects, self.element_positions, self.serialize_outputs))
             timings["encode"] = time.perf_counter() - t1
             t2 = time.perf_counter()
             for pub, msg in outputs:

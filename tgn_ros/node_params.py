@@ -92,6 +92,14 @@ RUNTIME_PARAMS = frozenset({
 })
 
 
+def invalid_choice(prm: Mapping[str, object]) -> Optional[str]:
+    """Why a parameter with choices has a value outside them (the first such), else None."""
+    for p in PARAMS:
+        if p.choices and prm[p.name] not in p.choices:
+            return f"parameter {p.name!r}: {prm[p.name]!r} is not one of {list(p.choices)}"
+    return None
+
+
 def fallback_spec(prm: Mapping[str, object]) -> FallbackSpec:
     """The kinematic fallback of the node parameters ``max_predicted_accel`` / ``off_map_fallback``."""
     return FallbackSpec(max_accel=float(prm["max_predicted_accel"]), off_map=bool(prm["off_map_fallback"]))

@@ -390,9 +390,6 @@ class GraphDataset:
             b.edge_labels = b.edge_labels[keep]
         return b
 
-    def node_counts(self) -> np.ndarray:
-        return np.array([len(s["node_ids"]) for s in self.samples])
-
     def label_counts(self) -> Dict[str, np.ndarray]:
         """Counts of interaction labels (3,) and known light labels (3,) over the split."""
         inter = np.zeros(3, np.int64)

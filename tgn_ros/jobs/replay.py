@@ -70,10 +70,6 @@ INPUT_TYPE_PARAMS = {
 NS = 1_000_000_000
 
 
-class ReplayError(RuntimeError):
-    """Replay cannot run (bad arguments / files); the message names the cause."""
-
-
 # ----------------------------------------------------------------------------- inputs
 def map_candidates(bag: str, info: Optional[Dict[str, object]] = None) -> List[str]:
     """Side map files of a bag: the info's ``map_file``, ``<stem>.map.json.gz``, ``<bag>.map.json.gz``."""

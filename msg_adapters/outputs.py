@@ -35,6 +35,14 @@ HARDWARE_ID = "tgn_ros"
 ELEMENT_PREFIX = "element:"
 
 
+def serialize(msg) -> bytes:
+    """CDR bytes of a message object (``rclpy.serialization.serialize_message``), for the core
+    modules that must not import rclpy (benchmarks comparing with ``msg_adapters.cdr``)."""
+    from rclpy.serialization import serialize_message
+
+    return serialize_message(msg)
+
+
 def _header(stamp: float, frame_id: str) -> Header:
     return Header(stamp=to_time(stamp), frame_id=frame_id)
 

@@ -52,18 +52,28 @@ import sys
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
 from ..config import PipelineConfig
+from ..dataset import GraphDataset
 from ..geometry import node_to_map_points
+from ..graph_batch import collate
 from ..interaction_decision import InteractionDecision, decide, pair_margins
+from ..map_format import load_map
+from ..metrics import classification_report, collision_rate, finite_or_none
+from ..model.config import preset
+from ..model.export import ModelLoadError, load_model, model_from_checkpoint
 from ..model.kinematic_fallback import FallbackSpec, apply_fallback
 from ..model.postprocess import to_predictions
-from ..model.precision import PRECISIONS
+from ..model.precision import PRECISIONS, set_map_encoder_precision
+from ..model.registry import build_model
 from ..predictor import run_model
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
 
 TARGET_SPEED_CHANGE = 5.0
 EDGE_PROBS = ("predicted", "oracle", "hard")  # --edge-probs (module docstring)
+# matplotlib: imported in the drawing functions only (a heavy import; the Agg backend is chosen first)
 
 
 class EvalModel:
@@ -77,8 +87,6 @@ class EvalModel:
 
 
 def load_eval_model(name: str, path: str) -> EvalModel:
-    from ..model.export import ModelLoadError, load_model, model_from_checkpoint
-
     try:
         module, ckpt = model_from_checkpoint(path)
         return EvalModel(name, module, ckpt["model_config"], ckpt["pipeline_config"], path)
@@ -95,8 +103,6 @@ def load_eval_model(name: str, path: str) -> EvalModel:
 def code_digest() -> str:
     """sha256 of every ``.py`` file of the tgn_ros and msg_adapters packages (evaluation, metrics,
     dataset and model code), with the torch version: part of the ``--resume`` key."""
-    import torch
-
     h = hashlib.sha256(torch.__version__.encode())
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     for pkg in ("tgn_ros", "msg_adapters"):
@@ -132,9 +138,6 @@ def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, preci
 
 
 def constvel_model(pipeline_cfg: PipelineConfig) -> EvalModel:
-    from ..model.config import preset
-    from ..model.registry import build_model
-
     cfg = preset("constvel", pipeline_cfg)
     return EvalModel("constant velocity", build_model(cfg).eval(), cfg, pipeline_cfg, "")
 
@@ -206,8 +209,6 @@ class Accumulator:
             dropped_edge_labels: Optional[np.ndarray] = None) -> None:
         """``dropped_edge_labels`` (3,): labelled actor pairs the model's edge limits left out of its
         graph; they count as predicted IGNORING, so models on different graphs compare fairly."""
-        from ..metrics import collision_rate
-
         act = np.flatnonzero(batch.is_actor)
         if len(act):
             poses = batch.node_poses[act].astype(np.float64)
@@ -247,8 +248,6 @@ class Accumulator:
             self.light_pred.append(np.argmax(out["light_logits"][keep], axis=1))
 
     def result(self) -> Dict[str, object]:
-        from ..metrics import classification_report
-
         r: Dict[str, object] = {}
         for key in ("all", "target"):
             e = np.concatenate(self.err[key]) if self.err[key] else np.zeros((0, self.horizon))
@@ -295,10 +294,6 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
     "oracle" / "hard": what the typed decoder gets instead of its own probabilities (module docstring).
     ``accumulator``: the ``Accumulator`` to fill (e.g. one collecting margins), default a new one
     with the model's decision rule."""
-    import torch
-
-    from ..graph_batch import collate
-
     acc = accumulator if accumulator is not None else Accumulator(m.model_cfg.horizon, m.decision)
     kept = []
     n = min(len(dataset), max_scenes) if max_scenes else len(dataset)
@@ -307,8 +302,6 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
     if edge_probs not in EDGE_PROBS:
         raise ValueError(f"edge_probs must be one of {EDGE_PROBS}, got {edge_probs!r}")
     override = edge_probs != "predicted" and uses_edge_probs(m.model_cfg)
-    from tqdm import tqdm
-
     with torch.inference_mode():
         for i in tqdm(range(0, n, batch_scenes), desc=f"evaluate {m.name}", unit="batch"):
             items = [dataset[j] for j in range(i, min(i + batch_scenes, n))]
@@ -350,8 +343,6 @@ def render_prediction(batch, out, map_path: Optional[str], png: str, title: str)
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ..map_format import load_map
 
     scene = int(batch.node_scene[batch.edge_index[0, np.flatnonzero(batch.edge_labels > 0)[0]
                                                   if (batch.edge_labels > 0).any() else 0]]) \
@@ -403,8 +394,6 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ..metrics import finite_or_none
 
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "eval.json"), "w") as f:
@@ -464,8 +453,6 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    from ..dataset import GraphDataset
-
     p = argparse.ArgumentParser(prog="tgn evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", action="append", required=True, help="built dataset folder(s)")
@@ -490,10 +477,6 @@ def main(argv: Optional[List[str]] = None) -> int:
                    help="oracle: the typed decoder gets the autolabelled interactions, hard: the one-hot of its "
                         "own (a diagnostic for the validation split; module docstring)")
     args = p.parse_args(argv)
-    import torch
-
-    from ..model.precision import set_map_encoder_precision
-
     os.makedirs(args.out, exist_ok=True)
     if args.threads:
         torch.set_num_threads(args.threads)

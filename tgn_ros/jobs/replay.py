@@ -49,13 +49,23 @@ import argparse
 import json
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
 
+import yaml
+from tqdm import tqdm
+
+from msg_adapters.bag import BagReader, BagReadError, BagWriter
+from msg_adapters.outputs import LEVEL_ERROR, LEVEL_WARN
+from msg_adapters.scenario import decode_scenario_info, map_path_for
+from tgn_ros.allocator import keep_freed_memory
 from tgn_ros.evaluation.ground_truth import GroundTruth
-from tgn_ros.foxglove_scene import SceneWriter, scene_update
 from tgn_ros.evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
+from tgn_ros.foxglove_scene import SceneWriter, scene_update
+from tgn_ros.map_format import load_map
+from tgn_ros.paths import DEFAULT_MAP, package_data_path
 
 TOPIC_OBJECTS = "/tgn_node/input/objects"
 TOPIC_LIGHTS = "/tgn_node/input/traffic_lights"
@@ -73,8 +83,6 @@ NS = 1_000_000_000
 # ----------------------------------------------------------------------------- inputs
 def map_candidates(bag: str, info: Optional[Dict[str, object]] = None) -> List[str]:
     """Side map files of a bag: the info's ``map_file``, ``<stem>.map.json.gz``, ``<bag>.map.json.gz``."""
-    from msg_adapters.scenario import map_path_for
-
     stem = bag[:-5] if bag.endswith(".mcap") else bag
     out = [map_path_for(bag, info), stem + ".map.json.gz", bag + ".map.json.gz"]
     return list(dict.fromkeys(out))
@@ -92,9 +100,6 @@ def resolve_map(bag: str, explicit: Optional[str], info: Optional[Dict[str, obje
 
 def read_info(bag: str) -> Dict[str, object]:
     """Scenario info: ``<bag>.info.json`` next to the bag, else ``/scenario/info`` in it, else {}."""
-    from msg_adapters.bag import BagReader, BagReadError
-    from msg_adapters.scenario import decode_scenario_info
-
     side = bag + ".info.json"
     if os.path.isfile(side):
         try:
@@ -167,13 +172,7 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     Raises ``StartupError`` (from the node) for a bad model / map; a damaged input bag ends the
     replay early with ``ReplayResult.error`` set.
     """
-    import threading
-
-    from tqdm import tqdm
-
-    from msg_adapters.bag import BagReader, BagReadError, BagWriter
-    from msg_adapters.outputs import LEVEL_ERROR, LEVEL_WARN
-    from tgn_ros.sim_session import SimTimeSession
+    from tgn_ros.sim_session import SimTimeSession  # rclpy: only where the node runs
 
     result = ReplayResult()
     reader = BagReader(bag)
@@ -293,9 +292,7 @@ def replay_command(prog: str, bag: str, out: str, params: Dict[str, object],
     one of another type) is printed as ``<prog>: error: ...`` and gives ``(None, exit code)`` (2,
     1, 1; 130 on Ctrl-C, with what was replayed so far kept in ``out``); otherwise the one-line summary
     is printed and ``(result, 0)`` returned."""
-    from msg_adapters.bag import BagReadError
-    from tgn_ros.allocator import keep_freed_memory
-    from tgn_ros.node import StartupError
+    from tgn_ros.node import StartupError  # rclpy: only where the node runs
 
     keep_freed_memory()  # as tgn_node's main() does
     t0 = time.perf_counter()
@@ -360,8 +357,6 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     params: Dict[str, object] = {}
     try:
-        import yaml
-
         for item in args.param:
             if "=" not in item:
                 raise ValueError(f"--param expects NAME=VALUE, got {item!r}")
@@ -387,9 +382,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     if drops:
         print("replay: counters: " + ", ".join(f"{k}={v}" for k, v in drops.items()), file=sys.stderr)
     if args.metrics:
-        from tgn_ros.map_format import load_map
-        from tgn_ros.paths import DEFAULT_MAP, package_data_path
-
         used_map = load_map(params["map_path"] or package_data_path(DEFAULT_MAP))
         fixed_frame = str(params.get("fixed_frame", "map"))
         gt = GroundTruth.from_bag(bag, fixed_frame, used_map.light_ids())

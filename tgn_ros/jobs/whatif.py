@@ -40,6 +40,20 @@ import textwrap
 from typing import Dict, List, Optional, Sequence, Set, Tuple
 
 import numpy as np
+import torch
+
+from msg_adapters.bag import BagReadError
+from msg_adapters.scenario import read_scenario
+from tgn_ros import counterfactual as cf
+from tgn_ros.counterfactual import describe_assignment, displacement
+from tgn_ros.jobs.replay import read_info, resolve_map
+from tgn_ros.map_format import MapFormatError
+from tgn_ros.model.export import ModelLoadError, load_model
+from tgn_ros.paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
+from tgn_ros.predictor import Predictor
+from tgn_ros.types import INTERACTION_NAMES, Interaction
+
+# matplotlib: imported in the drawing functions only (a heavy import; the Agg backend is chosen first)
 
 ABSOLUTE_STAMP = 1e6  # --at above this is an absolute stamp (s), else seconds from the bag start
 
@@ -53,16 +67,11 @@ class WhatifError(RuntimeError):
 
 # ----------------------------------------------------------------------------- inputs
 def default_model_path() -> str:
-    from tgn_ros.paths import DEFAULT_MODEL, package_data_path
-
     return package_data_path(DEFAULT_MODEL)
 
 
 def default_map_path(bag: str) -> str:
     """The map recorded with the bag (``tgn replay``'s rule), else the node's shipped map."""
-    from tgn_ros.jobs.replay import read_info, resolve_map
-    from tgn_ros.paths import DEFAULT_MAP, package_data_path
-
     return resolve_map(bag, None, read_info(bag)) or package_data_path(DEFAULT_MAP)
 
 
@@ -80,8 +89,6 @@ def resolve_stamp(at: float, span: Tuple[float, float]) -> float:
 
 def build_graph(record, model, stamp: float, threads: int = 1):
     """Feed the record's events with stamp <= ``stamp`` through a Predictor; -> (batch, predictor)."""
-    from tgn_ros.predictor import Predictor
-
     frame = record.map_data.frame_id or "map"
     predictor = Predictor(model, record.map_data, fixed_frame=frame, torch_threads=threads)
     ego = record.info.get("ego_track_id")
@@ -220,9 +227,6 @@ def render_whatif(batch, res, map_data, png: str, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tgn_ros.counterfactual import describe_assignment
-    from tgn_ros.types import Interaction
-
     forced: Set[Tuple[str, str]] = set()
     assignment = {}
     for s, kind, d in res.forces:
@@ -252,8 +256,6 @@ def render_joint(batch, joint, map_data, png: str, title: str, flipped: Set[int]
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tgn_ros.counterfactual import describe_assignment
-
     k = len(joint)
     cols = min(k, 3)
     nrows = int(math.ceil(k / cols))
@@ -278,9 +280,6 @@ def render_joint(batch, joint, map_data, png: str, title: str, flipped: Set[int]
 
 # ----------------------------------------------------------------------------- summary
 def summary_lines(batch, res) -> List[str]:
-    from tgn_ros.counterfactual import describe_assignment, displacement
-    from tgn_ros.types import Interaction, INTERACTION_NAMES
-
     out = []
     rows = {(s, d): e for e, (s, d) in enumerate(zip(res.base.edge_src, res.base.edge_dst))}
 
@@ -346,14 +345,6 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 
 def _run(args) -> int:
-    import torch
-
-    from msg_adapters.bag import BagReadError
-    from msg_adapters.scenario import read_scenario
-    from tgn_ros import counterfactual as cf
-    from tgn_ros.map_format import MapFormatError
-    from tgn_ros.model.export import ModelLoadError, load_model
-
     if args.threads > 0:
         torch.set_num_threads(int(args.threads))
     if args.enumerate < 0:

@@ -114,3 +114,59 @@ def test_overrides_need_decode(predictor_and_batch):
     assert run_model(forward_only, x)["traj"].shape[0] == batch.num_nodes
     with pytest.raises(ValueError, match="decode"):
         run_model(forward_only, x, edge_probs=torch.zeros((batch.num_edges, 3)))
+
+
+def test_record_runner_is_the_predictor_cycle(tmp_path):
+    """``predict_record`` = feed the inputs up to each cycle stamp, ``build`` + ``infer``, with the
+    node's output checks (current poses of the actors, as in the graph)."""
+    from tgn_ros.dataset import ScenarioRecord
+    from tgn_ros.evaluation.runner import cycle_stamps, predict_record
+
+    model, map_data = load_model(make_model(tmp_path)), load_map(make_map(tmp_path))
+    events = [(T0 + 0.1 * k, "objects", scene_observations(T0 + 0.1 * k)) for k in range(31)]
+    record = ScenarioRecord("r", {}, map_data, events, {}, [])
+    got = predict_record(record, model)
+    stamps = cycle_stamps(record, 0.5)
+    assert len(got) == len(stamps) == 7
+    ref = Predictor(model, map_data, torch_threads=0, node_bucket=1, edge_bucket=1)
+    k = 0
+    for t, pred in zip(stamps, got):
+        while k < len(events) and events[k][0] <= t + 1e-9:
+            ref.add_objects(events[k][2])
+            k += 1
+        batch, _ = ref.build(float(t))
+        want = ref.infer(batch, float(t))
+        assert pred.actor_ids == want.actor_ids and pred.actor_ids
+        np.testing.assert_array_equal(pred.positions, want.positions)
+        rows = [batch.node_ids.index(a) for a in pred.actor_ids]
+        np.testing.assert_array_equal(pred.current_poses, batch.node_poses[rows].astype(np.float64))
+
+
+def test_reset_keeps_configuration_and_cumulative_counters(tmp_path):
+    """``reset`` empties the buffers; ego id, configuration, input bounds and counters carry over."""
+    import dataclasses
+
+    from tgn_ros.history import InputBounds
+
+    p = Predictor(load_model(make_model(tmp_path)), load_map(make_map(tmp_path)), torch_threads=0)
+    far = InputBounds.around((0.0, 0.0, 1.0, 1.0), 0.0)  # every scene vehicle lies outside
+    cfg = dataclasses.replace(p.config, graph=dataclasses.replace(p.config.graph, max_actors=2))
+    p.configure(cfg, far)
+    p.ego_id = "1"
+    p.add_objects(scene_observations(T0))
+    dropped = p.counters["objects.implausible_position"]
+    assert dropped == len(scene_observations(T0))
+    p.configure(p.config, InputBounds())
+    for k in range(21):
+        p.add_objects(scene_observations(T0 + 0.1 * k))
+    batch, _ = p.build(T0 + 2.0)
+    assert int(batch.is_actor.sum()) == 2 and p.counters["graph.max_actors"] >= 1
+    before = p.counters
+    p.reset()
+    assert p.counters == before  # cumulative over the reset
+    assert p.ego_id == "1" and p.pipeline.builder.config.graph.max_actors == 2
+    assert p.pipeline.history.bounds == InputBounds()
+    empty, _ = p.build(T0 + 2.5)
+    assert not empty.is_actor.any()
+    p.add_objects(scene_observations(T0 + 3.0))
+    assert p.counters["objects.implausible_position"] == dropped

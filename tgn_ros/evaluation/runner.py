@@ -45,7 +45,8 @@ def cycle_stamps(record: ScenarioRecord, period: float) -> np.ndarray:
 def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0.5,
                    predictor: Optional[Predictor] = None, fallback: FallbackSpec = FallbackSpec()
                    ) -> List[Predictions]:
-    """``Predictions`` of every cycle of ``record`` (module docstring); ``fallback``: the
+    """``Predictions`` of every cycle of ``record`` (module docstring), through the node's output
+    checks (``Predictor.step``: current poses, non-finite outputs dropped); ``fallback``: the
     kinematic fallback of the Predictor (``tgn_ros.model.kinematic_fallback``)."""
     pred = predictor or Predictor(model, record.map_data, fixed_frame=record.map_data.frame_id or "map",
                                   torch_threads=0, node_bucket=1, edge_bucket=1, fallback=fallback)
@@ -62,6 +63,5 @@ def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0
             else:
                 pred.add_lights(items)
             i += 1
-        batch, _ = pred.build(float(t))
-        out.append(pred.infer(batch, float(t)))
+        out.append(pred.step(float(t)).predictions)
     return out

@@ -1,18 +1,23 @@
-"""ROS-free inference runner: pipeline -> scripted model -> Predictions.
+"""ROS-free inference runner: pipeline -> model -> Predictions.
 
-Used by the node (``tgn_ros.node``), by replay and by evaluation, so all three run the exact
-same code.  The pipeline configuration comes from the model's metadata: the node rasterizes what
-the model was trained on.
+``Predictor`` is the path from inputs to ``Predictions`` of the node (``tgn_ros.node``), replay
+and ``tgn_ros.evaluation.runner``; ``run_model`` is the one call of a model (``forward``, or
+``decode`` with overrides) for the Predictor, ``tgn evaluate`` and ``tgn_ros.counterfactual``.
+The pipeline configuration comes from the model's metadata: the node rasterizes what the model
+was trained on.
 """
 from __future__ import annotations
 
 import time
+from collections import Counter
+from dataclasses import dataclass, field
 from typing import Dict, Optional
 
 import numpy as np
 import torch
 
 from .config import PipelineConfig
+from .history import InputBounds
 from .interaction_decision import InteractionDecision
 from .map_format import MapData
 from .model.export import LoadedModel
@@ -20,7 +25,19 @@ from .model.kinematic_fallback import FallbackSpec, apply_fallback, reason_names
 from .model.precision import set_map_encoder_precision
 from .model.postprocess import to_predictions
 from .pipeline import ScenePipeline
-from .predictions import Predictions
+from .predictions import Predictions, drop_non_finite
+
+
+@dataclass
+class Cycle:
+    """What ``Predictor.predict`` made of one batch: ``predictions`` (finite outputs only, with
+    ``current_poses``), ``non_finite`` (``output.non_finite_<what>`` -> dropped count) and
+    ``counts`` (those and ``output.fallback_<reason>``: for the caller's diagnostics; the graph's
+    drops are in ``Predictor.counters``)."""
+
+    predictions: Predictions
+    non_finite: Dict[str, int] = field(default_factory=dict)
+    counts: Dict[str, int] = field(default_factory=dict)
 
 
 class Predictor:
@@ -68,17 +85,87 @@ class Predictor:
         # the precision in effect (float32 for models without a CNN or exported without the option)
         self.map_encoder_precision = set_map_encoder_precision(model.module, map_encoder_precision)
         self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame)
+        self.input_bounds: Optional[InputBounds] = None  # None: the pipeline's default bounds
+        self._base_counters: Counter = Counter()  # counters of the pipelines replaced by reset
         self.fallback = fallback
         # the calibrated interaction rule of the model's metadata (None: argmax labels)
         self.interaction_decision = InteractionDecision.from_meta(model.meta)
 
-    def build(self, stamp: float):
-        """(GraphBatch, SceneSnapshot) at ``stamp`` from everything fed to ``self.pipeline``.
+    # ------------------------------------------------------------------ inputs and state
+    # A caller feeding inputs from other threads holds one lock around add_objects, add_lights,
+    # build, configure, reset and counters (they touch the input buffers); infer and predict
+    # then need no lock.
+    def add_objects(self, items) -> int:
+        """ObjectObservation / TrackEnd items in arrival order; returns how many were accepted."""
+        return self.pipeline.add_objects(items)
 
-        This is the only step that reads the input buffers (a caller feeding inputs from other
-        threads holds its lock around this call only); ``infer`` then needs no lock.
+    def add_lights(self, lights) -> int:
+        """LightObservation items; returns how many were accepted."""
+        return self.pipeline.add_lights(lights)
+
+    @property
+    def ego_id(self) -> Optional[str]:
+        """Track id of the self-driving vehicle (centre of the ego-radius filter), None = none."""
+        return self.pipeline.ego_id
+
+    @ego_id.setter
+    def ego_id(self, value: Optional[str]) -> None:
+        self.pipeline.ego_id = value
+
+    def configure(self, config: PipelineConfig, input_bounds: Optional[InputBounds] = None) -> None:
+        """The pipeline configuration of the next cycles (graph thresholds, actor cap) and, when
+        given, the plausibility bounds of new observations; the history buffers are kept."""
+        self.config = self.pipeline.config = self.pipeline.builder.config = config
+        if input_bounds is not None:
+            self.input_bounds = input_bounds
+        if self.input_bounds is not None:
+            self.pipeline.history.bounds = self.input_bounds
+
+    def reset(self) -> None:
+        """Empty input buffers (the clock went backwards); configuration, ego id and the
+        cumulative ``counters`` are kept."""
+        old = self.pipeline
+        self._base_counters.update(old.counters)
+        self.pipeline = ScenePipeline(self.map, self.config, fixed_frame=self.fixed_frame, ego_id=old.ego_id)
+        self.configure(self.config)
+
+    @property
+    def counters(self) -> Dict[str, int]:
+        """Cumulative counts by reason over every ``reset``: dropped / expired / stale inputs
+        (``objects.*``, ``lights.*``) and actors the graphs left out (``graph.*``)."""
+        c = Counter(self._base_counters)
+        c.update(self.pipeline.counters)
+        return dict(c)
+
+    # ------------------------------------------------------------------ cycles
+    def build(self, stamp: float):
+        """(GraphBatch, SceneSnapshot) at ``stamp`` from every input fed so far; the batch's
+        ``meta["build_timings"]`` holds the seconds of its stages.
+
+        This is the only step that reads the input buffers.
         """
-        return self.pipeline.build(stamp)
+        batch, snap = self.pipeline.build(stamp)
+        batch.meta["build_timings"] = dict(self.pipeline.timings)
+        self._base_counters.update({f"graph.{k}": int(v) for k, v in batch.meta.get("dropped", {}).items()})
+        return batch, snap
+
+    def step(self, stamp: float) -> "Cycle":
+        """``build`` then ``predict`` at ``stamp`` (callers that feed inputs from the same thread)."""
+        batch, _ = self.build(stamp)
+        return self.predict(batch, stamp)
+
+    def predict(self, batch, stamp: float) -> "Cycle":
+        """``infer`` on a batch of ``build``, then the output checks: the actors' current poses
+        joined, non-finite actors / edges / lights dropped (``drop_non_finite``), everything
+        counted (``Cycle.counts``)."""
+        pred = self.infer(batch, stamp, batch.meta.get("build_timings"))
+        counts = Counter(f"output.fallback_{r}" for r in pred.fallback if r)
+        rows = {nid: r for r, nid in enumerate(batch.node_ids)}
+        if all(a in rows for a in pred.actor_ids):
+            pred.current_poses = np.asarray(batch.node_poses, np.float64)[[rows[a] for a in pred.actor_ids], :3]
+        pred, non_finite = drop_non_finite(pred)
+        counts.update(non_finite)
+        return Cycle(pred, non_finite, dict(counts))
 
     def infer(self, batch, stamp: float, timings: Optional[Dict[str, float]] = None) -> Predictions:
         """Run the model on a one-scene ``batch`` and convert to ``Predictions``.
@@ -112,28 +199,58 @@ class Predictor:
         return pred
 
     def run_model(self, inputs: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
-        """The model on ``inputs`` (``GraphBatch.to_tensors()``, N nodes, E edges), padded to the
-        node / edge buckets.
+        """``run_model`` (module function) with this Predictor's model and node / edge buckets."""
+        return run_model(self.model, inputs, node_bucket=self.node_bucket, edge_bucket=self.edge_bucket)
 
-        Returns the model's outputs for the N real nodes: ``traj`` (N, T, 4), ``light_logits``
-        (N, 3), ``edge_logits`` / ``edge_probs`` (E, 3).
-        """
-        n = int(inputs["node_types"].shape[0])
-        e = int(inputs["edge_index"].shape[1])
-        pad_n = (-n) % self.node_bucket
-        pad_e = (-e) % self.edge_bucket
-        if pad_e and not pad_n:
-            pad_n = 1  # a node to hold the padding edges (a whole bucket would cost 16 nodes' work)
-        if not pad_n and not pad_e:
-            return self.model.module(**inputs)
-        padded = dict(inputs)
+
+def run_model(model, inputs: Dict[str, torch.Tensor], edge_probs: Optional[torch.Tensor] = None,
+              node_type_override: Optional[torch.Tensor] = None, node_bucket: int = 1,
+              edge_bucket: int = 1) -> Dict[str, torch.Tensor]:
+    """The model on ``inputs`` (``GraphBatch.to_tensors()``, N nodes, E edges): the one call of a
+    model's ``forward`` / ``decode`` (node, replay, evaluation, counterfactuals).
+
+    ``model``: a ``LoadedModel`` (TorchScript or ONNX Runtime) or a module (scripted or eager).
+    ``edge_probs`` (E, 3) / ``node_type_override`` (N,) int64 (-1 = keep): the overrides of the
+    model's ``decode`` (``tgn_ros.counterfactual``); without them the model's ``forward`` runs.
+    A model without ``decode`` (the ONNX file holds ``forward`` only) raises ValueError for them.
+    ``node_bucket`` / ``edge_bucket``: pad the graph to multiples of this many nodes / edges
+    (``Predictor``; 1 = no padding).  Runs without autograd; the caller chooses inference mode
+    and the TorchScript executor settings.
+
+    Returns the model's outputs for the N real nodes and E real edges: ``traj`` (N, T, 4),
+    ``light_logits`` (N, 3), ``edge_logits`` / ``edge_probs`` (E, 3).
+    """
+    module = getattr(model, "module", model)
+    overridden = edge_probs is not None or node_type_override is not None
+    if overridden and not hasattr(module, "decode"):
+        raise ValueError("edge_probs / node_type_override need the model's decode(), which this model lacks "
+                         "(an ONNX file holds forward only: use the TorchScript file of tgn export)")
+    n = int(inputs["node_types"].shape[0])
+    e = int(inputs["edge_index"].shape[1])
+    pad_n = (-n) % int(node_bucket)
+    pad_e = (-e) % int(edge_bucket)
+    if pad_e and not pad_n:
+        pad_n = 1  # a node to hold the padding edges (a whole bucket would cost 16 nodes' work)
+    padded = dict(inputs)
+    if pad_n:
         for key in ("node_types", "node_poses", "past_states", "rasters"):
             t = inputs[key]
             padded[key] = torch.cat([t, t.new_zeros((pad_n,) + tuple(t.shape[1:]))], dim=0)
         padded["node_types"][n:, 1] = 1.0  # a valid one-hot type (stop sign)
-        if pad_e:
-            loops = torch.full((2, pad_e), n, dtype=inputs["edge_index"].dtype)
-            padded["edge_index"] = torch.cat([inputs["edge_index"], loops], dim=1)
-        out = self.model.module(**padded)
-        return {k: (v[:n] if k in ("traj", "light_logits") else v[:e] if k in ("edge_logits", "edge_probs") else v)
-                for k, v in out.items()}
+        if node_type_override is not None:
+            node_type_override = torch.cat([node_type_override, node_type_override.new_full((pad_n,), -1)])
+    if pad_e:
+        loops = torch.full((2, pad_e), n, dtype=inputs["edge_index"].dtype)
+        padded["edge_index"] = torch.cat([inputs["edge_index"], loops], dim=1)
+        if edge_probs is not None:
+            edge_probs = torch.cat([edge_probs, edge_probs.new_zeros((pad_e, edge_probs.shape[1]))], dim=0)
+    with torch.no_grad():
+        if overridden:
+            out = module.decode(padded["node_types"], padded["node_poses"], padded["past_states"],
+                                padded["rasters"], padded["edge_index"], edge_probs, node_type_override)
+        else:
+            out = module(**padded)
+    if not pad_n and not pad_e:
+        return out
+    return {k: (v[:n] if k in ("traj", "light_logits") else v[:e] if k in ("edge_logits", "edge_probs") else v)
+            for k, v in out.items()}

@@ -45,12 +45,13 @@ def cycle_stamps(record: ScenarioRecord, period: float) -> np.ndarray:
 def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0.5,
                    predictor: Optional[Predictor] = None, fallback: FallbackSpec = FallbackSpec()
                    ) -> List[Predictions]:
-    """``Predictions`` of every cycle of ``record`` (module docstring); ``fallback``: the
+    """``Predictions`` of every cycle of ``record`` (module docstring), through the node's output
+    checks (``Predictor.step``: current poses, non-finite outputs dropped); ``fallback``: the
     kinematic fallback of the Predictor (``tgn_ros.model.kinematic_fallback``)."""
     pred = predictor or Predictor(model, record.map_data, fixed_frame=record.map_data.frame_id or "map",
                                   torch_threads=0, node_bucket=1, edge_bucket=1, fallback=fallback)
     ego = record.info.get("ego_track_id")
-    pred.pipeline.ego_id = str(ego) if ego is not None else None
+    pred.ego_id = str(ego) if ego is not None else None
     out: List[Predictions] = []
     events = record.events
     i = 0
@@ -58,10 +59,9 @@ def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0
         while i < len(events) and events[i][0] <= t + 1e-9:
             _, kind, items = events[i]
             if kind == "objects":
-                pred.pipeline.add_objects(items)
+                pred.add_objects(items)
             else:
-                pred.pipeline.add_lights(items)
+                pred.add_lights(items)
             i += 1
-        batch, _ = pred.build(float(t))
-        out.append(pred.infer(batch, float(t)))
+        out.append(pred.step(float(t)).predictions)
     return out

@@ -52,16 +52,28 @@ import sys
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
 from ..config import PipelineConfig
+from ..dataset import GraphDataset
 from ..geometry import node_to_map_points
+from ..graph_batch import collate
 from ..interaction_decision import InteractionDecision, decide, pair_margins
+from ..map_format import load_map
+from ..metrics import classification_report, collision_rate, finite_or_none
+from ..model.config import preset
+from ..model.export import ModelLoadError, load_model, model_from_checkpoint
 from ..model.kinematic_fallback import FallbackSpec, apply_fallback
-from ..model.precision import PRECISIONS
+from ..model.postprocess import to_predictions
+from ..model.precision import PRECISIONS, set_map_encoder_precision
+from ..model.registry import build_model
+from ..predictor import run_model
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
 
 TARGET_SPEED_CHANGE = 5.0
 EDGE_PROBS = ("predicted", "oracle", "hard")  # --edge-probs (module docstring)
+# matplotlib: imported in the drawing functions only (a heavy import; the Agg backend is chosen first)
 
 
 class EvalModel:
@@ -75,8 +87,6 @@ class EvalModel:
 
 
 def load_eval_model(name: str, path: str) -> EvalModel:
-    from ..model.export import ModelLoadError, load_model, model_from_checkpoint
-
     try:
         module, ckpt = model_from_checkpoint(path)
         return EvalModel(name, module, ckpt["model_config"], ckpt["pipeline_config"], path)
@@ -93,8 +103,6 @@ def load_eval_model(name: str, path: str) -> EvalModel:
 def code_digest() -> str:
     """sha256 of every ``.py`` file of the tgn_ros and msg_adapters packages (evaluation, metrics,
     dataset and model code), with the torch version: part of the ``--resume`` key."""
-    import torch
-
     h = hashlib.sha256(torch.__version__.encode())
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     for pkg in ("tgn_ros", "msg_adapters"):
@@ -130,9 +138,6 @@ def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, preci
 
 
 def constvel_model(pipeline_cfg: PipelineConfig) -> EvalModel:
-    from ..model.config import preset
-    from ..model.registry import build_model
-
     cfg = preset("constvel", pipeline_cfg)
     return EvalModel("constant velocity", build_model(cfg).eval(), cfg, pipeline_cfg, "")
 
@@ -160,6 +165,18 @@ def batch_edge_labels(batch, edge_probs: np.ndarray, decision: Optional[Interact
     ei = np.asarray(batch.edge_index, np.int64)
     actor_edge = batch.is_actor[ei[0]] & batch.is_actor[ei[1]] if ei.shape[1] else np.zeros((0,), bool)
     return decide(ei[0], ei[1], edge_probs, decision, actor_edge)
+
+
+def predicted_map_positions(batch, out: Dict[str, np.ndarray]) -> np.ndarray:
+    """(N, T, 2) float64 map-frame predicted positions of the actor rows of ``batch`` (zeros on
+    element rows), from ``to_predictions`` (the model-output-to-map step the node publishes)."""
+    traj = np.asarray(out["traj"])
+    pos = np.zeros((batch.num_nodes, traj.shape[1], 2), np.float64)
+    scene = np.asarray(batch.node_scene, np.int64)
+    is_actor = np.asarray(batch.is_actor, bool)
+    for s, p in enumerate(to_predictions(batch, out)):
+        pos[np.flatnonzero((scene == s) & is_actor)] = p.positions
+    return pos
 
 
 class Accumulator:
@@ -192,12 +209,10 @@ class Accumulator:
             dropped_edge_labels: Optional[np.ndarray] = None) -> None:
         """``dropped_edge_labels`` (3,): labelled actor pairs the model's edge limits left out of its
         graph; they count as predicted IGNORING, so models on different graphs compare fairly."""
-        from ..metrics import collision_rate
-
         act = np.flatnonzero(batch.is_actor)
         if len(act):
             poses = batch.node_poses[act].astype(np.float64)
-            pred = node_to_map_points(out["traj"][act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
+            pred = predicted_map_positions(batch, out)[act]
             gt = node_to_map_points(batch.future[act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
             full = batch.future_mask[act].all(axis=1)
             pspeed, fspeed = speed_stats(batch, act)
@@ -233,8 +248,6 @@ class Accumulator:
             self.light_pred.append(np.argmax(out["light_logits"][keep], axis=1))
 
     def result(self) -> Dict[str, object]:
-        from ..metrics import classification_report
-
         r: Dict[str, object] = {}
         for key in ("all", "target"):
             e = np.concatenate(self.err[key]) if self.err[key] else np.zeros((0, self.horizon))
@@ -273,7 +286,7 @@ def hard_edge_probs(predicted: np.ndarray, labels: Optional[np.ndarray] = None) 
     return np.eye(3, dtype=np.float32)[np.argmax(predicted, axis=1) if labels is None else labels]
 
 
-def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
+def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
               edge_probs: str = "predicted", accumulator: Optional[Accumulator] = None,
               fallback: FallbackSpec = FallbackSpec(max_accel=0.0, off_map=False)
               ) -> Tuple[Dict[str, object], list]:
@@ -281,10 +294,6 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
     "oracle" / "hard": what the typed decoder gets instead of its own probabilities (module docstring).
     ``accumulator``: the ``Accumulator`` to fill (e.g. one collecting margins), default a new one
     with the model's decision rule."""
-    import torch
-
-    from ..graph_batch import collate
-
     acc = accumulator if accumulator is not None else Accumulator(m.model_cfg.horizon, m.decision)
     kept = []
     n = min(len(dataset), max_scenes) if max_scenes else len(dataset)
@@ -293,8 +302,6 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
     if edge_probs not in EDGE_PROBS:
         raise ValueError(f"edge_probs must be one of {EDGE_PROBS}, got {edge_probs!r}")
     override = edge_probs != "predicted" and uses_edge_probs(m.model_cfg)
-    from tqdm import tqdm
-
     with torch.inference_mode():
         for i in tqdm(range(0, n, batch_scenes), desc=f"evaluate {m.name}", unit="batch"):
             items = [dataset[j] for j in range(i, min(i + batch_scenes, n))]
@@ -302,14 +309,13 @@ def run_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
                           np.zeros(3, np.int64))
             b = collate(items)
             tensors = b.to_tensors()
-            out = {k: v.numpy() for k, v in m.module(**tensors).items()}
+            out = {k: v.numpy() for k, v in run_model(m.module, tensors).items()}
             if override and b.num_edges:
                 probs = torch.from_numpy(oracle_edge_probs(out["edge_probs"], b.edge_labels)
                                          if edge_probs == "oracle" else
                                          hard_edge_probs(out["edge_probs"],
                                                          batch_edge_labels(b, out["edge_probs"], m.decision)))
-                forced = m.module.decode(tensors["node_types"], tensors["node_poses"], tensors["past_states"],
-                                         tensors["rasters"], tensors["edge_index"], probs, None)
+                forced = run_model(m.module, tensors, edge_probs=probs)
                 out["traj"] = forced["traj"].numpy()  # interaction / light columns: the model's own
             if m.model_cfg.model_kind != "constvel":
                 out["traj"], _ = apply_fallback(out["traj"], b.past_states, b.rasters, b.is_actor,
@@ -337,8 +343,6 @@ def render_prediction(batch, out, map_path: Optional[str], png: str, title: str)
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ..map_format import load_map
 
     scene = int(batch.node_scene[batch.edge_index[0, np.flatnonzero(batch.edge_labels > 0)[0]
                                                   if (batch.edge_labels > 0).any() else 0]]) \
@@ -390,8 +394,6 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ..metrics import finite_or_none
 
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "eval.json"), "w") as f:
@@ -451,8 +453,6 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    from ..dataset import GraphDataset
-
     p = argparse.ArgumentParser(prog="tgn evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", action="append", required=True, help="built dataset folder(s)")
@@ -477,10 +477,6 @@ def main(argv: Optional[List[str]] = None) -> int:
                    help="oracle: the typed decoder gets the autolabelled interactions, hard: the one-hot of its "
                         "own (a diagnostic for the validation split; module docstring)")
     args = p.parse_args(argv)
-    import torch
-
-    from ..model.precision import set_map_encoder_precision
-
     os.makedirs(args.out, exist_ok=True)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -532,7 +528,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 r, kept = json.load(f), []
             print(f"tgn evaluate: {m.name}: metrics from {cached}", file=sys.stderr)
         else:
-            r, kept = run_model(m, ds, args.batch_scenes, args.max_scenes, args.edge_probs, fallback=fallback)
+            r, kept = evaluate_model(m, ds, args.batch_scenes, args.max_scenes, args.edge_probs, fallback=fallback)
             os.makedirs(os.path.dirname(cached), exist_ok=True)
             with open(cached + ".tmp", "w", encoding="utf-8") as f:
                 json.dump(r, f, default=lambda o: o.tolist())  # numpy scalars / arrays; NaN kept

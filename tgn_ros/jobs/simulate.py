@@ -23,7 +23,7 @@ Presets (``preset_scenarios``; ``--seed S`` shifts every scenario seed):
             100 s each): the 12 train networks x medium / high with a fifth of the vehicles
             halting once on their way for 15-90 s (``tgn_ros.sumo.demand.add_halts``; scenarios
             ``<network>__<density>__s<seed>__halts``), and the 3 highway-like networks
-            (``tgn_ros.sumo.networks.HIGHWAY_SPECS``) x medium / high x 2 seeds
+            (``tgn_ros.sumo.networks.HIGHWAY_SPECS``) x medium / high
 
 Deterministic from the seed (same seed -> same message payloads) and resumable: a scenario whose
 bag exists is skipped (the bag is renamed into place last, so it is complete).
@@ -68,8 +68,8 @@ def preset_scenarios(preset: str, seed: int = 0) -> List[ScenarioSpec]:
         halts = [ScenarioSpec(net.name, dens, seed + 3, duration=100.0, warmup=40.0, halt_share=HALT_SHARE,
                               name=f"{net.name}__{dens}__s{seed + 3}__halts")
                  for net in networks_for_split("train") for dens in ("medium", "high")]
-        return halts + [ScenarioSpec(net.name, dens, seed + 3 + k, duration=100.0, warmup=40.0)
-                        for net in HIGHWAY_SPECS for dens in ("medium", "high") for k in range(2)]
+        return halts + [ScenarioSpec(net.name, dens, seed + 3, duration=100.0, warmup=40.0)
+                        for net in HIGHWAY_SPECS for dens in ("medium", "high")]
     elif preset == "full":
         plan = [(networks_for_split("train"), DENSITY_NAMES, 2),
                 (networks_for_split("val"), DENSITY_NAMES, 1),

@@ -69,7 +69,7 @@ model: $(STAMP)
 real-eval: $(STAMP)
 	@test -n "$(TAFBW)" -a -n "$(NGSIM)" || { echo "usage: make real-eval TAFBW=<folder> NGSIM=<folder>"; exit 2; }
 	$(TGN) import tafbw $(TAFBW) --out work_data/real/tafbw
-	$(TGN) import ngsim $(NGSIM) --out work_data/real/ngsim
+	$(TGN) import ngsim $(NGSIM) --out work_data/real/ngsim --us101
 	for split in val test; do \
 	  $(TGN) real-eval --data work_data/real/tafbw --split $$split --out results/real/tafbw_$$split --no-progress && \
 	  $(TGN) real-eval --data work_data/real/ngsim --split $$split --out results/real/ngsim_$$split --no-progress \

@@ -15,7 +15,7 @@ ROS_MODULES = {
     "rosidl_parser", "rcl_interfaces", "std_srvs", "autoware_perception_msgs", "unique_identifier_msgs",
 }
 # the ROS wiring: the node and its simulated-time harness (replay, benchmarks, tests)
-RCLPY_MODULES = {ROOT / "tgn_ros" / "node.py", ROOT / "tgn_ros" / "sim_session.py"}
+RCLPY_MODULES = {ROOT / "tgn_ros" / "node.py"}
 
 
 def _imported_roots(path: Path):

@@ -172,7 +172,7 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     Raises ``StartupError`` (from the node) for a bad model / map; a damaged input bag ends the
     replay early with ``ReplayResult.error`` set.
     """
-    from tgn_ros.sim_session import SimTimeSession  # rclpy: only where the node runs
+    from tgn_ros.node import SimTimeSession  # rclpy: only where the node runs
 
     result = ReplayResult()
     reader = BagReader(bag)

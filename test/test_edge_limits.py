@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from tgn_ros.config import GraphSpec, PipelineConfig, RasterSpec
-from tgn_ros.edge_limits import actor_pair_keep, edge_keep
+from tgn_ros.edge_limits import actor_pair_keep, actor_pairs, edge_keep
 from tgn_ros.graph_builder import GraphBuilder
 from tgn_ros.map_format import ControlRegion, MapData, TrafficElement
 from tgn_ros.types import ActorHistories, ElementKind, SceneSnapshot
@@ -19,6 +19,20 @@ def all_pairs(a):
 
 def kept_pairs(src, dst, keep):
     return set(zip(src[keep].tolist(), dst[keep].tolist()))
+
+
+@pytest.mark.parametrize("radius,k", [(0.0, 1), (15.0, 0), (30.0, 3), (0.0, 8), (80.0, 8), (0.0, 60), (25.0, 2)])
+def test_actor_pairs_equal_the_per_edge_rule(radius, k):
+    """The builder's one-matrix pairs = ``actor_pair_keep`` over all pairs, in the same order,
+    also with many tied distances (integer grid positions) and duplicate positions."""
+    rng = np.random.default_rng(k + int(radius))
+    for pos in (rng.integers(0, 6, size=(40, 2)).astype(np.float32) * 10.0,
+                rng.uniform(0, 200, size=(50, 2)).astype(np.float32), LINE, LINE[:2]):
+        src, dst = all_pairs(len(pos))
+        keep = actor_pair_keep(src, dst, pos, radius, k)
+        got = actor_pairs(pos, radius, k)
+        np.testing.assert_array_equal(got[0], src[keep])
+        np.testing.assert_array_equal(got[1], dst[keep])
 
 
 def test_radius_only():

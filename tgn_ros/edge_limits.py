@@ -49,6 +49,29 @@ def actor_pair_keep(src: np.ndarray, dst: np.ndarray, positions: np.ndarray,
     return keep
 
 
+def actor_pairs(positions: np.ndarray, radius: float, max_neighbors: int):
+    """(src, dst) (P,) int64: the ordered actor pairs i != j of ``positions`` (A, 2) that pass the
+    limits, in row-major order (source-major) -- the pairs of ``actor_pair_keep`` over all pairs,
+    computed on one (A, A) distance matrix (the k nearest by partition, ties by row order)."""
+    p = np.asarray(positions, np.float64).reshape(-1, 2)
+    a = len(p)
+    dist = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+    np.fill_diagonal(dist, np.inf)
+    keep = ~np.eye(a, dtype=bool)
+    if radius > 0:
+        keep &= dist <= radius
+    k = int(max_neighbors)
+    if k > 0 and a - 1 > k:
+        kth = np.partition(dist, k - 1, axis=1)[:, k - 1:k]            # (A, 1) k-th smallest distance
+        closer = dist < kth
+        tied = dist == kth
+        room = k - closer.sum(axis=1, keepdims=True)                    # ties taken in column order
+        near = closer | (tied & (np.cumsum(tied, axis=1) <= room))
+        keep &= near | near.T
+    src, dst = np.nonzero(keep)
+    return src.astype(np.int64), dst.astype(np.int64)
+
+
 def edge_keep(edge_index: np.ndarray, positions: np.ndarray, num_actors: int,
               radius: float, max_neighbors: int) -> np.ndarray:
     """(E,) bool over a whole graph's ``edge_index`` (2, E): actor -> actor edges filtered by

@@ -44,7 +44,7 @@ from typing import Mapping, Optional
 import numpy as np
 
 from .config import PipelineConfig
-from .edge_limits import actor_pair_keep, has_actor_edge_limits
+from .edge_limits import actor_pairs, has_actor_edge_limits
 from .geometry import map_to_node_points, map_to_node_vectors
 from .graph_batch import GraphBatch
 from .map_format import MapData
@@ -156,14 +156,12 @@ class GraphBuilder:
 
         # edges
         if a > 1:
-            off = ~np.eye(a, dtype=bool)
-            src_aa, dst_aa = np.nonzero(off)
             gs = spec.graph
             if has_actor_edge_limits(gs.actor_edge_radius, gs.max_actor_neighbors):
                 # float32 like the stored node poses, so a dataset restricted later keeps the same edges
-                keep = actor_pair_keep(src_aa, dst_aa, cur.astype(np.float32), gs.actor_edge_radius,
-                                       gs.max_actor_neighbors)
-                src_aa, dst_aa = src_aa[keep], dst_aa[keep]
+                src_aa, dst_aa = actor_pairs(cur.astype(np.float32), gs.actor_edge_radius, gs.max_actor_neighbors)
+            else:
+                src_aa, dst_aa = np.nonzero(~np.eye(a, dtype=bool))
         else:
             src_aa = dst_aa = np.zeros((0,), np.int64)
         ke, ka = np.nonzero(conn)

@@ -83,7 +83,7 @@ def jitter_states(batch: GraphBatch, rng: np.random.Generator, pos_sigma: float,
             fut[~batch.future_mask] = 0.0
         batch.future = fut
     offset = node_to_map_vectors(shift, batch.node_poses[:, 2].astype(np.float64))  # (N, 2) map frame
-    poses = batch.node_poses.astype(np.float32, copy=True)
+    poses = np.array(batch.node_poses, copy=True)  # same dtype (float64 map coordinates stay exact)
     poses[:, 0:2] += offset
     batch.node_poses = poses
 

@@ -36,7 +36,7 @@ import numpy as np
 from .autolabel import LABEL_VERSIONS, LOOKAHEAD, label_interactions, label_interactions_v2
 from .config import GraphSpec, PipelineConfig
 from .edge_limits import edge_keep, has_actor_edge_limits
-from .geometry import map_to_node_points, map_to_node_vectors
+from .geometry import local_points, map_to_node_points, map_to_node_vectors
 from .graph_batch import GraphBatch
 from .map_format import MapData
 from .pipeline import ScenePipeline
@@ -240,7 +240,7 @@ def pack_sample(b: GraphBatch) -> Dict[str, object]:
     r = b.rasters
     return {
         "node_type": np.argmax(b.node_types, axis=1).astype(np.uint8) if b.num_nodes else np.zeros((0,), np.uint8),
-        "node_poses": b.node_poses.astype(np.float32),
+        "node_poses": b.node_poses.astype(np.float64),  # map frame: float32 would round UTM-scale x by 0.5 m
         "past_states": b.past_states.astype(np.float32),
         "raster_shape": tuple(r.shape),
         "rasters": np.packbits(r > 0, axis=None),
@@ -374,7 +374,11 @@ class GraphDataset:
     def _keep(self, s: Dict[str, object]) -> Optional[np.ndarray]:
         if self.edge_limits is None:
             return None
-        return edge_keep(s["edge_index"], s["node_poses"], int(np.sum(s["is_actor"])), *self.edge_limits)
+        poses = np.asarray(s["node_poses"])[:, :2]
+        is_actor = np.asarray(s["is_actor"], bool)
+        # the float32 positions the graph builder restricts edges on (offsets from the scene origin)
+        return edge_keep(s["edge_index"], local_points(poses, anchor=is_actor), int(np.sum(is_actor)),
+                         *self.edge_limits)
 
     def __len__(self) -> int:
         return len(self.samples)

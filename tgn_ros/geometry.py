@@ -2,12 +2,21 @@
 
 For a node with heading ``h`` (rad, from the map x-axis) the node-frame axes in map coordinates
 are ``y_hat = (cos h, sin h)`` and ``x_hat = (sin h, -cos h)``.
+
+Scene origins: map coordinates are float64 everywhere up to the model; the model takes float32,
+which at UTM scale (x about 4.5e6 m) resolves only 0.5 m.  ``local_origin`` picks a float64
+origin per scene and the model gets ``map position - origin`` (``GraphBatch.to_tensors``); the
+model only uses differences of node positions within a scene, so its outputs do not depend on
+the origin.  A scene whose coordinates all lie within ``LOCAL_RANGE`` of zero (float32 resolves
+1 mm or better there) keeps the origin (0, 0): its tensors are exactly the plain float32 casts.
 """
 from __future__ import annotations
 
 from typing import Optional, Sequence
 
 import numpy as np
+
+LOCAL_RANGE = 8192.0  # m; float32 spacing at 8192 m is 2**-10 m (about 1 mm)
 
 
 def node_rotation(heading: np.ndarray) -> np.ndarray:
@@ -80,3 +89,44 @@ def motion_headings(vectors: np.ndarray, min_norm: float,
         given = given[:a]
         init = np.where(np.isfinite(given), given, init)
     return np.where(last >= 0, raw[rows[:, None], np.maximum(last, 0)], init[:, None])
+
+
+def local_origin(points: np.ndarray) -> np.ndarray:
+    """points (K, 2) map frame -> (2,) float64 origin of their scene (module docstring).
+
+    (0, 0) when there are no finite points or every finite coordinate lies within
+    ``LOCAL_RANGE`` of zero; else the centre of their bounding box rounded to whole metres.
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 2)
+    p = p[np.isfinite(p).all(axis=1)]
+    if not len(p) or float(np.abs(p).max()) <= LOCAL_RANGE:
+        return np.zeros(2)
+    return np.round(0.5 * (p.min(axis=0) + p.max(axis=0)))
+
+
+def scene_origins(points: np.ndarray, node_scene: np.ndarray, num_scenes: int,
+                  anchor: Optional[np.ndarray] = None) -> np.ndarray:
+    """``local_origin`` per scene: points (N, 2), node_scene (N,) scene index, -> (S, 2) float64.
+
+    ``anchor`` (N,) bool: only those rows choose the origin (the graph builder and the dataset
+    pass the actor rows, which every non-empty scene has); default all rows.
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 2)
+    scene = np.asarray(node_scene, np.int64).reshape(-1)
+    use = np.ones(len(p), bool) if anchor is None else np.asarray(anchor, bool).reshape(-1)
+    out = np.zeros((int(num_scenes), 2))
+    if not len(p):
+        return out
+    if float(np.abs(np.where(np.isfinite(p), p, 0.0)).max()) <= LOCAL_RANGE:
+        return out  # the common case: no scene needs an origin
+    for s in np.unique(scene[use]).tolist():
+        out[s] = local_origin(p[use & (scene == s)])
+    return out
+
+
+def local_points(points: np.ndarray, anchor: Optional[np.ndarray] = None) -> np.ndarray:
+    """points (K, 2) of one scene -> (K, 2) float32 offsets from ``local_origin`` of the
+    ``anchor`` rows (default all): what the model sees of them."""
+    p = np.asarray(points, np.float64).reshape(-1, 2)
+    origin = local_origin(p if anchor is None else p[np.asarray(anchor, bool)])
+    return (p - origin).astype(np.float32)

@@ -6,8 +6,10 @@ numpy; ``to_tensors`` gives the torch tensors the scripted model takes.
 Inputs (always present):
 
 * ``node_types``   (N, 7) float32 one-hot, ``tgn_ros.types.NodeType`` order
-* ``node_poses``   (N, 3) float32 map-frame (x, y, heading) of each node frame's origin; the
-                   heading of an actor is its current yaw, of an element its control-region heading
+* ``node_poses``   (N, 3) float64 map-frame (x, y, heading) of each node frame's origin; the
+                   heading of an actor is its current yaw, of an element its control-region heading.
+                   The model gets them as float32 relative to a per-scene origin
+                   (``to_tensors``, ``scene_origins``), so large map coordinates keep their precision
 * ``past_states``  (N, 5, 6) float32 in the node's own frame: position (2), velocity (2),
                    observed mask (2, both equal); index 4 is the current state.  Elements: zeros
                    with mask 1 (fixed position, zero velocity).
@@ -36,6 +38,8 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
+
+from . import geometry
 
 LABEL_FIELDS = ("future", "future_mask", "edge_labels", "light_labels", "light_hidden")
 
@@ -93,13 +97,28 @@ class GraphBatch:
         if self.num_edges and (self.edge_index.min() < 0 or self.edge_index.max() >= n):
             raise ValueError("GraphBatch: edge_index out of range")
 
+    def scene_origins(self) -> np.ndarray:
+        """(S, 2) float64 map-frame origin of each scene's model coordinates
+        (``tgn_ros.geometry.scene_origins`` of the actor rows; (0, 0) for scenes near zero)."""
+        return geometry.scene_origins(np.asarray(self.node_poses)[:, :2], self.node_scene, self.num_scenes,
+                              anchor=self.is_actor)
+
+    def model_poses(self) -> np.ndarray:
+        """(N, 3) float32 node poses as the model takes them: (x, y) minus the scene's origin
+        (``scene_origins``), heading unchanged."""
+        poses = np.array(self.node_poses, np.float64).reshape(-1, 3)
+        if len(poses):
+            poses[:, :2] -= self.scene_origins()[np.asarray(self.node_scene, np.int64)]
+        return poses.astype(np.float32)
+
     def to_tensors(self):
-        """Model inputs as torch tensors (rasters stay uint8; the model scales them)."""
+        """Model inputs as torch tensors (rasters stay uint8; the model scales them); ``node_poses``
+        are ``model_poses()`` (relative to each scene's origin)."""
         import torch  # heavy: only callers that run a model pay for it (graph building needs no torch)
 
         return {
             "node_types": torch.from_numpy(np.ascontiguousarray(self.node_types, np.float32)),
-            "node_poses": torch.from_numpy(np.ascontiguousarray(self.node_poses, np.float32)),
+            "node_poses": torch.from_numpy(np.ascontiguousarray(self.model_poses())),
             "past_states": torch.from_numpy(np.ascontiguousarray(self.past_states, np.float32)),
             "rasters": torch.from_numpy(np.ascontiguousarray(self.rasters)),
             "edge_index": torch.from_numpy(np.ascontiguousarray(self.edge_index, np.int64)),

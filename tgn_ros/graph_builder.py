@@ -45,7 +45,7 @@ import numpy as np
 
 from .config import PipelineConfig
 from .edge_limits import actor_pair_keep, has_actor_edge_limits
-from .geometry import map_to_node_points, map_to_node_vectors
+from .geometry import local_points, map_to_node_points, map_to_node_vectors
 from .graph_batch import GraphBatch
 from .map_format import MapData
 from .rasterizer import MapRasterizer
@@ -160,8 +160,9 @@ class GraphBuilder:
             src_aa, dst_aa = np.nonzero(off)
             gs = spec.graph
             if has_actor_edge_limits(gs.actor_edge_radius, gs.max_actor_neighbors):
-                # float32 like the stored node poses, so a dataset restricted later keeps the same edges
-                keep = actor_pair_keep(src_aa, dst_aa, cur.astype(np.float32), gs.actor_edge_radius,
+                # the positions the model sees (float32 from the scene's origin), as a dataset
+                # restricted later computes them, so both keep the same edges
+                keep = actor_pair_keep(src_aa, dst_aa, local_points(cur), gs.actor_edge_radius,
                                        gs.max_actor_neighbors)
                 src_aa, dst_aa = src_aa[keep], dst_aa[keep]
         else:
@@ -215,7 +216,7 @@ class GraphBuilder:
         self.last_actor_index = idx
         batch = GraphBatch(
             node_types=node_types,
-            node_poses=poses.astype(np.float32),
+            node_poses=poses,
             past_states=past,
             rasters=rasters,
             edge_index=edge_index,

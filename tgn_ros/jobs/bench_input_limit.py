@@ -1,0 +1,259 @@
+"""``tgn bench-input-limit``: the node's cycles while oversized objects messages arrive.
+
+    tgn bench-input-limit [--model M] [--vehicles 64] [--crowd 10000] [--every 2.0] [--block 8]
+                          [--blocks 8] [--warmup 6] [--input-hz 10] [--threads 1] [--out FILE.md]
+
+A ``TgnNode`` runs in a ``SimTimeSession`` with its own cycle timer (``timer=True``, the
+executor spinning in a background thread, as ``tgn replay --realtime``): the simulated clock
+follows the wall clock and every input goes over DDS to the node's subscriptions, so a message
+that costs the executor time delays the cycles as it would in the live node.  Scene:
+``bench_node.GridTraffic`` (``--vehicles`` valid vehicles on ``builtin_scene.grid_map`` with 16
+lights; objects and lights at ``--input-hz``).  After ``--warmup`` seconds the run alternates
+blocks of ``--block`` seconds: in every second block ("crowd" blocks) one objects message of
+``--crowd`` markers (a 100 x 100 grid of cars, new ids, published as CDR bytes) is sent every
+``--every`` seconds beside the valid messages (the same bytes each time); the other blocks ("clean") have none.  So both
+conditions run alternating under the same machine load.
+
+Per block kind it reports: cycle time (the node's ``time.total`` of ``/diagnostics``) p50 / p95
+/ max; cycle lateness (wall time when the cycle's outputs were handed on minus the wall time at
+which the simulated clock reached the cycle's boundary: the delay an output subscriber sees,
+including time the executor spent on other callbacks) p50 / p95 / max; and the share of
+outputs that carry every valid vehicle (every vehicle of the input frame published at least
+0.2 s before the cycle and still present in the newest frame).  The node's counters say how
+many oversized messages it rejected (``objects.message_too_large``).
+
+Goals (PASS / MISS): crowd blocks cycle time p95 < 100 ms; valid vehicles in >= 95 % of the
+crowd blocks' outputs.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Set
+
+import numpy as np
+
+from msg_adapters.lights import encode_marker_lights
+from msg_adapters.objects import encode_marker_objects
+from msg_adapters.outputs import serialize as serialize_message
+
+from ..allocator import keep_freed_memory
+from ..builtin_scene import grid_map
+from ..map_format import load_map, save_map
+from ..node import SimTimeSession, StartupError, freeze_startup_objects
+from ..types import LightState, ObjectObservation
+from .bench_node import GridTraffic, default_model_path, grid_for_elements, machine_noise
+
+NS = 1_000_000_000
+GOAL_P95_MS = 100.0
+GOAL_PRESENT = 0.95
+CLOCK_STEP_S = 0.01  # the simulated clock is published every 10 ms of wall time
+
+
+@dataclass
+class BlockStats:
+    cycle_ms: List[float] = field(default_factory=list)
+    late_ms: List[float] = field(default_factory=list)
+    complete: List[bool] = field(default_factory=list)
+    crowds: int = 0
+
+    def pct(self, vals: List[float], q: float) -> float:
+        return float(np.percentile(vals, q)) if vals else float("nan")
+
+    def present_share(self) -> float:
+        return float(np.mean(self.complete)) if self.complete else float("nan")
+
+
+def crowd_message(n: int, stamp: float, x0: float, y0: float, first_id: int = 1_000_000) -> bytes:
+    """CDR bytes of one MarkerArray with ``n`` cars on a 2 m grid from (x0, y0)."""
+    side = max(1, int(np.ceil(np.sqrt(n))))
+    obs = [ObjectObservation(str(first_id + k), "car", stamp, x0 + 2.0 * (k % side), y0 + 2.0 * (k // side), 0.0)
+           for k in range(n)]
+    return serialize_message(encode_marker_objects(obs, stamp, "map"))
+
+
+def run(model: str, map_path: str, vehicles: int, crowd: int, every: float, block: float, blocks: int,
+        warmup: float, input_hz: float, threads: int, seed: int = 0) -> Dict[str, object]:
+    """One run (module docstring) -> {"clean": BlockStats, "crowd": BlockStats, "counters": {...}}."""
+    m = load_map(map_path)
+    xmin, ymin, _, _ = m.bounds()
+    positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in m.elements}
+    session = SimTimeSession({"model_path": model, "map_path": map_path, "torch_threads": int(threads)},
+                             timer=True, node_name="tgn_node")
+    stats = {"clean": BlockStats(), "crowd": BlockStats()}
+    try:
+        node = session.node
+        freeze_startup_objects()
+        topic_obj, topic_lights = sorted(session.input_topics, key=lambda t: "traffic_lights" in t)
+        diag_topic = node.pub_diagnostics.topic_name
+        t0_ns = 1000 * NS
+        step_ns = int(round(NS / input_hz))
+        traffic = GridTraffic(m, vehicles, seed=seed, t0=t0_ns / NS)
+        frames: List[tuple] = []   # (stamp_ns, ids) of every valid objects frame published
+        lock = threading.Lock()
+        start = {"wall": None}
+        end_ns = t0_ns + int((warmup + block * blocks) * NS)
+
+        def kind_at(t_ns: int) -> Optional[str]:
+            rel = (t_ns - t0_ns) / NS - warmup
+            if rel < 0:
+                return None
+            return "crowd" if int(rel // block) % 2 == 1 else "clean"
+
+        def valid_ids(stamp_ns: int) -> Set[str]:
+            with lock:
+                old = [ids for s, ids in frames if s <= stamp_ns - int(0.2 * NS)]
+                newest = [ids for s, ids in frames if s <= stamp_ns]
+            if not old or not newest:
+                return set()
+            return old[-1] & newest[-1]
+
+        def record(res) -> None:
+            wall = time.monotonic()
+            kind = kind_at(res.stamp_ns)
+            if kind is None or start["wall"] is None or res.stamp_ns > end_ns:
+                return
+            st = stats[kind]
+            diag = {kv.key: kv.value for kv in res.messages[diag_topic].status[0].values}
+            if "time.total" in diag:
+                st.cycle_ms.append(1000.0 * float(diag["time.total"]))
+            boundary_wall = start["wall"] + (res.stamp_ns - t0_ns) / NS
+            st.late_ms.append(1000.0 * (wall - boundary_wall))
+            want = valid_ids(res.stamp_ns)
+            got = set(res.predictions.actor_ids) if res.predictions is not None else set()
+            st.complete.append(bool(want) and want <= got)
+
+        node.cycle_listeners.append(record)
+        session.spin_in_background()
+        big = crowd_message(crowd, t0_ns / NS, xmin, ymin)  # built once: the node rejects it by its count
+        next_crowd = None
+        t_ns = t0_ns
+        session.publish_clock(t_ns)
+        time.sleep(0.2)
+        start["wall"] = time.monotonic()
+        while t_ns <= end_ns + NS:
+            # the clock follows the wall clock up to the next input frame
+            while True:
+                sim = t0_ns + int((time.monotonic() - start["wall"]) * NS)
+                if sim >= t_ns:
+                    break
+                session.publish_clock(sim)
+                time.sleep(min(CLOCK_STEP_S, (t_ns - sim) / NS))
+            session.publish_clock(t_ns)
+            stamp = t_ns / NS
+            obs = traffic.observations()
+            session.publish_input(topic_obj, encode_marker_objects(obs, stamp, "map", ended=traffic.ended))
+            with lock:
+                frames.append((t_ns, {o.track_id for o in obs}))
+                del frames[:-64]
+            truth = traffic.light_states(stamp)
+            shown = {lid: LightState(s) for lid, s in truth.items() if (lid - 1) % 4 != 3}
+            session.publish_input(topic_lights, encode_marker_lights(shown, stamp, "map", positions=positions))
+            kind = kind_at(t_ns)
+            if kind == "crowd":
+                if next_crowd is None or t_ns >= next_crowd:
+                    session.publish_input(topic_obj, big)
+                    stats["crowd"].crowds += 1
+                    next_crowd = t_ns + int(every * NS)
+            else:
+                next_crowd = None
+            traffic.step(step_ns / NS)
+            t_ns += step_ns
+        time.sleep(0.5)
+        counters = node.counters()
+    finally:
+        session.close()
+    return {"clean": stats["clean"], "crowd": stats["crowd"], "counters": counters}
+
+
+def report(res: Dict[str, object], meta: Dict[str, str]) -> str:
+    clean, crowd = res["clean"], res["crowd"]
+    c = res["counters"]
+    lines = ["# Oversized input messages: cycle time and valid actors", "",
+             f"Command: `{meta['command']}`", "",
+             f"Model {meta['model']}; {meta['vehicles']} valid vehicles at {meta['input_hz']} Hz on a grid map with "
+             f"16 lights; in crowd blocks one {meta['crowd']}-marker objects message every {meta['every']} s. "
+             f"Blocks of {meta['block']} s alternate (clean, crowd, ...), {meta['blocks']} in all, after "
+             f"{meta['warmup']} s of warm-up. Node timer on the simulated clock, which follows the wall clock; "
+             f"inputs over DDS.", "",
+             f"Machine: {meta['machine']}; load average {meta['load_before']} before, {meta['load_after']} after; "
+             f"{meta['noise']}.", "",
+             f"Oversized messages sent {crowd.crowds}, rejected by the node (objects.message_too_large) "
+             f"{c.get('objects.message_too_large', 0)}; cycle overruns {c.get('cycle_overruns', 0)}, "
+             f"cycle errors {c.get('cycle_errors', 0)}.", "",
+             "| blocks | cycles | cycle time p50 / p95 / max (ms) | lateness p50 / p95 / max (ms) | "
+             "outputs with every valid vehicle |", "|---|---:|---:|---:|---:|"]
+    for name, st in (("clean", clean), ("crowd", crowd)):
+        lines.append(f"| {name} | {len(st.cycle_ms)} | {st.pct(st.cycle_ms, 50):.1f} / {st.pct(st.cycle_ms, 95):.1f} / "
+                     f"{max(st.cycle_ms, default=float('nan')):.1f} | {st.pct(st.late_ms, 50):.1f} / "
+                     f"{st.pct(st.late_ms, 95):.1f} / {max(st.late_ms, default=float('nan')):.1f} | "
+                     f"{100 * st.present_share():.1f} % |")
+    p95 = crowd.pct(crowd.cycle_ms, 95)
+    share = crowd.present_share()
+    lines += ["", "| goal | value | |", "|---|---:|---|",
+              f"| crowd blocks: cycle time p95 < {GOAL_P95_MS:g} ms | {p95:.1f} ms | "
+              f"{'PASS' if p95 < GOAL_P95_MS else 'MISS'} |",
+              f"| crowd blocks: every valid vehicle in >= {100 * GOAL_PRESENT:g} % of the outputs | "
+              f"{100 * share:.1f} % | {'PASS' if share >= GOAL_PRESENT else 'MISS'} |", ""]
+    return "\n".join(lines)
+
+
+def _load() -> str:
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="tgn bench-input-limit", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--model", default="", help="model file (default: the shipped model)")
+    ap.add_argument("--vehicles", type=int, default=64)
+    ap.add_argument("--crowd", type=int, default=10000, help="markers in each oversized message")
+    ap.add_argument("--every", type=float, default=2.0, help="seconds between oversized messages in crowd blocks")
+    ap.add_argument("--block", type=float, default=8.0, help="seconds per block")
+    ap.add_argument("--blocks", type=int, default=8, help="blocks in all (clean and crowd alternating)")
+    ap.add_argument("--warmup", type=float, default=6.0, help="seconds before the first block")
+    ap.add_argument("--input-hz", type=float, default=10.0)
+    ap.add_argument("--threads", type=int, default=1, help="torch_threads of the node")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="", help="also write the report to this file")
+    args = ap.parse_args(argv)
+    if args.vehicles < 1 or args.crowd < 1 or args.every <= 0 or args.block <= 0 or args.blocks < 2 \
+            or args.input_hz <= 0:
+        print("tgn bench-input-limit: error: sizes and periods must be positive, --blocks >= 2", file=sys.stderr)
+        return 2
+    keep_freed_memory()  # as tgn_node's main() does
+    model = args.model or default_model_path()
+    if not os.path.isfile(model):
+        print(f"tgn bench-input-limit: error: model {model!r} not found", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix="tgn_bench_limit_") as tmp:
+        map_path = os.path.join(tmp, "grid.map.json.gz")
+        save_map(grid_map(*grid_for_elements(16)), map_path)
+        meta = {"command": "tgn bench-input-limit " + " ".join(argv if argv is not None else sys.argv[1:]),
+                "model": "shipped" if not args.model else os.path.basename(model),
+                "vehicles": args.vehicles, "crowd": args.crowd, "every": f"{args.every:g}",
+                "block": f"{args.block:g}", "blocks": args.blocks, "warmup": f"{args.warmup:g}",
+                "input_hz": f"{args.input_hz:g}", "machine": f"{os.cpu_count()} CPU cores",
+                "noise": machine_noise(), "load_before": _load()}
+        try:
+            res = run(model, map_path, args.vehicles, args.crowd, args.every, args.block, args.blocks,
+                      args.warmup, args.input_hz, args.threads, args.seed)
+        except StartupError as exc:
+            print(f"tgn bench-input-limit: error: {exc}", file=sys.stderr)
+            return 2
+        meta["load_after"] = _load()
+    text = report(res, meta)
+    print(text)
+    if args.out:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w", encoding="utf-8") as f:
+            f.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -4,8 +4,9 @@ import math
 import os
 
 import numpy as np
+import pytest
 
-from tgn_ros.jobs.bench_input_limit import BlockStats, crowd_message
+from tgn_ros.jobs.bench_input_limit import PHASES, BlockStats, bad_messages, crowd_message
 from tgn_ros.jobs.bench_input_limit import report as limit_report
 from tgn_ros.jobs.soak import Sample, proc_cpu_s, proc_rss_mib, read_samples, report, rss_growth, write_input_bag
 
@@ -50,18 +51,33 @@ def test_read_samples_and_proc_readers(tmp_path):
     assert math.isnan(proc_rss_mib(2 ** 22 + 12345)) and math.isnan(proc_cpu_s(2 ** 22 + 12345))
 
 
-def test_crowd_message_holds_the_requested_markers():
-    from msg_adapters.objects import marker_array_length
+def test_crowd_and_bad_messages():
+    from msg_adapters.objects import decode_marker_objects, marker_array_length
 
     assert marker_array_length(crowd_message(250, 1.0, -10.0, -10.0)) == 250
+    for phase in PHASES[1:]:
+        msgs = bad_messages(phase, 100.0, 0.0, 0.0)
+        assert msgs
+        for m in msgs:
+            res = decode_marker_objects(m, "map", default_stamp=100.0)
+            for o in res.observations:  # each is outside what the node accepts as a valid vehicle
+                bad = not all(math.isfinite(v) for v in (o.x, o.y)) or abs(o.x) > 1e8 or abs(o.y) > 1e8 \
+                    or o.length > 50.0 or o.stamp <= 98.0
+                assert bad, (phase, o)
+    with pytest.raises(ValueError, match="unknown phase"):
+        bad_messages("crowd", 1.0, 0.0, 0.0)
 
 
 def test_limit_report_verdicts():
-    ok = BlockStats(cycle_ms=[20.0] * 19 + [90.0], late_ms=[25.0] * 20, complete=[True] * 20, crowds=4)
-    slow = BlockStats(cycle_ms=[150.0] * 20, late_ms=[160.0] * 20, complete=[True] * 18 + [False] * 2, crowds=4)
-    meta = {k: "x" for k in ("command", "model", "vehicles", "crowd", "every", "block", "blocks", "warmup",
+    ok = BlockStats(cycle_ms=[20.0] * 19 + [90.0], late_ms=[25.0] * 20, complete=[True] * 20, sent=4)
+    slow = BlockStats(cycle_ms=[150.0] * 20, late_ms=[160.0] * 20, complete=[True] * 18 + [False] * 2, sent=4)
+    meta = {k: "x" for k in ("command", "model", "vehicles", "crowd", "every", "block", "rounds", "warmup",
                              "input_hz", "machine", "noise", "load_before", "load_after")}
-    good = limit_report({"clean": ok, "crowd": ok, "counters": {"objects.message_too_large": 4}}, meta)
-    assert good.count("PASS") == 2 and "MISS" not in good
-    bad = limit_report({"clean": ok, "crowd": slow, "counters": {}}, meta)
+    good = limit_report({"stats": {"clean": ok, "crowd": ok, "burst": ok},
+                         "counters": {"objects.message_too_large": 4}}, meta)
+    assert good.count("PASS") == 4 and "MISS" not in good and "objects.message_too_large 4" in good
+    bad = limit_report({"stats": {"clean": ok, "crowd": slow, "burst": ok}, "counters": {}}, meta)
     assert bad.count("MISS") == 2 and "150.0 ms" in bad and "90.0 %" in bad
+    nf = BlockStats(cycle_ms=[20.0], late_ms=[20.0], complete=[True], non_finite=1)
+    assert "| no non-finite prediction | 1 cycles | MISS |" in limit_report(
+        {"stats": {"clean": ok, "non_finite": nf}, "counters": {}}, meta)

@@ -63,9 +63,9 @@ from .bench_node import GridTraffic, default_model_path, grid_for_elements, mach
 NS = 1_000_000_000
 GOAL_P95_MS = 100.0
 GOAL_PRESENT = 0.95
-DROP_COUNTERS = ("objects.messages", "objects.message_too_large", "objects.decode.non_finite", "objects.implausible_position",
-                 "objects.implausible_size", "objects.stamp_skew", "objects.expired", "cycle_overruns",
-                 "cycle_errors")
+DROP_COUNTERS = ("objects.messages", "objects.message_too_large", "objects.decode.non_finite",
+                 "objects.implausible_position", "objects.implausible_size", "objects.stamp_skew",
+                 "objects.expired", "cycle_overruns", "cycle_errors")
 PHASES = ("crowd", "non_finite", "implausible_size", "lagging_clock", "burst")
 CLOCK_STEP_S = 0.01  # the simulated clock is published every 10 ms of wall time
 

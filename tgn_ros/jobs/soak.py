@@ -18,7 +18,7 @@
    ends, the report (``--report``, default ``DIR/soak.md``) gives RSS over time, the growth after
    the first ``--settle-s`` seconds (last sample minus the sample at ``--settle-s``; also the
    spread and the least-squares slope over that span) against the goal (< 5 MiB), the child's
-   mean CPU use and its summary line (cycles, overruns, counters).
+   mean CPU use over that span and its summary line (cycles, overruns, counters).
 
 Linux only (``/proc``).
 """
@@ -169,7 +169,8 @@ def report(samples: Sequence[Sample], settle_s: float, command: str, meta: dict,
              f"{meta['rows']}x{meta['cols']} grid map, {meta['elements']} lights), {meta['duration']:g} s of input; "
              f"node cycles at its default 2 Hz. Run through `tgn replay --realtime` (the node's timer on "
              f"simulated time following the wall clock, inputs over DDS in the replay's private context).", "",
-             f"Machine: {meta['machine']}; load average at the start {meta['load_start']}, at the end {meta['load_end']}.",
+             f"Machine: {meta['machine']}; load average at the start {meta.get('load_start', 'n/a')}, at the end "
+             f"{meta.get('load_end', 'n/a')}.",
              "", f"Replay exit status: {rc}. {summary}", ""]
     if counters:
         lines += [f"`{counters}`", ""]
@@ -184,9 +185,9 @@ def report(samples: Sequence[Sample], settle_s: float, command: str, meta: dict,
                   f"**{g.growth:+.2f} MiB** (goal < {GOAL_GROWTH_MIB:g} MiB: {'PASS' if ok else 'MISS'}) |",
                   f"| spread over the span (max - min) | {g.spread:.2f} MiB |",
                   f"| least-squares slope over the span | {g.slope_per_h:+.2f} MiB/h |"]
-        cpu = [s for s in samples if math.isfinite(s.cpu_s)]
+        cpu = [s for s in samples if math.isfinite(s.cpu_s) and s.t_s >= settle_s]
         if len(cpu) >= 2 and cpu[-1].t_s > cpu[0].t_s:
-            lines.append(f"| mean CPU use of the replay process | "
+            lines.append(f"| mean CPU use of the replay process over the span | "
                          f"{100 * (cpu[-1].cpu_s - cpu[0].cpu_s) / (cpu[-1].t_s - cpu[0].t_s):.1f} % of one core |")
         lines.append("")
     lines += [f"RSS over time (every {table_every_s / 60:.1f} min; every {meta['sample_s']:g} s in `rss.csv`):", "",

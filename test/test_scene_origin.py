@@ -102,3 +102,26 @@ def test_near_zero_scenes_keep_the_plain_float32_poses():
     b = GraphBuilder(builtin_map(), cfg).build(example_snapshot())
     assert b.num_nodes > 1
     np.testing.assert_array_equal(b.to_tensors()["node_poses"].numpy(), b.node_poses.astype(np.float32))
+
+
+def test_edge_limits_on_a_shifted_scene_match_the_dataset_restriction():
+    """With actor edge limits the shifted scene keeps the unshifted scene's edges, and restricting
+    its full graph the way a dataset does (``local_points`` of the stored poses) gives the same."""
+    from tgn_ros.builtin_scene import example_snapshot
+    from tgn_ros.config import GraphSpec, PipelineConfig, RasterSpec
+    from tgn_ros.edge_limits import edge_keep
+    from tgn_ros.graph_builder import GraphBuilder
+
+    def build(m, radius, k):
+        cfg = PipelineConfig(raster=RasterSpec(resolution=1.0),
+                             graph=GraphSpec(actor_edge_radius=radius, max_actor_neighbors=k))
+        return GraphBuilder(m, cfg).build(dataclasses.replace(example_snapshot(map_data=m), ego_id=None))
+
+    m0, m1 = builtin_map(), shifted_map(builtin_map(), SHIFT)
+    ref, lim = build(m0, 40.0, 2), build(m1, 40.0, 2)
+    assert 0 < ref.num_edges < build(m0, 0.0, 0).num_edges
+    np.testing.assert_array_equal(lim.edge_index, ref.edge_index)
+    full = build(m1, 0.0, 0)  # a dataset stores its node_poses (float64) and restricts them later
+    a = int(full.is_actor.sum())
+    keep = edge_keep(full.edge_index, local_points(full.node_poses[:, :2], anchor=full.is_actor), a, 40.0, 2)
+    np.testing.assert_array_equal(full.edge_index[:, keep], lim.edge_index)

@@ -12,7 +12,9 @@ that costs the executor time delays the cycles as it would in the live node.  Sc
 lights; objects and lights at ``--input-hz``).  After ``--warmup`` seconds the run alternates
 blocks of ``--block`` seconds: a clean block, a bad-input block of the first phase, a clean
 block, one of the next phase, ... (``--rounds`` times through ``--phases``), so every phase
-runs beside clean blocks under the same machine load.  Bad input, on the objects topic beside
+runs beside clean blocks under the same machine load.  Every message is serialized before the
+run starts, so the sender (in the same process) only publishes bytes and the clock and adds
+little Python work beside the node's.  Bad input, on the objects topic beside
 the valid messages, other track ids:
 
 * ``crowd``: one objects message of ``--crowd`` markers (a 100 x 100 grid of cars, published as
@@ -38,11 +40,11 @@ outputs of every bad-input phase; no non-finite prediction.
 from __future__ import annotations
 
 import argparse
+import bisect
 import math
 import os
 import sys
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Set
@@ -119,14 +121,54 @@ def _finite(pred) -> bool:
                for a in (pred.positions, pred.velocities, pred.edge_probs, pred.light_probs))
 
 
+def schedule(m, vehicles: int, crowd: int, every: float, block: float, phases: Sequence[str], rounds: int,
+             warmup: float, input_hz: float, seed: int, t0_ns: int) -> List[tuple]:
+    """Every input frame of a run, serialized before it starts (the sender then only publishes
+    bytes): ``(t_ns, kind, valid ids, [("objects" | "lights", CDR bytes), ...])``; kind None
+    during the warm-up."""
+    blocks = 2 * len(phases) * rounds
+    xmin, ymin, _, _ = m.bounds()
+    positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in m.elements}
+    step_ns = int(round(NS / input_hz))
+    end_ns = t0_ns + int((warmup + block * blocks) * NS)
+    traffic = GridTraffic(m, vehicles, seed=seed, t0=t0_ns / NS)
+    big = crowd_message(crowd, t0_ns / NS, xmin, ymin)  # the same bytes each time: rejected by its count
+    out: List[tuple] = []
+    next_crowd = None
+    t_ns = t0_ns
+    while t_ns <= end_ns:
+        stamp = t_ns / NS
+        rel = stamp - t0_ns / NS - warmup
+        i = int(rel // block)
+        kind = None if rel < 0 else (phases[(i // 2) % len(phases)] if i % 2 == 1 else "clean")
+        obs = traffic.observations()
+        shown = {lid: LightState(v) for lid, v in traffic.light_states(stamp).items() if (lid - 1) % 4 != 3}
+        msgs = [("objects", serialize_message(encode_marker_objects(obs, stamp, "map", ended=traffic.ended))),
+                ("lights", serialize_message(encode_marker_lights(shown, stamp, "map", positions=positions)))]
+        if kind == "crowd":
+            if next_crowd is None or t_ns >= next_crowd:
+                msgs.append(("objects", big))
+                next_crowd = t_ns + int(every * NS)
+        else:
+            next_crowd = None
+            if kind not in (None, "clean"):
+                msgs += [("objects", serialize_message(b)) for b in bad_messages(kind, stamp, xmin + 5.0, ymin + 5.0)]
+        out.append((t_ns, kind, frozenset(o.track_id for o in obs), msgs))
+        traffic.step(step_ns / NS)
+        t_ns += step_ns
+    return out
+
+
 def run(model: str, map_path: str, vehicles: int, crowd: int, every: float, block: float,
         phases: Sequence[str], rounds: int, warmup: float, input_hz: float, threads: int,
         seed: int = 0) -> Dict[str, object]:
     """One run (module docstring) -> {"stats": {kind: BlockStats}, "counters": {...}}."""
-    blocks = 2 * len(phases) * rounds
     m = load_map(map_path)
-    xmin, ymin, _, _ = m.bounds()
-    positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in m.elements}
+    t0_ns = 1000 * NS
+    frames = schedule(m, vehicles, crowd, every, block, phases, rounds, warmup, input_hz, seed, t0_ns)
+    stamps = [f[0] for f in frames]
+    kinds = {f[0]: f[1] for f in frames}
+    end_ns = stamps[-1]
     session = SimTimeSession({"model_path": model, "map_path": map_path, "torch_threads": int(threads)},
                              timer=True, node_name="tgn_node")
     stats = {k: BlockStats() for k in ("clean",) + tuple(phases)}
@@ -134,33 +176,22 @@ def run(model: str, map_path: str, vehicles: int, crowd: int, every: float, bloc
         node = session.node
         freeze_startup_objects()
         topic_obj, topic_lights = sorted(session.input_topics, key=lambda t: "traffic_lights" in t)
+        topics = {"objects": topic_obj, "lights": topic_lights}
         diag_topic = node.pub_diagnostics.topic_name
-        t0_ns = 1000 * NS
-        step_ns = int(round(NS / input_hz))
-        traffic = GridTraffic(m, vehicles, seed=seed, t0=t0_ns / NS)
-        frames: List[tuple] = []   # (stamp_ns, ids) of every valid objects frame published
-        lock = threading.Lock()
         start = {"wall": None}
-        end_ns = t0_ns + int((warmup + block * blocks) * NS)
 
-        def kind_at(t_ns: int) -> Optional[str]:
-            rel = (t_ns - t0_ns) / NS - warmup
-            if rel < 0:
-                return None
-            i = int(rel // block)
-            return phases[(i // 2) % len(phases)] if i % 2 == 1 else "clean"
+        def frame_at(stamp_ns: int) -> int:
+            """Index of the newest frame at or before ``stamp_ns`` (-1: none)."""
+            return bisect.bisect_right(stamps, stamp_ns) - 1
 
         def valid_ids(stamp_ns: int) -> Set[str]:
-            with lock:
-                old = [ids for s, ids in frames if s <= stamp_ns - int(0.2 * NS)]
-                newest = [ids for s, ids in frames if s <= stamp_ns]
-            if not old or not newest:
-                return set()
-            return old[-1] & newest[-1]
+            new, old = frame_at(stamp_ns), frame_at(stamp_ns - int(0.2 * NS))
+            return set() if old < 0 else set(frames[old][2] & frames[new][2])
 
         def record(res) -> None:
             wall = time.monotonic()
-            kind = kind_at(res.stamp_ns)
+            k = frame_at(res.stamp_ns)
+            kind = kinds[stamps[k]] if k >= 0 else None
             if kind is None or start["wall"] is None or res.stamp_ns > end_ns:
                 return
             st = stats[kind]
@@ -177,13 +208,10 @@ def run(model: str, map_path: str, vehicles: int, crowd: int, every: float, bloc
 
         node.cycle_listeners.append(record)
         session.spin_in_background()
-        big = crowd_message(crowd, t0_ns / NS, xmin, ymin)  # built once: the node rejects it by its count
-        next_crowd = None
-        t_ns = t0_ns
-        session.publish_clock(t_ns)
+        session.publish_clock(t0_ns)
         time.sleep(0.2)
         start["wall"] = time.monotonic()
-        while t_ns <= end_ns + NS:
+        for t_ns, kind, _, msgs in frames + [(end_ns + NS, None, None, [])]:
             # the clock follows the wall clock up to the next input frame
             while True:
                 sim = t0_ns + int((time.monotonic() - start["wall"]) * NS)
@@ -192,29 +220,10 @@ def run(model: str, map_path: str, vehicles: int, crowd: int, every: float, bloc
                 session.publish_clock(sim)
                 time.sleep(min(CLOCK_STEP_S, (t_ns - sim) / NS))
             session.publish_clock(t_ns)
-            stamp = t_ns / NS
-            obs = traffic.observations()
-            session.publish_input(topic_obj, encode_marker_objects(obs, stamp, "map", ended=traffic.ended))
-            with lock:
-                frames.append((t_ns, {o.track_id for o in obs}))
-                del frames[:-64]
-            truth = traffic.light_states(stamp)
-            shown = {lid: LightState(s) for lid, s in truth.items() if (lid - 1) % 4 != 3}
-            session.publish_input(topic_lights, encode_marker_lights(shown, stamp, "map", positions=positions))
-            kind = kind_at(t_ns)
-            if kind == "crowd":
-                if next_crowd is None or t_ns >= next_crowd:
-                    session.publish_input(topic_obj, big)
-                    stats["crowd"].sent += 1
-                    next_crowd = t_ns + int(every * NS)
-            else:
-                next_crowd = None
-                if kind is not None and kind != "clean" and t_ns <= end_ns:
-                    for msg in bad_messages(kind, stamp, xmin + 5.0, ymin + 5.0):
-                        session.publish_input(topic_obj, msg)
-                        stats[kind].sent += 1
-            traffic.step(step_ns / NS)
-            t_ns += step_ns
+            for key, data in msgs:
+                session.publish_input(topics[key], data)
+            if kind not in (None, "clean"):
+                stats[kind].sent += len(msgs) - 2
         time.sleep(0.5)
         counters = node.counters()
     finally:

@@ -45,7 +45,7 @@ import numpy as np
 
 from .config import PipelineConfig
 from .edge_limits import actor_pairs, has_actor_edge_limits
-from .geometry import map_to_node_points, map_to_node_vectors
+from .geometry import local_points, map_to_node_points, map_to_node_vectors
 from .graph_batch import GraphBatch
 from .map_format import MapData
 from .rasterizer import MapRasterizer
@@ -158,8 +158,9 @@ class GraphBuilder:
         if a > 1:
             gs = spec.graph
             if has_actor_edge_limits(gs.actor_edge_radius, gs.max_actor_neighbors):
-                # float32 like the stored node poses, so a dataset restricted later keeps the same edges
-                src_aa, dst_aa = actor_pairs(cur.astype(np.float32), gs.actor_edge_radius, gs.max_actor_neighbors)
+                # the positions the model sees (float32 from the scene's origin), as a dataset
+                # restricted later computes them, so both keep the same edges
+                src_aa, dst_aa = actor_pairs(local_points(cur), gs.actor_edge_radius, gs.max_actor_neighbors)
             else:
                 src_aa, dst_aa = np.nonzero(~np.eye(a, dtype=bool))
         else:
@@ -213,7 +214,7 @@ class GraphBuilder:
         self.last_actor_index = idx
         batch = GraphBatch(
             node_types=node_types,
-            node_poses=poses.astype(np.float32),
+            node_poses=poses,
             past_states=past,
             rasters=rasters,
             edge_index=edge_index,

@@ -49,8 +49,13 @@ AUGMENT2 := --element-drop-prob 0.7 --state-noise-pos 0.3 --state-noise-vel 1.0 
 FINETUNE := --lr 3e-4 --keep-epochs $(TRAIN) --threads 1
 
 # the shipped model from seeds (each step resumes where it stopped): 10 epochs on SUMO, 3 epochs of
-# fine-tuning with AUGMENT1 and 2 with AUGMENT2 (seed 1; epoch 2 was picked on the TAF-BW
-# validation split), export, interaction rule fitted on the validation split
+# fine-tuning with AUGMENT1 and 2 with AUGMENT2 (seed 1), then VARIED_EPOCH epochs with AUGMENT2 on
+# SUMO traffic closer to real roads (the varied preset: halting vehicles, highway-like networks,
+# mixed with one medium-density scenario per train network); epochs were picked on validation
+# (results/real/README.md); export, interaction rule fitted on the validation split
+VARIED_EPOCH := 5
+VARIED_BAGS := --bags work_data/sim/train work_data/sim/val work_data/sim_varied --include '*__medium__s1.mcap' \
+  --include '*__halts.mcap' --include 'hw_*.mcap'
 model: $(STAMP)
 	$(TGN) simulate --preset full --out work_data/sim --workers 2
 	$(TGN) build-dataset --bags work_data/sim --out work_data/ds_full --resolution 1.0 --stride 1.0 --workers 2
@@ -59,7 +64,11 @@ model: $(STAMP)
 	  --epochs 3 $(FINETUNE) $(AUGMENT1)
 	$(TGN) train --data work_data/ds_full --preset tgn_fast --init runs/ft_aug/epoch_3.pt --out runs/s2_strong \
 	  --epochs 2 --seed 1 $(FINETUNE) $(AUGMENT2)
-	$(TGN) export runs/s2_strong/epoch_2.pt --out work_data/model_uncalibrated.pt
+	$(TGN) simulate --preset varied --out work_data/sim_varied --workers 2
+	$(TGN) build-dataset $(VARIED_BAGS) --out work_data/ds_varied --resolution 1.0 --stride 2.0 --workers 2 --no-report
+	$(TGN) train --data work_data/ds_varied --preset tgn_fast --init runs/s2_strong/epoch_2.pt --out runs/ft_varied \
+	  --epochs $(VARIED_EPOCH) --seed 2 $(FINETUNE) $(AUGMENT2)
+	$(TGN) export runs/ft_varied/epoch_$(VARIED_EPOCH).pt --out work_data/model_uncalibrated.pt
 	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_full --out tgn_ros/data/model.pt
 
 # real traffic (the data is not in the repository; see results/real/README.md):

@@ -21,7 +21,8 @@ torch.set_num_threads(1)
 pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
 
 RES = 2.0  # 20 x 20 rasters
-TRAJ_TOL = 1e-4  # m
+TRAJ_TOL = 1e-4  # m, for paths up to TRAJ_SCALE long; longer paths: relative (float32 rounding
+TRAJ_SCALE = 50.0  # m   grows with the coordinates and the 12-step rollout amplifies it)
 PROB_TOL = 1e-4
 # (actors, elements): one node; an element alone; no edges between two elements; the traced
 # size; larger graphs (every actor pair an edge: repeated sources and destinations)
@@ -39,7 +40,7 @@ def assert_outputs_match(ref, got, what=""):
         assert got[k].shape == v.shape and got[k].dtype == torch.float32, (what, k)
         assert bool(torch.isfinite(got[k]).all()), (what, k)
         if v.numel():
-            tol = TRAJ_TOL if k == "traj" else PROB_TOL
+            tol = TRAJ_TOL * max(1.0, float(v.abs().max()) / TRAJ_SCALE) if k == "traj" else PROB_TOL
             if k in ("edge_logits", "light_logits"):
                 tol = 1e-4 * max(1.0, float(v.abs().max()))  # logits: relative to their size
             diff = float((v - got[k]).abs().max())

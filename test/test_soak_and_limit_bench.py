@@ -8,7 +8,8 @@ import pytest
 
 from tgn_ros.jobs.bench_input_limit import PHASES, BlockStats, bad_messages, crowd_message
 from tgn_ros.jobs.bench_input_limit import report as limit_report
-from tgn_ros.jobs.soak import Sample, proc_cpu_s, proc_rss_mib, read_samples, report, rss_growth, write_input_bag
+from tgn_ros.allocator import proc_rss_mib
+from tgn_ros.jobs.soak import Sample, proc_cpu_s, read_samples, report, rss_growth, write_input_bag
 
 
 def test_write_input_bag_records_every_frame_on_the_input_topics(tmp_path):

@@ -1,6 +1,6 @@
 """Process-wide memory tuning for the prediction cycle: glibc's malloc thresholds
 (``keep_freed_memory``, glibc only; a no-op elsewhere) and the garbage collector
-(``freeze_startup_objects``).
+(``freeze_startup_objects``), and the resident set size of a process (``proc_rss_mib``).
 
 Each inference allocates and frees ~15 MB of tensors (the raster batch as float, the first conv
 layer's output, per-step decoder buffers).  With glibc's defaults the freed top of the heap is
@@ -49,3 +49,16 @@ def freeze_startup_objects() -> None:
     --no-gc-freeze`` shows what it saves)."""
     gc.collect()
     gc.freeze()
+
+
+def proc_rss_mib(pid="self") -> float:
+    """VmRSS of process ``pid`` ("self" = this process) in MiB, from /proc (NaN once it is gone or
+    where /proc is unavailable)."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")

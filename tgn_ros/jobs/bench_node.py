@@ -83,7 +83,7 @@ from msg_adapters.objects import encode_marker_objects
 from msg_adapters.outputs import (encode_interactions, encode_light_states, encode_markers, encode_trajectories,
                                   serialize as serialize_message)
 
-from ..allocator import keep_freed_memory
+from ..allocator import keep_freed_memory, proc_rss_mib
 from ..builtin_scene import _along, grid_map
 from ..map_format import load_map, save_map
 from ..model.export import ModelLoadError, load_model
@@ -243,15 +243,8 @@ def grid_for_elements(elements: int) -> Tuple[int, int]:
 
 # ----------------------------------------------------------------------------- measuring
 def rss_mb() -> float:
-    """Current resident set size (MB) from /proc/self/status (NaN where unavailable)."""
-    try:
-        with open("/proc/self/status", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return float("nan")
+    """Current resident set size (MB) of this process (NaN where unavailable)."""
+    return proc_rss_mib("self")
 
 
 def peak_rss_mb() -> float:

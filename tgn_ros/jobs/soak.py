@@ -41,6 +41,7 @@ from msg_adapters.bag import BagWriter
 from msg_adapters.lights import encode_marker_lights
 from msg_adapters.objects import encode_marker_objects
 
+from ..allocator import proc_rss_mib
 from ..builtin_scene import grid_map
 from ..map_format import load_map, save_map
 from ..types import LightState
@@ -81,18 +82,6 @@ def write_input_bag(bag: str, map_path: str, duration_s: float, vehicles: int, i
 
 
 # ----------------------------------------------------------------------------- sampling
-def proc_rss_mib(pid: int) -> float:
-    """VmRSS of process ``pid`` in MiB (NaN once it is gone)."""
-    try:
-        with open(f"/proc/{pid}/status", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return float("nan")
-
-
 def proc_cpu_s(pid: int) -> float:
     """User + system CPU seconds of process ``pid`` (NaN once it is gone)."""
     try:

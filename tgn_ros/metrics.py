@@ -84,8 +84,21 @@ def collision_rate(positions: np.ndarray, sizes: np.ndarray, scene_ids: Sequence
     scene_ids (A,) — only actors of the same scene can collide; yaw0 (A,) current yaw used for
     headings until an actor moves (``trajectory_headings``); valid (A,) bool, the actors counted
     (e.g. those with a full 6 s future; default all) — collisions are checked against every actor
-    of the scene.  Geometry: ``actor_discs`` along the heading at each step; a collision is any
-    overlap of two actors' discs at the same step.  Returns ``nan`` when no actor is counted.
+    of the scene (``collision_flags``).  Returns ``nan`` when no actor is counted.
+    """
+    valid = np.ones(np.shape(positions)[0], bool) if valid is None else np.asarray(valid, bool)
+    if not valid.any():
+        return float("nan")
+    return float(collision_flags(positions, sizes, scene_ids, yaw0)[valid].mean())
+
+
+def collision_flags(positions: np.ndarray, sizes: np.ndarray, scene_ids: Sequence[int],
+                    yaw0: Optional[np.ndarray] = None) -> np.ndarray:
+    """(A,) bool: the actor's predicted trajectory collides with another actor's of its scene.
+
+    Inputs as ``collision_rate``.  Geometry: ``actor_discs`` along the heading at each step; a
+    collision is any overlap of two actors' discs at the same step; actors with non-finite
+    positions collide with nobody.
     """
     p = np.asarray(positions, np.float64)
     sizes = np.asarray(sizes, np.float64)
@@ -94,9 +107,8 @@ def collision_rate(positions: np.ndarray, sizes: np.ndarray, scene_ids: Sequence
     if p.ndim != 3 or p.shape[2] != 2 or sizes.shape != (a, 2) or scene_ids.shape != (a,):
         raise ValueError(f"collision_rate: expected positions (A, T, 2), sizes (A, 2), scene_ids (A,), "
                          f"got {p.shape}, {sizes.shape}, {scene_ids.shape}")
-    valid = np.ones(a, bool) if valid is None else np.asarray(valid, bool)
-    if not valid.any():
-        return float("nan")
+    if a == 0:
+        return np.zeros(0, bool)
     heading = trajectory_headings(p, yaw0)  # (A, T)
     # discs per actor, padded to the largest count: centres (A, T, D, 2), radius (A,), used (A, D)
     covers = [actor_discs(l, w) for l, w in sizes]
@@ -131,7 +143,7 @@ def collision_rate(positions: np.ndarray, sizes: np.ndarray, scene_ids: Sequence
         finite = np.isfinite(c).all(axis=(1, 2, 3))
         hit &= finite[:, None] & finite[None, :]
         collided[idx] = hit.any(axis=1)
-    return float(collided[valid].mean())
+    return collided
 
 
 def classification_report(y_true: Sequence[int], y_pred: Sequence[int], names: Sequence[str]) -> Dict:

@@ -12,7 +12,7 @@ Subsets (of the scored samples):
 * ``near element, moving``: moving and within ``ELEMENT_RADIUS`` (25 m) of a traffic element.
 
 Collision rate per subset: the share of the subset's samples whose predicted path collides with
-another predicted path of the same cycle (``tgn_ros.metrics.collision_rate``; every predicted
+another predicted path of the same cycle (``tgn_ros.metrics.collision_flags``; every predicted
 actor of the cycle takes part).
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ from typing import Dict, List
 
 import numpy as np
 
-from ..metrics import ade_fde, collision_rate
+from ..metrics import ade_fde, collision_flags
 from .samples import SampleSet
 
 MOVING_SPEED = 1.0
@@ -46,6 +46,9 @@ def subset_masks(s: SampleSet) -> Dict[str, np.ndarray]:
 def subset_metrics(s: SampleSet, with_collisions: bool = True) -> Dict[str, Dict[str, Dict[str, float]]]:
     """{subset: {model: {n, ade, fde, collision_rate, within_1m}}} (NaN where a subset is empty)."""
     masks = subset_masks(s)
+    # collisions are checked against every actor of the cycle: one pass per model, then per subset
+    collided = {model: collision_flags(pred, s.sizes, s.scene, yaw0=s.yaw0) for model, pred in s.pred.items()} \
+        if with_collisions else {}
     out: Dict[str, Dict[str, Dict[str, float]]] = {}
     for name, m in masks.items():
         out[name] = {}
@@ -55,8 +58,7 @@ def subset_metrics(s: SampleSet, with_collisions: bool = True) -> Dict[str, Dict
                 ade, fde, n = ade_fde(pred[m], s.gt[m], full[m])
                 fe = np.hypot(*(pred[m][:, -1] - s.gt[m][:, -1]).T)
                 within = float((fe <= STATIONARY_HIT).mean())
-                cr = (collision_rate(pred, s.sizes, s.scene, yaw0=s.yaw0, valid=m)
-                      if with_collisions else float("nan"))
+                cr = float(collided[model][m].mean()) if with_collisions else float("nan")
             else:
                 ade = fde = within = cr = float("nan")
                 n = 0

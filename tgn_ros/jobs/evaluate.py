@@ -61,7 +61,7 @@ from ..geometry import node_to_map_points
 from ..graph_batch import collate
 from ..interaction_decision import InteractionDecision, decide, pair_margins
 from ..map_format import load_map
-from ..metrics import classification_report, collision_rate, finite_or_none
+from ..metrics import classification_report, collision_flags, finite_or_none
 from ..model.config import preset
 from ..model.export import ModelLoadError, load_model, model_from_checkpoint
 from ..model.kinematic_fallback import FallbackSpec, apply_fallback
@@ -220,11 +220,11 @@ class Accumulator:
             err = np.linalg.norm(pred - gt, axis=-1)  # (A, T)
             sizes = batch.actor_sizes[act].astype(np.float64)
             scenes = batch.node_scene[act]
+            collided = collision_flags(pred, sizes, scenes, yaw0=poses[:, 2]) if full.any() else None
             for key, sel in (("all", full), ("target", target)):
                 if sel.any():
                     self.err[key].append(err[sel])
-                    cr = collision_rate(pred, sizes, scenes, yaw0=poses[:, 2], valid=sel)
-                    self.collided[key] += int(round(cr * sel.sum()))
+                    self.collided[key] += int(collided[sel].sum())
                     self.counted[key] += int(sel.sum())
         if has_interactions and batch.num_edges:
             keep = batch.edge_labels >= 0

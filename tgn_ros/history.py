@@ -605,10 +605,6 @@ class LightStateBuffer(_Counted):
         self._latest[lid] = (float(obs.stamp), state)
         return True
 
-    def reset(self) -> None:
-        """Forget every observation (e.g. after time jumped back in a replay)."""
-        self._latest.clear()
-
     def states(self, stamp: float) -> Dict[int, LightState]:
         """Light id -> state at ``stamp`` for every map light (UNKNOWN when stale or unseen)."""
         if not _isfinite(stamp):

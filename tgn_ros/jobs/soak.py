@@ -1,7 +1,7 @@
 """``tgn soak``: memory of the node over a long real-time run (RSS growth).
 
     tgn soak --out-dir DIR [--duration 3900] [--vehicles 30] [--input-hz 10] [--elements 16]
-             [--sample-s 10] [--settle-s 300] [--model M] [--seed 0] [--report results/soak.md]
+             [--sample-s 10] [--settle-s 300] [--model M] [--seed 0] [--report results/bench_soak.md]
 
 1. Input: ``bench_node.GridTraffic`` (the traffic of ``tgn bench-node``: ``--vehicles`` vehicles on
    ``builtin_scene.grid_map`` with at least ``--elements`` lights, vehicles leaving at the dead

@@ -105,7 +105,7 @@ def collision_flags(positions: np.ndarray, sizes: np.ndarray, scene_ids: Sequenc
     scene_ids = np.asarray(scene_ids)
     a = p.shape[0]
     if p.ndim != 3 or p.shape[2] != 2 or sizes.shape != (a, 2) or scene_ids.shape != (a,):
-        raise ValueError(f"collision_rate: expected positions (A, T, 2), sizes (A, 2), scene_ids (A,), "
+        raise ValueError(f"collision_flags: expected positions (A, T, 2), sizes (A, 2), scene_ids (A,), "
                          f"got {p.shape}, {sizes.shape}, {scene_ids.shape}")
     if a == 0:
         return np.zeros(0, bool)

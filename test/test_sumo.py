@@ -222,6 +222,25 @@ def test_registry_split_by_network_and_mixed_types(tmp_path):
     assert CI_NETWORK.name in NETWORKS and DEMO_NETWORK.name in NETWORKS
 
 
+def test_freeway_networks_are_wide_and_leave_the_urban_draws_alone(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from tgn_ros.jobs.simulate import preset_scenarios
+    from tgn_ros.sumo.networks import FREEWAY_SPECS, ROAD_CLASSES, build_network
+
+    assert ROAD_CLASSES[-1][0] == "freeway" and ROAD_CLASSES[-1][1] == 0.0
+    for spec in FREEWAY_SPECS:
+        root = ET.parse(build_network(spec, str(tmp_path))).getroot()
+        lanes = [len(e.findall("lane")) for e in root.findall("edge") if e.get("function") != "internal"]
+        assert sum(n >= 5 for n in lanes) >= 0.5 * len(lanes), (spec.name, lanes)
+        assert spec.split == "train" and "traffic_light" not in junction_types(build_network(spec, str(tmp_path))).values()
+    # an urban network never draws the zero-weight classes
+    root = ET.parse(build_network(NETWORKS["grid3_a"], str(tmp_path))).getroot()
+    assert max(len(e.findall("lane")) for e in root.findall("edge") if e.get("function") != "internal") <= 3
+    names = [s.network for s in preset_scenarios("freeway")]
+    assert sorted(set(names)) == sorted(s.name for s in FREEWAY_SPECS) and len(names) == 8
+
+
 def test_demo_network_has_signal_and_stop(tmp_path):
     from tgn_ros.sumo.networks import build_network
 

@@ -24,6 +24,8 @@ Presets (``preset_scenarios``; ``--seed S`` shifts every scenario seed):
             halting once on their way for 15-90 s (``tgn_ros.sumo.demand.add_halts``; scenarios
             ``<network>__<density>__s<seed>__halts``), and the 3 highway-like networks
             (``tgn_ros.sumo.networks.HIGHWAY_SPECS``) x medium / high
+* ``freeway`` wide freeway-like traffic (train split, 100 s after a 60 s warm-up): the 2 networks of
+            ``tgn_ros.sumo.networks.FREEWAY_SPECS`` (5-6 lane roads at 22-29 m/s) x medium / high x 2 seeds
 
 Deterministic from the seed (same seed -> same message payloads) and resumable: a scenario whose
 bag exists is skipped (the bag is renamed into place last, so it is complete).
@@ -42,11 +44,11 @@ from typing import Dict, List, Optional
 
 from tqdm import tqdm
 
-from ..sumo.networks import HIGHWAY_SPECS, build_network, get_network, networks_for_split
+from ..sumo.networks import FREEWAY_SPECS, HIGHWAY_SPECS, build_network, get_network, networks_for_split
 from ..sumo.record import OcclusionSpec, ScenarioSpec, record_scenario
 
 MANIFEST = "manifest.json"
-PRESETS = ("ci", "demo", "small", "full", "varied")
+PRESETS = ("ci", "demo", "small", "full", "varied", "freeway")
 HALT_SHARE = 0.2
 DENSITY_NAMES = ("low", "medium", "high")
 
@@ -70,6 +72,9 @@ def preset_scenarios(preset: str, seed: int = 0) -> List[ScenarioSpec]:
                  for net in networks_for_split("train") for dens in ("medium", "high")]
         return halts + [ScenarioSpec(net.name, dens, seed + 3, duration=100.0, warmup=40.0)
                         for net in HIGHWAY_SPECS for dens in ("medium", "high")]
+    elif preset == "freeway":
+        return [ScenarioSpec(net.name, dens, seed + 1 + k, duration=100.0, warmup=60.0)
+                for net in FREEWAY_SPECS for dens in ("medium", "high") for k in range(2)]
     elif preset == "full":
         plan = [(networks_for_split("train"), DENSITY_NAMES, 2),
                 (networks_for_split("val"), DENSITY_NAMES, 1),

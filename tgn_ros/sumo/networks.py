@@ -37,12 +37,15 @@ JUNCTION_TYPES = ("traffic_light", "allway_stop", "priority_stop", "priority")
 SPLITS = ("train", "val", "test")
 
 # road classes: (name, weight, lane choices, speed choices m/s, priority); ``highway`` (multi-lane,
-# 90-110 km/h) is drawn only by networks whose ``road_classes`` give it a weight
+# 90-110 km/h) and ``freeway`` (5-6 lanes, 80-105 km/h) are drawn only by networks whose
+# ``road_classes`` give them a weight (a class appended with weight 0 leaves every other network's
+# draws unchanged)
 ROAD_CLASSES = (
     ("arterial", 0.25, (2, 3), (13.89, 16.67), 3),
     ("collector", 0.45, (1, 2), (11.11, 13.89), 2),
     ("local", 0.30, (1,), (8.33, 11.11), 1),
     ("highway", 0.0, (3, 4), (25.0, 30.56), 4),
+    ("freeway", 0.0, (5, 6), (22.22, 25.0, 29.17), 5),
 )
 
 
@@ -163,7 +166,18 @@ HIGHWAY_SPECS: List[NetworkSpec] = [
                                                  spider_space__radius=700, spider_attach__length=200), "train",
                 NO_LIGHTS, road_classes=(0.2, 0.1, 0.0, 0.7)),
 ]
-NETWORKS: Dict[str, NetworkSpec] = {s.name: s for s in _SPECS + HIGHWAY_SPECS + [CI_NETWORK, DEMO_NETWORK]}
+# wide freeway-like networks (``tgn simulate --preset freeway``): 5-6 lane roads at 22-29 m/s, a
+# priority junction every 500-800 m, so that a model sees the lane rasters of a wide road (a dozen
+# parallel lines across its 40 m window) with dense traffic on them
+FREEWAY_SPECS: List[NetworkSpec] = [
+    NetworkSpec("fw_grid_p", "grid", 124, _o(grid_x__number=3, grid_y__number=2, grid_x__length=800,
+                                             grid_y__length=500, grid_attach__length=250), "train", NO_LIGHTS,
+                road_classes=(0.15, 0.05, 0.0, 0.0, 0.8)),
+    NetworkSpec("fw_spider_q", "spider", 125, _o(spider_arm__number=3, spider_circle__number=1,
+                                                 spider_space__radius=800, spider_attach__length=250), "train",
+                NO_LIGHTS, road_classes=(0.15, 0.05, 0.0, 0.0, 0.8)),
+]
+NETWORKS: Dict[str, NetworkSpec] = {s.name: s for s in _SPECS + HIGHWAY_SPECS + FREEWAY_SPECS + [CI_NETWORK, DEMO_NETWORK]}
 
 
 def get_network(name: str) -> NetworkSpec:

@@ -42,6 +42,16 @@ def test_manifest_and_resume(dataset, ci_bag):
     assert again["scenarios"][0]["samples"] == e["samples"]
 
 
+def test_stride_for_a_matching_bag(dataset, ci_bag, tmp_path):
+    e0 = dataset[1]["scenarios"][0]
+    m = build([str(ci_bag)], str(tmp_path), CONFIG, stride=0.5, workers=1, progress=False,
+              stride_for=[("nothing*", 5.0), (os.path.basename(str(ci_bag))[:3] + "*", 0.25)])
+    e = m["scenarios"][0]
+    assert m["params"]["stride_for"] == [["nothing*", 5.0], [os.path.basename(str(ci_bag))[:3] + "*", 0.25]]
+    assert e["stride"] == 0.25 and e0["stride"] == 0.5
+    assert e["samples"] > e0["samples"]  # twice the cycles of the same recording
+
+
 def test_changed_parameters_rebuild(dataset, ci_bag, tmp_path):
     other = PipelineConfig(raster=RasterSpec(resolution=2.0))
     m = build([str(ci_bag)], str(tmp_path), other, stride=1.0, workers=1, progress=False)

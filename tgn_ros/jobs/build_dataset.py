@@ -1,7 +1,7 @@
 """``tgn build-dataset``: recorded bags -> sharded, labelled training samples + a report.
 
     tgn build-dataset --bags work_data/sim [MORE_FOLDERS ...] --out work_data/dataset [--stride 0.5]
-                      [--include GLOB ...] [--resolution 0.5] [--elements-in-raster] [--labels v1|v2]
+                      [--stride-for GLOB=SECONDS ...] [--include GLOB ...] [--resolution 0.5] [--elements-in-raster] [--labels v1|v2]
                       [--workers 2] [--no-report]
 
 Every bag (``*.mcap`` under the ``--bags`` folders whose name matches an ``--include`` pattern,
@@ -12,6 +12,9 @@ with the same parameters) is skipped.  The manifest records source bags (with si
 prefix), seeds, code version and parameters (stride, pipeline config and, for v2, the
 interaction label version: a dataset built with other labels is rebuilt); its hash goes into
 exported models.  ``--labels``: the interaction autolabeler (``tgn_ros.autolabel``; v1 default).
+``--stride-for GLOB=SECONDS``: bags whose file name matches GLOB are sampled every SECONDS instead
+of ``--stride`` (first matching pattern wins), so that a few short recordings can give as many
+scenes as they hold beside long simulated ones; each scenario's stride is in its manifest entry.
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 from .. import __version__
 from ..config import HistorySpec, PipelineConfig, RasterSpec
@@ -75,7 +78,7 @@ def _build_one(bag: str, out_dir: str, config_dict: Dict, stride: float, labels:
         "name": record.name, "bag": os.path.abspath(bag), "bag_bytes": os.path.getsize(bag),
         "bag_sha256": _file_digest(bag), "split": str(record.info.get("split", "train")),
         "network": record.info.get("network"), "seed": record.info.get("seed"),
-        "shard": shard, "samples": len(samples), "actor_samples": actors,
+        "shard": shard, "stride": float(stride), "samples": len(samples), "actor_samples": actors,
         "actor_samples_full_future": full, "interaction_counts": inter.tolist(),
         "decode_drops": record.decode_drops, "seconds": round(time.perf_counter() - t0, 3),
     }
@@ -86,10 +89,32 @@ def _pipeline_config(args) -> PipelineConfig:
                                                                    elements_in_raster=args.elements_in_raster))
 
 
+def bag_stride(bag: str, stride: float, stride_for: Sequence[Tuple[str, float]] = ()) -> float:
+    """Seconds between samples of ``bag``: that of the first ``stride_for`` (glob, seconds) pattern
+    its file name matches, else ``stride``."""
+    name = os.path.basename(bag)
+    for pattern, seconds in stride_for:
+        if fnmatch.fnmatch(name, pattern):
+            return float(seconds)
+    return float(stride)
+
+
+def parse_stride_for(text: str) -> Tuple[str, float]:
+    """``GLOB=SECONDS`` -> (glob, seconds > 0); ValueError naming the problem otherwise."""
+    pattern, sep, value = text.rpartition("=")
+    if not sep or not pattern:
+        raise ValueError(f"--stride-for {text!r}: expected GLOB=SECONDS")
+    seconds = float(value)
+    if not seconds > 0:
+        raise ValueError(f"--stride-for {text!r}: seconds must be > 0")
+    return pattern, seconds
+
+
 def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, workers: int,
-          progress: bool = True, labels: str = "v1") -> Dict:
+          progress: bool = True, labels: str = "v1", stride_for: Sequence[Tuple[str, float]] = ()) -> Dict:
     """Build (or resume) a dataset; returns the manifest.  ``labels``: "v1" | "v2" autolabeler
-    (stored in the manifest params only for v2, so v1 manifests stay as they were)."""
+    (stored in the manifest params only for v2, so v1 manifests stay as they were); ``stride_for``:
+    (glob, seconds) per-bag strides (``bag_stride``; in the params only when given)."""
     from ..autolabel import LABEL_VERSIONS
 
     if labels not in LABEL_VERSIONS:
@@ -98,6 +123,8 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
     params = {"stride": stride, "pipeline_config": config.to_dict()}
     if labels != "v1":
         params["labels"] = labels
+    if stride_for:
+        params["stride_for"] = [[p, float(s)] for p, s in stride_for]
     mpath = os.path.join(out_dir, MANIFEST)
     done: Dict[str, Dict] = {}
     if os.path.isfile(mpath):
@@ -127,7 +154,7 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
     t0 = time.perf_counter()
     if workers <= 1:
         for b in todo:
-            e = _build_one(b, out_dir, config.to_dict(), stride, labels)
+            e = _build_one(b, out_dir, config.to_dict(), bag_stride(b, stride, stride_for), labels)
             entries[e["bag"]] = e
             save(False)
             bar.update(1)
@@ -136,7 +163,8 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
         import multiprocessing as mp
 
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            futs = {ex.submit(_build_one, b, out_dir, config.to_dict(), stride, labels): b for b in todo}
+            futs = {ex.submit(_build_one, b, out_dir, config.to_dict(), bag_stride(b, stride, stride_for), labels): b
+                    for b in todo}
             for fut in as_completed(futs):
                 e = fut.result()
                 entries[e["bag"]] = e
@@ -168,6 +196,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "'*__medium__s1.mcap'); default every bag")
     p.add_argument("--out", required=True, help="output dataset folder")
     p.add_argument("--stride", type=float, default=0.5, help="seconds between samples of a scenario")
+    p.add_argument("--stride-for", action="append", default=[], metavar="GLOB=SECONDS",
+                   help="another stride for bags whose file name matches GLOB (first match wins), "
+                        "e.g. 'USA_*.mcap=0.1'")
     p.add_argument("--resolution", type=float, default=0.5, help="raster resolution m/px (paper: 0.2)")
     p.add_argument("--elements-in-raster", action="store_true",
                    help="traffic elements as raster channels instead of graph nodes (Table 3 row 2)")
@@ -181,8 +212,13 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"tgn build-dataset: no .mcap bags under {' '.join(args.bags)!r}"
               + (f" matching {' '.join(args.include)!r}" if args.include else ""), file=sys.stderr)
         return 2
+    try:
+        stride_for = [parse_stride_for(t) for t in args.stride_for]
+    except ValueError as e:
+        print(f"tgn build-dataset: {e}", file=sys.stderr)
+        return 2
     config = _pipeline_config(args)
-    manifest = build(bags, args.out, config, args.stride, args.workers, labels=args.labels)
+    manifest = build(bags, args.out, config, args.stride, args.workers, labels=args.labels, stride_for=stride_for)
     total = {k: sum(e[k] for e in manifest["scenarios"]) for k in ("samples", "actor_samples")}
     by_split: Dict[str, int] = {}
     for e in manifest["scenarios"]:

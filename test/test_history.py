@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from tgn_ros.config import HistorySpec
-from tgn_ros.history import HistoryBuffer, LightStateBuffer
+from tgn_ros.history import HistoryBuffer
 from tgn_ros.lane_index import VehicleLaneIndex
+from tgn_ros.light_buffer import LightStateBuffer
 from tgn_ros.map_format import Lane, MapData
 from tgn_ros.types import LightObservation, LightState, ObjectObservation, TrackEnd
 
@@ -25,6 +26,14 @@ def jittered_stamps(t0, t1, seed, gap=None):
     if gap is not None:
         s = s[(s < gap[0]) | (s > gap[1])]
     return s
+
+
+def cycle(hb, t):
+    """One consumer cycle at ``t``, as ``ScenePipeline.build`` runs it: expire, read, count."""
+    hb.expire(t)
+    snap = hb.snapshot(t)
+    hb.add_counts(snap.counts)
+    return snap.actors
 
 
 def grid(t, spec=SPEC):
@@ -46,7 +55,7 @@ def test_constant_velocity_jittered_with_gap_matches_truth_and_estimates_velocit
     for s in stamps:
         p = p0 + v * s
         assert hb.add(obs("a", s, p[0], p[1], math.atan2(v[1], v[0])))
-    h = hb.snapshot(9.5)
+    h = cycle(hb, 9.5)
     assert h.track_ids == ["a"] and h.mask.all()
     truth = p0 + v * grid(9.5)[:, None]
     np.testing.assert_allclose(h.positions[0], truth, atol=1e-6)  # linear motion: exact
@@ -71,7 +80,7 @@ def test_constant_turn_jittered_with_gap_within_few_cm():
         p, th, _ = truth(s)
         hb.add(obs("turn", s, p[0], p[1], math.atan2(math.sin(th), math.cos(th))))
     t = 4.5
-    h = hb.snapshot(t)
+    h = cycle(hb, t)
     assert h.mask.all()
     for k, g in enumerate(grid(t)):
         p, th, vv = truth(g)
@@ -90,7 +99,7 @@ def test_yaw_interpolated_across_pi():
     hb = HistoryBuffer(SPEC, max_extrapolation=0.0)
     hb.add(obs("a", 0.0, 0.0, 0.0, 3.1))
     hb.add(obs("a", 1.0, -1.0, 0.0, -3.1))  # +0.0832 rad CCW, through +-pi
-    h = hb.snapshot(0.5)
+    h = cycle(hb, 0.5)
     assert abs(math.sin(h.yaw[0] - math.pi)) < 1e-9 and math.cos(h.yaw[0]) < 0
     np.testing.assert_allclose(h.positions[0, -1], [-0.5, 0.0])
 
@@ -100,7 +109,7 @@ def test_given_velocity_is_interpolated_not_estimated():
     for k in range(31):  # standing still but the tracker says 1.0 -> 2.0 m/s in x
         t = 0.1 * k
         hb.add(obs("a", t, 5.0, 5.0, vx=1.0 + t / 3.0, vy=0.0))
-    h = hb.snapshot(3.0)
+    h = cycle(hb, 3.0)
     np.testing.assert_allclose(h.velocities[0, :, 0], 1.0 + grid(3.0) / 3.0, atol=1e-9)
     np.testing.assert_allclose(h.positions[0], np.full((5, 2), 5.0))
 
@@ -110,18 +119,18 @@ def test_gap_longer_than_max_gap_masks_state():
     ts = list(np.round(np.arange(0.0, 2.0001, 0.1), 6)) + list(np.round(np.arange(3.5, 5.0001, 0.1), 6))
     for t in ts:
         hb.add(obs("a", t, 2.0 * t, 0.0))
-    h = hb.snapshot(5.0)  # grid 3.0 3.5 4.0 4.5 5.0; 3.0 lies in a 1.5 s gap (> max_gap 1.0)
+    h = cycle(hb, 5.0)  # grid 3.0 3.5 4.0 4.5 5.0; 3.0 lies in a 1.5 s gap (> max_gap 1.0)
     np.testing.assert_array_equal(h.mask[0], [False, True, True, True, True])
     np.testing.assert_array_equal(h.positions[0, 0], [0.0, 0.0])
     np.testing.assert_array_equal(h.velocities[0, 0], [0.0, 0.0])
     np.testing.assert_allclose(h.positions[0, 1:, 0], [7.0, 8.0, 9.0, 10.0], atol=1e-9)
     # in the past, inside the gap: no current state -> not an actor
-    assert len(hb.snapshot(2.5)) == 0 and hb.counters["no_current_state"] == 1
+    assert len(cycle(hb, 2.5)) == 0 and hb.counters["no_current_state"] == 1
     # states before the first input are masked too
     h = HistoryBuffer(SPEC)
     for t in (1.0, 1.1, 1.2):
         h.add(obs("b", t, 0.0, 0.0))
-    assert h.snapshot(1.2).mask[0].tolist() == [False, False, False, False, True]
+    assert cycle(h, 1.2).mask[0].tolist() == [False, False, False, False, True]
 
 
 def test_current_state_extrapolated_at_most_max_gap():
@@ -129,11 +138,11 @@ def test_current_state_extrapolated_at_most_max_gap():
     hb = HistoryBuffer(spec)
     for k in range(21):
         hb.add(obs("a", 0.1 * k, 3.0 * 0.1 * k, 1.0))  # 3 m/s in x, no input velocity
-    h = hb.snapshot(2.4)  # 0.4 s after the newest input
+    h = cycle(hb, 2.4)  # 0.4 s after the newest input
     assert h.mask[0, -1]
     np.testing.assert_allclose(h.positions[0, -1], [3.0 * 2.4, 1.0], atol=1e-9)
     np.testing.assert_allclose(h.velocities[0, -1], [3.0, 0.0], atol=1e-9)
-    h = hb.snapshot(3.2)  # 1.2 s after: beyond max_gap, not expired -> not an actor
+    h = cycle(hb, 3.2)  # 1.2 s after: beyond max_gap, not expired -> not an actor
     assert len(h) == 0 and len(hb) == 1
     assert hb.counters["no_current_state"] == 1
 
@@ -141,7 +150,7 @@ def test_current_state_extrapolated_at_most_max_gap():
 def test_single_observation_velocity_unknown_counted():
     hb = HistoryBuffer(SPEC)
     hb.add(obs("a", 1.0, 4.0, 2.0))
-    h = hb.snapshot(1.0)
+    h = cycle(hb, 1.0)
     assert h.mask[0].tolist() == [False] * 4 + [True]
     np.testing.assert_array_equal(h.velocities[0, -1], [0.0, 0.0])
     assert hb.counters["velocity_unknown"] == 1
@@ -153,7 +162,7 @@ def test_memory_bounded_at_high_rate_and_history_still_spanned():
         t = 0.01 * k
         hb.add(obs("a", t, 5.0 * t, 0.0))
     assert hb.num_stored("a") <= hb.capacity <= 100 and hb.num_stored("zz") == 0
-    h = hb.snapshot(60.0)
+    h = cycle(hb, 60.0)
     assert h.mask.all()
     np.testing.assert_allclose(h.positions[0, :, 0], 5.0 * grid(60.0), atol=1e-6)
     np.testing.assert_allclose(h.velocities[0, :, 0], 5.0, atol=1e-6)
@@ -164,7 +173,7 @@ def test_bad_inputs_dropped_counted_and_not_stored():
     hb = HistoryBuffer(SPEC, max_tracks=2)
     for k in range(11):
         assert hb.add(obs("a", 0.1 * k, 0.1 * k, 0.0))
-    ref = hb.snapshot(1.0)
+    ref = cycle(hb, 1.0)
     bad = [
         (obs("a", 0.55, 99.0, 0.0), "out_of_order"),
         (obs("a", 1.0, 99.0, 0.0), "duplicate"),
@@ -184,7 +193,7 @@ def test_bad_inputs_dropped_counted_and_not_stored():
     for _, reason in bad:
         expected[reason] = expected.get(reason, 0) + 1
     assert hb.counters == expected
-    after = hb.snapshot(1.0)
+    after = cycle(hb, 1.0)
     np.testing.assert_array_equal(after.positions, ref.positions)
     np.testing.assert_array_equal(after.velocities, ref.velocities)
     # track bound
@@ -204,7 +213,7 @@ def test_expiry_and_track_end():
         hb.add(obs("old", 0.1 * k, 0.0, 0.0))
         hb.add(obs("new", 1.0 + 0.1 * k, 5.0, 0.0))
         hb.add(obs("other", 1.0 + 0.1 * k, 9.0, 0.0))
-    h = hb.snapshot(2.1)  # "old" last seen 1.0 -> 1.1 s ago
+    h = cycle(hb, 2.1)  # "old" last seen 1.0 -> 1.1 s ago
     assert hb.counters["expired"] == 1 and set(hb.track_ids) == {"new", "other"}
     assert h.track_ids == ["new", "other"]
     hb.end_track(TrackEnd("new", 2.1))
@@ -213,7 +222,7 @@ def test_expiry_and_track_end():
     assert hb.counters["delete_unknown"] == 1
     hb.add(obs("x", 2.0, 1.0, 1.0))
     hb.end_track(TrackEnd(None, 2.1))
-    assert len(hb) == 0 and len(hb.snapshot(2.1)) == 0
+    assert len(hb) == 0 and len(cycle(hb, 2.1)) == 0
     assert hb.counters["deleted"] == 3
     # a deleted id starts afresh (no out-of-order against the old track)
     assert hb.add(obs("new", 0.5, 1.0, 1.0))
@@ -229,10 +238,28 @@ def test_track_end_of_one_class():
     assert hb.track_ids == ["truck"] and hb.counters["deleted"] == 1
 
 
+def test_snapshot_is_pure_and_expiry_explicit():
+    hb = HistoryBuffer(SPEC)  # max_track_age 1.0
+    for k in range(11):
+        hb.add(obs("old", 0.1 * k, 0.0, 0.0))
+        hb.add(obs("new", 1.0 + 0.1 * k, 5.0, 0.0))
+    hb.add(obs("single", 2.0, 9.0, 0.0))
+    first = hb.snapshot(2.1)
+    again = hb.snapshot(2.1)
+    # "old" (last seen 1.0) has no current state at 2.1 and stays stored until expire
+    assert first.actors.track_ids == again.actors.track_ids == ["new", "single"]
+    np.testing.assert_array_equal(first.actors.positions, again.actors.positions)
+    assert first.counts == again.counts == {"no_current_state": 1, "parked": 0, "velocity_unknown": 1}
+    assert set(hb.track_ids) == {"old", "new", "single"} and hb.counters == {}
+    hb.expire(2.1)
+    assert set(hb.track_ids) == {"new", "single"} and hb.counters == {"expired": 1}
+    assert hb.snapshot(2.1).counts["no_current_state"] == 0
+
+
 def test_time_jump_back_expires_future_tracks():
     hb = HistoryBuffer(SPEC, max_future=10.0)
     hb.add(obs("a", 100.0, 0.0, 0.0))
-    assert len(hb.snapshot(5.0)) == 0 and len(hb) == 0
+    assert len(cycle(hb, 5.0)) == 0 and len(hb) == 0
     assert hb.counters["expired_future"] == 1
 
 
@@ -254,14 +281,14 @@ def test_parked_rule_with_lane_index():
     idx = VehicleLaneIndex(MapData("m", "map", [straight_lane("l", (-100, 0), (100, 0)),
                                                   straight_lane("walk", (-100, 10), (100, 10), False)]))
     hb = _parked_scene(idx)
-    h = hb.snapshot(3.0)
+    h = cycle(hb, 3.0)
     assert h.track_ids == ["off_lane_moving", "off_lane_new", "queued"]
     assert hb.counters["parked"] == 2
 
 
 def test_parked_rule_without_lane_index_only_flag():
     hb = _parked_scene(None)
-    h = hb.snapshot(3.0)
+    h = cycle(hb, 3.0)
     assert h.track_ids == ["off_lane_moving", "off_lane_new", "off_lane_still", "queued"]
     assert hb.counters["parked"] == 1
 
@@ -275,13 +302,16 @@ def test_light_state_buffer_staleness_unknown_and_drops():
     assert lb.add(LightObservation(7, LightState.GREEN, 9.5)) is False     # out of order
     assert lb.add(LightObservation(7, LightState.GREEN, 10.0)) is False    # duplicate
     assert lb.add(LightObservation(7, LightState.GREEN, float("nan"))) is False
-    assert lb.states(10.5) == {7: LightState.RED, 9: LightState.UNKNOWN, 11: LightState.UNKNOWN}
-    c = lb.counters
-    assert c == {"unknown_light_id": 1, "out_of_order": 1, "duplicate": 1, "non_finite": 1,
-                 "stale": 1, "never_seen": 1}
+    drops = {"unknown_light_id": 1, "out_of_order": 1, "duplicate": 1, "non_finite": 1}
+    read = lb.states(10.5)
+    assert read.states == {7: LightState.RED, 9: LightState.UNKNOWN, 11: LightState.UNKNOWN}
+    assert read.counts == {"stale": 1, "never_seen": 1}
+    assert lb.counters == drops  # the read counts nothing itself
+    lb.add_counts(read.counts)
+    assert lb.counters == {**drops, "stale": 1, "never_seen": 1}
     assert lb.add(LightObservation(7, LightState.YELLOW, 10.6))
-    assert lb.states(11.0)[7] == LightState.YELLOW
-    assert lb.states(11.7)[7] == LightState.UNKNOWN
+    assert lb.states(11.0).states[7] == LightState.YELLOW
+    assert lb.states(11.7).states[7] == LightState.UNKNOWN
 
 
 # ---------------------------------------------------------------------------- lane index
@@ -327,21 +357,17 @@ def test_vehicle_lane_index_matches_brute_force():
 def test_input_outage_longer_than_max_future_does_not_block_later_input():
     """After a >10 s gap the next observations are accepted again (they were once all dropped
     as future_stamp until a restart)."""
-    from tgn_ros.config import HistorySpec
-    from tgn_ros.history import HistoryBuffer
-    from tgn_ros.types import ObjectObservation
-
     buf = HistoryBuffer(HistorySpec(), max_future=10.0)
     ob = lambda t, x: ObjectObservation("1", "vehicle", t, x, 0.0, 0.0)
     assert buf.add(ob(100.0, 0.0)) and buf.add(ob(100.5, 5.0))
     # no snapshot in between (e.g. a paused consumer): the buffer still holds the old track
     assert buf.add(ob(115.5, 150.0)) is False
     assert buf.counters.get("future_stamp") == 1
-    # the consumer's clock moves on: its snapshot expires the old track and re-anchors the check
-    assert len(buf.snapshot(115.6)) == 0 and len(buf.snapshot(129.9)) == 0
+    # the consumer's clock moves on: its expiry removes the old track and re-anchors the check
+    assert len(cycle(buf, 115.6)) == 0 and len(cycle(buf, 129.9)) == 0
     for k in range(6):
         assert buf.add(ob(130.0 + 0.5 * k, 10.0 * k)), k
-    snap = buf.snapshot(132.5)
+    snap = cycle(buf, 132.5)
     assert snap.track_ids == ["1"] and snap.mask[0].all()
     # a garbage far-future stamp is still refused
     assert buf.add(ob(1e6, 0.0)) is False

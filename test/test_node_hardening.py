@@ -9,6 +9,10 @@ import pytest
 
 from node_helpers import (ROOT, SCENE, T0, Harness, diag_values, domain_for_test, lights_msg, make_map,
                           make_model, objects_msg, started_feed, stop_node_process)
+from tgn_ros.config import HistorySpec
+from tgn_ros.history import HistoryBuffer
+from tgn_ros.input_checks import InputBounds
+from tgn_ros.types import ObjectObservation
 
 PERIOD = 0.5
 WARN, OK = b"\x01", b"\x00"
@@ -233,10 +237,6 @@ def _delete_all(t):
 
 
 def test_bounds_unit_checks():
-    from tgn_ros.config import HistorySpec
-    from tgn_ros.history import HistoryBuffer, InputBounds
-    from tgn_ros.types import ObjectObservation
-
     b = InputBounds.around((0.0, 0.0, 100.0, 50.0), 10.0, max_size=30.0, max_speed=60.0)
     assert b.extent == (-10.0, -10.0, 110.0, 60.0)
     assert b.violation(105.0, -5.0, 4.5, 1.8) is None

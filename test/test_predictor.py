@@ -1,4 +1,5 @@
 """Predictor: padding the graph to a node bucket leaves the real nodes' outputs unchanged."""
+import dataclasses
 import os
 
 import numpy as np
@@ -6,6 +7,7 @@ import pytest
 import torch
 
 from node_helpers import T0, TRAINED_MODEL, make_map, make_model, scene_observations
+from tgn_ros.input_checks import InputBounds
 from tgn_ros.map_format import load_map
 from tgn_ros.model.export import load_model
 from tgn_ros.predictor import Predictor, run_model
@@ -144,10 +146,6 @@ def test_record_runner_is_the_predictor_cycle(tmp_path):
 
 def test_reset_keeps_configuration_and_cumulative_counters(tmp_path):
     """``reset`` empties the buffers; ego id, configuration, input bounds and counters carry over."""
-    import dataclasses
-
-    from tgn_ros.history import InputBounds
-
     p = Predictor(load_model(make_model(tmp_path)), load_map(make_map(tmp_path)), torch_threads=0)
     far = InputBounds.around((0.0, 0.0, 1.0, 1.0), 0.0)  # every scene vehicle lies outside
     cfg = dataclasses.replace(p.config, graph=dataclasses.replace(p.config.graph, max_actors=2))

@@ -11,7 +11,7 @@ from typing import Dict, Mapping, Optional
 from msg_adapters.node_types import LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES
 
 from .config import PipelineConfig
-from .history import InputBounds
+from .input_checks import InputBounds
 from .map_format import MapData
 from .model.kinematic_fallback import FallbackSpec
 from .model.precision import PRECISIONS

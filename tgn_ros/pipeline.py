@@ -13,8 +13,9 @@ from typing import Dict, Iterable, Optional, Tuple
 from .config import PipelineConfig
 from .graph_batch import GraphBatch
 from .graph_builder import GraphBuilder
-from .history import HistoryBuffer, LightStateBuffer
+from .history import HistoryBuffer
 from .lane_index import VehicleLaneIndex
+from .light_buffer import LightStateBuffer
 from .map_format import MapData
 from .types import LightObservation, SceneSnapshot, TrackEnd
 
@@ -53,17 +54,20 @@ class ScenePipeline:
         return sum(1 for o in observations if self.lights.add(o))
 
     # ---------------------------------------------------------------- outputs
-    def snapshot(self, stamp: float) -> SceneSnapshot:
-        return SceneSnapshot(stamp=stamp, actors=self.history.snapshot(stamp),
-                             light_states=self.lights.states(stamp), ego_id=self.ego_id)
-
     def build(self, stamp: float) -> Tuple[GraphBatch, SceneSnapshot]:
         """GraphBatch (one scene) at ``stamp`` and the snapshot it was built from.
 
-        ``self.timings`` gets ``history`` and ``graph`` seconds of this call.
+        The one step that changes the buffers on the consumer's clock: tracks stale or in the
+        future at ``stamp`` are expired first, then the snapshot's counts are added to the
+        counters.  ``self.timings`` gets ``history`` and ``graph`` seconds of this call.
         """
         t0 = time.perf_counter()
-        snap = self.snapshot(stamp)
+        self.history.expire(stamp)
+        actors = self.history.snapshot(stamp)
+        lights = self.lights.states(stamp)
+        self.history.add_counts(actors.counts)
+        self.lights.add_counts(lights.counts)
+        snap = SceneSnapshot(stamp=stamp, actors=actors.actors, light_states=lights.states, ego_id=self.ego_id)
         t1 = time.perf_counter()
         batch = self.builder.build(snap)
         t2 = time.perf_counter()

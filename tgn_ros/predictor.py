@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from .config import PipelineConfig
-from .history import InputBounds
+from .input_checks import InputBounds
 from .interaction_decision import InteractionDecision
 from .map_format import MapData
 from .model.export import LoadedModel

@@ -183,7 +183,7 @@ def _colour_pixels(png, rgb, tol=90):
 
 def test_render_png_size_and_interaction_arrows(tmp_path):
     from tgn_ros.builtin_scene import builtin_map
-    from tgn_ros.render import render_predictions_png
+    from tgn_ros.render.predictions import render_predictions_png
 
     m = builtin_map()
     now = {"1": (-20.0, -1.75, 0.0), "2": (1.75, -20.0, math.pi / 2, 4.8, 2.0)}
@@ -206,7 +206,7 @@ def test_render_png_size_and_interaction_arrows(tmp_path):
 
 
 def test_view_box_is_square_around_the_points_with_margin():
-    from tgn_ros.render import view_box
+    from tgn_ros.render.predictions import view_box
 
     assert view_box([np.array([[0.0, 0.0], [100.0, 20.0]])]) == pytest.approx((-15, 115, -55, 75))
     assert view_box([np.array([[5.0, 5.0]])]) == pytest.approx((-15, 25, -15, 25))  # >= 40 m across
@@ -217,7 +217,7 @@ def test_render_gif_frames(tmp_path):
     from PIL import Image
 
     from tgn_ros.builtin_scene import builtin_map
-    from tgn_ros.render import RenderFrame, render_replay_gif
+    from tgn_ros.render.predictions import RenderFrame, render_replay_gif
 
     frames = [RenderFrame(_predictions(k % 3), title=f"frame {k}", time_origin=100.0) for k in range(3)]
     out = tmp_path / "r.gif"

@@ -84,7 +84,7 @@ def test_pairs_dropped_by_edge_limits_count_as_missed():
     import numpy as np
 
     from tgn_ros.graph_batch import GraphBatch
-    from tgn_ros.jobs.evaluate import Accumulator
+    from tgn_ros.evaluation.batch_metrics import Accumulator
 
     b = GraphBatch(node_types=np.eye(7, dtype=np.float32)[[0, 0]], node_poses=np.zeros((2, 3), np.float32),
                    past_states=np.zeros((2, 5, 6), np.float32), rasters=np.zeros((2, 7, 4, 4), np.uint8),

@@ -53,8 +53,9 @@ def calibrate(model_path: str, data: str, out: str, split: str = "val", max_scen
     model has no interaction head, the dataset does not fit the model or has no GOING / YIELDING
     labels on the split."""
     from ..dataset import GraphDataset
+    from ..evaluation.batch_metrics import Accumulator
     from ..model.export import load_model, write_meta
-    from .evaluate import Accumulator, EvalModel, _same_pipeline, evaluate_model
+    from .evaluate import EvalModel, _same_pipeline, evaluate_model
 
     lm = load_model(model_path)
     cfg = lm.model_config

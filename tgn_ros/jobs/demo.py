@@ -174,7 +174,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     for k, v in rows:
         print(f"  {k:<{width}}  {v}")
 
-    from ..render import RenderFrame, pillow_available, render_predictions_png, render_replay_gif
+    from ..render.predictions import RenderFrame, pillow_available, render_predictions_png, render_replay_gif
 
     png = gif = None
     idx = pick_cycle(res.predictions, last_truth_stamp(gt))

@@ -6,8 +6,8 @@
 
 Each ``--model NAME=PATH`` is a training checkpoint or an exported TorchScript file; it is run
 on the dataset (among the ``--data`` folders) whose pipeline config matches the one it was
-trained with (elements as nodes vs raster channels, resolution).  Metrics (``tgn_ros.metrics``,
-the same code as ``tgn replay --metrics``):
+trained with (elements as nodes vs raster channels, resolution).  Metrics
+(``tgn_ros.evaluation.batch_metrics`` on ``tgn_ros.metrics``, the code of ``tgn replay --metrics``):
 
 * ADE / FDE at 6 s and collision rate over actors with a full 6 s future, and the same on the
   paper's "target" subset (future mean speed differs from past mean speed by >= 5 m/s);
@@ -20,8 +20,9 @@ the same code as ``tgn replay --metrics``):
 * accuracy of inferred states of lights hidden in the input, beside the majority-class baseline
   (most frequent known light state of the validation split).
 
-Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.png`` and a few
-rendered scenes ``scene_*.png`` (predicted vs true paths, predicted interaction arrows).
+Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.png``
+(``tgn_ros.render.charts``) and a few rendered scenes ``scene_*.png`` (predicted vs true paths,
+predicted interaction arrows; ``tgn_ros.render.batch_scene``).
 
 ``--edge-probs`` (a diagnostic; use it on the validation split) changes what models with a typed
 RecurrentGraphDecoder get as edge probabilities (an override through ``decode``): ``oracle`` = the
@@ -57,23 +58,21 @@ from tqdm import tqdm
 
 from ..config import PipelineConfig
 from ..dataset import GraphDataset
-from ..geometry import node_to_map_points
+from ..evaluation.batch_metrics import Accumulator, batch_edge_labels
 from ..graph_batch import collate
-from ..interaction_decision import InteractionDecision, decide, pair_margins
-from ..map_format import load_map
-from ..metrics import classification_report, collision_flags, finite_or_none
+from ..interaction_decision import InteractionDecision
+from ..metrics import finite_or_none
 from ..model.config import preset
 from ..model.export import ModelLoadError, load_model, model_from_checkpoint
 from ..model.kinematic_fallback import FallbackSpec, apply_fallback
-from ..model.postprocess import to_predictions
 from ..model.precision import PRECISIONS, set_map_encoder_precision
 from ..model.registry import build_model
 from ..predictor import run_model
-from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
+from ..render.batch_scene import render_batch_scene
+from ..render.charts import horizon_curves
+from ..types import LIGHT_CLASS_NAMES
 
-TARGET_SPEED_CHANGE = 5.0
 EDGE_PROBS = ("predicted", "oracle", "hard")  # --edge-probs (module docstring)
-# matplotlib: imported in the drawing functions only (a heavy import; the Agg backend is chosen first)
 
 
 class EvalModel:
@@ -144,125 +143,6 @@ def constvel_model(pipeline_cfg: PipelineConfig) -> EvalModel:
 
 def _same_pipeline(a: PipelineConfig, b: PipelineConfig) -> bool:
     return a.raster == b.raster and a.history == b.history
-
-
-def speed_stats(batch, rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Past / future mean speeds (m/s) of ``rows`` (observed past states, labelled future)."""
-    past = batch.past_states[rows]
-    pm = past[:, :, 4] > 0
-    ps = np.linalg.norm(past[:, :, 2:4], axis=-1)
-    fut = batch.future[rows]
-    fm = batch.future_mask[rows]
-    fs = np.linalg.norm(fut[:, :, 2:4], axis=-1)
-    p = (ps * pm).sum(1) / np.maximum(pm.sum(1), 1)
-    f = (fs * fm).sum(1) / np.maximum(fm.sum(1), 1)
-    return p, f
-
-
-def batch_edge_labels(batch, edge_probs: np.ndarray, decision: Optional[InteractionDecision]) -> np.ndarray:
-    """(E,) the model's interaction decision on every edge of ``batch``: ``decision``'s pair rule
-    (actor -> actor edges; edges with an element IGNORING), or the argmax without one."""
-    ei = np.asarray(batch.edge_index, np.int64)
-    actor_edge = batch.is_actor[ei[0]] & batch.is_actor[ei[1]] if ei.shape[1] else np.zeros((0,), bool)
-    return decide(ei[0], ei[1], edge_probs, decision, actor_edge)
-
-
-def predicted_map_positions(batch, out: Dict[str, np.ndarray]) -> np.ndarray:
-    """(N, T, 2) float64 map-frame predicted positions of the actor rows of ``batch`` (zeros on
-    element rows), from ``to_predictions`` (the model-output-to-map step the node publishes)."""
-    traj = np.asarray(out["traj"])
-    pos = np.zeros((batch.num_nodes, traj.shape[1], 2), np.float64)
-    scene = np.asarray(batch.node_scene, np.int64)
-    is_actor = np.asarray(batch.is_actor, bool)
-    for s, p in enumerate(to_predictions(batch, out)):
-        pos[np.flatnonzero((scene == s) & is_actor)] = p.positions
-    return pos
-
-
-class Accumulator:
-    """Running sums of one model's metrics over the test scenes.
-
-    ``decision``: the model's calibrated interaction rule (None = argmax).  ``collect_margins``:
-    also keep, per labelled actor -> actor edge, the pair margin and direction of
-    ``tgn_ros.interaction_decision.pair_margins`` with its label (``margins``, ``directions``,
-    ``margin_labels``) and the labelled pairs outside the graph (``missed`` (3,)), for fitting a rule.
-    """
-
-    def __init__(self, horizon: int, decision: Optional[InteractionDecision] = None,
-                 collect_margins: bool = False):
-        self.err = {"all": [], "target": []}
-        self.collided = {"all": 0, "target": 0}
-        self.counted = {"all": 0, "target": 0}
-        self.inter_true: List[np.ndarray] = []
-        self.inter_pred: List[np.ndarray] = []
-        self.light_true: List[np.ndarray] = []
-        self.light_pred: List[np.ndarray] = []
-        self.horizon = horizon
-        self.decision = decision
-        self.collect_margins = collect_margins
-        self.margins: List[np.ndarray] = []
-        self.directions: List[np.ndarray] = []
-        self.margin_labels: List[np.ndarray] = []
-        self.missed = np.zeros(3, np.int64)
-
-    def add(self, batch, out: Dict[str, np.ndarray], has_interactions: bool, has_lights: bool,
-            dropped_edge_labels: Optional[np.ndarray] = None) -> None:
-        """``dropped_edge_labels`` (3,): labelled actor pairs the model's edge limits left out of its
-        graph; they count as predicted IGNORING, so models on different graphs compare fairly."""
-        act = np.flatnonzero(batch.is_actor)
-        if len(act):
-            poses = batch.node_poses[act].astype(np.float64)
-            pred = predicted_map_positions(batch, out)[act]
-            gt = node_to_map_points(batch.future[act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
-            full = batch.future_mask[act].all(axis=1)
-            pspeed, fspeed = speed_stats(batch, act)
-            target = full & (np.abs(fspeed - pspeed) >= TARGET_SPEED_CHANGE)
-            err = np.linalg.norm(pred - gt, axis=-1)  # (A, T)
-            sizes = batch.actor_sizes[act].astype(np.float64)
-            scenes = batch.node_scene[act]
-            collided = collision_flags(pred, sizes, scenes, yaw0=poses[:, 2]) if full.any() else None
-            for key, sel in (("all", full), ("target", target)):
-                if sel.any():
-                    self.err[key].append(err[sel])
-                    self.collided[key] += int(collided[sel].sum())
-                    self.counted[key] += int(sel.sum())
-        if has_interactions and batch.num_edges:
-            keep = batch.edge_labels >= 0
-            self.inter_true.append(batch.edge_labels[keep])
-            self.inter_pred.append(batch_edge_labels(batch, out["edge_probs"], self.decision)[keep])
-            if self.collect_margins:
-                ei = np.asarray(batch.edge_index, np.int64)
-                margin, direction = pair_margins(ei[0], ei[1], out["edge_probs"],
-                                                 batch.is_actor[ei[0]] & batch.is_actor[ei[1]])
-                self.margins.append(margin[keep])
-                self.directions.append(direction[keep])
-                self.margin_labels.append(batch.edge_labels[keep])
-        if has_interactions and dropped_edge_labels is not None and np.sum(dropped_edge_labels):
-            missed = np.repeat(np.arange(3), np.asarray(dropped_edge_labels, np.int64))
-            self.inter_true.append(missed)
-            self.inter_pred.append(np.zeros_like(missed))
-            self.missed += np.bincount(missed, minlength=3)[:3]
-        if has_lights:
-            keep = batch.light_hidden & (batch.light_labels >= 0)
-            self.light_true.append(batch.light_labels[keep])
-            self.light_pred.append(np.argmax(out["light_logits"][keep], axis=1))
-
-    def result(self) -> Dict[str, object]:
-        r: Dict[str, object] = {}
-        for key in ("all", "target"):
-            e = np.concatenate(self.err[key]) if self.err[key] else np.zeros((0, self.horizon))
-            r[key] = {"ade": float(e.mean()) if len(e) else math.nan,
-                      "fde": float(e[:, -1].mean()) if len(e) else math.nan,
-                      "cr": self.collided[key] / self.counted[key] if self.counted[key] else math.nan,
-                      "count": int(len(e)),
-                      "ade_by_horizon": e.mean(0).tolist() if len(e) else []}
-        if self.inter_true:
-            r["interactions"] = classification_report(np.concatenate(self.inter_true),
-                                                      np.concatenate(self.inter_pred), INTERACTION_NAMES)
-        if self.light_true:
-            r["hidden_lights"] = classification_report(np.concatenate(self.light_true),
-                                                       np.concatenate(self.light_pred), LIGHT_CLASS_NAMES)
-        return r
 
 
 def uses_edge_probs(cfg) -> bool:
@@ -338,63 +218,11 @@ def majority_light_baseline(val_ds, test_hidden: np.ndarray) -> Tuple[str, float
     return LIGHT_CLASS_NAMES[k], acc
 
 
-def render_prediction(batch, out, map_path: Optional[str], png: str, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    scene = int(batch.node_scene[batch.edge_index[0, np.flatnonzero(batch.edge_labels > 0)[0]
-                                                  if (batch.edge_labels > 0).any() else 0]]) \
-        if batch.num_edges else 0
-    rows = np.flatnonzero(batch.node_scene == scene)
-    fig, ax = plt.subplots(figsize=(7, 7))
-    if map_path and os.path.isfile(map_path):
-        m = load_map(map_path)
-        for lane in m.lanes:
-            ax.plot(*lane.left_boundary.T, color="0.85", lw=0.5)
-            ax.plot(*lane.right_boundary.T, color="0.85", lw=0.5)
-    poses = batch.node_poses.astype(np.float64)
-    act = rows[batch.is_actor[rows]]
-    pred = node_to_map_points(out["traj"][act, :, :2].astype(np.float64), poses[act, :2], poses[act, 2])
-    gt = node_to_map_points(batch.future[act, :, :2].astype(np.float64), poses[act, :2], poses[act, 2])
-    for k, r in enumerate(act):
-        mk = batch.future_mask[r]
-        ax.plot(gt[k, mk, 0], gt[k, mk, 1], color="tab:blue", lw=1.2, alpha=0.8)
-        ax.plot(pred[k, :, 0], pred[k, :, 1], color="tab:orange", lw=1.2, ls="--")
-        ax.plot(*poses[r, :2], "s", color="k", ms=4)
-        ax.text(*poses[r, :2], batch.node_ids[r], fontsize=6, clip_on=True)
-    if "edge_probs" in out and batch.num_edges:
-        in_scene = np.isin(batch.edge_index[0], act) & np.isin(batch.edge_index[1], act)
-        labels = out["edge_labels"] if "edge_labels" in out else np.argmax(out["edge_probs"], axis=1)
-        for e in np.flatnonzero(in_scene & (labels > 0)):
-            i, j = batch.edge_index[:, e]
-            if labels[e] == 2:  # i yields to j: arrow from the yielder to who goes
-                ax.annotate("", xy=poses[j, :2], xytext=poses[i, :2],
-                            arrowprops=dict(arrowstyle="->", color="tab:red", lw=1.0))
-    for r in rows[~batch.is_actor[rows]]:
-        t = int(np.argmax(batch.node_types[r]))
-        ax.plot(*poses[r, :2], "o", color={1: "darkred", 2: "orange", 3: "red", 4: "green", 5: "gold", 6: "k"}.get(t, "k"), ms=5)
-    c = poses[act, :2].mean(0) if len(act) else np.zeros(2)
-    ax.set_xlim(c[0] - 90, c[0] + 90)
-    ax.set_ylim(c[1] - 90, c[1] + 90)
-    ax.set_aspect("equal")
-    ax.set_title(title + "\ntrue (blue) vs predicted (orange dashed); red arrow: predicted 'yields to'", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
-
-
 _SPLIT_WORDS = {"test": "held-out test networks", "val": "validation networks", "train": "training networks"}
 
 
 def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline: Tuple[str, float],
                   split: str = "test", edge_probs: str = "predicted") -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "eval.json"), "w") as f:
         json.dump(finite_or_none({"results": results, "hidden_light_majority_baseline": list(baseline),
@@ -437,18 +265,8 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
     path = os.path.join(out_dir, "eval_table.md")
     with open(path, "w") as f:
         f.write("\n".join(md) + "\n")
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name, r in results.items():
-        h = r["all"]["ade_by_horizon"]
-        if h:
-            ax.plot(0.5 * np.arange(1, len(h) + 1), h, marker=".", label=name)
-    ax.set_xlabel("horizon (s)")
-    ax.set_ylabel("displacement error (m)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(os.path.join(out_dir, "ade_by_horizon.png"), dpi=110)
-    plt.close(fig)
+    horizon_curves(os.path.join(out_dir, "ade_by_horizon.png"),
+                   {name: r["all"]["ade_by_horizon"] for name, r in results.items()})
     return path
 
 
@@ -550,7 +368,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 map_path = os.path.splitext(bags[scene_name])[0] + ".map.json.gz" if scene_name in bags else None
                 mode = "" if args.edge_probs == "predicted" or not uses_edge_probs(m.model_cfg) else \
                     f" [decoder: {args.edge_probs} edge probs]"
-                render_prediction(b, out, map_path, os.path.join(args.out, f"scene_{safe}_{k}.png"),
+                render_batch_scene(b, out, map_path, os.path.join(args.out, f"scene_{safe}_{k}.png"),
                                   f"{m.name}{mode}: {scene_name}")
     val = GraphDataset(datasets[0][0], "val", max_samples=3000)
     baseline = majority_light_baseline(val, hidden_truth)

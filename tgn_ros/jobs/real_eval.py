@@ -38,7 +38,7 @@ from ..evaluation.kinematic import BASELINES
 from ..importers.recording import import_tafbw
 from ..metrics import finite_or_none
 from ..model.kinematic_fallback import FallbackSpec
-from ..render import bar_chart
+from ..render.charts import bar_chart
 from ..paths import DEFAULT_MODEL, package_data_path
 
 

@@ -1,4 +1,4 @@
-"""Pictures of node predictions: one cycle as a PNG, a replay as an animated GIF (matplotlib, Agg).
+"""Pictures of node predictions: one cycle as a PNG, a replay as an animated GIF.
 
 ``render_predictions_png(map_data, predictions, out_png, truth=None, actors_now=None, title="")``
 draws, in the map frame:
@@ -33,9 +33,12 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .map_format import MapData
-from .predictions import Predictions
-from .types import ElementKind, Interaction, LightState
+from ..map_format import MapData
+from ..predictions import Predictions
+from ..types import ElementKind, Interaction, LightState
+from .backend import pyplot
+
+# matplotlib.patches / .lines: imported inside the drawing functions (heavy; see .backend)
 
 ELEMENT_PREFIX = "element:"
 DEFAULT_SIZE = (4.5, 1.8)
@@ -230,12 +233,7 @@ def _legend(ax, m: Optional[MapData] = None) -> None:
 
 
 def _figure(size_px: Tuple[int, int], dpi: int):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig = plt.figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
+    fig = pyplot().figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
     ax = fig.add_axes([0.06, 0.05, 0.92, 0.88])
     ax.set_aspect("equal", adjustable="box")
     ax.tick_params(labelsize=7)
@@ -262,8 +260,7 @@ def render_predictions_png(map_data: MapData, predictions: Predictions, out_png:
 
     ``time_origin``: the subtitle shows ``t = stamp - time_origin`` (else the raw stamp).
     """
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = _figure(size_px, dpi)
     try:
         sc = _scene(predictions, truth, actors_now)
@@ -299,8 +296,9 @@ def render_replay_gif(frames: Sequence[RenderFrame], out_gif: str, fps: float = 
         raise ValueError(f"render_replay_gif: fps must be > 0, got {fps}")
     if not frames or not pillow_available():
         return False
-    import matplotlib.pyplot as plt
-    from PIL import Image
+    from PIL import Image  # optional dependency (pillow_available)
+
+    plt = pyplot()
 
     scenes = [_scene(f.predictions, f.truth, f.actors_now) for f in frames]
     x0, x1, y0, y1 = view_box([p for sc in scenes for p in sc.points], map_data)
@@ -330,28 +328,3 @@ def render_replay_gif(frames: Sequence[RenderFrame], out_gif: str, fps: float = 
     images[0].save(out_gif, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
     return True
 
-
-def bar_chart(out_png: str, groups: Sequence[str], series: Sequence[str], values: Sequence[Sequence[float]],
-              ylabel: str = "", title: str = "") -> None:
-    """Grouped bar chart: ``values[s][g]`` for series s in group g (NaN bars left out) -> PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # matplotlib loads only where a picture is drawn
-
-    fig, ax = plt.subplots(figsize=(10, 5.2), dpi=100)
-    n = max(len(series), 1)
-    width = 0.8 / n
-    x = np.arange(len(groups))
-    for i, (name, vals) in enumerate(zip(series, values)):
-        v = np.array([np.nan if x is None else float(x) for x in vals])
-        ax.bar(x - 0.4 + (i + 0.5) * width, np.nan_to_num(v, nan=0.0), width, label=name)
-    ax.set_xticks(x)
-    ax.set_xticklabels(groups)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.legend(fontsize=8)
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out_png)
-    plt.close(fig)

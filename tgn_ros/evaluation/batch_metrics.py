@@ -1,0 +1,145 @@
+"""Metrics of a model's outputs on dataset batches (``GraphBatch`` with labels): the accumulator
+``tgn evaluate`` and ``tgn calibrate`` fill.
+
+Per batch (``Accumulator.add``): displacement errors of the actors with a full 6 s future, in the
+map frame (predictions through ``to_predictions``, the step the node publishes; true futures
+turned from the node frames), on all of them and on the paper's "target" subset (future mean
+speed differs from past mean speed by >= ``TARGET_SPEED_CHANGE``), with their collision flags;
+the model's interaction decision on the labelled edges (plus labelled pairs outside its graph,
+counted as predicted IGNORING); the inferred states of lights hidden in the input.
+``Accumulator.result`` turns the sums into ADE / FDE / collision rate by subset and
+classification reports (``tgn_ros.metrics``).
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from ..geometry import node_to_map_points
+from ..interaction_decision import InteractionDecision, decide, pair_margins
+from ..metrics import classification_report, collision_flags
+from ..model.postprocess import to_predictions
+from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
+
+TARGET_SPEED_CHANGE = 5.0  # m/s, the paper's "target" subset
+
+
+def speed_stats(batch, rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Past / future mean speeds (m/s) of ``rows`` (observed past states, labelled future)."""
+    past = batch.past_states[rows]
+    pm = past[:, :, 4] > 0
+    ps = np.linalg.norm(past[:, :, 2:4], axis=-1)
+    fut = batch.future[rows]
+    fm = batch.future_mask[rows]
+    fs = np.linalg.norm(fut[:, :, 2:4], axis=-1)
+    p = (ps * pm).sum(1) / np.maximum(pm.sum(1), 1)
+    f = (fs * fm).sum(1) / np.maximum(fm.sum(1), 1)
+    return p, f
+
+
+def batch_edge_labels(batch, edge_probs: np.ndarray, decision: Optional[InteractionDecision]) -> np.ndarray:
+    """(E,) the model's interaction decision on every edge of ``batch``: ``decision``'s pair rule
+    (actor -> actor edges; edges with an element IGNORING), or the argmax without one."""
+    ei = np.asarray(batch.edge_index, np.int64)
+    actor_edge = batch.is_actor[ei[0]] & batch.is_actor[ei[1]] if ei.shape[1] else np.zeros((0,), bool)
+    return decide(ei[0], ei[1], edge_probs, decision, actor_edge)
+
+
+def predicted_map_positions(batch, out: Dict[str, np.ndarray]) -> np.ndarray:
+    """(N, T, 2) float64 map-frame predicted positions of the actor rows of ``batch`` (zeros on
+    element rows), from ``to_predictions`` (the model-output-to-map step the node publishes)."""
+    traj = np.asarray(out["traj"])
+    pos = np.zeros((batch.num_nodes, traj.shape[1], 2), np.float64)
+    scene = np.asarray(batch.node_scene, np.int64)
+    is_actor = np.asarray(batch.is_actor, bool)
+    for s, p in enumerate(to_predictions(batch, out)):
+        pos[np.flatnonzero((scene == s) & is_actor)] = p.positions
+    return pos
+
+
+class Accumulator:
+    """Running sums of one model's metrics over the test scenes.
+
+    ``decision``: the model's calibrated interaction rule (None = argmax).  ``collect_margins``:
+    also keep, per labelled actor -> actor edge, the pair margin and direction of
+    ``tgn_ros.interaction_decision.pair_margins`` with its label (``margins``, ``directions``,
+    ``margin_labels``) and the labelled pairs outside the graph (``missed`` (3,)), for fitting a rule.
+    """
+
+    def __init__(self, horizon: int, decision: Optional[InteractionDecision] = None,
+                 collect_margins: bool = False):
+        self.err = {"all": [], "target": []}
+        self.collided = {"all": 0, "target": 0}
+        self.counted = {"all": 0, "target": 0}
+        self.inter_true: List[np.ndarray] = []
+        self.inter_pred: List[np.ndarray] = []
+        self.light_true: List[np.ndarray] = []
+        self.light_pred: List[np.ndarray] = []
+        self.horizon = horizon
+        self.decision = decision
+        self.collect_margins = collect_margins
+        self.margins: List[np.ndarray] = []
+        self.directions: List[np.ndarray] = []
+        self.margin_labels: List[np.ndarray] = []
+        self.missed = np.zeros(3, np.int64)
+
+    def add(self, batch, out: Dict[str, np.ndarray], has_interactions: bool, has_lights: bool,
+            dropped_edge_labels: Optional[np.ndarray] = None) -> None:
+        """``dropped_edge_labels`` (3,): labelled actor pairs the model's edge limits left out of its
+        graph; they count as predicted IGNORING, so models on different graphs compare fairly."""
+        act = np.flatnonzero(batch.is_actor)
+        if len(act):
+            poses = batch.node_poses[act].astype(np.float64)
+            pred = predicted_map_positions(batch, out)[act]
+            gt = node_to_map_points(batch.future[act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
+            full = batch.future_mask[act].all(axis=1)
+            pspeed, fspeed = speed_stats(batch, act)
+            target = full & (np.abs(fspeed - pspeed) >= TARGET_SPEED_CHANGE)
+            err = np.linalg.norm(pred - gt, axis=-1)  # (A, T)
+            sizes = batch.actor_sizes[act].astype(np.float64)
+            scenes = batch.node_scene[act]
+            collided = collision_flags(pred, sizes, scenes, yaw0=poses[:, 2]) if full.any() else None
+            for key, sel in (("all", full), ("target", target)):
+                if sel.any():
+                    self.err[key].append(err[sel])
+                    self.collided[key] += int(collided[sel].sum())
+                    self.counted[key] += int(sel.sum())
+        if has_interactions and batch.num_edges:
+            keep = batch.edge_labels >= 0
+            self.inter_true.append(batch.edge_labels[keep])
+            self.inter_pred.append(batch_edge_labels(batch, out["edge_probs"], self.decision)[keep])
+            if self.collect_margins:
+                ei = np.asarray(batch.edge_index, np.int64)
+                margin, direction = pair_margins(ei[0], ei[1], out["edge_probs"],
+                                                 batch.is_actor[ei[0]] & batch.is_actor[ei[1]])
+                self.margins.append(margin[keep])
+                self.directions.append(direction[keep])
+                self.margin_labels.append(batch.edge_labels[keep])
+        if has_interactions and dropped_edge_labels is not None and np.sum(dropped_edge_labels):
+            missed = np.repeat(np.arange(3), np.asarray(dropped_edge_labels, np.int64))
+            self.inter_true.append(missed)
+            self.inter_pred.append(np.zeros_like(missed))
+            self.missed += np.bincount(missed, minlength=3)[:3]
+        if has_lights:
+            keep = batch.light_hidden & (batch.light_labels >= 0)
+            self.light_true.append(batch.light_labels[keep])
+            self.light_pred.append(np.argmax(out["light_logits"][keep], axis=1))
+
+    def result(self) -> Dict[str, object]:
+        r: Dict[str, object] = {}
+        for key in ("all", "target"):
+            e = np.concatenate(self.err[key]) if self.err[key] else np.zeros((0, self.horizon))
+            r[key] = {"ade": float(e.mean()) if len(e) else math.nan,
+                      "fde": float(e[:, -1].mean()) if len(e) else math.nan,
+                      "cr": self.collided[key] / self.counted[key] if self.counted[key] else math.nan,
+                      "count": int(len(e)),
+                      "ade_by_horizon": e.mean(0).tolist() if len(e) else []}
+        if self.inter_true:
+            r["interactions"] = classification_report(np.concatenate(self.inter_true),
+                                                      np.concatenate(self.inter_pred), INTERACTION_NAMES)
+        if self.light_true:
+            r["hidden_lights"] = classification_report(np.concatenate(self.light_true),
+                                                       np.concatenate(self.light_pred), LIGHT_CLASS_NAMES)
+        return r

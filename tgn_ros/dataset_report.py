@@ -24,9 +24,10 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from .autolabel import GAP_WINDOW, conflict_times, label_interactions_v2
-from .config import MAP_CHANNELS, PipelineConfig, RasterSpec
-from .dataset import build_scenario_samples, lookahead_paths, read_shard, unpack_sample
-from .map_format import load_map
+from .config import PipelineConfig, RasterSpec
+from .dataset import build_scenario_samples, lookahead_paths, read_shard
+from .render.backend import pyplot
+from .render.dataset_samples import render_dataset_sample, render_label_examples
 from .types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
 
 TARGET_SPEED_CHANGE = 5.0  # m/s, paper's "target" subset
@@ -46,79 +47,9 @@ def sample_speed_stats(s: Dict[str, object]):
     return past_mean, fut_mean, fm.all(1)
 
 
-def _colour_raster(r: np.ndarray) -> np.ndarray:
-    """(C, H, W) uint8 -> (H, W, 3) float composite, one colour per map channel."""
-    colours = np.array([[0.6, 0.6, 0.6], [1.0, 0.6, 0.0], [0.0, 0.6, 1.0], [0.3, 0.3, 0.3],
-                        [1.0, 1.0, 0.0], [1.0, 0.0, 1.0], [0.0, 0.9, 0.3]] + [[1, 0, 0]] * 8)
-    img = np.zeros(r.shape[1:] + (3,))
-    for c in range(r.shape[0]):
-        m = r[c] > 0
-        img[m] = colours[min(c, len(colours) - 1)]
-    return img
-
-
-def render_scene(sample: Dict[str, object], map_path: str, out_png: str, title: str = "") -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    b = unpack_sample(sample)
-    m = load_map(map_path) if map_path and os.path.isfile(map_path) else None
-    fig = plt.figure(figsize=(15, 6))
-    ax = fig.add_subplot(1, 3, 1)
-    actors = np.flatnonzero(b.is_actor)
-    labelled = b.edge_index[:, b.edge_labels > 0].ravel() if b.num_edges else np.zeros(0, np.int64)
-    focus = labelled if len(labelled) else actors
-    centre = b.node_poses[focus, :2].mean(0) if len(focus) else np.zeros(2)
-    if m is not None:
-        for lane in m.lanes:
-            ax.plot(*lane.left_boundary.T, color="0.8", lw=0.5)
-            ax.plot(*lane.right_boundary.T, color="0.8", lw=0.5)
-            ax.plot(*lane.centerline.T, color="0.9", lw=0.4, ls=":")
-    cols = {0: "0.75", 1: "tab:green", 2: "tab:red"}
-    if b.num_edges:
-        for (i, j), lab in zip(b.edge_index.T, b.edge_labels):
-            if lab <= 0:
-                continue
-            p, q = b.node_poses[i, :2], b.node_poses[j, :2]
-            ax.annotate("", xy=q, xytext=p, arrowprops=dict(arrowstyle="->", color=cols[int(lab)], lw=1.2))
-    for row in range(b.num_nodes):
-        x, y, h = b.node_poses[row]
-        if b.is_actor[row]:
-            fut = b.future[row]
-            mask = b.future_mask[row]
-            # node frame -> map: x right, y forward
-            fx = x + fut[:, 0] * np.sin(h) + fut[:, 1] * np.cos(h)
-            fy = y - fut[:, 0] * np.cos(h) + fut[:, 1] * np.sin(h)
-            ax.plot(fx[mask], fy[mask], color="tab:blue", lw=0.8, alpha=0.7)
-            ax.plot(x, y, "s", color="tab:blue", ms=4)
-            ax.text(x, y, b.node_ids[row], fontsize=6, clip_on=True)
-        else:
-            t = int(np.argmax(b.node_types[row]))
-            ax.plot(x, y, "o", color={1: "darkred", 2: "orange", 3: "red", 4: "green", 5: "gold", 6: "k"}.get(t, "k"), ms=5)
-    ax.set_xlim(centre[0] - 80, centre[0] + 80)
-    ax.set_ylim(centre[1] - 80, centre[1] + 80)
-    ax.set_aspect("equal")
-    ax.set_title(title or "scene: true futures (blue), GOING (green) / YIELDING (red) edges", fontsize=9)
-    shown = [r for r in dict.fromkeys(labelled.tolist()) if b.is_actor[r]][:2] or list(actors[:2])
-    for k, row in enumerate(shown):
-        a2 = fig.add_subplot(1, 3, 2 + k)
-        a2.imshow(_colour_raster(b.rasters[row]))
-        a2.set_title(f"raster of actor {b.node_ids[row]} (up = heading)", fontsize=9)
-        a2.axis("off")
-    fig.text(0.01, 0.01, "channels: " + ", ".join(MAP_CHANNELS), fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-
-
 def write_report(root: str) -> str:
     """Write ``report.md``, ``report_stats.png`` and ``report_scene.png`` into ``root``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     with open(os.path.join(root, "manifest.json")) as f:
         manifest = json.load(f)
@@ -193,7 +124,7 @@ def write_report(root: str) -> str:
     if best[1] is not None:
         bag = best[2]["bag"]
         map_path = best[2].get("map") or os.path.splitext(bag)[0] + ".map.json.gz"
-        render_scene(best[1], map_path, os.path.join(root, "report_scene.png"),
+        render_dataset_sample(best[1], map_path, os.path.join(root, "report_scene.png"),
                      f"{best[2]['name']}: true futures, GOING (green) / YIELDING (red)")
         lines += ["## One scene", "", f"Scenario `{best[2]['name']}` at t = {best[1]['stamp']:.1f} s: map, true "
                   "6 s futures, autolabelled GOING (green) / YIELDING (red) edges, and the rasters of two actors.",
@@ -238,10 +169,7 @@ def label_samples(record, config: PipelineConfig, stride: float):
 def compare_labels(bags: Sequence[str], out_dir: str, stride: float = 2.0,
                    config: Optional[PipelineConfig] = None) -> str:
     """Write the v1 / v2 label comparison of ``bags`` into ``out_dir`` (module docstring); -> the .md path."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from msg_adapters.scenario import read_scenario  # bag decoding lives in msg_adapters (optional here)
 
@@ -334,7 +262,8 @@ def compare_labels(bags: Sequence[str], out_dir: str, stride: float = 2.0,
     plt.close(fig)
     lines += ["", "![gaps](labels_gaps.png)", ""]
     if examples:
-        _render_examples(examples, os.path.join(out_dir, "labels_examples.png"))
+        render_label_examples({k: examples[k] for k in _KINDS if k in examples},
+                              os.path.join(out_dir, "labels_examples.png"))
         lines += ["## Examples", "", "One pair per kind (the first met): both actors' look-ahead paths (12 s), the "
                   "dot at the current position, the cross at 6 s; labels of the first actor towards the second.",
                   "", "![examples](labels_examples.png)", ""]
@@ -346,7 +275,6 @@ def compare_labels(bags: Sequence[str], out_dir: str, stride: float = 2.0,
 
 _KINDS = ("v2 GOING by the gap window", "v2 GOING by the stop rule", "v1 GOING, v2 IGNORING",
           "v1 GOING, v2 unlabelled", "v2 IGNORING, same-lane following", "v2 unlabelled, near miss")
-_NAMES = {-1: "unlabelled", 0: "IGNORING", 1: "GOING", 2: "YIELDING"}
 
 
 def _example_kinds(v1, v2, d):
@@ -355,45 +283,6 @@ def _example_kinds(v1, v2, d):
     return [(_KINDS[0], (v2 == 1) & ~waits), (_KINDS[1], (v2 == 1) & waits), (_KINDS[2], (v1 == 1) & (v2 == 0)),
             (_KINDS[3], (v1 == 1) & (v2 < 0)), (_KINDS[4], (v2 == 0) & d["following"] & d["near"]),
             (_KINDS[5], (v2 < 0) & d["near"] & ~d["conflict"])]
-
-
-def _render_examples(examples: Dict[str, tuple], png: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    kinds = [k for k in _KINDS if k in examples]
-    cols = 3
-    rows = (len(kinds) + cols - 1) // cols
-    fig, axs = plt.subplots(rows, cols, figsize=(5 * cols, 5 * rows), squeeze=False)
-    for ax in axs.ravel():
-        ax.set_axis_off()
-    for ax, kind in zip(axs.ravel(), kinds):
-        map_data, pos, mask, l1, l2, gap, where = examples[kind]
-        ax.set_axis_on()
-        pts = pos[mask]
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        centre = 0.5 * (lo + hi)
-        half = 0.5 * float(np.max(hi - lo)) + 10.0
-        for lane in map_data.lanes:
-            for bnd in (lane.left_boundary, lane.right_boundary):
-                if np.min(np.max(np.abs(bnd - centre), axis=1)) < 1.5 * half:
-                    ax.plot(*bnd.T, color="0.85", lw=0.5)
-        for k, colour in ((0, "tab:blue"), (1, "tab:orange")):
-            p = pos[k, mask[k]]
-            ax.plot(*p.T, color=colour, lw=1.5)
-            ax.plot(*pos[k, 0], "o", color=colour, ms=6)
-            if mask[k, 12]:
-                ax.plot(*pos[k, 12], "x", color=colour, ms=7)
-        ax.set_xlim(centre[0] - half, centre[0] + half)
-        ax.set_ylim(centre[1] - half, centre[1] + half)
-        ax.set_aspect("equal")
-        gap_text = f", gap {gap:.1f} s" if np.isfinite(gap) else ""
-        ax.set_title(f"{kind}\n{where}\nblue towards orange: v1 {_NAMES[l1]}, v2 {_NAMES[l2]}{gap_text}", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(png, dpi=90)
-    plt.close(fig)
 
 
 def main(argv: Optional[List[str]] = None) -> int:

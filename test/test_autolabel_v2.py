@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from tgn_ros.autolabel import GAP_WINDOW, label_interactions, label_interactions_v2, label_version_interactions
+from tgn_ros.autolabel import label_interactions
+from tgn_ros.autolabel_v2 import GAP_WINDOW, label_interactions_v2, label_version_interactions
 from tgn_ros.types import Interaction
 
 IGN, GO, YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)

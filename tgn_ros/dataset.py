@@ -33,7 +33,8 @@ from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .autolabel import LABEL_VERSIONS, LOOKAHEAD, label_interactions, label_interactions_v2
+from .autolabel import LABEL_VERSIONS, label_interactions
+from .autolabel_v2 import LOOKAHEAD, label_interactions_v2
 from .config import GraphSpec, PipelineConfig
 from .edge_limits import edge_keep, has_actor_edge_limits
 from .geometry import local_points, map_to_node_points, map_to_node_vectors

@@ -23,7 +23,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .autolabel import GAP_WINDOW, conflict_times, label_interactions_v2
+from .autolabel import conflict_times
+from .autolabel_v2 import GAP_WINDOW, label_interactions_v2
 from .config import PipelineConfig, RasterSpec
 from .dataset import build_scenario_samples, lookahead_paths, read_shard
 from .render.backend import pyplot
@@ -218,7 +219,7 @@ def compare_labels(bags: Sequence[str], out_dir: str, stride: float = 2.0,
     lines = ["# Interaction labels v1 vs v2", "",
              f"{len(bags)} bags ({', '.join(names)}), {scenes} samples every {stride:g} s, actor -> actor edges "
              "of the all-pairs graph.  v1: any paths crossing within 6 s, first to arrive goes.  v2: "
-             f"`tgn_ros.autolabel.label_interactions_v2` (gap window {GAP_WINDOW:g} s, 12 s look-ahead, stop "
+             f"`tgn_ros.autolabel_v2.label_interactions_v2` (gap window {GAP_WINDOW:g} s, 12 s look-ahead, stop "
              "rule, same-lane followers IGNORING, unlabelled class).", "",
              "| label | v1 count | v1 share | v2 count | v2 share |", "|---|---|---|---|---|"]
     for k, name in enumerate(cls):

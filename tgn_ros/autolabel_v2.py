@@ -1,0 +1,294 @@
+"""Interaction autolabeler v2 for actor -> actor edges (``label_interactions_v2``: its docstring
+has the rules), and the switch between the label versions (``label_version_interactions``).
+
+v2 reuses v1's conflict analysis (``tgn_ros.autolabel.analyse_pairs``: corridor entry times and
+the following test) and the segment geometry of ``tgn_ros.autolabel_geometry``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from .autolabel import LABEL_VERSIONS, analyse_pairs, label_interactions
+from .autolabel_geometry import segment_distance
+from .types import Interaction
+
+_IGN, _GO, _YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)
+
+#: v2 window on the arrival-time gap |t_i - t_j| (s) of a conflict; pairs with a gap up to
+#: ``GAP_AMBIGUOUS_FACTOR`` times it are unlabelled, longer gaps IGNORING.  Chosen from the
+#: simulated scenarios (``tgn_ros.dataset_report`` --labels-compare): see ``label_interactions_v2``.
+GAP_WINDOW = 2.0  # s; see label_interactions_v2 for how it was chosen
+GAP_AMBIGUOUS_FACTOR = 1.5
+#: v2 look-ahead (s) beyond the model's 6 s horizon where the recording has the tracks
+LOOKAHEAD = 12.0
+
+
+def label_interactions_v2(positions: np.ndarray, mask: np.ndarray, sizes: np.ndarray, edges: np.ndarray,
+                          dt: float = 0.5, headings: Optional[np.ndarray] = None, horizon: float = 6.0,
+                          gap_window: float = GAP_WINDOW, ambiguous_factor: float = GAP_AMBIGUOUS_FACTOR,
+                          conflict_distance: float = 0.5, follow_angle: float = math.radians(30.0),
+                          tie_time: float = 0.05, min_path_length: float = 0.5,
+                          stop_speed: float = 1.0, stop_time: float = 1.5, stop_distance: float = 10.0,
+                          diagnostics: Optional[dict] = None) -> np.ndarray:
+    """Labels v2 of directed actor edges: ``Interaction`` of i towards j, or -1 (unlabelled).
+
+    positions (A, T, 2) map frame, index 0 = the current state, index k at time k*dt, over the
+    look-ahead window (``LOOKAHEAD`` = 12 s where the recording has the tracks: T = 1 + 24;
+    steps past the end of a track are masked); mask (A, T) bool; sizes (A, 2) (length, width);
+    edges (2, E); headings (A,) current yaw (rad) or None.  ``horizon`` (s): the model's horizon.
+
+    Rules, per unordered pair {i, j} (labels antisymmetric by construction), in this order:
+
+    0. An actor with fewer than two valid positions, or a self-edge: -1 (as v1).
+    1. Same-lane following -> IGNORING: v1's rule 4 (one starts inside the other's corridor,
+       headings at the conflict points within ``follow_angle``), or, with ``headings``, now: the
+       two yaws within ``follow_angle`` and one actor ahead of the other with a lateral offset
+       (in the rear actor's frame) within the corridor tolerance (mean width) -- a follower
+       behind a leader that then turns is IGNORING too.
+    2. Stop before the conflict point -> YIELDING: j *waits* (speed below ``stop_speed`` for at
+       least ``stop_time``, the wait starting within ``horizon``) and, while it waits, i's path
+       crosses the ray of ``stop_distance`` metres ahead of j's waiting position (j's heading
+       there), within the tolerance, at a heading more than ``follow_angle`` from j's (a crossing
+       or merging path, not a leader on j's lane): (i, j) GOING, (j, i) YIELDING -- even when j
+       never enters i's path inside the window (a car that waits before a crossing for the whole
+       horizon).  Unless the paths conflict with j arriving first inside the gap window; both
+       actors waiting for each other -> -1.
+    3. Conflict: the two paths come within ``conflict_distance`` (0.5 m: the centrelines cross or
+       merge; v1 used the mean width, so a car creeping to 1.5 m short of a crossing path was in
+       conflict).  Arrival times t_i, t_j as v1's rule 3 (entry into the other's corridor of
+       half-width = mean width), over the look-ahead window; gap = |t_i - t_j|:
+       * the first arrival after ``horizon``: -1 when gap <= ``ambiguous_factor`` * window (an
+         interaction beyond the model's horizon), else IGNORING;
+       * gap <= ``tie_time``: -1 (simultaneous; who goes is not defined);
+       * gap <= ``gap_window``: the first to arrive GOES, the other YIELDS;
+       * gap <= ``ambiguous_factor`` * window: -1;  longer: IGNORING (the two use the same road
+         space in turn, not an interaction).
+    4. Near miss: the paths come within the mean width but not within ``conflict_distance``:
+       IGNORING when one of them stands still (path shorter than ``min_path_length``: passing a
+       standing vehicle) or gap > window, else -1.
+    5. Otherwise IGNORING.
+
+    Why a window of 2 s (``python -m tgn_ros.dataset_report compare-labels``, six training bags
+    of six networks, 276 samples): the gaps of conflicting, non-following pairs set in sharply at
+    2 s and peak at 2.5 - 3 s -- the headway at which vehicles pass the same point one after
+    another (a queue discharging into a merge, turning traffic slotting in behind), which is
+    "using the same road space in turn"; only 3 % of the conflicts where the later actor gave way
+    and 18 % of the others have a gap under 2 s, and these are the close crossings.  v1's
+    positives sit in the headway peak (median 2.75 s, 38 % over 3 s).  The 2 - 3 s band, where
+    both kinds mix, is unlabelled; a real yield with a longer gap (the later actor waits) is found
+    by the stop rule (rule 2) instead of the gap.
+
+    ``diagnostics``: a dict to fill with per-edge (E,) arrays: ``gap`` (s, inf without a corridor
+    entry), ``first`` (first arrival, s), ``conflict`` (rule 3), ``near`` (corridor entry, v1's
+    conflict), ``following``, ``waits`` (E, 2) (rule 2: i waits, j waits) and ``later_gave_way``
+    (the later of the two slowed below half its current speed, or below ``stop_speed``, before it
+    arrived).
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    msk = np.asarray(mask, dtype=bool)
+    edg = np.asarray(edges)
+    # v1 analysis on the look-ahead window: corridor entry times (mean-width tolerance), following
+    lab_w, t_w = analyse_pairs(pos, msk, sizes, edges, dt, None, follow_angle, tie_time, min_path_length, 1.0)
+    if not (math.isfinite(conflict_distance) and conflict_distance >= 0):
+        raise ValueError(f"label_interactions_v2: conflict_distance must be finite and >= 0, got {conflict_distance!r}")
+    for name, val in (("gap_window", gap_window), ("ambiguous_factor", ambiguous_factor), ("horizon", horizon),
+                      ("stop_speed", stop_speed), ("stop_time", stop_time), ("stop_distance", stop_distance)):
+        if not (math.isfinite(val) and val > 0):
+            raise ValueError(f"label_interactions_v2: {name} must be finite and > 0, got {val!r}")
+    e_n = edg.shape[1]
+    out = np.full((e_n,), -1, np.int64)
+    if e_n == 0 or pos.shape[1] < 2:
+        return out
+    _, t_c = analyse_pairs(pos, msk, sizes, edges, dt, conflict_distance, follow_angle, tie_time, min_path_length, 1.0)
+    a_n = pos.shape[0]
+    siz = np.asarray(sizes, np.float64)
+    edg = edg.astype(np.int64)
+    i_e, j_e = edg
+    usable = lab_w >= 0
+    t_i, t_j = t_w[:, 0], t_w[:, 1]
+    near = np.isfinite(t_i) & np.isfinite(t_j)
+    gap = np.where(near, np.abs(t_i - t_j), np.inf)
+    first = np.where(near, np.minimum(t_i, t_j), np.inf)
+    order_lab = np.where(t_i < t_j, _GO, _YLD)  # i towards j when i arrives first
+    following = near & (lab_w == _IGN) & (gap > tie_time)  # v1 rule 4 (ties are not following)
+    tight = np.isfinite(t_c[:, 0]) & np.isfinite(t_c[:, 1])
+    tol = 0.5 * (siz[i_e, 1] + siz[j_e, 1])
+
+    valid = msk & np.all(np.isfinite(pos), axis=2)
+    if headings is not None:
+        yaw = np.asarray(headings, np.float64).reshape(a_n)
+        following |= _same_lane_now(pos[:, 0], valid[:, 0], yaw, i_e, j_e, tol, follow_angle)
+    else:
+        yaw = None
+    waits = _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_time, stop_distance,
+                       follow_angle, min_path_length)  # (E, 2): i waits for j, j waits for i
+
+    win, amb = float(gap_window), float(gap_window) * float(ambiguous_factor)
+    lab = np.full((e_n,), _IGN, np.int64)
+    # 4. near miss
+    still = _path_length(pos, valid) < min_path_length
+    nm = near & ~tight & ~(still[i_e] | still[j_e]) & (gap <= win)
+    lab[nm] = -1
+    # 3. conflict
+    c = tight & near
+    lab[c & (gap <= amb)] = -1
+    ordered = c & (gap <= win) & (gap > tie_time) & (first <= horizon)
+    lab[ordered] = order_lab[ordered]
+    # 2. stop before the conflict point (over a conflict unless the waiting actor went first)
+    j_waits, i_waits = waits[:, 1], waits[:, 0]
+    went_first_i = c & (gap <= win) & (t_i < t_j)  # i arrived first: it did not wait for j
+    went_first_j = c & (gap <= win) & (t_j < t_i)
+    sj = j_waits & ~i_waits & ~went_first_j
+    si = i_waits & ~j_waits & ~went_first_i
+    lab[sj] = _GO
+    lab[si] = _YLD
+    lab[i_waits & j_waits] = -1
+    # 1. following; 0. unusable
+    lab[following] = _IGN
+    lab[~usable] = -1
+    out[:] = lab
+    if diagnostics is not None:
+        diagnostics.update(gap=gap, first=first, conflict=c, near=near, following=following, waits=waits,
+                           later_gave_way=_later_gave_way(pos, valid, i_e, j_e, t_i, t_j, dt, stop_speed))
+    return out
+
+
+def _later_gave_way(pos, valid, i_e, j_e, t_i, t_j, dt, stop_speed):
+    """(E,) the later-arriving actor slowed below max(stop_speed, half its current speed) before it arrived."""
+    step = np.hypot(*np.diff(pos, axis=1).transpose(2, 0, 1)) / float(dt)  # (A, T - 1)
+    ok = valid[:, 1:] & valid[:, :-1]
+    spd = np.where(ok, step, np.nan)
+    v0 = spd[:, 0]
+    later = np.where(t_i > t_j, i_e, j_e)
+    t_late = np.where(t_i > t_j, t_i, t_j)
+    out = np.zeros(len(i_e), bool)
+    fin = np.isfinite(t_late)
+    k_end = np.where(fin, np.floor(np.where(fin, t_late, 0.0) / float(dt)).astype(np.int64), 0)
+    cols = np.arange(spd.shape[1])[None, :]
+    before = cols < k_end[:, None]
+    s_l = spd[later]
+    lim = np.maximum(stop_speed, 0.5 * np.nan_to_num(v0[later], nan=0.0))[:, None]
+    with np.errstate(invalid="ignore"):
+        out = fin & np.any(before & (s_l < lim), axis=1)
+    return out
+
+
+def _path_length(pos, valid):
+    """(A,) length of the polyline through the valid positions."""
+    out = np.zeros(pos.shape[0])
+    for a in range(pos.shape[0]):
+        p = pos[a, valid[a]]
+        if len(p) >= 2:
+            out[a] = float(np.hypot(*np.diff(p, axis=0).T).sum())
+    return out
+
+
+def _same_lane_now(cur, cur_valid, yaw, i_e, j_e, tol, follow_angle):
+    """(E,) True where i and j are now in the same lane, one ahead of the other (rule 1)."""
+    d = cur[j_e] - cur[i_e]
+    dh = np.abs((yaw[i_e] - yaw[j_e] + np.pi) % (2 * np.pi) - np.pi)
+    c, s = np.cos(yaw[i_e]), np.sin(yaw[i_e])
+    lat = np.abs(-d[:, 0] * s + d[:, 1] * c)  # lateral offset in i's frame (j ahead or behind)
+    ok = cur_valid[i_e] & cur_valid[j_e] & np.all(np.isfinite(d), axis=1) & np.isfinite(dh)
+    return ok & (dh <= follow_angle) & (lat <= tol) & (i_e != j_e)
+
+
+def _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_time, stop_distance,
+               follow_angle, min_path_length):
+    """(E, 2) bool: [e, 0] i waits before j's path while j passes; [e, 1] j waits for i (rule 2)."""
+    e_n = len(i_e)
+    out = np.zeros((e_n, 2), bool)
+    a_n, t_n = valid.shape
+    waits = {}
+    for a in range(a_n):
+        w = _wait_of(pos[a], valid[a], None if yaw is None else yaw[a], dt, horizon, stop_speed, stop_time)
+        if w is not None:
+            waits[a] = w
+    if not waits:
+        return out
+    times = np.arange(t_n) * float(dt)
+    for a, (p_w, h_w, t_s, t_e) in waits.items():
+        r0 = p_w
+        rd = stop_distance * np.array([math.cos(h_w), math.sin(h_w)])
+        for col, waiter, other in ((0, i_e, j_e), (1, j_e, i_e)):
+            sel = np.flatnonzero(waiter == a)
+            if not len(sel):
+                continue
+            for e in sel:
+                b = int(other[e])
+                if b == a:
+                    continue
+                vb = valid[b]
+                pb, tb = pos[b, vb], times[vb]
+                if len(pb) < 2:
+                    continue
+                seg = pb[1:] - pb[:-1]
+                sl = np.hypot(seg[:, 0], seg[:, 1])
+                moving = sl > 1e-6
+                if not moving.any() or sl.sum() < min_path_length:
+                    continue
+                k = len(seg)
+                dist, sa, sb = segment_distance(np.repeat(r0[None], k, 0), np.repeat(rd[None], k, 0),
+                                                 pb[:-1], seg)
+                t_hit = tb[:-1] + sb * (tb[1:] - tb[:-1])
+                hb = np.arctan2(seg[:, 1], seg[:, 0])
+                dh = np.abs((hb - h_w + np.pi) % (2 * np.pi) - np.pi)
+                hit = moving & (dist <= tol[e]) & (t_hit >= t_s) & (t_hit <= t_e) & (dh > follow_angle)
+                out[e, col] = bool(hit.any())
+    return out
+
+
+def _wait_of(p, v, yaw, dt, horizon, stop_speed, stop_time):
+    """(wait position (2,), heading, start s, end s) of the longest wait starting within
+    ``horizon``, or None (rule 2)."""
+    idx = np.flatnonzero(v)
+    if len(idx) < 2:
+        return None
+    pts = p[idx]
+    t = idx * float(dt)
+    step = np.hypot(*np.diff(pts, axis=0).T)
+    spd = step / np.maximum(np.diff(t), 1e-9)
+    slow = spd < stop_speed
+    best = None
+    k = 0
+    while k < len(slow):
+        if not slow[k]:
+            k += 1
+            continue
+        m = k
+        while m < len(slow) and slow[m]:
+            m += 1
+        t_s, t_e = t[k], t[m]
+        if t_e - t_s >= stop_time and t_s <= horizon and (best is None or t_e - t_s > best[3] - best[2]):
+            best = (k, m, t_s, t_e)
+        k = m
+    if best is None:
+        return None
+    k, _, t_s, t_e = best
+    p_w = pts[k]
+    # heading at the wait: chord of the last 2 m driven before it, else the current yaw
+    back = np.cumsum(np.concatenate([[0.0], step[:k][::-1]]))
+    if back[-1] >= 2.0:
+        q = pts[:k + 1][::-1][int(np.searchsorted(back, 2.0))]
+        h = math.atan2(p_w[1] - q[1], p_w[0] - q[0])
+    elif yaw is not None and math.isfinite(float(yaw)):
+        h = float(yaw)
+    else:
+        return None
+    return p_w, h, t_s, t_e
+
+
+def label_version_interactions(version: str, positions, mask, sizes, edges, dt: float = 0.5,
+                               headings=None, horizon_steps: int = 12) -> np.ndarray:
+    """Labels of ``version`` ("v1" | "v2"): v1 on the first ``1 + horizon_steps`` positions, v2
+    on all of them (the look-ahead window) with ``headings``."""
+    if version == "v1":
+        return label_interactions(np.asarray(positions)[:, :1 + horizon_steps], np.asarray(mask)[:, :1 + horizon_steps],
+                                  sizes, edges, dt=dt)
+    if version == "v2":
+        return label_interactions_v2(positions, mask, sizes, edges, dt=dt, headings=headings,
+                                     horizon=horizon_steps * dt)
+    raise ValueError(f"label version must be one of {LABEL_VERSIONS}, got {version!r}")

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from tgn_ros import counterfactual as cf
+from tgn_ros.counterfactual_specs import parse_force, parse_light
 from tgn_ros.types import Interaction, LightState, NodeType
 
 pytest.importorskip("msg_adapters.scenario")
@@ -72,19 +73,19 @@ def _edge(batch, a, b):
 
 # ------------------------------------------------------------------------------ parsing
 def test_parse_force_and_light():
-    assert cf.parse_force("4:yield:2") == ("4", Interaction.YIELDING, "2")
-    assert cf.parse_force(" 4:GO:2 ") == ("4", Interaction.GOING, "2")
-    assert cf.parse_force("4:Ignore:2") == ("4", Interaction.IGNORING, "2")
-    assert cf.parse_force("veh:1:yields:veh:2") == ("veh:1", Interaction.YIELDING, "veh:2")
-    assert cf.parse_light("3:green") == (3, LightState.GREEN)
-    assert cf.parse_light("element:12:RED") == (12, LightState.RED)
-    assert cf.parse_light("7:Unknown") == (7, LightState.UNKNOWN)
+    assert parse_force("4:yield:2") == ("4", Interaction.YIELDING, "2")
+    assert parse_force(" 4:GO:2 ") == ("4", Interaction.GOING, "2")
+    assert parse_force("4:Ignore:2") == ("4", Interaction.IGNORING, "2")
+    assert parse_force("veh:1:yields:veh:2") == ("veh:1", Interaction.YIELDING, "veh:2")
+    assert parse_light("3:green") == (3, LightState.GREEN)
+    assert parse_light("element:12:RED") == (12, LightState.RED)
+    assert parse_light("7:Unknown") == (7, LightState.UNKNOWN)
     for bad in ("4:yeld:2", "4:yield", ":yield:2", "4:yield:", "4-yield-2", "4:yield:4", ""):
         with pytest.raises(ValueError, match="--force"):
-            cf.parse_force(bad)
+            parse_force(bad)
     for bad in ("3:blue", "x:green", "green", ":green", "3:"):
         with pytest.raises(ValueError, match="--light"):
-            cf.parse_light(bad)
+            parse_light(bad)
 
 
 # ------------------------------------------------------------------------------ forcing

@@ -13,19 +13,7 @@ re-run the model through its ``decode(..., edge_probs, node_type_override)`` met
   the encoder (a flipped light changes every embedding downstream, including the predicted
   interactions and the light head).
 
-Spec strings (``parse_force`` / ``parse_light``):
-
-* ``"A:yield:B"``  actor A yields to actor B: edge A -> B one-hot YIELDING, B -> A one-hot GOING
-  (``tgn_ros.model.tgn.force_interaction`` semantics, the autolabeler's convention: ``l_ij`` is
-  YIELDING when j reaches the conflict point first);
-* ``"A:go:B"``     A goes ahead of B (A -> B GOING, B -> A YIELDING);
-* ``"A:ignore:B"`` both edges IGNORING.
-  A and B are track ids as in ``GraphBatch.node_ids`` (they may themselves contain ``:``; the
-  kind is the last ``:yield:`` / ``:go:`` / ``:ignore:`` token).  Kinds are case-insensitive;
-  ``yields`` / ``goes`` / ``ignores`` are accepted too.
-* ``"ID:green"``   map traffic-light id (int, optionally written ``element:ID``) and a state
-  RED / YELLOW / GREEN / UNKNOWN (case-insensitive); the light's node becomes the matching
-  light node type (UNKNOWN hides it: the light head then infers it).
+Spec strings (``"A:yield:B"``, ``"ID:green"``) and their parsing: ``tgn_ros.counterfactual_specs``.
 
 Order of the perturbation in ``counterfactual``: light flips first (one ``decode`` with the type
 override gives the model's own edge probabilities *for the flipped scene*), then the forced pairs
@@ -54,13 +42,13 @@ from __future__ import annotations
 
 import itertools
 import math
-import re
 from dataclasses import dataclass, field
 from typing import Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
 
+from .counterfactual_specs import KIND_WORDS, ForceSpec, LightSpec, as_forces, as_lights
 from .graph_batch import GraphBatch
 from .model.postprocess import to_predictions
 from .model.tgn import force_interaction
@@ -68,75 +56,10 @@ from .predictions import Predictions
 from .predictor import run_model
 from .types import Interaction, LightState, NodeType, element_node_type, ElementKind
 
-ForceSpec = Tuple[str, Interaction, str]
-LightSpec = Tuple[int, LightState]
-
-_KINDS = {"yield": Interaction.YIELDING, "yields": Interaction.YIELDING,
-          "go": Interaction.GOING, "goes": Interaction.GOING,
-          "ignore": Interaction.IGNORING, "ignores": Interaction.IGNORING}
-_FORCE_RE = re.compile(r"^(.+):(yields?|go(?:es)?|ignores?):(.+)$", re.IGNORECASE)
 _CONVERSE = {Interaction.IGNORING: Interaction.IGNORING, Interaction.GOING: Interaction.YIELDING,
              Interaction.YIELDING: Interaction.GOING}
-_WORD = {Interaction.YIELDING: "yield", Interaction.GOING: "go", Interaction.IGNORING: "ignore"}
 _LIGHT_TYPES = (NodeType.RED_LIGHT, NodeType.GREEN_LIGHT, NodeType.YELLOW_LIGHT, NodeType.UNKNOWN_LIGHT)
 MAX_ENUMERATED_EDGES = 10  # 3**10 = 59049 assignments
-
-
-# ------------------------------------------------------------------------------ parsing
-def parse_force(spec: str) -> ForceSpec:
-    """``'A:yield:B'`` -> ``('A', Interaction.YIELDING, 'B')`` (label of edge A -> B).
-
-    ``go`` -> GOING, ``ignore`` -> IGNORING.  Raises ValueError naming the spec for bad syntax.
-    """
-    text = str(spec).strip()
-    m = _FORCE_RE.match(text)
-    if not m or not m.group(1).strip() or not m.group(3).strip():
-        raise ValueError(f"bad --force spec {spec!r}: expected 'A:yield:B', 'A:go:B' or 'A:ignore:B' "
-                         "(A, B = actor track ids)")
-    src, kind, dst = m.group(1).strip(), m.group(2).lower(), m.group(3).strip()
-    if src == dst:
-        raise ValueError(f"bad --force spec {spec!r}: an actor cannot interact with itself")
-    return src, _KINDS[kind], dst
-
-
-def parse_light(spec: str) -> LightSpec:
-    """``'3:green'`` (or ``'element:3:GREEN'``) -> ``(3, LightState.GREEN)``; ValueError if bad."""
-    text = str(spec).strip()
-    head, sep, state = text.rpartition(":")
-    if not sep or not head:
-        raise ValueError(f"bad --light spec {spec!r}: expected 'ID:STATE' with STATE red/yellow/green/unknown")
-    if head.lower().startswith("element:"):
-        head = head[len("element:"):]
-    try:
-        light_id = int(head)
-    except ValueError:
-        raise ValueError(f"bad --light spec {spec!r}: light id {head!r} is not an integer map id") from None
-    try:
-        return light_id, LightState.parse(state)
-    except ValueError as exc:
-        raise ValueError(f"bad --light spec {spec!r}: {exc}") from None
-
-
-def _as_forces(forces: Iterable[Union[str, ForceSpec]]) -> List[ForceSpec]:
-    out = []
-    for f in forces or ():
-        if isinstance(f, str):
-            out.append(parse_force(f))
-        else:
-            src, kind, dst = f
-            out.append((str(src), Interaction(int(kind)), str(dst)))
-    return out
-
-
-def _as_lights(lights: Iterable[Union[str, LightSpec]]) -> List[LightSpec]:
-    out = []
-    for item in lights or ():
-        if isinstance(item, str):
-            out.append(parse_light(item))
-        else:
-            lid, state = item
-            out.append((int(lid), LightState(int(state))))
-    return out
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -196,7 +119,7 @@ def apply_overrides(batch: GraphBatch, base_outputs, forces: Iterable[Union[str,
     pairs without an edge and contradictory forces.
     """
     _check_batch(batch)
-    forces_p, lights_p = _as_forces(forces), _as_lights(lights)
+    forces_p, lights_p = as_forces(forces), as_lights(lights)
     probs = base_outputs["edge_probs"]
     probs = probs.detach().clone().to(torch.float32) if isinstance(probs, torch.Tensor) \
         else torch.as_tensor(np.asarray(probs), dtype=torch.float32).clone()
@@ -210,7 +133,7 @@ def apply_overrides(batch: GraphBatch, base_outputs, forces: Iterable[Union[str,
         for a in (src, dst):
             if a not in actors:
                 what = "is a traffic element, not an actor" if a in elements else "is not an actor in the graph"
-                raise ValueError(f"--force {src}:{_WORD[kind]}:{dst}: {a!r} {what} at this time "
+                raise ValueError(f"--force {src}:{KIND_WORDS[kind]}:{dst}: {a!r} {what} at this time "
                                  f"(actors: {', '.join(sorted(actors, key=lambda s: (len(s), s))) or 'none'})")
         key, label = ((src, dst), kind) if src < dst else ((dst, src), _CONVERSE[kind])
         if seen.get(key, label) != label:
@@ -219,7 +142,7 @@ def apply_overrides(batch: GraphBatch, base_outputs, forces: Iterable[Union[str,
         i, j = actors[src], actors[dst]
         fwd, back = _edge_rows(batch, i, j)
         if len(fwd) == 0 or len(back) == 0:
-            raise ValueError(f"--force {src}:{_WORD[kind]}:{dst}: the graph has no edge "
+            raise ValueError(f"--force {src}:{KIND_WORDS[kind]}:{dst}: the graph has no edge "
                              f"{src} -> {dst} and {dst} -> {src} to force")
         probs = force_interaction(edge_index, probs, i, j, int(kind))
     override = torch.full((batch.num_nodes,), -1, dtype=torch.int64)
@@ -261,7 +184,7 @@ def counterfactual_outputs(model, batch: GraphBatch, forces: Iterable[Union[str,
     docstring for the order: lights, then forces over the flipped scene's edge probabilities)."""
     _check_batch(batch)
     _check_decode(model)
-    forces_p, lights_p = _as_forces(forces), _as_lights(lights)
+    forces_p, lights_p = as_forces(forces), as_lights(lights)
     tensors = batch.to_tensors()
     base_out = run_model(model, tensors)
     # validate everything before the second run (clear errors first)
@@ -383,7 +306,7 @@ def joint_assignments(model, batch: GraphBatch, top_k: int = 5, max_edges: int =
         raise ValueError(f"max_edges must be 0..{MAX_ENUMERATED_EDGES} (3**max_edges assignments), got {max_edges}")
     _check_batch(batch)
     _check_decode(model)
-    forces_p, lights_p = _as_forces(forces), _as_lights(lights)
+    forces_p, lights_p = as_forces(forces), as_lights(lights)
     tensors = batch.to_tensors()
     _, override = apply_overrides(batch, {"edge_probs": torch.zeros((batch.num_edges, 3))}, forces_p, lights_p)
     base_out = run_model(model, tensors, None, override if lights_p else None)
@@ -413,20 +336,3 @@ def joint_assignments(model, batch: GraphBatch, top_k: int = 5, max_edges: int =
         outputs = run_model(model, tensors, p, override if lights_p else None)
         out.append(JointAssignment(float(mass), assignment, _predictions(batch, outputs, model, frame_id, lights_p)))
     return out
-
-
-def describe_assignment(assignment: Dict[Tuple[str, str], Interaction]) -> List[str]:
-    """Readable lines, one per pair: ``'2 yields to 4'`` / ``'1 and 3 ignore each other'``."""
-    lines, done = [], set()
-    for (a, b), label in assignment.items():
-        key = frozenset((a, b))
-        if key in done:
-            continue
-        done.add(key)
-        if label == Interaction.YIELDING:
-            lines.append(f"{a} yields to {b}")
-        elif label == Interaction.GOING:
-            lines.append(f"{b} yields to {a}")
-        else:
-            lines.append(f"{a} and {b} ignore each other")
-    return lines

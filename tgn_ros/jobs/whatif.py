@@ -44,7 +44,8 @@ import torch
 from msg_adapters.bag import BagReadError
 from msg_adapters.scenario import read_scenario
 from tgn_ros import counterfactual as cf
-from tgn_ros.counterfactual import describe_assignment, displacement
+from tgn_ros.counterfactual import displacement
+from tgn_ros.counterfactual_specs import describe_assignment, parse_force, parse_light
 from tgn_ros.jobs.replay import read_info, resolve_map
 from tgn_ros.map_format import MapFormatError
 from tgn_ros.model.export import ModelLoadError, load_model
@@ -173,8 +174,8 @@ def _run(args) -> int:
     if args.enumerate < 0:
         raise WhatifError(f"--enumerate must be >= 0, got {args.enumerate}")
     try:  # spec syntax first: fail before any file is read
-        forces = [cf.parse_force(s) for s in args.force]
-        lights = [cf.parse_light(s) for s in args.light]
+        forces = [parse_force(s) for s in args.force]
+        lights = [parse_light(s) for s in args.light]
     except ValueError as exc:
         raise WhatifError(str(exc)) from None
     if not os.path.isfile(args.bag):
@@ -219,7 +220,7 @@ def _run(args) -> int:
         print(f"top-{len(joint)} joint interaction assignments ({n_pairs} uncertain actor pairs enumerated, "
               f"{3 ** n_pairs} assignments; masses assume independent pairs):")
         for n, ja in enumerate(joint):
-            lines = cf.describe_assignment(ja.assignment) or ["(no uncertain pair)"]
+            lines = describe_assignment(ja.assignment) or ["(no uncertain pair)"]
             print(f"  #{n + 1} mass {ja.probability:.4f}: " + "; ".join(lines))
         print(f"  total mass of the top {len(joint)}: {sum(j.probability for j in joint):.4f}")
         jpath = args.enumerate_out or os.path.splitext(args.out)[0] + "_joint.png"

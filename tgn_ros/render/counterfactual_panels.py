@@ -15,7 +15,7 @@ from typing import Dict, Sequence, Set, Tuple
 
 import numpy as np
 
-from ..counterfactual import describe_assignment
+from ..counterfactual_specs import describe_assignment
 from ..types import Interaction
 from .backend import pyplot
 

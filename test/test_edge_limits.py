@@ -93,7 +93,8 @@ def test_builder_limits_equal_filtering_the_full_graph():
 
 def test_dataset_serves_limits_of_a_model(tmp_path):
     """A dataset built with all pairs serves a model's limits exactly; a limited one refuses others."""
-    from tgn_ros.dataset import GraphDataset, pack_sample, write_shard
+    from tgn_ros.dataset import GraphDataset
+    from tgn_ros.dataset_shards import pack_sample, write_shard
     import json
 
     m, snap = _scene()

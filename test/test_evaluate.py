@@ -139,7 +139,7 @@ def _with_pair_labels(src, dst):
     ci recording has hardly any interactions; calibration needs some to fit on)."""
     import shutil
 
-    from tgn_ros.dataset import read_shard, write_shard
+    from tgn_ros.dataset_shards import read_shard, write_shard
 
     dst.mkdir()
     shutil.copy(src / "manifest.json", dst / "manifest.json")

@@ -19,7 +19,7 @@ class _Payload:
 
 
 def test_shards_round_trip_and_a_shard_naming_a_function_is_refused(tmp_path):
-    from tgn_ros.dataset import SHARD_FORMAT, read_shard, write_shard
+    from tgn_ros.dataset_shards import SHARD_FORMAT, read_shard, write_shard
 
     samples = [{"node_poses": np.arange(6, dtype=np.float32).reshape(2, 3), "node_ids": ["1", "element:2"],
                 "stamp": 3.5, "raster_shape": (1, 2, 2), "is_actor": np.array([True, False])}]

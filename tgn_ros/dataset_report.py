@@ -26,7 +26,8 @@ import numpy as np
 from .autolabel import conflict_times
 from .autolabel_v2 import GAP_WINDOW, label_interactions_v2
 from .config import PipelineConfig, RasterSpec
-from .dataset import build_scenario_samples, lookahead_paths, read_shard
+from .dataset import build_scenario_samples, lookahead_paths
+from .dataset_shards import read_shard
 from .render.backend import pyplot
 from .render.dataset_samples import render_dataset_sample, render_label_examples
 from .types import INTERACTION_NAMES, LIGHT_CLASS_NAMES

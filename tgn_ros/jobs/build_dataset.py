@@ -59,7 +59,8 @@ def _build_one(bag: str, out_dir: str, config_dict: Dict, stride: float, labels:
     import numpy as np
 
     from msg_adapters.scenario import read_scenario
-    from ..dataset import build_scenario_samples, pack_sample, write_shard
+    from ..dataset import build_scenario_samples
+    from ..dataset_shards import pack_sample, write_shard
 
     config = PipelineConfig.from_dict(config_dict)
     t0 = time.perf_counter()

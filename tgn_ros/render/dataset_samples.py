@@ -8,7 +8,7 @@ from typing import Dict
 import numpy as np
 
 from ..config import MAP_CHANNELS
-from ..dataset import unpack_sample
+from ..dataset_shards import unpack_sample
 from ..map_format import load_map
 from .backend import pyplot
 
@@ -27,7 +27,7 @@ def _colour_raster(r: np.ndarray) -> np.ndarray:
 
 
 def render_dataset_sample(sample: Dict[str, object], map_path: str, out_png: str, title: str = "") -> None:
-    """A packed dataset sample (``tgn_ros.dataset.pack_sample``) into ``out_png``: the scene
+    """A packed dataset sample (``tgn_ros.dataset_shards.pack_sample``) into ``out_png``: the scene
     (lanes of ``map_path`` when it exists, true futures, GOING / YIELDING edges, elements) and
     the rasters of two actors (labelled ones first)."""
     plt = pyplot()

@@ -1,5 +1,4 @@
-"""``tgn_node``: TrafficGraphNet prediction as a ROS 2 node (the only module importing rclpy), and
-``SimTimeSession``, the node on simulated time for ``tgn replay``, ``tgn bench-node`` and tests.
+"""``TgnNode``: TrafficGraphNet prediction as a ROS 2 node (``tgn_node``).
 
 Topics (relative to the node name, default ``/tgn_node/...``):
 
@@ -31,70 +30,53 @@ arrive as CDR bytes).  Non-finite outputs are dropped and counted by the Predict
 more than ``max_stamp_skew``, when no actor is left although objects arrive, and while
 ``cycle_budget`` holds the actor cap down.  QoS events (``qos.*``) are counted and logged.  A cycle
 that raises is logged and counted (``cycle_errors``); the next cycle runs.  A missing or invalid
-model / map file is fatal: ``TgnNode`` raises ``StartupError`` naming the file, ``main`` exits 1.
+model / map file is fatal: ``TgnNode`` raises ``StartupError`` naming the file
+(``tgn_ros.node.startup``), ``main`` (``tgn_ros.node.entry``) exits 1.
 
 The node is wiring: parameters (``tgn_ros.node_params``), subscriptions that decode inputs
-(``msg_adapters``) into the ``Predictor`` (``tgn_ros.predictor``: inputs, graph, model, output
-checks), the encoders of the outputs and ``/diagnostics`` (``tgn_ros.cycle_report``).  Replay
-(``tgn_ros.jobs.replay``) uses this same class through ``SimTimeSession`` (below): it
+(``msg_adapters``; the callbacks: ``tgn_ros.node.input_callbacks``) into the ``Predictor``
+(``tgn_ros.predictor``: inputs, graph, model, output checks), the encoders of the outputs and
+``/diagnostics`` (``tgn_ros.cycle_report``).  Replay (``tgn_ros.jobs.replay``) uses this same
+class through ``SimTimeSession`` (``tgn_ros.node.sim_time``): it
 constructs it with ``start_timer=False``, feeds messages through ``on_objects`` /
 ``on_traffic_lights`` (the subscription callbacks) and calls ``run_cycle`` at each cycle boundary
 of simulated time.
 """
 from __future__ import annotations
 
-import os
-import re
-import sys
 import threading
 import time
 import traceback
 from collections import Counter
 from typing import Callable, Dict, List, Optional
 
-import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks, UnsupportedEventTypeError
-from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_policy_name_from_kind
-from rclpy.serialization import deserialize_message
-from rclpy.signals import SignalHandlerOptions
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from msg_adapters.autoware_outputs import live_objects, remember_objects
-from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, Clock, DiagnosticArray, MarkerArray,
+from msg_adapters.autoware_outputs import live_objects
+from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, DiagnosticArray, MarkerArray,
                                      MultiDOFJointTrajectory, PredictedObjects, SetParametersResult)
-from msg_adapters.objects import marker_array_length, object_count
 from msg_adapters.outputs import LEVEL_ERROR, encode_diagnostics
 from msg_adapters.parameters import parameter_descriptor
-from msg_adapters.stamps import ns_to_seconds, ns_to_time
+from msg_adapters.stamps import ns_to_seconds
 
-from .allocator import freeze_startup_objects, keep_freed_memory
-from .cycle_report import (CycleResult, actor_cap_warning, cycle_status, cycle_values, input_warnings,
-                           next_actor_cap, non_finite_warning)
-from .map_format import MapData, MapFormatError, load_map
-from .model.export import ModelLoadError, load_model
-from .model.onnx_runtime import load_onnx_model, onnx_model_path
-from .node_io import decode_lights, decode_objects, decode_warnings, encode_outputs, stamp_lag
-from .node_params import (PARAMS, RUNTIME_PARAMS, fallback_spec, graph_config, input_bounds, invalid_choice,
-                          startup_overrides)
-from .paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path  # noqa: F401 (re-exported)
-from .predictions import drop_non_finite  # noqa: F401 (re-exported)
-from .predictor import Predictor
+from ..cycle_report import (CycleResult, actor_cap_warning, cycle_status, cycle_values, input_warnings,
+                            next_actor_cap, non_finite_warning)
+from ..node_io import encode_outputs
+from ..node_params import PARAMS, RUNTIME_PARAMS, fallback_spec, graph_config, input_bounds, invalid_choice
+from ..paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
+from .input_callbacks import WARN_THROTTLE_S, InputCallbacks
+from .startup import StartupError, load_map_file, load_predictor
 
 NODE_NAME = "tgn_node"
-WARN_THROTTLE_S = 5.0
 
 
-class StartupError(RuntimeError):
-    """The node cannot start (bad model / map file or parameter); the message names the cause."""
-
-
-class TgnNode(Node):
+class TgnNode(InputCallbacks, Node):
     """The prediction node.  ``kwargs`` go to ``rclpy.node.Node`` (``context``,
     ``parameter_overrides``, ``cli_args``, ``namespace``, ...).
 
@@ -145,8 +127,8 @@ class TgnNode(Node):
         model_path = prm["model_path"] or package_data_path(DEFAULT_MODEL)
         map_path = prm["map_path"] or package_data_path(DEFAULT_MAP)
         self.model_path, self.map_path = model_path, map_path
-        self.map = self._load_map(map_path)
-        self.predictor = self._load_predictor(model_path)
+        self.map = load_map_file(map_path, self.fixed_frame)
+        self.predictor = load_predictor(model_path, self.map, self.params, self.fixed_frame)
         self.config = self.predictor.config
         self.element_positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in self.map.elements}
         self.light_ids = set(self.map.light_ids())
@@ -275,188 +257,6 @@ class TgnNode(Node):
                 self.predictor.configure(self.config)
         return None if self._actor_cap is None else actor_cap_warning(self._actor_cap, limit, budget)
 
-    def _input_subscription(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False):
-        """An input subscription whose incompatible-QoS / wrong-type / lost-message events are
-        counted (``qos.*`` in /diagnostics) and logged."""
-        def cb(kind):
-            return lambda info: self._on_input_qos_event(topic, kind, info)
-
-        kwargs = dict(incompatible_qos=cb("incompatible_qos"), incompatible_type=cb("incompatible_type"))
-        try:
-            events = SubscriptionEventCallbacks(message_lost=cb("messages_lost"), **kwargs)
-            return self.create_subscription(msg_type, topic, callback, qos, callback_group=self._input_group,
-                                            event_callbacks=events, raw=raw)
-        except UnsupportedEventTypeError:  # the RMW does not report lost messages
-            events = SubscriptionEventCallbacks(**kwargs)
-            return self.create_subscription(msg_type, topic, callback, qos, callback_group=self._input_group,
-                                            event_callbacks=events, raw=raw)
-
-    def _on_input_qos_event(self, topic: str, kind: str, info) -> None:
-        name = topic.rsplit("/", 1)[-1]
-        if kind == "messages_lost":
-            n = int(getattr(info, "total_count_change", 1))
-            with self._lock:
-                self._counts[f"qos.{name}.messages_lost"] += n
-            self.get_logger().warning(f"{topic}: {n} messages lost in DDS (total {info.total_count})",
-                                      throttle_duration_sec=WARN_THROTTLE_S)
-            return
-        with self._lock:
-            self._counts[f"qos.{name}.{kind}"] += 1
-        if kind == "incompatible_qos":
-            policy = qos_policy_name_from_kind(info.last_policy_kind)
-            self.get_logger().warning(
-                f"{topic}: a publisher offers QoS incompatible with this subscription ({policy}); nothing from it "
-                f"is received (inputs subscribe {self.params['qos_reliability']}, volatile)")
-        else:
-            self.get_logger().warning(f"{topic}: a publisher of another message type was found; nothing from it "
-                                      "is received")
-
-    def _on_output_incompatible_qos(self, info) -> None:
-        with self._lock:
-            self._counts["qos.output.incompatible_subscribers"] += 1
-        policy = qos_policy_name_from_kind(info.last_policy_kind)
-        hint = (" (set output_durability: transient_local for TRANSIENT_LOCAL subscribers)"
-                if policy == "DURABILITY" else "")
-        self.get_logger().warning(f"an output subscriber requests QoS this node does not offer ({policy}); it "
-                                  f"receives nothing{hint}")
-
-    def _load_map(self, path: str) -> MapData:
-        if os.path.isdir(path):
-            raise StartupError(f"map_path {path!r} is a directory, not a map file")
-        try:
-            m = load_map(path)
-        except MapFormatError as exc:
-            raise StartupError(f"cannot load map_path {path!r}: {exc}") from None
-        if m.frame_id and m.frame_id.lstrip("/") != self.fixed_frame.lstrip("/"):
-            raise StartupError(f"map file {path!r} is in frame {m.frame_id!r} but fixed_frame is "
-                               f"{self.fixed_frame!r} (no tf2 here: they must be the same)")
-        return m
-
-    def _load_predictor(self, path: str) -> Predictor:
-        if os.path.isdir(path):
-            raise StartupError(f"model_path {path!r} is a directory, not a model file")
-        try:
-            if self.params["inference_backend"] == "onnx":
-                model = load_onnx_model(onnx_model_path(path), threads=int(self.params["torch_threads"]))
-            else:
-                model = load_model(path)
-        except ModelLoadError as exc:
-            raise StartupError(f"cannot load model_path {path!r}: {exc}") from None
-        prm = self.params
-        predictor = Predictor(model, self.map, fixed_frame=self.fixed_frame,
-                              torch_threads=int(prm["torch_threads"]), node_bucket=int(prm["node_bucket"]),
-                              edge_bucket=int(prm["edge_bucket"]),
-                              map_encoder_precision=str(prm["map_encoder_precision"]),
-                              fallback=fallback_spec(prm), **startup_overrides(prm))
-        predictor.ego_id = prm["ego_id"] or None
-        return predictor
-
-    # ------------------------------------------------------------------ inputs
-    def now_sec(self) -> float:
-        return ns_to_seconds(self.get_clock().now().nanoseconds)
-
-    def _count_decode(self, kind: str, res) -> None:
-        for reason, n in res.drops.items():
-            self._counts[f"{kind}.decode.{reason}"] += n
-
-    def _log_decode(self, kind: str, res) -> None:
-        """Throttled warnings for one decoded message (wrong frames separately from the rest)."""
-        for line in decode_warnings(kind, res, self.fixed_frame):
-            self.get_logger().warning(line, throttle_duration_sec=WARN_THROTTLE_S)
-
-    def _reject_large(self, kind: str, n: int) -> bool:
-        """Count and log a message with more entries than allowed (True: rejected): objects
-        ``max_objects_per_message``; lights that or twice the map's light count, if more."""
-        limit = self.max_objects_per_message
-        if kind == "lights":
-            limit = max(limit, 2 * len(self.light_ids))
-        if n <= limit:
-            return False
-        with self._lock:
-            self._counts[f"{kind}.messages"] += 1
-            self._counts[f"{kind}.message_too_large"] += 1
-        self.get_logger().warning(f"{kind}: message with {n} entries rejected whole (more than {limit}, "
-                                  "max_objects_per_message)", throttle_duration_sec=WARN_THROTTLE_S)
-        return True
-
-    def _note_skew(self, kind: str, now: float, res) -> None:
-        """Skew of one message: node clock - its newest stamp (s; > 0: the input lags, < 0: it
-        leads).  The largest |skew| since the last cycle goes into its diagnostics; messages beyond
-        ``max_stamp_skew`` are counted as ``<kind>.stamp_skew``."""
-        lag = stamp_lag(now, res)
-        if lag is None:
-            return
-        with self._lock:
-            prev = self._skew.get(kind)
-            if prev is None or abs(lag) > abs(prev):
-                self._skew[kind] = lag
-            if abs(lag) > self.max_stamp_skew:
-                self._counts[f"{kind}.stamp_skew"] += 1
-
-    def _on_objects_raw(self, data: bytes) -> None:
-        """Raw (CDR) subscription callback of a MarkerArray ``~/input/objects``."""
-        try:
-            if self._reject_large("objects", marker_array_length(data)):
-                return
-            msg = deserialize_message(data, MarkerArray)
-        except Exception as exc:
-            self._input_error("objects", exc)
-            return
-        self.on_objects(msg)
-
-    def _on_lights_raw(self, data: bytes) -> None:
-        """Raw (CDR) subscription callback of ``~/input/traffic_lights``."""
-        try:
-            if self._reject_large("lights", marker_array_length(data)):
-                return
-            msg = deserialize_message(data, MarkerArray)
-        except Exception as exc:
-            self._input_error("lights", exc)
-            return
-        self.on_traffic_lights(msg)
-
-    def on_objects(self, msg) -> None:
-        """Subscription callback of ``~/input/objects`` (MarkerArray, Odometry, TrackedObjects or its CDR bytes)."""
-        try:
-            if not isinstance(msg, bytes) and self._reject_large("objects", object_count(msg)):
-                return
-            now = self.now_sec()
-            res = decode_objects(msg, self.objects_type, self.fixed_frame, now)
-            if self.objects_type == "autoware" and self._reject_large("objects", len(res.items)):
-                return
-            self._note_skew("objects", now, res)
-            with self._lock:
-                self._counts["objects.messages"] += 1
-                self._counts["objects.observations"] += len(res.observations)
-                self._count_decode("objects", res)
-                self.predictor.add_objects(res.items)
-                remember_objects(self._objects, res.items, getattr(res, "tracked", {}))
-            self._log_decode("objects", res)
-        except Exception as exc:  # never let one message kill the node
-            self._input_error("objects", exc)
-
-    def on_traffic_lights(self, msg) -> None:
-        """Subscription callback of ``~/input/traffic_lights`` (MarkerArray or TrafficLightGroupArray)."""
-        try:
-            if self._reject_large("lights", object_count(msg)):
-                return
-            now = self.now_sec()
-            res = decode_lights(msg, self.lights_type, self.light_ids, float(self.params["light_min_confidence"]),
-                                now)
-            self._note_skew("lights", now, res)
-            with self._lock:
-                self._counts["lights.messages"] += 1
-                self._count_decode("lights", res)
-                self.predictor.add_lights(res.lights)
-            self._log_decode("lights", res)
-        except Exception as exc:
-            self._input_error("lights", exc)
-
-    def _input_error(self, kind: str, exc: Exception) -> None:
-        with self._lock:
-            self._counts[f"{kind}.input_errors"] += 1
-        self.get_logger().error(f"{kind}: message could not be processed: {exc!r}",
-                                throttle_duration_sec=WARN_THROTTLE_S)
 
     # ------------------------------------------------------------------ cycle
     def _on_timer(self) -> None:
@@ -587,167 +387,4 @@ class TgnNode(Node):
             result.messages[self.pub_diagnostics.topic_name] = msg
         except Exception as exc:
             self.get_logger().error(f"diagnostics failed: {exc!r}", throttle_duration_sec=WARN_THROTTLE_S)
-
-
-def main(args=None) -> int:
-    """Entry point of ``tgn_node`` / ``python -m tgn_ros.node``: exit 0 on SIGINT, 1 on start-up errors."""
-    keep_freed_memory()  # before the first tensors: no page faults on each cycle's buffers
-    try:
-        rclpy.init(args=args)
-    except Exception as exc:  # bad --ros-args (e.g. a --params-file that is missing or not YAML)
-        reason = re.sub(r", at \S+:\d+", "", str(exc))  # rcl appends C source locations
-        rclpy.logging.get_logger(NODE_NAME).fatal(f"cannot start: {reason}")
-        return 1
-    node = None
-    rc = 0
-    try:
-        node = TgnNode()
-        freeze_startup_objects()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except StartupError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-        rc = 1
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
-
-
-class SimTimeSession:
-    """A ``TgnNode`` in a private rclpy context on simulated time (``tgn replay``, tests).
-
-    ``parameters``: node parameter overrides (``use_sim_time`` is forced True).  ``isolated``:
-    the context is created with ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` (restored right after
-    ``rclpy.init``), so nothing outside this process is discovered: no foreign ``/clock`` or
-    inputs can leak in, nothing leaks out.  ``timer``: start the node's cycle timer (realtime
-    replay) or leave it cancelled (deterministic replay calls ``cycle``).
-
-    Deterministic use: ``set_clock(t_ns)`` publishes ``rosgraph_msgs/Clock`` on ``/clock`` and
-    spins until the node clock reads exactly ``t_ns``; ``feed(topic, msg)`` calls the node's
-    subscription callback of that topic (the same code the DDS subscription runs); ``cycle()``
-    runs one cycle at the node clock.  Realtime use: ``spin_in_background()``, then
-    ``publish_clock`` / ``publish_input`` go over DDS and the node's timer fires on the sim clock.
-    """
-
-    def __init__(self, parameters: Optional[Dict[str, object]] = None, *, isolated: bool = True,
-                 timer: bool = False, domain_id: Optional[int] = None, node_name: str = NODE_NAME):
-        self.context = Context()
-        key = "ROS_AUTOMATIC_DISCOVERY_RANGE"
-        old = os.environ.get(key)
-        if isolated:
-            os.environ[key] = "OFF"
-        try:
-            rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-        finally:
-            if isolated:
-                if old is None:
-                    os.environ.pop(key, None)
-                else:
-                    os.environ[key] = old
-        self.node: Optional[TgnNode] = None
-        self.helper: Optional[Node] = None
-        self._thread: Optional[threading.Thread] = None
-        try:
-            params = dict(parameters or {})
-            params["use_sim_time"] = True
-            overrides = [Parameter(k, value=v) for k, v in params.items()]
-            self.node = TgnNode(node_name, context=self.context, parameter_overrides=overrides, start_timer=timer)
-            self.helper = Node(f"{node_name}_replay_driver", context=self.context)
-            self.clock_pub = self.helper.create_publisher(Clock, "/clock", 10)
-            self._input_pubs: Dict[str, object] = {}
-            self._callbacks = {self.node.objects_sub.topic_name: self.node.on_objects,
-                               self.node.lights_sub.topic_name: self.node.on_traffic_lights}
-            self._types = {self.node.objects_sub.topic_name: self.node.objects_sub.msg_type,
-                           self.node.lights_sub.topic_name: self.node.lights_sub.msg_type}
-            self.executor = (MultiThreadedExecutor(num_threads=2, context=self.context) if timer
-                             else SingleThreadedExecutor(context=self.context))
-            self.executor.add_node(self.node)
-            self.executor.add_node(self.helper)
-        except BaseException:
-            self.close()
-            raise
-
-    @property
-    def input_topics(self) -> Dict[str, type]:
-        """Resolved input topic -> message class the node expects there."""
-        return dict(self._types)
-
-    def now_ns(self) -> int:
-        return int(self.node.get_clock().now().nanoseconds)
-
-    def set_clock(self, t_ns: int, timeout: float = 5.0) -> None:
-        """Publish ``/clock`` = ``t_ns`` and spin until the node clock reads it (RuntimeError on timeout)."""
-        msg = Clock(clock=ns_to_time(int(t_ns)))
-        deadline = time.monotonic() + timeout
-        while self.now_ns() != int(t_ns):
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"node clock did not reach {t_ns} ns within {timeout} s (reads {self.now_ns()})")
-            self.clock_pub.publish(msg)
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def feed(self, topic: str, msg) -> None:
-        """Hand ``msg`` to the node's subscription callback of ``topic`` (KeyError if not an input)."""
-        self._callbacks[topic](msg)
-
-    def cycle(self) -> CycleResult:
-        return self.node.run_cycle()
-
-    # ---------------------------------------------------------------- realtime
-    def spin_in_background(self) -> None:
-        self._thread = threading.Thread(target=self._spin, name="tgn_replay_executor", daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except (ExternalShutdownException, KeyboardInterrupt):
-            pass
-        except Exception as exc:  # the context was shut down under us: nothing to spin any more
-            if self.context.ok():
-                raise
-            del exc
-
-    def publish_clock(self, t_ns: int) -> None:
-        self.clock_pub.publish(Clock(clock=ns_to_time(int(t_ns))))
-
-    def publish_input(self, topic: str, msg) -> None:
-        """Publish ``msg`` on the node's input ``topic`` over DDS (reliable, deep queue)."""
-        pub = self._input_pubs.get(topic)
-        if pub is None:
-            qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
-            pub = self._input_pubs[topic] = self.helper.create_publisher(self._types[topic], topic, qos)
-        pub.publish(msg)
-
-    def close(self) -> None:
-        """Stop spinning, destroy the nodes and shut the private context down (idempotent)."""
-        try:
-            if self.node is not None:
-                self.node.stop()
-            if getattr(self, "executor", None) is not None:
-                self.executor.shutdown(timeout_sec=5.0)
-            if self._thread is not None:
-                self._thread.join(timeout=5.0)
-            for n in (self.helper, self.node):
-                if n is not None:
-                    n.destroy_node()
-        finally:
-            self.helper = self.node = None
-            if self.context.ok():
-                rclpy.shutdown(context=self.context)
-
-    def __enter__(self) -> "SimTimeSession":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-if __name__ == "__main__":
-    sys.exit(main())
 

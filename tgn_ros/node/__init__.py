@@ -1,0 +1,22 @@
+"""The node module: the only part of ``tgn_ros`` that imports rclpy.
+
+* ``prediction_node``: ``TgnNode``, the prediction node (topics, QoS, cycle, ``/diagnostics``);
+  ``input_callbacks``: its subscriptions and their callbacks; ``startup``: the model and map it
+  loads, ``StartupError``.
+* ``entry``: ``main``, the ``tgn_node`` console script and ``python -m tgn_ros.node``.
+* ``sim_time``: ``SimTimeSession``, the node on simulated time in a private rclpy context
+  (``tgn replay``, the benchmarks, tests).
+
+The names below are re-exported so ``from tgn_ros.node import TgnNode`` (and the others) works.
+"""
+from ..allocator import freeze_startup_objects
+from ..node_params import PARAMS
+from ..paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
+from ..predictions import drop_non_finite
+from .entry import main
+from .prediction_node import NODE_NAME, TgnNode
+from .sim_time import SimTimeSession
+from .startup import StartupError
+
+__all__ = ["DEFAULT_MAP", "DEFAULT_MODEL", "NODE_NAME", "PARAMS", "SimTimeSession", "StartupError", "TgnNode",
+           "drop_non_finite", "freeze_startup_objects", "main", "package_data_path"]

@@ -1,0 +1,187 @@
+"""The input side of ``TgnNode``: its subscriptions, their callbacks and the QoS events.
+
+``InputCallbacks`` is a mixin of ``tgn_ros.node.prediction_node.TgnNode`` (an ``rclpy`` node);
+it uses the attributes ``TgnNode._setup`` creates (``params``, ``predictor``, ``_lock``,
+``_counts``, ``_skew``, ``_objects``, ``objects_type``, ``lights_type``, ``light_ids``,
+``fixed_frame``, ``max_objects_per_message``, ``max_stamp_skew``, ``_input_group``).
+
+Inputs are decoded by ``msg_adapters`` (through ``tgn_ros.node_io``) into the ``Predictor``'s
+buffers under ``_lock``.  MarkerArray inputs arrive as CDR bytes: their entry count is read
+before they are deserialized, so a message with more than ``max_objects_per_message`` entries is
+rejected whole (``<kind>.message_too_large``).  The inputs' incompatible-QoS, wrong-type and
+lost-message events and the outputs' incompatible-QoS events are counted (``qos.*``) and logged.
+An exception in a callback is counted (``<kind>.input_errors``) and logged; it never stops the
+node.
+"""
+from __future__ import annotations
+
+from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
+from rclpy.qos import QoSProfile, qos_policy_name_from_kind
+from rclpy.serialization import deserialize_message
+
+from msg_adapters.autoware_outputs import remember_objects
+from msg_adapters.node_types import MarkerArray
+from msg_adapters.objects import marker_array_length, object_count
+from msg_adapters.stamps import ns_to_seconds
+
+from ..node_io import decode_lights, decode_objects, decode_warnings, stamp_lag
+
+WARN_THROTTLE_S = 5.0
+
+
+class InputCallbacks:
+    """Subscription creation and callbacks of ``TgnNode`` (module docstring)."""
+
+    def _input_subscription(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False):
+        """An input subscription whose incompatible-QoS / wrong-type / lost-message events are
+        counted (``qos.*`` in /diagnostics) and logged."""
+        def cb(kind):
+            return lambda info: self._on_input_qos_event(topic, kind, info)
+
+        kwargs = dict(incompatible_qos=cb("incompatible_qos"), incompatible_type=cb("incompatible_type"))
+        try:
+            events = SubscriptionEventCallbacks(message_lost=cb("messages_lost"), **kwargs)
+            return self.create_subscription(msg_type, topic, callback, qos, callback_group=self._input_group,
+                                            event_callbacks=events, raw=raw)
+        except UnsupportedEventTypeError:  # the RMW does not report lost messages
+            events = SubscriptionEventCallbacks(**kwargs)
+            return self.create_subscription(msg_type, topic, callback, qos, callback_group=self._input_group,
+                                            event_callbacks=events, raw=raw)
+
+    def _on_input_qos_event(self, topic: str, kind: str, info) -> None:
+        name = topic.rsplit("/", 1)[-1]
+        if kind == "messages_lost":
+            n = int(getattr(info, "total_count_change", 1))
+            with self._lock:
+                self._counts[f"qos.{name}.messages_lost"] += n
+            self.get_logger().warning(f"{topic}: {n} messages lost in DDS (total {info.total_count})",
+                                      throttle_duration_sec=WARN_THROTTLE_S)
+            return
+        with self._lock:
+            self._counts[f"qos.{name}.{kind}"] += 1
+        if kind == "incompatible_qos":
+            policy = qos_policy_name_from_kind(info.last_policy_kind)
+            self.get_logger().warning(
+                f"{topic}: a publisher offers QoS incompatible with this subscription ({policy}); nothing from it "
+                f"is received (inputs subscribe {self.params['qos_reliability']}, volatile)")
+        else:
+            self.get_logger().warning(f"{topic}: a publisher of another message type was found; nothing from it "
+                                      "is received")
+
+    def _on_output_incompatible_qos(self, info) -> None:
+        with self._lock:
+            self._counts["qos.output.incompatible_subscribers"] += 1
+        policy = qos_policy_name_from_kind(info.last_policy_kind)
+        hint = (" (set output_durability: transient_local for TRANSIENT_LOCAL subscribers)"
+                if policy == "DURABILITY" else "")
+        self.get_logger().warning(f"an output subscriber requests QoS this node does not offer ({policy}); it "
+                                  f"receives nothing{hint}")
+
+
+    # ------------------------------------------------------------------ inputs
+    def now_sec(self) -> float:
+        return ns_to_seconds(self.get_clock().now().nanoseconds)
+
+    def _count_decode(self, kind: str, res) -> None:
+        for reason, n in res.drops.items():
+            self._counts[f"{kind}.decode.{reason}"] += n
+
+    def _log_decode(self, kind: str, res) -> None:
+        """Throttled warnings for one decoded message (wrong frames separately from the rest)."""
+        for line in decode_warnings(kind, res, self.fixed_frame):
+            self.get_logger().warning(line, throttle_duration_sec=WARN_THROTTLE_S)
+
+    def _reject_large(self, kind: str, n: int) -> bool:
+        """Count and log a message with more entries than allowed (True: rejected): objects
+        ``max_objects_per_message``; lights that or twice the map's light count, if more."""
+        limit = self.max_objects_per_message
+        if kind == "lights":
+            limit = max(limit, 2 * len(self.light_ids))
+        if n <= limit:
+            return False
+        with self._lock:
+            self._counts[f"{kind}.messages"] += 1
+            self._counts[f"{kind}.message_too_large"] += 1
+        self.get_logger().warning(f"{kind}: message with {n} entries rejected whole (more than {limit}, "
+                                  "max_objects_per_message)", throttle_duration_sec=WARN_THROTTLE_S)
+        return True
+
+    def _note_skew(self, kind: str, now: float, res) -> None:
+        """Skew of one message: node clock - its newest stamp (s; > 0: the input lags, < 0: it
+        leads).  The largest |skew| since the last cycle goes into its diagnostics; messages beyond
+        ``max_stamp_skew`` are counted as ``<kind>.stamp_skew``."""
+        lag = stamp_lag(now, res)
+        if lag is None:
+            return
+        with self._lock:
+            prev = self._skew.get(kind)
+            if prev is None or abs(lag) > abs(prev):
+                self._skew[kind] = lag
+            if abs(lag) > self.max_stamp_skew:
+                self._counts[f"{kind}.stamp_skew"] += 1
+
+    def _on_objects_raw(self, data: bytes) -> None:
+        """Raw (CDR) subscription callback of a MarkerArray ``~/input/objects``."""
+        try:
+            if self._reject_large("objects", marker_array_length(data)):
+                return
+            msg = deserialize_message(data, MarkerArray)
+        except Exception as exc:
+            self._input_error("objects", exc)
+            return
+        self.on_objects(msg)
+
+    def _on_lights_raw(self, data: bytes) -> None:
+        """Raw (CDR) subscription callback of ``~/input/traffic_lights``."""
+        try:
+            if self._reject_large("lights", marker_array_length(data)):
+                return
+            msg = deserialize_message(data, MarkerArray)
+        except Exception as exc:
+            self._input_error("lights", exc)
+            return
+        self.on_traffic_lights(msg)
+
+    def on_objects(self, msg) -> None:
+        """Subscription callback of ``~/input/objects`` (MarkerArray, Odometry, TrackedObjects or its CDR bytes)."""
+        try:
+            if not isinstance(msg, bytes) and self._reject_large("objects", object_count(msg)):
+                return
+            now = self.now_sec()
+            res = decode_objects(msg, self.objects_type, self.fixed_frame, now)
+            if self.objects_type == "autoware" and self._reject_large("objects", len(res.items)):
+                return
+            self._note_skew("objects", now, res)
+            with self._lock:
+                self._counts["objects.messages"] += 1
+                self._counts["objects.observations"] += len(res.observations)
+                self._count_decode("objects", res)
+                self.predictor.add_objects(res.items)
+                remember_objects(self._objects, res.items, getattr(res, "tracked", {}))
+            self._log_decode("objects", res)
+        except Exception as exc:  # never let one message kill the node
+            self._input_error("objects", exc)
+
+    def on_traffic_lights(self, msg) -> None:
+        """Subscription callback of ``~/input/traffic_lights`` (MarkerArray or TrafficLightGroupArray)."""
+        try:
+            if self._reject_large("lights", object_count(msg)):
+                return
+            now = self.now_sec()
+            res = decode_lights(msg, self.lights_type, self.light_ids, float(self.params["light_min_confidence"]),
+                                now)
+            self._note_skew("lights", now, res)
+            with self._lock:
+                self._counts["lights.messages"] += 1
+                self._count_decode("lights", res)
+                self.predictor.add_lights(res.lights)
+            self._log_decode("lights", res)
+        except Exception as exc:
+            self._input_error("lights", exc)
+
+    def _input_error(self, kind: str, exc: Exception) -> None:
+        with self._lock:
+            self._counts[f"{kind}.input_errors"] += 1
+        self.get_logger().error(f"{kind}: message could not be processed: {exc!r}",
+                                throttle_duration_sec=WARN_THROTTLE_S)
+

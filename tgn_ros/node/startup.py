@@ -1,0 +1,55 @@
+"""What ``TgnNode`` loads at start-up: the map file and the model (as a ``Predictor``).
+
+A missing or invalid file (or a directory given as one) raises ``StartupError`` naming the file;
+``tgn_ros.node.entry.main`` turns it into a fatal log line and exit code 1.
+"""
+from __future__ import annotations
+
+import os
+from typing import Dict
+
+from ..map_format import MapData, MapFormatError, load_map
+from ..model.export import ModelLoadError, load_model
+from ..model.onnx_runtime import load_onnx_model, onnx_model_path
+from ..node_params import fallback_spec, startup_overrides
+from ..predictor import Predictor
+
+
+class StartupError(RuntimeError):
+    """The node cannot start (bad model / map file or parameter); the message names the cause."""
+
+
+def load_map_file(path: str, fixed_frame: str) -> MapData:
+    """The map at ``path``; its frame (when it names one) must be ``fixed_frame`` (no tf2)."""
+    if os.path.isdir(path):
+        raise StartupError(f"map_path {path!r} is a directory, not a map file")
+    try:
+        m = load_map(path)
+    except MapFormatError as exc:
+        raise StartupError(f"cannot load map_path {path!r}: {exc}") from None
+    if m.frame_id and m.frame_id.lstrip("/") != fixed_frame.lstrip("/"):
+        raise StartupError(f"map file {path!r} is in frame {m.frame_id!r} but fixed_frame is "
+                           f"{fixed_frame!r} (no tf2 here: they must be the same)")
+    return m
+
+
+def load_predictor(path: str, map_data: MapData, prm: Dict[str, object], fixed_frame: str) -> Predictor:
+    """The ``Predictor`` of the model at ``path`` (TorchScript, or ONNX Runtime when the node
+    parameter ``inference_backend`` is ``onnx``) on ``map_data``, set up from the node
+    parameters ``prm``."""
+    if os.path.isdir(path):
+        raise StartupError(f"model_path {path!r} is a directory, not a model file")
+    try:
+        if prm["inference_backend"] == "onnx":
+            model = load_onnx_model(onnx_model_path(path), threads=int(prm["torch_threads"]))
+        else:
+            model = load_model(path)
+    except ModelLoadError as exc:
+        raise StartupError(f"cannot load model_path {path!r}: {exc}") from None
+    predictor = Predictor(model, map_data, fixed_frame=fixed_frame,
+                          torch_threads=int(prm["torch_threads"]), node_bucket=int(prm["node_bucket"]),
+                          edge_bucket=int(prm["edge_bucket"]),
+                          map_encoder_precision=str(prm["map_encoder_precision"]),
+                          fallback=fallback_spec(prm), **startup_overrides(prm))
+    predictor.ego_id = prm["ego_id"] or None
+    return predictor

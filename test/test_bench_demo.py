@@ -77,7 +77,7 @@ def test_bench_node_writes_a_table_with_a_row_per_count(model, tmp_path, capsys)
 
 def test_grid_traffic_lights_cycle_and_vehicles_stop_at_red():
     from tgn_ros.builtin_scene import grid_map
-    from tgn_ros.jobs.bench_node import GridTraffic, grid_for_elements
+    from tgn_ros.grid_traffic import GridTraffic, grid_for_elements
 
     assert grid_for_elements(16) == (2, 2) and grid_for_elements(4) == (1, 1) and grid_for_elements(17) == (2, 3)
     gm = grid_map(1, 1)

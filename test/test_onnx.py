@@ -180,7 +180,7 @@ def test_shipped_model_exports_to_onnx(tmp_path):
     to ~3e-4 m over the 12-step rollout, each about as far from a float64 run: float rounding
     amplified by the recurrent decoder, not an export error.)"""
     from tgn_ros.builtin_scene import builtin_map, grid_map
-    from tgn_ros.jobs.bench_node import GridTraffic
+    from tgn_ros.grid_traffic import GridTraffic
     from tgn_ros.pipeline import ScenePipeline
 
     from node_helpers import scene_observations

@@ -25,7 +25,8 @@ direction on every road)::
   road between x = 10 and x = 50.
 
 ``grid_map(rows, cols, spacing)`` builds a grid of 4-way light-controlled junctions (4 lights
-each) for benchmarks; ``random_snapshot`` places vehicles on a map's approach lanes.
+each) for benchmarks (``tgn_ros.grid_traffic`` drives vehicles on it); ``random_snapshot`` places
+vehicles on a map's approach lanes.
 ``example_snapshot(stamp)`` is a hand-placed scene on ``builtin_map()``.
 """
 from __future__ import annotations

@@ -8,7 +8,7 @@ A ``TgnNode`` runs in a ``SimTimeSession`` with its own cycle timer (``timer=Tru
 executor spinning in a background thread, as ``tgn replay --realtime``): the simulated clock
 follows the wall clock and every input goes over DDS to the node's subscriptions, so a message
 that costs the executor time delays the cycles as it would in the live node.  Scene:
-``bench_node.GridTraffic`` (``--vehicles`` valid vehicles on ``builtin_scene.grid_map`` with 16
+``grid_traffic.GridTraffic`` (``--vehicles`` valid vehicles on ``builtin_scene.grid_map`` with 16
 lights; objects and lights at ``--input-hz``).  After ``--warmup`` seconds the run alternates
 blocks of ``--block`` seconds: a clean block, a bad-input block of the first phase, a clean
 block, one of the next phase, ... (``--rounds`` times through ``--phases``), so every phase
@@ -57,10 +57,11 @@ from msg_adapters.outputs import serialize as serialize_message
 
 from ..allocator import keep_freed_memory
 from ..builtin_scene import grid_map
+from ..grid_traffic import GridTraffic, grid_for_elements
 from ..map_format import load_map, save_map
 from ..node import SimTimeSession, StartupError, freeze_startup_objects
 from ..types import LightState, ObjectObservation
-from .bench_node import GridTraffic, default_model_path, grid_for_elements, machine_noise
+from .bench_node import default_model_path, machine_noise
 
 NS = 1_000_000_000
 GOAL_P95_MS = 100.0

@@ -3,7 +3,7 @@
     tgn soak --out-dir DIR [--duration 3900] [--vehicles 30] [--input-hz 10] [--elements 16]
              [--sample-s 10] [--settle-s 300] [--model M] [--seed 0] [--report results/bench_soak.md]
 
-1. Input: ``bench_node.GridTraffic`` (the traffic of ``tgn bench-node``: ``--vehicles`` vehicles on
+1. Input: ``grid_traffic.GridTraffic`` (the traffic of ``tgn bench-node``: ``--vehicles`` vehicles on
    ``builtin_scene.grid_map`` with at least ``--elements`` lights, vehicles leaving at the dead
    ends replaced by new ids, one light per junction hidden) recorded for ``--duration`` seconds
    at ``--input-hz`` into ``DIR/soak.mcap`` (MarkerArray objects with DELETE markers for the
@@ -43,9 +43,9 @@ from msg_adapters.objects import encode_marker_objects
 
 from ..allocator import proc_rss_mib
 from ..builtin_scene import grid_map
+from ..grid_traffic import GridTraffic, grid_for_elements
 from ..map_format import load_map, save_map
 from ..types import LightState
-from .bench_node import GridTraffic, grid_for_elements
 from .replay import TOPIC_LIGHTS, TOPIC_OBJECTS
 
 GOAL_GROWTH_MIB = 5.0

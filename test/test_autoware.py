@@ -333,3 +333,24 @@ def test_malformed_cdr_is_dropped_not_raised():
                 data[:20] + struct.pack("<I", 10 ** 9) + data[24:]):
         res = decode_tracked_objects_cdr(bad, "map")
         assert res.items == [] and res.drops.get("bad_cdr") == 1, bad[:24]
+
+
+# ------------------------------------------------------------------------------ reading the outputs back
+def test_output_readers_give_stamp_and_object_positions_of_serialized_outputs():
+    from msg_adapters.output_readers import header_stamp_ns, predicted_object_positions
+
+    objects = _objects_for(["7", "8", "9"])   # with a polygon footprint and two classifications
+    ids = list(objects)[:2] + ["obs", "no_tracked_object"]
+    pred = _predictions(ids, seed=4)
+    pred.positions[1, 3, 1] = float("nan")      # an actor without a path
+    data = serialize_predicted_objects(pred, objects, {ids[0]: (0.5, -0.5, 0.25)})
+    msg = deserialize_message(data, PredictedObjects)
+    expected = [(uuid_hex(o.object_id), o.kinematics.initial_pose_with_covariance.pose.position.x,
+                 o.kinematics.initial_pose_with_covariance.pose.position.y) for o in msg.objects]
+    assert len(expected) == 6
+    assert header_stamp_ns(data) == 42_500_000_000
+    assert predicted_object_positions(data, 100) == expected
+    assert predicted_object_positions(data, 2) == expected[:2]
+    assert predicted_object_positions(serialize_message(PredictedObjects()), 5) == []
+    with pytest.raises(ValueError):
+        predicted_object_positions(data[:200], 100)

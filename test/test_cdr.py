@@ -248,3 +248,26 @@ def test_publisher_accepts_serialized_bytes():
         rclpy.shutdown(context=ctx)
     assert got and got[0] == roundtrip(encode_interactions(pred))
     assert math.isclose(got[0].header.stamp.sec, int(pred.stamp))
+
+
+# ------------------------------------------------------------------------------ objects input
+@pytest.mark.parametrize("stamp", [1797715526.123456789, 0.25])
+def test_marker_objects_serializer_equals_encode_marker_objects(stamp):
+    from msg_adapters.input_cdr import serialize_marker_objects
+    from msg_adapters.objects import encode_marker_objects
+    from tgn_ros.types import ObjectObservation
+
+    rng = np.random.default_rng(1)
+    classes = ["car", "vehicle", "pedestrian", "bicycle", "truck"]
+    obs = [ObjectObservation(str(k), classes[k % len(classes)], stamp, float(x), float(y), float(yaw),
+                             float(length), 1.8)
+           for k, (x, y, yaw, length) in enumerate(zip(rng.normal(0, 300, 23), rng.normal(0, 300, 23),
+                                                        rng.uniform(-4, 4, 23), rng.uniform(1, 12, 23)))]
+    for observations, ended in ((obs, ["5", "1000"]), (obs[:1], []), ([], ["3"]), ([], [])):
+        ref = encode_marker_objects(observations, stamp, "map", ended=ended)
+        back = assert_same(serialize_marker_objects(observations, stamp, "map", ended=ended), ref, MarkerArray)
+        assert len(back.markers) == len(observations) + len(ended)
+    with pytest.raises(ValueError, match="not an integer"):
+        serialize_marker_objects([ObjectObservation("a7", "car", stamp, 0.0, 0.0, 0.0)], stamp, "map")
+    with pytest.raises(ValueError, match="not an integer"):
+        serialize_marker_objects([], stamp, "map", ended=["x"])

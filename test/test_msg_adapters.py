@@ -358,3 +358,16 @@ def test_markers():
     # without map positions lights are left out, empty predictions still clear RViz
     msg = encode_markers(Predictions.empty(1.0))
     assert [m.action for m in msg.markers] == [Marker.DELETEALL]
+
+
+def test_diagnostic_values_read_one_status_of_an_array():
+    from msg_adapters.output_readers import diagnostic_values, header_stamp_ns
+
+    msg = encode_diagnostics("tgn_node: prediction", 1, "cycle took 600 ms", {"time.total": 0.6, "cycles": 3},
+                             12.25)
+    msg.status.insert(0, DiagnosticStatus(name="other"))
+    back = deserialize_message(serialize_message(msg), DiagnosticArray)
+    assert diagnostic_values(back, "tgn_node: prediction") == (12_250_000_000, 1, "cycle took 600 ms",
+                                                               {"time.total": "0.6", "cycles": "3"})
+    assert diagnostic_values(back, "tgn_node_2: prediction") is None
+    assert header_stamp_ns(serialize_message(msg)) == 12_250_000_000

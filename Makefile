@@ -30,13 +30,16 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VPY) -m pytest -q test
 
-# figures, not pass/fail: graph building, node cycle latency per scene size, replay speed, RSS.
-# The report goes to work_data/; `make bench BENCH_OUT=results/bench_node.md` updates the
-# committed one.
+# figures, not pass/fail: graph building, node cycle latency per scene size, replay speed, RSS,
+# then the end-to-end latency over DDS (node and probe processes, quiet and with one core busy).
+# The reports go to work_data/; `make bench BENCH_OUT=results/bench_node.md
+# BENCH_LATENCY_OUT=results/bench_latency.md` updates the committed ones.
 BENCH_OUT ?= work_data/bench/bench_node.md
+BENCH_LATENCY_OUT ?= work_data/bench/bench_latency.md
 bench: $(STAMP)
 	$(TGN) bench-graph
 	$(TGN) bench-node --out $(BENCH_OUT)
+	$(TGN) bench-latency --report $(BENCH_LATENCY_OUT)
 
 # training flags of the shipped model and of every full-budget comparison
 GRAPH := --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5

@@ -78,6 +78,7 @@ def test_bench_node_writes_a_table_with_a_row_per_count(model, tmp_path, capsys)
 def test_grid_traffic_lights_cycle_and_vehicles_stop_at_red():
     from tgn_ros.builtin_scene import grid_map
     from tgn_ros.grid_traffic import GridTraffic, grid_for_elements
+    from tgn_ros.types import LightState
 
     assert grid_for_elements(16) == (2, 2) and grid_for_elements(4) == (1, 1) and grid_for_elements(17) == (2, 3)
     gm = grid_map(1, 1)
@@ -87,6 +88,8 @@ def test_grid_traffic_lights_cycle_and_vehicles_stop_at_red():
     assert tr.light_states(21.0) == {1: 1, 2: 0, 3: 1, 4: 0}
     assert tr.light_states(25.0) == {1: 0, 2: 2, 3: 0, 4: 2}
     assert tr.light_states(44.0) == {1: 0, 2: 1, 3: 0, 4: 1}
+    # the input leaves out the south-bound approach (light 4) of the junction
+    assert tr.visible_lights(21.0) == {1: LightState.YELLOW, 2: LightState.RED, 3: LightState.YELLOW}
     # the first four vehicles start on the four controlled approaches
     assert sorted(tr.lane_light[tr.vehicles[k].lane] for k in range(4)) == [1, 2, 3, 4]
     red_lanes = {lane for lane, lid in tr.lane_light.items() if lid in (2, 4)}

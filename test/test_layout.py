@@ -14,8 +14,8 @@ ROS_MODULES = {
     "diagnostic_msgs", "builtin_interfaces", "rosgraph_msgs", "sensor_msgs", "rosidl_runtime_py",
     "rosidl_parser", "rcl_interfaces", "std_srvs", "autoware_perception_msgs", "unique_identifier_msgs",
 }
-# the ROS wiring, the node package tgn_ros.node.*: the node and its simulated-time harness (replay,
-# benchmarks, tests)
+# the ROS wiring, the node package tgn_ros.node.*: the node, its simulated-time harness (replay,
+# benchmarks, tests) and the latency probe
 NODE_PACKAGE = ROOT / "tgn_ros" / "node"
 RCLPY_MODULES = set(NODE_PACKAGE.rglob("*.py"))
 

@@ -6,6 +6,8 @@
 * ``entry``: ``main``, the ``tgn_node`` console script and ``python -m tgn_ros.node``.
 * ``sim_time``: ``SimTimeSession``, the node on simulated time in a private rclpy context
   (``tgn replay``, the benchmarks, tests).
+* ``latency_probe``: a process that feeds the node over DDS and times its outputs
+  (``tgn bench-latency``).
 
 The names below are re-exported so ``from tgn_ros.node import TgnNode`` (and the others) works.
 """

@@ -1,0 +1,257 @@
+"""``tgn bench-latency``: end-to-end latency of the prediction node over DDS, measured in another
+process, on a quiet machine and with one core busy.
+
+    tgn bench-latency [--vehicles 64,512] [--loads quiet,busy] [--seconds 30] [--warmup 4]
+                      [--input-hz 10] [--elements 16] [--seed 0] [--model M]
+                      [--node-param NAME:=VALUE ...] [--domain-id N] [--logs DIR]
+                      [--report results/bench_latency.md]
+
+Per vehicle count and load, one run with fresh processes:
+
+1. the map: ``builtin_scene.grid_map`` with at least ``--elements`` traffic lights (saved into a
+   temporary folder);
+2. ``busy`` load only: a busy loop in its own process, pinned to one core
+   (``os.sched_setaffinity``, the highest core this process may use), from before the node starts
+   until the run ends; the node and the probe are not pinned;
+3. the node: ``python -m tgn_ros.node --ros-args -p map_path:=... [-p model_path:=--model] [-p
+   --node-param ...]`` (the ``tgn_node`` entry point; every other parameter at its default:
+   2 Hz, inputs BEST_EFFORT, outputs RELIABLE), its own process;
+4. the probe: ``python -m tgn_ros.node.latency_probe`` (``tgn_ros.node.latency_probe``: GridTraffic
+   inputs at ``--input-hz`` over DDS, ``--warmup`` s then ``--seconds`` s measured, the outputs
+   and ``/diagnostics`` recorded with their DDS reception times), its own process.
+
+Both ROS processes get a ``ROS_DOMAIN_ID`` of their own per run (``--domain-id`` + run index, by
+default derived from this process's id, in 1..99) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
+so parallel runs and other ROS graphs do not mix.  While the probe runs, this process samples the
+node's and the probe's CPU time (``/proc/<pid>/stat``) and the node's RSS (``VmRSS``) every
+``SAMPLE_S`` s.  The node is stopped with SIGINT after the probe ends.
+
+What is measured, from the probe's records (``tgn_ros.jobs.latency_report``): per output, the
+probe's DDS reception time minus the output's header stamp (the node clock at the cycle start:
+``cycle stamp -> received``) and minus the stamp of the newest input the cycle used (``input
+stamp -> received``); the output rate; the node's cycle time (``time.total``) and overrun counter
+from ``/diagnostics``; the first-half against the second-half p95 (pile-up); the node's CPU % and
+RSS.  Goals (PASS / MISS): 64 vehicles p95 <= 60 ms on both loads; 512 vehicles output rate >=
+1.5 Hz, every overrun counted, no pile-up.  The report (Markdown, with the machine load from
+``os.getloadavg`` at the start and the end) is printed and written to ``--report``.
+
+Linux only (``/proc``, ``sched_setaffinity``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import List, Optional, Tuple
+
+from ..allocator import proc_rss_mib
+from ..builtin_scene import grid_map
+from ..grid_traffic import grid_for_elements
+from ..map_format import save_map
+from ..paths import DEFAULT_MODEL, package_data_path
+from .bench_node import machine_noise, shown_path
+from .latency_report import RunStats, Sample, report, run_stats
+from .soak import proc_cpu_s
+
+LOADS = ("quiet", "busy")
+SAMPLE_S = 0.25
+NODE_STOP_S = 20.0
+BUSY_LOOP = "import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True:\n    pass\n"
+PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def run_domain(base: int, index: int) -> int:
+    """ROS domain of run ``index``: ``base`` + index, wrapped into 1..99."""
+    return 1 + (base - 1 + index) % 99
+
+
+def _env(domain: int) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1")
+    # the child processes import this same checkout of tgn_ros
+    env["PYTHONPATH"] = PACKAGE_ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def _stop(proc: Optional[subprocess.Popen], sig: int = signal.SIGINT, timeout: float = NODE_STOP_S) -> Optional[int]:
+    """Signal one child process and wait for it (killed when it does not exit within ``timeout``)."""
+    if proc is None:
+        return None
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def _tail(path: str, n: int = 1500) -> str:
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            return f.read()[-n:].strip().replace("\n", " / ")
+    except OSError:
+        return ""
+
+
+def run_once(vehicles: int, load: str, map_path: str, model: str, args, domain: int, log_dir: str) -> RunStats:
+    """One run (module docstring) -> its figures (``RunStats.error`` set when it failed)."""
+    env = _env(domain)
+    tag = f"{vehicles}_{load}"
+    node_log, probe_log = os.path.join(log_dir, f"node_{tag}.log"), os.path.join(log_dir, f"probe_{tag}.log")
+    result = os.path.join(log_dir, f"probe_{tag}.json")
+    node_cmd = [sys.executable, "-m", "tgn_ros.node", "--ros-args", "-p", f"map_path:={map_path}"]
+    if model:
+        node_cmd += ["-p", f"model_path:={model}"]
+    for p in args.node_param:
+        node_cmd += ["-p", p]
+    probe_cmd = [sys.executable, "-m", "tgn_ros.node.latency_probe", "--map", map_path, "--vehicles", str(vehicles),
+                 "--seconds", str(args.seconds), "--warmup", str(args.warmup), "--input-hz", str(args.input_hz),
+                 "--seed", str(args.seed), "--out", result]
+    busy = node = probe = None
+    samples: List[Sample] = []
+    error = ""
+    try:
+        if load == "busy":
+            busy = subprocess.Popen([sys.executable, "-c", BUSY_LOOP, str(max(os.sched_getaffinity(0)))])
+        with open(node_log, "w", encoding="utf-8") as nl, open(probe_log, "w", encoding="utf-8") as pl:
+            node = subprocess.Popen(node_cmd, env=env, stdout=nl, stderr=subprocess.STDOUT)
+            probe = subprocess.Popen(probe_cmd, env=env, stdout=pl, stderr=subprocess.STDOUT)
+            deadline = time.monotonic() + args.warmup + args.seconds + 180.0
+            while probe.poll() is None:
+                if node.poll() is not None:
+                    error = f"node exited with {node.returncode}: {_tail(node_log)}"
+                    break
+                if time.monotonic() > deadline:
+                    error = "probe did not finish in time"
+                    break
+                samples.append(Sample(time.time_ns(), proc_cpu_s(node.pid), proc_rss_mib(node.pid),
+                                      proc_cpu_s(probe.pid)))
+                time.sleep(SAMPLE_S)
+    finally:
+        _stop(probe, signal.SIGTERM, 5.0)
+        rc_node = _stop(node)
+        _stop(busy, signal.SIGKILL, 5.0)
+    if not error and probe.returncode != 0:
+        error = f"probe exited with {probe.returncode}: {_tail(probe_log)}"
+    data = None
+    if not error:
+        with open(result, encoding="utf-8") as f:
+            data = json.load(f)
+    st = run_stats(vehicles, load, data, samples, error)
+    if rc_node not in (0, None) and not st.error:
+        st.error = f"node exited with {rc_node} on SIGINT: {_tail(node_log)}"
+    return st
+
+
+def _int_list(text: str) -> List[int]:
+    try:
+        out = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not out or min(out) < 1:
+        raise argparse.ArgumentTypeError(f"vehicle counts must be >= 1, got {text!r}")
+    return out
+
+
+def _loads(text: str) -> List[str]:
+    out = [v.strip() for v in text.split(",") if v.strip()]
+    if not out or any(v not in LOADS for v in out):
+        raise argparse.ArgumentTypeError(f"loads are a comma-separated subset of {','.join(LOADS)}, got {text!r}")
+    return out
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tgn bench-latency", description=__doc__.split("\n\n")[0])
+    p.add_argument("--vehicles", type=_int_list, default=[64, 512], help="comma-separated counts (64,512)")
+    p.add_argument("--loads", type=_loads, default=list(LOADS), help="quiet, busy or both (quiet,busy)")
+    p.add_argument("--seconds", type=float, default=30.0, help="measured seconds per run (30)")
+    p.add_argument("--warmup", type=float, default=4.0, help="seconds of input before the measured ones (4)")
+    p.add_argument("--input-hz", type=float, default=10.0, help="object / light input rate (10)")
+    p.add_argument("--elements", type=int, default=16, help="traffic lights in the grid map, >= (16)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--model", default="", help="model file (default: the node's shipped tgn_ros/data/model.pt)")
+    p.add_argument("--node-param", action="append", default=[], metavar="NAME:=VALUE",
+                   help="an extra node parameter (repeatable), e.g. cycle_budget:=0.4")
+    p.add_argument("--domain-id", type=int, default=0, help="ROS domain of the first run (default: from the pid)")
+    p.add_argument("--logs", default="", help="keep the node / probe logs and the probe's JSON here")
+    p.add_argument("--report", default="results/bench_latency.md", help="Markdown report (results/bench_latency.md)")
+    return p
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.seconds <= 0 or args.warmup < 0 or args.input_hz <= 0 or args.elements < 1:
+        print("tgn bench-latency: error: --seconds > 0, --warmup >= 0, --input-hz > 0, --elements >= 1 needed",
+              file=sys.stderr)
+        return 2
+    if any(":=" not in p for p in args.node_param):
+        print("tgn bench-latency: error: --node-param takes NAME:=VALUE", file=sys.stderr)
+        return 2
+    if not os.path.isdir("/proc/self") or not hasattr(os, "sched_setaffinity"):
+        print("tgn bench-latency: error: needs Linux (/proc, sched_setaffinity)", file=sys.stderr)
+        return 2
+    model = args.model
+    if model and not os.path.isfile(model):
+        print(f"tgn bench-latency: error: model {model!r} does not exist", file=sys.stderr)
+        return 2
+    base = args.domain_id or 1 + (os.getpid() * 7) % 99
+    load_start = "%.2f %.2f %.2f" % os.getloadavg()
+    noise = machine_noise()
+    tmp = tempfile.TemporaryDirectory(prefix="tgn_bench_latency_")
+    try:
+        log_dir = args.logs or tmp.name
+        os.makedirs(log_dir, exist_ok=True)
+        rows, cols = grid_for_elements(args.elements)
+        gm = grid_map(rows, cols)
+        map_path = os.path.join(tmp.name, f"{gm.name}.json.gz")
+        save_map(gm, map_path)
+        runs: List[Tuple[int, str]] = [(n, load) for n in args.vehicles for load in args.loads]
+        stats = []
+        for i, (n, load) in enumerate(runs):
+            st = run_once(n, load, map_path, model, args, run_domain(base, i), log_dir)
+            stats.append(st)
+            print(f"bench-latency: {n} vehicles, {load}: " + (f"error: {st.error}" if st.error else
+                  f"{st.outputs} outputs at {st.rate_hz:.2f} Hz, cycle stamp -> received p95 "
+                  f"{st.pct('from_cycle', 95):.1f} ms, input stamp -> received p95 {st.pct('from_input', 95):.1f} ms, "
+                  f"{st.overruns_counted} overruns"), file=sys.stderr)
+        period_ms = 1e3 / args.input_hz
+        meta = {
+            "command": "tgn bench-latency " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "model": f"`{shown_path(model or package_data_path(DEFAULT_MODEL))}`" + ("" if model else " (shipped)"),
+            "map": f"grid_map({rows}, {cols}): {len(gm.lanes)} lanes, {len(gm.elements)} traffic lights "
+                   "(one per junction hidden in the input)",
+            "node": "`python -m tgn_ros.node` (tgn_node), default parameters"
+                    + (", " + ", ".join(f"`{p}`" for p in args.node_param) if args.node_param else ""),
+            "input": f"GridTraffic (seed {args.seed}) at {args.input_hz:g} Hz (period detuned by 1/M, M measured "
+                     f"frames: the input phase against the node's timer sweeps one input period), MarkerArray "
+                     f"objects and lights, RELIABLE publishers; {args.warmup:g} s warm-up + {args.seconds:g} s "
+                     "measured per run",
+            "loads": "quiet: nothing added; busy: a busy loop pinned to core "
+                     f"{max(os.sched_getaffinity(0))} for the whole run",
+            "machine": f"{platform.machine()}, {os.cpu_count()} CPUs; at the start {noise}",
+            "load": f"load average {load_start} at the start, " + "%.2f %.2f %.2f at the end" % os.getloadavg(),
+            "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+        }
+        text = report(stats, meta, period_ms)
+        print(text)
+        if args.report:
+            os.makedirs(os.path.dirname(os.path.abspath(args.report)), exist_ok=True)
+            with open(args.report + ".tmp", "w", encoding="utf-8") as f:
+                f.write(text)
+            os.replace(args.report + ".tmp", args.report)
+            print(f"bench-latency: wrote {args.report}", file=sys.stderr)
+        return 0 if all(not st.error for st in stats) else 1
+    finally:
+        tmp.cleanup()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

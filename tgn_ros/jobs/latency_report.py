@@ -1,0 +1,261 @@
+"""Figures and the Markdown report of ``tgn bench-latency`` from the latency probe's records.
+
+``run_stats`` turns one run (the probe's JSON, ``tgn_ros.node.latency_probe``, and the samples
+of the node's and the probe's CPU time and RSS) into ``RunStats``; ``report`` writes the tables
+and the goals.  Everything is computed over the measured window: outputs whose cycle stamp lies
+between the first measured frame's stamp and the last frame's stamp.
+
+Per output (trajectories message; c = its header stamp = the node clock at the cycle start, r =
+the probe's DDS reception time, s = the stamp of the newest input frame the cycle used, found
+through ``~/output/objects``):
+
+* ``from_cycle`` = r - c: the cycle's work, serialization and DDS delivery to another process;
+* ``from_input`` = r - s: input stamp -> output received; = ``from_cycle`` + the input's age at
+  the cycle start (c - s), which holds the input's delivery and decode in the node plus its wait
+  for the node's timer (up to one input period; the probe sweeps the phase, see its docstring);
+* ``behind``: frames published (by the probe's clock) before c that the cycle did not have (0:
+  it had the newest one published before its start).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+NS = 1_000_000_000
+GOAL_VEHICLES = 64
+GOAL_P95_MS = 60.0
+GOAL_RATE_VEHICLES = 512
+GOAL_RATE_HZ = 1.5
+
+
+@dataclass
+class Sample:
+    t_ns: int          # wall clock (system time, as the stamps)
+    node_cpu_s: float  # user + system CPU seconds of the node process
+    node_rss_mib: float
+    probe_cpu_s: float
+
+
+@dataclass
+class RunStats:
+    vehicles: int
+    load: str
+    outputs: int = 0                 # trajectories received in the window
+    identified: int = 0              # of those, with the input frame found
+    rate_hz: float = float("nan")    # outputs per second of cycle stamps
+    ticks: int = 0                   # node timer periods in the window
+    from_cycle: List[float] = field(default_factory=list)   # ms per output
+    from_input: List[float] = field(default_factory=list)   # ms per identified output
+    transport: List[float] = field(default_factory=list)    # ms per output: received - the writer's send
+    input_age: List[float] = field(default_factory=list)    # ms per identified output
+    behind: List[int] = field(default_factory=list)
+    halves_input: Tuple[float, float] = (float("nan"), float("nan"))  # p95 ms, first / second half
+    halves_cycle: Tuple[float, float] = (float("nan"), float("nan"))
+    cycle_ms: List[float] = field(default_factory=list)     # /diagnostics time.total
+    period_s: float = float("nan")
+    overruns_counted: int = 0        # increase of the node's cycle_overruns counter
+    overruns_seen: int = 0           # /diagnostics in the window with time.total > period
+    cycles_counted: int = 0          # increase of the node's cycles counter
+    diagnostics: int = 0             # /diagnostics received in the window
+    actors: float = float("nan")     # median actors per cycle
+    frames: int = 0                  # input frames published in the window
+    frames_received: int = 0         # increase of the node's objects.messages counter
+    publish_lag: List[float] = field(default_factory=list)  # ms: publish call - stamp
+    node_cpu_pct: float = float("nan")
+    node_rss_mib: float = float("nan")  # the most over the window
+    probe_cpu_pct: float = float("nan")
+    error: str = ""
+
+    def pct(self, name: str, q: float) -> float:
+        vals = getattr(self, name)
+        return float(np.percentile(vals, q)) if len(vals) else float("nan")
+
+
+def _counter(values: Dict[str, str], key: str) -> int:
+    """A cumulative counter of /diagnostics (absent = 0: the node reports counters once non-zero)."""
+    try:
+        return int(float(values.get(key, 0)))
+    except ValueError:
+        return 0
+
+
+def _cpu_pct(samples: Sequence[Sample], attr: str) -> float:
+    vals = [(s.t_ns, getattr(s, attr)) for s in samples if math.isfinite(getattr(s, attr))]
+    if len(vals) < 2 or vals[-1][0] <= vals[0][0]:
+        return float("nan")
+    return 100.0 * (vals[-1][1] - vals[0][1]) / ((vals[-1][0] - vals[0][0]) / NS)
+
+
+def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence[Sample], error: str = "") -> RunStats:
+    """The figures of one run (module docstring); ``probe`` None or ``error`` set: a failed run."""
+    st = RunStats(vehicles, load, error=error)
+    if probe is None:
+        st.error = st.error or "no probe result"
+        return st
+    start, end = int(probe["measure_start_ns"]), int(probe["end_ns"])
+    frames = probe["frames"]
+    published = np.array([f[1] for f in frames], dtype=np.int64)
+    outs = [o for o in probe["outputs"] if start <= o["stamp_ns"] <= end]
+    st.outputs = len(outs)
+    stamps = [o["stamp_ns"] for o in outs]
+    if len(stamps) >= 2:
+        st.rate_hz = (len(stamps) - 1) * NS / (stamps[-1] - stamps[0])
+    mid = (start + end) // 2
+    halves: Dict[str, Tuple[List[float], List[float]]] = {"input": ([], []), "cycle": ([], [])}
+    for o in outs:
+        c, r = o["stamp_ns"], o["received_ns"]
+        st.from_cycle.append((r - c) / 1e6)
+        st.transport.append((r - o["source_ns"]) / 1e6)
+        halves["cycle"][c >= mid].append((r - c) / 1e6)
+        k = o.get("frame")
+        if k is None:
+            continue
+        s = frames[k][0]
+        st.identified += 1
+        st.from_input.append((r - s) / 1e6)
+        st.input_age.append((c - s) / 1e6)
+        halves["input"][c >= mid].append((r - s) / 1e6)
+        newest = int(np.searchsorted(published, c, side="left")) - 1  # newest frame published before c
+        st.behind.append(max(0, newest - k))
+    p95 = [tuple(float(np.percentile(h, 95)) if h else float("nan") for h in halves[n]) for n in ("input", "cycle")]
+    st.halves_input, st.halves_cycle = p95
+    diags = probe["diagnostics"]
+    before = [d for d in diags if d["stamp_ns"] < start]
+    inside = [d for d in diags if start <= d["stamp_ns"] <= end]
+    st.diagnostics = len(inside)
+    if inside:
+        st.period_s = float(inside[0]["values"].get("period", "nan"))
+        st.cycle_ms = [1e3 * float(d["values"]["time.total"]) for d in inside if "time.total" in d["values"]]
+        st.overruns_seen = sum(1 for d in inside if float(d["values"].get("time.total", 0)) > st.period_s)
+        first = before[-1]["values"] if before else {}
+        last = inside[-1]["values"]
+        st.overruns_counted = _counter(last, "cycle_overruns") - _counter(first, "cycle_overruns")
+        st.cycles_counted = _counter(last, "cycles") - _counter(first, "cycles")
+        st.frames_received = _counter(last, "objects.messages") - _counter(first, "objects.messages")
+        st.actors = float(np.median([_counter(d["values"], "actors") for d in inside]))
+        if math.isfinite(st.period_s) and st.period_s > 0:
+            st.ticks = int(round((end - start) / NS / st.period_s))
+    # frames the node's counter window covers: those published between the /diagnostics of the last
+    # cycle before the window and of the last cycle in it (their counters are read after the cycle)
+    lo = before[-1]["received_ns"] if before else start
+    hi = inside[-1]["received_ns"] if inside else end
+    st.frames = int(np.count_nonzero((published >= lo) & (published < hi)))
+    st.publish_lag = [(f[1] - f[0]) / 1e6 for f in frames if start <= f[0] <= end]
+    window = [s for s in samples if start <= s.t_ns <= end]
+    st.node_cpu_pct = _cpu_pct(window, "node_cpu_s")
+    st.probe_cpu_pct = _cpu_pct(window, "probe_cpu_s")
+    rss = [s.node_rss_mib for s in window if math.isfinite(s.node_rss_mib)]
+    st.node_rss_mib = max(rss) if rss else float("nan")
+    return st
+
+
+# ----------------------------------------------------------------------------- report
+def _f(x: float, digits: int = 1) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _pf(ok: Optional[bool]) -> str:
+    return "n/a" if ok is None else ("PASS" if ok else "MISS")
+
+
+def _three(st: RunStats, name: str) -> str:
+    return f"{_f(st.pct(name, 50))} / {_f(st.pct(name, 95))} / {_f(st.pct(name, 100))}"
+
+
+def no_pileup(st: RunStats, input_period_ms: float) -> Optional[bool]:
+    """Second-half p95 of input stamp -> received at most one input period above the first half's
+    (the phase sweep can move the halves' input age by up to one input period; a pile-up grows
+    by a cycle per cycle)."""
+    a, b = st.halves_input
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return None
+    return b <= a + input_period_ms
+
+
+def every_overrun_counted(st: RunStats) -> Optional[bool]:
+    """The node's overrun counter grew by the slow cycles /diagnostics showed, and every cycle was
+    reported (cycles counter = /diagnostics received = trajectories received)."""
+    if st.error or not st.diagnostics:
+        return None
+    return st.overruns_counted == st.overruns_seen and st.cycles_counted == st.diagnostics == st.outputs
+
+
+def goals(stats: Sequence[RunStats], input_period_ms: float) -> List[Tuple[str, str, Optional[bool]]]:
+    """(goal, measured, verdict) rows."""
+    rows = []
+    for st in stats:
+        if st.vehicles == GOAL_VEHICLES:
+            v = st.pct("from_cycle", 95)
+            rows.append((f"{GOAL_VEHICLES} vehicles, {st.load}: cycle stamp -> received p95 <= {GOAL_P95_MS:g} ms",
+                         f"{_f(v)} ms", v <= GOAL_P95_MS if math.isfinite(v) else None))
+            v = st.pct("from_input", 95)
+            rows.append((f"{GOAL_VEHICLES} vehicles, {st.load}: input stamp -> received p95 <= {GOAL_P95_MS:g} ms",
+                         f"{_f(v)} ms", v <= GOAL_P95_MS if math.isfinite(v) else None))
+    for st in stats:
+        if st.vehicles == GOAL_RATE_VEHICLES:
+            rows.append((f"{GOAL_RATE_VEHICLES} vehicles, {st.load}: output rate >= {GOAL_RATE_HZ:g} Hz",
+                         f"{_f(st.rate_hz, 2)} Hz", st.rate_hz >= GOAL_RATE_HZ if math.isfinite(st.rate_hz) else None))
+            rows.append((f"{GOAL_RATE_VEHICLES} vehicles, {st.load}: every overrun counted",
+                         f"{st.overruns_counted} counted, {st.overruns_seen} slow cycles seen; cycles "
+                         f"{st.cycles_counted} counted / {st.diagnostics} diagnostics / {st.outputs} outputs",
+                         every_overrun_counted(st)))
+            a, b = st.halves_input
+            rows.append((f"{GOAL_RATE_VEHICLES} vehicles, {st.load}: no pile-up (input stamp -> received p95, "
+                         "second half <= first half + one input period)", f"{_f(a)} -> {_f(b)} ms",
+                         no_pileup(st, input_period_ms)))
+    return rows
+
+
+def report(stats: Sequence[RunStats], meta: Dict[str, str], input_period_ms: float) -> str:
+    lines = ["# End-to-end latency over DDS (`tgn bench-latency`)", ""]
+    lines += [f"- {k}: {v}" for k, v in meta.items()]
+    lines += ["", "Per run (measured window only). Latencies in ms, p50 / p95 / max: `cycle stamp -> received` = "
+              "DDS reception in the probe process minus the output's header stamp (the node clock at the cycle "
+              "start, the time the predicted states refer to): the cycle's work, serialization and delivery; "
+              "`input stamp -> received` = the same reception minus the stamp of the newest input frame the "
+              "cycle used (found through `~/output/objects`): adds the input's age at the cycle start (its "
+              "delivery and decode in the node, and its wait for the node's 2 Hz timer, swept over one input "
+              "period). `cycle` = the node's own `time.total` from `/diagnostics`. CPU: % of one core over the "
+              "window; RSS: the most over the window.", "",
+              "| vehicles | load | outputs | rate Hz | cycle stamp -> received | input stamp -> received | "
+              "input age at cycle p50 / p95 | cycle p50 / p95 | overruns | node CPU % | node RSS MiB |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for st in stats:
+        if st.error:
+            lines.append(f"| {st.vehicles} | {st.load} | error: {st.error} |" + " |" * 8)
+            continue
+        lines.append(f"| {st.vehicles} | {st.load} | {st.outputs} | {_f(st.rate_hz, 2)} | {_three(st, 'from_cycle')} | "
+                     f"{_three(st, 'from_input')} | {_f(st.pct('input_age', 50))} / {_f(st.pct('input_age', 95))} | "
+                     f"{_f(st.pct('cycle_ms', 50))} / {_f(st.pct('cycle_ms', 95))} | {st.overruns_counted} | "
+                     f"{_f(st.node_cpu_pct, 0)} | {_f(st.node_rss_mib, 0)} |")
+    lines += ["", "Pile-up and inputs: p95 (ms) over the first and the second half of the window; `behind` = "
+              "input frames published before a cycle started that it did not have yet (mean / max); "
+              "`frames` = input frames published in the node's counter window / received by the node "
+              "(`objects.messages`); `publish lag` = the probe's publish call minus the frame's stamp (ms, "
+              "p95 / max); `ticks` = node timer periods in the window; `unidentified` = outputs whose input "
+              "frame was not found (no objects in them, or only vehicles standing still); `DDS` = reception "
+              "minus the node's DDS send (`source_timestamp`), ms p50 / p95.", "",
+              "| vehicles | load | actors | input -> received halves | cycle -> received halves | behind | "
+              "frames | outputs / ticks | unidentified | DDS | publish lag | probe CPU % |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for st in stats:
+        if st.error:
+            continue
+        behind = f"{np.mean(st.behind):.2f} / {max(st.behind)}" if st.behind else "n/a"
+        lines.append(f"| {st.vehicles} | {st.load} | {_f(st.actors, 0)} | {_f(st.halves_input[0])} -> "
+                     f"{_f(st.halves_input[1])} | {_f(st.halves_cycle[0])} -> {_f(st.halves_cycle[1])} | {behind} | "
+                     f"{st.frames} / {st.frames_received} | {st.outputs} / {st.ticks} | "
+                     f"{st.outputs - st.identified} | {_f(st.pct('transport', 50), 2)} / "
+                     f"{_f(st.pct('transport', 95), 2)} | {_f(st.pct('publish_lag', 95))} / "
+                     f"{_f(st.pct('publish_lag', 100))} | {_f(st.probe_cpu_pct, 0)} |")
+    lines += ["", "## Goals", ""]
+    rows = goals(stats, input_period_ms)
+    if rows:
+        lines += ["| goal | measured | verdict |", "|---|---|---|"]
+        lines += [f"| {goal} | {measured} | {_pf(ok)} |" for goal, measured, ok in rows]
+    else:
+        lines.append(f"No goal applies to these vehicle counts (goals at {GOAL_VEHICLES} and {GOAL_RATE_VEHICLES}).")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,284 @@
+"""``python -m tgn_ros.node.latency_probe``: feeds a running ``tgn_node`` over DDS and times its
+outputs (the probe process of ``tgn bench-latency``).
+
+    python -m tgn_ros.node.latency_probe --map MAP --vehicles N --seconds S --out RESULT.json
+        [--warmup 4] [--input-hz 10] [--seed 0] [--node-name tgn_node] [--node-timeout 120]
+
+Its own process and rclpy context, in the ROS domain of the environment (``ROS_DOMAIN_ID``).
+
+Inputs: ``GridTraffic`` (``tgn_ros.grid_traffic``, ``--vehicles`` on the map ``--map``,
+``--seed``) as a MarkerArray of the vehicles (DELETE markers for those that left) on
+``/<node>/input/objects`` and a MarkerArray of ``GridTraffic.visible_lights`` on
+``/<node>/input/traffic_lights``, both RELIABLE, KEEP_LAST 10, at ``--input-hz`` on the system
+clock (the clock the node runs on): frame k carries the stamp T0 + k * P in every header and is
+published at that time.  P = (1 + 1 / M) / input_hz, M = the number of measured frames: both the
+probe and the node's timer keep exact periods, so at exactly 1 / input_hz the input's phase
+against the node's cycles (and with it the age of the newest input at a cycle start) would stay
+what it happened to be at the start; detuned by 1 / M it drifts through one whole input period
+over the measured frames, so every phase is sampled once.  The traffic is computed before the
+node is waited for, and frame k + 1 is serialized (``msg_adapters.input_cdr``: about 2 ms for 512
+vehicles) right after frame k is published, so at a stamp only the publish calls run; the time
+each publish call started is recorded.
+
+Outputs: ``/<node>/output/trajectories`` and ``/<node>/output/objects`` (CDR bytes, not
+deserialized) and ``/diagnostics``, RELIABLE, KEEP_LAST 50, VOLATILE (what the node offers).  Per
+message the probe keeps the middleware's reception time (``received_timestamp`` of the rmw
+message info: when this process's DDS had the message, before and independent of the probe's
+executor) and the writer's ``source_timestamp`` (when the node's DDS writer sent it).
+
+Which input an output used: the node stamps every output of a cycle with the cycle stamp (the
+node clock when the cycle started, the time its resampled states refer to), not with an input
+stamp.  ``~/output/objects`` carries, per track, the pose of the newest observation of that
+track the node had when the cycle built its graph; the probe looks the (track, x, y) of the first
+``OBJECTS_CHECKED`` objects up among the frames it sent and takes the newest frame found (a
+vehicle standing still in several frames matches several and is skipped).  That frame's stamp is
+the newest input stamp the cycle used.
+
+Run: waits (``--node-timeout`` s) until the node subscribes to both inputs and publishes
+trajectories, starts the schedule 0.5 s later, sends ``--warmup`` s of frames (history fill and
+the model's first runs), then ``--seconds`` s measured, then waits up to ``TAIL_S`` s for the
+outputs of the last cycles.  ``--out`` gets JSON: ``t0_ns``, ``measure_start_ns`` (the first
+measured frame's stamp), ``end_ns`` (the last frame's stamp), ``period_ns`` (P), ``frames``
+([stamp_ns, publish_ns] per frame), ``outputs`` (per trajectories message: ``stamp_ns``, ``received_ns``,
+``source_ns``, ``frame`` = index of the newest input frame it used or null), ``diagnostics`` (per
+``/diagnostics`` status of the node: ``stamp_ns``, ``received_ns``, ``level``, ``message``,
+``values`` of ``DIAG_KEYS`` and the input counters, ``DIAG_PREFIXES``).  Exit code 0, or 1 when
+the node did not appear in time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import threading
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from msg_adapters.autoware import track_uuid
+from msg_adapters.input_cdr import serialize_marker_objects
+from msg_adapters.lights import encode_marker_lights
+from msg_adapters.node_types import DiagnosticArray, MarkerArray, MultiDOFJointTrajectory, PredictedObjects
+from msg_adapters.output_readers import diagnostic_values, header_stamp_ns, predicted_object_positions
+from msg_adapters.outputs import serialize
+
+from ..grid_traffic import GridTraffic
+from ..map_format import load_map
+from .prediction_node import NODE_NAME
+
+NS = 1_000_000_000
+OBJECTS_CHECKED = 8  # objects of ~/output/objects looked up per cycle
+TAIL_S = 3.0         # seconds to wait after the last frame for the outputs of the last cycles
+START_DELAY_S = 0.5  # from "node found" to the first frame
+DIAG_KEYS = ("time.total", "period", "actors", "elements", "edges", "cycles", "cycle_overruns", "cycle_errors",
+             "actors_dropped")
+DIAG_PREFIXES = ("objects.", "lights.", "graph.", "qos.")  # input counters and drops by reason
+
+
+class TrafficPlan:
+    """The frames the probe sends: ``frames[k]`` = (observations, ended track ids, visible lights)
+    of ``GridTraffic`` after k steps of ``dt`` s, and ``lookup`` (track UUID hex, x, y)
+    -> the one frame index with that pose of that track (-1: in several frames)."""
+
+    def __init__(self, map_path: str, vehicles: int, seed: int, n_frames: int, dt: float):
+        self.map = load_map(map_path)
+        self.positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in self.map.elements}
+        traffic = GridTraffic(self.map, vehicles, seed=seed)
+        self.frames: List[Tuple[list, List[str], dict]] = []
+        self.lookup: Dict[Tuple[str, float, float], int] = {}
+        uuids: Dict[str, str] = {}
+        for k in range(n_frames):
+            obs = traffic.observations()
+            self.frames.append((obs, list(traffic.ended), traffic.visible_lights(traffic.t)))
+            for o in obs:
+                u = uuids.get(o.track_id)
+                if u is None:
+                    u = uuids[o.track_id] = track_uuid(o.track_id).hex()
+                key = (u, float(o.x), float(o.y))
+                self.lookup[key] = k if key not in self.lookup else -1
+            traffic.step(dt)
+
+    def serialized(self, k: int, stamp_ns: int) -> Tuple[bytes, bytes]:
+        """CDR bytes of frame ``k``'s objects and lights messages, every header at ``stamp_ns``."""
+        obs, ended, lights = self.frames[k]
+        stamp = stamp_ns / NS
+        return (serialize_marker_objects(obs, stamp, "map", ended=ended),
+                serialize(encode_marker_lights(lights, stamp, "map", positions=self.positions)))
+
+    def frame_of(self, objects: Sequence[Tuple[str, float, float]]) -> Optional[int]:
+        """Newest frame among the (UUID hex, x, y) of an objects output that match one frame."""
+        found = [self.lookup.get(o, -1) for o in objects]
+        found = [k for k in found if k >= 0]
+        return max(found) if found else None
+
+
+class LatencyProbe:
+    """The probe's rclpy node and records (module docstring)."""
+
+    def __init__(self, node_name: str):
+        self.context = Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node("tgn_latency_probe", context=self.context)
+        self.status_name = f"{node_name}: prediction"
+        self._lock = threading.Lock()
+        self.outputs: Dict[int, Dict[str, object]] = {}   # cycle stamp ns -> record
+        self.objects: Dict[int, List[Tuple[str, float, float]]] = {}
+        self.diagnostics: List[Dict[str, object]] = []
+        out_qos = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+        in_qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+        base = f"/{node_name}"
+        self.traj_sub = self.node.create_subscription(MultiDOFJointTrajectory, f"{base}/output/trajectories",
+                                                      self._on_trajectories, out_qos, raw=True)
+        self.node.create_subscription(PredictedObjects, f"{base}/output/objects", self._on_objects, out_qos, raw=True)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, out_qos)
+        self.objects_pub = self.node.create_publisher(MarkerArray, f"{base}/input/objects", in_qos)
+        self.lights_pub = self.node.create_publisher(MarkerArray, f"{base}/input/traffic_lights", in_qos)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name="latency_probe_executor", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except ExternalShutdownException:
+            pass
+        except Exception:  # the context was shut down under the executor: nothing to spin any more
+            if self.context.ok():
+                raise
+
+    def _on_trajectories(self, data: bytes, info) -> None:
+        stamp = header_stamp_ns(data)
+        with self._lock:
+            self.outputs[stamp] = {"stamp_ns": stamp, "received_ns": int(info["received_timestamp"]),
+                                   "source_ns": int(info["source_timestamp"])}
+
+    def _on_objects(self, data: bytes, info) -> None:
+        stamp = header_stamp_ns(data)
+        objects = predicted_object_positions(data, OBJECTS_CHECKED)
+        with self._lock:
+            self.objects[stamp] = objects
+
+    def _on_diagnostics(self, msg, info) -> None:
+        got = diagnostic_values(msg, self.status_name)
+        if got is None:
+            return
+        stamp, level, message, values = got
+        kept = {k: v for k, v in values.items() if k in DIAG_KEYS or k.startswith(DIAG_PREFIXES)}
+        with self._lock:
+            self.diagnostics.append({"stamp_ns": stamp, "received_ns": int(info["received_timestamp"]), "level": level,
+                                     "message": message, "values": kept})
+
+    def node_ready(self) -> bool:
+        """The node subscribes to both inputs and publishes trajectories."""
+        return (self.objects_pub.get_subscription_count() > 0 and self.lights_pub.get_subscription_count() > 0
+                and self.traj_sub.get_publisher_count() > 0)
+
+    def newest_output_ns(self) -> int:
+        with self._lock:
+            return max(self.outputs, default=-1)
+
+    def close(self) -> None:
+        try:
+            self.executor.shutdown(timeout_sec=5.0)
+            self._thread.join(timeout=5.0)
+            self.node.destroy_node()
+        finally:
+            if self.context.ok():
+                rclpy.shutdown(context=self.context)
+
+
+def _sleep_until(t_ns: int) -> None:
+    while True:
+        left = (t_ns - time.time_ns()) / NS
+        if left <= 0:
+            return
+        time.sleep(min(left, 0.05))
+
+
+def run(map_path: str, vehicles: int, seconds: float, warmup: float, input_hz: float, seed: int,
+        node_name: str = NODE_NAME, node_timeout: float = 120.0) -> Optional[Dict[str, object]]:
+    """Feed the node and record its outputs (module docstring); None when the node did not appear."""
+    n_warm = int(math.ceil(warmup * input_hz))
+    n_frames = n_warm + int(math.ceil(seconds * input_hz))
+    period_ns = int(round(NS / input_hz * (1.0 + 1.0 / max(1, n_frames - n_warm))))
+    plan = TrafficPlan(map_path, vehicles, seed, n_frames, period_ns / NS)
+    probe = LatencyProbe(node_name)
+    try:
+        deadline = time.monotonic() + node_timeout
+        while not probe.node_ready():
+            if time.monotonic() > deadline:
+                return None
+            time.sleep(0.05)
+        t0 = time.time_ns() + int(START_DELAY_S * NS)
+        frames: List[List[int]] = []
+        next_msgs = plan.serialized(0, t0)
+        for k in range(n_frames):
+            stamp = t0 + k * period_ns
+            _sleep_until(stamp)
+            published = time.time_ns()
+            probe.objects_pub.publish(next_msgs[0])
+            probe.lights_pub.publish(next_msgs[1])
+            frames.append([stamp, published])
+            if k + 1 < n_frames:
+                next_msgs = plan.serialized(k + 1, stamp + period_ns)
+        end = frames[-1][0]
+        tail = time.monotonic() + TAIL_S
+        while probe.newest_output_ns() < end and time.monotonic() < tail:
+            time.sleep(0.05)
+        time.sleep(0.2)  # the objects output and /diagnostics of the last cycle follow its trajectories
+    finally:
+        probe.close()
+    outputs = []
+    for stamp in sorted(probe.outputs):
+        rec = dict(probe.outputs[stamp])
+        objects = probe.objects.get(stamp)
+        rec["frame"] = plan.frame_of(objects) if objects else None
+        outputs.append(rec)
+    return {"t0_ns": t0, "measure_start_ns": t0 + n_warm * period_ns, "end_ns": end, "period_ns": period_ns,
+            "vehicles": vehicles, "frames": frames, "outputs": outputs,
+            "diagnostics": sorted(probe.diagnostics, key=lambda d: d["stamp_ns"])}
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m tgn_ros.node.latency_probe", description=__doc__.split("\n\n")[0])
+    p.add_argument("--map", required=True, help="map file the node runs on (GridTraffic drives on it)")
+    p.add_argument("--vehicles", type=int, required=True)
+    p.add_argument("--seconds", type=float, required=True, help="measured seconds of input")
+    p.add_argument("--warmup", type=float, default=4.0, help="seconds of input before the measured ones (4)")
+    p.add_argument("--input-hz", type=float, default=10.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--node-name", default=NODE_NAME)
+    p.add_argument("--node-timeout", type=float, default=120.0, help="seconds to wait for the node (120)")
+    p.add_argument("--out", required=True, help="JSON result")
+    return p
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.vehicles < 1 or args.seconds <= 0 or args.warmup < 0 or args.input_hz <= 0:
+        print("latency_probe: error: --vehicles >= 1, --seconds > 0, --warmup >= 0, --input-hz > 0", file=sys.stderr)
+        return 2
+    res = run(args.map, args.vehicles, args.seconds, args.warmup, args.input_hz, args.seed, args.node_name,
+              args.node_timeout)
+    if res is None:
+        print(f"latency_probe: error: no {args.node_name} subscribing to its inputs within {args.node_timeout:g} s "
+              f"(ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')})", file=sys.stderr)
+        return 1
+    with open(args.out + ".tmp", "w", encoding="utf-8") as f:
+        json.dump(res, f)
+    os.replace(args.out + ".tmp", args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

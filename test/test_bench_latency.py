@@ -44,8 +44,8 @@ def test_run_stats_of_synthetic_records():
     samples = [Sample(1000 * NS + k * NS // 4, 10.0 + 0.1 * k, 300.0 + k, 1.0 + 0.01 * k) for k in range(20)]
     st = run_stats(64, "quiet", rec, samples)
     # cycles at 1.05, 1.55, ..., 3.55 s lie in the window [1.0, 3.9] s: 6 of the 8
-    assert st.outputs == 6 == st.identified and st.error == ""
-    assert st.rate_hz == pytest.approx(2.0)
+    assert st.outputs == 6 == st.identified == st.predicting and st.error == ""
+    assert st.rate_hz == pytest.approx(6 / 2.9) == st.predicting_hz
     assert st.from_cycle == pytest.approx([30.0] * 6)
     assert st.transport == pytest.approx([1.0] * 6)
     # the cycle at x.x50 s used the frame stamped at x.x00 s - 100 ms (the one of x.x00 s was
@@ -65,6 +65,14 @@ def test_pile_up_lost_diagnostics_and_failed_runs_are_reported():
     assert st.halves_input == pytest.approx((180.0, 330.0))
     assert no_pileup(st, 100.0) is False and no_pileup(st, 200.0) is True
     rec = _records()
+    for o in rec["outputs"][:4]:  # the first half's outputs without the input's vehicles
+        o["frame"] = None
+    for d in rec["diagnostics"][:4]:
+        d["values"]["actors"] = "0"
+    empty_start = run_stats(512, "busy", rec, [])
+    assert empty_start.predicting == 3 and empty_start.predicting_hz == pytest.approx(3 / 2.9)
+    assert no_pileup(empty_start, 1e9) is False
+    rec = _records()
     del rec["diagnostics"][5]  # a cycle the probe did not hear about
     st2 = run_stats(512, "busy", rec, [])
     assert st2.diagnostics == 5 and st2.cycles_counted == 6 and every_overrun_counted(st2) is False
@@ -73,10 +81,10 @@ def test_pile_up_lost_diagnostics_and_failed_runs_are_reported():
     rows = {g: (m, ok) for g, m, ok in goals([run_stats(64, "quiet", _records(), []), st, failed], 100.0)}
     assert rows["64 vehicles, quiet: cycle stamp -> received p95 <= 60 ms"] == ("30.0 ms", True)
     assert rows["64 vehicles, quiet: input stamp -> received p95 <= 60 ms"] == ("180.0 ms", False)
-    assert rows["512 vehicles, busy: output rate >= 1.5 Hz"][1] is True
+    assert rows["512 vehicles, busy: output rate (outputs with actors) >= 1.5 Hz"][1] is True
     assert rows["64 vehicles, busy: cycle stamp -> received p95 <= 60 ms"] == ("n/a ms", None)
     text = report([st, failed], {"machine": "test"}, 100.0)
-    assert "| 64 | busy | error: node exited with 1 |" in text and "| 512 | busy | 6 | 2.00 |" in text
+    assert "| 64 | busy | error: node exited with 1 |" in text and "| 512 | busy | 6 (6) | 2.07 (2.07) |" in text
 
 
 def test_bench_latency_short_real_run(tmp_path):
@@ -90,8 +98,9 @@ def test_bench_latency_short_real_run(tmp_path):
     assert rc == 0, text
     row = next(line for line in text.splitlines() if line.startswith("| 8 | quiet |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    outputs, rate = int(cells[2]), float(cells[3])
-    assert outputs >= 6 and 1.5 <= rate <= 2.5  # 5 s at the node's 2 Hz
+    outputs, predicting = (int(v.strip("()")) for v in cells[2].split())
+    rate, predicting_hz = (float(v.strip("()")) for v in cells[3].split())
+    assert outputs >= 6 and predicting >= 6 and 1.5 <= predicting_hz <= rate <= 2.5  # 5 s at the node's 2 Hz
     for cell in cells[4:6]:  # cycle stamp -> received, input stamp -> received: p50 / p95 / max
         vals = [float(v) for v in cell.split("/")]
         assert all(math.isfinite(v) and 0.0 < v < 5000.0 for v in vals) and vals == sorted(vals)

@@ -45,7 +45,9 @@ class RunStats:
     load: str
     outputs: int = 0                 # trajectories received in the window
     identified: int = 0              # of those, with the input frame found
-    rate_hz: float = float("nan")    # outputs per second of cycle stamps
+    predicting: int = 0              # of those, from cycles with actors (their /diagnostics)
+    rate_hz: float = float("nan")    # outputs per second of the window
+    predicting_hz: float = float("nan")  # outputs with actors per second of the window
     ticks: int = 0                   # node timer periods in the window
     from_cycle: List[float] = field(default_factory=list)   # ms per output
     from_input: List[float] = field(default_factory=list)   # ms per identified output
@@ -100,9 +102,12 @@ def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence
     published = np.array([f[1] for f in frames], dtype=np.int64)
     outs = [o for o in probe["outputs"] if start <= o["stamp_ns"] <= end]
     st.outputs = len(outs)
-    stamps = [o["stamp_ns"] for o in outs]
-    if len(stamps) >= 2:
-        st.rate_hz = (len(stamps) - 1) * NS / (stamps[-1] - stamps[0])
+    diags = probe["diagnostics"]
+    actors = {d["stamp_ns"]: _counter(d["values"], "actors") for d in diags}
+    st.predicting = sum(1 for o in outs if actors.get(o["stamp_ns"], 0) > 0)
+    if end > start:
+        st.rate_hz = st.outputs * NS / (end - start)
+        st.predicting_hz = st.predicting * NS / (end - start)
     mid = (start + end) // 2
     halves: Dict[str, Tuple[List[float], List[float]]] = {"input": ([], []), "cycle": ([], [])}
     for o in outs:
@@ -122,7 +127,6 @@ def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence
         st.behind.append(max(0, newest - k))
     p95 = [tuple(float(np.percentile(h, 95)) if h else float("nan") for h in halves[n]) for n in ("input", "cycle")]
     st.halves_input, st.halves_cycle = p95
-    diags = probe["diagnostics"]
     before = [d for d in diags if d["stamp_ns"] < start]
     inside = [d for d in diags if start <= d["stamp_ns"] <= end]
     st.diagnostics = len(inside)
@@ -168,11 +172,12 @@ def _three(st: RunStats, name: str) -> str:
 def no_pileup(st: RunStats, input_period_ms: float) -> Optional[bool]:
     """Second-half p95 of input stamp -> received at most one input period above the first half's
     (the phase sweep can move the halves' input age by up to one input period; a pile-up grows
-    by a cycle per cycle)."""
+    by a cycle per cycle).  A half whose outputs carry none of the input's vehicles (their tracks
+    expired before the node read the frames) fails; no outputs at all: None."""
     a, b = st.halves_input
-    if not (math.isfinite(a) and math.isfinite(b)):
+    if st.error or not st.outputs:
         return None
-    return b <= a + input_period_ms
+    return bool(math.isfinite(a) and math.isfinite(b) and b <= a + input_period_ms)
 
 
 def every_overrun_counted(st: RunStats) -> Optional[bool]:
@@ -196,8 +201,10 @@ def goals(stats: Sequence[RunStats], input_period_ms: float) -> List[Tuple[str, 
                          f"{_f(v)} ms", v <= GOAL_P95_MS if math.isfinite(v) else None))
     for st in stats:
         if st.vehicles == GOAL_RATE_VEHICLES:
-            rows.append((f"{GOAL_RATE_VEHICLES} vehicles, {st.load}: output rate >= {GOAL_RATE_HZ:g} Hz",
-                         f"{_f(st.rate_hz, 2)} Hz", st.rate_hz >= GOAL_RATE_HZ if math.isfinite(st.rate_hz) else None))
+            v = st.predicting_hz
+            rows.append((f"{GOAL_RATE_VEHICLES} vehicles, {st.load}: output rate (outputs with actors) >= "
+                         f"{GOAL_RATE_HZ:g} Hz", f"{_f(v, 2)} Hz ({_f(st.rate_hz, 2)} Hz with the empty ones)",
+                         v >= GOAL_RATE_HZ if math.isfinite(v) else None))
             rows.append((f"{GOAL_RATE_VEHICLES} vehicles, {st.load}: every overrun counted",
                          f"{st.overruns_counted} counted, {st.overruns_seen} slow cycles seen; cycles "
                          f"{st.cycles_counted} counted / {st.diagnostics} diagnostics / {st.outputs} outputs",
@@ -219,7 +226,8 @@ def report(stats: Sequence[RunStats], meta: Dict[str, str], input_period_ms: flo
               "cycle used (found through `~/output/objects`): adds the input's age at the cycle start (its "
               "delivery and decode in the node, and its wait for the node's 2 Hz timer, swept over one input "
               "period). `cycle` = the node's own `time.total` from `/diagnostics`. CPU: % of one core over the "
-              "window; RSS: the most over the window.", "",
+              "window; RSS: the most over the window. `outputs`: received in the window (of those with actors); "
+              "`rate`: per second of the window (with actors).", "",
               "| vehicles | load | outputs | rate Hz | cycle stamp -> received | input stamp -> received | "
               "input age at cycle p50 / p95 | cycle p50 / p95 | overruns | node CPU % | node RSS MiB |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -227,7 +235,8 @@ def report(stats: Sequence[RunStats], meta: Dict[str, str], input_period_ms: flo
         if st.error:
             lines.append(f"| {st.vehicles} | {st.load} | error: {st.error} |" + " |" * 8)
             continue
-        lines.append(f"| {st.vehicles} | {st.load} | {st.outputs} | {_f(st.rate_hz, 2)} | {_three(st, 'from_cycle')} | "
+        lines.append(f"| {st.vehicles} | {st.load} | {st.outputs} ({st.predicting}) | {_f(st.rate_hz, 2)} "
+                     f"({_f(st.predicting_hz, 2)}) | {_three(st, 'from_cycle')} | "
                      f"{_three(st, 'from_input')} | {_f(st.pct('input_age', 50))} / {_f(st.pct('input_age', 95))} | "
                      f"{_f(st.pct('cycle_ms', 50))} / {_f(st.pct('cycle_ms', 95))} | {st.overruns_counted} | "
                      f"{_f(st.node_cpu_pct, 0)} | {_f(st.node_rss_mib, 0)} |")

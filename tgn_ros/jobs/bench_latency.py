@@ -55,7 +55,7 @@ from ..builtin_scene import grid_map
 from ..grid_traffic import grid_for_elements
 from ..map_format import save_map
 from ..paths import DEFAULT_MODEL, package_data_path
-from .bench_node import machine_noise, shown_path
+from .bench_node import _int_list, machine_noise, shown_path
 from .latency_report import RunStats, Sample, report, run_stats
 from .soak import proc_cpu_s
 
@@ -149,16 +149,6 @@ def run_once(vehicles: int, load: str, map_path: str, model: str, args, domain: 
     if rc_node not in (0, None) and not st.error:
         st.error = f"node exited with {rc_node} on SIGINT: {_tail(node_log)}"
     return st
-
-
-def _int_list(text: str) -> List[int]:
-    try:
-        out = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-    if not out or min(out) < 1:
-        raise argparse.ArgumentTypeError(f"vehicle counts must be >= 1, got {text!r}")
-    return out
 
 
 def _loads(text: str) -> List[str]:

@@ -214,7 +214,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                   f"{st.overruns_counted} overruns"), file=sys.stderr)
         period_ms = 1e3 / args.input_hz
         meta = {
-            "command": "tgn bench-latency " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "command": " ".join(["tgn bench-latency"] + list(argv if argv is not None else sys.argv[1:])),
             "model": f"`{shown_path(model or package_data_path(DEFAULT_MODEL))}`" + ("" if model else " (shipped)"),
             "map": f"grid_map({rows}, {cols}): {len(gm.lanes)} lanes, {len(gm.elements)} traffic lights "
                    "(one per junction hidden in the input)",

@@ -160,4 +160,3 @@ def grid_for_elements(elements: int) -> Tuple[int, int]:
     rows = max(1, int(math.floor(math.sqrt(n))))
     cols = -(-n // rows)
     return rows, cols
-

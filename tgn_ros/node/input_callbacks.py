@@ -184,4 +184,3 @@ class InputCallbacks:
             self._counts[f"{kind}.input_errors"] += 1
         self.get_logger().error(f"{kind}: message could not be processed: {exc!r}",
                                 throttle_duration_sec=WARN_THROTTLE_S)
-

@@ -387,4 +387,3 @@ class TgnNode(InputCallbacks, Node):
             result.messages[self.pub_diagnostics.topic_name] = msg
         except Exception as exc:
             self.get_logger().error(f"diagnostics failed: {exc!r}", throttle_duration_sec=WARN_THROTTLE_S)
-

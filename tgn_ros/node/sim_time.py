@@ -149,4 +149,3 @@ class SimTimeSession:
 
     def __exit__(self, *exc) -> None:
         self.close()
-

@@ -54,12 +54,20 @@ FINETUNE := --lr 3e-4 --keep-epochs $(TRAIN) --threads 1
 # the shipped model from seeds (each step resumes where it stopped): 10 epochs on SUMO, 3 epochs of
 # fine-tuning with AUGMENT1 and 2 with AUGMENT2 (seed 1), then VARIED_EPOCH epochs with AUGMENT2 on
 # SUMO traffic closer to real roads (the varied preset: halting vehicles, highway-like networks,
-# mixed with one medium-density scenario per train network); epochs were picked on validation
-# (results/real/README.md); export, interaction rule fitted on the validation split
+# mixed with one medium-density scenario per train network), then FREEWAY_EPOCH epochs on that data
+# plus wide freeway-like SUMO traffic (the freeway preset) and the BSD-3 NGSIM scenarios (real
+# US-101 traffic that may train the shipped model; NGSIM=<NGSIM CommonRoad folder>); epochs were
+# picked on validation (results/real/README.md); export, interaction rule fitted on the validation split
+#   make model NGSIM=<NGSIM CommonRoad folder>
 VARIED_EPOCH := 5
+FREEWAY_EPOCH := 2
 VARIED_BAGS := --bags work_data/sim/train work_data/sim/val work_data/sim_varied --include '*__medium__s1.mcap' \
   --include '*__halts.mcap' --include 'hw_*.mcap'
+FREEWAY_BAGS := --bags work_data/sim/train work_data/sim/val work_data/sim_varied work_data/sim_freeway \
+  work_data/real/ngsim/train --include '*__medium__s1.mcap' --include '*__halts.mcap' --include 'hw_*.mcap' \
+  --include 'fw_*__s1.mcap' --include 'USA_*.mcap' --stride 2.0 --stride-for 'fw_*=4.0' --stride-for 'USA_*=0.1'
 model: $(STAMP)
+	@test -n "$(NGSIM)" || { echo "usage: make model NGSIM=<NGSIM CommonRoad folder> (its bsd3/ scenarios train the model)"; exit 2; }
 	$(TGN) simulate --preset full --out work_data/sim --workers 2
 	$(TGN) build-dataset --bags work_data/sim --out work_data/ds_full --resolution 1.0 --stride 1.0 --workers 2
 	$(TGN) train --data work_data/ds_full --preset tgn_fast --out runs/tgn_r80k8 --epochs 10 $(TRAIN)
@@ -71,7 +79,14 @@ model: $(STAMP)
 	$(TGN) build-dataset $(VARIED_BAGS) --out work_data/ds_varied --resolution 1.0 --stride 2.0 --workers 2 --no-report
 	$(TGN) train --data work_data/ds_varied --preset tgn_fast --init runs/s2_strong/epoch_2.pt --out runs/ft_varied \
 	  --epochs $(VARIED_EPOCH) --seed 2 $(FINETUNE) $(AUGMENT2)
-	$(TGN) export runs/ft_varied/epoch_$(VARIED_EPOCH).pt --out work_data/model_uncalibrated.pt
+	$(TGN) export runs/ft_varied/epoch_$(VARIED_EPOCH).pt --out work_data/model_varied_uncalibrated.pt
+	$(TGN) calibrate work_data/model_varied_uncalibrated.pt --data work_data/ds_full --out work_data/model_varied.pt
+	$(TGN) simulate --preset freeway --out work_data/sim_freeway --workers 2
+	$(TGN) import ngsim $(NGSIM) --out work_data/real/ngsim --us101
+	$(TGN) build-dataset $(FREEWAY_BAGS) --out work_data/ds_freeway --resolution 1.0 --workers 2 --no-report
+	$(TGN) train --data work_data/ds_freeway --preset tgn_fast --init work_data/model_varied.pt --out runs/ft_freeway \
+	  --epochs $(FREEWAY_EPOCH) --seed 3 $(FINETUNE) $(AUGMENT2)
+	$(TGN) export runs/ft_freeway/epoch_$(FREEWAY_EPOCH).pt --out work_data/model_uncalibrated.pt
 	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_full --out tgn_ros/data/model.pt
 
 # real traffic (the data is not in the repository; see results/real/README.md):

@@ -20,8 +20,8 @@ from tgn_ros.types import ElementKind, LightState
 
 from tgn_ros.sumo.convert_map import convert_net, offset_polyline, parse_element_source
 from tgn_ros.sumo.networks import CI_NETWORK, DEMO_NETWORK, NETWORKS, junction_types, netconvert_plain, networks_for_split
-from tgn_ros.sumo.record import (OcclusionSpec, ScenarioSpec, choose_ego, light_state_from_tls, occlusion_episodes,
-                                 sumo_angle_to_yaw, sumo_to_center)
+from tgn_ros.sumo.record import light_state_from_tls, sumo_angle_to_yaw, sumo_to_center
+from tgn_ros.sumo.scenario import OcclusionSpec, ScenarioSpec, choose_ego, occlusion_episodes
 
 DATA = Path(__file__).resolve().parent / "data"
 

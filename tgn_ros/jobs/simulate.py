@@ -5,7 +5,7 @@
 
 Output (``--out``):
 
-* ``<split>/<scenario>.mcap``            the bag (``tgn_ros.sumo.record`` lists the topics)
+* ``<split>/<scenario>.mcap``            the bag (``tgn_ros.sumo.recording_bag`` lists the topics)
 * ``<split>/<scenario>.map.json.gz``     its map (tgn_map v1)
 * ``<split>/<scenario>.mcap.info.json``  the scenario info (same JSON as ``/scenario/info``, plus sizes)
 * ``manifest.json``                      every scenario of the preset: network, split, seed, density,
@@ -45,7 +45,8 @@ from typing import Dict, List, Optional
 from tqdm import tqdm
 
 from ..sumo.networks import FREEWAY_SPECS, HIGHWAY_SPECS, build_network, get_network, networks_for_split
-from ..sumo.record import OcclusionSpec, ScenarioSpec, record_scenario
+from ..sumo.record import record_scenario
+from ..sumo.scenario import OcclusionSpec, ScenarioSpec
 
 MANIFEST = "manifest.json"
 PRESETS = ("ci", "demo", "small", "full", "varied", "freeway")

@@ -21,11 +21,13 @@ Autoware (``autoware_perception_msgs``, vendored in ``interfaces/``)
     ``msg_adapters.autoware``: ``TrackedObjects`` / ``TrafficLightGroupArray`` in (and encoders);
     ``msg_adapters.autoware_outputs``: ``PredictedObjects`` out
 Bags
-    ``BagWriter`` / ``BagReader`` / ``BagReadError`` (rosbag2-compatible MCAP, CDR)
+    ``BagWriter`` / ``BagReader`` / ``BagReadError`` (rosbag2-compatible MCAP, CDR); their schema
+    texts, type hashes and QoS metadata: ``msg_adapters.bag_schemas``
 Stamps
     ``msg_adapters.stamps``: float seconds <-> Time / nanoseconds, quaternion <-> yaw
 """
-from .bag import BagNotFoundError, BagReadError, BagReader, BagWriter, message_class, type_string
+from .bag import BagNotFoundError, BagReadError, BagReader, BagWriter
+from .bag_schemas import message_class, type_string
 from .lights import decode_marker_lights, encode_marker_lights
 from .objects import (DecodeResult, decode_marker_objects, decode_odometry, encode_marker_objects,
                       encode_odometry)

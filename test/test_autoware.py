@@ -266,7 +266,7 @@ def test_serialized_predicted_objects_equal_the_message_objects(n, seed):
 
 
 def test_message_types_are_the_autoware_ones():
-    from msg_adapters.bag import type_string
+    from msg_adapters.bag_schemas import type_string
 
     assert type_string(PredictedObjects) == "autoware_perception_msgs/msg/PredictedObjects"
     assert type_string(TrackedObjects) == "autoware_perception_msgs/msg/TrackedObjects"

@@ -170,7 +170,8 @@ def test_node_process_with_the_autoware_params_file_and_topic_names(files):
 
 # ------------------------------------------------------------------------------ bags
 def _write_scene_bag(path, objects_fn, lights_fn, t_end=T0 + 4.0):
-    from msg_adapters.bag import BagWriter, type_string
+    from msg_adapters.bag import BagWriter
+    from msg_adapters.bag_schemas import type_string
     from msg_adapters.stamps import seconds_to_ns
 
     with BagWriter(path) as w:

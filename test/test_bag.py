@@ -14,9 +14,9 @@ from rosbags.typesys import get_types_from_msg
 from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import MarkerArray
 
-from msg_adapters import bag as bagmod
-from msg_adapters.bag import (DELIMITER, BagNotFoundError, BagReadError, BagReader, BagWriter,
-                              message_definition)
+from msg_adapters import bag_schemas
+from msg_adapters.bag import BagNotFoundError, BagReadError, BagReader, BagWriter
+from msg_adapters.bag_schemas import DELIMITER, message_definition
 from msg_adapters.objects import encode_marker_objects, encode_odometry
 from msg_adapters.outputs import encode_diagnostics, encode_trajectories
 from tgn_ros.predictions import Predictions
@@ -171,7 +171,7 @@ def test_definition_text_layout():
     text, source = message_definition("visualization_msgs/msg/MarkerArray")
     assert source == "msg_files"
     blocks = text.split("\n" + DELIMITER)
-    assert blocks[0] == bagmod._msg_file_text("visualization_msgs", "msg", "MarkerArray")
+    assert blocks[0] == bag_schemas._msg_file_text("visualization_msgs", "msg", "MarkerArray")
     names = [b.split("\n", 1)[0] for b in blocks[1:]]
     assert all(n.startswith("MSG: ") for n in names)
     names = [n[5:] for n in names]
@@ -205,7 +205,7 @@ def test_introspection_fallback_matches_msg_files(typ):
 
 
 def test_writer_falls_back_to_introspection(tmp_path, monkeypatch, msgs):
-    monkeypatch.setattr(bagmod, "_msg_file_text", lambda *a: None)
+    monkeypatch.setattr(bag_schemas, "_msg_file_text", lambda *a: None)
     path = tmp_path / "gen.mcap"
     with BagWriter(path) as w:
         w.add_topic("/objects", TOPICS["/objects"])
@@ -215,7 +215,7 @@ def test_writer_falls_back_to_introspection(tmp_path, monkeypatch, msgs):
         (c, _, raw), = list(ar.messages())
         m = ar.deserialize(raw, c.msgtype)
         assert m.markers[1].pose.position.x == msgs[0][1].markers[1].pose.position.x
-        assert ar.typestore.hash_rihs01(c.msgtype) == bagmod.type_description_hash(c.msgtype)
+        assert ar.typestore.hash_rihs01(c.msgtype) == bag_schemas.type_description_hash(c.msgtype)
 
 
 def test_writer_errors_and_defaults(tmp_path, msgs):

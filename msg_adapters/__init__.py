@@ -14,9 +14,10 @@ Outputs (from ``Predictions``)
     ``encode_interactions`` / ``encode_light_states`` / ``encode_diagnostics`` (DiagnosticArray),
     ``encode_markers`` (RViz MarkerArray)
 Fast paths and readers
-    ``msg_adapters.cdr``: the node's outputs as CDR bytes; ``msg_adapters.input_cdr``: the
-    objects input as CDR bytes (the latency probe); ``msg_adapters.output_readers``: header
-    stamps, ``PredictedObjects`` positions and ``/diagnostics`` values read back (the probe)
+    ``msg_adapters.cdr``: the node's outputs as CDR bytes (built with ``msg_adapters.cdr_writer``);
+    ``msg_adapters.input_cdr``: the objects input as CDR bytes (the latency probe);
+    ``msg_adapters.output_readers``: header stamps, ``PredictedObjects`` positions and
+    ``/diagnostics`` values read back (the probe)
 Autoware (``autoware_perception_msgs``, vendored in ``interfaces/``)
     ``msg_adapters.autoware``: ``TrackedObjects`` / ``TrafficLightGroupArray`` in (and encoders);
     ``msg_adapters.autoware_outputs``: ``PredictedObjects`` out

@@ -33,7 +33,7 @@ from tgn_ros.types import ObjectObservation, TrackEnd
 
 from .autoware import (_CLASS_LABELS, _OBJECT_HEIGHT, CarriedObject, TrackedItem, _finite, _pose, track_uuid,
                        tracked_object)
-from .cdr import CdrWriter
+from .cdr_writer import CdrWriter
 from .objects import UNKNOWN_VELOCITY_COVARIANCE
 from .outputs import trajectory_arrays
 from .stamps import split_seconds, to_duration, to_time

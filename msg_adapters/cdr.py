@@ -15,12 +15,8 @@ fast path of the node.  ``test/test_cdr.py`` checks the contract and the byte la
 * ``serialize_markers(pred, ns_prefix="tgn", element_positions=None, actor_positions=None)`` ->
   ``visualization_msgs/MarkerArray`` (Jazzy's Marker, incl. texture / uv_coordinates / mesh_file)
 
-Wire format (what rmw_fastrtps writes and rclpy's ``serialize_message`` returns): a 4-byte
-encapsulation header ``00 01 00 00`` (CDR, little endian), then XCDR1 plain CDR: every primitive
-aligned to its own size (1, 4, 8) counted from the byte after the header; ``string`` = uint32
-length incl. the NUL, the UTF-8 bytes, NUL; ``sequence<T>`` = uint32 count, then the elements (an
-empty sequence adds no padding); nested messages are their fields in order, no extra alignment.
-Padding bytes are written as zeros (rclpy leaves them uninitialised; readers ignore them).
+The XCDR1 wire format and the writer, string / header blobs and Marker layout these are built
+with: ``msg_adapters.cdr_writer``.
 """
 from __future__ import annotations
 
@@ -34,101 +30,17 @@ from tgn_ros.geometry import motion_headings
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
 
+from .cdr_writer import PAD, TIME, U32, CdrWriter, append_marker, header_blob, string_blob
 from .lights import LIGHT_COLOURS
 from .outputs import _EDGE_COLOURS, _PATH_COLOUR, ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, trajectory_arrays
 from .stamps import split_seconds
 
-__all__ = ["CdrWriter", "ENCAPSULATION", "format_probs", "serialize_interactions",
-           "serialize_light_states", "serialize_markers", "serialize_trajectories"]
-
-ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, options 0
-_PAD = (b"", b"\x00", b"\x00\x00", b"\x00\x00\x00", b"\x00" * 4, b"\x00" * 5, b"\x00" * 6, b"\x00" * 7)
-_U32 = struct.Struct("<I")
-_TIME = struct.Struct("<iI")
+__all__ = ["format_probs", "serialize_interactions", "serialize_light_states", "serialize_markers",
+           "serialize_trajectories"]
 
 # Marker constants (visualization_msgs/Marker)
 _ARROW, _LINE_STRIP, _TEXT_VIEW_FACING = 0, 4, 9
 _ADD, _DELETEALL = 0, 3
-
-
-class CdrWriter:
-    """Little-endian XCDR1 writer into one ``bytearray`` (starts with the encapsulation header).
-
-    Alignment is relative to the byte after the header (``offset``).  ``raw`` appends bytes built
-    elsewhere; the caller guarantees they were laid out for the current alignment.
-    """
-
-    __slots__ = ("buf",)
-
-    def __init__(self) -> None:
-        self.buf = bytearray(ENCAPSULATION)
-
-    @property
-    def offset(self) -> int:
-        return len(self.buf) - 4
-
-    def align(self, n: int) -> None:
-        pad = -(len(self.buf) - 4) % n
-        if pad:
-            self.buf += _PAD[pad]
-
-    def octet(self, v: int) -> None:
-        self.buf.append(v)
-
-    def boolean(self, v: bool) -> None:
-        self.buf.append(1 if v else 0)
-
-    def u32(self, v: int) -> None:
-        self.align(4)
-        self.buf += _U32.pack(v)
-
-    def time(self, t: float) -> None:
-        """``builtin_interfaces/Time`` or ``Duration`` (int32 sec, uint32 nanosec) from float seconds."""
-        self.align(4)
-        self.buf += _TIME.pack(*split_seconds(t))
-
-    def string(self, s) -> None:
-        """``str`` (UTF-8) or ``bytes`` as a CDR string."""
-        b = s.encode("utf-8") if isinstance(s, str) else bytes(s)
-        self.align(4)
-        self.buf += _U32.pack(len(b) + 1)
-        self.buf += b
-        self.buf.append(0)
-
-    def strings(self, items: Sequence) -> None:
-        """``sequence<string>``."""
-        self.u32(len(items))
-        for s in items:
-            self.string(s)
-
-    def packed(self, st: struct.Struct, align: int, *values) -> None:
-        """Fixed-layout fields in one ``struct.Struct`` (``<``, no implicit padding) at ``align``."""
-        self.align(align)
-        self.buf += st.pack(*values)
-
-    def array(self, arr: np.ndarray, dtype: str = "<f8") -> None:
-        """Elements of a sequence / nested structs: ``arr`` as contiguous ``dtype`` bytes,
-        aligned to the item size (nothing written and no padding for an empty array)."""
-        a = np.ascontiguousarray(arr, dtype=dtype)
-        if a.size:
-            self.align(a.dtype.itemsize)
-            self.buf += a.tobytes()
-
-    def raw(self, b: bytes) -> None:
-        self.buf += b
-
-    def getvalue(self) -> bytes:
-        return bytes(self.buf)
-
-
-def _string_blob(b: bytes) -> bytes:
-    """CDR string starting at a 4-aligned offset, padded to a multiple of 4 (position-independent)."""
-    return _U32.pack(len(b) + 1) + b + _PAD[1 + (-(len(b) + 1)) % 4]
-
-
-def _header_blob(stamp: float, frame_id: str) -> bytes:
-    """``std_msgs/Header`` at a 4-aligned offset, padded to a multiple of 4."""
-    return _TIME.pack(*split_seconds(stamp)) + _string_blob(str(frame_id).encode("utf-8"))
 
 
 def _write_header(w: CdrWriter, pred: Predictions) -> None:
@@ -163,7 +75,7 @@ def serialize_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
     tw[:, :, 0:2] = vel.transpose(1, 0, 2)
     tf_b, tw_b = tf.tobytes(), tw.tobytes()
     n_tf, n_tw = A * 56, A * 48
-    count = _U32.pack(A)
+    count = U32.pack(A)
     w.u32(T)
     for k in range(T):
         w.u32(A)  # transforms
@@ -173,7 +85,7 @@ def serialize_trajectories(pred: Predictions, min_heading_speed: float = 0.5,
         w.align(8)
         w.raw(tw_b[k * n_tw:(k + 1) * n_tw])
         w.raw(b"\x00\x00\x00\x00")  # accelerations: empty
-        w.raw(_TIME.pack(*split_seconds((k + 1) * pred.dt)))  # time_from_start
+        w.raw(TIME.pack(*split_seconds((k + 1) * pred.dt)))  # time_from_start
     return w.getvalue()
 
 
@@ -221,7 +133,7 @@ def _keyvalues_blob(keys: Sequence[bytes], values: Sequence[str]) -> bytes:
 
 
 _INTERACTION_KEYS = tuple(n.encode() for n in INTERACTION_NAMES)
-_INTERACTION_MSG = tuple(_string_blob(n.encode()) for n in INTERACTION_NAMES)
+_INTERACTION_MSG = tuple(string_blob(n.encode()) for n in INTERACTION_NAMES)
 
 
 def _tail_template(keys: Sequence[bytes]) -> Tuple[np.ndarray, List[int]]:
@@ -272,7 +184,7 @@ def serialize_interactions(pred: Predictions) -> bytes:
         tail_list[e] = _keyvalues_blob(_INTERACTION_KEYS, texts)
     buf = w.buf
     level = bytes([LEVEL_OK])
-    u32, pads = _U32.pack, _PAD
+    u32, pads = U32.pack, PAD
     for src, dst, label, tail in zip(pred.edge_src, pred.edge_dst, labels, tail_list):
         buf += level
         pad = -(len(buf) - 4) % 4
@@ -310,36 +222,8 @@ def serialize_light_states(pred: Predictions) -> bytes:
 
 # ------------------------------------------------------------------------------ RViz markers
 
-# id, type, action (int32); pose (7 float64: position, orientation); scale (3 float64);
-# color (4 float32); lifetime (int32 sec, uint32 nanosec); frame_locked (bool).  The pose is
-# 8-aligned: 4 bytes of padding when the ints start 8-aligned, none when they start at 4 mod 8.
-_MARKER_FIXED = {0: struct.Struct("<iii4x7d3d4fiI?"), 4: struct.Struct("<iii7d3d4fiI?")}
-# after frame_locked (offset 1 mod 8): pad to 4, then points count (its elements are 8-aligned)
-# colors (empty), texture_resource "", texture (Header 0 s 0 ns "", format "", data []), uv_coordinates []
-_MARKER_MID = _U32.pack(0) + _string_blob(b"") + _TIME.pack(0, 0) + _string_blob(b"") + _string_blob(b"") \
-    + _U32.pack(0) + _U32.pack(0)
-# after text (4-aligned): mesh_resource "", mesh_file (filename "", data []), mesh_use_embedded_materials
-_MARKER_END = _string_blob(b"") + _string_blob(b"") + _U32.pack(0) + b"\x00"
 _IDENTITY = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 _POINT = struct.Struct("<3d")
-
-
-def _marker(buf: bytearray, header: bytes, ns: bytes, mid: int, mtype: int, action: int,
-            pose: Tuple[float, ...], scale: Tuple[float, float, float], rgba: Tuple[float, ...],
-            n_points: int, points: bytes, text: bytes) -> None:
-    """Append one Marker (``header`` / ``ns`` / ``text`` from ``_header_blob`` / ``_string_blob``)."""
-    pad = -(len(buf) - 4) % 4
-    if pad:
-        buf += _PAD[pad]
-    buf += header
-    buf += ns
-    buf += _MARKER_FIXED[(len(buf) - 4) % 8].pack(mid, mtype, action, *pose, *scale, *rgba, 0, 0, False)
-    buf += b"\x00\x00\x00"
-    buf += _U32.pack(n_points)
-    buf += points
-    buf += _MARKER_MID
-    buf += text
-    buf += _MARKER_END
 
 
 def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
@@ -354,7 +238,7 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
     if pos.ndim != 3 or pos.shape[0] != A or pos.shape[2] != 2:
         raise ValueError(f"Predictions positions {pos.shape} do not match {A} actor ids and (A, T, 2)")
     T = pos.shape[1]
-    header = _header_blob(pred.stamp, pred.frame_id)
+    header = header_blob(pred.stamp, pred.frame_id)
     elements = {int(k): v for k, v in (element_positions or {}).items()}
     labels = pred.edge_labels
     E = len(pred.edge_src)
@@ -367,15 +251,15 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
     buf = w.buf
     buf += b"\x00\x00\x00\x00"  # marker count, filled in at the end
     n_markers = 1
-    _marker(buf, header, _string_blob(b""), 0, _ARROW, _DELETEALL, _IDENTITY, (0.0, 0.0, 0.0),
-            (0.0, 0.0, 0.0, 0.0), 0, b"", _string_blob(b""))
+    append_marker(buf, header, string_blob(b""), 0, _ARROW, _DELETEALL, _IDENTITY, (0.0, 0.0, 0.0),
+                   (0.0, 0.0, 0.0, 0.0), 0, b"", string_blob(b""))
 
     pts = np.empty((A, T, 3))
     pts[:, :, 0:2] = pos
     pts[:, :, 2] = 0.2
     pts_b = pts.tobytes()
     n_pt = T * 24
-    ns_paths = _string_blob(f"{ns_prefix}/paths".encode("utf-8"))
+    ns_paths = string_blob(f"{ns_prefix}/paths".encode("utf-8"))
     path_rgba = (*_PATH_COLOUR, 0.9)
     node_xy: Dict[str, Tuple[float, float]] = {}
     for a, aid in enumerate(pred.actor_ids):
@@ -388,13 +272,13 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
             if T:
                 node_xy[str(aid)] = (float(pos[a, 0, 0]), float(pos[a, 0, 1]))
             points = pts_b[a * n_pt:(a + 1) * n_pt]
-        _marker(buf, header, ns_paths, a, _LINE_STRIP, _ADD, _IDENTITY, (0.3, 0.0, 0.0), path_rgba,
-                T + current, points, _string_blob(str(aid).encode("utf-8")))
+        append_marker(buf, header, ns_paths, a, _LINE_STRIP, _ADD, _IDENTITY, (0.3, 0.0, 0.0), path_rgba,
+                       T + current, points, string_blob(str(aid).encode("utf-8")))
         n_markers += 1
     for lid, (x, y) in elements.items():
         node_xy[f"{ELEMENT_PREFIX}{lid}"] = (float(x), float(y))
 
-    ns_arrows = _string_blob(f"{ns_prefix}/interactions".encode("utf-8"))
+    ns_arrows = string_blob(f"{ns_prefix}/interactions".encode("utf-8"))
     src_l, dst_l = pred.edge_src, pred.edge_dst
     for e in arrows.tolist():
         src, dst = src_l[e], dst_l[e]
@@ -402,21 +286,21 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
             continue
         label = Interaction(int(labels[e]))
         (x0, y0), (x1, y1) = node_xy[src], node_xy[dst]
-        _marker(buf, header, ns_arrows, e, _ARROW, _ADD, _IDENTITY, (0.2, 0.6, 0.6),
-                (*_EDGE_COLOURS[label], 0.9), 2, struct.pack("<6d", x0, y0, 0.5, x1, y1, 0.5),
-                _string_blob(f"{src}->{dst} {label.name}".encode("utf-8")))
+        append_marker(buf, header, ns_arrows, e, _ARROW, _ADD, _IDENTITY, (0.2, 0.6, 0.6),
+                       (*_EDGE_COLOURS[label], 0.9), 2, struct.pack("<6d", x0, y0, 0.5, x1, y1, 0.5),
+                       string_blob(f"{src}->{dst} {label.name}".encode("utf-8")))
         n_markers += 1
 
-    ns_lights = _string_blob(f"{ns_prefix}/lights".encode("utf-8"))
+    ns_lights = string_blob(f"{ns_prefix}/lights".encode("utf-8"))
     for lid, state, inferred in zip(pred.light_ids, pred.light_states, pred.light_inferred):
         if int(lid) not in elements:
             continue
         x, y = elements[int(lid)]
         state = LightState(state)
         text = state.name + ("?" if inferred else "")
-        _marker(buf, header, ns_lights, int(lid), _TEXT_VIEW_FACING, _ADD,
-                (float(x), float(y), 3.0, 0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 1.5), (*LIGHT_COLOURS[state], 1.0),
-                0, b"", _string_blob(text.encode("utf-8")))
+        append_marker(buf, header, ns_lights, int(lid), _TEXT_VIEW_FACING, _ADD,
+                       (float(x), float(y), 3.0, 0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 1.5),
+                       (*LIGHT_COLOURS[state], 1.0), 0, b"", string_blob(text.encode("utf-8")))
         n_markers += 1
-    buf[4:8] = _U32.pack(n_markers)
+    buf[4:8] = U32.pack(n_markers)
     return bytes(buf)

@@ -16,7 +16,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from node_helpers import small_predictions
-from msg_adapters import cdr
+from msg_adapters import cdr, cdr_writer
 from msg_adapters.outputs import encode_interactions, encode_light_states, encode_markers, encode_trajectories
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import Interaction, LightState
@@ -29,7 +29,7 @@ def roundtrip(msg):
 def assert_same(ours: bytes, ref_msg, msg_type):
     """Deserialized equal to the reference and byte-identical outside padding (where ours is 0)."""
     ref = serialize_message(ref_msg)
-    assert ours[:4] == cdr.ENCAPSULATION == ref[:4]
+    assert ours[:4] == cdr_writer.ENCAPSULATION == ref[:4]
     assert len(ours) == len(ref)
     a, b = np.frombuffer(ours, np.uint8), np.frombuffer(ref, np.uint8)
     diff = np.nonzero(a != b)[0]
@@ -117,7 +117,7 @@ def test_scenes_cover_labels_and_lights():
 # ------------------------------------------------------------------------------ writer
 
 def test_writer_hand_computed_header_and_alignment():
-    w = cdr.CdrWriter()
+    w = cdr_writer.CdrWriter()
     w.time(1.000000002)
     w.string("abcd")  # offsets 8..17 (counted from the byte after the encapsulation header)
     w.octet(7)  # offset 17

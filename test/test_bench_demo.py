@@ -33,7 +33,8 @@ def _cells(line):
 
 
 def test_bench_node_writes_a_table_with_a_row_per_count(model, tmp_path, capsys):
-    from tgn_ros.jobs.bench_node import STAGES, main
+    from tgn_ros.jobs.bench_node import main
+    from tgn_ros.jobs.bench_node_measure import STAGES
 
     out = tmp_path / "bench.md"
     rc = main(["--model", model, "--vehicles", "4,8", "--cycles", "5", "--warmup", "2", "--threads", "1",
@@ -110,7 +111,7 @@ def test_grid_traffic_lights_cycle_and_vehicles_stop_at_red():
 
 
 def test_loglog_slope_is_the_exponent():
-    from tgn_ros.jobs.bench_node import loglog_slope
+    from tgn_ros.jobs.bench_node_report import loglog_slope
 
     assert loglog_slope([10, 20, 40], [1.0, 2.0, 4.0]) == pytest.approx(1.0)
     assert loglog_slope([10, 20], [1.0, 4.0]) == pytest.approx(2.0)

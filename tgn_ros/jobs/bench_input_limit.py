@@ -61,7 +61,8 @@ from ..grid_traffic import GridTraffic, grid_for_elements
 from ..map_format import load_map, save_map
 from ..node import SimTimeSession, StartupError, freeze_startup_objects
 from ..types import LightState, ObjectObservation
-from .bench_node import default_model_path, machine_noise
+from .bench_node import default_model_path
+from .bench_node_measure import machine_noise
 
 NS = 1_000_000_000
 GOAL_P95_MS = 100.0

@@ -178,6 +178,8 @@ def _decode_views(views, frame: str, header_stamp, fixed_frame: str,
     res = TrackedDecodeResult()
     n = len(views)
     if not n:
+        if same_frame(frame, fixed_frame):
+            res.note_stamp(header_stamp)  # an empty snapshot: no objects at this stamp
         return res
     if not same_frame(frame, fixed_frame):
         res.drops["wrong_frame"] += n
@@ -190,6 +192,7 @@ def _decode_views(views, frame: str, header_stamp, fixed_frame: str,
         res.warnings.append(f"dropped (zero_stamp): {n} tracked objects; header stamp is zero and "
                             "no default stamp was given")
         return res
+    res.note_stamp(header_stamp)
     for k, (track_id, pose, lin, twist_cov0, shape, classification, carried) in enumerate(views):
         what = f"tracked object[{k}] {track_id}"
         if track_id in res.tracked:

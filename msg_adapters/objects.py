@@ -56,7 +56,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from tgn_ros.types import LightObservation, ObjectObservation, TrackEnd
 
-from .stamps import from_time, is_zero_time, quaternion_norm, quaternion_to_yaw, to_time, yaw_to_quaternion
+from .stamps import (from_time, is_zero_time, quaternion_norm, quaternion_to_yaw, time_to_ns, to_time,
+                     yaw_to_quaternion)
 
 Item = Union[ObjectObservation, TrackEnd, LightObservation]
 
@@ -74,11 +75,22 @@ class DecodeResult:
       in the same array ends the old tracks first).
     * ``drops``: reason -> number of dropped entries.
     * ``warnings``: one human-readable line per drop or repair (the node throttles them).
+    * ``stamp_ns``: the newest header stamp of the entries decoded, in exact integer nanoseconds
+      (None when none carried one: a zero stamp replaced by ``default_stamp`` does not count).
     """
 
     items: List[Item] = field(default_factory=list)
     drops: collections.Counter = field(default_factory=collections.Counter)
     warnings: List[str] = field(default_factory=list)
+    stamp_ns: Optional[int] = None
+
+    def note_stamp(self, header_stamp) -> None:
+        """Keep ``header_stamp`` (``builtin_interfaces/Time`` or anything with ``sec`` /
+        ``nanosec``) in ``stamp_ns`` if it is set and newer."""
+        if not is_zero_time(header_stamp):
+            ns = time_to_ns(header_stamp)
+            if self.stamp_ns is None or ns > self.stamp_ns:
+                self.stamp_ns = ns
 
     def drop(self, reason: str, detail: str) -> None:
         self.drops[reason] += 1
@@ -171,6 +183,7 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
             if stamp is None:
                 res.drop("zero_stamp", f"{what}: header stamp is zero and no default stamp was given")
                 continue
+            res.note_stamp(m.header.stamp)
             # a later marker in this array may reuse an id that this DELETE / DELETEALL ended
             if m.action == Marker.DELETE:
                 res.items.append(TrackEnd(str(m.id), stamp))
@@ -207,6 +220,7 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
             res.warn(f"{what}: scale {length}x{width} is not a positive size; using the default "
                      f"{_DEFAULT_LENGTH}x{_DEFAULT_WIDTH} m")
             length, width = _DEFAULT_LENGTH, _DEFAULT_WIDTH
+        res.note_stamp(m.header.stamp)
         res.items.append(ObjectObservation(
             track_id=track_id, object_class=m.ns or "unknown", stamp=stamp,
             x=float(m.pose.position.x), y=float(m.pose.position.y), yaw=yaw,
@@ -245,6 +259,7 @@ def decode_odometry(msg: Odometry, fixed_frame: str, object_class: str = "vehicl
         vx, vy = c * lin.x - s * lin.y, s * lin.x + c * lin.y
     else:
         vx, vy = float(lin.x), float(lin.y)
+    res.note_stamp(msg.header.stamp)
     res.items.append(ObjectObservation(
         track_id=track_id, object_class=object_class, stamp=stamp,
         x=float(msg.pose.pose.position.x), y=float(msg.pose.pose.position.y), yaw=yaw,

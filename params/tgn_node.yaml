@@ -11,8 +11,14 @@
     map_path: ""
     # frame of every input and output (no tf2: inputs in other frames are dropped with a warning)
     fixed_frame: map
-    # prediction cycles per second on the node clock (use_sim_time: true follows /clock)
+    # prediction cycles per second on the node clock (use_sim_time: true follows /clock);
+    # cycle_trigger objects: the most cycles per second
     rate_hz: 2.0
+    # timer: a cycle every 1 / rate_hz s, stamped with the node clock at its start |
+    # objects: a cycle when an objects message arrives, stamped with that message's stamp (the outputs
+    # refer to the newest input), at most rate_hz per second: a message arriving sooner than 1 / rate_hz
+    # after the last cycle start starts the cycle when that period has passed
+    cycle_trigger: timer
     # seconds after which a light state counts as UNKNOWN (the model then infers it)
     max_light_age: 1.0
     # seconds without an observation before a track expires

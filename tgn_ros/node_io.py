@@ -44,6 +44,16 @@ def stamp_lag(now: float, res) -> Optional[float]:
     return now - max(stamps) if stamps else None
 
 
+def trigger_stamp_ns(res, now_ns: int) -> Optional[int]:
+    """The stamp a decoded objects message gives an input-triggered cycle (``cycle_trigger:
+    objects``): its newest header stamp (exact ns, ``res.stamp_ns``); the node clock at receipt
+    (``now_ns``) for a message that carries none (an empty MarkerArray, zero stamps replaced by
+    the node clock); None when every entry was dropped."""
+    if res.stamp_ns is not None:
+        return int(res.stamp_ns)
+    return int(now_ns) if res.items or not res.drops else None
+
+
 def decode_warnings(kind: str, res, fixed_frame: str) -> List[str]:
     """The log lines of one decoded message: entries in another frame, then the first other
     warning (with how many more)."""

@@ -11,6 +11,7 @@ from typing import Dict, Mapping, Optional
 from msg_adapters.node_types import LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES
 
 from .config import PipelineConfig
+from .cycle_trigger import TRIGGERS
 from .input_checks import InputBounds
 from .map_format import MapData
 from .model.kinematic_fallback import FallbackSpec
@@ -34,7 +35,12 @@ PARAMS = (
               choices=("torchscript", "onnx")),
     ParamSpec("map_path", "", "tgn_map file (.json / .json.gz); empty = the shipped tgn_ros/data/demo_map.json.gz"),
     ParamSpec("fixed_frame", "map", "frame of every input and output; inputs in other frames are dropped"),
-    ParamSpec("rate_hz", 2.0, "prediction cycles per second (node clock)", 0.01, 100.0),
+    ParamSpec("rate_hz", 2.0, "prediction cycles per second (node clock); cycle_trigger objects: the most per second",
+              0.01, 100.0),
+    ParamSpec("cycle_trigger", "timer", "timer: a cycle every 1 / rate_hz s, stamped with the node clock; objects: "
+              "a cycle when an objects message arrives, stamped with its stamp, at most rate_hz per second (one "
+              "arriving sooner than 1 / rate_hz after the last cycle start starts it when that period has passed)",
+              choices=TRIGGERS),
     ParamSpec("max_light_age", 1.0, "s: a light state older than this counts as UNKNOWN", 0.0, 3600.0),
     ParamSpec("max_track_age", 1.0, "s without an observation before a track expires", 0.0, 3600.0),
     ParamSpec("ego_id", "", "track id of the self-driving vehicle (centre of the ego_radius filter); empty = none"),

@@ -1,21 +1,23 @@
 """``tgn bench-latency``: end-to-end latency of the prediction node over DDS, measured in another
 process, on a quiet machine and with one core busy.
 
-    tgn bench-latency [--vehicles 64,512] [--loads quiet,busy] [--seconds 30] [--warmup 4]
+    tgn bench-latency [--vehicles 64,512] [--loads quiet,busy] [--cycle-trigger timer,objects]
+                      [--seconds 30] [--warmup 4]
                       [--input-hz 10] [--elements 16] [--seed 0] [--model M]
                       [--node-param NAME:=VALUE ...] [--domain-id N] [--logs DIR]
                       [--report results/bench_latency.md]
 
-Per vehicle count and load, one run with fresh processes:
+Per vehicle count, load and cycle trigger (the node's ``cycle_trigger``: ``timer``, ``objects``;
+the two run back to back, so they see the same machine), one run with fresh processes:
 
 1. the map: ``builtin_scene.grid_map`` with at least ``--elements`` traffic lights (saved into a
    temporary folder);
 2. ``busy`` load only: a busy loop in its own process, pinned to one core
    (``os.sched_setaffinity``, the highest core this process may use), from before the node starts
    until the run ends; the node and the probe are not pinned;
-3. the node: ``python -m tgn_ros.node --ros-args -p map_path:=... [-p model_path:=--model] [-p
-   --node-param ...]`` (the ``tgn_node`` entry point; every other parameter at its default:
-   2 Hz, inputs BEST_EFFORT, outputs RELIABLE), its own process;
+3. the node: ``python -m tgn_ros.node --ros-args -p map_path:=... -p cycle_trigger:=... [-p
+   model_path:=--model] [-p --node-param ...]`` (the ``tgn_node`` entry point; every other
+   parameter at its default: 2 Hz, inputs BEST_EFFORT, outputs RELIABLE), its own process;
 4. the probe: ``python -m tgn_ros.node.latency_probe`` (``tgn_ros.node.latency_probe``: GridTraffic
    inputs at ``--input-hz`` over DDS, ``--warmup`` s then ``--seconds`` s measured, the outputs
    and ``/diagnostics`` recorded with their DDS reception times), its own process.
@@ -31,8 +33,9 @@ probe's DDS reception time minus the output's header stamp (the node clock at th
 ``cycle stamp -> received``) and minus the stamp of the newest input the cycle used (``input
 stamp -> received``); the output rate; the node's cycle time (``time.total``) and overrun counter
 from ``/diagnostics``; the first-half against the second-half p95 (pile-up); the node's CPU % and
-RSS.  Goals (PASS / MISS): 64 vehicles p95 <= 60 ms on both loads; 512 vehicles output rate >=
-1.5 Hz, every overrun counted, no pile-up.  The report (Markdown, with the machine load from
+RSS; the objects messages the node coalesced (``objects.coalesced``).  Goals (PASS / MISS), per
+trigger: 64 vehicles p95 <= 60 ms on both loads; 512 vehicles output rate >= 1.5 Hz, every
+overrun counted, no pile-up.  The report (Markdown, with the machine load from
 ``os.getloadavg`` at the start and the end) is printed and written to ``--report``.
 
 Linux only (``/proc``, ``sched_setaffinity``).
@@ -52,6 +55,7 @@ from typing import List, Optional, Tuple
 
 from ..allocator import proc_rss_mib
 from ..builtin_scene import grid_map
+from ..cycle_trigger import TRIGGERS
 from ..grid_traffic import grid_for_elements
 from ..map_format import save_map
 from ..paths import DEFAULT_MODEL, package_data_path
@@ -101,13 +105,15 @@ def _tail(path: str, n: int = 1500) -> str:
         return ""
 
 
-def run_once(vehicles: int, load: str, map_path: str, model: str, args, domain: int, log_dir: str) -> RunStats:
+def run_once(vehicles: int, load: str, trigger: str, map_path: str, model: str, args, domain: int,
+             log_dir: str) -> RunStats:
     """One run (module docstring) -> its figures (``RunStats.error`` set when it failed)."""
     env = _env(domain)
-    tag = f"{vehicles}_{load}"
+    tag = f"{vehicles}_{load}_{trigger}"
     node_log, probe_log = os.path.join(log_dir, f"node_{tag}.log"), os.path.join(log_dir, f"probe_{tag}.log")
     result = os.path.join(log_dir, f"probe_{tag}.json")
-    node_cmd = [sys.executable, "-m", "tgn_ros.node", "--ros-args", "-p", f"map_path:={map_path}"]
+    node_cmd = [sys.executable, "-m", "tgn_ros.node", "--ros-args", "-p", f"map_path:={map_path}",
+                "-p", f"cycle_trigger:={trigger}"]
     if model:
         node_cmd += ["-p", f"model_path:={model}"]
     for p in args.node_param:
@@ -145,23 +151,29 @@ def run_once(vehicles: int, load: str, map_path: str, model: str, args, domain: 
     if not error:
         with open(result, encoding="utf-8") as f:
             data = json.load(f)
-    st = run_stats(vehicles, load, data, samples, error)
+    st = run_stats(vehicles, load, data, samples, error, trigger=trigger)
     if rc_node not in (0, None) and not st.error:
         st.error = f"node exited with {rc_node} on SIGINT: {_tail(node_log)}"
     return st
 
 
-def _loads(text: str) -> List[str]:
-    out = [v.strip() for v in text.split(",") if v.strip()]
-    if not out or any(v not in LOADS for v in out):
-        raise argparse.ArgumentTypeError(f"loads are a comma-separated subset of {','.join(LOADS)}, got {text!r}")
-    return out
+def _subset(choices, what: str):
+    def parse(text: str) -> List[str]:
+        out = [v.strip() for v in text.split(",") if v.strip()]
+        if not out or any(v not in choices for v in out):
+            raise argparse.ArgumentTypeError(f"{what} are a comma-separated subset of {','.join(choices)}, "
+                                             f"got {text!r}")
+        return out
+    return parse
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tgn bench-latency", description=__doc__.split("\n\n")[0])
     p.add_argument("--vehicles", type=_int_list, default=[64, 512], help="comma-separated counts (64,512)")
-    p.add_argument("--loads", type=_loads, default=list(LOADS), help="quiet, busy or both (quiet,busy)")
+    p.add_argument("--loads", type=_subset(LOADS, "loads"), default=list(LOADS),
+                   help="quiet, busy or both (quiet,busy)")
+    p.add_argument("--cycle-trigger", type=_subset(TRIGGERS, "cycle triggers"), default=list(TRIGGERS),
+                   help="the node's cycle_trigger: timer, objects or both (timer,objects)")
     p.add_argument("--seconds", type=float, default=30.0, help="measured seconds per run (30)")
     p.add_argument("--warmup", type=float, default=4.0, help="seconds of input before the measured ones (4)")
     p.add_argument("--input-hz", type=float, default=10.0, help="object / light input rate (10)")
@@ -185,6 +197,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     if any(":=" not in p for p in args.node_param):
         print("tgn bench-latency: error: --node-param takes NAME:=VALUE", file=sys.stderr)
         return 2
+    if any(p.split(":=", 1)[0].strip() == "cycle_trigger" for p in args.node_param):
+        print("tgn bench-latency: error: the cycle trigger is --cycle-trigger, not --node-param", file=sys.stderr)
+        return 2
     if not os.path.isdir("/proc/self") or not hasattr(os, "sched_setaffinity"):
         print("tgn bench-latency: error: needs Linux (/proc, sched_setaffinity)", file=sys.stderr)
         return 2
@@ -203,12 +218,13 @@ def main(argv: Optional[List[str]] = None) -> int:
         gm = grid_map(rows, cols)
         map_path = os.path.join(tmp.name, f"{gm.name}.json.gz")
         save_map(gm, map_path)
-        runs: List[Tuple[int, str]] = [(n, load) for n in args.vehicles for load in args.loads]
+        runs: List[Tuple[int, str, str]] = [(n, load, trigger) for n in args.vehicles for load in args.loads
+                                            for trigger in args.cycle_trigger]
         stats = []
-        for i, (n, load) in enumerate(runs):
-            st = run_once(n, load, map_path, model, args, run_domain(base, i), log_dir)
+        for i, (n, load, trigger) in enumerate(runs):
+            st = run_once(n, load, trigger, map_path, model, args, run_domain(base, i), log_dir)
             stats.append(st)
-            print(f"bench-latency: {n} vehicles, {load}: " + (f"error: {st.error}" if st.error else
+            print(f"bench-latency: {n} vehicles, {load}, {trigger} trigger: " + (f"error: {st.error}" if st.error else
                   f"{st.outputs} outputs at {st.rate_hz:.2f} Hz, cycle stamp -> received p95 "
                   f"{st.pct('from_cycle', 95):.1f} ms, input stamp -> received p95 {st.pct('from_input', 95):.1f} ms, "
                   f"{st.overruns_counted} overruns"), file=sys.stderr)
@@ -219,7 +235,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             "map": f"grid_map({rows}, {cols}): {len(gm.lanes)} lanes, {len(gm.elements)} traffic lights "
                    "(one per junction hidden in the input)",
             "node": "`python -m tgn_ros.node` (tgn_node), default parameters"
-                    + (", " + ", ".join(f"`{p}`" for p in args.node_param) if args.node_param else ""),
+                    + (", " + ", ".join(f"`{p}`" for p in args.node_param) if args.node_param else "")
+                    + "; `cycle_trigger` " + " and ".join(f"`{t}`" for t in args.cycle_trigger) + " (a run each)",
             "input": f"GridTraffic (seed {args.seed}) at {args.input_hz:g} Hz (period detuned by 1/M, M measured "
                      f"frames: the input phase against the node's timer sweeps one input period), MarkerArray "
                      f"objects and lights, RELIABLE publishers; {args.warmup:g} s warm-up + {args.seconds:g} s "

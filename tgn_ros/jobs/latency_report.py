@@ -5,14 +5,17 @@ of the node's and the probe's CPU time and RSS) into ``RunStats``; ``report`` wr
 and the goals.  Everything is computed over the measured window: outputs whose cycle stamp lies
 between the first measured frame's stamp and the last frame's stamp.
 
-Per output (trajectories message; c = its header stamp = the node clock at the cycle start, r =
-the probe's DDS reception time, s = the stamp of the newest input frame the cycle used, found
-through ``~/output/objects``):
+Per output (trajectories message; c = its header stamp, r = the probe's DDS reception time, s =
+the stamp of the newest input frame the cycle used, found through ``~/output/objects``).  With
+the node's ``cycle_trigger`` ``timer`` c is the node clock at the cycle start; with ``objects``
+it is the stamp of the objects message that started the cycle, so c = s when the poses agree:
 
-* ``from_cycle`` = r - c: the cycle's work, serialization and DDS delivery to another process;
+* ``from_cycle`` = r - c: timer: the cycle's work, serialization and DDS delivery to another
+  process; objects: also the input's delivery and decode in the node before the cycle starts;
 * ``from_input`` = r - s: input stamp -> output received; = ``from_cycle`` + the input's age at
-  the cycle start (c - s), which holds the input's delivery and decode in the node plus its wait
-  for the node's timer (up to one input period; the probe sweeps the phase, see its docstring);
+  the cycle start (c - s), which holds, timer: the input's delivery and decode in the node plus
+  its wait for the node's timer (up to one input period; the probe sweeps the phase, see its
+  docstring); objects: 0 (the stamp is the input's);
 * ``behind``: frames published (by the probe's clock) before c that the cycle did not have (0:
   it had the newest one published before its start).
 """
@@ -43,6 +46,7 @@ class Sample:
 class RunStats:
     vehicles: int
     load: str
+    trigger: str = "timer"           # the node's cycle_trigger
     outputs: int = 0                 # trajectories received in the window
     identified: int = 0              # of those, with the input frame found
     predicting: int = 0              # of those, from cycles with actors (their /diagnostics)
@@ -65,6 +69,7 @@ class RunStats:
     actors: float = float("nan")     # median actors per cycle
     frames: int = 0                  # input frames published in the window
     frames_received: int = 0         # increase of the node's objects.messages counter
+    coalesced: int = 0               # increase of the node's objects.coalesced counter
     publish_lag: List[float] = field(default_factory=list)  # ms: publish call - stamp
     node_cpu_pct: float = float("nan")
     node_rss_mib: float = float("nan")  # the most over the window
@@ -91,9 +96,10 @@ def _cpu_pct(samples: Sequence[Sample], attr: str) -> float:
     return 100.0 * (vals[-1][1] - vals[0][1]) / ((vals[-1][0] - vals[0][0]) / NS)
 
 
-def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence[Sample], error: str = "") -> RunStats:
+def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence[Sample], error: str = "",
+              trigger: str = "timer") -> RunStats:
     """The figures of one run (module docstring); ``probe`` None or ``error`` set: a failed run."""
-    st = RunStats(vehicles, load, error=error)
+    st = RunStats(vehicles, load, trigger, error=error)
     if probe is None:
         st.error = st.error or "no probe result"
         return st
@@ -139,6 +145,7 @@ def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence
         st.overruns_counted = _counter(last, "cycle_overruns") - _counter(first, "cycle_overruns")
         st.cycles_counted = _counter(last, "cycles") - _counter(first, "cycles")
         st.frames_received = _counter(last, "objects.messages") - _counter(first, "objects.messages")
+        st.coalesced = _counter(last, "objects.coalesced") - _counter(first, "objects.coalesced")
         st.actors = float(np.median([_counter(d["values"], "actors") for d in inside]))
         if math.isfinite(st.period_s) and st.period_s > 0:
             st.ticks = int(round((end - start) / NS / st.period_s))
@@ -188,29 +195,35 @@ def every_overrun_counted(st: RunStats) -> Optional[bool]:
     return st.overruns_counted == st.overruns_seen and st.cycles_counted == st.diagnostics == st.outputs
 
 
+def _run_name(st: RunStats) -> str:
+    return f"{st.vehicles} vehicles, {st.load}, {st.trigger} trigger"
+
+
 def goals(stats: Sequence[RunStats], input_period_ms: float) -> List[Tuple[str, str, Optional[bool]]]:
     """(goal, measured, verdict) rows."""
     rows = []
     for st in stats:
         if st.vehicles == GOAL_VEHICLES:
+            run = _run_name(st)
             v = st.pct("from_cycle", 95)
-            rows.append((f"{GOAL_VEHICLES} vehicles, {st.load}: cycle stamp -> received p95 <= {GOAL_P95_MS:g} ms",
+            rows.append((f"{run}: cycle stamp -> received p95 <= {GOAL_P95_MS:g} ms",
                          f"{_f(v)} ms", v <= GOAL_P95_MS if math.isfinite(v) else None))
             v = st.pct("from_input", 95)
-            rows.append((f"{GOAL_VEHICLES} vehicles, {st.load}: input stamp -> received p95 <= {GOAL_P95_MS:g} ms",
+            rows.append((f"{run}: input stamp -> received p95 <= {GOAL_P95_MS:g} ms",
                          f"{_f(v)} ms", v <= GOAL_P95_MS if math.isfinite(v) else None))
     for st in stats:
         if st.vehicles == GOAL_RATE_VEHICLES:
+            run = _run_name(st)
             v = st.predicting_hz
-            rows.append((f"{GOAL_RATE_VEHICLES} vehicles, {st.load}: output rate (outputs with actors) >= "
-                         f"{GOAL_RATE_HZ:g} Hz", f"{_f(v, 2)} Hz ({_f(st.rate_hz, 2)} Hz with the empty ones)",
+            rows.append((f"{run}: output rate (outputs with actors) >= {GOAL_RATE_HZ:g} Hz",
+                         f"{_f(v, 2)} Hz ({_f(st.rate_hz, 2)} Hz with the empty ones)",
                          v >= GOAL_RATE_HZ if math.isfinite(v) else None))
-            rows.append((f"{GOAL_RATE_VEHICLES} vehicles, {st.load}: every overrun counted",
+            rows.append((f"{run}: every overrun counted",
                          f"{st.overruns_counted} counted, {st.overruns_seen} slow cycles seen; cycles "
                          f"{st.cycles_counted} counted / {st.diagnostics} diagnostics / {st.outputs} outputs",
                          every_overrun_counted(st)))
             a, b = st.halves_input
-            rows.append((f"{GOAL_RATE_VEHICLES} vehicles, {st.load}: no pile-up (input stamp -> received p95, "
+            rows.append((f"{run}: no pile-up (input stamp -> received p95, "
                          "second half <= first half + one input period)", f"{_f(a)} -> {_f(b)} ms",
                          no_pileup(st, input_period_ms)))
     return rows
@@ -219,44 +232,48 @@ def goals(stats: Sequence[RunStats], input_period_ms: float) -> List[Tuple[str, 
 def report(stats: Sequence[RunStats], meta: Dict[str, str], input_period_ms: float) -> str:
     lines = ["# End-to-end latency over DDS (`tgn bench-latency`)", ""]
     lines += [f"- {k}: {v}" for k, v in meta.items()]
-    lines += ["", "Per run (measured window only). Latencies in ms, p50 / p95 / max: `cycle stamp -> received` = "
-              "DDS reception in the probe process minus the output's header stamp (the node clock at the cycle "
-              "start, the time the predicted states refer to): the cycle's work, serialization and delivery; "
-              "`input stamp -> received` = the same reception minus the stamp of the newest input frame the "
-              "cycle used (found through `~/output/objects`): adds the input's age at the cycle start (its "
-              "delivery and decode in the node, and its wait for the node's 2 Hz timer, swept over one input "
-              "period). `cycle` = the node's own `time.total` from `/diagnostics`. CPU: % of one core over the "
-              "window; RSS: the most over the window. `outputs`: received in the window (of those with actors); "
+    lines += ["", "Per run (measured window only); `trigger` = the node's `cycle_trigger` (`timer`: a cycle every "
+              "0.5 s of the node clock, stamped with it; `objects`: a cycle when an objects message arrives, "
+              "stamped with that message's stamp, at most 2 per second). Latencies in ms, p50 / p95 / max: "
+              "`cycle stamp -> received` = DDS reception in the probe process minus the output's header stamp "
+              "(the time the predicted states refer to): timer: the cycle's work, serialization and delivery; "
+              "objects: also the input's delivery and decode in the node; `input stamp -> received` = the same "
+              "reception minus the stamp of the newest input frame the cycle used (found through "
+              "`~/output/objects`): adds the input's age at the cycle start (timer: its delivery and decode in "
+              "the node, and its wait for the node's 2 Hz timer, swept over one input period; objects: 0). "
+              "`cycle` = the node's own `time.total` from `/diagnostics`. CPU: % of one core over the window; "
+              "RSS: the most over the window. `outputs`: received in the window (of those with actors); "
               "`rate`: per second of the window (with actors).", "",
-              "| vehicles | load | outputs | rate Hz | cycle stamp -> received | input stamp -> received | "
+              "| vehicles | load | trigger | outputs | rate Hz | cycle stamp -> received | input stamp -> received | "
               "input age at cycle p50 / p95 | cycle p50 / p95 | overruns | node CPU % | node RSS MiB |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for st in stats:
         if st.error:
-            lines.append(f"| {st.vehicles} | {st.load} | error: {st.error} |" + " |" * 8)
+            lines.append(f"| {st.vehicles} | {st.load} | {st.trigger} | error: {st.error} |" + " |" * 8)
             continue
-        lines.append(f"| {st.vehicles} | {st.load} | {st.outputs} ({st.predicting}) | {_f(st.rate_hz, 2)} "
-                     f"({_f(st.predicting_hz, 2)}) | {_three(st, 'from_cycle')} | "
+        lines.append(f"| {st.vehicles} | {st.load} | {st.trigger} | {st.outputs} ({st.predicting}) | "
+                     f"{_f(st.rate_hz, 2)} ({_f(st.predicting_hz, 2)}) | {_three(st, 'from_cycle')} | "
                      f"{_three(st, 'from_input')} | {_f(st.pct('input_age', 50))} / {_f(st.pct('input_age', 95))} | "
                      f"{_f(st.pct('cycle_ms', 50))} / {_f(st.pct('cycle_ms', 95))} | {st.overruns_counted} | "
                      f"{_f(st.node_cpu_pct, 0)} | {_f(st.node_rss_mib, 0)} |")
     lines += ["", "Pile-up and inputs: p95 (ms) over the first and the second half of the window; `behind` = "
               "input frames published before a cycle started that it did not have yet (mean / max); "
               "`frames` = input frames published in the node's counter window / received by the node "
-              "(`objects.messages`); `publish lag` = the probe's publish call minus the frame's stamp (ms, "
+              "(`objects.messages`) / of those coalesced, skipped unread because a newer one waited "
+              "(`objects.coalesced`); `publish lag` = the probe's publish call minus the frame's stamp (ms, "
               "p95 / max); `ticks` = node timer periods in the window; `unidentified` = outputs whose input "
               "frame was not found (no objects in them, or only vehicles standing still); `DDS` = reception "
               "minus the node's DDS send (`source_timestamp`), ms p50 / p95.", "",
-              "| vehicles | load | actors | input -> received halves | cycle -> received halves | behind | "
+              "| vehicles | load | trigger | actors | input -> received halves | cycle -> received halves | behind | "
               "frames | outputs / ticks | unidentified | DDS | publish lag | probe CPU % |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for st in stats:
         if st.error:
             continue
         behind = f"{np.mean(st.behind):.2f} / {max(st.behind)}" if st.behind else "n/a"
-        lines.append(f"| {st.vehicles} | {st.load} | {_f(st.actors, 0)} | {_f(st.halves_input[0])} -> "
+        lines.append(f"| {st.vehicles} | {st.load} | {st.trigger} | {_f(st.actors, 0)} | {_f(st.halves_input[0])} -> "
                      f"{_f(st.halves_input[1])} | {_f(st.halves_cycle[0])} -> {_f(st.halves_cycle[1])} | {behind} | "
-                     f"{st.frames} / {st.frames_received} | {st.outputs} / {st.ticks} | "
+                     f"{st.frames} / {st.frames_received} / {st.coalesced} | {st.outputs} / {st.ticks} | "
                      f"{st.outputs - st.identified} | {_f(st.pct('transport', 50), 2)} / "
                      f"{_f(st.pct('transport', 95), 2)} | {_f(st.pct('publish_lag', 95))} / "
                      f"{_f(st.pct('publish_lag', 100))} | {_f(st.probe_cpu_pct, 0)} |")

@@ -28,6 +28,15 @@ in bag log time, integer nanoseconds):
   ``/clock`` following the wall clock from the first log time; the messages are published over
   DDS at their log times.  Outputs depend on thread scheduling (not deterministic).
 
+Replay follows the node's ``cycle_trigger`` (``--param cycle_trigger=objects``;
+``tgn_ros.cycle_trigger``): with ``objects`` there are no boundaries; a cycle runs at the stamp
+of an objects message, at most one per P of the clock.  Deterministic: after an objects message
+is handed to the node at log time t, a cycle the rule allows at once runs at t; a deferred one
+(P has not passed since the last cycle start) runs at its due time d, before the first message
+with log time > d, so it sees the messages with log time <= d.  After the last message the
+deferred cycle still due runs.  ``--realtime``: the node schedules its cycles itself on the
+simulated clock, as the live node does.
+
 Map: ``--map`` if given, else the map recorded with the bag (the info's ``map_file``,
 ``<bag stem>.map.json.gz`` or ``<bag>.map.json.gz`` next to it, as ``tgn simulate`` writes),
 else the shipped demo map.  The ego vehicle (``ego_id``) comes from
@@ -184,6 +193,9 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     lock = threading.Lock()
     node = session.node
     period_ns = int(round(NS / float(node.params["rate_hz"])))
+    objects_trigger = session.cycle_trigger == "objects"
+    objects_topic = node.objects_sub.topic_name
+    objects_in = 0
     writer = None
     scene = None
     try:
@@ -234,6 +246,12 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
                         wall0, sim0 = time.monotonic(), log_ns
                     _pace(session, wall0, sim0, log_ns, speed)
                     session.publish_input(topic, msg)
+                elif objects_trigger:
+                    _run_due_cycles(session, log_ns)
+                    if log_ns >= session.now_ns():
+                        session.set_clock(log_ns)
+                    session.feed(topic, msg)
+                    _run_due_cycles(session, session.now_ns() + 1)
                 else:
                     while next_cycle < log_ns:
                         session.set_clock(next_cycle)
@@ -242,6 +260,7 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
                     if log_ns >= session.now_ns():
                         session.set_clock(log_ns)
                     session.feed(topic, msg)
+                objects_in += int(topic == objects_topic)
                 last_ns = log_ns if last_ns is None else max(last_ns, log_ns)
                 result.messages_in += 1
                 bar.update(1)
@@ -249,7 +268,12 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
             result.error = str(exc)
         finally:
             bar.close()
-        if last_ns is not None and next_cycle is not None:
+        if last_ns is not None and objects_trigger:
+            if realtime:
+                _drain_triggered(session, objects_in, last_ns)
+            else:
+                _run_due_cycles(session, None)
+        elif last_ns is not None and next_cycle is not None:
             if realtime:
                 # let the timer fire for the boundaries up to the last message, then stop
                 want = (last_ns // period_ns) * period_ns
@@ -277,6 +301,31 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
                 if scene is not None:
                     scene.close()
     return result
+
+
+def _run_due_cycles(session, before_ns: Optional[int]) -> None:
+    """``cycle_trigger: objects``, deterministic: run the input-triggered cycles due before
+    ``before_ns`` (None: every one still due), the clock set to each one's due time."""
+    while True:
+        due = session.cycle_due_ns()
+        if due is None or (before_ns is not None and due >= before_ns):
+            return
+        if due > session.now_ns():
+            session.set_clock(due)
+        session.cycle()
+
+
+def _drain_triggered(session, objects_in: int, last_ns: int, timeout: float = 5.0) -> None:
+    """``cycle_trigger: objects``, ``--realtime``: hold the clock at the last log time (or at a
+    deferred cycle's due time) until the node has every objects message and no cycle runs or is due."""
+    node = session.node
+    deadline = time.monotonic() + timeout + 2 * node.period
+    while time.monotonic() < deadline:
+        if node.counters().get("objects.messages", 0) >= objects_in and node.trigger_idle:
+            return
+        due = session.cycle_due_ns()
+        session.publish_clock(max(last_ns, due or 0))
+        time.sleep(0.02)
 
 
 def foxglove_path(out: str) -> str:

@@ -3,12 +3,24 @@
 ``InputCallbacks`` is a mixin of ``tgn_ros.node.prediction_node.TgnNode`` (an ``rclpy`` node);
 it uses the attributes ``TgnNode._setup`` creates (``params``, ``predictor``, ``_lock``,
 ``_counts``, ``_skew``, ``_objects``, ``objects_type``, ``lights_type``, ``light_ids``,
-``fixed_frame``, ``max_objects_per_message``, ``max_stamp_skew``, ``_input_group``).
+``fixed_frame``, ``max_objects_per_message``, ``max_stamp_skew``, ``_input_group``,
+``objects_sub``) and ``TriggeredCycles.offer_objects_stamp``.
 
 Inputs are decoded by ``msg_adapters`` (through ``tgn_ros.node_io``) into the ``Predictor``'s
 buffers under ``_lock``.  MarkerArray inputs arrive as CDR bytes: their entry count is read
 before they are deserialized, so a message with more than ``max_objects_per_message`` entries is
-rejected whole (``<kind>.message_too_large``).  The inputs' incompatible-QoS, wrong-type and
+rejected whole (``<kind>.message_too_large``).
+
+Load shedding: objects messages that are snapshots of every track (MarkerArray, Autoware
+TrackedObjects; they arrive as CDR bytes) are coalesced when the node falls behind.  When the
+callback of one runs while newer ones already wait in the subscription's queue, those are taken
+at once (cheap: bytes, not deserialized) and only the newest is decoded; the older ones count
+as ``objects.messages`` and ``objects.coalesced``.  That is what a KEEP_LAST 1 queue would do
+while the node is behind: a coalesced message's DELETE markers are not applied (those tracks
+end by ``max_track_age``, as after a message lost on a best-effort link).  When the node keeps up
+the queue holds nothing newer and every message is decoded.  Odometry inputs (one message per
+object) are never coalesced.  With ``cycle_trigger: objects`` every decoded objects message is
+offered to the cycle trigger (``tgn_ros.node.triggered_cycles``) with its stamp.  The inputs' incompatible-QoS, wrong-type and
 lost-message events and the outputs' incompatible-QoS events are counted (``qos.*``) and logged.
 An exception in a callback is counted (``<kind>.input_errors``) and logged; it never stops the
 node.
@@ -24,7 +36,7 @@ from msg_adapters.node_types import MarkerArray
 from msg_adapters.objects import marker_array_length, object_count
 from msg_adapters.stamps import ns_to_seconds
 
-from ..node_io import decode_lights, decode_objects, decode_warnings, stamp_lag
+from ..node_io import decode_lights, decode_objects, decode_warnings, stamp_lag, trigger_stamp_ns
 
 WARN_THROTTLE_S = 5.0
 
@@ -120,9 +132,38 @@ class InputCallbacks:
             if abs(lag) > self.max_stamp_skew:
                 self._counts[f"{kind}.stamp_skew"] += 1
 
+    def _newest_queued_objects(self, data: bytes) -> bytes:
+        """``data``, or the newest of the objects messages already waiting behind it in the
+        subscription's queue (taken as bytes; the skipped ones are counted as
+        ``objects.coalesced``).  Runs in the input callback group, so no other take interleaves."""
+        sub = self.objects_sub
+        skipped = 0
+        while True:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, True)
+            if got is None:
+                break
+            data = got[0]
+            skipped += 1
+        if skipped:
+            with self._lock:
+                self._counts["objects.messages"] += skipped
+                self._counts["objects.coalesced"] += skipped
+        return data
+
+    def _on_autoware_raw(self, data: bytes) -> None:
+        """Raw (CDR) subscription callback of an Autoware TrackedObjects ``~/input/objects``."""
+        try:
+            data = self._newest_queued_objects(data)
+        except Exception as exc:
+            self._input_error("objects", exc)
+            return
+        self.on_objects(data)
+
     def _on_objects_raw(self, data: bytes) -> None:
         """Raw (CDR) subscription callback of a MarkerArray ``~/input/objects``."""
         try:
+            data = self._newest_queued_objects(data)
             if self._reject_large("objects", marker_array_length(data)):
                 return
             msg = deserialize_message(data, MarkerArray)
@@ -147,7 +188,8 @@ class InputCallbacks:
         try:
             if not isinstance(msg, bytes) and self._reject_large("objects", object_count(msg)):
                 return
-            now = self.now_sec()
+            now_ns = int(self.get_clock().now().nanoseconds)
+            now = ns_to_seconds(now_ns)
             res = decode_objects(msg, self.objects_type, self.fixed_frame, now)
             if self.objects_type == "autoware" and self._reject_large("objects", len(res.items)):
                 return
@@ -158,6 +200,8 @@ class InputCallbacks:
                 self._count_decode("objects", res)
                 self.predictor.add_objects(res.items)
                 remember_objects(self._objects, res.items, getattr(res, "tracked", {}))
+                # under _lock: whoever reads the message counter sees the cycle it asked for
+                self.offer_objects_stamp(trigger_stamp_ns(res, now_ns), now_ns)
             self._log_decode("objects", res)
         except Exception as exc:  # never let one message kill the node
             self._input_error("objects", exc)

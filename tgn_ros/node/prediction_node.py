@@ -16,10 +16,13 @@ Topics (relative to the node name, default ``/tgn_node/...``):
                                   (``msg_adapters.autoware_outputs``)
 * out ``/diagnostics``            DiagnosticArray: stage timings, counts, drops by reason
 
-Every cycle publishes all six with the same header stamp (the node clock at the cycle) and the
-``fixed_frame``.  The cycle runs on a timer of the node clock (``use_sim_time`` + ``/clock``
-works) in its own mutually exclusive callback group; subscriptions are in another group and a
-lock guards the pipeline buffers, so a ``MultiThreadedExecutor`` is safe.
+Every cycle publishes all six with the same header stamp and the ``fixed_frame``.  With
+``cycle_trigger: timer`` (default) the cycle runs on a timer of the node clock (``use_sim_time``
++ ``/clock`` works), stamped with the node clock at its start; with ``objects`` it starts when an
+objects message arrives, stamped with that message's stamp, at most ``rate_hz`` per second
+(``tgn_ros.cycle_trigger``, ``tgn_ros.node.triggered_cycles``).  Cycles run in their own mutually
+exclusive callback group; subscriptions are in another group and a lock guards the pipeline
+buffers, so a ``MultiThreadedExecutor`` is safe.
 
 Bad input is dropped and counted by reason (``/diagnostics``): by the decoders
 (``msg_adapters``), by the Predictor's buffers (plausibility bounds from the map extent and the
@@ -72,15 +75,17 @@ from ..node_params import PARAMS, RUNTIME_PARAMS, fallback_spec, graph_config, i
 from ..paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
 from .input_callbacks import WARN_THROTTLE_S, InputCallbacks
 from .startup import StartupError, load_map_file, load_predictor
+from .triggered_cycles import TriggeredCycles
 
 NODE_NAME = "tgn_node"
 
 
-class TgnNode(InputCallbacks, Node):
+class TgnNode(InputCallbacks, TriggeredCycles, Node):
     """The prediction node.  ``kwargs`` go to ``rclpy.node.Node`` (``context``,
     ``parameter_overrides``, ``cli_args``, ``namespace``, ...).
 
-    ``start_timer=False`` creates the cycle timer cancelled (replay drives ``run_cycle``).
+    ``start_timer=False`` creates the cycle timer cancelled (replay drives ``run_cycle``, or
+    ``run_triggered_cycle`` with ``cycle_trigger: objects``).
     Raises ``StartupError`` for a missing/invalid model or map file or an invalid parameter.
     """
 
@@ -162,8 +167,10 @@ class TgnNode(InputCallbacks, Node):
         # than rclpy's conversion of a whole TrackedObjects into message objects)
         if objects_cls is MarkerArray:
             objects_cb, raw_objects = self._on_objects_raw, True
+        elif self.objects_type == "autoware":
+            objects_cb, raw_objects = self._on_autoware_raw, True
         else:
-            objects_cb, raw_objects = self.on_objects, self.objects_type == "autoware"
+            objects_cb, raw_objects = self.on_objects, False
         self.objects_sub = self._input_subscription(objects_cls, "~/input/objects", objects_cb, in_qos,
                                                     raw=raw_objects)
         self.lights_type = str(prm["lights_type"])
@@ -185,14 +192,16 @@ class TgnNode(InputCallbacks, Node):
                                                  event_callbacks=pub_events)
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10,
                                                      event_callbacks=pub_events)
+        # cycle_trigger objects: the timer is the one-shot of a deferred start (TriggeredCycles)
         self.timer = self.create_timer(self.period, self._on_timer, callback_group=self._cycle_group,
-                                       autostart=start_timer)
+                                       autostart=start_timer and prm["cycle_trigger"] == "timer")
+        self._setup_trigger(start_timer)
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"model {self.predictor.model.path} ({prm['inference_backend']}), map {map_path} "
             f"({len(self.map.lanes)} lanes, {len(self.map.elements)} elements), fixed frame {self.fixed_frame!r}, "
-            f"{prm['rate_hz']} Hz, objects as {self.objects_type}, "
+            f"{prm['rate_hz']} Hz ({self.cycle_trigger} trigger), objects as {self.objects_type}, "
             f"map encoder {self.predictor.map_encoder_precision}, inputs {prm['qos_reliability']} "
             f"depth {prm['qos_depth']}, outputs reliable {prm['output_durability']} depth {prm['output_qos_depth']}")
 
@@ -225,7 +234,10 @@ class TgnNode(InputCallbacks, Node):
         config = graph_config(self.config, prm, cap)
         period = 1.0 / float(prm["rate_hz"])
         if period != self.period:
-            self.timer.timer_period_ns = int(round(period * 1e9))
+            if self._trigger is None:
+                self.timer.timer_period_ns = int(round(period * 1e9))
+            else:
+                self._set_trigger_period(period)
         self.period = period
         self.params = prm
         self.max_objects_per_message = int(prm["max_objects_per_message"])
@@ -260,7 +272,10 @@ class TgnNode(InputCallbacks, Node):
 
     # ------------------------------------------------------------------ cycle
     def _on_timer(self) -> None:
-        self.run_cycle()
+        if self._trigger is None:
+            self.run_cycle()
+        else:
+            self._on_cycle_wake()
 
     def counters(self) -> Dict[str, int]:
         """Cumulative counts: decode drops, pipeline drops/stale, messages, cycles, errors."""
@@ -295,8 +310,9 @@ class TgnNode(InputCallbacks, Node):
             return True
         return False
 
-    def run_cycle(self, stamp: Optional[float] = None) -> CycleResult:
-        """One prediction cycle at ``stamp`` (default: the node clock now); publishes everything.
+    def run_cycle(self, stamp: Optional[float] = None, *, stamp_ns: Optional[int] = None) -> CycleResult:
+        """One prediction cycle at ``stamp`` s or exactly ``stamp_ns`` (default: the node clock
+        now); publishes everything.
 
         Never raises: an exception is logged, counted (``cycle_errors``) and reported in
         ``/diagnostics`` with level ERROR.  After ``stop()`` it returns at once (nothing published).
@@ -305,11 +321,13 @@ class TgnNode(InputCallbacks, Node):
             if self._stopping:
                 return CycleResult(stamp=float("nan"), stamp_ns=-1, predictions=None, level=LEVEL_ERROR,
                                    error="node stopped")
-            return self._run_cycle(stamp)
+            return self._run_cycle(stamp, stamp_ns)
 
-    def _run_cycle(self, stamp: Optional[float]) -> CycleResult:
+    def _run_cycle(self, stamp: Optional[float], stamp_ns: Optional[int]) -> CycleResult:
         t0 = time.perf_counter()
-        if stamp is None:
+        if stamp_ns is not None:
+            stamp = ns_to_seconds(stamp_ns)
+        elif stamp is None:
             stamp_ns = int(self.get_clock().now().nanoseconds)
             stamp = ns_to_seconds(stamp_ns)
         else:

@@ -34,7 +34,8 @@ class SimTimeSession:
     Deterministic use: ``set_clock(t_ns)`` publishes ``rosgraph_msgs/Clock`` on ``/clock`` and
     spins until the node clock reads exactly ``t_ns``; ``feed(topic, msg)`` calls the node's
     subscription callback of that topic (the same code the DDS subscription runs); ``cycle()``
-    runs one cycle at the node clock.  Realtime use: ``spin_in_background()``, then
+    runs one cycle at the node clock (``cycle_trigger: objects``: the input-triggered cycle that
+    is due, at its input's stamp, when ``cycle_due_ns()`` is not None).  Realtime use: ``spin_in_background()``, then
     ``publish_clock`` / ``publish_input`` go over DDS and the node's timer fires on the sim clock.
     """
 
@@ -98,7 +99,20 @@ class SimTimeSession:
         """Hand ``msg`` to the node's subscription callback of ``topic`` (KeyError if not an input)."""
         self._callbacks[topic](msg)
 
-    def cycle(self) -> CycleResult:
+    @property
+    def cycle_trigger(self) -> str:
+        return self.node.cycle_trigger
+
+    def cycle_due_ns(self) -> Optional[int]:
+        """``cycle_trigger: objects``: the node-clock time (ns) the next cycle is due at (the
+        offered objects messages' rule, ``tgn_ros.cycle_trigger``), None when none is; ``timer``: None."""
+        return self.node.cycle_due_ns
+
+    def cycle(self) -> Optional[CycleResult]:
+        """One cycle: ``timer``: at the node clock; ``objects``: the due input-triggered cycle at
+        its stamp (None when none was due)."""
+        if self.node.cycle_trigger == "objects":
+            return self.node.run_triggered_cycle()
         return self.node.run_cycle()
 
     # ---------------------------------------------------------------- realtime

@@ -78,13 +78,46 @@ def test_pile_up_lost_diagnostics_and_failed_runs_are_reported():
     assert st2.diagnostics == 5 and st2.cycles_counted == 6 and every_overrun_counted(st2) is False
     failed = run_stats(64, "busy", None, [], "node exited with 1")
     assert failed.error == "node exited with 1" and every_overrun_counted(failed) is None
-    rows = {g: (m, ok) for g, m, ok in goals([run_stats(64, "quiet", _records(), []), st, failed], 100.0)}
-    assert rows["64 vehicles, quiet: cycle stamp -> received p95 <= 60 ms"] == ("30.0 ms", True)
-    assert rows["64 vehicles, quiet: input stamp -> received p95 <= 60 ms"] == ("180.0 ms", False)
-    assert rows["512 vehicles, busy: output rate (outputs with actors) >= 1.5 Hz"][1] is True
-    assert rows["64 vehicles, busy: cycle stamp -> received p95 <= 60 ms"] == ("n/a ms", None)
-    text = report([st, failed], {"machine": "test"}, 100.0)
-    assert "| 64 | busy | error: node exited with 1 |" in text and "| 512 | busy | 6 (6) | 2.07 (2.07) |" in text
+    objects = run_stats(64, "quiet", _records(), [], trigger="objects")
+    rows = {g: (m, ok) for g, m, ok in goals([run_stats(64, "quiet", _records(), []), objects, st, failed], 100.0)}
+    assert rows["64 vehicles, quiet, timer trigger: cycle stamp -> received p95 <= 60 ms"] == ("30.0 ms", True)
+    assert rows["64 vehicles, quiet, timer trigger: input stamp -> received p95 <= 60 ms"] == ("180.0 ms", False)
+    assert rows["64 vehicles, quiet, objects trigger: cycle stamp -> received p95 <= 60 ms"] == ("30.0 ms", True)
+    assert rows["512 vehicles, busy, timer trigger: output rate (outputs with actors) >= 1.5 Hz"][1] is True
+    assert rows["64 vehicles, busy, timer trigger: cycle stamp -> received p95 <= 60 ms"] == ("n/a ms", None)
+    text = report([st, objects, failed], {"machine": "test"}, 100.0)
+    assert "| 64 | busy | timer | error: node exited with 1 |" in text
+    assert "| 512 | busy | timer | 6 (6) | 2.07 (2.07) |" in text and "| 64 | quiet | objects | 6 (6) |" in text
+
+
+def test_traffic_plan_cache_gives_the_same_messages(tmp_path, monkeypatch):
+    from tgn_ros.builtin_scene import grid_map
+    from tgn_ros.grid_traffic import GridTraffic
+    from tgn_ros.map_format import save_map
+    from tgn_ros.node import latency_probe
+    from tgn_ros.node.latency_probe import TrafficPlan
+
+    map_path = str(tmp_path / "grid.json.gz")
+    save_map(grid_map(1, 1), map_path)
+    cache = str(tmp_path / "traffic_12.json")
+    computed = TrafficPlan(map_path, 12, 3, 30, 0.1, cache=cache)
+    monkeypatch.setattr(latency_probe, "GridTraffic", None)  # the frames must come from the cache
+    read = TrafficPlan(map_path, 12, 3, 30, 0.1, cache=cache)
+    monkeypatch.setattr(latency_probe, "GridTraffic", GridTraffic)
+    other = TrafficPlan(map_path, 12, 4, 30, 0.1, cache=cache)  # another seed: computed again
+    assert read.lookup == computed.lookup and other.lookup != computed.lookup
+    for k in (0, 17, 29):
+        assert read.serialized(k, 1_800_000_000_123_456_789) == computed.serialized(k, 1_800_000_000_123_456_789)
+
+
+def test_bench_latency_cycle_trigger_arguments(capsys):
+    from tgn_ros.jobs.bench_latency import main
+
+    with pytest.raises(SystemExit) as info:
+        main(["--cycle-trigger", "timer,input"])
+    assert info.value.code == 2 and "cycle triggers are a comma-separated subset of timer,objects" in capsys.readouterr().err
+    assert main(["--node-param", "cycle_trigger:=objects"]) == 2
+    assert "--cycle-trigger, not --node-param" in capsys.readouterr().err
 
 
 def test_bench_latency_short_real_run(tmp_path):
@@ -96,17 +129,23 @@ def test_bench_latency_short_real_run(tmp_path):
                "--report", str(out), "--logs", str(logs)])
     text = out.read_text()
     assert rc == 0, text
-    row = next(line for line in text.splitlines() if line.startswith("| 8 | quiet |"))
-    cells = [c.strip() for c in row.strip("|").split("|")]
-    outputs, predicting = (int(v.strip("()")) for v in cells[2].split())
-    rate, predicting_hz = (float(v.strip("()")) for v in cells[3].split())
-    assert outputs >= 6 and predicting >= 6 and 1.5 <= predicting_hz <= rate <= 2.5  # 5 s at the node's 2 Hz
-    for cell in cells[4:6]:  # cycle stamp -> received, input stamp -> received: p50 / p95 / max
-        vals = [float(v) for v in cell.split("/")]
-        assert all(math.isfinite(v) and 0.0 < v < 5000.0 for v in vals) and vals == sorted(vals)
-    with open(logs / "probe_8_quiet.json") as f:
-        probe = json.load(f)
-    assert len(probe["frames"]) == 80 and sum(o["frame"] is not None for o in probe["outputs"]) >= outputs
+    for trigger in ("timer", "objects"):  # both by default, side by side
+        row = next(line for line in text.splitlines() if line.startswith(f"| 8 | quiet | {trigger} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        outputs, predicting = (int(v.strip("()")) for v in cells[3].split())
+        rate, predicting_hz = (float(v.strip("()")) for v in cells[4].split())
+        assert outputs >= 6 and predicting >= 6 and 1.5 <= predicting_hz <= rate <= 2.5  # 5 s at the node's 2 Hz
+        for cell in cells[5:7]:  # cycle stamp -> received, input stamp -> received: p50 / p95 / max
+            vals = [float(v) for v in cell.split("/")]
+            assert all(math.isfinite(v) and 0.0 < v < 5000.0 for v in vals) and vals == sorted(vals)
+        with open(logs / f"probe_8_quiet_{trigger}.json") as f:
+            probe = json.load(f)
+        assert len(probe["frames"]) == 80 and sum(o["frame"] is not None for o in probe["outputs"]) >= outputs
+        if trigger == "objects":  # the outputs carry the stamps of input frames
+            sent = {f[0] for f in probe["frames"]}
+            assert all(o["stamp_ns"] in sent for o in probe["outputs"])
+            assert cells[7].split(" / ")[0] == "0.0"  # input age at the cycle start, p50
+        assert "Traceback" not in (logs / f"node_8_quiet_{trigger}.log").read_text()
+        assert "Traceback" not in (logs / f"probe_8_quiet_{trigger}.log").read_text()
     assert re.search(r"load average [\d.]+ [\d.]+ [\d.]+ at the start", text)
-    assert "Traceback" not in (logs / "node_8_quiet.log").read_text()
-    assert "Traceback" not in (logs / "probe_8_quiet.log").read_text()
+    assert "`cycle_trigger` `timer` and `objects` (a run each)" in text

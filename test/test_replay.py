@@ -193,3 +193,61 @@ def test_replay_writes_a_foxglove_scene(replayed):
         schemas = {s.name for s in reader.get_summary().schemas.values()}
         n = sum(1 for _ in reader.iter_messages())
     assert "foxglove.SceneUpdate" in schemas and n > 0
+
+
+def _objects_stamps(bag):
+    """(log time, stamp) of every objects input message of ``bag``, in log-time order."""
+    from msg_adapters.bag import BagReader
+
+    out = []
+    for _, msg, t in BagReader(bag).messages(topics=["/tgn_node/input/objects"]):
+        h = msg.markers[0].header if msg.markers else None
+        # an empty MarkerArray has no stamp: the node takes its clock at receipt (the log time)
+        out.append((t, t if h is None else h.stamp.sec * 1_000_000_000 + h.stamp.nanosec))
+    return sorted(out)
+
+
+def test_replay_follows_cycle_trigger_objects(ci_bag, model, tmp_path):
+    """--param cycle_trigger=objects: no boundaries; the first objects message starts a cycle at
+    its stamp, the next ones wait for the end of the period, so the cycle started at t0 + k * 0.5 s
+    carries the stamp of the newest objects message logged by then."""
+    short = tmp_path / "short_objects.mcap"
+    _rechunk(ci_bag, short, chunk_size=1 << 20, until_s=5.0)
+    os.symlink(str(ci_bag)[:-5] + ".map.json.gz", str(short)[:-5] + ".map.json.gz")
+    out = tmp_path / "out_objects.mcap"
+    assert _replay([str(short), "--out", str(out), "--model", model, "--param", "cycle_trigger=objects"]) == 0
+    types, msgs = _rosbags(out)
+    assert types == OUTPUT_TOPICS
+    inputs = _objects_stamps(short)
+    assert len(inputs) >= 30  # 10 Hz objects
+    stamps = [t for t, _ in msgs["/tgn_node/output/trajectories"]]
+    t0 = inputs[0][0]
+    want = []
+    k = 0
+    while t0 + k * 500_000_000 <= inputs[-1][0]:
+        want.append(max(s for t, s in inputs if t <= t0 + k * 500_000_000))
+        k += 1
+    if inputs[-1][1] != want[-1]:
+        want.append(inputs[-1][1])  # the last message's cycle, deferred past the bag's end
+    assert stamps == want
+    assert {t for t in stamps} <= {s for _, s in inputs}
+    assert sorted(set(len(v) for v in msgs.values())) == [len(stamps)]
+
+
+def test_realtime_replay_with_cycle_trigger_objects(ci_bag, model, tmp_path):
+    """--realtime, cycle_trigger objects: the node schedules its cycles itself (multi-threaded
+    executor, DDS inputs, sim clock): every output carries an objects input stamp, at most two
+    per second of bag time."""
+    short = tmp_path / "short_rt_objects.mcap"
+    _rechunk(ci_bag, short, chunk_size=1 << 20, until_s=3.0)
+    os.symlink(str(ci_bag)[:-5] + ".map.json.gz", str(short)[:-5] + ".map.json.gz")
+    out = tmp_path / "out_rt_objects.mcap"
+    assert _replay([str(short), "--out", str(out), "--model", model, "--realtime", "--speed", "4",
+                    "--param", "cycle_trigger=objects"]) == 0
+    _, msgs = _rosbags(out)
+    stamps = [t for t, _ in msgs["/tgn_node/output/trajectories"]]
+    inputs = _objects_stamps(short)
+    assert len(stamps) >= 4 and np.all(np.diff(stamps) > 0)
+    assert set(stamps) <= {s for _, s in inputs}
+    span = (inputs[-1][0] - inputs[0][0]) / 1e9
+    assert len(stamps) <= 2 * span + 2

@@ -7,8 +7,10 @@ of input-triggered cycles (``ObjectsTrigger``).
   with that message's stamp (so the outputs refer to the newest input), at most one per period
   of 1 / ``rate_hz`` s of the node clock.  A message arriving sooner than one period after the
   last cycle start is added to the history, and the cycle starts when the period has passed,
-  at the stamp of the newest message received by then.  A message that arrives while a cycle
-  runs starts the next one when the running one ends (at once after an overrun).  A message
+  at the stamp of the newest message received by then.  A message added after the cycle started
+  but before it read the buffers is its input too: the cycle takes that message's stamp.  A
+  message that arrives while a cycle runs starts the next one when the running one ends (at once
+  after an overrun).  A message
   whose stamp is not newer than the last cycle's starts no cycle.  When the node clock reads
   less than at the last cycle start (a replayed bag looping), the rule starts afresh.
 
@@ -31,7 +33,9 @@ class ObjectsTrigger:
     scheduled and will take this stamp, or the stamp is not newer than the last cycle's).
 
     ``take(now_ns)``: a scheduled cycle starts at ``now_ns``: returns its stamp (the newest
-    offered) or None when nothing is pending.  ``finish(now_ns)``: the cycle ended: returns when
+    offered) or None when nothing is pending.  ``take_newer()``: the running cycle reads the
+    buffers: the stamp of a message offered since ``take`` (it becomes the cycle's), else None.
+    ``finish(now_ns)``: the cycle ended: returns when
     the next one is due (a message arrived meanwhile) or None.  Between ``take`` and ``finish``
     ``offer`` schedules nothing, so one cycle runs at a time and the caller schedules only from
     ``offer`` (idle) or ``finish``.
@@ -71,6 +75,13 @@ class ObjectsTrigger:
             return None
         self.running = True
         self.last_start_ns, self.last_stamp_ns = int(now_ns), stamp
+        return stamp
+
+    def take_newer(self) -> Optional[int]:
+        if not self.running or self.pending_ns is None:
+            return None
+        stamp, self.pending_ns = self.pending_ns, None
+        self.last_stamp_ns = stamp
         return stamp
 
     def finish(self, now_ns: int) -> Optional[int]:

@@ -20,7 +20,8 @@ the two run back to back, so they see the same machine), one run with fresh proc
    parameter at its default: 2 Hz, inputs BEST_EFFORT, outputs RELIABLE), its own process;
 4. the probe: ``python -m tgn_ros.node.latency_probe`` (``tgn_ros.node.latency_probe``: GridTraffic
    inputs at ``--input-hz`` over DDS, ``--warmup`` s then ``--seconds`` s measured, the outputs
-   and ``/diagnostics`` recorded with their DDS reception times), its own process.
+   and ``/diagnostics`` recorded with their DDS reception times; the traffic frames are
+   computed by the first run of a vehicle count and read by the others), its own process.
 
 Both ROS processes get a ``ROS_DOMAIN_ID`` of their own per run (``--domain-id`` + run index, by
 default derived from this process's id, in 1..99) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
@@ -120,7 +121,8 @@ def run_once(vehicles: int, load: str, trigger: str, map_path: str, model: str, 
         node_cmd += ["-p", p]
     probe_cmd = [sys.executable, "-m", "tgn_ros.node.latency_probe", "--map", map_path, "--vehicles", str(vehicles),
                  "--seconds", str(args.seconds), "--warmup", str(args.warmup), "--input-hz", str(args.input_hz),
-                 "--seed", str(args.seed), "--out", result]
+                 "--seed", str(args.seed), "--out", result,
+                 "--plan-cache", os.path.join(os.path.dirname(map_path), f"traffic_{vehicles}.json")]
     busy = node = probe = None
     samples: List[Sample] = []
     error = ""

@@ -165,7 +165,7 @@ def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence
 
 # ----------------------------------------------------------------------------- report
 def _f(x: float, digits: int = 1) -> str:
-    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+    return "n/a" if x is None or not math.isfinite(x) else f"{round(x, digits) + 0.0:.{digits}f}"  # no "-0.0"
 
 
 def _pf(ok: Optional[bool]) -> str:

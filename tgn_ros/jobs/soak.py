@@ -154,9 +154,9 @@ def report(samples: Sequence[Sample], settle_s: float, command: str, meta: dict,
     g = rss_growth(samples, settle_s)
     lines = ["# Soak: node RSS over a long real-time run", "",
              f"Command: `{command}`", "",
-             f"Input: {meta['vehicles']} vehicles at {meta['input_hz']:g} Hz (bench-node's GridTraffic on a "
-             f"{meta['rows']}x{meta['cols']} grid map, {meta['elements']} lights), {meta['duration']:g} s of input; "
-             f"node cycles at its default 2 Hz. Run through `tgn replay --realtime` (the node's timer on "
+             f"Input: {meta['vehicles']} vehicles at {meta['input_hz']:g} Hz (`tgn_ros.grid_traffic`'s GridTraffic "
+             f"on a {meta['rows']}x{meta['cols']} grid map, {meta['elements']} lights), {meta['duration']:g} s of "
+             f"input; node cycles at its default 2 Hz. Run through `tgn replay --realtime` (the node's timer on "
              f"simulated time following the wall clock, inputs over DDS in the replay's private context).", "",
              f"Machine: {meta['machine']}; load average at the start {meta.get('load_start', 'n/a')}, at the end "
              f"{meta.get('load_end', 'n/a')}.",

@@ -1,8 +1,9 @@
 """The node module: the only part of ``tgn_ros`` that imports rclpy.
 
 * ``prediction_node``: ``TgnNode``, the prediction node (topics, QoS, cycle, ``/diagnostics``);
-  ``input_callbacks``: its subscriptions and their callbacks; ``startup``: the model and map it
-  loads, ``StartupError``.
+  ``input_callbacks``: its subscriptions and their callbacks (objects coalescing);
+  ``triggered_cycles``: the cycles of ``cycle_trigger: objects``; ``startup``: the model and map
+  it loads, ``StartupError``.
 * ``entry``: ``main``, the ``tgn_node`` console script and ``python -m tgn_ros.node``.
 * ``sim_time``: ``SimTimeSession``, the node on simulated time in a private rclpy context
   (``tgn replay``, the benchmarks, tests).

@@ -20,10 +20,11 @@ while the node is behind: a coalesced message's DELETE markers are not applied (
 end by ``max_track_age``, as after a message lost on a best-effort link).  When the node keeps up
 the queue holds nothing newer and every message is decoded.  Odometry inputs (one message per
 object) are never coalesced.  With ``cycle_trigger: objects`` every decoded objects message is
-offered to the cycle trigger (``tgn_ros.node.triggered_cycles``) with its stamp.  The inputs' incompatible-QoS, wrong-type and
-lost-message events and the outputs' incompatible-QoS events are counted (``qos.*``) and logged.
-An exception in a callback is counted (``<kind>.input_errors``) and logged; it never stops the
-node.
+offered to the cycle trigger (``tgn_ros.node.triggered_cycles``) with its stamp.
+
+The inputs' incompatible-QoS, wrong-type and lost-message events and the outputs'
+incompatible-QoS events are counted (``qos.*``) and logged.  An exception in a callback is
+counted (``<kind>.input_errors``) and logged; it never stops the node.
 """
 from __future__ import annotations
 

@@ -3,6 +3,7 @@ outputs (the probe process of ``tgn bench-latency``).
 
     python -m tgn_ros.node.latency_probe --map MAP --vehicles N --seconds S --out RESULT.json
         [--warmup 4] [--input-hz 10] [--seed 0] [--node-name tgn_node] [--node-timeout 120]
+        [--plan-cache FRAMES.json]
 
 Its own process and rclpy context, in the ROS domain of the environment (``ROS_DOMAIN_ID``).
 
@@ -10,8 +11,9 @@ Inputs: ``GridTraffic`` (``tgn_ros.grid_traffic``, ``--vehicles`` on the map ``-
 ``--seed``) as a MarkerArray of the vehicles (DELETE markers for those that left) on
 ``/<node>/input/objects`` and a MarkerArray of ``GridTraffic.visible_lights`` on
 ``/<node>/input/traffic_lights``, both RELIABLE, KEEP_LAST 10, at ``--input-hz`` on the system
-clock (the clock the node runs on): frame k carries the stamp T0 + k * P in every header and is
-published at that time.  P = (1 + 1 / M) / input_hz, M = the number of measured frames: both the
+clock (the clock the node runs on): frame k carries the stamp T0 + k * P in every header (as
+the headers hold it: the float seconds on the way round it to within ~0.1 us; ``frames``
+records the stamp the headers carry) and is published at that time.  P = (1 + 1 / M) / input_hz, M = the number of measured frames: both the
 probe and the node's timer keep exact periods, so at exactly 1 / input_hz the input's phase
 against the node's cycles (and with it the age of the newest input at a cycle start) would stay
 what it happened to be at the start; detuned by 1 / M it drifts through one whole input period
@@ -27,8 +29,9 @@ message info: when this process's DDS had the message, before and independent of
 executor) and the writer's ``source_timestamp`` (when the node's DDS writer sent it).
 
 Which input an output used: the node stamps every output of a cycle with the cycle stamp (the
-node clock when the cycle started, the time its resampled states refer to), not with an input
-stamp.  ``~/output/objects`` carries, per track, the pose of the newest observation of that
+time its resampled states refer to: with ``cycle_trigger: timer`` the node clock when the cycle
+started, with ``objects`` the stamp of the objects message that started it).  Independent of
+that stamp, ``~/output/objects`` carries, per track, the pose of the newest observation of that
 track the node had when the cycle built its graph; the probe looks the (track, x, y) of the first
 ``OBJECTS_CHECKED`` objects up among the frames it sent and takes the newest frame found (a
 vehicle standing still in several frames matches several and is skipped).  That frame's stamp is
@@ -69,9 +72,11 @@ from msg_adapters.lights import encode_marker_lights
 from msg_adapters.node_types import DiagnosticArray, MarkerArray, MultiDOFJointTrajectory, PredictedObjects
 from msg_adapters.output_readers import diagnostic_values, header_stamp_ns, predicted_object_positions
 from msg_adapters.outputs import serialize
+from msg_adapters.stamps import seconds_to_ns
 
 from ..grid_traffic import GridTraffic
 from ..map_format import load_map
+from ..types import LightState, ObjectObservation
 from .prediction_node import NODE_NAME
 
 NS = 1_000_000_000
@@ -86,25 +91,36 @@ DIAG_PREFIXES = ("objects.", "lights.", "graph.", "qos.")  # input counters and 
 class TrafficPlan:
     """The frames the probe sends: ``frames[k]`` = (observations, ended track ids, visible lights)
     of ``GridTraffic`` after k steps of ``dt`` s, and ``lookup`` (track UUID hex, x, y)
-    -> the one frame index with that pose of that track (-1: in several frames)."""
+    -> the one frame index with that pose of that track (-1: in several frames).
 
-    def __init__(self, map_path: str, vehicles: int, seed: int, n_frames: int, dt: float):
+    ``cache``: a JSON file of the frames; read when it holds the frames of the same arguments,
+    else written after computing them (the runs of ``tgn bench-latency`` with one vehicle count
+    send the same traffic: it is computed once).
+    """
+
+    def __init__(self, map_path: str, vehicles: int, seed: int, n_frames: int, dt: float, cache: str = ""):
         self.map = load_map(map_path)
         self.positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in self.map.elements}
-        traffic = GridTraffic(self.map, vehicles, seed=seed)
-        self.frames: List[Tuple[list, List[str], dict]] = []
+        args = {"map": os.path.abspath(map_path), "vehicles": vehicles, "seed": seed, "n_frames": n_frames, "dt": dt}
+        frames = _read_frames(cache, args) if cache else None
+        if frames is None:
+            frames = []
+            traffic = GridTraffic(self.map, vehicles, seed=seed)
+            for _ in range(n_frames):
+                frames.append((traffic.observations(), list(traffic.ended), traffic.visible_lights(traffic.t)))
+                traffic.step(dt)
+            if cache:
+                _write_frames(cache, args, frames)
+        self.frames: List[Tuple[list, List[str], dict]] = frames
         self.lookup: Dict[Tuple[str, float, float], int] = {}
         uuids: Dict[str, str] = {}
-        for k in range(n_frames):
-            obs = traffic.observations()
-            self.frames.append((obs, list(traffic.ended), traffic.visible_lights(traffic.t)))
+        for k, (obs, _, _) in enumerate(frames):
             for o in obs:
                 u = uuids.get(o.track_id)
                 if u is None:
                     u = uuids[o.track_id] = track_uuid(o.track_id).hex()
                 key = (u, float(o.x), float(o.y))
                 self.lookup[key] = k if key not in self.lookup else -1
-            traffic.step(dt)
 
     def serialized(self, k: int, stamp_ns: int) -> Tuple[bytes, bytes]:
         """CDR bytes of frame ``k``'s objects and lights messages, every header at ``stamp_ns``."""
@@ -118,6 +134,32 @@ class TrafficPlan:
         found = [self.lookup.get(o, -1) for o in objects]
         found = [k for k in found if k >= 0]
         return max(found) if found else None
+
+
+_OBS_FIELDS = ("track_id", "object_class", "stamp", "x", "y", "yaw", "length", "width")
+
+
+def _write_frames(path: str, args: dict, frames) -> None:
+    doc = {"args": args, "frames": [[[[getattr(o, f) for f in _OBS_FIELDS] for o in obs], ended,
+                                     [[int(lid), int(state)] for lid, state in lights.items()]]
+                                    for obs, ended, lights in frames]}
+    with open(path + ".tmp", "w", encoding="utf-8") as f:
+        json.dump(doc, f)
+    os.replace(path + ".tmp", path)
+
+
+def _read_frames(path: str, args: dict):
+    """The frames of ``path`` (``_write_frames``; floats round-trip exactly), None when it is
+    missing, unreadable or for other arguments."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
+    except (OSError, ValueError):
+        return None
+    if doc.get("args") != args:
+        return None
+    return [([ObjectObservation(*o) for o in obs], list(ended), {lid: LightState(state) for lid, state in lights})
+            for obs, ended, lights in doc["frames"]]
 
 
 class LatencyProbe:
@@ -206,12 +248,12 @@ def _sleep_until(t_ns: int) -> None:
 
 
 def run(map_path: str, vehicles: int, seconds: float, warmup: float, input_hz: float, seed: int,
-        node_name: str = NODE_NAME, node_timeout: float = 120.0) -> Optional[Dict[str, object]]:
+        node_name: str = NODE_NAME, node_timeout: float = 120.0, plan_cache: str = "") -> Optional[Dict[str, object]]:
     """Feed the node and record its outputs (module docstring); None when the node did not appear."""
     n_warm = int(math.ceil(warmup * input_hz))
     n_frames = n_warm + int(math.ceil(seconds * input_hz))
     period_ns = int(round(NS / input_hz * (1.0 + 1.0 / max(1, n_frames - n_warm))))
-    plan = TrafficPlan(map_path, vehicles, seed, n_frames, period_ns / NS)
+    plan = TrafficPlan(map_path, vehicles, seed, n_frames, period_ns / NS, cache=plan_cache)
     probe = LatencyProbe(node_name)
     try:
         deadline = time.monotonic() + node_timeout
@@ -228,10 +270,10 @@ def run(map_path: str, vehicles: int, seconds: float, warmup: float, input_hz: f
             published = time.time_ns()
             probe.objects_pub.publish(next_msgs[0])
             probe.lights_pub.publish(next_msgs[1])
-            frames.append([stamp, published])
+            frames.append([seconds_to_ns(stamp / NS), published])
             if k + 1 < n_frames:
                 next_msgs = plan.serialized(k + 1, stamp + period_ns)
-        end = frames[-1][0]
+        end = t0 + (n_frames - 1) * period_ns
         tail = time.monotonic() + TAIL_S
         while probe.newest_output_ns() < end and time.monotonic() < tail:
             time.sleep(0.05)
@@ -260,6 +302,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--node-name", default=NODE_NAME)
     p.add_argument("--node-timeout", type=float, default=120.0, help="seconds to wait for the node (120)")
     p.add_argument("--out", required=True, help="JSON result")
+    p.add_argument("--plan-cache", default="", help="JSON file of the traffic frames: read if it holds these "
+                   "arguments' frames, else written (default: none, computed)")
     return p
 
 
@@ -269,7 +313,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print("latency_probe: error: --vehicles >= 1, --seconds > 0, --warmup >= 0, --input-hz > 0", file=sys.stderr)
         return 2
     res = run(args.map, args.vehicles, args.seconds, args.warmup, args.input_hz, args.seed, args.node_name,
-              args.node_timeout)
+              args.node_timeout, args.plan_cache)
     if res is None:
         print(f"latency_probe: error: no {args.node_name} subscribing to its inputs within {args.node_timeout:g} s "
               f"(ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')})", file=sys.stderr)

@@ -36,14 +36,16 @@ that raises is logged and counted (``cycle_errors``); the next cycle runs.  A mi
 model / map file is fatal: ``TgnNode`` raises ``StartupError`` naming the file
 (``tgn_ros.node.startup``), ``main`` (``tgn_ros.node.entry``) exits 1.
 
-The node is wiring: parameters (``tgn_ros.node_params``), subscriptions that decode inputs
-(``msg_adapters``; the callbacks: ``tgn_ros.node.input_callbacks``) into the ``Predictor``
+The node is wiring: parameters (``tgn_ros.node_params``; run-time changes:
+``tgn_ros.node.runtime_params``), subscriptions that decode inputs (``msg_adapters``; the
+callbacks: ``tgn_ros.node.input_callbacks``) into the ``Predictor``
 (``tgn_ros.predictor``: inputs, graph, model, output checks), the encoders of the outputs and
 ``/diagnostics`` (``tgn_ros.cycle_report``).  Replay (``tgn_ros.jobs.replay``) uses this same
 class through ``SimTimeSession`` (``tgn_ros.node.sim_time``): it
 constructs it with ``start_timer=False``, feeds messages through ``on_objects`` /
 ``on_traffic_lights`` (the subscription callbacks) and calls ``run_cycle`` at each cycle boundary
-of simulated time.
+of simulated time (``cycle_trigger: objects``: ``run_triggered_cycle`` when ``cycle_due_ns`` is
+reached).
 """
 from __future__ import annotations
 
@@ -58,29 +60,28 @@ from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from msg_adapters.autoware_outputs import live_objects
 from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, DiagnosticArray, MarkerArray,
-                                     MultiDOFJointTrajectory, PredictedObjects, SetParametersResult)
+                                     MultiDOFJointTrajectory, PredictedObjects)
 from msg_adapters.outputs import LEVEL_ERROR, encode_diagnostics
 from msg_adapters.parameters import parameter_descriptor
 from msg_adapters.stamps import ns_to_seconds
 
-from ..cycle_report import (CycleResult, actor_cap_warning, cycle_status, cycle_values, input_warnings,
-                            next_actor_cap, non_finite_warning)
+from ..cycle_report import CycleResult, cycle_status, cycle_values, input_warnings, non_finite_warning
 from ..node_io import encode_outputs
-from ..node_params import PARAMS, RUNTIME_PARAMS, fallback_spec, graph_config, input_bounds, invalid_choice
+from ..node_params import PARAMS, RUNTIME_PARAMS, input_bounds, invalid_choice
 from ..paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
 from .input_callbacks import WARN_THROTTLE_S, InputCallbacks
+from .runtime_params import RuntimeParameters
 from .startup import StartupError, load_map_file, load_predictor
 from .triggered_cycles import TriggeredCycles
 
 NODE_NAME = "tgn_node"
 
 
-class TgnNode(InputCallbacks, TriggeredCycles, Node):
+class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
     """The prediction node.  ``kwargs`` go to ``rclpy.node.Node`` (``context``,
     ``parameter_overrides``, ``cli_args``, ``namespace``, ...).
 
@@ -205,71 +206,6 @@ class TgnNode(InputCallbacks, TriggeredCycles, Node):
             f"map encoder {self.predictor.map_encoder_precision}, inputs {prm['qos_reliability']} "
             f"depth {prm['qos_depth']}, outputs reliable {prm['output_durability']} depth {prm['output_qos_depth']}")
 
-    # ------------------------------------------------------------------ run-time parameters
-    @staticmethod
-    def _coerce_parameters(params: List[Parameter]) -> List[Parameter]:
-        """An integer set for a float parameter becomes that float (``ros2 param set ... rate_hz 5``)."""
-        floats = {p.name for p in PARAMS if isinstance(p.default, float)}
-        return [Parameter(q.name, value=float(q.value)) if q.name in floats and q.type_ == Parameter.Type.INTEGER
-                else q for q in params]
-
-    def _on_set_parameters(self, params: List[Parameter]) -> SetParametersResult:
-        """Apply run-time changes of ``RUNTIME_PARAMS`` (types, ranges and read-only were checked by
-        rclpy against the descriptors before this is called)."""
-        new = dict(self.params)
-        new.update({q.name: q.value for q in params if q.name in new})
-        try:
-            with self._lock:
-                self._apply_parameters(new)
-        except Exception as exc:  # noqa: BLE001 - reported to the caller, nothing changed
-            return SetParametersResult(successful=False, reason=f"{type(exc).__name__}: {exc}")
-        changed = ", ".join(f"{q.name}={q.value!r}" for q in params)
-        self.get_logger().info(f"parameters changed: {changed}")
-        return SetParametersResult(successful=True)
-
-    def _apply_parameters(self, prm: Dict[str, object]) -> None:
-        """Make the node follow ``prm`` (the run-time parameters); called with ``_lock`` held."""
-        bounds = input_bounds(self.map, prm)
-        cap = self._actor_cap if self._actor_cap is None or self._actor_cap < int(prm["max_actors"]) else None
-        config = graph_config(self.config, prm, cap)
-        period = 1.0 / float(prm["rate_hz"])
-        if period != self.period:
-            if self._trigger is None:
-                self.timer.timer_period_ns = int(round(period * 1e9))
-            else:
-                self._set_trigger_period(period)
-        self.period = period
-        self.params = prm
-        self.max_objects_per_message = int(prm["max_objects_per_message"])
-        self.max_stamp_skew = float(prm["max_stamp_skew"])
-        self.cycle_budget = float(prm["cycle_budget"])
-        if self.cycle_budget <= 0:
-            cap = None
-            config = graph_config(self.config, prm, None)
-        self._actor_cap = cap
-        self.config = config
-        self.predictor.configure(config, bounds)
-        self.predictor.ego_id = prm["ego_id"] or None
-        self.predictor.fallback = fallback_spec(prm)
-
-    def _adapt_actor_cap(self, total: float, actors: int) -> Optional[str]:
-        """``cycle_budget`` (``tgn_ros.cycle_report.next_actor_cap``): the actor cap of the next
-        cycles after one of ``total`` s with ``actors`` actors.  Returns the diagnostics line while
-        the cap is below ``max_actors``."""
-        budget = self.cycle_budget
-        if budget <= 0:
-            return None
-        limit = int(self.params["max_actors"])
-        new = next_actor_cap(self._actor_cap, limit, budget, total, actors)
-        if new != self._actor_cap:
-            with self._lock:
-                self._counts["actor_cap_changes"] += 1
-                self._actor_cap = new
-                self.config = graph_config(self.config, self.params, new)
-                self.predictor.configure(self.config)
-        return None if self._actor_cap is None else actor_cap_warning(self._actor_cap, limit, budget)
-
-
     # ------------------------------------------------------------------ cycle
     def _on_timer(self) -> None:
         if self._trigger is None:
@@ -310,9 +246,11 @@ class TgnNode(InputCallbacks, TriggeredCycles, Node):
             return True
         return False
 
-    def run_cycle(self, stamp: Optional[float] = None, *, stamp_ns: Optional[int] = None) -> CycleResult:
+    def run_cycle(self, stamp: Optional[float] = None, *, stamp_ns: Optional[int] = None,
+                  triggered: bool = False) -> CycleResult:
         """One prediction cycle at ``stamp`` s or exactly ``stamp_ns`` (default: the node clock
-        now); publishes everything.
+        now); publishes everything.  ``triggered``: an input-triggered cycle (``cycle_trigger:
+        objects``), which takes the stamp of an objects message added before it reads the buffers.
 
         Never raises: an exception is logged, counted (``cycle_errors``) and reported in
         ``/diagnostics`` with level ERROR.  After ``stop()`` it returns at once (nothing published).
@@ -321,9 +259,9 @@ class TgnNode(InputCallbacks, TriggeredCycles, Node):
             if self._stopping:
                 return CycleResult(stamp=float("nan"), stamp_ns=-1, predictions=None, level=LEVEL_ERROR,
                                    error="node stopped")
-            return self._run_cycle(stamp, stamp_ns)
+            return self._run_cycle(stamp, stamp_ns, triggered)
 
-    def _run_cycle(self, stamp: Optional[float], stamp_ns: Optional[int]) -> CycleResult:
+    def _run_cycle(self, stamp: Optional[float], stamp_ns: Optional[int], triggered: bool) -> CycleResult:
         t0 = time.perf_counter()
         if stamp_ns is not None:
             stamp = ns_to_seconds(stamp_ns)
@@ -336,6 +274,10 @@ class TgnNode(InputCallbacks, TriggeredCycles, Node):
         timings: Dict[str, float] = {}
         try:
             with self._lock:
+                newer = self.newer_input_stamp() if triggered else None
+                if newer is not None:  # an objects message added since the cycle started
+                    stamp_ns, stamp = newer, ns_to_seconds(newer)
+                    result.stamp, result.stamp_ns = stamp, stamp_ns
                 if self._last_stamp is not None and stamp < self._last_stamp - 1e-9:
                     self._reset_pipeline_locked(stamp)
                 self._last_stamp = stamp

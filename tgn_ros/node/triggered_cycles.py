@@ -9,8 +9,9 @@ Every objects message the callbacks added (``offer_objects_stamp``) goes to an
 ``ObjectsTrigger``.  When it asks for a cycle, the start is scheduled in the cycle callback
 group: at once through a guard condition, later (the period has not passed since the last
 start) through the node's cycle timer, re-armed as a one-shot on the node clock.  The cycle runs
-at the stamp of the newest message (``run_triggered_cycle``); when it ends, the next start is
-scheduled if a message arrived meanwhile.  Nothing is scheduled while a cycle runs, so the
+at the stamp of the newest message (``run_triggered_cycle``; a message the callbacks added
+before the cycle read the buffers gives it its stamp, ``newer_input_stamp``); when it ends, the
+next start is scheduled if a message arrived meanwhile.  Nothing is scheduled while a cycle runs, so the
 executor never sees a ready timer it cannot run (no busy waiting during an overrun).
 
 Without ``start_timer`` (deterministic replay) nothing is scheduled: the caller reads
@@ -73,6 +74,15 @@ class TriggeredCycles:
             if due is not None:
                 self._schedule_locked(due, now_ns)
 
+    def newer_input_stamp(self) -> Optional[int]:
+        """Called by the running cycle with ``_lock`` held, as it reads the buffers: the stamp of
+        an objects message added since its start (its input now), else None.  The callbacks offer
+        under ``_lock`` too, so every message in the buffers has been offered."""
+        if self._trigger is None:
+            return None
+        with self._trigger_lock:
+            return self._trigger.take_newer()
+
     def _schedule_locked(self, due_ns: int, now_ns: int) -> None:
         self._cycle_due_ns = due_ns
         if not self._autocycle or self._stopping:
@@ -99,7 +109,7 @@ class TriggeredCycles:
         if stamp is None:
             return None
         try:
-            return self.run_cycle(stamp_ns=stamp)
+            return self.run_cycle(stamp_ns=stamp, triggered=True)
         finally:
             now = self._now_ns()
             with self._trigger_lock:

@@ -16,8 +16,8 @@
     rate_hz: 2.0
     # timer: a cycle every 1 / rate_hz s, stamped with the node clock at its start |
     # objects: a cycle when an objects message arrives, stamped with that message's stamp (the outputs
-    # refer to the newest input), at most rate_hz per second: a message arriving sooner than 1 / rate_hz
-    # after the last cycle start starts the cycle when that period has passed
+    # refer to the newest input), at most rate_hz per second: a message stamped less than 1 / rate_hz
+    # (less 5 %) after the last cycle's stamp starts none (10 Hz inputs at 2 Hz: every fifth starts one)
     cycle_trigger: timer
     # seconds after which a light state counts as UNKNOWN (the model then infers it)
     max_light_age: 1.0

@@ -115,7 +115,8 @@ def test_bench_latency_cycle_trigger_arguments(capsys):
 
     with pytest.raises(SystemExit) as info:
         main(["--cycle-trigger", "timer,input"])
-    assert info.value.code == 2 and "cycle triggers are a comma-separated subset of timer,objects" in capsys.readouterr().err
+    assert info.value.code == 2
+    assert "cycle triggers are a comma-separated subset of timer,objects" in capsys.readouterr().err
     assert main(["--node-param", "cycle_trigger:=objects"]) == 2
     assert "--cycle-trigger, not --node-param" in capsys.readouterr().err
 

@@ -1,6 +1,7 @@
 """cycle_trigger: the objects rule (ObjectsTrigger, pure), the node over DDS on sim time (cycle
-stamp = the input's stamp, at most rate_hz cycles, deferred to the end of the period), objects
-messages coalesced when newer ones wait, and the parameter's validation."""
+stamp = the input's stamp, at most rate_hz cycles, started as the input arrives), deferred
+cycles in a deterministic session, objects messages coalesced when newer ones wait, and the
+parameter's validation."""
 import os
 import subprocess
 import sys
@@ -17,41 +18,66 @@ P = 500 * MS
 
 
 # ------------------------------------------------------------------------------ the rule
-def test_first_message_starts_a_cycle_at_once_later_ones_wait_for_the_period():
+def test_a_cycle_per_period_of_input_stamps():
+    """10 Hz inputs, 2 Hz: the first message and then every fifth start a cycle, at once."""
     tr = ObjectsTrigger(P)
     assert tr.idle
-    assert tr.offer(stamp_ns=990 * MS, now_ns=1000 * MS) == 1000 * MS  # due now
-    assert tr.offer(995 * MS, 1001 * MS) is None  # already scheduled; it takes the newer stamp
-    assert tr.take(1002 * MS) == 995 * MS
-    assert tr.offer(1100 * MS, 1110 * MS) is None  # a cycle runs: it schedules nothing
-    assert tr.offer(1150 * MS, 1160 * MS) is None
-    # the cycle ends: the next start is one period after the last one, with the newest stamp
-    assert tr.finish(1200 * MS) == 1502 * MS
-    assert tr.offer(1250 * MS, 1260 * MS) is None
-    assert tr.take(1502 * MS) == 1250 * MS
-    assert tr.finish(1510 * MS) is None and tr.idle
+    starts = []
+    for k in range(16):
+        stamp, now = 1000 * MS + k * 100 * MS, 1010 * MS + k * 100 * MS  # each arrives 10 ms after its stamp
+        due = tr.offer(stamp, now)
+        if due is not None:
+            assert due == now
+            assert tr.take(now) == stamp
+            assert tr.finish(now + 60 * MS) is None
+            starts.append(k)
+    assert starts == [0, 5, 10, 15] and tr.idle
+
+
+def test_slack_of_the_period_for_jittered_stamps():
+    tr = ObjectsTrigger(P)
+    tr.offer(0, 0)
+    tr.take(0)
+    tr.finish(10 * MS)
+    assert tr.offer(470 * MS, 480 * MS) is None  # 6 % early: no cycle
+    assert tr.offer(476 * MS, 486 * MS) == 486 * MS  # 4.8 % early: a period
+    assert tr.take(486 * MS) == 476 * MS
+
+
+def test_a_burst_after_a_stall_is_spaced_on_the_node_clock():
+    """Messages stamped a period apart that arrive 100 ms apart: the second waits until the
+    period less the slack has passed since the last start, and takes the newest stamp then."""
+    tr = ObjectsTrigger(P)
+    tr.offer(0, 2000 * MS)
+    tr.take(2000 * MS)
+    tr.finish(2050 * MS)
+    assert tr.offer(500 * MS, 2100 * MS) == 2475 * MS
+    assert tr.offer(1000 * MS, 2200 * MS) is None  # scheduled already: it takes the newer stamp
+    assert tr.take(2475 * MS) == 1000 * MS and tr.finish(2500 * MS) is None and tr.idle
 
 
 def test_overrun_starts_the_next_cycle_when_the_running_one_ends():
     tr = ObjectsTrigger(P)
     tr.offer(0, 0)
     assert tr.take(0) == 0
-    assert tr.offer(100 * MS, 100 * MS) is None
-    assert tr.finish(700 * MS) == 700 * MS  # longer than the period: at once
-    assert tr.take(700 * MS) == 100 * MS
+    assert tr.offer(300 * MS, 300 * MS) is None  # running; not a period on: no cycle wanted
+    assert tr.offer(500 * MS, 500 * MS) is None  # running: it schedules nothing
+    assert tr.offer(600 * MS, 600 * MS) is None
+    assert tr.finish(700 * MS) == 700 * MS  # longer than the period: at once, the newest stamp
+    assert tr.take(700 * MS) == 600 * MS
     assert tr.finish(750 * MS) is None and tr.idle
 
 
-def test_idle_message_within_the_period_is_deferred_and_old_stamps_start_nothing():
+def test_old_stamps_start_nothing_and_a_message_added_before_the_buffers_are_read_gives_its_stamp():
     tr = ObjectsTrigger(P)
     tr.offer(1000 * MS, 1000 * MS)
-    tr.take(1000 * MS)
-    assert tr.finish(1050 * MS) is None
-    assert tr.offer(1100 * MS, 1100 * MS) == 1500 * MS  # deferred to the end of the period
-    assert tr.take(1500 * MS) == 1100 * MS and tr.finish(1520 * MS) is None
-    assert tr.offer(1100 * MS, 1600 * MS) is None  # not newer than the last cycle's stamp
-    assert tr.offer(1000 * MS, 1700 * MS) is None and tr.idle
-    assert tr.offer(2100 * MS, 2100 * MS) == 2100 * MS
+    assert tr.take(1000 * MS) == 1000 * MS
+    assert tr.take_newer() is None
+    tr.offer(1030 * MS, 1030 * MS)
+    assert tr.take_newer() == 1030 * MS  # the running cycle's stamp now
+    assert tr.finish(1080 * MS) is None and tr.idle
+    assert tr.offer(1030 * MS, 1600 * MS) is None and tr.offer(900 * MS, 1700 * MS) is None
+    assert tr.offer(1505 * MS, 1800 * MS) == 1800 * MS  # a period after 1030 ms, less the slack
 
 
 def test_clock_jumping_back_starts_afresh():
@@ -59,24 +85,13 @@ def test_clock_jumping_back_starts_afresh():
     tr.offer(5000 * MS, 5000 * MS)
     tr.take(5000 * MS)
     tr.finish(5010 * MS)
-    assert tr.offer(5100 * MS, 5100 * MS) == 5500 * MS  # scheduled in the old timeline
+    assert tr.offer(5500 * MS, 5200 * MS) == 5475 * MS  # scheduled in the old timeline
     # the bag loops: older stamps at an earlier node clock are cycled at once
     assert tr.offer(1000 * MS, 1000 * MS) == 1000 * MS
     assert tr.take(1000 * MS) == 1000 * MS
 
 
-def test_message_added_before_the_running_cycle_reads_the_buffers_gives_it_its_stamp():
-    tr = ObjectsTrigger(P)
-    tr.offer(100 * MS, 100 * MS)
-    assert tr.take(100 * MS) == 100 * MS
-    assert tr.take_newer() is None
-    tr.offer(150 * MS, 150 * MS)
-    assert tr.take_newer() == 150 * MS  # the cycle's stamp now; nothing left for a next cycle
-    assert tr.finish(200 * MS) is None and tr.idle
-    assert tr.offer(150 * MS, 300 * MS) is None  # not newer than the cycle's stamp
-
-
-def test_take_without_a_pending_stamp_runs_nothing():
+def test_take_without_a_wanted_cycle_runs_nothing():
     tr = ObjectsTrigger(P)
     assert tr.take(0) is None and tr.idle
 
@@ -102,15 +117,13 @@ def harness(files):
 LAG = 37 * MS  # input stamps lag the node clock: a cycle stamped with the node clock is caught
 
 
-def test_cycle_stamp_is_the_newest_input_stamp_and_rate_hz_holds(harness):
-    """Objects at 20 Hz of sim time for 3 s, rate_hz 2: every cycle is stamped with the newest
-    input received when it started, and the cycles start exactly one period apart (the messages
-    in between start none; the cycle waits for the end of the period)."""
+def test_cycle_stamp_is_the_input_stamp_and_rate_hz_holds(harness):
+    """Objects at 20 Hz of sim time for 3 s, rate_hz 2: every tenth message starts a cycle the
+    moment it arrives, stamped with its stamp; the messages in between start none."""
     h = harness
     taken = []   # stamps of the messages the node has taken, in order
-    cycles = []  # (node clock at the cycle, stamp, newest stamp taken before the cycle)
-    listener = lambda r: cycles.append((h.node.get_clock().now().nanoseconds, r.stamp_ns,  # noqa: E731
-                                        taken[-1] if taken else None))
+    cycles = []  # (node clock at the cycle, its stamp)
+    listener = lambda r: cycles.append((h.node.get_clock().now().nanoseconds, r.stamp_ns))  # noqa: E731
     h.node.cycle_listeners.append(listener)
     try:
         for k in range(61):
@@ -119,18 +132,16 @@ def test_cycle_stamp_is_the_newest_input_stamp_and_rate_hz_holds(harness):
             msg = objects_msg(t, stamp=t - LAG / 1e9)
             h.publish(objects=msg)
             taken.append(stamp_ns(msg))
+            # a cycle due now runs before the clock moves on (it is scheduled through a guard condition)
+            h.spin_until(lambda: h.node.cycle_due_ns is None or h.node.cycle_due_ns > h.node._now_ns(),
+                         what="the cycle of this input")
         h.advance(T0 + 3.5)
-        h.spin_until(lambda: cycles and cycles[-1][1] == taken[-1], what="the cycle of the last input")
+        h.spin(0.1)
     finally:
         h.node.cycle_listeners.remove(listener)
-    starts = [c[0] for c in cycles]
     stamps = [c[1] for c in cycles]
-    assert 7 <= len(cycles) <= 8, cycles
-    assert all(s in taken for s in stamps)  # the input's stamp, to the nanosecond
-    assert all(s % (50 * MS) != 0 for s in stamps)  # not the node clock (a multiple of 50 ms)
-    assert all(c[2] is None or c[1] >= c[2] for c in cycles)  # the newest input it had
-    gaps = [b - a for a, b in zip(starts, starts[1:])]
-    assert all(g >= P for g in gaps) and gaps[:-1] == [P] * (len(gaps) - 1), gaps
+    assert stamps == taken[::10], (stamps, taken[::10])  # the input's stamp, to the nanosecond
+    assert all(start - stamp == LAG for start, stamp in cycles)  # started as its input arrived
     assert "objects.coalesced" not in h.node.counters()  # one message at a time: none coalesced
     for out in h.received["trajectories"]:  # the cycles after the first predict every vehicle
         if stamp_ns(out) in stamps[1:]:
@@ -161,10 +172,11 @@ def test_messages_waiting_in_the_queue_are_coalesced_to_the_newest(harness):
     assert not any(stamp_ns(d) in stamps[:-1] for d in h.received["diagnostics"])
 
 
-def test_replay_session_runs_the_due_cycle_with_the_newest_input(files):
+def test_replay_session_runs_due_cycles_and_defers_a_burst(files):
     """SimTimeSession (deterministic, no executor spinning): cycle_due_ns says when the next
-    triggered cycle is due; a message the callbacks add after the cycle started but before it
-    reads the buffers becomes its input and stamp, and leaves no cycle due."""
+    triggered cycle is due; a message stamped a period on that arrives too soon on the node clock
+    waits; a message the callbacks add after the cycle started but before it reads the buffers
+    becomes its input and stamp, and leaves no cycle due."""
     from msg_adapters.stamps import seconds_to_ns
     from tgn_ros.node import SimTimeSession
 
@@ -173,13 +185,16 @@ def test_replay_session_runs_the_due_cycle_with_the_newest_input(files):
         topic = s.node.objects_sub.topic_name
         t0 = seconds_to_ns(T0)
         s.set_clock(t0)
-        s.feed(topic, objects_msg(T0, stamp=T0 - 0.02))
+        s.feed(topic, objects_msg(T0 - 0.02))
         assert s.cycle_due_ns() == t0
         assert s.cycle().stamp_ns == seconds_to_ns(T0 - 0.02)
         s.set_clock(t0 + 100 * MS)
-        s.feed(topic, objects_msg(T0 + 0.1))
-        assert s.cycle_due_ns() == t0 + P  # deferred to the end of the period
-        s.set_clock(t0 + P)
+        s.feed(topic, objects_msg(T0 + 0.08))
+        assert s.cycle_due_ns() is None  # stamped less than a period on: no cycle
+        s.set_clock(t0 + 200 * MS)
+        s.feed(topic, objects_msg(T0 + 0.48))  # a period on, but 200 ms after the last start
+        assert s.cycle_due_ns() == t0 + 475 * MS
+        s.set_clock(t0 + 475 * MS)
         run_cycle = s.node.run_cycle
 
         def late_message_first(*args, **kwargs):  # arrives after the cycle took its stamp

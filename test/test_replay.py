@@ -208,9 +208,9 @@ def _objects_stamps(bag):
 
 
 def test_replay_follows_cycle_trigger_objects(ci_bag, model, tmp_path):
-    """--param cycle_trigger=objects: no boundaries; the first objects message starts a cycle at
-    its stamp, the next ones wait for the end of the period, so the cycle started at t0 + k * 0.5 s
-    carries the stamp of the newest objects message logged by then."""
+    """--param cycle_trigger=objects: no boundaries; a cycle runs as the objects message that
+    is a period (less 5 %) after the last cycle's stamp is handed to the node, at its stamp: with
+    the bag's 10 Hz objects, every fifth."""
     short = tmp_path / "short_objects.mcap"
     _rechunk(ci_bag, short, chunk_size=1 << 20, until_s=5.0)
     os.symlink(str(ci_bag)[:-5] + ".map.json.gz", str(short)[:-5] + ".map.json.gz")
@@ -219,19 +219,12 @@ def test_replay_follows_cycle_trigger_objects(ci_bag, model, tmp_path):
     types, msgs = _rosbags(out)
     assert types == OUTPUT_TOPICS
     inputs = _objects_stamps(short)
-    assert len(inputs) >= 30  # 10 Hz objects
+    assert len(inputs) >= 40  # 10 Hz objects
     stamps = [t for t, _ in msgs["/tgn_node/output/trajectories"]]
-    t0 = inputs[0][0]
-    want = []
-    k = 0
-    while t0 + k * 500_000_000 <= inputs[-1][0]:
-        want.append(max(s for t, s in inputs if t <= t0 + k * 500_000_000))
-        k += 1
-    if inputs[-1][1] != want[-1]:
-        want.append(inputs[-1][1])  # the last message's cycle, deferred past the bag's end
-    assert stamps == want
-    assert {t for t in stamps} <= {s for _, s in inputs}
+    assert stamps == [s for _, s in inputs[::5]]
     assert sorted(set(len(v) for v in msgs.values())) == [len(stamps)]
+    trajs = _trajectories(msgs["/tgn_node/output/trajectories"])
+    assert any(len(ids) for _, ids, _ in trajs)
 
 
 def test_realtime_replay_with_cycle_trigger_objects(ci_bag, model, tmp_path):

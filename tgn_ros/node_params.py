@@ -38,8 +38,8 @@ PARAMS = (
     ParamSpec("rate_hz", 2.0, "prediction cycles per second (node clock); cycle_trigger objects: the most per second",
               0.01, 100.0),
     ParamSpec("cycle_trigger", "timer", "timer: a cycle every 1 / rate_hz s, stamped with the node clock; objects: "
-              "a cycle when an objects message arrives, stamped with its stamp, at most rate_hz per second (one "
-              "arriving sooner than 1 / rate_hz after the last cycle start starts it when that period has passed)",
+              "a cycle when an objects message arrives, stamped with its stamp, at most rate_hz per second (a "
+              "message stamped less than 1 / rate_hz, less 5 %, after the last cycle's stamp starts none)",
               choices=TRIGGERS),
     ParamSpec("max_light_age", 1.0, "s: a light state older than this counts as UNKNOWN", 0.0, 3600.0),
     ParamSpec("max_track_age", 1.0, "s without an observation before a track expires", 0.0, 3600.0),

@@ -233,8 +233,9 @@ def report(stats: Sequence[RunStats], meta: Dict[str, str], input_period_ms: flo
     lines = ["# End-to-end latency over DDS (`tgn bench-latency`)", ""]
     lines += [f"- {k}: {v}" for k, v in meta.items()]
     lines += ["", "Per run (measured window only); `trigger` = the node's `cycle_trigger` (`timer`: a cycle every "
-              "0.5 s of the node clock, stamped with it; `objects`: a cycle when an objects message arrives, "
-              "stamped with that message's stamp, at most 2 per second). Latencies in ms, p50 / p95 / max: "
+              "0.5 s of the node clock, stamped with it; `objects`: a cycle when an objects message a period "
+              "after the last cycle's stamp arrives, stamped with that message's stamp). Latencies in ms, "
+              "p50 / p95 / max: "
               "`cycle stamp -> received` = DDS reception in the probe process minus the output's header stamp "
               "(the time the predicted states refer to): timer: the cycle's work, serialization and delivery; "
               "objects: also the input's delivery and decode in the node; `input stamp -> received` = the same "

@@ -30,11 +30,11 @@ in bag log time, integer nanoseconds):
 
 Replay follows the node's ``cycle_trigger`` (``--param cycle_trigger=objects``;
 ``tgn_ros.cycle_trigger``): with ``objects`` there are no boundaries; a cycle runs at the stamp
-of an objects message, at most one per P of the clock.  Deterministic: after an objects message
-is handed to the node at log time t, a cycle the rule allows at once runs at t; a deferred one
-(P has not passed since the last cycle start) runs at its due time d, before the first message
-with log time > d, so it sees the messages with log time <= d.  After the last message the
-deferred cycle still due runs.  ``--realtime``: the node schedules its cycles itself on the
+of an objects message that is a period after the last cycle's stamp.  Deterministic: after such
+a message is handed to the node at log time t, its cycle runs at t; one the rule defers (less
+than a period of the clock since the last cycle start) runs at its due time d, before the first
+message with log time > d, so it sees the messages with log time <= d.  After the last message
+a deferred cycle still due runs.  ``--realtime``: the node schedules its cycles itself on the
 simulated clock, as the live node does.
 
 Map: ``--map`` if given, else the map recorded with the bag (the info's ``map_file``,

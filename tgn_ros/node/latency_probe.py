@@ -248,7 +248,8 @@ def _sleep_until(t_ns: int) -> None:
 
 
 def run(map_path: str, vehicles: int, seconds: float, warmup: float, input_hz: float, seed: int,
-        node_name: str = NODE_NAME, node_timeout: float = 120.0, plan_cache: str = "") -> Optional[Dict[str, object]]:
+        node_name: str = NODE_NAME, node_timeout: float = 120.0,
+        plan_cache: str = "") -> Optional[Dict[str, object]]:
     """Feed the node and record its outputs (module docstring); None when the node did not appear."""
     n_warm = int(math.ceil(warmup * input_hz))
     n_frames = n_warm + int(math.ceil(seconds * input_hz))

@@ -35,8 +35,9 @@ class SimTimeSession:
     spins until the node clock reads exactly ``t_ns``; ``feed(topic, msg)`` calls the node's
     subscription callback of that topic (the same code the DDS subscription runs); ``cycle()``
     runs one cycle at the node clock (``cycle_trigger: objects``: the input-triggered cycle that
-    is due, at its input's stamp, when ``cycle_due_ns()`` is not None).  Realtime use: ``spin_in_background()``, then
-    ``publish_clock`` / ``publish_input`` go over DDS and the node's timer fires on the sim clock.
+    is due, at its input's stamp, when ``cycle_due_ns()`` is not None).  Realtime use:
+    ``spin_in_background()``, then ``publish_clock`` / ``publish_input`` go over DDS and the
+    node's timer fires on the sim clock (``objects``: the node schedules its cycles itself).
     """
 
     def __init__(self, parameters: Optional[Dict[str, object]] = None, *, isolated: bool = True,
@@ -105,7 +106,7 @@ class SimTimeSession:
 
     def cycle_due_ns(self) -> Optional[int]:
         """``cycle_trigger: objects``: the node-clock time (ns) the next cycle is due at (the
-        offered objects messages' rule, ``tgn_ros.cycle_trigger``), None when none is; ``timer``: None."""
+        rule of ``tgn_ros.cycle_trigger``), None when none is; ``timer``: always None."""
         return self.node.cycle_due_ns
 
     def cycle(self) -> Optional[CycleResult]:

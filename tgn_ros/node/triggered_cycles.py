@@ -7,12 +7,13 @@ attributes ``TgnNode._setup`` creates (``params``, ``period``, ``timer``, ``_cyc
 
 Every objects message the callbacks added (``offer_objects_stamp``) goes to an
 ``ObjectsTrigger``.  When it asks for a cycle, the start is scheduled in the cycle callback
-group: at once through a guard condition, later (the period has not passed since the last
-start) through the node's cycle timer, re-armed as a one-shot on the node clock.  The cycle runs
+group: at once through a guard condition, later (a burst: the period has not passed on the node
+clock since the last start) through the node's cycle timer, re-armed as a one-shot.  The cycle runs
 at the stamp of the newest message (``run_triggered_cycle``; a message the callbacks added
 before the cycle read the buffers gives it its stamp, ``newer_input_stamp``); when it ends, the
-next start is scheduled if a message arrived meanwhile.  Nothing is scheduled while a cycle runs, so the
-executor never sees a ready timer it cannot run (no busy waiting during an overrun).
+next start is scheduled if a message arrived meanwhile.  Nothing is scheduled while a cycle
+runs, so the executor never sees a ready timer it cannot run (no busy waiting during an
+overrun).
 
 Without ``start_timer`` (deterministic replay) nothing is scheduled: the caller reads
 ``cycle_due_ns`` and calls ``run_triggered_cycle`` itself when its clock reaches it.
@@ -101,7 +102,10 @@ class TriggeredCycles:
 
     def run_triggered_cycle(self) -> Optional[CycleResult]:
         """Run the scheduled input-triggered cycle at the newest offered stamp (None: nothing
-        was pending), then schedule the next one if a message arrived meanwhile."""
+        was pending, or ``cycle_trigger`` is ``timer``), then schedule the next one if a message
+        arrived meanwhile."""
+        if self._trigger is None:
+            return None
         now = self._now_ns()
         with self._trigger_lock:
             self._cycle_due_ns = None

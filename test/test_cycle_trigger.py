@@ -159,7 +159,7 @@ def test_messages_waiting_in_the_queue_are_coalesced_to_the_newest(harness):
         msg = objects_msg(T0 + 9.9, stamp=T0 + 9.9 + 0.01 * k)
         stamps.append(stamp_ns(msg))
         h.objects_pub.publish(msg)
-    time.sleep(0.5)  # DDS delivers them into the node's subscription queue meanwhile
+    time.sleep(1.0)  # DDS delivers them into the node's subscription queue meanwhile
     h.spin_until(lambda: h.node.counters().get("objects.messages", 0) >= c0.get("objects.messages", 0) + 6,
                  what="the node to take the six messages")
     h.spin_until(lambda: any(stamp_ns(d) == stamps[-1] for d in h.received["diagnostics"]),

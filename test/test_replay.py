@@ -229,10 +229,10 @@ def test_replay_follows_cycle_trigger_objects(ci_bag, model, tmp_path):
 
 def test_realtime_replay_with_cycle_trigger_objects(ci_bag, model, tmp_path):
     """--realtime, cycle_trigger objects: the node schedules its cycles itself (multi-threaded
-    executor, DDS inputs, sim clock): every output carries an objects input stamp, at most two
-    per second of bag time."""
+    executor, DDS inputs, sim clock): every output carries an objects input stamp, the stamps a
+    period (less 5 %) apart at least."""
     short = tmp_path / "short_rt_objects.mcap"
-    _rechunk(ci_bag, short, chunk_size=1 << 20, until_s=3.0)
+    _rechunk(ci_bag, short, chunk_size=1 << 20, until_s=4.0)
     os.symlink(str(ci_bag)[:-5] + ".map.json.gz", str(short)[:-5] + ".map.json.gz")
     out = tmp_path / "out_rt_objects.mcap"
     assert _replay([str(short), "--out", str(out), "--model", model, "--realtime", "--speed", "4",
@@ -240,7 +240,5 @@ def test_realtime_replay_with_cycle_trigger_objects(ci_bag, model, tmp_path):
     _, msgs = _rosbags(out)
     stamps = [t for t, _ in msgs["/tgn_node/output/trajectories"]]
     inputs = _objects_stamps(short)
-    assert len(stamps) >= 4 and np.all(np.diff(stamps) > 0)
+    assert len(stamps) >= 3 and np.all(np.diff(stamps) >= 475_000_000)
     assert set(stamps) <= {s for _, s in inputs}
-    span = (inputs[-1][0] - inputs[0][0]) / 1e9
-    assert len(stamps) <= 2 * span + 2

@@ -24,7 +24,7 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "tgn_node = tgn_ros.node:main",
+            "tgn_node = tgn_ros.ros:main",
             "tgn = tgn_ros.cli:main",
         ],
     },

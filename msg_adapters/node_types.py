@@ -1,4 +1,4 @@
-"""The ROS message classes ``tgn_ros.node`` (and replay) need, re-exported so the node never
+"""The ROS message classes ``tgn_ros.ros`` (and replay) need, re-exported so the node never
 imports a ROS message package itself (``test_layout``: only ``msg_adapters`` does).
 
 Nothing here touches rclpy's node API.

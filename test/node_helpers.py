@@ -152,7 +152,7 @@ class Harness:
 
         from msg_adapters.node_types import (Clock, DiagnosticArray, MarkerArray, MultiDOFJointTrajectory,
                                              PredictedObjects)
-        from tgn_ros.node import TgnNode
+        from tgn_ros.ros import TgnNode
 
         self.rclpy = rclpy
         self.context = Context()

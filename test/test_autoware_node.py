@@ -119,7 +119,7 @@ def test_node_process_with_the_autoware_params_file_and_topic_names(files):
     domain = domain_for_test(22)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tgn_ros.node", "--ros-args",
+        [sys.executable, "-m", "tgn_ros.ros", "--ros-args",
          "--params-file", os.path.join(ROOT, "params", "tgn_node.autoware.yaml"),
          "-p", f"model_path:={model}", "-p", f"map_path:={map_path}", "-p", "rate_hz:=4.0",
          "-r", f"~/input/objects:={AUTOWARE_TOPICS['objects']}",

@@ -94,8 +94,8 @@ def test_traffic_plan_cache_gives_the_same_messages(tmp_path, monkeypatch):
     from tgn_ros.builtin_scene import grid_map
     from tgn_ros.grid_traffic import GridTraffic
     from tgn_ros.map_format import save_map
-    from tgn_ros.node import latency_probe
-    from tgn_ros.node.latency_probe import TrafficPlan
+    from tgn_ros.ros import latency_probe
+    from tgn_ros.ros.latency_probe import TrafficPlan
 
     map_path = str(tmp_path / "grid.json.gz")
     save_map(grid_map(1, 1), map_path)

@@ -178,7 +178,7 @@ def test_replay_session_runs_due_cycles_and_defers_a_burst(files):
     waits; a message the callbacks add after the cycle started but before it reads the buffers
     becomes its input and stamp, and leaves no cycle due."""
     from msg_adapters.stamps import seconds_to_ns
-    from tgn_ros.node import SimTimeSession
+    from tgn_ros.ros import SimTimeSession
 
     model, map_path = files
     with SimTimeSession({"model_path": model, "map_path": map_path, "cycle_trigger": "objects"}) as s:
@@ -215,7 +215,7 @@ def test_bad_cycle_trigger_is_a_startup_error(files):
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
-    from tgn_ros.node import StartupError, TgnNode
+    from tgn_ros.ros import StartupError, TgnNode
 
     model, map_path = files
     ctx = Context()
@@ -233,7 +233,7 @@ def test_bad_cycle_trigger_is_a_startup_error(files):
 def test_node_process_with_a_bad_cycle_trigger_exits_fatal(files):
     model, map_path = files
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_for_test(13)))
-    proc = subprocess.run([sys.executable, "-m", "tgn_ros.node", "--ros-args", "-p", f"model_path:={model}",
+    proc = subprocess.run([sys.executable, "-m", "tgn_ros.ros", "--ros-args", "-p", f"model_path:={model}",
                            "-p", f"map_path:={map_path}", "-p", "cycle_trigger:=objects_message"], cwd=ROOT,
                           env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1

@@ -14,9 +14,9 @@ ROS_MODULES = {
     "diagnostic_msgs", "builtin_interfaces", "rosgraph_msgs", "sensor_msgs", "rosidl_runtime_py",
     "rosidl_parser", "rcl_interfaces", "std_srvs", "autoware_perception_msgs", "unique_identifier_msgs",
 }
-# the ROS wiring, the node package tgn_ros.node.*: the node, its simulated-time harness (replay,
+# the ROS wiring, the ROS package tgn_ros.ros.*: the node, its simulated-time harness (replay,
 # benchmarks, tests) and the latency probe
-NODE_PACKAGE = ROOT / "tgn_ros" / "node"
+NODE_PACKAGE = ROOT / "tgn_ros" / "ros"
 RCLPY_MODULES = set(NODE_PACKAGE.rglob("*.py"))
 
 
@@ -31,7 +31,7 @@ def _imported_roots(path: Path):
 
 
 def test_only_msg_adapters_and_node_import_ros():
-    """rclpy only in tgn_ros.node.*, ROS message packages only in msg_adapters/."""
+    """rclpy only in tgn_ros.ros.*, ROS message packages only in msg_adapters/."""
     assert (NODE_PACKAGE / "__init__.py") in RCLPY_MODULES
     offenders = []
     for path in sorted((ROOT / "tgn_ros").rglob("*.py")):
@@ -39,7 +39,7 @@ def test_only_msg_adapters_and_node_import_ros():
             if mod in ROS_MODULES and not (path in RCLPY_MODULES and mod == "rclpy"):
                 offenders.append(f"{path.relative_to(ROOT)}:{line} imports {mod}")
     # the node modules may use rclpy, but ROS message classes only through msg_adapters
-    assert not offenders, "ROS imports outside msg_adapters/ and tgn_ros.node.*:\n" + "\n".join(offenders)
+    assert not offenders, "ROS imports outside msg_adapters/ and tgn_ros.ros.*:\n" + "\n".join(offenders)
 
 
 def test_msg_adapters_do_not_import_rclpy_node_api():

@@ -124,7 +124,7 @@ def test_diagnostics_report_stages_counts_and_inputs(run):
 def test_parameters_declared_with_descriptions_and_shipped_defaults(run):
     import yaml
 
-    from tgn_ros.node import PARAMS
+    from tgn_ros.ros import PARAMS
 
     h, _ = run
     with open(os.path.join(os.path.dirname(__file__), "..", "params", "tgn_node.yaml")) as f:
@@ -164,7 +164,7 @@ def test_serialized_outputs_equal_the_message_objects(files):
     """serialize_outputs on (CDR bytes, the default) and off (rclpy objects): the same content."""
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from tgn_ros.node import SimTimeSession
+    from tgn_ros.ros import SimTimeSession
 
     model, map_path = files
     got = {}

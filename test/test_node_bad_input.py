@@ -207,13 +207,13 @@ def ctx():
 def _start(ctx, **params):
     from rclpy.parameter import Parameter
 
-    from tgn_ros.node import TgnNode
+    from tgn_ros.ros import TgnNode
 
     return TgnNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
 
 
 def _start_error(ctx, **params) -> str:
-    from tgn_ros.node import StartupError
+    from tgn_ros.ros import StartupError
 
     with pytest.raises(StartupError) as info:
         _start(ctx, **params)
@@ -305,7 +305,7 @@ def test_transient_local_outputs_reach_a_late_subscriber(ctx, files):
     from rclpy.parameter import Parameter
 
     from msg_adapters.node_types import MultiDOFJointTrajectory
-    from tgn_ros.node import TgnNode
+    from tgn_ros.ros import TgnNode
 
     model, map_path = files
     params = dict(model_path=model, map_path=map_path, output_durability="transient_local")

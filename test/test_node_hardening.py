@@ -253,7 +253,7 @@ def test_bounds_unit_checks():
 
 
 def test_drop_non_finite_removes_actors_their_edges_and_bad_lights():
-    from tgn_ros.node import drop_non_finite
+    from tgn_ros.ros import drop_non_finite
     from tgn_ros.predictions import Predictions
     from tgn_ros.types import LightState
 
@@ -309,7 +309,7 @@ def test_node_process_takes_best_effort_inputs_and_counts_an_incompatible_subscr
     domain = domain_for_test(22)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tgn_ros.node", "--ros-args", "-p", f"model_path:={model}",
+        [sys.executable, "-m", "tgn_ros.ros", "--ros-args", "-p", f"model_path:={model}",
          "-p", f"map_path:={map_path}", "-p", "rate_hz:=4", "-p", "bogus_param:=1"],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ctx = Context()
@@ -370,7 +370,7 @@ def test_missing_params_file_is_fatal_without_a_traceback(tmp_path):
 
     missing = str(tmp_path / "no_such_params.yaml")
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_for_test(23)))
-    proc = subprocess.run([sys.executable, "-m", "tgn_ros.node", "--ros-args", "--params-file", missing],
+    proc = subprocess.run([sys.executable, "-m", "tgn_ros.ros", "--ros-args", "--params-file", missing],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1
     assert "FATAL" in proc.stderr and missing in proc.stderr

@@ -1,4 +1,4 @@
-"""tgn_node as its own process (``python -m tgn_ros.node --ros-args --params-file ...``), fed over
+"""tgn_node as its own process (``python -m tgn_ros.ros --ros-args --params-file ...``), fed over
 DDS from this test process, outputs checked, stopped with SIGINT: exit 0, no traceback."""
 import os
 import subprocess
@@ -38,7 +38,7 @@ def test_node_process_publishes_and_stops_cleanly_on_sigint(files):
     domain = domain_for_test(3)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tgn_ros.node", "--ros-args", "--params-file", params,
+        [sys.executable, "-m", "tgn_ros.ros", "--ros-args", "--params-file", params,
          "-p", f"model_path:={model}", "-p", f"map_path:={map_path}"],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ctx = Context()
@@ -99,7 +99,7 @@ def test_node_process_missing_model_is_fatal_and_names_the_file(tmp_path, files)
     _, map_path, _ = files
     missing = str(tmp_path / "no_such_model.pt")
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_for_test(4)))
-    proc = subprocess.run([sys.executable, "-m", "tgn_ros.node", "--ros-args", "-p", f"model_path:={missing}",
+    proc = subprocess.run([sys.executable, "-m", "tgn_ros.ros", "--ros-args", "-p", f"model_path:={missing}",
                            "-p", f"map_path:={map_path}"], cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 1

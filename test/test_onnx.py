@@ -213,7 +213,7 @@ def test_shipped_model_exports_to_onnx(tmp_path):
 
 # ------------------------------------------------------------------------------ node
 def _node_predictions(params, domain):
-    from tgn_ros.node import SimTimeSession
+    from tgn_ros.ros import SimTimeSession
 
     with SimTimeSession(params, domain_id=domain) as s:
         backend = s.node.params["inference_backend"]
@@ -231,7 +231,7 @@ def _node_predictions(params, domain):
 def test_node_with_onnx_backend_predicts_what_torchscript_predicts(tmp_path):
     """The node on a tiny exported model: inference_backend onnx loads the .onnx beside
     model_path and publishes the TorchScript node's predictions (same scene, same inputs)."""
-    from tgn_ros.node import StartupError
+    from tgn_ros.ros import StartupError
 
     pt = tmp_path / "tiny.pt"
     rc = export_job.main(["--random-init", "--resolution", "4.0", "--set", "hidden=16", "--set", "edge_hidden=8",

@@ -1,6 +1,6 @@
 """The parameters of ``tgn_node`` (ROS-free): name, default, description, range or choices,
 which can change while the node runs, and what they configure (graph limits, input bounds, the
-kinematic fallback).  ``tgn_ros.node`` declares them with rclpy descriptors built from these.
+kinematic fallback).  ``tgn_ros.ros`` declares them with rclpy descriptors built from these.
 """
 from __future__ import annotations
 

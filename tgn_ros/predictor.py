@@ -1,6 +1,6 @@
 """ROS-free inference runner: pipeline -> model -> Predictions.
 
-``Predictor`` is the path from inputs to ``Predictions`` of the node (``tgn_ros.node``), replay
+``Predictor`` is the path from inputs to ``Predictions`` of the node (``tgn_ros.ros``), replay
 and ``tgn_ros.evaluation.runner``; ``run_model`` is the one call of a model (``forward``, or
 ``decode`` with overrides) for the Predictor, ``tgn evaluate`` and ``tgn_ros.counterfactual``.
 The pipeline configuration comes from the model's metadata: the node rasterizes what the model

@@ -59,7 +59,7 @@ from ..allocator import keep_freed_memory
 from ..builtin_scene import grid_map
 from ..grid_traffic import GridTraffic, grid_for_elements
 from ..map_format import load_map, save_map
-from ..node import SimTimeSession, StartupError, freeze_startup_objects
+from ..ros import SimTimeSession, StartupError, freeze_startup_objects
 from ..types import LightState, ObjectObservation
 from .bench_node import default_model_path
 from .bench_node_measure import machine_noise

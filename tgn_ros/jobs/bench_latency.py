@@ -15,10 +15,10 @@ the two run back to back, so they see the same machine), one run with fresh proc
 2. ``busy`` load only: a busy loop in its own process, pinned to one core
    (``os.sched_setaffinity``, the highest core this process may use), from before the node starts
    until the run ends; the node and the probe are not pinned;
-3. the node: ``python -m tgn_ros.node --ros-args -p map_path:=... -p cycle_trigger:=... [-p
+3. the node: ``python -m tgn_ros.ros --ros-args -p map_path:=... -p cycle_trigger:=... [-p
    model_path:=--model] [-p --node-param ...]`` (the ``tgn_node`` entry point; every other
    parameter at its default: 2 Hz, inputs BEST_EFFORT, outputs RELIABLE), its own process;
-4. the probe: ``python -m tgn_ros.node.latency_probe`` (``tgn_ros.node.latency_probe``: GridTraffic
+4. the probe: ``python -m tgn_ros.ros.latency_probe`` (``tgn_ros.ros.latency_probe``: GridTraffic
    inputs at ``--input-hz`` over DDS, ``--warmup`` s then ``--seconds`` s measured, the outputs
    and ``/diagnostics`` recorded with their DDS reception times; the traffic frames are
    computed by the first run of a vehicle count and read by the others), its own process.
@@ -113,13 +113,13 @@ def run_once(vehicles: int, load: str, trigger: str, map_path: str, model: str, 
     tag = f"{vehicles}_{load}_{trigger}"
     node_log, probe_log = os.path.join(log_dir, f"node_{tag}.log"), os.path.join(log_dir, f"probe_{tag}.log")
     result = os.path.join(log_dir, f"probe_{tag}.json")
-    node_cmd = [sys.executable, "-m", "tgn_ros.node", "--ros-args", "-p", f"map_path:={map_path}",
+    node_cmd = [sys.executable, "-m", "tgn_ros.ros", "--ros-args", "-p", f"map_path:={map_path}",
                 "-p", f"cycle_trigger:={trigger}"]
     if model:
         node_cmd += ["-p", f"model_path:={model}"]
     for p in args.node_param:
         node_cmd += ["-p", p]
-    probe_cmd = [sys.executable, "-m", "tgn_ros.node.latency_probe", "--map", map_path, "--vehicles", str(vehicles),
+    probe_cmd = [sys.executable, "-m", "tgn_ros.ros.latency_probe", "--map", map_path, "--vehicles", str(vehicles),
                  "--seconds", str(args.seconds), "--warmup", str(args.warmup), "--input-hz", str(args.input_hz),
                  "--seed", str(args.seed), "--out", result,
                  "--plan-cache", os.path.join(os.path.dirname(map_path), f"traffic_{vehicles}.json")]
@@ -236,7 +236,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             "model": f"`{shown_path(model or package_data_path(DEFAULT_MODEL))}`" + ("" if model else " (shipped)"),
             "map": f"grid_map({rows}, {cols}): {len(gm.lanes)} lanes, {len(gm.elements)} traffic lights "
                    "(one per junction hidden in the input)",
-            "node": "`python -m tgn_ros.node` (tgn_node), default parameters"
+            "node": "`python -m tgn_ros.ros` (tgn_node), default parameters"
                     + (", " + ", ".join(f"`{p}`" for p in args.node_param) if args.node_param else "")
                     + "; `cycle_trigger` " + " and ".join(f"`{t}`" for t in args.cycle_trigger) + " (a run each)",
             "input": f"GridTraffic (seed {args.seed}) at {args.input_hz:g} Hz (period detuned by 1/M, M measured "

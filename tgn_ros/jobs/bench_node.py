@@ -77,7 +77,7 @@ from ..map_format import save_map
 from ..model.export import ModelLoadError, load_model
 from ..model.onnx_runtime import onnx_model_path
 from ..model.precision import PRECISIONS
-from ..node import StartupError
+from ..ros import StartupError
 from ..paths import DEFAULT_DEMO_BAG, DEFAULT_MODEL, package_data_path
 from .bench_node_measure import BACKENDS, JIT_MODES, machine_noise, measure_replay, run_size
 from .bench_node_report import fmt, report, shown_path

@@ -31,7 +31,7 @@ from ..grid_traffic import GridTraffic
 from ..map_format import load_map
 from ..model.export import load_model
 from ..model.precision import set_map_encoder_precision
-from ..node import SimTimeSession, freeze_startup_objects
+from ..ros import SimTimeSession, freeze_startup_objects
 from ..types import LightState
 from . import replay as rp
 

@@ -1,6 +1,6 @@
 """Figures and the Markdown report of ``tgn bench-latency`` from the latency probe's records.
 
-``run_stats`` turns one run (the probe's JSON, ``tgn_ros.node.latency_probe``, and the samples
+``run_stats`` turns one run (the probe's JSON, ``tgn_ros.ros.latency_probe``, and the samples
 of the node's and the probe's CPU time and RSS) into ``RunStats``; ``report`` writes the tables
 and the goals.  Everything is computed over the measured window: outputs whose cycle stamp lies
 between the first measured frame's stamp and the last frame's stamp.

@@ -5,7 +5,7 @@
 
 The bag's input topics (``/tgn_node/input/objects``, ``/tgn_node/input/traffic_lights``; their
 recorded types pick ``objects_type`` / ``lights_type``: MarkerArray, Odometry or Autoware's
-TrackedObjects / TrafficLightGroupArray) go through the same ``tgn_ros.node.TgnNode`` class the live node runs, in this process, in a private
+TrackedObjects / TrafficLightGroupArray) go through the same ``tgn_ros.ros.TgnNode`` class the live node runs, in this process, in a private
 rclpy context (discovery off: nothing outside the process is seen or disturbed) on simulated
 time (``use_sim_time``, ``/clock``).  Every output topic (``~/output/trajectories``,
 ``~/output/interactions``, ``~/output/traffic_lights``, ``~/output/markers``, ``~/output/objects``, ``/diagnostics``)
@@ -181,7 +181,7 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     Raises ``StartupError`` (from the node) for a bad model / map; a damaged input bag ends the
     replay early with ``ReplayResult.error`` set.
     """
-    from tgn_ros.node import SimTimeSession  # rclpy: only where the node runs
+    from tgn_ros.ros import SimTimeSession  # rclpy: only where the node runs
 
     result = ReplayResult()
     reader = BagReader(bag)
@@ -341,7 +341,7 @@ def replay_command(prog: str, bag: str, out: str, params: Dict[str, object],
     one of another type) is printed as ``<prog>: error: ...`` and gives ``(None, exit code)`` (2,
     1, 1; 130 on Ctrl-C, with what was replayed so far kept in ``out``); otherwise the one-line summary
     is printed and ``(result, 0)`` returned."""
-    from tgn_ros.node import StartupError  # rclpy: only where the node runs
+    from tgn_ros.ros import StartupError  # rclpy: only where the node runs
 
     keep_freed_memory()  # as tgn_node's main() does
     t0 = time.perf_counter()

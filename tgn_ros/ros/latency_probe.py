@@ -1,7 +1,7 @@
-"""``python -m tgn_ros.node.latency_probe``: feeds a running ``tgn_node`` over DDS and times its
+"""``python -m tgn_ros.ros.latency_probe``: feeds a running ``tgn_node`` over DDS and times its
 outputs (the probe process of ``tgn bench-latency``).
 
-    python -m tgn_ros.node.latency_probe --map MAP --vehicles N --seconds S --out RESULT.json
+    python -m tgn_ros.ros.latency_probe --map MAP --vehicles N --seconds S --out RESULT.json
         [--warmup 4] [--input-hz 10] [--seed 0] [--node-name tgn_node] [--node-timeout 120]
         [--plan-cache FRAMES.json]
 
@@ -293,7 +293,7 @@ def run(map_path: str, vehicles: int, seconds: float, warmup: float, input_hz: f
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m tgn_ros.node.latency_probe", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m tgn_ros.ros.latency_probe", description=__doc__.split("\n\n")[0])
     p.add_argument("--map", required=True, help="map file the node runs on (GridTraffic drives on it)")
     p.add_argument("--vehicles", type=int, required=True)
     p.add_argument("--seconds", type=float, required=True, help="measured seconds of input")

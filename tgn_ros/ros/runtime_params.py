@@ -1,6 +1,6 @@
 """Run-time parameters and the ``cycle_budget`` actor cap of ``TgnNode``.
 
-``RuntimeParameters`` is a mixin of ``tgn_ros.node.prediction_node.TgnNode`` (an ``rclpy``
+``RuntimeParameters`` is a mixin of ``tgn_ros.ros.prediction_node.TgnNode`` (an ``rclpy``
 node); it uses the attributes ``TgnNode._setup`` creates (``params``, ``period``, ``timer``,
 ``map``, ``config``, ``predictor``, ``_lock``, ``_counts``, ``_actor_cap``, ``cycle_budget``,
 ``max_objects_per_message``, ``max_stamp_skew``) and ``TriggeredCycles`` (``_trigger``).

@@ -1,7 +1,7 @@
 """Input-triggered cycles of ``TgnNode`` (``cycle_trigger: objects``; the rule:
 ``tgn_ros.cycle_trigger``).
 
-``TriggeredCycles`` is a mixin of ``tgn_ros.node.prediction_node.TgnNode``; it uses the
+``TriggeredCycles`` is a mixin of ``tgn_ros.ros.prediction_node.TgnNode``; it uses the
 attributes ``TgnNode._setup`` creates (``params``, ``period``, ``timer``, ``_cycle_group``,
 ``_stopping``) and its ``run_cycle``.
 

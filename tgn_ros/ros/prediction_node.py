@@ -20,7 +20,7 @@ Every cycle publishes all six with the same header stamp and the ``fixed_frame``
 ``cycle_trigger: timer`` (default) the cycle runs on a timer of the node clock (``use_sim_time``
 + ``/clock`` works), stamped with the node clock at its start; with ``objects`` it starts when an
 objects message arrives, stamped with that message's stamp, at most ``rate_hz`` per second
-(``tgn_ros.cycle_trigger``, ``tgn_ros.node.triggered_cycles``).  Cycles run in their own mutually
+(``tgn_ros.cycle_trigger``, ``tgn_ros.ros.triggered_cycles``).  Cycles run in their own mutually
 exclusive callback group; subscriptions are in another group and a lock guards the pipeline
 buffers, so a ``MultiThreadedExecutor`` is safe.
 
@@ -34,14 +34,14 @@ more than ``max_stamp_skew``, when no actor is left although objects arrive, and
 ``cycle_budget`` holds the actor cap down.  QoS events (``qos.*``) are counted and logged.  A cycle
 that raises is logged and counted (``cycle_errors``); the next cycle runs.  A missing or invalid
 model / map file is fatal: ``TgnNode`` raises ``StartupError`` naming the file
-(``tgn_ros.node.startup``), ``main`` (``tgn_ros.node.entry``) exits 1.
+(``tgn_ros.ros.startup``), ``main`` (``tgn_ros.ros.entry``) exits 1.
 
 The node is wiring: parameters (``tgn_ros.node_params``; run-time changes:
-``tgn_ros.node.runtime_params``), subscriptions that decode inputs (``msg_adapters``; the
-callbacks: ``tgn_ros.node.input_callbacks``) into the ``Predictor``
+``tgn_ros.ros.runtime_params``), subscriptions that decode inputs (``msg_adapters``; the
+callbacks: ``tgn_ros.ros.input_callbacks``) into the ``Predictor``
 (``tgn_ros.predictor``: inputs, graph, model, output checks), the encoders of the outputs and
 ``/diagnostics`` (``tgn_ros.cycle_report``).  Replay (``tgn_ros.jobs.replay``) uses this same
-class through ``SimTimeSession`` (``tgn_ros.node.sim_time``): it
+class through ``SimTimeSession`` (``tgn_ros.ros.sim_time``): it
 constructs it with ``start_timer=False``, feeds messages through ``on_objects`` /
 ``on_traffic_lights`` (the subscription callbacks) and calls ``run_cycle`` at each cycle boundary
 of simulated time (``cycle_trigger: objects``: ``run_triggered_cycle`` when ``cycle_due_ns`` is

@@ -1,4 +1,4 @@
-"""``tgn_node`` / ``python -m tgn_ros.node``: the prediction node as a process.
+"""``tgn_node`` / ``python -m tgn_ros.ros``: the prediction node as a process.
 
 ``main`` raises glibc's malloc thresholds (``tgn_ros.allocator``), starts rclpy with the
 command line's ``--ros-args``, creates a ``TgnNode``, freezes the start-up objects for the
@@ -18,7 +18,7 @@ from .startup import StartupError
 
 
 def main(args=None) -> int:
-    """Entry point of ``tgn_node`` / ``python -m tgn_ros.node``: exit 0 on SIGINT, 1 on start-up errors."""
+    """Entry point of ``tgn_node`` / ``python -m tgn_ros.ros``: exit 0 on SIGINT, 1 on start-up errors."""
     keep_freed_memory()  # before the first tensors: no page faults on each cycle's buffers
     try:
         rclpy.init(args=args)

@@ -4,13 +4,13 @@
   ``input_callbacks``: its subscriptions and their callbacks (objects coalescing);
   ``triggered_cycles``: the cycles of ``cycle_trigger: objects``; ``startup``: the model and map
   it loads, ``StartupError``.
-* ``entry``: ``main``, the ``tgn_node`` console script and ``python -m tgn_ros.node``.
+* ``entry``: ``main``, the ``tgn_node`` console script and ``python -m tgn_ros.ros``.
 * ``sim_time``: ``SimTimeSession``, the node on simulated time in a private rclpy context
   (``tgn replay``, the benchmarks, tests).
 * ``latency_probe``: a process that feeds the node over DDS and times its outputs
   (``tgn bench-latency``).
 
-The names below are re-exported so ``from tgn_ros.node import TgnNode`` (and the others) works.
+The names below are re-exported so ``from tgn_ros.ros import TgnNode`` (and the others) works.
 """
 from ..allocator import freeze_startup_objects
 from ..node_params import PARAMS

@@ -1,7 +1,7 @@
 """What ``TgnNode`` loads at start-up: the map file and the model (as a ``Predictor``).
 
 A missing or invalid file (or a directory given as one) raises ``StartupError`` naming the file;
-``tgn_ros.node.entry.main`` turns it into a fatal log line and exit code 1.
+``tgn_ros.ros.entry.main`` turns it into a fatal log line and exit code 1.
 """
 from __future__ import annotations
 

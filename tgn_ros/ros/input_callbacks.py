@@ -1,6 +1,6 @@
 """The input side of ``TgnNode``: its subscriptions, their callbacks and the QoS events.
 
-``InputCallbacks`` is a mixin of ``tgn_ros.node.prediction_node.TgnNode`` (an ``rclpy`` node);
+``InputCallbacks`` is a mixin of ``tgn_ros.ros.prediction_node.TgnNode`` (an ``rclpy`` node);
 it uses the attributes ``TgnNode._setup`` creates (``params``, ``predictor``, ``_lock``,
 ``_counts``, ``_skew``, ``_objects``, ``objects_type``, ``lights_type``, ``light_ids``,
 ``fixed_frame``, ``max_objects_per_message``, ``max_stamp_skew``, ``_input_group``,
@@ -20,7 +20,7 @@ while the node is behind: a coalesced message's DELETE markers are not applied (
 end by ``max_track_age``, as after a message lost on a best-effort link).  When the node keeps up
 the queue holds nothing newer and every message is decoded.  Odometry inputs (one message per
 object) are never coalesced.  With ``cycle_trigger: objects`` every decoded objects message is
-offered to the cycle trigger (``tgn_ros.node.triggered_cycles``) with its stamp.
+offered to the cycle trigger (``tgn_ros.ros.triggered_cycles``) with its stamp.
 
 The inputs' incompatible-QoS, wrong-type and lost-message events and the outputs'
 incompatible-QoS events are counted (``qos.*``) and logged.  An exception in a callback is

@@ -1,6 +1,0 @@
-"""``python -m tgn_ros.node [--ros-args ...]``: the prediction node (``tgn_node``)."""
-import sys
-
-from .entry import main
-
-sys.exit(main())

@@ -60,7 +60,9 @@ from ..cycle_trigger import TRIGGERS
 from ..grid_traffic import grid_for_elements
 from ..map_format import save_map
 from ..paths import DEFAULT_MODEL, package_data_path
-from .bench_node import _int_list, machine_noise, shown_path
+from .bench_node import _int_list
+from .bench_node_measure import machine_noise
+from .bench_node_report import shown_path, write_report
 from .latency_report import RunStats, Sample, report, run_stats
 from .soak import proc_cpu_s
 
@@ -252,10 +254,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         text = report(stats, meta, period_ms)
         print(text)
         if args.report:
-            os.makedirs(os.path.dirname(os.path.abspath(args.report)), exist_ok=True)
-            with open(args.report + ".tmp", "w", encoding="utf-8") as f:
-                f.write(text)
-            os.replace(args.report + ".tmp", args.report)
+            write_report(args.report, text)
             print(f"bench-latency: wrote {args.report}", file=sys.stderr)
         return 0 if all(not st.error for st in stats) else 1
     finally:

@@ -80,7 +80,7 @@ from ..model.precision import PRECISIONS
 from ..ros import StartupError
 from ..paths import DEFAULT_DEMO_BAG, DEFAULT_MODEL, package_data_path
 from .bench_node_measure import BACKENDS, JIT_MODES, machine_noise, measure_replay, run_size
-from .bench_node_report import fmt, report, shown_path
+from .bench_node_report import fmt, report, shown_path, write_report
 from .export import main as export_main
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -252,10 +252,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         text, _ = report(results, replay_res, meta, len(gm.elements))
         print(text)
         if args.out:
-            os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-            with open(args.out + ".tmp", "w", encoding="utf-8") as f:
-                f.write(text)
-            os.replace(args.out + ".tmp", args.out)
+            write_report(args.out, text)
             print(f"bench-node: wrote {args.out}", file=sys.stderr)
         return 0
     finally:

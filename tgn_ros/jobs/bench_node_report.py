@@ -164,3 +164,10 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
                   "messages, through `tgn_ros.jobs.replay.replay` in this process (node start-up included)."]
     return "\n".join(lines) + "\n", verdict
 
+
+def write_report(path: str, text: str) -> None:
+    """``text`` to ``path`` (folders made), replaced in one step so a reader never sees half a report."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path + ".tmp", "w", encoding="utf-8") as f:
+        f.write(text)
+    os.replace(path + ".tmp", path)

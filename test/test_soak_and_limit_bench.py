@@ -14,7 +14,7 @@ from tgn_ros.jobs.soak import Sample, proc_cpu_s, read_samples, report, rss_grow
 
 def test_write_input_bag_records_every_frame_on_the_input_topics(tmp_path):
     from msg_adapters.bag import BagReader
-    from tgn_ros.jobs.replay import TOPIC_LIGHTS, TOPIC_OBJECTS
+    from msg_adapters.scenario import TOPIC_LIGHTS, TOPIC_OBJECTS
 
     bag, map_path = str(tmp_path / "soak.mcap"), str(tmp_path / "soak.map.json.gz")
     frames = write_input_bag(bag, map_path, duration_s=1.0, vehicles=5, input_hz=10.0, elements=4, seed=0,

@@ -40,7 +40,7 @@ class DemoError(RuntimeError):
 def resolve_inputs(model: str, bag: str, map_path: str) -> Tuple[str, str, str, Dict[str, object]]:
     """(model, bag, map, scenario info) after defaults; raises ``DemoError`` naming a missing file."""
     from .. import paths
-    from .replay import read_info, resolve_map
+    from .replay_inputs import read_info, resolve_map
 
     package_data_path = paths.package_data_path
     DEFAULT_MAP, DEFAULT_MODEL = paths.DEFAULT_MAP, paths.DEFAULT_MODEL

@@ -46,7 +46,7 @@ from ..builtin_scene import grid_map
 from ..grid_traffic import GridTraffic, grid_for_elements
 from ..map_format import load_map, save_map
 from ..types import LightState
-from .replay import TOPIC_LIGHTS, TOPIC_OBJECTS
+from msg_adapters.scenario import TOPIC_LIGHTS, TOPIC_OBJECTS
 
 GOAL_GROWTH_MIB = 5.0
 NS = 1_000_000_000

@@ -46,7 +46,7 @@ from msg_adapters.scenario import read_scenario
 from tgn_ros import counterfactual as cf
 from tgn_ros.counterfactual import displacement
 from tgn_ros.counterfactual_specs import describe_assignment, parse_force, parse_light
-from tgn_ros.jobs.replay import read_info, resolve_map
+from tgn_ros.jobs.replay_inputs import read_info, resolve_map
 from tgn_ros.map_format import MapFormatError
 from tgn_ros.model.export import ModelLoadError, load_model
 from tgn_ros.paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path

@@ -17,7 +17,7 @@ from __future__ import annotations
 import struct
 from typing import Dict, List, Optional, Tuple
 
-from .autoware import _Cdr
+from .autoware_cdr import CdrReader
 
 _TIME = struct.Struct("<iI")
 _F32 = struct.Struct("<f")
@@ -30,14 +30,14 @@ _TWIST_COV_BYTES = (6 + 36) * 8
 
 def header_stamp_ns(data: bytes) -> int:
     """Header stamp (ns) of a serialized message that starts with a ``std_msgs/Header``."""
-    r = _Cdr(bytes(data[:12]))
+    r = CdrReader(bytes(data[:12]))
     sec, nanosec = r.unpack(_TIME, 4)
     return int(sec) * 1_000_000_000 + int(nanosec)
 
 
 def predicted_object_positions(data: bytes, limit: int) -> List[Tuple[str, float, float]]:
     """(UUID hex, x, y) of the first ``limit`` objects of a serialized ``PredictedObjects``."""
-    r = _Cdr(bytes(data))
+    r = CdrReader(bytes(data))
     r.unpack(_TIME, 4)               # header stamp
     r.take(r.count(1))               # header frame_id (length includes the NUL)
     out: List[Tuple[str, float, float]] = []

@@ -291,7 +291,8 @@ def _varied_tracked_msg():
 
 
 def test_cdr_decoder_gives_the_message_decoders_result():
-    from msg_adapters.autoware import CarriedObject, decode_tracked_objects_cdr
+    from msg_adapters.autoware import CarriedObject
+    from msg_adapters.autoware_cdr import decode_tracked_objects_cdr
 
     for msg in (_varied_tracked_msg(), _tracked_msg(), _tracked_msg(frame="odom"), _tracked_msg(stamp=0.0),
                 TrackedObjects()):
@@ -309,7 +310,7 @@ def test_cdr_decoder_gives_the_message_decoders_result():
 
 
 def test_predicted_objects_from_cdr_decoded_objects_are_the_same_bytes():
-    from msg_adapters.autoware import decode_tracked_objects_cdr
+    from msg_adapters.autoware_cdr import decode_tracked_objects_cdr
 
     msg = _varied_tracked_msg()
     by_msg = decode_tracked_objects(roundtrip(msg), "map")
@@ -326,7 +327,7 @@ def test_predicted_objects_from_cdr_decoded_objects_are_the_same_bytes():
 def test_malformed_cdr_is_dropped_not_raised():
     import struct
 
-    from msg_adapters.autoware import decode_tracked_objects_cdr
+    from msg_adapters.autoware_cdr import decode_tracked_objects_cdr
 
     data = serialize_message(_varied_tracked_msg())
     for bad in (data[:-5], data[:40], b"", b"\x00\x00\x00\x00" + data[4:],

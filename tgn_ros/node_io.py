@@ -8,7 +8,8 @@ import math
 from typing import Dict, Iterable, List, Mapping, Optional, Tuple
 
 from msg_adapters import cdr
-from msg_adapters.autoware import decode_tracked_objects, decode_tracked_objects_cdr, decode_traffic_light_groups
+from msg_adapters.autoware import decode_tracked_objects, decode_traffic_light_groups
+from msg_adapters.autoware_cdr import decode_tracked_objects_cdr
 from msg_adapters.autoware_outputs import encode_predicted_objects, serialize_predicted_objects
 from msg_adapters.lights import decode_marker_lights
 from msg_adapters.objects import decode_marker_objects, decode_odometry

@@ -76,6 +76,14 @@ def test_bench_node_writes_a_table_with_a_row_per_count(model, tmp_path, capsys)
     assert any("64 vehicles + 16 elements" in l and "not measured" in l for l in lines)
 
 
+def test_bench_replay_speed_on_the_ci_bag(ci_bag, model, tmp_path):
+    from tgn_ros.jobs.bench_node_measure import measure_replay
+
+    res = measure_replay(str(ci_bag), model, 1, str(tmp_path))
+    assert not res["error"] and res["cycles"] > 0 and res["messages"] > 0
+    assert res["duration_s"] > 0 and math.isfinite(res["speed"]) and res["speed"] > 0
+
+
 def test_grid_traffic_lights_cycle_and_vehicles_stop_at_red():
     from tgn_ros.builtin_scene import grid_map
     from tgn_ros.grid_traffic import GridTraffic, grid_for_elements

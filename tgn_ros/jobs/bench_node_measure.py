@@ -24,6 +24,7 @@ from msg_adapters.lights import encode_marker_lights
 from msg_adapters.objects import encode_marker_objects
 from msg_adapters.outputs import (encode_interactions, encode_light_states, encode_markers, encode_trajectories,
                                   serialize as serialize_message)
+from msg_adapters.scenario import TOPIC_LIGHTS, TOPIC_OBJECTS
 
 
 from ..allocator import proc_rss_mib
@@ -34,6 +35,7 @@ from ..model.precision import set_map_encoder_precision
 from ..ros import SimTimeSession, freeze_startup_objects
 from ..types import LightState
 from . import replay as rp
+from .replay_inputs import read_info, resolve_map
 
 STAGES = ("history", "graph", "raster", "inference", "postprocess", "encode", "publish", "total")
 NS = 1_000_000_000
@@ -251,13 +253,13 @@ def bag_duration(bag: str, topics: Sequence[str]) -> Tuple[float, int]:
 def measure_replay(bag: str, model: str, threads: int, out_dir: str, precision: str = "auto",
                    backend: str = "torchscript") -> Dict[str, object]:
     """Replay ``bag`` in-process through ``replay.replay`` (no metrics); speed = duration / wall."""
-    info = rp.read_info(bag)
-    params: Dict[str, object] = {"model_path": model, "map_path": rp.resolve_map(bag, None, info),
+    info = read_info(bag)
+    params: Dict[str, object] = {"model_path": model, "map_path": resolve_map(bag, None, info),
                                  "torch_threads": int(threads), "map_encoder_precision": precision,
                                  "inference_backend": backend}
     if info.get("ego_track_id") is not None:
         params["ego_id"] = str(info["ego_track_id"])
-    duration, n = bag_duration(bag, [rp.TOPIC_OBJECTS, rp.TOPIC_LIGHTS])
+    duration, n = bag_duration(bag, [TOPIC_OBJECTS, TOPIC_LIGHTS])
     out = os.path.join(out_dir, "bench_replay.mcap")
     t0 = time.perf_counter()
     res = rp.replay(bag, out, params, progress=False)

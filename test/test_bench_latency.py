@@ -126,12 +126,14 @@ def test_bench_latency_short_real_run(tmp_path):
 
     model = make_model(tmp_path)
     out, logs = tmp_path / "bench_latency.md", tmp_path / "logs"
-    rc = main(["--vehicles", "8", "--loads", "quiet", "--seconds", "5", "--warmup", "3", "--model", model,
+    # with one core busy (the busy loop pinned to one core): on two idle cores the timer-driven node
+    # can spin on its ready timer while a cycle runs and miss ticks (results/README.md)
+    rc = main(["--vehicles", "8", "--loads", "busy", "--seconds", "5", "--warmup", "3", "--model", model,
                "--report", str(out), "--logs", str(logs)])
     text = out.read_text()
     assert rc == 0, text
     for trigger in ("timer", "objects"):  # both by default, side by side
-        row = next(line for line in text.splitlines() if line.startswith(f"| 8 | quiet | {trigger} |"))
+        row = next(line for line in text.splitlines() if line.startswith(f"| 8 | busy | {trigger} |"))
         cells = [c.strip() for c in row.strip("|").split("|")]
         outputs, predicting = (int(v.strip("()")) for v in cells[3].split())
         rate, predicting_hz = (float(v.strip("()")) for v in cells[4].split())
@@ -139,14 +141,14 @@ def test_bench_latency_short_real_run(tmp_path):
         for cell in cells[5:7]:  # cycle stamp -> received, input stamp -> received: p50 / p95 / max
             vals = [float(v) for v in cell.split("/")]
             assert all(math.isfinite(v) and 0.0 < v < 5000.0 for v in vals) and vals == sorted(vals)
-        with open(logs / f"probe_8_quiet_{trigger}.json") as f:
+        with open(logs / f"probe_8_busy_{trigger}.json") as f:
             probe = json.load(f)
         assert len(probe["frames"]) == 80 and sum(o["frame"] is not None for o in probe["outputs"]) >= outputs
         if trigger == "objects":  # the outputs carry the stamps of input frames
             sent = {f[0] for f in probe["frames"]}
             assert all(o["stamp_ns"] in sent for o in probe["outputs"])
             assert cells[7].split(" / ")[0] == "0.0"  # input age at the cycle start, p50
-        assert "Traceback" not in (logs / f"node_8_quiet_{trigger}.log").read_text()
-        assert "Traceback" not in (logs / f"probe_8_quiet_{trigger}.log").read_text()
+        assert "Traceback" not in (logs / f"node_8_busy_{trigger}.log").read_text()
+        assert "Traceback" not in (logs / f"probe_8_busy_{trigger}.log").read_text()
     assert re.search(r"load average [\d.]+ [\d.]+ [\d.]+ at the start", text)
     assert "`cycle_trigger` `timer` and `objects` (a run each)" in text

@@ -27,7 +27,7 @@ def test_stride_for_patterns_first_match_wins(tmp_path, capsys):
     assert bag_stride("/d/fw_grid_p__high__s1.mcap", 2.0, rules) == 4.0
     assert bag_stride("/d/grid3_a__medium__s1.mcap", 2.0, rules) == 2.0
     assert bag_stride("/d/fw_x.mcap", 2.0, [("fw_*", 3.0), ("*", 1.0)]) == 3.0
-    for bad in ("0.1", "=0.1", "x*=0", "x*=-1"):
+    for bad in ("0.1", "=0.1", "x*=0", "x*=-1", "x*=abc", "x*=inf", "x*=nan"):
         with pytest.raises(ValueError):
             parse_stride_for(bad)
     (tmp_path / "a").mkdir()

@@ -105,9 +105,12 @@ def parse_stride_for(text: str) -> Tuple[str, float]:
     pattern, sep, value = text.rpartition("=")
     if not sep or not pattern:
         raise ValueError(f"--stride-for {text!r}: expected GLOB=SECONDS")
-    seconds = float(value)
-    if not seconds > 0:
-        raise ValueError(f"--stride-for {text!r}: seconds must be > 0")
+    try:
+        seconds = float(value)
+    except ValueError:
+        raise ValueError(f"--stride-for {text!r}: SECONDS must be a number") from None
+    if not 0 < seconds < float("inf"):
+        raise ValueError(f"--stride-for {text!r}: seconds must be finite and > 0")
     return pattern, seconds
 
 

@@ -21,7 +21,7 @@ from typing import Dict
 from msg_adapters.bag import BagWriter
 from msg_adapters.lights import encode_marker_lights
 from msg_adapters.objects import encode_marker_objects
-from msg_adapters.scenario import encode_scenario_info
+from msg_adapters.scenario import TOPIC_INFO, TOPIC_LIGHTS, TOPIC_OBJECTS, TOPIC_TRUE_LIGHTS, encode_scenario_info
 from msg_adapters.stamps import seconds_to_ns
 
 from ..map_format import save_map
@@ -29,10 +29,6 @@ from .convert_map import ConvertedMap
 from .networks import NetworkSpec
 from .scenario import Recording
 
-TOPIC_INFO = "/scenario/info"
-TOPIC_OBJECTS = "/tgn_node/input/objects"
-TOPIC_LIGHTS = "/tgn_node/input/traffic_lights"
-TOPIC_TRUE_LIGHTS = "/ground_truth/traffic_lights"
 TOPIC_TYPES = {
     TOPIC_INFO: "std_msgs/msg/String",
     TOPIC_OBJECTS: "visualization_msgs/msg/MarkerArray",

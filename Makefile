@@ -61,10 +61,10 @@ FINETUNE := --lr 3e-4 --keep-epochs $(TRAIN) --threads 1
 #   make model NGSIM=<NGSIM CommonRoad folder>
 VARIED_EPOCH := 5
 FREEWAY_EPOCH := 2
-VARIED_BAGS := --bags work_data/sim/train work_data/sim/val work_data/sim_varied --include '*__medium__s1.mcap' \
-  --include '*__halts.mcap' --include 'hw_*.mcap'
-FREEWAY_BAGS := --bags work_data/sim/train work_data/sim/val work_data/sim_varied work_data/sim_freeway \
-  work_data/real/ngsim/train --include '*__medium__s1.mcap' --include '*__halts.mcap' --include 'hw_*.mcap' \
+VARIED_DIRS := work_data/sim/train work_data/sim/val work_data/sim_varied
+VARIED_INCLUDE := --include '*__medium__s1.mcap' --include '*__halts.mcap' --include 'hw_*.mcap'
+VARIED_BAGS := --bags $(VARIED_DIRS) $(VARIED_INCLUDE)
+FREEWAY_BAGS := --bags $(VARIED_DIRS) work_data/sim_freeway work_data/real/ngsim/train $(VARIED_INCLUDE) \
   --include 'fw_*__s1.mcap' --include 'USA_*.mcap' --stride 2.0 --stride-for 'fw_*=4.0' --stride-for 'USA_*=0.1'
 model: $(STAMP)
 	@test -n "$(NGSIM)" || { echo "usage: make model NGSIM=<NGSIM CommonRoad folder> (its bsd3/ scenarios train the model)"; exit 2; }

@@ -7,6 +7,9 @@
     # torchscript, or onnx: ONNX Runtime runs model_path if it ends in .onnx, else the .onnx beside it
     # (model.pt -> model.onnx, made by `tgn export MODEL --format onnx --out model.onnx`)
     inference_backend: torchscript
+    # where the TorchScript model runs: cpu | cuda | cuda:N (CUDA build of torch and a GPU, else the node
+    # stops at start-up) | auto (the first GPU if torch sees one, else cpu); onnx: cpu only
+    device: cpu
     # tgn_map file (.json / .json.gz); "" = the shipped tgn_ros/data/demo_map.json.gz
     map_path: ""
     # frame of every input and output (no tf2: inputs in other frames are dropped with a warning)

@@ -4,6 +4,9 @@ start-up errors naming the file."""
 import gzip
 
 import pytest
+import torch
+
+from tgn_ros.model.device import module_device
 
 from node_helpers import (SCENE, Harness, domain_for_test, lights_msg, make_map, make_model,
                           objects_msg, stamp_ns, started_feed)
@@ -293,6 +296,23 @@ def test_a_directory_as_model_or_map_path_is_named_as_such(ctx, files, tmp_path)
     assert str(tmp_path) in msg and "is a directory" in msg
     msg = _start_error(ctx, model_path=model, map_path=str(tmp_path))
     assert str(tmp_path) in msg and "is a directory" in msg
+
+
+def test_device_parameter_gpu_without_gpu_is_fatal_and_auto_runs_on_the_cpu(ctx, files):
+    """``device: cuda`` on a machine without a usable GPU stops the start-up naming the
+    parameter (no silent CPU run); ``auto`` falls back to the CPU; ``onnx`` takes cpu only."""
+    model, map_path = files
+    if not torch.cuda.is_available():
+        msg = _start_error(ctx, model_path=model, map_path=map_path, device="cuda")
+        assert "parameter 'device'" in msg and "no usable GPU" in msg
+    assert "expected one of" in _start_error(ctx, model_path=model, map_path=map_path, device="gpu0")
+    node = _start(ctx, model_path=model, map_path=map_path, device="auto")
+    try:
+        want = "cuda" if torch.cuda.is_available() else "cpu"
+        assert node.predictor.device.type == want
+        assert module_device(node.predictor.model.module) == node.predictor.device
+    finally:
+        node.destroy_node()
 
 
 def test_transient_local_outputs_reach_a_late_subscriber(ctx, files):

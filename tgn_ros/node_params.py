@@ -33,6 +33,9 @@ PARAMS = (
     ParamSpec("inference_backend", "torchscript", "torchscript, or onnx: ONNX Runtime on the CPU runs model_path "
               "if it ends in .onnx, else the .onnx beside it (model.pt -> model.onnx; tgn export --format onnx)",
               choices=("torchscript", "onnx")),
+    ParamSpec("device", "cpu", "where the TorchScript model runs: cpu, cuda, cuda:N (a CUDA build of torch on a "
+              "machine with a GPU; the node stops at start-up when it has none) or auto (the first GPU if torch "
+              "sees one, else cpu); the pipeline and the outputs stay on the CPU; inference_backend onnx: cpu only"),
     ParamSpec("map_path", "", "tgn_map file (.json / .json.gz); empty = the shipped tgn_ros/data/demo_map.json.gz"),
     ParamSpec("fixed_frame", "map", "frame of every input and output; inputs in other frames are dropped"),
     ParamSpec("rate_hz", 2.0, "prediction cycles per second (node clock); cycle_trigger objects: the most per second",

@@ -20,6 +20,7 @@ from .config import PipelineConfig
 from .input_checks import InputBounds
 from .interaction_decision import InteractionDecision
 from .map_format import MapData
+from .model.device import module_device
 from .model.export import LoadedModel
 from .model.kinematic_fallback import FallbackSpec, apply_fallback, reason_names
 from .model.precision import set_map_encoder_precision
@@ -80,6 +81,8 @@ class Predictor:
             raise ValueError(f"node_bucket and edge_bucket must be >= 1, got {node_bucket}, {edge_bucket}")
         self.node_bucket = int(node_bucket)
         self.edge_bucket = int(edge_bucket)
+        # where the model's weights are (load_model's map_location); inputs go there each cycle
+        self.device = module_device(model.module)
         if torch_threads > 0:
             torch.set_num_threads(int(torch_threads))
         # the precision in effect (float32 for models without a CNN or exported without the option)
@@ -200,12 +203,13 @@ class Predictor:
 
     def run_model(self, inputs: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
         """``run_model`` (module function) with this Predictor's model and node / edge buckets."""
-        return run_model(self.model, inputs, node_bucket=self.node_bucket, edge_bucket=self.edge_bucket)
+        return run_model(self.model, inputs, node_bucket=self.node_bucket, edge_bucket=self.edge_bucket,
+                         device=self.device)
 
 
 def run_model(model, inputs: Dict[str, torch.Tensor], edge_probs: Optional[torch.Tensor] = None,
               node_type_override: Optional[torch.Tensor] = None, node_bucket: int = 1,
-              edge_bucket: int = 1) -> Dict[str, torch.Tensor]:
+              edge_bucket: int = 1, device: Optional[torch.device] = None) -> Dict[str, torch.Tensor]:
     """The model on ``inputs`` (``GraphBatch.to_tensors()``, N nodes, E edges): the one call of a
     model's ``forward`` / ``decode`` (node, replay, evaluation, counterfactuals).
 
@@ -214,7 +218,9 @@ def run_model(model, inputs: Dict[str, torch.Tensor], edge_probs: Optional[torch
     model's ``decode`` (``tgn_ros.counterfactual``); without them the model's ``forward`` runs.
     A model without ``decode`` (the ONNX file holds ``forward`` only) raises ValueError for them.
     ``node_bucket`` / ``edge_bucket``: pad the graph to multiples of this many nodes / edges
-    (``Predictor``; 1 = no padding).  Runs without autograd; the caller chooses inference mode
+    (``Predictor``; 1 = no padding).  ``device``: where the module's weights are (None: looked
+    up, ``tgn_ros.model.device.module_device``); off the CPU the inputs are moved there and the
+    outputs come back on the CPU.  Runs without autograd; the caller chooses inference mode
     and the TorchScript executor settings.
 
     Returns the model's outputs for the N real nodes and E real edges: ``traj`` (N, T, 4),
@@ -244,12 +250,19 @@ def run_model(model, inputs: Dict[str, torch.Tensor], edge_probs: Optional[torch
         padded["edge_index"] = torch.cat([inputs["edge_index"], loops], dim=1)
         if edge_probs is not None:
             edge_probs = torch.cat([edge_probs, edge_probs.new_zeros((pad_e, edge_probs.shape[1]))], dim=0)
+    dev = module_device(module) if device is None else torch.device(device)
+    if dev.type != "cpu":
+        padded = {k: v.to(dev) for k, v in padded.items()}
+        edge_probs = None if edge_probs is None else edge_probs.to(dev)
+        node_type_override = None if node_type_override is None else node_type_override.to(dev)
     with torch.no_grad():
         if overridden:
             out = module.decode(padded["node_types"], padded["node_poses"], padded["past_states"],
                                 padded["rasters"], padded["edge_index"], edge_probs, node_type_override)
         else:
             out = module(**padded)
+    if dev.type != "cpu":
+        out = {k: v.cpu() for k, v in out.items()}
     if not pad_n and not pad_e:
         return out
     return {k: (v[:n] if k in ("traj", "light_logits") else v[:e] if k in ("edge_logits", "edge_probs") else v)

@@ -63,6 +63,7 @@ from ..graph_batch import collate
 from ..interaction_decision import InteractionDecision
 from ..metrics import finite_or_none
 from ..model.config import preset
+from ..model.device import module_device, resolve_device
 from ..model.export import ModelLoadError, load_model, model_from_checkpoint
 from ..model.kinematic_fallback import FallbackSpec, apply_fallback
 from ..model.precision import PRECISIONS, set_map_encoder_precision
@@ -85,13 +86,14 @@ class EvalModel:
         self.decision = decision  # calibrated interaction rule from the metadata, None = argmax
 
 
-def load_eval_model(name: str, path: str) -> EvalModel:
+def load_eval_model(name: str, path: str, device: torch.device = torch.device("cpu")) -> EvalModel:
+    """A training checkpoint or an exported model at ``path``, its weights on ``device``."""
     try:
         module, ckpt = model_from_checkpoint(path)
-        return EvalModel(name, module, ckpt["model_config"], ckpt["pipeline_config"], path)
+        return EvalModel(name, module.to(device), ckpt["model_config"], ckpt["pipeline_config"], path)
     except ModelLoadError as first:
         try:
-            lm = load_model(path)
+            lm = load_model(path, map_location=str(device))
         except ModelLoadError:
             raise first from None
         return EvalModel(name, lm.module, lm.model_config, lm.pipeline_config, path,
@@ -175,6 +177,7 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
     ``accumulator``: the ``Accumulator`` to fill (e.g. one collecting margins), default a new one
     with the model's decision rule."""
     acc = accumulator if accumulator is not None else Accumulator(m.model_cfg.horizon, m.decision)
+    device = module_device(m.module)  # where load_eval_model put the weights (--device)
     kept = []
     n = min(len(dataset), max_scenes) if max_scenes else len(dataset)
     has_i = m.model_cfg.model_kind == "tgn" and m.model_cfg.interaction_prediction
@@ -189,13 +192,13 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
                           np.zeros(3, np.int64))
             b = collate(items)
             tensors = b.to_tensors()
-            out = {k: v.numpy() for k, v in run_model(m.module, tensors).items()}
+            out = {k: v.numpy() for k, v in run_model(m.module, tensors, device=device).items()}
             if override and b.num_edges:
                 probs = torch.from_numpy(oracle_edge_probs(out["edge_probs"], b.edge_labels)
                                          if edge_probs == "oracle" else
                                          hard_edge_probs(out["edge_probs"],
                                                          batch_edge_labels(b, out["edge_probs"], m.decision)))
-                forced = run_model(m.module, tensors, edge_probs=probs)
+                forced = run_model(m.module, tensors, edge_probs=probs, device=device)
                 out["traj"] = forced["traj"].numpy()  # interaction / light columns: the model's own
             if m.model_cfg.model_kind != "constvel":
                 out["traj"], _ = apply_fallback(out["traj"], b.past_states, b.rasters, b.is_actor,
@@ -281,6 +284,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--max-scenes", type=int, default=0, help="0 = all scenes of the split")
     p.add_argument("--batch-scenes", type=int, default=16)
     p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--device", default="cpu",
+                   help="where the models run: cpu, cuda, cuda:N or auto (tgn_ros.model.device; the metrics "
+                        "and the constant-velocity baseline stay on the CPU)")
     p.add_argument("--resume", action="store_true",
                    help="reuse per-model metrics cached in OUT/cache by an earlier run (same model file, data, split)")
     p.add_argument("--map-encoder-precision", choices=PRECISIONS, default="float32",
@@ -295,6 +301,11 @@ def main(argv: Optional[List[str]] = None) -> int:
                    help="oracle: the typed decoder gets the autolabelled interactions, hard: the one-hot of its "
                         "own (a diagnostic for the validation split; module docstring)")
     args = p.parse_args(argv)
+    try:
+        device = resolve_device(args.device)
+    except ValueError as exc:
+        print(f"tgn evaluate: --device: {exc}", file=sys.stderr)
+        return 2
     os.makedirs(args.out, exist_ok=True)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -311,7 +322,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             print(f"tgn evaluate: --model expects NAME=PATH, got {spec!r}", file=sys.stderr)
             return 2
         name, path = spec.split("=", 1)
-        models.append(load_eval_model(name, path))
+        models.append(load_eval_model(name, path, device))
         used = set_map_encoder_precision(models[-1].module, args.map_encoder_precision)
         models[-1].precision = used
         if used != "float32":

@@ -9,6 +9,7 @@ import os
 from typing import Dict
 
 from ..map_format import MapData, MapFormatError, load_map
+from ..model.device import resolve_device
 from ..model.export import ModelLoadError, load_model
 from ..model.onnx_runtime import load_onnx_model, onnx_model_path
 from ..node_params import fallback_spec, startup_overrides
@@ -36,14 +37,21 @@ def load_map_file(path: str, fixed_frame: str) -> MapData:
 def load_predictor(path: str, map_data: MapData, prm: Dict[str, object], fixed_frame: str) -> Predictor:
     """The ``Predictor`` of the model at ``path`` (TorchScript, or ONNX Runtime when the node
     parameter ``inference_backend`` is ``onnx``) on ``map_data``, set up from the node
-    parameters ``prm``."""
+    parameters ``prm`` (``device``: where the TorchScript model runs, ``tgn_ros.model.device``)."""
     if os.path.isdir(path):
         raise StartupError(f"model_path {path!r} is a directory, not a model file")
     try:
+        device = resolve_device(str(prm["device"]))
+    except ValueError as exc:
+        raise StartupError(f"parameter 'device': {exc}") from None
+    try:
         if prm["inference_backend"] == "onnx":
+            if device.type != "cpu":
+                raise StartupError(f"parameter 'device': {prm['device']!r} resolves to {device}, but "
+                                   "inference_backend onnx runs on the CPU only (use device cpu)")
             model = load_onnx_model(onnx_model_path(path), threads=int(prm["torch_threads"]))
         else:
-            model = load_model(path)
+            model = load_model(path, map_location=str(device))
     except ModelLoadError as exc:
         raise StartupError(f"cannot load model_path {path!r}: {exc}") from None
     predictor = Predictor(model, map_data, fixed_frame=fixed_frame,

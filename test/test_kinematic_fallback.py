@@ -1,5 +1,6 @@
 """Kinematic fallback of implausible or off-map predictions (tgn_ros.model.kinematic_fallback)."""
 import numpy as np
+import pytest
 
 from tgn_ros.model.kinematic_fallback import FallbackSpec, apply_fallback, fallback_reasons
 
@@ -46,3 +47,26 @@ def test_off_map_and_elements():
     nan = traj.copy()
     nan[1, 3, 0] = np.nan
     assert fallback_reasons(nan, past, rasters, np.array([True, True]), DT, FallbackSpec()).tolist() == [0, 1]
+
+
+def test_standing_actors_without_an_element_neighbour_keep_standing():
+    """Actors 0-3 and an element (node 4): 0 stands alone, 1 stands with an edge from the
+    element, 2 moves, 3 stands but was not seen a step before (speed unknown)."""
+    past, rasters = _inputs([0.1, 0.1, 5.0, 0.0, 0.0])
+    past[3, -2, 4:6] = 0.0
+    is_actor = np.array([True, True, True, True, False])
+    edges = np.array([[4, 0, 2], [1, 2, 0]])          # element -> 1; actor edges 0 <-> 2
+    traj = np.zeros((5, 12, 4), np.float32)
+    traj[:4, :, 1] = 0.5 * 1.0 * T ** 2               # everyone starts at 1 m/s^2 (plausible)
+    spec = FallbackSpec(max_accel=2.0, standing_speed=0.3)
+    out, reason = apply_fallback(traj, past, rasters, is_actor, DT, spec, edges)
+    assert reason.tolist() == [3, 0, 0, 0, 0]
+    np.testing.assert_allclose(out[0, :, 1], 0.1 * T, rtol=1e-6)  # constant velocity: standing on
+    np.testing.assert_allclose(out[1:], traj[1:])
+    # the element edge counts in either direction
+    _, back = apply_fallback(traj, past, rasters, is_actor, DT, spec, np.array([[1], [4]]))
+    assert back.tolist() == [3, 0, 0, 0, 0]
+    # off by default; on without the graph is an error, not a silent guess
+    assert not fallback_reasons(traj, past, rasters, is_actor, DT, FallbackSpec(), edges).any()
+    with pytest.raises(ValueError, match="edge_index"):
+        fallback_reasons(traj, past, rasters, is_actor, DT, spec)

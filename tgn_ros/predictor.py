@@ -191,7 +191,8 @@ class Predictor:
         t1 = time.perf_counter()
         outputs = dict(outputs)
         outputs["traj"], reason = apply_fallback(outputs["traj"].numpy(), batch.past_states, batch.rasters,
-                                                 batch.is_actor, self.config.history.dt, self.fallback)
+                                                 batch.is_actor, self.config.history.dt, self.fallback,
+                                                 batch.edge_index)
         pred = to_predictions(batch, outputs, frame_id=self.fixed_frame, dt=self.config.history.dt)[0]
         if reason.any():
             pred.fallback = reason_names(reason[np.asarray(batch.is_actor, bool)])

@@ -202,7 +202,7 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
                 out["traj"] = forced["traj"].numpy()  # interaction / light columns: the model's own
             if m.model_cfg.model_kind != "constvel":
                 out["traj"], _ = apply_fallback(out["traj"], b.past_states, b.rasters, b.is_actor,
-                                                m.model_cfg.dt, fallback)
+                                                m.model_cfg.dt, fallback, b.edge_index)
             acc.add(b, out, has_i, has_l, dropped)
             if len(kept) < 3 and b.num_edges and (b.edge_labels > 0).any():
                 first = int(b.node_scene[b.edge_index[0, int(np.argmax(b.edge_labels > 0))]])
@@ -297,6 +297,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "max_predicted_accel), tgn_ros.model.kinematic_fallback")
     p.add_argument("--off-map-fallback", action="store_true",
                    help="constant velocity where the raster shows no vehicle lane (the node's off_map_fallback)")
+    p.add_argument("--standing-speed", type=float, default=FallbackSpec.standing_speed,
+                   help="m/s: standing actors without an element in their graph keep standing (0 = off; default: "
+                        "the node's standing_speed), tgn_ros.model.kinematic_fallback")
     p.add_argument("--edge-probs", choices=EDGE_PROBS, default="predicted",
                    help="oracle: the typed decoder gets the autolabelled interactions, hard: the one-hot of its "
                         "own (a diagnostic for the validation split; module docstring)")
@@ -349,7 +352,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             break
         if ds is None:
             return 2
-        fallback = FallbackSpec(max_accel=args.max_predicted_accel, off_map=args.off_map_fallback)
+        fallback = FallbackSpec(max_accel=args.max_predicted_accel, off_map=args.off_map_fallback,
+                                standing_speed=args.standing_speed)
         key = cache_key(m, d, args.split, args.max_scenes, m.precision, args.edge_probs, fallback)
         cached = os.path.join(args.out, "cache", f"{key}.json")
         if args.resume and os.path.isfile(cached):

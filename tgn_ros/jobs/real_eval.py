@@ -114,6 +114,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                     help="kinematic fallback envelope (m/s^2, 0 = off; the node's max_predicted_accel)")
     ap.add_argument("--off-map-fallback", action="store_true",
                     help="constant velocity where the map shows no vehicle lane (the node's off_map_fallback)")
+    ap.add_argument("--standing-speed", type=float, default=FallbackSpec.standing_speed,
+                    help="m/s: standing vehicles without an element in their graph keep standing (0 = off; the "
+                         "node's standing_speed)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     torch.set_num_threads(max(1, args.threads))
@@ -126,7 +129,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 1
     models = dict(args.model) or {"shipped": package_data_path(DEFAULT_MODEL)}
     t0 = time.perf_counter()
-    fallback = FallbackSpec(max_accel=args.max_predicted_accel, off_map=args.off_map_fallback)
+    fallback = FallbackSpec(max_accel=args.max_predicted_accel, off_map=args.off_map_fallback,
+                            standing_speed=args.standing_speed)
     samples = evaluate_bags(bags, models, progress=not args.no_progress, fallback=fallback)
     metrics = subset_metrics(samples)
     wall = time.perf_counter() - t0
@@ -134,10 +138,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     lines = [f"# Real traffic: {args.split} split", "",
              f"{len(bags)} recordings, {int(samples.scored.sum())} scored samples (predicted actors with a full "
              f"6 s future), kinematic fallback: max_predicted_accel {fallback.max_accel:g} m/s^2, off-map "
-             f"{'on' if fallback.off_map else 'off'}; {wall:.0f} s.", ""] + markdown_table(metrics)
+             f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s; {wall:.0f} s.", ""] + markdown_table(metrics)
     with open(os.path.join(args.out, "eval_table.md"), "w", encoding="utf-8") as f:
         f.write("\n".join(lines) + "\n")
-    doc = {"split": args.split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map}, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
+    doc = {"split": args.split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map,
+                                         "standing_speed": fallback.standing_speed}, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
            "scored_samples": int(samples.scored.sum()), "metrics": metrics}
     with open(os.path.join(args.out, "eval.json"), "w", encoding="utf-8") as f:
         json.dump(finite_or_none(doc), f, indent=1)

@@ -12,7 +12,12 @@ Applied to the model's node-frame output (``traj`` (N, T, 4)) by every consumer 
   standing car: real trackers start many tracks on standing cars, and with a tracker velocity in
   the input (Odometry, Autoware) v0 is known from the first observation;
 * ``off_map``: its map raster has no vehicle motion path (channel ``VEHICLE_PATHS``): the map does
-  not cover where it drives, so the map-based prediction has nothing to go on.
+  not cover where it drives, so the map-based prediction has nothing to go on;
+* ``standing``: it stands (current speed estimate below ``standing_speed``, m/s; 0 = no check;
+  observed one step before too, so the speed is measured) and no traffic element is among its graph neighbours (no edge to or from an element node):
+  nothing in the inputs says when it will go, and the model's guess of a start is worse than
+  standing on real traffic (the default and its validation figures: ``results/real/README.md``).
+  A standing actor with a light, stop or yield sign in its graph keeps the model's prediction.
 
 The fallback is constant velocity in the actor's node frame: p_k = v0 t_k, v_k = v0.  Elements are
 never changed.  ``Predictions.fallback`` names the reason per actor ("" when the model's
@@ -21,12 +26,12 @@ prediction is used), and the node counts them in ``/diagnostics``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 
 VEHICLE_PATHS = 6  # index of "vehicle_motion_paths" in config.MAP_CHANNELS
-REASONS = ("", "implausible", "off_map")
+REASONS = ("", "implausible", "off_map", "standing")
 
 
 @dataclass(frozen=True)
@@ -34,21 +39,41 @@ class FallbackSpec:
     max_accel: float = 2.0      # m/s^2 envelope of a plausible path; 0 = no plausibility check
     margin: float = 1.0         # m added to the envelope
     off_map: bool = False       # constant velocity where the raster shows no vehicle lane
+    standing_speed: float = 0.0  # m/s: standing actors without an element neighbour keep standing; 0 = off
 
     @property
     def active(self) -> bool:
-        return self.max_accel > 0 or self.off_map
+        return self.max_accel > 0 or self.off_map or self.standing_speed > 0
+
+
+def element_neighbours(edge_index: np.ndarray, is_actor: np.ndarray) -> np.ndarray:
+    """(N,) bool: the node has an edge to or from an element node (``~is_actor``); edge_index (2, E)."""
+    is_actor = np.asarray(is_actor, bool)
+    out = np.zeros(is_actor.shape[0], bool)
+    ei = np.asarray(edge_index, np.int64).reshape(2, -1)
+    if ei.shape[1]:
+        src, dst = ei
+        out[src[~is_actor[dst]]] = True
+        out[dst[~is_actor[src]]] = True
+    return out
 
 
 def fallback_reasons(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndarray, is_actor: np.ndarray,
-                     dt: float, spec: FallbackSpec) -> np.ndarray:
+                     dt: float, spec: FallbackSpec, edge_index: Optional[np.ndarray] = None) -> np.ndarray:
     """(N,) index into ``REASONS`` per node: traj (N, T, 4), past_states (N, H, 6), rasters
-    (N, C, H', W') uint8, is_actor (N,) bool."""
+    (N, C, H', W') uint8, is_actor (N,) bool, edge_index (2, E) of the model's graph (needed by the
+    ``standing`` check; ValueError without it when the check is on)."""
     n, horizon = traj.shape[:2]
     reason = np.zeros(n, np.int64)
     if n == 0 or not spec.active:
         return reason
     actor = np.asarray(is_actor, bool)
+    if spec.standing_speed > 0:
+        if edge_index is None:
+            raise ValueError("the standing fallback needs the graph's edge_index")
+        speed = np.hypot(past_states[:, -1, 2], past_states[:, -1, 3])
+        seen_before = past_states[:, -2, 4] > 0  # observed dt ago too: the speed is measured, not unknown
+        reason[actor & seen_before & (speed < spec.standing_speed) & ~element_neighbours(edge_index, actor)] = 3
     if spec.off_map and rasters.shape[1] > VEHICLE_PATHS:
         empty = ~(np.asarray(rasters[:, VEHICLE_PATHS]) > 0).reshape(n, -1).any(axis=1)
         reason[actor & empty] = 2
@@ -71,10 +96,12 @@ def constant_velocity_traj(past_states: np.ndarray, horizon: int, dt: float) -> 
 
 
 def apply_fallback(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndarray, is_actor: np.ndarray,
-                   dt: float, spec: FallbackSpec) -> Tuple[np.ndarray, np.ndarray]:
-    """(traj with fallback rows replaced (N, T, 4), reason index per node (N,))."""
+                   dt: float, spec: FallbackSpec, edge_index: Optional[np.ndarray] = None
+                   ) -> Tuple[np.ndarray, np.ndarray]:
+    """(traj with fallback rows replaced (N, T, 4), reason index per node (N,)); ``edge_index``
+    (2, E): the model's graph (``fallback_reasons``)."""
     traj = np.asarray(traj)
-    reason = fallback_reasons(traj, past_states, rasters, is_actor, dt, spec)
+    reason = fallback_reasons(traj, past_states, rasters, is_actor, dt, spec, edge_index)
     if not reason.any():
         return traj, reason
     out = np.array(traj, dtype=np.float64, copy=True)

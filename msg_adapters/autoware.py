@@ -54,7 +54,7 @@ import numpy as np
 from autoware_perception_msgs.msg import (ObjectClassification, Shape, TrackedObject, TrackedObjectKinematics,
                                           TrackedObjects, TrafficLightElement, TrafficLightGroup,
                                           TrafficLightGroupArray)
-from geometry_msgs.msg import Point, Pose, Vector3
+from geometry_msgs.msg import Point, Point32, Pose, Vector3
 from std_msgs.msg import Header
 
 from tgn_ros.types import LightObservation, LightState, ObjectObservation
@@ -235,8 +235,6 @@ class CarriedObject:
 
     def to_message(self) -> TrackedObject:
         """The same fields as a ``TrackedObject`` message (for the message encoders)."""
-        from geometry_msgs.msg import Point32  # only the message path needs it
-
         o = TrackedObject()
         o.object_id.uuid = np.frombuffer(self.uuid, dtype=np.uint8).copy()
         o.existence_probability = self.existence_probability

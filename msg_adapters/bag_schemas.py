@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import List, Optional, Tuple, Type
 
 import yaml
+from rosidl_parser import definition as idl
 
 DELIMITER = "=" * 80 + "\n"
 # rmw's RMW_DURATION_INFINITE as rosbag2 records it for publishers with default QoS
@@ -125,25 +126,23 @@ _BASIC = {"boolean": "bool", "octet": "byte", "float": "float32", "double": "flo
 
 
 def _idl_type_to_msg(t) -> str:
-    from rosidl_parser import definition as d  # only for the introspection fallback
-
-    if isinstance(t, d.Array):
+    if isinstance(t, idl.Array):
         return f"{_idl_type_to_msg(t.value_type)}[{t.size}]"
-    if isinstance(t, d.BoundedSequence):
+    if isinstance(t, idl.BoundedSequence):
         return f"{_idl_type_to_msg(t.value_type)}[<={t.maximum_size}]"
-    if isinstance(t, d.UnboundedSequence):
+    if isinstance(t, idl.UnboundedSequence):
         return f"{_idl_type_to_msg(t.value_type)}[]"
-    if isinstance(t, d.BoundedString):
+    if isinstance(t, idl.BoundedString):
         return f"string<={t.maximum_size}"
-    if isinstance(t, d.UnboundedString):
+    if isinstance(t, idl.UnboundedString):
         return "string"
-    if isinstance(t, d.BoundedWString):
+    if isinstance(t, idl.BoundedWString):
         return f"wstring<={t.maximum_size}"
-    if isinstance(t, d.UnboundedWString):
+    if isinstance(t, idl.UnboundedWString):
         return "wstring"
-    if isinstance(t, d.NamespacedType):
+    if isinstance(t, idl.NamespacedType):
         return f"{t.namespaces[0]}/{t.name}"
-    if isinstance(t, d.BasicType):
+    if isinstance(t, idl.BasicType):
         return _BASIC.get(t.typename, t.typename)
     raise TypeError(f"unsupported field type {t!r}")
 

@@ -19,6 +19,7 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, Transform, Twist, Vector3
+from rclpy.serialization import serialize_message
 from std_msgs.msg import ColorRGBA, Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
@@ -38,8 +39,6 @@ ELEMENT_PREFIX = "element:"
 def serialize(msg) -> bytes:
     """CDR bytes of a message object (``rclpy.serialization.serialize_message``), for the core
     modules that must not import rclpy (benchmarks comparing with ``msg_adapters.cdr``)."""
-    from rclpy.serialization import serialize_message
-
     return serialize_message(msg)
 
 

@@ -23,6 +23,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from msg_adapters.scenario import read_scenario
+
 from .autolabel import conflict_times
 from .autolabel_v2 import GAP_WINDOW, label_interactions_v2
 from .config import PipelineConfig, RasterSpec
@@ -172,8 +174,6 @@ def compare_labels(bags: Sequence[str], out_dir: str, stride: float = 2.0,
                    config: Optional[PipelineConfig] = None) -> str:
     """Write the v1 / v2 label comparison of ``bags`` into ``out_dir`` (module docstring); -> the .md path."""
     plt = pyplot()
-
-    from msg_adapters.scenario import read_scenario  # bag decoding lives in msg_adapters (optional here)
 
     config = config or PipelineConfig(raster=RasterSpec(resolution=2.0))
     os.makedirs(out_dir, exist_ok=True)

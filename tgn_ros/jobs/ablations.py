@@ -20,6 +20,10 @@ import sys
 import time
 from typing import List, Optional
 
+from ..model.export import load_checkpoint
+from . import evaluate
+from .train import TrainConfig, train
+
 # name -> (model preset, needs the elements-in-raster dataset)
 VARIANTS = [
     ("row0_full", "table3_row0", False),
@@ -38,9 +42,6 @@ VARIANTS = [
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    from ..model.export import load_checkpoint
-    from .train import TrainConfig, train
-
     p = argparse.ArgumentParser(prog="tgn ablations", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", required=True)
@@ -88,8 +89,6 @@ def main(argv: Optional[List[str]] = None) -> int:
             and int(load_checkpoint(os.path.join(args.out, n, "last.pt")).get("epoch", 0)) >= args.epochs]
     if args.no_eval or not done:
         return 0
-    from . import evaluate
-
     ev = ["--data", args.data, "--data", args.data_er, "--constvel", "--out", args.results,
           "--threads", str(args.threads)]
     if args.max_eval_scenes:

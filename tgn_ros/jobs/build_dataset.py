@@ -23,6 +23,7 @@ import fnmatch
 import glob
 import hashlib
 import json
+import multiprocessing as mp
 import os
 import subprocess
 import sys
@@ -30,8 +31,17 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Dict, List, Optional, Sequence, Tuple
 
+import numpy as np
+from tqdm import tqdm
+
+from msg_adapters.scenario import read_scenario
+
 from .. import __version__
+from ..autolabel import LABEL_VERSIONS
 from ..config import HistorySpec, PipelineConfig, RasterSpec
+from ..dataset import build_scenario_samples
+from ..dataset_report import write_report
+from ..dataset_shards import pack_sample, write_shard
 
 MANIFEST = "manifest.json"
 
@@ -56,12 +66,6 @@ def _file_digest(path: str) -> str:
 
 def _build_one(bag: str, out_dir: str, config_dict: Dict, stride: float, labels: str = "v1") -> Dict:
     """Worker: one bag -> one shard; returns its manifest entry."""
-    import numpy as np
-
-    from msg_adapters.scenario import read_scenario
-    from ..dataset import build_scenario_samples
-    from ..dataset_shards import pack_sample, write_shard
-
     config = PipelineConfig.from_dict(config_dict)
     t0 = time.perf_counter()
     record = read_scenario(bag)
@@ -119,8 +123,6 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
     """Build (or resume) a dataset; returns the manifest.  ``labels``: "v1" | "v2" autolabeler
     (stored in the manifest params only for v2, so v1 manifests stay as they were); ``stride_for``:
     (glob, seconds) per-bag strides (``bag_stride``; in the params only when given)."""
-    from ..autolabel import LABEL_VERSIONS
-
     if labels not in LABEL_VERSIONS:
         raise ValueError(f"labels must be one of {LABEL_VERSIONS}, got {labels!r}")
     os.makedirs(out_dir, exist_ok=True)
@@ -151,8 +153,6 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
         os.replace(tmp, mpath)
         return manifest
 
-    from tqdm import tqdm
-
     bar = tqdm(total=len(bags), initial=len(bags) - len(todo), desc="build-dataset", unit="bag",
                disable=not progress)
     t0 = time.perf_counter()
@@ -164,8 +164,6 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
             bar.update(1)
             bar.set_postfix(samples=sum(x["samples"] for x in entries.values()))
     else:
-        import multiprocessing as mp
-
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
             futs = {ex.submit(_build_one, b, out_dir, config.to_dict(), bag_stride(b, stride, stride_for), labels): b
                     for b in todo}
@@ -230,8 +228,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     print(f"dataset {args.out}: {len(manifest['scenarios'])} scenarios, {total['samples']} scenes, "
           f"{total['actor_samples']} actor-samples {by_split}, built in {manifest.get('build_seconds')} s")
     if not args.no_report:
-        from ..dataset_report import write_report
-
         md = write_report(args.out)
         print(f"report: {md}")
     return 0

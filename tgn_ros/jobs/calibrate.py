@@ -27,11 +27,16 @@ import sys
 from typing import Dict, List, Optional
 
 import numpy as np
+import torch
 
 from ..config import PipelineConfig
+from ..dataset import GraphDataset
+from ..evaluation.batch_metrics import Accumulator
 from ..interaction_decision import META_KEY, InteractionDecision, fit_threshold, labels_at, prior_threshold
 from ..metrics import classification_report, finite_or_none
+from ..model.export import ModelLoadError, load_model, write_meta
 from ..types import INTERACTION_NAMES
+from .evaluate import EvalModel, evaluate_model, same_pipeline
 
 
 def _report(y_true: np.ndarray, y_pred: np.ndarray) -> Dict[str, object]:
@@ -52,11 +57,6 @@ def calibrate(model_path: str, data: str, out: str, split: str = "val", max_scen
     """Fit, write ``out``; returns the report (see the module docstring).  ValueError when the
     model has no interaction head, the dataset does not fit the model or has no GOING / YIELDING
     labels on the split."""
-    from ..dataset import GraphDataset
-    from ..evaluation.batch_metrics import Accumulator
-    from ..model.export import load_model, write_meta
-    from .evaluate import EvalModel, _same_pipeline, evaluate_model
-
     lm = load_model(model_path)
     cfg = lm.model_config
     if not (cfg.model_kind == "tgn" and cfg.interaction_prediction):
@@ -64,7 +64,7 @@ def calibrate(model_path: str, data: str, out: str, split: str = "val", max_scen
                          f"interaction_prediction={cfg.interaction_prediction})")
     with open(os.path.join(data, "manifest.json")) as f:
         pipe = PipelineConfig.from_dict(json.load(f)["params"]["pipeline_config"])
-    if not _same_pipeline(pipe, lm.pipeline_config):
+    if not same_pipeline(pipe, lm.pipeline_config):
         raise ValueError(f"dataset {data!r} was built with another pipeline (raster / history) than {model_path}")
     ds = GraphDataset(data, split, graph=lm.pipeline_config.graph)
     if not len(ds):
@@ -128,8 +128,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--report", default="", help="also write the report as JSON here")
     args = p.parse_args(argv)
-    from ..model.export import ModelLoadError
-
     if os.path.abspath(args.out) == os.path.abspath(args.model):
         print("tgn calibrate: --out must differ from MODEL (the input model is kept)", file=sys.stderr)
         return 2
@@ -137,8 +135,6 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"tgn calibrate: dataset {args.data!r} has no manifest.json", file=sys.stderr)
         return 2
     if args.threads:
-        import torch
-
         torch.set_num_threads(args.threads)
     try:
         rep = calibrate(args.model, args.data, args.out, args.split, args.max_scenes, args.batch_scenes)

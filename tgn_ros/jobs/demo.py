@@ -28,6 +28,15 @@ import sys
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
+from tqdm import tqdm
+
+from .. import paths
+from ..evaluation.ground_truth import GroundTruth
+from ..evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
+from ..map_format import MapFormatError, load_map
+from ..render.predictions import RenderFrame, pillow_available, render_predictions_png, render_replay_gif
+from .replay import replay_command
+from .replay_inputs import read_info, resolve_map
 
 DEFAULT_OUT = os.path.join("work_data", "demo")
 PREDICTIONS_BAG = "demo_predictions.mcap"
@@ -39,27 +48,21 @@ class DemoError(RuntimeError):
 
 def resolve_inputs(model: str, bag: str, map_path: str) -> Tuple[str, str, str, Dict[str, object]]:
     """(model, bag, map, scenario info) after defaults; raises ``DemoError`` naming a missing file."""
-    from .. import paths
-    from .replay_inputs import read_info, resolve_map
-
-    package_data_path = paths.package_data_path
-    DEFAULT_MAP, DEFAULT_MODEL = paths.DEFAULT_MAP, paths.DEFAULT_MODEL
-
     def need(path: str, what: str, default: bool, hint: str) -> str:
         if not os.path.isfile(path):
             kind = "shipped default " if default else ""
             raise DemoError(f"{kind}{what} {path!r} does not exist" + (f" ({hint})" if default else ""))
         return path
 
-    model = need(model or package_data_path(DEFAULT_MODEL), "model", not model,
+    model = need(model or paths.package_data_path(paths.DEFAULT_MODEL), "model", not model,
                  "pass --model, e.g. one made by `tgn export --random-init --config tgn_fast --resolution 1.0 --out m.pt`")
-    bag = need(bag or package_data_path(paths.DEFAULT_DEMO_BAG), "demo bag", not bag,
+    bag = need(bag or paths.package_data_path(paths.DEFAULT_DEMO_BAG), "demo bag", not bag,
                "pass --bag, e.g. work_data/sim_demo/test/demo.mcap from `tgn simulate`")
     info = read_info(bag)
     if not map_path:
-        map_path = resolve_map(bag, None, info) if bag != package_data_path(paths.DEFAULT_DEMO_BAG) else ""
+        map_path = resolve_map(bag, None, info) if bag != paths.package_data_path(paths.DEFAULT_DEMO_BAG) else ""
         default_map = not map_path
-        map_path = map_path or package_data_path(DEFAULT_MAP)
+        map_path = map_path or paths.package_data_path(paths.DEFAULT_MAP)
     else:
         default_map = False
     map_path = need(map_path, "map", default_map, "pass --map")
@@ -131,11 +134,6 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = _parser().parse_args(argv)
-    from ..map_format import MapFormatError, load_map
-    from ..evaluation.ground_truth import GroundTruth
-    from ..evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
-    from .replay import replay_command
-
     try:
         model, bag, map_path, info = resolve_inputs(args.model, args.bag, args.map)
     except DemoError as exc:
@@ -174,8 +172,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     for k, v in rows:
         print(f"  {k:<{width}}  {v}")
 
-    from ..render.predictions import RenderFrame, pillow_available, render_predictions_png, render_replay_gif
-
     png = gif = None
     idx = pick_cycle(res.predictions, last_truth_stamp(gt))
     if idx >= 0:
@@ -192,8 +188,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     elif not pillow_available():
         print("demo: Pillow is not installed: no demo.gif", file=sys.stderr)
     elif res.predictions:
-        from tqdm import tqdm
-
         n = len(res.predictions)
         picks = np.unique(np.linspace(0, n - 1, min(n, args.gif_frames)).round().astype(int))
         frames = []

@@ -141,7 +141,7 @@ def constvel_model(pipeline_cfg: PipelineConfig) -> EvalModel:
     return EvalModel("constant velocity", build_model(cfg).eval(), cfg, pipeline_cfg, "")
 
 
-def _same_pipeline(a: PipelineConfig, b: PipelineConfig) -> bool:
+def same_pipeline(a: PipelineConfig, b: PipelineConfig) -> bool:
     return a.raster == b.raster and a.history == b.history
 
 
@@ -320,7 +320,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     results: Dict[str, Dict[str, object]] = {}
     hidden_truth = np.zeros(0, np.int64)
     for m in models:
-        match = [d for d, pipe in datasets if _same_pipeline(pipe, m.pipeline_cfg)]
+        match = [d for d, pipe in datasets if same_pipeline(pipe, m.pipeline_cfg)]
         if not match:
             print(f"tgn evaluate: no --data folder matches the pipeline of {m.name} ({m.path})", file=sys.stderr)
             return 2

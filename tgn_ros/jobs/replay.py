@@ -73,6 +73,7 @@ from tgn_ros.evaluation.replay_metrics import compute_metrics, metrics_table, wr
 from tgn_ros.foxglove_scene import SceneWriter, scene_update
 from tgn_ros.map_format import load_map
 from tgn_ros.paths import DEFAULT_MAP, package_data_path
+from tgn_ros.ros import SimTimeSession, StartupError
 
 from .replay_inputs import INPUT_TYPE_PARAMS, NS, ReplayInputError, check_input_topics, read_info, resolve_map
 
@@ -110,8 +111,6 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     Raises ``StartupError`` (from the node) for a bad model / map; a damaged input bag ends the
     replay early with ``ReplayResult.error`` set.
     """
-    from tgn_ros.ros import SimTimeSession  # rclpy: only where the node runs
-
     result = ReplayResult()
     reader = BagReader(bag)
     topics = reader.topics()
@@ -270,8 +269,6 @@ def replay_command(prog: str, bag: str, out: str, params: Dict[str, object],
     one of another type) is printed as ``<prog>: error: ...`` and gives ``(None, exit code)`` (2,
     1, 1; 130 on Ctrl-C, with what was replayed so far kept in ``out``); otherwise the one-line summary
     is printed and ``(result, 0)`` returned."""
-    from tgn_ros.ros import StartupError  # rclpy: only where the node runs
-
     keep_freed_memory()  # as tgn_node's main() does
     t0 = time.perf_counter()
     try:

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 def pyplot():
     """``matplotlib.pyplot`` with the Agg backend selected first."""
-    import matplotlib
+    import matplotlib  # heavy: loaded on the first picture (module docstring)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after use("Agg"): the backend is chosen on this import
 
     return plt

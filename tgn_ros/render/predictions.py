@@ -126,7 +126,7 @@ def view_box(points: Sequence[np.ndarray], map_data: Optional[MapData] = None,
 
 
 def _draw_map(ax, m: MapData) -> None:
-    from matplotlib.patches import Polygon
+    from matplotlib.patches import Polygon  # heavy (see .backend)
 
     for r in m.turn_regions:
         ax.add_patch(Polygon(np.asarray(r.polygon, float), closed=True, facecolor="0.93", edgecolor="none", zorder=0))
@@ -147,7 +147,7 @@ def _box(x: float, y: float, yaw: float, length: float, width: float) -> np.ndar
 
 def _draw_dynamic(ax, m: MapData, pred: Predictions, truth, sc: _Scene) -> List[object]:
     """Draw one cycle's actors, paths, arrows and elements; returns the artists (to remove later)."""
-    from matplotlib.patches import FancyArrowPatch, Polygon
+    from matplotlib.patches import FancyArrowPatch, Polygon  # heavy (see .backend)
 
     arts: List[object] = []
     pos = np.asarray(pred.positions, float)
@@ -215,7 +215,7 @@ def _draw_dynamic(ax, m: MapData, pred: Predictions, truth, sc: _Scene) -> List[
 
 
 def _legend(ax, m: Optional[MapData] = None) -> None:
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # heavy (see .backend)
 
     h = [Line2D([], [], color=PRED_COLOUR, ls="--", lw=1.6, label="predicted path"),
          Line2D([], [], color=TRUE_COLOUR, lw=1.6, label="true future"),
@@ -281,7 +281,7 @@ def render_predictions_png(map_data: MapData, predictions: Predictions, out_png:
 
 def pillow_available() -> bool:
     try:
-        import PIL.Image  # noqa: F401
+        import PIL.Image  # noqa: F401  (the check itself: Pillow is optional)
     except ImportError:
         return False
     return True

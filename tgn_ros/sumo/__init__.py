@@ -24,7 +24,7 @@ class SumoError(RuntimeError):
 def sumo_home() -> str:
     """SUMO_HOME of the installed ``eclipse-sumo`` wheel (falls back to ``$SUMO_HOME``)."""
     try:
-        import sumo  # the eclipse-sumo wheel
+        import sumo  # the eclipse-sumo wheel, optional: without it $SUMO_HOME is used
 
         home = sumo.SUMO_HOME
     except ImportError:

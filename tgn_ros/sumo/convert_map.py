@@ -134,7 +134,7 @@ def parse_element_source(source: str) -> Dict:
 # ---------------------------------------------------------------------------- conversion
 def convert_net(net_path: str, name: Optional[str] = None) -> ConvertedMap:
     """Read a SUMO net (with internal lanes) and build the tgn map; see the module docstring."""
-    import sumolib  # heavy import kept local
+    import sumolib  # heavy (about 0.2 s): loaded only when a net is converted
 
     if not os.path.isfile(net_path):
         raise NetConversionError(f"SUMO net {net_path!r}: does not exist")

@@ -30,11 +30,10 @@ from .autolabel_v2 import GAP_WINDOW, label_interactions_v2
 from .config import PipelineConfig, RasterSpec
 from .dataset import build_scenario_samples, lookahead_paths
 from .dataset_shards import read_shard
+from .evaluation.batch_metrics import TARGET_SPEED_CHANGE
 from .render.backend import pyplot
 from .render.dataset_samples import render_dataset_sample, render_label_examples
 from .types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
-
-TARGET_SPEED_CHANGE = 5.0  # m/s, paper's "target" subset
 
 
 def sample_speed_stats(s: Dict[str, object]):

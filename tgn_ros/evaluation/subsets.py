@@ -7,8 +7,8 @@ Subsets (of the scored samples):
 * ``stationary``: the true future stays within ``STATIONARY_RADIUS`` (0.5 m) of the position at t
   for the whole horizon; besides ADE / FDE it reports the share of samples predicted within
   ``STATIONARY_HIT`` (1 m) at the last step;
-* ``speed change``: |mean future speed - mean past speed| >= ``SPEED_CHANGE`` (5 m/s), the
-  target rule of ``tgn evaluate``;
+* ``speed change``: |mean future speed - mean past speed| >= ``TARGET_SPEED_CHANGE`` (5 m/s), the
+  target rule of ``tgn evaluate`` (``tgn_ros.evaluation.batch_metrics``);
 * ``near element, moving``: moving and within ``ELEMENT_RADIUS`` (25 m) of a traffic element.
 
 Collision rate per subset: the share of the subset's samples whose predicted path collides with
@@ -22,12 +22,12 @@ from typing import Dict, List
 import numpy as np
 
 from ..metrics import ade_fde, collision_flags
+from .batch_metrics import TARGET_SPEED_CHANGE
 from .samples import SampleSet
 
 MOVING_SPEED = 1.0
 STATIONARY_RADIUS = 0.5
 STATIONARY_HIT = 1.0
-SPEED_CHANGE = 5.0
 ELEMENT_RADIUS = 25.0
 SUBSETS = ("all", "moving", "stationary", "speed change", "near element, moving")
 
@@ -38,7 +38,7 @@ def subset_masks(s: SampleSet) -> Dict[str, np.ndarray]:
         "all": s.scored.copy(),
         "moving": s.scored & moving,
         "stationary": s.scored & (s.max_displacement <= STATIONARY_RADIUS),
-        "speed change": s.scored & (s.speed_change >= SPEED_CHANGE),
+        "speed change": s.scored & (s.speed_change >= TARGET_SPEED_CHANGE),
         "near element, moving": s.scored & moving & (s.element_distance <= ELEMENT_RADIUS),
     }
 

@@ -126,6 +126,18 @@ def test_loglog_slope_is_the_exponent():
     assert math.isnan(loglog_slope([10, 10], [1.0, 2.0]))
 
 
+def test_display_path_names_files_below_the_working_directory_relative(tmp_path, monkeypatch):
+    """The one path rule of the bench-node / bench-latency reports and the replay metrics."""
+    from tgn_ros.paths import display_path
+
+    monkeypatch.chdir(tmp_path)
+    assert display_path(str(tmp_path / "data" / "model.pt")) == "data/model.pt"
+    outside = str(tmp_path.parent / "elsewhere.mcap")
+    assert display_path(outside) == outside
+    for given in ("./m.pt", "a/../m.pt", "../m.pt", "(shipped)", ""):
+        assert display_path(given) == given  # relative paths as the user gave them
+
+
 # ----------------------------------------------------------------------------- demo
 def test_demo_on_the_ci_bag_writes_predictions_metrics_and_picture(ci_bag, model, tmp_path, capsys):
     from msg_adapters.bag import BagReader

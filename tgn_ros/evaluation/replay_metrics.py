@@ -26,6 +26,7 @@ import numpy as np
 
 from ..autolabel import label_interactions
 from ..metrics import ade_fde, classification_report, collision_rate, finite_or_none
+from ..paths import display_path
 from ..predictions import Predictions
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, LightState
 from .ground_truth import GroundTruth
@@ -137,15 +138,6 @@ def metrics_table(m: Dict[str, object]) -> List[Tuple[str, str]]:
         rows.append((f"  {name} P / R / F1 (n={r['support']})",
                      f"{_f(r['precision'])} / {_f(r['recall'])} / {_f(r['f1'])}"))
     return rows
-
-
-def display_path(path: str) -> str:
-    """``path`` relative to the working directory when it lies below it (reports that name no
-    machine's folders), else as given."""
-    if not path or not os.path.isabs(path):
-        return path
-    rel = os.path.relpath(path)
-    return rel if not rel.startswith("..") else path
 
 
 def write_metrics(m: Dict[str, object], out_dir: str) -> Tuple[str, str]:

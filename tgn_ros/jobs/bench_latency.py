@@ -59,10 +59,10 @@ from ..builtin_scene import grid_map
 from ..cycle_trigger import TRIGGERS
 from ..grid_traffic import grid_for_elements
 from ..map_format import save_map
-from ..paths import DEFAULT_MODEL, package_data_path
+from ..paths import DEFAULT_MODEL, display_path, package_data_path
 from .bench_node import _int_list
 from .bench_node_measure import machine_noise
-from .bench_node_report import shown_path, write_report
+from .bench_node_report import write_report
 from .latency_report import RunStats, Sample, report, run_stats
 from .soak import proc_cpu_s
 
@@ -235,7 +235,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         period_ms = 1e3 / args.input_hz
         meta = {
             "command": " ".join(["tgn bench-latency"] + list(argv if argv is not None else sys.argv[1:])),
-            "model": f"`{shown_path(model or package_data_path(DEFAULT_MODEL))}`" + ("" if model else " (shipped)"),
+            "model": f"`{display_path(model or package_data_path(DEFAULT_MODEL))}`" + ("" if model else " (shipped)"),
             "map": f"grid_map({rows}, {cols}): {len(gm.lanes)} lanes, {len(gm.elements)} traffic lights "
                    "(one per junction hidden in the input)",
             "node": "`python -m tgn_ros.ros` (tgn_node), default parameters"

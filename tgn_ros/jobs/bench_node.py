@@ -78,9 +78,9 @@ from ..model.export import ModelLoadError, load_model
 from ..model.onnx_runtime import onnx_model_path
 from ..model.precision import PRECISIONS
 from ..ros import StartupError
-from ..paths import DEFAULT_DEMO_BAG, DEFAULT_MODEL, package_data_path
+from ..paths import DEFAULT_DEMO_BAG, DEFAULT_MODEL, display_path, package_data_path
 from .bench_node_measure import BACKENDS, JIT_MODES, machine_noise, measure_replay, run_size
-from .bench_node_report import fmt, report, shown_path, write_report
+from .bench_node_report import fmt, report, write_report
 from .export import main as export_main
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -90,7 +90,7 @@ DEV_DEMO_BAG = os.path.join(ROOT, "work_data", "sim_demo", "test", "demo.mcap")
 def _backend_note(backend: str, path: str, onnx_note: str) -> str:
     """'torchscript (`model.pt`)' / 'onnx (`model.onnx`..., onnxruntime 1.x)' for the report."""
     if backend == "torchscript":
-        return f"torchscript (`{shown_path(path)}`)"
+        return f"torchscript (`{display_path(path)}`)"
     import onnxruntime  # only when the ONNX backend is benchmarked
 
     return f"onnx (`{os.path.basename(path)}`{onnx_note}, onnxruntime {onnxruntime.__version__}, CPU)"
@@ -193,7 +193,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         del lm
         replay_bag = None if args.no_replay else (args.replay_bag or default_replay_bag())
         meta = {
-            "model": f"`{shown_path(model)}`{model_note}: {c.model_kind}, decoder {c.decoder}, hidden {c.hidden}, "
+            "model": f"`{display_path(model)}`{model_note}: {c.model_kind}, decoder {c.decoder}, hidden {c.hidden}, "
                      f"edge_hidden {c.edge_hidden}, raster {c.raster_channels}x{c.raster_height}x{c.raster_width}",
             "map": f"grid_map({rows}, {cols}): {len(gm.lanes)} lanes, {len(gm.elements)} traffic lights "
                    "(one per junction hidden in the input)",

@@ -10,6 +10,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..paths import display_path
 from .bench_node_measure import BACKENDS, STAGES, SizeResult, peak_rss_mb
 
 GOAL_VEHICLES = 64
@@ -27,13 +28,6 @@ def loglog_slope(nodes: Sequence[float], times: Sequence[float]) -> float:
     if len(np.unique(x[ok])) < 2:
         return float("nan")
     return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0])
-
-
-def shown_path(path: str) -> str:
-    """``path`` relative to the working directory when it lies under it (reports name files
-    the way the commands do, not by where the checkout happens to be)."""
-    rel = os.path.relpath(os.path.abspath(path))
-    return path if rel.startswith("..") else rel
 
 
 def fmt(x: float, digits: int = 1) -> str:
@@ -160,7 +154,7 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
     v, ok = verdict["rss"]
     lines.append(f"| peak RSS <= {GOAL_RSS_MB / 1024:g} GB | {fmt(v, 0)} MB | {_pf(ok)} |")
     if replay_res is not None:
-        lines += ["", f"Replay: `{shown_path(str(replay_res['bag']))}` (map {replay_res['map']}), {replay_res['messages']} input "
+        lines += ["", f"Replay: `{display_path(str(replay_res['bag']))}` (map {replay_res['map']}), {replay_res['messages']} input "
                   "messages, through `tgn_ros.jobs.replay.replay` in this process (node start-up included)."]
     return "\n".join(lines) + "\n", verdict
 

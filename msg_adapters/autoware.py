@@ -59,13 +59,14 @@ from std_msgs.msg import Header
 
 from tgn_ros.types import LightObservation, LightState, ObjectObservation
 
-from .objects import UNKNOWN_VELOCITY_COVARIANCE, DecodeResult, _pose_yaw, _stamp, same_frame
+from .objects import (OBJECT_HEIGHT, UNKNOWN_VELOCITY_COVARIANCE, DecodeResult, all_finite, pose_yaw, same_frame,
+                      stamp_or_default)
 from .stamps import from_time, is_zero_time, to_time, yaw_to_quaternion
 
 __all__ = [
-    "CLASS_NAMES", "CarriedObject", "TrackedDecodeResult", "TrackedItem", "decode_tracked_objects",
+    "CLASS_LABELS", "CLASS_NAMES", "CarriedObject", "TrackedDecodeResult", "TrackedItem", "decode_tracked_objects",
     "decode_traffic_light_groups", "decode_views", "encode_tracked_objects",
-    "encode_traffic_light_groups", "group_state", "track_uuid", "tracked_object", "uuid_hex",
+    "encode_traffic_light_groups", "group_state", "pose_from_yaw", "track_uuid", "tracked_object", "uuid_hex",
     "TrackedObjects", "TrafficLightGroupArray",
 ]
 
@@ -78,12 +79,12 @@ CLASS_NAMES = {
     ObjectClassification.ANIMAL: "animal", ObjectClassification.HAZARD: "hazard",
     ObjectClassification.OVER_DRIVABLE: "over_drivable", ObjectClassification.UNDER_DRIVABLE: "under_drivable",
 }
-_CLASS_LABELS = {name: label for label, name in CLASS_NAMES.items()}
-_CLASS_LABELS.update({"vehicle": ObjectClassification.CAR, "passenger": ObjectClassification.CAR})
+# class name of the core -> ObjectClassification.label (the encoders)
+CLASS_LABELS = {name: label for label, name in CLASS_NAMES.items()}
+CLASS_LABELS.update({"vehicle": ObjectClassification.CAR, "passenger": ObjectClassification.CAR})
 
 _DEFAULT_LENGTH = ObjectObservation.__dataclass_fields__["length"].default
 _DEFAULT_WIDTH = ObjectObservation.__dataclass_fields__["width"].default
-_OBJECT_HEIGHT = 1.5
 # track ids that are not already 32 hex digits get a name-based UUID (RFC 4122 version 5) in this namespace
 _TRACK_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "tgn_ros/track_id")
 
@@ -125,10 +126,6 @@ class TrackedDecodeResult(DecodeResult):
     tracked: Dict[str, TrackedObject] = field(default_factory=dict)
 
 
-def _finite(*vals: float) -> bool:
-    return all(math.isfinite(v) for v in vals)
-
-
 def _best_class(classification) -> str:
     best, best_p = None, -math.inf
     for c in classification:
@@ -145,7 +142,7 @@ def _shape_size(shape, res: DecodeResult, what: str) -> Tuple[float, float]:
     if shape.type == Shape.CYLINDER:
         length = width = float(d.x)
     elif shape.type == Shape.POLYGON:
-        pts = [(p.x, p.y) for p in shape.footprint.points if _finite(p.x, p.y)]
+        pts = [(p.x, p.y) for p in shape.footprint.points if all_finite(p.x, p.y)]
         if len(pts) >= 3:
             xs, ys = [p[0] for p in pts], [p[1] for p in pts]
             length, width = float(max(xs) - min(xs)), float(max(ys) - min(ys))
@@ -153,7 +150,7 @@ def _shape_size(shape, res: DecodeResult, what: str) -> Tuple[float, float]:
             length, width = float(d.x), float(d.y)
     else:
         length, width = float(d.x), float(d.y)
-    if not (_finite(length, width) and length > 0.0 and width > 0.0):
+    if not (all_finite(length, width) and length > 0.0 and width > 0.0):
         res.warn(f"{what}: shape size {length}x{width} is not a positive size; using the default "
                  f"{_DEFAULT_LENGTH}x{_DEFAULT_WIDTH} m")
         return _DEFAULT_LENGTH, _DEFAULT_WIDTH
@@ -184,7 +181,7 @@ def decode_views(views, frame: str, header_stamp, fixed_frame: str,
         res.warnings.append(f"dropped (wrong_frame): {n} tracked objects in frame {frame!r}, "
                             f"not the fixed frame {fixed_frame!r}")
         return res
-    stamp = _stamp(header_stamp, default_stamp)
+    stamp = stamp_or_default(header_stamp, default_stamp)
     if stamp is None:
         res.drops["zero_stamp"] += n
         res.warnings.append(f"dropped (zero_stamp): {n} tracked objects; header stamp is zero and "
@@ -196,14 +193,14 @@ def decode_views(views, frame: str, header_stamp, fixed_frame: str,
         if track_id in res.tracked:
             res.drop("duplicate_id", f"{what}: an object with this UUID already appeared in this message")
             continue
-        yaw = _pose_yaw(pose, res, what)
+        yaw = pose_yaw(pose, res, what)
         if yaw is None:
             continue
         length, width = _shape_size(shape, res, what)
         vx = vy = None
         if twist_cov0 == UNKNOWN_VELOCITY_COVARIANCE:
             pass  # the producer says it has no velocity estimate
-        elif not _finite(lin.x, lin.y):
+        elif not all_finite(lin.x, lin.y):
             res.warn(f"{what}: twist is NaN/inf; velocity left unknown")
         else:
             c, s = math.cos(yaw), math.sin(yaw)
@@ -311,7 +308,8 @@ def decode_traffic_light_groups(msg: TrafficLightGroupArray, known_light_ids: Se
 
 # ------------------------------------------------------------------------------ encoders (recorders, tests)
 
-def _pose(x: float, y: float, yaw: float, z: float = 0.0) -> Pose:
+def pose_from_yaw(x: float, y: float, yaw: float, z: float = 0.0) -> Pose:
+    """``geometry_msgs/Pose`` at (x, y, z) heading ``yaw`` (rad)."""
     return Pose(position=Point(x=float(x), y=float(y), z=float(z)), orientation=yaw_to_quaternion(yaw))
 
 
@@ -321,10 +319,10 @@ def tracked_object(obs: ObjectObservation, existence_probability: float = 1.0) -
     o = TrackedObject()
     o.object_id.uuid = np.frombuffer(track_uuid(obs.track_id), dtype=np.uint8).copy()
     o.existence_probability = float(existence_probability)
-    label = _CLASS_LABELS.get(str(obs.object_class).lower(), ObjectClassification.UNKNOWN)
+    label = CLASS_LABELS.get(str(obs.object_class).lower(), ObjectClassification.UNKNOWN)
     o.classification = [ObjectClassification(label=label, probability=1.0)]
     kin = TrackedObjectKinematics()
-    kin.pose_with_covariance.pose = _pose(obs.x, obs.y, obs.yaw)
+    kin.pose_with_covariance.pose = pose_from_yaw(obs.x, obs.y, obs.yaw)
     if obs.vx is None or obs.vy is None:
         cov = np.zeros(36)
         cov[0] = UNKNOWN_VELOCITY_COVARIANCE
@@ -335,7 +333,7 @@ def tracked_object(obs: ObjectObservation, existence_probability: float = 1.0) -
     kin.orientation_availability = TrackedObjectKinematics.AVAILABLE
     o.kinematics = kin
     o.shape = Shape(type=Shape.BOUNDING_BOX,
-                    dimensions=Vector3(x=float(obs.length), y=float(obs.width), z=_OBJECT_HEIGHT))
+                    dimensions=Vector3(x=float(obs.length), y=float(obs.width), z=OBJECT_HEIGHT))
     return o
 
 

@@ -31,10 +31,9 @@ from std_msgs.msg import Header
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import ObjectObservation, TrackEnd
 
-from .autoware import (_CLASS_LABELS, _OBJECT_HEIGHT, CarriedObject, TrackedItem, _finite, _pose, track_uuid,
-                       tracked_object)
+from .autoware import CLASS_LABELS, CarriedObject, TrackedItem, pose_from_yaw, track_uuid, tracked_object
 from .cdr_writer import CdrWriter
-from .objects import UNKNOWN_VELOCITY_COVARIANCE
+from .objects import OBJECT_HEIGHT, UNKNOWN_VELOCITY_COVARIANCE, all_finite
 from .outputs import trajectory_arrays
 from .stamps import split_seconds, to_duration, to_time
 
@@ -68,7 +67,7 @@ def predicted_path_arrays(pred: Predictions, current: Mapping[str, Tuple[float, 
     init = np.full(A, np.nan)
     for a, aid in enumerate(pred.actor_ids):
         cur = current.get(aid)
-        if cur is not None and _finite(*cur):
+        if cur is not None and all_finite(*cur):
             out[a, 0] = cur[0], cur[1]
             init[a] = cur[2]
         else:
@@ -133,7 +132,7 @@ def encode_predicted_objects(pred: Predictions, objects: Mapping[str, TrackedIte
                                        initial_acceleration_with_covariance=kin.acceleration_with_covariance)
         if a >= 0 and valid[a]:
             pk.predicted_paths = [PredictedPath(
-                path=[_pose(x, y, h) for (x, y), h in zip(paths[a], yaw[a])], time_step=step, confidence=1.0)]
+                path=[pose_from_yaw(x, y, h) for (x, y), h in zip(paths[a], yaw[a])], time_step=step, confidence=1.0)]
         po.kinematics = pk
         out.objects.append(po)
     return out
@@ -151,7 +150,7 @@ def _head_from_observation(w: CdrWriter, obs: ObjectObservation) -> None:
     w.align(4)
     w.raw(_F32.pack(1.0))
     w.u32(1)
-    w.raw(_CLASS.pack(_CLASS_LABELS.get(str(obs.object_class).lower(), ObjectClassification.UNKNOWN), 1.0))
+    w.raw(_CLASS.pack(CLASS_LABELS.get(str(obs.object_class).lower(), ObjectClassification.UNKNOWN), 1.0))
     yaw = float(obs.yaw)
     w.align(8)
     w.raw(_D7.pack(float(obs.x), float(obs.y), 0.0, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)))
@@ -172,7 +171,7 @@ def _tail_from_observation(w: CdrWriter, obs: ObjectObservation) -> None:
     w.octet(Shape.BOUNDING_BOX)
     w.u32(0)
     w.align(8)
-    w.raw(_D3.pack(float(obs.length), float(obs.width), _OBJECT_HEIGHT))
+    w.raw(_D3.pack(float(obs.length), float(obs.width), OBJECT_HEIGHT))
 
 
 def _head_from_tracked(w: CdrWriter, src: TrackedObject) -> None:

@@ -32,7 +32,7 @@ from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, Lig
 
 from .cdr_writer import PAD, TIME, U32, CdrWriter, append_marker, header_blob, string_blob
 from .lights import LIGHT_COLOURS
-from .outputs import _EDGE_COLOURS, _PATH_COLOUR, ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, trajectory_arrays
+from .outputs import MARKER_EDGE_COLOURS, MARKER_PATH_COLOUR, ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, trajectory_arrays
 from .stamps import split_seconds
 
 __all__ = ["format_probs", "serialize_interactions", "serialize_light_states", "serialize_markers",
@@ -260,7 +260,7 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
     pts_b = pts.tobytes()
     n_pt = T * 24
     ns_paths = string_blob(f"{ns_prefix}/paths".encode("utf-8"))
-    path_rgba = (*_PATH_COLOUR, 0.9)
+    path_rgba = (*MARKER_PATH_COLOUR, 0.9)
     node_xy: Dict[str, Tuple[float, float]] = {}
     for a, aid in enumerate(pred.actor_ids):
         current = bool(actor_positions) and aid in actor_positions
@@ -287,7 +287,7 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
         label = Interaction(int(labels[e]))
         (x0, y0), (x1, y1) = node_xy[src], node_xy[dst]
         append_marker(buf, header, ns_arrows, e, _ARROW, _ADD, _IDENTITY, (0.2, 0.6, 0.6),
-                       (*_EDGE_COLOURS[label], 0.9), 2, struct.pack("<6d", x0, y0, 0.5, x1, y1, 0.5),
+                       (*MARKER_EDGE_COLOURS[label], 0.9), 2, struct.pack("<6d", x0, y0, 0.5, x1, y1, 0.5),
                        string_blob(f"{src}->{dst} {label.name}".encode("utf-8")))
         n_markers += 1
 

@@ -18,7 +18,7 @@ from typing import Iterable, Sequence
 from tgn_ros.types import ObjectObservation
 
 from .cdr_writer import U32, CdrWriter, append_marker, header_blob, string_blob
-from .objects import _CLASS_COLOURS, _OBJECT_HEIGHT
+from .objects import CLASS_COLOURS, OBJECT_HEIGHT
 
 _CUBE, _ADD, _DELETE = 1, 0, 2  # visualization_msgs/Marker type / action
 _NO_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
@@ -43,13 +43,13 @@ def serialize_marker_objects(observations: Sequence[ObjectObservation], stamp: f
         ns = ns_blobs.get(obs.object_class)
         if ns is None:
             ns = ns_blobs[obs.object_class] = string_blob(str(obs.object_class).encode("utf-8"))
-        r, g, b = _CLASS_COLOURS.get(obs.object_class, (0.7, 0.7, 0.7))
+        r, g, b = CLASS_COLOURS.get(obs.object_class, (0.7, 0.7, 0.7))
         yaw = float(obs.yaw)
         if not math.isfinite(yaw):
             raise ValueError(f"yaw must be finite, got {yaw!r}")
-        pose = (float(obs.x), float(obs.y), 0.5 * _OBJECT_HEIGHT, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+        pose = (float(obs.x), float(obs.y), 0.5 * OBJECT_HEIGHT, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
         append_marker(buf, header, ns, mid, _CUBE, _ADD, pose,
-                      (float(obs.length), float(obs.width), _OBJECT_HEIGHT), (r, g, b, 0.8), 0, b"", empty)
+                      (float(obs.length), float(obs.width), OBJECT_HEIGHT), (r, g, b, 0.8), 0, b"", empty)
         n += 1
     for tid in ended:
         try:

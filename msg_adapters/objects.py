@@ -121,20 +121,22 @@ def same_frame(frame_id: str, fixed_frame: str) -> bool:
     return frame_id.lstrip("/") == fixed_frame.lstrip("/")
 
 
-def _finite(*vals: float) -> bool:
+def all_finite(*vals: float) -> bool:
+    """True when every value is finite (no NaN / inf)."""
     return all(math.isfinite(v) for v in vals)
 
 
-def _stamp(header_stamp, default_stamp: Optional[float]) -> Optional[float]:
+def stamp_or_default(header_stamp, default_stamp: Optional[float]) -> Optional[float]:
+    """A header stamp in seconds; ``default_stamp`` (None when not given) for a zero stamp."""
     if is_zero_time(header_stamp):
         return None if default_stamp is None else float(default_stamp)
     return from_time(header_stamp)
 
 
-def _pose_yaw(pose, res: DecodeResult, what: str) -> Optional[float]:
+def pose_yaw(pose, res: DecodeResult, what: str) -> Optional[float]:
     """Yaw of a pose, or None after counting ``non_finite`` / ``bad_quaternion``."""
     p, q = pose.position, pose.orientation
-    if not _finite(p.x, p.y, p.z, q.x, q.y, q.z, q.w):
+    if not all_finite(p.x, p.y, p.z, q.x, q.y, q.z, q.w):
         res.drop("non_finite", f"{what}: position or orientation is NaN/inf")
         return None
     if quaternion_norm(q) < 1e-6:
@@ -179,7 +181,7 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
             if frame and not same_frame(frame, fixed_frame):
                 res.drop("wrong_frame", f"{what}: frame {frame!r} is not the fixed frame {fixed_frame!r}")
                 continue
-            stamp = _stamp(m.header.stamp, default_stamp)
+            stamp = stamp_or_default(m.header.stamp, default_stamp)
             if stamp is None:
                 res.drop("zero_stamp", f"{what}: header stamp is zero and no default stamp was given")
                 continue
@@ -203,10 +205,10 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
         if not same_frame(frame, fixed_frame):
             res.drop("wrong_frame", f"{what}: frame {frame!r} is not the fixed frame {fixed_frame!r}")
             continue
-        yaw = _pose_yaw(m.pose, res, what)
+        yaw = pose_yaw(m.pose, res, what)
         if yaw is None:
             continue
-        stamp = _stamp(m.header.stamp, default_stamp)
+        stamp = stamp_or_default(m.header.stamp, default_stamp)
         if stamp is None:
             res.drop("zero_stamp", f"{what}: header stamp is zero and no default stamp was given")
             continue
@@ -216,7 +218,7 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
             continue
         seen_ids[track_id] = m.ns or "unknown"
         length, width = float(m.scale.x), float(m.scale.y)
-        if not (_finite(length, width) and length > 0.0 and width > 0.0):
+        if not (all_finite(length, width) and length > 0.0 and width > 0.0):
             res.warn(f"{what}: scale {length}x{width} is not a positive size; using the default "
                      f"{_DEFAULT_LENGTH}x{_DEFAULT_WIDTH} m")
             length, width = _DEFAULT_LENGTH, _DEFAULT_WIDTH
@@ -241,10 +243,10 @@ def decode_odometry(msg: Odometry, fixed_frame: str, object_class: str = "vehicl
     if not track_id:
         res.drop("no_child_frame", "odometry without child_frame_id (the track id)")
         return res
-    yaw = _pose_yaw(msg.pose.pose, res, what)
+    yaw = pose_yaw(msg.pose.pose, res, what)
     if yaw is None:
         return res
-    stamp = _stamp(msg.header.stamp, default_stamp)
+    stamp = stamp_or_default(msg.header.stamp, default_stamp)
     if stamp is None:
         res.drop("zero_stamp", f"{what}: header stamp is zero and no default stamp was given")
         return res
@@ -252,7 +254,7 @@ def decode_odometry(msg: Odometry, fixed_frame: str, object_class: str = "vehicl
     lin = msg.twist.twist.linear
     if msg.twist.covariance[0] == UNKNOWN_VELOCITY_COVARIANCE:
         pass  # the producer says it has no velocity estimate
-    elif not _finite(lin.x, lin.y):
+    elif not all_finite(lin.x, lin.y):
         res.warn(f"{what}: twist is NaN/inf; velocity left unknown")
     elif twist_in_child_frame:
         c, s = math.cos(yaw), math.sin(yaw)
@@ -269,12 +271,13 @@ def decode_odometry(msg: Odometry, fixed_frame: str, object_class: str = "vehicl
 
 # ------------------------------------------------------------------------------ encoders
 
-_CLASS_COLOURS = {
+# marker colour per object class (RGB) and the box height (m) of the object encoders
+CLASS_COLOURS = {
     "vehicle": (0.2, 0.4, 1.0),
     "pedestrian": (1.0, 0.6, 0.0),
     "bicycle": (0.0, 0.8, 0.8),
 }
-_OBJECT_HEIGHT = 1.5
+OBJECT_HEIGHT = 1.5
 
 
 def _header(stamp: float, frame_id: str) -> Header:
@@ -298,12 +301,12 @@ def encode_marker_objects(observations: Sequence[ObjectObservation], stamp: floa
             mid = int(obs.track_id)
         except ValueError:
             raise ValueError(f"track id {obs.track_id!r} is not an integer; Marker.id is int32") from None
-        r, g, b = _CLASS_COLOURS.get(obs.object_class, (0.7, 0.7, 0.7))
+        r, g, b = CLASS_COLOURS.get(obs.object_class, (0.7, 0.7, 0.7))
         out.markers.append(Marker(
             header=header, ns=obs.object_class, id=mid, type=Marker.CUBE, action=Marker.ADD,
-            pose=Pose(position=Point(x=float(obs.x), y=float(obs.y), z=0.5 * _OBJECT_HEIGHT),
+            pose=Pose(position=Point(x=float(obs.x), y=float(obs.y), z=0.5 * OBJECT_HEIGHT),
                       orientation=yaw_to_quaternion(obs.yaw)),
-            scale=Vector3(x=float(obs.length), y=float(obs.width), z=_OBJECT_HEIGHT),
+            scale=Vector3(x=float(obs.length), y=float(obs.width), z=OBJECT_HEIGHT),
             color=ColorRGBA(r=r, g=g, b=b, a=0.8)))
     for tid in ended:
         try:

@@ -172,8 +172,9 @@ def encode_diagnostics(name: str, level: int, message: str, values: Mapping[str,
 
 # ------------------------------------------------------------------------------ RViz markers
 
-_PATH_COLOUR = (0.2, 0.5, 1.0)
-_EDGE_COLOURS = {Interaction.GOING: (0.0, 0.9, 0.0), Interaction.YIELDING: (1.0, 0.0, 0.0)}
+# RGB of the predicted paths and of the GOING / YIELDING interaction arrows
+MARKER_PATH_COLOUR = (0.2, 0.5, 1.0)
+MARKER_EDGE_COLOURS = {Interaction.GOING: (0.0, 0.9, 0.0), Interaction.YIELDING: (1.0, 0.0, 0.0)}
 
 
 def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
@@ -202,7 +203,7 @@ def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
         pts = ([Point(x=node_xy[str(aid)][0], y=node_xy[str(aid)][1], z=0.2)]
                if actor_positions and aid in actor_positions else [])
         pts += [Point(x=float(x), y=float(y), z=0.2) for x, y in pos[a]]
-        r, g, b = _PATH_COLOUR
+        r, g, b = MARKER_PATH_COLOUR
         out.markers.append(Marker(header=header, ns=f"{ns_prefix}/paths", id=a, type=Marker.LINE_STRIP,
                                   action=Marker.ADD, pose=Pose(), scale=Vector3(x=0.3, y=0.0, z=0.0),
                                   color=ColorRGBA(r=r, g=g, b=b, a=0.9), points=pts, text=str(aid)))
@@ -214,7 +215,7 @@ def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
         if label == Interaction.IGNORING or src not in node_xy or dst not in node_xy:
             continue
         (x0, y0), (x1, y1) = node_xy[src], node_xy[dst]
-        r, g, b = _EDGE_COLOURS[label]
+        r, g, b = MARKER_EDGE_COLOURS[label]
         out.markers.append(Marker(header=header, ns=f"{ns_prefix}/interactions", id=e, type=Marker.ARROW,
                                   action=Marker.ADD, pose=Pose(), scale=Vector3(x=0.2, y=0.6, z=0.6),
                                   color=ColorRGBA(r=r, g=g, b=b, a=0.9),

@@ -198,7 +198,7 @@ def grid_map(rows: int = 2, cols: int = 2, spacing: float = 120.0, arm: float = 
 
 
 # ---------------------------------------------------------------------------------- actors
-def _along(polyline: np.ndarray, s: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+def along_polyline(polyline: np.ndarray, s: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Points (K, 2) and unit tangents (K, 2) at arc lengths ``s`` (clamped; extrapolated linearly
     before the start and after the end)."""
     p = np.asarray(polyline, float)
@@ -217,7 +217,7 @@ def lane_history(lane: Lane, s_now: float, speed: float, dt: float = 0.5, histor
     Returns positions (T, 2), velocities (T, 2), current yaw.
     """
     s = s_now - speed * dt * np.arange(history - 1, -1, -1)
-    pos, tan = _along(lane.centerline, s)
+    pos, tan = along_polyline(lane.centerline, s)
     return pos, tan * speed, float(math.atan2(tan[-1, 1], tan[-1, 0]))
 
 

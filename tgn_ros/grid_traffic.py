@@ -21,7 +21,7 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from .builtin_scene import _along
+from .builtin_scene import along_polyline
 from .types import ElementKind, LightState, ObjectObservation
 
 
@@ -146,7 +146,7 @@ class GridTraffic:
         """(track id, x, y, yaw) of every vehicle now."""
         out = []
         for v in self.vehicles:
-            p, tan = _along(self.lanes[v.lane].centerline, np.array([v.s]))
+            p, tan = along_polyline(self.lanes[v.lane].centerline, np.array([v.s]))
             out.append((str(v.track_id), float(p[0, 0]), float(p[0, 1]), math.atan2(tan[0, 1], tan[0, 0])))
         return out
 

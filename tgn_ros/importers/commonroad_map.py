@@ -47,7 +47,7 @@ from commonroad.scenario.traffic_light import TrafficLightDirection
 from ..map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
 from ..types import ElementKind
 from .commonroad_scenario import CommonRoadImportError
-from .lanelet2_map import TURN_ANGLE_DEG, _heading_change, _resample
+from .lanelet2_map import TURN_ANGLE_DEG, heading_change, resample_polyline
 
 MARKER_LINES = frozenset({LineMarking.SOLID, LineMarking.DASHED, LineMarking.BROAD_SOLID, LineMarking.BROAD_DASHED,
                           LineMarking.SOLID_SOLID, LineMarking.DASHED_DASHED, LineMarking.SOLID_DASHED,
@@ -109,7 +109,7 @@ class _MapConverter:
                 continue
             n = max(len(left), len(right))
             if len(left) != len(right):
-                left, right = _resample(left, n), _resample(right, n)
+                left, right = resample_polyline(left, n), resample_polyline(right, n)
             self.bounds[lid] = (left, right)
             self.centre[lid] = 0.5 * (left + right)
         if bad:
@@ -142,7 +142,7 @@ class _MapConverter:
 
     def turn_of(self, lid: int) -> Optional[str]:
         branching = any(len(self.lanelets[p].successor or []) > 1 for p in self.predecessors.get(lid, []))
-        return _turn_from_angle(_heading_change(self.centre[lid])) if branching else None
+        return _turn_from_angle(heading_change(self.centre[lid])) if branching else None
 
     def lanes(self) -> Tuple[List[Lane], List[TurnRegion]]:
         lanes: List[Lane] = []

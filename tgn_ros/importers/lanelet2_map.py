@@ -82,7 +82,7 @@ def _first_latlon(path: str) -> Tuple[float, float]:
     raise Lanelet2ImportError(f"Lanelet2 map {path!r}: no node with lat / lon")
 
 
-def _heading_change(centerline: np.ndarray) -> float:
+def heading_change(centerline: np.ndarray) -> float:
     """Signed heading change (rad, CCW positive) from the first to the last segment."""
     d = np.diff(centerline, axis=0)
     d = d[np.hypot(d[:, 0], d[:, 1]) > 1e-6]
@@ -128,7 +128,7 @@ class _Converter:
         if self.use_local:  # lanelet2's centreline is in projected coordinates: rebuild from bounds
             left, right = self.pts(ll.leftBound), self.pts(ll.rightBound)
             n = max(len(left), len(right), 2)
-            return 0.5 * (_resample(left, n) + _resample(right, n))
+            return 0.5 * (resample_polyline(left, n) + resample_polyline(right, n))
         return _xy(ll.centerline)
 
     def turn_of(self, ll, cl: np.ndarray) -> Optional[str]:
@@ -139,7 +139,7 @@ class _Converter:
         branching = any(len(self.graph.following(p)) > 1 for p in prev)
         if not branching:
             return None
-        dh = math.degrees(_heading_change(cl))
+        dh = math.degrees(heading_change(cl))
         return "left" if dh > TURN_ANGLE_DEG else "right" if dh < -TURN_ANGLE_DEG else "straight"
 
     def lanes(self) -> Tuple[List[Lane], List[TurnRegion]]:
@@ -209,7 +209,7 @@ class _Converter:
         return out
 
 
-def _resample(poly: np.ndarray, n: int) -> np.ndarray:
+def resample_polyline(poly: np.ndarray, n: int) -> np.ndarray:
     """(n, 2) points equally spaced along the polyline ``poly`` (P, 2)."""
     seg = np.hypot(*np.diff(poly, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])

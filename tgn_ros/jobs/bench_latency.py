@@ -60,7 +60,7 @@ from ..cycle_trigger import TRIGGERS
 from ..grid_traffic import grid_for_elements
 from ..map_format import save_map
 from ..paths import DEFAULT_MODEL, display_path, package_data_path
-from .bench_node import _int_list
+from .bench_node import int_list
 from .bench_node_measure import machine_noise
 from .bench_node_report import write_report
 from .latency_report import RunStats, Sample, report, run_stats
@@ -173,7 +173,7 @@ def _subset(choices, what: str):
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tgn bench-latency", description=__doc__.split("\n\n")[0])
-    p.add_argument("--vehicles", type=_int_list, default=[64, 512], help="comma-separated counts (64,512)")
+    p.add_argument("--vehicles", type=int_list, default=[64, 512], help="comma-separated counts (64,512)")
     p.add_argument("--loads", type=_subset(LOADS, "loads"), default=list(LOADS),
                    help="quiet, busy or both (quiet,busy)")
     p.add_argument("--cycle-trigger", type=_subset(TRIGGERS, "cycle triggers"), default=list(TRIGGERS),

@@ -107,7 +107,8 @@ def default_replay_bag() -> Optional[str]:
     return None
 
 
-def _int_list(text: str) -> List[int]:
+def int_list(text: str) -> List[int]:
+    """``--vehicles`` of the bench commands: comma-separated counts >= 1 (argparse type)."""
     try:
         out = [int(v) for v in text.split(",") if v.strip()]
     except ValueError:
@@ -120,7 +121,7 @@ def _int_list(text: str) -> List[int]:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tgn bench-node", description=__doc__.split("\n\n")[0])
     p.add_argument("--model", default="", help="exported model (default: tgn_ros/data/model.pt, else a random-init tgn_fast)")
-    p.add_argument("--vehicles", type=_int_list, default=[8, 32, 64, 128], help="comma-separated counts (8,32,64,128)")
+    p.add_argument("--vehicles", type=int_list, default=[8, 32, 64, 128], help="comma-separated counts (8,32,64,128)")
     p.add_argument("--elements", type=int, default=16, help="traffic lights in the grid map, >= (16)")
     p.add_argument("--cycles", type=int, default=120, help="measured cycles per count (120)")
     p.add_argument("--warmup", type=int, default=10, help="warm-up cycles per count, excluded (10)")

@@ -32,7 +32,7 @@ from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, Lig
 
 from .cdr_writer import PAD, TIME, U32, CdrWriter, append_marker, header_blob, string_blob
 from .lights import LIGHT_COLOURS
-from .outputs import MARKER_EDGE_COLOURS, MARKER_PATH_COLOUR, ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, trajectory_arrays
+from .outputs import ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, MARKER_EDGE_COLOURS, MARKER_PATH_COLOUR, trajectory_arrays
 from .stamps import split_seconds
 
 __all__ = ["format_probs", "serialize_interactions", "serialize_light_states", "serialize_markers",

@@ -23,16 +23,17 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from msg_adapters.scenario import read_scenario
+
 from .autolabel import conflict_times
 from .autolabel_v2 import GAP_WINDOW, label_interactions_v2
 from .config import PipelineConfig, RasterSpec
 from .dataset import build_scenario_samples, lookahead_paths
 from .dataset_shards import read_shard
+from .evaluation.batch_metrics import TARGET_SPEED_CHANGE
 from .render.backend import pyplot
 from .render.dataset_samples import render_dataset_sample, render_label_examples
 from .types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
-
-TARGET_SPEED_CHANGE = 5.0  # m/s, paper's "target" subset
 
 
 def sample_speed_stats(s: Dict[str, object]):
@@ -172,8 +173,6 @@ def compare_labels(bags: Sequence[str], out_dir: str, stride: float = 2.0,
                    config: Optional[PipelineConfig] = None) -> str:
     """Write the v1 / v2 label comparison of ``bags`` into ``out_dir`` (module docstring); -> the .md path."""
     plt = pyplot()
-
-    from msg_adapters.scenario import read_scenario  # bag decoding lives in msg_adapters (optional here)
 
     config = config or PipelineConfig(raster=RasterSpec(resolution=2.0))
     os.makedirs(out_dir, exist_ok=True)

@@ -66,7 +66,7 @@
     off_map_fallback: false
     # m/s: a vehicle standing (slower than this, seen one cycle before too) with no traffic element in
     # its graph is predicted to keep standing (output.fallback_standing); 0 = off
-    standing_speed: 0.0
+    standing_speed: 0.3
     # message type of ~/input/objects: markers (MarkerArray) | odometry (nav_msgs/Odometry) |
     # autoware (autoware_perception_msgs/TrackedObjects)
     objects_type: markers

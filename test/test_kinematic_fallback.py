@@ -24,14 +24,14 @@ def test_implausible_paths_fall_back_to_constant_velocity():
     traj[0, :, 1] = 0.5 * 4.0 * T ** 2                # a standing car at 4 m/s^2: beyond 2 m/s^2
     traj[1, :, 1] = 10.0 * T + 0.5 * 1.0 * T ** 2     # 10 m/s gently accelerating: plausible
     traj[2, :, 1] = 10.0 * T + 0.5 * 3.0 * T ** 2     # 10 m/s at 3 m/s^2: beyond
-    out, reason = apply_fallback(traj, past, rasters, np.ones(3, bool), DT, FallbackSpec(max_accel=2.0))
+    out, reason = apply_fallback(traj, past, rasters, np.ones(3, bool), DT, FallbackSpec(max_accel=2.0, standing_speed=0.0))
     assert reason.tolist() == [1, 0, 1]
     np.testing.assert_allclose(out[0], 0.0)
     np.testing.assert_allclose(out[1], traj[1])
     np.testing.assert_allclose(out[2, :, 1], 10.0 * T, rtol=1e-6)
     np.testing.assert_allclose(out[2, :, 3], 10.0)
     # off: nothing changes
-    same, none = apply_fallback(traj, past, rasters, np.ones(3, bool), DT, FallbackSpec(max_accel=0.0))
+    same, none = apply_fallback(traj, past, rasters, np.ones(3, bool), DT, FallbackSpec(max_accel=0.0, standing_speed=0.0))
     assert not none.any() and same is traj
 
 
@@ -40,13 +40,13 @@ def test_off_map_and_elements():
     rasters[0] = 0                                   # no vehicle lane around actor 0
     traj = np.zeros((2, 12, 4), np.float32)
     traj[:, :, 1] = 5.0 * T
-    spec = FallbackSpec(max_accel=2.0, off_map=True)
+    spec = FallbackSpec(max_accel=2.0, off_map=True, standing_speed=0.0)
     assert fallback_reasons(traj, past, rasters, np.array([True, True]), DT, spec).tolist() == [2, 0]
     # elements are never changed
     assert fallback_reasons(traj, past, rasters, np.array([False, False]), DT, spec).tolist() == [0, 0]
     nan = traj.copy()
     nan[1, 3, 0] = np.nan
-    assert fallback_reasons(nan, past, rasters, np.array([True, True]), DT, FallbackSpec()).tolist() == [0, 1]
+    assert fallback_reasons(nan, past, rasters, np.array([True, True]), DT, FallbackSpec(standing_speed=0.0)).tolist() == [0, 1]
 
 
 def test_standing_actors_without_an_element_neighbour_keep_standing():
@@ -66,7 +66,7 @@ def test_standing_actors_without_an_element_neighbour_keep_standing():
     # the element edge counts in either direction
     _, back = apply_fallback(traj, past, rasters, is_actor, DT, spec, np.array([[1], [4]]))
     assert back.tolist() == [3, 0, 0, 0, 0]
-    # off by default; on without the graph is an error, not a silent guess
-    assert not fallback_reasons(traj, past, rasters, is_actor, DT, FallbackSpec(), edges).any()
+    # off at 0; on without the graph is an error, not a silent guess
+    assert not fallback_reasons(traj, past, rasters, is_actor, DT, FallbackSpec(standing_speed=0.0), edges).any()
     with pytest.raises(ValueError, match="edge_index"):
         fallback_reasons(traj, past, rasters, is_actor, DT, spec)

@@ -39,7 +39,7 @@ class FallbackSpec:
     max_accel: float = 2.0      # m/s^2 envelope of a plausible path; 0 = no plausibility check
     margin: float = 1.0         # m added to the envelope
     off_map: bool = False       # constant velocity where the raster shows no vehicle lane
-    standing_speed: float = 0.0  # m/s: standing actors without an element neighbour keep standing; 0 = off
+    standing_speed: float = 0.3  # m/s: standing actors without an element neighbour keep standing; 0 = off
 
     @property
     def active(self) -> bool:

@@ -15,6 +15,8 @@
     # autoware_perception_msgs/TrackedObjects in, TrafficLightGroupArray for the lights
     objects_type: autoware
     lights_type: autoware
+    # one tracker publishes a snapshot of every track: when messages pile up, decode only the newest
+    objects_coalesce: true
     # light elements the recognizer is less than 50 % sure of count as UNKNOWN: the model infers them
     light_min_confidence: 0.5
     # Autoware's perception topics are reliable, volatile, keep-last 1

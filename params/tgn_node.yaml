@@ -67,6 +67,9 @@
     # m/s: a vehicle standing (slower than this, seen one cycle before too) with no traffic element in
     # its graph is predicted to keep standing (output.fallback_standing); 0 = off
     standing_speed: 0.3
+    # when objects messages wait in the input queue, decode only the newest (objects.coalesced): for one
+    # publisher sending snapshots of every track; several publishers on the topic would lose tracks
+    objects_coalesce: false
     # message type of ~/input/objects: markers (MarkerArray) | odometry (nav_msgs/Odometry) |
     # autoware (autoware_perception_msgs/TrackedObjects)
     objects_type: markers

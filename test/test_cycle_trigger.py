@@ -106,8 +106,8 @@ def files(tmp_path_factory):
 @pytest.fixture(scope="module")
 def harness(files):
     model, map_path = files
-    h = Harness({"model_path": model, "map_path": map_path, "rate_hz": 2.0, "cycle_trigger": "objects"},
-                domain_for_test(11))
+    h = Harness({"model_path": model, "map_path": map_path, "rate_hz": 2.0, "cycle_trigger": "objects",
+                 "objects_coalesce": True}, domain_for_test(11))
     try:
         yield h
     finally:
@@ -170,6 +170,27 @@ def test_messages_waiting_in_the_queue_are_coalesced_to_the_newest(harness):
     diag = next(d for d in h.received["diagnostics"] if stamp_ns(d) == stamps[-1])
     assert int(diag_values(diag)["objects.coalesced"]) == c["objects.coalesced"]
     assert not any(stamp_ns(d) in stamps[:-1] for d in h.received["diagnostics"])
+
+
+def test_without_objects_coalesce_every_queued_message_is_decoded(files):
+    """The default (objects_coalesce false): six queued messages are all decoded, none skipped,
+    so a second publisher's messages on the topic cannot hide the first one's tracks."""
+    model, map_path = files
+    h = Harness({"model_path": model, "map_path": map_path, "rate_hz": 2.0, "cycle_trigger": "objects"},
+                domain_for_test(12))
+    try:
+        h.advance(T0 + 10.0)
+        c0 = h.node.counters()
+        for k in range(6):
+            h.objects_pub.publish(objects_msg(T0 + 9.9, stamp=T0 + 9.9 + 0.01 * k))
+        time.sleep(1.0)
+        h.spin_until(lambda: h.node.counters().get("objects.messages", 0) >= c0.get("objects.messages", 0) + 6,
+                     what="the node to take the six messages")
+        c = h.node.counters()
+        assert c.get("objects.coalesced", 0) == 0
+        assert c["objects.observations"] - c0.get("objects.observations", 0) == 6 * len(SCENE)
+    finally:
+        h.close()
 
 
 def test_replay_session_runs_due_cycles_and_defers_a_burst(files):

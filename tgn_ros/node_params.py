@@ -73,6 +73,9 @@ PARAMS = (
               "more than this", 0.0, 3600.0),
     ParamSpec("cycle_budget", 0.0, "s: when a cycle takes longer, the next cycles keep fewer actors (nearest "
               "to the ego first) until cycles fit again; 0 = off (every cycle keeps up to max_actors)", 0.0, 60.0),
+    ParamSpec("objects_coalesce", False, "when objects messages wait in the input queue, decode only the newest "
+              "(objects.coalesced): for one publisher sending snapshots of every track (a tracker); with "
+              "several publishers or partial messages on the topic it would drop their tracks"),
     ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=tuple(OBJECT_MESSAGE_TYPES)),
     ParamSpec("lights_type", "markers", "message type of ~/input/traffic_lights", choices=tuple(LIGHT_MESSAGE_TYPES)),
     ParamSpec("light_min_confidence", 0.0, "lights_type autoware: light elements less confident than this "

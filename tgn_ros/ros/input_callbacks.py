@@ -155,7 +155,8 @@ class InputCallbacks:
     def _on_autoware_raw(self, data: bytes) -> None:
         """Raw (CDR) subscription callback of an Autoware TrackedObjects ``~/input/objects``."""
         try:
-            data = self._newest_queued_objects(data)
+            if self.objects_coalesce:
+                data = self._newest_queued_objects(data)
         except Exception as exc:
             self._input_error("objects", exc)
             return
@@ -164,7 +165,8 @@ class InputCallbacks:
     def _on_objects_raw(self, data: bytes) -> None:
         """Raw (CDR) subscription callback of a MarkerArray ``~/input/objects``."""
         try:
-            data = self._newest_queued_objects(data)
+            if self.objects_coalesce:
+                data = self._newest_queued_objects(data)
             if self._reject_large("objects", marker_array_length(data)):
                 return
             msg = deserialize_message(data, MarkerArray)

@@ -126,6 +126,7 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
         self.period = 1.0 / float(prm["rate_hz"])
         self.serialize_outputs = bool(prm["serialize_outputs"])
         self.max_objects_per_message = int(prm["max_objects_per_message"])
+        self.objects_coalesce = bool(prm["objects_coalesce"])
         self.max_stamp_skew = float(prm["max_stamp_skew"])
         self.cycle_budget = float(prm["cycle_budget"])
         self._actor_cap: Optional[int] = None  # lowered by cycle_budget; None = max_actors

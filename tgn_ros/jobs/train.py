@@ -37,8 +37,21 @@ from dataclasses import dataclass
 from typing import Dict, List, Optional
 
 import numpy as np
+import torch
+import torch.distributed as dist
+from tqdm import tqdm
 
 from ..augment import drop_elements, drop_states, jitter_states
+from ..config import PipelineConfig
+from ..dataset import GraphDataset, manifest_hash
+from ..geometry import node_to_map_points
+from ..graph_batch import collate as collate_batch
+from ..metrics import ade_fde
+from ..model.config import preset
+from ..model.export import ModelLoadError, load_checkpoint, load_model, save_checkpoint
+from ..model.losses import class_weights_from_counts, loss_from_batch
+from ..model.registry import build_model
+from ..types import NodeType
 
 
 @dataclass(frozen=True)
@@ -75,8 +88,6 @@ class TrainConfig:
 
 def train_pipeline(cfg: "TrainConfig", manifest: Dict[str, object]):
     """The dataset's ``PipelineConfig`` with the actor-edge limits of ``cfg`` (saved with the model)."""
-    from ..config import PipelineConfig
-
     d = PipelineConfig.from_dict(manifest["params"]["pipeline_config"]).to_dict()
     if cfg.actor_edge_radius >= 0:
         d["graph"]["actor_edge_radius"] = float(cfg.actor_edge_radius)
@@ -100,8 +111,6 @@ def _batches(n: int, batch: int, seed: int, epoch: int, world: int, rank: int) -
 
 def init_weights(path: str):
     """(ModelConfig, state dict) of an exported model or a training checkpoint."""
-    from ..model.export import ModelLoadError, load_checkpoint, load_model
-
     try:
         ckpt = load_checkpoint(path)
         return ckpt["model_config"], ckpt["model_state"]
@@ -111,8 +120,6 @@ def init_weights(path: str):
         except ModelLoadError:
             raise SystemExit(f"tgn train: --init {path}: {ckpt_err}") from None
         # a scripted module also lists the non-persistent buffers (derived from the config)
-        from ..model.registry import build_model
-
         wanted = set(build_model(lm.model_config).state_dict())
         return lm.model_config, {k: v.clone() for k, v in lm.module.state_dict().items() if k in wanted}
 
@@ -124,8 +131,6 @@ def mask_lights(batch, rng: np.random.Generator, prob: float) -> int:
     the rest of the graph -- what it must do at run time for hidden lights -- from input data
     alone (no hidden-light ground truth needed).  Returns how many were masked.
     """
-    from ..types import NodeType
-
     if prob <= 0 or batch.light_labels is None or batch.num_nodes == 0:
         return 0
     types = np.argmax(batch.node_types, axis=1)
@@ -140,13 +145,7 @@ def mask_lights(batch, rng: np.random.Generator, prob: float) -> int:
 
 def evaluate_ade(model, dataset, batch_scenes: int = 16, collate=None) -> Dict[str, float]:
     """Mean ADE / FDE (m, map frame) over actors with a full future, in ``dataset``."""
-    import torch
-
-    from ..geometry import node_to_map_points
-    from ..graph_batch import collate as _collate
-    from ..metrics import ade_fde
-
-    collate = collate or _collate
+    collate = collate or collate_batch
     errs_a, errs_f, count = 0.0, 0.0, 0
     model.eval()
     with torch.inference_mode():
@@ -170,16 +169,6 @@ def evaluate_ade(model, dataset, batch_scenes: int = 16, collate=None) -> Dict[s
 
 
 def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
-    import torch
-    import torch.distributed as dist
-
-    from ..dataset import GraphDataset, manifest_hash
-    from ..graph_batch import collate
-    from ..model.config import preset
-    from ..model.export import load_checkpoint, save_checkpoint
-    from ..model.losses import class_weights_from_counts, loss_from_batch
-    from ..model.registry import build_model
-
     world, rank = _dist_info()
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
@@ -269,8 +258,6 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
             print(f"tgn train: {cfg.out} already finished {cfg.epochs} epochs (best val ADE {best:.3f} m)")
         return {"done": True, "epochs": start_epoch, "best_val_ade": best, "resumed": resumed}
 
-    from tqdm import tqdm
-
     t_start = time.monotonic()
     last_ckpt = t_start
     val = {"ade": last_val_ade}  # the progress bar shows the latest validation ADE, also after a resume
@@ -288,7 +275,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         batches = _batches(len(train_ds), cfg.batch_scenes, cfg.seed, epoch, world, rank)
         skip = start_step if epoch == start_epoch else 0
         loader = torch.utils.data.DataLoader(
-            train_ds, batch_sampler=batches[skip:], num_workers=cfg.workers, collate_fn=collate,
+            train_ds, batch_sampler=batches[skip:], num_workers=cfg.workers, collate_fn=collate_batch,
             persistent_workers=False)
         bar = tqdm(total=len(batches), initial=skip, desc=f"{cfg.preset} epoch {epoch + 1}/{cfg.epochs}",
                    disable=not progress or rank != 0, unit="batch", dynamic_ncols=True)

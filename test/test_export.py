@@ -52,7 +52,7 @@ def exported(tmp_path_factory):
     return model.eval(), cfg, pipe, path
 
 
-@pytest.mark.parametrize("name", ["tgn", "table3_row6", "spagnn", "rasternet", "constvel"])
+@pytest.mark.parametrize("name", ["tgn", "table3_row5b", "table3_row6", "spagnn", "rasternet", "constvel"])
 def test_round_trip_outputs_equal(name, tmp_path):
     cfg, pipe = small(name)
     torch.manual_seed(0)

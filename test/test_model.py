@@ -66,6 +66,8 @@ SCRIPT_CASES = {
     "row3_no_velocity": small("table3_row3"),
     "row4_no_edge_velocity": small("table3_row4"),
     "row5_untyped": small("table3_row5"),
+    "row5b_no_types": small("table3_row5b"),
+    "tgn_detach": small(detach_edge_probs=True),
     "row9_mlp_no_ip": small("table3_row9"),
     "rasternet": small("rasternet"),
     "spagnn": small("spagnn"),

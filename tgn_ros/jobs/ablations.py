@@ -28,6 +28,7 @@ VARIANTS = [
     ("row3_no_velocity", "table3_row3", False),
     ("row4_no_velocity_no_edge_vel", "table3_row4", False),
     ("row5_no_interaction", "table3_row5", False),
+    ("row5b_no_interaction_types", "table3_row5b", False),
     ("row6_rnn_decoder", "table3_row6", False),
     ("row7_rnn_no_interaction", "table3_row7", False),
     ("row8_mlp_decoder", "table3_row8", False),

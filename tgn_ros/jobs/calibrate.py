@@ -59,9 +59,10 @@ def calibrate(model_path: str, data: str, out: str, split: str = "val", max_scen
 
     lm = load_model(model_path)
     cfg = lm.model_config
-    if not (cfg.model_kind == "tgn" and cfg.interaction_prediction):
+    if not (cfg.model_kind == "tgn" and cfg.typed_interactions):
         raise ValueError(f"{model_path}: the model has no interaction head (model_kind={cfg.model_kind}, "
-                         f"interaction_prediction={cfg.interaction_prediction})")
+                         f"interaction_prediction={cfg.interaction_prediction}, "
+                         f"interaction_types={cfg.interaction_types})")
     with open(os.path.join(data, "manifest.json")) as f:
         pipe = PipelineConfig.from_dict(json.load(f)["params"]["pipeline_config"])
     if not _same_pipeline(pipe, lm.pipeline_config):

@@ -147,7 +147,7 @@ def _same_pipeline(a: PipelineConfig, b: PipelineConfig) -> bool:
 
 def uses_edge_probs(cfg) -> bool:
     """Whether the model's decoder reads edge probabilities (the typed RecurrentGraphDecoder)."""
-    return cfg.model_kind == "tgn" and cfg.interaction_prediction and cfg.decoder == "recgraph"
+    return cfg.model_kind == "tgn" and cfg.typed_interactions and cfg.decoder == "recgraph"
 
 
 def oracle_edge_probs(predicted: np.ndarray, edge_labels: np.ndarray) -> np.ndarray:
@@ -177,7 +177,7 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
     acc = accumulator if accumulator is not None else Accumulator(m.model_cfg.horizon, m.decision)
     kept = []
     n = min(len(dataset), max_scenes) if max_scenes else len(dataset)
-    has_i = m.model_cfg.model_kind == "tgn" and m.model_cfg.interaction_prediction
+    has_i = m.model_cfg.model_kind == "tgn" and m.model_cfg.typed_interactions
     has_l = m.model_cfg.model_kind == "tgn" and m.model_cfg.light_prediction and m.model_cfg.elements_as_nodes
     if edge_probs not in EDGE_PROBS:
         raise ValueError(f"edge_probs must be one of {EDGE_PROBS}, got {edge_probs!r}")

@@ -18,6 +18,17 @@
 * Augmentations (``tgn_ros.augment``, off by default): ``--element-drop-prob`` scenes without
   traffic elements, ``--state-noise-pos`` / ``--state-noise-vel`` tracker noise,
   ``--state-drop-prob`` gaps in the past; drawn from (seed, epoch, step), so a run is repeatable.
+* Teacher forcing (``--teacher-forcing P``, off by default; typed RecurrentGraphDecoder only):
+  on a share of the training batches the decoder gets the autolabels one-hot instead of the
+  model's own edge probabilities (edges labelled -1, e.g. unlabelled v2 pairs and edges to traffic
+  elements, keep the model's probabilities: an eval-mode, gradient-free forward of the same batch,
+  so BatchNorm statistics are not updated twice), through ``decode(..., edge_probs)``.  Schedule
+  (``--teacher-forcing-schedule``): ``linear`` (default) = share P in the first epoch decaying
+  linearly to 0 in the last, ``constant`` = P in every epoch.  Whether a batch is teacher-forced is
+  drawn from (seed, epoch, step), so a resumed run draws the same.  With ``--teacher-forcing`` the
+  epoch log has a ``train_teacher_forced`` column (the share of forced batches).
+* ``--detach-edge-probs``: sets ``ModelConfig.detach_edge_probs`` (stop-gradient from the
+  trajectory loss into the interaction head) for a new run.
 * Progress: tqdm with loss parts and the last validation ADE; ``log.csv`` per epoch.
 * Scale-out: launched by ``torchrun --nproc_per_node K -m tgn_ros.cli train ...`` each rank
   trains on its share of every epoch's permutation under DistributedDataParallel (gloo on CPU,
@@ -51,6 +62,7 @@ from ..model.config import preset
 from ..model.export import ModelLoadError, load_checkpoint, load_model, save_checkpoint
 from ..model.losses import class_weights_from_counts, loss_from_batch
 from ..model.registry import build_model
+from ..model.teacher_forcing import TEACHER_FORCING_SCHEDULES, teacher_forced_outputs, teacher_forcing_share
 from ..types import NodeType
 
 
@@ -84,6 +96,16 @@ class TrainConfig:
     state_noise_vel: float = 0.0    # m/s: max std of velocity noise on past actor states
     state_drop_prob: float = 0.0    # share of observed past actor states shown as gaps
     keep_epochs: bool = False       # also keep epoch_<k>.pt after each epoch (model selection on other data)
+    detach_edge_probs: bool = False  # ModelConfig.detach_edge_probs: no trajectory gradient into f_ip
+    teacher_forcing: float = 0.0    # share of batches whose decoder gets the autolabels one-hot (first epoch)
+    teacher_forcing_schedule: str = "linear"  # "linear": decays to 0 by the last epoch; "constant"
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.teacher_forcing <= 1.0:
+            raise ValueError(f"TrainConfig.teacher_forcing must be in [0, 1], got {self.teacher_forcing}")
+        if self.teacher_forcing_schedule not in TEACHER_FORCING_SCHEDULES:
+            raise ValueError(f"TrainConfig.teacher_forcing_schedule must be one of {TEACHER_FORCING_SCHEDULES}, "
+                             f"got {self.teacher_forcing_schedule!r}")
 
 
 def train_pipeline(cfg: "TrainConfig", manifest: Dict[str, object]):
@@ -218,6 +240,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
             overrides.update(hidden=cfg.hidden, edge_hidden=cfg.hidden)
         if cfg.edge_hidden:
             overrides.update(edge_hidden=cfg.edge_hidden)
+        if cfg.detach_edge_probs:
+            overrides.update(detach_edge_probs=True)
         if cfg.init:
             mcfg, state = init_weights(cfg.init)
             if mcfg.raster_channels != pipe.raster.channels or mcfg.raster_height != pipe.raster.height \
@@ -226,6 +250,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                                  f"{mcfg.raster_height}x{mcfg.raster_width} and history {mcfg.history}; the dataset "
                                  f"{cfg.data!r} has {pipe.raster.channels}x{pipe.raster.height}x{pipe.raster.width}, "
                                  f"{pipe.history.history}")
+            if cfg.detach_edge_probs:
+                mcfg = mcfg.replace(detach_edge_probs=True)
             model = build_model(mcfg)
             model.load_state_dict(state)
         else:
@@ -234,6 +260,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         ckpt = None
         last_val_ade = math.nan
         resumed = False
+    if cfg.teacher_forcing > 0:
+        if not (mcfg.model_kind == "tgn" and mcfg.typed_interactions and mcfg.decoder == "recgraph"):
+            raise SystemExit(f"tgn train: --teacher-forcing needs a typed RecurrentGraphDecoder (preset "
+                             f"{cfg.preset!r} does not read edge probabilities)")
+        if world > 1:
+            raise SystemExit("tgn train: --teacher-forcing runs on one process (no torchrun)")
     trainable = [p for p in model.parameters() if p.requires_grad]
     if not trainable:  # constant velocity: nothing to learn, export-ready as is
         if rank == 0:
@@ -282,6 +314,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         sums: Dict[str, float] = {}
         nsum = 0
         step = skip
+        tf_share = teacher_forcing_share(cfg.teacher_forcing, cfg.teacher_forcing_schedule, epoch, cfg.epochs)
         for batch in loader:
             if mcfg.model_kind == "tgn" and mcfg.elements_as_nodes:
                 mask_lights(batch, np.random.default_rng([cfg.seed, epoch, step, rank]), cfg.light_mask_prob)
@@ -290,8 +323,15 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                 batch = drop_elements(batch, aug, cfg.element_drop_prob)
             jitter_states(batch, aug, cfg.state_noise_pos, cfg.state_noise_vel)
             drop_states(batch, aug, cfg.state_drop_prob)
-            outputs = ddp_model(**batch.to_tensors())
+            forced = tf_share > 0 and batch.num_edges > 0 \
+                and np.random.default_rng([cfg.seed, epoch, step, rank, 2]).random() < tf_share
+            if forced:
+                outputs = teacher_forced_outputs(model, batch.to_tensors(), batch.edge_labels)
+            else:
+                outputs = ddp_model(**batch.to_tensors())
             loss, parts = loss_from_batch(outputs, batch, mcfg, hidden_light_labels=cfg.hidden_light_labels)
+            if cfg.teacher_forcing > 0:
+                parts["teacher_forced"] = float(forced)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if cfg.grad_clip > 0:

@@ -10,6 +10,14 @@ Flag semantics (Table 3 columns):
 * ``interaction_prediction`` False (rows 5, 7, 9): the interaction module (K GNN blocks + f_ip)
   is removed; the decoder starts from the encoder embeddings, the RecurrentGraphDecoder uses a
   single untyped edge model, ``edge_logits`` are zeros (``edge_probs`` uniform 1/3).
+* ``interaction_types`` False with ``interaction_prediction`` True (row 5b, not in the paper):
+  the interaction GNN (K blocks) is kept, so the decoder and the light head get its messages,
+  but f_ip is removed and the RecurrentGraphDecoder is the untyped one of row 5; ``edge_logits``
+  are zeros and the interaction loss is 0.  It separates "message passing" from "interaction
+  types" (``typed_interactions`` is True only with both flags).
+* ``detach_edge_probs`` True: the decoder gets ``softmax(edge_logits)`` detached, so the
+  trajectory loss does not back-propagate into f_ip (stop-gradient; the interaction head then
+  learns from its cross-entropy only).  Outputs are the same as with False.
 * ``light_prediction`` False (rows 1, 2): no f_tl head; ``light_logits`` are zeros (uniform
   probabilities) and the light loss is 0.
 * ``elements_as_nodes`` False (row 2): the model is unchanged; the *pipeline* rasterizes traffic
@@ -52,6 +60,8 @@ class ModelConfig:
     cnn_layers: int = 5
     cnn_channels: int = 32
     interaction_prediction: bool = True
+    interaction_types: bool = True     # f_ip + typed decoder (False: row 5b, see module docstring)
+    detach_edge_probs: bool = False    # stop the trajectory gradient into f_ip
     light_prediction: bool = True
     use_velocity: bool = True
     edge_velocity: bool = True
@@ -103,8 +113,8 @@ class ModelConfig:
             v = getattr(self, name)
             if len(v) != 3 or any(not float(w) >= 0 for w in v):
                 bad(name, "must be 3 non-negative weights")
-        for name in ("interaction_prediction", "light_prediction", "use_velocity",
-                     "edge_velocity", "elements_as_nodes"):
+        for name in ("interaction_prediction", "interaction_types", "detach_edge_probs", "light_prediction",
+                     "use_velocity", "edge_velocity", "elements_as_nodes"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "must be a bool")
 
@@ -145,6 +155,11 @@ class ModelConfig:
         return self.replace(raster_channels=p.raster.channels, raster_height=p.raster.height,
                             raster_width=p.raster.width, history=p.history.history,
                             horizon=p.history.horizon, dt=float(p.history.dt))
+
+    @property
+    def typed_interactions(self) -> bool:
+        """Whether the model predicts interaction types (f_ip) and its decoder is typed."""
+        return self.interaction_prediction and self.interaction_types
 
     @property
     def state_dim(self) -> int:
@@ -207,6 +222,8 @@ PRESETS: Dict[str, ModelConfig] = {
     "table3_row3": _BASE.replace(use_velocity=False),
     "table3_row4": _BASE.replace(use_velocity=False, edge_velocity=False),
     "table3_row5": _BASE.replace(interaction_prediction=False),
+    # not in the paper: row 5 with the interaction GNN kept ("no interaction types")
+    "table3_row5b": _BASE.replace(interaction_types=False),
     "table3_row6": _BASE.replace(decoder="rnn"),
     "table3_row7": _BASE.replace(decoder="rnn", interaction_prediction=False),
     "table3_row8": _BASE.replace(decoder="mlp"),

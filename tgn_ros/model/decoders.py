@@ -194,9 +194,9 @@ class MLPDecoder(nn.Module):
 
 def graph_decoder(cfg: ModelConfig) -> nn.Module:
     """TrafficGraphNet's decoder for ``cfg.decoder``: typed RecurrentGraphDecoder with interaction
-    prediction, untyped without, or one of the graph-free decoders."""
+    types (``cfg.typed_interactions``), untyped without, or one of the graph-free decoders."""
     if cfg.decoder == "recgraph":
-        return RecurrentGraphDecoder(cfg, typed=cfg.interaction_prediction)
+        return RecurrentGraphDecoder(cfg, typed=cfg.typed_interactions)
     return plain_decoder(cfg)
 
 

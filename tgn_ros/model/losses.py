@@ -12,7 +12,7 @@ Typical training step::
   only positions are compared.  Unobserved entries never reach the loss (NaN-safe).
 * Interactions: weighted CE over ``edge_labels`` (E,) (``Interaction`` or -1 = ignore, the
   autolabeler labels actor->actor edges only), weights ``cfg.interaction_weights``; skipped
-  (0) without interaction prediction.
+  (0) without interaction types (``cfg.typed_interactions``: rows 5, 7, 9 and 5b).
 * Lights: weighted CE over ``light_labels`` (N,) (``LightState`` 0..2 or -1 = ignore), weights
   ``cfg.light_weights``; skipped (0) without light prediction.  ``batch_labels`` can drop the
   labels of lights whose input state was hidden (the paper's semi-supervised setting) or keep
@@ -99,7 +99,7 @@ def total_loss(outputs: Dict[str, Tensor], future: Tensor, future_mask: Tensor, 
         raise ValueError(f"light_labels must be ({outputs['light_logits'].shape[0]},), got {tuple(light_labels.shape)}")
     l_traj = trajectory_loss(traj, future, future_mask, is_element, cfg.state_dim, float(cfg.huber_delta))
     zero = traj.sum() * 0.0
-    if cfg.interaction_prediction and cfg.model_kind == "tgn":
+    if cfg.typed_interactions and cfg.model_kind == "tgn":
         l_int = weighted_ce(outputs["edge_logits"], edge_labels, torch.tensor(cfg.interaction_weights))
     else:
         l_int = zero

@@ -7,8 +7,9 @@ node_types (N, 7) one-hot, node_poses (N, 3), past_states (N, T, 6) node frame, 
 * ``traj``         (N, horizon, 4) future (position, velocity) in each node's own frame, metres
                    and m/s; step k is at t + (k + 1) * dt.  Elements are trained to stay still.
 * ``edge_logits``  (E, 3) IGNORING / GOING / YIELDING logits (f_ip, eq. 4); zeros without
-                   interaction prediction
-* ``edge_probs``   (E, 3) the probabilities the decoder used: softmax(edge_logits), or the
+                   interaction types (rows 5, 7, 9 and 5b: ``ModelConfig.typed_interactions``)
+* ``edge_probs``   (E, 3) the probabilities the decoder used: softmax(edge_logits) (detached
+                   with ``cfg.detach_edge_probs``: no trajectory gradient into f_ip), or the
                    caller's override in ``decode``
 * ``light_logits`` (N, 3) RED / YELLOW / GREEN logits (f_tl) for every node (the loss and the
                    postprocessing use light nodes only); zeros without light prediction
@@ -21,7 +22,7 @@ builds a model for a ``ModelConfig``.
 probabilities replaced (E, 3) and/or node types replaced ((N,) int64 ``NodeType`` per node,
 -1 = keep), for counterfactuals (paper 4.4: force "i yields to j", flip a red light to green).
 ``forward`` is ``decode(..., None, None)``; neither has side effects.  The override only
-matters for the typed RecurrentGraphDecoder (the untyped one of rows 5 / 7 / 9 and the rnn /
+matters for the typed RecurrentGraphDecoder (the untyped one of rows 5 / 5b / 7 / 9 and the rnn /
 mlp decoders do not read edge probabilities).  ``force_interaction`` builds such an override
 for one actor pair (both directions, consistent labels).
 """
@@ -40,19 +41,24 @@ from .decoders import graph_decoder
 
 # ------------------------------------------------------------------------------ interaction
 class InteractionModule(nn.Module):
-    """K untyped GNN blocks (eq. 2-3) over the initial edge features, then f_ip (eq. 4)."""
+    """K untyped GNN blocks (eq. 2-3) over the initial edge features, then f_ip (eq. 4).
 
-    def __init__(self, edge_dim: int, hidden: int, edge_hidden: int, blocks: int):
+    ``head`` False (row 5b): the blocks only; edge_logits are zeros."""
+
+    def __init__(self, edge_dim: int, hidden: int, edge_hidden: int, blocks: int, head: bool = True):
         super().__init__()
         dims = [edge_dim] + [edge_hidden] * blocks
         self.blocks = nn.ModuleList([GNNBlock(dims[k], hidden, edge_hidden) for k in range(blocks)])
-        self.edge_head = mlp(dims[-1], hidden, NUM_INTERACTIONS)
+        self.has_head = head
+        self.edge_head = mlp(dims[-1], hidden, NUM_INTERACTIONS) if head else nn.Identity()
 
     def forward(self, h: Tensor, e: Tensor, src: Tensor, dst: Tensor) -> Tuple[Tensor, Tensor]:
         """h (N, hidden), e (E, edge_dim) -> (h^K (N, hidden), edge_logits (E, 3))."""
         dummy = e[:, 0:0]
         for block in self.blocks:
             e, h = block(e, h, src, dst, dummy)
+        if not self.has_head:
+            return h, torch.zeros((e.shape[0], 3), dtype=h.dtype, device=h.device)
         return h, self.edge_head(e)
 
 
@@ -86,11 +92,13 @@ class TrafficGraphNet(EncodedModel):
     def __init__(self, cfg: ModelConfig):
         super().__init__(cfg, "tgn")
         if cfg.interaction_prediction:
-            self.interaction = InteractionModule(cfg.edge_dim, cfg.hidden, cfg.edge_hidden, cfg.gnn_blocks)
+            self.interaction = InteractionModule(cfg.edge_dim, cfg.hidden, cfg.edge_hidden, cfg.gnn_blocks,
+                                                 head=cfg.interaction_types)
         else:
             self.interaction = NoInteraction()
         self.light_head = LightHead(cfg.hidden) if cfg.light_prediction else NoLightHead()
         self.decoder = graph_decoder(cfg)
+        self.detach_edge_probs = cfg.detach_edge_probs
 
     def predict(self, h: Tensor, s0: Tensor, is_element: Tensor, node_poses: Tensor, edge_index: Tensor,
                 edge_probs: Optional[Tensor]) -> Dict[str, Tensor]:
@@ -99,6 +107,8 @@ class TrafficGraphNet(EncodedModel):
         h, edge_logits = self.interaction(h, e0, edge_index[0], edge_index[1])
         light_logits = self.light_head(h)
         probs = torch.softmax(edge_logits, dim=1)
+        if self.detach_edge_probs:
+            probs = probs.detach()
         if edge_probs is not None:
             if edge_probs.dim() != 2 or edge_probs.shape[0] != edge_index.shape[1] \
                     or edge_probs.shape[1] != 3:

@@ -18,6 +18,17 @@
 * Augmentations (``tgn_ros.augment``, off by default): ``--element-drop-prob`` scenes without
   traffic elements, ``--state-noise-pos`` / ``--state-noise-vel`` tracker noise,
   ``--state-drop-prob`` gaps in the past; drawn from (seed, epoch, step), so a run is repeatable.
+* Teacher forcing (``--teacher-forcing P``, off by default; typed RecurrentGraphDecoder only):
+  on a share of the training batches the decoder gets the autolabels one-hot instead of the
+  model's own edge probabilities (edges labelled -1, e.g. unlabelled v2 pairs and edges to traffic
+  elements, keep the model's probabilities: an eval-mode, gradient-free forward of the same batch,
+  so BatchNorm statistics are not updated twice), through ``decode(..., edge_probs)``.  Schedule
+  (``--teacher-forcing-schedule``): ``linear`` (default) = share P in the first epoch decaying
+  linearly to 0 in the last, ``constant`` = P in every epoch.  Whether a batch is teacher-forced is
+  drawn from (seed, epoch, step), so a resumed run draws the same.  With ``--teacher-forcing`` the
+  epoch log has a ``train_teacher_forced`` column (the share of forced batches).
+* ``--detach-edge-probs``: sets ``ModelConfig.detach_edge_probs`` (stop-gradient from the
+  trajectory loss into the interaction head) for a new run.
 * Progress: tqdm with loss parts and the last validation ADE; ``log.csv`` per epoch.
 * Scale-out: launched by ``torchrun --nproc_per_node K -m tgn_ros.cli train ...`` each rank
   trains on its share of every epoch's permutation under DistributedDataParallel (gloo on CPU,
@@ -37,8 +48,22 @@ from dataclasses import dataclass
 from typing import Dict, List, Optional
 
 import numpy as np
+import torch
+import torch.distributed as dist
+from tqdm import tqdm
 
 from ..augment import drop_elements, drop_states, jitter_states
+from ..config import PipelineConfig
+from ..dataset import GraphDataset, manifest_hash
+from ..geometry import node_to_map_points
+from ..graph_batch import collate as collate_batch
+from ..metrics import ade_fde
+from ..model.config import preset
+from ..model.export import ModelLoadError, load_checkpoint, load_model, save_checkpoint
+from ..model.losses import class_weights_from_counts, loss_from_batch
+from ..model.registry import build_model
+from ..model.teacher_forcing import TEACHER_FORCING_SCHEDULES, teacher_forced_outputs, teacher_forcing_share
+from ..types import NodeType
 
 
 @dataclass(frozen=True)
@@ -71,12 +96,20 @@ class TrainConfig:
     state_noise_vel: float = 0.0    # m/s: max std of velocity noise on past actor states
     state_drop_prob: float = 0.0    # share of observed past actor states shown as gaps
     keep_epochs: bool = False       # also keep epoch_<k>.pt after each epoch (model selection on other data)
+    detach_edge_probs: bool = False  # ModelConfig.detach_edge_probs: no trajectory gradient into f_ip
+    teacher_forcing: float = 0.0    # share of batches whose decoder gets the autolabels one-hot (first epoch)
+    teacher_forcing_schedule: str = "linear"  # "linear": decays to 0 by the last epoch; "constant"
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.teacher_forcing <= 1.0:
+            raise ValueError(f"TrainConfig.teacher_forcing must be in [0, 1], got {self.teacher_forcing}")
+        if self.teacher_forcing_schedule not in TEACHER_FORCING_SCHEDULES:
+            raise ValueError(f"TrainConfig.teacher_forcing_schedule must be one of {TEACHER_FORCING_SCHEDULES}, "
+                             f"got {self.teacher_forcing_schedule!r}")
 
 
 def train_pipeline(cfg: "TrainConfig", manifest: Dict[str, object]):
     """The dataset's ``PipelineConfig`` with the actor-edge limits of ``cfg`` (saved with the model)."""
-    from ..config import PipelineConfig
-
     d = PipelineConfig.from_dict(manifest["params"]["pipeline_config"]).to_dict()
     if cfg.actor_edge_radius >= 0:
         d["graph"]["actor_edge_radius"] = float(cfg.actor_edge_radius)
@@ -100,8 +133,6 @@ def _batches(n: int, batch: int, seed: int, epoch: int, world: int, rank: int) -
 
 def init_weights(path: str):
     """(ModelConfig, state dict) of an exported model or a training checkpoint."""
-    from ..model.export import ModelLoadError, load_checkpoint, load_model
-
     try:
         ckpt = load_checkpoint(path)
         return ckpt["model_config"], ckpt["model_state"]
@@ -111,8 +142,6 @@ def init_weights(path: str):
         except ModelLoadError:
             raise SystemExit(f"tgn train: --init {path}: {ckpt_err}") from None
         # a scripted module also lists the non-persistent buffers (derived from the config)
-        from ..model.registry import build_model
-
         wanted = set(build_model(lm.model_config).state_dict())
         return lm.model_config, {k: v.clone() for k, v in lm.module.state_dict().items() if k in wanted}
 
@@ -124,8 +153,6 @@ def mask_lights(batch, rng: np.random.Generator, prob: float) -> int:
     the rest of the graph -- what it must do at run time for hidden lights -- from input data
     alone (no hidden-light ground truth needed).  Returns how many were masked.
     """
-    from ..types import NodeType
-
     if prob <= 0 or batch.light_labels is None or batch.num_nodes == 0:
         return 0
     types = np.argmax(batch.node_types, axis=1)
@@ -140,13 +167,7 @@ def mask_lights(batch, rng: np.random.Generator, prob: float) -> int:
 
 def evaluate_ade(model, dataset, batch_scenes: int = 16, collate=None) -> Dict[str, float]:
     """Mean ADE / FDE (m, map frame) over actors with a full future, in ``dataset``."""
-    import torch
-
-    from ..geometry import node_to_map_points
-    from ..graph_batch import collate as _collate
-    from ..metrics import ade_fde
-
-    collate = collate or _collate
+    collate = collate or collate_batch
     errs_a, errs_f, count = 0.0, 0.0, 0
     model.eval()
     with torch.inference_mode():
@@ -170,16 +191,6 @@ def evaluate_ade(model, dataset, batch_scenes: int = 16, collate=None) -> Dict[s
 
 
 def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
-    import torch
-    import torch.distributed as dist
-
-    from ..dataset import GraphDataset, manifest_hash
-    from ..graph_batch import collate
-    from ..model.config import preset
-    from ..model.export import load_checkpoint, save_checkpoint
-    from ..model.losses import class_weights_from_counts, loss_from_batch
-    from ..model.registry import build_model
-
     world, rank = _dist_info()
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
@@ -229,6 +240,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
             overrides.update(hidden=cfg.hidden, edge_hidden=cfg.hidden)
         if cfg.edge_hidden:
             overrides.update(edge_hidden=cfg.edge_hidden)
+        if cfg.detach_edge_probs:
+            overrides.update(detach_edge_probs=True)
         if cfg.init:
             mcfg, state = init_weights(cfg.init)
             if mcfg.raster_channels != pipe.raster.channels or mcfg.raster_height != pipe.raster.height \
@@ -237,6 +250,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                                  f"{mcfg.raster_height}x{mcfg.raster_width} and history {mcfg.history}; the dataset "
                                  f"{cfg.data!r} has {pipe.raster.channels}x{pipe.raster.height}x{pipe.raster.width}, "
                                  f"{pipe.history.history}")
+            if cfg.detach_edge_probs:
+                mcfg = mcfg.replace(detach_edge_probs=True)
             model = build_model(mcfg)
             model.load_state_dict(state)
         else:
@@ -245,6 +260,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         ckpt = None
         last_val_ade = math.nan
         resumed = False
+    if cfg.teacher_forcing > 0:
+        if not (mcfg.model_kind == "tgn" and mcfg.typed_interactions and mcfg.decoder == "recgraph"):
+            raise SystemExit(f"tgn train: --teacher-forcing needs a typed RecurrentGraphDecoder (preset "
+                             f"{cfg.preset!r} does not read edge probabilities)")
+        if world > 1:
+            raise SystemExit("tgn train: --teacher-forcing runs on one process (no torchrun)")
     trainable = [p for p in model.parameters() if p.requires_grad]
     if not trainable:  # constant velocity: nothing to learn, export-ready as is
         if rank == 0:
@@ -269,8 +290,6 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
             print(f"tgn train: {cfg.out} already finished {cfg.epochs} epochs (best val ADE {best:.3f} m)")
         return {"done": True, "epochs": start_epoch, "best_val_ade": best, "resumed": resumed}
 
-    from tqdm import tqdm
-
     t_start = time.monotonic()
     last_ckpt = t_start
     val = {"ade": last_val_ade}  # the progress bar shows the latest validation ADE, also after a resume
@@ -288,13 +307,14 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         batches = _batches(len(train_ds), cfg.batch_scenes, cfg.seed, epoch, world, rank)
         skip = start_step if epoch == start_epoch else 0
         loader = torch.utils.data.DataLoader(
-            train_ds, batch_sampler=batches[skip:], num_workers=cfg.workers, collate_fn=collate,
+            train_ds, batch_sampler=batches[skip:], num_workers=cfg.workers, collate_fn=collate_batch,
             persistent_workers=False)
         bar = tqdm(total=len(batches), initial=skip, desc=f"{cfg.preset} epoch {epoch + 1}/{cfg.epochs}",
                    disable=not progress or rank != 0, unit="batch", dynamic_ncols=True)
         sums: Dict[str, float] = {}
         nsum = 0
         step = skip
+        tf_share = teacher_forcing_share(cfg.teacher_forcing, cfg.teacher_forcing_schedule, epoch, cfg.epochs)
         for batch in loader:
             if mcfg.model_kind == "tgn" and mcfg.elements_as_nodes:
                 mask_lights(batch, np.random.default_rng([cfg.seed, epoch, step, rank]), cfg.light_mask_prob)
@@ -303,8 +323,15 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                 batch = drop_elements(batch, aug, cfg.element_drop_prob)
             jitter_states(batch, aug, cfg.state_noise_pos, cfg.state_noise_vel)
             drop_states(batch, aug, cfg.state_drop_prob)
-            outputs = ddp_model(**batch.to_tensors())
+            forced = tf_share > 0 and batch.num_edges > 0 \
+                and np.random.default_rng([cfg.seed, epoch, step, rank, 2]).random() < tf_share
+            if forced:
+                outputs = teacher_forced_outputs(model, batch.to_tensors(), batch.edge_labels)
+            else:
+                outputs = ddp_model(**batch.to_tensors())
             loss, parts = loss_from_batch(outputs, batch, mcfg, hidden_light_labels=cfg.hidden_light_labels)
+            if cfg.teacher_forcing > 0:
+                parts["teacher_forced"] = float(forced)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if cfg.grad_clip > 0:

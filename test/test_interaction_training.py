@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from tgn_ros.config import PipelineConfig, RasterSpec
 from tgn_ros.jobs.ablations import VARIANTS
-from tgn_ros.jobs.build_dataset import build
 from tgn_ros.jobs.train import TrainConfig, train
+
+from train_helpers import tiny_train_config, tiny_train_dataset
 from tgn_ros.model import losses
 from tgn_ros.model.config import PRESETS, preset
 from tgn_ros.model.registry import build_model
@@ -137,22 +137,7 @@ def test_teacher_forced_outputs_feed_the_labels_and_keep_train_mode():
 
 @pytest.fixture(scope="module")
 def tiny_dataset(ci_bag, tmp_path_factory):
-    out = tmp_path_factory.mktemp("ds_tf")
-    build([str(ci_bag)], str(out), PipelineConfig(raster=RasterSpec(resolution=2.0)), stride=1.0,
-          workers=1, progress=False)
-    path = out / "manifest.json"
-    m = json.loads(path.read_text())
-    e = m["scenarios"][0]
-    m["scenarios"] = [dict(e, split="train"), dict(e, split="val")]
-    path.write_text(json.dumps(m))
-    return out
-
-
-def _cfg(data, out, **kw):
-    base = dict(data=str(data), out=str(out), epochs=2, batch_scenes=4, workers=0, hidden=16,
-                max_train_samples=8, max_val_samples=4, threads=1, seed=3)
-    base.update(kw)
-    return TrainConfig(**base)
+    return tiny_train_dataset(ci_bag, tmp_path_factory.mktemp("ds_tf"))
 
 
 def _log(path):
@@ -162,8 +147,8 @@ def _log(path):
 
 def test_train_with_teacher_forcing_and_detach(tiny_dataset, tmp_path):
     pytest.importorskip("msg_adapters.scenario")
-    plain = train(_cfg(tiny_dataset, tmp_path / "plain"), progress=False)
-    forced = train(_cfg(tiny_dataset, tmp_path / "tf", teacher_forcing=1.0, teacher_forcing_schedule="constant",
+    plain = train(tiny_train_config(tiny_dataset, tmp_path / "plain"), progress=False)
+    forced = train(tiny_train_config(tiny_dataset, tmp_path / "tf", teacher_forcing=1.0, teacher_forcing_schedule="constant",
                         detach_edge_probs=True), progress=False)
     assert plain["done"] and forced["done"]
     log = _log(tmp_path / "tf")
@@ -173,7 +158,7 @@ def test_train_with_teacher_forcing_and_detach(tiny_dataset, tmp_path):
     cfg = json.loads((tmp_path / "tf" / "train_config.json").read_text())
     assert cfg["model"]["detach_edge_probs"] and cfg["train"]["teacher_forcing"] == 1.0
     # linear from 1 to 0 over two epochs: every batch forced, then none
-    train(_cfg(tiny_dataset, tmp_path / "lin", teacher_forcing=1.0), progress=False)
+    train(tiny_train_config(tiny_dataset, tmp_path / "lin", teacher_forcing=1.0), progress=False)
     assert [float(r["train_teacher_forced"]) for r in _log(tmp_path / "lin")] == [1.0, 0.0]
     with pytest.raises(SystemExit, match="typed RecurrentGraphDecoder"):
-        train(_cfg(tiny_dataset, tmp_path / "r5", preset="table3_row5", teacher_forcing=0.5), progress=False)
+        train(tiny_train_config(tiny_dataset, tmp_path / "r5", preset="table3_row5", teacher_forcing=0.5), progress=False)

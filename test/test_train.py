@@ -8,9 +8,9 @@ import sys
 import pytest
 import torch
 
-from tgn_ros.config import PipelineConfig, RasterSpec
-from tgn_ros.jobs.build_dataset import build
-from tgn_ros.jobs.train import TrainConfig, train
+from tgn_ros.jobs.train import train
+
+from train_helpers import tiny_train_config, tiny_train_dataset
 from tgn_ros.model.export import load_checkpoint
 
 pytest.importorskip("msg_adapters.scenario")
@@ -19,28 +19,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 @pytest.fixture(scope="module")
 def tiny_dataset(ci_bag, tmp_path_factory):
-    """The ci bag's samples as both a train and a val split (tests only; real splits are by network)."""
-    out = tmp_path_factory.mktemp("ds_train")
-    build([str(ci_bag)], str(out), PipelineConfig(raster=RasterSpec(resolution=2.0)), stride=1.0,
-          workers=1, progress=False)
-    path = out / "manifest.json"
-    m = json.loads(path.read_text())
-    e = m["scenarios"][0]
-    m["scenarios"] = [dict(e, split="train"), dict(e, split="val")]
-    path.write_text(json.dumps(m))
-    return out
-
-
-def _cfg(data, out, **kw):
-    base = dict(data=str(data), out=str(out), epochs=2, batch_scenes=4, workers=0, hidden=16,
-                max_train_samples=8, max_val_samples=4, threads=1, seed=3)
-    base.update(kw)
-    return TrainConfig(**base)
+    return tiny_train_dataset(ci_bag, tmp_path_factory.mktemp("ds_train"))
 
 
 def test_train_checkpoints_and_resume_is_deterministic(tiny_dataset, tmp_path):
     a = tmp_path / "a"
-    r = train(_cfg(tiny_dataset, a), progress=False)
+    r = train(tiny_train_config(tiny_dataset, a), progress=False)
     assert r["done"] and (a / "last.pt").is_file() and (a / "best.pt").is_file()
     ck = load_checkpoint(a / "last.pt")
     assert ck["epoch"] == 2 and ck["model_config"].hidden == 16
@@ -55,16 +39,16 @@ def test_train_checkpoints_and_resume_is_deterministic(tiny_dataset, tmp_path):
 
     # the same run split in two (one epoch, then resume to two) ends with the same weights
     b = tmp_path / "b"
-    train(_cfg(tiny_dataset, b, epochs=1), progress=False)
+    train(tiny_train_config(tiny_dataset, b, epochs=1), progress=False)
     ck_b = load_checkpoint(b / "last.pt")
     assert ck_b["epoch"] == 1 and math.isfinite(ck_b["extra"]["last_val_ade"])
-    r2 = train(_cfg(tiny_dataset, b, epochs=2), progress=False)
+    r2 = train(tiny_train_config(tiny_dataset, b, epochs=2), progress=False)
     assert r2["resumed"]
     sa, sb = load_checkpoint(a / "last.pt")["model_state"], load_checkpoint(b / "last.pt")["model_state"]
     for k in sa:
         assert torch.equal(sa[k], sb[k]), k
     # finished: running again does nothing
-    assert train(_cfg(tiny_dataset, b, epochs=2), progress=False)["done"]
+    assert train(tiny_train_config(tiny_dataset, b, epochs=2), progress=False)["done"]
 
 
 def test_actor_edge_limits_and_weight_power_reach_the_checkpoint(tiny_dataset, tmp_path):
@@ -73,7 +57,7 @@ def test_actor_edge_limits_and_weight_power_reach_the_checkpoint(tiny_dataset, t
     from tgn_ros.dataset import GraphDataset
 
     out = tmp_path / "lim"
-    r = train(_cfg(tiny_dataset, out, epochs=1, actor_edge_radius=30.0, max_actor_neighbors=4,
+    r = train(tiny_train_config(tiny_dataset, out, epochs=1, actor_edge_radius=30.0, max_actor_neighbors=4,
                    class_weight_power=0.5), progress=False)
     assert r["done"]
     ck = load_checkpoint(out / "last.pt")
@@ -89,19 +73,19 @@ def test_actor_edge_limits_and_weight_power_reach_the_checkpoint(tiny_dataset, t
 
 def test_resume_refuses_other_edge_limits_or_weight_power(tiny_dataset, tmp_path):
     out = tmp_path / "r"
-    train(_cfg(tiny_dataset, out, epochs=1, actor_edge_radius=30.0, class_weight_power=0.5), progress=False)
+    train(tiny_train_config(tiny_dataset, out, epochs=1, actor_edge_radius=30.0, class_weight_power=0.5), progress=False)
     with pytest.raises(SystemExit, match="graphs"):
-        train(_cfg(tiny_dataset, out, epochs=2, class_weight_power=0.5), progress=False)  # flags forgotten
+        train(tiny_train_config(tiny_dataset, out, epochs=2, class_weight_power=0.5), progress=False)  # flags forgotten
     with pytest.raises(SystemExit, match="class-weight-power"):
-        train(_cfg(tiny_dataset, out, epochs=2, actor_edge_radius=30.0), progress=False)
-    assert train(_cfg(tiny_dataset, out, epochs=2, actor_edge_radius=30.0, class_weight_power=0.5),
+        train(tiny_train_config(tiny_dataset, out, epochs=2, actor_edge_radius=30.0), progress=False)
+    assert train(tiny_train_config(tiny_dataset, out, epochs=2, actor_edge_radius=30.0, class_weight_power=0.5),
                  progress=False)["resumed"]
 
 
 def test_resume_refuses_another_preset(tiny_dataset, tmp_path):
-    train(_cfg(tiny_dataset, tmp_path, epochs=1), progress=False)
+    train(tiny_train_config(tiny_dataset, tmp_path, epochs=1), progress=False)
     with pytest.raises(SystemExit):
-        train(_cfg(tiny_dataset, tmp_path, epochs=2, preset="table3_row8"), progress=False)
+        train(tiny_train_config(tiny_dataset, tmp_path, epochs=2, preset="table3_row8"), progress=False)
 
 
 def test_torchrun_two_processes_gloo(tiny_dataset, tmp_path):

@@ -131,7 +131,7 @@ def build_meta(cfg: ModelConfig, pipeline_cfg, extra_meta: Optional[Dict[str, An
     return meta
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=str(path.parent))
     os.close(fd)
@@ -168,7 +168,7 @@ def export_model(model: nn.Module, cfg: ModelConfig, pipeline_cfg, path: PathLik
     buf = io.BytesIO()  # in memory: the archive's inner folder is then "archive", not the tmp name
     with quiet_torchscript():
         torch.jit.save(scripted, buf, _extra_files={META_NAME: text})
-    _atomic_write(path, lambda tmp: Path(tmp).write_bytes(buf.getvalue()))
+    atomic_write(path, lambda tmp: Path(tmp).write_bytes(buf.getvalue()))
     return path
 
 
@@ -280,7 +280,7 @@ def write_meta(src: PathLike, dst: PathLike, updates: Dict[str, Any]) -> Path:
     with quiet_torchscript():
         torch.jit.save(lm.module, buf, _extra_files={META_NAME: text})
     dst = Path(dst)
-    _atomic_write(dst, lambda tmp: Path(tmp).write_bytes(buf.getvalue()))
+    atomic_write(dst, lambda tmp: Path(tmp).write_bytes(buf.getvalue()))
     return dst
 
 
@@ -309,7 +309,7 @@ def save_checkpoint(path: PathLike, model: nn.Module, cfg: ModelConfig, pipeline
         ckpt["epoch"] = int(epoch)
     if step is not None:
         ckpt["step"] = int(step)
-    _atomic_write(path, lambda tmp: torch.save(ckpt, tmp))
+    atomic_write(path, lambda tmp: torch.save(ckpt, tmp))
     return path
 
 

@@ -45,7 +45,7 @@ from torch import Tensor, nn
 
 from ..types import NodeType
 from .config import ModelConfig
-from .export import (META_NAME, LoadedModel, ModelLoadError, PathLike, _atomic_write, build_meta, load_model,
+from .export import (META_NAME, LoadedModel, ModelLoadError, PathLike, atomic_write, build_meta, load_model,
                      model_from_checkpoint, validate_meta)
 from .registry import build_model
 
@@ -161,7 +161,7 @@ def export_onnx(model: nn.Module, cfg: ModelConfig, pipeline_cfg, path: PathLike
                                         "onnx_opset": str(ONNX_OPSET)})
     onnx.checker.check_model(proto)
     data = proto.SerializeToString()
-    _atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+    atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
     return path
 
 

@@ -147,11 +147,6 @@ def same_pipeline(a: PipelineConfig, b: PipelineConfig) -> bool:
     return a.raster == b.raster and a.history == b.history
 
 
-def uses_edge_probs(cfg) -> bool:
-    """Whether the model's decoder reads edge probabilities (the typed RecurrentGraphDecoder)."""
-    return cfg.model_kind == "tgn" and cfg.typed_interactions and cfg.decoder == "recgraph"
-
-
 def oracle_edge_probs(predicted: np.ndarray, edge_labels: np.ndarray) -> np.ndarray:
     """(E, 3) edge probabilities: one-hot autolabels where ``edge_labels`` (E,) >= 0, else ``predicted``."""
     probs = np.array(predicted, np.float32, copy=True)
@@ -184,7 +179,7 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
     has_l = m.model_cfg.model_kind == "tgn" and m.model_cfg.light_prediction and m.model_cfg.elements_as_nodes
     if edge_probs not in EDGE_PROBS:
         raise ValueError(f"edge_probs must be one of {EDGE_PROBS}, got {edge_probs!r}")
-    override = edge_probs != "predicted" and uses_edge_probs(m.model_cfg)
+    override = edge_probs != "predicted" and m.model_cfg.decoder_reads_edge_probs
     with torch.inference_mode():
         for i in tqdm(range(0, n, batch_scenes), desc=f"evaluate {m.name}", unit="batch"):
             items = [dataset[j] for j in range(i, min(i + batch_scenes, n))]
@@ -381,7 +376,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             safe = "".join(ch if ch.isalnum() else "_" for ch in m.name)
             for k, (b, out, scene_name) in enumerate(kept):
                 map_path = os.path.splitext(bags[scene_name])[0] + ".map.json.gz" if scene_name in bags else None
-                mode = "" if args.edge_probs == "predicted" or not uses_edge_probs(m.model_cfg) else \
+                mode = "" if args.edge_probs == "predicted" or not m.model_cfg.decoder_reads_edge_probs else \
                     f" [decoder: {args.edge_probs} edge probs]"
                 render_batch_scene(b, out, map_path, os.path.join(args.out, f"scene_{safe}_{k}.png"),
                                   f"{m.name}{mode}: {scene_name}")

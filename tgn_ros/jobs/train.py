@@ -261,7 +261,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         last_val_ade = math.nan
         resumed = False
     if cfg.teacher_forcing > 0:
-        if not (mcfg.model_kind == "tgn" and mcfg.typed_interactions and mcfg.decoder == "recgraph"):
+        if not mcfg.decoder_reads_edge_probs:
             raise SystemExit(f"tgn train: --teacher-forcing needs a typed RecurrentGraphDecoder (preset "
                              f"{cfg.preset!r} does not read edge probabilities)")
         if world > 1:

@@ -162,6 +162,12 @@ class ModelConfig:
         return self.interaction_prediction and self.interaction_types
 
     @property
+    def decoder_reads_edge_probs(self) -> bool:
+        """Whether the decoder reads edge probabilities (the typed RecurrentGraphDecoder of
+        TrafficGraphNet): only then do ``decode``'s edge_probs override and teacher forcing matter."""
+        return self.model_kind == "tgn" and self.typed_interactions and self.decoder == "recgraph"
+
+    @property
     def state_dim(self) -> int:
         """Output state size the decoder head predicts: 4 (pos, vel) or 2 (pos only)."""
         return 4 if self.use_velocity else 2

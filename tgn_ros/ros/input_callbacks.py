@@ -3,8 +3,8 @@
 ``InputCallbacks`` is a mixin of ``tgn_ros.ros.prediction_node.TgnNode`` (an ``rclpy`` node);
 it uses the attributes ``TgnNode._setup`` creates (``params``, ``predictor``, ``_lock``,
 ``_counts``, ``_skew``, ``_objects``, ``objects_type``, ``lights_type``, ``light_ids``,
-``fixed_frame``, ``max_objects_per_message``, ``max_stamp_skew``, ``_input_group``,
-``objects_sub``) and ``TriggeredCycles.offer_objects_stamp``.
+``fixed_frame``, ``max_objects_per_message``, ``objects_coalesce``, ``max_stamp_skew``,
+``_input_group``, ``objects_sub``) and ``TriggeredCycles.offer_objects_stamp``.
 
 Inputs are decoded by ``msg_adapters`` (through ``tgn_ros.node_io``) into the ``Predictor``'s
 buffers under ``_lock``.  MarkerArray inputs arrive as CDR bytes: their entry count is read
@@ -134,9 +134,11 @@ class InputCallbacks:
                 self._counts[f"{kind}.stamp_skew"] += 1
 
     def _newest_queued_objects(self, data: bytes) -> bytes:
-        """``data``, or the newest of the objects messages already waiting behind it in the
-        subscription's queue (taken as bytes; the skipped ones are counted as
+        """``data``, or with ``objects_coalesce`` the newest of the objects messages already waiting
+        behind it in the subscription's queue (taken as bytes; the skipped ones are counted as
         ``objects.coalesced``).  Runs in the input callback group, so no other take interleaves."""
+        if not self.objects_coalesce:
+            return data
         sub = self.objects_sub
         skipped = 0
         while True:
@@ -155,8 +157,7 @@ class InputCallbacks:
     def _on_autoware_raw(self, data: bytes) -> None:
         """Raw (CDR) subscription callback of an Autoware TrackedObjects ``~/input/objects``."""
         try:
-            if self.objects_coalesce:
-                data = self._newest_queued_objects(data)
+            data = self._newest_queued_objects(data)
         except Exception as exc:
             self._input_error("objects", exc)
             return
@@ -165,8 +166,7 @@ class InputCallbacks:
     def _on_objects_raw(self, data: bytes) -> None:
         """Raw (CDR) subscription callback of a MarkerArray ``~/input/objects``."""
         try:
-            if self.objects_coalesce:
-                data = self._newest_queued_objects(data)
+            data = self._newest_queued_objects(data)
             if self._reject_large("objects", marker_array_length(data)):
                 return
             msg = deserialize_message(data, MarkerArray)

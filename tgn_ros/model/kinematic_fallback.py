@@ -68,17 +68,17 @@ def fallback_reasons(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndar
     if n == 0 or not spec.active:
         return reason
     actor = np.asarray(is_actor, bool)
+    speed = np.hypot(past_states[:, -1, 2], past_states[:, -1, 3])  # current speed estimate (N,)
     if spec.standing_speed > 0:
         if edge_index is None:
             raise ValueError("the standing fallback needs the graph's edge_index")
-        speed = np.hypot(past_states[:, -1, 2], past_states[:, -1, 3])
         seen_before = past_states[:, -2, 4] > 0  # observed dt ago too: the speed is measured, not unknown
         reason[actor & seen_before & (speed < spec.standing_speed) & ~element_neighbours(edge_index, actor)] = 3
     if spec.off_map and rasters.shape[1] > VEHICLE_PATHS:
         empty = ~(np.asarray(rasters[:, VEHICLE_PATHS]) > 0).reshape(n, -1).any(axis=1)
         reason[actor & empty] = 2
     if spec.max_accel > 0:
-        v0 = np.hypot(past_states[:, -1, 2], past_states[:, -1, 3]).astype(np.float64)
+        v0 = speed.astype(np.float64)
         t = dt * np.arange(1, horizon + 1)
         reach = v0[:, None] * t[None, :] + 0.5 * spec.max_accel * t[None, :] ** 2 + spec.margin
         dist = np.hypot(traj[:, :, 0], traj[:, :, 1])

@@ -248,11 +248,12 @@ def _drain_triggered(session, objects_in: int, last_ns: int, timeout: float = 5.
     deferred cycle's due time) until the node has every objects message and no cycle runs or is due."""
     node = session.node
     deadline = time.monotonic() + timeout + 2 * node.period
+    held = last_ns  # never published lower again: a clock going back would restart the trigger rule
     while time.monotonic() < deadline:
         if node.counters().get("objects.messages", 0) >= objects_in and node.trigger_idle:
             return
-        due = session.cycle_due_ns()
-        session.publish_clock(max(last_ns, due or 0))
+        held = max(held, session.cycle_due_ns() or 0)
+        session.publish_clock(held)
         time.sleep(0.02)
 
 

@@ -67,10 +67,16 @@ class TriggeredCycles:
             return self._trigger.idle
 
     def offer_objects_stamp(self, stamp_ns: Optional[int], now_ns: int) -> None:
-        """An objects message stamped ``stamp_ns`` was added at ``now_ns`` (None: it brought nothing)."""
+        """An objects message stamped ``stamp_ns`` was added at ``now_ns`` (None: it brought nothing).
+
+        When the node schedules its own cycles the clock is read again under the trigger lock: the
+        callback read ``now_ns`` before decoding, and a cycle started by the other thread in
+        between would otherwise look like the clock jumping back (which restarts the rule)."""
         if self._trigger is None or stamp_ns is None:
             return
         with self._trigger_lock:
+            if self._autocycle:
+                now_ns = self._now_ns()
             due = self._trigger.offer(int(stamp_ns), now_ns)
             if due is not None:
                 self._schedule_locked(due, now_ns)
@@ -106,8 +112,8 @@ class TriggeredCycles:
         arrived meanwhile."""
         if self._trigger is None:
             return None
-        now = self._now_ns()
         with self._trigger_lock:
+            now = self._now_ns()
             self._cycle_due_ns = None
             stamp = self._trigger.take(now)
         if stamp is None:
@@ -115,8 +121,8 @@ class TriggeredCycles:
         try:
             return self.run_cycle(stamp_ns=stamp, triggered=True)
         finally:
-            now = self._now_ns()
             with self._trigger_lock:
+                now = self._now_ns()
                 due = self._trigger.finish(now)
                 if due is not None:
                     self._schedule_locked(due, now)

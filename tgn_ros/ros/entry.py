@@ -2,17 +2,19 @@
 
 ``main`` raises glibc's malloc thresholds (``tgn_ros.allocator``), starts rclpy with the
 command line's ``--ros-args``, creates a ``TgnNode``, freezes the start-up objects for the
-garbage collector and spins a two-thread ``MultiThreadedExecutor`` (the inputs and the cycle run
-in their own callback groups) until SIGINT.
+garbage collector and spins a two-thread ``GatedEventsExecutor`` (rclpy's ``MultiThreadedExecutor``
+without its busy wait under Fast DDS, ``tgn_ros.ros.executor``; the inputs and the cycle run in
+their own callback groups) until SIGINT.
 """
 from __future__ import annotations
 
 import re
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 
 from ..allocator import freeze_startup_objects, keep_freed_memory
+from .executor import GatedEventsExecutor
 from .prediction_node import NODE_NAME, TgnNode
 from .startup import StartupError
 
@@ -31,7 +33,7 @@ def main(args=None) -> int:
     try:
         node = TgnNode()
         freeze_startup_objects()
-        executor = MultiThreadedExecutor(num_threads=2)
+        executor = GatedEventsExecutor(num_threads=2)
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

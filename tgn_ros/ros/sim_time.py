@@ -9,7 +9,7 @@ from typing import Dict, Optional
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -19,6 +19,7 @@ from msg_adapters.node_types import Clock
 from msg_adapters.stamps import ns_to_time
 
 from ..cycle_report import CycleResult
+from .executor import GatedEventsExecutor
 from .prediction_node import NODE_NAME, TgnNode
 
 
@@ -70,7 +71,7 @@ class SimTimeSession:
                                self.node.lights_sub.topic_name: self.node.on_traffic_lights}
             self._types = {self.node.objects_sub.topic_name: self.node.objects_sub.msg_type,
                            self.node.lights_sub.topic_name: self.node.lights_sub.msg_type}
-            self.executor = (MultiThreadedExecutor(num_threads=2, context=self.context) if timer
+            self.executor = (GatedEventsExecutor(num_threads=2, context=self.context) if timer
                              else SingleThreadedExecutor(context=self.context))
             self.executor.add_node(self.node)
             self.executor.add_node(self.helper)

@@ -157,6 +157,22 @@ def marker_array_length(data: bytes) -> int:
     return int(struct.unpack_from("<I" if data[1] == 1 else ">I", data, 4)[0])
 
 
+def cdr_objects_stamp_ns(data: bytes, autoware: bool = False) -> Optional[int]:
+    """Header stamp (ns) of a CDR-serialized objects message without deserializing it: a
+    ``MarkerArray``'s first marker (None for an empty array), or with ``autoware`` the header of
+    a ``TrackedObjects``. Both headers start with ``builtin_interfaces/Time`` (``int32`` sec,
+    ``uint32`` nanosec), 4-byte aligned right after the encapsulation header (autoware) or the
+    ``uint32`` marker count (markers). Raises ``ValueError`` for data too short or not plain CDR.
+    """
+    if not autoware and marker_array_length(data) == 0:
+        return None
+    at = 4 if autoware else 8
+    if len(data) < at + 8 or data[0] != 0 or data[1] not in (0, 1):
+        raise ValueError(f"not a CDR-serialized objects message ({len(data)} bytes)")
+    sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, at)
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
 def object_count(msg) -> int:
     """Entries in an input message: markers of a MarkerArray, objects of a message with an
     ``objects`` sequence, else 1 (one message per object, e.g. Odometry)."""

@@ -70,6 +70,9 @@
     # when objects messages wait in the input queue, decode only the newest (objects.coalesced): for one
     # publisher sending snapshots of every track; several publishers on the topic would lose tracks
     objects_coalesce: false
+    # s: when objects messages wait in the input queue (the node is behind), those stamped more than
+    # this before the newest waiting one are skipped undecoded (objects.stale); 0 = off
+    objects_backlog_window: 0.3
     # message type of ~/input/objects: markers (MarkerArray) | odometry (nav_msgs/Odometry) |
     # autoware (autoware_perception_msgs/TrackedObjects)
     objects_type: markers

@@ -355,3 +355,11 @@ def test_output_readers_give_stamp_and_object_positions_of_serialized_outputs():
     assert predicted_object_positions(serialize_message(PredictedObjects()), 5) == []
     with pytest.raises(ValueError):
         predicted_object_positions(data[:200], 100)
+
+
+def test_cdr_objects_stamp_of_tracked_objects_bytes():
+    from msg_adapters.objects import cdr_objects_stamp_ns
+
+    msg = _tracked_msg(stamp=1234.5)
+    want = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    assert cdr_objects_stamp_ns(serialize_message(msg), autoware=True) == want

@@ -193,6 +193,37 @@ def test_without_objects_coalesce_every_queued_message_is_decoded(files):
         h.close()
 
 
+def test_backlog_window_skips_stale_queued_messages_and_keeps_simultaneous_ones(files):
+    """objects_backlog_window 0.3 s (the default): of six queued messages stamped 1 s apart the
+    five older are skipped as stale; two senders' messages of the same moment are both decoded."""
+    model, map_path = files
+    h = Harness({"model_path": model, "map_path": map_path, "rate_hz": 2.0}, domain_for_test(13))
+    try:
+        h.advance(T0 + 20.0)
+        c0 = h.node.counters()
+        for k in range(6):
+            h.objects_pub.publish(objects_msg(T0 + 14.0 + k, stamp=T0 + 14.0 + k))
+        time.sleep(1.0)
+        h.spin_until(lambda: h.node.counters().get("objects.messages", 0) >= c0.get("objects.messages", 0) + 6,
+                     what="the node to take the six messages")
+        c1 = h.node.counters()
+        assert c1.get("objects.stale", 0) - c0.get("objects.stale", 0) == 5
+        assert c1["objects.observations"] - c0.get("objects.observations", 0) == len(SCENE)
+        other = objects_msg(T0 + 20.0, stamp=T0 + 20.0)
+        for marker in other.markers:
+            marker.id += 1000  # a second sender's tracks
+        h.objects_pub.publish(objects_msg(T0 + 20.0, stamp=T0 + 20.0))
+        h.objects_pub.publish(other)
+        time.sleep(1.0)
+        h.spin_until(lambda: h.node.counters().get("objects.messages", 0) >= c1["objects.messages"] + 2,
+                     what="the node to take the two messages")
+        c2 = h.node.counters()
+        assert c2.get("objects.stale", 0) == c1.get("objects.stale", 0)
+        assert c2["objects.observations"] - c1["objects.observations"] == 2 * len(SCENE)
+    finally:
+        h.close()
+
+
 def test_replay_session_runs_due_cycles_and_defers_a_burst(files):
     """SimTimeSession (deterministic, no executor spinning): cycle_due_ns says when the next
     triggered cycle is due; a message stamped a period on that arrives too soon on the node clock

@@ -14,8 +14,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from msg_adapters import stamps
 from msg_adapters.lights import decode_marker_lights, encode_marker_lights
-from msg_adapters.objects import (decode_marker_objects, decode_odometry, encode_marker_objects,
-                                  encode_odometry)
+from msg_adapters.objects import (cdr_objects_stamp_ns, decode_marker_objects, decode_odometry,
+                                  encode_marker_objects, encode_odometry)
 from msg_adapters.outputs import (decode_trajectories, decode_trajectory_headings, encode_diagnostics,
                                   encode_interactions, encode_light_states, encode_markers,
                                   encode_trajectories, level_bytes)
@@ -371,3 +371,14 @@ def test_diagnostic_values_read_one_status_of_an_array():
                                                                {"time.total": "0.6", "cycles": "3"})
     assert diagnostic_values(back, "tgn_node_2: prediction") is None
     assert header_stamp_ns(serialize_message(msg)) == 12_250_000_000
+
+
+def test_cdr_objects_stamp_of_marker_array_bytes():
+    """The first marker's header stamp, read from the bytes; None for an empty array; ValueError
+    for bytes that are not CDR."""
+    obs = [ObjectObservation("7", "car", 12.25, 1.0, 2.0, 0.0)]
+    data = serialize_message(encode_marker_objects(obs, 12.25, "map"))
+    assert cdr_objects_stamp_ns(data) == 12_250_000_000
+    assert cdr_objects_stamp_ns(serialize_message(MarkerArray())) is None
+    with pytest.raises(ValueError):
+        cdr_objects_stamp_ns(b"\x07\x01\x00\x00")

@@ -76,6 +76,8 @@ PARAMS = (
     ParamSpec("objects_coalesce", False, "when objects messages wait in the input queue, decode only the newest "
               "(objects.coalesced): for one publisher sending snapshots of every track (a tracker); with "
               "several publishers or partial messages on the topic it would drop their tracks"),
+    ParamSpec("objects_backlog_window", 0.3, "s: when objects messages wait in the input queue, those stamped more "
+              "than this before the newest waiting one are skipped undecoded (objects.stale); 0 = off", 0.0, 60.0),
     ParamSpec("objects_type", "markers", "message type of ~/input/objects", choices=tuple(OBJECT_MESSAGE_TYPES)),
     ParamSpec("lights_type", "markers", "message type of ~/input/traffic_lights", choices=tuple(LIGHT_MESSAGE_TYPES)),
     ParamSpec("light_min_confidence", 0.0, "lights_type autoware: light elements less confident than this "
@@ -103,7 +105,7 @@ PARAMS = (
 RUNTIME_PARAMS = frozenset({
     "rate_hz", "ego_id", "element_actor_radius", "ego_radius", "max_actors", "position_margin",
     "max_object_size", "max_speed", "max_objects_per_message", "max_stamp_skew", "cycle_budget",
-    "max_predicted_accel", "off_map_fallback", "standing_speed",
+    "max_predicted_accel", "off_map_fallback", "standing_speed", "objects_backlog_window",
 })
 
 

@@ -3,24 +3,27 @@
 ``InputCallbacks`` is a mixin of ``tgn_ros.ros.prediction_node.TgnNode`` (an ``rclpy`` node);
 it uses the attributes ``TgnNode._setup`` creates (``params``, ``predictor``, ``_lock``,
 ``_counts``, ``_skew``, ``_objects``, ``objects_type``, ``lights_type``, ``light_ids``,
-``fixed_frame``, ``max_objects_per_message``, ``objects_coalesce``, ``max_stamp_skew``,
-``_input_group``, ``objects_sub``) and ``TriggeredCycles.offer_objects_stamp``.
+``fixed_frame``, ``max_objects_per_message``, ``objects_coalesce``, ``objects_backlog_window``,
+``max_stamp_skew``, ``_input_group``, ``objects_sub``) and ``TriggeredCycles.offer_objects_stamp``.
 
 Inputs are decoded by ``msg_adapters`` (through ``tgn_ros.node_io``) into the ``Predictor``'s
 buffers under ``_lock``.  MarkerArray inputs arrive as CDR bytes: their entry count is read
 before they are deserialized, so a message with more than ``max_objects_per_message`` entries is
 rejected whole (``<kind>.message_too_large``).
 
-Load shedding: objects messages that are snapshots of every track (MarkerArray, Autoware
-TrackedObjects; they arrive as CDR bytes) are coalesced when the node falls behind.  When the
-callback of one runs while newer ones already wait in the subscription's queue, those are taken
-at once (cheap: bytes, not deserialized) and only the newest is decoded; the older ones count
-as ``objects.messages`` and ``objects.coalesced``.  That is what a KEEP_LAST 1 queue would do
-while the node is behind: a coalesced message's DELETE markers are not applied (those tracks
-end by ``max_track_age``, as after a message lost on a best-effort link).  When the node keeps up
-the queue holds nothing newer and every message is decoded.  Odometry inputs (one message per
-object) are never coalesced.  With ``cycle_trigger: objects`` every decoded objects message is
-offered to the cycle trigger (``tgn_ros.ros.triggered_cycles``) with its stamp.
+Load shedding: objects messages that arrive as CDR bytes (MarkerArray, Autoware TrackedObjects)
+are thinned out when the node falls behind. When the callback of one runs while newer ones
+already wait in the subscription's queue, those are taken at once (cheap: bytes, not
+deserialized, their header stamps read from the bytes). By default the messages stamped more than
+``objects_backlog_window`` before the newest waiting one are skipped (``objects.stale``); the
+rest, from the same moment (several publishers on the topic), are decoded in order. With
+``objects_coalesce`` (for one publisher of snapshots of every track) only the newest is decoded
+(``objects.coalesced``). Skipped messages count in ``objects.messages`` too. A skipped message's
+DELETE markers are not applied (those tracks end by ``max_track_age``, as after a message lost on
+a best-effort link). When the node keeps up the queue holds nothing newer and every message is
+decoded. Odometry inputs (one message per object) are never skipped. With ``cycle_trigger:
+objects`` every decoded objects message is offered to the cycle trigger
+(``tgn_ros.ros.triggered_cycles``) with its stamp.
 
 The inputs' incompatible-QoS, wrong-type and lost-message events and the outputs'
 incompatible-QoS events are counted (``qos.*``) and logged.  An exception in a callback is
@@ -28,13 +31,15 @@ counted (``<kind>.input_errors``) and logged; it never stops the node.
 """
 from __future__ import annotations
 
+from typing import List, Optional
+
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.qos import QoSProfile, qos_policy_name_from_kind
 from rclpy.serialization import deserialize_message
 
 from msg_adapters.autoware_outputs import remember_objects
 from msg_adapters.node_types import MarkerArray
-from msg_adapters.objects import marker_array_length, object_count
+from msg_adapters.objects import cdr_objects_stamp_ns, marker_array_length, object_count
 from msg_adapters.stamps import ns_to_seconds
 
 from ..node_io import decode_lights, decode_objects, decode_warnings, stamp_lag, trigger_stamp_ns
@@ -133,47 +138,72 @@ class InputCallbacks:
             if abs(lag) > self.max_stamp_skew:
                 self._counts[f"{kind}.stamp_skew"] += 1
 
-    def _newest_queued_objects(self, data: bytes) -> bytes:
-        """``data``, or with ``objects_coalesce`` the newest of the objects messages already waiting
-        behind it in the subscription's queue (taken as bytes; the skipped ones are counted as
-        ``objects.coalesced``).  Runs in the input callback group, so no other take interleaves."""
-        if not self.objects_coalesce:
-            return data
+    def _queued_objects(self, data: bytes) -> List[bytes]:
+        """The objects messages (CDR bytes) to decode now: ``data`` and those already waiting behind
+        it in the subscription's queue, taken at once as bytes. With ``objects_coalesce`` only the
+        newest (the others counted as ``objects.coalesced``); else those stamped no more than
+        ``objects_backlog_window`` before the newest waiting one (the older ones, stale behind a
+        backlog, counted as ``objects.stale``), so messages of several publishers from the same
+        moment are all decoded. Skipped messages count in ``objects.messages`` too. Runs in the
+        input callback group, so no other take interleaves."""
+        window_ns = int(self.objects_backlog_window * 1e9)
+        if not self.objects_coalesce and window_ns <= 0:
+            return [data]
+        msgs = [data]
         sub = self.objects_sub
-        skipped = 0
         while True:
             with sub.handle:
                 got = sub.handle.take_message(sub.msg_type, True)
             if got is None:
                 break
-            data = got[0]
-            skipped += 1
+            msgs.append(got[0])
+        if len(msgs) == 1:
+            return msgs
+        if self.objects_coalesce:
+            keep, reason = msgs[-1:], "coalesced"
+        else:
+            stamps = [self._raw_objects_stamp_ns(m) for m in msgs]
+            newest = max((t for t in stamps if t is not None), default=None)
+            keep = [m for m, t in zip(msgs, stamps) if t is None or newest - t <= window_ns]
+            reason = "stale"
+        skipped = len(msgs) - len(keep)
         if skipped:
             with self._lock:
                 self._counts["objects.messages"] += skipped
-                self._counts["objects.coalesced"] += skipped
-        return data
+                self._counts[f"objects.{reason}"] += skipped
+        return keep
+
+    def _raw_objects_stamp_ns(self, data: bytes) -> Optional[int]:
+        """Header stamp of raw objects bytes (None: empty or unreadable; such a message is kept
+        and its decode reports what is wrong)."""
+        try:
+            return cdr_objects_stamp_ns(data, autoware=self.objects_type == "autoware")
+        except ValueError:
+            return None
+
+    def _take_objects(self, data: bytes) -> List[bytes]:
+        try:
+            return self._queued_objects(data)
+        except Exception as exc:
+            self._input_error("objects", exc)
+            return [data]
 
     def _on_autoware_raw(self, data: bytes) -> None:
         """Raw (CDR) subscription callback of an Autoware TrackedObjects ``~/input/objects``."""
-        try:
-            data = self._newest_queued_objects(data)
-        except Exception as exc:
-            self._input_error("objects", exc)
-            return
-        self.on_objects(data)
+        for item in self._take_objects(data):
+            self.on_objects(item)
 
     def _on_objects_raw(self, data: bytes) -> None:
         """Raw (CDR) subscription callback of a MarkerArray ``~/input/objects``."""
-        try:
-            data = self._newest_queued_objects(data)
-            if self._reject_large("objects", marker_array_length(data)):
-                return
-            msg = deserialize_message(data, MarkerArray)
-        except Exception as exc:
-            self._input_error("objects", exc)
-            return
-        self.on_objects(msg)
+        for item in self._take_objects(data):
+            try:
+                if self._reject_large("objects", marker_array_length(item)):
+                    continue
+                msg = deserialize_message(item, MarkerArray)
+            except Exception as exc:
+                self._input_error("objects", exc)
+                continue
+            self.on_objects(msg)
 
     def _on_lights_raw(self, data: bytes) -> None:
         """Raw (CDR) subscription callback of ``~/input/traffic_lights``."""

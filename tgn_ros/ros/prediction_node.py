@@ -127,6 +127,7 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
         self.serialize_outputs = bool(prm["serialize_outputs"])
         self.max_objects_per_message = int(prm["max_objects_per_message"])
         self.objects_coalesce = bool(prm["objects_coalesce"])
+        self.objects_backlog_window = float(prm["objects_backlog_window"])
         self.max_stamp_skew = float(prm["max_stamp_skew"])
         self.cycle_budget = float(prm["cycle_budget"])
         self._actor_cap: Optional[int] = None  # lowered by cycle_budget; None = max_actors

@@ -3,7 +3,8 @@
 ``RuntimeParameters`` is a mixin of ``tgn_ros.ros.prediction_node.TgnNode`` (an ``rclpy``
 node); it uses the attributes ``TgnNode._setup`` creates (``params``, ``period``, ``timer``,
 ``map``, ``config``, ``predictor``, ``_lock``, ``_counts``, ``_actor_cap``, ``cycle_budget``,
-``max_objects_per_message``, ``max_stamp_skew``) and ``TriggeredCycles`` (``_trigger``).
+``max_objects_per_message``, ``max_stamp_skew``, ``objects_backlog_window``) and
+``TriggeredCycles`` (``_trigger``).
 ``ros2 param set`` changes of ``tgn_ros.node_params.RUNTIME_PARAMS`` are applied under ``_lock``;
 ``cycle_budget`` lowers the actor cap after slow cycles (``tgn_ros.cycle_report.next_actor_cap``).
 """
@@ -58,6 +59,7 @@ class RuntimeParameters:
         self.params = prm
         self.max_objects_per_message = int(prm["max_objects_per_message"])
         self.max_stamp_skew = float(prm["max_stamp_skew"])
+        self.objects_backlog_window = float(prm["objects_backlog_window"])
         self.cycle_budget = float(prm["cycle_budget"])
         if self.cycle_budget <= 0:
             cap = None

@@ -12,6 +12,7 @@ from msg_adapters.autoware import decode_tracked_objects, decode_traffic_light_g
 from msg_adapters.autoware_cdr import decode_tracked_objects_cdr
 from msg_adapters.autoware_outputs import encode_predicted_objects, serialize_predicted_objects
 from msg_adapters.lights import decode_marker_lights
+from msg_adapters.marker_cdr import decode_marker_objects_cdr
 from msg_adapters.objects import decode_marker_objects, decode_odometry
 from msg_adapters.outputs import encode_interactions, encode_light_states, encode_markers, encode_trajectories
 
@@ -20,10 +21,11 @@ from .predictions import Predictions
 
 def decode_objects(msg, objects_type: str, fixed_frame: str, now: float):
     """An objects message (``objects_type`` markers / autoware (message or CDR bytes) /
-    odometry) -> the decoder's result (``items``, ``observations``, ``drops``, ``warnings``;
+    odometry (message)) -> the decoder's result (``items``, ``observations``, ``drops``, ``warnings``;
     autoware: ``tracked``); ``now``: the stamp of entries without one."""
     if objects_type == "markers":
-        return decode_marker_objects(msg, fixed_frame, default_stamp=now)
+        decode = decode_marker_objects_cdr if isinstance(msg, bytes) else decode_marker_objects
+        return decode(msg, fixed_frame, default_stamp=now)
     if objects_type == "autoware":
         decode = decode_tracked_objects_cdr if isinstance(msg, bytes) else decode_tracked_objects
         return decode(msg, fixed_frame, default_stamp=now)

@@ -8,8 +8,9 @@ it uses the attributes ``TgnNode._setup`` creates (``params``, ``predictor``, ``
 
 Inputs are decoded by ``msg_adapters`` (through ``tgn_ros.node_io``) into the ``Predictor``'s
 buffers under ``_lock``.  MarkerArray inputs arrive as CDR bytes: their entry count is read
-before they are deserialized, so a message with more than ``max_objects_per_message`` entries is
-rejected whole (``<kind>.message_too_large``).
+before they are decoded, so a message with more than ``max_objects_per_message`` entries is
+rejected whole (``<kind>.message_too_large``); objects MarkerArrays are then decoded from the
+bytes (``msg_adapters.marker_cdr``), lights MarkerArrays deserialized.
 
 Load shedding: objects messages that arrive as CDR bytes (MarkerArray, Autoware TrackedObjects)
 are thinned out when the node falls behind. When the callback of one runs while newer ones
@@ -199,11 +200,10 @@ class InputCallbacks:
             try:
                 if self._reject_large("objects", marker_array_length(item)):
                     continue
-                msg = deserialize_message(item, MarkerArray)
             except Exception as exc:
                 self._input_error("objects", exc)
                 continue
-            self.on_objects(msg)
+            self.on_objects(item)  # decoded from the bytes (msg_adapters.marker_cdr)
 
     def _on_lights_raw(self, data: bytes) -> None:
         """Raw (CDR) subscription callback of ``~/input/traffic_lights``."""
@@ -217,7 +217,8 @@ class InputCallbacks:
         self.on_traffic_lights(msg)
 
     def on_objects(self, msg) -> None:
-        """Subscription callback of ``~/input/objects`` (MarkerArray, Odometry, TrackedObjects or its CDR bytes)."""
+        """Subscription callback of ``~/input/objects`` (MarkerArray, Odometry, TrackedObjects, or the CDR
+        bytes of a MarkerArray or TrackedObjects)."""
         try:
             if not isinstance(msg, bytes) and self._reject_large("objects", object_count(msg)):
                 return

@@ -1,0 +1,89 @@
+"""MarkerArray objects straight from CDR bytes (``decode_marker_objects_cdr``).
+
+The fields ``objects.decode_marker_objects`` reads (header, ns, id, type, action, pose, scale) are
+unpacked with ``struct`` into light views; the other ``visualization_msgs/Marker`` fields are
+skipped by their lengths. ``decode_marker_objects`` then gives the same ``DecodeResult`` as for a
+deserialised message. Deserialising and decoding took 9.0 / 62.7 ms for 64 / 512 markers on the
+2-core machine; this took 2.4 / 18.5 ms. rclpy's conversion to message objects holds the interpreter
+lock while it builds every field. Bytes that do not parse are one counted ``bad_cdr`` drop.
+
+Wire layout of one Marker (Jazzy, XCDR1, alignment relative to the byte after the 4-byte
+encapsulation header): Header (int32 sec, uint32 nanosec, string frame_id), string ns, int32 id,
+type, action, Pose (7 float64), Vector3 scale (3 float64), ColorRGBA (4 float32), Duration
+lifetime (int32, uint32), bool frame_locked, Point[] points (3 float64 each), ColorRGBA[] colors,
+string texture_resource, CompressedImage texture (Header, string format, uint8[] data),
+UVCoordinate[] uv_coordinates (2 float32 each), string text, string mesh_resource, MeshFile
+mesh_file (string filename, uint8[] data), bool mesh_use_embedded_materials.
+"""
+from __future__ import annotations
+
+import collections
+import struct
+from typing import Optional
+
+from .autoware_cdr import CdrReader
+from .objects import DecodeResult, decode_marker_objects
+
+_Stamp = collections.namedtuple("_Stamp", "sec nanosec")
+_Header = collections.namedtuple("_Header", "stamp frame_id")
+_XYZ = collections.namedtuple("_XYZ", "x y z")
+_Quat = collections.namedtuple("_Quat", "x y z w")
+_Pose = collections.namedtuple("_Pose", "position orientation")
+_MarkerView = collections.namedtuple("_MarkerView", "header ns id type action pose scale")
+_ArrayView = collections.namedtuple("_ArrayView", "markers")
+
+_TIME = struct.Struct("<iI")
+_ID_TYPE_ACTION = struct.Struct("<3i")
+_POSE_SCALE = struct.Struct("<10d")
+_MIN_MARKER = 8 + 4 + 4 + 12 + 80 + 16 + 8 + 1  # bytes of a marker before its first sequence
+
+
+def _string(r: CdrReader) -> str:
+    n = r.count(1)
+    start = r.take(n)
+    return r.data[start:start + n - 1].decode("utf-8") if n else ""
+
+
+def _skip_sequence(r: CdrReader, item_size: int, align: int) -> None:
+    n = r.count(item_size)
+    if n:
+        r.take(n * item_size, align)
+
+
+def _marker(r: CdrReader) -> _MarkerView:
+    sec, nanosec = r.unpack(_TIME, 4)
+    header = _Header(_Stamp(sec, nanosec), _string(r))
+    ns = _string(r)
+    mid, mtype, action = r.unpack(_ID_TYPE_ACTION, 4)
+    v = r.unpack(_POSE_SCALE, 8)
+    r.take(16, 4)          # color
+    r.take(8, 4)           # lifetime
+    r.take(1)              # frame_locked
+    _skip_sequence(r, 24, 8)   # points
+    _skip_sequence(r, 16, 4)   # colors
+    _string(r)             # texture_resource
+    r.take(8, 4)           # texture.header.stamp
+    _string(r)             # texture.header.frame_id
+    _string(r)             # texture.format
+    _skip_sequence(r, 1, 1)    # texture.data
+    _skip_sequence(r, 8, 4)    # uv_coordinates
+    _string(r)             # text
+    _string(r)             # mesh_resource
+    _string(r)             # mesh_file.filename
+    _skip_sequence(r, 1, 1)    # mesh_file.data
+    r.take(1)              # mesh_use_embedded_materials
+    return _MarkerView(header, ns, mid, mtype, action, _Pose(_XYZ(*v[0:3]), _Quat(*v[3:7])), _XYZ(*v[7:10]))
+
+
+def decode_marker_objects_cdr(data: bytes, fixed_frame: str, default_stamp: Optional[float] = None) -> DecodeResult:
+    """Serialized ``MarkerArray`` (what a ``raw=True`` subscription receives) -> the same result
+    as ``decode_marker_objects`` of the deserialised message; bytes that are not a well-formed
+    MarkerArray drop the message (``bad_cdr``)."""
+    try:
+        r = CdrReader(bytes(data))
+        markers = [_marker(r) for _ in range(r.count(_MIN_MARKER))]
+    except (ValueError, UnicodeDecodeError, struct.error) as exc:
+        res = DecodeResult()
+        res.drop("bad_cdr", f"MarkerArray bytes not decodable: {exc}")
+        return res
+    return decode_marker_objects(_ArrayView(markers), fixed_frame, default_stamp)

@@ -208,6 +208,8 @@ def test_backlog_window_skips_stale_queued_messages_and_keeps_simultaneous_ones(
                      what="the node to take the six messages")
         c1 = h.node.counters()
         assert c1.get("objects.stale", 0) - c0.get("objects.stale", 0) == 5
+        # stamped 6..1 s behind the node clock: the skipped ones' skew is counted too (max_stamp_skew 0.5)
+        assert c1.get("objects.stamp_skew", 0) - c0.get("objects.stamp_skew", 0) == 6
         assert c1["objects.observations"] - c0.get("objects.observations", 0) == len(SCENE)
         other = objects_msg(T0 + 20.0, stamp=T0 + 20.0)
         for marker in other.markers:

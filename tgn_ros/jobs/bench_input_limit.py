@@ -67,7 +67,7 @@ from .bench_node_measure import machine_noise
 NS = 1_000_000_000
 GOAL_P95_MS = 100.0
 GOAL_PRESENT = 0.95
-DROP_COUNTERS = ("objects.messages", "objects.message_too_large", "objects.decode.non_finite",
+DROP_COUNTERS = ("objects.messages", "objects.message_too_large", "objects.stale", "objects.decode.non_finite",
                  "objects.implausible_position", "objects.implausible_size", "objects.stamp_skew",
                  "objects.expired", "cycle_overruns", "cycle_errors")
 PHASES = ("crowd", "non_finite", "implausible_size", "lagging_clock", "burst")
@@ -134,7 +134,6 @@ def schedule(m, vehicles: int, crowd: int, every: float, block: float, phases: S
     step_ns = int(round(NS / input_hz))
     end_ns = t0_ns + int((warmup + block * blocks) * NS)
     traffic = GridTraffic(m, vehicles, seed=seed, t0=t0_ns / NS)
-    big = crowd_message(crowd, t0_ns / NS, xmin, ymin)  # the same bytes each time: rejected by its count
     out: List[tuple] = []
     next_crowd = None
     t_ns = t0_ns
@@ -149,7 +148,7 @@ def schedule(m, vehicles: int, crowd: int, every: float, block: float, phases: S
                 ("lights", serialize_message(encode_marker_lights(shown, stamp, "map", positions=positions)))]
         if kind == "crowd":
             if next_crowd is None or t_ns >= next_crowd:
-                msgs.append(("objects", big))
+                msgs.append(("objects", crowd_message(crowd, stamp, xmin, ymin)))  # current: not stale
                 next_crowd = t_ns + int(every * NS)
         else:
             next_crowd = None

@@ -129,7 +129,9 @@ class InputCallbacks:
         """Skew of one message: node clock - its newest stamp (s; > 0: the input lags, < 0: it
         leads).  The largest |skew| since the last cycle goes into its diagnostics; messages beyond
         ``max_stamp_skew`` are counted as ``<kind>.stamp_skew``."""
-        lag = stamp_lag(now, res)
+        self._note_lag(kind, stamp_lag(now, res))
+
+    def _note_lag(self, kind: str, lag: Optional[float]) -> None:
         if lag is None:
             return
         with self._lock:
@@ -145,8 +147,9 @@ class InputCallbacks:
         newest (the others counted as ``objects.coalesced``); else those stamped no more than
         ``objects_backlog_window`` before the newest waiting one (the older ones, stale behind a
         backlog, counted as ``objects.stale``), so messages of several publishers from the same
-        moment are all decoded. Skipped messages count in ``objects.messages`` too. Runs in the
-        input callback group, so no other take interleaves."""
+        moment are all decoded; a stale one's stamp skew is noted as a decoded one's
+        (``objects.stamp_skew``, the WARN diagnostic). Skipped messages count in
+        ``objects.messages`` too. Runs in the input callback group, so no other take interleaves."""
         window_ns = int(self.objects_backlog_window * 1e9)
         if not self.objects_coalesce and window_ns <= 0:
             return [data]
@@ -167,6 +170,10 @@ class InputCallbacks:
             newest = max((t for t in stamps if t is not None), default=None)
             keep = [m for m, t in zip(msgs, stamps) if t is None or newest - t <= window_ns]
             reason = "stale"
+            now_ns = int(self.get_clock().now().nanoseconds)
+            for t in stamps:  # a skipped message's clock skew counts as a decoded one's would
+                if t is not None and newest - t > window_ns:
+                    self._note_lag("objects", (now_ns - t) / 1e9)
         skipped = len(msgs) - len(keep)
         if skipped:
             with self._lock:

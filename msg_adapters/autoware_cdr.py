@@ -9,56 +9,17 @@ import collections
 import struct
 from typing import Optional
 
-
 from .autoware import CarriedObject, TrackedDecodeResult, decode_views
+from .cdr_reader import F32, TIME, XYZ, CdrReader, PoseView, Quat, Stamp
 
-_XYZ = collections.namedtuple("_XYZ", "x y z")
-_Quat = collections.namedtuple("_Quat", "x y z w")
-_PoseView = collections.namedtuple("_PoseView", "position orientation")
 _Class = collections.namedtuple("_Class", "label probability")
 _Polygon = collections.namedtuple("_Polygon", "points")
 _ShapeView = collections.namedtuple("_ShapeView", "type footprint dimensions")
-_Stamp = collections.namedtuple("_Stamp", "sec nanosec")
-_F32 = struct.Struct("<f")
-_U32 = struct.Struct("<I")
-_TIME = struct.Struct("<iI")
 _D3 = struct.Struct("<3d")
 # pose, covariance, twist, covariance, acceleration, covariance: 127 float64 in a row
 _F64_127 = struct.Struct("<127d")
 _U8 = struct.Struct("<B")
 _MIN_TRACKED_OBJECT = 16 + 4 + 4 + _F64_127.size + 2 + 1 + 4 + 24  # bytes of an object with empty sequences
-
-
-class CdrReader:
-    """Bounds-checked little-endian XCDR1 reader (alignment relative to the byte after the header)."""
-
-    __slots__ = ("data", "pos")
-
-    def __init__(self, data: bytes) -> None:
-        if len(data) < 4 or data[:2] != b"\x00\x01":
-            raise ValueError("not little-endian plain CDR (encapsulation header is not 00 01)")
-        self.data, self.pos = data, 4
-
-    def take(self, n: int, align: int = 1) -> int:
-        """Aligned start offset of the next ``n`` bytes (advances past them)."""
-        start = self.pos + (-(self.pos - 4) % align)
-        if start + n > len(self.data):
-            raise ValueError(f"message ends at byte {len(self.data)}, {n} more bytes needed at {start}")
-        self.pos = start + n
-        return start
-
-    def unpack(self, st: struct.Struct, align: int):
-        return st.unpack_from(self.data, self.take(st.size, align))
-
-    def u32(self) -> int:
-        return _U32.unpack_from(self.data, self.take(4, 4))[0]
-
-    def count(self, item_size: int) -> int:
-        """A sequence length, checked against the bytes left (each item at least ``item_size``)."""
-        n = self.u32()
-        if n * item_size > len(self.data) - self.pos:
-            raise ValueError(f"sequence of {n} items does not fit the {len(self.data) - self.pos} bytes left")
-        return n
 
 
 def decode_tracked_objects_cdr(data: bytes, fixed_frame: str,
@@ -69,18 +30,16 @@ def decode_tracked_objects_cdr(data: bytes, fixed_frame: str,
     TrackedObjects drop the message (``bad_cdr``)."""
     try:
         r = CdrReader(bytes(data))
-        sec, nanosec = r.unpack(_TIME, 4)
-        n = r.count(1)
-        start = r.take(n)
-        frame = r.data[start:start + n - 1].decode("utf-8") if n else ""
+        sec, nanosec = r.unpack(TIME, 4)
+        frame = r.string()
         views = []
         for _ in range(r.count(_MIN_TRACKED_OBJECT)):
             uuid_b = r.data[r.take(16):r.pos]
-            (existence,) = r.unpack(_F32, 4)
+            (existence,) = r.unpack(F32, 4)
             classes = []
             for _ in range(r.count(8)):
                 (label,) = r.unpack(_U8, 1)
-                (prob,) = r.unpack(_F32, 4)
+                (prob,) = r.unpack(F32, 4)
                 classes.append((int(label), float(prob)))
             start = r.take(_F64_127.size, 8)
             kin = r.data[start:r.pos]
@@ -91,14 +50,14 @@ def decode_tracked_objects_cdr(data: bytes, fixed_frame: str,
             fp_start = r.take(12 * k, 4) if k else r.pos
             footprint = r.data[fp_start:fp_start + 12 * k]
             dims = r.unpack(_D3, 8)
-            pts = [_XYZ(*xyz) for xyz in struct.iter_unpack("<3f", footprint)]
-            shape = _ShapeView(shape_type, _Polygon(pts), _XYZ(*dims))
+            pts = [XYZ(*xyz) for xyz in struct.iter_unpack("<3f", footprint)]
+            shape = _ShapeView(shape_type, _Polygon(pts), XYZ(*dims))
             carried = CarriedObject(uuid_b, float(existence), tuple(classes), kin, int(shape_type), footprint,
                                     tuple(float(d) for d in dims), r.data[flags], bool(r.data[flags + 1]))
-            views.append((uuid_b.hex(), _PoseView(_XYZ(*v[0:3]), _Quat(*v[3:7])), _XYZ(*v[43:46]), v[49], shape,
+            views.append((uuid_b.hex(), PoseView(XYZ(*v[0:3]), Quat(*v[3:7])), XYZ(*v[43:46]), v[49], shape,
                           [_Class(l, p) for l, p in classes], carried))
     except (ValueError, UnicodeDecodeError, struct.error) as exc:
         res = TrackedDecodeResult()
         res.drop("bad_cdr", f"TrackedObjects bytes not decodable: {exc}")
         return res
-    return decode_views(views, frame, _Stamp(sec, nanosec), fixed_frame, default_stamp)
+    return decode_views(views, frame, Stamp(sec, nanosec), fixed_frame, default_stamp)

@@ -21,27 +21,16 @@ import collections
 import struct
 from typing import Optional
 
-from .autoware_cdr import CdrReader
+from .cdr_reader import TIME, XYZ, CdrReader, PoseView, Quat, Stamp
 from .objects import DecodeResult, decode_marker_objects
 
-_Stamp = collections.namedtuple("_Stamp", "sec nanosec")
 _Header = collections.namedtuple("_Header", "stamp frame_id")
-_XYZ = collections.namedtuple("_XYZ", "x y z")
-_Quat = collections.namedtuple("_Quat", "x y z w")
-_Pose = collections.namedtuple("_Pose", "position orientation")
 _MarkerView = collections.namedtuple("_MarkerView", "header ns id type action pose scale")
 _ArrayView = collections.namedtuple("_ArrayView", "markers")
 
-_TIME = struct.Struct("<iI")
 _ID_TYPE_ACTION = struct.Struct("<3i")
 _POSE_SCALE = struct.Struct("<10d")
 _MIN_MARKER = 8 + 4 + 4 + 12 + 80 + 16 + 8 + 1  # bytes of a marker before its first sequence
-
-
-def _string(r: CdrReader) -> str:
-    n = r.count(1)
-    start = r.take(n)
-    return r.data[start:start + n - 1].decode("utf-8") if n else ""
 
 
 def _skip_sequence(r: CdrReader, item_size: int, align: int) -> None:
@@ -51,9 +40,9 @@ def _skip_sequence(r: CdrReader, item_size: int, align: int) -> None:
 
 
 def _marker(r: CdrReader) -> _MarkerView:
-    sec, nanosec = r.unpack(_TIME, 4)
-    header = _Header(_Stamp(sec, nanosec), _string(r))
-    ns = _string(r)
+    sec, nanosec = r.unpack(TIME, 4)
+    header = _Header(Stamp(sec, nanosec), r.string())
+    ns = r.string()
     mid, mtype, action = r.unpack(_ID_TYPE_ACTION, 4)
     v = r.unpack(_POSE_SCALE, 8)
     r.take(16, 4)          # color
@@ -61,18 +50,18 @@ def _marker(r: CdrReader) -> _MarkerView:
     r.take(1)              # frame_locked
     _skip_sequence(r, 24, 8)   # points
     _skip_sequence(r, 16, 4)   # colors
-    _string(r)             # texture_resource
+    r.string()             # texture_resource
     r.take(8, 4)           # texture.header.stamp
-    _string(r)             # texture.header.frame_id
-    _string(r)             # texture.format
+    r.string()             # texture.header.frame_id
+    r.string()             # texture.format
     _skip_sequence(r, 1, 1)    # texture.data
     _skip_sequence(r, 8, 4)    # uv_coordinates
-    _string(r)             # text
-    _string(r)             # mesh_resource
-    _string(r)             # mesh_file.filename
+    r.string()             # text
+    r.string()             # mesh_resource
+    r.string()             # mesh_file.filename
     _skip_sequence(r, 1, 1)    # mesh_file.data
     r.take(1)              # mesh_use_embedded_materials
-    return _MarkerView(header, ns, mid, mtype, action, _Pose(_XYZ(*v[0:3]), _Quat(*v[3:7])), _XYZ(*v[7:10]))
+    return _MarkerView(header, ns, mid, mtype, action, PoseView(XYZ(*v[0:3]), Quat(*v[3:7])), XYZ(*v[7:10]))
 
 
 def decode_marker_objects_cdr(data: bytes, fixed_frame: str, default_stamp: Optional[float] = None) -> DecodeResult:

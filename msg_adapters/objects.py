@@ -56,6 +56,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from tgn_ros.types import LightObservation, ObjectObservation, TrackEnd
 
+from .cdr_reader import header_stamp_ns
 from .stamps import (from_time, is_zero_time, quaternion_norm, quaternion_to_yaw, time_to_ns, to_time,
                      yaw_to_quaternion)
 
@@ -159,18 +160,14 @@ def marker_array_length(data: bytes) -> int:
 
 def cdr_objects_stamp_ns(data: bytes, autoware: bool = False) -> Optional[int]:
     """Header stamp (ns) of a CDR-serialized objects message without deserializing it: a
-    ``MarkerArray``'s first marker (None for an empty array), or with ``autoware`` the header of
-    a ``TrackedObjects``. Both headers start with ``builtin_interfaces/Time`` (``int32`` sec,
-    ``uint32`` nanosec), 4-byte aligned right after the encapsulation header (autoware) or the
-    ``uint32`` marker count (markers). Raises ``ValueError`` for data too short or not plain CDR.
-    """
-    if not autoware and marker_array_length(data) == 0:
+    ``MarkerArray``'s first marker (None for an empty array; its header follows the ``uint32``
+    marker count), or with ``autoware`` the header of a ``TrackedObjects``. Raises
+    ``ValueError`` for data too short or not little-endian plain CDR."""
+    if autoware:
+        return header_stamp_ns(data)
+    if marker_array_length(data) == 0:
         return None
-    at = 4 if autoware else 8
-    if len(data) < at + 8 or data[0] != 0 or data[1] not in (0, 1):
-        raise ValueError(f"not a CDR-serialized objects message ({len(data)} bytes)")
-    sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, at)
-    return int(sec) * 1_000_000_000 + int(nanosec)
+    return header_stamp_ns(data[:4] + data[8:16])  # the encapsulation header, then the first marker's stamp
 
 
 def object_count(msg) -> int:

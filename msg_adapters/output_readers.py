@@ -1,7 +1,5 @@
 """Reading the node's outputs the way a latency probe needs them (``tgn bench-latency``).
 
-* ``header_stamp_ns(data)``: the header stamp of a CDR-serialized message whose first field is
-  a ``std_msgs/Header`` (every output of ``tgn_node``), without deserializing the rest.
 * ``predicted_object_positions(data, limit)``: track UUID (32 hex digits) and map position of the
   first ``limit`` objects of a CDR-serialized Autoware ``PredictedObjects`` (the node's
   ``~/output/objects``; their ``initial_pose_with_covariance`` is the pose of the newest input
@@ -9,7 +7,8 @@
 * ``diagnostic_values(msg, name)``: (header stamp ns, level, message, key -> value) of the
   status ``name`` in a ``DiagnosticArray`` message, None when it has no such status.
 
-The byte readers raise ``ValueError`` on bytes that are not well-formed (little-endian plain CDR
+The header stamp of every output comes from ``msg_adapters.cdr_reader.header_stamp_ns``. The byte
+readers raise ``ValueError`` on bytes that are not well-formed (little-endian plain CDR
 only, as rclpy writes on x86 / ARM).
 """
 from __future__ import annotations
@@ -17,10 +16,8 @@ from __future__ import annotations
 import struct
 from typing import Dict, List, Optional, Tuple
 
-from .autoware_cdr import CdrReader
+from .cdr_reader import F32, TIME, CdrReader
 
-_TIME = struct.Struct("<iI")
-_F32 = struct.Struct("<f")
 _XY = struct.Struct("<2d")
 # PredictedObject, after the classifications: initial pose (7 doubles) + covariance (36), then the
 # twist and the acceleration (6 doubles + 36 covariance each)
@@ -28,26 +25,19 @@ _POSE_COV_BYTES = (7 + 36) * 8
 _TWIST_COV_BYTES = (6 + 36) * 8
 
 
-def header_stamp_ns(data: bytes) -> int:
-    """Header stamp (ns) of a serialized message that starts with a ``std_msgs/Header``."""
-    r = CdrReader(bytes(data[:12]))
-    sec, nanosec = r.unpack(_TIME, 4)
-    return int(sec) * 1_000_000_000 + int(nanosec)
-
-
 def predicted_object_positions(data: bytes, limit: int) -> List[Tuple[str, float, float]]:
     """(UUID hex, x, y) of the first ``limit`` objects of a serialized ``PredictedObjects``."""
     r = CdrReader(bytes(data))
-    r.unpack(_TIME, 4)               # header stamp
+    r.unpack(TIME, 4)               # header stamp
     r.take(r.count(1))               # header frame_id (length includes the NUL)
     out: List[Tuple[str, float, float]] = []
     n = r.count(16)
     for _ in range(min(n, int(limit))):
         uuid_b = r.data[r.take(16):r.pos]
-        r.unpack(_F32, 4)            # existence_probability
+        r.unpack(F32, 4)            # existence_probability
         for _ in range(r.count(8)):  # classification: uint8 label, float32 probability
             r.take(1)
-            r.unpack(_F32, 4)
+            r.unpack(F32, 4)
         pose = r.take(_POSE_COV_BYTES, 8)
         x, y = _XY.unpack_from(r.data, pose)
         out.append((uuid_b.hex(), float(x), float(y)))
@@ -56,8 +46,8 @@ def predicted_object_positions(data: bytes, limit: int) -> List[Tuple[str, float
             k = r.count(56)
             if k:
                 r.take(56 * k, 8)         # path: Pose[]
-            r.unpack(_TIME, 4)            # time_step
-            r.unpack(_F32, 4)             # confidence
+            r.unpack(TIME, 4)            # time_step
+            r.unpack(F32, 4)             # confidence
         r.take(1)                         # shape.type
         k = r.count(12)
         if k:

@@ -338,7 +338,8 @@ def test_malformed_cdr_is_dropped_not_raised():
 
 # ------------------------------------------------------------------------------ reading the outputs back
 def test_output_readers_give_stamp_and_object_positions_of_serialized_outputs():
-    from msg_adapters.output_readers import header_stamp_ns, predicted_object_positions
+    from msg_adapters.cdr_reader import header_stamp_ns
+    from msg_adapters.output_readers import predicted_object_positions
 
     objects = _objects_for(["7", "8", "9"])   # with a polygon footprint and two classifications
     ids = list(objects)[:2] + ["obs", "no_tracked_object"]

@@ -361,7 +361,8 @@ def test_markers():
 
 
 def test_diagnostic_values_read_one_status_of_an_array():
-    from msg_adapters.output_readers import diagnostic_values, header_stamp_ns
+    from msg_adapters.cdr_reader import header_stamp_ns
+    from msg_adapters.output_readers import diagnostic_values
 
     msg = encode_diagnostics("tgn_node: prediction", 1, "cycle took 600 ms", {"time.total": 0.6, "cycles": 3},
                              12.25)

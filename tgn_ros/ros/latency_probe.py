@@ -70,7 +70,8 @@ from msg_adapters.autoware import track_uuid
 from msg_adapters.input_cdr import serialize_marker_objects
 from msg_adapters.lights import encode_marker_lights
 from msg_adapters.node_types import DiagnosticArray, MarkerArray, MultiDOFJointTrajectory, PredictedObjects
-from msg_adapters.output_readers import diagnostic_values, header_stamp_ns, predicted_object_positions
+from msg_adapters.cdr_reader import header_stamp_ns
+from msg_adapters.output_readers import diagnostic_values, predicted_object_positions
 from msg_adapters.outputs import serialize
 from msg_adapters.stamps import seconds_to_ns
 

@@ -1,9 +1,10 @@
-"""MarkerArray objects straight from CDR bytes (``decode_marker_objects_cdr``).
+"""MarkerArray objects and light states straight from CDR bytes (``decode_marker_objects_cdr``,
+``decode_marker_lights_cdr``).
 
-The fields ``objects.decode_marker_objects`` reads (header, ns, id, type, action, pose, scale) are
-unpacked with ``struct`` into light views; the other ``visualization_msgs/Marker`` fields are
-skipped by their lengths. ``decode_marker_objects`` then gives the same ``DecodeResult`` as for a
-deserialised message. Deserialising and decoding took 9.0 / 62.7 ms for 64 / 512 markers on the
+The fields ``objects.decode_marker_objects`` and ``lights.decode_marker_lights`` read (header, ns,
+id, type, action, pose, scale, text) are unpacked with ``struct`` into light views; the other
+``visualization_msgs/Marker`` fields are skipped by their lengths. The message decoders then give
+the same ``DecodeResult`` as for a deserialised message. Deserialising and decoding took 9.0 / 62.7 ms for 64 / 512 markers on the
 2-core machine; this took 2.4 / 18.5 ms. rclpy's conversion to message objects holds the interpreter
 lock while it builds every field. Bytes that do not parse are one counted ``bad_cdr`` drop.
 
@@ -19,13 +20,14 @@ from __future__ import annotations
 
 import collections
 import struct
-from typing import Optional
+from typing import Optional, Set
 
 from .cdr_reader import TIME, XYZ, CdrReader, PoseView, Quat, Stamp
+from .lights import decode_marker_lights
 from .objects import DecodeResult, decode_marker_objects
 
 _Header = collections.namedtuple("_Header", "stamp frame_id")
-_MarkerView = collections.namedtuple("_MarkerView", "header ns id type action pose scale")
+_MarkerView = collections.namedtuple("_MarkerView", "header ns id type action pose scale text")
 _ArrayView = collections.namedtuple("_ArrayView", "markers")
 
 _ID_TYPE_ACTION = struct.Struct("<3i")
@@ -56,12 +58,19 @@ def _marker(r: CdrReader) -> _MarkerView:
     r.string()             # texture.format
     _skip_sequence(r, 1, 1)    # texture.data
     _skip_sequence(r, 8, 4)    # uv_coordinates
-    r.string()             # text
+    text = r.string()
     r.string()             # mesh_resource
     r.string()             # mesh_file.filename
     _skip_sequence(r, 1, 1)    # mesh_file.data
     r.take(1)              # mesh_use_embedded_materials
-    return _MarkerView(header, ns, mid, mtype, action, PoseView(XYZ(*v[0:3]), Quat(*v[3:7])), XYZ(*v[7:10]))
+    return _MarkerView(header, ns, mid, mtype, action, PoseView(XYZ(*v[0:3]), Quat(*v[3:7])), XYZ(*v[7:10]), text)
+
+
+def _markers(data: bytes) -> _ArrayView:
+    """The markers of serialized ``MarkerArray`` bytes (ValueError / UnicodeDecodeError /
+    struct.error when they do not parse)."""
+    r = CdrReader(bytes(data))
+    return _ArrayView([_marker(r) for _ in range(r.count(_MIN_MARKER))])
 
 
 def decode_marker_objects_cdr(data: bytes, fixed_frame: str, default_stamp: Optional[float] = None) -> DecodeResult:
@@ -69,10 +78,24 @@ def decode_marker_objects_cdr(data: bytes, fixed_frame: str, default_stamp: Opti
     as ``decode_marker_objects`` of the deserialised message; bytes that are not a well-formed
     MarkerArray drop the message (``bad_cdr``)."""
     try:
-        r = CdrReader(bytes(data))
-        markers = [_marker(r) for _ in range(r.count(_MIN_MARKER))]
+        markers = _markers(data)
     except (ValueError, UnicodeDecodeError, struct.error) as exc:
-        res = DecodeResult()
-        res.drop("bad_cdr", f"MarkerArray bytes not decodable: {exc}")
-        return res
-    return decode_marker_objects(_ArrayView(markers), fixed_frame, default_stamp)
+        return _bad_cdr(exc)
+    return decode_marker_objects(markers, fixed_frame, default_stamp)
+
+
+def decode_marker_lights_cdr(data: bytes, known_light_ids: Set[int],
+                             default_stamp: Optional[float] = None) -> DecodeResult:
+    """Serialized light-state ``MarkerArray`` -> the same result as ``decode_marker_lights`` of
+    the deserialised message; bytes that do not parse drop the message (``bad_cdr``)."""
+    try:
+        markers = _markers(data)
+    except (ValueError, UnicodeDecodeError, struct.error) as exc:
+        return _bad_cdr(exc)
+    return decode_marker_lights(markers, known_light_ids, default_stamp)
+
+
+def _bad_cdr(exc: Exception) -> DecodeResult:
+    res = DecodeResult()
+    res.drop("bad_cdr", f"MarkerArray bytes not decodable: {exc}")
+    return res

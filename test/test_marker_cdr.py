@@ -12,9 +12,10 @@ from sensor_msgs.msg import CompressedImage
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray, MeshFile, UVCoordinate
 
-from msg_adapters.marker_cdr import decode_marker_objects_cdr
+from msg_adapters.lights import decode_marker_lights, encode_marker_lights
+from msg_adapters.marker_cdr import decode_marker_lights_cdr, decode_marker_objects_cdr
 from msg_adapters.objects import decode_marker_objects, encode_marker_objects
-from tgn_ros.types import ObjectObservation
+from tgn_ros.types import LightState, ObjectObservation
 
 
 def _varied() -> MarkerArray:
@@ -51,6 +52,18 @@ def test_cdr_decode_gives_the_message_decoders_result():
         assert got.items == ref.items and got.drops == ref.drops and got.warnings == ref.warnings
         assert got.stamp_ns == ref.stamp_ns
     assert decode_marker_objects_cdr(serialize_message(_varied()), "odom").drops["wrong_frame"] == 6
+
+
+def test_cdr_light_decode_gives_the_message_decoders_result():
+    msg = encode_marker_lights({1: LightState.RED, 2: LightState.GREEN, 5: LightState.YELLOW}, 4.0, "map")
+    msg.markers[1].text = "PURPLE"                  # dropped: bad_light_text
+    msg.markers.append(Marker(id=9, text="RED"))    # dropped: unknown_light_id
+    msg.markers.append(Marker(id=1, action=Marker.DELETE))
+    for m in (msg, MarkerArray()):
+        ref = decode_marker_lights(m, {1, 2, 3, 5}, default_stamp=2.0)
+        got = decode_marker_lights_cdr(serialize_message(m), {1, 2, 3, 5}, default_stamp=2.0)
+        assert got.items == ref.items and got.drops == ref.drops and got.warnings == ref.warnings
+    assert decode_marker_lights_cdr(b"\x00\x01\x00", {1}).drops == {"bad_cdr": 1}
 
 
 def test_bytes_that_do_not_parse_are_one_bad_cdr_drop():

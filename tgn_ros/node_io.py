@@ -12,7 +12,7 @@ from msg_adapters.autoware import decode_tracked_objects, decode_traffic_light_g
 from msg_adapters.autoware_cdr import decode_tracked_objects_cdr
 from msg_adapters.autoware_outputs import encode_predicted_objects, serialize_predicted_objects
 from msg_adapters.lights import decode_marker_lights
-from msg_adapters.marker_cdr import decode_marker_objects_cdr
+from msg_adapters.marker_cdr import decode_marker_lights_cdr, decode_marker_objects_cdr
 from msg_adapters.objects import decode_marker_objects, decode_odometry
 from msg_adapters.outputs import encode_interactions, encode_light_states, encode_markers, encode_trajectories
 
@@ -33,11 +33,12 @@ def decode_objects(msg, objects_type: str, fixed_frame: str, now: float):
 
 
 def decode_lights(msg, lights_type: str, light_ids: Iterable[int], min_confidence: float, now: float):
-    """A traffic-lights message (``lights_type`` markers / autoware) -> the decoder's result
-    (``lights``, ``drops``, ``warnings``) for the map's ``light_ids``."""
+    """A traffic-lights message (``lights_type`` markers (message or CDR bytes) / autoware) -> the
+    decoder's result (``lights``, ``drops``, ``warnings``) for the map's ``light_ids``."""
     if lights_type == "autoware":
         return decode_traffic_light_groups(msg, light_ids, min_confidence, default_stamp=now)
-    return decode_marker_lights(msg, light_ids, default_stamp=now)
+    decode = decode_marker_lights_cdr if isinstance(msg, bytes) else decode_marker_lights
+    return decode(msg, light_ids, default_stamp=now)
 
 
 def stamp_lag(now: float, res) -> Optional[float]:

@@ -9,8 +9,8 @@ it uses the attributes ``TgnNode._setup`` creates (``params``, ``predictor``, ``
 Inputs are decoded by ``msg_adapters`` (through ``tgn_ros.node_io``) into the ``Predictor``'s
 buffers under ``_lock``.  MarkerArray inputs arrive as CDR bytes: their entry count is read
 before they are decoded, so a message with more than ``max_objects_per_message`` entries is
-rejected whole (``<kind>.message_too_large``); objects MarkerArrays are then decoded from the
-bytes (``msg_adapters.marker_cdr``), lights MarkerArrays deserialized.
+rejected whole (``<kind>.message_too_large``); they are then decoded from the bytes
+(``msg_adapters.marker_cdr``).
 
 Load shedding: objects messages that arrive as CDR bytes (MarkerArray, Autoware TrackedObjects)
 are thinned out when the node falls behind. When the callback of one runs while newer ones
@@ -36,10 +36,8 @@ from typing import List, Optional
 
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.qos import QoSProfile, qos_policy_name_from_kind
-from rclpy.serialization import deserialize_message
 
 from msg_adapters.autoware_outputs import remember_objects
-from msg_adapters.node_types import MarkerArray
 from msg_adapters.objects import cdr_objects_stamp_ns, marker_array_length, object_count
 from msg_adapters.stamps import ns_to_seconds
 
@@ -213,15 +211,14 @@ class InputCallbacks:
             self.on_objects(item)  # decoded from the bytes (msg_adapters.marker_cdr)
 
     def _on_lights_raw(self, data: bytes) -> None:
-        """Raw (CDR) subscription callback of ``~/input/traffic_lights``."""
+        """Raw (CDR) subscription callback of a MarkerArray ``~/input/traffic_lights``."""
         try:
             if self._reject_large("lights", marker_array_length(data)):
                 return
-            msg = deserialize_message(data, MarkerArray)
         except Exception as exc:
             self._input_error("lights", exc)
             return
-        self.on_traffic_lights(msg)
+        self.on_traffic_lights(data)  # decoded from the bytes (msg_adapters.marker_cdr)
 
     def on_objects(self, msg) -> None:
         """Subscription callback of ``~/input/objects`` (MarkerArray, Odometry, TrackedObjects, or the CDR
@@ -248,9 +245,10 @@ class InputCallbacks:
             self._input_error("objects", exc)
 
     def on_traffic_lights(self, msg) -> None:
-        """Subscription callback of ``~/input/traffic_lights`` (MarkerArray or TrafficLightGroupArray)."""
+        """Subscription callback of ``~/input/traffic_lights`` (MarkerArray, its CDR bytes or
+        TrafficLightGroupArray)."""
         try:
-            if self._reject_large("lights", object_count(msg)):
+            if not isinstance(msg, bytes) and self._reject_large("lights", object_count(msg)):
                 return
             now = self.now_sec()
             res = decode_lights(msg, self.lights_type, self.light_ids, float(self.params["light_min_confidence"]),

@@ -22,7 +22,9 @@ Every cycle publishes all six with the same header stamp and the ``fixed_frame``
 objects message arrives, stamped with that message's stamp, at most ``rate_hz`` per second
 (``tgn_ros.cycle_trigger``, ``tgn_ros.ros.triggered_cycles``).  Cycles run in their own mutually
 exclusive callback group; subscriptions are in another group and a lock guards the pipeline
-buffers, so a ``MultiThreadedExecutor`` is safe.
+buffers, so a multi-threaded executor is safe (spin ``GatedEventsExecutor``,
+``tgn_ros.ros.executor``, rather than rclpy's ``MultiThreadedExecutor``, which busy-waits under
+Fast DDS).
 
 Bad input is dropped and counted by reason (``/diagnostics``): by the decoders
 (``msg_adapters``), by the Predictor's buffers (plausibility bounds from the map extent and the

@@ -34,7 +34,8 @@ probe's DDS reception time minus the output's header stamp (the node clock at th
 ``cycle stamp -> received``) and minus the stamp of the newest input the cycle used (``input
 stamp -> received``); the output rate; the node's cycle time (``time.total``) and overrun counter
 from ``/diagnostics``; the first-half against the second-half p95 (pile-up); the node's CPU % and
-RSS; the objects messages the node coalesced (``objects.coalesced``).  Goals (PASS / MISS), per
+RSS; the objects messages the node skipped unread behind newer ones (``objects.stale`` +
+``objects.coalesced``).  Goals (PASS / MISS), per
 trigger: 64 vehicles p95 <= 60 ms on both loads; 512 vehicles output rate >= 1.5 Hz, every
 overrun counted, no pile-up.  The report (Markdown, with the machine load from
 ``os.getloadavg`` at the start and the end) is printed and written to ``--report``.

@@ -69,7 +69,7 @@ class RunStats:
     actors: float = float("nan")     # median actors per cycle
     frames: int = 0                  # input frames published in the window
     frames_received: int = 0         # increase of the node's objects.messages counter
-    coalesced: int = 0               # increase of the node's objects.coalesced counter
+    coalesced: int = 0               # increase of the node's objects.coalesced + objects.stale counters
     publish_lag: List[float] = field(default_factory=list)  # ms: publish call - stamp
     node_cpu_pct: float = float("nan")
     node_rss_mib: float = float("nan")  # the most over the window
@@ -145,7 +145,7 @@ def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence
         st.overruns_counted = _counter(last, "cycle_overruns") - _counter(first, "cycle_overruns")
         st.cycles_counted = _counter(last, "cycles") - _counter(first, "cycles")
         st.frames_received = _counter(last, "objects.messages") - _counter(first, "objects.messages")
-        st.coalesced = _counter(last, "objects.coalesced") - _counter(first, "objects.coalesced")
+        st.coalesced = sum(_counter(last, k) - _counter(first, k) for k in ("objects.coalesced", "objects.stale"))
         st.actors = float(np.median([_counter(d["values"], "actors") for d in inside]))
         if math.isfinite(st.period_s) and st.period_s > 0:
             st.ticks = int(round((end - start) / NS / st.period_s))
@@ -260,8 +260,8 @@ def report(stats: Sequence[RunStats], meta: Dict[str, str], input_period_ms: flo
     lines += ["", "Pile-up and inputs: p95 (ms) over the first and the second half of the window; `behind` = "
               "input frames published before a cycle started that it did not have yet (mean / max); "
               "`frames` = input frames published in the node's counter window / received by the node "
-              "(`objects.messages`) / of those coalesced, skipped unread because a newer one waited "
-              "(`objects.coalesced`); `publish lag` = the probe's publish call minus the frame's stamp (ms, "
+              "(`objects.messages`) / of those skipped unread because newer ones waited "
+              "(`objects.stale` + `objects.coalesced`); `publish lag` = the probe's publish call minus the frame's stamp (ms, "
               "p95 / max); `ticks` = node timer periods in the window; `unidentified` = outputs whose input "
               "frame was not found (no objects in them, or only vehicles standing still); `DDS` = reception "
               "minus the node's DDS send (`source_timestamp`), ms p50 / p95.", "",

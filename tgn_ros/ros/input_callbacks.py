@@ -199,26 +199,26 @@ class InputCallbacks:
         for item in self._take_objects(data):
             self.on_objects(item)
 
+    def _size_ok(self, kind: str, data: bytes) -> bool:
+        """False (counted and logged) for MarkerArray bytes with too many entries or not CDR."""
+        try:
+            return not self._reject_large(kind, marker_array_length(data))
+        except Exception as exc:
+            self._input_error(kind, exc)
+            return False
+
     def _on_objects_raw(self, data: bytes) -> None:
-        """Raw (CDR) subscription callback of a MarkerArray ``~/input/objects``."""
+        """Raw (CDR) subscription callback of a MarkerArray ``~/input/objects`` (decoded from the
+        bytes, ``msg_adapters.marker_cdr``)."""
         for item in self._take_objects(data):
-            try:
-                if self._reject_large("objects", marker_array_length(item)):
-                    continue
-            except Exception as exc:
-                self._input_error("objects", exc)
-                continue
-            self.on_objects(item)  # decoded from the bytes (msg_adapters.marker_cdr)
+            if self._size_ok("objects", item):
+                self.on_objects(item)
 
     def _on_lights_raw(self, data: bytes) -> None:
-        """Raw (CDR) subscription callback of a MarkerArray ``~/input/traffic_lights``."""
-        try:
-            if self._reject_large("lights", marker_array_length(data)):
-                return
-        except Exception as exc:
-            self._input_error("lights", exc)
-            return
-        self.on_traffic_lights(data)  # decoded from the bytes (msg_adapters.marker_cdr)
+        """Raw (CDR) subscription callback of a MarkerArray ``~/input/traffic_lights`` (decoded
+        from the bytes)."""
+        if self._size_ok("lights", data):
+            self.on_traffic_lights(data)
 
     def on_objects(self, msg) -> None:
         """Subscription callback of ``~/input/objects`` (MarkerArray, Odometry, TrackedObjects, or the CDR

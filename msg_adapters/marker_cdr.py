@@ -4,9 +4,9 @@
 The fields ``objects.decode_marker_objects`` and ``lights.decode_marker_lights`` read (header, ns,
 id, type, action, pose, scale, text) are unpacked with ``struct`` into light views; the other
 ``visualization_msgs/Marker`` fields are skipped by their lengths. The message decoders then give
-the same ``DecodeResult`` as for a deserialised message. Deserialising and decoding took 9.0 / 62.7 ms for 64 / 512 markers on the
-2-core machine; this took 2.4 / 18.5 ms. rclpy's conversion to message objects holds the interpreter
-lock while it builds every field. Bytes that do not parse are one counted ``bad_cdr`` drop.
+the same ``DecodeResult`` as for a deserialised message, without rclpy building a message object
+for every field under the interpreter lock. Bytes that do not parse are one counted ``bad_cdr``
+drop.
 
 Wire layout of one Marker (Jazzy, XCDR1, alignment relative to the byte after the 4-byte
 encapsulation header): Header (int32 sec, uint32 nanosec, string frame_id), string ns, int32 id,

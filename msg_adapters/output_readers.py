@@ -28,13 +28,13 @@ _TWIST_COV_BYTES = (6 + 36) * 8
 def predicted_object_positions(data: bytes, limit: int) -> List[Tuple[str, float, float]]:
     """(UUID hex, x, y) of the first ``limit`` objects of a serialized ``PredictedObjects``."""
     r = CdrReader(bytes(data))
-    r.unpack(TIME, 4)               # header stamp
+    r.unpack(TIME, 4)                # header stamp
     r.take(r.count(1))               # header frame_id (length includes the NUL)
     out: List[Tuple[str, float, float]] = []
     n = r.count(16)
     for _ in range(min(n, int(limit))):
         uuid_b = r.data[r.take(16):r.pos]
-        r.unpack(F32, 4)            # existence_probability
+        r.unpack(F32, 4)             # existence_probability
         for _ in range(r.count(8)):  # classification: uint8 label, float32 probability
             r.take(1)
             r.unpack(F32, 4)
@@ -46,8 +46,8 @@ def predicted_object_positions(data: bytes, limit: int) -> List[Tuple[str, float
             k = r.count(56)
             if k:
                 r.take(56 * k, 8)         # path: Pose[]
-            r.unpack(TIME, 4)            # time_step
-            r.unpack(F32, 4)             # confidence
+            r.unpack(TIME, 4)             # time_step
+            r.unpack(F32, 4)              # confidence
         r.take(1)                         # shape.type
         k = r.count(12)
         if k:

@@ -69,7 +69,7 @@ class RunStats:
     actors: float = float("nan")     # median actors per cycle
     frames: int = 0                  # input frames published in the window
     frames_received: int = 0         # increase of the node's objects.messages counter
-    coalesced: int = 0               # increase of the node's objects.coalesced + objects.stale counters
+    skipped: int = 0                 # increase of the node's objects.coalesced + objects.stale counters
     publish_lag: List[float] = field(default_factory=list)  # ms: publish call - stamp
     node_cpu_pct: float = float("nan")
     node_rss_mib: float = float("nan")  # the most over the window
@@ -145,7 +145,7 @@ def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence
         st.overruns_counted = _counter(last, "cycle_overruns") - _counter(first, "cycle_overruns")
         st.cycles_counted = _counter(last, "cycles") - _counter(first, "cycles")
         st.frames_received = _counter(last, "objects.messages") - _counter(first, "objects.messages")
-        st.coalesced = sum(_counter(last, k) - _counter(first, k) for k in ("objects.coalesced", "objects.stale"))
+        st.skipped = sum(_counter(last, k) - _counter(first, k) for k in ("objects.coalesced", "objects.stale"))
         st.actors = float(np.median([_counter(d["values"], "actors") for d in inside]))
         if math.isfinite(st.period_s) and st.period_s > 0:
             st.ticks = int(round((end - start) / NS / st.period_s))
@@ -274,7 +274,7 @@ def report(stats: Sequence[RunStats], meta: Dict[str, str], input_period_ms: flo
         behind = f"{np.mean(st.behind):.2f} / {max(st.behind)}" if st.behind else "n/a"
         lines.append(f"| {st.vehicles} | {st.load} | {st.trigger} | {_f(st.actors, 0)} | {_f(st.halves_input[0])} -> "
                      f"{_f(st.halves_input[1])} | {_f(st.halves_cycle[0])} -> {_f(st.halves_cycle[1])} | {behind} | "
-                     f"{st.frames} / {st.frames_received} / {st.coalesced} | {st.outputs} / {st.ticks} | "
+                     f"{st.frames} / {st.frames_received} / {st.skipped} | {st.outputs} / {st.ticks} | "
                      f"{st.outputs - st.identified} | {_f(st.pct('transport', 50), 2)} / "
                      f"{_f(st.pct('transport', 95), 2)} | {_f(st.pct('publish_lag', 95))} / "
                      f"{_f(st.pct('publish_lag', 100))} | {_f(st.probe_cpu_pct, 0)} |")

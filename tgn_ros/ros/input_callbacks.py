@@ -166,11 +166,12 @@ class InputCallbacks:
         else:
             stamps = [self._raw_objects_stamp_ns(m) for m in msgs]
             newest = max((t for t in stamps if t is not None), default=None)
-            keep = [m for m, t in zip(msgs, stamps) if t is None or newest - t <= window_ns]
-            reason = "stale"
             now_ns = int(self.get_clock().now().nanoseconds)
-            for t in stamps:  # a skipped message's clock skew counts as a decoded one's would
-                if t is not None and newest - t > window_ns:
+            keep, reason = [], "stale"
+            for m, t in zip(msgs, stamps):
+                if t is None or newest - t <= window_ns:
+                    keep.append(m)
+                else:  # stale: its clock skew counts as a decoded one's would
                     self._note_lag("objects", (now_ns - t) / 1e9)
         skipped = len(msgs) - len(keep)
         if skipped:

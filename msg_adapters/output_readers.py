@@ -1,4 +1,4 @@
-"""Reading the node's outputs the way a latency probe needs them (``tgn bench-latency``).
+"""Reading the node's outputs the way the probes need them (``tgn bench-latency``, ``tgn bench-input-limit``).
 
 * ``predicted_object_positions(data, limit)``: track UUID (32 hex digits) and map position of the
   first ``limit`` objects of a CDR-serialized Autoware ``PredictedObjects`` (the node's
@@ -6,6 +6,11 @@
   observation of that track the node had when the cycle built its graph).
 * ``diagnostic_values(msg, name)``: (header stamp ns, level, message, key -> value) of the
   status ``name`` in a ``DiagnosticArray`` message, None when it has no such status.
+* ``trajectory_ids_finite(data)``: the actor ids of a CDR-serialized ``MultiDOFJointTrajectory``
+  (the node's ``~/output/trajectories``) and whether every translation and velocity is finite.
+* ``diagnostic_numbers_finite(data)``: whether every value of a CDR-serialized
+  ``DiagnosticArray`` that reads as a number is finite (``~/output/interactions`` and
+  ``~/output/traffic_lights`` carry the probabilities as text).
 
 The header stamp of every output comes from ``msg_adapters.cdr_reader.header_stamp_ns``. The byte
 readers raise ``ValueError`` on bytes that are not well-formed (little-endian plain CDR
@@ -13,8 +18,13 @@ only, as rclpy writes on x86 / ARM).
 """
 from __future__ import annotations
 
+import math
 import struct
 from typing import Dict, List, Optional, Tuple
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.serialization import deserialize_message
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from .cdr_reader import F32, TIME, CdrReader
 
@@ -65,3 +75,28 @@ def diagnostic_values(msg, name: str) -> Optional[Tuple[int, int, str, Dict[str,
             stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
             return stamp, int(level), str(st.message), {kv.key: kv.value for kv in st.values}
     return None
+
+
+def trajectory_ids_finite(data: bytes) -> Tuple[List[str], bool]:
+    """(joint names, every translation and velocity finite) of a serialized ``MultiDOFJointTrajectory``."""
+    msg = deserialize_message(bytes(data), MultiDOFJointTrajectory)
+    finite = all(math.isfinite(v) for pt in msg.points for tf in pt.transforms
+                 for v in (tf.translation.x, tf.translation.y, tf.translation.z))
+    finite = finite and all(math.isfinite(v) for pt in msg.points for tw in pt.velocities
+                            for v in (tw.linear.x, tw.linear.y, tw.linear.z))
+    return list(msg.joint_names), finite
+
+
+def diagnostic_numbers_finite(data: bytes) -> bool:
+    """Every value of every status of a serialized ``DiagnosticArray`` that reads as a number
+    (``float()``, which reads "nan" and "inf" too) is finite."""
+    msg = deserialize_message(bytes(data), DiagnosticArray)
+    for st in msg.status:
+        for kv in st.values:
+            try:
+                v = float(kv.value)
+            except ValueError:
+                continue
+            if not math.isfinite(v):
+                return False
+    return True

@@ -390,3 +390,12 @@ def test_oversized_lights_message_is_rejected_whole(feed):
     assert _n(v, "lights.message_too_large") - _n(v0, "lights.message_too_large") == 1
     assert _n(v, "lights.decode.unknown_light_id") == _n(v0, "lights.decode.unknown_light_id")  # never decoded
     _healthy(out, v)
+
+
+def test_an_implausible_lost_message_count_from_dds_counts_one():
+    from tgn_ros.ros.input_callbacks import MAX_LOST_PER_EVENT, lost_messages
+
+    assert lost_messages(3) == (3, True) and lost_messages(MAX_LOST_PER_EVENT) == (MAX_LOST_PER_EVENT, True)
+    # Fast DDS reports INT32_MAX when a fragmented BEST_EFFORT sample is lost between processes
+    for bad in (2 ** 31 - 1, 0, -5, None, "x"):
+        assert lost_messages(bad) == (1, False)

@@ -6,7 +6,8 @@ import os
 import numpy as np
 import pytest
 
-from tgn_ros.jobs.bench_input_limit import PHASES, BlockStats, bad_messages, crowd_message
+from tgn_ros.bad_input_schedule import PHASES, bad_messages, crowd_message
+from tgn_ros.jobs.bench_input_limit import BlockStats
 from tgn_ros.jobs.bench_input_limit import report as limit_report
 from tgn_ros.allocator import proc_rss_mib
 from tgn_ros.jobs.soak import Sample, proc_cpu_s, read_samples, report, rss_growth, write_input_bag
@@ -73,7 +74,8 @@ def test_limit_report_verdicts():
     ok = BlockStats(cycle_ms=[20.0] * 19 + [90.0], late_ms=[25.0] * 20, complete=[True] * 20, sent=4)
     slow = BlockStats(cycle_ms=[150.0] * 20, late_ms=[160.0] * 20, complete=[True] * 18 + [False] * 2, sent=4)
     meta = {k: "x" for k in ("command", "model", "vehicles", "crowd", "every", "block", "rounds", "warmup",
-                             "input_hz", "machine", "noise", "load_before", "load_after")}
+                             "input_hz", "threads", "node_params", "machine", "noise", "load_before",
+                             "load_after")}
     good = limit_report({"stats": {"clean": ok, "crowd": ok, "burst": ok},
                          "counters": {"objects.message_too_large": 4}}, meta)
     assert good.count("PASS") == 4 and "MISS" not in good and "objects.message_too_large 4" in good

@@ -27,7 +27,7 @@ Both ROS processes get a ``ROS_DOMAIN_ID`` of their own per run (``--domain-id``
 default derived from this process's id, in 1..99) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
 so parallel runs and other ROS graphs do not mix.  While the probe runs, this process samples the
 node's and the probe's CPU time (``/proc/<pid>/stat``) and the node's RSS (``VmRSS``) every
-``SAMPLE_S`` s.  The node is stopped with SIGINT after the probe ends.
+``node_process.TICK_S`` s.  The node is stopped with SIGINT after the probe ends.
 
 What is measured, from the probe's records (``tgn_ros.jobs.latency_report``): per output, the
 probe's DDS reception time minus the output's header stamp (the node clock at the cycle start:
@@ -45,7 +45,6 @@ Linux only (``/proc``, ``sched_setaffinity``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import signal
@@ -65,100 +64,40 @@ from .bench_node import int_list
 from .bench_node_measure import machine_noise
 from .bench_node_report import write_report
 from .latency_report import RunStats, Sample, report, run_stats
+from .node_process import node_command, ros_env, run_domain, run_node_and_probe, stop_process
 from .soak import proc_cpu_s
 
 LOADS = ("quiet", "busy")
-SAMPLE_S = 0.25
-NODE_STOP_S = 20.0
 BUSY_LOOP = "import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True:\n    pass\n"
-PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-
-def run_domain(base: int, index: int) -> int:
-    """ROS domain of run ``index``: ``base`` + index, wrapped into 1..99."""
-    return 1 + (base - 1 + index) % 99
-
-
-def _env(domain: int) -> dict:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1")
-    # the child processes import this same checkout of tgn_ros
-    env["PYTHONPATH"] = PACKAGE_ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return env
-
-
-def _stop(proc: Optional[subprocess.Popen], sig: int = signal.SIGINT, timeout: float = NODE_STOP_S) -> Optional[int]:
-    """Signal one child process and wait for it (killed when it does not exit within ``timeout``)."""
-    if proc is None:
-        return None
-    if proc.poll() is None:
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return proc.returncode
-
-
-def _tail(path: str, n: int = 1500) -> str:
-    try:
-        with open(path, encoding="utf-8", errors="replace") as f:
-            return f.read()[-n:].strip().replace("\n", " / ")
-    except OSError:
-        return ""
 
 
 def run_once(vehicles: int, load: str, trigger: str, map_path: str, model: str, args, domain: int,
              log_dir: str) -> RunStats:
     """One run (module docstring) -> its figures (``RunStats.error`` set when it failed)."""
-    env = _env(domain)
+    env = ros_env(domain)
     tag = f"{vehicles}_{load}_{trigger}"
     node_log, probe_log = os.path.join(log_dir, f"node_{tag}.log"), os.path.join(log_dir, f"probe_{tag}.log")
     result = os.path.join(log_dir, f"probe_{tag}.json")
-    node_cmd = [sys.executable, "-m", "tgn_ros.ros", "--ros-args", "-p", f"map_path:={map_path}",
-                "-p", f"cycle_trigger:={trigger}"]
-    if model:
-        node_cmd += ["-p", f"model_path:={model}"]
-    for p in args.node_param:
-        node_cmd += ["-p", p]
+    node_cmd = node_command([f"map_path:={map_path}", f"cycle_trigger:={trigger}"]
+                            + ([f"model_path:={model}"] if model else []) + list(args.node_param))
     probe_cmd = [sys.executable, "-m", "tgn_ros.ros.latency_probe", "--map", map_path, "--vehicles", str(vehicles),
                  "--seconds", str(args.seconds), "--warmup", str(args.warmup), "--input-hz", str(args.input_hz),
                  "--seed", str(args.seed), "--out", result,
                  "--plan-cache", os.path.join(os.path.dirname(map_path), f"traffic_{vehicles}.json")]
-    busy = node = probe = None
     samples: List[Sample] = []
-    error = ""
+
+    def sample(node_pid: int, probe_pid: int) -> None:
+        samples.append(Sample(time.time_ns(), proc_cpu_s(node_pid), proc_rss_mib(node_pid), proc_cpu_s(probe_pid)))
+
+    busy = None
     try:
         if load == "busy":
             busy = subprocess.Popen([sys.executable, "-c", BUSY_LOOP, str(max(os.sched_getaffinity(0)))])
-        with open(node_log, "w", encoding="utf-8") as nl, open(probe_log, "w", encoding="utf-8") as pl:
-            node = subprocess.Popen(node_cmd, env=env, stdout=nl, stderr=subprocess.STDOUT)
-            probe = subprocess.Popen(probe_cmd, env=env, stdout=pl, stderr=subprocess.STDOUT)
-            deadline = time.monotonic() + args.warmup + args.seconds + 180.0
-            while probe.poll() is None:
-                if node.poll() is not None:
-                    error = f"node exited with {node.returncode}: {_tail(node_log)}"
-                    break
-                if time.monotonic() > deadline:
-                    error = "probe did not finish in time"
-                    break
-                samples.append(Sample(time.time_ns(), proc_cpu_s(node.pid), proc_rss_mib(node.pid),
-                                      proc_cpu_s(probe.pid)))
-                time.sleep(SAMPLE_S)
+        data, error = run_node_and_probe(node_cmd, probe_cmd, env, node_log, probe_log, result,
+                                         args.warmup + args.seconds + 180.0, tick=sample)
     finally:
-        _stop(probe, signal.SIGTERM, 5.0)
-        rc_node = _stop(node)
-        _stop(busy, signal.SIGKILL, 5.0)
-    if not error and probe.returncode != 0:
-        error = f"probe exited with {probe.returncode}: {_tail(probe_log)}"
-    data = None
-    if not error:
-        with open(result, encoding="utf-8") as f:
-            data = json.load(f)
+        stop_process(busy, signal.SIGKILL, 5.0)
     st = run_stats(vehicles, load, data, samples, error, trigger=trigger)
-    if rc_node not in (0, None) and not st.error:
-        st.error = f"node exited with {rc_node} on SIGINT: {_tail(node_log)}"
     return st
 
 

@@ -81,7 +81,7 @@ class RunStats:
         return float(np.percentile(vals, q)) if len(vals) else float("nan")
 
 
-def _counter(values: Dict[str, str], key: str) -> int:
+def diag_counter(values: Dict[str, str], key: str) -> int:
     """A cumulative counter of /diagnostics (absent = 0: the node reports counters once non-zero)."""
     try:
         return int(float(values.get(key, 0)))
@@ -109,7 +109,7 @@ def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence
     outs = [o for o in probe["outputs"] if start <= o["stamp_ns"] <= end]
     st.outputs = len(outs)
     diags = probe["diagnostics"]
-    actors = {d["stamp_ns"]: _counter(d["values"], "actors") for d in diags}
+    actors = {d["stamp_ns"]: diag_counter(d["values"], "actors") for d in diags}
     st.predicting = sum(1 for o in outs if actors.get(o["stamp_ns"], 0) > 0)
     if end > start:
         st.rate_hz = st.outputs * NS / (end - start)
@@ -142,11 +142,11 @@ def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence
         st.overruns_seen = sum(1 for d in inside if float(d["values"].get("time.total", 0)) > st.period_s)
         first = before[-1]["values"] if before else {}
         last = inside[-1]["values"]
-        st.overruns_counted = _counter(last, "cycle_overruns") - _counter(first, "cycle_overruns")
-        st.cycles_counted = _counter(last, "cycles") - _counter(first, "cycles")
-        st.frames_received = _counter(last, "objects.messages") - _counter(first, "objects.messages")
-        st.skipped = sum(_counter(last, k) - _counter(first, k) for k in ("objects.coalesced", "objects.stale"))
-        st.actors = float(np.median([_counter(d["values"], "actors") for d in inside]))
+        st.overruns_counted = diag_counter(last, "cycle_overruns") - diag_counter(first, "cycle_overruns")
+        st.cycles_counted = diag_counter(last, "cycles") - diag_counter(first, "cycles")
+        st.frames_received = diag_counter(last, "objects.messages") - diag_counter(first, "objects.messages")
+        st.skipped = sum(diag_counter(last, k) - diag_counter(first, k) for k in ("objects.coalesced", "objects.stale"))
+        st.actors = float(np.median([diag_counter(d["values"], "actors") for d in inside]))
         if math.isfinite(st.period_s) and st.period_s > 0:
             st.ticks = int(round((end - start) / NS / st.period_s))
     # frames the node's counter window covers: those published between the /diagnostics of the last

@@ -32,7 +32,7 @@ counted (``<kind>.input_errors``) and logged; it never stops the node.
 """
 from __future__ import annotations
 
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.qos import QoSProfile, qos_policy_name_from_kind
@@ -44,6 +44,22 @@ from msg_adapters.stamps import ns_to_seconds
 from ..node_io import decode_lights, decode_objects, decode_warnings, stamp_lag, trigger_stamp_ns
 
 WARN_THROTTLE_S = 5.0
+# more messages lost in one DDS event than a 20 Hz input sends in 13 hours: not a count but an
+# artefact (Fast DDS reports INT32_MAX when a fragmented BEST_EFFORT sample is lost between processes)
+MAX_LOST_PER_EVENT = 1_000_000
+
+
+def lost_messages(change) -> Tuple[int, bool]:
+    """(messages counted, the reported count was plausible) for one lost-message event whose
+    ``total_count_change`` is ``change``: an implausible count (< 1 or > ``MAX_LOST_PER_EVENT``)
+    counts as one lost message."""
+    try:
+        n = int(change)
+    except (TypeError, ValueError):
+        return 1, False
+    if 1 <= n <= MAX_LOST_PER_EVENT:
+        return n, True
+    return 1, False
 
 
 class InputCallbacks:
@@ -68,10 +84,16 @@ class InputCallbacks:
     def _on_input_qos_event(self, topic: str, kind: str, info) -> None:
         name = topic.rsplit("/", 1)[-1]
         if kind == "messages_lost":
-            n = int(getattr(info, "total_count_change", 1))
+            n, plausible = lost_messages(getattr(info, "total_count_change", 1))
+            key = f"qos.{name}.messages_lost"
             with self._lock:
-                self._counts[f"qos.{name}.messages_lost"] += n
-            self.get_logger().warning(f"{topic}: {n} messages lost in DDS (total {info.total_count})",
+                self._counts[key] += n
+                total = self._counts[key]
+            what = f"{n} messages" if plausible else \
+                f"messages (DDS reported {getattr(info, 'total_count_change', '?')}: counted as 1)"
+            hint = (" (a large message over BEST_EFFORT is lost whole when one fragment is; qos_reliability: "
+                    "reliable has them resent)" if self.params["qos_reliability"] == "best_effort" else "")
+            self.get_logger().warning(f"{topic}: {what} lost in DDS (total {total}){hint}",
                                       throttle_duration_sec=WARN_THROTTLE_S)
             return
         with self._lock:

@@ -175,8 +175,9 @@ class LatencyProbe:
         self.outputs: Dict[int, Dict[str, object]] = {}   # cycle stamp ns -> record
         self.objects: Dict[int, List[Tuple[str, float, float]]] = {}
         self.diagnostics: List[Dict[str, object]] = []
-        out_qos = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
+        self.out_qos = out_qos = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
+                                            reliability=ReliabilityPolicy.RELIABLE,
+                                            durability=DurabilityPolicy.VOLATILE)
         in_qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
         base = f"/{node_name}"
         self.traj_sub = self.node.create_subscription(MultiDOFJointTrajectory, f"{base}/output/trajectories",
@@ -240,7 +241,7 @@ class LatencyProbe:
                 rclpy.shutdown(context=self.context)
 
 
-def _sleep_until(t_ns: int) -> None:
+def sleep_until(t_ns: int) -> None:
     while True:
         left = (t_ns - time.time_ns()) / NS
         if left <= 0:
@@ -268,7 +269,7 @@ def run(map_path: str, vehicles: int, seconds: float, warmup: float, input_hz: f
         next_msgs = plan.serialized(0, t0)
         for k in range(n_frames):
             stamp = t0 + k * period_ns
-            _sleep_until(stamp)
+            sleep_until(stamp)
             published = time.time_ns()
             probe.objects_pub.publish(next_msgs[0])
             probe.lights_pub.publish(next_msgs[1])

@@ -86,6 +86,19 @@ def test_without_rule_argmax_and_predictions_use_the_rule():
     assert empty.edge_labels.shape == (0,)
 
 
+def test_edge_labels_are_computed_once_and_again_for_new_inputs():
+    probs = np.array([[0.2, 0.5, 0.3], [0.1, 0.1, 0.8]])
+    pred = Predictions(0.0, "map", 0.5, ["1", "2"], np.zeros((2, 12, 2)), np.zeros((2, 12, 2)),
+                       ["1", "2"], ["2", "1"], probs, [], np.zeros((0, 3)), [])
+    first = pred.edge_labels
+    assert pred.edge_labels is first and not first.flags.writeable
+    pred.edge_probs = np.array([[0.9, 0.05, 0.05], [0.1, 0.8, 0.1]])  # a new array: labels again
+    assert pred.edge_labels.tolist() == [IGN, GO]
+    pred.edge_src, pred.edge_dst = ["2"], ["1"]
+    pred.edge_probs = np.array([[0.1, 0.1, 0.8]])
+    assert pred.edge_labels.tolist() == [YLD]
+
+
 def test_fit_threshold_finds_the_best_cut():
     rng = np.random.default_rng(0)
     n = 400

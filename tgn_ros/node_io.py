@@ -5,7 +5,7 @@ outputs of a cycle, as message objects or as serialized CDR bytes.
 from __future__ import annotations
 
 import math
-from typing import Dict, Iterable, List, Mapping, Optional, Tuple
+from typing import Dict, Iterable, Iterator, List, Mapping, Optional, Tuple
 
 from msg_adapters import cdr
 from msg_adapters.autoware import decode_tracked_objects, decode_traffic_light_groups
@@ -71,12 +71,17 @@ def decode_warnings(kind: str, res, fixed_frame: str) -> List[str]:
     return out
 
 
+OUTPUT_ORDER = ("trajectories", "objects", "interactions", "traffic_lights", "markers")
+
+
 def encode_outputs(pred: Predictions, objects: Mapping[str, tuple],
-                   element_positions: Mapping[int, Tuple[float, float]], serialize: bool) -> List[object]:
-    """The five prediction outputs of a cycle, in publish order: trajectories, interactions,
-    traffic lights, markers, Autoware predicted objects (``objects``: the live tracked objects
-    of ``msg_adapters.autoware_outputs``).  ``serialize``: CDR bytes (``msg_adapters.cdr``, same
-    content as the message objects), else message objects.  Paths start from the actors'
+                   element_positions: Mapping[int, Tuple[float, float]], serialize: bool) -> Iterator[object]:
+    """The five prediction outputs of a cycle, one at a time in ``OUTPUT_ORDER`` (the publish
+    order: the predicted paths first, so that a planner gets them before the node encodes the
+    interactions, light states and RViz markers): trajectories, Autoware predicted objects
+    (``objects``: the live tracked objects of ``msg_adapters.autoware_outputs``), interactions,
+    traffic lights, markers.  ``serialize``: CDR bytes (``msg_adapters.cdr``, same content as the
+    message objects), else message objects.  Paths start from the actors'
     ``pred.current_poses`` when the Predictor set them."""
     initial_yaw = actor_xy = None
     current: Dict[str, Tuple[float, ...]] = {}
@@ -85,10 +90,14 @@ def encode_outputs(pred: Predictions, objects: Mapping[str, tuple],
         actor_xy = {a: pred.current_poses[k, :2] for k, a in enumerate(pred.actor_ids)}
         current = {a: tuple(float(v) for v in pred.current_poses[k]) for k, a in enumerate(pred.actor_ids)}
     if serialize:
-        return [cdr.serialize_trajectories(pred, initial_yaw=initial_yaw), cdr.serialize_interactions(pred),
-                cdr.serialize_light_states(pred),
-                cdr.serialize_markers(pred, element_positions=element_positions, actor_positions=actor_xy),
-                serialize_predicted_objects(pred, objects, current)]
-    return [encode_trajectories(pred, initial_yaw=initial_yaw), encode_interactions(pred), encode_light_states(pred),
-            encode_markers(pred, element_positions=element_positions, actor_positions=actor_xy),
-            encode_predicted_objects(pred, objects, current)]
+        yield cdr.serialize_trajectories(pred, initial_yaw=initial_yaw)
+        yield serialize_predicted_objects(pred, objects, current)
+        yield cdr.serialize_interactions(pred)
+        yield cdr.serialize_light_states(pred)
+        yield cdr.serialize_markers(pred, element_positions=element_positions, actor_positions=actor_xy)
+        return
+    yield encode_trajectories(pred, initial_yaw=initial_yaw)
+    yield encode_predicted_objects(pred, objects, current)
+    yield encode_interactions(pred)
+    yield encode_light_states(pred)
+    yield encode_markers(pred, element_positions=element_positions, actor_positions=actor_xy)

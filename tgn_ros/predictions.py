@@ -54,18 +54,33 @@ class Predictions:
     fallback: List[str] = field(default_factory=list)
     interaction_decision: Optional[InteractionDecision] = None
     current_poses: Optional[np.ndarray] = None
+    # (edge_src, edge_dst, edge_probs, interaction_decision, labels) of the last edge_labels
+    _labels: Optional[tuple] = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def edge_labels(self) -> np.ndarray:
-        """(E,) int64 ``Interaction`` per edge: the argmax of ``edge_probs`` without a calibrated
-        rule; with one, one decision per actor pair (the two directions each other's converse,
-        edges with a traffic element IGNORING; ``tgn_ros.interaction_decision``)."""
+        """(E,) int64 ``Interaction`` per edge (read-only): the argmax of ``edge_probs`` without a
+        calibrated rule; with one, one decision per actor pair (the two directions each other's
+        converse, edges with a traffic element IGNORING; ``tgn_ros.interaction_decision``).
+
+        Computed once for the objects ``edge_src``, ``edge_dst``, ``edge_probs`` and
+        ``interaction_decision`` hold (the outputs read it several times a cycle): assigning any
+        of them a new object computes it again; changing ``edge_probs`` in place does not."""
+        inputs = (self.edge_src, self.edge_dst, self.edge_probs, self.interaction_decision)
+        cached = self._labels
+        if cached is not None and all(a is b for a, b in zip(cached[:4], inputs)):
+            return cached[4]
         if self.interaction_decision is None:
-            return np.argmax(self.edge_probs, axis=1) if len(self.edge_probs) else np.zeros((0,), np.int64)
-        actor_edge = np.array([not (str(s).startswith(ELEMENT_PREFIX) or str(d).startswith(ELEMENT_PREFIX))
-                               for s, d in zip(self.edge_src, self.edge_dst)], bool)
-        return decide(list(map(str, self.edge_src)), list(map(str, self.edge_dst)), self.edge_probs,
-                      self.interaction_decision, actor_edge)
+            labels = np.argmax(self.edge_probs, axis=1) if len(self.edge_probs) else np.zeros((0,), np.int64)
+        else:
+            actor_edge = np.array([not (str(s).startswith(ELEMENT_PREFIX) or str(d).startswith(ELEMENT_PREFIX))
+                                   for s, d in zip(self.edge_src, self.edge_dst)], bool)
+            labels = decide(list(map(str, self.edge_src)), list(map(str, self.edge_dst)), self.edge_probs,
+                            self.interaction_decision, actor_edge)
+        labels = np.asarray(labels, np.int64)
+        labels.setflags(write=False)
+        self._labels = inputs + (labels,)
+        return labels
 
     @property
     def light_states(self) -> List[LightState]:

@@ -86,7 +86,7 @@ TAIL_S = 3.0         # seconds to wait after the last frame for the outputs of t
 START_DELAY_S = 0.5  # from "node found" to the first frame
 DIAG_KEYS = ("time.total", "period", "actors", "elements", "edges", "cycles", "cycle_overruns", "cycle_errors",
              "actors_dropped")
-DIAG_PREFIXES = ("objects.", "lights.", "graph.", "qos.")  # input counters and drops by reason
+DIAG_PREFIXES = ("objects.", "lights.", "graph.", "qos.", "time.")  # input counters, drops by reason, stage times
 
 
 class TrafficPlan:

@@ -298,16 +298,18 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
             if cycle.non_finite:
                 result.warnings.append(non_finite_warning(cycle.non_finite))
             timings.update(pred.timings)
-            t1 = time.perf_counter()
-            outputs = zip((self.pub_trajectories, self.pub_interactions, self.pub_lights, self.pub_markers,
-                           self.pub_objects),
-                          encode_outputs(pred, objects, self.element_positions, self.serialize_outputs))
-            timings["encode"] = time.perf_counter() - t1
-            t2 = time.perf_counter()
-            for pub, msg in outputs:
+            # each output published as soon as it is encoded (node_io.OUTPUT_ORDER: paths first)
+            encoded = encode_outputs(pred, objects, self.element_positions, self.serialize_outputs)
+            timings["encode"] = timings["publish"] = 0.0
+            for pub in (self.pub_trajectories, self.pub_objects, self.pub_interactions, self.pub_lights,
+                        self.pub_markers):
+                t1 = time.perf_counter()
+                msg = next(encoded)
+                t2 = time.perf_counter()
                 pub.publish(msg)
+                timings["encode"] += t2 - t1
+                timings["publish"] += time.perf_counter() - t2
                 result.messages[pub.topic_name] = msg
-            timings["publish"] = time.perf_counter() - t2
             result.predictions = pred
         except Exception as exc:
             if self._stopping or not self.context.ok():  # shutting down under a running cycle

@@ -16,7 +16,9 @@ Topics (relative to the node name, default ``/tgn_node/...``):
                                   (``msg_adapters.autoware_outputs``)
 * out ``/diagnostics``            DiagnosticArray: stage timings, counts, drops by reason
 
-Every cycle publishes all six with the same header stamp and the ``fixed_frame``.  With
+Every cycle publishes all six with the same header stamp and the ``fixed_frame``, each output
+as soon as it is encoded, the paths first: trajectories, objects, interactions, traffic lights,
+markers, then ``/diagnostics`` (``tgn_ros.node_io.OUTPUT_ORDER``).  With
 ``cycle_trigger: timer`` (default) the cycle runs on a timer of the node clock (``use_sim_time``
 + ``/clock`` works), stamped with the node clock at its start; with ``objects`` it starts when an
 objects message arrives, stamped with that message's stamp, at most ``rate_hz`` per second

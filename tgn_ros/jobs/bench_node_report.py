@@ -19,6 +19,8 @@ GOAL_P95_MS = 50.0
 GOAL_SLOPE = 1.25
 GOAL_REPLAY_X = 20.0
 GOAL_RSS_MB = 1536.0
+# city-scale goals: (vehicles, at least this many elements, total p95 ms)
+GOAL_CITY = ((128, 0, 30.0), (256, 32, 50.0))
 
 
 def loglog_slope(nodes: Sequence[float], times: Sequence[float]) -> float:
@@ -137,6 +139,16 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
     else:
         lines.append(f"| {GOAL_VEHICLES} vehicles + {GOAL_ELEMENTS} elements: total p95 <= {GOAL_P95_MS:g} ms "
                      f"| not measured (needs --vehicles {GOAL_VEHICLES} and --elements >= {GOAL_ELEMENTS}) | n/a |")
+    for n, elements, limit in GOAL_CITY:
+        r = next((r for r in results if r.vehicles == n), None)
+        name = f"{n} vehicles" + (f" + {elements} elements" if elements else "") + f": total p95 <= {limit:g} ms"
+        if r is None or goal_elements < elements:
+            lines.append(f"| {name} | not measured (needs --vehicles {n}"
+                         + (f" and --elements >= {elements}" if elements else "") + ") | n/a |")
+            continue
+        p95 = r.pct("total", 95)
+        verdict[f"p95_{n}"] = (p95, p95 <= limit)
+        lines.append(f"| {name} | {fmt(p95)} ms | {_pf(p95 <= limit)} |")
     v, ok = verdict["slope"]
     per_node = ", ".join(f"{t / n:.2f}" for n, t in sizes if n > 0)
     edge_sizes = [(float(np.median(r.edges)), r.pct("total", 50)) for r in results if r.edges]

@@ -30,9 +30,7 @@ appear in time, 2 for bad arguments.
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import sys
 import time
 from typing import Dict, List, Optional, Sequence
@@ -44,7 +42,7 @@ from msg_adapters.stamps import seconds_to_ns
 
 from ..bad_input_schedule import NS, PHASES, crowd_message, frame_messages, plan_frames
 from ..map_format import load_map
-from .latency_probe import TAIL_S, LatencyProbe, sleep_until
+from .latency_probe import TAIL_S, LatencyProbe, add_node_arguments, sleep_until, write_result
 from .prediction_node import NODE_NAME
 
 START_DELAY_S = 0.5   # from "node found and oversized messages serialized" to the first frame
@@ -132,7 +130,6 @@ def run(map_path: str, vehicles: int, phases: Sequence[str], crowd: int, every: 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m tgn_ros.ros.bad_input_probe", description=__doc__.split("\n\n")[0])
     p.add_argument("--map", required=True, help="map file the node runs on (GridTraffic drives on it)")
-    p.add_argument("--out", required=True, help="JSON result")
     p.add_argument("--vehicles", type=int, default=64)
     p.add_argument("--phases", default=",".join(PHASES), help=f"bad-input phases (default {','.join(PHASES)})")
     p.add_argument("--crowd", type=int, default=10000, help="markers in each oversized message")
@@ -142,8 +139,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--warmup", type=float, default=6.0, help="seconds before the first block")
     p.add_argument("--input-hz", type=float, default=10.0)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--node-name", default=NODE_NAME)
-    p.add_argument("--node-timeout", type=float, default=120.0, help="seconds to wait for the node (120)")
+    add_node_arguments(p)
     return p
 
 
@@ -160,14 +156,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     except ValueError as exc:  # unknown phases
         print(f"bad_input_probe: error: {exc}", file=sys.stderr)
         return 2
-    if res is None:
-        print(f"bad_input_probe: error: no {args.node_name} subscribing to its inputs within {args.node_timeout:g} s "
-              f"(ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')})", file=sys.stderr)
-        return 1
-    with open(args.out + ".tmp", "w", encoding="utf-8") as f:
-        json.dump(res, f)
-    os.replace(args.out + ".tmp", args.out)
-    return 0
+    return write_result("bad_input_probe", res, args)
 
 
 if __name__ == "__main__":

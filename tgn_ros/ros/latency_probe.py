@@ -302,9 +302,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--warmup", type=float, default=4.0, help="seconds of input before the measured ones (4)")
     p.add_argument("--input-hz", type=float, default=10.0)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--node-name", default=NODE_NAME)
-    p.add_argument("--node-timeout", type=float, default=120.0, help="seconds to wait for the node (120)")
-    p.add_argument("--out", required=True, help="JSON result")
+    add_node_arguments(p)
     p.add_argument("--plan-cache", default="", help="JSON file of the traffic frames: read if it holds these "
                    "arguments' frames, else written (default: none, computed)")
     return p
@@ -317,8 +315,21 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     res = run(args.map, args.vehicles, args.seconds, args.warmup, args.input_hz, args.seed, args.node_name,
               args.node_timeout, args.plan_cache)
+    return write_result("latency_probe", res, args)
+
+
+def add_node_arguments(p: argparse.ArgumentParser) -> None:
+    """The probes' ``--node-name``, ``--node-timeout`` and ``--out`` options."""
+    p.add_argument("--node-name", default=NODE_NAME)
+    p.add_argument("--node-timeout", type=float, default=120.0, help="seconds to wait for the node (120)")
+    p.add_argument("--out", required=True, help="JSON result")
+
+
+def write_result(prog: str, res: Optional[Dict[str, object]], args) -> int:
+    """A probe's exit: ``res`` written to ``args.out`` as JSON (atomic) -> 0; None (the node did
+    not appear) -> the error printed, 1."""
     if res is None:
-        print(f"latency_probe: error: no {args.node_name} subscribing to its inputs within {args.node_timeout:g} s "
+        print(f"{prog}: error: no {args.node_name} subscribing to its inputs within {args.node_timeout:g} s "
               f"(ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')})", file=sys.stderr)
         return 1
     with open(args.out + ".tmp", "w", encoding="utf-8") as f:

@@ -42,7 +42,7 @@ from msg_adapters.stamps import seconds_to_ns
 
 from ..bad_input_schedule import NS, PHASES, crowd_message, frame_messages, plan_frames
 from ..map_format import load_map
-from .latency_probe import TAIL_S, LatencyProbe, add_node_arguments, sleep_until, write_result
+from .latency_probe import LatencyProbe, add_node_arguments, sleep_until, write_result
 from .prediction_node import NODE_NAME
 
 START_DELAY_S = 0.5   # from "node found and oversized messages serialized" to the first frame
@@ -91,11 +91,8 @@ def run(map_path: str, vehicles: int, phases: Sequence[str], crowd: int, every: 
     plan = plan_frames(m, vehicles, phases, rounds, block, warmup, input_hz, every, seed)
     probe = BadInputProbe(node_name)
     try:
-        deadline = time.monotonic() + node_timeout
-        while not probe.node_ready():
-            if time.monotonic() > deadline:
-                return None
-            time.sleep(0.05)
+        if not probe.wait_for_node(node_timeout):
+            return None
         # T0 after the oversized messages are serialized: a lead of what one took, per message
         crowded = [k for k, f in enumerate(plan) if f.crowd]
         t_first = time.monotonic()
@@ -116,10 +113,7 @@ def run(map_path: str, vehicles: int, phases: Sequence[str], crowd: int, every: 
                 next_msgs = frame_messages(plan[k + 1], stamps[k + 1], (xmin, ymin), positions,
                                            crowd_bytes.get(k + 1))
         end = stamps[-1]
-        tail = time.monotonic() + TAIL_S
-        while probe.newest_output_ns() < end and time.monotonic() < tail:
-            time.sleep(0.05)
-        time.sleep(0.2)  # the other outputs and /diagnostics of the last cycle follow its trajectories
+        probe.wait_for_outputs(end)
     finally:
         probe.close()
     return {"t0_ns": t0, "end_ns": end, "period_ns": int(round(NS / input_hz)), "vehicles": vehicles,

@@ -231,6 +231,23 @@ class LatencyProbe:
         with self._lock:
             return max(self.outputs, default=-1)
 
+    def wait_for_node(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for ``node_ready``; False when it did not come."""
+        deadline = time.monotonic() + timeout
+        while not self.node_ready():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.05)
+        return True
+
+    def wait_for_outputs(self, end_ns: int) -> None:
+        """Wait up to ``TAIL_S`` s for the trajectories of a cycle stamped ``end_ns`` or later,
+        then 0.2 s for the other outputs and ``/diagnostics`` of that cycle, which follow it."""
+        tail = time.monotonic() + TAIL_S
+        while self.newest_output_ns() < end_ns and time.monotonic() < tail:
+            time.sleep(0.05)
+        time.sleep(0.2)
+
     def close(self) -> None:
         try:
             self.executor.shutdown(timeout_sec=5.0)
@@ -259,11 +276,8 @@ def run(map_path: str, vehicles: int, seconds: float, warmup: float, input_hz: f
     plan = TrafficPlan(map_path, vehicles, seed, n_frames, period_ns / NS, cache=plan_cache)
     probe = LatencyProbe(node_name)
     try:
-        deadline = time.monotonic() + node_timeout
-        while not probe.node_ready():
-            if time.monotonic() > deadline:
-                return None
-            time.sleep(0.05)
+        if not probe.wait_for_node(node_timeout):
+            return None
         t0 = time.time_ns() + int(START_DELAY_S * NS)
         frames: List[List[int]] = []
         next_msgs = plan.serialized(0, t0)
@@ -277,10 +291,7 @@ def run(map_path: str, vehicles: int, seconds: float, warmup: float, input_hz: f
             if k + 1 < n_frames:
                 next_msgs = plan.serialized(k + 1, stamp + period_ns)
         end = t0 + (n_frames - 1) * period_ns
-        tail = time.monotonic() + TAIL_S
-        while probe.newest_output_ns() < end and time.monotonic() < tail:
-            time.sleep(0.05)
-        time.sleep(0.2)  # the objects output and /diagnostics of the last cycle follow its trajectories
+        probe.wait_for_outputs(end)
     finally:
         probe.close()
     outputs = []

@@ -33,16 +33,18 @@ test: $(STAMP)
 # figures, not pass/fail: graph building, node cycle latency per scene size, replay speed, RSS,
 # then the end-to-end latency over DDS (node and probe processes, quiet and with one core busy).
 # The reports go to work_data/; `make bench BENCH_OUT=results/bench_node.md
-# BENCH_CITY_OUT=results/bench_node_city.md BENCH_LATENCY_OUT=results/bench_latency.md` updates
-# the committed ones.
+# BENCH_CITY_OUT=results/bench_node_city.md BENCH_LATENCY_OUT=results/bench_latency.md
+# BENCH_LIMIT_OUT=results/bench_input_limit.md` updates the committed ones.
 BENCH_OUT ?= work_data/bench/bench_node.md
 BENCH_LATENCY_OUT ?= work_data/bench/bench_latency.md
 BENCH_CITY_OUT ?= work_data/bench/bench_node_city.md
+BENCH_LIMIT_OUT ?= work_data/bench/bench_input_limit.md
 bench: $(STAMP)
 	$(TGN) bench-graph
 	$(TGN) bench-node --out $(BENCH_OUT)
 	$(TGN) bench-node --vehicles 128,256 --elements 32 --no-replay --out $(BENCH_CITY_OUT)
 	$(TGN) bench-latency --report $(BENCH_LATENCY_OUT)
+	$(TGN) bench-input-limit --out $(BENCH_LIMIT_OUT)
 
 # training flags of the shipped model and of every full-budget comparison
 GRAPH := --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5

@@ -31,7 +31,8 @@ test: $(STAMP)
 	$(VPY) -m pytest -q test
 
 # figures, not pass/fail: graph building, node cycle latency per scene size, replay speed, RSS,
-# then the end-to-end latency over DDS (node and probe processes, quiet and with one core busy).
+# then the end-to-end latency over DDS (node and probe processes, quiet and with one core busy)
+# and the node process under bad input.
 # The reports go to work_data/; `make bench BENCH_OUT=results/bench_node.md
 # BENCH_CITY_OUT=results/bench_node_city.md BENCH_LATENCY_OUT=results/bench_latency.md
 # BENCH_LIMIT_OUT=results/bench_input_limit.md` updates the committed ones.

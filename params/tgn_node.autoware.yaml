@@ -15,6 +15,11 @@
     # autoware_perception_msgs/TrackedObjects in, TrafficLightGroupArray for the lights
     objects_type: autoware
     lights_type: autoware
+    # a cycle per tracked-objects message (at most rate_hz per second), stamped with it, as
+    # Autoware's map_based_prediction runs: the paths refer to the newest tracks, and no input waits
+    # for a timer tick (results/bench_latency.md: input stamp -> received p95 55 ms against 154 ms
+    # with the timer at 64 vehicles)
+    cycle_trigger: objects
     # one tracker publishes a snapshot of every track: when messages pile up, decode only the newest
     objects_coalesce: true
     # light elements the recognizer is less than 50 % sure of count as UNKNOWN: the model infers them

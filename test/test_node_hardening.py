@@ -392,10 +392,10 @@ def test_oversized_lights_message_is_rejected_whole(feed):
     _healthy(out, v)
 
 
-def test_an_implausible_lost_message_count_from_dds_counts_one():
+def test_an_implausible_lost_message_count_from_dds_is_not_a_count():
     from tgn_ros.ros.input_callbacks import MAX_LOST_PER_EVENT, lost_messages
 
-    assert lost_messages(3) == (3, True) and lost_messages(MAX_LOST_PER_EVENT) == (MAX_LOST_PER_EVENT, True)
-    # Fast DDS reports INT32_MAX when a fragmented BEST_EFFORT sample is lost between processes
+    assert lost_messages(3) == 3 and lost_messages(MAX_LOST_PER_EVENT) == MAX_LOST_PER_EVENT
+    # Fast DDS reports INT32_MAX beside a count of 1 when a fragmented BEST_EFFORT sample is lost
     for bad in (2 ** 31 - 1, 0, -5, None, "x"):
-        assert lost_messages(bad) == (1, False)
+        assert lost_messages(bad) is None

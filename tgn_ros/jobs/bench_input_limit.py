@@ -30,9 +30,9 @@ interactions or light states.  The node's drop counters at the end are listed
 
 ``NODE_PARAMS`` holds ``qos_reliability:=reliable``: the probe publishes RELIABLE, and with the
 node's default BEST_EFFORT subscription Fast DDS loses a large message between processes
-whenever one of its UDP fragments is lost (none of seven 2.2 MB messages of 10,000 markers
-arrived; the node counts ``qos.objects.messages_lost``), so the node would never see the
-oversized messages this benchmark is about.
+whenever one of its UDP fragments is lost (1 of 13 messages of 2.2 MB, 10,000 markers,
+arrived; the node counts ``qos.objects.messages_lost``), so the node would see the
+oversized messages this benchmark is about (hardly ever).
 
 Goals (PASS / MISS): crowd blocks cycle time p95 < 100 ms; every valid vehicle in >= 95 % of the
 outputs of every bad-input phase; no non-finite prediction.

@@ -32,7 +32,7 @@ counted (``<kind>.input_errors``) and logged; it never stops the node.
 """
 from __future__ import annotations
 
-from typing import List, Optional, Tuple
+from typing import List, Optional
 
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.qos import QoSProfile, qos_policy_name_from_kind
@@ -45,21 +45,19 @@ from ..node_io import decode_lights, decode_objects, decode_warnings, stamp_lag,
 
 WARN_THROTTLE_S = 5.0
 # more messages lost in one DDS event than a 20 Hz input sends in 13 hours: not a count but an
-# artefact (Fast DDS reports INT32_MAX when a fragmented BEST_EFFORT sample is lost between processes)
+# artefact.  When a fragmented BEST_EFFORT sample is lost between processes, Fast DDS reports the
+# loss twice: once with a count of 1, once with INT32_MAX.
 MAX_LOST_PER_EVENT = 1_000_000
 
 
-def lost_messages(change) -> Tuple[int, bool]:
-    """(messages counted, the reported count was plausible) for one lost-message event whose
-    ``total_count_change`` is ``change``: an implausible count (< 1 or > ``MAX_LOST_PER_EVENT``)
-    counts as one lost message."""
+def lost_messages(change) -> Optional[int]:
+    """Messages lost by one lost-message event whose ``total_count_change`` is ``change``; None
+    for an implausible count (not an integer, < 1 or > ``MAX_LOST_PER_EVENT``)."""
     try:
         n = int(change)
     except (TypeError, ValueError):
-        return 1, False
-    if 1 <= n <= MAX_LOST_PER_EVENT:
-        return n, True
-    return 1, False
+        return None
+    return n if 1 <= n <= MAX_LOST_PER_EVENT else None
 
 
 class InputCallbacks:
@@ -84,13 +82,16 @@ class InputCallbacks:
     def _on_input_qos_event(self, topic: str, kind: str, info) -> None:
         name = topic.rsplit("/", 1)[-1]
         if kind == "messages_lost":
-            n, plausible = lost_messages(getattr(info, "total_count_change", 1))
+            reported = getattr(info, "total_count_change", 1)
+            n = lost_messages(reported)
             key = f"qos.{name}.messages_lost"
             with self._lock:
-                self._counts[key] += n
+                if n is None:  # counted apart: Fast DDS sends it beside a plausible report of the loss
+                    self._counts[f"qos.{name}.messages_lost_implausible_reports"] += 1
+                else:
+                    self._counts[key] += n
                 total = self._counts[key]
-            what = f"{n} messages" if plausible else \
-                f"messages (DDS reported {getattr(info, 'total_count_change', '?')}: counted as 1)"
+            what = f"{n} messages" if n is not None else f"messages (DDS reported a count of {reported})"
             hint = (" (a large message over BEST_EFFORT is lost whole when one fragment is; qos_reliability: "
                     "reliable has them resent)" if self.params["qos_reliability"] == "best_effort" else "")
             self.get_logger().warning(f"{topic}: {what} lost in DDS (total {total}){hint}",

@@ -300,10 +300,12 @@ class BagReader:
                     self.profile = rec.profile
                 yield rec  # after the Footer the reader checks the closing magic, then stops
 
-    def messages(self, topics: Optional[Iterable[str]] = None, raw: bool = False
-                 ) -> Iterator[Tuple[str, object, int]]:
-        """Yield ``(topic, msg, log_time_ns)``; ``raw=True`` yields the CDR bytes instead of ``msg``."""
+    def messages(self, topics: Optional[Iterable[str]] = None, raw: bool = False,
+                 raw_topics: Iterable[str] = ()) -> Iterator[Tuple[str, object, int]]:
+        """Yield ``(topic, msg, log_time_ns)``; ``raw=True`` yields the CDR bytes instead of ``msg``,
+        ``raw_topics`` does so for those topics only."""
         wanted = None if topics is None else set(topics)
+        raw_set = set(raw_topics)
         schemas: Dict[int, Schema] = {}
         channels: Dict[int, Channel] = {}
         classes: Dict[int, Type] = {}
@@ -319,7 +321,7 @@ class BagReader:
                                        f"at log time {rec.log_time}")
                 if wanted is not None and ch.topic not in wanted:
                     continue
-                if raw:
+                if raw or ch.topic in raw_set:
                     yield ch.topic, rec.data, rec.log_time
                     continue
                 cls = classes.get(ch.id)

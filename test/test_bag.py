@@ -89,6 +89,10 @@ def test_roundtrip(tmp_path, msgs, compression):
     assert [ns for _, _, ns in only] == [ns for t, _, ns in msgs if t == "/odom"]
     raw = next(r.messages(topics=["/objects"], raw=True))[1]
     assert isinstance(raw, bytes) and raw[:4] == b"\x00\x01\x00\x00"  # CDR little-endian header
+    mixed = list(r.messages(topics=["/objects", "/odom"], raw_topics=["/objects"]))
+    assert [type(m) for t, m, _ in mixed if t == "/objects"] == [bytes] * 6
+    assert all(same(a, b) for (t, a, _), (_, b, _) in zip([m for m in msgs if m[0] == "/odom"],
+                                                        [m for m in mixed if m[0] == "/odom"]))
 
 
 def test_mcap_layout(bag_file, msgs):

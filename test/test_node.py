@@ -186,3 +186,37 @@ def test_serialized_outputs_equal_the_message_objects(files):
         assert not isinstance(ref, bytes)
         # float32 fields (marker colours) compare after the same CDR round trip
         assert deserialize_message(data, type(ref)) == deserialize_message(serialize_message(ref), type(ref)), topic
+
+
+def test_fed_cdr_bytes_take_the_raw_subscription_path(files):
+    """SimTimeSession.feed with CDR bytes (what tgn replay hands over for MarkerArray inputs) goes
+    through the subscription's own raw callback, as DDS delivers them to the live node: the same
+    predictions as message objects, and an oversized message is rejected whole by its size check."""
+    from rclpy.serialization import serialize_message
+
+    from msg_adapters.objects import encode_marker_objects
+    from tgn_ros.ros import SimTimeSession
+    from tgn_ros.types import ObjectObservation
+
+    model, map_path = files
+    preds = {}
+    for as_bytes in (False, True):
+        with SimTimeSession({"model_path": model, "map_path": map_path, "max_objects_per_message": 50},
+                            domain_id=domain_for_test(4)) as s:
+            assert s.raw_topics == ["/tgn_node/input/objects", "/tgn_node/input/traffic_lights"]
+            for k in range(21):
+                t = T0 + 0.1 * k
+                s.set_clock(int(round(t * 1e9)))
+                objects, lights = objects_msg(t), lights_msg(t)
+                if as_bytes:
+                    objects, lights = serialize_message(objects), serialize_message(lights)
+                s.feed("/tgn_node/input/objects", objects)
+                s.feed("/tgn_node/input/traffic_lights", lights)
+            crowd = [ObjectObservation(str(500 + k), "car", t, 10.0 + k, 10.0, 0.0) for k in range(60)]
+            big = encode_marker_objects(crowd, t, "map")
+            s.feed("/tgn_node/input/objects", serialize_message(big) if as_bytes else big)
+            r = s.cycle()
+            assert s.node.counters()["objects.message_too_large"] == 1
+            preds[as_bytes] = r.predictions
+    assert preds[True].actor_ids == preds[False].actor_ids and len(preds[True].actor_ids) == len(SCENE)
+    assert np.array_equal(preds[True].positions, preds[False].positions)

@@ -20,7 +20,10 @@ in bag log time, integer nanoseconds):
 * default, as fast as possible and deterministic: messages are taken in file order; before a
   message with log time t, every cycle boundary b < t not yet run is run -- ``/clock`` is set to
   b (the session spins until the node clock reads exactly b) and the node's cycle method runs.
-  Then ``/clock`` is set to t and the message is handed to the node's subscription callback.
+  Then ``/clock`` is set to t and the message is handed to the node's subscription callback:
+  its CDR bytes where the subscription takes bytes, as DDS hands them to the live node
+  (MarkerArray and TrackedObjects inputs: size check, then the decoders of the bytes), else the
+  deserialized message.
   So a cycle at b sees exactly the messages with log time <= b.  After the last message, the
   boundaries up to the last log time are run.  The node's timer is not started.  Two runs give
   the same predictions.
@@ -166,7 +169,8 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
             if realtime:
                 session.spin_in_background()
                 wall0 = sim0 = None
-            for topic, msg, log_ns in reader.messages(topics=sorted(wanted)):
+            # CDR bytes where the node's subscription takes bytes: the live node's decoders
+            for topic, msg, log_ns in reader.messages(topics=sorted(wanted), raw_topics=session.raw_topics):
                 if next_cycle is None:
                     next_cycle = -(-log_ns // period_ns) * period_ns  # first boundary >= first message
                 if realtime:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import threading
 import time
-from typing import Dict, Optional
+from typing import Dict, List, Optional
 
 import rclpy
 from rclpy.context import Context
@@ -69,6 +69,9 @@ class SimTimeSession:
             self._input_pubs: Dict[str, object] = {}
             self._callbacks = {self.node.objects_sub.topic_name: self.node.on_objects,
                                self.node.lights_sub.topic_name: self.node.on_traffic_lights}
+            # the subscriptions that take CDR bytes, with their own callbacks (size check, backlog)
+            self._raw_callbacks = {sub.topic_name: sub.callback for sub in (self.node.objects_sub,
+                                                                            self.node.lights_sub) if sub.raw}
             self._types = {self.node.objects_sub.topic_name: self.node.objects_sub.msg_type,
                            self.node.lights_sub.topic_name: self.node.lights_sub.msg_type}
             self.executor = (GatedEventsExecutor(num_threads=2, context=self.context) if timer
@@ -97,8 +100,19 @@ class SimTimeSession:
             self.clock_pub.publish(msg)
             self.executor.spin_once(timeout_sec=0.01)
 
+    @property
+    def raw_topics(self) -> List[str]:
+        """The input topics whose subscriptions take CDR bytes (the live node decodes those from
+        the bytes; ``feed`` them bytes to take the same path)."""
+        return sorted(self._raw_callbacks)
+
     def feed(self, topic: str, msg) -> None:
-        """Hand ``msg`` to the node's subscription callback of ``topic`` (KeyError if not an input)."""
+        """Hand ``msg`` to the node's subscription callback of ``topic`` (KeyError if not an
+        input): CDR bytes to a ``raw_topics`` subscription's own callback, as DDS would, a message
+        object to the node's message callback."""
+        if isinstance(msg, (bytes, bytearray)) and topic in self._raw_callbacks:
+            self._raw_callbacks[topic](bytes(msg))
+            return
         self._callbacks[topic](msg)
 
     @property

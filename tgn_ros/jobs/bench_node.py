@@ -14,7 +14,8 @@ Scene (``tgn_ros.grid_traffic.GridTraffic``, deterministic from ``--seed``): N v
 along the grid's lane centrelines, stop at red and yellow lights and leave at the dead ends (new
 ids enter, so N stays constant); the input omits one light per junction (the south-bound
 approach), which the model must infer.  Objects (MarkerArray, with DELETE markers for vehicles
-that left) and lights are fed at ``--input-hz`` (10) through the node's subscription callbacks;
+that left) and lights are fed at ``--input-hz`` (10) as CDR bytes through the node's raw
+subscription callbacks (what DDS hands the live node);
 cycles run at every 0.5 s boundary of sim time (``/clock`` set by the session, then
 ``run_cycle``), exactly as ``tgn replay`` drives the node.  The first 2 s of input fill the history before any cycle.
 
@@ -22,7 +23,7 @@ Per cycle it records the stage times the node publishes on ``/diagnostics`` (``t
 ``time.graph``, ``time.inference``, ``time.postprocess``, ``time.encode``, ``time.publish``,
 ``time.total``) plus the raster part of ``graph`` (the graph builder's own timing, read from the
 batch the node built), the node / edge counts and the wall time of feeding one objects message
-(decode + buffer; not part of the cycle).  The first ``--warmup`` cycles are reported separately
+(size check, decode from the bytes, buffer; not part of the cycle).  The first ``--warmup`` cycles are reported separately
 (first cycle, and the slowest of the rest), the next ``--cycles`` give p50 / p95.  RSS after each
 size (``/proc/self/status`` VmRSS) and the peak (``getrusage`` ``ru_maxrss``) are reported.
 

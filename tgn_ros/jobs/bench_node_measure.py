@@ -20,8 +20,8 @@ from tqdm import tqdm
 
 from msg_adapters import cdr
 from msg_adapters.bag import BagReader
+from msg_adapters.input_cdr import serialize_marker_objects
 from msg_adapters.lights import encode_marker_lights
-from msg_adapters.objects import encode_marker_objects
 from msg_adapters.outputs import (encode_interactions, encode_light_states, encode_markers, encode_trajectories,
                                   serialize as serialize_message)
 from msg_adapters.scenario import TOPIC_LIGHTS, TOPIC_OBJECTS
@@ -149,10 +149,11 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
                     session.set_clock(t_ns)
                     stamp = t_ns / NS
                     obs = traffic.observations()
-                    msg = encode_marker_objects(obs, stamp, "map", ended=traffic.ended)
+                    # CDR bytes, as DDS hands them to the live node's raw subscriptions
+                    msg = serialize_marker_objects(obs, stamp, "map", ended=traffic.ended)
                     truth = traffic.light_states(stamp)
                     shown = {lid: LightState(s) for lid, s in truth.items() if (lid - 1) % 4 != 3}
-                    lmsg = encode_marker_lights(shown, stamp, "map", positions=positions)
+                    lmsg = serialize_message(encode_marker_lights(shown, stamp, "map", positions=positions))
                     f0 = time.perf_counter()
                     session.feed(topic_obj, msg)
                     feed_s = time.perf_counter() - f0

@@ -30,8 +30,8 @@ def _records(slow_cycle: int = 3, late_ms: float = 0.0):
         outputs.append({"stamp_ns": c, "received_ns": r, "source_ns": r - MS, "frame": used})
         total = 0.6 if j == slow_cycle else 0.02
         overruns += total > 0.5
-        values = {"time.total": str(total), "period": "0.5", "actors": "8", "cycles": str(j + 1),
-                  "objects.messages": str(used + 1)}
+        values = {"time.total": str(total), "time.inference": str(total / 2), "period": "0.5", "actors": "8",
+                  "cycles": str(j + 1), "objects.messages": str(used + 1)}
         if overruns:
             values["cycle_overruns"] = str(overruns)  # the node reports a counter once it is non-zero
         diags.append({"stamp_ns": c, "received_ns": r + MS, "level": 0, "message": "", "values": values})
@@ -58,6 +58,10 @@ def test_run_stats_of_synthetic_records():
     assert every_overrun_counted(st) and no_pileup(st, 100.0)
     assert st.node_cpu_pct == pytest.approx(40.0) and st.probe_cpu_pct == pytest.approx(4.0)
     assert st.actors == 8.0 and st.period_s == 0.5 and st.ticks == 6
+    # stage times of /diagnostics: inference half of each cycle (the slow one 300 ms), no history
+    assert sorted(st.stages["inference"]) == pytest.approx([10.0] * 5 + [300.0]) and st.stages["history"] == []
+    text = report([st], {"command": "x"}, 100.0)
+    assert "| 64 | quiet | timer | n/a / n/a | n/a / n/a | 10.0 / 227.5 |" in text
 
 
 def test_pile_up_lost_diagnostics_and_failed_runs_are_reported():

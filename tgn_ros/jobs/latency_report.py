@@ -2,7 +2,7 @@
 
 ``run_stats`` turns one run (the probe's JSON, ``tgn_ros.ros.latency_probe``, and the samples
 of the node's and the probe's CPU time and RSS) into ``RunStats``; ``report`` writes the tables
-and the goals.  Everything is computed over the measured window: outputs whose cycle stamp lies
+(latencies, pile-up and inputs, the node's cycle by stage from ``/diagnostics``) and the goals.  Everything is computed over the measured window: outputs whose cycle stamp lies
 between the first measured frame's stamp and the last frame's stamp.
 
 Per output (trajectories message; c = its header stamp, r = the probe's DDS reception time, s =
@@ -32,6 +32,8 @@ GOAL_VEHICLES = 64
 GOAL_P95_MS = 60.0
 GOAL_RATE_VEHICLES = 512
 GOAL_RATE_HZ = 1.5
+# the stages of the node's cycle in /diagnostics (time.<stage>), in their order in the cycle
+CYCLE_STAGES = ("history", "graph", "inference", "postprocess", "encode", "publish")
 
 
 @dataclass
@@ -61,6 +63,7 @@ class RunStats:
     halves_input: Tuple[float, float] = (float("nan"), float("nan"))  # p95 ms, first / second half
     halves_cycle: Tuple[float, float] = (float("nan"), float("nan"))
     cycle_ms: List[float] = field(default_factory=list)     # /diagnostics time.total
+    stages: Dict[str, List[float]] = field(default_factory=dict)  # ms per cycle of each CYCLE_STAGES time
     period_s: float = float("nan")
     overruns_counted: int = 0        # increase of the node's cycle_overruns counter
     overruns_seen: int = 0           # /diagnostics in the window with time.total > period
@@ -77,8 +80,7 @@ class RunStats:
     error: str = ""
 
     def pct(self, name: str, q: float) -> float:
-        vals = getattr(self, name)
-        return float(np.percentile(vals, q)) if len(vals) else float("nan")
+        return _pct(getattr(self, name), q)
 
 
 def diag_counter(values: Dict[str, str], key: str) -> int:
@@ -139,6 +141,8 @@ def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence
     if inside:
         st.period_s = float(inside[0]["values"].get("period", "nan"))
         st.cycle_ms = [1e3 * float(d["values"]["time.total"]) for d in inside if "time.total" in d["values"]]
+        st.stages = {k: [1e3 * float(d["values"][f"time.{k}"]) for d in inside if f"time.{k}" in d["values"]]
+                     for k in CYCLE_STAGES}
         st.overruns_seen = sum(1 for d in inside if float(d["values"].get("time.total", 0)) > st.period_s)
         first = before[-1]["values"] if before else {}
         last = inside[-1]["values"]
@@ -166,6 +170,10 @@ def run_stats(vehicles: int, load: str, probe: Optional[dict], samples: Sequence
 # ----------------------------------------------------------------------------- report
 def _f(x: float, digits: int = 1) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{round(x, digits) + 0.0:.{digits}f}"  # no "-0.0"
+
+
+def _pct(vals: Sequence[float], q: float) -> float:
+    return float(np.percentile(vals, q)) if len(vals) else float("nan")
 
 
 def _pf(ok: Optional[bool]) -> str:
@@ -278,6 +286,16 @@ def report(stats: Sequence[RunStats], meta: Dict[str, str], input_period_ms: flo
                      f"{st.outputs - st.identified} | {_f(st.pct('transport', 50), 2)} / "
                      f"{_f(st.pct('transport', 95), 2)} | {_f(st.pct('publish_lag', 95))} / "
                      f"{_f(st.pct('publish_lag', 100))} | {_f(st.probe_cpu_pct, 0)} |")
+    lines += ["", "Where the node's cycle goes: p50 / p95 (ms) of each stage time of `/diagnostics` "
+              "(`time.<stage>`; `encode` and `publish` summed over the five outputs, the trajectories first).", "",
+              "| vehicles | load | trigger | " + " | ".join(CYCLE_STAGES) + " | total |",
+              "|---|---|---|" + "---|" * (len(CYCLE_STAGES) + 1)]
+    for st in stats:
+        if st.error:
+            continue
+        cells = [f"{_f(_pct(st.stages.get(k, []), 50))} / {_f(_pct(st.stages.get(k, []), 95))}" for k in CYCLE_STAGES]
+        lines.append(f"| {st.vehicles} | {st.load} | {st.trigger} | " + " | ".join(cells)
+                     + f" | {_f(st.pct('cycle_ms', 50))} / {_f(st.pct('cycle_ms', 95))} |")
     lines += ["", "## Goals", ""]
     rows = goals(stats, input_period_ms)
     if rows:

@@ -61,9 +61,9 @@ GOAL_P95_MS = 100.0
 GOAL_PRESENT = 0.95
 VALID_AGE_S = 0.2  # a vehicle counts as valid when in the input this long before the cycle (and still)
 NODE_PARAMS = ("qos_reliability:=reliable",)  # the oversized messages arrive (module docstring)
-DROP_COUNTERS = ("objects.messages", "qos.objects.messages_lost", "objects.message_too_large", "objects.stale", "objects.decode.non_finite",
-                 "objects.implausible_position", "objects.implausible_size", "objects.stamp_skew",
-                 "objects.expired", "cycle_overruns", "cycle_errors")
+DROP_COUNTERS = ("objects.messages", "qos.objects.messages_lost", "objects.message_too_large", "objects.stale",
+                 "objects.decode.non_finite", "objects.implausible_position", "objects.implausible_size",
+                 "objects.stamp_skew", "objects.expired", "cycle_overruns", "cycle_errors")
 
 
 @dataclass

@@ -8,8 +8,8 @@
 Two processes, as ``tgn bench-latency`` runs them (``tgn_ros.jobs.node_process``, their own
 ``ROS_DOMAIN_ID``): the node, ``python -m tgn_ros.ros`` (``tgn_node``: its own cycle timer at
 2 Hz on the system clock, ``torch_threads`` = ``--threads``, ``NODE_PARAMS``, then the
-``--node-param`` ones, every other parameter at its default), and the probe, ``python -m tgn_ros.ros.bad_input_probe``, which sends the input over
-DDS and records the outputs.  The input (``tgn_ros.bad_input_schedule``): ``GridTraffic``
+``--node-param`` ones, every other parameter at its default), and the probe, ``python -m
+tgn_ros.ros.bad_input_probe``, which sends the input over DDS and records the outputs.  The input (``tgn_ros.bad_input_schedule``): ``GridTraffic``
 (``--vehicles`` valid vehicles on ``builtin_scene.grid_map`` with 16 lights; objects and lights
 at ``--input-hz``); after ``--warmup`` seconds, blocks of ``--block`` seconds alternate: a clean
 block, a bad-input block of the first phase, a clean block, one of the next phase, ...
@@ -164,8 +164,8 @@ def report(res: Dict[str, object], meta: Dict[str, str]) -> str:
              f"16 lights. Blocks of {meta['block']} s alternate: clean, then a bad-input phase ({', '.join(bad)}), "
              f"{meta['rounds']} round(s), after {meta['warmup']} s of warm-up; crowd = one {meta['crowd']}-marker "
              f"objects message every {meta['every']} s. The node (`python -m tgn_ros.ros`, torch_threads "
-             f"{meta['threads']}, {meta['node_params']}) and the probe sending the input and receiving the outputs over DDS in two "
-             f"processes; node timer at 2 Hz on the system clock.", "",
+             f"{meta['threads']}, {meta['node_params']}) and the probe sending the input and receiving "
+             f"the outputs over DDS in two processes; node timer at 2 Hz on the system clock.", "",
              f"Machine: {meta['machine']}; load average {meta['load_before']} before, {meta['load_after']} after; "
              f"{meta['noise']}.", "",
              "Node counters: " + ", ".join(f"{k} {c.get(k, 0)}" for k in DROP_COUNTERS) + ".", "",
@@ -242,7 +242,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                 "vehicles": args.vehicles, "crowd": args.crowd, "every": f"{args.every:g}",
                 "block": f"{args.block:g}", "rounds": args.rounds, "warmup": f"{args.warmup:g}",
                 "input_hz": f"{args.input_hz:g}", "threads": args.threads,
-                "node_params": ", ".join(f"`{p}`" for p in NODE_PARAMS + tuple(args.node_param)), "machine": f"{os.cpu_count()} CPU cores",
+                "node_params": ", ".join(f"`{p}`" for p in NODE_PARAMS + tuple(args.node_param)),
+                "machine": f"{os.cpu_count()} CPU cores",
                 "noise": machine_noise(), "load_before": _load()}
         try:
             res = run(os.path.abspath(args.model) if args.model else "", map_path, args.vehicles, args.crowd,

@@ -2,8 +2,9 @@
 
 ``run_stats`` turns one run (the probe's JSON, ``tgn_ros.ros.latency_probe``, and the samples
 of the node's and the probe's CPU time and RSS) into ``RunStats``; ``report`` writes the tables
-(latencies, pile-up and inputs, the node's cycle by stage from ``/diagnostics``) and the goals.  Everything is computed over the measured window: outputs whose cycle stamp lies
-between the first measured frame's stamp and the last frame's stamp.
+(latencies, pile-up and inputs, the node's cycle by stage from ``/diagnostics``) and the goals.
+Everything is computed over the measured window: outputs whose cycle stamp lies between the
+first measured frame's stamp and the last frame's stamp.
 
 Per output (trajectories message; c = its header stamp, r = the probe's DDS reception time, s =
 the stamp of the newest input frame the cycle used, found through ``~/output/objects``).  With

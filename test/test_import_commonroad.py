@@ -26,6 +26,7 @@ from msg_adapters.bag import BagReader
 from msg_adapters.objects import decode_odometry
 from msg_adapters.scenario import TOPIC_OBJECTS, read_scenario
 from tgn_ros.importers.commonroad import CommonRoadImportError, import_commonroad
+from tgn_ros.importers.ngsim import import_ngsim, ngsim_splits, obstacle_starts
 from tgn_ros.jobs import import_data
 from tgn_ros.map_format import load_map
 from tgn_ros.types import ElementKind, LightState
@@ -103,9 +104,9 @@ def _truck():
     return _obstacle(8, ObstacleType.TRUCK, 10, xs, [a] * 21, [5.0] * 21, length=12.0, width=2.5)
 
 
-def _write(tmp_path, obstacles, map_name="Lanker", name="scenario.xml"):
-    sc = Scenario(DT, ScenarioID(country_id="USA", map_name=map_name, map_id=1, configuration_id=1,
-                                 obstacle_behavior="T", prediction_id=1))
+def _write(tmp_path, obstacles, map_name="Lanker", name="scenario.xml", map_id=1, configuration_id=1):
+    sc = Scenario(DT, ScenarioID(country_id="USA", map_name=map_name, map_id=map_id,
+                                 configuration_id=configuration_id, obstacle_behavior="T", prediction_id=1))
     sc.add_objects(_network())
     for o in obstacles:
         sc.add_objects(o)
@@ -250,3 +251,61 @@ def test_unreadable_file_is_an_error(tmp_path, capsys):
     assert not os.path.exists(tmp_path / "out")
     assert import_data.main(["commonroad", str(bad), "--out", str(tmp_path / "out")]) == 1
     assert "tgn import: error: CommonRoad scenario" in capsys.readouterr().err
+
+
+def _car_at(oid, y, first_step=0):
+    xs = [(5.0 + 1.0 * k, y) for k in range(30)]
+    return _obstacle(oid, ObstacleType.CAR, first_step, xs, [0.0] * 30, [10.0] * 30)
+
+
+@pytest.fixture()
+def ngsim_root(tmp_path):
+    """An NGSIM folder: one bsd3 scenario; unverified ones that copy it, copy each other, or are new."""
+    root = tmp_path / "ngsim"
+    bsd3 = root / "bsd3" / "scenarios"
+    lanker = root / "unverified" / "scenarios" / "NGSIM" / "Lankershim"
+    bsd3.mkdir(parents=True)
+    lanker.mkdir(parents=True)
+    _write(bsd3, [_car_at(301, 1.0), _car_at(302, 2.5)], map_id=1, configuration_id=4, name="USA_Lanker-1_4_T-1.xml")
+    # the train scenario under another name, less one vehicle (another planning problem's ego)
+    _write(lanker, [_car_at(302, 2.5)], map_id=1, configuration_id=5, name="USA_Lanker-1_5_T-1.xml")
+    _write(lanker, [_car_at(303, 1.0, first_step=5), _car_at(304, 2.5, first_step=5)], map_id=1, configuration_id=6,
+           name="USA_Lanker-1_6_T-1.xml")
+    _write(lanker, [_car_at(304, 2.5, first_step=5)], map_id=1, configuration_id=7, name="USA_Lanker-1_7_T-1.xml")
+    _write(lanker, [_car_at(305, 1.0, first_step=2)], map_id=2, configuration_id=1, name="USA_Lanker-2_1_T-1.xml")
+    return root
+
+
+def test_obstacle_starts_reads_where_and_when_each_obstacle_starts(ngsim_root):
+    path = ngsim_root / "unverified" / "scenarios" / "NGSIM" / "Lankershim" / "USA_Lanker-1_6_T-1.xml"
+    assert obstacle_starts(str(path)) == frozenset({(5.0, 1.0, 5), (5.0, 2.5, 5)})
+
+
+def test_ngsim_splits_leave_out_copies_of_train_and_of_each_other(ngsim_root):
+    lines = []
+    splits = ngsim_splits(str(ngsim_root), log=lines.append)
+    names = {k: [os.path.basename(p) for p in v] for k, v in splits.items()}
+    assert names == {"train": ["USA_Lanker-1_4_T-1.xml"], "val": ["USA_Lanker-1_6_T-1.xml"],
+                     "test": ["USA_Lanker-2_1_T-1.xml"]}
+    assert any("USA_Lanker-1_5_T-1.xml left out, a copy of the train scenario USA_Lanker-1_4_T-1.xml" in s
+               for s in lines)
+    assert any("USA_Lanker-1_7_T-1.xml left out, a copy of USA_Lanker-1_6_T-1.xml" in s for s in lines)
+
+
+def test_ngsim_reimport_removes_recordings_no_longer_in_the_split(ngsim_root, tmp_path):
+    out = tmp_path / "out"
+    val = out / "val"
+    val.mkdir(parents=True)
+    # an earlier import that still held the copy, and a bag of the user's own beside it
+    for name, dataset in (("USA_Lanker-1_7_T-1", "NGSIM (CommonRoad)"), ("mine", "CommonRoad")):
+        (val / f"{name}.mcap").write_bytes(b"")
+        (val / f"{name}.map.json.gz").write_bytes(b"")
+        (val / f"{name}.mcap.info.json").write_text(json.dumps(
+            {"format": "tgn_imported_recording", "dataset": dataset, "map_file": f"{name}.map.json.gz"}))
+    lines = []
+    infos = import_ngsim(str(ngsim_root), str(out), splits=("val",), log=lines.append)
+    assert [d["name"] for d in infos] == ["USA_Lanker-1_6_T-1"]
+    assert sorted(os.listdir(val)) == sorted(["USA_Lanker-1_6_T-1.mcap", "USA_Lanker-1_6_T-1.mcap.info.json",
+                                              "USA_Lanker-1_6_T-1.map.json.gz", "mine.mcap",
+                                              "mine.mcap.info.json", "mine.map.json.gz"])
+    assert any("removed USA_Lanker-1_7_T-1" in s for s in lines)

@@ -54,7 +54,7 @@ from ..builtin_scene import grid_map
 from ..grid_traffic import grid_for_elements
 from ..map_format import save_map
 from .bench_node_measure import machine_noise
-from .latency_report import diag_counter
+from .latency_report import diag_counter, percentile
 from .node_process import node_command, ros_env, run_domain, run_node_and_probe
 
 GOAL_P95_MS = 100.0
@@ -73,9 +73,6 @@ class BlockStats:
     complete: List[bool] = field(default_factory=list)
     non_finite: int = 0  # cycles with a non-finite number in their predictions
     sent: int = 0        # bad-input messages sent
-
-    def pct(self, vals: List[float], q: float) -> float:
-        return float(np.percentile(vals, q)) if vals else float("nan")
 
     def present_share(self) -> float:
         return float(np.mean(self.complete)) if self.complete else float("nan")
@@ -173,14 +170,14 @@ def report(res: Dict[str, object], meta: Dict[str, str]) -> str:
              "outputs with every valid vehicle | cycles with non-finite predictions |",
              "|---|---:|---:|---:|---:|---:|---:|"]
     for name, st in stats.items():
-        lines.append(f"| {name} | {st.sent} | {len(st.cycle_ms)} | {st.pct(st.cycle_ms, 50):.1f} / "
-                     f"{st.pct(st.cycle_ms, 95):.1f} / {max(st.cycle_ms, default=float('nan')):.1f} | "
-                     f"{st.pct(st.late_ms, 50):.1f} / {st.pct(st.late_ms, 95):.1f} / "
+        lines.append(f"| {name} | {st.sent} | {len(st.cycle_ms)} | {percentile(st.cycle_ms, 50):.1f} / "
+                     f"{percentile(st.cycle_ms, 95):.1f} / {max(st.cycle_ms, default=float('nan')):.1f} | "
+                     f"{percentile(st.late_ms, 50):.1f} / {percentile(st.late_ms, 95):.1f} / "
                      f"{max(st.late_ms, default=float('nan')):.1f} | {100 * st.present_share():.1f} % | "
                      f"{st.non_finite} |")
     lines += ["", "| goal | value | |", "|---|---:|---|"]
     if "crowd" in stats:
-        p95 = stats["crowd"].pct(stats["crowd"].cycle_ms, 95)
+        p95 = percentile(stats["crowd"].cycle_ms, 95)
         lines.append(f"| crowd blocks: cycle time p95 < {GOAL_P95_MS:g} ms | {p95:.1f} ms | "
                      f"{'PASS' if p95 < GOAL_P95_MS else 'MISS'} |")
     for name in bad:

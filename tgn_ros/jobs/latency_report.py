@@ -81,7 +81,7 @@ class RunStats:
     error: str = ""
 
     def pct(self, name: str, q: float) -> float:
-        return _pct(getattr(self, name), q)
+        return percentile(getattr(self, name), q)
 
 
 def diag_counter(values: Dict[str, str], key: str) -> int:
@@ -173,7 +173,8 @@ def _f(x: float, digits: int = 1) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{round(x, digits) + 0.0:.{digits}f}"  # no "-0.0"
 
 
-def _pct(vals: Sequence[float], q: float) -> float:
+def percentile(vals: Sequence[float], q: float) -> float:
+    """The ``q`` th percentile of ``vals``; NaN when there are none (the reports print it as such)."""
     return float(np.percentile(vals, q)) if len(vals) else float("nan")
 
 
@@ -294,7 +295,7 @@ def report(stats: Sequence[RunStats], meta: Dict[str, str], input_period_ms: flo
     for st in stats:
         if st.error:
             continue
-        cells = [f"{_f(_pct(st.stages.get(k, []), 50))} / {_f(_pct(st.stages.get(k, []), 95))}" for k in CYCLE_STAGES]
+        cells = [f"{_f(percentile(st.stages.get(k, []), 50))} / {_f(percentile(st.stages.get(k, []), 95))}" for k in CYCLE_STAGES]
         lines.append(f"| {st.vehicles} | {st.load} | {st.trigger} | " + " | ".join(cells)
                      + f" | {_f(st.pct('cycle_ms', 50))} / {_f(st.pct('cycle_ms', 95))} |")
     lines += ["", "## Goals", ""]

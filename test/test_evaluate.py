@@ -51,6 +51,29 @@ def test_evaluate_writes_comparable_table(trained, tmp_path):
     assert (out / "ade_by_horizon.png").stat().st_size > 1000
 
 
+def test_evaluate_scores_the_onnx_file_like_the_torchscript_file(trained, tmp_path, capsys):
+    """An ``.onnx`` model (ONNX Runtime) gets the TorchScript file's figures on the same actors;
+    ``--edge-probs oracle`` needs ``decode`` and is refused for it."""
+    from tgn_ros.jobs import export as export_job
+
+    data, run = trained
+    pt, ox = tmp_path / "m.pt", tmp_path / "m.onnx"
+    assert export_job.main([str(run / "best.pt"), "--out", str(pt)]) == 0
+    assert export_job.main([str(pt), "--format", "onnx", "--out", str(ox)]) == 0
+    out = tmp_path / "results"
+    rc = evaluate.main(["--data", str(data), "--model", f"ts={pt}", "--model", f"onnx={ox}", "--out", str(out),
+                        "--batch-scenes", "4", "--threads", "1"])
+    assert rc == 0
+    doc = json.loads((out / "eval.json").read_text())["results"]
+    assert doc["ts"]["all"]["count"] == doc["onnx"]["all"]["count"] > 0
+    for key in ("ade", "fde"):
+        assert doc["onnx"]["all"][key] == pytest.approx(doc["ts"]["all"][key], abs=1e-4)
+    capsys.readouterr()
+    assert evaluate.main(["--data", str(data), "--model", f"onnx={ox}", "--out", str(out), "--split", "val",
+                          "--edge-probs", "oracle"]) == 2
+    assert "ONNX files do not hold" in capsys.readouterr().err
+
+
 def test_resume_reuses_metrics_of_unchanged_models_only(trained, tmp_path, capsys):
     data, run = trained
     out = tmp_path / "results"

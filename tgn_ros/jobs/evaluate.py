@@ -66,6 +66,7 @@ from ..model.config import preset
 from ..model.device import module_device, resolve_device
 from ..model.export import ModelLoadError, load_model, model_from_checkpoint
 from ..model.kinematic_fallback import FallbackSpec, apply_fallback
+from ..model.onnx_runtime import load_onnx_model
 from ..model.precision import PRECISIONS, set_map_encoder_precision
 from ..model.registry import build_model
 from ..predictor import run_model
@@ -87,7 +88,14 @@ class EvalModel:
 
 
 def load_eval_model(name: str, path: str, device: torch.device = torch.device("cpu")) -> EvalModel:
-    """A training checkpoint or an exported model at ``path``, its weights on ``device``."""
+    """A training checkpoint or an exported model at ``path``, its weights on ``device``; an
+    ``.onnx`` file runs in ONNX Runtime on the CPU (``--edge-probs predicted`` only)."""
+    if path.endswith(".onnx"):
+        if device.type != "cpu":
+            raise ModelLoadError(f"{path}: ONNX Runtime runs on the CPU only (--device cpu)")
+        lm = load_onnx_model(path)
+        return EvalModel(name, lm.module, lm.model_config, lm.pipeline_config, path,
+                         InteractionDecision.from_meta(lm.meta))
     try:
         module, ckpt = model_from_checkpoint(path)
         return EvalModel(name, module.to(device), ckpt["model_config"], ckpt["pipeline_config"], path)
@@ -320,6 +328,10 @@ def main(argv: Optional[List[str]] = None) -> int:
             print(f"tgn evaluate: --model expects NAME=PATH, got {spec!r}", file=sys.stderr)
             return 2
         name, path = spec.split("=", 1)
+        if path.endswith(".onnx") and args.edge_probs != "predicted":
+            print(f"tgn evaluate: {name}: --edge-probs {args.edge_probs} needs the model's decode, which "
+                  "ONNX files do not hold (use the TorchScript file)", file=sys.stderr)
+            return 2
         models.append(load_eval_model(name, path, device))
         used = set_map_encoder_precision(models[-1].module, args.map_encoder_precision)
         models[-1].precision = used

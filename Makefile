@@ -30,7 +30,8 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VPY) -m pytest -q test
 
-# figures, not pass/fail: graph building, node cycle latency per scene size, replay speed, RSS,
+# figures, not pass/fail: graph building, node cycle latency per scene size (ONNX Runtime and
+# TorchScript side by side; the goals on the node's default backend), replay speed, RSS,
 # then the end-to-end latency over DDS (node and probe processes, quiet and with one core busy)
 # and the node process under bad input.
 # The reports go to work_data/; `make bench BENCH_OUT=results/bench_node.md
@@ -42,8 +43,8 @@ BENCH_CITY_OUT ?= work_data/bench/bench_node_city.md
 BENCH_LIMIT_OUT ?= work_data/bench/bench_input_limit.md
 bench: $(STAMP)
 	$(TGN) bench-graph
-	$(TGN) bench-node --out $(BENCH_OUT)
-	$(TGN) bench-node --vehicles 128,256 --elements 32 --no-replay --out $(BENCH_CITY_OUT)
+	$(TGN) bench-node --backend both --out $(BENCH_OUT)
+	$(TGN) bench-node --backend both --vehicles 128,256 --elements 32 --no-replay --out $(BENCH_CITY_OUT)
 	$(TGN) bench-latency --report $(BENCH_LATENCY_OUT)
 	$(TGN) bench-input-limit --out $(BENCH_LIMIT_OUT)
 
@@ -94,6 +95,7 @@ model: $(STAMP)
 	  --epochs $(FREEWAY_EPOCH) --seed 3 $(FINETUNE) $(AUGMENT2)
 	$(TGN) export runs/ft_freeway/epoch_$(FREEWAY_EPOCH).pt --out work_data/model_uncalibrated.pt
 	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_full --out tgn_ros/data/model.pt
+	$(TGN) export tgn_ros/data/model.pt --format onnx --out tgn_ros/data/model.onnx
 
 # real traffic (the data is not in the repository; see results/real/README.md):
 #   make real-eval TAFBW=<TAF-BW dataset folder> NGSIM=<NGSIM CommonRoad folder>

@@ -4,9 +4,11 @@
   ros__parameters:
     # TorchScript model from `tgn export`; "" = the shipped tgn_ros/data/model.pt
     model_path: ""
-    # torchscript, or onnx: ONNX Runtime runs model_path if it ends in .onnx, else the .onnx beside it
-    # (model.pt -> model.onnx, made by `tgn export MODEL --format onnx --out model.onnx`)
-    inference_backend: torchscript
+    # auto: ONNX Runtime when the model runs on the CPU and an ONNX file of the same model (equal
+    # meta.json) lies beside model_path (model.pt -> model.onnx; the shipped model has one), else
+    # TorchScript | torchscript | onnx: ONNX Runtime runs model_path if it ends in .onnx, else the .onnx
+    # beside it (made by `tgn export MODEL --format onnx --out model.onnx`)
+    inference_backend: auto
     # where the TorchScript model runs: cpu | cuda | cuda:N (CUDA build of torch and a GPU, else the node
     # stops at start-up) | auto (the first GPU if torch sees one, else cpu); onnx: cpu only
     device: cpu

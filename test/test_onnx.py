@@ -12,7 +12,7 @@ from node_helpers import T0, domain_for_test, lights_msg, make_map, objects_msg,
 from tgn_ros.jobs import export as export_job
 from tgn_ros.model.config import pipeline_for, preset
 from tgn_ros.model.export import ModelLoadError, export_model, load_model
-from tgn_ros.model.onnx_export import META_KEY, eager_from_file, example_inputs, export_onnx
+from tgn_ros.model.onnx_export import META_KEY, example_inputs, export_onnx
 from tgn_ros.model.onnx_runtime import load_onnx_model, onnx_model_path
 from tgn_ros.model.registry import build_model
 from tgn_ros.paths import DEFAULT_MODEL, package_data_path
@@ -172,9 +172,11 @@ def test_export_job_random_init_onnx_and_errors(tmp_path, capsys):
     assert not (tmp_path / "x.onnx").exists()
 
 
-def test_shipped_model_exports_to_onnx(tmp_path):
-    """The shipped TorchScript model converts; on graphs the pipeline builds (the node tests'
-    scene; 64 vehicles on a grid map) and on a single node ONNX gives its outputs.
+def test_shipped_onnx_file_is_the_shipped_model(tmp_path):
+    """The shipped ONNX file (``tgn_ros/data/model.onnx``, what the node runs by default) is a
+    conversion of the shipped TorchScript model as it is now (so ``auto`` picks it), and on
+    graphs the pipeline builds (the node tests' scene; 64 vehicles on a grid map) and on a single
+    node it gives the TorchScript model's outputs.
 
     (On random, physically meaningless inputs the two float32 implementations drift apart by up
     to ~3e-4 m over the 12-step rollout, each about as far from a float64 run: float rounding
@@ -188,10 +190,13 @@ def test_shipped_model_exports_to_onnx(tmp_path):
     path = package_data_path(DEFAULT_MODEL)
     if not os.path.isfile(path):
         pytest.skip("tgn_ros/data/model.pt (the trained shipped model) does not exist yet")
-    model, cfg, pipe, meta = eager_from_file(path)
-    out = export_onnx(model, cfg, pipe, tmp_path / "model.onnx", meta=meta)
-    ts, ox = load_model(path), load_onnx_model(out)
-    assert ox.model_config == ts.model_config and ox.manifest_hash == ts.manifest_hash
+    from tgn_ros.model.backend import load_for_backend, same_model
+
+    ts, ox = load_model(path), load_onnx_model(onnx_model_path(path))
+    cfg = ts.model_config
+    assert same_model(ox.meta, ts.meta), "tgn_ros/data/model.onnx is stale: tgn export tgn_ros/data/model.pt " \
+        "--format onnx --out tgn_ros/data/model.onnx"
+    assert load_for_backend(path, "auto", torch.device("cpu"))[1] == "onnx"
     graphs = {"one node": example_inputs(cfg, 1, 0, seed=4)}
     p = ScenePipeline(builtin_map(), ts.pipeline_config)
     for k in range(21):
@@ -229,8 +234,10 @@ def _node_predictions(params, domain):
 
 
 def test_node_with_onnx_backend_predicts_what_torchscript_predicts(tmp_path):
-    """The node on a tiny exported model: inference_backend onnx loads the .onnx beside
-    model_path and publishes the TorchScript node's predictions (same scene, same inputs)."""
+    """The node on a tiny exported model: with no .onnx beside model_path the default backend
+    (auto) runs TorchScript and inference_backend onnx stops the start-up; once the .onnx is
+    exported beside it, auto runs it and publishes the TorchScript node's predictions (same
+    scene, same inputs)."""
     from tgn_ros.ros import StartupError
 
     pt = tmp_path / "tiny.pt"
@@ -241,9 +248,9 @@ def test_node_with_onnx_backend_predicts_what_torchscript_predicts(tmp_path):
     params = {"model_path": str(pt), "map_path": map_path}
     with pytest.raises(StartupError, match="tiny.onnx.*not found"):  # not exported yet
         _node_predictions(dict(params, inference_backend="onnx"), domain_for_test(21))
+    ref, ref_path = _node_predictions(params, domain_for_test(22))  # auto: no tiny.onnx, TorchScript
     assert export_job.main([str(pt), "--format", "onnx", "--out", str(tmp_path / "tiny.onnx")]) == 0
-    ref, ref_path = _node_predictions(params, domain_for_test(22))
-    got, got_path = _node_predictions(dict(params, inference_backend="onnx"), domain_for_test(23))
+    got, got_path = _node_predictions(params, domain_for_test(23))  # auto: the tiny.onnx beside it
     assert ref_path.endswith("tiny.pt") and got_path.endswith("tiny.onnx")
     assert got.actor_ids == ref.actor_ids and len(got.actor_ids) == 4
     assert (got.edge_src, got.edge_dst) == (ref.edge_src, ref.edge_dst) and len(got.edge_src) > 0
@@ -251,6 +258,42 @@ def test_node_with_onnx_backend_predicts_what_torchscript_predicts(tmp_path):
     assert np.abs(got.velocities - ref.velocities).max() <= TRAJ_TOL
     assert np.abs(got.edge_probs - ref.edge_probs).max() <= PROB_TOL
     assert got.light_ids == ref.light_ids and np.abs(got.light_probs - ref.light_probs).max() <= PROB_TOL
+
+
+def test_auto_backend_runs_the_onnx_file_of_the_same_model_only(pair, tmp_path):
+    """``load_for_backend``: auto takes the .onnx beside the .pt when it was converted from it,
+    TorchScript when there is none, when it is from another version of the model (the .pt's
+    meta.json changed since) or unreadable; an .onnx path is ONNX; onnx off the CPU is an error."""
+    import shutil
+
+    from tgn_ros.model.backend import load_for_backend, same_model, stored_meta
+    from tgn_ros.model.export import write_meta
+
+    ts, ox, d = pair
+    cpu = torch.device("cpu")
+    m, backend, why = load_for_backend(d / "model.pt", "auto", cpu)
+    assert backend == "onnx" and str(m.path).endswith("model.onnx") and "same model" in why
+    assert same_model(ox.meta, stored_meta(d / "model.pt")) and not same_model(ox.meta, dict(ts.meta, dt=1.0))
+    assert load_for_backend(d / "model.pt", "torchscript", cpu)[1:] == ("torchscript", "asked for")
+    assert load_for_backend(d / "model.onnx", "auto", cpu)[1] == "onnx"
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    shutil.copy(d / "model.pt", alone / "model.pt")
+    m, backend, why = load_for_backend(alone / "model.pt", "auto", cpu)
+    assert backend == "torchscript" and "no model.onnx" in why and str(m.path).endswith("model.pt")
+    stale = tmp_path / "stale"
+    stale.mkdir()
+    write_meta(d / "model.pt", stale / "model.pt", {"manifest_hash": "h8"})  # e.g. recalibrated
+    shutil.copy(d / "model.onnx", stale / "model.onnx")
+    backend, why = load_for_backend(stale / "model.pt", "auto", cpu)[1:]
+    assert backend == "torchscript" and "another model" in why
+    (alone / "model.onnx").write_bytes(b"not onnx")
+    backend, why = load_for_backend(alone / "model.pt", "auto", cpu)[1:]
+    assert backend == "torchscript" and "not usable" in why
+    with pytest.raises(ValueError, match="CPU only"):
+        load_for_backend(d / "model.pt", "onnx", torch.device("cuda"))
+    with pytest.raises(ValueError, match="inference_backend must be one of"):
+        load_for_backend(d / "model.pt", "tensorrt", cpu)
 
 
 def test_bench_node_backend_both_times_both_side_by_side(tmp_path, capsys):

@@ -30,9 +30,11 @@ class ParamSpec:
 
 PARAMS = (
     ParamSpec("model_path", "", "TorchScript model file (tgn export); empty = the shipped tgn_ros/data/model.pt"),
-    ParamSpec("inference_backend", "torchscript", "torchscript, or onnx: ONNX Runtime on the CPU runs model_path "
-              "if it ends in .onnx, else the .onnx beside it (model.pt -> model.onnx; tgn export --format onnx)",
-              choices=("torchscript", "onnx")),
+    ParamSpec("inference_backend", "auto", "auto (ONNX Runtime when the model runs on the CPU and an ONNX file of "
+              "the same model lies beside model_path, model.pt -> model.onnx, as for the shipped model; else "
+              "TorchScript), torchscript, or onnx: ONNX Runtime on the CPU runs model_path if it ends in .onnx, else "
+              "the .onnx beside it (tgn export --format onnx)",
+              choices=("auto", "torchscript", "onnx")),
     ParamSpec("device", "cpu", "where the TorchScript model runs: cpu, cuda, cuda:N (a CUDA build of torch on a "
               "machine with a GPU; the node stops at start-up when it has none) or auto (the first GPU if torch "
               "sees one, else cpu); the pipeline and the outputs stay on the CPU; inference_backend onnx: cpu only"),

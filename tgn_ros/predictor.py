@@ -23,6 +23,7 @@ from .map_format import MapData
 from .model.device import module_device
 from .model.export import LoadedModel
 from .model.kinematic_fallback import FallbackSpec, apply_fallback, reason_names
+from .model.onnx_runtime import OnnxModule
 from .model.precision import set_map_encoder_precision
 from .model.postprocess import to_predictions
 from .pipeline import ScenePipeline
@@ -93,6 +94,13 @@ class Predictor:
         self.fallback = fallback
         # the calibrated interaction rule of the model's metadata (None: argmax labels)
         self.interaction_decision = InteractionDecision.from_meta(model.meta)
+        # the inference backend in effect, and why (the node's start-up: tgn_ros.model.backend)
+        self.backend_note = self.backend
+
+    @property
+    def backend(self) -> str:
+        """``onnx`` (an ONNX Runtime session) or ``torchscript`` (a torch module)."""
+        return "onnx" if isinstance(self.model.module, OnnxModule) else "torchscript"
 
     # ------------------------------------------------------------------ inputs and state
     # A caller feeding inputs from other threads holds one lock around add_objects, add_lights,

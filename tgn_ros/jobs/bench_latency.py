@@ -54,11 +54,15 @@ import tempfile
 import time
 from typing import List, Optional, Tuple
 
+import torch
+
 from ..allocator import proc_rss_mib
 from ..builtin_scene import grid_map
 from ..cycle_trigger import TRIGGERS
 from ..grid_traffic import grid_for_elements
 from ..map_format import save_map
+from ..model.backend import load_for_backend
+from ..model.export import ModelLoadError
 from ..paths import DEFAULT_MODEL, display_path, package_data_path
 from .bench_node import int_list
 from .bench_node_measure import machine_noise
@@ -173,6 +177,14 @@ def main(argv: Optional[List[str]] = None) -> int:
                   f"{st.pct('from_cycle', 95):.1f} ms, input stamp -> received p95 {st.pct('from_input', 95):.1f} ms, "
                   f"{st.overruns_counted} overruns"), file=sys.stderr)
         period_ms = 1e3 / args.input_hz
+        asked = [p.split(":=", 1)[1].strip() for p in args.node_param
+                 if p.split(":=", 1)[0].strip() == "inference_backend"]
+        try:  # what the node's inference_backend resolves to for this model (tgn_ros.model.backend)
+            _, backend, why = load_for_backend(model or package_data_path(DEFAULT_MODEL), (asked or ["auto"])[-1],
+                                               torch.device("cpu"))
+            backend_note = f"inference backend {backend} ({why})"
+        except (ModelLoadError, ValueError) as exc:
+            backend_note = f"inference backend: {exc}"
         meta = {
             "command": " ".join(["tgn bench-latency"] + list(argv if argv is not None else sys.argv[1:])),
             "model": f"`{display_path(model or package_data_path(DEFAULT_MODEL))}`" + ("" if model else " (shipped)"),
@@ -180,7 +192,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                    "(one per junction hidden in the input)",
             "node": "`python -m tgn_ros.ros` (tgn_node), default parameters"
                     + (", " + ", ".join(f"`{p}`" for p in args.node_param) if args.node_param else "")
-                    + "; `cycle_trigger` " + " and ".join(f"`{t}`" for t in args.cycle_trigger) + " (a run each)",
+                    + "; `cycle_trigger` " + " and ".join(f"`{t}`" for t in args.cycle_trigger) + " (a run each)"
+                    + "; " + backend_note,
             "input": f"GridTraffic (seed {args.seed}) at {args.input_hz:g} Hz (period detuned by 1/M, M measured "
                      f"frames: the input phase against the node's timer sweeps one input period), MarkerArray "
                      f"objects and lights, RELIABLE publishers; {args.warmup:g} s warm-up + {args.seconds:g} s "

@@ -2,7 +2,7 @@
 
     tgn bench-node [--model M] [--vehicles 8,32,64,128] [--elements 16] [--cycles 60]
                    [--warmup 10] [--threads 2] [--jit node] [--replay-bag B | --no-replay]
-                   [--backend torchscript|onnx|both] [--out work_data/bench/bench_node.md]
+                   [--backend auto|torchscript|onnx|both] [--out work_data/bench/bench_node.md]
 
 For every vehicle count a fresh ``TgnNode`` runs in a ``SimTimeSession`` (private rclpy context,
 discovery off, simulated time), with ``--model`` (default: the shipped ``tgn_ros/data/model.pt``;
@@ -46,11 +46,14 @@ thresholds first (``tgn_ros.allocator``; ``--no-malloc-tuning`` to measure witho
 ``load_model(path, optimize=True)``; needs graph-executor optimisation, so it implies ``--jit
 profiling`` unless another optimised mode is given) measures what that change would give.
 
-``--backend`` (node parameter ``inference_backend``): ``onnx`` runs the model in ONNX Runtime
-(the ``.onnx`` beside ``--model`` when there is one, else converted by ``tgn export --format
-onnx`` into the temporary folder for this run); ``both`` runs every vehicle count twice, TorchScript
-then ONNX Runtime, on the same scene (same seed, fresh node each), and adds a side-by-side table
-of the inference and total times; the goals and the replay speed are then TorchScript's.
+``--backend`` (node parameter ``inference_backend``): ``auto`` (default, the node's default:
+``tgn_ros.model.backend``, ONNX Runtime when an ONNX file of the same model lies beside
+``--model``, as for the shipped one, else TorchScript), ``torchscript``, or ``onnx`` (ONNX Runtime
+with the ``.onnx`` beside ``--model`` when there is one, else converted by ``tgn export --format
+onnx`` into the temporary folder for this run); ``both`` runs every vehicle count twice,
+TorchScript then ONNX Runtime, on the same scene (same seed, fresh node each), and adds a
+side-by-side table of the inference and total times; the goals and the replay speed are then
+those of the backend ``auto`` picks for ``--model``.
 
 Goals (printed PASS / MISS beside the figures): 64 vehicles + 16 elements <= 50 ms p95 total,
 cost about linear in nodes (log-log slope of p50 total vs nodes <= 1.25), replay >= 20x real
@@ -75,6 +78,7 @@ from ..allocator import keep_freed_memory
 from ..builtin_scene import grid_map
 from ..grid_traffic import grid_for_elements
 from ..map_format import save_map
+from ..model.backend import load_for_backend
 from ..model.export import ModelLoadError, load_model
 from ..model.onnx_runtime import onnx_model_path
 from ..model.precision import PRECISIONS
@@ -139,8 +143,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="skip the glibc malloc thresholds that tgn_node's main() sets (tgn_ros.allocator)")
     p.add_argument("--optimize-model", action="store_true",
                    help="experiment: the node's model replaced by load_model(optimize=True) (freeze + optimize_for_inference)")
-    p.add_argument("--backend", choices=BACKENDS + ("both",), default="torchscript",
-                   help="node parameter inference_backend; both = TorchScript and ONNX Runtime side by side")
+    p.add_argument("--backend", choices=("auto",) + BACKENDS + ("both",), default="auto",
+                   help="node parameter inference_backend (auto, the node's default); both = TorchScript and "
+                        "ONNX Runtime side by side")
     p.add_argument("--replay-bag", default=None, help="bag for the replay speed (default: the demo bag)")
     p.add_argument("--no-replay", action="store_true", help="skip the replay speed measurement")
     p.add_argument("--out", default="work_data/bench/bench_node.md",
@@ -178,7 +183,16 @@ def main(argv: Optional[List[str]] = None) -> int:
             print(f"tgn bench-node: error: {exc}", file=sys.stderr)
             return 2
         c = lm.model_config
-        backends = list(BACKENDS) if args.backend == "both" else [args.backend]
+        try:  # the backend the node's default (auto) runs for this model, and why
+            _, auto_backend, auto_why = load_for_backend(model, "auto", torch.device("cpu"), threads=args.threads)
+        except ModelLoadError as exc:
+            print(f"tgn bench-node: error: {exc}", file=sys.stderr)
+            return 2
+        if args.backend == "both":
+            backends, primary = list(BACKENDS), auto_backend
+        else:
+            primary = auto_backend if args.backend == "auto" else args.backend
+            backends = [primary]
         files = {"torchscript": model}
         onnx_note = ""
         if "onnx" in backends:
@@ -208,7 +222,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                        + (", gc.freeze() after start-up" if args.gc_freeze else "")
                        + (", malloc thresholds raised" if malloc_tuned else ", glibc malloc defaults")
                        + (", model load_model(optimize=True)" if args.optimize_model else ""),
-            "backend": ", ".join(_backend_note(b, files[b], onnx_note) for b in backends),
+            "backend": ", ".join(_backend_note(b, files[b], onnx_note) for b in backends)
+                       + f"; the node's default (auto) for this model: {auto_backend} ({auto_why})",
             "load": "load average %.2f %.2f %.2f at the start" % os.getloadavg(),
             "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
         }
@@ -242,8 +257,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             return 2
         else:
             try:
-                replay_res = measure_replay(replay_bag, files[backends[0]], args.threads, tmp.name,
-                                            args.map_encoder_precision, backends[0])
+                replay_res = measure_replay(replay_bag, files[primary], args.threads, tmp.name,
+                                            args.map_encoder_precision, primary)
             except StartupError as exc:
                 print(f"tgn bench-node: error: replay: {exc}", file=sys.stderr)
                 return 2
@@ -251,7 +266,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         meta["machine noise"] = machine_noise()
         used = sorted({r.precision for r in results if r.precision})
         meta["machine"] += f" (map encoder in {' / '.join(used) or 'n/a'})"
-        text, _ = report(results, replay_res, meta, len(gm.elements))
+        text, _ = report(results, replay_res, meta, len(gm.elements), primary=primary)
         print(text)
         if args.out:
             write_report(args.out, text)

@@ -70,10 +70,11 @@ def backend_table(results: List[SizeResult]) -> List[str]:
 
 
 def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], meta: Dict[str, str],
-           goal_elements: int) -> Tuple[str, Dict[str, object]]:
-    """Markdown report and a dict of the goal verdicts (on the first backend's results when
-    more than one backend ran)."""
+           goal_elements: int, primary: Optional[str] = None) -> Tuple[str, Dict[str, object]]:
+    """Markdown report and a dict of the goal verdicts (on the results of backend ``primary``
+    when more than one backend ran; default the first one)."""
     backends = list(dict.fromkeys(r.backend for r in results))
+    primary = primary if primary in backends else backends[0] if backends else None
     lines = ["# Node cycle benchmark (`tgn bench-node`)", ""]
     lines += [f"- {k}: {v}" for k, v in meta.items()]
     lines += ["", "Per-cycle stage times in ms, p50 / p95 over the measured cycles (after the warm-up); "
@@ -95,8 +96,8 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
         lines.append("| " + " | ".join(cells) + " |")
     if len(backends) > 1:
         lines += [""] + backend_table(results)
-        results = [r for r in results if r.backend == backends[0]]
-        lines += ["", f"The tables below and the goals: {backends[0]}."]
+        results = [r for r in results if r.backend == primary]
+        lines += ["", f"The tables below and the goals: {primary}."]
     lines += ["", "Encode split (ms, `objects / cdr`): the last measured cycle's predictions re-encoded "
               "outside the node (best of 3): rclpy message objects + `serialize_message` "
               "(`serialize_outputs: false`) / the numpy CDR serializers of `msg_adapters.cdr` (default); "

@@ -206,7 +206,7 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
-            f"model {self.predictor.model.path} ({prm['inference_backend']} on {self.predictor.device}), map {map_path} "
+            f"model {self.predictor.model.path} ({self.predictor.backend_note}; on {self.predictor.device}), map {map_path} "
             f"({len(self.map.lanes)} lanes, {len(self.map.elements)} elements), fixed frame {self.fixed_frame!r}, "
             f"{prm['rate_hz']} Hz ({self.cycle_trigger} trigger), objects as {self.objects_type}, "
             f"map encoder {self.predictor.map_encoder_precision}, inputs {prm['qos_reliability']} "

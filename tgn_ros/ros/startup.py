@@ -9,9 +9,9 @@ import os
 from typing import Dict
 
 from ..map_format import MapData, MapFormatError, load_map
+from ..model.backend import load_for_backend
 from ..model.device import resolve_device
-from ..model.export import ModelLoadError, load_model
-from ..model.onnx_runtime import load_onnx_model, onnx_model_path
+from ..model.export import ModelLoadError
 from ..node_params import fallback_spec, startup_overrides
 from ..predictor import Predictor
 
@@ -35,9 +35,10 @@ def load_map_file(path: str, fixed_frame: str) -> MapData:
 
 
 def load_predictor(path: str, map_data: MapData, prm: Dict[str, object], fixed_frame: str) -> Predictor:
-    """The ``Predictor`` of the model at ``path`` (TorchScript, or ONNX Runtime when the node
-    parameter ``inference_backend`` is ``onnx``) on ``map_data``, set up from the node
-    parameters ``prm`` (``device``: where the TorchScript model runs, ``tgn_ros.model.device``)."""
+    """The ``Predictor`` of the model at ``path`` on ``map_data``, set up from the node
+    parameters ``prm``: ``inference_backend`` (``tgn_ros.model.backend``: auto, torchscript or
+    onnx; ``Predictor.backend`` / ``backend_note`` say which one runs and why) and ``device``
+    (where the TorchScript model runs, ``tgn_ros.model.device``)."""
     if os.path.isdir(path):
         raise StartupError(f"model_path {path!r} is a directory, not a model file")
     try:
@@ -45,13 +46,10 @@ def load_predictor(path: str, map_data: MapData, prm: Dict[str, object], fixed_f
     except ValueError as exc:
         raise StartupError(f"parameter 'device': {exc}") from None
     try:
-        if prm["inference_backend"] == "onnx":
-            if device.type != "cpu":
-                raise StartupError(f"parameter 'device': {prm['device']!r} resolves to {device}, but "
-                                   "inference_backend onnx runs on the CPU only (use device cpu)")
-            model = load_onnx_model(onnx_model_path(path), threads=int(prm["torch_threads"]))
-        else:
-            model = load_model(path, map_location=str(device))
+        model, backend, why = load_for_backend(path, str(prm["inference_backend"]), device,
+                                               threads=int(prm["torch_threads"]))
+    except ValueError as exc:
+        raise StartupError(f"parameter 'device': {prm['device']!r}: {exc}") from None
     except ModelLoadError as exc:
         raise StartupError(f"cannot load model_path {path!r}: {exc}") from None
     predictor = Predictor(model, map_data, fixed_frame=fixed_frame,
@@ -60,4 +58,5 @@ def load_predictor(path: str, map_data: MapData, prm: Dict[str, object], fixed_f
                           map_encoder_precision=str(prm["map_encoder_precision"]),
                           fallback=fallback_spec(prm), **startup_overrides(prm))
     predictor.ego_id = prm["ego_id"] or None
+    predictor.backend_note = f"{backend}, {why}"
     return predictor

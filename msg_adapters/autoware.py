@@ -45,6 +45,7 @@ Output: ``msg_adapters.autoware_outputs`` (``PredictedObjects``).
 """
 from __future__ import annotations
 
+import functools
 import math
 import uuid
 from dataclasses import dataclass, field
@@ -104,9 +105,11 @@ def uuid_hex(msg_uuid) -> str:
     return bytes(np.asarray(msg_uuid.uuid, dtype=np.uint8)).hex()
 
 
+@functools.lru_cache(maxsize=4096)
 def track_uuid(track_id: str) -> bytes:
     """Track id -> 16 UUID bytes: the id itself when it is 32 hex digits (a decoded Autoware id),
-    else the version-5 UUID of the id (stable: the same id always gets the same UUID)."""
+    else the version-5 UUID of the id (stable: the same id always gets the same UUID; the last
+    4,096 ids are cached, as the outputs ask for every live track's UUID each cycle)."""
     tid = str(track_id)
     if len(tid) == 32:
         try:

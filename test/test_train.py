@@ -88,6 +88,29 @@ def test_resume_refuses_another_preset(tiny_dataset, tmp_path):
         train(tiny_train_config(tiny_dataset, tmp_path, epochs=2, preset="table3_row8"), progress=False)
 
 
+def test_init_set_swaps_the_decoder_and_keeps_the_trained_encoder(tiny_dataset, tmp_path, capsys):
+    """``--init MODEL --init-set decoder=mlp``: the new model has the MLP decoder, starts from the
+    init model's encoder / interaction / light weights (unchanged by a zero-epoch start), and the
+    run says how many tensors were newly initialised; a bad override stops with its name."""
+    a = tmp_path / "a"
+    assert train(tiny_train_config(tiny_dataset, a, epochs=1), progress=False)["done"]
+    init = load_checkpoint(a / "best.pt")
+    b = tmp_path / "b"
+    capsys.readouterr()
+    assert train(tiny_train_config(tiny_dataset, b, epochs=1, init=str(a / "best.pt"), init_set="decoder=mlp",
+                                   lr=0.0), progress=False)["done"]
+    out = capsys.readouterr().out
+    assert "--init-set decoder=mlp:" in out and "newly initialised (decoder." in out
+    got = load_checkpoint(b / "last.pt")
+    assert got["model_config"].decoder == "mlp" and init["model_config"].decoder == "recgraph"
+    for k, v in got["model_state"].items():
+        if k.startswith("encoder.") and "num_batches_tracked" not in k and "running_" not in k:
+            assert torch.equal(v, init["model_state"][k]), k
+    with pytest.raises(SystemExit, match="--init-set: unknown ModelConfig field 'decodr'"):
+        train(tiny_train_config(tiny_dataset, tmp_path / "c", init=str(a / "best.pt"), init_set="decodr=mlp"),
+              progress=False)
+
+
 def test_torchrun_two_processes_gloo(tiny_dataset, tmp_path):
     torchrun = os.path.join(os.path.dirname(sys.executable), "torchrun")
     if not os.path.exists(torchrun):

@@ -28,7 +28,7 @@ from typing import List, Optional
 import torch
 
 from ..config import PipelineConfig, RasterSpec
-from ..model.config import PRESETS, ModelConfig, pipeline_for, preset
+from ..model.config import PRESETS, parse_overrides, pipeline_for, preset
 from ..model.export import ModelLoadError, export_model, load_model
 from ..model.onnx_export import eager_from_file, example_inputs, export_onnx
 from ..model.onnx_runtime import load_onnx_model
@@ -54,27 +54,6 @@ def check_onnx(model, cfg, loaded) -> float:
     return worst
 
 
-def _parse_set(items: List[str]) -> dict:
-    defaults = ModelConfig()
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ValueError(f"--set expects FIELD=VALUE, got {item!r}")
-        key, text = item.split("=", 1)
-        if not hasattr(defaults, key):
-            raise ValueError(f"--set: unknown ModelConfig field {key!r}")
-        kind = type(getattr(defaults, key))
-        if kind is bool:
-            if text.lower() not in ("true", "false", "1", "0"):
-                raise ValueError(f"--set {key}: expected true/false, got {text!r}")
-            out[key] = text.lower() in ("true", "1")
-        elif kind is tuple:
-            out[key] = tuple(float(v) for v in text.split(","))
-        else:
-            out[key] = kind(text)
-    return out
-
-
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="tgn export", description=__doc__.split("\n\n")[0])
     ap.add_argument("checkpoint", nargs="?", metavar="CHECKPOINT_OR_MODEL",
@@ -98,7 +77,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 raise ValueError("give either CHECKPOINT or --random-init, not both")
             if args.config not in PRESETS:
                 raise ValueError(f"unknown --config {args.config!r}; known: {', '.join(sorted(PRESETS))}")
-            base = preset(args.config, **_parse_set(args.set))
+            base = preset(args.config, **parse_overrides(args.set))
             if args.pipeline_config:
                 text = Path(args.pipeline_config).read_text()
                 try:

@@ -14,7 +14,9 @@
   session can continue next time); a finished run says so and exits.
 * Fine-tuning: ``--init MODEL`` starts from an exported model (``tgn export``) or a checkpoint,
   with its model config and weights (the dataset must use the same raster and history); the
-  preset then only names the run.
+  preset then only names the run.  ``--init-set "FIELD=VALUE[;...]"`` changes that model config
+  first (e.g. ``decoder=mlp``: another decoder on the trained encoder); the tensors whose name and
+  shape the new model has are loaded, the others start as built (their count is printed).
 * Augmentations (``tgn_ros.augment``, off by default): ``--element-drop-prob`` scenes without
   traffic elements, ``--state-noise-pos`` / ``--state-noise-vel`` tracker noise,
   ``--state-drop-prob`` gaps in the past; drawn from (seed, epoch, step), so a run is repeatable.
@@ -58,7 +60,7 @@ from ..dataset import GraphDataset, manifest_hash
 from ..geometry import node_to_map_points
 from ..graph_batch import collate as collate_batch
 from ..metrics import ade_fde
-from ..model.config import preset
+from ..model.config import parse_overrides, preset
 from ..model.export import ModelLoadError, load_checkpoint, load_model, save_checkpoint
 from ..model.losses import class_weights_from_counts, loss_from_batch
 from ..model.registry import build_model
@@ -91,6 +93,7 @@ class TrainConfig:
     actor_edge_radius: float = -1.0  # GraphSpec actor-edge limits for the model (-1 = the dataset's)
     max_actor_neighbors: int = -1
     init: str = ""                  # start from this exported model / checkpoint (its model config, weights)
+    init_set: str = ""              # "FIELD=VALUE[;...]": --init's model config changed; matching weights kept
     element_drop_prob: float = 0.0  # share of scenes shown without traffic elements (tgn_ros.augment)
     state_noise_pos: float = 0.0    # m: max std of tracker position noise on past actor states
     state_noise_vel: float = 0.0    # m/s: max std of velocity noise on past actor states
@@ -144,6 +147,15 @@ def init_weights(path: str):
         # a scripted module also lists the non-persistent buffers (derived from the config)
         wanted = set(build_model(lm.model_config).state_dict())
         return lm.model_config, {k: v.clone() for k, v in lm.module.state_dict().items() if k in wanted}
+
+
+def load_matching(model: torch.nn.Module, state: Dict[str, torch.Tensor]) -> List[str]:
+    """Load the tensors of ``state`` whose name and shape ``model`` has (``--init-set``: a model
+    config changed from the ``--init`` model's); returns the names left as built, sorted."""
+    own = model.state_dict()
+    use = {k: v for k, v in state.items() if k in own and tuple(own[k].shape) == tuple(v.shape)}
+    model.load_state_dict(use, strict=False)
+    return sorted(k for k in own if k not in use)
 
 
 def mask_lights(batch, rng: np.random.Generator, prob: float) -> int:
@@ -250,10 +262,21 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                                  f"{mcfg.raster_height}x{mcfg.raster_width} and history {mcfg.history}; the dataset "
                                  f"{cfg.data!r} has {pipe.raster.channels}x{pipe.raster.height}x{pipe.raster.width}, "
                                  f"{pipe.history.history}")
+            if cfg.init_set:
+                try:
+                    mcfg = mcfg.replace(**parse_overrides([t for t in cfg.init_set.split(";") if t.strip()]))
+                except ValueError as exc:
+                    raise SystemExit(f"tgn train: --init-set: {exc}") from None
             if cfg.detach_edge_probs:
                 mcfg = mcfg.replace(detach_edge_probs=True)
             model = build_model(mcfg)
-            model.load_state_dict(state)
+            if cfg.init_set:
+                fresh = load_matching(model, state)
+                if rank == 0:
+                    print(f"tgn train: --init-set {cfg.init_set}: {len(fresh)} of {len(model.state_dict())} tensors "
+                          f"newly initialised ({', '.join(fresh[:8])}{', ...' if len(fresh) > 8 else ''})")
+            else:
+                model.load_state_dict(state)
         else:
             mcfg = preset(cfg.preset, pipe, **overrides)
             model = build_model(mcfg)

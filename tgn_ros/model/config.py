@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, fields
-from typing import Any, Dict, Tuple
+from typing import Any, Dict, Sequence, Tuple
 
 from ..config import PipelineConfig, RasterSpec
 
@@ -245,6 +245,30 @@ PRESETS: Dict[str, ModelConfig] = {
     "constvel": _BASE.replace(model_kind="constvel", interaction_prediction=False,
                               light_prediction=False, **_RASTER13),
 }
+
+
+def parse_overrides(items: Sequence[str]) -> Dict[str, Any]:
+    """``FIELD=VALUE`` strings -> ModelConfig field overrides, each value parsed as the field's
+    type (bool: true / false / 1 / 0; tuple: comma-separated floats).  ValueError for an item
+    without ``=``, an unknown field or a bad value (``tgn export --set``, ``tgn train --init-set``)."""
+    defaults = ModelConfig()
+    out: Dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"expected FIELD=VALUE, got {item!r}")
+        key, text = item.split("=", 1)
+        if not hasattr(defaults, key):
+            raise ValueError(f"unknown ModelConfig field {key!r}")
+        kind = type(getattr(defaults, key))
+        if kind is bool:
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(f"{key}: expected true/false, got {text!r}")
+            out[key] = text.lower() in ("true", "1")
+        elif kind is tuple:
+            out[key] = tuple(float(v) for v in text.split(","))
+        else:
+            out[key] = kind(text)
+    return out
 
 
 def preset(name: str, pipeline_cfg=None, **overrides: Any) -> ModelConfig:

@@ -16,12 +16,12 @@ import tracemalloc
 from typing import List, Optional
 
 import cv2
-import numpy as np
 
 from ..builtin_scene import grid_map, random_snapshot
 from ..config import PipelineConfig, RasterSpec
 from ..graph_builder import GraphBuilder
 from ..rasterizer import MapRasterizer
+from .latency_report import percentile
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -38,7 +38,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _pct(values, q) -> float:
-    return 1000.0 * float(np.percentile(values, q))
+    """``percentile`` of times in s, in ms."""
+    return 1000.0 * percentile(values, q)
 
 
 def _one_off(map_data, spec):

@@ -35,6 +35,7 @@ from ..model.precision import set_map_encoder_precision
 from ..ros import SimTimeSession, freeze_startup_objects
 from ..types import LightState
 from . import replay as rp
+from .latency_report import percentile
 from .replay_inputs import read_info, resolve_map
 
 STAGES = ("history", "graph", "raster", "inference", "postprocess", "encode", "publish", "total")
@@ -86,8 +87,8 @@ class SizeResult:
     backend: str = "torchscript"                                   # node parameter inference_backend
 
     def pct(self, stage: str, q: float) -> float:
-        vals = [c[stage] for c in self.cycles if stage in c]
-        return 1000.0 * float(np.percentile(vals, q)) if vals else float("nan")
+        """The ``q`` th percentile of ``stage`` over the measured cycles, in ms (NaN: none)."""
+        return 1000.0 * percentile([c[stage] for c in self.cycles if stage in c], q)
 
 
 def _diag(msg) -> Dict[str, str]:

@@ -8,8 +8,8 @@ import pytest
 from msg_adapters.scenario import read_scenario
 from tgn_ros.importers.lanelet2_map import Lanelet2ImportError, import_lanelet2
 from tgn_ros.importers.recording import import_track_file, local_projector
-from tgn_ros.importers.signal_phases import (approach_state, element_states, read_kml_lanes, read_signal_phases,
-                                             signal_elements)
+from tgn_ros.importers.signal_phases import (approach_state, crossing_lanes, element_states, read_kml_lanes,
+                                             read_signal_phases, signal_elements, turn_deg)
 from tgn_ros.importers.tracks_csv import TrackCsvError, check_tracks, read_tracks_csv
 from tgn_ros.jobs.import_data import main as import_main
 from tgn_ros.map_format import load_map, save_map
@@ -207,6 +207,33 @@ def test_signal_phases_approaches_and_states(tmp_path):
     bad.write_text("signal_group_id,timestamp_ms,movement_state\n1,0,PURPLE\n")
     with pytest.raises(ValueError, match="unknown movement state"):
         read_signal_phases(str(bad))
+
+
+def test_signal_phases_leave_out_crossings_and_read_the_through_movement(tmp_path):
+    # a westward approach: a through lane (group 7) and a left-turn lane with its own arrow
+    # (group 8); a signalized crosswalk before it, drawn as two lanes that sink into each other
+    pms = [PM.format(lane=1, coords=_coords([(20, 0), (60, 0)]), sinks="3", groups="7"),
+           PM.format(lane=2, coords=_coords([(20, -3.5), (60, -3.5)]), sinks="4", groups="8"),
+           PM.format(lane=3, coords=_coords([(-20, 0), (-60, 0)]), sinks="", groups=""),
+           PM.format(lane=4, coords=_coords([(0, -20), (0, -60)]), sinks="", groups=""),
+           PM.format(lane=10, coords=_coords([(15, -8), (15, 8)]), sinks="11", groups="20"),
+           PM.format(lane=11, coords=_coords([(15, 8), (15, -8)]), sinks="10", groups="20")]
+    kml = tmp_path / "lanes.kml"
+    kml.write_text(KML.format(placemarks="\n".join(pms)))
+    lanes = read_kml_lanes(str(kml), local_projector(LAT0, LON0))
+    assert crossing_lanes(lanes) == [10, 11]
+    by_id = {l.lane_id: l for l in lanes}
+    assert abs(turn_deg(by_id[1], by_id[3])) < 2 and abs(turn_deg(by_id[2], by_id[4]) - 90) < 2  # left turn
+    elements, groups = signal_elements(lanes, first_id=1)
+    assert len(elements) == 1 and groups == {1: [7]}          # the crosswalk is no vehicle light
+    assert "signal groups 7,8 (state: through groups 7)" in elements[0].source
+    ph = tmp_path / "phases.csv"
+    ph.write_text("signal_group_id,timestamp_ms,movement_state\n7,0,PROTECTED_MOVEMENT_ALLOWED\n"
+                  "8,0,STOP_AND_REMAIN\n20,0,STOP_AND_REMAIN\n7,1000,STOP_AND_REMAIN\n8,1000,PROTECTED_MOVEMENT_ALLOWED\n")
+    phases = read_signal_phases(str(ph))
+    # through green, arrow red: GREEN (the majority over both groups would tie and read RED)
+    assert element_states(groups, phases, 500) == {1: LightState.GREEN}
+    assert element_states(groups, phases, 1500) == {1: LightState.RED}   # arrow green, through red
 
 
 def test_cli_lanelet2_and_tracks(osm, tmp_path, capsys):

@@ -14,13 +14,22 @@ MAP written as KML): one ``Placemark`` per lane, a ``LineString`` in lon / lat w
 is at the stop line, ``Data`` ``Source`` (lane id), ``Sink`` (egress lane ids) and
 ``SignalGroup`` (one group per sink).  Lanes with no signal group are egress lanes.
 
-Element granularity: the model's traffic-light nodes are one element per *approach* (all
-signalized ingress lanes of one arm of the junction), as the SUMO training maps make them
+Element granularity: the model's traffic-light nodes are one element per *vehicle approach*
+(all signalized ingress lanes of one arm of the junction), as the SUMO training maps make them
 (``tgn_ros.sumo.convert_map``).  ``signal_elements`` merges signalized ingress lanes into one
 approach when their stop-line points lie within ``merge_radius`` metres of each other and their
-inbound directions within ``heading_tolerance_deg``.  The approach's state at a time is the
-majority of its groups' states, dark groups ignored unless all are dark, ties going to the more
-restrictive state (RED > YELLOW > GREEN), as the SUMO recorder does for mixed approaches.
+inbound directions within ``heading_tolerance_deg``.
+
+* Crossings are left out (``crossing_lanes``): a J2735 MAP draws a pedestrian or cyclist
+  crossing as lanes that sink into each other (lane A's sinks are signalized lanes that list A
+  as their sink), and their signal groups are the crossing's signals, not a vehicle movement's.
+* The approach's state follows the rule of the SUMO recorder (``tgn_ros.sumo.record``): the
+  groups of its *through* movements (a sink whose direction is within ``THROUGH_TOLERANCE_DEG``
+  of the inbound direction at the stop line) when it has any, else all of its groups; among
+  those the majority of the known states, dark groups ignored unless all are dark, ties going to
+  the more restrictive state (RED > YELLOW > GREEN).  A through green with its turn arrows still
+  red reads GREEN, as in training.
+
 Control regions: one per (lane, sink): stop-line point -> the sink lane's first point (after
 the junction), or 20 m further along the inbound direction when the sink is unknown.
 """
@@ -48,6 +57,7 @@ MOVEMENT_STATES = {
 }
 _SEVERITY = {LightState.RED: 3, LightState.YELLOW: 2, LightState.GREEN: 1, LightState.UNKNOWN: 0}
 _KML = "{http://www.opengis.net/kml/2.2}"
+THROUGH_TOLERANCE_DEG = 30.0  # a movement within this of straight on is a through movement
 
 
 class SignalImportError(ValueError):
@@ -145,11 +155,45 @@ def _inbound(lane: KmlLane) -> np.ndarray:
     return d / max(float(np.hypot(*d)), 1e-9)
 
 
+def crossing_lanes(lanes: Sequence[KmlLane]) -> List[int]:
+    """Ids of the signalized lanes that are crossings (module docstring): every sink is a
+    signalized lane that has this lane among its sinks."""
+    by_id = {l.lane_id: l for l in lanes}
+    out = []
+    for lane in lanes:
+        sinks = [by_id.get(s) for s in lane.sinks]
+        if lane.groups and sinks and all(s is not None and s.groups and lane.lane_id in s.sinks for s in sinks):
+            out.append(lane.lane_id)
+    return sorted(out)
+
+
+def turn_deg(lane: KmlLane, sink: KmlLane) -> float:
+    """Signed angle in degrees from ``lane``'s inbound direction at its stop line to the
+    direction of ``sink`` at its start (first -> second point); positive = to the left."""
+    a = _inbound(lane)
+    d = sink.points[1] - sink.points[0]
+    b = d / max(float(np.hypot(*d)), 1e-9)
+    return math.degrees(math.atan2(a[0] * b[1] - a[1] * b[0], float(a @ b)))
+
+
+def _through_groups(lanes: Sequence[KmlLane], by_id: Dict[int, KmlLane]) -> List[int]:
+    """Signal groups of the through movements of ``lanes`` (sink known and within
+    ``THROUGH_TOLERANCE_DEG`` of straight on)."""
+    out = set()
+    for lane in lanes:
+        for sink, group in zip(lane.sinks, lane.groups):
+            if sink in by_id and abs(turn_deg(lane, by_id[sink])) <= THROUGH_TOLERANCE_DEG:
+                out.add(group)
+    return sorted(out)
+
+
 def signal_elements(lanes: Sequence[KmlLane], first_id: int = 1, merge_radius: float = 15.0,
                     heading_tolerance_deg: float = 30.0) -> Tuple[List[TrafficElement], Dict[int, List[int]]]:
-    """Traffic-light elements, one per approach (module docstring), and element id -> signal groups."""
+    """Traffic-light elements, one per vehicle approach (module docstring), and element id ->
+    the signal groups its state is read from (the through movements' when it has any)."""
     by_id = {l.lane_id: l for l in lanes}
-    ingress = sorted((l for l in lanes if l.groups), key=lambda l: l.lane_id)
+    crossings = set(crossing_lanes(lanes))
+    ingress = sorted((l for l in lanes if l.groups and l.lane_id not in crossings), key=lambda l: l.lane_id)
     approaches: List[List[KmlLane]] = []
     cos_tol = math.cos(math.radians(heading_tolerance_deg))
     for lane in ingress:
@@ -176,9 +220,11 @@ def signal_elements(lanes: Sequence[KmlLane], first_id: int = 1, merge_radius: f
         pos = np.mean([l.points[0] for l in ap], axis=0)
         src = "J2735 lanes " + ",".join(str(l.lane_id) for l in ap)
         gids = sorted({g for l in ap for g in l.groups})
+        through = _through_groups(ap, by_id)
+        note = f" (state: through groups {','.join(map(str, through))})" if through and through != gids else ""
         elements.append(TrafficElement(eid, ElementKind.TRAFFIC_LIGHT, pos, crs,
-                                       src + " signal groups " + ",".join(map(str, gids))))
-        groups[eid] = gids
+                                       src + " signal groups " + ",".join(map(str, gids)) + note))
+        groups[eid] = through or gids
     return elements, groups
 
 

@@ -26,6 +26,8 @@ from msg_adapters.bag import BagReader
 from msg_adapters.objects import decode_odometry
 from msg_adapters.scenario import TOPIC_OBJECTS, read_scenario
 from tgn_ros.importers.commonroad import CommonRoadImportError, import_commonroad
+from tgn_ros.importers.commonroad_map import convert_map
+from tgn_ros.importers.commonroad_scenario import light_states
 from tgn_ros.importers.ngsim import import_ngsim, ngsim_splits, obstacle_starts
 from tgn_ros.jobs import import_data
 from tgn_ros.map_format import load_map
@@ -170,17 +172,18 @@ def test_map_elements_and_control_regions(imported):
     _, out = imported
     m = load_map(str(out / "USA_Lanker-1_1_T-1.map.json.gz"))
     els = m.element_by_id()
-    assert sorted(els) == [100, 101, 200]  # the speed-limit sign 201 is no element
+    # lights 100 (all directions) and 101 (left arrow) of one approach are one element; the
+    # speed-limit sign 201 is no element
+    assert sorted(els) == [100, 200]
     lanes = {l.id: l for l in m.lanes}
     every = els[100]
     assert every.kind == ElementKind.TRAFFIC_LIGHT
+    assert "traffic lights 100 (all), 101 (left)" in every.source and "state from 100" in every.source
     # start at the stop line (x = 48, between the centreline's points at x = 25 and 50)
     np.testing.assert_allclose(every.position, [48.0, 1.75])
     assert all(np.allclose(c.start, [48.0, 1.75]) for c in every.control_regions)
-    ends = sorted(tuple(np.round(c.end, 3)) for c in every.control_regions)
+    ends = sorted(tuple(np.round(c.end, 3)) for c in every.control_regions)  # 101's region is one of them
     assert ends == sorted(tuple(np.round(lanes[i].centerline[-1], 3)) for i in ("2", "3", "4"))
-    left = els[101]  # direction left: only the region into the left turn
-    assert [tuple(np.round(c.end, 3)) for c in left.control_regions] == [tuple(np.round(lanes["3"].centerline[-1], 3))]
     stop = els[200]
     assert stop.kind == ElementKind.STOP_SIGN
     np.testing.assert_allclose(stop.control_regions[0].start, [30.0, -21.75])
@@ -209,11 +212,30 @@ def test_bag_tracks_stamps_and_lights(imported):
     assert len(rec.true_lights) == 50
     for t, states in rec.true_lights:
         step = int(round((t - T0) / DT))
-        assert states == {100: _state(CYCLE_ALL, 0, step), 101: _state(CYCLE_LEFT, 5, step)}, step
-    seen = {s[100] for _, s in rec.true_lights} | {s[101] for _, s in rec.true_lights}
-    assert seen == {LightState.RED, LightState.GREEN, LightState.YELLOW, LightState.UNKNOWN}
+        assert states == {100: _state(CYCLE_ALL, 0, step)}, step  # the through light's state
+    assert {s[100] for _, s in rec.true_lights} == {LightState.RED, LightState.GREEN, LightState.YELLOW}
     lights_in = [ev for ev in rec.events if ev[1] == "lights"]
     assert len(lights_in) == 50
+
+
+def test_approach_state_follows_the_through_light_and_lights_apart_stay_apart():
+    net = _network()
+    # a right arrow on the same approach, always green: with the left arrow green too, a
+    # majority over the three lights would read GREEN while the through light is red
+    net.add_traffic_light(TrafficLight(102, np.array([49.0, -2.0]), TrafficLightCycle(
+        [TrafficLightCycleElement(TrafficLightState.GREEN, 40)]), direction=TrafficLightDirection.RIGHT), {1})
+    # a light of another approach (lanelet 6, 20 m away)
+    net.add_traffic_light(TrafficLight(103, np.array([30.0, -25.0]), TrafficLightCycle(
+        [TrafficLightCycleElement(TrafficLightState.GREEN, 40)]), direction=TrafficLightDirection.ALL), {6})
+    sc = Scenario(DT, ScenarioID(country_id="USA", map_name="Lanker", map_id=1))
+    sc.add_objects(net)
+    m, _, state_of = convert_map("test.xml", sc)
+    assert state_of == {100: [100], 103: [103]}
+    assert sorted(m.element_by_id()) == [100, 103, 200]
+    for step in range(5, 10):  # 100 red, 101 (left) green, 102 (right) green
+        assert light_states(sc, state_of, step) == {100: LightState.RED, 103: LightState.GREEN}
+    # an approach with turn arrows only reads the majority of its lights
+    assert light_states(sc, {101: [101, 102]}, 7) == {101: LightState.GREEN}
 
 
 def test_odometry_carries_velocity_along_heading(tmp_path):

@@ -61,7 +61,7 @@ def import_commonroad(xml_path: str, out_dir: str, objects_type: str = "markers"
     dt = float(scenario.dt)
     if not (math.isfinite(dt) and dt > 0):
         raise CommonRoadImportError(f"CommonRoad scenario {xml_path!r}: time step size {dt!r} is not positive")
-    map_data, warnings = convert_map(xml_path, scenario)
+    map_data, warnings, light_state_of = convert_map(xml_path, scenario)
     tbl, obs_warnings = obstacle_table(xml_path, scenario)
     warnings += obs_warnings
     try:
@@ -76,7 +76,7 @@ def import_commonroad(xml_path: str, out_dir: str, objects_type: str = "markers"
         fr = InputFrame(stamp_ns, obs, ended)
         if light_ids:
             step = int(round((stamp_ns - base_ns) * 1e-9 / dt))
-            states = light_states(scenario, light_ids, step)
+            states = light_states(scenario, light_state_of, step)
             fr = replace(fr, lights=states, true_lights=dict(states))
         frames.append(fr)
     sid = str(scenario.scenario_id)

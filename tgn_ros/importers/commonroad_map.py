@@ -15,10 +15,17 @@ Lanelets -> lanes (one lane per lanelet; the rules of ``tgn_ros.importers.lanele
   other lanelets have none.  Turning lanes also give a turn region (left bound + reversed right
   bound).
 
-Traffic lights -> one ``traffic_light`` element per CommonRoad traffic light (element id = the
-light's id), over the vehicle lanelets that reference it (``trafficLightRef``).  A light at an
-approach is often one of several that share a position and differ in their direction (left /
-straightRight / right): each stays its own element, with the control regions of its direction.
+Traffic lights -> one ``traffic_light`` element per *vehicle approach*, the granularity of the
+SUMO training maps (README, "Element granularity").  A CommonRoad light covers the vehicle
+lanelets that reference it (``trafficLightRef``) in its direction; an approach often has several
+lights that differ in their direction (left / straightRight / right).  Lights whose stop lines
+lie within ``APPROACH_MERGE_M`` of each other and whose lanelets point the same way there (within
+``APPROACH_HEADING_DEG``) form one element: element id = the lowest light id, control regions =
+those of every light, state = the majority of its *through* lights' states (direction straight,
+straightRight, leftStraight or all) when it has any, else of all of its lights, inactive ones
+ignored, ties to the more restrictive (``signal_phases.approach_state``; the SUMO recorder's rule:
+a green through light with a red left arrow reads GREEN).  ``convert_map`` returns the element
+id -> light ids its state is read from.
 Control regions, per referencing lanelet and successor that the light's direction covers:
 start = the point of the lanelet's centreline nearest the middle of its stop line (the lanelet's
 end when it has none), end = the end of that successor; a lanelet without successors gives one region 10 m
@@ -61,6 +68,8 @@ DIRECTION_TURNS = {TrafficLightDirection.LEFT: {"left"}, TrafficLightDirection.S
                    TrafficLightDirection.ALL: {"left", "straight", "right"}}
 SIGN_KINDS = {"STOP": ElementKind.STOP_SIGN, "STOP_4_WAY": ElementKind.STOP_SIGN, "YIELD": ElementKind.YIELD_SIGN}
 NO_SUCCESSOR_EXTENSION_M = 10.0
+APPROACH_MERGE_M = 15.0      # lights of one approach: stop lines this close ...
+APPROACH_HEADING_DEG = 30.0  # ... and lanelet directions at the stop line this close
 
 
 def _finite_points(a) -> Optional[np.ndarray]:
@@ -214,9 +223,49 @@ class _MapConverter:
                 out.setdefault(int(ref), []).append(lid)
         return out
 
-    def light_elements(self) -> List[TrafficElement]:
-        refs = self.referencing("traffic_lights")
+    def light_elements(self) -> Tuple[List[TrafficElement], Dict[int, List[int]]]:
+        """One element per approach (module docstring) and element id -> the light ids of its state."""
+        lights = self._lights()
+        groups: List[List[Tuple[int, str, List[ControlRegion], List[np.ndarray], List[int], float]]] = []
+        cos_tol = math.cos(math.radians(APPROACH_HEADING_DEG))
+        for light in lights:
+            pos, head = np.mean(light[3], axis=0), light[5]
+            for g in groups:
+                ref = g[0]
+                if float(np.hypot(*(pos - np.mean(ref[3], axis=0)))) <= APPROACH_MERGE_M and \
+                        math.cos(head - ref[5]) >= cos_tol:
+                    g.append(light)
+                    break
+            else:
+                groups.append([light])
         out: List[TrafficElement] = []
+        state_of: Dict[int, List[int]] = {}
+        for g in groups:
+            eid = min(l[0] for l in g)
+            crs: List[ControlRegion] = []
+            seen = set()
+            for l in g:
+                for c in l[2]:
+                    key = tuple(np.round(np.concatenate([c.start, c.end]), 6))
+                    if key not in seen:
+                        seen.add(key)
+                        crs.append(c)
+            starts = np.unique(np.round(np.concatenate([l[3] for l in g]), 9), axis=0)
+            through = [l[0] for l in g if "straight" in DIRECTION_TURNS.get(l[1], set())]
+            state_of[eid] = sorted(through or [l[0] for l in g])
+            used = sorted({lid for l in g for lid in l[4]})
+            names = ", ".join(f"{l[0]} ({l[1].value})" for l in g)
+            note = f"; state from {','.join(map(str, state_of[eid]))}" if len(g) > 1 else ""
+            out.append(TrafficElement(eid, ElementKind.TRAFFIC_LIGHT, starts.mean(axis=0), crs,
+                                      f"CommonRoad traffic light{'s' if len(g) > 1 else ''} {names} over lanelets "
+                                      f"{','.join(map(str, used))}{note}"))
+        return out, state_of
+
+    def _lights(self) -> List[Tuple[int, TrafficLightDirection, List[ControlRegion], List[np.ndarray], List[int], float]]:
+        """Per CommonRoad light with a control region: (id, direction, regions, region starts,
+        lanelets, the lanelets' heading at the stop line in rad)."""
+        refs = self.referencing("traffic_lights")
+        out = []
         for tl in sorted(self.net.traffic_lights, key=lambda t: t.traffic_light_id):
             tid = int(tl.traffic_light_id)
             lids = refs.get(tid, [])
@@ -235,9 +284,9 @@ class _MapConverter:
             if not crs:
                 self.warnings.append(f"{self.path}: traffic light {tid}: no control region (zero-length); no element")
                 continue
-            out.append(TrafficElement(tid, ElementKind.TRAFFIC_LIGHT, np.mean(starts, axis=0), crs,
-                                      f"CommonRoad traffic light {tid} ({direction.value}) over lanelets "
-                                      f"{','.join(map(str, used))}"))
+            heads = [_end_heading(self.centre[lid]) for lid in used]
+            heading = math.atan2(float(np.mean(np.sin(heads))), float(np.mean(np.cos(heads))))
+            out.append((tid, direction, crs, starts, used, heading))
         return out
 
     def sign_elements(self) -> List[TrafficElement]:
@@ -260,13 +309,14 @@ class _MapConverter:
         return out
 
 
-def convert_map(path: str, scenario) -> Tuple[MapData, List[str]]:
-    """The scenario's lanelet network as ``MapData`` (named by the scenario id) and the warnings."""
+def convert_map(path: str, scenario) -> Tuple[MapData, List[str], Dict[int, List[int]]]:
+    """The scenario's lanelet network as ``MapData`` (named by the scenario id), the warnings and
+    light element id -> the CommonRoad light ids its state is read from (module docstring)."""
     conv = _MapConverter(path, scenario.lanelet_network)
     lanes, regions = conv.lanes()
     if not any(l.allows_vehicles for l in lanes):
         raise CommonRoadImportError(f"CommonRoad scenario {path!r}: no vehicle lanelet in the lanelet network")
-    elements = conv.light_elements() + conv.sign_elements()
+    lights, state_of = conv.light_elements()
     return (MapData(name=str(scenario.scenario_id), frame_id="map", lanes=lanes, turn_regions=regions,
-                    elements=elements, source_path=path), conv.warnings)
+                    elements=lights + conv.sign_elements(), source_path=path), conv.warnings, state_of)
 

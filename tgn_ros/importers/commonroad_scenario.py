@@ -30,7 +30,7 @@ import contextlib
 import logging
 import math
 import os
-from typing import Dict, Iterator, List, Optional, Sequence, Tuple
+from typing import Dict, Iterator, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 from commonroad.common.file_reader import CommonRoadFileReader
@@ -38,6 +38,7 @@ from commonroad.scenario.state import PMState
 from commonroad.scenario.traffic_light import TrafficLightState
 
 from ..types import LightState
+from .signal_phases import approach_state
 from .tracks_csv import TrackTable, class_name
 
 LIGHT_STATES = {TrafficLightState.GREEN: LightState.GREEN, TrafficLightState.YELLOW: LightState.YELLOW,
@@ -162,16 +163,18 @@ def obstacle_table(path: str, scenario) -> Tuple[TrackTable, List[str]]:
     return tbl, warnings
 
 
-def light_states(scenario, light_ids: Sequence[int], time_step: int) -> Dict[int, LightState]:
-    """State of each light element at ``time_step`` (module docstring)."""
+def light_state(tl, time_step: int) -> LightState:
+    """State of one CommonRoad traffic light at ``time_step`` (module docstring)."""
+    cycle = tl.traffic_light_cycle
+    if not tl.active or cycle is None or not cycle.cycle_elements or not cycle.active:
+        return LightState.UNKNOWN
+    return LIGHT_STATES.get(cycle.get_state_at_time_step(int(time_step)), LightState.UNKNOWN)
+
+
+def light_states(scenario, state_of: Mapping[int, Sequence[int]], time_step: int) -> Dict[int, LightState]:
+    """State of each light element at ``time_step``: ``state_of`` element id -> the CommonRoad
+    light ids it is read from (``commonroad_map.convert_map``), combined by
+    ``signal_phases.approach_state`` (majority of the known states, ties to the more restrictive)."""
     by_id = {int(t.traffic_light_id): t for t in scenario.lanelet_network.traffic_lights}
-    out: Dict[int, LightState] = {}
-    for lid in light_ids:
-        tl = by_id[lid]
-        cycle = tl.traffic_light_cycle
-        if not tl.active or cycle is None or not cycle.cycle_elements or not cycle.active:
-            out[lid] = LightState.UNKNOWN
-        else:
-            out[lid] = LIGHT_STATES.get(cycle.get_state_at_time_step(int(time_step)), LightState.UNKNOWN)
-    return out
+    return {eid: approach_state([light_state(by_id[i], time_step) for i in ids]) for eid, ids in state_of.items()}
 

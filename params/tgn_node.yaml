@@ -28,6 +28,9 @@
     max_light_age: 1.0
     # seconds without an observation before a track expires
     max_track_age: 1.0
+    # use the tracker's velocity where the objects input carries one (odometry, autoware); false =
+    # estimate every velocity from the positions, as the shipped model's training data does
+    use_input_velocity: false
     # track id of the self-driving vehicle (centre of the ego_radius filter); "" = none
     ego_id: ""
     # history depth of the input subscriptions (50: 2.5 s of a 20 Hz input while a cycle holds the executor)

@@ -104,13 +104,18 @@ def test_yaw_interpolated_across_pi():
     np.testing.assert_allclose(h.positions[0, -1], [-0.5, 0.0])
 
 
-def test_given_velocity_is_interpolated_not_estimated():
-    hb = HistoryBuffer(SPEC)
+def test_given_velocity_is_interpolated_not_estimated_when_asked_for():
+    hb = HistoryBuffer(HistorySpec(input_velocity=True))
+    ignoring = HistoryBuffer(SPEC)  # the default: velocities from the positions, as in training
     for k in range(31):  # standing still but the tracker says 1.0 -> 2.0 m/s in x
         t = 0.1 * k
         hb.add(obs("a", t, 5.0, 5.0, vx=1.0 + t / 3.0, vy=0.0))
+        ignoring.add(obs("a", t, 5.0, 5.0, vx=1.0 + t / 3.0, vy=0.0))
     h = cycle(hb, 3.0)
     np.testing.assert_allclose(h.velocities[0, :, 0], 1.0 + grid(3.0) / 3.0, atol=1e-9)
+    np.testing.assert_allclose(h.positions[0], np.full((5, 2), 5.0))
+    h = cycle(ignoring, 3.0)
+    np.testing.assert_allclose(h.velocities[0], np.zeros((5, 2)), atol=1e-9)
     np.testing.assert_allclose(h.positions[0], np.full((5, 2), 5.0))
 
 

@@ -266,6 +266,13 @@ def test_odometry_inputs_when_configured(ctx, files):
     node = _start(ctx, model_path=model, map_path=map_path, objects_type="odometry")
     try:
         assert node.objects_sub.msg_type is Odometry
+        # by default the velocities are estimated from the positions, as in the training data
+        assert node.predictor.pipeline.history.spec.input_velocity is False
+    finally:
+        node.destroy_node()
+    node = _start(ctx, model_path=model, map_path=map_path, objects_type="odometry", use_input_velocity=True)
+    try:
+        assert node.predictor.pipeline.history.spec.input_velocity is True
     finally:
         node.destroy_node()
 

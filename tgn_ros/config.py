@@ -30,6 +30,9 @@ class HistorySpec:
     parked_speed: float = 0.3        # m/s: stationary threshold for the parked rule
     parked_lane_distance: float = 2.5  # m: farther than this from every vehicle lane centreline
     parked_min_history: float = 2.0  # s of stationary history before a track can count as parked
+    # use an observation's own velocity (Odometry / Autoware twist) where it carries one; False:
+    # estimate every velocity from the positions, as in the training bags (MarkerArray, no velocity)
+    input_velocity: bool = False
 
 
 @dataclass(frozen=True)

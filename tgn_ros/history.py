@@ -9,7 +9,9 @@ buffers, ``expire``) that reads ``ActorHistories`` on the grid ``t - (H-1)*dt, .
     buffer.add_counts(snap.counts)   # no_current_state, parked, velocity_unknown
 
 The grid states come from ``tgn_ros.resampling`` (interpolation, extrapolation, velocity
-estimates, current heading), the parked tracks from ``tgn_ros.parked_rule``.  A track is an
+estimates, current heading), the parked tracks from ``tgn_ros.parked_rule``.  Velocities are
+estimated from the positions unless ``HistorySpec.input_velocity`` is set, in which case an
+observation's own velocity (Odometry, Autoware twist) is used where it carries one.  A track is an
 actor at ``t`` only if its current grid state (g = t) is observed (else counted
 ``no_current_state``) and it is not parked (counted ``parked``); an actor whose current velocity
 is neither given nor estimable is counted ``velocity_unknown``.  ``sizes`` and
@@ -72,7 +74,9 @@ class HistoryBuffer(TrackStore):
         if not len(self):
             return HistorySnapshot(ActorHistories.empty(t, spec.history), {})
         win = self.recent(t)
-        grid = resample(win.stamps, win.first, win.positions, win.yaw, win.velocities, win.has_velocity,
+        # the observations' own velocities only when the spec asks for them, else estimated
+        has_velocity = win.has_velocity if spec.input_velocity else np.zeros_like(win.has_velocity)
+        grid = resample(win.stamps, win.first, win.positions, win.yaw, win.velocities, has_velocity,
                         t, spec.history, spec.dt, spec.max_gap, self.match_tolerance, self.max_extrapolation)
         current = grid.observed[:, -1]
         parked = parked_mask(win.parked_flags, win.stamps, win.positions, win.first,

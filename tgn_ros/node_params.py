@@ -48,6 +48,9 @@ PARAMS = (
               choices=TRIGGERS),
     ParamSpec("max_light_age", 1.0, "s: a light state older than this counts as UNKNOWN", 0.0, 3600.0),
     ParamSpec("max_track_age", 1.0, "s without an observation before a track expires", 0.0, 3600.0),
+    ParamSpec("use_input_velocity", False, "use the tracker's velocity where the objects input carries one "
+              "(Odometry, Autoware); false = estimate every velocity from the positions, as the shipped model's "
+              "training data does"),
     ParamSpec("ego_id", "", "track id of the self-driving vehicle (centre of the ego_radius filter); empty = none"),
     ParamSpec("qos_depth", 50, "history depth of the input subscriptions (50: 2.5 s of a 20 Hz input "
               "while a cycle holds the executor)", 1, 10000),
@@ -148,4 +151,5 @@ def startup_overrides(prm: Mapping[str, object]) -> Dict[str, Dict[str, object]]
     return {"graph_overrides": {"element_actor_radius": float(prm["element_actor_radius"]),
                                 "ego_radius": float(prm["ego_radius"]), "max_actors": int(prm["max_actors"])},
             "history_overrides": {"max_light_age": float(prm["max_light_age"]),
-                                  "max_track_age": float(prm["max_track_age"])}}
+                                  "max_track_age": float(prm["max_track_age"]),
+                                  "input_velocity": bool(prm["use_input_velocity"])}}

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import List, Optional
+from typing import Dict, List, Optional
 
 import numpy as np
 
@@ -43,13 +43,15 @@ def cycle_stamps(record: ScenarioRecord, period: float) -> np.ndarray:
 
 
 def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0.5,
-                   predictor: Optional[Predictor] = None, fallback: FallbackSpec = FallbackSpec()
-                   ) -> List[Predictions]:
+                   predictor: Optional[Predictor] = None, fallback: FallbackSpec = FallbackSpec(),
+                   history_overrides: Optional[Dict[str, object]] = None) -> List[Predictions]:
     """``Predictions`` of every cycle of ``record`` (module docstring), through the node's output
     checks (``Predictor.step``: current poses, non-finite outputs dropped); ``fallback``: the
-    kinematic fallback of the Predictor (``tgn_ros.model.kinematic_fallback``)."""
+    kinematic fallback of the Predictor (``tgn_ros.model.kinematic_fallback``);
+    ``history_overrides``: HistorySpec fields (the node's start-up overrides, e.g. ``input_velocity``)."""
     pred = predictor or Predictor(model, record.map_data, fixed_frame=record.map_data.frame_id or "map",
-                                  torch_threads=0, node_bucket=1, edge_bucket=1, fallback=fallback)
+                                  torch_threads=0, node_bucket=1, edge_bucket=1, fallback=fallback,
+                                  history_overrides=history_overrides)
     ego = record.info.get("ego_track_id")
     pred.ego_id = str(ego) if ego is not None else None
     out: List[Predictions] = []

@@ -79,8 +79,9 @@ def merge_models(per_model: Dict[str, SampleSet]) -> SampleSet:
 
 
 def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True,
-                  fallback: FallbackSpec = FallbackSpec()) -> SampleSet:
-    """Every bag through every model (module docstring); the merged ``SampleSet``."""
+                  fallback: FallbackSpec = FallbackSpec(), input_velocity: bool = False) -> SampleSet:
+    """Every bag through every model (module docstring); the merged ``SampleSet``.
+    ``input_velocity``: the node's ``use_input_velocity`` (``HistorySpec.input_velocity``)."""
     loaded = {name: load_any_model(path) for name, path in models.items()}
     per_model: Dict[str, List[SampleSet]] = {n: [] for n in models}
     for bag in tqdm(bags, desc="real-eval", unit="bag", disable=not progress):
@@ -89,7 +90,7 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
         elems = np.array([e.position for e in rec.map_data.elements]).reshape(-1, 2)
         for name, lm in loaded.items():
             with torch.inference_mode():
-                preds = predict_record(rec, lm, fallback=fallback)
+                preds = predict_record(rec, lm, fallback=fallback, history_overrides={"input_velocity": input_velocity})
             per_model[name].append(collect_samples(preds, gt, name, elems, recording=os.path.relpath(bag)))
     return merge_models({n: concat(v) for n, v in per_model.items()})
 
@@ -117,6 +118,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--standing-speed", type=float, default=FallbackSpec.standing_speed,
                     help="m/s: standing vehicles without an element in their graph keep standing (0 = off; the "
                          "node's standing_speed)")
+    ap.add_argument("--use-input-velocity", action="store_true",
+                    help="use the tracker's velocity where the bags carry one (the node's use_input_velocity; "
+                         "default: estimated from the positions)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     torch.set_num_threads(max(1, args.threads))
@@ -131,18 +135,21 @@ def main(argv: Optional[List[str]] = None) -> int:
     t0 = time.perf_counter()
     fallback = FallbackSpec(max_accel=args.max_predicted_accel, off_map=args.off_map_fallback,
                             standing_speed=args.standing_speed)
-    samples = evaluate_bags(bags, models, progress=not args.no_progress, fallback=fallback)
+    samples = evaluate_bags(bags, models, progress=not args.no_progress, fallback=fallback,
+                            input_velocity=args.use_input_velocity)
     metrics = subset_metrics(samples)
     wall = time.perf_counter() - t0
     os.makedirs(args.out, exist_ok=True)
     lines = [f"# Real traffic: {args.split} split", "",
              f"{len(bags)} recordings, {int(samples.scored.sum())} scored samples (predicted actors with a full "
              f"6 s future), kinematic fallback: max_predicted_accel {fallback.max_accel:g} m/s^2, off-map "
-             f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s; {wall:.0f} s.", ""] + markdown_table(metrics)
+             f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s; velocities "
+             f"{'from the input where it carries them' if args.use_input_velocity else 'estimated from the positions'}; "
+             f"{wall:.0f} s.", ""] + markdown_table(metrics)
     with open(os.path.join(args.out, "eval_table.md"), "w", encoding="utf-8") as f:
         f.write("\n".join(lines) + "\n")
     doc = {"split": args.split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map,
-                                         "standing_speed": fallback.standing_speed}, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
+                                         "standing_speed": fallback.standing_speed}, "input_velocity": args.use_input_velocity, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
            "scored_samples": int(samples.scored.sum()), "metrics": metrics}
     with open(os.path.join(args.out, "eval.json"), "w", encoding="utf-8") as f:
         json.dump(finite_or_none(doc), f, indent=1)

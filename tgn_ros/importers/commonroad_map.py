@@ -45,7 +45,7 @@ give no element.
 from __future__ import annotations
 
 import math
-from typing import Dict, List, Optional, Sequence, Set, Tuple
+from typing import Dict, List, NamedTuple, Optional, Sequence, Set, Tuple
 
 import numpy as np
 from commonroad.common.common_lanelet import LaneletType, LineMarking, RoadUser
@@ -70,6 +70,18 @@ SIGN_KINDS = {"STOP": ElementKind.STOP_SIGN, "STOP_4_WAY": ElementKind.STOP_SIGN
 NO_SUCCESSOR_EXTENSION_M = 10.0
 APPROACH_MERGE_M = 15.0      # lights of one approach: stop lines this close ...
 APPROACH_HEADING_DEG = 30.0  # ... and lanelet directions at the stop line this close
+
+
+class _Light(NamedTuple):
+    """One CommonRoad traffic light: its control regions, their starts (stop-line points), the
+    lanelets that gave them and their heading at the stop line (rad)."""
+
+    id: int
+    direction: TrafficLightDirection
+    regions: List[ControlRegion]
+    starts: List[np.ndarray]
+    lanelets: List[int]
+    heading: float
 
 
 def _finite_points(a) -> Optional[np.ndarray]:
@@ -225,15 +237,14 @@ class _MapConverter:
 
     def light_elements(self) -> Tuple[List[TrafficElement], Dict[int, List[int]]]:
         """One element per approach (module docstring) and element id -> the light ids of its state."""
-        lights = self._lights()
-        groups: List[List[Tuple[int, str, List[ControlRegion], List[np.ndarray], List[int], float]]] = []
+        groups: List[List[_Light]] = []
         cos_tol = math.cos(math.radians(APPROACH_HEADING_DEG))
-        for light in lights:
-            pos, head = np.mean(light[3], axis=0), light[5]
+        for light in self._lights():
+            pos = np.mean(light.starts, axis=0)
             for g in groups:
                 ref = g[0]
-                if float(np.hypot(*(pos - np.mean(ref[3], axis=0)))) <= APPROACH_MERGE_M and \
-                        math.cos(head - ref[5]) >= cos_tol:
+                if float(np.hypot(*(pos - np.mean(ref.starts, axis=0)))) <= APPROACH_MERGE_M and \
+                        math.cos(light.heading - ref.heading) >= cos_tol:
                     g.append(light)
                     break
             else:
@@ -241,29 +252,27 @@ class _MapConverter:
         out: List[TrafficElement] = []
         state_of: Dict[int, List[int]] = {}
         for g in groups:
-            eid = min(l[0] for l in g)
+            eid = min(l.id for l in g)
             crs: List[ControlRegion] = []
             seen = set()
-            for l in g:
-                for c in l[2]:
-                    key = tuple(np.round(np.concatenate([c.start, c.end]), 6))
-                    if key not in seen:
-                        seen.add(key)
-                        crs.append(c)
-            starts = np.unique(np.round(np.concatenate([l[3] for l in g]), 9), axis=0)
-            through = [l[0] for l in g if "straight" in DIRECTION_TURNS.get(l[1], set())]
-            state_of[eid] = sorted(through or [l[0] for l in g])
-            used = sorted({lid for l in g for lid in l[4]})
-            names = ", ".join(f"{l[0]} ({l[1].value})" for l in g)
+            for c in (c for l in g for c in l.regions):
+                key = tuple(np.round(np.concatenate([c.start, c.end]), 6))
+                if key not in seen:
+                    seen.add(key)
+                    crs.append(c)
+            starts = np.unique(np.round(np.concatenate([l.starts for l in g]), 9), axis=0)
+            through = [l.id for l in g if "straight" in DIRECTION_TURNS[l.direction]]
+            state_of[eid] = sorted(through or [l.id for l in g])
+            used = sorted({lid for l in g for lid in l.lanelets})
+            names = ", ".join(f"{l.id} ({l.direction.value})" for l in g)
             note = f"; state from {','.join(map(str, state_of[eid]))}" if len(g) > 1 else ""
             out.append(TrafficElement(eid, ElementKind.TRAFFIC_LIGHT, starts.mean(axis=0), crs,
                                       f"CommonRoad traffic light{'s' if len(g) > 1 else ''} {names} over lanelets "
                                       f"{','.join(map(str, used))}{note}"))
         return out, state_of
 
-    def _lights(self) -> List[Tuple[int, TrafficLightDirection, List[ControlRegion], List[np.ndarray], List[int], float]]:
-        """Per CommonRoad light with a control region: (id, direction, regions, region starts,
-        lanelets, the lanelets' heading at the stop line in rad)."""
+    def _lights(self) -> List["_Light"]:
+        """Every CommonRoad light that gets a control region, in id order."""
         refs = self.referencing("traffic_lights")
         out = []
         for tl in sorted(self.net.traffic_lights, key=lambda t: t.traffic_light_id):
@@ -286,7 +295,7 @@ class _MapConverter:
                 continue
             heads = [_end_heading(self.centre[lid]) for lid in used]
             heading = math.atan2(float(np.mean(np.sin(heads))), float(np.mean(np.cos(heads))))
-            out.append((tid, direction, crs, starts, used, heading))
+            out.append(_Light(tid, direction, crs, starts, used, heading))
         return out
 
     def sign_elements(self) -> List[TrafficElement]:

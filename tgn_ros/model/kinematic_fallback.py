@@ -10,7 +10,8 @@ Applied to the model's node-frame output (``traj`` (N, T, 4)) by every consumer 
   training distribution (a standing car sent off at full throttle).  A new track without an
   input velocity has v0 = 0 (the history cannot estimate it yet), so its envelope is that of a
   standing car: real trackers start many tracks on standing cars, and with a tracker velocity in
-  the input (Odometry, Autoware) v0 is known from the first observation;
+  the input (Odometry, Autoware) and the node's ``use_input_velocity`` v0 is known from the first
+  observation;
 * ``off_map``: its map raster has no vehicle motion path (channel ``VEHICLE_PATHS``): the map does
   not cover where it drives, so the map-based prediction has nothing to go on;
 * ``standing``: it stands (current speed estimate below ``standing_speed``, m/s; 0 = no check;

@@ -19,8 +19,9 @@ Traffic lights -> one ``traffic_light`` element per *vehicle approach*, the gran
 SUMO training maps (README, "Element granularity").  A CommonRoad light covers the vehicle
 lanelets that reference it (``trafficLightRef``) in its direction; an approach often has several
 lights that differ in their direction (left / straightRight / right).  Lights whose stop lines
-lie within ``APPROACH_MERGE_M`` of each other and whose lanelets point the same way there (within
-``APPROACH_HEADING_DEG``) form one element: element id = the lowest light id, control regions =
+lie within ``signal_phases.APPROACH_MERGE_M`` of each other and whose lanelets point the same way
+there (within ``APPROACH_HEADING_DEG``; ``signal_phases.approach_groups``) form one element:
+element id = the lowest light id, control regions =
 those of every light, state = the majority of its *through* lights' states (direction straight,
 straightRight, leftStraight or all) when it has any, else of all of its lights, inactive ones
 ignored, ties to the more restrictive (``signal_phases.approach_state``; the SUMO recorder's rule:
@@ -55,6 +56,7 @@ from ..map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegio
 from ..types import ElementKind
 from .commonroad_scenario import CommonRoadImportError
 from .lanelet2_map import TURN_ANGLE_DEG, heading_change, resample_polyline
+from .signal_phases import approach_groups
 
 MARKER_LINES = frozenset({LineMarking.SOLID, LineMarking.DASHED, LineMarking.BROAD_SOLID, LineMarking.BROAD_DASHED,
                           LineMarking.SOLID_SOLID, LineMarking.DASHED_DASHED, LineMarking.SOLID_DASHED,
@@ -68,8 +70,6 @@ DIRECTION_TURNS = {TrafficLightDirection.LEFT: {"left"}, TrafficLightDirection.S
                    TrafficLightDirection.ALL: {"left", "straight", "right"}}
 SIGN_KINDS = {"STOP": ElementKind.STOP_SIGN, "STOP_4_WAY": ElementKind.STOP_SIGN, "YIELD": ElementKind.YIELD_SIGN}
 NO_SUCCESSOR_EXTENSION_M = 10.0
-APPROACH_MERGE_M = 15.0      # lights of one approach: stop lines this close ...
-APPROACH_HEADING_DEG = 30.0  # ... and lanelet directions at the stop line this close
 
 
 class _Light(NamedTuple):
@@ -237,18 +237,9 @@ class _MapConverter:
 
     def light_elements(self) -> Tuple[List[TrafficElement], Dict[int, List[int]]]:
         """One element per approach (module docstring) and element id -> the light ids of its state."""
-        groups: List[List[_Light]] = []
-        cos_tol = math.cos(math.radians(APPROACH_HEADING_DEG))
-        for light in self._lights():
-            pos = np.mean(light.starts, axis=0)
-            for g in groups:
-                ref = g[0]
-                if float(np.hypot(*(pos - np.mean(ref.starts, axis=0)))) <= APPROACH_MERGE_M and \
-                        math.cos(light.heading - ref.heading) >= cos_tol:
-                    g.append(light)
-                    break
-            else:
-                groups.append([light])
+        lights = self._lights()
+        groups = [[lights[i] for i in g]
+                  for g in approach_groups([np.mean(l.starts, axis=0) for l in lights], [l.heading for l in lights])]
         out: List[TrafficElement] = []
         state_of: Dict[int, List[int]] = {}
         for g in groups:

@@ -58,6 +58,8 @@ MOVEMENT_STATES = {
 _SEVERITY = {LightState.RED: 3, LightState.YELLOW: 2, LightState.GREEN: 1, LightState.UNKNOWN: 0}
 _KML = "{http://www.opengis.net/kml/2.2}"
 THROUGH_TOLERANCE_DEG = 30.0  # a movement within this of straight on is a through movement
+APPROACH_MERGE_M = 15.0       # signals of one approach: stop lines this close ...
+APPROACH_HEADING_DEG = 30.0   # ... and inbound directions this close
 
 
 class SignalImportError(ValueError):
@@ -187,24 +189,37 @@ def _through_groups(lanes: Sequence[KmlLane], by_id: Dict[int, KmlLane]) -> List
     return sorted(out)
 
 
-def signal_elements(lanes: Sequence[KmlLane], first_id: int = 1, merge_radius: float = 15.0,
-                    heading_tolerance_deg: float = 30.0) -> Tuple[List[TrafficElement], Dict[int, List[int]]]:
+def approach_groups(stop_points: Sequence[np.ndarray], headings: Sequence[float],
+                    merge_radius: float = APPROACH_MERGE_M,
+                    heading_tolerance_deg: float = APPROACH_HEADING_DEG) -> List[List[int]]:
+    """Indices of signals (stop-line point (2,), inbound heading in rad) grouped into approaches:
+    in order, each joins the first group whose first member's stop line lies within
+    ``merge_radius`` m and whose heading within ``heading_tolerance_deg``, else starts one."""
+    groups: List[List[int]] = []
+    cos_tol = math.cos(math.radians(heading_tolerance_deg))
+    for i, (p, h) in enumerate(zip(stop_points, headings)):
+        for g in groups:
+            ref = g[0]
+            if float(np.hypot(*(np.asarray(p) - np.asarray(stop_points[ref])))) <= merge_radius and \
+                    math.cos(h - headings[ref]) >= cos_tol:
+                g.append(i)
+                break
+        else:
+            groups.append([i])
+    return groups
+
+
+def signal_elements(lanes: Sequence[KmlLane], first_id: int = 1, merge_radius: float = APPROACH_MERGE_M,
+                    heading_tolerance_deg: float = APPROACH_HEADING_DEG
+                    ) -> Tuple[List[TrafficElement], Dict[int, List[int]]]:
     """Traffic-light elements, one per vehicle approach (module docstring), and element id ->
     the signal groups its state is read from (the through movements' when it has any)."""
     by_id = {l.lane_id: l for l in lanes}
     crossings = set(crossing_lanes(lanes))
     ingress = sorted((l for l in lanes if l.groups and l.lane_id not in crossings), key=lambda l: l.lane_id)
-    approaches: List[List[KmlLane]] = []
-    cos_tol = math.cos(math.radians(heading_tolerance_deg))
-    for lane in ingress:
-        for ap in approaches:
-            ref = ap[0]
-            if float(np.hypot(*(lane.points[0] - ref.points[0]))) <= merge_radius and \
-                    float(_inbound(lane) @ _inbound(ref)) >= cos_tol:
-                ap.append(lane)
-                break
-        else:
-            approaches.append([lane])
+    headings = [math.atan2(*_inbound(l)[::-1]) for l in ingress]
+    approaches = [[ingress[i] for i in g] for g in approach_groups([l.points[0] for l in ingress], headings,
+                                                                   merge_radius, heading_tolerance_deg)]
     elements, groups = [], {}
     for k, ap in enumerate(approaches):
         eid = first_id + k

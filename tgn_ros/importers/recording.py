@@ -28,8 +28,8 @@ from msg_adapters.recording import InputFrame, write_input_bag
 from ..config import GraphSpec
 from ..map_format import MapData, save_map
 from .lanelet2_map import import_lanelet2
-from .signal_phases import (SignalPhases, crossing_lanes, element_states, read_kml_lanes, read_signal_phases,
-                            signal_elements)
+from .signal_phases import (SignalPhases, element_states, read_kml_lanes, read_signal_phases, signal_elements,
+                            signal_elements_summary)
 from .tracks_csv import check_tracks, read_tracks_csv, tracks_to_observations
 
 INFO_FORMAT = "tgn_imported_recording"
@@ -135,8 +135,7 @@ def import_tafbw(root: str, out_dir: str, objects_type: str = "markers",
             first_id = max([e.id for e in m.elements], default=0) + 1
             elements, groups = signal_elements(lanes, first_id=first_id)
             m.elements.extend(elements)
-            log(f"{rec}: {len(elements)} traffic lights from {os.path.basename(kml[0])} "
-                f"({len(crossing_lanes(lanes))} crossing lanes left out: pedestrian / cyclist signals)")
+            log(f"{rec}: {signal_elements_summary(elements, lanes, os.path.basename(kml[0]))}")
         out_rec = os.path.join(out_dir, rec)
         os.makedirs(out_rec, exist_ok=True)
         save_map(m, os.path.join(out_rec, "map.json.gz"))

@@ -243,6 +243,12 @@ def signal_elements(lanes: Sequence[KmlLane], first_id: int = 1, merge_radius: f
     return elements, groups
 
 
+def signal_elements_summary(elements: Sequence[TrafficElement], lanes: Sequence[KmlLane], source: str) -> str:
+    """The import log's line for the lights ``signal_elements`` made from ``lanes`` of ``source``."""
+    return (f"{len(elements)} traffic lights from {source} ({len(crossing_lanes(lanes))} crossing lanes left "
+            "out: pedestrian / cyclist signals)")
+
+
 def approach_state(states: Sequence[LightState]) -> LightState:
     """Majority of the known states, ties to the more restrictive; UNKNOWN when none is known."""
     known = [s for s in states if s != LightState.UNKNOWN]

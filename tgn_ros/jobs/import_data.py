@@ -26,8 +26,8 @@ from ..importers.lanelet2_map import PROJECTIONS, Lanelet2ImportError, import_la
 from ..importers.ngsim import import_ngsim
 from ..importers.opendrive import OpenDriveImportError, import_opendrive
 from ..importers.recording import import_tafbw, import_track_file, local_projector
-from ..importers.signal_phases import (SignalImportError, crossing_lanes, read_kml_lanes, read_signal_phases,
-                                      signal_elements)
+from ..importers.signal_phases import (SignalImportError, read_kml_lanes, read_signal_phases, signal_elements,
+                                      signal_elements_summary)
 from ..importers.tracks_csv import TrackCsvError
 
 
@@ -102,8 +102,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 lanes = read_kml_lanes(args.lane_links, local_projector(*args.origin))
                 elements, groups = signal_elements(lanes, first_id=max([e.id for e in m.elements], default=0) + 1)
                 m.elements.extend(elements)
-                print(f"tgn import: {len(elements)} traffic lights from {args.lane_links} ({len(crossing_lanes(lanes))} "
-                      "crossing lanes left out: pedestrian / cyclist signals)", file=sys.stderr)
+                print(f"tgn import: {signal_elements_summary(elements, lanes, args.lane_links)}", file=sys.stderr)
                 phases = read_signal_phases(args.signals)
                 map_out = os.path.splitext(os.path.abspath(args.out))[0] + ".map.json.gz"
                 save_map(m, map_out)

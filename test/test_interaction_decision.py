@@ -170,3 +170,22 @@ def test_write_meta_keeps_weights_and_the_node_predictor_reads_the_rule(tmp_path
     (tmp_path / "tampered.pt").write_bytes(buf.getvalue())
     with pytest.raises(ModelLoadError, match="interaction_decision"):
         load_model(tmp_path / "tampered.pt")
+
+
+def test_predictions_labels_match_the_rule_on_the_string_ids():
+    """``Predictions.edge_labels`` (integer endpoint codes) gives the labels of ``decide`` on the
+    ids as strings, ties (the endpoint first in string order goes) and element edges included."""
+    rng = np.random.default_rng(5)
+    src, dst, probs = _random_graph(rng, a=12, drop=0.2)
+    probs[::4] = [0.1, 0.45, 0.45]  # ties within an edge and across both edges of a pair
+    names = [str(k) for k in (3, 10, 9, 100, 21, 2, 7, 11, 1, 0)] + ["element:4", "element:12"]
+    s_ids, d_ids = [names[k] for k in src], [names[k] for k in dst]
+    actor = np.array([not (a.startswith("element:") or b.startswith("element:")) for a, b in zip(s_ids, d_ids)])
+    for threshold in (-3.0, 0.0, 0.7):
+        rule = InteractionDecision(threshold)
+        pred = Predictions(0.0, "map", 0.5, names[:10], np.zeros((10, 12, 2)), np.zeros((10, 12, 2)),
+                           s_ids, d_ids, probs, [], np.zeros((0, 3)), [])
+        pred.interaction_decision = rule
+        want = decide(s_ids, d_ids, probs, rule, actor_edge=actor)
+        assert pred.edge_labels.tolist() == want.tolist()
+    assert (want[~actor] == IGN).all() and (decide(s_ids, d_ids, probs, InteractionDecision(-3.0), actor)[actor] > 0).all()

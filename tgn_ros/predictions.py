@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -34,6 +34,21 @@ from .interaction_decision import InteractionDecision, decide
 from .types import LightState
 
 ELEMENT_PREFIX = "element:"  # node id prefix of traffic elements (``GraphBatch.node_ids``)
+
+
+def endpoint_codes(edge_src: Sequence, edge_dst: Sequence) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Edge endpoints as integer codes: ``(src (E,) int64, dst (E,) int64, is_element (K,) bool)``,
+    code k = the rank of the node id ``str(id)`` among the K distinct ids in sorted order (the
+    codes of ``np.unique`` over the ids as strings, so the pair rule's order is that of the ids),
+    ``is_element[k]``: id k is a traffic element (``ELEMENT_PREFIX``)."""
+    src = list(map(str, edge_src))
+    dst = list(map(str, edge_dst))
+    keys = sorted(set(src).union(dst))
+    code = {k: i for i, k in enumerate(keys)}
+    s = np.fromiter(map(code.__getitem__, src), np.int64, len(src))
+    d = np.fromiter(map(code.__getitem__, dst), np.int64, len(dst))
+    is_element = np.fromiter((k.startswith(ELEMENT_PREFIX) for k in keys), bool, len(keys))
+    return s, d, is_element
 
 
 @dataclass
@@ -73,10 +88,8 @@ class Predictions:
         if self.interaction_decision is None:
             labels = np.argmax(self.edge_probs, axis=1) if len(self.edge_probs) else np.zeros((0,), np.int64)
         else:
-            actor_edge = np.array([not (str(s).startswith(ELEMENT_PREFIX) or str(d).startswith(ELEMENT_PREFIX))
-                                   for s, d in zip(self.edge_src, self.edge_dst)], bool)
-            labels = decide(list(map(str, self.edge_src)), list(map(str, self.edge_dst)), self.edge_probs,
-                            self.interaction_decision, actor_edge)
+            src, dst, is_element = endpoint_codes(self.edge_src, self.edge_dst)
+            labels = decide(src, dst, self.edge_probs, self.interaction_decision, ~(is_element[src] | is_element[dst]))
         labels = np.asarray(labels, np.int64)
         labels.setflags(write=False)
         self._labels = inputs + (labels,)

@@ -151,3 +151,27 @@ def test_build_dataset_labels_option_and_label_report(ci_bag, tmp_path, monkeypa
     text = (rep / "labels_v1_v2.md").read_text()
     assert "| unlabelled |" in text and "window (s)" in text and (rep / "labels_gaps.png").stat().st_size > 1000
     assert report_main(["compare-labels", "--bags", str(tmp_path / "none.mcap"), "--out", str(rep)]) == 2
+
+
+def test_replay_metrics_score_the_same_labels_against_v1_and_v2():
+    """A car standing 6 m before a passing car's path for 12 s, predicted YIELDING (and the other
+    GOING): a false positive against the v1 labels (IGNORING), a hit against v2's."""
+    from tgn_ros.evaluation.replay_metrics import compute_metrics, metrics_table
+    from tgn_ros.evaluation.ground_truth import GroundTruth
+    from tgn_ros.predictions import Predictions
+    from tgn_ros.types import ObjectObservation
+
+    a = const([-30.0, 0.0], 0.0, 10.0)
+    b = np.tile([0.0, -6.0], (T, 1))
+    obs = [ObjectObservation(tid, "car", float(t), float(p[0]), float(p[1]), yaw)
+           for tid, path, yaw in (("a", a, 0.0), ("b", b, math.pi / 2)) for t, p in zip(TIMES, path)]
+    pred = Predictions(0.0, "map", DT, ["a", "b"], np.stack([a[1:13], b[1:13]]), np.zeros((2, 12, 2)),
+                       ["a", "b"], ["b", "a"], np.array([[0.1, 0.8, 0.1], [0.1, 0.1, 0.8]]), [], np.zeros((0, 3)), [])
+    pred.current_poses = np.array([[a[0, 0], a[0, 1], 0.0], [b[0, 0], b[0, 1], math.pi / 2]])
+    m = compute_metrics([pred], GroundTruth.build(obs), DT)
+    v1, v2 = m["interactions"], m["interactions_v2"]
+    assert v1["count"] == v2["count"] == 2
+    assert v1["per_class"]["GOING"]["support"] == 0 and v1["per_class"]["GOING"]["precision"] == 0.0
+    assert v2["per_class"]["GOING"]["precision"] == v2["per_class"]["YIELDING"]["recall"] == 1.0
+    rows = dict(metrics_table(m))
+    assert rows["  YIELDING P / R / F1, v2 labels (n=1)"] == "1.000 / 1.000 / 1.000"

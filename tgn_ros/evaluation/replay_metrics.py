@@ -10,8 +10,11 @@ For the predicted actors of every cycle (``tgn_ros.evaluation.samples``):
   sizes from the observation, scenes = cycles);
 * the same three for constant velocity from the true positions at t and t - 0.5 s
   (``tgn_ros.evaluation.kinematic``), so a user sees whether the model beats it;
-* interaction accuracy of actor -> actor edges against ``tgn_ros.autolabel.label_interactions``
-  on the true current + future positions (unlabelled edges skipped);
+* interaction accuracy of actor -> actor edges against the autolabels of the true tracks
+  (unlabelled edges skipped): v1 (``tgn_ros.autolabel.label_interactions``, current + 6 s
+  future; ``interactions``) and v2 (``tgn_ros.autolabel_v2.label_interactions_v2``, the
+  current pose and heading + the ``LOOKAHEAD`` window where the recording has the tracks;
+  ``interactions_v2``), the same predicted labels scored against both;
 * hidden-light state accuracy: lights that were UNKNOWN in the input, predicted state vs the true
   state at the cycle stamp.
 """
@@ -25,6 +28,7 @@ from typing import Dict, List, Sequence, Tuple
 import numpy as np
 
 from ..autolabel import label_interactions
+from ..autolabel_v2 import LOOKAHEAD, label_interactions_v2
 from ..metrics import ade_fde, classification_report, collision_rate, finite_or_none
 from ..paths import display_path
 from ..predictions import Predictions
@@ -53,7 +57,12 @@ def trajectory_metrics(predictions: Sequence[Predictions], gt: GroundTruth) -> D
     return out
 
 
-def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: List[int], y_pred: List[int]) -> None:
+LABEL_VERSIONS = ("v1", "v2")
+
+
+def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: Dict[str, List[int]],
+                  y_pred: Dict[str, List[int]]) -> None:
+    """Append the autolabels (per version) and the predicted labels of ``p``'s labelled actor edges."""
     a = len(p.actor_ids)
     index = {tid: i for i, tid in enumerate(p.actor_ids)}
     pairs = [(index[s], index[d], e) for e, (s, d) in enumerate(zip(p.edge_src, p.edge_dst))
@@ -61,9 +70,10 @@ def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: List[int],
     if not pairs:
         return
     horizon = p.positions.shape[1]
-    times = p.stamp + dt * np.arange(0, horizon + 1)
-    paths = np.zeros((a, horizon + 1, 2))
-    pmask = np.zeros((a, horizon + 1), bool)
+    steps = max(horizon, int(round(LOOKAHEAD / dt)))
+    times = p.stamp + dt * np.arange(0, steps + 1)
+    paths = np.zeros((a, steps + 1, 2))
+    pmask = np.zeros((a, steps + 1), bool)
     sizes = np.tile(DEFAULT_SIZE, (a, 1)).astype(float)
     for i, tid in enumerate(p.actor_ids):
         paths[i], pmask[i] = gt.positions_at(tid, times)
@@ -71,19 +81,23 @@ def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: List[int],
         if st is not None:
             sizes[i] = st[1], st[2]
     edges = np.array([[i for i, _, _ in pairs], [j for _, j, _ in pairs]], np.int64)
-    labels = label_interactions(paths, pmask, sizes, edges, dt=dt)
+    headings = None if p.current_poses is None else np.asarray(p.current_poses, np.float64)[:, 2]
+    labels = {"v1": label_interactions(paths[:, :horizon + 1], pmask[:, :horizon + 1], sizes, edges, dt=dt),
+              "v2": label_interactions_v2(paths, pmask, sizes, edges, dt=dt, headings=headings,
+                                          horizon=horizon * dt)}
     pl = p.edge_labels
-    for (_, _, e), lab in zip(pairs, labels):
-        if lab >= 0:
-            y_true.append(int(lab))
-            y_pred.append(int(pl[e]))
+    for version in LABEL_VERSIONS:
+        for (_, _, e), lab in zip(pairs, labels[version]):
+            if lab >= 0:
+                y_true[version].append(int(lab))
+                y_pred[version].append(int(pl[e]))
 
 
 def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: float) -> Dict[str, object]:
     """Metrics over the replayed cycles (module docstring); JSON-ready except for NaN."""
     traj = trajectory_metrics(predictions, gt)
-    y_edge_true: List[int] = []
-    y_edge_pred: List[int] = []
+    y_edge_true: Dict[str, List[int]] = {v: [] for v in LABEL_VERSIONS}
+    y_edge_pred: Dict[str, List[int]] = {v: [] for v in LABEL_VERSIONS}
     y_light_true: List[int] = []
     y_light_pred: List[int] = []
     for p in predictions:
@@ -106,7 +120,8 @@ def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: flo
         "fde": model["fde"],
         "collision_rate": model["collision_rate"],
         "constant_velocity": {k: traj[REFERENCE][k] for k in ("ade", "fde", "collision_rate")},
-        "interactions": classification_report(y_edge_true, y_edge_pred, INTERACTION_NAMES),
+        "interactions": classification_report(y_edge_true["v1"], y_edge_pred["v1"], INTERACTION_NAMES),
+        "interactions_v2": classification_report(y_edge_true["v2"], y_edge_pred["v2"], INTERACTION_NAMES),
         "hidden_lights": classification_report(y_light_true, y_light_pred, LIGHT_CLASS_NAMES),
     }
 
@@ -137,6 +152,13 @@ def metrics_table(m: Dict[str, object]) -> List[Tuple[str, str]]:
     for name, r in inter["per_class"].items():
         rows.append((f"  {name} P / R / F1 (n={r['support']})",
                      f"{_f(r['precision'])} / {_f(r['recall'])} / {_f(r['f1'])}"))
+    v2 = m.get("interactions_v2")
+    if v2:
+        rows.append((f"interaction macro F1, v2 labels ({v2['count']} edges)", _f(v2["macro_f1"])))
+        for name, r in v2["per_class"].items():
+            if name != INTERACTION_NAMES[0]:
+                rows.append((f"  {name} P / R / F1, v2 labels (n={r['support']})",
+                             f"{_f(r['precision'])} / {_f(r['recall'])} / {_f(r['f1'])}"))
     return rows
 
 

@@ -27,8 +27,8 @@ from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
 
-from ..autolabel import label_interactions
-from ..autolabel_v2 import LOOKAHEAD, label_interactions_v2
+from ..autolabel import LABEL_VERSIONS
+from ..autolabel_v2 import LOOKAHEAD, label_version_interactions
 from ..metrics import ade_fde, classification_report, collision_rate, finite_or_none
 from ..paths import display_path
 from ..predictions import Predictions
@@ -57,9 +57,6 @@ def trajectory_metrics(predictions: Sequence[Predictions], gt: GroundTruth) -> D
     return out
 
 
-LABEL_VERSIONS = ("v1", "v2")
-
-
 def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: Dict[str, List[int]],
                   y_pred: Dict[str, List[int]]) -> None:
     """Append the autolabels (per version) and the predicted labels of ``p``'s labelled actor edges."""
@@ -82,12 +79,11 @@ def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: Dict[str, 
             sizes[i] = st[1], st[2]
     edges = np.array([[i for i, _, _ in pairs], [j for _, j, _ in pairs]], np.int64)
     headings = None if p.current_poses is None else np.asarray(p.current_poses, np.float64)[:, 2]
-    labels = {"v1": label_interactions(paths[:, :horizon + 1], pmask[:, :horizon + 1], sizes, edges, dt=dt),
-              "v2": label_interactions_v2(paths, pmask, sizes, edges, dt=dt, headings=headings,
-                                          horizon=horizon * dt)}
     pl = p.edge_labels
     for version in LABEL_VERSIONS:
-        for (_, _, e), lab in zip(pairs, labels[version]):
+        labels = label_version_interactions(version, paths, pmask, sizes, edges, dt=dt, headings=headings,
+                                            horizon_steps=horizon)
+        for (_, _, e), lab in zip(pairs, labels):
             if lab >= 0:
                 y_true[version].append(int(lab))
                 y_pred[version].append(int(pl[e]))

@@ -175,3 +175,64 @@ def test_replay_metrics_score_the_same_labels_against_v1_and_v2():
     assert v2["per_class"]["GOING"]["precision"] == v2["per_class"]["YIELDING"]["recall"] == 1.0
     rows = dict(metrics_table(m))
     assert rows["  YIELDING P / R / F1, v2 labels (n=1)"] == "1.000 / 1.000 / 1.000"
+
+
+def _stop_rule_per_edge(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_time, stop_distance,
+                        follow_angle, min_path_length):
+    """Reference for ``_stop_rule``: the ray test edge by edge, segment list by segment list."""
+    from tgn_ros.autolabel_geometry import segment_distance
+    from tgn_ros.autolabel_v2 import _wait_of
+    out = np.zeros((len(i_e), 2), bool)
+    t_n = valid.shape[1]
+    times = np.arange(t_n) * float(dt)
+    for a in range(valid.shape[0]):
+        w = _wait_of(pos[a], valid[a], None if yaw is None else yaw[a], dt, horizon, stop_speed, stop_time)
+        if w is None:
+            continue
+        p_w, h_w, t_s, t_e = w
+        rd = stop_distance * np.array([math.cos(h_w), math.sin(h_w)])
+        for col, waiter, other in ((0, i_e, j_e), (1, j_e, i_e)):
+            for e in np.flatnonzero(waiter == a):
+                b = int(other[e])
+                pb, tb = pos[b, valid[b]], times[valid[b]]
+                if b == a or len(pb) < 2:
+                    continue
+                seg = pb[1:] - pb[:-1]
+                sl = np.hypot(seg[:, 0], seg[:, 1])
+                if not (sl > 1e-6).any() or sl.sum() < min_path_length:
+                    continue
+                k = len(seg)
+                dist, _, sb = segment_distance(np.repeat(p_w[None], k, 0), np.repeat(rd[None], k, 0), pb[:-1], seg)
+                t_hit = tb[:-1] + sb * (tb[1:] - tb[:-1])
+                dh = np.abs((np.arctan2(seg[:, 1], seg[:, 0]) - h_w + np.pi) % (2 * np.pi) - np.pi)
+                out[e, col] = bool(((sl > 1e-6) & (dist <= tol[e]) & (t_hit >= t_s) & (t_hit <= t_e)
+                                    & (dh > follow_angle)).any())
+    return out
+
+
+def test_stop_rule_matches_the_per_edge_reference():
+    """The vectorised stop rule equals the edge-by-edge ray test on random scenes with waits,
+    crossings and gaps in the tracks (and finds waits there, so the comparison is not vacuous)."""
+    from tgn_ros.autolabel_v2 import _stop_rule
+    rng = np.random.default_rng(7)
+    found = 0
+    for _ in range(40):
+        a_n = int(rng.integers(2, 12))
+        paths = []
+        for _ in range(a_n):
+            speeds = rng.uniform(0.0, 12.0, T - 1)
+            if rng.random() < 0.6:  # a wait of 2-6 s somewhere in the window
+                k = int(rng.integers(0, T - 5))
+                speeds[k:k + int(rng.integers(4, 12))] = rng.uniform(0.0, 0.5)
+            paths.append(speed_profile(rng.uniform(-12, 12, 2), rng.uniform(-math.pi, math.pi), speeds))
+        pos = np.stack(paths)
+        valid = rng.random((a_n, T)) > 0.15
+        valid[rng.random(a_n) < 0.2, :] = False  # whole tracks missing
+        yaw = rng.uniform(-math.pi, math.pi, a_n)
+        e = np.array([(i, j) for i in range(a_n) for j in range(a_n) if rng.random() < 0.8]).T
+        tol = np.full(e.shape[1], 1.8)
+        args = (pos, valid, yaw, tol, e[0], e[1], DT, 6.0, 1.0, 1.5, 10.0, math.radians(30.0), 0.5)
+        got = _stop_rule(*args)
+        np.testing.assert_array_equal(got, _stop_rule_per_edge(*args))
+        found += int(got.sum())
+    assert found > 10

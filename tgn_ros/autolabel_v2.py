@@ -123,13 +123,14 @@ def label_interactions_v2(positions: np.ndarray, mask: np.ndarray, sizes: np.nda
         following |= _same_lane_now(pos[:, 0], valid[:, 0], yaw, i_e, j_e, tol, follow_angle)
     else:
         yaw = None
+    length = _path_length(pos, valid)
     waits = _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_time, stop_distance,
-                       follow_angle, min_path_length)  # (E, 2): i waits for j, j waits for i
+                       follow_angle, min_path_length, length)  # (E, 2): i waits for j, j waits for i
 
     win, amb = float(gap_window), float(gap_window) * float(ambiguous_factor)
     lab = np.full((e_n,), _IGN, np.int64)
     # 4. near miss
-    still = _path_length(pos, valid) < min_path_length
+    still = length < min_path_length
     nm = near & ~tight & ~(still[i_e] | still[j_e]) & (gap <= win)
     lab[nm] = -1
     # 3. conflict
@@ -197,47 +198,65 @@ def _same_lane_now(cur, cur_valid, yaw, i_e, j_e, tol, follow_angle):
 
 
 def _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_time, stop_distance,
-               follow_angle, min_path_length):
-    """(E, 2) bool: [e, 0] i waits before j's path while j passes; [e, 1] j waits for i (rule 2)."""
+               follow_angle, min_path_length, length=None):
+    """(E, 2) bool: [e, 0] i waits before j's path while j passes; [e, 1] j waits for i (rule 2).
+    ``length`` (A,): ``_path_length(pos, valid)`` when the caller has it.
+
+    Only actors with a step slower than ``stop_speed`` can wait (``_wait_of``).  The ray of
+    ``stop_distance`` ahead of a waiter's wait position is tested against every segment between
+    consecutive valid positions of the other actor, vectorised over the (edge, segment) pairs."""
     e_n = len(i_e)
     out = np.zeros((e_n, 2), bool)
     a_n, t_n = valid.shape
-    waits = {}
-    for a in range(a_n):
+    if t_n < 2 or e_n == 0:
+        return out
+    # each actor's valid positions packed to the front (the rest repeat the last valid one)
+    count = valid.sum(axis=1)
+    order = np.argsort(~valid, axis=1, kind="stable")
+    slot = np.minimum(np.arange(t_n)[None, :], np.maximum(count - 1, 0)[:, None])
+    idx = np.take_along_axis(order, slot, axis=1)
+    packed = np.take_along_axis(pos, idx[:, :, None], axis=1)  # (A, T, 2)
+    p_times = idx * float(dt)  # (A, T)
+    seg = packed[:, 1:] - packed[:, :-1]  # (A, T - 1, 2)
+    seg_ok = np.arange(t_n - 1)[None, :] < (count - 1)[:, None]
+    sl = np.where(seg_ok, np.hypot(seg[..., 0], seg[..., 1]), 0.0)
+    moving = seg_ok & (sl > 1e-6)
+    step_t = np.maximum(np.diff(p_times, axis=1), 1e-9)
+    slow = seg_ok & (sl / step_t < stop_speed)
+    has_wait = np.zeros(a_n, bool)
+    w_pos = np.zeros((a_n, 2))
+    w_dir = np.zeros((a_n, 2))
+    w_head = np.zeros(a_n)
+    w_start = np.zeros(a_n)
+    w_end = np.zeros(a_n)
+    for a in np.flatnonzero(slow.any(axis=1)):
         w = _wait_of(pos[a], valid[a], None if yaw is None else yaw[a], dt, horizon, stop_speed, stop_time)
         if w is not None:
-            waits[a] = w
-    if not waits:
+            w_pos[a], w_head[a], w_start[a], w_end[a] = w
+            has_wait[a] = True
+            w_dir[a] = stop_distance * np.array([math.cos(w_head[a]), math.sin(w_head[a])])
+    if not has_wait.any():
         return out
-    times = np.arange(t_n) * float(dt)
-    for a, (p_w, h_w, t_s, t_e) in waits.items():
-        r0 = p_w
-        rd = stop_distance * np.array([math.cos(h_w), math.sin(h_w)])
-        for col, waiter, other in ((0, i_e, j_e), (1, j_e, i_e)):
-            sel = np.flatnonzero(waiter == a)
-            if not len(sel):
-                continue
-            for e in sel:
-                b = int(other[e])
-                if b == a:
-                    continue
-                vb = valid[b]
-                pb, tb = pos[b, vb], times[vb]
-                if len(pb) < 2:
-                    continue
-                seg = pb[1:] - pb[:-1]
-                sl = np.hypot(seg[:, 0], seg[:, 1])
-                moving = sl > 1e-6
-                if not moving.any() or sl.sum() < min_path_length:
-                    continue
-                k = len(seg)
-                dist, sa, sb = segment_distance(np.repeat(r0[None], k, 0), np.repeat(rd[None], k, 0),
-                                                 pb[:-1], seg)
-                t_hit = tb[:-1] + sb * (tb[1:] - tb[:-1])
-                hb = np.arctan2(seg[:, 1], seg[:, 0])
-                dh = np.abs((hb - h_w + np.pi) % (2 * np.pi) - np.pi)
-                hit = moving & (dist <= tol[e]) & (t_hit >= t_s) & (t_hit <= t_e) & (dh > follow_angle)
-                out[e, col] = bool(hit.any())
+    if length is None:
+        length = _path_length(pos, valid)
+    passes = (count >= 2) & moving.any(axis=1) & (length >= min_path_length)
+    seg_h = np.arctan2(seg[..., 1], seg[..., 0])
+    k_n = t_n - 1
+    for col, waiter, other in ((0, i_e, j_e), (1, j_e, i_e)):
+        sel = np.flatnonzero(has_wait[waiter] & (other != waiter) & passes[other])
+        if not len(sel):
+            continue
+        a, b = waiter[sel], other[sel]
+        r0 = np.repeat(w_pos[a], k_n, axis=0)
+        rd = np.repeat(w_dir[a], k_n, axis=0)
+        dist, _, sb = segment_distance(r0, rd, packed[b, :-1].reshape(-1, 2), seg[b].reshape(-1, 2))
+        dist, sb = dist.reshape(-1, k_n), sb.reshape(-1, k_n)
+        tb = p_times[b]
+        t_hit = tb[:, :-1] + sb * (tb[:, 1:] - tb[:, :-1])
+        dh = np.abs((seg_h[b] - w_head[a][:, None] + np.pi) % (2 * np.pi) - np.pi)
+        hit = (moving[b] & (dist <= tol[sel][:, None]) & (t_hit >= w_start[a][:, None])
+               & (t_hit <= w_end[a][:, None]) & (dh > follow_angle))
+        out[sel, col] = hit.any(axis=1)
     return out
 
 

@@ -236,3 +236,36 @@ def test_stop_rule_matches_the_per_edge_reference():
         np.testing.assert_array_equal(got, _stop_rule_per_edge(*args))
         found += int(got.sum())
     assert found > 10
+
+
+def test_same_lane_pairs_skipped_before_the_analysis_get_the_full_analysis_labels():
+    """With headings, the pairs in one lane now are set IGNORING before the conflict analysis;
+    the labels equal those of the full analysis (which runs when diagnostics are asked for) on
+    random scenes with convoys, crossings, waits and gaps in the tracks."""
+    rng = np.random.default_rng(11)
+    seen = {IGN: 0, GO: 0, YLD: 0, -1: 0}
+    for _ in range(30):
+        paths, yaw = [], []
+        for lane in range(int(rng.integers(1, 4))):  # convoys: same heading, one behind the other
+            h = rng.uniform(-math.pi, math.pi)
+            d = np.array([math.cos(h), math.sin(h)])
+            base = rng.uniform(-15, 15, 2)
+            for k in range(int(rng.integers(1, 5))):
+                speeds = rng.uniform(0.0, 10.0, T - 1)
+                if rng.random() < 0.4:
+                    speeds[int(rng.integers(0, 10)):][:8] = 0.0
+                paths.append(speed_profile(base - 8.0 * k * d, h, speeds))
+                yaw.append(h)
+        pos = np.stack(paths)
+        a_n = len(pos)
+        valid = rng.random((a_n, T)) > 0.1
+        e = np.array([(i, j) for i in range(a_n) for j in range(a_n) if i != j or rng.random() < 0.2]).T
+        if e.size == 0:
+            continue
+        sizes = np.tile([4.5, 1.8], (a_n, 1))
+        fast = label_interactions_v2(pos, valid, sizes, e, DT, headings=np.array(yaw))
+        full = label_interactions_v2(pos, valid, sizes, e, DT, headings=np.array(yaw), diagnostics={})
+        np.testing.assert_array_equal(fast, full)
+        for v in fast.tolist():
+            seen[v] += 1
+    assert min(seen.values()) > 0, seen

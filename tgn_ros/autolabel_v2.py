@@ -90,6 +90,44 @@ def label_interactions_v2(positions: np.ndarray, mask: np.ndarray, sizes: np.nda
     pos = np.asarray(positions, dtype=np.float64)
     msk = np.asarray(mask, dtype=bool)
     edg = np.asarray(edges)
+    args = (dt, horizon, gap_window, ambiguous_factor, conflict_distance, follow_angle, tie_time, min_path_length,
+            stop_speed, stop_time, stop_distance)
+    now = None if headings is None or diagnostics is not None else _following_now(pos, msk, sizes, edg, headings,
+                                                                                   follow_angle)
+    if now is None or not now.any():
+        return _label_v2(pos, msk, sizes, edg, headings, *args, diagnostics)
+    # rule 1 makes the pairs in one lane now IGNORING whatever the rest finds (-1 when unusable):
+    # the rules run on the other edges only (each pair is labelled independently of the others)
+    out = np.full((edg.shape[1],), -1, np.int64)
+    out[~now] = _label_v2(pos, msk, sizes, edg[:, ~now], headings, *args, None)
+    n_valid = (msk & np.all(np.isfinite(pos), axis=2)).sum(axis=1)
+    i_n, j_n = edg[:, now].astype(np.int64)
+    out[now] = np.where((n_valid[i_n] >= 2) & (n_valid[j_n] >= 2), _IGN, -1)
+    return out
+
+
+def _following_now(pos, msk, sizes, edg, headings, follow_angle) -> Optional[np.ndarray]:
+    """(E,) bool rule 1's same-lane-now test, or None where the inputs are malformed (the
+    labeller then reports them)."""
+    siz = np.asarray(sizes, np.float64)
+    a_n = pos.shape[0] if pos.ndim == 3 else -1
+    if (pos.ndim != 3 or pos.shape[2] != 2 or pos.shape[1] < 1 or msk.shape != pos.shape[:2]
+            or siz.shape != (a_n, 2) or edg.ndim != 2 or edg.shape[0] != 2 or not edg.size
+            or not np.issubdtype(edg.dtype, np.integer) or edg.min() < 0 or edg.max() >= a_n):
+        return None
+    yaw = np.asarray(headings, np.float64)
+    if yaw.size != a_n:
+        return None
+    i_e, j_e = edg.astype(np.int64)
+    valid0 = msk[:, 0] & np.all(np.isfinite(pos[:, 0]), axis=1)
+    tol = 0.5 * (siz[i_e, 1] + siz[j_e, 1])
+    return _same_lane_now(pos[:, 0], valid0, yaw.reshape(a_n), i_e, j_e, tol, follow_angle)
+
+
+def _label_v2(pos, msk, sizes, edg, headings, dt, horizon, gap_window, ambiguous_factor, conflict_distance,
+              follow_angle, tie_time, min_path_length, stop_speed, stop_time, stop_distance, diagnostics):
+    """``label_interactions_v2`` on every edge of ``edg`` (its docstring)."""
+    edges = edg
     # v1 analysis on the look-ahead window: corridor entry times (mean-width tolerance), following
     lab_w, t_w = analyse_pairs(pos, msk, sizes, edges, dt, None, follow_angle, tie_time, min_path_length, 1.0)
     if not (math.isfinite(conflict_distance) and conflict_distance >= 0):
@@ -102,7 +140,6 @@ def label_interactions_v2(positions: np.ndarray, mask: np.ndarray, sizes: np.nda
     out = np.full((e_n,), -1, np.int64)
     if e_n == 0 or pos.shape[1] < 2:
         return out
-    _, t_c = analyse_pairs(pos, msk, sizes, edges, dt, conflict_distance, follow_angle, tie_time, min_path_length, 1.0)
     a_n = pos.shape[0]
     siz = np.asarray(sizes, np.float64)
     edg = edg.astype(np.int64)
@@ -110,6 +147,12 @@ def label_interactions_v2(positions: np.ndarray, mask: np.ndarray, sizes: np.nda
     usable = lab_w >= 0
     t_i, t_j = t_w[:, 0], t_w[:, 1]
     near = np.isfinite(t_i) & np.isfinite(t_j)
+    # rule 3's tight conflict counts only where the corridors meet (``c = tight & near``), so the
+    # second analysis runs on those edges alone (pairs are analysed independently of each other)
+    t_c = np.full((e_n, 2), np.nan)
+    if near.any():
+        _, t_c[near] = analyse_pairs(pos, msk, sizes, edg[:, near], dt, conflict_distance, follow_angle, tie_time,
+                                     min_path_length, 1.0)
     gap = np.where(near, np.abs(t_i - t_j), np.inf)
     first = np.where(near, np.minimum(t_i, t_j), np.inf)
     order_lab = np.where(t_i < t_j, _GO, _YLD)  # i towards j when i arrives first
@@ -180,7 +223,10 @@ def _later_gave_way(pos, valid, i_e, j_e, t_i, t_j, dt, stop_speed):
 def _path_length(pos, valid):
     """(A,) length of the polyline through the valid positions."""
     out = np.zeros(pos.shape[0])
-    for a in range(pos.shape[0]):
+    full = valid.all(axis=1)
+    if pos.shape[1] >= 2 and full.any():  # the per-row sums of the loop below, in one reduction
+        out[full] = np.hypot(*np.diff(pos[full], axis=1).transpose(2, 0, 1)).sum(axis=1)
+    for a in np.flatnonzero(~full):
         p = pos[a, valid[a]]
         if len(p) >= 2:
             out[a] = float(np.hypot(*np.diff(p, axis=0).T).sum())
@@ -242,8 +288,18 @@ def _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_tim
     passes = (count >= 2) & moving.any(axis=1) & (length >= min_path_length)
     seg_h = np.arctan2(seg[..., 1], seg[..., 0])
     k_n = t_n - 1
+    # boxes of the rays (waiters) and of the paths (within tol of each other or no hit)
+    r_min = np.minimum(w_pos, w_pos + w_dir)
+    r_max = np.maximum(w_pos, w_pos + w_dir)
+    ok_pts = np.arange(t_n)[None, :] < count[:, None]
+    big = np.where(ok_pts[..., None], packed, np.nan)
+    with np.errstate(invalid="ignore"):
+        p_min = np.nanmin(np.where(passes[:, None, None], big, 0.0), axis=1)
+        p_max = np.nanmax(np.where(passes[:, None, None], big, 0.0), axis=1)
     for col, waiter, other in ((0, i_e, j_e), (1, j_e, i_e)):
-        sel = np.flatnonzero(has_wait[waiter] & (other != waiter) & passes[other])
+        reach = np.all((r_min[waiter] - tol[:, None] <= p_max[other]) & (p_min[other] - tol[:, None] <= r_max[waiter]),
+                       axis=1)
+        sel = np.flatnonzero(has_wait[waiter] & (other != waiter) & passes[other] & reach)
         if not len(sel):
             continue
         a, b = waiter[sel], other[sel]

@@ -198,7 +198,7 @@ def test_calibrate_writes_a_rule_that_evaluate_and_the_node_use(trained, tmp_pat
     out = tmp_path / "m_cal.pt"
     assert calibrate.main([str(model), "--data", str(data), "--out", str(model), "--threads", "1"]) == 2
     assert "--out must differ" in capsys.readouterr().err
-    rc = calibrate.main([str(model), "--data", str(data), "--out", str(out), "--threads", "1",
+    rc = calibrate.main([str(model), "--data", str(data), "--out", str(out), "--threads", "1", "--rule", "pair_margin",
                          "--batch-scenes", "4", "--report", str(tmp_path / "cal.json")])
     assert rc == 0, capsys.readouterr().err
     rep = json.loads((tmp_path / "cal.json").read_text())
@@ -221,3 +221,42 @@ def test_calibrate_writes_a_rule_that_evaluate_and_the_node_use(trained, tmp_pat
         for k in ("precision", "recall", "f1"):
             assert (pc[c][k] is None and want[c][k] is None) or pc[c][k] == pytest.approx(want[c][k])
     assert doc["raw"]["all"]["ade"] == pytest.approx(doc["cal"]["all"]["ade"])  # same weights
+
+
+def test_calibrate_picks_the_better_rule_and_evaluate_scores_the_predicted_paths_rule(trained, tmp_path, capsys):
+    """--rule best stores the rule with the higher validation macro F1; --rule predicted_paths
+    stores that rule, and tgn evaluate with it reproduces the calibration's predicted-paths row."""
+    from tgn_ros.interaction_decision import PAIR_RULE, PATHS_RULE, InteractionDecision
+    from tgn_ros.jobs import calibrate
+    from tgn_ros.jobs.export import main as export_main
+    from tgn_ros.model.export import load_model
+
+    src, run = trained
+    data = _with_pair_labels(src, tmp_path / "ds_pairs")
+    model = tmp_path / "m.pt"
+    assert export_main([str(run / "best.pt"), "--out", str(model)]) == 0
+    reps = {}
+    for rule in ("best", PATHS_RULE):
+        out = tmp_path / f"m_{rule}.pt"
+        assert calibrate.main([str(model), "--data", str(data), "--out", str(out), "--threads", "1", "--rule", rule,
+                               "--batch-scenes", "4", "--report", str(tmp_path / f"{rule}.json")]) == 0
+        reps[rule] = json.loads((tmp_path / f"{rule}.json").read_text())
+        assert InteractionDecision.from_meta(load_model(out).meta).rule == reps[rule]["decision"]["rule"]
+    rows = reps["best"]["rows"]
+    f_pair = rows["pair rule, fitted"]["going_yielding_macro_f1"]
+    f_paths = rows["predicted paths (autolabeler v2)"]["going_yielding_macro_f1"]
+    assert reps["best"]["decision"]["rule"] == (PATHS_RULE if f_paths > f_pair else PAIR_RULE)
+    assert reps[PATHS_RULE]["decision"]["rule"] == PATHS_RULE
+    assert reps[PATHS_RULE]["decision"]["fitted"]["pair_margin_macro_f1"] == pytest.approx(f_pair)
+    assert "rule predicted_paths" in capsys.readouterr().out
+    res = tmp_path / "res"
+    assert evaluate.main(["--data", str(data), "--model", f"paths={tmp_path / f'm_{PATHS_RULE}.pt'}", "--split", "val",
+                          "--out", str(res), "--batch-scenes", "4", "--threads", "1"]) == 0
+    doc = json.loads((res / "eval.json").read_text())["results"]["paths"]
+    assert "predicted paths" in doc["interaction_rule"]
+    want = rows["predicted paths (autolabeler v2)"]["per_class"]
+    for c in ("IGNORING", "GOING", "YIELDING"):
+        assert doc["interactions"]["per_class"][c]["support"] == want[c]["support"]
+        for k in ("precision", "recall", "f1"):
+            got = doc["interactions"]["per_class"][c][k]
+            assert (got is None and want[c][k] is None) or got == pytest.approx(want[c][k])

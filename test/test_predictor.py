@@ -142,6 +142,7 @@ def test_record_runner_is_the_predictor_cycle(tmp_path):
         np.testing.assert_array_equal(pred.positions, want.positions)
         rows = [batch.node_ids.index(a) for a in pred.actor_ids]
         np.testing.assert_array_equal(pred.current_poses, batch.node_poses[rows].astype(np.float64))
+        np.testing.assert_array_equal(pred.actor_sizes, batch.actor_sizes[rows].astype(np.float64))
 
 
 def test_reset_keeps_configuration_and_cumulative_counters(tmp_path):

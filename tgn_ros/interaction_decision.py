@@ -1,9 +1,16 @@
 """Interaction decisions: edge probabilities -> one IGNORING / GOING / YIELDING label per edge.
 
 Without a rule (models whose metadata has no ``"interaction_decision"``) every edge takes the
-argmax of its own probabilities (``argmax_labels``).  The calibrated rule (``InteractionDecision``,
-stored in an exported model's ``meta.json`` by ``tgn calibrate``) decides once per unordered
-actor pair {i, j}, from both directed edges, so the two labels are each other's converse by
+argmax of its own probabilities (``argmax_labels``).  A calibrated rule (``InteractionDecision``,
+stored in an exported model's ``meta.json`` by ``tgn calibrate``, which picks it on the
+validation split) is one of two:
+
+``"predicted_paths"``: the labels the interaction autolabeler v2 gives the model's predicted
+paths (``tgn_ros.path_interactions``): what the published paths imply.  ``decide`` needs the
+paths (``PathInputs``) for it.
+
+``"pair_margin"``: decides once per unordered actor pair {i, j} from the interaction head's
+probabilities on both directed edges, so the two labels are each other's converse by
 construction (i GOING j <=> j YIELDING i; IGNORING both ways otherwise):
 
 * ``lp = log(p)`` per edge (probabilities clipped to [1e-12, 1]); with the reverse edge r = (j, i)
@@ -38,10 +45,13 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .path_interactions import PathInputs, path_interactions
 from .types import Interaction
 
 META_KEY = "interaction_decision"
-RULE_NAME = "pair_margin"
+PAIR_RULE = "pair_margin"
+PATHS_RULE = "predicted_paths"
+RULES = (PAIR_RULE, PATHS_RULE)
 RULE_VERSION = 1
 _IGN, _GO, _YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)
 _EPS = 1e-12
@@ -49,22 +59,40 @@ _EPS = 1e-12
 
 @dataclass(frozen=True)
 class InteractionDecision:
-    """The calibrated pair rule (module docstring): ``threshold`` on the pair margin, and a
-    free JSON dict ``fitted`` saying how it was chosen (split, data, F1 before / after)."""
+    """A calibrated rule (module docstring): ``rule`` (``RULES``), ``threshold`` on the pair
+    margin (``pair_margin`` only), and a free JSON dict ``fitted`` saying how it was chosen
+    (split, data, F1 of the candidates)."""
 
-    threshold: float
+    threshold: float = 0.0
     fitted: Dict[str, Any] = field(default_factory=dict)
+    rule: str = PAIR_RULE
 
     def __post_init__(self):
+        if self.rule not in RULES:
+            raise ValueError(f"interaction_decision: rule must be one of {RULES}, got {self.rule!r}")
         if not isinstance(self.threshold, (int, float)) or isinstance(self.threshold, bool) \
                 or not math.isfinite(float(self.threshold)):
             raise ValueError(f"interaction_decision: threshold must be a finite number, got {self.threshold!r}")
         if not isinstance(self.fitted, dict):
             raise ValueError("interaction_decision: 'fitted' must be a JSON object")
 
+    @property
+    def needs_paths(self) -> bool:
+        """``decide`` needs the predicted paths (``PathInputs``)."""
+        return self.rule == PATHS_RULE
+
+    def describe(self) -> str:
+        """One line for reports: the rule and its parameter."""
+        if self.rule == PATHS_RULE:
+            return "calibrated (autolabeler v2 on the predicted paths)"
+        return f"calibrated (threshold {self.threshold:.3f})"
+
     def to_meta(self) -> Dict[str, Any]:
-        return {"rule": RULE_NAME, "version": RULE_VERSION, "threshold": float(self.threshold),
-                "fitted": dict(self.fitted)}
+        d: Dict[str, Any] = {"rule": self.rule, "version": RULE_VERSION}
+        if self.rule == PAIR_RULE:
+            d["threshold"] = float(self.threshold)
+        d["fitted"] = dict(self.fitted)
+        return d
 
     @classmethod
     def from_meta(cls, meta: Optional[Mapping[str, Any]]) -> Optional["InteractionDecision"]:
@@ -74,12 +102,12 @@ class InteractionDecision:
         d = meta[META_KEY]
         if not isinstance(d, Mapping):
             raise ValueError(f"{META_KEY} must be a JSON object, got {type(d).__name__}")
-        if d.get("rule") != RULE_NAME or d.get("version") != RULE_VERSION:
+        if d.get("rule") not in RULES or d.get("version") != RULE_VERSION:
             raise ValueError(f"{META_KEY}: unsupported rule {d.get('rule')!r} version {d.get('version')!r} "
-                             f"(this code reads {RULE_NAME!r} version {RULE_VERSION})")
-        if "threshold" not in d:
+                             f"(this code reads {', '.join(map(repr, RULES))} version {RULE_VERSION})")
+        if d["rule"] == PAIR_RULE and "threshold" not in d:
             raise ValueError(f"{META_KEY}: no 'threshold'")
-        return cls(threshold=d["threshold"], fitted=dict(d.get("fitted") or {}))
+        return cls(threshold=d.get("threshold", 0.0), fitted=dict(d.get("fitted") or {}), rule=d["rule"])
 
 
 def argmax_labels(probs: np.ndarray) -> np.ndarray:
@@ -145,10 +173,18 @@ def pair_margins(src: Sequence, dst: Sequence, probs: np.ndarray,
 
 
 def decide(src: Sequence, dst: Sequence, probs: np.ndarray, decision: Optional[InteractionDecision],
-           actor_edge: Optional[np.ndarray] = None) -> np.ndarray:
-    """(E,) int64 ``Interaction`` per edge: argmax without a rule, else the pair rule."""
+           actor_edge: Optional[np.ndarray] = None, paths: Optional[PathInputs] = None) -> np.ndarray:
+    """(E,) int64 ``Interaction`` per edge: argmax without a rule, else the rule's labels
+    (``paths``: required by ``predicted_paths``, whose endpoints they give)."""
     if decision is None:
         return argmax_labels(probs)
+    if decision.needs_paths:
+        if paths is None:
+            raise ValueError("interaction rule 'predicted_paths' needs the predicted paths")
+        labels = path_interactions(paths)
+        if actor_edge is not None:
+            labels = np.where(np.asarray(actor_edge, bool).reshape(-1), labels, _IGN)
+        return labels.astype(np.int64)
     margin, direction = pair_margins(src, dst, probs, actor_edge)
     return np.where(margin > float(decision.threshold), direction, _IGN).astype(np.int64)
 

@@ -19,6 +19,7 @@ Shapes (A actors, T horizon steps = 12, E edges, L light nodes):
                        empty when no fallback was applied
 * ``current_poses``    (A, 3) float64 map-frame x, y, yaw of every actor at ``stamp`` (the graph's
                        node poses; set by the ``Predictor``), or None
+* ``actor_sizes``      (A, 2) float64 (length, width) of every actor (set by the ``Predictor``), or None
 * ``interaction_decision``  the model's calibrated ``InteractionDecision`` (``tgn_ros.interaction_decision``)
                        or None; ``edge_labels`` uses it (the ``Predictor`` sets it from the model's metadata)
 """
@@ -31,9 +32,22 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .interaction_decision import InteractionDecision, decide
+from .path_interactions import PathInputs
 from .types import LightState
 
 ELEMENT_PREFIX = "element:"  # node id prefix of traffic elements (``GraphBatch.node_ids``)
+
+
+def _codes(edge_src: Sequence, edge_dst: Sequence) -> Tuple[np.ndarray, np.ndarray, List[str]]:
+    """(src (E,) int64, dst (E,) int64, keys): code k = the rank of ``str(id)`` among the sorted
+    distinct ids ``keys``."""
+    src = list(map(str, edge_src))
+    dst = list(map(str, edge_dst))
+    keys = sorted(set(src).union(dst))
+    code = {k: i for i, k in enumerate(keys)}
+    s = np.fromiter(map(code.__getitem__, src), np.int64, len(src))
+    d = np.fromiter(map(code.__getitem__, dst), np.int64, len(dst))
+    return s, d, keys
 
 
 def endpoint_codes(edge_src: Sequence, edge_dst: Sequence) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -41,12 +55,7 @@ def endpoint_codes(edge_src: Sequence, edge_dst: Sequence) -> Tuple[np.ndarray, 
     code k = the rank of the node id ``str(id)`` among the K distinct ids in sorted order (the
     codes of ``np.unique`` over the ids as strings, so the pair rule's order is that of the ids),
     ``is_element[k]``: id k is a traffic element (``ELEMENT_PREFIX``)."""
-    src = list(map(str, edge_src))
-    dst = list(map(str, edge_dst))
-    keys = sorted(set(src).union(dst))
-    code = {k: i for i, k in enumerate(keys)}
-    s = np.fromiter(map(code.__getitem__, src), np.int64, len(src))
-    d = np.fromiter(map(code.__getitem__, dst), np.int64, len(dst))
+    s, d, keys = _codes(edge_src, edge_dst)
     is_element = np.fromiter((k.startswith(ELEMENT_PREFIX) for k in keys), bool, len(keys))
     return s, d, is_element
 
@@ -69,31 +78,50 @@ class Predictions:
     fallback: List[str] = field(default_factory=list)
     interaction_decision: Optional[InteractionDecision] = None
     current_poses: Optional[np.ndarray] = None
-    # (edge_src, edge_dst, edge_probs, interaction_decision, labels) of the last edge_labels
+    actor_sizes: Optional[np.ndarray] = None
+    # (edge_src, edge_dst, edge_probs, interaction_decision, positions, current_poses, actor_sizes,
+    # labels) of the last edge_labels
     _labels: Optional[tuple] = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def edge_labels(self) -> np.ndarray:
         """(E,) int64 ``Interaction`` per edge (read-only): the argmax of ``edge_probs`` without a
-        calibrated rule; with one, one decision per actor pair (the two directions each other's
-        converse, edges with a traffic element IGNORING; ``tgn_ros.interaction_decision``).
+        calibrated rule; with one, its labels (``tgn_ros.interaction_decision``: one decision per
+        actor pair, the two directions each other's converse, edges with a traffic element
+        IGNORING).  The ``predicted_paths`` rule reads ``positions``, ``current_poses`` and
+        ``actor_sizes``; ValueError when ``current_poses`` is None.
 
-        Computed once for the objects ``edge_src``, ``edge_dst``, ``edge_probs`` and
-        ``interaction_decision`` hold (the outputs read it several times a cycle): assigning any
-        of them a new object computes it again; changing ``edge_probs`` in place does not."""
-        inputs = (self.edge_src, self.edge_dst, self.edge_probs, self.interaction_decision)
+        Computed once for the objects ``edge_src``, ``edge_dst``, ``edge_probs``,
+        ``interaction_decision``, ``positions``, ``current_poses`` and ``actor_sizes`` hold (the
+        outputs read it several times a cycle): assigning any of them a new object computes it
+        again; changing an array in place does not."""
+        inputs = (self.edge_src, self.edge_dst, self.edge_probs, self.interaction_decision, self.positions,
+                  self.current_poses, self.actor_sizes)
         cached = self._labels
-        if cached is not None and all(a is b for a, b in zip(cached[:4], inputs)):
-            return cached[4]
-        if self.interaction_decision is None:
+        if cached is not None and all(a is b for a, b in zip(cached[:-1], inputs)):
+            return cached[-1]
+        decision = self.interaction_decision
+        if decision is None:
             labels = np.argmax(self.edge_probs, axis=1) if len(self.edge_probs) else np.zeros((0,), np.int64)
+        elif decision.needs_paths:
+            labels = decide(None, None, self.edge_probs, decision, paths=self._path_inputs())
         else:
             src, dst, is_element = endpoint_codes(self.edge_src, self.edge_dst)
-            labels = decide(src, dst, self.edge_probs, self.interaction_decision, ~(is_element[src] | is_element[dst]))
+            labels = decide(src, dst, self.edge_probs, decision, ~(is_element[src] | is_element[dst]))
         labels = np.asarray(labels, np.int64)
         labels.setflags(write=False)
         self._labels = inputs + (labels,)
         return labels
+
+    def _path_inputs(self) -> PathInputs:
+        """The ``predicted_paths`` rule's inputs: edge endpoints as rows of ``actor_ids`` (-1 for
+        traffic elements and ids that are not actors)."""
+        if self.current_poses is None:
+            raise ValueError("Predictions: the predicted_paths interaction rule needs current_poses")
+        src, dst, keys = _codes(self.edge_src, self.edge_dst)
+        row = {str(a): k for k, a in enumerate(self.actor_ids)}
+        key_row = np.array([row.get(k, -1) for k in keys], np.int64)
+        return PathInputs(key_row[src], key_row[dst], self.current_poses, self.positions, self.actor_sizes, self.dt)
 
     @property
     def light_states(self) -> List[LightState]:
@@ -136,5 +164,6 @@ def drop_non_finite(pred: Predictions):
         light_ids=[pred.light_ids[i] for i in il], light_probs=pred.light_probs[il],
         light_input=[pred.light_input[i] for i in il],
         fallback=[pred.fallback[i] for i in ia] if pred.fallback else [],
-        current_poses=pred.current_poses[ia] if pred.current_poses is not None else None)
+        current_poses=pred.current_poses[ia] if pred.current_poses is not None else None,
+        actor_sizes=pred.actor_sizes[ia] if pred.actor_sizes is not None else None)
     return pred, {k: v for k, v in drops.items() if v}

@@ -173,7 +173,10 @@ class Predictor:
         counts = Counter(f"output.fallback_{r}" for r in pred.fallback if r)
         rows = {nid: r for r, nid in enumerate(batch.node_ids)}
         if all(a in rows for a in pred.actor_ids):
-            pred.current_poses = np.asarray(batch.node_poses, np.float64)[[rows[a] for a in pred.actor_ids], :3]
+            r = [rows[a] for a in pred.actor_ids]
+            pred.current_poses = np.asarray(batch.node_poses, np.float64)[r, :3]
+            if batch.actor_sizes is not None:
+                pred.actor_sizes = np.asarray(batch.actor_sizes, np.float64)[r]
         pred, non_finite = drop_non_finite(pred)
         counts.update(non_finite)
         return Cycle(pred, non_finite, dict(counts))

@@ -21,6 +21,7 @@ from ..geometry import node_to_map_points
 from ..interaction_decision import InteractionDecision, decide, pair_margins
 from ..metrics import classification_report, collision_flags
 from ..model.postprocess import to_predictions
+from ..path_interactions import PathInputs
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
 
 TARGET_SPEED_CHANGE = 5.0  # m/s, the paper's "target" subset
@@ -39,12 +40,23 @@ def speed_stats(batch, rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     return p, f
 
 
-def batch_edge_labels(batch, edge_probs: np.ndarray, decision: Optional[InteractionDecision]) -> np.ndarray:
-    """(E,) the model's interaction decision on every edge of ``batch``: ``decision``'s pair rule
-    (actor -> actor edges; edges with an element IGNORING), or the argmax without one."""
+def batch_edge_labels(batch, out: Dict[str, np.ndarray], decision: Optional[InteractionDecision],
+                      dt: float, positions: Optional[np.ndarray] = None) -> np.ndarray:
+    """(E,) the model's interaction decision on every edge of ``batch`` from its outputs ``out``
+    (``edge_probs``, and ``traj`` with steps of ``dt`` s for the ``predicted_paths`` rule):
+    ``decision``'s rule (actor -> actor edges; edges with an element IGNORING), or the argmax
+    without one.  ``positions``: ``predicted_map_positions(batch, out)`` when the caller has it."""
     ei = np.asarray(batch.edge_index, np.int64)
     actor_edge = batch.is_actor[ei[0]] & batch.is_actor[ei[1]] if ei.shape[1] else np.zeros((0,), bool)
-    return decide(ei[0], ei[1], edge_probs, decision, actor_edge)
+    paths = None
+    if decision is not None and decision.needs_paths:
+        act = np.flatnonzero(batch.is_actor)
+        row = np.full(batch.num_nodes, -1, np.int64)
+        row[act] = np.arange(len(act))
+        pos = predicted_map_positions(batch, out) if positions is None else positions
+        paths = PathInputs(row[ei[0]], row[ei[1]], np.asarray(batch.node_poses, np.float64)[act], pos[act],
+                           None if batch.actor_sizes is None else batch.actor_sizes[act], dt)
+    return decide(ei[0], ei[1], out["edge_probs"], decision, actor_edge, paths)
 
 
 def predicted_map_positions(batch, out: Dict[str, np.ndarray]) -> np.ndarray:
@@ -65,11 +77,13 @@ class Accumulator:
     ``decision``: the model's calibrated interaction rule (None = argmax).  ``collect_margins``:
     also keep, per labelled actor -> actor edge, the pair margin and direction of
     ``tgn_ros.interaction_decision.pair_margins`` with its label (``margins``, ``directions``,
-    ``margin_labels``) and the labelled pairs outside the graph (``missed`` (3,)), for fitting a rule.
+    ``margin_labels``), the argmax of its probabilities (``argmax_pred``) and the labelled pairs
+    outside the graph (``missed`` (3,)), for fitting a rule.
+    ``dt``: seconds between the predicted steps (the ``predicted_paths`` rule reads them).
     """
 
     def __init__(self, horizon: int, decision: Optional[InteractionDecision] = None,
-                 collect_margins: bool = False):
+                 collect_margins: bool = False, dt: float = 0.5):
         self.err = {"all": [], "target": []}
         self.collided = {"all": 0, "target": 0}
         self.counted = {"all": 0, "target": 0}
@@ -78,11 +92,13 @@ class Accumulator:
         self.light_true: List[np.ndarray] = []
         self.light_pred: List[np.ndarray] = []
         self.horizon = horizon
+        self.dt = dt
         self.decision = decision
         self.collect_margins = collect_margins
         self.margins: List[np.ndarray] = []
         self.directions: List[np.ndarray] = []
         self.margin_labels: List[np.ndarray] = []
+        self.argmax_pred: List[np.ndarray] = []
         self.missed = np.zeros(3, np.int64)
 
     def add(self, batch, out: Dict[str, np.ndarray], has_interactions: bool, has_lights: bool,
@@ -90,9 +106,10 @@ class Accumulator:
         """``dropped_edge_labels`` (3,): labelled actor pairs the model's edge limits left out of its
         graph; they count as predicted IGNORING, so models on different graphs compare fairly."""
         act = np.flatnonzero(batch.is_actor)
+        positions = predicted_map_positions(batch, out)  # (N, T, 2)
         if len(act):
             poses = batch.node_poses[act].astype(np.float64)
-            pred = predicted_map_positions(batch, out)[act]
+            pred = positions[act]
             gt = node_to_map_points(batch.future[act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
             full = batch.future_mask[act].all(axis=1)
             pspeed, fspeed = speed_stats(batch, act)
@@ -109,7 +126,7 @@ class Accumulator:
         if has_interactions and batch.num_edges:
             keep = batch.edge_labels >= 0
             self.inter_true.append(batch.edge_labels[keep])
-            self.inter_pred.append(batch_edge_labels(batch, out["edge_probs"], self.decision)[keep])
+            self.inter_pred.append(batch_edge_labels(batch, out, self.decision, self.dt, positions)[keep])
             if self.collect_margins:
                 ei = np.asarray(batch.edge_index, np.int64)
                 margin, direction = pair_margins(ei[0], ei[1], out["edge_probs"],
@@ -117,6 +134,7 @@ class Accumulator:
                 self.margins.append(margin[keep])
                 self.directions.append(direction[keep])
                 self.margin_labels.append(batch.edge_labels[keep])
+                self.argmax_pred.append(np.argmax(out["edge_probs"][keep], axis=1).astype(np.int64))
         if has_interactions and dropped_edge_labels is not None and np.sum(dropped_edge_labels):
             missed = np.repeat(np.arange(3), np.asarray(dropped_edge_labels, np.int64))
             self.inter_true.append(missed)

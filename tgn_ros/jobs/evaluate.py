@@ -179,7 +179,7 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
     "oracle" / "hard": what the typed decoder gets instead of its own probabilities (module docstring).
     ``accumulator``: the ``Accumulator`` to fill (e.g. one collecting margins), default a new one
     with the model's decision rule."""
-    acc = accumulator if accumulator is not None else Accumulator(m.model_cfg.horizon, m.decision)
+    acc = accumulator if accumulator is not None else Accumulator(m.model_cfg.horizon, m.decision, dt=m.model_cfg.dt)
     device = module_device(m.module)  # where load_eval_model put the weights (--device)
     kept = []
     n = min(len(dataset), max_scenes) if max_scenes else len(dataset)
@@ -200,7 +200,7 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
                 probs = torch.from_numpy(oracle_edge_probs(out["edge_probs"], b.edge_labels)
                                          if edge_probs == "oracle" else
                                          hard_edge_probs(out["edge_probs"],
-                                                         batch_edge_labels(b, out["edge_probs"], m.decision)))
+                                                         batch_edge_labels(b, out, m.decision, m.model_cfg.dt)))
                 forced = run_model(m.module, tensors, edge_probs=probs, device=device)
                 out["traj"] = forced["traj"].numpy()  # interaction / light columns: the model's own
             if m.model_cfg.model_kind != "constvel":
@@ -209,11 +209,11 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
             acc.add(b, out, has_i, has_l, dropped)
             if len(kept) < 3 and b.num_edges and (b.edge_labels > 0).any():
                 first = int(b.node_scene[b.edge_index[0, int(np.argmax(b.edge_labels > 0))]])
-                kept.append((b, dict(out, edge_labels=batch_edge_labels(b, out["edge_probs"], m.decision)),
+                kept.append((b, dict(out, edge_labels=batch_edge_labels(b, out, m.decision, m.model_cfg.dt)),
                              dataset.scene_names[i + first]))
     r = acc.result()
     if "interactions" in r:
-        r["interaction_rule"] = f"calibrated (threshold {m.decision.threshold:.3f})" if m.decision else "argmax"
+        r["interaction_rule"] = m.decision.describe() if m.decision else "argmax"
     return r, kept
 
 

@@ -1,0 +1,97 @@
+"""The predicted_paths interaction rule: the autolabeler v2 on the predicted paths."""
+import math
+
+import numpy as np
+import pytest
+
+from tgn_ros.interaction_decision import META_KEY, PATHS_RULE, InteractionDecision, decide
+from tgn_ros.path_interactions import PathInputs, path_interactions
+from tgn_ros.predictions import Predictions, drop_non_finite
+
+IGN, GO, YLD = 0, 1, 2
+DT = 0.5
+T = 12
+PATHS = InteractionDecision(rule=PATHS_RULE)
+
+
+def straight(p0, heading, speeds):
+    """(T, 2) predicted positions at (k + 1) * DT from p0 along ``heading``, per-step speeds (T,)."""
+    s = np.cumsum(np.asarray(speeds, float) * DT)
+    return np.asarray(p0, float) + s[:, None] * np.array([math.cos(heading), math.sin(heading)])
+
+
+def crossing(b_speed=8.0, b_start=-22.0, c_speeds=None):
+    """Actor a drives east through the origin at 10 m/s from x = -20; b drives north through it from
+    y = ``b_start``; c (optional) stands 30 m away or follows ``c_speeds`` northwards from (0, -14)."""
+    cur = [[-20.0, 0.0, 0.0], [0.0, b_start, math.pi / 2]]
+    pos = [straight(cur[0][:2], 0.0, np.full(T, 10.0)), straight(cur[1][:2], math.pi / 2, np.full(T, b_speed))]
+    if c_speeds is not None:
+        cur.append([0.0, -14.0, math.pi / 2])
+        pos.append(straight(cur[2][:2], math.pi / 2, c_speeds))
+    return np.array(cur), np.stack(pos)
+
+
+def test_crossing_paths_first_arrival_goes_reverse_is_converse_elements_ignoring():
+    cur, pos = crossing()  # a at the origin after 2.0 s, b after 2.75 s: gap 0.75 s
+    src, dst = np.array([0, 1, 0, -1]), np.array([1, 0, -1, 1])
+    lab = path_interactions(PathInputs(src, dst, cur, pos, None, DT))
+    assert lab.tolist() == [GO, YLD, IGN, IGN]
+
+
+def test_long_gaps_are_ignoring_and_the_predicted_wait_is_yielding():
+    cur, pos = crossing(b_speed=4.0)  # b at the origin after 5.5 s: gap 3.5 s, no interaction
+    assert path_interactions(PathInputs(np.array([0, 1]), np.array([1, 0]), cur, pos, None, DT)).tolist() == [IGN, IGN]
+    # c is predicted to brake to a stop 8 m short of a's path and to wait there while a passes
+    c_speeds = np.concatenate([[6.0, 4.0, 2.0, 0.0], np.zeros(T - 4)])
+    cur, pos = crossing(b_speed=4.0, b_start=-60.0, c_speeds=c_speeds)
+    lab = path_interactions(PathInputs(np.array([0, 2]), np.array([2, 0]), cur, pos, None, DT))
+    assert lab.tolist() == [GO, YLD]
+
+
+def test_sizes_non_finite_inputs_and_shapes():
+    cur, pos = crossing()
+    src, dst = np.array([0, 1]), np.array([1, 0])
+    wide = path_interactions(PathInputs(src, dst, cur, pos, np.array([[4.5, 1.8], [np.nan, -1.0]]), DT))
+    assert wide.tolist() == [GO, YLD]  # unusable sizes take the default
+    bad = pos.copy()
+    bad[1, 3:] = np.nan
+    lab = path_interactions(PathInputs(src, dst, cur, bad, None, DT))
+    assert lab.dtype == np.int64 and set(lab.tolist()) <= {IGN, GO, YLD}
+    assert path_interactions(PathInputs(np.zeros(0, np.int64), np.zeros(0, np.int64), cur, pos, None, DT)).shape == (0,)
+    with pytest.raises(ValueError, match="positions"):
+        path_interactions(PathInputs(src, dst, cur, pos[:1], None, DT))
+
+
+def test_rule_metadata_and_decide_needs_the_paths():
+    meta = PATHS.to_meta()
+    assert meta["rule"] == PATHS_RULE and "threshold" not in meta
+    assert InteractionDecision.from_meta({META_KEY: meta}) == PATHS and PATHS.needs_paths
+    assert not InteractionDecision(0.5).needs_paths
+    with pytest.raises(ValueError, match="rule"):
+        InteractionDecision(rule="nearest")
+    probs = np.full((2, 3), 1.0 / 3.0)
+    with pytest.raises(ValueError, match="predicted paths"):
+        decide(np.array([0, 1]), np.array([1, 0]), probs, PATHS)
+
+
+def test_predictions_publish_what_their_paths_imply():
+    """Predictions.edge_labels with the rule: the labels of its own paths (ids -> rows, element
+    edges IGNORING), recomputed for new paths, refused without current poses; drop_non_finite
+    keeps the sizes aligned."""
+    cur, pos = crossing()
+    probs = np.tile([0.9, 0.05, 0.05], (4, 1))  # the head says IGNORING everywhere: not read
+    pred = Predictions(0.0, "map", DT, ["a", "b"], pos, np.zeros_like(pos), ["a", "b", "a", "element:3"],
+                       ["b", "a", "element:3", "b"], probs, [], np.zeros((0, 3)), [], current_poses=cur,
+                       actor_sizes=np.tile([4.5, 1.8], (2, 1)), interaction_decision=PATHS)
+    assert pred.edge_labels.tolist() == [GO, YLD, IGN, IGN]
+    pred.positions = crossing(b_speed=4.0)[1]  # b 3.5 s behind a at the crossing
+    assert pred.edge_labels.tolist() == [IGN] * 4
+    pred.current_poses = None
+    with pytest.raises(ValueError, match="current_poses"):
+        pred.edge_labels
+    pred.current_poses = cur
+    pred.positions = pos.copy()
+    pred.positions[0, 4] = np.nan
+    kept, drops = drop_non_finite(pred)
+    assert kept.actor_ids == ["b"] and kept.actor_sizes.shape == (1, 2) and drops["output.non_finite_actor"] == 1
+    assert kept.edge_src == ["element:3"] and kept.edge_labels.tolist() == [IGN]

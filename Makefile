@@ -94,7 +94,9 @@ model: $(STAMP)
 	$(TGN) train --data work_data/ds_freeway --preset tgn_fast --init work_data/model_varied.pt --out runs/ft_freeway \
 	  --epochs $(FREEWAY_EPOCH) --seed 3 $(FINETUNE) $(AUGMENT2)
 	$(TGN) export runs/ft_freeway/epoch_$(FREEWAY_EPOCH).pt --out work_data/model_uncalibrated.pt
-	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_full --out tgn_ros/data/model.pt
+	$(TGN) build-dataset --bags work_data/sim/val --out work_data/ds_val_v2 --resolution 1.0 --stride 1.0 --labels v2 \
+	  --workers 2 --no-report
+	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_val_v2 --out tgn_ros/data/model.pt
 	$(TGN) export tgn_ros/data/model.pt --format onnx --out tgn_ros/data/model.onnx
 
 # real traffic (the data is not in the repository; see results/real/README.md):

@@ -177,11 +177,50 @@ def test_replay_metrics_score_the_same_labels_against_v1_and_v2():
     assert rows["  YIELDING P / R / F1, v2 labels (n=1)"] == "1.000 / 1.000 / 1.000"
 
 
+def _wait_of(p, v, yaw, dt, horizon, stop_speed, stop_time):
+    """Reference for ``_waits``, one actor: (wait position (2,), heading, start s, end s) of the
+    longest wait starting within ``horizon``, or None."""
+    idx = np.flatnonzero(v)
+    if len(idx) < 2:
+        return None
+    pts = p[idx]
+    t = idx * float(dt)
+    step = np.hypot(*np.diff(pts, axis=0).T)
+    spd = step / np.maximum(np.diff(t), 1e-9)
+    slow = spd < stop_speed
+    best = None
+    k = 0
+    while k < len(slow):
+        if not slow[k]:
+            k += 1
+            continue
+        m = k
+        while m < len(slow) and slow[m]:
+            m += 1
+        t_s, t_e = t[k], t[m]
+        if t_e - t_s >= stop_time and t_s <= horizon and (best is None or t_e - t_s > best[3] - best[2]):
+            best = (k, m, t_s, t_e)
+        k = m
+    if best is None:
+        return None
+    k, _, t_s, t_e = best
+    p_w = pts[k]
+    # heading at the wait: chord of the last 2 m driven before it, else the current yaw
+    back = np.cumsum(np.concatenate([[0.0], step[:k][::-1]]))
+    if back[-1] >= 2.0:
+        q = pts[:k + 1][::-1][int(np.searchsorted(back, 2.0))]
+        h = math.atan2(p_w[1] - q[1], p_w[0] - q[0])
+    elif yaw is not None and math.isfinite(float(yaw)):
+        h = float(yaw)
+    else:
+        return None
+    return p_w, h, t_s, t_e
+
+
 def _stop_rule_per_edge(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_time, stop_distance,
                         follow_angle, min_path_length):
     """Reference for ``_stop_rule``: the ray test edge by edge, segment list by segment list."""
     from tgn_ros.autolabel_geometry import segment_distance
-    from tgn_ros.autolabel_v2 import _wait_of
     out = np.zeros((len(i_e), 2), bool)
     t_n = valid.shape[1]
     times = np.arange(t_n) * float(dt)
@@ -269,3 +308,33 @@ def test_same_lane_pairs_skipped_before_the_analysis_get_the_full_analysis_label
         for v in fast.tolist():
             seen[v] += 1
     assert min(seen.values()) > 0, seen
+
+
+def test_waits_match_the_per_actor_reference():
+    """``_waits`` (all actors at once) gives the reference's wait of each actor: position,
+    heading, start and end, on random tracks with stops, creeping, gaps and missing yaws."""
+    from tgn_ros.autolabel_v2 import _packed_steps, _waits
+    rng = np.random.default_rng(5)
+    n_wait = 0
+    for _ in range(30):
+        a_n = int(rng.integers(1, 15))
+        paths = []
+        for _ in range(a_n):
+            speeds = rng.uniform(0.0, 10.0, T - 1)
+            for _ in range(int(rng.integers(0, 3))):  # stops and crawls of various lengths
+                k = int(rng.integers(0, T - 2))
+                speeds[k:k + int(rng.integers(1, 10))] = rng.uniform(0.0, 1.2)
+            paths.append(speed_profile(rng.uniform(-20, 20, 2), rng.uniform(-math.pi, math.pi), speeds))
+        pos = np.stack(paths)
+        valid = rng.random((a_n, T)) > 0.15
+        yaw = np.where(rng.random(a_n) < 0.2, np.nan, rng.uniform(-math.pi, math.pi, a_n))
+        packed, p_times, count, _, sl, slow = _packed_steps(pos, valid, DT, 1.0)
+        has, w_pos, head, t_s, t_e = _waits(packed, p_times, count, sl, slow, yaw, 6.0, 1.5)
+        for a in range(a_n):
+            want = _wait_of(pos[a], valid[a], yaw[a], DT, 6.0, 1.0, 1.5)
+            assert has[a] == (want is not None)
+            if want is not None:
+                n_wait += 1
+                np.testing.assert_array_equal(w_pos[a], want[0])
+                assert (head[a], t_s[a], t_e[a]) == tuple(want[1:])
+    assert n_wait > 30

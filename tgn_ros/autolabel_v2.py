@@ -248,7 +248,7 @@ def _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_tim
     """(E, 2) bool: [e, 0] i waits before j's path while j passes; [e, 1] j waits for i (rule 2).
     ``length`` (A,): ``_path_length(pos, valid)`` when the caller has it.
 
-    Only actors with a step slower than ``stop_speed`` can wait (``_wait_of``).  The ray of
+    Waits: ``_waits``.  The ray of
     ``stop_distance`` ahead of a waiter's wait position is tested against every segment between
     consecutive valid positions of the other actor, vectorised over the (edge, segment) pairs."""
     e_n = len(i_e)
@@ -256,33 +256,15 @@ def _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_tim
     a_n, t_n = valid.shape
     if t_n < 2 or e_n == 0:
         return out
-    # each actor's valid positions packed to the front (the rest repeat the last valid one)
-    count = valid.sum(axis=1)
-    order = np.argsort(~valid, axis=1, kind="stable")
-    slot = np.minimum(np.arange(t_n)[None, :], np.maximum(count - 1, 0)[:, None])
-    idx = np.take_along_axis(order, slot, axis=1)
-    packed = np.take_along_axis(pos, idx[:, :, None], axis=1)  # (A, T, 2)
-    p_times = idx * float(dt)  # (A, T)
-    seg = packed[:, 1:] - packed[:, :-1]  # (A, T - 1, 2)
+    packed, p_times, count, seg, sl, slow = _packed_steps(pos, valid, dt, stop_speed)
     seg_ok = np.arange(t_n - 1)[None, :] < (count - 1)[:, None]
-    sl = np.where(seg_ok, np.hypot(seg[..., 0], seg[..., 1]), 0.0)
     moving = seg_ok & (sl > 1e-6)
-    step_t = np.maximum(np.diff(p_times, axis=1), 1e-9)
-    slow = seg_ok & (sl / step_t < stop_speed)
-    has_wait = np.zeros(a_n, bool)
-    w_pos = np.zeros((a_n, 2))
-    w_dir = np.zeros((a_n, 2))
-    w_head = np.zeros(a_n)
-    w_start = np.zeros(a_n)
-    w_end = np.zeros(a_n)
-    for a in np.flatnonzero(slow.any(axis=1)):
-        w = _wait_of(pos[a], valid[a], None if yaw is None else yaw[a], dt, horizon, stop_speed, stop_time)
-        if w is not None:
-            w_pos[a], w_head[a], w_start[a], w_end[a] = w
-            has_wait[a] = True
-            w_dir[a] = stop_distance * np.array([math.cos(w_head[a]), math.sin(w_head[a])])
+    has_wait, w_pos, w_head, w_start, w_end = _waits(packed, p_times, count, sl, slow, yaw, horizon, stop_time)
     if not has_wait.any():
         return out
+    w_dir = np.zeros((a_n, 2))
+    for a in np.flatnonzero(has_wait):
+        w_dir[a] = stop_distance * np.array([math.cos(w_head[a]), math.sin(w_head[a])])
     if length is None:
         length = _path_length(pos, valid)
     passes = (count >= 2) & moving.any(axis=1) & (length >= min_path_length)
@@ -316,44 +298,76 @@ def _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_tim
     return out
 
 
-def _wait_of(p, v, yaw, dt, horizon, stop_speed, stop_time):
-    """(wait position (2,), heading, start s, end s) of the longest wait starting within
-    ``horizon``, or None (rule 2)."""
-    idx = np.flatnonzero(v)
-    if len(idx) < 2:
-        return None
-    pts = p[idx]
-    t = idx * float(dt)
-    step = np.hypot(*np.diff(pts, axis=0).T)
-    spd = step / np.maximum(np.diff(t), 1e-9)
-    slow = spd < stop_speed
-    best = None
-    k = 0
-    while k < len(slow):
-        if not slow[k]:
-            k += 1
-            continue
-        m = k
-        while m < len(slow) and slow[m]:
-            m += 1
-        t_s, t_e = t[k], t[m]
-        if t_e - t_s >= stop_time and t_s <= horizon and (best is None or t_e - t_s > best[3] - best[2]):
-            best = (k, m, t_s, t_e)
-        k = m
-    if best is None:
-        return None
-    k, _, t_s, t_e = best
-    p_w = pts[k]
-    # heading at the wait: chord of the last 2 m driven before it, else the current yaw
-    back = np.cumsum(np.concatenate([[0.0], step[:k][::-1]]))
-    if back[-1] >= 2.0:
-        q = pts[:k + 1][::-1][int(np.searchsorted(back, 2.0))]
-        h = math.atan2(p_w[1] - q[1], p_w[0] - q[0])
-    elif yaw is not None and math.isfinite(float(yaw)):
-        h = float(yaw)
-    else:
-        return None
-    return p_w, h, t_s, t_e
+def _packed_steps(pos, valid, dt, stop_speed):
+    """Each actor's valid positions packed to the front, the rest repeating the last valid one:
+    ``packed`` (A, T, 2), their times ``p_times`` (A, T) (s), ``count`` (A,) valid positions, the
+    steps ``seg`` (A, T - 1, 2) between them, their lengths ``sl`` (A, T - 1) (0 past the last
+    valid one) and ``slow`` (A, T - 1): steps slower than ``stop_speed``."""
+    t_n = valid.shape[1]
+    count = valid.sum(axis=1)
+    order = np.argsort(~valid, axis=1, kind="stable")
+    slot = np.minimum(np.arange(t_n)[None, :], np.maximum(count - 1, 0)[:, None])
+    idx = np.take_along_axis(order, slot, axis=1)
+    packed = np.take_along_axis(pos, idx[:, :, None], axis=1)
+    p_times = idx * float(dt)
+    seg = packed[:, 1:] - packed[:, :-1]
+    seg_ok = np.arange(t_n - 1)[None, :] < (count - 1)[:, None]
+    sl = np.where(seg_ok, np.hypot(seg[..., 0], seg[..., 1]), 0.0)
+    slow = seg_ok & (sl / np.maximum(np.diff(p_times, axis=1), 1e-9) < stop_speed)
+    return packed, p_times, count, seg, sl, slow
+
+
+def _waits(packed, p_times, count, step, slow, yaw, horizon, stop_time):
+    """Rule 2's wait of every actor: the longest run of slow steps (the first of equal ones)
+    lasting at least ``stop_time`` and starting within ``horizon``, over the packed valid
+    positions ``packed`` (A, T, 2) at times ``p_times`` (A, T) (``count`` (A,) valid ones; ``step``
+    (A, T - 1) their step lengths, ``slow`` (A, T - 1) the steps slower than the stop speed).
+
+    Returns ``has_wait`` (A,) bool, the wait position (A, 2), heading (A,) -- the chord of the last
+    2 m driven before the wait, else the current yaw -- start and end times (A,) (s).  Actors
+    without a heading at their wait (no 2 m driven before it, no finite yaw) have no wait."""
+    a_n, t_n = p_times.shape
+    rows = np.arange(a_n)
+    run_start = np.full(a_n, -1, np.int64)
+    best_k = np.full(a_n, -1, np.int64)
+    best_s = np.zeros(a_n)
+    best_e = np.zeros(a_n)
+    for j in range(t_n):  # column t_n - 1 closes the runs that reach the last step
+        s_j = slow[:, j] if j < t_n - 1 else np.zeros(a_n, bool)
+        ending = (run_start >= 0) & ~s_j
+        if ending.any():
+            r = rows[ending]
+            t_s = p_times[r, run_start[r]]
+            t_e = p_times[r, j]
+            dur = t_e - t_s
+            better = (dur >= stop_time) & (t_s <= horizon) & ((best_k[r] < 0) | (dur > best_e[r] - best_s[r]))
+            r = r[better]
+            best_k[r], best_s[r], best_e[r] = run_start[r], t_s[better], t_e[better]
+            run_start[ending] = -1
+        run_start[s_j & (run_start < 0)] = j
+    has = (best_k >= 0) & (count >= 2)
+    k = np.maximum(best_k, 0)
+    w_pos = packed[rows, k]
+    # the point 2 m back along the path from the wait: distances summed step by step backwards
+    back = np.zeros(a_n)
+    q_idx = np.full(a_n, -1, np.int64)
+    for i in range(1, t_n):
+        live = has & (k - i >= 0) & (q_idx < 0)
+        if not live.any():
+            break
+        back[live] += step[rows[live], (k - i)[live]]
+        q_idx[live & (back >= 2.0)] = (k - i)[live & (back >= 2.0)]
+    head = np.zeros(a_n)
+    yaw_ok = np.zeros(a_n, bool) if yaw is None else np.isfinite(yaw)
+    for a in np.flatnonzero(has):
+        if q_idx[a] >= 0:
+            q = packed[a, q_idx[a]]
+            head[a] = math.atan2(w_pos[a, 1] - q[1], w_pos[a, 0] - q[0])
+        elif yaw_ok[a]:
+            head[a] = float(yaw[a])
+        else:
+            has[a] = False
+    return has, w_pos, head, best_s, best_e
 
 
 def label_version_interactions(version: str, positions, mask, sizes, edges, dt: float = 0.5,

@@ -21,6 +21,21 @@ def speed_profile(p0, heading, speeds):
     return np.asarray(p0, float) + s[:, None] * d
 
 
+def random_tracks(rng, a_n, v_max, spread, stop_prob, max_stops, stop_steps, stop_speed):
+    """(a_n, T, 2) straight tracks from random points in [-spread, spread]^2 with random headings
+    and per-step speeds up to ``v_max``; up to ``max_stops`` slow runs (each with probability
+    ``stop_prob``) of ``stop_steps`` (lo, hi) steps below ``stop_speed``."""
+    paths = []
+    for _ in range(a_n):
+        speeds = rng.uniform(0.0, v_max, T - 1)
+        for _ in range(max_stops):
+            if rng.random() < stop_prob:
+                k = int(rng.integers(0, T - 2))
+                speeds[k:k + int(rng.integers(*stop_steps))] = rng.uniform(0.0, stop_speed)
+        paths.append(speed_profile(rng.uniform(-spread, spread, 2), rng.uniform(-math.pi, math.pi), speeds))
+    return np.stack(paths)
+
+
 def const(p0, heading, v):
     return speed_profile(p0, heading, np.full(T - 1, v))
 
@@ -257,14 +272,7 @@ def test_stop_rule_matches_the_per_edge_reference():
     found = 0
     for _ in range(40):
         a_n = int(rng.integers(2, 12))
-        paths = []
-        for _ in range(a_n):
-            speeds = rng.uniform(0.0, 12.0, T - 1)
-            if rng.random() < 0.6:  # a wait of 2-6 s somewhere in the window
-                k = int(rng.integers(0, T - 5))
-                speeds[k:k + int(rng.integers(4, 12))] = rng.uniform(0.0, 0.5)
-            paths.append(speed_profile(rng.uniform(-12, 12, 2), rng.uniform(-math.pi, math.pi), speeds))
-        pos = np.stack(paths)
+        pos = random_tracks(rng, a_n, 12.0, 12.0, 0.6, 1, (4, 12), 0.5)  # waits of 2-6 s
         valid = rng.random((a_n, T)) > 0.15
         valid[rng.random(a_n) < 0.2, :] = False  # whole tracks missing
         yaw = rng.uniform(-math.pi, math.pi, a_n)
@@ -318,14 +326,7 @@ def test_waits_match_the_per_actor_reference():
     n_wait = 0
     for _ in range(30):
         a_n = int(rng.integers(1, 15))
-        paths = []
-        for _ in range(a_n):
-            speeds = rng.uniform(0.0, 10.0, T - 1)
-            for _ in range(int(rng.integers(0, 3))):  # stops and crawls of various lengths
-                k = int(rng.integers(0, T - 2))
-                speeds[k:k + int(rng.integers(1, 10))] = rng.uniform(0.0, 1.2)
-            paths.append(speed_profile(rng.uniform(-20, 20, 2), rng.uniform(-math.pi, math.pi), speeds))
-        pos = np.stack(paths)
+        pos = random_tracks(rng, a_n, 10.0, 20.0, 0.5, 2, (1, 10), 1.2)  # stops and crawls of various lengths
         valid = rng.random((a_n, T)) > 0.15
         yaw = np.where(rng.random(a_n) < 0.2, np.nan, rng.uniform(-math.pi, math.pi, a_n))
         packed, p_times, count, _, sl, slow = _packed_steps(pos, valid, DT, 1.0)

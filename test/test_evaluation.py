@@ -88,3 +88,31 @@ def test_concat_and_merge_keep_cycles_aligned_across_models():
     assert len(m) == 6 and m.scene.tolist() == [1, 1, 2, 2, 3, 3]
     np.testing.assert_allclose(m.pred["a"][:2, :, 0] + 0.5, m.pred["b"][:2, :, 0])
     assert set(m.pred) == {"a", "b", "constant velocity", "constant acceleration", "CTRV"}
+
+
+def test_real_eval_scores_interactions_as_replay_metrics_do(ci_sim_dir, tmp_path):
+    """tgn real-eval's interaction figures are the replay metrics' of the same cycles (the one
+    evaluation library), per label version, in eval.json and the table."""
+    import json
+
+    from msg_adapters.scenario import read_scenario
+
+    from tgn_ros.evaluation.replay_metrics import compute_metrics
+    from tgn_ros.evaluation.runner import load_any_model, predict_record
+    from tgn_ros.jobs.real_eval import find_bags, main
+    from tgn_ros.paths import DEFAULT_MODEL, package_data_path
+
+    out = tmp_path / "out"
+    assert main(["--data", str(ci_sim_dir), "--split", "all", "--out", str(out), "--no-progress"]) == 0
+    doc = json.loads((out / "eval.json").read_text())
+    got = doc["interactions"]["shipped"]
+    bags = find_bags(str(ci_sim_dir), "all")
+    assert len(bags) == 1
+    rec = read_scenario(bags[0])
+    preds = predict_record(rec, load_any_model(package_data_path(DEFAULT_MODEL)))
+    want = compute_metrics(preds, GroundTruth.from_events(rec.events, rec.true_lights), preds[0].dt)
+    for key in ("interactions", "interactions_v2"):
+        assert got[key]["count"] == want[key]["count"] > 0
+        assert got[key]["confusion"] == want[key]["confusion"]
+    table = (out / "eval_table.md").read_text()
+    assert "| shipped | v1 |" in table and "| shipped | v2 |" in table

@@ -89,16 +89,32 @@ def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: Dict[str, 
                 y_pred[version].append(int(pl[e]))
 
 
+def interaction_labels(predictions: Sequence[Predictions], gt: GroundTruth,
+                       dt: float) -> Dict[str, Tuple[List[int], List[int]]]:
+    """Per label version (``LABEL_VERSIONS``): (autolabels, published labels) of every labelled
+    actor -> actor edge of the cycles ``predictions`` (module docstring)."""
+    y_true: Dict[str, List[int]] = {v: [] for v in LABEL_VERSIONS}
+    y_pred: Dict[str, List[int]] = {v: [] for v in LABEL_VERSIONS}
+    for p in predictions:
+        if len(p.actor_ids):
+            _interactions(p, gt, dt, y_true, y_pred)
+    return {v: (y_true[v], y_pred[v]) for v in LABEL_VERSIONS}
+
+
+def interaction_reports(labels: Dict[str, Tuple[List[int], List[int]]]) -> Dict[str, Dict[str, object]]:
+    """``classification_report`` per label version of ``interaction_labels``' result, keyed as in
+    ``compute_metrics`` (``interactions`` = v1, ``interactions_v2``)."""
+    return {("interactions" if v == "v1" else f"interactions_{v}"): classification_report(t, p, INTERACTION_NAMES)
+            for v, (t, p) in labels.items()}
+
+
 def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: float) -> Dict[str, object]:
     """Metrics over the replayed cycles (module docstring); JSON-ready except for NaN."""
     traj = trajectory_metrics(predictions, gt)
-    y_edge_true: Dict[str, List[int]] = {v: [] for v in LABEL_VERSIONS}
-    y_edge_pred: Dict[str, List[int]] = {v: [] for v in LABEL_VERSIONS}
+    inter = interaction_reports(interaction_labels(predictions, gt, dt))
     y_light_true: List[int] = []
     y_light_pred: List[int] = []
     for p in predictions:
-        if len(p.actor_ids):
-            _interactions(p, gt, dt, y_edge_true, y_edge_pred)
         truth = gt.light_states_at(p.stamp)
         for lid, probs, inferred in zip(p.light_ids, p.light_probs, p.light_inferred):
             true_state = truth.get(int(lid))
@@ -116,8 +132,7 @@ def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: flo
         "fde": model["fde"],
         "collision_rate": model["collision_rate"],
         "constant_velocity": {k: traj[REFERENCE][k] for k in ("ade", "fde", "collision_rate")},
-        "interactions": classification_report(y_edge_true["v1"], y_edge_pred["v1"], INTERACTION_NAMES),
-        "interactions_v2": classification_report(y_edge_true["v2"], y_edge_pred["v2"], INTERACTION_NAMES),
+        **inter,
         "hidden_lights": classification_report(y_light_true, y_light_pred, LIGHT_CLASS_NAMES),
     }
 

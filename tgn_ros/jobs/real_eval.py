@@ -12,6 +12,11 @@ constant-acceleration and CTRV baselines (``tgn_ros.evaluation.kinematic``) in o
 subset (``tgn_ros.evaluation.subsets``).  Models with different pipeline settings can see
 different actors: only samples that every model predicted are scored.
 
+Interactions: every model's published labels on its own graph's actor -> actor edges against the
+autolabels of the recorded tracks, v1 and v2 (``tgn_ros.evaluation.replay_metrics
+.interaction_labels``, what ``tgn replay --metrics`` scores), summed over the recordings: GOING /
+YIELDING precision / recall / F1 and how many pairs were labelled and marked.
+
 Writes ``OUT/eval_table.md``, ``OUT/eval.json`` and ``OUT/fde_by_subset.png``.
 """
 from __future__ import annotations
@@ -22,6 +27,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -31,6 +37,7 @@ from tqdm import tqdm
 from msg_adapters.scenario import read_scenario
 
 from ..evaluation.ground_truth import GroundTruth
+from ..evaluation.replay_metrics import interaction_labels, interaction_reports
 from ..evaluation.runner import load_any_model, predict_record
 from ..evaluation.samples import SampleSet, collect_samples, concat
 from ..evaluation.subsets import SUBSETS, markdown_table, subset_metrics
@@ -78,12 +85,22 @@ def merge_models(per_model: Dict[str, SampleSet]) -> SampleSet:
     return out
 
 
+@dataclass
+class RealEval:
+    """What ``evaluate_bags`` found: the merged trajectory ``samples`` and, per model, its
+    interaction labels (``interaction_labels``' result summed over the recordings)."""
+
+    samples: SampleSet
+    interactions: Dict[str, Dict[str, Tuple[List[int], List[int]]]]
+
+
 def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True,
-                  fallback: FallbackSpec = FallbackSpec(), input_velocity: bool = False) -> SampleSet:
-    """Every bag through every model (module docstring); the merged ``SampleSet``.
+                  fallback: FallbackSpec = FallbackSpec(), input_velocity: bool = False) -> RealEval:
+    """Every bag through every model (module docstring).
     ``input_velocity``: the node's ``use_input_velocity`` (``HistorySpec.input_velocity``)."""
     loaded = {name: load_any_model(path) for name, path in models.items()}
     per_model: Dict[str, List[SampleSet]] = {n: [] for n in models}
+    inter: Dict[str, Dict[str, Tuple[List[int], List[int]]]] = {n: {} for n in models}
     for bag in tqdm(bags, desc="real-eval", unit="bag", disable=not progress):
         rec = read_scenario(bag)
         gt = GroundTruth.from_events(rec.events, rec.true_lights)
@@ -92,7 +109,30 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
             with torch.inference_mode():
                 preds = predict_record(rec, lm, fallback=fallback, history_overrides={"input_velocity": input_velocity})
             per_model[name].append(collect_samples(preds, gt, name, elems, recording=os.path.relpath(bag)))
-    return merge_models({n: concat(v) for n, v in per_model.items()})
+            dt = preds[0].dt if preds else 0.5
+            for version, (y_true, y_pred) in interaction_labels(preds, gt, dt).items():
+                t, p = inter[name].setdefault(version, ([], []))
+                t.extend(y_true)
+                p.extend(y_pred)
+    return RealEval(merge_models({n: concat(v) for n, v in per_model.items()}), inter)
+
+
+def interaction_table(reports: Dict[str, Dict[str, Dict[str, object]]]) -> List[str]:
+    """Markdown rows: per model and label version, GOING / YIELDING P / R / F1, labelled and
+    marked (predicted) GOING edges."""
+    def f(x) -> str:
+        return "" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.3f}"
+
+    lines = ["| model | labels | labelled edges | GOING labelled | GOING marked | GOING P / R / F1 | YIELDING P / R / F1 |",
+             "|---|---|---|---|---|---|---|"]
+    for name, by_version in reports.items():
+        for key, r in by_version.items():
+            pc = r["per_class"]
+            marked = int(np.asarray(r["confusion"])[:, 1].sum()) if r["count"] else 0
+            prf = [" / ".join(f(pc[c][k]) for k in ("precision", "recall", "f1")) for c in ("GOING", "YIELDING")]
+            version = "v1" if key == "interactions" else key.split("_", 1)[1]
+            lines.append(f"| {name} | {version} | {r['count']} | {pc['GOING']['support']} | {marked} | {prf[0]} | {prf[1]} |")
+    return lines
 
 
 def _model_arg(text: str) -> Tuple[str, str]:
@@ -135,9 +175,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     t0 = time.perf_counter()
     fallback = FallbackSpec(max_accel=args.max_predicted_accel, off_map=args.off_map_fallback,
                             standing_speed=args.standing_speed)
-    samples = evaluate_bags(bags, models, progress=not args.no_progress, fallback=fallback,
-                            input_velocity=args.use_input_velocity)
+    res = evaluate_bags(bags, models, progress=not args.no_progress, fallback=fallback,
+                        input_velocity=args.use_input_velocity)
+    samples = res.samples
     metrics = subset_metrics(samples)
+    inter = {name: interaction_reports(labels) for name, labels in res.interactions.items()}
     wall = time.perf_counter() - t0
     os.makedirs(args.out, exist_ok=True)
     lines = [f"# Real traffic: {args.split} split", "",
@@ -146,11 +188,14 @@ def main(argv: Optional[List[str]] = None) -> int:
              f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s; velocities "
              f"{'from the input where it carries them' if args.use_input_velocity else 'estimated from the positions'}; "
              f"{wall:.0f} s.", ""] + markdown_table(metrics)
+    lines += ["", "Interactions: each model's published labels on its own graph's actor -> actor edges against the "
+              "autolabels (v1, v2) of the recorded tracks, summed over the recordings (`tgn replay --metrics` "
+              "scores the same); `marked` = edges the model labelled GOING.", ""] + interaction_table(inter)
     with open(os.path.join(args.out, "eval_table.md"), "w", encoding="utf-8") as f:
         f.write("\n".join(lines) + "\n")
     doc = {"split": args.split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map,
                                          "standing_speed": fallback.standing_speed}, "input_velocity": args.use_input_velocity, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
-           "scored_samples": int(samples.scored.sum()), "metrics": metrics}
+           "scored_samples": int(samples.scored.sum()), "metrics": metrics, "interactions": inter}
     with open(os.path.join(args.out, "eval.json"), "w", encoding="utf-8") as f:
         json.dump(finite_or_none(doc), f, indent=1)
     names = list(models) + list(BASELINES)

@@ -166,23 +166,17 @@ class Predictor:
         return self.predict(batch, stamp)
 
     def predict(self, batch, stamp: float) -> "Cycle":
-        """``infer`` on a batch of ``build``, then the output checks: the actors' current poses
-        joined, non-finite actors / edges / lights dropped (``drop_non_finite``), everything
-        counted (``Cycle.counts``)."""
+        """``infer`` on a batch of ``build``, then the output checks: non-finite actors / edges /
+        lights dropped (``drop_non_finite``), everything counted (``Cycle.counts``)."""
         pred = self.infer(batch, stamp, batch.meta.get("build_timings"))
         counts = Counter(f"output.fallback_{r}" for r in pred.fallback if r)
-        rows = {nid: r for r, nid in enumerate(batch.node_ids)}
-        if all(a in rows for a in pred.actor_ids):
-            r = [rows[a] for a in pred.actor_ids]
-            pred.current_poses = np.asarray(batch.node_poses, np.float64)[r, :3]
-            if batch.actor_sizes is not None:
-                pred.actor_sizes = np.asarray(batch.actor_sizes, np.float64)[r]
         pred, non_finite = drop_non_finite(pred)
         counts.update(non_finite)
         return Cycle(pred, non_finite, dict(counts))
 
     def infer(self, batch, stamp: float, timings: Optional[Dict[str, float]] = None) -> Predictions:
-        """Run the model on a one-scene ``batch`` and convert to ``Predictions``.
+        """Run the model on a one-scene ``batch`` and convert to ``Predictions`` (with the actors'
+        current poses and sizes, which the ``predicted_paths`` interaction rule reads).
 
         ``Predictions.timings`` holds seconds for the stages in ``timings`` plus inference and
         postprocess.
@@ -207,6 +201,12 @@ class Predictor:
         pred = to_predictions(batch, outputs, frame_id=self.fixed_frame, dt=self.config.history.dt)[0]
         if reason.any():
             pred.fallback = reason_names(reason[np.asarray(batch.is_actor, bool)])
+        rows = {nid: r for r, nid in enumerate(batch.node_ids)}
+        if all(a in rows for a in pred.actor_ids):  # the actors' poses and sizes now (the interaction rule's)
+            r = [rows[a] for a in pred.actor_ids]
+            pred.current_poses = np.asarray(batch.node_poses, np.float64)[r, :3]
+            if batch.actor_sizes is not None:
+                pred.actor_sizes = np.asarray(batch.actor_sizes, np.float64)[r]
         pred.interaction_decision = self.interaction_decision
         t2 = time.perf_counter()
         timings.update(inference=t1 - t0, postprocess=t2 - t1)

@@ -127,9 +127,8 @@ def _following_now(pos, msk, sizes, edg, headings, follow_angle) -> Optional[np.
 def _label_v2(pos, msk, sizes, edg, headings, dt, horizon, gap_window, ambiguous_factor, conflict_distance,
               follow_angle, tie_time, min_path_length, stop_speed, stop_time, stop_distance, diagnostics):
     """``label_interactions_v2`` on every edge of ``edg`` (its docstring)."""
-    edges = edg
     # v1 analysis on the look-ahead window: corridor entry times (mean-width tolerance), following
-    lab_w, t_w = analyse_pairs(pos, msk, sizes, edges, dt, None, follow_angle, tie_time, min_path_length, 1.0)
+    lab_w, t_w = analyse_pairs(pos, msk, sizes, edg, dt, None, follow_angle, tie_time, min_path_length, 1.0)
     if not (math.isfinite(conflict_distance) and conflict_distance >= 0):
         raise ValueError(f"label_interactions_v2: conflict_distance must be finite and >= 0, got {conflict_distance!r}")
     for name, val in (("gap_window", gap_window), ("ambiguous_factor", ambiguous_factor), ("horizon", horizon),

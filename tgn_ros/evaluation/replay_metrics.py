@@ -38,6 +38,8 @@ from .samples import DEFAULT_SIZE, collect_samples
 
 MODEL = "model"
 REFERENCE = "constant velocity"
+#: label version -> key of its interaction report in ``compute_metrics``' result
+REPORT_KEYS = {"v1": "interactions", "v2": "interactions_v2"}
 
 
 def trajectory_metrics(predictions: Sequence[Predictions], gt: GroundTruth) -> Dict[str, Dict[str, float]]:
@@ -103,9 +105,8 @@ def interaction_labels(predictions: Sequence[Predictions], gt: GroundTruth,
 
 def interaction_reports(labels: Dict[str, Tuple[List[int], List[int]]]) -> Dict[str, Dict[str, object]]:
     """``classification_report`` per label version of ``interaction_labels``' result, keyed as in
-    ``compute_metrics`` (``interactions`` = v1, ``interactions_v2``)."""
-    return {("interactions" if v == "v1" else f"interactions_{v}"): classification_report(t, p, INTERACTION_NAMES)
-            for v, (t, p) in labels.items()}
+    ``compute_metrics`` (``REPORT_KEYS``)."""
+    return {REPORT_KEYS[v]: classification_report(t, p, INTERACTION_NAMES) for v, (t, p) in labels.items()}
 
 
 def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: float) -> Dict[str, object]:

@@ -135,9 +135,8 @@ def format_report(rep: Dict[str, object]) -> str:
         pc = r["per_class"]
         prf = [" / ".join(f(pc[c][k]) for k in ("precision", "recall", "f1")) for c in ("GOING", "YIELDING")]
         lines.append(f"| {name} | {f(r['threshold'])} | {prf[0]} | {prf[1]} | {f(r['going_yielding_macro_f1'])} |")
-    d = rep["decision"]
-    what = f"threshold {d['threshold']:.4f}" if d["rule"] == PAIR_RULE else "autolabeler v2 on the predicted paths"
-    lines += ["", f"wrote {rep['out']} (rule {d['rule']}: {what})"]
+    d = InteractionDecision.from_meta({META_KEY: rep["decision"]})
+    lines += ["", f"wrote {rep['out']} (rule {d.rule}: {d.describe()})"]
     return "\n".join(lines)
 
 

@@ -37,7 +37,7 @@ from tqdm import tqdm
 from msg_adapters.scenario import read_scenario
 
 from ..evaluation.ground_truth import GroundTruth
-from ..evaluation.replay_metrics import interaction_labels, interaction_reports
+from ..evaluation.replay_metrics import REPORT_KEYS, interaction_labels, interaction_reports
 from ..evaluation.runner import load_any_model, predict_record
 from ..evaluation.samples import SampleSet, collect_samples, concat
 from ..evaluation.subsets import SUBSETS, markdown_table, subset_metrics
@@ -125,12 +125,12 @@ def interaction_table(reports: Dict[str, Dict[str, Dict[str, object]]]) -> List[
 
     lines = ["| model | labels | labelled edges | GOING labelled | GOING marked | GOING P / R / F1 | YIELDING P / R / F1 |",
              "|---|---|---|---|---|---|---|"]
-    for name, by_version in reports.items():
-        for key, r in by_version.items():
+    for name, by_key in reports.items():
+        for version, key in REPORT_KEYS.items():
+            r = by_key[key]
             pc = r["per_class"]
             marked = int(np.asarray(r["confusion"])[:, 1].sum()) if r["count"] else 0
             prf = [" / ".join(f(pc[c][k]) for k in ("precision", "recall", "f1")) for c in ("GOING", "YIELDING")]
-            version = "v1" if key == "interactions" else key.split("_", 1)[1]
             lines.append(f"| {name} | {version} | {r['count']} | {pc['GOING']['support']} | {marked} | {prf[0]} | {prf[1]} |")
     return lines
 

@@ -52,7 +52,7 @@ bench: $(STAMP)
 GRAPH := --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5
 TRAIN := --batch-scenes 16 --workers 1 --threads 2 --max-val-samples 600 $(GRAPH)
 
-# real-traffic robustness of the shipped model's fine-tuning (tgn_ros.augment): a mild first stage
+# real-traffic robustness of the shipped model's fine-tuning (tgn_ros.training.augment): a mild first stage
 # and a strong second one; every choice was made on validation (results/real/README.md)
 AUGMENT1 := --element-drop-prob 0.3 --state-noise-pos 0.2 --state-noise-vel 0.3 --state-drop-prob 0.1
 AUGMENT2 := --element-drop-prob 0.7 --state-noise-pos 0.3 --state-noise-vel 1.0 --state-drop-prob 0.1

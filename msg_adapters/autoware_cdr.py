@@ -10,15 +10,13 @@ import struct
 from typing import Optional
 
 from .autoware import CarriedObject, TrackedDecodeResult, decode_views
-from .cdr_reader import F32, TIME, XYZ, CdrReader, PoseView, Quat, Stamp
+from .cdr_reader import D3, F32, TIME, U8, XYZ, CdrReader, PoseView, Quat, Stamp
 
 _Class = collections.namedtuple("_Class", "label probability")
 _Polygon = collections.namedtuple("_Polygon", "points")
 _ShapeView = collections.namedtuple("_ShapeView", "type footprint dimensions")
-_D3 = struct.Struct("<3d")
 # pose, covariance, twist, covariance, acceleration, covariance: 127 float64 in a row
 _F64_127 = struct.Struct("<127d")
-_U8 = struct.Struct("<B")
 _MIN_TRACKED_OBJECT = 16 + 4 + 4 + _F64_127.size + 2 + 1 + 4 + 24  # bytes of an object with empty sequences
 
 
@@ -38,7 +36,7 @@ def decode_tracked_objects_cdr(data: bytes, fixed_frame: str,
             (existence,) = r.unpack(F32, 4)
             classes = []
             for _ in range(r.count(8)):
-                (label,) = r.unpack(_U8, 1)
+                (label,) = r.unpack(U8, 1)
                 (prob,) = r.unpack(F32, 4)
                 classes.append((int(label), float(prob)))
             start = r.take(_F64_127.size, 8)
@@ -49,7 +47,7 @@ def decode_tracked_objects_cdr(data: bytes, fixed_frame: str,
             k = r.count(12)
             fp_start = r.take(12 * k, 4) if k else r.pos
             footprint = r.data[fp_start:fp_start + 12 * k]
-            dims = r.unpack(_D3, 8)
+            dims = r.unpack(D3, 8)
             pts = [XYZ(*xyz) for xyz in struct.iter_unpack("<3f", footprint)]
             shape = _ShapeView(shape_type, _Polygon(pts), XYZ(*dims))
             carried = CarriedObject(uuid_b, float(existence), tuple(classes), kin, int(shape_type), footprint,

@@ -12,8 +12,10 @@ XYZ = collections.namedtuple("XYZ", "x y z")
 Quat = collections.namedtuple("Quat", "x y z w")
 PoseView = collections.namedtuple("PoseView", "position orientation")
 Stamp = collections.namedtuple("Stamp", "sec nanosec")
+U8 = struct.Struct("<B")
 F32 = struct.Struct("<f")
 U32 = struct.Struct("<I")
+D3 = struct.Struct("<3d")
 TIME = struct.Struct("<iI")
 
 

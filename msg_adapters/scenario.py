@@ -4,7 +4,7 @@
 through the same decoders the node uses (``decode_marker_objects`` or ``decode_odometry``,
 ``decode_marker_lights``),
 so training sees exactly what the node sees.  The result is a ROS-free
-``tgn_ros.dataset.ScenarioRecord``.
+``tgn_ros.training.dataset.ScenarioRecord``.
 """
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 from std_msgs.msg import String
 
-from tgn_ros.dataset import ScenarioRecord
-from tgn_ros.map_format import load_map
+from tgn_ros.tracking.recording import ScenarioRecord
+from tgn_ros.scene.map_format import load_map
 
 from .bag import BagReader
 from .lights import decode_marker_lights

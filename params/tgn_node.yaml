@@ -1,5 +1,5 @@
 # tgn_node parameters (ros2 run tgn_ros tgn_node --ros-args --params-file params/tgn_node.yaml).
-# Every parameter is declared in tgn_ros/node_params.py (PARAMS) with the same default and a description.
+# Every parameter is declared in tgn_ros/ros/node_params.py (PARAMS) with the same default and a description.
 /**:
   ros__parameters:
     # TorchScript model from `tgn export`; "" = the shipped tgn_ros/data/model.pt

@@ -53,8 +53,8 @@ def make_model(directory: str, resolution: float = 1.0, seed: int = 0) -> str:
 
 
 def make_map(directory: str) -> str:
-    from tgn_ros.builtin_scene import builtin_map
-    from tgn_ros.map_format import save_map
+    from tgn_ros.scene.builtin_scene import builtin_map
+    from tgn_ros.scene.map_format import save_map
 
     path = os.path.join(str(directory), "builtin_map.json.gz")
     if not os.path.exists(path):
@@ -84,7 +84,7 @@ def _along(poly: np.ndarray, s: float):
 
 def scene_observations(t: float, scene=SCENE, frame_id: str = "map"):
     """ObjectObservations of ``scene`` at time ``t`` (constant speed along lane centrelines)."""
-    from tgn_ros.builtin_scene import builtin_map
+    from tgn_ros.scene.builtin_scene import builtin_map
     from tgn_ros.types import ObjectObservation
 
     lanes = {l.id: l for l in builtin_map().lanes}

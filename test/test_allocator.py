@@ -1,4 +1,4 @@
-"""tgn_ros.allocator: glibc's malloc thresholds are raised unless the user set glibc's own
+"""tgn_ros.ros.allocator: glibc's malloc thresholds are raised unless the user set glibc's own
 environment variables (each case in a fresh interpreter: the setting is process-wide)."""
 import os
 import platform
@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-CODE = "from tgn_ros.allocator import keep_freed_memory; print(keep_freed_memory())"
+CODE = "from tgn_ros.ros.allocator import keep_freed_memory; print(keep_freed_memory())"
 
 
 def _run(env_extra):

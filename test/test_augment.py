@@ -1,15 +1,15 @@
-"""Training-time augmentations: element removal, tracker noise, gaps (tgn_ros.augment)."""
+"""Training-time augmentations: element removal, tracker noise, gaps (tgn_ros.training.augment)."""
 import copy
 
 import numpy as np
 import pytest
 
-from tgn_ros.augment import drop_elements, drop_states, jitter_states, select_nodes
-from tgn_ros.builtin_scene import builtin_map, example_snapshot
+from tgn_ros.training.augment import drop_elements, drop_states, jitter_states, select_nodes
+from tgn_ros.scene.builtin_scene import builtin_map, example_snapshot
 from tgn_ros.config import PipelineConfig, RasterSpec
 from tgn_ros.geometry import map_to_node_points
-from tgn_ros.graph_batch import collate
-from tgn_ros.graph_builder import GraphBuilder
+from tgn_ros.scene.graph_batch import collate
+from tgn_ros.scene.graph_builder import GraphBuilder
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from tgn_ros.autolabel import conflict_times, label_interactions
+from tgn_ros.interactions.autolabel import conflict_times, label_interactions
 from tgn_ros.types import Interaction
 
 IGN, GO, YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)

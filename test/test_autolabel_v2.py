@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from tgn_ros.autolabel import label_interactions
-from tgn_ros.autolabel_v2 import GAP_WINDOW, label_interactions_v2, label_version_interactions
+from tgn_ros.interactions.autolabel import label_interactions
+from tgn_ros.interactions.autolabel_v2 import GAP_WINDOW, label_interactions_v2, label_version_interactions
 from tgn_ros.types import Interaction
 
 IGN, GO, YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)
@@ -139,8 +139,8 @@ def test_build_dataset_labels_option_and_label_report(ci_bag, tmp_path, monkeypa
     import json
 
     from tgn_ros.config import PipelineConfig, RasterSpec
-    from tgn_ros.dataset import GraphDataset
-    from tgn_ros.dataset_report import main as report_main
+    from tgn_ros.training.dataset import GraphDataset
+    from tgn_ros.training.dataset_report import main as report_main
     from tgn_ros.jobs import build_dataset
     from tgn_ros.jobs.build_dataset import build
 
@@ -235,7 +235,7 @@ def _wait_of(p, v, yaw, dt, horizon, stop_speed, stop_time):
 def _stop_rule_per_edge(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_time, stop_distance,
                         follow_angle, min_path_length):
     """Reference for ``_stop_rule``: the ray test edge by edge, segment list by segment list."""
-    from tgn_ros.autolabel_geometry import segment_distance
+    from tgn_ros.interactions.autolabel_geometry import segment_distance
     out = np.zeros((len(i_e), 2), bool)
     t_n = valid.shape[1]
     times = np.arange(t_n) * float(dt)
@@ -267,7 +267,7 @@ def _stop_rule_per_edge(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed,
 def test_stop_rule_matches_the_per_edge_reference():
     """The vectorised stop rule equals the edge-by-edge ray test on random scenes with waits,
     crossings and gaps in the tracks (and finds waits there, so the comparison is not vacuous)."""
-    from tgn_ros.autolabel_v2 import _stop_rule
+    from tgn_ros.interactions.autolabel_v2 import _stop_rule
     rng = np.random.default_rng(7)
     found = 0
     for _ in range(40):
@@ -321,7 +321,7 @@ def test_same_lane_pairs_skipped_before_the_analysis_get_the_full_analysis_label
 def test_waits_match_the_per_actor_reference():
     """``_waits`` (all actors at once) gives the reference's wait of each actor: position,
     heading, start and end, on random tracks with stops, creeping, gaps and missing yaws."""
-    from tgn_ros.autolabel_v2 import _packed_steps, _waits
+    from tgn_ros.interactions.autolabel_v2 import _packed_steps, _waits
     rng = np.random.default_rng(5)
     n_wait = 0
     for _ in range(30):

@@ -33,8 +33,8 @@ def _cells(line):
 
 
 def test_bench_node_writes_a_table_with_a_row_per_count(model, tmp_path, capsys):
-    from tgn_ros.jobs.bench_node import main
-    from tgn_ros.jobs.bench_node_measure import STAGES
+    from tgn_ros.bench.node import main
+    from tgn_ros.bench.node_measure import STAGES
 
     out = tmp_path / "bench.md"
     rc = main(["--model", model, "--vehicles", "4,8", "--cycles", "5", "--warmup", "2", "--threads", "1",
@@ -79,7 +79,7 @@ def test_bench_node_writes_a_table_with_a_row_per_count(model, tmp_path, capsys)
 
 
 def test_bench_replay_speed_on_the_ci_bag(ci_bag, model, tmp_path):
-    from tgn_ros.jobs.bench_node_measure import measure_replay
+    from tgn_ros.bench.node_measure import measure_replay
 
     res = measure_replay(str(ci_bag), model, 1, str(tmp_path))
     assert not res["error"] and res["cycles"] > 0 and res["messages"] > 0
@@ -87,8 +87,8 @@ def test_bench_replay_speed_on_the_ci_bag(ci_bag, model, tmp_path):
 
 
 def test_grid_traffic_lights_cycle_and_vehicles_stop_at_red():
-    from tgn_ros.builtin_scene import grid_map
-    from tgn_ros.grid_traffic import GridTraffic, grid_for_elements
+    from tgn_ros.scene.builtin_scene import grid_map
+    from tgn_ros.scene.grid_traffic import GridTraffic, grid_for_elements
     from tgn_ros.types import LightState
 
     assert grid_for_elements(16) == (2, 2) and grid_for_elements(4) == (1, 1) and grid_for_elements(17) == (2, 3)
@@ -121,7 +121,7 @@ def test_grid_traffic_lights_cycle_and_vehicles_stop_at_red():
 
 
 def test_loglog_slope_is_the_exponent():
-    from tgn_ros.jobs.bench_node_report import loglog_slope
+    from tgn_ros.bench.node_report import loglog_slope
 
     assert loglog_slope([10, 20, 40], [1.0, 2.0, 4.0]) == pytest.approx(1.0)
     assert loglog_slope([10, 20], [1.0, 4.0]) == pytest.approx(2.0)
@@ -208,7 +208,7 @@ def _colour_pixels(png, rgb, tol=90):
 
 
 def test_render_png_size_and_interaction_arrows(tmp_path):
-    from tgn_ros.builtin_scene import builtin_map
+    from tgn_ros.scene.builtin_scene import builtin_map
     from tgn_ros.render.predictions import render_predictions_png
 
     m = builtin_map()
@@ -242,7 +242,7 @@ def test_view_box_is_square_around_the_points_with_margin():
 def test_render_gif_frames(tmp_path):
     from PIL import Image
 
-    from tgn_ros.builtin_scene import builtin_map
+    from tgn_ros.scene.builtin_scene import builtin_map
     from tgn_ros.render.predictions import RenderFrame, render_replay_gif
 
     frames = [RenderFrame(_predictions(k % 3), title=f"frame {k}", time_origin=100.0) for k in range(3)]

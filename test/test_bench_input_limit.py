@@ -8,9 +8,9 @@ import numpy as np
 from msg_adapters.outputs import encode_interactions, encode_light_states, encode_trajectories, serialize
 from msg_adapters.output_readers import diagnostic_numbers_finite, trajectory_ids_finite
 from node_helpers import make_model
-from tgn_ros.bad_input_schedule import NS, block_kind, frame_messages, plan_frames
-from tgn_ros.builtin_scene import grid_map
-from tgn_ros.jobs.bench_input_limit import block_stats, main, timer_ticks
+from tgn_ros.bench.bad_input_schedule import NS, block_kind, frame_messages, plan_frames
+from tgn_ros.scene.builtin_scene import grid_map
+from tgn_ros.bench.input_limit import block_stats, main, timer_ticks
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import LightState
 

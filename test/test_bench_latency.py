@@ -8,7 +8,7 @@ import re
 import pytest
 
 from node_helpers import make_model
-from tgn_ros.jobs.latency_report import Sample, every_overrun_counted, goals, no_pileup, report, run_stats
+from tgn_ros.bench.latency_report import Sample, every_overrun_counted, goals, no_pileup, report, run_stats
 
 NS = 1_000_000_000
 MS = 1_000_000
@@ -95,11 +95,11 @@ def test_pile_up_lost_diagnostics_and_failed_runs_are_reported():
 
 
 def test_traffic_plan_cache_gives_the_same_messages(tmp_path, monkeypatch):
-    from tgn_ros.builtin_scene import grid_map
-    from tgn_ros.grid_traffic import GridTraffic
-    from tgn_ros.map_format import save_map
-    from tgn_ros.ros import latency_probe
-    from tgn_ros.ros.latency_probe import TrafficPlan
+    from tgn_ros.scene.builtin_scene import grid_map
+    from tgn_ros.scene.grid_traffic import GridTraffic
+    from tgn_ros.scene.map_format import save_map
+    from tgn_ros.bench.ros import latency_probe
+    from tgn_ros.bench.ros.latency_probe import TrafficPlan
 
     map_path = str(tmp_path / "grid.json.gz")
     save_map(grid_map(1, 1), map_path)
@@ -115,7 +115,7 @@ def test_traffic_plan_cache_gives_the_same_messages(tmp_path, monkeypatch):
 
 
 def test_bench_latency_cycle_trigger_arguments(capsys):
-    from tgn_ros.jobs.bench_latency import main
+    from tgn_ros.bench.latency import main
 
     with pytest.raises(SystemExit) as info:
         main(["--cycle-trigger", "timer,input"])
@@ -126,7 +126,7 @@ def test_bench_latency_cycle_trigger_arguments(capsys):
 
 
 def test_bench_latency_short_real_run(tmp_path):
-    from tgn_ros.jobs.bench_latency import main
+    from tgn_ros.bench.latency import main
 
     model = make_model(tmp_path)
     out, logs = tmp_path / "bench_latency.md", tmp_path / "logs"

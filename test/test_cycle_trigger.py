@@ -11,7 +11,7 @@ import pytest
 
 from node_helpers import (ROOT, SCENE, T0, Harness, diag_values, domain_for_test, make_map, make_model,
                           objects_msg, stamp_ns)
-from tgn_ros.cycle_trigger import ObjectsTrigger
+from tgn_ros.ros.cycle_trigger import ObjectsTrigger
 
 MS = 1_000_000
 P = 500 * MS

@@ -5,10 +5,11 @@ import numpy as np
 import pytest
 
 from tgn_ros.config import PipelineConfig, RasterSpec
-from tgn_ros.dataset import GraphDataset, interpolate_track
-from tgn_ros.dataset_shards import pack_sample, unpack_sample
+from tgn_ros.tracking.recording import interpolate_track
+from tgn_ros.training.dataset import GraphDataset
+from tgn_ros.training.dataset_shards import pack_sample, unpack_sample
 from tgn_ros.geometry import node_to_map_points
-from tgn_ros.graph_batch import collate
+from tgn_ros.scene.graph_batch import collate
 from tgn_ros.jobs.build_dataset import build
 from tgn_ros.types import Interaction, NodeType
 

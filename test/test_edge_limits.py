@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from tgn_ros.config import GraphSpec, PipelineConfig, RasterSpec
-from tgn_ros.edge_limits import actor_pair_keep, actor_pairs, edge_keep
-from tgn_ros.graph_builder import GraphBuilder
-from tgn_ros.map_format import ControlRegion, MapData, TrafficElement
+from tgn_ros.scene.edge_limits import actor_pair_keep, actor_pairs, edge_keep
+from tgn_ros.scene.graph_builder import GraphBuilder
+from tgn_ros.scene.map_format import ControlRegion, MapData, TrafficElement
 from tgn_ros.types import ActorHistories, ElementKind, SceneSnapshot
 
 # four actors on a line: x = 0, 10, 20, 100
@@ -93,8 +93,8 @@ def test_builder_limits_equal_filtering_the_full_graph():
 
 def test_dataset_serves_limits_of_a_model(tmp_path):
     """A dataset built with all pairs serves a model's limits exactly; a limited one refuses others."""
-    from tgn_ros.dataset import GraphDataset
-    from tgn_ros.dataset_shards import pack_sample, write_shard
+    from tgn_ros.training.dataset import GraphDataset
+    from tgn_ros.training.dataset_shards import pack_sample, write_shard
     import json
 
     m, snap = _scene()

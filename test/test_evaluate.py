@@ -106,7 +106,7 @@ def test_pairs_dropped_by_edge_limits_count_as_missed():
     """A model whose graph left out labelled pairs is scored as if it predicted IGNORING there."""
     import numpy as np
 
-    from tgn_ros.graph_batch import GraphBatch
+    from tgn_ros.scene.graph_batch import GraphBatch
     from tgn_ros.evaluation.batch_metrics import Accumulator
 
     b = GraphBatch(node_types=np.eye(7, dtype=np.float32)[[0, 0]], node_poses=np.zeros((2, 3), np.float32),
@@ -162,7 +162,7 @@ def _with_pair_labels(src, dst):
     ci recording has hardly any interactions; calibration needs some to fit on)."""
     import shutil
 
-    from tgn_ros.dataset_shards import read_shard, write_shard
+    from tgn_ros.training.dataset_shards import read_shard, write_shard
 
     dst.mkdir()
     shutil.copy(src / "manifest.json", dst / "manifest.json")
@@ -186,7 +186,7 @@ def _with_pair_labels(src, dst):
 def test_calibrate_writes_a_rule_that_evaluate_and_the_node_use(trained, tmp_path, capsys):
     """tgn calibrate on the val split: a new model file with the rule (weights unchanged), scored by
     tgn evaluate with the rule's labels: every labelled pair gets converse labels."""
-    from tgn_ros.interaction_decision import InteractionDecision
+    from tgn_ros.interactions.interaction_decision import InteractionDecision
     from tgn_ros.jobs import calibrate
     from tgn_ros.jobs.export import main as export_main
     from tgn_ros.model.export import load_model
@@ -226,7 +226,7 @@ def test_calibrate_writes_a_rule_that_evaluate_and_the_node_use(trained, tmp_pat
 def test_calibrate_picks_the_better_rule_and_evaluate_scores_the_predicted_paths_rule(trained, tmp_path, capsys):
     """--rule best stores the rule with the higher validation macro F1; --rule predicted_paths
     stores that rule, and tgn evaluate with it reproduces the calibration's predicted-paths row."""
-    from tgn_ros.interaction_decision import PAIR_RULE, PATHS_RULE, InteractionDecision
+    from tgn_ros.interactions.interaction_decision import PAIR_RULE, PATHS_RULE, InteractionDecision
     from tgn_ros.jobs import calibrate
     from tgn_ros.jobs.export import main as export_main
     from tgn_ros.model.export import load_model

@@ -1,4 +1,4 @@
-"""tgn_ros.foxglove_scene: Predictions -> Foxglove SceneUpdate in an MCAP file, decoded back with the
+"""tgn_ros.replay.foxglove_scene: Predictions -> Foxglove SceneUpdate in an MCAP file, decoded back with the
 SDK's own protobuf schema (a small wire-format reader: field numbers come from the schema's
 FileDescriptorSet, not from this test)."""
 import math
@@ -9,7 +9,7 @@ import pytest
 from mcap.reader import make_reader
 
 from node_helpers import small_predictions
-from tgn_ros.foxglove_scene import TOPIC, SceneWriter, scene_update
+from tgn_ros.replay.foxglove_scene import TOPIC, SceneWriter, scene_update
 
 
 def _varint(buf, i):

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from tgn_ros.builtin_scene import builtin_map, example_snapshot
+from tgn_ros.scene.builtin_scene import builtin_map, example_snapshot
 from tgn_ros.config import PipelineConfig, RasterSpec
-from tgn_ros.graph_batch import collate
-from tgn_ros.graph_builder import GraphBuilder
-from tgn_ros.map_format import MapFormatError, load_map, map_from_dict, save_map
+from tgn_ros.scene.graph_batch import collate
+from tgn_ros.scene.graph_builder import GraphBuilder
+from tgn_ros.scene.map_format import MapFormatError, load_map, map_from_dict, save_map
 from tgn_ros.types import ActorHistories, SceneSnapshot
 
 
@@ -81,7 +81,7 @@ def test_map_round_trip_json_and_gz(tmp_path):
     # a map loaded from disk rasterizes like the one in memory
     spec = RasterSpec(resolution=1.0)
     poses = np.array([[-26.0, -1.75, 0.0], [58.25, 18.0, -math.pi / 2]])
-    from tgn_ros.rasterizer import MapRasterizer
+    from tgn_ros.scene.rasterizer import MapRasterizer
     np.testing.assert_array_equal(MapRasterizer(m, spec).crop(poses), MapRasterizer(m2, spec).crop(poses))
 
 

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from tgn_ros.builtin_scene import LIGHT_IDS, builtin_map, example_snapshot, grid_map, random_snapshot
+from tgn_ros.scene.builtin_scene import LIGHT_IDS, builtin_map, example_snapshot, grid_map, random_snapshot
 from tgn_ros.config import GraphSpec, PipelineConfig, RasterSpec
-from tgn_ros.graph_builder import GraphBuilder
-from tgn_ros.map_format import ControlRegion, MapData, TrafficElement
+from tgn_ros.scene.graph_builder import GraphBuilder
+from tgn_ros.scene.map_format import ControlRegion, MapData, TrafficElement
 from tgn_ros.types import ActorHistories, ElementKind, LightState, NodeType, SceneSnapshot
 
 COARSE = RasterSpec(resolution=1.0)   # 40x40 rasters: fast, rules do not depend on it
@@ -257,7 +257,8 @@ def test_history_length_mismatch_is_a_clear_error():
 
 
 def test_demo_and_bench_jobs_run(tmp_path, capsys):
-    from tgn_ros.jobs import bench_graph, demo_scene
+    from tgn_ros.bench import graph as bench_graph
+    from tgn_ros.jobs import demo_scene
 
     assert demo_scene.main(["--out", str(tmp_path), "--resolution", "1.0"]) == 0
     names = sorted(p.name for p in tmp_path.iterdir())

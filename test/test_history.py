@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from tgn_ros.config import HistorySpec
-from tgn_ros.history import HistoryBuffer
-from tgn_ros.lane_index import VehicleLaneIndex
-from tgn_ros.light_buffer import LightStateBuffer
-from tgn_ros.map_format import Lane, MapData
+from tgn_ros.tracking.history import HistoryBuffer
+from tgn_ros.scene.lane_index import VehicleLaneIndex
+from tgn_ros.tracking.light_buffer import LightStateBuffer
+from tgn_ros.scene.map_format import Lane, MapData
 from tgn_ros.types import LightObservation, LightState, ObjectObservation, TrackEnd
 
 SPEC = HistorySpec()

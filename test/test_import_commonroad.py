@@ -30,7 +30,7 @@ from tgn_ros.importers.commonroad_map import convert_map
 from tgn_ros.importers.commonroad_scenario import light_states
 from tgn_ros.importers.ngsim import import_ngsim, ngsim_splits, obstacle_starts
 from tgn_ros.jobs import import_data
-from tgn_ros.map_format import load_map
+from tgn_ros.scene.map_format import load_map
 from tgn_ros.types import ElementKind, LightState
 
 DT = 0.1

@@ -12,7 +12,7 @@ from tgn_ros.importers.signal_phases import (approach_state, crossing_lanes, ele
                                              read_signal_phases, signal_elements, turn_deg)
 from tgn_ros.importers.tracks_csv import TrackCsvError, check_tracks, read_tracks_csv
 from tgn_ros.jobs.import_data import main as import_main
-from tgn_ros.map_format import load_map, save_map
+from tgn_ros.scene.map_format import load_map, save_map
 from tgn_ros.types import ElementKind, LightState, ObjectObservation, TrackEnd
 
 LAT0, LON0 = 49.0, 8.4

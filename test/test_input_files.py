@@ -19,7 +19,7 @@ class _Payload:
 
 
 def test_shards_round_trip_and_a_shard_naming_a_function_is_refused(tmp_path):
-    from tgn_ros.dataset_shards import SHARD_FORMAT, read_shard, write_shard
+    from tgn_ros.training.dataset_shards import SHARD_FORMAT, read_shard, write_shard
 
     samples = [{"node_poses": np.arange(6, dtype=np.float32).reshape(2, 3), "node_ids": ["1", "element:2"],
                 "stamp": 3.5, "raster_shape": (1, 2, 2), "is_actor": np.array([True, False])}]
@@ -42,8 +42,8 @@ def test_shards_round_trip_and_a_shard_naming_a_function_is_refused(tmp_path):
 
 
 def test_map_larger_than_the_limit_is_refused_before_parsing(tmp_path):
-    from tgn_ros.builtin_scene import builtin_map
-    from tgn_ros.map_format import MapFormatError, load_map, save_map
+    from tgn_ros.scene.builtin_scene import builtin_map
+    from tgn_ros.scene.map_format import MapFormatError, load_map, save_map
 
     path = tmp_path / "map.json.gz"
     save_map(builtin_map(), str(path))

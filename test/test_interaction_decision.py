@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from tgn_ros.interaction_decision import (META_KEY, InteractionDecision, decide, fit_threshold, labels_at,
+from tgn_ros.interactions.interaction_decision import (META_KEY, InteractionDecision, decide, fit_threshold, labels_at,
                                           pair_margins, prior_threshold)
 from tgn_ros.predictions import Predictions
 
@@ -146,7 +146,7 @@ def test_meta_round_trip_and_validation():
 def test_write_meta_keeps_weights_and_the_node_predictor_reads_the_rule(tmp_path):
     from node_helpers import make_map, make_model
 
-    from tgn_ros.map_format import load_map
+    from tgn_ros.scene.map_format import load_map
     from tgn_ros.model.export import META_NAME, ModelLoadError, load_model, quiet_torchscript, write_meta
     from tgn_ros.predictor import Predictor
 

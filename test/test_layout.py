@@ -14,10 +14,11 @@ ROS_MODULES = {
     "diagnostic_msgs", "builtin_interfaces", "rosgraph_msgs", "sensor_msgs", "rosidl_runtime_py",
     "rosidl_parser", "rcl_interfaces", "std_srvs", "autoware_perception_msgs", "unique_identifier_msgs",
 }
-# the ROS wiring, the ROS package tgn_ros.ros.*: the node, its simulated-time harness (replay,
-# benchmarks, tests) and the latency probe
+# the ROS wiring: the node package tgn_ros.ros.* (the node and its simulated-time harness for
+# replay, benchmarks and tests) and the benchmarks' probe processes tgn_ros.bench.ros.*
 NODE_PACKAGE = ROOT / "tgn_ros" / "ros"
-RCLPY_MODULES = set(NODE_PACKAGE.rglob("*.py"))
+PROBE_PACKAGE = ROOT / "tgn_ros" / "bench" / "ros"
+RCLPY_MODULES = set(NODE_PACKAGE.rglob("*.py")) | set(PROBE_PACKAGE.rglob("*.py"))
 
 
 def _imported_roots(path: Path):
@@ -31,7 +32,7 @@ def _imported_roots(path: Path):
 
 
 def test_only_msg_adapters_and_node_import_ros():
-    """rclpy only in tgn_ros.ros.*, ROS message packages only in msg_adapters/."""
+    """rclpy only in tgn_ros.ros.* and tgn_ros.bench.ros.*, ROS message packages only in msg_adapters/."""
     assert (NODE_PACKAGE / "__init__.py") in RCLPY_MODULES
     offenders = []
     for path in sorted((ROOT / "tgn_ros").rglob("*.py")):
@@ -39,7 +40,7 @@ def test_only_msg_adapters_and_node_import_ros():
             if mod in ROS_MODULES and not (path in RCLPY_MODULES and mod == "rclpy"):
                 offenders.append(f"{path.relative_to(ROOT)}:{line} imports {mod}")
     # the node modules may use rclpy, but ROS message classes only through msg_adapters
-    assert not offenders, "ROS imports outside msg_adapters/ and tgn_ros.ros.*:\n" + "\n".join(offenders)
+    assert not offenders, "ROS imports outside msg_adapters/, tgn_ros.ros.* and tgn_ros.bench.ros.*:\n" + "\n".join(offenders)
 
 
 def test_msg_adapters_do_not_import_rclpy_node_api():
@@ -138,3 +139,98 @@ def test_no_import_cycle():
     cycle = _cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+
+
+# The stages, lowest first: a module may import its own room and the rooms of lower layers, never
+# a higher one (docs/architecture.md draws them). A room is a subpackage of tgn_ros, one of the
+# shared base modules at the package root, or msg_adapters.
+LAYERS = [
+    {"tgn_ros", "types", "config", "geometry", "paths", "metrics"},
+    {"scene"},
+    {"tracking", "interactions"},
+    {"pipeline", "predictions"},
+    {"model"},
+    {"predictor"},
+    {"msg_adapters"},
+    {"evaluation", "sumo", "whatif", "replay"},
+    {"importers", "render"},
+    {"training"},
+    {"ros"},
+    {"jobs"},
+    {"bench"},
+    {"cli"},
+]
+# rooms that run inside the node process: none of them may reach an offline stage
+NODE_ROOMS = {"tgn_ros", "types", "config", "geometry", "paths", "metrics", "scene", "tracking", "interactions",
+              "pipeline", "predictions", "model", "predictor", "msg_adapters", "ros"}
+OFFLINE_ROOMS = {"evaluation", "sumo", "whatif", "replay", "importers", "render", "training", "jobs", "bench", "cli"}
+
+
+def _room(module: str) -> str:
+    parts = module.split(".")
+    return parts[0] if parts[0] == "msg_adapters" or len(parts) == 1 else parts[1]
+
+
+def _layer_of(room: str) -> int:
+    return next(i for i, rooms in enumerate(LAYERS) if room in rooms)
+
+
+def _layer_violations(graph):
+    bad = []
+    for mod, deps in sorted(graph.items()):
+        src = _room(mod)
+        for dep in sorted(deps):
+            dst = _room(dep)
+            if src == dst:
+                continue
+            if _layer_of(dst) > _layer_of(src):
+                bad.append(f"{mod} ({src}) imports {dep} ({dst}), a higher stage")
+            elif src in NODE_ROOMS and dst in OFFLINE_ROOMS:
+                bad.append(f"{mod} (runs in the node) imports {dep} (offline)")
+    return bad
+
+
+def test_every_room_has_a_layer_and_a_docstring():
+    rooms = {_room(m) for m in _module_imports()}
+    assert rooms <= set().union(*LAYERS), sorted(rooms - set().union(*LAYERS))
+    for pkg in (ROOT / "tgn_ros").iterdir():
+        if (pkg / "__init__.py").is_file():
+            doc = ast.get_docstring(ast.parse((pkg / "__init__.py").read_text(encoding="utf-8")))
+            assert doc and len(doc) > 80, f"{pkg.name}/__init__.py needs a docstring saying what it holds"
+
+
+def test_no_import_from_a_lower_stage_to_a_higher_one():
+    graph = _module_imports()
+    bad = _layer_violations(graph)
+    assert not bad, "\n".join(bad)
+    # the rule catches a violation
+    assert _layer_violations({"tgn_ros.scene.rasterizer": {"tgn_ros.model.tgn"}})
+    assert _layer_violations({"tgn_ros.ros.startup": {"tgn_ros.training.dataset"}})
+    assert not _layer_violations({"tgn_ros.model.tgn": {"tgn_ros.scene.graph_batch"}})
+
+
+def test_node_stages_import_no_job_benchmark_or_rclpy():
+    """tracking/, scene/ and model/ import no job, no benchmark and no rclpy, even inside a function."""
+    for room in ("tracking", "scene", "model"):
+        for path in sorted((ROOT / "tgn_ros" / room).rglob("*.py")):
+            rel = path.relative_to(ROOT)
+            for mod, line in _imported_roots(path):
+                assert mod != "rclpy", f"{rel}:{line} imports rclpy"
+            pkg = ".".join(rel.with_suffix("").parts[:-1])
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.ImportFrom):
+                    base = pkg.split(".")[:len(pkg.split(".")) - node.level + 1] if node.level else []
+                    targets = [".".join(base + ([node.module] if node.module else []))]
+                    targets += [f"{targets[0]}.{a.name}" for a in node.names]
+                elif isinstance(node, ast.Import):
+                    targets = [a.name for a in node.names]
+                else:
+                    continue
+                for t in targets:
+                    assert not t.startswith(("tgn_ros.jobs", "tgn_ros.bench")), f"{rel}:{node.lineno} imports {t}"
+
+
+def test_package_root_holds_only_the_shared_base_modules():
+    root = {p.stem for p in (ROOT / "tgn_ros").glob("*.py")}
+    assert root == {"__init__", "cli", "types", "geometry", "config", "paths", "pipeline", "predictor",
+                    "predictions", "metrics"}, sorted(root)

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from tgn_ros.geometry import node_to_map_vectors
-from tgn_ros.graph_batch import GraphBatch
+from tgn_ros.scene.graph_batch import GraphBatch
 from tgn_ros.model import losses
 from tgn_ros.model.blocks import (GNNBlock, TypedEdgeModel, TypedGNNBlock, aggregate, edge_features, edge_frames,
                                   step_block, step_block_nodes)

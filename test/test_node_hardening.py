@@ -10,8 +10,8 @@ import pytest
 from node_helpers import (ROOT, SCENE, T0, Harness, diag_values, domain_for_test, lights_msg, make_map,
                           make_model, objects_msg, started_feed, stop_node_process)
 from tgn_ros.config import HistorySpec
-from tgn_ros.history import HistoryBuffer
-from tgn_ros.input_checks import InputBounds
+from tgn_ros.tracking.history import HistoryBuffer
+from tgn_ros.tracking.input_checks import InputBounds
 from tgn_ros.types import ObjectObservation
 
 PERIOD = 0.5

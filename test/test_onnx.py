@@ -113,7 +113,7 @@ def test_ablation_decoders_export(tmp_path, name):
 
 def test_predictor_runs_onnx_through_the_padded_path(pair):
     """``Predictor.run_model`` (node / edge bucket padding) gives the same outputs on both backends."""
-    from tgn_ros.builtin_scene import builtin_map
+    from tgn_ros.scene.builtin_scene import builtin_map
     from tgn_ros.predictor import Predictor
 
     ts, ox, _ = pair
@@ -181,8 +181,8 @@ def test_shipped_onnx_file_is_the_shipped_model(tmp_path):
     (On random, physically meaningless inputs the two float32 implementations drift apart by up
     to ~3e-4 m over the 12-step rollout, each about as far from a float64 run: float rounding
     amplified by the recurrent decoder, not an export error.)"""
-    from tgn_ros.builtin_scene import builtin_map, grid_map
-    from tgn_ros.grid_traffic import GridTraffic
+    from tgn_ros.scene.builtin_scene import builtin_map, grid_map
+    from tgn_ros.scene.grid_traffic import GridTraffic
     from tgn_ros.pipeline import ScenePipeline
 
     from node_helpers import scene_observations
@@ -299,7 +299,7 @@ def test_auto_backend_runs_the_onnx_file_of_the_same_model_only(pair, tmp_path):
 def test_bench_node_backend_both_times_both_side_by_side(tmp_path, capsys):
     """``tgn bench-node --backend both``: a row per backend and vehicle count, and the side-by-side
     table with finite ratios (the .onnx converted for the run: none beside the model)."""
-    from tgn_ros.jobs.bench_node import main
+    from tgn_ros.bench.node import main
 
     pt = tmp_path / "tiny.pt"
     assert export_job.main(["--random-init", "--resolution", "4.0", "--set", "hidden=16", "--set", "edge_hidden=8",

@@ -8,7 +8,7 @@ import pytest
 
 from tgn_ros.importers.opendrive import OpenDriveImportError, import_opendrive
 from tgn_ros.jobs.import_data import main as import_main
-from tgn_ros.map_format import load_map
+from tgn_ros.scene.map_format import load_map
 from tgn_ros.sumo import run_sumo, sumo_binary
 from tgn_ros.sumo.convert_map import convert_net
 from tgn_ros.sumo.networks import netconvert_plain

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from tgn_ros.interaction_decision import META_KEY, PATHS_RULE, InteractionDecision, decide
-from tgn_ros.path_interactions import PathInputs, path_interactions
+from tgn_ros.interactions.interaction_decision import META_KEY, PATHS_RULE, InteractionDecision, decide
+from tgn_ros.interactions.path_interactions import PathInputs, path_interactions
 from tgn_ros.predictions import Predictions, drop_non_finite
 
 IGN, GO, YLD = 0, 1, 2

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from node_helpers import T0, TRAINED_MODEL, make_map, make_model, scene_observations
-from tgn_ros.input_checks import InputBounds
-from tgn_ros.map_format import load_map
+from tgn_ros.tracking.input_checks import InputBounds
+from tgn_ros.scene.map_format import load_map
 from tgn_ros.model.export import load_model
 from tgn_ros.predictor import Predictor, run_model
 
@@ -121,7 +121,7 @@ def test_overrides_need_decode(predictor_and_batch):
 def test_record_runner_is_the_predictor_cycle(tmp_path):
     """``predict_record`` = feed the inputs up to each cycle stamp, ``build`` + ``infer``, with the
     node's output checks (current poses of the actors, as in the graph)."""
-    from tgn_ros.dataset import ScenarioRecord
+    from tgn_ros.tracking.recording import ScenarioRecord
     from tgn_ros.evaluation.runner import cycle_stamps, predict_record
 
     model, map_data = load_model(make_model(tmp_path)), load_map(make_map(tmp_path))

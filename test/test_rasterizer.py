@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from tgn_ros.config import RasterSpec
-from tgn_ros.map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
-from tgn_ros.rasterizer import MapRasterError, MapRasterizer, node_to_pixel
+from tgn_ros.scene.map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
+from tgn_ros.scene.rasterizer import MapRasterError, MapRasterizer, node_to_pixel
 from tgn_ros.types import ElementKind, LightState
 
 NORTH, EAST, SOUTH = math.pi / 2, 0.0, -math.pi / 2
@@ -199,8 +199,8 @@ def test_canvas_limit_refuses_huge_maps_clearly():
 def test_striped_drawing_equals_single_stripe(monkeypatch, res):
     # big maps are drawn in horizontal stripes; lines and regions crossing stripe borders must
     # come out exactly as when the canvas is drawn in one go
-    import tgn_ros.rasterizer as rz
-    from tgn_ros.builtin_scene import builtin_map
+    import tgn_ros.scene.rasterizer as rz
+    from tgn_ros.scene.builtin_scene import builtin_map
 
     m = builtin_map()
     spec = RasterSpec(resolution=res)

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from node_helpers import T0, TRAINED_MODEL, make_model, scene_observations
-from tgn_ros.builtin_scene import builtin_map
+from tgn_ros.scene.builtin_scene import builtin_map
 from tgn_ros.geometry import LOCAL_RANGE, local_origin, local_points, scene_origins
-from tgn_ros.map_format import ControlRegion, MapData
+from tgn_ros.scene.map_format import ControlRegion, MapData
 from tgn_ros.model.export import load_model
 from tgn_ros.predictor import Predictor
 
@@ -94,9 +94,9 @@ def test_local_origin_rule():
 
 def test_near_zero_scenes_keep_the_plain_float32_poses():
     """Maps near zero (every shipped and simulated one) give exactly the tensors they gave before."""
-    from tgn_ros.builtin_scene import example_snapshot
+    from tgn_ros.scene.builtin_scene import example_snapshot
     from tgn_ros.config import PipelineConfig, RasterSpec
-    from tgn_ros.graph_builder import GraphBuilder
+    from tgn_ros.scene.graph_builder import GraphBuilder
 
     cfg = PipelineConfig(raster=RasterSpec(resolution=1.0))
     b = GraphBuilder(builtin_map(), cfg).build(example_snapshot())
@@ -107,10 +107,10 @@ def test_near_zero_scenes_keep_the_plain_float32_poses():
 def test_edge_limits_on_a_shifted_scene_match_the_dataset_restriction():
     """With actor edge limits the shifted scene keeps the unshifted scene's edges, and restricting
     its full graph the way a dataset does (``local_points`` of the stored poses) gives the same."""
-    from tgn_ros.builtin_scene import example_snapshot
+    from tgn_ros.scene.builtin_scene import example_snapshot
     from tgn_ros.config import GraphSpec, PipelineConfig, RasterSpec
-    from tgn_ros.edge_limits import edge_keep
-    from tgn_ros.graph_builder import GraphBuilder
+    from tgn_ros.scene.edge_limits import edge_keep
+    from tgn_ros.scene.graph_builder import GraphBuilder
 
     def build(m, radius, k):
         cfg = PipelineConfig(raster=RasterSpec(resolution=1.0),

@@ -6,11 +6,11 @@ import os
 import numpy as np
 import pytest
 
-from tgn_ros.bad_input_schedule import PHASES, bad_messages, crowd_message
-from tgn_ros.jobs.bench_input_limit import BlockStats
-from tgn_ros.jobs.bench_input_limit import report as limit_report
-from tgn_ros.allocator import proc_rss_mib
-from tgn_ros.jobs.soak import Sample, proc_cpu_s, read_samples, report, rss_growth, write_input_bag
+from tgn_ros.bench.bad_input_schedule import PHASES, bad_messages, crowd_message
+from tgn_ros.bench.input_limit import BlockStats
+from tgn_ros.bench.input_limit import report as limit_report
+from tgn_ros.ros.allocator import proc_rss_mib
+from tgn_ros.bench.soak import Sample, proc_cpu_s, read_samples, report, rss_growth, write_input_bag
 
 
 def test_write_input_bag_records_every_frame_on_the_input_topics(tmp_path):

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tgn_ros.map_format import load_map
+from tgn_ros.scene.map_format import load_map
 from tgn_ros.types import ElementKind, LightState
 
 from tgn_ros.sumo.convert_map import convert_net, offset_polyline, parse_element_source
@@ -143,7 +143,7 @@ def test_tiny_turn_regions(tiny):
 
 
 def test_tiny_map_roundtrip(tiny, tmp_path):
-    from tgn_ros.map_format import save_map
+    from tgn_ros.scene.map_format import save_map
 
     p = str(tmp_path / "m.map.json.gz")
     save_map(tiny.map, p)

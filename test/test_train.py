@@ -54,7 +54,7 @@ def test_train_checkpoints_and_resume_is_deterministic(tiny_dataset, tmp_path):
 def test_actor_edge_limits_and_weight_power_reach_the_checkpoint(tiny_dataset, tmp_path):
     """--actor-edge-radius / --max-actor-neighbors restrict the stored graphs and are saved with
     the model (so the node builds the same graph); --class-weight-power softens the weights."""
-    from tgn_ros.dataset import GraphDataset
+    from tgn_ros.training.dataset import GraphDataset
 
     out = tmp_path / "lim"
     r = train(tiny_train_config(tiny_dataset, out, epochs=1, actor_edge_radius=30.0, max_actor_neighbors=4,
@@ -131,7 +131,7 @@ def test_torchrun_two_processes_gloo(tiny_dataset, tmp_path):
 def test_mask_lights_hides_visible_lights_keeps_labels():
     import numpy as np
 
-    from tgn_ros.graph_batch import GraphBatch
+    from tgn_ros.scene.graph_batch import GraphBatch
     from tgn_ros.jobs.train import mask_lights
     from tgn_ros.types import NodeType
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from tgn_ros import counterfactual as cf
-from tgn_ros.counterfactual_specs import parse_force, parse_light
+from tgn_ros.whatif import counterfactual as cf
+from tgn_ros.whatif.counterfactual_specs import parse_force, parse_light
 from tgn_ros.types import Interaction, LightState, NodeType
 
 pytest.importorskip("msg_adapters.scenario")

@@ -23,11 +23,11 @@ SUBCOMMANDS = {
     "whatif": ("tgn_ros.jobs.whatif", "counterfactual predictions (force interactions / lights)"),
     "demo": ("tgn_ros.jobs.demo", "replay the shipped demo bag through the node: predictions, metrics, picture"),
     "demo-scene": ("tgn_ros.jobs.demo_scene", "run the pipeline on a small built-in scene"),
-    "bench-graph": ("tgn_ros.jobs.bench_graph", "benchmark GraphBatch building"),
-    "bench-node": ("tgn_ros.jobs.bench_node", "benchmark the node's prediction cycle and replay speed"),
-    "bench-latency": ("tgn_ros.jobs.bench_latency", "end-to-end latency of the node over DDS, quiet and with one core busy"),
-    "bench-input-limit": ("tgn_ros.jobs.bench_input_limit", "benchmark cycles while oversized objects messages arrive"),
-    "soak": ("tgn_ros.jobs.soak", "RSS of the node over a long real-time replay (memory growth)"),
+    "bench-graph": ("tgn_ros.bench.graph", "benchmark GraphBatch building"),
+    "bench-node": ("tgn_ros.bench.node", "benchmark the node's prediction cycle and replay speed"),
+    "bench-latency": ("tgn_ros.bench.latency", "end-to-end latency of the node over DDS, quiet and with one core busy"),
+    "bench-input-limit": ("tgn_ros.bench.input_limit", "benchmark cycles while oversized objects messages arrive"),
+    "soak": ("tgn_ros.bench.soak", "RSS of the node over a long real-time replay (memory growth)"),
 }
 
 

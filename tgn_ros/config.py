@@ -70,7 +70,7 @@ class GraphSpec:
     element_actor_radius: float = 25.0  # element <-> actor edges when closer than this (m)
     ego_radius: float = 300.0           # actors farther than this from the ego are dropped (m)
     max_actors: int = 512               # hard cap (nearest to the ego kept); protects the node
-    # actor <-> actor edge limits (``tgn_ros.edge_limits``); 0 = off = all pairs (paper)
+    # actor <-> actor edge limits (``tgn_ros.scene.edge_limits``); 0 = off = all pairs (paper)
     actor_edge_radius: float = 0.0      # m: pairs farther apart get no edge
     max_actor_neighbors: int = 0        # k: a pair needs one of them among the other's k nearest
     vehicle_classes: tuple = ("vehicle", "car", "truck", "bus", "trailer", "motorcycle", "passenger")

@@ -11,12 +11,12 @@ from collections import Counter
 from typing import Dict, Iterable, Optional, Tuple
 
 from .config import PipelineConfig
-from .graph_batch import GraphBatch
-from .graph_builder import GraphBuilder
-from .history import HistoryBuffer
-from .lane_index import VehicleLaneIndex
-from .light_buffer import LightStateBuffer
-from .map_format import MapData
+from .scene.graph_batch import GraphBatch
+from .scene.graph_builder import GraphBuilder
+from .scene.lane_index import VehicleLaneIndex
+from .scene.map_format import MapData
+from .tracking.history import HistoryBuffer
+from .tracking.light_buffer import LightStateBuffer
 from .types import LightObservation, SceneSnapshot, TrackEnd
 
 

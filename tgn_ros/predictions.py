@@ -20,7 +20,7 @@ Shapes (A actors, T horizon steps = 12, E edges, L light nodes):
 * ``current_poses``    (A, 3) float64 map-frame x, y, yaw of every actor at ``stamp`` (the graph's
                        node poses; set by the ``Predictor``), or None
 * ``actor_sizes``      (A, 2) float64 (length, width) of every actor (set by the ``Predictor``), or None
-* ``interaction_decision``  the model's calibrated ``InteractionDecision`` (``tgn_ros.interaction_decision``)
+* ``interaction_decision``  the model's calibrated ``InteractionDecision`` (``tgn_ros.interactions.interaction_decision``)
                        or None; ``edge_labels`` uses it (the ``Predictor`` sets it from the model's metadata)
 """
 from __future__ import annotations
@@ -31,8 +31,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .interaction_decision import InteractionDecision, decide
-from .path_interactions import PathInputs
+from .interactions.interaction_decision import InteractionDecision, decide
+from .interactions.path_interactions import PathInputs
 from .types import LightState
 
 ELEMENT_PREFIX = "element:"  # node id prefix of traffic elements (``GraphBatch.node_ids``)
@@ -86,7 +86,7 @@ class Predictions:
     @property
     def edge_labels(self) -> np.ndarray:
         """(E,) int64 ``Interaction`` per edge (read-only): the argmax of ``edge_probs`` without a
-        calibrated rule; with one, its labels (``tgn_ros.interaction_decision``: one decision per
+        calibrated rule; with one, its labels (``tgn_ros.interactions.interaction_decision``: one decision per
         actor pair, the two directions each other's converse, edges with a traffic element
         IGNORING).  The ``predicted_paths`` rule reads ``positions``, ``current_poses`` and
         ``actor_sizes``; ValueError when ``current_poses`` is None.

@@ -2,7 +2,7 @@
 
 ``Predictor`` is the path from inputs to ``Predictions`` of the node (``tgn_ros.ros``), replay
 and ``tgn_ros.evaluation.runner``; ``run_model`` is the one call of a model (``forward``, or
-``decode`` with overrides) for the Predictor, ``tgn evaluate`` and ``tgn_ros.counterfactual``.
+``decode`` with overrides) for the Predictor, ``tgn evaluate`` and ``tgn_ros.whatif.counterfactual``.
 The pipeline configuration comes from the model's metadata: the node rasterizes what the model
 was trained on.
 """
@@ -17,17 +17,17 @@ import numpy as np
 import torch
 
 from .config import PipelineConfig
-from .input_checks import InputBounds
-from .interaction_decision import InteractionDecision
-from .map_format import MapData
+from .interactions.interaction_decision import InteractionDecision
 from .model.device import module_device
 from .model.export import LoadedModel
 from .model.kinematic_fallback import FallbackSpec, apply_fallback, reason_names
 from .model.onnx_runtime import OnnxModule
-from .model.precision import set_map_encoder_precision
 from .model.postprocess import to_predictions
+from .model.precision import set_map_encoder_precision
 from .pipeline import ScenePipeline
 from .predictions import Predictions, drop_non_finite
+from .scene.map_format import MapData
+from .tracking.input_checks import InputBounds
 
 
 @dataclass
@@ -227,7 +227,7 @@ def run_model(model, inputs: Dict[str, torch.Tensor], edge_probs: Optional[torch
 
     ``model``: a ``LoadedModel`` (TorchScript or ONNX Runtime) or a module (scripted or eager).
     ``edge_probs`` (E, 3) / ``node_type_override`` (N,) int64 (-1 = keep): the overrides of the
-    model's ``decode`` (``tgn_ros.counterfactual``); without them the model's ``forward`` runs.
+    model's ``decode`` (``tgn_ros.whatif.counterfactual``); without them the model's ``forward`` runs.
     A model without ``decode`` (the ONNX file holds ``forward`` only) raises ValueError for them.
     ``node_bucket`` / ``edge_bucket``: pad the graph to multiples of this many nodes / edges
     (``Predictor``; 1 = no padding).  ``device``: where the module's weights are (None: looked

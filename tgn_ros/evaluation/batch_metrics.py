@@ -18,10 +18,10 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from ..geometry import node_to_map_points
-from ..interaction_decision import InteractionDecision, decide, pair_margins
+from ..interactions.interaction_decision import InteractionDecision, decide, pair_margins
+from ..interactions.path_interactions import PathInputs
 from ..metrics import classification_report, collision_flags
 from ..model.postprocess import to_predictions
-from ..path_interactions import PathInputs
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
 
 TARGET_SPEED_CHANGE = 5.0  # m/s, the paper's "target" subset
@@ -76,7 +76,7 @@ class Accumulator:
 
     ``decision``: the model's calibrated interaction rule (None = argmax).  ``collect_margins``:
     also keep, per labelled actor -> actor edge, the pair margin and direction of
-    ``tgn_ros.interaction_decision.pair_margins`` with its label (``margins``, ``directions``,
+    ``tgn_ros.interactions.interaction_decision.pair_margins`` with its label (``margins``, ``directions``,
     ``margin_labels``), the argmax of its probabilities (``argmax_pred``) and the labelled pairs
     outside the graph (``missed`` (3,)), for fitting a rule.
     ``dt``: seconds between the predicted steps (the ``predicted_paths`` rule reads them).

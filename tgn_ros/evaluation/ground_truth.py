@@ -1,8 +1,8 @@
 """Ground truth of a recording: every object track with its poses and sizes, and true light states.
 
 Built from the same decoded observations the node sees: ``from_events`` (a
-``tgn_ros.dataset.ScenarioRecord``'s events) or ``from_bag`` (a bag through the node's decoders,
-as ``tgn replay --metrics`` and ``tgn demo`` read it).  Positions at query times use ``tgn_ros.dataset.interpolate_track``, the
+``tgn_ros.training.dataset.ScenarioRecord``'s events) or ``from_bag`` (a bag through the node's decoders,
+as ``tgn replay --metrics`` and ``tgn demo`` read it).  Positions at query times use ``tgn_ros.training.dataset.interpolate_track``, the
 rule of the training labels.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ from msg_adapters.node_types import Odometry, TrackedObjects
 from msg_adapters.objects import decode_marker_objects, decode_odometry
 from msg_adapters.scenario import TOPIC_OBJECTS, TOPIC_TRUE_LIGHTS
 
-from ..dataset import interpolate_track
+from ..tracking.recording import interpolate_track
 from ..types import LightState, ObjectObservation
 
 

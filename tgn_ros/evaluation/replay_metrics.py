@@ -4,15 +4,15 @@
 For the predicted actors of every cycle (``tgn_ros.evaluation.samples``):
 
 * ADE / FDE over the horizon (6 s) for actors whose true future exists at every step
-  (``tgn_ros.metrics.ade_fde``; true positions by ``tgn_ros.dataset.interpolate_track``, the
+  (``tgn_ros.metrics.ade_fde``; true positions by ``tgn_ros.training.dataset.interpolate_track``, the
   rule of the training labels);
 * collision rate of the predicted trajectories, same actors (``tgn_ros.metrics.collision_rate``,
   sizes from the observation, scenes = cycles);
 * the same three for constant velocity from the true positions at t and t - 0.5 s
   (``tgn_ros.evaluation.kinematic``), so a user sees whether the model beats it;
 * interaction accuracy of actor -> actor edges against the autolabels of the true tracks
-  (unlabelled edges skipped): v1 (``tgn_ros.autolabel.label_interactions``, current + 6 s
-  future; ``interactions``) and v2 (``tgn_ros.autolabel_v2.label_interactions_v2``, the
+  (unlabelled edges skipped): v1 (``tgn_ros.interactions.autolabel.label_interactions``, current + 6 s
+  future; ``interactions``) and v2 (``tgn_ros.interactions.autolabel_v2.label_interactions_v2``, the
   current pose and heading + the ``LOOKAHEAD`` window where the recording has the tracks;
   ``interactions_v2``), the same predicted labels scored against both;
 * hidden-light state accuracy: lights that were UNKNOWN in the input, predicted state vs the true
@@ -27,8 +27,8 @@ from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
 
-from ..autolabel import LABEL_VERSIONS
-from ..autolabel_v2 import LOOKAHEAD, label_version_interactions
+from ..interactions.autolabel import LABEL_VERSIONS
+from ..interactions.autolabel_v2 import LOOKAHEAD, label_version_interactions
 from ..metrics import ade_fde, classification_report, collision_rate, finite_or_none
 from ..paths import display_path
 from ..predictions import Predictions

@@ -13,11 +13,11 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from ..dataset import ScenarioRecord
 from ..model.export import LoadedModel, ModelLoadError, load_model, model_from_checkpoint
 from ..model.kinematic_fallback import FallbackSpec
 from ..predictions import Predictions
 from ..predictor import Predictor
+from ..tracking.recording import ScenarioRecord
 
 
 def load_any_model(path: str) -> LoadedModel:
@@ -54,16 +54,4 @@ def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0
                                   history_overrides=history_overrides)
     ego = record.info.get("ego_track_id")
     pred.ego_id = str(ego) if ego is not None else None
-    out: List[Predictions] = []
-    events = record.events
-    i = 0
-    for t in cycle_stamps(record, period):
-        while i < len(events) and events[i][0] <= t + 1e-9:
-            _, kind, items = events[i]
-            if kind == "objects":
-                pred.add_objects(items)
-            else:
-                pred.add_lights(items)
-            i += 1
-        out.append(pred.step(float(t)).predictions)
-    return out
+    return [pred.step(t).predictions for t in record.replay(pred, cycle_stamps(record, period))]

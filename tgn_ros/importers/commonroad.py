@@ -1,7 +1,7 @@
 """CommonRoad scenario XML (format 2020a, read with ``commonroad-io``) -> a map file and an input bag.
 
 ``import_commonroad(xml, out_dir)`` writes ``<scenario id>.mcap`` + ``<scenario id>.mcap.info.json``
-(``msg_adapters.recording.write_input_bag``) and ``<scenario id>.map.json.gz`` (``tgn_ros.map_format``)
+(``msg_adapters.recording.write_input_bag``) and ``<scenario id>.map.json.gz`` (``tgn_ros.scene.map_format``)
 into ``out_dir``.  Coordinates are the scenario's own metric frame (CommonRoad scenarios are
 Cartesian already; nothing is projected); the map's ``frame_id`` is ``map``.
 
@@ -30,7 +30,7 @@ from typing import Dict, Optional, Tuple
 
 from msg_adapters.recording import OBJECTS_TYPES, InputFrame, write_input_bag
 
-from ..map_format import save_map
+from ..scene.map_format import save_map
 from .commonroad_map import convert_map
 from .commonroad_scenario import CommonRoadImportError, light_states, obstacle_table, read_scenario_xml
 from .recording import DEFAULT_EPOCH_S, INFO_FORMAT

@@ -52,7 +52,7 @@ import numpy as np
 from commonroad.common.common_lanelet import LaneletType, LineMarking, RoadUser
 from commonroad.scenario.traffic_light import TrafficLightDirection
 
-from ..map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
+from ..scene.map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
 from ..types import ElementKind
 from .commonroad_scenario import CommonRoadImportError
 from .lanelet2_map import TURN_ANGLE_DEG, heading_change, resample_polyline

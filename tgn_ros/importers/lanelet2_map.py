@@ -1,4 +1,4 @@
-"""Lanelet2 OSM maps -> the project's map format (``tgn_ros.map_format``), via the ``lanelet2`` wheel.
+"""Lanelet2 OSM maps -> the project's map format (``tgn_ros.scene.map_format``), via the ``lanelet2`` wheel.
 
 Coordinates: a map whose points all carry ``local_x`` / ``local_y`` tags (Autoware format) is read
 in those; otherwise lat/lon go through a projector around ``origin`` (lat, lon): ``local_cartesian``
@@ -46,7 +46,7 @@ from lanelet2.core import AllWayStop, RightOfWay, TrafficLight
 from lanelet2.io import Origin
 from lanelet2.projection import LocalCartesianProjector, UtmProjector
 
-from ..map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
+from ..scene.map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
 from ..types import ElementKind
 
 TURN_ANGLE_DEG = 40.0

@@ -19,7 +19,7 @@ import os
 import tempfile
 from typing import Optional
 
-from ..map_format import MapData, save_map
+from ..scene.map_format import MapData, save_map
 from ..sumo import SumoError, run_sumo, sumo_binary
 from ..sumo.convert_map import NetConversionError, convert_net
 

@@ -44,7 +44,7 @@ from typing import Callable, Dict, List, Sequence, Tuple
 
 import numpy as np
 
-from ..map_format import ControlRegion, TrafficElement
+from ..scene.map_format import ControlRegion, TrafficElement
 from ..types import ElementKind, LightState
 
 MOVEMENT_STATES = {

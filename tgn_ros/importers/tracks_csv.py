@@ -37,7 +37,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from ..map_format import MapData
+from ..scene.map_format import MapData
 from ..types import ObjectObservation
 
 REQUIRED = ("track_id", "timestamp_ms", "agent_type", "x", "y", "psi_rad", "length", "width")

@@ -1,1 +1,7 @@
-"""Offline jobs behind the ``tgn`` command (one module per subcommand)."""
+"""The ``tgn`` commands a user runs (offline), one module per subcommand, each with
+``main(argv) -> int``: ``import_data``, ``simulate``, ``build_dataset``, ``train``, ``evaluate``,
+``calibrate``, ``ablations``, ``export``, ``real_eval``, ``replay``, ``whatif``, ``demo``,
+``demo_scene``. The benchmark commands live in ``tgn_ros.bench``.
+
+May import every stage below it; nothing imports it except ``tgn_ros.cli`` and the benchmarks.
+"""

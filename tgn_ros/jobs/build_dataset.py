@@ -11,7 +11,7 @@ turned into one shard.  Resumable: a bag whose shard is complete (listed in the 
 with the same parameters) is skipped.  The manifest records source bags (with size and sha256
 prefix), seeds, code version and parameters (stride, pipeline config and, for v2, the
 interaction label version: a dataset built with other labels is rebuilt); its hash goes into
-exported models.  ``--labels``: the interaction autolabeler (``tgn_ros.autolabel``; v1 default).
+exported models.  ``--labels``: the interaction autolabeler (``tgn_ros.interactions.autolabel``; v1 default).
 ``--stride-for GLOB=SECONDS``: bags whose file name matches GLOB are sampled every SECONDS instead
 of ``--stride`` (first matching pattern wins), so that a few short recordings can give as many
 scenes as they hold beside long simulated ones; each scenario's stride is in its manifest entry.
@@ -37,11 +37,11 @@ from tqdm import tqdm
 from msg_adapters.scenario import read_scenario
 
 from .. import __version__
-from ..autolabel import LABEL_VERSIONS
 from ..config import HistorySpec, PipelineConfig, RasterSpec
-from ..dataset import build_scenario_samples
-from ..dataset_report import write_report
-from ..dataset_shards import pack_sample, write_shard
+from ..interactions.autolabel import LABEL_VERSIONS
+from ..training.dataset import build_scenario_samples
+from ..training.dataset_report import write_report
+from ..training.dataset_shards import pack_sample, write_shard
 
 MANIFEST = "manifest.json"
 
@@ -205,7 +205,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--elements-in-raster", action="store_true",
                    help="traffic elements as raster channels instead of graph nodes (Table 3 row 2)")
     p.add_argument("--labels", choices=("v1", "v2"), default="v1",
-                   help="interaction autolabeler (tgn_ros.autolabel; v2: gap window, 12 s look-ahead, stop rule)")
+                   help="interaction autolabeler (tgn_ros.interactions.autolabel; v2: gap window, 12 s look-ahead, stop rule)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--no-report", action="store_true", help="skip the Markdown/PNG report")
     args = p.parse_args(argv)

@@ -6,7 +6,7 @@
 
 Runs the model on the split (``tgn evaluate``'s ``evaluate_model``, the same inference and the same
 labelled pairs: the model's graph plus the labelled pairs its edge limits removed, counted as
-IGNORING) and scores the two rules of ``tgn_ros.interaction_decision`` on every labelled actor
+IGNORING) and scores the two rules of ``tgn_ros.interactions.interaction_decision`` on every labelled actor
 edge: the pair rule, whose threshold on the pair margin is fitted there to maximise the GOING /
 YIELDING macro F1, and the ``predicted_paths`` rule (the autolabeler v2 on the model's predicted
 paths; nothing to fit).  ``--rule best`` (default) stores the one with the higher macro F1 on the
@@ -34,9 +34,9 @@ import numpy as np
 import torch
 
 from ..config import PipelineConfig
-from ..dataset import GraphDataset
 from ..evaluation.batch_metrics import Accumulator
-from ..interaction_decision import (META_KEY, PAIR_RULE, PATHS_RULE, InteractionDecision, fit_threshold, labels_at,
+from ..training.dataset import GraphDataset
+from ..interactions.interaction_decision import (META_KEY, PAIR_RULE, PATHS_RULE, InteractionDecision, fit_threshold, labels_at,
                                     prior_threshold)
 from ..metrics import classification_report, finite_or_none
 from ..model.export import ModelLoadError, load_model, write_meta

@@ -33,10 +33,10 @@ from tqdm import tqdm
 from .. import paths
 from ..evaluation.ground_truth import GroundTruth
 from ..evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
-from ..map_format import MapFormatError, load_map
 from ..render.predictions import RenderFrame, pillow_available, render_predictions_png, render_replay_gif
+from ..replay.inputs import read_info, resolve_map
+from ..scene.map_format import MapFormatError, load_map
 from .replay import replay_command
-from .replay_inputs import read_info, resolve_map
 
 DEFAULT_OUT = os.path.join("work_data", "demo")
 PREDICTIONS_BAG = "demo_predictions.mcap"

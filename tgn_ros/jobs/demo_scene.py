@@ -19,10 +19,10 @@ from typing import List, Optional
 import cv2
 import numpy as np
 
-from ..builtin_scene import builtin_map, example_snapshot
 from ..config import PipelineConfig, RasterSpec
-from ..graph_builder import GraphBuilder
-from ..rasterizer import composite, node_to_pixel
+from ..scene.builtin_scene import builtin_map, example_snapshot
+from ..scene.graph_builder import GraphBuilder
+from ..scene.rasterizer import composite, node_to_pixel
 from ..types import NODE_TYPE_NAMES, NodeType
 
 _NODE_COLOURS = {  # BGR

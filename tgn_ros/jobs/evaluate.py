@@ -15,7 +15,7 @@ trained with (elements as nodes vs raster channels, resolution).  Metrics
   the edges of the model's own graph (its ``GraphSpec`` actor-edge limits applied to the stored
   all-pairs graphs) plus the labelled pairs those limits removed, counted as predicted IGNORING
   (so models on different graphs are scored on the same pairs); a model whose metadata holds a
-  calibrated interaction rule (``tgn calibrate``, ``tgn_ros.interaction_decision``) is scored with
+  calibrated interaction rule (``tgn calibrate``, ``tgn_ros.interactions.interaction_decision``) is scored with
   that rule's labels (the ones the node publishes), other models with the argmax;
 * accuracy of inferred states of lights hidden in the input, beside the majority-class baseline
   (most frequent known light state of the validation split).
@@ -57,10 +57,8 @@ import torch
 from tqdm import tqdm
 
 from ..config import PipelineConfig
-from ..dataset import GraphDataset
 from ..evaluation.batch_metrics import Accumulator, batch_edge_labels
-from ..graph_batch import collate
-from ..interaction_decision import InteractionDecision
+from ..interactions.interaction_decision import InteractionDecision
 from ..metrics import finite_or_none
 from ..model.config import preset
 from ..model.device import module_device, resolve_device
@@ -72,6 +70,8 @@ from ..model.registry import build_model
 from ..predictor import run_model
 from ..render.batch_scene import render_batch_scene
 from ..render.charts import horizon_curves
+from ..scene.graph_batch import collate
+from ..training.dataset import GraphDataset
 from ..types import LIGHT_CLASS_NAMES
 
 EDGE_PROBS = ("predicted", "oracle", "hard")  # --edge-probs (module docstring)

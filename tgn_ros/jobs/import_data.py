@@ -20,12 +20,12 @@ import os
 import sys
 from typing import List, Optional, Tuple
 
-from ..map_format import MapFormatError, load_map, save_map
 from ..importers.commonroad import CommonRoadImportError, import_commonroad
 from ..importers.lanelet2_map import PROJECTIONS, Lanelet2ImportError, import_lanelet2
 from ..importers.ngsim import import_ngsim
 from ..importers.opendrive import OpenDriveImportError, import_opendrive
 from ..importers.recording import import_tafbw, import_track_file, local_projector
+from ..scene.map_format import MapFormatError, load_map, save_map
 from ..importers.signal_phases import (SignalImportError, read_kml_lanes, read_signal_phases, signal_elements,
                                       signal_elements_summary)
 from ..importers.tracks_csv import TrackCsvError

@@ -12,7 +12,7 @@ time (``use_sim_time``, ``/clock``).  Every output topic (``~/output/trajectorie
 is written to OUT.mcap (rosbag2-compatible MCAP, ``msg_adapters.bag.BagWriter``; log time = the
 header stamp), and the predictions as Foxglove ``SceneUpdate`` messages (paths, interaction
 arrows, light states; Foxglove / Lichtblick's 3D panel does not draw ``MultiDOFJointTrajectory``)
-to ``<OUT stem>.foxglove.mcap`` (``tgn_ros.foxglove_scene``).
+to ``<OUT stem>.foxglove.mcap`` (``tgn_ros.replay.foxglove_scene``).
 
 Timing (cycle period P = 1 / ``rate_hz`` of the node, 0.5 s; boundaries are the multiples of P
 in bag log time, integer nanoseconds):
@@ -32,7 +32,7 @@ in bag log time, integer nanoseconds):
   DDS at their log times.  Outputs depend on thread scheduling (not deterministic).
 
 Replay follows the node's ``cycle_trigger`` (``--param cycle_trigger=objects``;
-``tgn_ros.cycle_trigger``): with ``objects`` there are no boundaries; a cycle runs at the stamp
+``tgn_ros.ros.cycle_trigger``): with ``objects`` there are no boundaries; a cycle runs at the stamp
 of an objects message that is a period after the last cycle's stamp.  Deterministic: after such
 a message is handed to the node at log time t, its cycle runs at t; one the rule defers (less
 than a period of the clock since the last cycle start) runs at its due time d, before the first
@@ -70,15 +70,15 @@ from tqdm import tqdm
 
 from msg_adapters.bag import BagReader, BagReadError, BagWriter
 from msg_adapters.outputs import LEVEL_ERROR, LEVEL_WARN
-from tgn_ros.allocator import keep_freed_memory
+from tgn_ros.ros.allocator import keep_freed_memory
 from tgn_ros.evaluation.ground_truth import GroundTruth
 from tgn_ros.evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
-from tgn_ros.foxglove_scene import SceneWriter, scene_update
-from tgn_ros.map_format import load_map
+from tgn_ros.replay.foxglove_scene import SceneWriter, scene_update
+from tgn_ros.scene.map_format import load_map
 from tgn_ros.paths import DEFAULT_MAP, package_data_path
 from tgn_ros.ros import SimTimeSession, StartupError
 
-from .replay_inputs import INPUT_TYPE_PARAMS, NS, ReplayInputError, check_input_topics, read_info, resolve_map
+from ..replay.inputs import INPUT_TYPE_PARAMS, NS, ReplayInputError, check_input_topics, read_info, resolve_map
 
 
 # ----------------------------------------------------------------------------- replay
@@ -109,7 +109,7 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
            foxglove: bool = True) -> ReplayResult:
     """Replay ``bag`` through a ``TgnNode`` into ``out`` (see module doc); never leaves ``out`` open.
     ``foxglove``: also write the predictions as Foxglove ``SceneUpdate`` messages to
-    ``foxglove_path(out)`` (``tgn_ros.foxglove_scene``; Foxglove / Lichtblick's 3D panel).
+    ``foxglove_path(out)`` (``tgn_ros.replay.foxglove_scene``; Foxglove / Lichtblick's 3D panel).
 
     Raises ``StartupError`` (from the node) for a bad model / map; a damaged input bag ends the
     replay early with ``ReplayResult.error`` set.

@@ -17,7 +17,7 @@
   preset then only names the run.  ``--init-set "FIELD=VALUE[;...]"`` changes that model config
   first (e.g. ``decoder=mlp``: another decoder on the trained encoder); the tensors whose name and
   shape the new model has are loaded, the others start as built (their count is printed).
-* Augmentations (``tgn_ros.augment``, off by default): ``--element-drop-prob`` scenes without
+* Augmentations (``tgn_ros.training.augment``, off by default): ``--element-drop-prob`` scenes without
   traffic elements, ``--state-noise-pos`` / ``--state-noise-vel`` tracker noise,
   ``--state-drop-prob`` gaps in the past; drawn from (seed, epoch, step), so a run is repeatable.
 * Teacher forcing (``--teacher-forcing P``, off by default; typed RecurrentGraphDecoder only):
@@ -54,17 +54,17 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from ..augment import drop_elements, drop_states, jitter_states
 from ..config import PipelineConfig
-from ..dataset import GraphDataset, manifest_hash
 from ..geometry import node_to_map_points
-from ..graph_batch import collate as collate_batch
 from ..metrics import ade_fde
 from ..model.config import parse_overrides, preset
 from ..model.export import ModelLoadError, load_checkpoint, load_model, save_checkpoint
 from ..model.losses import class_weights_from_counts, loss_from_batch
 from ..model.registry import build_model
 from ..model.teacher_forcing import TEACHER_FORCING_SCHEDULES, teacher_forced_outputs, teacher_forcing_share
+from ..scene.graph_batch import collate as collate_batch
+from ..training.augment import drop_elements, drop_states, jitter_states
+from ..training.dataset import GraphDataset, manifest_hash
 from ..types import NodeType
 
 
@@ -94,7 +94,7 @@ class TrainConfig:
     max_actor_neighbors: int = -1
     init: str = ""                  # start from this exported model / checkpoint (its model config, weights)
     init_set: str = ""              # "FIELD=VALUE[;...]": --init's model config changed; matching weights kept
-    element_drop_prob: float = 0.0  # share of scenes shown without traffic elements (tgn_ros.augment)
+    element_drop_prob: float = 0.0  # share of scenes shown without traffic elements (tgn_ros.training.augment)
     state_noise_pos: float = 0.0    # m: max std of tracker position noise on past actor states
     state_noise_vel: float = 0.0    # m/s: max std of velocity noise on past actor states
     state_drop_prob: float = 0.0    # share of observed past actor states shown as gaps

@@ -5,7 +5,7 @@
 
 The bag is decoded with ``msg_adapters.scenario.read_scenario`` (the node's decoders) and its
 input events with log time <= T are fed through a ``Predictor`` (the node's pipeline) built from
-the model; the graph is built at T, then the model runs twice (``tgn_ros.counterfactual``):
+the model; the graph is built at T, then the model runs twice (``tgn_ros.whatif.counterfactual``):
 as is, and with the interaction of each ``--force`` pair and the state of each ``--light``
 replaced.  Both are drawn in one PNG (``tgn_ros.render.counterfactual_panels``: map lanes, actors
 with ids, predicted paths, GOING (green) / YIELDING (red) arrows for actor-actor edges whose most
@@ -25,7 +25,7 @@ perturbed prediction from the base one, most moved first) goes to stdout.
 * ``--enumerate K``: also the top-K joint interaction assignments (``joint_assignments``, given
   the --force / --light perturbation: forced pairs stay fixed) with their probability mass, printed
   and drawn as K panels in ``<out stem>_joint.png`` (``--enumerate-out``).  The masses assume the
-  actor pairs are independent (an approximation; see ``tgn_ros.counterfactual``).
+  actor pairs are independent (an approximation; see ``tgn_ros.whatif.counterfactual``).
 
 Exit status 2, with a one-line message and no traceback, for bad --force / --light specs, ids not
 in the graph at T, T outside the bag, and unreadable bag / map / model files.
@@ -43,11 +43,11 @@ import torch
 
 from msg_adapters.bag import BagReadError
 from msg_adapters.scenario import read_scenario
-from tgn_ros import counterfactual as cf
-from tgn_ros.counterfactual import displacement
-from tgn_ros.counterfactual_specs import describe_assignment, parse_force, parse_light
-from tgn_ros.jobs.replay_inputs import read_info, resolve_map
-from tgn_ros.map_format import MapFormatError
+from tgn_ros.whatif import counterfactual as cf
+from tgn_ros.whatif.counterfactual import displacement
+from tgn_ros.whatif.counterfactual_specs import describe_assignment, parse_force, parse_light
+from tgn_ros.replay.inputs import read_info, resolve_map
+from tgn_ros.scene.map_format import MapFormatError
 from tgn_ros.model.export import ModelLoadError, load_model
 from tgn_ros.paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
 from tgn_ros.predictor import Predictor

@@ -1,7 +1,7 @@
 """What every exported model shares: input checks, the override of node types, the shape
 constants of ``ModelConfig`` and, for the learned models, the node encoding step.
 
-Inputs are ``GraphBatch.to_tensors()`` (see ``tgn_ros.graph_batch``): node_types (N, 7) one-hot,
+Inputs are ``GraphBatch.to_tensors()`` (see ``tgn_ros.scene.graph_batch``): node_types (N, 7) one-hot,
 node_poses (N, 3), past_states (N, T, 6) node frame, rasters (N, C, H, W) uint8, edge_index
 (2, E) int64.  Every model returns ``{"traj" (N, horizon, 4), "edge_logits" (E, 3),
 "edge_probs" (E, 3), "light_logits" (N, 3)}`` from ``forward`` and from the exported

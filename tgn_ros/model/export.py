@@ -10,7 +10,7 @@ saved with ``_extra_files={"meta.json": ...}``.  ``meta.json`` (format version 1
      "raster": {"channels": 7, "height": 200, "width": 200, "resolution": 0.2},
      "class_names": {"interaction": [...], "light": [...], "node_type": [...]},
      "manifest_hash": "<training data manifest hash or ''>", "extra": {...},
-     "interaction_decision": {...}}   # optional: the calibrated rule (tgn_ros.interaction_decision)
+     "interaction_decision": {...}}   # optional: the calibrated rule (tgn_ros.interactions.interaction_decision)
 
 ``write_meta(src, dst, updates)`` saves a copy of an exported model with top-level metadata fields
 added or replaced (the scripted module and its weights unchanged; ``tgn calibrate`` uses it).
@@ -47,8 +47,8 @@ from torch import nn
 
 from .. import __version__
 from ..config import PipelineConfig
-from ..interaction_decision import META_KEY as DECISION_META_KEY
-from ..interaction_decision import InteractionDecision
+from ..interactions.interaction_decision import META_KEY as DECISION_META_KEY
+from ..interactions.interaction_decision import InteractionDecision
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, NODE_TYPE_NAMES
 from .config import ModelConfig, check_pipeline
 from .registry import build_model

@@ -17,8 +17,8 @@ from typing import List, Mapping, Optional, Sequence, Union
 import numpy as np
 
 from ..geometry import node_to_map_points, node_to_map_vectors
-from ..graph_batch import GraphBatch
 from ..predictions import Predictions
+from ..scene.graph_batch import GraphBatch
 from ..types import LightState, NodeType
 
 _TYPE_TO_LIGHT = {

@@ -1,6 +1,6 @@
 """TrafficGraphNet (paper section 3): encoder -> interaction GNN -> heads -> decoder.
 
-Inputs are ``GraphBatch.to_tensors()`` (see ``tgn_ros.graph_batch``):
+Inputs are ``GraphBatch.to_tensors()`` (see ``tgn_ros.scene.graph_batch``):
 node_types (N, 7) one-hot, node_poses (N, 3), past_states (N, T, 6) node frame, rasters
 (N, C, H, W) uint8, edge_index (2, E) int64.  Outputs (``Dict[str, Tensor]``):
 

@@ -6,7 +6,7 @@
   paths (``tgn evaluate``);
 * ``counterfactual_panels``: base / perturbed / joint-assignment panels (``tgn whatif``);
 * ``dataset_samples``: a packed dataset sample with its rasters, label-comparison examples
-  (``tgn_ros.dataset_report``);
+  (``tgn_ros.training.dataset_report``);
 * ``charts``: bar charts and curves of metrics (``tgn real-eval``, ``tgn evaluate``);
 * ``backend``: the deferred matplotlib import.
 """

@@ -14,7 +14,7 @@ from typing import Mapping, Optional
 import numpy as np
 
 from ..geometry import node_to_map_points
-from ..map_format import load_map
+from ..scene.map_format import load_map
 from .backend import pyplot
 
 _ELEMENT_COLOURS = {1: "darkred", 2: "orange", 3: "red", 4: "green", 5: "gold", 6: "k"}  # by node type

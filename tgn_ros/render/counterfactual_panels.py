@@ -15,8 +15,8 @@ from typing import Dict, Sequence, Set, Tuple
 
 import numpy as np
 
-from ..counterfactual_specs import describe_assignment
 from ..types import Interaction
+from ..whatif.counterfactual_specs import describe_assignment
 from .backend import pyplot
 
 _STATE_COLOUR = {"RED": "red", "YELLOW": "gold", "GREEN": "limegreen", "UNKNOWN": "0.5"}

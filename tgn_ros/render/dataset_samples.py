@@ -1,4 +1,4 @@
-"""Pictures of the dataset report (``tgn_ros.dataset_report``): one packed sample with its
+"""Pictures of the dataset report (``tgn_ros.training.dataset_report``): one labelled sample with its
 rasters, and example actor pairs of the v1 / v2 label comparison."""
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from typing import Dict
 import numpy as np
 
 from ..config import MAP_CHANNELS
-from ..dataset_shards import unpack_sample
-from ..map_format import load_map
+from ..scene.graph_batch import GraphBatch
+from ..scene.map_format import load_map
 from .backend import pyplot
 
 _NAMES = {-1: "unlabelled", 0: "IGNORING", 1: "GOING", 2: "YIELDING"}
@@ -26,12 +26,11 @@ def _colour_raster(r: np.ndarray) -> np.ndarray:
     return img
 
 
-def render_dataset_sample(sample: Dict[str, object], map_path: str, out_png: str, title: str = "") -> None:
-    """A packed dataset sample (``tgn_ros.dataset_shards.pack_sample``) into ``out_png``: the scene
+def render_dataset_sample(b: GraphBatch, map_path: str, out_png: str, title: str = "") -> None:
+    """A labelled one-scene dataset sample (``tgn_ros.training.dataset_shards.unpack_sample``) into ``out_png``: the scene
     (lanes of ``map_path`` when it exists, true futures, GOING / YIELDING edges, elements) and
     the rasters of two actors (labelled ones first)."""
     plt = pyplot()
-    b = unpack_sample(sample)
     m = load_map(map_path) if map_path and os.path.isfile(map_path) else None
     fig = plt.figure(figsize=(15, 6))
     ax = fig.add_subplot(1, 3, 1)

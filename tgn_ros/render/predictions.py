@@ -33,8 +33,8 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..map_format import MapData
 from ..predictions import Predictions
+from ..scene.map_format import MapData
 from ..types import ElementKind, Interaction, LightState
 from .backend import pyplot
 

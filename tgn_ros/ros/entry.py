@@ -1,6 +1,6 @@
 """``tgn_node`` / ``python -m tgn_ros.ros``: the prediction node as a process.
 
-``main`` raises glibc's malloc thresholds (``tgn_ros.allocator``), starts rclpy with the
+``main`` raises glibc's malloc thresholds (``tgn_ros.ros.allocator``), starts rclpy with the
 command line's ``--ros-args``, creates a ``TgnNode``, freezes the start-up objects for the
 garbage collector and spins a two-thread ``GatedEventsExecutor`` (rclpy's ``MultiThreadedExecutor``
 without its busy wait under Fast DDS, ``tgn_ros.ros.executor``; the inputs and the cycle run in
@@ -13,7 +13,7 @@ import re
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from ..allocator import freeze_startup_objects, keep_freed_memory
+from .allocator import freeze_startup_objects, keep_freed_memory
 from .executor import GatedEventsExecutor
 from .prediction_node import NODE_NAME, TgnNode
 from .startup import StartupError

@@ -6,7 +6,7 @@ it uses the attributes ``TgnNode._setup`` creates (``params``, ``predictor``, ``
 ``fixed_frame``, ``max_objects_per_message``, ``objects_coalesce``, ``objects_backlog_window``,
 ``max_stamp_skew``, ``_input_group``, ``objects_sub``) and ``TriggeredCycles.offer_objects_stamp``.
 
-Inputs are decoded by ``msg_adapters`` (through ``tgn_ros.node_io``) into the ``Predictor``'s
+Inputs are decoded by ``msg_adapters`` (through ``tgn_ros.ros.node_io``) into the ``Predictor``'s
 buffers under ``_lock``.  MarkerArray inputs arrive as CDR bytes: their entry count is read
 before they are decoded, so a message with more than ``max_objects_per_message`` entries is
 rejected whole (``<kind>.message_too_large``); they are then decoded from the bytes
@@ -41,7 +41,7 @@ from msg_adapters.autoware_outputs import remember_objects
 from msg_adapters.objects import cdr_objects_stamp_ns, marker_array_length, object_count
 from msg_adapters.stamps import ns_to_seconds
 
-from ..node_io import decode_lights, decode_objects, decode_warnings, stamp_lag, trigger_stamp_ns
+from .node_io import decode_lights, decode_objects, decode_warnings, stamp_lag, trigger_stamp_ns
 
 WARN_THROTTLE_S = 5.0
 # more messages lost in one DDS event than a 20 Hz input sends in 13 hours: not a count but an

@@ -18,11 +18,11 @@ Topics (relative to the node name, default ``/tgn_node/...``):
 
 Every cycle publishes all six with the same header stamp and the ``fixed_frame``, each output
 as soon as it is encoded, the paths first: trajectories, objects, interactions, traffic lights,
-markers, then ``/diagnostics`` (``tgn_ros.node_io.OUTPUT_ORDER``).  With
+markers, then ``/diagnostics`` (``tgn_ros.ros.node_io.OUTPUT_ORDER``).  With
 ``cycle_trigger: timer`` (default) the cycle runs on a timer of the node clock (``use_sim_time``
 + ``/clock`` works), stamped with the node clock at its start; with ``objects`` it starts when an
 objects message arrives, stamped with that message's stamp, at most ``rate_hz`` per second
-(``tgn_ros.cycle_trigger``, ``tgn_ros.ros.triggered_cycles``).  Cycles run in their own mutually
+(``tgn_ros.ros.cycle_trigger``, ``tgn_ros.ros.triggered_cycles``).  Cycles run in their own mutually
 exclusive callback group; subscriptions are in another group and a lock guards the pipeline
 buffers, so a multi-threaded executor is safe (spin ``GatedEventsExecutor``,
 ``tgn_ros.ros.executor``, rather than rclpy's ``MultiThreadedExecutor``, which busy-waits under
@@ -40,11 +40,11 @@ that raises is logged and counted (``cycle_errors``); the next cycle runs.  A mi
 model / map file is fatal: ``TgnNode`` raises ``StartupError`` naming the file
 (``tgn_ros.ros.startup``), ``main`` (``tgn_ros.ros.entry``) exits 1.
 
-The node is wiring: parameters (``tgn_ros.node_params``; run-time changes:
+The node is wiring: parameters (``tgn_ros.ros.node_params``; run-time changes:
 ``tgn_ros.ros.runtime_params``), subscriptions that decode inputs (``msg_adapters``; the
 callbacks: ``tgn_ros.ros.input_callbacks``) into the ``Predictor``
 (``tgn_ros.predictor``: inputs, graph, model, output checks), the encoders of the outputs and
-``/diagnostics`` (``tgn_ros.cycle_report``).  Replay (``tgn_ros.jobs.replay``) uses this same
+``/diagnostics`` (``tgn_ros.ros.cycle_report``).  Replay (``tgn_ros.jobs.replay``) uses this same
 class through ``SimTimeSession`` (``tgn_ros.ros.sim_time``): it
 constructs it with ``start_timer=False``, feeds messages through ``on_objects`` /
 ``on_traffic_lights`` (the subscription callbacks) and calls ``run_cycle`` at each cycle boundary
@@ -73,11 +73,11 @@ from msg_adapters.outputs import LEVEL_ERROR, encode_diagnostics
 from msg_adapters.parameters import parameter_descriptor
 from msg_adapters.stamps import ns_to_seconds
 
-from ..cycle_report import CycleResult, cycle_status, cycle_values, input_warnings, non_finite_warning
-from ..node_io import encode_outputs
-from ..node_params import PARAMS, RUNTIME_PARAMS, input_bounds, invalid_choice
 from ..paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
+from .cycle_report import CycleResult, cycle_status, cycle_values, input_warnings, non_finite_warning
 from .input_callbacks import WARN_THROTTLE_S, InputCallbacks
+from .node_io import encode_outputs
+from .node_params import PARAMS, RUNTIME_PARAMS, input_bounds, invalid_choice
 from .runtime_params import RuntimeParameters
 from .startup import StartupError, load_map_file, load_predictor
 from .triggered_cycles import TriggeredCycles

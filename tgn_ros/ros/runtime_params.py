@@ -5,8 +5,8 @@ node); it uses the attributes ``TgnNode._setup`` creates (``params``, ``period``
 ``map``, ``config``, ``predictor``, ``_lock``, ``_counts``, ``_actor_cap``, ``cycle_budget``,
 ``max_objects_per_message``, ``max_stamp_skew``, ``objects_backlog_window``) and
 ``TriggeredCycles`` (``_trigger``).
-``ros2 param set`` changes of ``tgn_ros.node_params.RUNTIME_PARAMS`` are applied under ``_lock``;
-``cycle_budget`` lowers the actor cap after slow cycles (``tgn_ros.cycle_report.next_actor_cap``).
+``ros2 param set`` changes of ``tgn_ros.ros.node_params.RUNTIME_PARAMS`` are applied under ``_lock``;
+``cycle_budget`` lowers the actor cap after slow cycles (``tgn_ros.ros.cycle_report.next_actor_cap``).
 """
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from rclpy.parameter import Parameter
 
 from msg_adapters.node_types import SetParametersResult
 
-from ..cycle_report import actor_cap_warning, next_actor_cap
-from ..node_params import PARAMS, fallback_spec, graph_config, input_bounds
+from .cycle_report import actor_cap_warning, next_actor_cap
+from .node_params import PARAMS, fallback_spec, graph_config, input_bounds
 
 
 class RuntimeParameters:
@@ -71,7 +71,7 @@ class RuntimeParameters:
         self.predictor.fallback = fallback_spec(prm)
 
     def _adapt_actor_cap(self, total: float, actors: int) -> Optional[str]:
-        """``cycle_budget`` (``tgn_ros.cycle_report.next_actor_cap``): the actor cap of the next
+        """``cycle_budget`` (``tgn_ros.ros.cycle_report.next_actor_cap``): the actor cap of the next
         cycles after one of ``total`` s with ``actors`` actors.  Returns the diagnostics line while
         the cap is below ``max_actors``."""
         budget = self.cycle_budget

@@ -18,7 +18,7 @@ from rclpy.signals import SignalHandlerOptions
 from msg_adapters.node_types import Clock
 from msg_adapters.stamps import ns_to_time
 
-from ..cycle_report import CycleResult
+from .cycle_report import CycleResult
 from .executor import GatedEventsExecutor
 from .prediction_node import NODE_NAME, TgnNode
 
@@ -121,7 +121,7 @@ class SimTimeSession:
 
     def cycle_due_ns(self) -> Optional[int]:
         """``cycle_trigger: objects``: the node-clock time (ns) the next cycle is due at (the
-        rule of ``tgn_ros.cycle_trigger``), None when none is; ``timer``: always None."""
+        rule of ``tgn_ros.ros.cycle_trigger``), None when none is; ``timer``: always None."""
         return self.node.cycle_due_ns
 
     def cycle(self) -> Optional[CycleResult]:

@@ -8,12 +8,12 @@ from __future__ import annotations
 import os
 from typing import Dict
 
-from ..map_format import MapData, MapFormatError, load_map
 from ..model.backend import load_for_backend
 from ..model.device import resolve_device
 from ..model.export import ModelLoadError
-from ..node_params import fallback_spec, startup_overrides
 from ..predictor import Predictor
+from ..scene.map_format import MapData, MapFormatError, load_map
+from .node_params import fallback_spec, startup_overrides
 
 
 class StartupError(RuntimeError):

@@ -1,5 +1,5 @@
 """Input-triggered cycles of ``TgnNode`` (``cycle_trigger: objects``; the rule:
-``tgn_ros.cycle_trigger``).
+``tgn_ros.ros.cycle_trigger``).
 
 ``TriggeredCycles`` is a mixin of ``tgn_ros.ros.prediction_node.TgnNode``; it uses the
 attributes ``TgnNode._setup`` creates (``params``, ``period``, ``timer``, ``_cycle_group``,
@@ -23,8 +23,8 @@ from __future__ import annotations
 import threading
 from typing import Optional
 
-from ..cycle_report import CycleResult
-from ..cycle_trigger import ObjectsTrigger
+from .cycle_report import CycleResult
+from .cycle_trigger import ObjectsTrigger
 
 
 class TriggeredCycles:

@@ -2,7 +2,7 @@
 
 * ``networks``    named, seeded road networks built with SUMO's netgenerate/netconvert
 * ``demand``      seeded randomTrips demand at several densities, two+ vehicle classes
-* ``convert_map`` SUMO ``.net.xml`` -> ``tgn_ros.map_format.MapData``
+* ``convert_map`` SUMO ``.net.xml`` -> ``tgn_ros.scene.map_format.MapData``
 * ``scenario``    the scenario spec, the in-memory recording, seeded occlusion and ego
 * ``record``      run a scenario with libsumo at 10 Hz and write an MCAP bag
 * ``recording_bag`` a recording -> MCAP bag, map file and info side file

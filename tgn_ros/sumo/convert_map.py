@@ -1,4 +1,4 @@
-"""SUMO ``.net.xml`` -> ``tgn_ros.map_format.MapData`` (format v1).
+"""SUMO ``.net.xml`` -> ``tgn_ros.scene.map_format.MapData`` (format v1).
 
 Coordinates are SUMO's net coordinates (metres, x east, y north); ``ConvertedMap.net_offset`` is
 the net's ``netOffset`` (net = original + offset) so the frame can be traced back.  ``frame_id`` is
@@ -45,7 +45,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
+from ..scene.map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
 from ..types import ElementKind
 
 _LEFT_DIRS = ("l", "L", "t")

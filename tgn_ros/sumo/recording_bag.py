@@ -24,7 +24,7 @@ from msg_adapters.objects import encode_marker_objects
 from msg_adapters.scenario import TOPIC_INFO, TOPIC_LIGHTS, TOPIC_OBJECTS, TOPIC_TRUE_LIGHTS, encode_scenario_info
 from msg_adapters.stamps import seconds_to_ns
 
-from ..map_format import save_map
+from ..scene.map_format import save_map
 from .convert_map import ConvertedMap
 from .networks import NetworkSpec
 from .scenario import Recording

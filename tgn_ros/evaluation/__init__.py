@@ -1,0 +1,12 @@
+"""Evaluation (offline): one library computes every metric of every job.
+
+* ``batch_metrics``: ``Accumulator`` over dataset batches (``tgn evaluate``, ``tgn calibrate``);
+* ``samples``, ``subsets``, ``kinematic``: per-sample errors of models and kinematic baselines on
+  recordings, by subset (``tgn real-eval``);
+* ``replay_metrics``, ``ground_truth``: metrics of a replay's published predictions against the
+  recorded futures (``tgn replay --metrics``, ``tgn demo``);
+* ``runner``: a recording through the node's ``Predictor``, cycle by cycle.
+
+May import everything below it that runs in the node and ``msg_adapters``; never ROS nodes, jobs
+or benchmarks.
+"""

@@ -1,0 +1,9 @@
+"""Interaction labels of actor -> actor edges: the autolabelers and the published decision.
+
+* ``autolabel`` (v1, paper 3.2), ``autolabel_v2``, ``autolabel_geometry``: labels from future paths,
+  for training data and metrics;
+* ``interaction_decision``: edge probabilities -> one IGNORING / GOING / YIELDING label per edge
+  (runs in the node); ``path_interactions``: its ``predicted_paths`` rule.
+
+May import the base modules only.
+"""

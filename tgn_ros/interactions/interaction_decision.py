@@ -1,0 +1,242 @@
+"""Interaction decisions: edge probabilities -> one IGNORING / GOING / YIELDING label per edge.
+
+Without a rule (models whose metadata has no ``"interaction_decision"``) every edge takes the
+argmax of its own probabilities (``argmax_labels``).  A calibrated rule (``InteractionDecision``,
+stored in an exported model's ``meta.json`` by ``tgn calibrate``, which picks it on the
+validation split) is one of two:
+
+``"predicted_paths"``: the labels the interaction autolabeler v2 gives the model's predicted
+paths (``tgn_ros.interactions.path_interactions``): what the published paths imply.  ``decide`` needs the
+paths (``PathInputs``) for it.
+
+``"pair_margin"``: decides once per unordered actor pair {i, j} from the interaction head's
+probabilities on both directed edges, so the two labels are each other's converse by
+construction (i GOING j <=> j YIELDING i; IGNORING both ways otherwise):
+
+* ``lp = log(p)`` per edge (probabilities clipped to [1e-12, 1]); with the reverse edge r = (j, i)
+  present, the pair scores are the means over the two edges
+
+      s_go  = (lp_ij[GOING]    + lp_ji[YIELDING]) / 2     i goes, j yields
+      s_yld = (lp_ij[YIELDING] + lp_ji[GOING])    / 2     j goes, i yields
+      s_ign = (lp_ij[IGNORING] + lp_ji[IGNORING]) / 2
+
+  (a pair with one directed edge uses that edge's ``lp`` alone);
+* ``margin = logaddexp(s_go, s_yld) - s_ign``; the pair interacts when ``margin > threshold``,
+  and then the direction with the larger score wins (ties: the endpoint listed first in sorted
+  order goes);
+* edges with a traffic-element endpoint (the autolabeler never labels them, so the head's
+  output there is untrained) are IGNORING.
+
+Why one threshold: a weighted cross-entropy with class weights w scales the model's odds by w,
+so the prior-corrected pair margin is ``margin - log(sqrt(w_GO w_YLD) / w_IGN)``; the direction
+is unchanged by any per-class offset shared by the two edges.  The correction is therefore a
+single shift of the threshold (``prior_threshold``), and ``tgn calibrate`` instead fits the
+threshold that maximises the GOING / YIELDING macro F1 on the validation split
+(``fit_threshold``), reporting the argmax and prior-corrected figures beside it.
+
+Shapes: E directed edges; ``src`` / ``dst`` (E,) node keys (ints or str ids), ``probs`` (E, 3),
+``actor_edge`` (E,) bool.  No ROS or torch imports (the node's ``Predictions`` use this).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ..types import Interaction
+from .path_interactions import PathInputs, path_interactions
+
+META_KEY = "interaction_decision"
+PAIR_RULE = "pair_margin"
+PATHS_RULE = "predicted_paths"
+RULES = (PAIR_RULE, PATHS_RULE)
+RULE_VERSION = 1
+_IGN, _GO, _YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)
+_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class InteractionDecision:
+    """A calibrated rule (module docstring): ``rule`` (``RULES``), ``threshold`` on the pair
+    margin (``pair_margin`` only), and a free JSON dict ``fitted`` saying how it was chosen
+    (split, data, F1 of the candidates)."""
+
+    threshold: float = 0.0
+    fitted: Dict[str, Any] = field(default_factory=dict)
+    rule: str = PAIR_RULE
+
+    def __post_init__(self):
+        if self.rule not in RULES:
+            raise ValueError(f"interaction_decision: rule must be one of {RULES}, got {self.rule!r}")
+        if not isinstance(self.threshold, (int, float)) or isinstance(self.threshold, bool) \
+                or not math.isfinite(float(self.threshold)):
+            raise ValueError(f"interaction_decision: threshold must be a finite number, got {self.threshold!r}")
+        if not isinstance(self.fitted, dict):
+            raise ValueError("interaction_decision: 'fitted' must be a JSON object")
+
+    @property
+    def needs_paths(self) -> bool:
+        """``decide`` needs the predicted paths (``PathInputs``)."""
+        return self.rule == PATHS_RULE
+
+    def describe(self) -> str:
+        """One line for reports: the rule and its parameter."""
+        if self.rule == PATHS_RULE:
+            return "calibrated (autolabeler v2 on the predicted paths)"
+        return f"calibrated (threshold {self.threshold:.3f})"
+
+    def to_meta(self) -> Dict[str, Any]:
+        d: Dict[str, Any] = {"rule": self.rule, "version": RULE_VERSION}
+        if self.rule == PAIR_RULE:
+            d["threshold"] = float(self.threshold)
+        d["fitted"] = dict(self.fitted)
+        return d
+
+    @classmethod
+    def from_meta(cls, meta: Optional[Mapping[str, Any]]) -> Optional["InteractionDecision"]:
+        """The rule in a model's ``meta.json`` dict, None when it has none; ValueError when malformed."""
+        if not meta or META_KEY not in meta or meta[META_KEY] is None:
+            return None
+        d = meta[META_KEY]
+        if not isinstance(d, Mapping):
+            raise ValueError(f"{META_KEY} must be a JSON object, got {type(d).__name__}")
+        if d.get("rule") not in RULES or d.get("version") != RULE_VERSION:
+            raise ValueError(f"{META_KEY}: unsupported rule {d.get('rule')!r} version {d.get('version')!r} "
+                             f"(this code reads {', '.join(map(repr, RULES))} version {RULE_VERSION})")
+        if d["rule"] == PAIR_RULE and "threshold" not in d:
+            raise ValueError(f"{META_KEY}: no 'threshold'")
+        return cls(threshold=d.get("threshold", 0.0), fitted=dict(d.get("fitted") or {}), rule=d["rule"])
+
+
+def argmax_labels(probs: np.ndarray) -> np.ndarray:
+    """(E,) int64 argmax per edge of ``probs`` (E, 3)."""
+    probs = np.asarray(probs)
+    return np.argmax(probs, axis=1).astype(np.int64) if len(probs) else np.zeros((0,), np.int64)
+
+
+def prior_threshold(class_weights: Sequence[float]) -> float:
+    """Threshold equivalent to undoing a weighted cross-entropy's class weights (module docstring)."""
+    w = np.asarray(class_weights, np.float64)
+    if w.shape != (3,) or not np.all(np.isfinite(w)) or not np.all(w > 0):
+        raise ValueError(f"class weights must be 3 finite positive numbers, got {class_weights!r}")
+    return float(0.5 * (math.log(w[_GO]) + math.log(w[_YLD])) - math.log(w[_IGN]))
+
+
+def pair_margins(src: Sequence, dst: Sequence, probs: np.ndarray,
+                 actor_edge: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """Per directed edge: the pair margin (E,) float64 and the label it gets when the pair
+    interacts (E,) int64 (GOING or YIELDING; converse on the reverse edge).
+
+    Self-edges, non-actor edges and edges with non-finite probabilities get margin -inf.
+    """
+    probs = np.asarray(probs, np.float64).reshape(-1, 3)
+    e_n = probs.shape[0]
+    margin = np.full((e_n,), -np.inf)
+    direction = np.full((e_n,), _GO, np.int64)
+    if e_n == 0:
+        return margin, direction
+    if len(src) != e_n or len(dst) != e_n:
+        raise ValueError(f"pair_margins: {len(src)} sources and {len(dst)} destinations for {e_n} edges")
+    _, codes = np.unique(np.concatenate([np.asarray(src), np.asarray(dst)]), return_inverse=True)
+    codes = codes.reshape(-1).astype(np.int64)
+    s, d = codes[:e_n], codes[e_n:]
+    n = int(codes.max()) + 1
+    finite = np.all(np.isfinite(probs), axis=1)
+    usable = (s != d) & finite
+    if actor_edge is not None:
+        usable &= np.asarray(actor_edge, bool).reshape(e_n)
+    lp = np.log(np.clip(np.where(finite[:, None], probs, 1.0), _EPS, 1.0))
+    # reverse edge of each edge (the first usable one with the swapped key), -1 when absent
+    key = np.where(usable, s * n + d, -1)
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    want = d * n + s
+    pos = np.clip(np.searchsorted(sk, want), 0, e_n - 1)
+    rev = np.where(usable & (sk[pos] == want), order[pos], -1)
+    has_rev = rev >= 0
+    r = np.where(has_rev, rev, np.arange(e_n))
+    half = np.where(has_rev, 0.5, 1.0)
+    # scores of "this edge's source goes" / "... yields" / ignoring (single edge: its own lp)
+    s_go = half * (lp[:, _GO] + np.where(has_rev, lp[r, _YLD], 0.0))
+    s_yld = half * (lp[:, _YLD] + np.where(has_rev, lp[r, _GO], 0.0))
+    s_ign = half * (lp[:, _IGN] + np.where(has_rev, lp[r, _IGN], 0.0))
+    m = np.logaddexp(s_go, s_yld) - s_ign
+    margin = np.where(usable, m, -np.inf)
+    # direction decided in the canonical orientation (lower code = source) so ties stay consistent
+    canonical = s < d
+    go_canon = np.where(canonical, s_go >= s_yld, s_yld >= s_go)  # the lower-code endpoint goes
+    source_goes = np.where(canonical, go_canon, ~go_canon)
+    direction = np.where(source_goes, _GO, _YLD).astype(np.int64)
+    return margin, direction
+
+
+def decide(src: Sequence, dst: Sequence, probs: np.ndarray, decision: Optional[InteractionDecision],
+           actor_edge: Optional[np.ndarray] = None, paths: Optional[PathInputs] = None) -> np.ndarray:
+    """(E,) int64 ``Interaction`` per edge: argmax without a rule, else the rule's labels
+    (``paths``: required by ``predicted_paths``, whose endpoints they give)."""
+    if decision is None:
+        return argmax_labels(probs)
+    if decision.needs_paths:
+        if paths is None:
+            raise ValueError("interaction rule 'predicted_paths' needs the predicted paths")
+        labels = path_interactions(paths)
+        if actor_edge is not None:
+            labels = np.where(np.asarray(actor_edge, bool).reshape(-1), labels, _IGN)
+        return labels.astype(np.int64)
+    margin, direction = pair_margins(src, dst, probs, actor_edge)
+    return np.where(margin > float(decision.threshold), direction, _IGN).astype(np.int64)
+
+
+def labels_at(margin: np.ndarray, direction: np.ndarray, threshold: float) -> np.ndarray:
+    """(E,) labels of precomputed ``pair_margins`` at ``threshold``."""
+    return np.where(np.asarray(margin) > float(threshold), np.asarray(direction), _IGN).astype(np.int64)
+
+
+def fit_threshold(margin: np.ndarray, direction: np.ndarray, labels: np.ndarray,
+                  missed: Optional[np.ndarray] = None) -> Tuple[float, float]:
+    """The threshold maximising the GOING / YIELDING macro F1 of ``labels_at`` -> (threshold, F1).
+
+    ``margin`` / ``direction`` (E,) from ``pair_margins`` and ``labels`` (E,) autolabels (>= 0) of
+    the labelled edges; ``missed`` (3,) labelled edges outside the model's graph (always predicted
+    IGNORING: they count as false negatives).  Exact sweep over every distinct margin; the
+    threshold returned lies half-way between the last margin kept and the next lower one.
+    ValueError without a GOING or YIELDING label.
+    """
+    margin = np.asarray(margin, np.float64).reshape(-1)
+    direction = np.asarray(direction, np.int64).reshape(-1)
+    labels = np.asarray(labels, np.int64).reshape(-1)
+    if not (margin.shape == direction.shape == labels.shape):
+        raise ValueError("fit_threshold: margin, direction and labels must have the same length")
+    extra = np.zeros(3, np.int64) if missed is None else np.asarray(missed, np.int64).reshape(3)
+    pos_go = int(np.sum(labels == _GO) + extra[_GO])
+    pos_yld = int(np.sum(labels == _YLD) + extra[_YLD])
+    if pos_go + pos_yld == 0:
+        raise ValueError("fit_threshold: no GOING / YIELDING labels to fit on")
+    keep = np.isfinite(margin)
+    m, dr, y = margin[keep], direction[keep], labels[keep]
+    order = np.argsort(-m, kind="stable")
+    m, dr, y = m[order], dr[order], y[order]
+    # counts with the first k edges (largest margins) predicted as their direction, k = 0..K
+    tp_go = np.concatenate([[0], np.cumsum((dr == _GO) & (y == _GO))])
+    tp_yld = np.concatenate([[0], np.cumsum((dr == _YLD) & (y == _YLD))])
+    pp_go = np.concatenate([[0], np.cumsum(dr == _GO)])
+    pp_yld = np.concatenate([[0], np.cumsum(dr == _YLD)])
+    f_go = np.where(pp_go + pos_go > 0, 2.0 * tp_go / np.maximum(pp_go + pos_go, 1), 0.0)
+    f_yld = np.where(pp_yld + pos_yld > 0, 2.0 * tp_yld / np.maximum(pp_yld + pos_yld, 1), 0.0)
+    macro = 0.5 * (f_go + f_yld)
+    # only cut between distinct margins: k valid where k == K or m[k-1] > m[k]
+    valid = np.ones(len(m) + 1, bool)
+    if len(m):
+        valid[1:-1] = m[:-1] > m[1:]
+    k = int(np.flatnonzero(valid)[np.argmax(macro[valid])])
+    if len(m) == 0:
+        thr = 0.0
+    elif k == 0:
+        thr = float(m[0]) + 1.0
+    elif k == len(m):
+        thr = float(m[-1]) - 1.0
+    else:
+        thr = 0.5 * (float(m[k - 1]) + float(m[k]))
+    return thr, float(macro[k])

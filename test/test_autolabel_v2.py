@@ -135,7 +135,6 @@ def test_unusable_actors_and_empty_edges():
 def test_build_dataset_labels_option_and_label_report(ci_bag, tmp_path, monkeypatch):
     """--labels v2 is stored in the manifest params (a v1 build of the folder rebuilds it); v2 labels
     take -1 for unlabelled pairs; the v1 / v2 report lists both label sets on the same samples."""
-    pytest.importorskip("msg_adapters.scenario")
     import json
 
     from tgn_ros.config import PipelineConfig, RasterSpec

@@ -11,9 +11,9 @@ from tgn_ros.training.dataset_shards import pack_sample, unpack_sample
 from tgn_ros.geometry import node_to_map_points
 from tgn_ros.scene.graph_batch import collate
 from tgn_ros.jobs.build_dataset import build
+from msg_adapters.scenario import read_scenario
 from tgn_ros.types import Interaction, NodeType
 
-msg_adapters_scenario = pytest.importorskip("msg_adapters.scenario")
 
 CONFIG = PipelineConfig(raster=RasterSpec(resolution=1.0))
 
@@ -27,7 +27,7 @@ def dataset(ci_bag, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def record(ci_bag):
-    return msg_adapters_scenario.read_scenario(str(ci_bag))
+    return read_scenario(str(ci_bag))
 
 
 def test_manifest_and_resume(dataset, ci_bag):

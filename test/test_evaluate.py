@@ -10,8 +10,6 @@ from tgn_ros.jobs import evaluate
 from tgn_ros.jobs.build_dataset import build
 from tgn_ros.jobs.train import TrainConfig, train
 
-pytest.importorskip("msg_adapters.scenario")
-
 
 @pytest.fixture(scope="module")
 def trained(ci_bag, tmp_path_factory):

@@ -1,6 +1,5 @@
 """TorchScript export / load round trip, named load errors, checkpoints, the ``tgn export`` job."""
 import json
-import os
 import zipfile
 
 import pytest
@@ -12,7 +11,6 @@ from tgn_ros.model.config import pipeline_for, preset
 from tgn_ros.model.export import (ModelLoadError, build_meta, export_model, load_checkpoint, load_model,
                                   model_from_checkpoint, quiet_torchscript, save_checkpoint)
 from tgn_ros.model.registry import build_model
-from tgn_ros.paths import DEFAULT_MODEL, package_data_path
 from tgn_ros.types import NodeType
 
 torch.set_num_threads(1)
@@ -251,13 +249,10 @@ def test_export_job_from_checkpoint_and_errors(tmp_path, capsys):
     assert not (tmp_path / "x.pt").exists()
 
 
-def test_shipped_model_weights_fit_this_code(tmp_path):
+def test_shipped_model_weights_fit_this_code(shipped_model, tmp_path):
     """The shipped model's weights load strictly into ``build_model`` of its config, and that
     model (eager, and scripted again by this code) gives the shipped module's outputs."""
-    path = package_data_path(DEFAULT_MODEL)
-    if not os.path.isfile(path):
-        pytest.skip("tgn_ros/data/model.pt (the trained shipped model) does not exist yet")
-    shipped = load_model(path)
+    shipped = load_model(shipped_model)
     model = build_model(shipped.model_config).eval()
     derived = set(dict(model.named_buffers())) - set(model.state_dict())  # non-persistent: from the config
     state = {k: v for k, v in shipped.module.state_dict().items() if k not in derived}

@@ -146,7 +146,6 @@ def _log(path):
 
 
 def test_train_with_teacher_forcing_and_detach(tiny_dataset, tmp_path):
-    pytest.importorskip("msg_adapters.scenario")
     plain = train(tiny_train_config(tiny_dataset, tmp_path / "plain"), progress=False)
     forced = train(tiny_train_config(tiny_dataset, tmp_path / "tf", teacher_forcing=1.0, teacher_forcing_schedule="constant",
                         detach_edge_probs=True), progress=False)

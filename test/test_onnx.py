@@ -15,7 +15,6 @@ from tgn_ros.model.export import ModelLoadError, export_model, load_model
 from tgn_ros.model.onnx_export import META_KEY, example_inputs, export_onnx
 from tgn_ros.model.onnx_runtime import load_onnx_model, onnx_model_path
 from tgn_ros.model.registry import build_model
-from tgn_ros.paths import DEFAULT_MODEL, package_data_path
 
 torch.set_num_threads(1)
 pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
@@ -172,7 +171,7 @@ def test_export_job_random_init_onnx_and_errors(tmp_path, capsys):
     assert not (tmp_path / "x.onnx").exists()
 
 
-def test_shipped_onnx_file_is_the_shipped_model(tmp_path):
+def test_shipped_onnx_file_is_the_shipped_model(shipped_model, tmp_path):
     """The shipped ONNX file (``tgn_ros/data/model.onnx``, what the node runs by default) is a
     conversion of the shipped TorchScript model as it is now (so ``auto`` picks it), and on
     graphs the pipeline builds (the node tests' scene; 64 vehicles on a grid map) and on a single
@@ -187,9 +186,7 @@ def test_shipped_onnx_file_is_the_shipped_model(tmp_path):
 
     from node_helpers import scene_observations
 
-    path = package_data_path(DEFAULT_MODEL)
-    if not os.path.isfile(path):
-        pytest.skip("tgn_ros/data/model.pt (the trained shipped model) does not exist yet")
+    path = shipped_model
     from tgn_ros.model.backend import load_for_backend, same_model
 
     ts, ox = load_model(path), load_onnx_model(onnx_model_path(path))

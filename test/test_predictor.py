@@ -1,12 +1,11 @@
 """Predictor: padding the graph to a node bucket leaves the real nodes' outputs unchanged."""
 import dataclasses
-import os
 
 import numpy as np
 import pytest
 import torch
 
-from node_helpers import T0, TRAINED_MODEL, make_map, make_model, scene_observations
+from node_helpers import T0, make_map, make_model, scene_observations
 from tgn_ros.tracking.input_checks import InputBounds
 from tgn_ros.scene.map_format import load_map
 from tgn_ros.model.export import load_model
@@ -17,9 +16,7 @@ from tgn_ros.predictor import Predictor, run_model
 def predictor_and_batch(request, tmp_path_factory):
     d = tmp_path_factory.mktemp("pred")
     if request.param == "shipped":
-        if not os.path.isfile(TRAINED_MODEL):
-            pytest.skip("no shipped model")
-        path = TRAINED_MODEL
+        path = request.getfixturevalue("shipped_model")
     else:
         path = make_model(d)
     p = Predictor(load_model(path), load_map(make_map(d)), torch_threads=1, node_bucket=1, edge_bucket=1)

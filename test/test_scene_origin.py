@@ -5,12 +5,11 @@ predictions through the ``Predictor``; with absolute float32 node poses (0.5 m r
 they differed by up to 0.25 m.
 """
 import dataclasses
-import os
 
 import numpy as np
 import pytest
 
-from node_helpers import T0, TRAINED_MODEL, make_model, scene_observations
+from node_helpers import T0, make_model, scene_observations
 from tgn_ros.scene.builtin_scene import builtin_map
 from tgn_ros.geometry import LOCAL_RANGE, local_origin, local_points, scene_origins
 from tgn_ros.scene.map_format import ControlRegion, MapData
@@ -47,9 +46,7 @@ def _predict(model_path: str, shift: np.ndarray, stamp: float):
 @pytest.fixture(scope="module", params=["random", "shipped"])
 def model_path(request, tmp_path_factory):
     if request.param == "shipped":
-        if not os.path.isfile(TRAINED_MODEL):
-            pytest.skip("no shipped model")
-        return TRAINED_MODEL
+        return request.getfixturevalue("shipped_model")
     return make_model(tmp_path_factory.mktemp("origin"))
 
 

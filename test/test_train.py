@@ -12,8 +12,6 @@ from tgn_ros.jobs.train import train
 
 from train_helpers import tiny_train_config, tiny_train_dataset
 from tgn_ros.model.export import load_checkpoint
-
-pytest.importorskip("msg_adapters.scenario")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

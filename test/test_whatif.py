@@ -11,8 +11,6 @@ from tgn_ros.whatif import counterfactual as cf
 from tgn_ros.whatif.counterfactual_specs import parse_force, parse_light
 from tgn_ros.types import Interaction, LightState, NodeType
 
-pytest.importorskip("msg_adapters.scenario")
-
 AT = 12.0  # s from the bag start: 3 actors and 4 traffic lights in the ci scene
 
 

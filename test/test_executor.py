@@ -76,11 +76,15 @@ def test_gated_executor_waits_quietly_and_delivers():
     assert cpu < 0.3 * WINDOW_S, f"executor busy while a message waited: {cpu:.3f} s CPU in {WINDOW_S} s"
 
 
-def test_stock_executor_spins_in_the_same_scene():
-    """The same scene busy-waits with rclpy's ``MultiThreadedExecutor`` (pinned rclpy / Fast DDS),
-    so the test above can fail. If this fails after an upgrade, the stock executor may be fine."""
+def test_gated_executor_is_never_busier_than_the_stock_one():
+    """The same scene with rclpy's ``MultiThreadedExecutor``: whether or not the installed rclpy
+    busy-waits there, the gated executor uses no more CPU than it (and delivers the same)."""
     from rclpy.executors import MultiThreadedExecutor
 
-    cpu, got = _cpu_while_queued(MultiThreadedExecutor, 32)
-    assert len(got) == 1
-    assert cpu > 0.5 * WINDOW_S, f"stock executor used {cpu:.3f} s CPU in {WINDOW_S} s"
+    from tgn_ros.ros.executor import GatedEventsExecutor
+
+    stock_cpu, stock_got = _cpu_while_queued(MultiThreadedExecutor, 32)
+    gated_cpu, gated_got = _cpu_while_queued(GatedEventsExecutor, 33)
+    assert len(stock_got) == len(gated_got) == 1
+    assert gated_cpu <= stock_cpu + 0.1 * WINDOW_S, (
+        f"gated executor {gated_cpu:.3f} s CPU, stock {stock_cpu:.3f} s in {WINDOW_S} s")

@@ -16,6 +16,7 @@ from rclpy.executors import ExternalShutdownException
 from .allocator import freeze_startup_objects, keep_freed_memory
 from .executor import GatedEventsExecutor
 from .prediction_node import NODE_NAME, TgnNode
+from .rclpy_compat import version_note
 from .startup import StartupError
 
 
@@ -30,6 +31,9 @@ def main(args=None) -> int:
         return 1
     node = None
     rc = 0
+    note = version_note()
+    if note:
+        rclpy.logging.get_logger(NODE_NAME).warning(note)
     try:
         node = TgnNode()
         freeze_startup_objects()

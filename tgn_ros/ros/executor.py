@@ -14,7 +14,8 @@ and tracks expired on an idle two-core machine (``tgn bench-input-limit``,
 
 ``GatedEventsExecutor`` leaves a subscription's events out of the wait set for as long as the
 subscription itself is left out for a queued handler. Events wait at most until that callback
-starts; everything else is rclpy's executor unchanged.
+starts; everything else is rclpy's executor unchanged. Whether a handler is queued is an rclpy
+internal (``tgn_ros.ros.rclpy_compat.handler_queued``; without it the events are not gated).
 """
 from __future__ import annotations
 
@@ -22,6 +23,8 @@ from typing import Dict, Optional
 
 from rclpy.event_handler import EventHandler
 from rclpy.executors import MultiThreadedExecutor
+
+from .rclpy_compat import handler_queued
 
 
 class GatedEventsExecutor(MultiThreadedExecutor):
@@ -35,7 +38,7 @@ class GatedEventsExecutor(MultiThreadedExecutor):
     def can_execute(self, entity) -> bool:
         if isinstance(entity, EventHandler):
             owner = self._owner_of(entity)
-            if owner is not None and owner._executor_event:
+            if owner is not None and handler_queued(owner):
                 return False
         return super().can_execute(entity)
 

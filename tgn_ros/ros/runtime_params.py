@@ -74,15 +74,16 @@ class RuntimeParameters:
         """``cycle_budget`` (``tgn_ros.ros.cycle_report.next_actor_cap``): the actor cap of the next
         cycles after one of ``total`` s with ``actors`` actors.  Returns the diagnostics line while
         the cap is below ``max_actors``."""
-        budget = self.cycle_budget
-        if budget <= 0:
-            return None
-        limit = int(self.params["max_actors"])
-        new = next_actor_cap(self._actor_cap, limit, budget, total, actors)
-        if new != self._actor_cap:
-            with self._lock:
+        with self._lock:  # a parameter change (input thread) may replace all three meanwhile
+            budget = self.cycle_budget
+            if budget <= 0:
+                return None
+            limit = int(self.params["max_actors"])
+            new = next_actor_cap(self._actor_cap, limit, budget, total, actors)
+            if new != self._actor_cap:
                 self._counts["actor_cap_changes"] += 1
                 self._actor_cap = new
                 self.config = graph_config(self.config, self.params, new)
                 self.predictor.configure(self.config)
-        return None if self._actor_cap is None else actor_cap_warning(self._actor_cap, limit, budget)
+            cap = self._actor_cap
+        return None if cap is None else actor_cap_warning(cap, limit, budget)

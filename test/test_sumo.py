@@ -152,6 +152,45 @@ def test_tiny_map_roundtrip(tiny, tmp_path):
     assert m.light_ids() == sorted(tiny.lights)
 
 
+def test_tiny_lane_graph_from_the_connections(tiny):
+    lanes = {l.id: l for l in tiny.map.lanes}
+    assert tiny.map.lane_graph == "source" and tiny.map.driving_side == "right"
+    w0, w1 = lanes["W_TL_0"], lanes["W_TL_1"]
+    # eastbound into TL: every successor is one of TL's internal lanes, and those lead on to roads
+    assert w0.successors and all(s.startswith(":TL_") for s in w0.successors)
+    for s in w0.successors:
+        assert "W_TL_0" in lanes[s].predecessors
+        ends = [n for n in lanes[s].successors if not n.startswith(":")] or \
+               [n for m in lanes[s].successors for n in lanes[m].successors]
+        assert ends and all(not n.startswith(":") for n in ends)
+    assert lanes["TL_ST_0"].predecessors and all(p.startswith(":TL_") for p in lanes["TL_ST_0"].predecessors)
+    # the two eastbound lanes are each other's neighbours (lane 1 is left of lane 0), lane change allowed
+    assert (w0.left.lane, w0.left.lane_change, w0.right) == ("W_TL_1", True, None)
+    assert (w1.right.lane, w1.right.lane_change, w1.left) == ("W_TL_0", True, None)
+    assert all(l.left is None and l.right is None for l in lanes.values() if l.id.startswith(":"))
+    assert w0.speed_limit == pytest.approx(13.89, abs=0.01)
+
+
+def test_lefthand_net_with_crossings(tmp_path):
+    out = netconvert_plain(str(DATA / "sumo_tiny.nod.xml"), str(DATA / "sumo_tiny.edg.xml"),
+                           str(tmp_path / "lh.net.xml"),
+                           extra=("--lefthand", "true", "--sidewalks.guess", "true", "--crossings.guess", "true"))
+    m = convert_net(out, "lh").map
+    lanes = {l.id: l for l in m.lanes}
+    assert m.driving_side == "left"
+    # westbound E_PR: lane 0 is the sidewalk on the left kerb, lanes 1 / 2 the road, 2 right of 1
+    assert not lanes["E_PR_0"].allows_vehicles and lanes["E_PR_1"].allows_vehicles
+    assert lanes["E_PR_1"].left is None  # the sidewalk is no neighbour of a road lane
+    assert lanes["E_PR_1"].right.lane == "E_PR_2" and lanes["E_PR_2"].left.lane == "E_PR_1"
+    assert lanes["E_PR_2"].centerline[0, 1] > lanes["E_PR_1"].centerline[0, 1]  # right of westbound = north
+    assert m.crosswalks and m.walkways
+    for c in m.crosswalks:
+        assert c.id in lanes and not lanes[c.id].allows_vehicles and len(c.polygon) >= 4
+    # the driving side inferred from the lanes alone agrees with the net's flag
+    from tgn_ros.scene.map_format import infer_driving_side
+    assert infer_driving_side(m.lanes) == "left"
+
+
 def test_offset_polyline_hand_computed():
     pts = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])  # east then north (a left corner)
     left = offset_polyline(pts, 1.0)

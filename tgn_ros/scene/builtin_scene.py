@@ -22,7 +22,9 @@ direction on every road)::
   turn region (the lane's area) for every left and right turn, road centre lines are lane
   markers (``left_is_marker``), the main road's outer edges are painted (``right_is_marker``),
   the side roads have kerbs only, and one footpath (``allows_vehicles`` False) north of the main
-  road between x = 10 and x = 50.
+  road between x = 10 and x = 50, and one crosswalk over J0's west arm (``CROSSWALK_X``).
+* Lane graph: successors where lanes meet end to start (road -> junction-internal -> road);
+  one lane per direction, so no neighbours; driving side right.
 
 ``grid_map(rows, cols, spacing)`` builds a grid of 4-way light-controlled junctions (4 lights
 each) for benchmarks (``tgn_ros.scene.grid_traffic`` drives vehicles on it); ``random_snapshot`` places
@@ -38,12 +40,14 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..types import ActorHistories, ElementKind, LightState, SceneSnapshot
-from .map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
+from .lane_graph import along_polyline
+from .map_format import ControlRegion, Crosswalk, Lane, MapData, TrafficElement, TurnRegion, infer_successors
 
 LANE_WIDTH = 3.5
 LIGHT_IDS = {"east": 1, "north": 2, "west": 3, "south": 4}
 STOP_SIGN_ID = 10
 YIELD_SIGN_ID = 11
+CROSSWALK_X = -11.0  # the crosswalk over J0's west arm, 3 m wide, centred on this x
 _DIR_NAMES = {0: "east", 1: "north", 2: "west", 3: "south"}  # heading = k * 90 deg
 
 
@@ -80,6 +84,12 @@ def _lane(lane_id: str, centre: np.ndarray, left_marker: bool, right_marker: boo
           turn: Optional[str] = None, vehicles: bool = True, width: float = LANE_WIDTH) -> Lane:
     return Lane(lane_id, centre, offset_polyline(centre, width / 2), offset_polyline(centre, -width / 2),
                 allows_vehicles=vehicles, left_is_marker=left_marker, right_is_marker=right_marker, turn=turn)
+
+
+def _crosswalk(cid: str, p0, p1, width: float = 3.0) -> Crosswalk:
+    centre = np.linspace(np.asarray(p0, float), np.asarray(p1, float), 2)
+    left, right = offset_polyline(centre, width / 2), offset_polyline(centre, -width / 2)
+    return Crosswalk(cid, centre, np.concatenate([left, right[::-1]], axis=0), None, "built-in map")
 
 
 # ---------------------------------------------------------------------------------- networks
@@ -157,7 +167,9 @@ def _network(name: str, junctions: Sequence[_Junction], roads: Sequence[Tuple], 
     for f_i, (p0, p1) in enumerate(footpaths):
         lanes.append(_lane(f"{name}_walk{f_i}", np.linspace(p0, p1, 2), False, False, vehicles=False, width=2.0))
     elements.sort(key=lambda e: e.id)
-    return MapData(name=name, frame_id="map", lanes=lanes, turn_regions=regions, elements=elements)
+    infer_successors(lanes, join_m=0.01)  # lanes meet end to start exactly where they are built to connect
+    return MapData(name=name, frame_id="map", lanes=lanes, turn_regions=regions, elements=elements,
+                   driving_side="right", lane_graph="source")
 
 
 def builtin_map() -> MapData:
@@ -173,7 +185,9 @@ def builtin_map() -> MapData:
         (0, (0.0, 100.0), True), ((0.0, -100.0), 0, True),
         (1, (60.0, 100.0), False), ((-60.0, -100.0), 2, False),
     ]
-    return _network("builtin", junctions, roads, footpaths=[((10.0, 5.5), (50.0, 5.5))])
+    m = _network("builtin", junctions, roads, footpaths=[((10.0, 5.5), (50.0, 5.5))])
+    m.crosswalks.append(_crosswalk("J0_west_crossing", (CROSSWALK_X, -LANE_WIDTH - 1.0), (CROSSWALK_X, LANE_WIDTH + 1.0)))
+    return m
 
 
 def grid_map(rows: int = 2, cols: int = 2, spacing: float = 120.0, arm: float = 60.0) -> MapData:
@@ -198,19 +212,6 @@ def grid_map(rows: int = 2, cols: int = 2, spacing: float = 120.0, arm: float = 
 
 
 # ---------------------------------------------------------------------------------- actors
-def along_polyline(polyline: np.ndarray, s: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Points (K, 2) and unit tangents (K, 2) at arc lengths ``s`` (clamped; extrapolated linearly
-    before the start and after the end)."""
-    p = np.asarray(polyline, float)
-    seg = np.diff(p, axis=0)
-    seg_len = np.hypot(seg[:, 0], seg[:, 1])
-    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
-    s = np.asarray(s, float)
-    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
-    tan = seg[i] / np.maximum(seg_len[i], 1e-12)[:, None]
-    return p[i] + tan * (s - cum[i])[:, None], tan
-
-
 def lane_history(lane: Lane, s_now: float, speed: float, dt: float = 0.5, history: int = 5):
     """Constant-speed history along a lane centreline ending at arc length ``s_now``.
 

@@ -1,4 +1,4 @@
-"""SUMO ``.net.xml`` -> ``tgn_ros.scene.map_format.MapData`` (format v1).
+"""SUMO ``.net.xml`` -> ``tgn_ros.scene.map_format.MapData`` (format v2).
 
 Coordinates are SUMO's net coordinates (metres, x east, y north); ``ConvertedMap.net_offset`` is
 the net's ``netOffset`` (net = original + offset) so the frame can be traced back.  ``frame_id`` is
@@ -11,11 +11,24 @@ Lanes (every lane of normal edges and every junction-internal lane; walking area
   driving direction (miter joins, limited at sharp corners);
 * ``allows_vehicles`` = the lane permits SUMO vClass ``passenger``;
 * ``right_is_marker`` / ``left_is_marker``: True iff the boundary is shared with another lane of
-  the same edge (SUMO lane index 0 is the rightmost lane).  The outermost boundaries are road
+  the same edge (SUMO lane index 0 is the rightmost lane, the leftmost in a ``lefthand`` net).  The outermost boundaries are road
   edges -- including the leftmost boundary that faces the opposite direction (a centre line is
   not a lane-change boundary).  Junction-internal lanes have no markers;
 * ``turn`` of internal lanes = direction of their connection: 'l'/'L'/'t' -> left, 'r'/'R' ->
   right, 's' (and anything else) -> straight; normal lanes have ``None``.
+
+Lane graph (``lane_graph`` "source"): successors = the net's connections (a lane -> the
+junction-internal lane the connection runs through, else its target lane; an internal lane -> the
+next internal piece or the target lane), predecessors the reverse; ``left`` / ``right`` = the
+neighbouring lane of the same edge (by index and driving side) that is of the same kind (vehicle
+or not: a sidewalk is no neighbour of a road lane), ``lane_change`` = the lane's
+``changeLeft`` / ``changeRight`` permissions (absent = every class) include ``passenger``;
+junction-internal lanes get no neighbours.  ``speed_limit`` = the lane speed, ``allows_bicycles`` =
+the lane permits ``bicycle``.  ``driving_side`` = ``left`` for a net with ``lefthand="true"``.
+Crossings (edges of function ``crossing``) stay lanes (no vehicles) and also give a crosswalk:
+centreline = the crossing's shape, polygon = the shape widened by its width, ``source`` names the
+tls and link index where a traffic light controls it (SUMO's pedestrian signals are no map
+element, so ``light_id`` stays null); walking areas give walkways (their shape).
 
 Turn regions: one polygon (left boundary + reversed right boundary) per internal lane whose turn is
 left or right.
@@ -40,12 +53,14 @@ from __future__ import annotations
 
 import json
 import os
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..scene.map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
+from ..scene.map_format import (ControlRegion, Crosswalk, Lane, MapData, Neighbour, TrafficElement, TurnRegion,
+                                Walkway)
 from ..types import ElementKind
 
 _LEFT_DIRS = ("l", "L", "t")
@@ -131,6 +146,32 @@ def parse_element_source(source: str) -> Dict:
     return doc
 
 
+def _net_attributes(net_path: str) -> Tuple[bool, Dict[str, Tuple[Optional[str], Optional[str]]]]:
+    """(lefthand, lane id -> (changeLeft, changeRight) where a lane sets them) read from the XML
+    (sumolib exposes neither)."""
+    lefthand = False
+    change: Dict[str, Tuple[Optional[str], Optional[str]]] = {}
+    for _, el in ET.iterparse(net_path, events=("start",)):
+        if el.tag == "net":
+            lefthand = el.attrib.get("lefthand", "false").lower() in ("true", "1")
+        elif el.tag == "lane" and ("changeLeft" in el.attrib or "changeRight" in el.attrib):
+            change[el.attrib["id"]] = (el.attrib.get("changeLeft"), el.attrib.get("changeRight"))
+    return lefthand, change
+
+
+def _may_change(classes: Optional[str]) -> bool:
+    """A ``changeLeft`` / ``changeRight`` value (None = attribute absent) lets passenger cars change."""
+    if classes is None:
+        return True
+    names = set(classes.split())
+    return bool(names & {"all", "passenger"})
+
+
+def _polygon_around(centre: np.ndarray, width: float) -> np.ndarray:
+    """(2P, 2) polygon of a polyline (P, 2) widened by ``width``."""
+    return np.concatenate([offset_polyline(centre, width / 2), offset_polyline(centre, -width / 2)[::-1]], axis=0)
+
+
 # ---------------------------------------------------------------------------- conversion
 def convert_net(net_path: str, name: Optional[str] = None) -> ConvertedMap:
     """Read a SUMO net (with internal lanes) and build the tgn map; see the module docstring."""
@@ -145,6 +186,7 @@ def convert_net(net_path: str, name: Optional[str] = None) -> ConvertedMap:
     if name is None:
         name = os.path.basename(net_path).split(".")[0]
     dropped: Dict[str, int] = {}
+    lefthand, lane_change = _net_attributes(net_path)
 
     def drop(why: str) -> None:
         dropped[why] = dropped.get(why, 0) + 1
@@ -165,10 +207,16 @@ def convert_net(net_path: str, name: Optional[str] = None) -> ConvertedMap:
 
     lanes: List[Lane] = []
     regions: List[TurnRegion] = []
+    crosswalks: List[Crosswalk] = []
+    walkways: List[Walkway] = []
     for edge in sorted(net.getEdges(withInternal=True), key=lambda e: e.getID()):
         func = edge.getFunction()
         if func == "walkingarea":
             drop("walkingarea_lanes")
+            for lane in edge.getLanes():
+                shape = dedupe_points(lane.getShape())
+                if len(shape) >= 3:
+                    walkways.append(Walkway(lane.getID(), shape))
             continue
         n_lanes = edge.getLaneNumber()
         internal = func == "internal"
@@ -181,14 +229,43 @@ def convert_net(net_path: str, name: Optional[str] = None) -> ConvertedMap:
             left, right = offset_polyline(pts, half), offset_polyline(pts, -half)
             idx = lane.getIndex()
             turn = _turn_of(internal_dir.get(lane.getID(), "s")) if internal else None
+            painted = (not internal) and func != "crossing"
+            outer, inner = painted and idx < n_lanes - 1, painted and idx > 0  # towards higher / lower index
             lanes.append(Lane(
                 id=lane.getID(), centerline=pts, left_boundary=left, right_boundary=right,
                 allows_vehicles=bool(lane.allows("passenger")),
-                left_is_marker=(not internal) and func != "crossing" and idx < n_lanes - 1,
-                right_is_marker=(not internal) and func != "crossing" and idx > 0,
-                turn=turn))
+                left_is_marker=inner if lefthand else outer,
+                right_is_marker=outer if lefthand else inner,
+                turn=turn, speed_limit=float(lane.getSpeed()) if lane.getSpeed() > 0 else None,
+                allows_bicycles=bool(lane.allows("bicycle"))))
+            if painted:
+                ch_left, ch_right = lane_change.get(lane.getID(), (None, None))
+                higher = edge.getLanes()[idx + 1].getID() if idx < n_lanes - 1 else None
+                lower = edge.getLanes()[idx - 1].getID() if idx > 0 else None
+                left_id, right_id = (lower, higher) if lefthand else (higher, lower)
+                lanes[-1].left = Neighbour(left_id, _may_change(ch_left)) if left_id else None
+                lanes[-1].right = Neighbour(right_id, _may_change(ch_right)) if right_id else None
             if turn in ("left", "right"):
                 regions.append(TurnRegion(turn, np.concatenate([left, right[::-1]], axis=0)))
+            if func == "crossing":
+                tls = sorted({(c.getTLSID(), int(c.getTLLinkIndex())) for c in lane.getOutgoing() if c.getTLSID()})
+                crosswalks.append(Crosswalk(lane.getID(), pts, _polygon_around(pts, lane.getWidth()), None,
+                                            json.dumps({"tls": tls[0][0], "link": tls[0][1]}) if tls else ""))
+
+    # the lane graph: connections, through their junction-internal lanes
+    kept = {l.id for l in lanes}
+    by_id = {l.id: l for l in lanes}
+    for lid in sorted(kept):
+        for c in net.getLane(lid).getOutgoing():
+            nxt = c.getViaLaneID() or c.getToLane().getID()
+            if nxt in kept and nxt != lid and nxt not in by_id[lid].successors:
+                by_id[lid].successors.append(nxt)
+                by_id[nxt].predecessors.append(lid)
+    for l in lanes:  # no neighbour that was dropped, or of another kind (a sidewalk beside a road lane)
+        for side in ("left", "right"):
+            n = getattr(l, side)
+            if n is not None and (n.lane not in kept or by_id[n.lane].allows_vehicles != l.allows_vehicles):
+                setattr(l, side, None)
 
     elements: List[TrafficElement] = []
     lights: Dict[int, LightLinks] = {}
@@ -250,5 +327,6 @@ def convert_net(net_path: str, name: Optional[str] = None) -> ConvertedMap:
 
     off = net.getLocationOffset()
     m = MapData(name=name, frame_id="map", lanes=lanes, turn_regions=regions, elements=elements,
-                source_path=net_path)
+                source_path=net_path, crosswalks=crosswalks, walkways=walkways,
+                driving_side="left" if lefthand else "right", lane_graph="source")
     return ConvertedMap(m, lights, (float(off[0]), float(off[1])), jtypes, dropped)

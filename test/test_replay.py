@@ -88,20 +88,108 @@ def test_output_bag_opens_in_rosbags_with_every_output_topic(replayed, ci_bag):
             assert pos.shape == (12, len(ids), 2) and np.isfinite(pos).all()
 
 
+def _true_tracks(msgs):
+    """Track id -> (stamps (K,) s, xy (K, 2), yaw (K,), size (K, 2)) of the bag's objects input,
+    read with rosbags (not the node's decoders)."""
+    raw = {}
+    for _, m in msgs["/tgn_node/input/objects"]:
+        for mk in m.markers:
+            q = mk.pose.orientation
+            yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+            raw.setdefault(str(mk.id), []).append((mk.header.stamp.sec + mk.header.stamp.nanosec * 1e-9,
+                                                   mk.pose.position.x, mk.pose.position.y, yaw, mk.scale.x, mk.scale.y))
+    out = {}
+    for tid, rows in raw.items():
+        a = np.array(sorted(rows))
+        out[tid] = a[:, 0], a[:, 1:3], a[:, 3], a[:, 4:6]
+    return out
+
+
+def _true_at(track, t):
+    """(2,) true position of ``track`` at ``t`` (linear between samples), or None outside its span."""
+    st, xy = track[0], track[1]
+    if not st[0] - 1e-6 <= t <= st[-1] + 1e-6:
+        return None
+    return np.array([np.interp(t, st, xy[:, 0]), np.interp(t, st, xy[:, 1])])
+
+
+def _metrics_by_hand(inputs, outputs):
+    """The figures ``tgn replay --metrics`` reports, computed here from the input bag and the
+    published outputs (both read with rosbags): per cycle, every published actor whose true
+    position exists at each of the 12 horizon steps (dt 0.5 s) is scored; ADE = mean of the
+    per-actor mean displacement, FDE = mean final displacement; constant velocity from the true
+    positions at t and t - 0.5 s (zero velocity where t - 0.5 s is not observed); the collision
+    inputs (positions, sizes, yaw, cycle index, scored) of both; hidden lights: published lights
+    marked ``inferred`` whose true state (latest ground-truth message at or before t) is known."""
+    from tgn_ros.metrics import collision_rate
+
+    tracks = _true_tracks(inputs)
+    rows = {"model": [], "cv": []}
+    coll = {"model": [], "cv": [], "size": [], "yaw": [], "scene": [], "scored": []}
+    for c, (t_ns, ids, pos) in enumerate(_trajectories(outputs["/tgn_node/output/trajectories"])):
+        t = t_ns * 1e-9
+        for i, tid in enumerate(ids):
+            tr = tracks[tid]
+            p0 = _true_at(tr, t)
+            p1 = _true_at(tr, t - 0.5)
+            p1 = p0 if p1 is None else p1
+            cv = p0 + np.arange(1, 13)[:, None] * (p0 - p1)
+            fut = [_true_at(tr, t + 0.5 * k) for k in range(1, 13)]
+            scored = all(f is not None for f in fut)
+            last = int(np.searchsorted(tr[0], t + 1e-9, side="right")) - 1
+            coll["model"].append(pos[:, i])
+            coll["cv"].append(cv)
+            coll["size"].append(tr[3][last])
+            coll["yaw"].append(tr[2][last])
+            coll["scene"].append(c)
+            coll["scored"].append(scored)
+            if scored:
+                err = {k: np.hypot(*(p - np.array(fut)).T) for k, p in (("model", pos[:, i]), ("cv", cv))}
+                for k, e in err.items():
+                    rows[k].append((e.mean(), e[-1]))
+    truth = [(t, {mk.id: mk.text for mk in m.markers}) for t, m in inputs["/ground_truth/traffic_lights"]]
+    hidden = []
+    for t, m in outputs["/tgn_node/output/traffic_lights"]:
+        known = [states for ts, states in truth if ts <= t]
+        for st in m.status:
+            values = {kv.key: kv.value for kv in st.values}
+            true_state = known[-1].get(int(st.name.split(":")[1])) if known else None
+            if values["inferred"] == "true" and true_state not in (None, "UNKNOWN"):
+                hidden.append(st.message == true_state)
+    out = {"samples": len(coll["scene"]), "scored": len(rows["model"]), "hidden": len(hidden),
+           "hidden_correct": sum(hidden)}
+    scored = np.array(coll["scored"])
+    for k in ("model", "cv"):
+        e = np.array(rows[k])
+        out[k] = {"ade": e[:, 0].mean(), "fde": e[:, 1].mean(),
+                  "collision_rate": collision_rate(np.array(coll[k]), np.array(coll["size"]), coll["scene"],
+                                                   yaw0=np.array(coll["yaw"]), valid=scored)}
+    return out
+
+
 def test_metrics_and_determinism(replayed, ci_bag, model, tmp_path):
     out = tmp_path / "out_metrics.mcap"
     mdir = tmp_path / "metrics"
     assert _replay([str(ci_bag), "--out", str(out), "--model", model, "--metrics", "--metrics-out", str(mdir)]) == 0
     m = json.loads((mdir / "metrics.json").read_text())
-    assert m["actors_with_full_future"] > 0
-    assert math.isfinite(m["ade"]) and math.isfinite(m["fde"]) and m["ade"] > 0 and m["fde"] >= 0
-    assert 0.0 <= m["collision_rate"] <= 1.0
-    assert m["interactions"]["count"] > 0 and 0.0 <= m["interactions"]["accuracy"] <= 1.0
-    assert m["hidden_lights"]["count"] >= 0
+    hand = _metrics_by_hand(_rosbags(ci_bag)[1], _rosbags(out)[1])
+    assert m["cycles"] == 40  # the 20 s ci bag at 2 Hz
+    assert m["actor_samples"] == hand["samples"] and m["actors_with_full_future"] == hand["scored"] > 0
+    # the same figures: stamps near 1e9 s hold 2.4e-7 s in float64, so the true positions here
+    # and in the metrics differ by up to speed x 2.4e-7 s (< 1e-5 m); the collision counts are equal
+    cv = m["constant_velocity"]  # the baseline on the same samples
+    for got, want in ((m, hand["model"]), (cv, hand["cv"])):
+        for key in ("ade", "fde"):
+            assert got[key] == pytest.approx(want[key], rel=0, abs=1e-5), key
+        assert got["collision_rate"] * hand["scored"] == pytest.approx(want["collision_rate"] * hand["scored"])
+    assert cv["ade"] > 0 and 0 < hand["cv"]["collision_rate"] < 1  # the ci scene has close traffic
+    inter = m["interactions"]
+    assert inter["count"] == sum(map(sum, inter["confusion"])) > 0
+    assert inter["accuracy"] == pytest.approx(sum(inter["confusion"][k][k] for k in range(3)) / inter["count"])
+    assert m["hidden_lights"]["count"] == hand["hidden"] > 0
+    assert m["hidden_lights"]["accuracy"] == pytest.approx(hand["hidden_correct"] / hand["hidden"])
     text = (mdir / "metrics.md").read_text()
     assert "| ADE @ 6 s (m), model / constant velocity |" in text
-    cv = m["constant_velocity"]  # the baseline on the same samples
-    assert math.isfinite(cv["ade"]) and cv["ade"] > 0 and 0.0 <= cv["collision_rate"] <= 1.0
     assert f"{m['ade']:.3f} / {cv['ade']:.3f}" in text
     # as fast as possible is deterministic: the same predictions as the first replay
     a = _trajectories(_rosbags(replayed)[1]["/tgn_node/output/trajectories"])

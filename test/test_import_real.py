@@ -101,6 +101,89 @@ def test_lanelet2_lanes_markers_and_light(osm):
     assert abs(e.heading) < 0.02  # eastbound
 
 
+def write_osm_graph(path):
+    """Eastbound lanelets 201 -> 202 (0..50, 50..100 m, 36 km/h on 201), 203 left of 201 behind a
+    dashed line, 204 westbound left of 203 behind a solid line, crosswalk 205 over them at x = 60..63."""
+    nodes, ways, rels = [], [], []
+    nid = [0]
+
+    def line(wid, pts, tags):
+        ids = []
+        for x, y in pts:
+            nid[0] -= 1
+            lat, lon = _ll(x, y)
+            nodes.append(f"<node id='{nid[0]}' lat='{lat:.10f}' lon='{lon:.10f}'/>")
+            ids.append(nid[0])
+        tg = "".join(f"<tag k='{k}' v='{v}'/>" for k, v in tags.items())
+        ways.append(f"<way id='{wid}'>{''.join(f'<nd ref={chr(39)}{i}{chr(39)}/>' for i in ids)}{tg}</way>")
+        return ids
+
+    dashed = {"type": "line_thin", "subtype": "dashed"}
+    # shared ways so the routing graph sees the lanelets as neighbours / successors
+    a = line(101, [(0, 1.75), (25, 1.75), (50, 1.75)], dashed)
+    line(102, [(0, -1.75), (25, -1.75), (50, -1.75)], {"type": "curbstone"})
+    # 202 reuses the end nodes of 101 / 102 as its start (same node ids)
+    b_left = [a[-1]]
+    for x in (75, 100):
+        nid[0] -= 1
+        lat, lon = _ll(x, 1.75)
+        nodes.append(f"<node id='{nid[0]}' lat='{lat:.10f}' lon='{lon:.10f}'/>")
+        b_left.append(nid[0])
+    ways.append("<way id='103'>" + "".join(f"<nd ref='{i}'/>" for i in b_left) +
+                "<tag k='type' v='line_thin'/><tag k='subtype' v='dashed'/></way>")
+    r_end = int(ways[1].split("<nd ref='")[3].split("'")[0])
+    b_right = [r_end]
+    for x in (75, 100):
+        nid[0] -= 1
+        lat, lon = _ll(x, -1.75)
+        nodes.append(f"<node id='{nid[0]}' lat='{lat:.10f}' lon='{lon:.10f}'/>")
+        b_right.append(nid[0])
+    ways.append("<way id='104'>" + "".join(f"<nd ref='{i}'/>" for i in b_right) + "<tag k='type' v='curbstone'/></way>")
+    line(105, [(0, 5.25), (25, 5.25), (50, 5.25)], {"type": "line_thin", "subtype": "solid"})
+    line(106, [(50, 8.75), (25, 8.75), (0, 8.75)], {"type": "curbstone"})
+    line(107, [(60, -1.75), (60, 8.75)], {"type": "line_thin", "subtype": "dashed"})
+    line(108, [(63, -1.75), (63, 8.75)], {"type": "line_thin", "subtype": "dashed"})
+
+    def lanelet(rid, left, right, sub="road", extra=""):
+        rels.append(f"<relation id='{rid}'><member type='way' ref='{left}' role='left'/><member type='way' "
+                    f"ref='{right}' role='right'/><tag k='type' v='lanelet'/><tag k='subtype' v='{sub}'/>"
+                    f"<tag k='one_way' v='yes'/>{extra}</relation>")
+
+    lanelet(201, 101, 102, extra="<tag k='speed_limit' v='36'/>")
+    lanelet(202, 103, 104)
+    lanelet(203, 105, 101)
+    rels.append("<relation id='204'><member type='way' ref='106' role='left'/><member type='way' ref='105' "
+                "role='right'/><tag k='type' v='lanelet'/><tag k='subtype' v='road'/><tag k='one_way' v='yes'/>"
+                "</relation>")
+    lanelet(205, 107, 108, sub="crosswalk")
+    with open(path, "w") as f:
+        f.write("<?xml version='1.0' encoding='UTF-8'?>\n<osm version='0.6'>" + "".join(nodes + ways + rels) + "</osm>")
+
+
+def test_lanelet2_lane_graph_neighbours_crosswalk_and_side(tmp_path):
+    p = tmp_path / "graph.osm"
+    write_osm_graph(p)
+    m = import_lanelet2(str(p), origin=(LAT0, LON0))
+    lanes = m.lane_by_id()
+    assert m.lane_graph == "source" and m.driving_side == "right"  # the westbound lane lies on the left
+    assert lanes["201"].successors == ["202"] and lanes["202"].predecessors == ["201"]
+    assert lanes["201"].left.lane == "203" and lanes["201"].left.lane_change      # dashed line
+    assert lanes["203"].right.lane == "201" and lanes["203"].right.lane_change
+    assert lanes["201"].speed_limit == pytest.approx(10.0) and lanes["202"].speed_limit is None
+    assert not lanes["205"].allows_vehicles
+    (c,) = m.crosswalks
+    assert c.id == "205" and c.light_id is None and len(c.polygon) == 4
+    np.testing.assert_allclose(c.centerline[[0, -1], 0], 61.5, atol=0.3)  # the test's flat-earth lat/lon
+    back = load_map(_saved(m, tmp_path))
+    assert back.lane_by_id()["201"].left == lanes["201"].left
+
+
+def _saved(m, tmp_path):
+    out = str(tmp_path / "m.json")
+    save_map(m, out)
+    return out
+
+
 def test_lanelet2_errors(tmp_path):
     with pytest.raises(Lanelet2ImportError, match="does not exist"):
         import_lanelet2(str(tmp_path / "missing.osm"))

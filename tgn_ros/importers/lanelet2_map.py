@@ -20,6 +20,18 @@ Lanelets -> lanes (one lane per lanelet and direction of travel):
   change along the centreline: more than ``TURN_ANGLE_DEG`` to the left -> left, to the right ->
   right, else straight.  Turning lanes also give a turn region (left bound + reversed right bound).
 
+Lane graph (``lane_graph`` "source"; the routing graphs of the lanelet2 wheel with its German
+traffic rules): vehicle lanes get successors / predecessors from the vehicle routing graph
+(``following`` / ``previous``, an ``_inv`` lane from the inverted lanelet's), ``left`` / ``right`` from
+``left`` / ``right`` (``lane_change`` true: the bound's line type lets vehicles change) else
+``adjacentLeft`` / ``adjacentRight`` (``lane_change`` false); other lanes the same from the
+bicycle routing graph where cyclists may pass, else the pedestrian one.  ``speed_limit`` = the
+vehicle rules' speed limit where the lanelet tags one (``speed_limit``, km/h -> m/s);
+``allows_bicycles`` = the bicycle rules can pass it.  Lanelets of subtype ``crosswalk`` also give a
+crosswalk (centreline, the polygon of their bounds, ``light_id`` = a traffic light regulatory
+element they reference when it is an element of the map), of subtype ``walkway`` a walkway.  The
+file names no driving side: it is inferred from the lanes (``map_format.infer_driving_side``).
+
 Regulatory elements -> traffic elements (element id = the regulatory element's id, so Autoware's
 ``TrafficLightGroup.traffic_light_group_id`` addresses the light directly):
 
@@ -46,12 +58,14 @@ from lanelet2.core import AllWayStop, RightOfWay, TrafficLight
 from lanelet2.io import Origin
 from lanelet2.projection import LocalCartesianProjector, UtmProjector
 
-from ..scene.map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
+from ..scene.map_format import (ControlRegion, Crosswalk, Lane, MapData, Neighbour, TrafficElement, TurnRegion,
+                                Walkway, infer_driving_side)
 from ..types import ElementKind
 
 TURN_ANGLE_DEG = 40.0
 MARKER_TYPES = ("line_thin", "line_thick")
 PROJECTIONS = ("local_cartesian", "utm")
+KMH = 1.0 / 3.6  # lanelet2's Python speed limits are km/h
 
 
 class Lanelet2ImportError(ValueError):
@@ -113,9 +127,13 @@ class _Converter:
         self.path = path
         self.map = lmap
         self.use_local = use_local
-        self.rules = lanelet2.traffic_rules.create(lanelet2.traffic_rules.Locations.Germany,
-                                                   lanelet2.traffic_rules.Participants.Vehicle)
+        rules = lanelet2.traffic_rules
+        self.rules = rules.create(rules.Locations.Germany, rules.Participants.Vehicle)
+        self.bike_rules = rules.create(rules.Locations.Germany, rules.Participants.Bicycle)
+        self.walk_rules = rules.create(rules.Locations.Germany, rules.Participants.Pedestrian)
         self.graph = lanelet2.routing.RoutingGraph(lmap, self.rules)
+        self.bike_graph = lanelet2.routing.RoutingGraph(lmap, self.bike_rules)
+        self.walk_graph = lanelet2.routing.RoutingGraph(lmap, self.walk_rules)
 
     def pts(self, linestring) -> np.ndarray:
         if self.use_local:
@@ -145,6 +163,8 @@ class _Converter:
     def lanes(self) -> Tuple[List[Lane], List[TurnRegion]]:
         lanes: List[Lane] = []
         regions: List[TurnRegion] = []
+        self.lane_of: Dict[Tuple[int, bool], Tuple[str, object]] = {}  # (lanelet id, inverted) -> lane id, graph
+        lanelets = {}
         for ll in sorted(self.map.laneletLayer, key=lambda x: x.id):
             vehicles = bool(self.rules.canPass(ll))
             cl = self.centerline(ll)
@@ -154,13 +174,61 @@ class _Converter:
             lm = str(ll.leftBound.attributes["type"]) in MARKER_TYPES if "type" in ll.leftBound.attributes else False
             rm = str(ll.rightBound.attributes["type"]) in MARKER_TYPES if "type" in ll.rightBound.attributes else False
             turn = self.turn_of(ll, cl) if vehicles else None
-            lanes.append(Lane(str(ll.id), cl, left, right, vehicles, lm, rm, turn))
+            bikes = bool(self.bike_rules.canPass(ll))
+            graph = self.graph if vehicles else self.bike_graph if bikes else self.walk_graph
+            speed = float(self.rules.speedLimit(ll).speedLimit) * KMH if vehicles and "speed_limit" in ll.attributes else None
+            lanes.append(Lane(str(ll.id), cl, left, right, vehicles, lm, rm, turn, speed_limit=speed,
+                              allows_bicycles=bikes))
+            self.lane_of[(ll.id, False)] = (str(ll.id), graph)
+            lanelets[str(ll.id)] = ll
             if turn in ("left", "right"):
                 regions.append(TurnRegion(turn, np.concatenate([left, right[::-1]], axis=0)))
             if vehicles and not self.rules.isOneWay(ll):
                 lanes.append(Lane(f"{ll.id}_inv", cl[::-1].copy(), right[::-1].copy(), left[::-1].copy(),
-                                  True, rm, lm, None))
+                                  True, rm, lm, None, speed_limit=speed, allows_bicycles=bikes))
+                self.lane_of[(ll.id, True)] = (f"{ll.id}_inv", graph)
+                lanelets[f"{ll.id}_inv"] = ll.invert()
+        for lane in lanes:
+            self._link(lane, lanelets[lane.id])
         return lanes, regions
+
+    def _lane_id(self, ll) -> Optional[str]:
+        hit = self.lane_of.get((ll.id, bool(ll.inverted())))
+        return hit[0] if hit else None
+
+    def _link(self, lane: Lane, ll) -> None:
+        """Successors, predecessors and neighbours of ``lane`` (lanelet ``ll``) from its routing graph."""
+        _, graph = self.lane_of[(ll.id, bool(ll.inverted()))]
+        for attr, rel in (("successors", graph.following), ("predecessors", graph.previous)):
+            ids = [self._lane_id(x) for x in rel(ll)]
+            setattr(lane, attr, sorted({i for i in ids if i is not None and i != lane.id}))
+        for side, changeable, adjacent in (("left", graph.left, graph.adjacentLeft),
+                                           ("right", graph.right, graph.adjacentRight)):
+            other, change = changeable(ll), True
+            if other is None:
+                other, change = adjacent(ll), False
+            oid = self._lane_id(other) if other is not None else None
+            setattr(lane, side, Neighbour(oid, change) if oid is not None else None)
+
+    def crosswalks_and_walkways(self, element_ids) -> Tuple[List[Crosswalk], List[Walkway]]:
+        """Lanelets of subtype crosswalk / walkway (module docstring)."""
+        crosswalks: List[Crosswalk] = []
+        walkways: List[Walkway] = []
+        for ll in sorted(self.map.laneletLayer, key=lambda x: x.id):
+            sub = str(ll.attributes["subtype"]) if "subtype" in ll.attributes else ""
+            if sub not in ("crosswalk", "walkway"):
+                continue
+            left, right = self.pts(ll.leftBound), self.pts(ll.rightBound)
+            if len(left) < 2 or len(right) < 2:
+                continue
+            polygon = np.concatenate([left, right[::-1]], axis=0)
+            if sub == "walkway":
+                walkways.append(Walkway(str(ll.id), polygon))
+                continue
+            lights = sorted(r.id for r in ll.regulatoryElements if isinstance(r, TrafficLight) and r.id in element_ids)
+            crosswalks.append(Crosswalk(str(ll.id), self.centerline(ll), polygon, lights[0] if lights else None,
+                                        f"lanelet2 crosswalk lanelet {ll.id}"))
+        return crosswalks, walkways
 
     def region(self, ll, stop_line: Optional[np.ndarray]) -> ControlRegion:
         cl = self.centerline(ll)
@@ -240,8 +308,10 @@ def import_lanelet2(path: str, origin: Optional[Tuple[float, float]] = None,
     conv = _Converter(path, lmap, use_local)
     lanes, regions = conv.lanes()
     elements = conv.elements()
+    crosswalks, walkways = conv.crosswalks_and_walkways({e.id for e in elements})
     proj_doc = ({"type": "local_xy_tags"} if use_local else
                 {"type": projection, "origin_lat": float(lat), "origin_lon": float(lon)})
     return MapData(name=name or os.path.splitext(os.path.basename(path))[0], frame_id=frame_id,
                    lanes=lanes, turn_regions=regions, elements=elements, source_path=path,
-                   projection=proj_doc)
+                   projection=proj_doc, crosswalks=crosswalks, walkways=walkways,
+                   driving_side=infer_driving_side(lanes), lane_graph="source")

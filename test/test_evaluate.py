@@ -45,7 +45,13 @@ def test_evaluate_writes_comparable_table(trained, tmp_path):
     assert "interactions" in doc["tgn"] and "interactions" not in doc["constant velocity"]
     rows = list(csv.reader((out / "eval_table.csv").open()))
     assert rows[0][0] == "model" and len(rows) == 3
-    assert (out / "eval_table.md").read_text().count("|") > 20
+    md = (out / "eval_table.md").read_text()
+    assert md.count("|") > 20
+    # by speed band, the model beside constant velocity on the same actors: the bands add up to all speeds
+    assert "| all | all speeds | tgn | " + str(counts["tgn"]) + " |" in md and "speed at t (m/s)" in md
+    bands = doc["tgn"]["all"]["bands"]
+    assert sum(b["n"] for k, b in bands.items() if k != "all speeds") == bands["all speeds"]["n"] == counts["tgn"]
+    assert bands["all speeds"]["fde"] == pytest.approx(doc["tgn"]["all"]["fde"], rel=1e-6)
     assert (out / "ade_by_horizon.png").stat().st_size > 1000
 
 

@@ -2,11 +2,13 @@
 import math
 
 import numpy as np
+import pytest
 
 from tgn_ros.evaluation.ground_truth import GroundTruth
 from tgn_ros.evaluation.kinematic import constant_acceleration, constant_velocity, ctrv
 from tgn_ros.evaluation.samples import collect_samples, concat
-from tgn_ros.evaluation.subsets import markdown_table, subset_masks, subset_metrics
+from tgn_ros.evaluation.replay_metrics import compute_metrics, write_metrics
+from tgn_ros.evaluation.subsets import markdown_table, subset_band_metrics, subset_masks, subset_metrics
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import ObjectObservation
 
@@ -43,12 +45,13 @@ def _gt(tracks):
     return GroundTruth.build(obs)
 
 
-def _pred(stamp, ids, gt, offset):
+def _pred(stamp, ids, gt, offset, lateral=0.0):
     a = len(ids)
     pos = np.zeros((a, 12, 2))
     for i, tid in enumerate(ids):
         pos[i], _ = gt.positions_at(tid, stamp + DT * np.arange(1, 13))
     pos[:, :, 0] += offset
+    pos[:, :, 1] += lateral
     return Predictions(stamp, "map", DT, list(ids), pos, np.zeros_like(pos), [], [], np.zeros((0, 3)), [],
                        np.zeros((0, 3)), [])
 
@@ -90,6 +93,32 @@ def test_concat_and_merge_keep_cycles_aligned_across_models():
     assert set(m.pred) == {"a", "b", "constant velocity", "constant acceleration", "CTRV"}
 
 
+def test_subsets_by_speed_band_with_constant_velocity_beside():
+    """Car 1 at 12 m/s, car 2 standing, car 3 at 12 m/s braking to a stop at 104 s: predicted 1 m to
+    the left of every true path; constant velocity overshoots the braking car."""
+    gt = _gt({"1": (12.0, 99.0), "2": (0.0, 0.0), "3": (12.0, 4.0)})
+    s = collect_samples([_pred(102.0, ["1", "2", "3"], gt, 0.0, lateral=1.0)], gt, "m")
+    b = subset_band_metrics(s)
+    assert b["moving"]["10-15"]["m"]["n"] == 2 and b["moving"]["0-1"]["m"]["n"] == 0
+    assert b["all"]["0-1"]["m"]["n"] == 1 and b["stationary"]["0-1"]["m"]["n"] == 1
+    assert b["moving"]["10-15"]["m"]["cross"] == pytest.approx(1.0)
+    assert b["moving"]["10-15"]["m"]["along"] == pytest.approx(0.0, abs=1e-9)
+    cv = b["speed change"]["10-15"]["constant velocity"]
+    # the braking car stops at 48 m; constant velocity at 12 m/s is at 24 + 72 = 96 m after 6 s
+    assert cv["n"] == 1 and cv["along"] == pytest.approx(48.0, abs=1e-6) and cv["cross"] == pytest.approx(0.0)
+
+
+def test_replay_metrics_add_speed_bands_and_keep_their_lines(tmp_path):
+    gt = _gt({"1": (12.0, 99.0), "2": (0.0, 0.0)})
+    m = compute_metrics([_pred(102.0, ["1", "2"], gt, 0.0, lateral=1.0)], gt, DT)
+    assert m["ade"] == pytest.approx(1.0) and m["speed_bands"]["10-15"]["model"]["cross"] == pytest.approx(1.0)
+    assert m["speed_bands"]["0-1"]["constant velocity"]["n"] == 1
+    _, md = write_metrics(m, str(tmp_path))
+    text = open(md).read()
+    assert "| ADE @ 6 s (m), model / constant velocity | 1.000 / 0.000 |" in text
+    assert "| all | 10-15 | model | 1 | 1.000 / 1.000 | 0.000 / 0.000 |" in text
+
+
 def test_real_eval_scores_interactions_as_replay_metrics_do(ci_sim_dir, tmp_path):
     """tgn real-eval's interaction figures are the replay metrics' of the same cycles (the one
     evaluation library), per label version, in eval.json and the table."""
@@ -116,3 +145,8 @@ def test_real_eval_scores_interactions_as_replay_metrics_do(ci_sim_dir, tmp_path
         assert got[key]["confusion"] == want[key]["confusion"]
     table = (out / "eval_table.md").read_text()
     assert "| shipped | v1 |" in table and "| shipped | v2 |" in table
+    n = doc["scored_samples"]
+    assert f"| all | all speeds | shipped | {n} |" in table                  # the band table, CV beside
+    bands = doc["speed_bands"]["all"]
+    assert sum(b["shipped"]["n"] for k, b in bands.items() if k != "all speeds") == n
+    assert bands["all speeds"]["constant velocity"]["ade"] == pytest.approx(doc["metrics"]["all"]["constant velocity"]["ade"])

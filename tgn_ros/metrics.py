@@ -9,6 +9,8 @@ Used by ``tgn replay --metrics`` and by model evaluation, so both report the sam
   a row of discs of radius ``width / 2`` along its length (see ``actor_discs``); two actors collide
   at step t when any of their discs overlap at that step (strictly: centre distance < r_i + r_j).
 * ``classification_report``: accuracy, per-class precision / recall / F1, confusion matrix.
+* ``along_cross_errors``: the displacement error split along and across the true direction of
+  travel (signed: ahead / behind the true position, left / right of the true path).
 """
 from __future__ import annotations
 
@@ -59,6 +61,28 @@ def trajectory_headings(positions: np.ndarray, yaw0: Optional[np.ndarray] = None
         d[:, 1:] = p[:, 1:] - p[:, :-1]
         d[:, 0] = d[:, 1]
     return motion_headings(d, MIN_MOTION, yaw0)
+
+
+def along_cross_errors(pred: np.ndarray, gt: np.ndarray,
+                       yaw0: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """Error of ``pred`` against ``gt`` along and across the true direction of travel.
+
+    pred, gt (A, T, 2) map-frame positions; yaw0 (A,) current yaw (the direction before the true
+    path moves).  The direction of travel at step t is the true path's heading there
+    (``trajectory_headings`` of ``gt``: from step t-1 to t, the last step at least ``MIN_MOTION``
+    long where it moves less, ``yaw0`` before it moves).  Returns ``(along, cross)`` (A, T) in
+    metres: along = (pred - gt) . u with u the unit direction of travel, positive ahead of the true
+    position (overshoot), negative behind it (short); cross = (pred - gt) . n with n = u turned by
+    +90 degrees, positive to the left of the true direction of travel, negative to its right.
+    """
+    pred = np.asarray(pred, np.float64)
+    gt = np.asarray(gt, np.float64)
+    if pred.shape != gt.shape or pred.ndim != 3 or pred.shape[2] != 2:
+        raise ValueError(f"along_cross_errors: expected pred and gt (A, T, 2), got {pred.shape}, {gt.shape}")
+    heading = trajectory_headings(gt, yaw0)  # (A, T)
+    ux, uy = np.cos(heading), np.sin(heading)
+    d = pred - gt
+    return d[..., 0] * ux + d[..., 1] * uy, d[..., 1] * ux - d[..., 0] * uy
 
 
 def actor_discs(length: float, width: float) -> Tuple[np.ndarray, float]:

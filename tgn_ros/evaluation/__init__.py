@@ -5,6 +5,7 @@
   recordings, by subset (``tgn real-eval``);
 * ``replay_metrics``, ``ground_truth``: metrics of a replay's published predictions against the
   recorded futures (``tgn replay --metrics``, ``tgn demo``);
+* ``speed_bands``: the errors of every job by speed band, with the along- / cross-track error at 6 s;
 * ``runner``: a recording through the node's ``Predictor``, cycle by cycle.
 
 May import everything below it that runs in the node and ``msg_adapters``; never ROS nodes, jobs

@@ -7,7 +7,9 @@ turned from the node frames), on all of them and on the paper's "target" subset 
 speed differs from past mean speed by >= ``TARGET_SPEED_CHANGE``), with their collision flags;
 the model's interaction decision on the labelled edges (plus labelled pairs outside its graph,
 counted as predicted IGNORING); the inferred states of lights hidden in the input.
-``Accumulator.result`` turns the sums into ADE / FDE / collision rate by subset and
+``Accumulator.result`` turns the sums into ADE / FDE / collision rate by subset, the same by speed
+band with the along- and cross-track error at 6 s (``tgn_ros.evaluation.speed_bands``; the speed at
+t is the input's current velocity, the one the constant-velocity model extrapolates) and
 classification reports (``tgn_ros.metrics``).
 """
 from __future__ import annotations
@@ -23,6 +25,7 @@ from ..interactions.path_interactions import PathInputs
 from ..metrics import classification_report, collision_flags
 from ..model.postprocess import to_predictions
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
+from .speed_bands import band_metrics, error_summary, sample_errors
 
 TARGET_SPEED_CHANGE = 5.0  # m/s, the paper's "target" subset
 
@@ -85,6 +88,9 @@ class Accumulator:
     def __init__(self, horizon: int, decision: Optional[InteractionDecision] = None,
                  collect_margins: bool = False, dt: float = 0.5):
         self.err = {"all": [], "target": []}
+        self.along = {"all": [], "target": []}  # per sample, at the last step (speed_bands.sample_errors)
+        self.cross = {"all": [], "target": []}
+        self.speed = {"all": [], "target": []}  # |current input velocity| (m/s)
         self.collided = {"all": 0, "target": 0}
         self.counted = {"all": 0, "target": 0}
         self.inter_true: List[np.ndarray] = []
@@ -114,13 +120,17 @@ class Accumulator:
             full = batch.future_mask[act].all(axis=1)
             pspeed, fspeed = speed_stats(batch, act)
             target = full & (np.abs(fspeed - pspeed) >= TARGET_SPEED_CHANGE)
-            err = np.linalg.norm(pred - gt, axis=-1)  # (A, T)
+            err, along, cross = sample_errors(pred, gt, poses[:, 2])  # (A, T), (A,), (A,)
+            speed = np.linalg.norm(batch.past_states[act, -1, 2:4].astype(np.float64), axis=-1)
             sizes = batch.actor_sizes[act].astype(np.float64)
             scenes = batch.node_scene[act]
             collided = collision_flags(pred, sizes, scenes, yaw0=poses[:, 2]) if full.any() else None
             for key, sel in (("all", full), ("target", target)):
                 if sel.any():
                     self.err[key].append(err[sel])
+                    self.along[key].append(along[sel])
+                    self.cross[key].append(cross[sel])
+                    self.speed[key].append(speed[sel])
                     self.collided[key] += int(collided[sel].sum())
                     self.counted[key] += int(sel.sum())
         if has_interactions and batch.num_edges:
@@ -149,11 +159,17 @@ class Accumulator:
         r: Dict[str, object] = {}
         for key in ("all", "target"):
             e = np.concatenate(self.err[key]) if self.err[key] else np.zeros((0, self.horizon))
+            cat = lambda parts: np.concatenate(parts) if parts else np.zeros((0,))
+            along, cross, speed = cat(self.along[key]), cat(self.cross[key]), cat(self.speed[key])
+            summary = error_summary(e, along, cross)
             r[key] = {"ade": float(e.mean()) if len(e) else math.nan,
                       "fde": float(e[:, -1].mean()) if len(e) else math.nan,
                       "cr": self.collided[key] / self.counted[key] if self.counted[key] else math.nan,
                       "count": int(len(e)),
-                      "ade_by_horizon": e.mean(0).tolist() if len(e) else []}
+                      "ade_by_horizon": e.mean(0).tolist() if len(e) else [],
+                      **{k: summary[k] for k in ("along", "along_abs", "cross", "cross_abs")},
+                      "bands": {band: rows["model"] for band, rows in band_metrics({"model": (e, along, cross)},
+                                                                                     speed).items()}}
         if self.inter_true:
             r["interactions"] = classification_report(np.concatenate(self.inter_true),
                                                       np.concatenate(self.inter_pred), INTERACTION_NAMES)

@@ -10,6 +10,8 @@ For the predicted actors of every cycle (``tgn_ros.evaluation.samples``):
   sizes from the observation, scenes = cycles);
 * the same three for constant velocity from the true positions at t and t - 0.5 s
   (``tgn_ros.evaluation.kinematic``), so a user sees whether the model beats it;
+* ADE / FDE and the along- / cross-track error at 6 s of both by speed band (the speed at t from
+  the true positions at t - 0.5 s and t; ``tgn_ros.evaluation.speed_bands``; ``speed_bands``);
 * interaction accuracy of actor -> actor edges against the autolabels of the true tracks
   (unlabelled edges skipped): v1 (``tgn_ros.interactions.autolabel.label_interactions``, current + 6 s
   future; ``interactions``) and v2 (``tgn_ros.interactions.autolabel_v2.label_interactions_v2``, the
@@ -34,7 +36,8 @@ from ..paths import display_path
 from ..predictions import Predictions
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, LightState
 from .ground_truth import GroundTruth
-from .samples import DEFAULT_SIZE, collect_samples
+from .samples import DEFAULT_SIZE, SampleSet, collect_samples
+from .speed_bands import band_metrics, band_table, sample_errors
 
 MODEL = "model"
 REFERENCE = "constant velocity"
@@ -44,7 +47,17 @@ REPORT_KEYS = {"v1": "interactions", "v2": "interactions_v2"}
 
 def trajectory_metrics(predictions: Sequence[Predictions], gt: GroundTruth) -> Dict[str, Dict[str, float]]:
     """{"model" | "constant velocity": {ade, fde, collision_rate, count}} on the same samples."""
-    s = collect_samples(predictions, gt, MODEL)
+    return sample_metrics(collect_samples(predictions, gt, MODEL))
+
+
+def band_split(s: SampleSet) -> Dict[str, Dict[str, Dict[str, object]]]:
+    """{speed band: {"model" | "constant velocity": ``speed_bands.error_summary``}} of the scored samples."""
+    return band_metrics({name: sample_errors(s.pred[name], s.gt, s.yaw0) for name in (MODEL, REFERENCE)},
+                        s.speed, s.scored)
+
+
+def sample_metrics(s: SampleSet) -> Dict[str, Dict[str, float]]:
+    """``trajectory_metrics`` of the samples ``s``."""
     out = {}
     for name in (MODEL, REFERENCE):
         pred = s.pred[name]
@@ -111,7 +124,8 @@ def interaction_reports(labels: Dict[str, Tuple[List[int], List[int]]]) -> Dict[
 
 def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: float) -> Dict[str, object]:
     """Metrics over the replayed cycles (module docstring); JSON-ready except for NaN."""
-    traj = trajectory_metrics(predictions, gt)
+    samples = collect_samples(predictions, gt, MODEL)
+    traj = sample_metrics(samples)
     inter = interaction_reports(interaction_labels(predictions, gt, dt))
     y_light_true: List[int] = []
     y_light_pred: List[int] = []
@@ -133,6 +147,7 @@ def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: flo
         "fde": model["fde"],
         "collision_rate": model["collision_rate"],
         "constant_velocity": {k: traj[REFERENCE][k] for k in ("ade", "fde", "collision_rate")},
+        "speed_bands": band_split(samples),
         **inter,
         "hidden_lights": classification_report(y_light_true, y_light_pred, LIGHT_CLASS_NAMES),
     }
@@ -190,6 +205,11 @@ def write_metrics(m: Dict[str, object], out_dir: str) -> Tuple[str, str]:
     lines += ["| | " + " | ".join(inter["names"]) + " |", "|---" * (len(inter["names"]) + 1) + "|"]
     for name, row in zip(inter["names"], inter["confusion"]):
         lines.append(f"| {name} | " + " | ".join(str(v) for v in row) + " |")
+    if m.get("speed_bands"):
+        lines += ["", "By speed band (the speed at t from the true positions at t - 0.5 s and t); along-track = the "
+                  "error at 6 s along the true direction of travel there (negative: short), cross-track = across it "
+                  "(positive: left of the true path); CV = constant velocity on the same samples.", ""]
+        lines += band_table({"all": m["speed_bands"]}, "speed at t (m/s)", reference=REFERENCE, models=[MODEL])
     if m.get("input_error"):
         lines += ["", f"**Input bag damaged**: {m['input_error']} (metrics cover the part before the damage)"]
     with open(mpath + ".tmp", "w", encoding="utf-8") as f:

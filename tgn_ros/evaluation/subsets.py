@@ -14,6 +14,10 @@ Subsets (of the scored samples):
 Collision rate per subset: the share of the subset's samples whose predicted path collides with
 another predicted path of the same cycle (``tgn_ros.metrics.collision_flags``; every predicted
 actor of the cycle takes part).
+
+By speed band (``subset_band_metrics``): every subset split by the speed at t (``SampleSet.speed``,
+from the true positions at t - dt and t) into the bands of ``tgn_ros.evaluation.speed_bands``,
+with the along- and cross-track error at the last step.
 """
 from __future__ import annotations
 
@@ -24,6 +28,7 @@ import numpy as np
 from ..metrics import ade_fde, collision_flags
 from .batch_metrics import TARGET_SPEED_CHANGE
 from .samples import SampleSet
+from .speed_bands import band_metrics, sample_errors
 
 MOVING_SPEED = 1.0
 STATIONARY_RADIUS = 0.5
@@ -64,6 +69,12 @@ def subset_metrics(s: SampleSet, with_collisions: bool = True) -> Dict[str, Dict
                 n = 0
             out[name][model] = {"n": int(n), "ade": ade, "fde": fde, "collision_rate": cr, "within_1m": within}
     return out
+
+
+def subset_band_metrics(s: SampleSet) -> Dict[str, Dict[str, Dict[str, Dict[str, object]]]]:
+    """{subset: {speed band: {model: ``speed_bands.error_summary``}}} of every model and baseline."""
+    errors = {model: sample_errors(pred, s.gt, s.yaw0) for model, pred in s.pred.items()}
+    return {name: band_metrics(errors, s.speed, m) for name, m in subset_masks(s).items()}
 
 
 def _f(x: float, digits: int = 3) -> str:

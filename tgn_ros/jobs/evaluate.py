@@ -18,7 +18,10 @@ trained with (elements as nodes vs raster channels, resolution).  Metrics
   calibrated interaction rule (``tgn calibrate``, ``tgn_ros.interactions.interaction_decision``) is scored with
   that rule's labels (the ones the node publishes), other models with the argmax;
 * accuracy of inferred states of lights hidden in the input, beside the majority-class baseline
-  (most frequent known light state of the validation split).
+  (most frequent known light state of the validation split);
+* ADE / FDE and the along- / cross-track error at 6 s by speed band (the input's current speed,
+  ``tgn_ros.evaluation.speed_bands``), all actors and target, each model beside constant
+  velocity (``--constvel``) on the same actors.
 
 Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.png``
 (``tgn_ros.render.charts``) and a few rendered scenes ``scene_*.png`` (predicted vs true paths,
@@ -58,6 +61,7 @@ from tqdm import tqdm
 
 from ..config import PipelineConfig
 from ..evaluation.batch_metrics import Accumulator, batch_edge_labels
+from ..evaluation.speed_bands import band_table
 from ..interactions.interaction_decision import InteractionDecision
 from ..metrics import finite_or_none
 from ..model.config import preset
@@ -148,7 +152,7 @@ def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, preci
 
 def constvel_model(pipeline_cfg: PipelineConfig) -> EvalModel:
     cfg = preset("constvel", pipeline_cfg)
-    return EvalModel("constant velocity", build_model(cfg).eval(), cfg, pipeline_cfg, "")
+    return EvalModel(CONSTVEL, build_model(cfg).eval(), cfg, pipeline_cfg, "")
 
 
 def same_pipeline(a: PipelineConfig, b: PipelineConfig) -> bool:
@@ -224,6 +228,21 @@ def majority_light_baseline(val_ds, test_hidden: np.ndarray) -> Tuple[str, float
     return LIGHT_CLASS_NAMES[k], acc
 
 
+CONSTVEL = "constant velocity"  # the --constvel model's name
+
+
+def band_rows(results: Dict[str, Dict[str, object]]) -> List[str]:
+    """Markdown lines of the by-speed-band table (``speed_bands.band_table``) of ``results``' models
+    (those with bands), constant velocity beside each; [] when none has bands."""
+    by_subset: Dict[str, Dict[str, Dict[str, object]]] = {}
+    for subset in ("all", "target"):
+        for name, r in results.items():
+            bands = (r.get(subset) or {}).get("bands")
+            for band, summary in (bands or {}).items():
+                by_subset.setdefault(subset, {}).setdefault(band, {})[name] = summary
+    return band_table(by_subset, "speed at t (m/s)", reference=CONSTVEL) if by_subset else []
+
+
 _SPLIT_WORDS = {"test": "held-out test networks", "val": "validation networks", "train": "training networks"}
 
 
@@ -268,6 +287,12 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
               f" Typed RecurrentGraphDecoders got `--edge-probs {edge_probs}` edge probabilities (the interaction "
               "columns are the models' own predictions)."),
            "", "![ADE by horizon](ade_by_horizon.png)"]
+    bands = band_rows(results)
+    if bands:
+        md += ["", "By speed band: the speed at t is the input's current velocity (the one constant velocity "
+               "extrapolates), lower edge included; CV = constant velocity on the same actors (with `--constvel`); "
+               "along-track = the error at 6 s along the true direction of travel there (negative: short of the "
+               "true position), cross-track = across it (positive: left of the true path).", ""] + bands
     path = os.path.join(out_dir, "eval_table.md")
     with open(path, "w") as f:
         f.write("\n".join(md) + "\n")

@@ -9,8 +9,10 @@ and run through the node's inference path at 2 Hz (``tgn_ros.evaluation.runner``
 model; the samples are the predicted actors with a full 6 s future (``tgn_ros.evaluation
 .samples``), scored on the same samples for every model and for the constant-velocity,
 constant-acceleration and CTRV baselines (``tgn_ros.evaluation.kinematic``) in one table per
-subset (``tgn_ros.evaluation.subsets``).  Models with different pipeline settings can see
-different actors: only samples that every model predicted are scored.
+subset (``tgn_ros.evaluation.subsets``), and by speed band within every subset, the model beside
+constant velocity with the along- and cross-track error at 6 s (``tgn_ros.evaluation.speed_bands``).
+Models with different pipeline settings can see different actors: only samples that every model
+predicted are scored.
 
 Interactions: every model's published labels on its own graph's actor -> actor edges against the
 autolabels of the recorded tracks, v1 and v2 (``tgn_ros.evaluation.replay_metrics
@@ -40,7 +42,8 @@ from ..evaluation.ground_truth import GroundTruth
 from ..evaluation.replay_metrics import REPORT_KEYS, interaction_labels, interaction_reports
 from ..evaluation.runner import load_any_model, predict_record
 from ..evaluation.samples import SampleSet, collect_samples, concat
-from ..evaluation.subsets import SUBSETS, markdown_table, subset_metrics
+from ..evaluation.speed_bands import band_table
+from ..evaluation.subsets import SUBSETS, markdown_table, subset_band_metrics, subset_metrics
 from ..evaluation.kinematic import BASELINES
 from ..importers.recording import import_tafbw
 from ..metrics import finite_or_none
@@ -179,6 +182,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                         input_velocity=args.use_input_velocity)
     samples = res.samples
     metrics = subset_metrics(samples)
+    bands = subset_band_metrics(samples)
     inter = {name: interaction_reports(labels) for name, labels in res.interactions.items()}
     wall = time.perf_counter() - t0
     os.makedirs(args.out, exist_ok=True)
@@ -188,6 +192,11 @@ def main(argv: Optional[List[str]] = None) -> int:
              f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s; velocities "
              f"{'from the input where it carries them' if args.use_input_velocity else 'estimated from the positions'}; "
              f"{wall:.0f} s.", ""] + markdown_table(metrics)
+    lines += ["", "By speed band: the speed at t from the true positions at t - 0.5 s and t (the velocity constant "
+              "velocity extrapolates), lower edge included; CV = constant velocity on the same samples; along-track = "
+              "the error at 6 s along the true direction of travel there (negative: short of the true position), "
+              "cross-track = across it (positive: left of the true path).", ""]
+    lines += band_table(bands, "speed at t (m/s)", models=list(models))
     lines += ["", "Interactions: each model's published labels on its own graph's actor -> actor edges against the "
               "autolabels (v1, v2) of the recorded tracks, summed over the recordings (`tgn replay --metrics` "
               "scores the same); `marked` = edges the model labelled GOING.", ""] + interaction_table(inter)
@@ -195,7 +204,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         f.write("\n".join(lines) + "\n")
     doc = {"split": args.split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map,
                                          "standing_speed": fallback.standing_speed}, "input_velocity": args.use_input_velocity, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
-           "scored_samples": int(samples.scored.sum()), "metrics": metrics, "interactions": inter}
+           "scored_samples": int(samples.scored.sum()), "metrics": metrics, "speed_bands": bands,
+           "interactions": inter}
     with open(os.path.join(args.out, "eval.json"), "w", encoding="utf-8") as f:
         json.dump(finite_or_none(doc), f, indent=1)
     names = list(models) + list(BASELINES)

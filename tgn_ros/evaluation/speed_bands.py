@@ -1,0 +1,131 @@
+"""Displacement errors by speed band, with the along- and cross-track error at the last step.
+
+Every job that scores trajectories (``tgn evaluate``, ``tgn real-eval``, ``tgn replay --metrics``)
+splits its samples by the actor's speed at the prediction time t into ``SPEED_BANDS`` (m/s,
+lower edge included, upper edge excluded: 0-1, 1-3, 3-6, 6-10, 10-15, >= 15) and reports per band
+and model (``ALL_SPEEDS`` = every band together):
+
+* ``n``, ``ade``, ``fde`` (m) and ``error_by_step`` (T,) (the mean error at each horizon step);
+* ``along`` / ``along_abs``: signed mean / mean absolute error at the last step along the true
+  direction of travel (``tgn_ros.metrics.along_cross_errors``; negative = short of the true
+  position, positive = beyond it);
+* ``cross`` / ``cross_abs``: the same across it (positive = left of the true path).
+
+Which speed: the job says (``tgn real-eval`` and ``tgn replay``: from the true positions at
+t - 0.5 s and t, the velocity of the constant-velocity baseline; ``tgn evaluate``: the input's
+current velocity, the one its constant-velocity model extrapolates).
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ..metrics import along_cross_errors
+
+SPEED_BANDS: Tuple[Tuple[float, float], ...] = ((0.0, 1.0), (1.0, 3.0), (3.0, 6.0), (6.0, 10.0), (10.0, 15.0),
+                                                (15.0, math.inf))
+ALL_SPEEDS = "all speeds"
+
+
+def band_label(lo: float, hi: float) -> str:
+    """``"1-3"``, or ``">= 15"`` for the open top band."""
+    return f">= {lo:g}" if not math.isfinite(hi) else f"{lo:g}-{hi:g}"
+
+
+BAND_LABELS: Tuple[str, ...] = tuple(band_label(lo, hi) for lo, hi in SPEED_BANDS)
+
+
+def speed_band(speed: np.ndarray) -> np.ndarray:
+    """(S,) speeds (m/s) -> (S,) int64 index into ``SPEED_BANDS``; -1 for a negative or non-finite speed."""
+    v = np.asarray(speed, np.float64).reshape(-1)
+    out = np.full(v.shape, -1, np.int64)
+    for k, (lo, hi) in enumerate(SPEED_BANDS):
+        out[(v >= lo) & (v < hi)] = k
+    return out
+
+
+def sample_errors(pred: np.ndarray, gt: np.ndarray, yaw0: Optional[np.ndarray] = None
+                  ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """pred, gt (S, T, 2) map frame, yaw0 (S,) -> (error (S, T), along (S,), cross (S,)): the
+    displacement error at every step and its along- / cross-track parts at the last step."""
+    pred = np.asarray(pred, np.float64)
+    gt = np.asarray(gt, np.float64)
+    err = np.linalg.norm(pred - gt, axis=-1)
+    if pred.shape[0] == 0 or pred.shape[1] == 0:
+        return err, np.zeros(pred.shape[0]), np.zeros(pred.shape[0])
+    along, cross = along_cross_errors(pred, gt, yaw0)
+    return err, along[:, -1], cross[:, -1]
+
+
+def error_summary(err: np.ndarray, along: np.ndarray, cross: np.ndarray) -> Dict[str, object]:
+    """``{n, ade, fde, along, along_abs, cross, cross_abs, error_by_step}`` of the rows of
+    ``sample_errors``' result (NaN and an empty list without rows)."""
+    err = np.asarray(err, np.float64)
+    n = int(err.shape[0])
+    if n == 0:
+        nan = float("nan")
+        return {"n": 0, "ade": nan, "fde": nan, "along": nan, "along_abs": nan, "cross": nan, "cross_abs": nan,
+                "error_by_step": []}
+    along = np.asarray(along, np.float64)
+    cross = np.asarray(cross, np.float64)
+    return {"n": n, "ade": float(err.mean()), "fde": float(err[:, -1].mean()),
+            "along": float(along.mean()), "along_abs": float(np.abs(along).mean()),
+            "cross": float(cross.mean()), "cross_abs": float(np.abs(cross).mean()),
+            "error_by_step": err.mean(axis=0).tolist()}
+
+
+def band_metrics(errors: Mapping[str, Tuple[np.ndarray, np.ndarray, np.ndarray]], speed: np.ndarray,
+                 mask: Optional[np.ndarray] = None) -> Dict[str, Dict[str, Dict[str, object]]]:
+    """{band label: {model: ``error_summary``}}, ``ALL_SPEEDS`` first, then ``BAND_LABELS``.
+
+    errors: {model: ``sample_errors`` result on the same S samples}; speed (S,) m/s at t;
+    mask (S,) bool, the samples to score (default all)."""
+    band = speed_band(speed)
+    sel = np.ones(band.shape, bool) if mask is None else np.asarray(mask, bool)
+    out: Dict[str, Dict[str, Dict[str, object]]] = {}
+    for label, rows in [(ALL_SPEEDS, sel)] + [(lab, sel & (band == k)) for k, lab in enumerate(BAND_LABELS)]:
+        out[label] = {model: error_summary(e[rows], a[rows], c[rows]) for model, (e, a, c) in errors.items()}
+    return out
+
+
+def _f(x: object, digits: int = 2) -> str:
+    return f"{x:.{digits}f}" if isinstance(x, (float, int)) and math.isfinite(x) else ""
+
+
+def _rel(x: object, ref: object) -> str:
+    if isinstance(x, float) and isinstance(ref, float) and math.isfinite(x) and math.isfinite(ref) and ref > 0:
+        return f"{100 * (x / ref - 1):+.1f} %"
+    return ""
+
+
+def band_table(by_subset: Mapping[str, Mapping[str, Mapping[str, Mapping[str, object]]]], speed_words: str,
+               reference: str = "constant velocity", models: Optional[Sequence[str]] = None) -> List[str]:
+    """Markdown lines: a row per subset, speed band (with samples) and model, ``reference`` (CV)
+    beside it on the same samples.
+
+    by_subset: {subset: ``band_metrics`` result}; speed_words: which speed the bands are of (in
+    the header); models: the rows (default every model but ``reference``; the reference alone
+    when it is the only one)."""
+    lines = [f"| subset | {speed_words} | model | samples | ADE / FDE (m) | CV ADE / FDE (m) | ADE vs CV | FDE vs CV "
+             "| along-track at 6 s, mean / abs (m) | CV along | cross-track at 6 s, mean / abs (m) | CV cross |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for subset, bands in by_subset.items():
+        for band, rows in bands.items():
+            names = [m for m in (models if models is not None else rows) if m in rows and m != reference] \
+                or [m for m in rows if m == reference]
+            ref = rows.get(reference)
+            for m in names:
+                r = rows[m]
+                if not r["n"]:
+                    continue
+                cv = ref if ref is not None and ref["n"] else None
+                pair = lambda d, a, b, k=2: f"{_f(d[a], k)} / {_f(d[b], k)}" if d is not None else ""
+                lines.append(
+                    f"| {subset} | {band} | {m} | {r['n']} | {pair(r, 'ade', 'fde', 3)} | {pair(cv, 'ade', 'fde', 3)} | "
+                    f"{_rel(r['ade'], cv['ade']) if cv and m != reference else ''} | "
+                    f"{_rel(r['fde'], cv['fde']) if cv and m != reference else ''} | "
+                    f"{pair(r, 'along', 'along_abs')} | {pair(cv, 'along', 'along_abs')} | "
+                    f"{pair(r, 'cross', 'cross_abs')} | {pair(cv, 'cross', 'cross_abs')} |")
+    return lines

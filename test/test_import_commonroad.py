@@ -168,6 +168,35 @@ def test_map_lanes(imported):
     assert sorted(r.turn for r in m.turn_regions) == ["left", "right"]
 
 
+def test_map_lane_graph_speed_limit_and_side(imported):
+    _, out = imported
+    m = load_map(str(out / "USA_Lanker-1_1_T-1.map.json.gz"))
+    lanes = m.lane_by_id()
+    assert m.lane_graph == "source" and m.driving_side == "right"  # USA
+    assert lanes["1"].successors == ["2", "3", "4"] and lanes["3"].predecessors == ["1"]
+    assert lanes["1"].speed_limit == pytest.approx(13.4) and lanes["2"].speed_limit is None  # MAX_SPEED sign 201
+    assert [w.id for w in m.walkways] == ["5"] and m.crosswalks == []
+
+
+def test_adjacent_lanelets_crosswalk_and_left_hand_country():
+    a = _lanelet(1, [[0, 3.5], [50, 3.5]], [[0, 0], [50, 0]], marks=(LineMarking.DASHED, LineMarking.SOLID))
+    b = _lanelet(2, [[0, 7.0], [50, 7.0]], [[0, 3.5], [50, 3.5]], marks=(LineMarking.DASHED, LineMarking.SOLID))
+    a.adj_left, a.adj_left_same_direction = 2, True
+    b.adj_right, b.adj_right_same_direction = 1, True
+    cw = _lanelet(3, [[60, 0], [60, 7]], [[63, 0], [63, 7]], kind=LaneletType.CROSSWALK)
+    sc = Scenario(DT, ScenarioID(country_id="JPN", map_name="Test", map_id=1))
+    sc.add_objects(LaneletNetwork.create_from_lanelet_list([a, b, cw]))
+    m, _, _ = convert_map("test.xml", sc)
+    lanes = m.lane_by_id()
+    assert m.driving_side == "left"
+    assert lanes["1"].left.lane == "2" and lanes["1"].left.lane_change        # dashed
+    assert lanes["2"].right.lane == "1" and not lanes["2"].right.lane_change  # its own right bound is solid
+    assert lanes["1"].right is None
+    (c,) = m.crosswalks
+    assert c.id == "3" and not lanes["3"].allows_vehicles and c.light_id is None
+    np.testing.assert_allclose(c.centerline[:, 0], 61.5)
+
+
 def test_map_elements_and_control_regions(imported):
     _, out = imported
     m = load_map(str(out / "USA_Lanker-1_1_T-1.map.json.gz"))

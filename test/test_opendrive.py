@@ -1,6 +1,7 @@
 """tgn_ros.importers.opendrive: an OpenDRIVE file that netconvert writes from the tiny SUMO fixture
 (three junctions, one signalized) imports back into a tgn map with its lanes and traffic lights."""
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -78,3 +79,15 @@ def test_tgn_import_opendrive_command(tiny_xodr, tmp_path, capsys):
     bad.write_text("<OpenDRIVE>")
     assert import_main(["opendrive", str(bad), "--out", str(tmp_path / "x.json.gz")]) == 1
     assert "error" in capsys.readouterr().err
+
+
+def test_driving_side_from_the_road_rule_else_from_the_lanes(tiny_xodr, tmp_path):
+    _, xodr = tiny_xodr
+    text = xodr.read_text()
+    assert "rule=" not in text
+    m = import_opendrive(str(xodr), str(tmp_path / "rh.json"))
+    assert m.driving_side == "right" and m.lane_graph == "source"  # inferred from the lanes
+    assert any(l.successors for l in m.lanes if l.allows_vehicles)
+    lht = tmp_path / "lht.xodr"
+    lht.write_text(re.sub(r"<road ", '<road rule="LHT" ', text))
+    assert import_opendrive(str(lht), str(tmp_path / "lh.json")).driving_side == "left"

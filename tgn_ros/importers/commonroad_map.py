@@ -15,6 +15,18 @@ Lanelets -> lanes (one lane per lanelet; the rules of ``tgn_ros.importers.lanele
   other lanelets have none.  Turning lanes also give a turn region (left bound + reversed right
   bound).
 
+Lane graph (``lane_graph`` "source"): successors / predecessors = the lanelets' successor /
+predecessor lists (an ``_inv`` lane: the inverse of its lanelet's predecessors / successors that
+have one); ``left`` / ``right`` = the adjacent lanelet when it runs in the same direction, with
+``lane_change`` when the shared bound's marking may be crossed (``CROSSABLE_LINES``: dashed,
+broad dashed, double dashed, no marking, unknown; solid lines, curbs and mixed solid-dashed
+lines may not); ``speed_limit`` = the ``MAX_SPEED`` traffic sign the lanelet references (m/s);
+``allows_bicycles`` = the users include bicycles, else (no users given) a vehicle road or a
+bicycle lane.  Crosswalk lanelets also give a crosswalk (``light_id``: a referenced light that is
+an element of the map), sidewalk lanelets a walkway.  ``driving_side``: from the scenario's
+country (``LEFT_HAND_COUNTRIES``; the synthetic ``ZAM`` maps and a missing country: inferred from
+the lanes).
+
 Traffic lights -> one ``traffic_light`` element per *vehicle approach*, the granularity of the
 SUMO training maps (README, "Element granularity").  A CommonRoad light covers the vehicle
 lanelets that reference it (``trafficLightRef``) in its direction; an approach often has several
@@ -52,7 +64,8 @@ import numpy as np
 from commonroad.common.common_lanelet import LaneletType, LineMarking, RoadUser
 from commonroad.scenario.traffic_light import TrafficLightDirection
 
-from ..scene.map_format import ControlRegion, Lane, MapData, TrafficElement, TurnRegion
+from ..scene.map_format import (ControlRegion, Crosswalk, Lane, MapData, Neighbour, TrafficElement, TurnRegion,
+                                Walkway, infer_driving_side)
 from ..types import ElementKind
 from .commonroad_scenario import CommonRoadImportError
 from .lanelet2_map import TURN_ANGLE_DEG, heading_change, resample_polyline
@@ -61,6 +74,13 @@ from .signal_phases import approach_groups
 MARKER_LINES = frozenset({LineMarking.SOLID, LineMarking.DASHED, LineMarking.BROAD_SOLID, LineMarking.BROAD_DASHED,
                           LineMarking.SOLID_SOLID, LineMarking.DASHED_DASHED, LineMarking.SOLID_DASHED,
                           LineMarking.DASHED_SOLID})
+CROSSABLE_LINES = frozenset({LineMarking.DASHED, LineMarking.BROAD_DASHED, LineMarking.DASHED_DASHED,
+                             LineMarking.NO_MARKING, LineMarking.UNKNOWN})
+# ISO 3166 alpha-3 codes of countries that drive on the left (CommonRoad scenario ids start with one)
+LEFT_HAND_COUNTRIES = frozenset({"GBR", "IRL", "JPN", "AUS", "NZL", "IND", "ZAF", "SGP", "HKG", "MAC", "MYS", "THA",
+                                 "IDN", "PAK", "BGD", "LKA", "NPL", "KEN", "TZA", "UGA", "ZMB", "ZWE", "MOZ", "BWA",
+                                 "NAM", "MLT", "CYP", "JAM", "TTO", "BHS", "BRB", "GUY", "SUR", "FJI", "PNG", "BRN"})
+SYNTHETIC_COUNTRY = "ZAM"
 NON_VEHICLE_TYPES = frozenset({LaneletType.SIDEWALK, LaneletType.CROSSWALK, LaneletType.BICYCLE_LANE})
 NON_VEHICLE_USERS = frozenset({RoadUser.BICYCLE, RoadUser.PEDESTRIAN, RoadUser.TRAIN})
 DIRECTION_TURNS = {TrafficLightDirection.LEFT: {"left"}, TrafficLightDirection.STRAIGHT: {"straight"},
@@ -168,6 +188,7 @@ class _MapConverter:
     def lanes(self) -> Tuple[List[Lane], List[TurnRegion]]:
         lanes: List[Lane] = []
         regions: List[TurnRegion] = []
+        inverted: Set[int] = set()
         for lid in sorted(self.centre):
             ll = self.lanelets[lid]
             left, right = self.bounds[lid]
@@ -176,14 +197,78 @@ class _MapConverter:
             lm = ll.line_marking_left_vertices in MARKER_LINES
             rm = ll.line_marking_right_vertices in MARKER_LINES
             turn = self.turn_of(lid) if veh else None
-            lanes.append(Lane(str(lid), cl, left, right, veh, lm, rm, turn))
+            lanes.append(Lane(str(lid), cl, left, right, veh, lm, rm, turn, speed_limit=self.speed_limit(lid),
+                              allows_bicycles=self.bicycles(lid)))
             if turn in ("left", "right"):
                 regions.append(TurnRegion(turn, np.concatenate([left, right[::-1]], axis=0)))
             both = set(ll.user_bidirectional or ())
             if veh and both and both - NON_VEHICLE_USERS:
+                inverted.add(lid)
                 lanes.append(Lane(f"{lid}_inv", cl[::-1].copy(), right[::-1].copy(), left[::-1].copy(),
-                                  True, rm, lm, None))
+                                  True, rm, lm, None, speed_limit=lanes[-1].speed_limit,
+                                  allows_bicycles=lanes[-1].allows_bicycles))
+        for lane in lanes:
+            self._link(lane, inverted)
         return lanes, regions
+
+    def _link(self, lane: Lane, inverted: Set[int]) -> None:
+        """The lane graph of one lane (module docstring)."""
+        inv = lane.id.endswith("_inv")
+        lid = int(lane.id[:-4]) if inv else int(lane.id)
+        ll = self.lanelets[lid]
+        succ = sorted({s for s in (ll.successor or []) if s in self.centre})
+        pred = sorted({p for p in list(ll.predecessor or []) + self.predecessors.get(lid, []) if p in self.centre})
+        if inv:  # driving the lanelet backwards: its predecessors lie ahead
+            lane.successors = [f"{p}_inv" for p in pred if p in inverted]
+            lane.predecessors = [f"{s}_inv" for s in succ if s in inverted]
+            return
+        lane.successors, lane.predecessors = [str(s) for s in succ], [str(p) for p in pred]
+        for side, adj, same, mark in (("left", ll.adj_left, ll.adj_left_same_direction, ll.line_marking_left_vertices),
+                                      ("right", ll.adj_right, ll.adj_right_same_direction,
+                                       ll.line_marking_right_vertices)):
+            if adj is not None and same and adj in self.centre and self.vehicles(adj) == self.vehicles(lid):
+                setattr(lane, side, Neighbour(str(adj), mark in CROSSABLE_LINES))
+
+    def speed_limit(self, lid: int) -> Optional[float]:
+        """The lowest ``MAX_SPEED`` sign value (m/s) among the signs the lanelet references, else None."""
+        signs = {int(t.traffic_sign_id): t for t in self.net.traffic_signs}
+        out = []
+        for ref in self.lanelets[lid].traffic_signs or ():
+            for e in getattr(signs.get(int(ref)), "traffic_sign_elements", ()):
+                if getattr(e.traffic_sign_element_id, "name", "") == "MAX_SPEED" and e.additional_values:
+                    try:
+                        v = float(e.additional_values[0])
+                    except (TypeError, ValueError):
+                        continue
+                    if math.isfinite(v) and v > 0:
+                        out.append(v)
+        return min(out) if out else None
+
+    def bicycles(self, lid: int) -> bool:
+        ll = self.lanelets[lid]
+        users = set(ll.user_one_way or ()) | set(ll.user_bidirectional or ())
+        if users:
+            return RoadUser.BICYCLE in users
+        return self.vehicles(lid) or LaneletType.BICYCLE_LANE in set(ll.lanelet_type or ())
+
+    def crosswalks_and_walkways(self, element_ids: Set[int]) -> Tuple[List[Crosswalk], List[Walkway]]:
+        """Crosswalk lanelets -> crosswalks, sidewalk lanelets -> walkways (module docstring)."""
+        crosswalks: List[Crosswalk] = []
+        walkways: List[Walkway] = []
+        for lid in sorted(self.centre):
+            ll = self.lanelets[lid]
+            types = set(ll.lanelet_type or ())
+            left, right = self.bounds[lid]
+            polygon = np.concatenate([left, right[::-1]], axis=0)
+            if LaneletType.CROSSWALK in types:
+                refs = sorted(int(r) for r in ll.traffic_lights or ())
+                light = next((r for r in refs if r in element_ids), None)
+                crosswalks.append(Crosswalk(str(lid), self.centre[lid], polygon, light,
+                                            f"CommonRoad crosswalk lanelet {lid}"
+                                            + (f" (traffic lights {','.join(map(str, refs))})" if refs else "")))
+            elif LaneletType.SIDEWALK in types:
+                walkways.append(Walkway(str(lid), polygon))
+        return crosswalks, walkways
 
     def successor_turns(self, lid: int, succ: int) -> Set[str]:
         listed = self.outgoing.get(lid, {}).get(succ)
@@ -317,6 +402,18 @@ def convert_map(path: str, scenario) -> Tuple[MapData, List[str], Dict[int, List
     if not any(l.allows_vehicles for l in lanes):
         raise CommonRoadImportError(f"CommonRoad scenario {path!r}: no vehicle lanelet in the lanelet network")
     lights, state_of = conv.light_elements()
+    elements = lights + conv.sign_elements()
+    crosswalks, walkways = conv.crosswalks_and_walkways({e.id for e in lights})
     return (MapData(name=str(scenario.scenario_id), frame_id="map", lanes=lanes, turn_regions=regions,
-                    elements=lights + conv.sign_elements(), source_path=path), conv.warnings, state_of)
+                    elements=elements, source_path=path, crosswalks=crosswalks, walkways=walkways,
+                    driving_side=driving_side(scenario, lanes), lane_graph="source"), conv.warnings, state_of)
+
+
+def driving_side(scenario, lanes: Sequence[Lane]) -> str:
+    """"left" / "right" from the scenario's country, inferred from the lanes where it names none
+    (or the synthetic ``ZAM``)."""
+    country = str(getattr(getattr(scenario, "scenario_id", None), "country_id", "") or "").upper()
+    if len(country) == 3 and country.isalpha() and country != SYNTHETIC_COUNTRY:
+        return "left" if country in LEFT_HAND_COUNTRIES else "right"
+    return infer_driving_side(lanes)
 

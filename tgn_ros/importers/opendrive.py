@@ -9,6 +9,11 @@ for simulated networks (``tgn_ros.sumo.convert_map``: traffic lights where the O
 made netconvert build a signalized junction, stop / yield signs from the junction's right of way),
 and the map is saved with ``map_format.save_map`` (gzip when the name ends with ``.gz``).
 
+The lane graph, crosswalks and walkways come from the SUMO net as for simulated networks
+(connections through the junction-internal lanes; crossings where netconvert builds them).
+``driving_side``: the roads' ``rule`` attribute (``LHT`` -> left, ``RHT`` -> right; the majority
+when they differ), inferred from the lanes where no road has one (``map_format.infer_driving_side``).
+
 Element ids are 1, 2, ... in the converter's order, not OpenDRIVE signal ids.  Files with text
 before the ``<?xml`` declaration (some exports put a comment first, which netconvert rejects) are
 converted from a copy without it.
@@ -16,10 +21,11 @@ converted from a copy without it.
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from typing import Optional
 
-from ..scene.map_format import MapData, save_map
+from ..scene.map_format import MapData, infer_driving_side, save_map
 from ..sumo import SumoError, run_sumo, sumo_binary
 from ..sumo.convert_map import NetConversionError, convert_net
 
@@ -47,6 +53,19 @@ def _netconvert_input(xodr_path: str, tmp: str) -> str:
     return copy
 
 
+def traffic_rule(xodr_path: str) -> Optional[str]:
+    """"left" / "right" from the ``rule`` attributes of the file's ``<road>`` elements (majority),
+    None when no road has one."""
+    with open(xodr_path, "rb") as f:
+        text = f.read().decode("utf-8", errors="replace")
+    rules = re.findall(r"<road\b[^>]*\brule\s*=\s*[\"'](\w+)[\"']", text)
+    lht = sum(r.upper() == "LHT" for r in rules)
+    rht = sum(r.upper() == "RHT" for r in rules)
+    if lht == rht == 0:
+        return None
+    return "left" if lht > rht else "right"
+
+
 def import_opendrive(xodr_path: str, out_map_path: str, name: Optional[str] = None) -> MapData:
     """Convert ``xodr_path`` and write the tgn map to ``out_map_path``; returns the map.
 
@@ -70,5 +89,6 @@ def import_opendrive(xodr_path: str, out_map_path: str, name: Optional[str] = No
     if not m.lanes:
         raise OpenDriveImportError(f"OpenDRIVE file {xodr_path!r}: netconvert found no lanes")
     m.source_path = os.path.abspath(xodr_path)
+    m.driving_side = traffic_rule(xodr_path) or infer_driving_side(m.lanes)
     save_map(m, out_map_path)
     return m

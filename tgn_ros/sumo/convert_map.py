@@ -11,7 +11,8 @@ Lanes (every lane of normal edges and every junction-internal lane; walking area
   driving direction (miter joins, limited at sharp corners);
 * ``allows_vehicles`` = the lane permits SUMO vClass ``passenger``;
 * ``right_is_marker`` / ``left_is_marker``: True iff the boundary is shared with another lane of
-  the same edge (SUMO lane index 0 is the rightmost lane, the leftmost in a ``lefthand`` net).  The outermost boundaries are road
+  the same edge (SUMO lane index 0 is the rightmost lane, the leftmost in a ``lefthand`` net: which
+  way the index counts is read from the lanes' geometry).  The outermost boundaries are road
   edges -- including the leftmost boundary that faces the opposite direction (a centre line is
   not a lane-change boundary).  Junction-internal lanes have no markers;
 * ``turn`` of internal lanes = direction of their connection: 'l'/'L'/'t' -> left, 'r'/'R' ->
@@ -159,6 +160,22 @@ def _net_attributes(net_path: str) -> Tuple[bool, Dict[str, Tuple[Optional[str],
     return lefthand, change
 
 
+def _higher_index_on_the_right(edge_lanes, lefthand: bool) -> bool:
+    """Whether the lanes of one edge count their index up from left to right: read from the
+    geometry (where the last lane lies from the first, at the first lane's middle), else from the
+    net's ``lefthand`` flag (an OpenDRIVE import of left-hand roads is not flagged)."""
+    if len(edge_lanes) > 1:
+        first, last = dedupe_points(edge_lanes[0].getShape()), dedupe_points(edge_lanes[-1].getShape())
+        if len(first) >= 2 and len(last) >= 1:
+            k = len(first) // 2
+            a, b = first[max(k - 1, 0)], first[max(k, 1)]
+            d, r = b - a, last[np.argmin(np.hypot(*(last - 0.5 * (a + b)).T))] - 0.5 * (a + b)
+            cross = float(d[0] * r[1] - d[1] * r[0])
+            if abs(cross) > 1e-6:
+                return cross < 0
+    return lefthand
+
+
 def _may_change(classes: Optional[str]) -> bool:
     """A ``changeLeft`` / ``changeRight`` value (None = attribute absent) lets passenger cars change."""
     if classes is None:
@@ -220,6 +237,7 @@ def convert_net(net_path: str, name: Optional[str] = None) -> ConvertedMap:
             continue
         n_lanes = edge.getLaneNumber()
         internal = func == "internal"
+        flipped = _higher_index_on_the_right(edge.getLanes(), lefthand)
         for lane in edge.getLanes():
             pts = dedupe_points(lane.getShape())
             if len(pts) < 2:
@@ -234,15 +252,15 @@ def convert_net(net_path: str, name: Optional[str] = None) -> ConvertedMap:
             lanes.append(Lane(
                 id=lane.getID(), centerline=pts, left_boundary=left, right_boundary=right,
                 allows_vehicles=bool(lane.allows("passenger")),
-                left_is_marker=inner if lefthand else outer,
-                right_is_marker=outer if lefthand else inner,
+                left_is_marker=inner if flipped else outer,
+                right_is_marker=outer if flipped else inner,
                 turn=turn, speed_limit=float(lane.getSpeed()) if lane.getSpeed() > 0 else None,
                 allows_bicycles=bool(lane.allows("bicycle"))))
             if painted:
                 ch_left, ch_right = lane_change.get(lane.getID(), (None, None))
                 higher = edge.getLanes()[idx + 1].getID() if idx < n_lanes - 1 else None
                 lower = edge.getLanes()[idx - 1].getID() if idx > 0 else None
-                left_id, right_id = (lower, higher) if lefthand else (higher, lower)
+                left_id, right_id = (lower, higher) if flipped else (higher, lower)
                 lanes[-1].left = Neighbour(left_id, _may_change(ch_left)) if left_id else None
                 lanes[-1].right = Neighbour(right_id, _may_change(ch_right)) if right_id else None
             if turn in ("left", "right"):

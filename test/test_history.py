@@ -376,3 +376,79 @@ def test_input_outage_longer_than_max_future_does_not_block_later_input():
     assert snap.track_ids == ["1"] and snap.mask[0].all()
     # a garbage far-future stamp is still refused
     assert buf.add(ob(1e6, 0.0)) is False
+
+
+# ---------------------------------------------------------------------------- future stamps
+def test_light_future_stamp_is_dropped_and_never_holds_the_light():
+    lb = LightStateBuffer([3], max_age=1.0, max_future=0.5)
+    # with the caller's clock: 1e6 s ahead is dropped, 0.4 s ahead is within the limit
+    assert lb.add(LightObservation(3, LightState.RED, 10.0 + 1e6), now=10.0) is False
+    assert lb.counters == {"future_stamp": 1}
+    assert lb.add(LightObservation(3, LightState.RED, 10.6), now=10.0) is False
+    assert lb.add(LightObservation(3, LightState.GREEN, 10.0), now=10.0)
+    assert lb.states(10.1).states[3] == LightState.GREEN
+    assert lb.add(LightObservation(3, LightState.GREEN, 10.5), now=10.1)  # 0.4 s ahead
+    assert lb.add(LightObservation(3, LightState.RED, 10.5 + 1e6), now=10.2, max_future=2e6)  # the call's limit
+    assert lb.counters == {"future_stamp": 2}
+    # without a clock nothing is checked at add, but the consumer's expiry frees the light
+    lb = LightStateBuffer([3], max_age=1.0, max_future=0.5)
+    assert lb.add(LightObservation(3, LightState.RED, 1e6))
+    assert lb.add(LightObservation(3, LightState.GREEN, 10.0)) is False  # out_of_order behind the future stamp
+    lb.expire(10.0)
+    assert lb.counters == {"out_of_order": 1, "expired_future": 1}
+    assert lb.states(10.0).states[3] == LightState.UNKNOWN
+    assert lb.add(LightObservation(3, LightState.GREEN, 10.1))
+    lb.expire(10.2)
+    assert lb.states(10.2).states[3] == LightState.GREEN and lb.counters["expired_future"] == 1
+    with pytest.raises(ValueError):
+        lb.expire(float("nan"))
+
+
+def test_future_stamp_against_the_callers_clock_even_into_an_empty_store():
+    hb = HistoryBuffer(SPEC, max_future=0.5)
+    assert hb.add(obs("f", 1010.0, 0.0, 0.0), now=10.0) is False
+    assert hb.add(obs("a", 10.4, 0.0, 0.0), now=10.0)
+    assert hb.add(obs("a", 10.6, 0.0, 0.0), now=10.0) is False
+    assert hb.add(obs("b", 30.0, 0.0, 0.0), now=10.0, max_future=30.0)  # the call's limit
+    assert hb.counters == {"future_stamp": 2} and hb.track_ids == ["a", "b"]
+
+
+def test_reference_time_follows_the_live_tracks_after_a_future_stamp():
+    hb = HistoryBuffer(SPEC, max_future=10.0)
+    # into an empty store before any cycle there is no reference: the future stamp gets in
+    assert hb.add(obs("f", 1000.0, 0.0, 0.0))
+    for k in range(5):
+        assert hb.add(obs("a", 10.0 + 0.1 * k, 0.1 * k, 0.0))
+    assert hb.reference_time == 1000.0
+    cycle(hb, 10.4)  # the consumer's clock removes it ...
+    assert hb.track_ids == ["a"] and hb.counters["expired_future"] == 1
+    assert hb.reference_time == pytest.approx(10.4)  # ... and with it its stamp
+    # so the future check is on again: another far-future stamp is refused
+    assert hb.add(obs("g", 500.0, 0.0, 0.0)) is False
+    assert hb.counters["future_stamp"] == 1
+    # a track end, too, hands the reference back to the remaining tracks
+    assert hb.add(obs("h", 20.0, 0.0, 0.0))
+    assert hb.reference_time == 20.0
+    hb.end_track(TrackEnd("h", 10.5))
+    assert hb.reference_time == pytest.approx(10.4)
+
+
+def test_eviction_never_drops_a_track_inside_its_age_limit():
+    # max_track_age 1.0; without a clock: a future stamp that got in before the first cycle
+    hb = HistoryBuffer(SPEC, max_tracks=3, max_future=10.0)
+    assert hb.add(obs("f", 1000.0, 0.0, 0.0))
+    assert hb.add(obs("a", 10.0, 0.0, 0.0)) and hb.add(obs("b", 10.0, 5.0, 0.0))
+    hb.expire(10.0)  # the consumer's clock: f expired_future
+    assert hb.add(obs("c", 10.1, 9.0, 0.0))
+    assert hb.add(obs("d", 10.2, 12.0, 0.0)) is False  # full: nothing is stale, so nothing is evicted
+    assert hb.track_ids == ["a", "b", "c"]
+    assert hb.counters == {"expired_future": 1, "too_many_tracks": 1}
+    # with the caller's clock: a track stamped ahead (within max_future) does not move the limit
+    hb = HistoryBuffer(SPEC, max_tracks=3, max_future=10.0)
+    assert hb.add(obs("old", 8.5, 0.0, 0.0), now=8.5)
+    assert hb.add(obs("a", 10.0, 5.0, 0.0), now=10.0)
+    assert hb.add(obs("ahead", 19.0, 9.0, 0.0), now=10.0)
+    assert hb.add(obs("c", 10.1, 12.0, 0.0), now=10.1)  # evicts only "old" (1.6 s old at 10.1)
+    assert hb.track_ids == ["a", "ahead", "c"] and hb.counters == {"expired": 1}
+    assert hb.add(obs("d", 10.2, 15.0, 0.0), now=10.2) is False
+    assert hb.track_ids == ["a", "ahead", "c"] and hb.counters["too_many_tracks"] == 1

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from typing import Dict, Iterable, Optional, Tuple
+from typing import Dict, Iterable, List, Optional, Tuple
 
 from .config import PipelineConfig
 from .scene.graph_batch import GraphBatch
@@ -40,29 +40,45 @@ class ScenePipeline:
         self.timings: Dict[str, float] = {}
 
     # ---------------------------------------------------------------- inputs
-    def add_objects(self, observations: Iterable) -> int:
-        """Add ObjectObservation / TrackEnd items in order; returns how many were accepted."""
-        n = 0
+    def admit_objects(self, observations: Iterable, now: Optional[float] = None,
+                      max_future: Optional[float] = None) -> List:
+        """Add ObjectObservation / TrackEnd items in order; returns those that took effect: the
+        observations the history buffer accepted and every ``TrackEnd``, in order.  ``now``: the
+        caller's clock at receipt (s; reference of the future-stamp check, None = the buffer's
+        own), ``max_future``: how far after it a stamp may lie (s; None = the buffer's
+        ``max_future``) -- ``tgn_ros.tracking.track_store``."""
+        out = []
         for item in observations:
             if isinstance(item, TrackEnd):
                 self.history.end_track(item)
-            elif self.history.add(item):
-                n += 1
-        return n
+                out.append(item)
+            elif self.history.add(item, now, max_future):
+                out.append(item)
+        return out
 
-    def add_lights(self, observations: Iterable[LightObservation]) -> int:
-        return sum(1 for o in observations if self.lights.add(o))
+    def add_objects(self, observations: Iterable, now: Optional[float] = None,
+                    max_future: Optional[float] = None) -> int:
+        """``admit_objects``; returns how many observations were accepted."""
+        return sum(1 for it in self.admit_objects(observations, now, max_future) if not isinstance(it, TrackEnd))
+
+    def add_lights(self, observations: Iterable[LightObservation], now: Optional[float] = None,
+                   max_future: Optional[float] = None) -> int:
+        """Add light observations; returns how many were accepted.  ``now`` / ``max_future``: the
+        future-stamp check (``tgn_ros.tracking.light_buffer``; without ``now`` none)."""
+        return sum(1 for o in observations if self.lights.add(o, now, max_future))
 
     # ---------------------------------------------------------------- outputs
     def build(self, stamp: float) -> Tuple[GraphBatch, SceneSnapshot]:
         """GraphBatch (one scene) at ``stamp`` and the snapshot it was built from.
 
         The one step that changes the buffers on the consumer's clock: tracks stale or in the
-        future at ``stamp`` are expired first, then the snapshot's counts are added to the
-        counters.  ``self.timings`` gets ``history`` and ``graph`` seconds of this call.
+        future at ``stamp`` and light states in the future are expired first, then the
+        snapshot's counts are added to the counters.  ``self.timings`` gets ``history`` and
+        ``graph`` seconds of this call.
         """
         t0 = time.perf_counter()
         self.history.expire(stamp)
+        self.lights.expire(stamp)
         actors = self.history.snapshot(stamp)
         lights = self.lights.states(stamp)
         self.history.add_counts(actors.counts)

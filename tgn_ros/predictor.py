@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Dict, Optional
+from typing import Dict, List, Optional
 
 import numpy as np
 import torch
@@ -103,16 +103,34 @@ class Predictor:
         return "onnx" if isinstance(self.model.module, OnnxModule) else "torchscript"
 
     # ------------------------------------------------------------------ inputs and state
-    # A caller feeding inputs from other threads holds one lock around add_objects, add_lights,
-    # build, configure, reset and counters (they touch the input buffers); infer and predict
-    # then need no lock.
-    def add_objects(self, items) -> int:
-        """ObjectObservation / TrackEnd items in arrival order; returns how many were accepted."""
-        return self.pipeline.add_objects(items)
+    # A caller feeding inputs from other threads holds one lock around add_objects /
+    # admit_objects, add_lights, build, configure, reset and counters (they touch the input
+    # buffers); infer and predict then need no lock.
+    def add_objects(self, items, now: Optional[float] = None, max_future: Optional[float] = None) -> int:
+        """ObjectObservation / TrackEnd items in arrival order; returns how many were accepted.
+        ``now``: the caller's clock at receipt (s), ``max_future``: how far after it a stamp may
+        lie (s; None = the buffer's) -- ``ScenePipeline.admit_objects``."""
+        return self.pipeline.add_objects(items, now, max_future)
 
-    def add_lights(self, lights) -> int:
-        """LightObservation items; returns how many were accepted."""
-        return self.pipeline.add_lights(lights)
+    def admit_objects(self, items, now: Optional[float] = None, max_future: Optional[float] = None) -> List:
+        """``add_objects``, returning the items that took effect (the accepted observations and
+        every ``TrackEnd``, ``ScenePipeline.admit_objects``)."""
+        return self.pipeline.admit_objects(items, now, max_future)
+
+    def add_lights(self, lights, now: Optional[float] = None, max_future: Optional[float] = None) -> int:
+        """LightObservation items; returns how many were accepted.  ``now`` / ``max_future``: the
+        future-stamp check, as for ``add_objects``."""
+        return self.pipeline.add_lights(lights, now, max_future)
+
+    @property
+    def track_ids(self) -> List[str]:
+        """The live tracks of the history buffer (sorted track ids)."""
+        return self.pipeline.history.track_ids
+
+    @property
+    def max_tracks(self) -> int:
+        """The history buffer's bound on live tracks."""
+        return self.pipeline.history.max_tracks
 
     @property
     def ego_id(self) -> Optional[str]:

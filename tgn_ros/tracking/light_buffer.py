@@ -1,7 +1,8 @@
 """The latest observed state of every map traffic light, and its age rule."""
 from __future__ import annotations
 
-from typing import Dict, Iterable, NamedTuple
+import math
+from typing import Dict, Iterable, NamedTuple, Optional
 
 from ..types import LightObservation, LightState
 from .input_checks import Counted, is_finite
@@ -20,21 +21,30 @@ class LightStateBuffer(Counted):
 
     ``add`` drops (returns False, counts): an id not in ``light_ids`` (``unknown_light_id``), a
     non-finite stamp (``non_finite``), a state that is not a ``LightState`` (``bad_state``), a
-    stamp equal to the light's last one (``duplicate``) or earlier (``out_of_order``).
+    stamp more than ``max_future`` s after the caller's clock ``now`` when one is given
+    (``future_stamp``; ``max_future=None`` disables the check), a stamp equal to the light's last
+    one (``duplicate``) or earlier (``out_of_order``).  ``expire(t)`` (the consumer's clock, once
+    per cycle before ``states``) removes the states stamped more than ``max_future`` after ``t``
+    (``expired_future``), so a future stamp that got in (no clock given) holds a light only until
+    then: the light's next valid observation is accepted.
     ``states(t)`` gives every map light: its latest state if ``t - stamp <= max_age`` (an
     observation stamped after ``t`` counts as current), else UNKNOWN -- ``stale`` when the light
     had an (old) observation, ``never_seen`` when it had none (in ``LightStates.counts``; the
     caller adds them to ``counters`` with ``add_counts``).
     """
 
-    def __init__(self, light_ids: Iterable[int], max_age: float):
+    def __init__(self, light_ids: Iterable[int], max_age: float, max_future: Optional[float] = 10.0):
         self.light_ids = sorted({int(i) for i in light_ids})
         self._ids = frozenset(self.light_ids)
         self.max_age = float(max_age)
+        self.max_future = None if max_future is None else float(max_future)
         self._latest: Dict[int, tuple] = {}
         self._counters: Dict[str, int] = {}
 
-    def add(self, obs: LightObservation) -> bool:
+    def add(self, obs: LightObservation, now: Optional[float] = None, max_future: Optional[float] = None) -> bool:
+        """Store one light observation; False (and a counted reason) when it is dropped.
+        ``now``: the caller's clock (s) for the future-stamp check, None = no check;
+        ``max_future``: its limit for this call (s), None = ``self.max_future``."""
         lid = obs.light_id
         try:
             known = int(lid) == lid and int(lid) in self._ids
@@ -52,6 +62,10 @@ class LightStateBuffer(Counted):
         except ValueError:
             self._count_event("bad_state")
             return False
+        ahead = self.max_future if max_future is None else float(max_future)
+        if ahead is not None and now is not None and is_finite(now) and obs.stamp > now + ahead:
+            self._count_event("future_stamp")
+            return False
         prev = self._latest.get(lid)
         if prev is not None:
             if obs.stamp == prev[0]:
@@ -62,6 +76,17 @@ class LightStateBuffer(Counted):
                 return False
         self._latest[lid] = (float(obs.stamp), state)
         return True
+
+    def expire(self, stamp: float) -> None:
+        """Remove the states stamped more than ``max_future`` after ``stamp`` (the consumer's
+        clock; ``expired_future``)."""
+        if not is_finite(stamp):
+            raise ValueError(f"LightStateBuffer.expire: stamp must be finite, got {stamp!r}")
+        limit = math.inf if self.max_future is None else float(stamp) + self.max_future
+        gone = [lid for lid, (t, _) in self._latest.items() if t > limit]
+        for lid in gone:
+            del self._latest[lid]
+        self._count_event("expired_future", len(gone))
 
     def states(self, stamp: float) -> LightStates:
         """Every map light's state at ``stamp`` (UNKNOWN when stale or unseen); changes nothing."""

@@ -13,12 +13,16 @@ dropped -- never stored, counted in ``counters`` under the reason -- when
   reject what no real scene holds, the node passes its parameters);
 * its stamp equals the last accepted stamp of its track: ``duplicate``; is earlier:
   ``out_of_order``;
-* its stamp lies more than ``max_future`` seconds after the reference time -- the newest stamp
-  accepted so far (any track) or the latest ``expire`` stamp, whichever is later:
-  ``future_stamp`` (``max_future=None`` disables the check; with no track stored the reference
-  is forgotten, so the first observation after an input outage is always accepted);
-* it would start a new track while ``max_tracks`` tracks exist (after expiring tracks older
-  than ``max_track_age`` relative to the newest stamp): ``too_many_tracks``.
+* its stamp lies more than ``max_future`` seconds after the reference time: ``future_stamp``
+  (``max_future=None`` disables the check).  The reference time is the caller's clock when
+  ``add`` is given one (``now``: the node clock at receipt), else the newest stamp of the live
+  tracks or the latest ``expire`` stamp, whichever is later.  The newest stamp follows the live
+  tracks: when tracks are removed it is that of the remaining ones, so a track with a future
+  stamp, once expired, leaves no trace; with no track stored only the ``expire`` stamp is left,
+  so the first observation after an input outage is accepted;
+* it would start a new track while ``max_tracks`` tracks exist (after expiring the tracks older
+  than ``max_track_age`` at the caller's clock, or without one at the newest live stamp, never
+  later than the latest ``expire`` stamp plus ``max_future``): ``too_many_tracks``.
 
 Velocity is "given" only when both ``vx`` and ``vy`` are set; otherwise it is estimated later
 (``tgn_ros.tracking.resampling``).
@@ -170,18 +174,40 @@ class TrackStore(Counted):
         self._last[s] = -np.inf
         self._free.append(s)
 
+    def _follow_live_tracks(self) -> None:
+        """The newest stamp back to that of the live tracks (after removals)."""
+        self._newest_seen = float(self._last[:self._used].max()) if self._slot else -math.inf
+
     def _remove_where(self, gone: List[str], key: str) -> None:
         for tid in gone:
             self._remove(tid)
+        if gone:
+            self._follow_live_tracks()
         self._count_event(key, len(gone))
+
+    @property
+    def reference_time(self) -> float:
+        """The store's own clock without a caller's (module docstring): the later of the newest
+        live stamp and the latest ``expire`` stamp; -inf before either exists."""
+        return max(self._newest_seen, self._query_time)
+
+    def _eviction_limit(self, now: Optional[float]) -> float:
+        """Tracks whose newest stamp is older than this may make room for a new one."""
+        clock = self._newest_seen if now is None else now
+        if now is None and self.max_future is not None and self._query_time > -math.inf:
+            clock = min(clock, self._query_time + self.max_future)
+        return clock - self.spec.max_track_age
 
     def _expire_older_than(self, limit: float) -> None:
         if self._slot:
             self._remove_where([tid for tid, s in self._slot.items() if self._last[s] < limit], "expired")
 
     # ------------------------------------------------------------------ input
-    def add(self, obs: ObjectObservation) -> bool:
-        """Store one observation; False (and a counted reason) when it is dropped."""
+    def add(self, obs: ObjectObservation, now: Optional[float] = None, max_future: Optional[float] = None) -> bool:
+        """Store one observation; False (and a counted reason) when it is dropped.  ``now``: the
+        caller's clock (s; the reference of the future-stamp check and the eviction), None =
+        the store's own ``reference_time``; ``max_future``: the future-stamp limit of this call
+        (s), None = ``self.max_future``."""
         if obs.frame_id != self.fixed_frame:
             self._count_event("wrong_frame")
             return False
@@ -199,15 +225,18 @@ class TrackStore(Counted):
             self._count_event(reason)
             return False
         stamp = float(obs.stamp)
-        ref = max(self._newest_seen, self._query_time) if self._slot else self._query_time
-        if self.max_future is not None and ref > -math.inf and stamp > ref + self.max_future:
+        if now is not None and not is_finite(now):
+            now = None
+        ref = self.reference_time if now is None else float(now)
+        ahead = self.max_future if max_future is None else float(max_future)
+        if ahead is not None and ref > -math.inf and stamp > ref + ahead:
             self._count_event("future_stamp")
             return False
         tid = str(obs.track_id)
         s = self._slot.get(tid)
         if s is None:
             if len(self._slot) >= self.max_tracks:
-                self._expire_older_than(self._newest_seen - self.spec.max_track_age)
+                self._expire_older_than(self._eviction_limit(now))
             if len(self._slot) >= self.max_tracks:
                 self._count_event("too_many_tracks")
                 return False
@@ -257,8 +286,7 @@ class TrackStore(Counted):
             self._remove_where([tid for tid, s in self._slot.items()
                                 if end.object_class is None or self._cls[s] == end.object_class], "deleted")
         elif str(end.track_id) in self._slot:
-            self._remove(str(end.track_id))
-            self._count_event("deleted")
+            self._remove_where([str(end.track_id)], "deleted")
         else:
             self._count_event("delete_unknown")
 

@@ -1,5 +1,9 @@
 # tgn_node parameters (ros2 run tgn_ros tgn_node --ros-args --params-file params/tgn_node.yaml).
 # Every parameter is declared in tgn_ros/ros/node_params.py (PARAMS) with the same default and a description.
+# The graph, history and velocity-source parameters (commented out below: max_light_age, max_track_age,
+# use_input_velocity, element_actor_radius, ego_radius, max_actors) default to the model's own values
+# (its metadata; the values shown are the shipped model's); a value set here or with -p overrides the
+# model's, with a start-up warning naming both.
 /**:
   ros__parameters:
     # TorchScript model from `tgn export`; "" = the shipped tgn_ros/data/model.pt
@@ -24,14 +28,15 @@
     # refer to the newest input), at most rate_hz per second: a message stamped less than 1 / rate_hz
     # (less 5 %) after the last cycle's stamp starts none (10 Hz inputs at 2 Hz: every fifth starts one)
     cycle_trigger: timer
-    # seconds after which a light state counts as UNKNOWN (the model then infers it)
-    max_light_age: 1.0
-    # seconds without an observation before a track expires
-    max_track_age: 1.0
+    # seconds after which a light state counts as UNKNOWN (the model then infers it); default: the model's
+    # max_light_age: 1.0
+    # seconds without an observation before a track expires; default: the model's
+    # max_track_age: 1.0
     # use the tracker's velocity where the objects input carries one (odometry, autoware); false =
-    # estimate every velocity from the positions, as the shipped model's training data does
-    use_input_velocity: false
-    # track id of the self-driving vehicle (centre of the ego_radius filter); "" = none
+    # estimate every velocity from the positions, as the shipped model's training data does; default: the model's
+    # use_input_velocity: false
+    # track id of the self-driving vehicle (centre of the ego_radius filter): a track of ~/input/objects, or
+    # the id given to the observations of ~/input/ego_odometry (the ego's nav_msgs/Odometry); "" = none
     ego_id: ""
     # history depth of the input subscriptions (50: 2.5 s of a 20 Hz input while a cycle holds the executor)
     qos_depth: 50
@@ -43,12 +48,12 @@
     output_durability: volatile
     # torch intra-op threads for inference (0 = torch default)
     torch_threads: 1
-    # metres: traffic element <-> actor edges when closer than this
-    element_actor_radius: 25.0
-    # metres: actors farther than this from the ego vehicle are dropped
-    ego_radius: 300.0
-    # hard cap on actors per graph (nearest to the ego kept)
-    max_actors: 512
+    # metres: traffic element <-> actor edges when closer than this; default: the model's
+    # element_actor_radius: 25.0
+    # metres: actors farther than this from the ego vehicle are dropped; default: the model's
+    # ego_radius: 300.0
+    # hard cap on actors per graph (nearest to the ego kept); default: the model's
+    # max_actors: 512
     # input plausibility (violations are dropped and counted by reason in /diagnostics):
     # metres outside the map's extent beyond which an object is implausible_position
     position_margin: 1000.0
@@ -59,7 +64,8 @@
     # an objects message with more entries is rejected whole before decoding (message_too_large);
     # a lights message above this or twice the map's light count
     max_objects_per_message: 1000
-    # seconds: /diagnostics WARN when input stamps lag or lead the node clock by more than this
+    # seconds: /diagnostics WARN when input stamps lag or lead the node clock by more than this;
+    # objects and lights stamped more than this ahead of it are dropped (future_stamp)
     max_stamp_skew: 0.5
     # seconds: when a cycle takes longer, the next cycles keep fewer actors (nearest to the ego first)
     # until cycles fit again; 0 = off

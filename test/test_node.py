@@ -125,13 +125,20 @@ def test_parameters_declared_with_descriptions_and_shipped_defaults(run):
     import yaml
 
     from tgn_ros.ros import PARAMS
+    from tgn_ros.ros.node_params import MODEL_PARAMS
 
     h, _ = run
     with open(os.path.join(os.path.dirname(__file__), "..", "params", "tgn_node.yaml")) as f:
-        shipped = yaml.safe_load(f)["/**"]["ros__parameters"]
-    assert set(shipped) == {p.name for p in PARAMS}
+        text = f.read()
+    shipped = yaml.safe_load(text)["/**"]["ros__parameters"]
+    # the parameters that default to the model's metadata are in the file commented out
+    assert set(shipped) == {p.name for p in PARAMS} - set(MODEL_PARAMS)
+    commented = yaml.safe_load("\n".join(line.strip()[2:] for line in text.splitlines()
+                                         if line.strip().startswith("# ") and line.strip()[2:].split(":")[0]
+                                         in MODEL_PARAMS))
+    assert set(commented) == set(MODEL_PARAMS)
     for p in PARAMS:
-        assert shipped[p.name] == p.default, p.name
+        assert {**shipped, **commented}[p.name] == p.default, p.name
         d = h.node.describe_parameter(p.name)
         assert d.description and d.type != 0, p.name
     assert h.node.get_parameter("fixed_frame").value == "map"

@@ -1,16 +1,19 @@
 """The parameters of ``tgn_node`` (ROS-free): name, default, description, range or choices,
 which can change while the node runs, and what they configure (graph limits, input bounds, the
 kinematic fallback).  ``tgn_ros.ros`` declares them with rclpy descriptors built from these.
+The graph, history and velocity-source parameters (``MODEL_PARAMS``) default to the model's
+own configuration (``model_parameters``); a value given explicitly overrides the model's
+(``startup_overrides``), with a start-up warning naming both (``model_config_log``).
 """
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Dict, Mapping, Optional
+from typing import AbstractSet, Dict, List, Mapping, Optional, Tuple
 
 from msg_adapters.node_types import LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES
 
-from ..config import PipelineConfig
+from ..config import GraphSpec, HistorySpec, PipelineConfig
 from ..model.kinematic_fallback import FallbackSpec
 from ..model.precision import PRECISIONS
 from ..scene.map_format import MapData
@@ -27,6 +30,10 @@ class ParamSpec:
     high: Optional[float] = None
     choices: Optional[tuple] = None
 
+
+# in the description of the parameters of MODEL_PARAMS (their ParamSpec default: the shipped model's value)
+FROM_MODEL = ("(default: the model's own value, from its metadata; a value given explicitly overrides it, with a "
+              "start-up warning)")
 
 PARAMS = (
     ParamSpec("model_path", "", "TorchScript model file (tgn export); empty = the shipped tgn_ros/data/model.pt"),
@@ -46,12 +53,15 @@ PARAMS = (
               "a cycle when an objects message arrives, stamped with its stamp, at most rate_hz per second (a "
               "message stamped less than 1 / rate_hz, less 5 %, after the last cycle's stamp starts none)",
               choices=TRIGGERS),
-    ParamSpec("max_light_age", 1.0, "s: a light state older than this counts as UNKNOWN", 0.0, 3600.0),
-    ParamSpec("max_track_age", 1.0, "s without an observation before a track expires", 0.0, 3600.0),
-    ParamSpec("use_input_velocity", False, "use the tracker's velocity where the objects input carries one "
-              "(Odometry, Autoware); false = estimate every velocity from the positions, as the shipped model's "
-              "training data does"),
-    ParamSpec("ego_id", "", "track id of the self-driving vehicle (centre of the ego_radius filter); empty = none"),
+    ParamSpec("max_light_age", HistorySpec.max_light_age, "s: a light state older than this counts as UNKNOWN "
+              f"{FROM_MODEL}", 0.0, 3600.0),
+    ParamSpec("max_track_age", HistorySpec.max_track_age, "s without an observation before a track expires "
+              f"{FROM_MODEL}", 0.0, 3600.0),
+    ParamSpec("use_input_velocity", HistorySpec.input_velocity, "use the tracker's velocity where the objects "
+              "input carries one (Odometry, Autoware); false = estimate every velocity from the positions, as "
+              f"the shipped model's training data does {FROM_MODEL}"),
+    ParamSpec("ego_id", "", "track id of the self-driving vehicle (centre of the ego_radius filter): a track of "
+              "~/input/objects, or the id ~/input/ego_odometry observations get; empty = none"),
     ParamSpec("qos_depth", 50, "history depth of the input subscriptions (50: 2.5 s of a 20 Hz input "
               "while a cycle holds the executor)", 1, 10000),
     ParamSpec("qos_reliability", "best_effort", "input subscription reliability: best_effort matches both "
@@ -62,9 +72,12 @@ PARAMS = (
               "keeps the latest output_qos_depth messages for late-joining TRANSIENT_LOCAL subscribers",
               choices=("volatile", "transient_local")),
     ParamSpec("torch_threads", 1, "torch intra-op threads for inference (0 = torch default)", 0, 256),
-    ParamSpec("element_actor_radius", 25.0, "m: traffic element <-> actor edges when closer than this", 0.0, 1e4),
-    ParamSpec("ego_radius", 300.0, "m: actors farther than this from the ego vehicle are dropped", 0.0, 1e6),
-    ParamSpec("max_actors", 512, "hard cap on actors per graph (nearest to the ego kept)", 1, 100000),
+    ParamSpec("element_actor_radius", GraphSpec.element_actor_radius, "m: traffic element <-> actor edges when "
+              f"closer than this {FROM_MODEL}", 0.0, 1e4),
+    ParamSpec("ego_radius", GraphSpec.ego_radius, "m: actors farther than this from the ego vehicle are dropped "
+              f"{FROM_MODEL}", 0.0, 1e6),
+    ParamSpec("max_actors", GraphSpec.max_actors, "hard cap on actors per graph (nearest to the ego kept) "
+              f"{FROM_MODEL}", 1, 100000),
     ParamSpec("position_margin", 1000.0, "m: objects farther than this outside the map's extent are dropped "
               "(implausible_position)", 0.0, 1e7),
     ParamSpec("max_object_size", 50.0, "m: objects longer or wider than this are dropped (implausible_size)",
@@ -75,7 +88,7 @@ PARAMS = (
               "before it is decoded (message_too_large); lights messages: this or twice the map's lights",
               1, 1000000),
     ParamSpec("max_stamp_skew", 0.5, "s: /diagnostics WARN when input stamps lag or lead the node clock by "
-              "more than this", 0.0, 3600.0),
+              "more than this; inputs stamped more than this ahead of it are dropped (future_stamp)", 0.0, 3600.0),
     ParamSpec("cycle_budget", 0.0, "s: when a cycle takes longer, the next cycles keep fewer actors (nearest "
               "to the ego first) until cycles fit again; 0 = off (every cycle keeps up to max_actors)", 0.0, 60.0),
     ParamSpec("objects_coalesce", False, "when objects messages wait in the input queue, decode only the newest "
@@ -103,6 +116,18 @@ PARAMS = (
     ParamSpec("off_map_fallback", FallbackSpec.off_map, "constant velocity for actors whose map raster shows "
               "no vehicle lane (output.fallback_off_map)"),
 )
+
+
+# node parameter -> (PipelineConfig section, field) of the model's configuration it sets: its
+# default is the model's value (model_parameters); given explicitly, it overrides the model's
+MODEL_PARAMS = {
+    "element_actor_radius": ("graph", "element_actor_radius"),
+    "ego_radius": ("graph", "ego_radius"),
+    "max_actors": ("graph", "max_actors"),
+    "max_light_age": ("history", "max_light_age"),
+    "max_track_age": ("history", "max_track_age"),
+    "use_input_velocity": ("history", "input_velocity"),
+}
 
 
 # parameters a running node accepts through the parameter service; the others are read-only
@@ -145,11 +170,35 @@ def graph_config(config: PipelineConfig, prm: Mapping[str, object], cap: Optiona
     return dataclasses.replace(config, graph=g)
 
 
-def startup_overrides(prm: Mapping[str, object]) -> Dict[str, Dict[str, object]]:
-    """The read-only parameters that override the model's pipeline configuration at start-up:
-    ``{"graph_overrides": ..., "history_overrides": ...}`` for ``Predictor``."""
-    return {"graph_overrides": {"element_actor_radius": float(prm["element_actor_radius"]),
-                                "ego_radius": float(prm["ego_radius"]), "max_actors": int(prm["max_actors"])},
-            "history_overrides": {"max_light_age": float(prm["max_light_age"]),
-                                  "max_track_age": float(prm["max_track_age"]),
-                                  "input_velocity": bool(prm["use_input_velocity"])}}
+def model_parameters(config: PipelineConfig) -> Dict[str, object]:
+    """The values of the ``MODEL_PARAMS`` parameters in a model's ``config`` (its metadata), typed
+    as their ``ParamSpec`` defaults: the node declares them with these defaults."""
+    d = config.to_dict()
+    kind = {p.name: type(p.default) for p in PARAMS}
+    return {name: kind[name](d[section][key]) for name, (section, key) in MODEL_PARAMS.items()}
+
+
+def startup_overrides(prm: Mapping[str, object], model_values: Mapping[str, object]) -> Dict[str, Dict[str, object]]:
+    """The ``MODEL_PARAMS`` parameters of ``prm`` whose values differ from the model's
+    (``model_values``, of ``model_parameters``) as ``{"graph_overrides": ..., "history_overrides":
+    ...}`` for ``Predictor`` (empty dicts when the node keeps the model's configuration)."""
+    out: Dict[str, Dict[str, object]] = {"graph_overrides": {}, "history_overrides": {}}
+    for name, (section, key) in MODEL_PARAMS.items():
+        if prm[name] != model_values[name]:
+            out[f"{section}_overrides"][key] = prm[name]
+    return out
+
+
+def model_config_log(prm: Mapping[str, object], model_values: Mapping[str, object],
+                     given: AbstractSet[str]) -> Tuple[List[str], str]:
+    """The start-up log of the ``MODEL_PARAMS`` parameters: (one WARN line per parameter whose
+    value differs from the model's, naming both; the INFO line of those that keep the model's
+    value, saying which were given explicitly).  ``given``: the names in the node's parameter
+    overrides (a params file, ``-p``, ``parameter_overrides``)."""
+    warnings = [f"parameter {name}: {prm[name]!r} overrides the model's {model_values[name]!r} (the value in its "
+                "metadata, which it was trained with)"
+                for name in MODEL_PARAMS if prm[name] != model_values[name]]
+    kept = [name for name in MODEL_PARAMS if prm[name] == model_values[name]]
+    parts = [f"{name} {prm[name]!r}" + (" (given, the same)" if name in given else "") for name in kept]
+    info = ("graph and history settings from the model's metadata: " + ", ".join(parts)) if parts else ""
+    return warnings, info

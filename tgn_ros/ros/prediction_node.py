@@ -77,9 +77,10 @@ from ..paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
 from .cycle_report import CycleResult, cycle_status, cycle_values, input_warnings, non_finite_warning
 from .input_callbacks import WARN_THROTTLE_S, InputCallbacks
 from .node_io import encode_outputs
-from .node_params import PARAMS, RUNTIME_PARAMS, input_bounds, invalid_choice
+from .node_params import (MODEL_PARAMS, PARAMS, RUNTIME_PARAMS, input_bounds, invalid_choice, model_config_log,
+                          model_parameters)
 from .runtime_params import RuntimeParameters
-from .startup import StartupError, load_map_file, load_predictor
+from .startup import StartupError, load_map_file, load_model_file, make_predictor
 from .triggered_cycles import TriggeredCycles
 
 NODE_NAME = "tgn_node"
@@ -108,15 +109,11 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
         # accessor): an integer given for a float parameter (rate_hz:=5) is turned into a float
         overrides = getattr(self, "_parameter_overrides", {})
         overrides.update({q.name: q for q in self._coerce_parameters(list(overrides.values()))})
-        for p in PARAMS:
-            try:
-                self.declare_parameter(p.name, p.default,
-                                       parameter_descriptor(p, read_only=p.name not in RUNTIME_PARAMS))
-            except (ParameterException, InvalidParameterTypeException, InvalidParameterValueException) as exc:
-                raise StartupError(f"parameter {p.name!r}: {exc}") from None
-        self.params = {p.name: self.get_parameter(p.name).value for p in PARAMS}
+        # MODEL_PARAMS are declared once the model is loaded, with its values as their defaults
+        self._declare([p for p in PARAMS if p.name not in MODEL_PARAMS], {})
+        self.params = {p.name: self.get_parameter(p.name).value for p in PARAMS if p.name not in MODEL_PARAMS}
         self.unknown_parameters = sorted(n for n in overrides if not self.has_parameter(n)
-                                         and not n.startswith("qos_overrides."))
+                                         and n not in MODEL_PARAMS and not n.startswith("qos_overrides."))
         if self.unknown_parameters:
             self.get_logger().warning(f"unknown parameters ignored: {', '.join(self.unknown_parameters)} "
                                       f"(known: {', '.join(p.name for p in PARAMS)})")
@@ -140,7 +137,16 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
         map_path = prm["map_path"] or package_data_path(DEFAULT_MAP)
         self.model_path, self.map_path = model_path, map_path
         self.map = load_map_file(map_path, self.fixed_frame)
-        self.predictor = load_predictor(model_path, self.map, self.params, self.fixed_frame)
+        model, backend_note = load_model_file(model_path, prm)
+        model_values = model_parameters(model.pipeline_config)
+        self._declare([p for p in PARAMS if p.name in MODEL_PARAMS], model_values)
+        prm.update({name: self.get_parameter(name).value for name in MODEL_PARAMS})
+        self.predictor = make_predictor(model, backend_note, self.map, prm, model_values, self.fixed_frame)
+        overridden, from_model = model_config_log(prm, model_values, set(overrides))
+        for line in overridden:
+            self.get_logger().warning(line)
+        if from_model:
+            self.get_logger().info(from_model)
         self.config = self.predictor.config
         self.element_positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in self.map.elements}
         self.light_ids = set(self.map.light_ids())
@@ -211,6 +217,17 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
             f"{prm['rate_hz']} Hz ({self.cycle_trigger} trigger), objects as {self.objects_type}, "
             f"map encoder {self.predictor.map_encoder_precision}, inputs {prm['qos_reliability']} "
             f"depth {prm['qos_depth']}, outputs reliable {prm['output_durability']} depth {prm['output_qos_depth']}")
+
+    def _declare(self, specs, defaults: Dict[str, object]) -> None:
+        """Declare the parameters ``specs`` (``ParamSpec``) with their descriptors; ``defaults``:
+        name -> the default to declare instead of ``ParamSpec.default``.  A given value of the
+        wrong type or out of range raises ``StartupError``."""
+        for p in specs:
+            try:
+                self.declare_parameter(p.name, defaults.get(p.name, p.default),
+                                       parameter_descriptor(p, read_only=p.name not in RUNTIME_PARAMS))
+            except (ParameterException, InvalidParameterTypeException, InvalidParameterValueException) as exc:
+                raise StartupError(f"parameter {p.name!r}: {exc}") from None
 
     # ------------------------------------------------------------------ cycle
     def _on_timer(self) -> None:

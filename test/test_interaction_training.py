@@ -145,19 +145,44 @@ def _log(path):
         return list(csv.DictReader(f))
 
 
-def test_train_with_teacher_forcing_and_detach(tiny_dataset, tmp_path):
+def test_train_with_teacher_forcing_and_detach(tiny_dataset, tmp_path, monkeypatch):
+    """Teacher forcing runs on the training batches only (in training mode with gradients, never
+    in validation): 2 epochs x 2 steps forced at share 1.0, the first epoch's 2 steps under the
+    linear schedule, none without it; training is deterministic, so a forced run's different
+    losses come from the forcing."""
+    calls = []
+
+    def spy(model, inputs, labels):
+        calls.append((model.training, torch.is_grad_enabled()))
+        return teacher_forced_outputs(model, inputs, labels)
+
+    monkeypatch.setattr("tgn_ros.jobs.train.teacher_forced_outputs", spy)
     plain = train(tiny_train_config(tiny_dataset, tmp_path / "plain"), progress=False)
+    again = train(tiny_train_config(tiny_dataset, tmp_path / "plain2"), progress=False)
+    assert calls == []
     forced = train(tiny_train_config(tiny_dataset, tmp_path / "tf", teacher_forcing=1.0, teacher_forcing_schedule="constant",
                         detach_edge_probs=True), progress=False)
     assert plain["done"] and forced["done"]
     log = _log(tmp_path / "tf")
+    assert [int(r["steps"]) for r in log] == [2, 2]  # steps of each epoch
+    assert calls == [(True, True)] * 4
     assert [float(r["train_teacher_forced"]) for r in log] == [1.0, 1.0]
     assert "train_teacher_forced" not in _log(tmp_path / "plain")[0]
-    assert plain["best_val_ade"] != forced["best_val_ade"]
+    # same seed, same data: the plain run repeats to the last digit, the forced one does not
+    losses = lambda run: [{k: v for k, v in r.items() if k != "seconds"} for r in _log(tmp_path / run)]
+    assert again["best_val_ade"] == plain["best_val_ade"] and losses("plain2") == losses("plain")
+    # forcing alone (no detach) changes the first epoch's trajectory loss
+    train(tiny_train_config(tiny_dataset, tmp_path / "tf_only", teacher_forcing=1.0, teacher_forcing_schedule="constant"),
+          progress=False)
+    assert float(_log(tmp_path / "tf_only")[0]["train_traj"]) != float(_log(tmp_path / "plain")[0]["train_traj"])
+    assert forced["best_val_ade"] != plain["best_val_ade"]
     cfg = json.loads((tmp_path / "tf" / "train_config.json").read_text())
     assert cfg["model"]["detach_edge_probs"] and cfg["train"]["teacher_forcing"] == 1.0
     # linear from 1 to 0 over two epochs: every batch forced, then none
+    assert len(calls) == 8
+    calls.clear()
     train(tiny_train_config(tiny_dataset, tmp_path / "lin", teacher_forcing=1.0), progress=False)
     assert [float(r["train_teacher_forced"]) for r in _log(tmp_path / "lin")] == [1.0, 0.0]
+    assert len(calls) == 2
     with pytest.raises(SystemExit, match="typed RecurrentGraphDecoder"):
         train(tiny_train_config(tiny_dataset, tmp_path / "r5", preset="table3_row5", teacher_forcing=0.5), progress=False)

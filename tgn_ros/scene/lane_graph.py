@@ -15,7 +15,8 @@ a map made in code without one gets it inferred from the geometry first,
   (lanelet2's ``RoutingGraph.possiblePaths``);
 * ``reference_paths(lane, length, use, spacing)``: those sequences as centreline polylines
   resampled every ``spacing`` metres (``ReferencePath``);
-* ``project(lane, xy)``, ``bound_offsets(lane, xy)``, ``neighbour(lane, side)``, ``length(lane)``.
+* ``project(lane, xy)``, ``bound_offsets(lane, xy)``, ``neighbour(lane, side)``, ``length(lane)``,
+  ``centerline(lane)``, ``successors(lane, use)``, ``allows(lane, use)``, ``polyline(lanes)``.
 
 Positions are map-frame metres; headings radians, counter-clockwise from +x.
 """
@@ -31,6 +32,7 @@ from .map_format import Lane, MapData, Neighbour, infer_lane_graph
 
 USES = ("vehicle", "bicycle", "any")
 MAX_PATHS = 64  # possible_paths stops branching beyond this many sequences
+REFERENCE_CACHE = 4096  # reference paths kept per graph (the lanes do not change, the objects move on them)
 
 
 @dataclass(frozen=True)
@@ -48,10 +50,11 @@ class LaneMatch:
 @dataclass(frozen=True)
 class ReferencePath:
     """A lane sequence and its centreline, ``points`` (M, 2) every ``spacing`` m from the start of
-    the first lane (the last point is the end of the last lane)."""
+    the first lane (the last point is the end of the last lane), ``s`` (M,) their arc lengths."""
 
     lanes: Tuple[str, ...]
     points: np.ndarray
+    s: np.ndarray
 
 
 def wrap_angle(a):
@@ -89,31 +92,36 @@ def resample_every(poly: np.ndarray, spacing: float) -> np.ndarray:
     return np.stack([np.interp(q, s, p[:, 0]), np.interp(q, s, p[:, 1])], axis=1)
 
 
-def project_to_polyline(poly: np.ndarray, xy: np.ndarray) -> Tuple[float, float, float, float]:
+def project_to_polyline(poly: np.ndarray, xy: np.ndarray, cum: Optional[np.ndarray] = None
+                        ) -> Tuple[float, float, float, float]:
     """Nearest point of the polyline ``poly`` (P, 2) to ``xy`` (2,): (arc length s, signed lateral
     offset (+ left), distance, heading of the segment there).  Before the first / after the last
-    point the end segments are extended, so s can be negative or beyond the length."""
+    point the end segments are extended, so s can be negative or beyond the length.  ``cum``
+    (P,): the polyline's ``arc_lengths`` when the caller has them."""
     p = np.asarray(poly, float)
-    a, b = p[:-1], p[1:]
-    ab = b - a
-    ll = np.einsum("ij,ij->i", ab, ab)
-    ok = ll > 1e-12
-    if not ok.any():
-        d = float(np.hypot(*(np.asarray(xy) - p[0])))
-        return 0.0, 0.0, d, 0.0
-    a, ab, ll = a[ok], ab[ok], ll[ok]
-    cum = arc_lengths(np.concatenate([a, a[-1:] + ab[-1:]]))[:-1]
-    r = np.asarray(xy, float)[None] - a
-    t = np.einsum("ij,ij->i", r, ab) / ll
-    tc = np.clip(t, 0.0, 1.0)
-    tc[0] = min(t[0], 1.0)       # extend the first segment backwards
-    tc[-1] = max(t[-1], 0.0)     # and the last one forwards
-    q = a + tc[:, None] * ab
-    d = np.hypot(*(np.asarray(xy, float)[None] - q).T)
+    q = np.asarray(xy, float)
+    a = p[:-1]
+    ab = p[1:] - a
+    ll = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
+    seg = np.sqrt(ll)
+    if cum is None:
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+    if not np.any(ll > 1e-12):
+        return 0.0, 0.0, float(math.hypot(q[0] - p[0, 0], q[1] - p[0, 1])), 0.0
+    rx, ry = q[0] - a[:, 0], q[1] - a[:, 1]
+    t = (rx * ab[:, 0] + ry * ab[:, 1]) / np.where(ll > 1e-12, ll, 1.0)
+    t = np.where(ll > 1e-12, t, 0.0)
+    tc = np.minimum(np.maximum(t, 0.0), 1.0)
+    valid = np.flatnonzero(ll > 1e-12)
+    first, last = valid[0], valid[-1]
+    tc[first] = min(t[first], 1.0)   # extend the first segment backwards
+    tc[last] = max(t[last], 0.0)     # and the last one forwards
+    dx, dy = rx - tc * ab[:, 0], ry - tc * ab[:, 1]
+    d = np.hypot(dx, dy)
+    d[ll <= 1e-12] = np.inf
     k = int(np.argmin(d))
-    seg_len = math.sqrt(float(ll[k]))
-    cross = float(ab[k, 0] * r[k, 1] - ab[k, 1] * r[k, 0]) / seg_len
-    return float(cum[k] + tc[k] * seg_len), cross, float(d[k]), math.atan2(float(ab[k, 1]), float(ab[k, 0]))
+    cross = float(ab[k, 0] * ry[k] - ab[k, 1] * rx[k]) / float(seg[k])
+    return float(cum[k] + tc[k] * seg[k]), cross, float(d[k]), math.atan2(float(ab[k, 1]), float(ab[k, 0]))
 
 
 def join_polylines(parts: Sequence[np.ndarray]) -> np.ndarray:
@@ -146,6 +154,7 @@ class LaneGraph:
             lo = hi = np.zeros((0, 2))
         self._lo, self._hi = lo, hi
         self._use = {u: np.array([self._allowed(self.lanes[k], u) for k in self._ids], bool) for u in USES}
+        self._refs: Dict[Tuple[Tuple[str, ...], float], ReferencePath] = {}
 
     @staticmethod
     def _allowed(lane: Lane, use: str) -> bool:
@@ -156,6 +165,10 @@ class LaneGraph:
         if use == "any":
             return True
         raise ValueError(f"LaneGraph: use must be one of {USES}, got {use!r}")
+
+    def allows(self, lane_id: str, use: str) -> bool:
+        """The lane allows ``use`` (``USES``)."""
+        return self._allowed(self.lanes[lane_id], use)
 
     # ------------------------------------------------------------------ single lanes
     def length(self, lane_id: str) -> float:
@@ -187,7 +200,7 @@ class LaneGraph:
 
     def successors(self, lane_id: str, use: str = "any") -> List[str]:
         """Ids of the lanes that continue ``lane_id`` and allow ``use``."""
-        return [s for s in self.lanes[lane_id].successors if s in self.lanes and self._allowed(self.lanes[s], use)]
+        return [s for s in self.lanes[lane_id].successors if s in self.lanes and self.allows(s, use)]
 
     # ------------------------------------------------------------------ matching
     def match(self, xy: np.ndarray, yaw: float, max_distance: float = 3.0, max_dyaw: float = 0.785,
@@ -241,8 +254,18 @@ class LaneGraph:
         """(P, 2) centreline of a lane sequence, joined end to start."""
         return join_polylines([self._cl[l] for l in lanes])
 
+    def reference_path(self, lanes: Sequence[str], spacing: float = 0.5) -> ReferencePath:
+        """The centreline of a lane sequence resampled every ``spacing`` m (cached)."""
+        key = (tuple(lanes), float(spacing))
+        ref = self._refs.get(key)
+        if ref is None:
+            if len(self._refs) >= REFERENCE_CACHE:
+                self._refs.clear()
+            pts = resample_every(self.polyline(key[0]), spacing)
+            ref = self._refs[key] = ReferencePath(key[0], pts, arc_lengths(pts))
+        return ref
+
     def reference_paths(self, lane_id: str, length: float, use: str = "any",
                         spacing: float = 0.5) -> List[ReferencePath]:
         """``possible_paths`` as centrelines resampled every ``spacing`` m (``ReferencePath``)."""
-        return [ReferencePath(seq, resample_every(self.polyline(seq), spacing))
-                for seq in self.possible_paths(lane_id, length, use)]
+        return [self.reference_path(seq, spacing) for seq in self.possible_paths(lane_id, length, use)]

@@ -19,6 +19,21 @@ def test_resolve():
         precision.resolve("float16")
 
 
+# bfloat16 keeps 8 significant bits (one rounding: <= 2^-9 = 0.2 % relative); MapEncoder documents
+# its CNN features as ~0.3 % (of their mean magnitude) off float32.  The bounds: at most 1 % (3x
+# the documented figure; these small random models measure 0.4-0.7 %) and at least 0.1 %, twice
+# float16's rounding (2^-11 = 0.05 %): a CNN left in float32 (or run in float16) fails it.
+BF16_FEATURE_ERROR = (1e-3, 1e-2)
+# every later layer runs in float32 on those features: no output may move by more than the
+# features' bound, 1 % of its largest magnitude (measured: below 1e-5 of it)
+BF16_OUTPUT_ERROR = 1e-2
+
+
+def _relative_error(low, ref):
+    """Mean |low - ref| over mean |ref| (the documented measure)."""
+    return float((low - ref).abs().mean() / ref.abs().mean())
+
+
 @pytest.mark.parametrize("name", ["tgn", "rasternet", "spagnn"])
 def test_bfloat16_close_to_float32_and_switch_back(name, tmp_path):
     torch.manual_seed(0)
@@ -29,14 +44,18 @@ def test_bfloat16_close_to_float32_and_switch_back(name, tmp_path):
     x = make_inputs(4, 2, True, channels=cfg.raster_channels)
     for module in (model, torch.jit.load(str(path))):
         with torch.no_grad():
-            ref = module(**x)
+            ref, ref_feats = module(**x), module.encoder.map._encode(x["rasters"])
             assert precision.set_map_encoder_precision(module, "bfloat16") == "bfloat16"
-            low = module(**x)
+            low, low_feats = module(**x), module.encoder.map._encode(x["rasters"])
             assert precision.set_map_encoder_precision(module, "float32") == "float32"
             back = module(**x)
-        assert not torch.equal(low["traj"], ref["traj"])  # it really ran in bfloat16
+        assert low_feats.dtype == torch.float32  # the linear layer gets float32 features
+        err = _relative_error(low_feats, ref_feats)
+        assert BF16_FEATURE_ERROR[0] <= err <= BF16_FEATURE_ERROR[1], f"CNN features off by {err:.2%}"
+        assert not torch.equal(low["traj"], ref["traj"])  # the difference reaches the outputs
         for k in ref:
-            torch.testing.assert_close(low[k], ref[k], rtol=0.05, atol=0.05)
+            bound = BF16_OUTPUT_ERROR * float(ref[k].abs().max())
+            assert float((low[k] - ref[k]).abs().max()) <= bound, k
             assert torch.equal(back[k], ref[k])
 
 

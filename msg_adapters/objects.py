@@ -29,7 +29,8 @@ MarkerArray (one marker per tracked object, as trackers publish for RViz):
 
 Odometry (one message per tracked object):
 
-* ``child_frame_id`` -> track id, ``header.frame_id`` must be the fixed frame, class ``vehicle``
+* ``child_frame_id`` -> track id (or the ``track_id`` argument: the ego vehicle's odometry, whose
+  child frame is its body frame), ``header.frame_id`` must be the fixed frame, class ``vehicle``
   (argument).
 * ``twist`` is expressed in the child (body) frame (nav_msgs/Odometry documentation, REP 105);
   the decoder rotates it into the fixed frame with the pose yaw.  Pass
@@ -245,10 +246,14 @@ def decode_marker_objects(msg: MarkerArray, fixed_frame: str,
 
 def decode_odometry(msg: Odometry, fixed_frame: str, object_class: str = "vehicle",
                     default_stamp: Optional[float] = None, twist_in_child_frame: bool = True,
-                    length: float = _DEFAULT_LENGTH, width: float = _DEFAULT_WIDTH) -> DecodeResult:
-    """One Odometry -> one ``ObjectObservation`` (velocity rotated into the fixed frame)."""
+                    length: float = _DEFAULT_LENGTH, width: float = _DEFAULT_WIDTH,
+                    track_id: Optional[str] = None) -> DecodeResult:
+    """One Odometry -> one ``ObjectObservation`` (velocity rotated into the fixed frame).
+
+    ``track_id``: the observation's track id instead of ``child_frame_id`` (the ego vehicle's
+    odometry, whose child frame is its body frame, e.g. Autoware's ``base_link``)."""
     res = DecodeResult()
-    track_id = msg.child_frame_id
+    track_id = msg.child_frame_id if track_id is None else str(track_id)
     what = f"odometry child_frame_id {track_id!r}"
     if not same_frame(msg.header.frame_id, fixed_frame):
         res.drop("wrong_frame", f"{what}: frame {msg.header.frame_id!r} is not the fixed frame {fixed_frame!r}")

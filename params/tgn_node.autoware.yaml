@@ -3,7 +3,8 @@
 #   ros2 run tgn_ros tgn_node --ros-args --params-file params/tgn_node.autoware.yaml \
 #     -r ~/input/objects:=/perception/object_recognition/tracking/objects \
 #     -r ~/input/traffic_lights:=/perception/traffic_light_recognition/traffic_signals \
-#     -r ~/output/objects:=/perception/object_recognition/objects
+#     -r ~/output/objects:=/perception/object_recognition/objects \
+#     -r ~/input/ego_odometry:=/localization/kinematic_state
 # Parameters not set here keep the defaults of params/tgn_node.yaml.
 /**:
   ros__parameters:
@@ -24,6 +25,11 @@
     objects_coalesce: true
     # light elements the recognizer is less than 50 % sure of count as UNKNOWN: the model infers them
     light_min_confidence: 0.5
+    # the ego vehicle: its odometry (~/input/ego_odometry, remapped to /localization/kinematic_state)
+    # is the track "ego", an actor of the graph as in training and the centre of the ego_radius filter;
+    # its path is in the trajectories, interactions and markers as "ego", not in ~/output/objects
+    # (Autoware's predicted objects are the others around the ego)
+    ego_id: ego
     # Autoware's perception topics are reliable, volatile, keep-last 1
     qos_depth: 1
     qos_reliability: reliable

@@ -18,7 +18,8 @@ from node_helpers import (HIDDEN_LIGHT, INPUT_LIGHTS, ROOT, SCENE, T0, Harness, 
 AUTOWARE = {"objects_type": "autoware", "lights_type": "autoware"}
 AUTOWARE_TOPICS = {"objects": "/perception/object_recognition/tracking/objects",
                    "lights": "/perception/traffic_light_recognition/traffic_signals",
-                   "predicted": "/perception/object_recognition/objects"}
+                   "predicted": "/perception/object_recognition/objects",
+                   "ego": "/localization/kinematic_state"}
 
 
 @pytest.fixture(scope="module")
@@ -103,8 +104,21 @@ def test_tracked_objects_and_light_groups_in_predicted_objects_out(files):
     assert int(v["actors"]) == len(SCENE) and int(v["cycle_errors"]) == 0
 
 
+def kinematic_state(t, stamp):
+    """The ego's odometry as Autoware's localization publishes it (child frame base_link), 80 m
+    behind vehicle 1's lane end, at scene time ``t``, stamped ``stamp``."""
+    import dataclasses
+
+    from msg_adapters.objects import encode_odometry
+
+    (obs,) = scene_observations(t, scene=(("base_link", "builtin_r2_0", 80.0, 5.0),))
+    return encode_odometry(dataclasses.replace(obs, stamp=stamp), "map")
+
+
 def test_node_process_with_the_autoware_params_file_and_topic_names(files):
-    """tgn_node as its own process with params/tgn_node.autoware.yaml and the README's remappings."""
+    """tgn_node as its own process with params/tgn_node.autoware.yaml and the README's remappings;
+    the ego's odometry on Autoware's /localization/kinematic_state makes it an actor ("ego") of
+    the trajectories, not of the predicted objects."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -113,7 +127,8 @@ def test_node_process_with_the_autoware_params_file_and_topic_names(files):
     from rclpy.signals import SignalHandlerOptions
 
     from msg_adapters.autoware import track_uuid, uuid_hex
-    from msg_adapters.node_types import PredictedObjects, TrackedObjects, TrafficLightGroupArray
+    from msg_adapters.node_types import (DiagnosticArray, MultiDOFJointTrajectory, Odometry, PredictedObjects,
+                                         TrackedObjects, TrafficLightGroupArray)
 
     model, map_path = files
     domain = domain_for_test(22)
@@ -124,16 +139,21 @@ def test_node_process_with_the_autoware_params_file_and_topic_names(files):
          "-p", f"model_path:={model}", "-p", f"map_path:={map_path}", "-p", "rate_hz:=4.0",
          "-r", f"~/input/objects:={AUTOWARE_TOPICS['objects']}",
          "-r", f"~/input/traffic_lights:={AUTOWARE_TOPICS['lights']}",
-         "-r", f"~/output/objects:={AUTOWARE_TOPICS['predicted']}"],
+         "-r", f"~/output/objects:={AUTOWARE_TOPICS['predicted']}",
+         "-r", f"~/input/ego_odometry:={AUTOWARE_TOPICS['ego']}"],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("autoware_feeder", context=ctx)
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)  # Autoware's perception QoS
     got = []
+    trajectories, diagnostics = [], []
     node.create_subscription(PredictedObjects, AUTOWARE_TOPICS["predicted"], got.append, qos)
+    node.create_subscription(MultiDOFJointTrajectory, "/tgn_node/output/trajectories", trajectories.append, qos)
+    node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, qos)
     objects_pub = node.create_publisher(TrackedObjects, AUTOWARE_TOPICS["objects"], qos)
     lights_pub = node.create_publisher(TrafficLightGroupArray, AUTOWARE_TOPICS["lights"], qos)
+    ego_pub = node.create_publisher(Odometry, AUTOWARE_TOPICS["ego"], qos)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     want = {track_uuid(str(s[0])).hex() for s in SCENE}
@@ -144,11 +164,14 @@ def test_node_process_with_the_autoware_params_file_and_topic_names(files):
     try:
         deadline = time.monotonic() + 60.0
         t0 = None
-        while time.monotonic() < deadline and not any(full(m) for m in got):
+        while time.monotonic() < deadline and not (any(full(m) for m in got)
+                                                   and any("ego" in m.joint_names for m in trajectories)):
             assert proc.poll() is None, proc.communicate()[1][-3000:]
-            if objects_pub.get_subscription_count() and lights_pub.get_subscription_count():
+            if (objects_pub.get_subscription_count() and lights_pub.get_subscription_count()
+                    and ego_pub.get_subscription_count()):
                 now = time.time()
                 t0 = now if t0 is None else t0
+                ego_pub.publish(kinematic_state(T0 + (now - t0), stamp=now))
                 objects_pub.publish(tracked_msg(T0 + (now - t0), stamp=now))
                 lights_pub.publish(groups_msg(now))
             end = time.monotonic() + 0.1
@@ -159,6 +182,13 @@ def test_node_process_with_the_autoware_params_file_and_topic_names(files):
         for o in complete[-1].objects:
             assert len(o.kinematics.predicted_paths[0].path) == 13
         assert complete[-1].header.frame_id == "map"
+        # the ego: an actor of the graph, in the trajectories under its ego_id, never a predicted object
+        with_ego = [m for m in trajectories if "ego" in m.joint_names]
+        assert with_ego, "no trajectories with the ego"
+        assert set(with_ego[-1].joint_names) == want | {"ego"}
+        assert all(uuid_hex(o.object_id) != track_uuid("ego").hex() for m in got for o in m.objects)
+        ours = [diag_values(m) for m in diagnostics if m.status and m.status[0].name == "tgn_node: prediction"]
+        assert int(ours[-1]["ego.observations"]) > 0
     finally:
         ex.shutdown()
         node.destroy_node()

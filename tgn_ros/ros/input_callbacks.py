@@ -4,7 +4,8 @@
 it uses the attributes ``TgnNode._setup`` creates (``params``, ``predictor``, ``_lock``,
 ``_counts``, ``_skew``, ``_objects``, ``objects_type``, ``lights_type``, ``light_ids``,
 ``fixed_frame``, ``max_objects_per_message``, ``objects_coalesce``, ``objects_backlog_window``,
-``max_stamp_skew``, ``_input_group``, ``objects_sub``) and ``TriggeredCycles.offer_objects_stamp``.
+``max_stamp_skew``, ``_input_group``, ``objects_sub``, ``ego_sub``) and
+``TriggeredCycles.offer_objects_stamp``.
 
 Inputs are decoded by ``msg_adapters`` (through ``tgn_ros.ros.node_io``) into the ``Predictor``'s
 buffers under ``_lock``.  MarkerArray inputs arrive as CDR bytes: their entry count is read
@@ -26,6 +27,9 @@ decoded. Odometry inputs (one message per object) are never skipped. With ``cycl
 objects`` every decoded objects message is offered to the cycle trigger
 (``tgn_ros.ros.triggered_cycles``) with its stamp.
 
+The ego vehicle's odometry (``~/input/ego_odometry``) is the track ``ego_id``: an actor of the
+graph like any other, counted as ``ego.*``; it starts no cycle.
+
 The inputs' incompatible-QoS, wrong-type and lost-message events and the outputs'
 incompatible-QoS events are counted (``qos.*``) and logged.  An exception in a callback is
 counted (``<kind>.input_errors``) and logged; it never stops the node.
@@ -41,7 +45,7 @@ from msg_adapters.autoware_outputs import remember_objects
 from msg_adapters.objects import cdr_objects_stamp_ns, marker_array_length, object_count
 from msg_adapters.stamps import ns_to_seconds
 
-from .node_io import decode_lights, decode_objects, decode_warnings, stamp_lag, trigger_stamp_ns
+from .node_io import decode_ego_odometry, decode_lights, decode_objects, decode_warnings, stamp_lag, trigger_stamp_ns
 
 WARN_THROTTLE_S = 5.0
 # more messages lost in one DDS event than a 20 Hz input sends in 13 hours: not a count but an
@@ -285,6 +289,36 @@ class InputCallbacks:
             self._log_decode("lights", res)
         except Exception as exc:
             self._input_error("lights", exc)
+
+    def on_ego_odometry(self, msg) -> None:
+        """Subscription callback of ``~/input/ego_odometry`` (the ego vehicle's nav_msgs/Odometry,
+        Autoware's ``/localization/kinematic_state``): an observation of the track ``ego_id``,
+        which makes the ego an actor of the graph, as in training, and the centre of the
+        ``ego_radius`` filter.  With ``ego_id`` empty the message is dropped (``ego.no_ego_id``,
+        throttled warning); the history buffer checks it as an object (a stamp more than
+        ``max_stamp_skew`` ahead of the node clock: ``objects.future_stamp``).  Counted as
+        ``ego.*``; it starts no cycle and is not a tracked object of the predicted-objects output."""
+        try:
+            ego_id = str(self.params["ego_id"])
+            if not ego_id:
+                with self._lock:
+                    self._counts["ego.messages"] += 1
+                    self._counts["ego.no_ego_id"] += 1
+                self.get_logger().warning(f"{self.ego_sub.topic_name}: ego odometry dropped: ego_id is empty (set "
+                                          "ego_id to the track id the ego vehicle gets)",
+                                          throttle_duration_sec=WARN_THROTTLE_S)
+                return
+            now = self.now_sec()
+            res = decode_ego_odometry(msg, ego_id, self.fixed_frame, now)
+            self._note_skew("ego", now, res)
+            with self._lock:
+                self._counts["ego.messages"] += 1
+                self._counts["ego.observations"] += len(res.observations)
+                self._count_decode("ego", res)
+                self.predictor.add_objects(res.items, now, self.max_stamp_skew)
+            self._log_decode("ego", res)
+        except Exception as exc:  # never let one message kill the node
+            self._input_error("ego", exc)
 
     def _input_error(self, kind: str, exc: Exception) -> None:
         with self._lock:

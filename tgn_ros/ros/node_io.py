@@ -4,8 +4,11 @@ outputs of a cycle, as message objects or as serialized CDR bytes.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Dict, Iterable, Iterator, List, Mapping, Optional, Tuple
+
+import numpy as np
 
 from msg_adapters import cdr
 from msg_adapters.autoware import decode_tracked_objects, decode_traffic_light_groups
@@ -30,6 +33,28 @@ def decode_objects(msg, objects_type: str, fixed_frame: str, now: float):
         decode = decode_tracked_objects_cdr if isinstance(msg, bytes) else decode_tracked_objects
         return decode(msg, fixed_frame, default_stamp=now)
     return decode_odometry(msg, fixed_frame, default_stamp=now)
+
+
+def decode_ego_odometry(msg, ego_id: str, fixed_frame: str, now: float):
+    """The ego vehicle's Odometry (``~/input/ego_odometry``, e.g. Autoware's
+    ``/localization/kinematic_state``) -> the decoder's result: one observation of the track
+    ``ego_id`` (class vehicle; the twist, in the body frame, rotated into the fixed frame);
+    ``now``: the stamp of a message without one."""
+    return decode_odometry(msg, fixed_frame, default_stamp=now, track_id=ego_id)
+
+
+def without_actor(pred: Predictions, actor_id: Optional[str]) -> Predictions:
+    """``pred``'s paths without those of ``actor_id`` (``pred`` itself when it holds none): the
+    input of the PredictedObjects output, which leaves the ego vehicle out.  Edges and lights are
+    kept as they are (that output reads only the paths)."""
+    if actor_id is None or actor_id not in pred.actor_ids:
+        return pred
+    keep = np.array([a != actor_id for a in pred.actor_ids], bool)
+    return dataclasses.replace(
+        pred, actor_ids=[a for a in pred.actor_ids if a != actor_id], positions=pred.positions[keep],
+        velocities=pred.velocities[keep], fallback=[f for f, k in zip(pred.fallback, keep) if k] if pred.fallback else [],
+        current_poses=None if pred.current_poses is None else pred.current_poses[keep],
+        actor_sizes=None if pred.actor_sizes is None else pred.actor_sizes[keep])
 
 
 def decode_lights(msg, lights_type: str, light_ids: Iterable[int], min_confidence: float, now: float):
@@ -75,29 +100,35 @@ OUTPUT_ORDER = ("trajectories", "objects", "interactions", "traffic_lights", "ma
 
 
 def encode_outputs(pred: Predictions, objects: Mapping[str, tuple],
-                   element_positions: Mapping[int, Tuple[float, float]], serialize: bool) -> Iterator[object]:
+                   element_positions: Mapping[int, Tuple[float, float]], serialize: bool,
+                   ego_id: Optional[str] = None) -> Iterator[object]:
     """The five prediction outputs of a cycle, one at a time in ``OUTPUT_ORDER`` (the publish
     order: the predicted paths first, so that a planner gets them before the node encodes the
     interactions, light states and RViz markers): trajectories, Autoware predicted objects
     (``objects``: the live tracked objects of ``msg_adapters.autoware_outputs``), interactions,
     traffic lights, markers.  ``serialize``: CDR bytes (``msg_adapters.cdr``, same content as the
     message objects), else message objects.  Paths start from the actors'
-    ``pred.current_poses`` when the Predictor set them."""
+    ``pred.current_poses`` when the Predictor set them.  ``ego_id``: the ego vehicle's track,
+    in every output under that id except the predicted objects (Autoware's objects are the
+    others around the ego: a planner would take the ego's own entry for an obstacle)."""
     initial_yaw = actor_xy = None
     current: Dict[str, Tuple[float, ...]] = {}
     if pred.current_poses is not None:
         initial_yaw = pred.current_poses[:, 2]
         actor_xy = {a: pred.current_poses[k, :2] for k, a in enumerate(pred.actor_ids)}
         current = {a: tuple(float(v) for v in pred.current_poses[k]) for k, a in enumerate(pred.actor_ids)}
+    others = without_actor(pred, ego_id)
+    if ego_id is not None and ego_id in objects:  # the ego as a track of ~/input/objects
+        objects = {tid: item for tid, item in objects.items() if tid != ego_id}
     if serialize:
         yield cdr.serialize_trajectories(pred, initial_yaw=initial_yaw)
-        yield serialize_predicted_objects(pred, objects, current)
+        yield serialize_predicted_objects(others, objects, current)
         yield cdr.serialize_interactions(pred)
         yield cdr.serialize_light_states(pred)
         yield cdr.serialize_markers(pred, element_positions=element_positions, actor_positions=actor_xy)
         return
     yield encode_trajectories(pred, initial_yaw=initial_yaw)
-    yield encode_predicted_objects(pred, objects, current)
+    yield encode_predicted_objects(others, objects, current)
     yield encode_interactions(pred)
     yield encode_light_states(pred)
     yield encode_markers(pred, element_positions=element_positions, actor_positions=actor_xy)

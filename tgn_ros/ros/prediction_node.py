@@ -7,13 +7,15 @@ Topics (relative to the node name, default ``/tgn_node/...``):
                                   (``objects_type: autoware``) — decoded by ``msg_adapters``
 * in  ``~/input/traffic_lights``  MarkerArray, one text marker per map light (``lights_type:
                                   markers``), or Autoware TrafficLightGroupArray (``autoware``)
+* in  ``~/input/ego_odometry``    Odometry of the ego vehicle (Autoware:
+                                  ``/localization/kinematic_state``): the track ``ego_id``
 * out ``~/output/trajectories``   MultiDOFJointTrajectory, every actor, ``horizon`` (12) steps
 * out ``~/output/interactions``   DiagnosticArray, one status per edge (label + probabilities)
 * out ``~/output/traffic_lights`` DiagnosticArray, inferred state + probabilities per light
 * out ``~/output/markers``        MarkerArray for RViz (DELETEALL first)
 * out ``~/output/objects``        Autoware PredictedObjects: one path per predicted actor, the
                                   tracked objects' UUID / class / shape / kinematics carried
-                                  (``msg_adapters.autoware_outputs``)
+                                  (``msg_adapters.autoware_outputs``); the ego left out
 * out ``/diagnostics``            DiagnosticArray: stage timings, counts, drops by reason
 
 Every cycle publishes all six with the same header stamp and the ``fixed_frame``, each output
@@ -68,7 +70,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from msg_adapters.autoware_outputs import live_objects
 from msg_adapters.node_types import (LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES, DiagnosticArray, MarkerArray,
-                                     MultiDOFJointTrajectory, PredictedObjects)
+                                     MultiDOFJointTrajectory, Odometry, PredictedObjects)
 from msg_adapters.outputs import LEVEL_ERROR, encode_diagnostics
 from msg_adapters.parameters import parameter_descriptor
 from msg_adapters.stamps import ns_to_seconds
@@ -84,6 +86,9 @@ from .startup import StartupError, load_map_file, load_model_file, make_predicto
 from .triggered_cycles import TriggeredCycles
 
 NODE_NAME = "tgn_node"
+# s of cycle stamps with ``ego_id`` set and no ego in the graph before the node warns
+EGO_MISSING_S = 5.0
+EGO_WARN_THROTTLE_S = 30.0
 
 
 class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
@@ -162,6 +167,7 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
         self.cycle_listeners: List[Callable[[CycleResult], None]] = []
         self.last_result: Optional[CycleResult] = None
         self._objects: Dict[str, tuple] = {}  # track id -> (stamp, latest TrackedObject / observation)
+        self._ego_watch: Optional[tuple] = None  # (ego id, stamp since which it is missing or was last seen)
 
         reliability = (ReliabilityPolicy.RELIABLE if prm["qos_reliability"] == "reliable"
                        else ReliabilityPolicy.BEST_EFFORT)
@@ -192,6 +198,7 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
             lights_cls, "~/input/traffic_lights",
             self._on_lights_raw if lights_cls is MarkerArray else self.on_traffic_lights, in_qos,
             raw=lights_cls is MarkerArray)
+        self.ego_sub = self._input_subscription(Odometry, "~/input/ego_odometry", self.on_ego_odometry, in_qos)
         pub_events = PublisherEventCallbacks(incompatible_qos=self._on_output_incompatible_qos)
         self.pub_trajectories = self.create_publisher(MultiDOFJointTrajectory, "~/output/trajectories", out_qos,
                                                       event_callbacks=pub_events)
@@ -251,6 +258,7 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
         self.predictor.reset()
         self._counts["clock_jumps_back"] += 1
         self._objects.clear()
+        self._ego_watch = None
         self.get_logger().warning(f"clock jumped back to {stamp:.3f} s (last cycle {self._last_stamp:.3f} s); "
                                   "history cleared", throttle_duration_sec=WARN_THROTTLE_S)
 
@@ -308,6 +316,9 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
                 batch, _ = self.predictor.build(stamp)
                 result.graph_dropped = {k: int(v) for k, v in batch.meta.get("dropped", {}).items()}
                 result.elements = int(batch.meta.get("num_elements", 0))
+                ego_missing = self._watch_ego_locked(stamp, bool(batch.meta.get("ego_found")))
+                if ego_missing:
+                    result.warnings.append(ego_missing)
                 objects = live_objects(self._objects, stamp, float(self.params["max_track_age"]))
             cycle = self.predictor.predict(batch, stamp)
             pred = cycle.predictions
@@ -318,7 +329,8 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
                 result.warnings.append(non_finite_warning(cycle.non_finite))
             timings.update(pred.timings)
             # each output published as soon as it is encoded (node_io.OUTPUT_ORDER: paths first)
-            encoded = encode_outputs(pred, objects, self.element_positions, self.serialize_outputs)
+            encoded = encode_outputs(pred, objects, self.element_positions, self.serialize_outputs,
+                                     ego_id=self.predictor.ego_id)
             timings["encode"] = timings["publish"] = 0.0
             for pub in (self.pub_trajectories, self.pub_objects, self.pub_interactions, self.pub_lights,
                         self.pub_markers):
@@ -352,6 +364,29 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
             except Exception as exc:
                 self.get_logger().error(f"cycle listener failed: {exc!r}", throttle_duration_sec=WARN_THROTTLE_S)
         return result
+
+    def _watch_ego_locked(self, stamp: float, found: bool) -> Optional[str]:
+        """With ``ego_id`` set: count a cycle whose graph holds no ego (``ego.not_in_graph``) and,
+        once it has been missing for ``EGO_MISSING_S`` s of cycle stamps (since start-up, since
+        ``ego_id`` changed or since it was last seen), log a throttled WARN and return the
+        ``/diagnostics`` line.  Called with ``_lock`` held."""
+        ego = self.predictor.ego_id
+        if ego is None:
+            self._ego_watch = None
+            return None
+        if found or self._ego_watch is None or self._ego_watch[0] != ego or stamp < self._ego_watch[1]:
+            self._ego_watch = (ego, stamp)
+        if found:
+            return None
+        self._counts["ego.not_in_graph"] += 1
+        missing = stamp - self._ego_watch[1]
+        if missing < EGO_MISSING_S:
+            return None
+        line = (f"ego_id {ego!r} not in the graph for {missing:.1f} s: no ego_radius filter, the ego is not "
+                f"predicted (publish its odometry on {self.ego_sub.topic_name}, or name a track of "
+                f"{self.objects_sub.topic_name})")
+        self.get_logger().warning(line, throttle_duration_sec=EGO_WARN_THROTTLE_S)
+        return line
 
     def _publish_diagnostics(self, result: CycleResult, timings: Dict[str, float], total: float) -> None:
         try:

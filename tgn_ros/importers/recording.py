@@ -9,6 +9,18 @@ with ``meta_data.csv``, ``vehicle_tracks_NNN.csv`` and, where the signals were r
 
 TAF-BW splits (``info["split"]``, read by ``tgn build-dataset``): the k729 recordings are
 ``val``, the k733 ones ``test``, so nothing is tuned on the intersection that is scored.
+
+TAF-BW alignment (measured, left as recorded): moving vehicles (> 2 m/s) lie a median 0.93 m
+(k729 2022-03-16) and 0.74 m (k733 2020-09-15) from the nearest vehicle centreline of the
+dataset's Lanelet2 maps in the recordings' frame.  The offset is in the data, not the projection:
+it grows with the distance from the published origin (k729: 0.2 m within 15 m, 1.4 m at 30-45 m),
+the tracks fit the maps after a rotation about the origin of +1.4 degrees (k729) / +1.2 degrees
+(k733 2020) and a shift under 0.7 m (fitted on half of the tracks, the other half then 0.37 m /
+0.38 m from the centrelines), different per site, whereas the projections differ far less
+(``utm`` instead of ``local_cartesian``: a 0.42 degree grid rotation, the same at both sites,
+0.82 m / 0.65 m; the dataset's scaled spherical Mercator: scale within 0.2 %).  The importer keeps
+the recorded frame (a rotation fitted on the scored data would tune to it).  The k733 2018-05-02
+tracks fit their map worse still (a third within 5 m of a matching lane).
 """
 from __future__ import annotations
 

@@ -114,3 +114,33 @@ def test_evaluate_accumulator_bands_by_input_speed():
     assert r["along"] == pytest.approx(-0.5, abs=1e-4) and r["cross_abs"] == pytest.approx(1.0, abs=1e-4)
     lines = band_rows({"tgn": {"all": r, "target": acc.result()["target"]}})
     assert any(line.startswith("| all | 10-15 | tgn | 1 | 2.000 / 2.000 |") for line in lines)
+
+
+def test_paths_ending_off_every_vehicle_lane_are_counted_by_band():
+    """On the built-in map (an east-west road, lanes at y = +-1.75 m): a path ending between the two
+    lanes is on the road, 3.25 m beside the outer lane and far from any road is off it."""
+    from tgn_ros.evaluation.lane_departure import OFF_LANE_DISTANCE, TRUE_PATH, end_lane_distances, off_lane
+    from tgn_ros.evaluation.samples import SampleSet
+    from tgn_ros.evaluation.subsets import subset_band_metrics
+    from tgn_ros.scene.builtin_scene import builtin_map
+    from tgn_ros.scene.lane_index import VehicleLaneIndex
+
+    gt = np.tile(np.linspace([20.0, -1.75], [80.0, -1.75], T), (3, 1, 1))   # 10 m/s on the eastbound lane
+    pred = gt.copy()
+    pred[0, -1] = [80.0, 0.0]      # between the lanes: 1.75 m from both
+    pred[1, -1] = [80.0, 5.0]      # 3.25 m beside the westbound lane
+    pred[2, -1] = [-30.0, 60.0]    # no road near
+    s = SampleSet(np.zeros(3, np.int64), ["a", "b", "c"], np.ones(3, bool), gt, {"m": pred, "constant velocity": gt},
+                  np.tile([4.5, 1.8], (3, 1)), np.zeros(3), np.full(3, 10.0), np.zeros(3), np.full(3, 60.0),
+                  np.full(3, np.inf), ["r"] * 3, 1)
+    d = end_lane_distances(s, {"r": VehicleLaneIndex(builtin_map())})
+    np.testing.assert_allclose(d["m"][:2], [1.75, 3.25], atol=1e-9)
+    assert np.isinf(d["m"][2]) and np.allclose(d[TRUE_PATH], 0.0, atol=1e-9) and OFF_LANE_DISTANCE == 2.0
+    assert off_lane(d)["m"].tolist() == [False, True, True]
+    assert np.isnan(end_lane_distances(s, {})["m"]).all()         # no map for the recording: unknown
+    b = subset_band_metrics(s, d)["moving"]["10-15"]
+    assert b["m"]["off_lane"] == pytest.approx(2 / 3) and b["m"]["off_lane_true"] == 0.0
+    assert b["constant velocity"]["off_lane"] == 0.0
+    lines = band_table({"moving": {"10-15": b}}, "speed at t (m/s)")
+    assert lines[0].endswith("ends off lane at 6 s, % (CV, true path) |") and lines[2].endswith("| 66.7 (0.0, 0.0) |")
+    assert "off lane" not in band_table({"moving": {"10-15": {"m": error_summary(*sample_errors(pred, gt))}}}, "v")[0]

@@ -9,7 +9,10 @@ and model (``ALL_SPEEDS`` = every band together):
 * ``along`` / ``along_abs``: signed mean / mean absolute error at the last step along the true
   direction of travel (``tgn_ros.metrics.along_cross_errors``; negative = short of the true
   position, positive = beyond it);
-* ``cross`` / ``cross_abs``: the same across it (positive = left of the true path).
+* ``cross`` / ``cross_abs``: the same across it (positive = left of the true path);
+* where the job knows the map (``tgn real-eval``): ``off_lane`` / ``off_lane_true``, the share of
+  the model's / the true paths whose last point lies off every vehicle lane
+  (``tgn_ros.evaluation.lane_departure``; NaN elsewhere).
 
 Which speed: the job says (``tgn real-eval`` and ``tgn replay``: from the true positions at
 t - 0.5 s and t, the velocity of the constant-velocity baseline; ``tgn evaluate``: the input's
@@ -59,39 +62,53 @@ def sample_errors(pred: np.ndarray, gt: np.ndarray, yaw0: Optional[np.ndarray] =
     return err, along[:, -1], cross[:, -1]
 
 
-def error_summary(err: np.ndarray, along: np.ndarray, cross: np.ndarray) -> Dict[str, object]:
-    """``{n, ade, fde, along, along_abs, cross, cross_abs, error_by_step}`` of the rows of
-    ``sample_errors``' result (NaN and an empty list without rows)."""
+def error_summary(err: np.ndarray, along: np.ndarray, cross: np.ndarray, off_lane: Optional[np.ndarray] = None,
+                  off_lane_true: Optional[np.ndarray] = None) -> Dict[str, object]:
+    """``{n, ade, fde, along, along_abs, cross, cross_abs, error_by_step, off_lane, off_lane_true}``
+    of the rows of ``sample_errors``' result; ``off_lane`` / ``off_lane_true`` (S,) bool: the
+    model's / the true path's last point off every vehicle lane (NaN shares without them; NaN
+    and an empty list without rows)."""
     err = np.asarray(err, np.float64)
     n = int(err.shape[0])
+    nan = float("nan")
+    share = lambda x: float(np.mean(x)) if x is not None and n else nan
     if n == 0:
-        nan = float("nan")
         return {"n": 0, "ade": nan, "fde": nan, "along": nan, "along_abs": nan, "cross": nan, "cross_abs": nan,
-                "error_by_step": []}
+                "error_by_step": [], "off_lane": nan, "off_lane_true": nan}
     along = np.asarray(along, np.float64)
     cross = np.asarray(cross, np.float64)
     return {"n": n, "ade": float(err.mean()), "fde": float(err[:, -1].mean()),
             "along": float(along.mean()), "along_abs": float(np.abs(along).mean()),
             "cross": float(cross.mean()), "cross_abs": float(np.abs(cross).mean()),
-            "error_by_step": err.mean(axis=0).tolist()}
+            "error_by_step": err.mean(axis=0).tolist(), "off_lane": share(off_lane), "off_lane_true": share(off_lane_true)}
 
 
 def band_metrics(errors: Mapping[str, Tuple[np.ndarray, np.ndarray, np.ndarray]], speed: np.ndarray,
-                 mask: Optional[np.ndarray] = None) -> Dict[str, Dict[str, Dict[str, object]]]:
+                 mask: Optional[np.ndarray] = None, off_lane: Optional[Mapping[str, np.ndarray]] = None,
+                 off_lane_true: Optional[np.ndarray] = None) -> Dict[str, Dict[str, Dict[str, object]]]:
     """{band label: {model: ``error_summary``}}, ``ALL_SPEEDS`` first, then ``BAND_LABELS``.
 
     errors: {model: ``sample_errors`` result on the same S samples}; speed (S,) m/s at t;
-    mask (S,) bool, the samples to score (default all)."""
+    mask (S,) bool, the samples to score (default all); off_lane {model: (S,) bool} and
+    off_lane_true (S,) bool: last points off every vehicle lane (``lane_departure.off_lane``)."""
     band = speed_band(speed)
     sel = np.ones(band.shape, bool) if mask is None else np.asarray(mask, bool)
+    off = off_lane or {}
+    pick = lambda x, rows: None if x is None else np.asarray(x, bool)[rows]
     out: Dict[str, Dict[str, Dict[str, object]]] = {}
     for label, rows in [(ALL_SPEEDS, sel)] + [(lab, sel & (band == k)) for k, lab in enumerate(BAND_LABELS)]:
-        out[label] = {model: error_summary(e[rows], a[rows], c[rows]) for model, (e, a, c) in errors.items()}
+        out[label] = {model: error_summary(e[rows], a[rows], c[rows], pick(off.get(model), rows),
+                                           pick(off_lane_true, rows))
+                      for model, (e, a, c) in errors.items()}
     return out
 
 
 def _f(x: object, digits: int = 2) -> str:
     return f"{x:.{digits}f}" if isinstance(x, (float, int)) and math.isfinite(x) else ""
+
+
+def _pct(x: object) -> str:
+    return _f(100 * x, 1) if isinstance(x, float) and math.isfinite(x) else ""
 
 
 def _rel(x: object, ref: object) -> str:
@@ -107,10 +124,13 @@ def band_table(by_subset: Mapping[str, Mapping[str, Mapping[str, Mapping[str, ob
 
     by_subset: {subset: ``band_metrics`` result}; speed_words: which speed the bands are of (in
     the header); models: the rows (default every model but ``reference``; the reference alone
-    when it is the only one)."""
+    when it is the only one).  A column of the off-lane shares where the summaries hold them."""
+    with_lanes = any(isinstance(r.get("off_lane"), float) and math.isfinite(r["off_lane"])
+                     for bands in by_subset.values() for rows in bands.values() for r in rows.values())
     lines = [f"| subset | {speed_words} | model | samples | ADE / FDE (m) | CV ADE / FDE (m) | ADE vs CV | FDE vs CV "
-             "| along-track at 6 s, mean / abs (m) | CV along | cross-track at 6 s, mean / abs (m) | CV cross |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| along-track at 6 s, mean / abs (m) | CV along | cross-track at 6 s, mean / abs (m) | CV cross |"
+             + (" ends off lane at 6 s, % (CV, true path) |" if with_lanes else ""),
+             "|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if with_lanes else "")]
     for subset, bands in by_subset.items():
         for band, rows in bands.items():
             names = [m for m in (models if models is not None else rows) if m in rows and m != reference] \
@@ -127,5 +147,7 @@ def band_table(by_subset: Mapping[str, Mapping[str, Mapping[str, Mapping[str, ob
                     f"{_rel(r['ade'], cv['ade']) if cv and m != reference else ''} | "
                     f"{_rel(r['fde'], cv['fde']) if cv and m != reference else ''} | "
                     f"{pair(r, 'along', 'along_abs')} | {pair(cv, 'along', 'along_abs')} | "
-                    f"{pair(r, 'cross', 'cross_abs')} | {pair(cv, 'cross', 'cross_abs')} |")
+                    f"{pair(r, 'cross', 'cross_abs')} | {pair(cv, 'cross', 'cross_abs')} |"
+                    + (f" {_pct(r['off_lane'])} ({_pct(cv['off_lane']) if cv else ''}, {_pct(r['off_lane_true'])}) |"
+                       if with_lanes else ""))
     return lines

@@ -21,13 +21,14 @@ with the along- and cross-track error at the last step.
 """
 from __future__ import annotations
 
-from typing import Dict, List
+from typing import Dict, List, Mapping, Optional
 
 import numpy as np
 
 from ..metrics import ade_fde, collision_flags
 from .batch_metrics import TARGET_SPEED_CHANGE
 from .samples import SampleSet
+from .lane_departure import TRUE_PATH, off_lane
 from .speed_bands import band_metrics, sample_errors
 
 MOVING_SPEED = 1.0
@@ -71,10 +72,14 @@ def subset_metrics(s: SampleSet, with_collisions: bool = True) -> Dict[str, Dict
     return out
 
 
-def subset_band_metrics(s: SampleSet) -> Dict[str, Dict[str, Dict[str, Dict[str, object]]]]:
-    """{subset: {speed band: {model: ``speed_bands.error_summary``}}} of every model and baseline."""
+def subset_band_metrics(s: SampleSet, lane_distances: Optional[Mapping[str, np.ndarray]] = None
+                        ) -> Dict[str, Dict[str, Dict[str, Dict[str, object]]]]:
+    """{subset: {speed band: {model: ``speed_bands.error_summary``}}} of every model and baseline;
+    ``lane_distances``: ``lane_departure.end_lane_distances`` of ``s`` (the off-lane shares)."""
     errors = {model: sample_errors(pred, s.gt, s.yaw0) for model, pred in s.pred.items()}
-    return {name: band_metrics(errors, s.speed, m) for name, m in subset_masks(s).items()}
+    off = off_lane(lane_distances) if lane_distances is not None else {}
+    true_off = off.pop(TRUE_PATH, None)
+    return {name: band_metrics(errors, s.speed, m, off or None, true_off) for name, m in subset_masks(s).items()}
 
 
 def _f(x: float, digits: int = 3) -> str:

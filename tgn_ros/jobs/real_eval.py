@@ -10,7 +10,8 @@ model; the samples are the predicted actors with a full 6 s future (``tgn_ros.ev
 .samples``), scored on the same samples for every model and for the constant-velocity,
 constant-acceleration and CTRV baselines (``tgn_ros.evaluation.kinematic``) in one table per
 subset (``tgn_ros.evaluation.subsets``), and by speed band within every subset, the model beside
-constant velocity with the along- and cross-track error at 6 s (``tgn_ros.evaluation.speed_bands``).
+constant velocity with the along- and cross-track error at 6 s (``tgn_ros.evaluation.speed_bands``)
+and the share of paths ending off every vehicle lane of the map (``tgn_ros.evaluation.lane_departure``).
 Models with different pipeline settings can see different actors: only samples that every model
 predicted are scored.
 
@@ -29,7 +30,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -42,6 +43,7 @@ from ..evaluation.ground_truth import GroundTruth
 from ..evaluation.replay_metrics import REPORT_KEYS, interaction_labels, interaction_reports
 from ..evaluation.runner import load_any_model, predict_record
 from ..evaluation.samples import SampleSet, collect_samples, concat
+from ..evaluation.lane_departure import OFF_LANE_DISTANCE, end_lane_distances
 from ..evaluation.speed_bands import band_table
 from ..evaluation.subsets import SUBSETS, markdown_table, subset_band_metrics, subset_metrics
 from ..evaluation.kinematic import BASELINES
@@ -49,6 +51,7 @@ from ..importers.recording import import_tafbw
 from ..metrics import finite_or_none
 from ..model.kinematic_fallback import FallbackSpec
 from ..render.charts import bar_chart
+from ..scene.lane_index import VehicleLaneIndex
 from ..paths import DEFAULT_MODEL, package_data_path
 
 
@@ -90,11 +93,13 @@ def merge_models(per_model: Dict[str, SampleSet]) -> SampleSet:
 
 @dataclass
 class RealEval:
-    """What ``evaluate_bags`` found: the merged trajectory ``samples`` and, per model, its
-    interaction labels (``interaction_labels``' result summed over the recordings)."""
+    """What ``evaluate_bags`` found: the merged trajectory ``samples``, per model its interaction
+    labels (``interaction_labels``' result summed over the recordings) and, per recording
+    (``SampleSet.recording``), its map's vehicle-lane index."""
 
     samples: SampleSet
     interactions: Dict[str, Dict[str, Tuple[List[int], List[int]]]]
+    lane_indices: Dict[str, VehicleLaneIndex] = field(default_factory=dict)  # recording -> its map's lanes
 
 
 def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True,
@@ -104,8 +109,10 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
     loaded = {name: load_any_model(path) for name, path in models.items()}
     per_model: Dict[str, List[SampleSet]] = {n: [] for n in models}
     inter: Dict[str, Dict[str, Tuple[List[int], List[int]]]] = {n: {} for n in models}
+    lanes: Dict[str, VehicleLaneIndex] = {}
     for bag in tqdm(bags, desc="real-eval", unit="bag", disable=not progress):
         rec = read_scenario(bag)
+        lanes[os.path.relpath(bag)] = VehicleLaneIndex(rec.map_data)
         gt = GroundTruth.from_events(rec.events, rec.true_lights)
         elems = np.array([e.position for e in rec.map_data.elements]).reshape(-1, 2)
         for name, lm in loaded.items():
@@ -117,7 +124,7 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
                 t, p = inter[name].setdefault(version, ([], []))
                 t.extend(y_true)
                 p.extend(y_pred)
-    return RealEval(merge_models({n: concat(v) for n, v in per_model.items()}), inter)
+    return RealEval(merge_models({n: concat(v) for n, v in per_model.items()}), inter, lanes)
 
 
 def interaction_table(reports: Dict[str, Dict[str, Dict[str, object]]]) -> List[str]:
@@ -182,7 +189,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                         input_velocity=args.use_input_velocity)
     samples = res.samples
     metrics = subset_metrics(samples)
-    bands = subset_band_metrics(samples)
+    bands = subset_band_metrics(samples, end_lane_distances(samples, res.lane_indices))
     inter = {name: interaction_reports(labels) for name, labels in res.interactions.items()}
     wall = time.perf_counter() - t0
     os.makedirs(args.out, exist_ok=True)
@@ -195,7 +202,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     lines += ["", "By speed band: the speed at t from the true positions at t - 0.5 s and t (the velocity constant "
               "velocity extrapolates), lower edge included; CV = constant velocity on the same samples; along-track = "
               "the error at 6 s along the true direction of travel there (negative: short of the true position), "
-              "cross-track = across it (positive: left of the true path).", ""]
+              "cross-track = across it (positive: left of the true path); ends off lane = the point at 6 s farther "
+              f"than {OFF_LANE_DISTANCE:g} m from every vehicle-lane centreline of the map.", ""]
     lines += band_table(bands, "speed at t (m/s)", models=list(models))
     lines += ["", "Interactions: each model's published labels on its own graph's actor -> actor edges against the "
               "autolabels (v1, v2) of the recorded tracks, summed over the recordings (`tgn replay --metrics` "

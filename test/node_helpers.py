@@ -8,6 +8,7 @@ The model is a randomly initialised TrafficGraphNet exported by the real export 
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import signal
@@ -82,12 +83,18 @@ def _along(poly: np.ndarray, s: float):
     return poly[i] + tan * (s - cum[i]), math.atan2(tan[1], tan[0]), float(cum[-1])
 
 
+@functools.lru_cache(maxsize=1)
+def _builtin_lanes():
+    from tgn_ros.scene.builtin_scene import builtin_map
+
+    return {l.id: l for l in builtin_map().lanes}
+
+
 def scene_observations(t: float, scene=SCENE, frame_id: str = "map"):
     """ObjectObservations of ``scene`` at time ``t`` (constant speed along lane centrelines)."""
-    from tgn_ros.scene.builtin_scene import builtin_map
     from tgn_ros.types import ObjectObservation
 
-    lanes = {l.id: l for l in builtin_map().lanes}
+    lanes = _builtin_lanes()
     out = []
     for tid, lane_id, before_end, speed in scene:
         poly = lanes[lane_id].centerline

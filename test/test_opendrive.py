@@ -1,5 +1,7 @@
 """tgn_ros.importers.opendrive: an OpenDRIVE file that netconvert writes from the tiny SUMO fixture
-(three junctions, one signalized) imports back into a tgn map with its lanes and traffic lights."""
+(three junctions, one signalized) imports back into a tgn map with its lanes and traffic lights;
+a one-road file written here (a line and a quarter circle) gives the lanes its geometry defines."""
+import math
 import os
 import re
 from pathlib import Path
@@ -88,6 +90,119 @@ def test_driving_side_from_the_road_rule_else_from_the_lanes(tiny_xodr, tmp_path
     m = import_opendrive(str(xodr), str(tmp_path / "rh.json"))
     assert m.driving_side == "right" and m.lane_graph == "source"  # inferred from the lanes
     assert any(l.successors for l in m.lanes if l.allows_vehicles)
+    rht = tmp_path / "rht.xodr"
+    rht.write_text(re.sub(r"<road ", '<road rule="RHT" ', text))
+    assert import_opendrive(str(rht), str(tmp_path / "rht.json")).driving_side == "right"
+    # netconvert reads every road as right-hand traffic: a left-hand one is refused, not reversed
     lht = tmp_path / "lht.xodr"
     lht.write_text(re.sub(r"<road ", '<road rule="LHT" ', text))
-    assert import_opendrive(str(lht), str(tmp_path / "lh.json")).driving_side == "left"
+    with pytest.raises(OpenDriveImportError, match='lht.xodr.*rule="LHT".*not supported'):
+        import_opendrive(str(lht), str(tmp_path / "lh.json"))
+    assert not os.path.exists(tmp_path / "lh.json")
+
+
+# One road written by hand: reference line from P0 = (10, 20) at heading 0.5 rad, a 50 m line then
+# a quarter circle of radius 50 m to the left (curvature +1/50); lane 1 (left, 3.5 m), lanes -1
+# (3.5 m) and -2 (3.0 m) on the right.  In right-hand traffic the right lanes drive along the
+# reference line and the left one against it.
+P0, HEADING, LINE, RADIUS = np.array([10.0, 20.0]), 0.5, 50.0, 50.0
+ARC = RADIUS * math.pi / 2
+U = np.array([math.cos(HEADING), math.sin(HEADING)])          # along the line
+N = np.array([-math.sin(HEADING), math.cos(HEADING)])         # its left normal
+P1 = P0 + LINE * U                                            # start of the arc
+CENTRE = P1 + RADIUS * N                                      # the arc's centre (it turns left)
+# OpenDRIVE lane id -> (lateral offset t of its centre (m, + left), width (m), drives along s)
+LANES = {1: (1.75, 3.5, False), -1: (-1.75, 3.5, True), -2: (-5.0, 3.0, True)}
+XODR = f"""<?xml version="1.0" standalone="yes"?>
+<OpenDRIVE>
+  <header revMajor="1" revMinor="4" name="one_road" version="1.00"/>
+  <road name="r1" length="{LINE + ARC:.6f}" id="1" junction="-1">
+    <link/>
+    <planView>
+      <geometry s="0.0" x="{P0[0]}" y="{P0[1]}" hdg="{HEADING}" length="{LINE}"><line/></geometry>
+      <geometry s="{LINE}" x="{P1[0]:.6f}" y="{P1[1]:.6f}" hdg="{HEADING}" length="{ARC:.6f}">
+        <arc curvature="{1 / RADIUS}"/></geometry>
+    </planView>
+    <lanes>
+      <laneSection s="0.0">
+        <left><lane id="1" type="driving" level="false"><link/><width sOffset="0.0" a="3.5" b="0" c="0" d="0"/></lane></left>
+        <center><lane id="0" type="none" level="false"/></center>
+        <right>
+          <lane id="-1" type="driving" level="false"><link/><width sOffset="0.0" a="3.5" b="0" c="0" d="0"/></lane>
+          <lane id="-2" type="driving" level="false"><link/><width sOffset="0.0" a="3.0" b="0" c="0" d="0"/></lane>
+        </right>
+      </laneSection>
+    </lanes>
+  </road>
+</OpenDRIVE>
+"""
+# netconvert writes coordinates with 2 decimals (0.005 m rounding); the arc becomes a polyline
+# whose vertices lie on it
+GEOMETRY_TOL = 0.01
+
+
+def _on_reference(t: float, s: float) -> np.ndarray:
+    """(2,) the point at arc length ``s`` along the reference line, offset ``t`` to its left."""
+    if s <= LINE:
+        return P0 + s * U + t * N
+    a = (s - LINE) / RADIUS  # angle turned on the arc
+    return CENTRE + (RADIUS - t) * (math.sin(a) * U - math.cos(a) * N)
+
+
+def _angle_on_arc(p: np.ndarray) -> float:
+    """Angle (rad) the reference line has turned on the arc where it passes the point ``p``."""
+    return math.atan2(float((p - CENTRE) @ U), float(-(p - CENTRE) @ N))
+
+
+def _offset_of(p: np.ndarray) -> float:
+    """Lateral offset (m, + left) of the map point ``p`` from the reference line."""
+    along = float((p - P0) @ U)
+    if along <= LINE:
+        return float((p - P0) @ N)
+    return RADIUS - float(np.hypot(*(p - CENTRE)))
+
+
+def test_opendrive_lane_geometry_and_driving_direction(tmp_path):
+    """Each lane's centre line starts and ends where the reference line and the lane widths put
+    it, every vertex at its offset (the line's and the circle's), boundaries a lane width apart;
+    the right lanes run along s, the left one against it; -2 is the right neighbour of -1."""
+    path = tmp_path / "one_road.xodr"
+    path.write_text(XODR)
+    m = import_opendrive(str(path), str(tmp_path / "one_road.json"))
+    assert m.driving_side == "right" and m.elements == []
+    assert len(m.lanes) == 3 and all(l.allows_vehicles for l in m.lanes)
+    found = {}
+    for od_id, (t, width, forward) in LANES.items():
+        start, end = (0.0, LINE + ARC) if forward else (LINE + ARC, 0.0)
+        lane = min(m.lanes, key=lambda l: np.hypot(*(l.centerline[0] - _on_reference(t, start))))
+        found[od_id] = lane.id
+        c = lane.centerline
+        assert len(c) > 10  # the arc is sampled, not cut short
+        np.testing.assert_allclose([_offset_of(p) for p in c], t, atol=GEOMETRY_TOL, err_msg=str(od_id))
+        # the end on the line exactly; at the arc's end netconvert offsets the vertex along the
+        # normal of the sampled arc's end segment, which moves it up to |t| x (the angle that
+        # segment turns) along the lane
+        on_line, on_arc = (c[0], (c[-1], c[-2])) if forward else (c[-1], (c[0], c[1]))
+        np.testing.assert_allclose(on_line, _on_reference(t, 0.0), atol=GEOMETRY_TOL, err_msg=str(od_id))
+        turn = abs(_angle_on_arc(on_arc[0]) - _angle_on_arc(on_arc[1]))
+        assert 0 < turn < 0.1
+        miss = np.hypot(*(on_arc[0] - _on_reference(t, LINE + ARC)))
+        assert miss <= GEOMETRY_TOL + abs(t) * turn, (od_id, miss)
+        # direction of travel: along U at the start of the line for a forward lane, against N
+        # (the road's heading at its end) for the backward one
+        first = (c[1] - c[0]) / np.hypot(*(c[1] - c[0]))
+        np.testing.assert_allclose(first, U if forward else -N, atol=turn)
+        for b in (lane.left_boundary, lane.right_boundary):
+            assert len(b) == len(c)
+        np.testing.assert_allclose(np.hypot(*(lane.left_boundary - lane.right_boundary).T), width,
+                                   atol=2 * GEOMETRY_TOL, err_msg=str(od_id))
+        # the left boundary lies half a width further left in the lane's own direction of travel
+        side = 1.0 if forward else -1.0
+        np.testing.assert_allclose([_offset_of(p) for p in lane.left_boundary], t + side * width / 2,
+                                   atol=GEOMETRY_TOL)
+    assert len(set(found.values())) == 3
+    by_id = {l.id: l for l in m.lanes}
+    assert by_id[found[-1]].right is not None and by_id[found[-1]].right.lane == found[-2]
+    assert by_id[found[-2]].left is not None and by_id[found[-2]].left.lane == found[-1]
+    assert by_id[found[1]].left is None and by_id[found[1]].right is None  # the opposite direction
+

@@ -11,8 +11,11 @@ and the map is saved with ``map_format.save_map`` (gzip when the name ends with 
 
 The lane graph, crosswalks and walkways come from the SUMO net as for simulated networks
 (connections through the junction-internal lanes; crossings where netconvert builds them).
-``driving_side``: the roads' ``rule`` attribute (``LHT`` -> left, ``RHT`` -> right; the majority
-when they differ), inferred from the lanes where no road has one (``map_format.infer_driving_side``).
+``driving_side``: right where the roads have ``rule="RHT"``, inferred from the lanes where no road
+has a rule (``map_format.infer_driving_side``).  Roads with ``rule="LHT"`` are refused
+(``OpenDriveImportError``): netconvert builds every OpenDRIVE road as right-hand traffic (the
+lanes right of the reference line along it, the left ones against it), so the lanes of a
+left-hand road would run the wrong way.
 
 Element ids are 1, 2, ... in the converter's order, not OpenDRIVE signal ids.  Files with text
 before the ``<?xml`` declaration (some exports put a comment first, which netconvert rejects) are
@@ -54,16 +57,17 @@ def _netconvert_input(xodr_path: str, tmp: str) -> str:
 
 
 def traffic_rule(xodr_path: str) -> Optional[str]:
-    """"left" / "right" from the ``rule`` attributes of the file's ``<road>`` elements (majority),
-    None when no road has one."""
+    """"right" when the file's ``<road>`` elements have ``rule="RHT"``, None when no road has a
+    rule; ``OpenDriveImportError`` when any road has ``rule="LHT"`` (module docstring)."""
     with open(xodr_path, "rb") as f:
         text = f.read().decode("utf-8", errors="replace")
     rules = re.findall(r"<road\b[^>]*\brule\s*=\s*[\"'](\w+)[\"']", text)
     lht = sum(r.upper() == "LHT" for r in rules)
-    rht = sum(r.upper() == "RHT" for r in rules)
-    if lht == rht == 0:
-        return None
-    return "left" if lht > rht else "right"
+    if lht:
+        raise OpenDriveImportError(f"OpenDRIVE file {xodr_path!r}: {lht} road(s) with rule=\"LHT\": left-hand "
+                                   "traffic is not supported (netconvert would build its lanes in the "
+                                   "right-hand directions, every lane running the wrong way)")
+    return "right" if any(r.upper() == "RHT" for r in rules) else None
 
 
 def import_opendrive(xodr_path: str, out_map_path: str, name: Optional[str] = None) -> MapData:
@@ -76,6 +80,7 @@ def import_opendrive(xodr_path: str, out_map_path: str, name: Optional[str] = No
     if not os.path.isfile(xodr_path):
         raise OpenDriveImportError(f"OpenDRIVE file {xodr_path!r}: does not exist")
     name = name or os.path.basename(xodr_path).split(".")[0]
+    rule = traffic_rule(xodr_path)
     with tempfile.TemporaryDirectory(prefix="tgn_opendrive_") as tmp:
         src = _netconvert_input(xodr_path, tmp)
         net = os.path.join(tmp, f"{name}.net.xml")
@@ -89,6 +94,6 @@ def import_opendrive(xodr_path: str, out_map_path: str, name: Optional[str] = No
     if not m.lanes:
         raise OpenDriveImportError(f"OpenDRIVE file {xodr_path!r}: netconvert found no lanes")
     m.source_path = os.path.abspath(xodr_path)
-    m.driving_side = traffic_rule(xodr_path) or infer_driving_side(m.lanes)
+    m.driving_side = rule or infer_driving_side(m.lanes)
     save_map(m, out_map_path)
     return m

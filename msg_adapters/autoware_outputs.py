@@ -15,13 +15,16 @@ predicted positions are not all finite gets no path.
 
 The node keeps the latest tracked item per track id (``remember_objects`` / ``live_objects``):
 a ``TrackedObject`` message, a ``CarriedObject`` (CDR input) or an ``ObjectObservation`` (other
-inputs; its carried fields are those of ``autoware.tracked_object``).
+inputs; its carried fields are those of ``autoware.tracked_object``).  It remembers only the
+items its history buffer accepted (an observation it dropped -- implausible, future-stamped --
+never reaches an output), at most ``max_tracks`` of them, and each cycle keeps only the live
+tracks of the buffer (expired, future or evicted tracks leave) not older than the age limit.
 """
 from __future__ import annotations
 
 import math
 import struct
-from typing import Dict, Iterable, List, Mapping, Optional, Tuple
+from typing import Collection, Dict, Iterable, List, Mapping, Optional, Tuple
 
 import numpy as np
 from autoware_perception_msgs.msg import (ObjectClassification, PredictedObject, PredictedObjectKinematics,
@@ -277,22 +280,29 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
     return w.getvalue()
 
 
-def live_objects(objects: Dict[str, Tuple[float, TrackedItem]], stamp: float,
-                 max_age: float) -> Dict[str, TrackedItem]:
-    """Prune ``objects`` (track id -> (stamp, item)) to items not older than ``max_age`` at
-    ``stamp`` (in place) and return track id -> item."""
-    for tid in [t for t, (s, _) in objects.items() if stamp - s > max_age]:
+def live_objects(objects: Dict[str, Tuple[float, TrackedItem]], stamp: float, max_age: float,
+                 live: Optional[Collection[str]] = None) -> Dict[str, TrackedItem]:
+    """Prune ``objects`` (track id -> (stamp, item)) in place to the items not older than
+    ``max_age`` at ``stamp`` and, when ``live`` is given, whose track id is in ``live`` (the
+    history buffer's tracks after its expiry at ``stamp``: no future-stamped, expired or evicted
+    track); return track id -> item."""
+    keep = None if live is None else set(live)
+    for tid in [t for t, (s, _) in objects.items() if stamp - s > max_age or (keep is not None and t not in keep)]:
         del objects[tid]
     return {tid: item for tid, (_, item) in objects.items()}
 
 
 def remember_objects(objects: Dict[str, Tuple[float, TrackedItem]], items: Iterable,
-                     tracked: Mapping[str, TrackedObject]) -> None:
-    """Update ``objects`` (track id -> (stamp, TrackedObject or ObjectObservation)) from decoded
-    items: observations replace the entry (with the ``TrackedObject`` from ``tracked`` when there
-    is one), a ``TrackEnd`` removes its track (all tracks, or those of one class, for a DELETEALL)."""
+                     tracked: Mapping[str, TrackedObject], max_tracks: Optional[int] = None) -> None:
+    """Update ``objects`` (track id -> (stamp, TrackedObject or ObjectObservation)) from the
+    items the history buffer accepted (``Predictor.admit_objects``): observations replace the
+    entry (with the ``TrackedObject`` from ``tracked`` when there is one), a ``TrackEnd`` removes
+    its track (all tracks, or those of one class, for a DELETEALL).  ``max_tracks``: a new track
+    beyond this many replaces the entry with the oldest stamp."""
     for it in items:
         if isinstance(it, ObjectObservation):
+            if max_tracks is not None and it.track_id not in objects and len(objects) >= max_tracks:
+                del objects[min(objects, key=lambda t: objects[t][0])]
             objects[it.track_id] = (it.stamp, tracked.get(it.track_id, it))
         elif isinstance(it, TrackEnd):
             if it.track_id is not None:
@@ -301,4 +311,3 @@ def remember_objects(objects: Dict[str, Tuple[float, TrackedItem]], items: Itera
                 for tid in [t for t, (_, o) in objects.items()
                             if it.object_class is None or getattr(o, "object_class", None) == it.object_class]:
                     del objects[tid]
-

@@ -131,6 +131,17 @@ def test_remembered_objects_follow_observations_ends_and_age():
     assert objects == {}
 
 
+def test_remembered_objects_keep_only_live_tracks_and_are_capped():
+    objects = {}
+    remember_objects(objects, [obs("a", stamp=5.0), obs("b", stamp=5.1), obs("c", stamp=5.2)], {}, max_tracks=2)
+    assert set(objects) == {"b", "c"}  # the oldest made room
+    remember_objects(objects, [obs("b", stamp=5.3)], {}, max_tracks=2)  # a known track takes no room
+    assert set(objects) == {"b", "c"} and objects["b"][0] == 5.3
+    # the history buffer's live tracks decide: "c" expired there (or was stamped in the future)
+    assert set(live_objects(objects, 5.4, max_age=1.0, live=["b", "x"])) == {"b"}
+    assert set(objects) == {"b"}
+
+
 # ------------------------------------------------------------------------------ TrafficLightGroupArray
 def _element(color, shape=1, status=2, confidence=1.0):
     from autoware_perception_msgs.msg import TrafficLightElement

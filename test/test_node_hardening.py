@@ -51,6 +51,13 @@ def _all_finite(out) -> bool:
     for m in out["markers"].markers:
         nums += [m.pose.position.x, m.pose.position.y, m.pose.orientation.w, m.scale.x, m.scale.y]
         nums += [c for pt in m.points for c in (pt.x, pt.y, pt.z)]
+    for o in out["objects"].objects:
+        k = o.kinematics
+        pose, twist = k.initial_pose_with_covariance.pose, k.initial_twist_with_covariance.twist
+        nums += [pose.position.x, pose.position.y, pose.orientation.z, pose.orientation.w, twist.linear.x,
+                 twist.linear.y, o.shape.dimensions.x, o.shape.dimensions.y, o.existence_probability]
+        nums += [c for path in k.predicted_paths for q in path.path
+                 for c in (q.position.x, q.position.y, q.orientation.z, q.orientation.w)]
     for key in ("interactions", "traffic_lights", "diagnostics"):
         for st in out[key].status:
             for kv in st.values:
@@ -62,8 +69,14 @@ def _all_finite(out) -> bool:
 
 
 def _healthy(out, v):
+    """No cycle error, exactly the scene's vehicles in the trajectories and PredictedObjects,
+    every number finite."""
+    from msg_adapters.autoware import track_uuid, uuid_hex
+
     assert _n(v, "cycle_errors") == 0
     assert sorted(out["trajectories"].joint_names) == sorted(str(s[0]) for s in SCENE)
+    assert sorted(uuid_hex(o.object_id) for o in out["objects"].objects) == sorted(
+        track_uuid(str(s[0])).hex() for s in SCENE)
     assert _all_finite(out)
 
 

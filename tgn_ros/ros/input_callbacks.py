@@ -8,9 +8,12 @@ it uses the attributes ``TgnNode._setup`` creates (``params``, ``predictor``, ``
 ``TriggeredCycles.offer_objects_stamp``.
 
 Inputs are decoded by ``msg_adapters`` (through ``tgn_ros.ros.node_io``) into the ``Predictor``'s
-buffers under ``_lock``.  MarkerArray inputs arrive as CDR bytes: their entry count is read
-before they are decoded, so a message with more than ``max_objects_per_message`` entries is
-rejected whole (``<kind>.message_too_large``); they are then decoded from the bytes
+buffers under ``_lock``, with the node clock at receipt: stamps more than ``max_stamp_skew``
+ahead of it are dropped (``objects.future_stamp``, ``lights.future_stamp``), and only the
+objects the history buffer accepted are remembered for ``~/output/objects``.  MarkerArray
+inputs arrive as CDR bytes: their entry count is read before they are decoded, so a message with
+more than ``max_objects_per_message`` entries is rejected whole
+(``<kind>.message_too_large``); they are then decoded from the bytes
 (``msg_adapters.marker_cdr``).
 
 Load shedding: objects messages that arrive as CDR bytes (MarkerArray, Autoware TrackedObjects)
@@ -264,8 +267,9 @@ class InputCallbacks:
                 self._counts["objects.messages"] += 1
                 self._counts["objects.observations"] += len(res.observations)
                 self._count_decode("objects", res)
-                self.predictor.add_objects(res.items)
-                remember_objects(self._objects, res.items, getattr(res, "tracked", {}))
+                # only what the history buffer accepted reaches an output (PredictedObjects)
+                accepted = self.predictor.admit_objects(res.items, now, self.max_stamp_skew)
+                remember_objects(self._objects, accepted, getattr(res, "tracked", {}), self.predictor.max_tracks)
                 # under _lock: whoever reads the message counter sees the cycle it asked for
                 self.offer_objects_stamp(trigger_stamp_ns(res, now_ns), now_ns)
             self._log_decode("objects", res)
@@ -285,7 +289,7 @@ class InputCallbacks:
             with self._lock:
                 self._counts["lights.messages"] += 1
                 self._count_decode("lights", res)
-                self.predictor.add_lights(res.lights)
+                self.predictor.add_lights(res.lights, now, self.max_stamp_skew)
             self._log_decode("lights", res)
         except Exception as exc:
             self._input_error("lights", exc)

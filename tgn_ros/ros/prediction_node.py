@@ -319,7 +319,8 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
                 ego_missing = self._watch_ego_locked(stamp, bool(batch.meta.get("ego_found")))
                 if ego_missing:
                     result.warnings.append(ego_missing)
-                objects = live_objects(self._objects, stamp, float(self.params["max_track_age"]))
+                objects = live_objects(self._objects, stamp, float(self.params["max_track_age"]),
+                                       self.predictor.track_ids)
             cycle = self.predictor.predict(batch, stamp)
             pred = cycle.predictions
             if cycle.counts:

@@ -31,7 +31,8 @@ Vehicles (``vehicle_classes``; the defaults of ``MapBasedParams`` are Autoware's
    that coincide (every point within ``merge_distance``, 0.1 m: the same road reached from two
    matched lanes) are one path with the summed confidence;
 7. each path: the object in the path's Frenet frame (arc length s0, lateral offset d0, their rates
-   from the velocity), a quintic in d from (d0, d0', 0) to (0, 0, 0) over ``lateral_time`` (5 s)
+   from the velocity; projected onto the centreline of the path's first lane, which every branch
+   from it shares), a quintic in d from (d0, d0', 0) to (0, 0, 0) over ``lateral_time`` (5 s)
    and 0 after, constant speed s0' along the path; past the end of the reference path it goes on
    along the last segment's direction (Autoware cuts the path there; here every path has the
    full horizon).
@@ -62,7 +63,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..config import GraphSpec
-from ..scene.lane_graph import LaneGraph, LaneMatch, ReferencePath, along_polyline, project_to_polyline, wrap_angle
+from ..scene.lane_graph import LaneGraph, LaneMatch, ReferencePath, along_polyline, wrap_angle
 from ..scene.map_format import Crosswalk, MapData
 
 LANE_FOLLOW, LEFT_CHANGE, RIGHT_CHANGE = "lane_follow", "left_lane_change", "right_lane_change"
@@ -278,6 +279,7 @@ class MapBasedPredictor:
     def _on_lanes(self, p, v, yaw, speed, matches, use, prev):
         par = self.params
         paths, conf, man = [], [], []
+        frenet: Dict[str, Tuple[float, float, float]] = {}
         for m in matches:
             search = speed * par.horizon + self.graph.length(m.lane)
             groups = {LANE_FOLLOW: self.graph.possible_paths(m.lane, search, use)}
@@ -292,7 +294,10 @@ class MapBasedPredictor:
                 for seq in seqs:
                     if probs[name] <= 0:
                         continue
-                    paths.append(self._along(p, v, self.graph.reference_path(seq, par.path_spacing)))
+                    if seq[0] not in frenet:  # the object on the branch's first lane (the branches share it)
+                        s0, d0, _, heading = self.graph.project(seq[0], p)
+                        frenet[seq[0]] = (s0, d0, heading)
+                    paths.append(self._along(p, v, self.graph.reference_path(seq, par.path_spacing), frenet[seq[0]]))
                     conf.append(probs[name] * m.weight)
                     man.append(name)
         if not paths:
@@ -338,21 +343,19 @@ class MapBasedPredictor:
         return {LANE_FOLLOW: 0.0, LEFT_CHANGE: 1.0 if has[LEFT_CHANGE] else 0.0,
                 RIGHT_CHANGE: 1.0 if has[RIGHT_CHANGE] else 0.0}
 
-    def _along(self, p, v, ref: ReferencePath) -> np.ndarray:
+    def _along(self, p, v, ref: ReferencePath, frenet: Tuple[float, float, float]) -> np.ndarray:
         """(T, 2): the quintic lateral path along the reference path at constant speed (module
-        docstring).  The object is projected onto the part of the path over its first lane (and
-        ``match_distance`` beyond), where it was matched."""
+        docstring); ``frenet`` = (s0, d0, heading) of the object on the path's first lane, where
+        every branch from that lane starts."""
         par = self.params
-        reach = self.graph.length(ref.lanes[0]) + par.match_distance
-        k = int(min(len(ref.s), max(2, np.searchsorted(ref.s, reach) + 2)))
-        s0, d0, _, heading = project_to_polyline(ref.points[:k], p, ref.s[:k])
+        s0, d0, heading = frenet
         tan = np.array([math.cos(heading), math.sin(heading)])
         nrm = np.array([-tan[1], tan[0]])
         s_vel, d_vel = float(v @ tan), float(v @ nrm)
         c3, c4, c5 = self._quintic @ np.array([-d0 - d_vel * par.lateral_time, -d_vel, 0.0])
         t = self._t
         d = np.where(t < par.lateral_time, d0 + d_vel * t + c3 * t ** 3 + c4 * t ** 4 + c5 * t ** 5, 0.0)
-        pts, tangents = along_polyline(ref.points, s0 + s_vel * t)
+        pts, tangents = ref.at(s0 + s_vel * t)
         return pts + d[:, None] * np.stack([-tangents[:, 1], tangents[:, 0]], axis=1)
 
     def _merge(self, paths: np.ndarray, conf: np.ndarray, man: List[str]):

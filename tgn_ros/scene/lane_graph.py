@@ -15,10 +15,13 @@ a map made in code without one gets it inferred from the geometry first,
   (lanelet2's ``RoutingGraph.possiblePaths``);
 * ``reference_paths(lane, length, use, spacing)``: those sequences as centreline polylines
   resampled every ``spacing`` metres (``ReferencePath``);
+* ``reference_path(lanes, spacing)``: one sequence's resampled centreline (cached per graph);
 * ``project(lane, xy)``, ``bound_offsets(lane, xy)``, ``neighbour(lane, side)``, ``length(lane)``,
   ``centerline(lane)``, ``successors(lane, use)``, ``allows(lane, use)``, ``polyline(lanes)``.
 
-Positions are map-frame metres; headings radians, counter-clockwise from +x.
+Positions are map-frame metres; headings radians, counter-clockwise from +x.  ``match`` projects
+onto every candidate lane's segments in one vectorised pass; ``Polyline`` holds a polyline ready
+for repeated projections (the lanes' centrelines and bounds are kept as such).
 """
 from __future__ import annotations
 
@@ -50,11 +53,20 @@ class LaneMatch:
 @dataclass(frozen=True)
 class ReferencePath:
     """A lane sequence and its centreline, ``points`` (M, 2) every ``spacing`` m from the start of
-    the first lane (the last point is the end of the last lane), ``s`` (M,) their arc lengths."""
+    the first lane (the last point is the end of the last lane), ``s`` (M,) their arc lengths,
+    ``tangents`` (max(M - 1, 1), 2) the unit direction of each segment."""
 
     lanes: Tuple[str, ...]
     points: np.ndarray
     s: np.ndarray
+    tangents: np.ndarray
+
+    def at(self, s: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Points (K, 2) and unit tangents (K, 2) at arc lengths ``s`` (K,), extrapolated along the
+        first / last segment before the start / past the end."""
+        i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.tangents) - 1)
+        tan = self.tangents[i]
+        return self.points[i] + tan * (np.asarray(s, float) - self.s[i])[:, None], tan
 
 
 def wrap_angle(a):
@@ -92,36 +104,58 @@ def resample_every(poly: np.ndarray, spacing: float) -> np.ndarray:
     return np.stack([np.interp(q, s, p[:, 0]), np.interp(q, s, p[:, 1])], axis=1)
 
 
-def project_to_polyline(poly: np.ndarray, xy: np.ndarray, cum: Optional[np.ndarray] = None
-                        ) -> Tuple[float, float, float, float]:
+class Polyline:
+    """A polyline (P, 2) prepared for repeated projections: its non-degenerate segments' starts,
+    directions, 1 / length^2, lengths, arc lengths at their starts and headings; the first segment
+    extends backwards and the last forwards (``lo`` / ``hi``: the clamp of the segment parameter)."""
+
+    __slots__ = ("ax", "ay", "dx", "dy", "inv", "seg", "cum", "head", "lo", "hi", "start")
+
+    def __init__(self, poly: np.ndarray):
+        p = np.asarray(poly, float)
+        ab = np.diff(p, axis=0)
+        seg = np.hypot(ab[:, 0], ab[:, 1])
+        cum = np.concatenate([[0.0], np.cumsum(seg)])[:-1]
+        ok = seg > 1e-6
+        self.start = p[0].copy()
+        self.ax, self.ay = p[:-1][ok, 0].copy(), p[:-1][ok, 1].copy()
+        self.dx, self.dy = ab[ok, 0].copy(), ab[ok, 1].copy()
+        self.seg, self.cum = seg[ok], cum[ok]
+        self.inv = 1.0 / (self.seg * self.seg)
+        self.head = np.arctan2(self.dy, self.dx)
+        n = len(self.seg)
+        self.lo, self.hi = np.zeros(n), np.ones(n)
+        if n:
+            self.lo[0], self.hi[-1] = -np.inf, np.inf
+
+    def project(self, xy) -> Tuple[float, float, float, float]:
+        """(arc length s, signed lateral offset (+ left), distance, heading) of ``xy`` (2,) on the
+        polyline (end segments extended)."""
+        x, y = float(xy[0]), float(xy[1])
+        if not len(self.seg):
+            return 0.0, 0.0, math.hypot(x - self.start[0], y - self.start[1]), 0.0
+        rx, ry = x - self.ax, y - self.ay
+        t = np.minimum(np.maximum((rx * self.dx + ry * self.dy) * self.inv, self.lo), self.hi)
+        ex, ey = rx - t * self.dx, ry - t * self.dy
+        k = int(np.argmin(ex * ex + ey * ey))
+        cross = (self.dx[k] * ry[k] - self.dy[k] * rx[k]) / self.seg[k]
+        return (float(self.cum[k] + t[k] * self.seg[k]), float(cross), float(math.hypot(ex[k], ey[k])),
+                float(self.head[k]))
+
+
+def project_to_polyline(poly: np.ndarray, xy: np.ndarray) -> Tuple[float, float, float, float]:
     """Nearest point of the polyline ``poly`` (P, 2) to ``xy`` (2,): (arc length s, signed lateral
     offset (+ left), distance, heading of the segment there).  Before the first / after the last
-    point the end segments are extended, so s can be negative or beyond the length.  ``cum``
-    (P,): the polyline's ``arc_lengths`` when the caller has them."""
-    p = np.asarray(poly, float)
-    q = np.asarray(xy, float)
-    a = p[:-1]
-    ab = p[1:] - a
-    ll = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
-    seg = np.sqrt(ll)
-    if cum is None:
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-    if not np.any(ll > 1e-12):
-        return 0.0, 0.0, float(math.hypot(q[0] - p[0, 0], q[1] - p[0, 1])), 0.0
-    rx, ry = q[0] - a[:, 0], q[1] - a[:, 1]
-    t = (rx * ab[:, 0] + ry * ab[:, 1]) / np.where(ll > 1e-12, ll, 1.0)
-    t = np.where(ll > 1e-12, t, 0.0)
-    tc = np.minimum(np.maximum(t, 0.0), 1.0)
-    valid = np.flatnonzero(ll > 1e-12)
-    first, last = valid[0], valid[-1]
-    tc[first] = min(t[first], 1.0)   # extend the first segment backwards
-    tc[last] = max(t[last], 0.0)     # and the last one forwards
-    dx, dy = rx - tc * ab[:, 0], ry - tc * ab[:, 1]
-    d = np.hypot(dx, dy)
-    d[ll <= 1e-12] = np.inf
-    k = int(np.argmin(d))
-    cross = float(ab[k, 0] * ry[k] - ab[k, 1] * rx[k]) / float(seg[k])
-    return float(cum[k] + tc[k] * seg[k]), cross, float(d[k]), math.atan2(float(ab[k, 1]), float(ab[k, 0]))
+    point the end segments are extended, so s can be negative or beyond the length."""
+    return Polyline(poly).project(xy)
+
+
+def _first_direction(poly: np.ndarray) -> np.ndarray:
+    """(2,) unit direction of the first non-degenerate segment of ``poly`` (P, 2); +x when none."""
+    d = np.diff(np.asarray(poly, float), axis=0)
+    n = np.hypot(d[:, 0], d[:, 1])
+    k = np.flatnonzero(n > 1e-9)
+    return d[k[0]] / n[k[0]] if len(k) else np.array([1.0, 0.0])
 
 
 def join_polylines(parts: Sequence[np.ndarray]) -> np.ndarray:
@@ -155,6 +189,37 @@ class LaneGraph:
         self._lo, self._hi = lo, hi
         self._use = {u: np.array([self._allowed(self.lanes[k], u) for k in self._ids], bool) for u in USES}
         self._refs: Dict[Tuple[Tuple[str, ...], float], ReferencePath] = {}
+        self._polylines: Dict[Tuple[str, str], Polyline] = {}  # (lane id, "centre" | "left" | "right")
+        self._pack_segments()
+
+    def _pack_segments(self) -> None:
+        """Every lane's non-degenerate centreline segments in flat arrays (lane by lane), so one
+        query projects onto all candidate lanes at once: start (S, 2), direction (S, 2), length
+        (S,), arc length at the start (S,), heading (S,), first / last segment of its lane (S,)
+        bool; ``_seg_lo`` / ``_seg_hi`` (L,) the lane's range."""
+        a, d, length, cum, first, last = [], [], [], [], [], []
+        lo, hi, n = [], [], 0
+        for k in self._ids:
+            cl = self._cl[k]
+            ab = np.diff(cl, axis=0)
+            seg = np.hypot(ab[:, 0], ab[:, 1])
+            c = np.concatenate([[0.0], np.cumsum(seg)])[:-1]
+            ok = seg > 1e-6
+            m = int(ok.sum())
+            lo.append(n)
+            hi.append(n + m)
+            n += m
+            a.append(cl[:-1][ok]); d.append(ab[ok]); length.append(seg[ok]); cum.append(c[ok])
+            f = np.zeros(m, bool); e = np.zeros(m, bool)
+            if m:
+                f[0] = e[-1] = True
+            first.append(f); last.append(e)
+        cat = lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape)
+        self._sa, self._sd = cat(a, (0, 2)).reshape(-1, 2), cat(d, (0, 2)).reshape(-1, 2)
+        self._slen, self._scum = cat(length, (0,)), cat(cum, (0,))
+        self._shead = np.arctan2(self._sd[:, 1], self._sd[:, 0])
+        self._sfirst, self._slast = cat(first, (0,)).astype(bool), cat(last, (0,)).astype(bool)
+        self._seg_lo, self._seg_hi = np.asarray(lo, np.int64), np.asarray(hi, np.int64)
 
     @staticmethod
     def _allowed(lane: Lane, use: str) -> bool:
@@ -179,16 +244,24 @@ class LaneGraph:
         """(P, 2) centreline of the lane."""
         return self._cl[lane_id]
 
+    def _polyline(self, lane_id: str, which: str) -> Polyline:
+        key = (lane_id, which)
+        pl = self._polylines.get(key)
+        if pl is None:
+            lane = self.lanes[lane_id]
+            pts = {"centre": lane.centerline, "left": lane.left_boundary, "right": lane.right_boundary}[which]
+            pl = self._polylines[key] = Polyline(pts)
+        return pl
+
     def project(self, lane_id: str, xy: np.ndarray) -> Tuple[float, float, float, float]:
         """(s, signed offset (+ left), distance, lane heading) of ``xy`` (2,) on the lane's centreline."""
-        return project_to_polyline(self._cl[lane_id], xy)
+        return self._polyline(lane_id, "centre").project(xy)
 
     def bound_offsets(self, lane_id: str, xy: np.ndarray) -> Tuple[float, float]:
         """Distances (m) from ``xy`` (2,) to the lane's left and right boundary, signed positive
         when the point lies inside (right of the left bound, left of the right bound)."""
-        lane = self.lanes[lane_id]
-        _, off_l, _, _ = project_to_polyline(lane.left_boundary, xy)
-        _, off_r, _, _ = project_to_polyline(lane.right_boundary, xy)
+        _, off_l, _, _ = self._polyline(lane_id, "left").project(xy)
+        _, off_r, _, _ = self._polyline(lane_id, "right").project(xy)
         return -off_l, off_r
 
     def neighbour(self, lane_id: str, side: str) -> Optional[Neighbour]:
@@ -213,22 +286,46 @@ class LaneGraph:
         p = np.asarray(xy, float)
         if not (np.all(np.isfinite(p)) and math.isfinite(yaw)) or not self._ids:
             return []
-        near = self._use[use] & np.all(self._lo - max_distance <= p, axis=1) & np.all(p <= self._hi + max_distance, axis=1)
+        x, y = float(p[0]), float(p[1])
+        lo, hi = self._lo, self._hi
+        near = (self._use[use] & (lo[:, 0] - max_distance <= x) & (x <= hi[:, 0] + max_distance)
+                & (lo[:, 1] - max_distance <= y) & (y <= hi[:, 1] + max_distance))
+        cand = np.flatnonzero(near)
+        cnt = (self._seg_hi - self._seg_lo)[cand]
+        cand, cnt = cand[cnt > 0], cnt[cnt > 0]
+        if not len(cand):
+            return []
+        # every segment of every candidate lane: the projection (end segments extended), in one go
+        total = int(cnt.sum())
+        group = np.repeat(np.arange(len(cand)), cnt)
+        idx = np.repeat(self._seg_lo[cand], cnt) + (np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt))
+        sa, sd, sl = self._sa[idx], self._sd[idx], self._slen[idx]
+        rx, ry = p[0] - sa[:, 0], p[1] - sa[:, 1]
+        t = (rx * sd[:, 0] + ry * sd[:, 1]) / (sl * sl)
+        tc = np.minimum(np.maximum(t, 0.0), 1.0)
+        first, last = self._sfirst[idx], self._slast[idx]
+        tc = np.where(first, np.minimum(t, 1.0), tc)
+        tc = np.where(last, np.maximum(t, 0.0), tc)
+        tc = np.where(first & last, t, tc)
+        dist_ext = np.hypot(rx - tc * sd[:, 0], ry - tc * sd[:, 1])
+        order = np.lexsort((dist_ext, group))
+        best = order[np.searchsorted(group[order], np.arange(len(cand)))]  # nearest segment per lane
         out: List[LaneMatch] = []
-        for k in np.flatnonzero(near):
-            lid = self._ids[k]
-            cl = self._cl[lid]
-            s, off, dist, heading = project_to_polyline(cl, p)
-            if s < -1e-6 or s > self._len[lid] + 1e-6:  # beyond an end: the distance to the polyline itself
-                end = cl[0] if s < 0 else cl[-1]
-                dist = float(np.hypot(*(p - end)))
+        for g, j in zip(range(len(cand)), best.tolist()):
+            lid = self._ids[cand[g]]
+            sj = float(self._scum[idx[j]] + tc[j] * sl[j])
+            off = float(sd[j, 0] * ry[j] - sd[j, 1] * rx[j]) / float(sl[j])
+            dist = float(dist_ext[j])
+            if sj < -1e-6 or sj > self._len[lid] + 1e-6:  # beyond an end: the distance to the polyline itself
+                end = self._cl[lid][0] if sj < 0 else self._cl[lid][-1]
+                dist = float(math.hypot(p[0] - end[0], p[1] - end[1]))
             if dist > max_distance:
                 continue
-            dyaw = float(wrap_angle(yaw - heading))
+            dyaw = float(wrap_angle(yaw - self._shead[idx[j]]))
             if abs(dyaw) >= max_dyaw:
                 continue
             w = 1.0 / max((off / sigma_offset) ** 2 + (dyaw / sigma_yaw) ** 2, 1e-6)
-            out.append(LaneMatch(lid, float(np.clip(s, 0.0, self._len[lid])), off, dist, dyaw, w))
+            out.append(LaneMatch(lid, min(max(sj, 0.0), self._len[lid]), off, dist, dyaw, w))
         out.sort(key=lambda m: (-m.weight, m.lane))
         return out
 
@@ -262,7 +359,11 @@ class LaneGraph:
             if len(self._refs) >= REFERENCE_CACHE:
                 self._refs.clear()
             pts = resample_every(self.polyline(key[0]), spacing)
-            ref = self._refs[key] = ReferencePath(key[0], pts, arc_lengths(pts))
+            if len(pts) < 2:  # a degenerate lane: a point with the lane's first direction
+                pts = np.concatenate([pts, pts + 1e-3 * _first_direction(self._cl[key[0][0]])[None]])
+            seg = np.diff(pts, axis=0)
+            tan = seg / np.maximum(np.hypot(seg[:, 0], seg[:, 1]), 1e-12)[:, None]
+            ref = self._refs[key] = ReferencePath(key[0], pts, arc_lengths(pts), tan)
         return ref
 
     def reference_paths(self, lane_id: str, length: float, use: str = "any",

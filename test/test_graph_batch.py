@@ -100,7 +100,7 @@ def _broken(tmp_path, edit, name="broken.json"):
     (lambda d: d["elements"][0].__setitem__("kind", "speed_bump"), r"elements\[0\]\.kind"),
     (lambda d: d["elements"][2]["control_regions"][0].pop("end"), r"elements\[2\]\.control_regions\[0\]\.end"),
     (lambda d: d["turn_regions"][0].__setitem__("turn", "u"), r"turn_regions\[0\]\.turn"),
-    (lambda d: d.__setitem__("version", 2), r"field version"),
+    (lambda d: d.__setitem__("version", 3), r"field version"),
     (lambda d: d.__setitem__("format", "osm"), r"field format"),
 ])
 def test_map_load_errors_name_file_and_field(tmp_path, edit, field):

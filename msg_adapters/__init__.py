@@ -23,12 +23,13 @@ Autoware (``autoware_perception_msgs``, vendored in ``interfaces/``)
     ``msg_adapters.autoware_outputs``: ``PredictedObjects`` out
 Bags
     ``BagWriter`` / ``BagReader`` / ``BagReadError`` (rosbag2-compatible MCAP, CDR); their schema
-    texts, type hashes and QoS metadata: ``msg_adapters.bag_schemas``
+    texts, type hashes and QoS metadata: ``msg_adapters.bag_schemas``.  Imported on first use of
+    these names (``_LAZY``), so the node, which reads no bags, does not load ``mcap``.
 Stamps
     ``msg_adapters.stamps``: float seconds <-> Time / nanoseconds, quaternion <-> yaw
 """
-from .bag import BagNotFoundError, BagReadError, BagReader, BagWriter
-from .bag_schemas import message_class, type_string
+import importlib
+
 from .lights import decode_marker_lights, encode_marker_lights
 from .objects import (DecodeResult, decode_marker_objects, decode_odometry, encode_marker_objects,
                       encode_odometry)
@@ -36,6 +37,18 @@ from .outputs import (LEVEL_ERROR, LEVEL_OK, LEVEL_STALE, LEVEL_WARN, decode_tra
                       decode_trajectory_headings, encode_diagnostics, encode_interactions,
                       encode_light_states, encode_markers, encode_trajectories, level_bytes)
 from .stamps import from_time, quaternion_to_yaw, to_time, yaw_to_quaternion
+
+# name -> submodule: the bag names load their module (and mcap) when first used
+_LAZY = {"BagNotFoundError": "bag", "BagReadError": "bag", "BagReader": "bag", "BagWriter": "bag",
+         "message_class": "bag_schemas", "type_string": "bag_schemas"}
+
+
+def __getattr__(name: str):
+    """The bag names of ``_LAZY``, imported from their submodule on first use (PEP 562)."""
+    if name in _LAZY:
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "BagNotFoundError", "BagReadError", "BagReader", "BagWriter", "message_class", "type_string",

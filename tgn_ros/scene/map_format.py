@@ -306,16 +306,18 @@ def _grid_pairs(pa: np.ndarray, pb: np.ndarray, radius: float) -> Tuple[np.ndarr
     buckets: Dict[Tuple[int, int], List[int]] = {}
     for j, (x, y) in enumerate(map(tuple, kb)):
         buckets.setdefault((x, y), []).append(j)
-    ii, jj = [], []
+    ii: List[int] = []
+    jj: List[int] = []
     ka = np.floor(pa / cell).astype(np.int64)
     for i, (x, y) in enumerate(map(tuple, ka)):
         for dx in (-1, 0, 1):
             for dy in (-1, 0, 1):
-                for j in buckets.get((x + dx, y + dy), ()):
-                    if float(np.hypot(*(pa[i] - pb[j]))) <= radius:
-                        ii.append(i)
-                        jj.append(j)
-    return np.asarray(ii, np.int64), np.asarray(jj, np.int64)
+                js = buckets.get((x + dx, y + dy), ())
+                ii.extend([i] * len(js))
+                jj.extend(js)
+    i_arr, j_arr = np.asarray(ii, np.int64), np.asarray(jj, np.int64)
+    keep = np.hypot(*(pa[i_arr] - pb[j_arr]).T) <= radius if len(i_arr) else np.zeros(0, bool)
+    return i_arr[keep], j_arr[keep]
 
 
 def infer_successors(lanes: Sequence[Lane], join_m: float = INFER_JOIN_M,
@@ -410,17 +412,26 @@ def infer_driving_side(lanes: Sequence[Lane], default: str = "right") -> str:
                                        l.right_boundary[len(l.right_boundary) // 2]))))
     mids, heads = np.asarray(mids), np.asarray(heads)
     reach = 3.0 * float(np.median(widths)) if widths else 10.0
+    # candidates: lanes with a centreline point (every 5 m) within reach of the middle (a grid, not all pairs)
+    pts, owner = [], []
+    for j, l in enumerate(road):
+        cl = np.asarray(l.centerline, float)
+        s_ = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(cl, axis=0).T))])
+        q = np.append(np.arange(0.0, s_[-1], 5.0), s_[-1])
+        pts.append(np.stack([np.interp(q, s_, cl[:, 0]), np.interp(q, s_, cl[:, 1])], axis=1))
+        owner.append(np.full(len(q), j))
+    ii, kk = _grid_pairs(mids, np.concatenate(pts), reach + 2.5)
+    pairs = sorted(set(zip(ii.tolist(), np.concatenate(owner)[kk].tolist())))
+    best: Dict[int, Tuple[float, int]] = {}
+    for i, j in pairs:
+        if i == j or _angle_diff(heads[i], heads[j]) <= math.radians(150.0):
+            continue
+        d = float(_distance_to_polyline(mids[i][None], np.asarray(road[j].centerline, float))[0])
+        if d <= reach and (i not in best or d < best[i][0]):
+            best[i] = (d, j)
     left_votes = right_votes = 0
-    for i in range(len(road)):
-        opp = _angle_diff(heads, heads[i]) > math.radians(150.0)
-        if not opp.any():
-            continue
-        cand = np.flatnonzero(opp)
-        dist = np.array([_distance_to_polyline(mids[i][None], np.asarray(road[j].centerline, float))[0] for j in cand])
-        k = int(np.argmin(dist))
-        if dist[k] > reach:
-            continue
-        q = np.asarray(road[cand[k]].centerline, float)
+    for i, (_, j) in best.items():
+        q = np.asarray(road[j].centerline, float)
         rel = q[np.argmin(np.hypot(*(q - mids[i]).T))] - mids[i]
         side = float(-math.sin(heads[i]) * rel[0] + math.cos(heads[i]) * rel[1])
         if side > 0:

@@ -49,6 +49,7 @@ from msg_adapters.objects import cdr_objects_stamp_ns, marker_array_length, obje
 from msg_adapters.stamps import ns_to_seconds
 
 from .node_io import decode_ego_odometry, decode_lights, decode_objects, decode_warnings, stamp_lag, trigger_stamp_ns
+from .rclpy_compat import take_serialized
 
 WARN_THROTTLE_S = 5.0
 # more messages lost in one DDS event than a 20 Hz input sends in 13 hours: not a count but an
@@ -184,11 +185,10 @@ class InputCallbacks:
         msgs = [data]
         sub = self.objects_sub
         while True:
-            with sub.handle:
-                got = sub.handle.take_message(sub.msg_type, True)
+            got = take_serialized(sub)
             if got is None:
                 break
-            msgs.append(got[0])
+            msgs.append(got)
         if len(msgs) == 1:
             return msgs
         if self.objects_coalesce:

@@ -81,6 +81,7 @@ from .input_callbacks import WARN_THROTTLE_S, InputCallbacks
 from .node_io import encode_outputs
 from .node_params import (MODEL_PARAMS, PARAMS, RUNTIME_PARAMS, input_bounds, invalid_choice, model_config_log,
                           model_parameters)
+from .rclpy_compat import parameter_overrides
 from .runtime_params import RuntimeParameters
 from .startup import StartupError, load_map_file, load_model_file, make_predictor
 from .triggered_cycles import TriggeredCycles
@@ -110,9 +111,9 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
 
     # ------------------------------------------------------------------ set-up
     def _setup(self, start_timer: bool) -> None:
-        # rclpy keeps the --params-file / -p / parameter_overrides values in this dict (no public
+        # the --params-file / -p / parameter_overrides values (an rclpy internal, no public
         # accessor): an integer given for a float parameter (rate_hz:=5) is turned into a float
-        overrides = getattr(self, "_parameter_overrides", {})
+        overrides = parameter_overrides(self)
         overrides.update({q.name: q for q in self._coerce_parameters(list(overrides.values()))})
         # MODEL_PARAMS are declared once the model is loaded, with its values as their defaults
         self._declare([p for p in PARAMS if p.name not in MODEL_PARAMS], {})

@@ -16,7 +16,7 @@ Vehicles (``vehicle_classes``; the defaults of ``MapBasedParams`` are Autoware's
    constant-velocity path;
 3. reference paths per matched lane: every successor branch of the lane (``LaneGraph
    .possible_paths``) up to v * horizon + the lane's length counted from its start (v * horizon
-   beyond the lane's end), the same from its left / right neighbour where a lane change is
+   beyond the lane's end), the same length from its left / right neighbour where a lane change is
    allowed, centrelines resampled every ``path_spacing`` (0.5 m);
 4. lane-change detection (Autoware's ``lat_diff_distance``): the position ``history_time``
    (1.0 s) ago matched to a lane; when the current lane is that lane or reachable from it within
@@ -286,8 +286,7 @@ class MapBasedPredictor:
             for side, name in (("left", LEFT_CHANGE), ("right", RIGHT_CHANGE)):
                 nb = self.graph.neighbour(m.lane, side)
                 ok = nb is not None and nb.lane_change and self.graph.allows(nb.lane, use)
-                groups[name] = self.graph.possible_paths(nb.lane, speed * par.horizon + self.graph.length(nb.lane),
-                                                         use) if ok else []
+                groups[name] = self.graph.possible_paths(nb.lane, search, use) if ok else []
             maneuver = self._maneuver(p, yaw, m.lane, use, prev)
             probs = self._maneuver_probs(maneuver, groups)
             for name, seqs in groups.items():

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tgn_ros.metrics import (actor_discs, ade_fde, classification_report, collision_rate,
-                             finite_or_none, trajectory_headings)
+                             finite_or_none, min_ade_fde, trajectory_headings)
 
 
 def test_ade_fde_hand_computed_and_incomplete_actor_excluded():
@@ -107,3 +107,29 @@ def test_classification_report_hand_computed():
 def test_finite_or_none_for_json():
     assert finite_or_none({"a": float("nan"), "b": [1.0, float("inf")], "c": np.int64(2)}) == \
         {"a": None, "b": [1.0, None], "c": 2}
+
+
+def test_min_ade_fde_hand_computed_each_minimum_on_its_own():
+    gt = np.array([[[1.0, 0.0], [2.0, 0.0]], [[0.0, 0.0], [0.0, 4.0]], [[0.0, 0.0], [0.0, 0.0]]])
+    nan = np.full((2, 2), np.nan)
+    paths = np.stack([
+        # actor 0: path 0 errors (1, 1): ADE 1, FDE 1; path 1 errors (0, 2): ADE 1, FDE 2 -> both path 0 (tie: first)
+        np.stack([[[1.0, 1.0], [2.0, 1.0]], [[1.0, 0.0], [2.0, 2.0]], nan]),
+        # actor 1: path 0 errors (0, 3): ADE 1.5, FDE 3; path 1 errors (2, 0.5): ADE 1.25, FDE 0.5;
+        # path 2 errors (0, 1): ADE 0.5, FDE 1 -> minADE path 2, minFDE path 1
+        np.stack([[[0.0, 0.0], [0.0, 1.0]], [[2.0, 0.0], [0.0, 3.5]], [[0.0, 0.0], [0.0, 5.0]]]),
+        # actor 2: no finite path (a NaN point makes a path no path)
+        np.stack([[[0.0, 0.0], [np.nan, 0.0]], nan, nan]),
+    ])
+    made, mfde, ia, jf = min_ade_fde(paths, gt)
+    assert made[:2] == pytest.approx([1.0, 0.5]) and mfde[:2] == pytest.approx([1.0, 0.5])
+    assert ia.tolist() == [0, 2, -1] and jf.tolist() == [0, 1, -1]
+    assert math.isnan(made[2]) and math.isnan(mfde[2])
+    # one path per actor: the plain ADE / FDE
+    one = paths[:2, :1]
+    made1, mfde1, _, _ = min_ade_fde(one, gt[:2])
+    assert made1 == pytest.approx([1.0, 1.5]) and mfde1 == pytest.approx([1.0, 3.0])
+    with pytest.raises(ValueError):
+        min_ade_fde(paths[:, :, :, :1], gt)
+    with pytest.raises(ValueError):
+        min_ade_fde(paths, gt[:2])

@@ -11,6 +11,8 @@ Used by ``tgn replay --metrics`` and by model evaluation, so both report the sam
 * ``classification_report``: accuracy, per-class precision / recall / F1, confusion matrix.
 * ``along_cross_errors``: the displacement error split along and across the true direction of
   travel (signed: ahead / behind the true position, left / right of the true path).
+* ``min_ade_fde``: the best of several predicted paths per actor (minADE / minFDE over its K
+  paths, each minimum taken on its own), for predictors with more than one path (``map_based``).
 """
 from __future__ import annotations
 
@@ -45,6 +47,37 @@ def ade_fde(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> Tuple[float, 
         return float("nan"), float("nan"), 0
     err = np.linalg.norm(pred[full] - gt[full], axis=2)  # (n, T)
     return float(err.mean(axis=1).mean()), float(err[:, -1].mean()), n
+
+
+def min_ade_fde(paths: np.ndarray, gt: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per actor, the best of its K predicted paths against the true future.
+
+    paths (A, K, T, 2) map-frame positions, a path with any non-finite point is no path (an actor
+    with K_i < K paths has its rows K_i.. NaN); gt (A, T, 2).  Returns ``(min_ade (A,), min_fde
+    (A,), best_ade (A,) int64, best_fde (A,) int64)``: min_ade = min over the paths k of the mean
+    L2 error over the T steps, min_fde = min over k of the L2 error at step T-1 (each minimum on
+    its own: the two may pick different paths), best_* = the k of each minimum (the first on a
+    tie); NaN and -1 for an actor without a finite path or with a non-finite ``gt``.
+    Example: gt at (1, 0), (2, 0); paths (1, 1), (2, 1) and (1, 0), (2, 2): ADE 1.0 and 1.0,
+    FDE 1.0 and 2.0 -> min_ade 1.0 (path 0), min_fde 1.0 (path 0).
+    """
+    p = np.asarray(paths, np.float64)
+    g = np.asarray(gt, np.float64)
+    if p.ndim != 4 or p.shape[3] != 2 or g.shape != (p.shape[0], p.shape[2], 2):
+        raise ValueError(f"min_ade_fde: expected paths (A, K, T, 2) and gt (A, T, 2), got {p.shape}, {g.shape}")
+    a, k = p.shape[:2]
+    if k == 0 or p.shape[2] == 0:
+        return np.full(a, np.nan), np.full(a, np.nan), np.full(a, -1, np.int64), np.full(a, -1, np.int64)
+    err = np.linalg.norm(p - g[:, None], axis=-1)  # (A, K, T)
+    ok = np.isfinite(err).all(axis=2)  # (A, K)
+    ade = np.where(ok, np.where(ok[..., None], err, 0.0).mean(axis=2), np.inf)
+    fde = np.where(ok, err[:, :, -1], np.inf)
+    best_ade = np.argmin(ade, axis=1)
+    best_fde = np.argmin(fde, axis=1)
+    rows = np.arange(a)
+    has = ok.any(axis=1)
+    return (np.where(has, ade[rows, best_ade], np.nan), np.where(has, fde[rows, best_fde], np.nan),
+            np.where(has, best_ade, -1).astype(np.int64), np.where(has, best_fde, -1).astype(np.int64))
 
 
 def trajectory_headings(positions: np.ndarray, yaw0: Optional[np.ndarray] = None) -> np.ndarray:

@@ -131,3 +131,27 @@ def test_project_and_resample_hand_computed():
     assert (s, off, dist, head) == pytest.approx((14.0, -1.0, 1.0, math.pi / 2))  # east of northbound = right
     r = resample_every(np.array([[0.0, 0.0], [1.2, 0.0]]), 0.5)
     np.testing.assert_allclose(r[:, 0], [0.0, 0.5, 1.0, 1.2])
+
+
+def test_shipped_demo_map_is_v2_with_the_graph_from_the_net():
+    import gzip
+    import json
+
+    from tgn_ros.paths import DEFAULT_MAP, package_data_path
+
+    path = package_data_path(DEFAULT_MAP)
+    with gzip.open(path, "rt") as f:
+        assert json.load(f)["version"] == 2
+    m = load_map(path)
+    assert m.lane_graph == "source" and m.driving_side == "right"
+    by = m.lane_by_id()
+    # every vehicle lane ending at a junction continues through one of the junction's internal lanes
+    for l in m.lanes:
+        if l.allows_vehicles and not l.id.startswith(":") and l.successors:
+            assert all(s.startswith(":") and l.id in by[s].predecessors for s in l.successors)
+    assert sum(len(l.successors) for l in m.lanes) == 72
+    g = LaneGraph(m)
+    lane = next(l for l in m.lanes if l.allows_vehicles and not l.id.startswith(":") and l.successors)
+    mid = lane.centerline[len(lane.centerline) // 2 - 1: len(lane.centerline) // 2 + 1].mean(axis=0)
+    d = lane.centerline[-1] - lane.centerline[0]
+    assert g.match(mid, math.atan2(d[1], d[0]))[0].lane == lane.id

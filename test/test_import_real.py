@@ -178,6 +178,16 @@ def test_lanelet2_lane_graph_neighbours_crosswalk_and_side(tmp_path):
     assert back.lane_by_id()["201"].left == lanes["201"].left
 
 
+def test_lanelet2_two_way_lanelets_link_their_inverted_lanes(tmp_path):
+    p = tmp_path / "two_way.osm"
+    write_osm(p, with_light=False)
+    p.write_text(p.read_text().replace("<tag k='one_way' v='yes'/>", "<tag k='one_way' v='no'/>"))
+    lanes = import_lanelet2(str(p), origin=(LAT0, LON0)).lane_by_id()
+    assert (lanes["201"].successors, lanes["202"].predecessors) == (["202"], ["201"])
+    assert (lanes["202_inv"].successors, lanes["201_inv"].predecessors) == (["201_inv"], ["202_inv"])
+    assert lanes["201_inv"].successors == [] and lanes["202"].successors == []
+
+
 def _saved(m, tmp_path):
     out = str(tmp_path / "m.json")
     save_map(m, out)

@@ -72,3 +72,17 @@ def test_a_bag_with_objects_only_replays_with_a_warning(files, tmp_path, capsys)
     err = capsys.readouterr().err
     assert "warning: the bag has no /tgn_node/input/traffic_lights" in err
     assert os.path.exists(out)
+
+
+def test_a_remapped_input_topic_of_another_type_is_an_error_naming_the_played_topic(files, tmp_path, capsys):
+    from std_msgs.msg import String
+    from tgn_ros.jobs.replay import main
+
+    bag = _bag(tmp_path / "string.mcap", {"/strings": ("std_msgs/msg/String", [String(data="x")] * 3)})
+    out = tmp_path / "out.mcap"
+    model, map_path = files
+    assert main([bag, "--out", str(out), "--model", model, "--map", map_path, "--no-progress",
+                 "--remap", "/strings:=~/input/objects"]) == 1
+    err = capsys.readouterr().err
+    assert "/tgn_node/input/objects has type std_msgs/msg/String" in err and "Traceback" not in err
+    assert not os.path.exists(out)

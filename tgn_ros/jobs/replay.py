@@ -1,11 +1,13 @@
 """``tgn replay``: run a recorded MCAP bag through the node and record its outputs.
 
-    tgn replay IN.mcap --out OUT.mcap [--model M] [--map MAP] [--realtime] [--metrics]
+    tgn replay IN.mcap --out OUT.mcap [--model M] [--map MAP] [--params-file FILE]
+               [--remap FROM:=TO ...] [--param NAME=VALUE ...] [--realtime] [--metrics]
                [--metrics-out DIR] [--no-progress]
 
-The bag's input topics (``/tgn_node/input/objects``, ``/tgn_node/input/traffic_lights``; their
-recorded types pick ``objects_type`` / ``lights_type``: MarkerArray, Odometry or Autoware's
-TrackedObjects / TrafficLightGroupArray) go through the same ``tgn_ros.ros.TgnNode`` class the live node runs, in this process, in a private
+The bag's input topics (``/tgn_node/input/objects``, ``/tgn_node/input/traffic_lights``,
+``/tgn_node/input/ego_odometry``; the recorded types of the first two pick ``objects_type`` /
+``lights_type``: MarkerArray, Odometry or Autoware's TrackedObjects / TrafficLightGroupArray) go
+through the same ``tgn_ros.ros.TgnNode`` class the live node runs, in this process, in a private
 rclpy context (discovery off: nothing outside the process is seen or disturbed) on simulated
 time (``use_sim_time``, ``/clock``).  Every output topic (``~/output/trajectories``,
 ``~/output/interactions``, ``~/output/traffic_lights``, ``~/output/markers``, ``~/output/objects``, ``/diagnostics``)
@@ -40,9 +42,18 @@ message with log time > d, so it sees the messages with log time <= d.  After th
 a deferred cycle still due runs.  ``--realtime``: the node schedules its cycles itself on the
 simulated clock, as the live node does.
 
-Map: ``--map`` if given, else the map recorded with the bag (the info's ``map_file``,
-``<bag stem>.map.json.gz`` or ``<bag>.map.json.gz`` next to it, as ``tgn simulate`` writes),
-else the shipped demo map.  The ego vehicle (``ego_id``) comes from
+Parameters, the ROS conventions (``tgn_ros.replay.ros_args``): ``--params-file FILE`` is the
+node's ROS 2 params YAML (``/**:`` or ``tgn_node:`` ``ros__parameters:``, as
+``params/tgn_node.autoware.yaml``); ``--param NAME=VALUE``, ``--model`` and ``--map`` win over
+it.  ``--remap FROM:=TO`` (repeatable, as ``ros2 bag play --remap``) plays the recorded topic
+FROM on TO, e.g. Autoware's ``/perception/object_recognition/tracking/objects:=/tgn_node/input/objects``
+(``~/input/objects`` names the same topic); the input types are detected on the remapped names.
+A malformed ``--remap`` (no ``:=``) or a ``--params-file`` that does not exist or is not a
+params YAML: a one-line error, exit status 2.
+
+Map: ``--map`` if given, else the parameters' ``map_path`` when not empty, else the map recorded
+with the bag (the info's ``map_file``, ``<bag stem>.map.json.gz`` or ``<bag>.map.json.gz`` next
+to it, as ``tgn simulate`` writes), else the shipped demo map.  The ego vehicle (``ego_id``) comes from
 the scenario info (``/scenario/info`` or ``<bag>.info.json``) when present.
 
 A truncated or corrupt input bag: everything before the damage is replayed, the output bag is
@@ -70,15 +81,17 @@ from tqdm import tqdm
 
 from msg_adapters.bag import BagReader, BagReadError, BagWriter
 from msg_adapters.outputs import LEVEL_ERROR, LEVEL_WARN
+from msg_adapters.scenario import TOPIC_OBJECTS
 from tgn_ros.ros.allocator import keep_freed_memory
 from tgn_ros.evaluation.ground_truth import GroundTruth
 from tgn_ros.evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
 from tgn_ros.replay.foxglove_scene import SceneWriter, scene_update
 from tgn_ros.scene.map_format import load_map
 from tgn_ros.paths import DEFAULT_MAP, package_data_path
-from tgn_ros.ros import SimTimeSession, StartupError
+from tgn_ros.ros import NODE_NAME, SimTimeSession, StartupError
 
 from ..replay.inputs import INPUT_TYPE_PARAMS, NS, ReplayInputError, check_input_topics, read_info, resolve_map
+from ..replay.ros_args import RemapError, load_params_file, parse_remaps, remap_topics
 
 
 # ----------------------------------------------------------------------------- replay
@@ -106,17 +119,23 @@ def _output_types() -> Dict[str, str]:
 
 def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False,
            keep_predictions: bool = False, progress: bool = True, speed: float = 1.0,
-           foxglove: bool = True) -> ReplayResult:
+           foxglove: bool = True, remaps: Optional[Dict[str, str]] = None) -> ReplayResult:
     """Replay ``bag`` through a ``TgnNode`` into ``out`` (see module doc); never leaves ``out`` open.
     ``foxglove``: also write the predictions as Foxglove ``SceneUpdate`` messages to
     ``foxglove_path(out)`` (``tgn_ros.replay.foxglove_scene``; Foxglove / Lichtblick's 3D panel).
+    ``remaps``: {recorded topic: topic it is played on} (``ros_args.parse_remaps``).
 
-    Raises ``StartupError`` (from the node) for a bad model / map; a damaged input bag ends the
-    replay early with ``ReplayResult.error`` set.
+    Raises ``StartupError`` (from the node) for a bad model / map, ``ReplayInputError`` for a bag
+    that cannot feed the node (``RemapError`` when two recorded topics are remapped onto one); a
+    damaged input bag ends the replay early with ``ReplayResult.error`` set.
     """
     result = ReplayResult()
     reader = BagReader(bag)
-    topics = reader.topics()
+    recorded = reader.topics()
+    for src in sorted(set(remaps or {}) - set(recorded)):
+        print(f"replay: warning: --remap {src}:={remaps[src]}: the bag has no topic {src}", file=sys.stderr)
+    played = remap_topics(recorded, remaps)  # played topic -> (recorded topic, type)
+    topics = {dst: type_str for dst, (_, type_str) in played.items()}
     for (topic, type_str), (name, value) in INPUT_TYPE_PARAMS.items():
         if name not in params and topics.get(topic) == type_str:
             params = dict(params, **{name: value})
@@ -131,7 +150,8 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     scene = None
     try:
         check_input_topics(topics, session.input_topics)
-        missing = sorted(set(session.input_topics) - set(topics))
+        # the ego odometry is optional (the node warns in the log when ego_id's track is missing)
+        missing = sorted(set(session.input_topics) - set(topics) - {node.ego_sub.topic_name})
         if missing:
             print(f"replay: warning: the bag has no {', '.join(missing)}", file=sys.stderr)
         writer = BagWriter(out)
@@ -145,7 +165,9 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
             writer.add_topic(names[key], type_str)
         if foxglove:
             scene = SceneWriter(foxglove_path(out))
-        wanted = set(session.input_topics)
+        wanted = set(session.input_topics) & set(played)
+        source = {dst: played[dst][0] for dst in wanted}  # played input topic -> recorded topic
+        played_as = {src: dst for dst, src in source.items()}
 
         def record(res) -> None:
             with lock:
@@ -170,7 +192,10 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
                 session.spin_in_background()
                 wall0 = sim0 = None
             # CDR bytes where the node's subscription takes bytes: the live node's decoders
-            for topic, msg, log_ns in reader.messages(topics=sorted(wanted), raw_topics=session.raw_topics):
+            for recorded_topic, msg, log_ns in reader.messages(
+                    topics=sorted(source.values()),
+                    raw_topics=[source[t] for t in session.raw_topics if t in source]):
+                topic = played_as[recorded_topic]
                 if next_cycle is None:
                     next_cycle = -(-log_ns // period_ns) * period_ns  # first boundary >= first message
                 if realtime:
@@ -272,13 +297,14 @@ def replay_command(prog: str, bag: str, out: str, params: Dict[str, object],
     """``replay`` for a command line (``tgn replay``, ``tgn demo``): a bad model / map, an
     unreadable bag or a bag without usable input topics (``ReplayInputError``: none present, or
     one of another type) is printed as ``<prog>: error: ...`` and gives ``(None, exit code)`` (2,
-    1, 1; 130 on Ctrl-C, with what was replayed so far kept in ``out``); otherwise the one-line summary
-    is printed and ``(result, 0)`` returned."""
+    1, 1; 2 for remaps that put two recorded topics on one name; 130 on Ctrl-C, with what was
+    replayed so far kept in ``out``); otherwise the one-line summary is printed and
+    ``(result, 0)`` returned."""
     keep_freed_memory()  # as tgn_node's main() does
     t0 = time.perf_counter()
     try:
         res = replay(bag, out, params, **kwargs)
-    except StartupError as exc:
+    except (StartupError, RemapError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return None, 2
     except BagReadError as exc:
@@ -319,8 +345,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--speed", type=float, default=1.0, help="--realtime speed factor (default 1)")
     ap.add_argument("--metrics", action="store_true", help="compute ADE/FDE, collisions, interaction and light accuracy")
     ap.add_argument("--metrics-out", default=None, help="folder for metrics.json / metrics.md (default: next to --out)")
+    ap.add_argument("--params-file", default=None, metavar="FILE",
+                    help="the node's ROS 2 params YAML (/** or tgn_node: ros__parameters:), e.g. "
+                         "params/tgn_node.autoware.yaml; --param, --model and --map win over it")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="extra node parameter (YAML value), e.g. --param rate_hz=2.0 (repeatable)")
+    ap.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
+                    help="play the recorded topic FROM on TO, as ros2 bag play --remap, e.g. "
+                         "/perception/object_recognition/tracking/objects:=/tgn_node/input/objects (repeatable)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--no-foxglove", action="store_true", help="do not write <out stem>.foxglove.mcap")
     args = ap.parse_args(argv)
@@ -337,25 +369,30 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     params: Dict[str, object] = {}
     try:
+        remaps = parse_remaps(args.remap, NODE_NAME)
+        if args.params_file is not None:
+            params.update(load_params_file(args.params_file, NODE_NAME))
         for item in args.param:
             if "=" not in item:
                 raise ValueError(f"--param expects NAME=VALUE, got {item!r}")
             k, v = item.split("=", 1)
             params[k] = yaml.safe_load(v)
-    except (ValueError, yaml.YAMLError) as exc:
+    except (ValueError, yaml.YAMLError) as exc:  # ParamsFileError, RemapError are ValueErrors
         print(f"tgn replay: error: {exc}", file=sys.stderr)
         return 2
     info = read_info(bag)
-    map_path = resolve_map(bag, args.map, info)
-    params.setdefault("model_path", args.model)
-    params.setdefault("map_path", map_path)
+    # --model / --map, else the parameters' (--param, params file) when not empty, else the bag's / shipped
+    map_path = resolve_map(bag, args.map or str(params.get("map_path") or ""), info)
+    params["model_path"] = args.model or str(params.get("model_path") or "")
+    params["map_path"] = map_path
     if info.get("ego_track_id") is not None and "ego_id" not in params:
         params["ego_id"] = str(info["ego_track_id"])
-    print(f"replay {bag} -> {args.out}: map {map_path or '(shipped)'}, model {args.model or '(shipped)'}"
+    print(f"replay {bag} -> {args.out}: map {map_path or '(shipped)'}, model {params['model_path'] or '(shipped)'}"
+          f"{', params ' + args.params_file if args.params_file else ''}"
           f"{', realtime' if args.realtime else ''}", file=sys.stderr)
     res, rc = replay_command("tgn replay", bag, args.out, params, realtime=args.realtime,
                              keep_predictions=args.metrics, progress=not args.no_progress, speed=args.speed,
-                             foxglove=not args.no_foxglove)
+                             foxglove=not args.no_foxglove, remaps=remaps)
     if res is None:
         return rc
     drops = {k: v for k, v in res.counters.items() if v and not k.endswith(".messages") and k not in ("cycles",)}
@@ -364,7 +401,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.metrics:
         used_map = load_map(params["map_path"] or package_data_path(DEFAULT_MAP))
         fixed_frame = str(params.get("fixed_frame", "map"))
-        gt = GroundTruth.from_bag(bag, fixed_frame, used_map.light_ids())
+        # the ground truth from the recorded topic played on the node's objects input
+        objects_topic = next((src for src, dst in remaps.items() if dst == TOPIC_OBJECTS), TOPIC_OBJECTS)
+        gt = GroundTruth.from_bag(bag, fixed_frame, used_map.light_ids(), objects_topic=objects_topic)
         dt = res.predictions[0].dt if res.predictions else 0.5
         m = compute_metrics(res.predictions, gt, dt)
         m.update(bag=bag, model=params["model_path"] or "(shipped)", map=params["map_path"] or "(shipped)",

@@ -26,7 +26,8 @@ from .prediction_node import NODE_NAME, TgnNode
 class SimTimeSession:
     """A ``TgnNode`` in a private rclpy context on simulated time (``tgn replay``, tests).
 
-    ``parameters``: node parameter overrides (``use_sim_time`` is forced True).  ``isolated``:
+    ``parameters``: node parameter overrides (``use_sim_time`` is forced True); the context reads
+    no command-line arguments (no ``--ros-args`` of the process).  ``isolated``:
     the context is created with ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` (restored right after
     ``rclpy.init``), so nothing outside this process is discovered: no foreign ``/clock`` or
     inputs can leak in, nothing leaks out.  ``timer``: start the node's cycle timer (realtime
@@ -49,7 +50,10 @@ class SimTimeSession:
         if isolated:
             os.environ[key] = "OFF"
         try:
-            rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+            # args=[]: not the process's command line (rcl would read ``FROM:=TO`` arguments of
+            # ``tgn replay --remap`` as remappings of its own)
+            rclpy.init(args=[], context=self.context, domain_id=domain_id,
+                       signal_handler_options=SignalHandlerOptions.NO)
         finally:
             if isolated:
                 if old is None:
@@ -67,13 +71,13 @@ class SimTimeSession:
             self.helper = Node(f"{node_name}_replay_driver", context=self.context)
             self.clock_pub = self.helper.create_publisher(Clock, "/clock", 10)
             self._input_pubs: Dict[str, object] = {}
+            subs = (self.node.objects_sub, self.node.lights_sub, self.node.ego_sub)
             self._callbacks = {self.node.objects_sub.topic_name: self.node.on_objects,
-                               self.node.lights_sub.topic_name: self.node.on_traffic_lights}
+                               self.node.lights_sub.topic_name: self.node.on_traffic_lights,
+                               self.node.ego_sub.topic_name: self.node.on_ego_odometry}
             # the subscriptions that take CDR bytes, with their own callbacks (size check, backlog)
-            self._raw_callbacks = {sub.topic_name: sub.callback for sub in (self.node.objects_sub,
-                                                                            self.node.lights_sub) if sub.raw}
-            self._types = {self.node.objects_sub.topic_name: self.node.objects_sub.msg_type,
-                           self.node.lights_sub.topic_name: self.node.lights_sub.msg_type}
+            self._raw_callbacks = {sub.topic_name: sub.callback for sub in subs if sub.raw}
+            self._types = {sub.topic_name: sub.msg_type for sub in subs}
             self.executor = (GatedEventsExecutor(num_threads=2, context=self.context) if timer
                              else SingleThreadedExecutor(context=self.context))
             self.executor.add_node(self.node)
@@ -84,7 +88,8 @@ class SimTimeSession:
 
     @property
     def input_topics(self) -> Dict[str, type]:
-        """Resolved input topic -> message class the node expects there."""
+        """Resolved input topic -> message class the node expects there (objects, traffic lights,
+        ego odometry)."""
         return dict(self._types)
 
     def now_ns(self) -> int:

@@ -14,6 +14,7 @@ from tgn_ros.replay.ros_args import (ParamsFileError, RemapError, load_params_fi
 
 AUTOWARE_OBJECTS = "/perception/object_recognition/tracking/objects"
 AUTOWARE_LIGHTS = "/perception/traffic_light_recognition/traffic_signals"
+AUTOWARE_EGO = "/localization/kinematic_state"
 AUTOWARE_PARAMS = os.path.join(ROOT, "params", "tgn_node.autoware.yaml")
 TRACKED = "autoware_perception_msgs/msg/TrackedObjects"
 GROUPS = "autoware_perception_msgs/msg/TrafficLightGroupArray"
@@ -100,10 +101,13 @@ def test_two_recorded_topics_on_one_name_are_an_error():
 
 
 # ------------------------------------------------------------------------------ tgn replay
-def _autoware_bag(path, seconds=4.0, objects_topic=AUTOWARE_OBJECTS, lights_topic=AUTOWARE_LIGHTS):
-    """The node_helpers scene as Autoware's tracker and light recognizer publish it, every 0.1 s."""
+def _autoware_bag(path, seconds=4.0, objects_topic=AUTOWARE_OBJECTS, lights_topic=AUTOWARE_LIGHTS, ego=False):
+    """The node_helpers scene as Autoware's tracker and light recognizer publish it, every 0.1 s;
+    ``ego``: with the ego's odometry on ``/localization/kinematic_state`` (child frame base_link,
+    behind vehicle 1 on its lane at 5 m/s)."""
     from msg_adapters.autoware import encode_tracked_objects, encode_traffic_light_groups
     from msg_adapters.bag import BagWriter
+    from msg_adapters.objects import encode_odometry
     from msg_adapters.stamps import seconds_to_ns
     from tgn_ros.types import LightState
 
@@ -111,11 +115,22 @@ def _autoware_bag(path, seconds=4.0, objects_topic=AUTOWARE_OBJECTS, lights_topi
     with BagWriter(str(path)) as w:
         w.add_topic(objects_topic, TRACKED)
         w.add_topic(lights_topic, GROUPS)
+        if ego:
+            w.add_topic(AUTOWARE_EGO, "nav_msgs/msg/Odometry")
         for k in range(int(round(seconds / 0.1)) + 1):
             t = round(T0 + 0.1 * k, 9)
+            if ego:  # before the objects, whose message starts the cycle of that time
+                (obs,) = scene_observations(t, scene=(("base_link", "builtin_r2_0", 80.0, 5.0),))
+                w.write(AUTOWARE_EGO, encode_odometry(obs, "map"), log_time_ns=seconds_to_ns(t))
             w.write(objects_topic, encode_tracked_objects(scene_observations(t), t, "map"), log_time_ns=seconds_to_ns(t))
             w.write(lights_topic, encode_traffic_light_groups(states, t), log_time_ns=seconds_to_ns(t))
     return str(path)
+
+
+def _counters(err):
+    """The ``replay: counters: k=v, ...`` line of ``tgn replay``'s stderr as a dict."""
+    (line,) = [l for l in err.splitlines() if l.startswith("replay: counters: ")]
+    return {k: int(v) for k, v in (kv.split("=") for kv in line[len("replay: counters: "):].split(", "))}
 
 
 def _readme_replay_command():
@@ -170,6 +185,29 @@ def test_the_readme_autoware_command_replays_a_bag_recorded_on_autowares_topics(
                 assert xy.shape == (13, 2) and np.isfinite(xy).all()
                 # the path starts at the pose the bag recorded for the object at the cycle's stamp
                 assert xy[0] == pytest.approx(recorded[uid], abs=1e-3)
+
+
+def test_the_remapped_ego_odometry_reaches_the_node_and_metrics_read_the_remapped_objects(files, tmp_path, capsys):
+    """With /localization/kinematic_state in the bag, the README command's remap feeds the ego
+    (ego_id: ego of the params file); --metrics scores against the objects of the remapped topic."""
+    from tgn_ros.jobs.replay import main
+
+    model, map_path = files
+    argv = _readme_replay_command()
+    remaps = [a for a in argv if ":=" in a]
+    assert f"{AUTOWARE_EGO}:=/tgn_node/input/ego_odometry" in remaps
+    bag = _autoware_bag(tmp_path / "drive.mcap", seconds=8.0, ego=True)  # 8 s: a whole 6 s future in the bag
+    out = str(tmp_path / "out.mcap")
+    with ros_domain(44):
+        assert main([bag, "--out", out, "--model", model, "--map", map_path, "--no-progress", "--no-foxglove",
+                     "--params-file", AUTOWARE_PARAMS, "--metrics", "--metrics-out", str(tmp_path),
+                     *[x for r in remaps for x in ("--remap", r)]]) == 0
+    err = capsys.readouterr().err
+    assert "the bag has no topic" not in err
+    counters = _counters(err)
+    assert counters["ego.observations"] == 81 and "ego.not_in_graph" not in counters, counters
+    metrics = yaml.safe_load((tmp_path / "metrics.json").read_text())
+    assert metrics["actor_samples"] > 0 and metrics["actors_with_full_future"] > 0, metrics
 
 
 def test_without_the_remaps_the_autoware_bag_has_none_of_the_inputs(files, tmp_path, capsys):

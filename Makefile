@@ -27,8 +27,9 @@ $(STAMP): $(PIP_STAMP) $(INTERFACE_SOURCES)
 demo: $(STAMP)
 	$(TGN) demo --out work_data/demo
 
+# -rs: every skip with its reason (test/conftest.py fails the run on one not in test/allowed_skips.txt)
 test: $(STAMP)
-	$(VPY) -m pytest -q test
+	$(VPY) -m pytest -q -rs test
 
 # figures, not pass/fail: graph building, node cycle latency per scene size (ONNX Runtime and
 # TorchScript side by side; the goals on the node's default backend), replay speed, RSS,

@@ -111,8 +111,7 @@ def test_init_set_swaps_the_decoder_and_keeps_the_trained_encoder(tiny_dataset, 
 
 def test_torchrun_two_processes_gloo(tiny_dataset, tmp_path):
     torchrun = os.path.join(os.path.dirname(sys.executable), "torchrun")
-    if not os.path.exists(torchrun):
-        pytest.skip("torchrun not installed")
+    assert os.path.exists(torchrun), f"{torchrun} is missing (torch, in requirements.txt, installs it)"
     out = tmp_path / "ddp"
     env = dict(os.environ, OMP_NUM_THREADS="1")
     proc = subprocess.run(

@@ -467,3 +467,44 @@ def test_a_skip_not_in_the_allowed_list_fails_the_run(tmp_path):
     assert bad.returncode == 1, bad.stdout
     assert "NOT ALLOWED: test_other.py::test_gone: no model" in bad.stdout
     assert "NOT ALLOWED: test_other.py::test_broken: xfail: broken" in bad.stdout
+
+
+def test_a_clean_environment_gets_the_declared_requirements(tmp_path):
+    """The package built as a wheel and installed without its dependencies into a fresh venv
+    (no site packages, no pip, none of requirements.txt): the executables and the package data
+    are there, ``pip check`` names every install_requires entry as missing (what a resolver would
+    install), and importing the node stops at a declared requirement, not at a first-party module.
+    (The colcon build above runs in the project's venv: a clean one could not install colcon
+    without a network.)"""
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".venv", ".git", "work_data", "build", "install", "log",
+                                                             "__pycache__", "*.egg-info", ".pytest_cache", "runs",
+                                                             "results"))
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check"]
+    proc = subprocess.run(pip + ["wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "dist"), str(src)],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (wheel,) = (tmp_path / "dist").glob("tgn_ros-*.whl")
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
+    py = venv / "bin" / "python"
+    proc = subprocess.run(pip + ["--python", str(py), "install", "-q", "--no-deps", "--no-index", str(wheel)],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (venv / "bin" / "tgn_node").is_file() and (venv / "bin" / "tgn").is_file()
+    env = {"PATH": os.environ.get("PATH", ""), "HOME": str(tmp_path)}
+    probe = ("import importlib.util, json, sys; from tgn_ros.paths import package_data_path as p\n"
+             "print(json.dumps([p(n) for n in ('model.pt', 'model.onnx', 'demo_map.json.gz', 'demo.mcap')]))\n"
+             "import tgn_ros.ros")
+    proc = subprocess.run([str(py), "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    data = json.loads(proc.stdout.strip())
+    assert all(d.startswith(str(venv)) and os.path.isfile(d) for d in data), data
+    missing = re.search(r"ModuleNotFoundError: No module named '([\w.]+)'", proc.stderr)
+    assert proc.returncode != 0 and missing, proc.stderr[-2000:]
+    install_requires, _ = _setup_requirements()
+    key, req = THIRD_PARTY[missing.group(1).split(".")[0]]
+    assert req in {_requirement_name(r) for r in install_requires} or key in _package_xml_depends(), missing.group(1)
+    check = subprocess.run(pip + ["--python", str(py), "check"], cwd=tmp_path, capture_output=True, text=True,
+                           timeout=120)
+    named = set(re.findall(r"tgn-ros 0\.1\.0 requires ([\w.-]+), which is not installed", check.stdout))
+    assert check.returncode == 1 and named == {_requirement_name(r).lower() for r in install_requires}, check.stdout

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from msg_adapters.scenario import read_scenario
-from tgn_ros.importers.lanelet2_map import Lanelet2ImportError, import_lanelet2
+from tgn_ros.scene.lanelet2_map import Lanelet2ImportError, import_lanelet2
 from tgn_ros.importers.recording import import_track_file, local_projector
 from tgn_ros.importers.signal_phases import (approach_state, crossing_lanes, element_states, read_kml_lanes,
                                              read_signal_phases, signal_elements, turn_deg)

@@ -1,6 +1,6 @@
 """CommonRoad lanelet network -> ``MapData`` (``convert_map``), for ``tgn_ros.importers.commonroad``.
 
-Lanelets -> lanes (one lane per lanelet; the rules of ``tgn_ros.importers.lanelet2_map``):
+Lanelets -> lanes (one lane per lanelet; the rules of ``tgn_ros.scene.lanelet2_map``):
 
 * centreline = the mean of the left and right vertices (resampled to a common count when the
   bounds differ in length), left / right boundary = the lanelet's left / right vertices;
@@ -64,11 +64,11 @@ import numpy as np
 from commonroad.common.common_lanelet import LaneletType, LineMarking, RoadUser
 from commonroad.scenario.traffic_light import TrafficLightDirection
 
+from ..scene.lanelet2_map import TURN_ANGLE_DEG, heading_change, resample_polyline
 from ..scene.map_format import (ControlRegion, Crosswalk, Lane, MapData, Neighbour, TrafficElement, TurnRegion,
                                 Walkway, infer_driving_side)
 from ..types import ElementKind
 from .commonroad_scenario import CommonRoadImportError
-from .lanelet2_map import TURN_ANGLE_DEG, heading_change, resample_polyline
 from .signal_phases import approach_groups
 
 MARKER_LINES = frozenset({LineMarking.SOLID, LineMarking.DASHED, LineMarking.BROAD_SOLID, LineMarking.BROAD_DASHED,

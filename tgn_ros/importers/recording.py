@@ -38,8 +38,8 @@ from lanelet2.projection import LocalCartesianProjector
 from msg_adapters.recording import InputFrame, write_input_bag
 
 from ..config import GraphSpec
+from ..scene.lanelet2_map import import_lanelet2
 from ..scene.map_format import MapData, save_map
-from .lanelet2_map import import_lanelet2
 from .signal_phases import (SignalPhases, element_states, read_kml_lanes, read_signal_phases, signal_elements,
                             signal_elements_summary)
 from .tracks_csv import check_tracks, read_tracks_csv, tracks_to_observations

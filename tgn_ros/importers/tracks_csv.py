@@ -4,7 +4,7 @@ Columns are found by name (the order differs between datasets): ``track_id``, ``
 ``agent_type``, ``x``, ``y``, ``psi_rad``, ``length``, ``width`` are required; ``vx``, ``vy``
 (tracker velocity, m/s, map frame) are used when present.  Positions are metres in the
 recording's local frame, which is the frame of its map when the map was projected around the
-recording's origin (``tgn_ros.importers.lanelet2_map``).
+recording's origin (``tgn_ros.scene.lanelet2_map``).
 
 Object classes (``agent_type``, case-insensitive): car -> ``car``, truck -> ``truck``, bus ->
 ``bus``, motorcycle -> ``motorcycle``, bicycle / bike -> ``bicycle``, pedestrian (also

@@ -21,7 +21,7 @@ import sys
 from typing import List, Optional, Tuple
 
 from ..importers.commonroad import CommonRoadImportError, import_commonroad
-from ..importers.lanelet2_map import PROJECTIONS, Lanelet2ImportError, import_lanelet2
+from ..scene.lanelet2_map import PROJECTIONS, Lanelet2ImportError, import_lanelet2
 from ..importers.ngsim import import_ngsim
 from ..importers.opendrive import OpenDriveImportError, import_opendrive
 from ..importers.recording import import_tafbw, import_track_file, local_projector

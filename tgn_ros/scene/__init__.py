@@ -5,6 +5,8 @@
   -> one ``GraphBatch`` (``graph_batch``: the contract with the model; ``edge_limits``: the
   actor-edge radius and neighbour cap);
 * ``builtin_scene``, ``grid_traffic``: maps and traffic made in code (tests, demo, benchmarks).
+* ``lanelet2_map``: Lanelet2 ``.osm`` -> map (``tgn import lanelet2`` and the node); ``map_cache``:
+  the node's cache of converted ``.osm`` maps.
 
 May import the base modules only; never tracking, the model, ROS, or any offline stage.
 """

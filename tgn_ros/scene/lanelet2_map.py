@@ -1,7 +1,14 @@
 """Lanelet2 OSM maps -> the project's map format (``tgn_ros.scene.map_format``), via the ``lanelet2`` wheel.
 
-Coordinates: a map whose points all carry ``local_x`` / ``local_y`` tags (Autoware format) is read
-in those; otherwise lat/lon go through a projector around ``origin`` (lat, lon): ``local_cartesian``
+One converter for both uses: ``tgn import lanelet2`` (offline) and the node, which converts a
+``.osm`` ``map_path`` at start-up and caches the result (``tgn_ros.scene.map_cache``).  The
+``lanelet2`` wheel is an optional extra (``tgn_ros[tools]``): it is imported on the first
+conversion, so the node loads it only when it converts a ``.osm`` map.
+
+Coordinates (``coordinates``): ``auto`` reads a map whose points all carry ``local_x`` /
+``local_y`` tags (Autoware format) in those, and otherwise projects lat/lon around ``origin``
+(lat, lon); ``local_tags`` requires the tags (``Lanelet2CoordinatesError`` when a point lacks
+them); ``latlon`` projects lat/lon even when the tags are there.  The projector: ``local_cartesian``
 (lanelet2's ``LocalCartesianProjector``, the frame of INTERACTION / TAF-BW tracks, whose
 recordings give the origin) or ``utm`` (``UtmProjector``, metres relative to the origin's UTM
 coordinates).  Without an origin the first point of the file is the origin.  The projection is
@@ -50,26 +57,48 @@ from __future__ import annotations
 import math
 import os
 import xml.etree.ElementTree as ET
+from types import ModuleType
 from typing import Dict, List, Optional, Tuple
 
-import lanelet2
 import numpy as np
-from lanelet2.core import AllWayStop, RightOfWay, TrafficLight
-from lanelet2.io import Origin
-from lanelet2.projection import LocalCartesianProjector, UtmProjector
 
-from ..scene.map_format import (ControlRegion, Crosswalk, Lane, MapData, Neighbour, TrafficElement, TurnRegion,
-                                Walkway, infer_driving_side)
 from ..types import ElementKind
+from .map_format import (ControlRegion, Crosswalk, Lane, MapData, Neighbour, TrafficElement, TurnRegion, Walkway,
+                         infer_driving_side)
 
 TURN_ANGLE_DEG = 40.0
 MARKER_TYPES = ("line_thin", "line_thick")
 PROJECTIONS = ("local_cartesian", "utm")
+COORDINATES = ("auto", "local_tags", "latlon")
 KMH = 1.0 / 3.6  # lanelet2's Python speed limits are km/h
+# version of the conversion's output: the node's map cache (map_cache) keys on it, so a change
+# of what a .osm converts to must raise it
+CONVERTER_VERSION = 1
 
 
 class Lanelet2ImportError(ValueError):
     """A Lanelet2 map cannot be read or converted; the message names the file and the cause."""
+
+
+class Lanelet2CoordinatesError(Lanelet2ImportError):
+    """``coordinates="local_tags"`` and the map lies in lat/lon (points without ``local_x`` /
+    ``local_y`` tags): it needs an origin to be projected."""
+
+
+def lanelet2_wheel() -> ModuleType:
+    """The ``lanelet2`` package with the submodules the converter uses, imported here (an
+    optional extra, module docstring); ``Lanelet2ImportError`` when it is not installed."""
+    try:
+        import lanelet2
+        import lanelet2.core
+        import lanelet2.io
+        import lanelet2.projection
+        import lanelet2.routing
+        import lanelet2.traffic_rules
+    except ImportError as exc:
+        raise Lanelet2ImportError(f"converting a Lanelet2 map needs the lanelet2 package "
+                                  f"(pip install 'tgn_ros[tools]'): {exc}") from None
+    return lanelet2
 
 
 def _xy(linestring) -> np.ndarray:
@@ -90,9 +119,12 @@ def _local_xy(linestring) -> Optional[np.ndarray]:
 
 def _first_latlon(path: str) -> Tuple[float, float]:
     """lat / lon of the first ``<node>`` of an OSM file (the default origin)."""
-    for _, el in ET.iterparse(path, events=("start",)):
-        if el.tag == "node" and "lat" in el.attrib and "lon" in el.attrib:
-            return float(el.attrib["lat"]), float(el.attrib["lon"])
+    try:
+        for _, el in ET.iterparse(path, events=("start",)):
+            if el.tag == "node" and "lat" in el.attrib and "lon" in el.attrib:
+                return float(el.attrib["lat"]), float(el.attrib["lon"])
+    except (ET.ParseError, ValueError) as exc:
+        raise Lanelet2ImportError(f"Lanelet2 map {path!r}: not readable as OSM XML: {exc}") from None
     raise Lanelet2ImportError(f"Lanelet2 map {path!r}: no node with lat / lon")
 
 
@@ -123,17 +155,19 @@ def _closest_on_polyline(poly: np.ndarray, segment: np.ndarray) -> np.ndarray:
 
 
 class _Converter:
-    def __init__(self, path: str, lmap, use_local: bool):
+    def __init__(self, path: str, lmap, use_local: bool, wheel: ModuleType):
         self.path = path
         self.map = lmap
         self.use_local = use_local
-        rules = lanelet2.traffic_rules
+        core = wheel.core
+        self.TrafficLight, self.RightOfWay, self.AllWayStop = core.TrafficLight, core.RightOfWay, core.AllWayStop
+        rules = wheel.traffic_rules
         self.rules = rules.create(rules.Locations.Germany, rules.Participants.Vehicle)
         self.bike_rules = rules.create(rules.Locations.Germany, rules.Participants.Bicycle)
         self.walk_rules = rules.create(rules.Locations.Germany, rules.Participants.Pedestrian)
-        self.graph = lanelet2.routing.RoutingGraph(lmap, self.rules)
-        self.bike_graph = lanelet2.routing.RoutingGraph(lmap, self.bike_rules)
-        self.walk_graph = lanelet2.routing.RoutingGraph(lmap, self.walk_rules)
+        self.graph = wheel.routing.RoutingGraph(lmap, self.rules)
+        self.bike_graph = wheel.routing.RoutingGraph(lmap, self.bike_rules)
+        self.walk_graph = wheel.routing.RoutingGraph(lmap, self.walk_rules)
 
     def pts(self, linestring) -> np.ndarray:
         if self.use_local:
@@ -225,7 +259,8 @@ class _Converter:
             if sub == "walkway":
                 walkways.append(Walkway(str(ll.id), polygon))
                 continue
-            lights = sorted(r.id for r in ll.regulatoryElements if isinstance(r, TrafficLight) and r.id in element_ids)
+            lights = sorted(r.id for r in ll.regulatoryElements
+                            if isinstance(r, self.TrafficLight) and r.id in element_ids)
             crosswalks.append(Crosswalk(str(ll.id), self.centerline(ll), polygon, lights[0] if lights else None,
                                         f"lanelet2 crosswalk lanelet {ll.id}"))
         return crosswalks, walkways
@@ -247,18 +282,18 @@ class _Converter:
         regs: Dict[int, object] = {}
         for ll in self.map.laneletLayer:
             for r in ll.regulatoryElements:
-                if isinstance(r, (TrafficLight, RightOfWay, AllWayStop)):
+                if isinstance(r, (self.TrafficLight, self.RightOfWay, self.AllWayStop)):
                     owners.setdefault(r.id, []).append(ll)
                     regs[r.id] = r
         out: List[TrafficElement] = []
         for rid in sorted(regs):
             r = regs[rid]
-            if isinstance(r, TrafficLight):
+            if isinstance(r, self.TrafficLight):
                 kind = ElementKind.TRAFFIC_LIGHT
                 lls = owners[rid]
                 stop = self.pts(r.stopLine) if r.stopLine is not None else None
                 source = f"lanelet2 TrafficLight regulatory element {rid}"
-            elif isinstance(r, RightOfWay):
+            elif isinstance(r, self.RightOfWay):
                 kind = ElementKind.YIELD_SIGN
                 lls = list(r.yieldLanelets())
                 stop = self.pts(r.stopLine) if r.stopLine is not None else None
@@ -289,24 +324,37 @@ def resample_polyline(poly: np.ndarray, n: int) -> np.ndarray:
 
 def import_lanelet2(path: str, origin: Optional[Tuple[float, float]] = None,
                     projection: str = "local_cartesian", name: Optional[str] = None,
-                    frame_id: str = "map") -> MapData:
-    """Read a Lanelet2 ``.osm`` file and convert it (module docstring); raises ``Lanelet2ImportError``."""
+                    frame_id: str = "map", coordinates: str = "auto") -> MapData:
+    """Read a Lanelet2 ``.osm`` file and convert it (module docstring: ``coordinates``, ``origin``,
+    ``projection``); raises ``Lanelet2ImportError`` (a file that does not parse, no lanelets, no
+    lanelet vehicles may use; ``Lanelet2CoordinatesError``: no tags with ``local_tags``)."""
     if not os.path.isfile(path):
         raise Lanelet2ImportError(f"Lanelet2 map {path!r}: does not exist or is not a file")
     if projection not in PROJECTIONS:
         raise Lanelet2ImportError(f"projection must be one of {PROJECTIONS}, got {projection!r}")
+    if coordinates not in COORDINATES:
+        raise Lanelet2ImportError(f"coordinates must be one of {COORDINATES}, got {coordinates!r}")
+    wheel = lanelet2_wheel()
     lat, lon = origin if origin is not None else _first_latlon(path)
-    proj = (LocalCartesianProjector if projection == "local_cartesian" else UtmProjector)(Origin(lat, lon))
+    proj = (wheel.projection.LocalCartesianProjector if projection == "local_cartesian"
+            else wheel.projection.UtmProjector)(wheel.io.Origin(lat, lon))
     try:
-        lmap, errors = lanelet2.io.loadRobust(path, proj)
+        lmap, errors = wheel.io.loadRobust(path, proj)
     except Exception as exc:  # lanelet2 raises its own C++ exception types
         raise Lanelet2ImportError(f"Lanelet2 map {path!r}: not readable: {exc}") from None
     if len(lmap.laneletLayer) == 0:
         raise Lanelet2ImportError(f"Lanelet2 map {path!r}: no lanelets"
                                   + (f" ({len(errors)} load errors, first: {errors[0]})" if errors else ""))
-    use_local = all(_local_xy([p]) is not None for p in lmap.pointLayer) if len(lmap.pointLayer) else False
-    conv = _Converter(path, lmap, use_local)
+    untagged = sum(_local_xy([p]) is None for p in lmap.pointLayer)
+    if coordinates == "local_tags" and (untagged or not len(lmap.pointLayer)):
+        raise Lanelet2CoordinatesError(f"Lanelet2 map {path!r}: lies in lat/lon ({untagged} of "
+                                       f"{len(lmap.pointLayer)} points without local_x / local_y tags)")
+    use_local = coordinates != "latlon" and untagged == 0 and len(lmap.pointLayer) > 0
+    conv = _Converter(path, lmap, use_local, wheel)
     lanes, regions = conv.lanes()
+    if not any(lane.allows_vehicles for lane in lanes):
+        raise Lanelet2ImportError(f"Lanelet2 map {path!r}: no vehicle lanelets ({len(lmap.laneletLayer)} lanelets, "
+                                  "none that lanelet2's vehicle traffic rules let vehicles pass)")
     elements = conv.elements()
     crosswalks, walkways = conv.crosswalks_and_walkways({e.id for e in elements})
     proj_doc = ({"type": "local_xy_tags"} if use_local else

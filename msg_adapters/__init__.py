@@ -27,8 +27,15 @@ Bags
     these names (``_LAZY``), so the node, which reads no bags, does not load ``mcap``.
 Stamps
     ``msg_adapters.stamps``: float seconds <-> Time / nanoseconds, quaternion <-> yaw
+Start-up
+    ``msg_adapters.ros_libraries``: this environment's ROS libraries on ``LD_LIBRARY_PATH``
+    whatever the parent process set (run first, before any ROS import)
 """
-import importlib
+from .ros_libraries import ensure_library_path
+
+ensure_library_path()  # before the first ROS import: this environment's ROS libraries (ros_libraries)
+
+import importlib  # noqa: E402
 
 from .lights import decode_marker_lights, encode_marker_lights
 from .objects import (DecodeResult, decode_marker_objects, decode_odometry, encode_marker_objects,

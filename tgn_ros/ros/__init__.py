@@ -16,7 +16,11 @@
 
 The names below are re-exported so ``from tgn_ros.ros import TgnNode`` (and the others) works.
 """
-from ..paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
+from msg_adapters.ros_libraries import ensure_library_path
+
+ensure_library_path()  # first, before rclpy: this environment's ROS libraries whatever the parent's
+
+from ..paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path  # noqa: E402
 from ..predictions import drop_non_finite
 from .allocator import freeze_startup_objects
 from .entry import main

@@ -22,6 +22,18 @@ Shapes (A actors, T horizon steps = 12, E edges, L light nodes):
 * ``actor_sizes``      (A, 2) float64 (length, width) of every actor (set by the ``Predictor``), or None
 * ``interaction_decision``  the model's calibrated ``InteractionDecision`` (``tgn_ros.interactions.interaction_decision``)
                        or None; ``edge_labels`` uses it (the ``Predictor`` sets it from the model's metadata)
+* ``classes``          per actor its object class (empty: not known)
+* ``sources``          per actor who made its paths: ``MODEL`` or ``MAP_BASED`` (empty: every actor ``MODEL``)
+* ``path_sets``        actor id -> (paths (K, T, 2), confidences (K,)): the actors with several paths
+                       (or a confidence of their own), most likely first, confidences summing to 1;
+                       ``positions`` holds the first; an actor not in it has the one path ``positions[a]``
+* ``map_based``        ``ObjectPaths``: the live tracked objects the model does not predict (other
+                       classes, parked, beyond ``max_actors``, dropped by the graph filters or for a
+                       non-finite output), with the map-based predictor's paths (``Predictor.predict``)
+
+The actors (``actor_ids``, ``positions``, ...) are the model's; the metrics read them.  The
+outputs read ``every_object()``: the actors followed by the ``map_based`` objects as actors of
+source ``MAP_BASED`` (their most likely path in ``positions``, all of them in ``path_sets``).
 """
 from __future__ import annotations
 
@@ -36,6 +48,60 @@ from .interactions.path_interactions import PathInputs
 from .types import LightState
 
 ELEMENT_PREFIX = "element:"  # node id prefix of traffic elements (``GraphBatch.node_ids``)
+MODEL, MAP_BASED = "model", "map_based"  # the sources of an object's paths
+SOURCES = (MODEL, MAP_BASED)
+
+
+@dataclass
+class ObjectPaths:
+    """Paths of B tracked objects from the map-based predictor (``tgn_ros.model.map_based``).
+
+    * ``ids``, ``classes``: B track ids and object classes
+    * ``current_poses``: (B, 3) float64 map-frame x, y, yaw at the prediction stamp
+    * ``sizes``: (B, 2) float64 (length, width)
+    * ``paths``: B arrays (K_b, T, 2) float64, map-frame positions at stamp + (k+1) * dt, K_b >= 1,
+      finite, most likely first
+    * ``confidences``: B arrays (K_b,) float64 summing to 1, in descending order
+    * ``rules``: B names of the map-based rule that made them (``tgn_ros.model.map_based.RULES``)
+    """
+
+    ids: List[str]
+    classes: List[str]
+    current_poses: np.ndarray
+    sizes: np.ndarray
+    paths: List[np.ndarray]
+    confidences: List[np.ndarray]
+    rules: List[str]
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @classmethod
+    def empty(cls) -> "ObjectPaths":
+        return cls([], [], np.zeros((0, 3)), np.zeros((0, 2)), [], [], [])
+
+    def most_likely(self, horizon: int) -> np.ndarray:
+        """(B, T, 2): each object's first (most likely) path."""
+        if not self.ids:
+            return np.zeros((0, horizon, 2))
+        return np.stack([np.asarray(p, np.float64)[0] for p in self.paths])
+
+    def select(self, keep: Sequence[int]) -> "ObjectPaths":
+        """The objects at rows ``keep``, in that order."""
+        k = [int(i) for i in keep]
+        return ObjectPaths([self.ids[i] for i in k], [self.classes[i] for i in k], self.current_poses[k],
+                           self.sizes[k], [self.paths[i] for i in k], [self.confidences[i] for i in k],
+                           [self.rules[i] for i in k])
+
+
+def path_velocities(current_xy: np.ndarray, positions: np.ndarray, dt: float) -> np.ndarray:
+    """(A, T, 2) velocities of paths ``positions`` (A, T, 2) that start at ``current_xy`` (A, 2):
+    the displacement over each step / ``dt`` (the first step from the current position)."""
+    pos = np.asarray(positions, np.float64)
+    if pos.shape[0] == 0:
+        return np.zeros_like(pos)
+    prev = np.concatenate([np.asarray(current_xy, np.float64)[:, None, :2], pos[:, :-1]], axis=1)
+    return (pos - prev) / float(dt)
 
 
 def _codes(edge_src: Sequence, edge_dst: Sequence) -> Tuple[np.ndarray, np.ndarray, List[str]]:
@@ -79,6 +145,10 @@ class Predictions:
     interaction_decision: Optional[InteractionDecision] = None
     current_poses: Optional[np.ndarray] = None
     actor_sizes: Optional[np.ndarray] = None
+    classes: List[str] = field(default_factory=list)
+    sources: List[str] = field(default_factory=list)
+    path_sets: Dict[str, Tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    map_based: ObjectPaths = field(default_factory=ObjectPaths.empty)
     # (edge_src, edge_dst, edge_probs, interaction_decision, positions, current_poses, actor_sizes,
     # labels) of the last edge_labels
     _labels: Optional[tuple] = field(default=None, init=False, repr=False, compare=False)
@@ -123,6 +193,59 @@ class Predictions:
         key_row = np.array([row.get(k, -1) for k in keys], np.int64)
         return PathInputs(key_row[src], key_row[dst], self.current_poses, self.positions, self.actor_sizes, self.dt)
 
+    def source_of(self, a: int) -> str:
+        """Who made the paths of actor row ``a`` (``MODEL`` when ``sources`` is empty)."""
+        return self.sources[a] if self.sources else MODEL
+
+    def paths_of(self, a: int) -> Tuple[np.ndarray, np.ndarray]:
+        """Actor row ``a``'s paths (K, T, 2) and confidences (K,), most likely first."""
+        got = self.path_sets.get(self.actor_ids[a])
+        if got is not None:
+            return got
+        return np.asarray(self.positions, np.float64)[a:a + 1], np.ones(1)
+
+    def every_object(self) -> "Predictions":
+        """The actors followed by the ``map_based`` objects as actors of source ``MAP_BASED``:
+        their most likely path in ``positions``, its velocities from the displacements, their
+        current poses, sizes, classes and every path in ``path_sets``; ``map_based`` empty.  The
+        edges are the model's and keep its labels.  ``self`` when ``map_based`` is empty."""
+        mb = self.map_based
+        if not len(mb):
+            return self
+        a = len(self.actor_ids)
+        horizon = self.positions.shape[1] if self.positions.ndim == 3 else mb.paths[0].shape[1]
+        pos_mb = mb.most_likely(horizon)
+        cur = self.current_poses if self.current_poses is not None else np.full((a, 3), np.nan)
+        sizes = self.actor_sizes if self.actor_sizes is not None else np.full((a, 2), np.nan)
+        labels = self.edge_labels
+        out = dataclasses.replace(
+            self, actor_ids=list(self.actor_ids) + list(mb.ids),
+            positions=np.concatenate([np.asarray(self.positions, np.float64).reshape(a, horizon, 2), pos_mb]),
+            velocities=np.concatenate([np.asarray(self.velocities, np.float64).reshape(a, horizon, 2),
+                                       path_velocities(mb.current_poses[:, :2], pos_mb, self.dt)]),
+            fallback=list(self.fallback) + [""] * len(mb) if self.fallback else [],
+            current_poses=np.concatenate([cur, mb.current_poses]), actor_sizes=np.concatenate([sizes, mb.sizes]),
+            classes=(list(self.classes) if self.classes else [""] * a) + list(mb.classes),
+            sources=[self.source_of(k) for k in range(a)] + [MAP_BASED] * len(mb),
+            path_sets={**self.path_sets, **{i: (p, c) for i, p, c in zip(mb.ids, mb.paths, mb.confidences)}},
+            map_based=ObjectPaths.empty())
+        # the labels of the model's edges (their endpoints are the first ``a`` rows, unchanged)
+        out._labels = (out.edge_src, out.edge_dst, out.edge_probs, out.interaction_decision, out.positions,
+                       out.current_poses, out.actor_sizes, labels)
+        return out
+
+    def path_counts(self) -> Dict[str, int]:
+        """Objects with paths per source and class: ``"<source>.<class>"`` -> count (the actors and
+        the ``map_based`` objects; class ``unknown`` where not known)."""
+        out: Dict[str, int] = {}
+        for a in range(len(self.actor_ids)):
+            key = f"{self.source_of(a)}.{(self.classes[a] if self.classes else '') or 'unknown'}"
+            out[key] = out.get(key, 0) + 1
+        for c in self.map_based.classes:
+            key = f"{MAP_BASED}.{c or 'unknown'}"
+            out[key] = out.get(key, 0) + 1
+        return out
+
     @property
     def light_states(self) -> List[LightState]:
         """Inferred state per light: the input state when known, else the head's argmax."""
@@ -158,12 +281,23 @@ def drop_non_finite(pred: Predictions):
              "output.non_finite_light": int((~ok_l).sum())}
     ia, ie, il = np.flatnonzero(ok_a), np.flatnonzero(ok_e), np.flatnonzero(ok_l)
     pred = dataclasses.replace(
-        pred, actor_ids=[pred.actor_ids[i] for i in ia], positions=pred.positions[ia],
-        velocities=pred.velocities[ia], edge_src=[pred.edge_src[i] for i in ie],
+        select_actors(pred, ia), edge_src=[pred.edge_src[i] for i in ie],
         edge_dst=[pred.edge_dst[i] for i in ie], edge_probs=pred.edge_probs[ie],
         light_ids=[pred.light_ids[i] for i in il], light_probs=pred.light_probs[il],
-        light_input=[pred.light_input[i] for i in il],
-        fallback=[pred.fallback[i] for i in ia] if pred.fallback else [],
-        current_poses=pred.current_poses[ia] if pred.current_poses is not None else None,
-        actor_sizes=pred.actor_sizes[ia] if pred.actor_sizes is not None else None)
+        light_input=[pred.light_input[i] for i in il])
     return pred, {k: v for k, v in drops.items() if v}
+
+
+def select_actors(pred: Predictions, keep: Sequence[int]) -> Predictions:
+    """``pred`` with the actors at rows ``keep`` only (every per-actor field); edges, lights and
+    ``map_based`` as they are."""
+    k = np.asarray(keep, np.int64)
+    ids = [pred.actor_ids[i] for i in k]
+    return dataclasses.replace(
+        pred, actor_ids=ids, positions=pred.positions[k], velocities=pred.velocities[k],
+        fallback=[pred.fallback[i] for i in k] if pred.fallback else [],
+        current_poses=pred.current_poses[k] if pred.current_poses is not None else None,
+        actor_sizes=pred.actor_sizes[k] if pred.actor_sizes is not None else None,
+        classes=[pred.classes[i] for i in k] if pred.classes else [],
+        sources=[pred.sources[i] for i in k] if pred.sources else [],
+        path_sets={i: pred.path_sets[i] for i in ids if i in pred.path_sets})

@@ -5,6 +5,12 @@ and ``tgn_ros.evaluation.runner``; ``run_model`` is the one call of a model (``f
 ``decode`` with overrides) for the Predictor, ``tgn evaluate`` and ``tgn_ros.whatif.counterfactual``.
 The pipeline configuration comes from the model's metadata: the node rasterizes what the model
 was trained on.
+
+Every live tracked object gets paths: the model predicts the actors of its graph (the classes of
+``GraphSpec.vehicle_classes``, the node's ``model_classes``); every other live track (other
+classes, parked, without a current state, beyond ``max_actors``, dropped by the graph filters, or
+whose model output was not finite) gets the map-based predictor's paths
+(``tgn_ros.model.map_based``) in ``Predictions.map_based``.
 """
 from __future__ import annotations
 
@@ -16,26 +22,88 @@ from typing import Dict, List, Optional
 import numpy as np
 import torch
 
-from .config import PipelineConfig
+from .config import GraphSpec, PipelineConfig
 from .interactions.interaction_decision import InteractionDecision
 from .model.device import module_device
 from .model.export import LoadedModel
 from .model.kinematic_fallback import FallbackSpec, apply_fallback, reason_names
+from .model.map_based import MapBasedParams, MapBasedPredictor
 from .model.onnx_runtime import OnnxModule
 from .model.postprocess import to_predictions
 from .model.precision import set_map_encoder_precision
 from .pipeline import ScenePipeline
-from .predictions import Predictions, drop_non_finite
+from .predictions import ObjectPaths, Predictions, drop_non_finite
+from .scene.driving_side import mirror_points, mirror_poses, resolve_driving_side
 from .scene.map_format import MapData
+from .tracking.history import HistoryBuffer
 from .tracking.input_checks import InputBounds
+from .types import SceneSnapshot
+
+
+@dataclass
+class ObjectStates:
+    """Every live track at a build's stamp (``Predictor.build`` puts it in
+    ``batch.meta["object_states"]``): the map-based predictor's input for the tracks the model
+    does not predict.  B tracks: ``ids``, ``classes``; map frame: ``positions`` (B, 2),
+    ``velocities`` (B, 2), ``yaws`` (B,), ``sizes`` (B, 2) (length, width), ``past`` (B, H - 1, 2)
+    positions at stamp - (H - 1 - h) * dt, NaN where not observed.
+
+    The snapshot's actors take their current grid state; a live track the snapshot leaves out
+    (parked, no current state) takes its newest observation, moved on to the stamp at its velocity
+    (the input's, else that of its two newest observations, 0 for a track flagged parked)."""
+
+    ids: List[str]
+    classes: List[str]
+    positions: np.ndarray
+    velocities: np.ndarray
+    yaws: np.ndarray
+    sizes: np.ndarray
+    past: np.ndarray
+
+
+def object_states(snap: SceneSnapshot, history: HistoryBuffer, stamp: float) -> ObjectStates:
+    """``ObjectStates`` of every live track of ``history`` at ``stamp`` (``snap``: the snapshot
+    read at that stamp, after the buffer's expiry)."""
+    act = snap.actors
+    ids, classes = list(act.track_ids), list(act.object_classes)
+    h = act.positions.shape[1]
+    pos, vel = act.positions[:, -1].copy(), act.velocities[:, -1].copy()
+    yaws, sizes = act.yaw.copy(), act.sizes.copy()
+    past = np.where(act.mask[:, :-1, None], act.positions[:, :-1], np.nan)
+    missing = sorted(set(history.track_ids).difference(ids))
+    if missing:
+        win = history.recent(stamp)
+        index = {t: i for i, t in enumerate(win.track_ids)}
+        rows = np.array([index[t] for t in missing], np.int64)
+        m = win.stamps.shape[1]
+        p, t_new = win.positions[rows, -1], win.stamps[rows, -1]
+        v = np.where(win.has_velocity[rows, -1, None], win.velocities[rows, -1], np.nan)
+        if m >= 2:  # not given: from the two newest observations
+            span = t_new - win.stamps[rows, -2]
+            ok = (win.first[rows] <= m - 2) & (span > 1e-3)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                est = (p - win.positions[rows, -2]) / span[:, None]
+            v = np.where(np.isnan(v) & ok[:, None], est, v)
+        v = np.where(np.isfinite(v), v, 0.0)
+        v[win.parked_flags[rows]] = 0.0
+        ids += missing
+        classes += [win.object_classes[i] for i in rows]
+        pos = np.concatenate([pos, p + v * np.maximum(stamp - t_new, 0.0)[:, None]])
+        vel = np.concatenate([vel, v])
+        yaws = np.concatenate([yaws, win.yaw[rows, -1]])
+        sizes = np.concatenate([sizes, win.sizes[rows]])
+        past = np.concatenate([past, np.full((len(rows), h - 1, 2), np.nan)])
+    return ObjectStates(ids, classes, pos, vel, yaws, sizes, past)
 
 
 @dataclass
 class Cycle:
     """What ``Predictor.predict`` made of one batch: ``predictions`` (finite outputs only, with
     ``current_poses``), ``non_finite`` (``output.non_finite_<what>`` -> dropped count) and
-    ``counts`` (those and ``output.fallback_<reason>``: for the caller's diagnostics; the graph's
-    drops are in ``Predictor.counters``)."""
+    ``counts`` (those, ``output.fallback_<reason>`` and the map-based predictor's
+    ``map_based.unknown_class`` (objects of a class it does not know: straight constant velocity)
+    / ``map_based.no_path``: for the caller's diagnostics; the graph's drops are in
+    ``Predictor.counters``)."""
 
     predictions: Predictions
     non_finite: Dict[str, int] = field(default_factory=dict)
@@ -61,13 +129,18 @@ class Predictor:
     auto; the library default float32 is the reference evaluation's).
     ``fallback``: when the output of an actor is replaced by constant velocity
     (``tgn_ros.model.kinematic_fallback``; ``Predictions.fallback`` names the reason).
+    ``driving_side``: auto (the map's), right or left; on a left-hand side the model sees the
+    mirrored scene and its outputs are mirrored back (``tgn_ros.scene.driving_side``; the side in
+    effect and why: ``driving_side``, ``mirror``, ``driving_side_note``).
+    The map-based predictor of the tracks the model does not predict (module docstring) runs on
+    the same map and time grid (``map_based_predictor``, built on first use).
     """
 
     def __init__(self, model: LoadedModel, map_data: MapData, fixed_frame: str = "map",
                  torch_threads: int = 1, graph_overrides: Optional[Dict[str, object]] = None,
                  history_overrides: Optional[Dict[str, object]] = None, node_bucket: int = 16,
                  edge_bucket: int = 128, map_encoder_precision: str = "float32",
-                 fallback: FallbackSpec = FallbackSpec()):
+                 fallback: FallbackSpec = FallbackSpec(), driving_side: str = "auto"):
         cfg = model.pipeline_config
         if graph_overrides or history_overrides:
             d = cfg.to_dict()
@@ -88,7 +161,8 @@ class Predictor:
             torch.set_num_threads(int(torch_threads))
         # the precision in effect (float32 for models without a CNN or exported without the option)
         self.map_encoder_precision = set_map_encoder_precision(model.module, map_encoder_precision)
-        self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame)
+        self.driving_side, self.mirror, self.driving_side_note = resolve_driving_side(driving_side, map_data)
+        self.pipeline = ScenePipeline(map_data, cfg, fixed_frame=fixed_frame, mirror=self.mirror)
         self.input_bounds: Optional[InputBounds] = None  # None: the pipeline's default bounds
         self._base_counters: Counter = Counter()  # counters of the pipelines replaced by reset
         self.fallback = fallback
@@ -96,6 +170,19 @@ class Predictor:
         self.interaction_decision = InteractionDecision.from_meta(model.meta)
         # the inference backend in effect, and why (the node's start-up: tgn_ros.model.backend)
         self.backend_note = self.backend
+        self._map_based: Optional[MapBasedPredictor] = None
+
+    @property
+    def map_based_predictor(self) -> MapBasedPredictor:
+        """The map-based predictor on this map (``tgn_ros.model.map_based``; built on first use):
+        the model's time grid (``history.dt``, ``history.horizon`` steps); vehicles are the
+        default vehicle classes and the model's."""
+        if self._map_based is None:
+            h = self.config.history
+            vehicles = tuple(dict.fromkeys(tuple(GraphSpec().vehicle_classes) + tuple(self.config.graph.vehicle_classes)))
+            self._map_based = MapBasedPredictor(self.map, MapBasedParams(horizon=h.horizon * h.dt, dt=h.dt),
+                                                vehicle_classes=vehicles)
+        return self._map_based
 
     @property
     def backend(self) -> str:
@@ -155,7 +242,8 @@ class Predictor:
         cumulative ``counters`` are kept."""
         old = self.pipeline
         self._base_counters.update(old.counters)
-        self.pipeline = ScenePipeline(self.map, self.config, fixed_frame=self.fixed_frame, ego_id=old.ego_id)
+        self.pipeline = ScenePipeline(self.map, self.config, fixed_frame=self.fixed_frame, ego_id=old.ego_id,
+                                      mirror=self.mirror)
         self.configure(self.config)
 
     @property
@@ -169,12 +257,16 @@ class Predictor:
     # ------------------------------------------------------------------ cycles
     def build(self, stamp: float):
         """(GraphBatch, SceneSnapshot) at ``stamp`` from every input fed so far; the batch's
-        ``meta["build_timings"]`` holds the seconds of its stages.
+        ``meta["build_timings"]`` holds the seconds of its stages and ``meta["object_states"]``
+        the ``ObjectStates`` of every live track (``predict`` gives those the model does not
+        predict the map-based paths).
 
         This is the only step that reads the input buffers.
         """
         batch, snap = self.pipeline.build(stamp)
-        batch.meta["build_timings"] = dict(self.pipeline.timings)
+        t0 = time.perf_counter()
+        batch.meta["object_states"] = object_states(snap, self.pipeline.history, stamp)
+        batch.meta["build_timings"] = dict(self.pipeline.timings, object_states=time.perf_counter() - t0)
         self._base_counters.update({f"graph.{k}": int(v) for k, v in batch.meta.get("dropped", {}).items()})
         return batch, snap
 
@@ -185,12 +277,57 @@ class Predictor:
 
     def predict(self, batch, stamp: float) -> "Cycle":
         """``infer`` on a batch of ``build``, then the output checks: non-finite actors / edges /
-        lights dropped (``drop_non_finite``), everything counted (``Cycle.counts``)."""
+        lights dropped (``drop_non_finite``), everything counted (``Cycle.counts``); then the
+        map-based paths of every live track of ``batch.meta["object_states"]`` that is not
+        among the model's actors left (``with_map_based``; a batch without it: none)."""
         pred = self.infer(batch, stamp, batch.meta.get("build_timings"))
         counts = Counter(f"output.fallback_{r}" for r in pred.fallback if r)
         pred, non_finite = drop_non_finite(pred)
         counts.update(non_finite)
+        states = batch.meta.get("object_states")
+        if states is not None:
+            t0 = time.perf_counter()
+            pred = self.with_map_based(pred, states, counts)
+            pred.timings["map_based"] = time.perf_counter() - t0
         return Cycle(pred, non_finite, dict(counts))
+
+    def with_map_based(self, pred: Predictions, states: ObjectStates, counts: Counter) -> Predictions:
+        """``pred`` with its actors' classes (``Predictions.classes``) and, in ``pred.map_based``,
+        the map-based paths of the tracks of ``states`` that are not among its actors (in the
+        order of ``states``): finite paths only, most likely first, confidences summing to 1.
+        ``counts`` gets ``map_based.unknown_class`` (a class the map-based predictor does not
+        know: straight constant velocity) and ``map_based.no_path`` (no finite path: left out)."""
+        row = {tid: i for i, tid in enumerate(states.ids)}
+        pred.classes = [states.classes[row[a]] if a in row else "" for a in pred.actor_ids]
+        covered = set(pred.actor_ids)
+        rest = np.array([i for i, tid in enumerate(states.ids) if tid not in covered], np.int64)
+        if not len(rest):
+            return pred
+        classes = [states.classes[i] for i in rest]
+        res = self.map_based_predictor.predict(states.positions[rest], states.velocities[rest], states.yaws[rest],
+                                               classes, states.past[rest], past_dt=self.config.history.dt)
+        keep, paths, confs = [], [], []
+        for k, (p, c) in enumerate(zip(res.paths, res.confidences)):
+            p, c = np.asarray(p, np.float64), np.asarray(c, np.float64)
+            ok = np.isfinite(p).all(axis=(1, 2)) & np.isfinite(c) & (c >= 0) if len(c) else np.zeros(0, bool)
+            if not ok.any() or not c[ok].sum() > 0:
+                counts["map_based.no_path"] += 1
+                continue
+            p, c = p[ok], c[ok] / c[ok].sum()
+            order = np.argsort(-c, kind="stable")
+            keep.append(k)
+            paths.append(p[order])
+            confs.append(c[order])
+        unknown = sum(1 for r in res.rule if r == "unknown_class")
+        if unknown:
+            counts["map_based.unknown_class"] += unknown
+        rows = rest[keep]
+        pose = np.concatenate([states.positions[rows], states.yaws[rows, None]], axis=1)
+        pred.map_based = ObjectPaths([states.ids[i] for i in rows], [states.classes[i] for i in rows], pose,
+                                     states.sizes[rows].astype(np.float64), paths, confs,
+                                     [res.rule[k] for k in keep])
+        return pred
+
 
     def infer(self, batch, stamp: float, timings: Optional[Dict[str, float]] = None) -> Predictions:
         """Run the model on a one-scene ``batch`` and convert to ``Predictions`` (with the actors'
@@ -225,6 +362,9 @@ class Predictor:
             pred.current_poses = np.asarray(batch.node_poses, np.float64)[r, :3]
             if batch.actor_sizes is not None:
                 pred.actor_sizes = np.asarray(batch.actor_sizes, np.float64)[r]
+        if batch.meta.get("mirrored"):  # the model saw the mirrored scene: back to the real map frame
+            pred.positions, pred.velocities = mirror_points(pred.positions), mirror_points(pred.velocities)
+            pred.current_poses = None if pred.current_poses is None else mirror_poses(pred.current_poses)
         pred.interaction_decision = self.interaction_decision
         t2 = time.perf_counter()
         timings.update(inference=t1 - t0, postprocess=t2 - t1)

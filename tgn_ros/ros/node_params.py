@@ -4,6 +4,8 @@ kinematic fallback).  ``tgn_ros.ros`` declares them with rclpy descriptors built
 The graph, history and velocity-source parameters (``MODEL_PARAMS``) default to the model's
 own configuration (``model_parameters``); a value given explicitly overrides the model's
 (``startup_overrides``), with a start-up warning naming both (``model_config_log``).
+``model_classes`` names the classes the model predicts (the graph's ``vehicle_classes``; the
+other tracked objects get the map-based predictor's paths, ``tgn_ros.predictor``).
 """
 from __future__ import annotations
 
@@ -16,6 +18,8 @@ from msg_adapters.node_types import LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES
 from ..config import GraphSpec, HistorySpec, PipelineConfig
 from ..model.kinematic_fallback import FallbackSpec
 from ..model.precision import PRECISIONS
+from ..scene.driving_side import DRIVING_SIDE_CHOICES
+from ..scene.lanelet2_map import PROJECTIONS
 from ..scene.map_format import MapData
 from ..tracking.input_checks import InputBounds
 from .cycle_trigger import TRIGGERS
@@ -45,7 +49,20 @@ PARAMS = (
     ParamSpec("device", "cpu", "where the TorchScript model runs: cpu, cuda, cuda:N (a CUDA build of torch on a "
               "machine with a GPU; the node stops at start-up when it has none) or auto (the first GPU if torch "
               "sees one, else cpu); the pipeline and the outputs stay on the CPU; inference_backend onnx: cpu only"),
-    ParamSpec("map_path", "", "tgn_map file (.json / .json.gz); empty = the shipped tgn_ros/data/demo_map.json.gz"),
+    ParamSpec("map_path", "", "tgn_map file (.json / .json.gz), or a Lanelet2 map (.osm, as Autoware's "
+              "lanelet2_map.osm): converted at start-up and cached (map_cache_dir), its coordinates from "
+              "map_origin_lat / map_origin_lon or its local_x / local_y tags; empty = the shipped "
+              "tgn_ros/data/demo_map.json.gz"),
+    ParamSpec("map_origin_lat", 0.0, "deg: a Lanelet2 map_path's lat/lon are projected (map_projection) around "
+              "map_origin_lat / map_origin_lon; both 0.0 = not set: the map's local_x / local_y tags (Autoware "
+              "maps), and a map without them stops the node at start-up", -90.0, 90.0),
+    ParamSpec("map_origin_lon", 0.0, "deg: the origin's longitude (map_origin_lat)", -180.0, 180.0),
+    ParamSpec("map_projection", "local_cartesian", "projection of a Lanelet2 map_path's lat/lon around the "
+              "origin: local_cartesian (lanelet2's LocalCartesianProjector) or utm (metres from the origin's UTM "
+              "coordinates)", choices=PROJECTIONS),
+    ParamSpec("map_cache_dir", "", "folder of the converted Lanelet2 maps (tgn_map files keyed by the .osm's "
+              "content hash and the projection settings); empty = next to the .osm when its folder is writable, "
+              "else $XDG_CACHE_HOME/tgn_ros (~/.cache/tgn_ros)"),
     ParamSpec("fixed_frame", "map", "frame of every input and output; inputs in other frames are dropped"),
     ParamSpec("rate_hz", 2.0, "prediction cycles per second (node clock); cycle_trigger objects: the most per second",
               0.01, 100.0),
@@ -113,8 +130,16 @@ PARAMS = (
     ParamSpec("standing_speed", FallbackSpec.standing_speed, "m/s: a vehicle standing (slower than this, seen "
               "one cycle before too) with no traffic element in its graph is predicted to keep standing "
               "(output.fallback_standing); 0 = off", 0.0, 10.0),
+    ParamSpec("model_classes", "", "comma-separated object classes the model predicts (its graph's actors, e.g. "
+              "car,truck,bus); every other tracked object, and every one the graph leaves out (parked, beyond "
+              "max_actors, dropped by its filters), gets the map-based predictor's paths; empty = the model's own "
+              "vehicle classes (the shipped model's: " + ",".join(GraphSpec.vehicle_classes) + ")"),
     ParamSpec("off_map_fallback", FallbackSpec.off_map, "constant velocity for actors whose map raster shows "
               "no vehicle lane (output.fallback_off_map)"),
+    ParamSpec("driving_side", "auto", "which side of the road traffic keeps to: auto (the map's driving_side), "
+              "right or left (overrides the map's); on the left the model, trained on right-hand traffic, sees "
+              "the scene mirrored (y -> -y) and its outputs are mirrored back into the map frame",
+              choices=DRIVING_SIDE_CHOICES),
 )
 
 
@@ -170,22 +195,35 @@ def graph_config(config: PipelineConfig, prm: Mapping[str, object], cap: Optiona
     return dataclasses.replace(config, graph=g)
 
 
+def class_list(value: str) -> Tuple[str, ...]:
+    """The class names of a comma-separated parameter value (lower case, blanks and repeats left out)."""
+    return tuple(dict.fromkeys(c.strip().lower() for c in str(value).split(",") if c.strip()))
+
+
 def model_parameters(config: PipelineConfig) -> Dict[str, object]:
     """The values of the ``MODEL_PARAMS`` parameters in a model's ``config`` (its metadata), typed
-    as their ``ParamSpec`` defaults: the node declares them with these defaults."""
+    as their ``ParamSpec`` defaults: the node declares them with these defaults; and
+    ``model_classes``: the model's vehicle classes, comma-separated (``startup_overrides``
+    compares a given ``model_classes`` with them)."""
     d = config.to_dict()
     kind = {p.name: type(p.default) for p in PARAMS}
-    return {name: kind[name](d[section][key]) for name, (section, key) in MODEL_PARAMS.items()}
+    out = {name: kind[name](d[section][key]) for name, (section, key) in MODEL_PARAMS.items()}
+    out["model_classes"] = ",".join(config.graph.vehicle_classes)
+    return out
 
 
 def startup_overrides(prm: Mapping[str, object], model_values: Mapping[str, object]) -> Dict[str, Dict[str, object]]:
     """The ``MODEL_PARAMS`` parameters of ``prm`` whose values differ from the model's
     (``model_values``, of ``model_parameters``) as ``{"graph_overrides": ..., "history_overrides":
-    ...}`` for ``Predictor`` (empty dicts when the node keeps the model's configuration)."""
+    ...}`` for ``Predictor`` (empty dicts when the node keeps the model's configuration), and the
+    graph's ``vehicle_classes`` when ``model_classes`` names other classes than the model's."""
     out: Dict[str, Dict[str, object]] = {"graph_overrides": {}, "history_overrides": {}}
     for name, (section, key) in MODEL_PARAMS.items():
         if prm[name] != model_values[name]:
             out[f"{section}_overrides"][key] = prm[name]
+    classes = class_list(prm.get("model_classes", ""))
+    if classes and set(classes) != set(class_list(model_values.get("model_classes", ""))):
+        out["graph_overrides"]["vehicle_classes"] = classes  # the graph's actors: the classes given
     return out
 
 

@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TRAINED_MODEL = os.path.join(ROOT, "tgn_ros", "data", "model.pt")
 
 
 def domain_for_test(offset: int = 0) -> int:

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from node_helpers import (HIDDEN_LIGHT, INPUT_LIGHTS, SCENE, T0, TRAINED_MODEL, Harness, diag_values, header_of,
+from node_helpers import (HIDDEN_LIGHT, INPUT_LIGHTS, SCENE, T0, Harness, diag_values, header_of,
                           lights_msg, make_map, make_model, objects_msg, scene_observations, stamp_ns,
                           domain_for_test)
 
@@ -144,15 +144,13 @@ def test_parameters_declared_with_descriptions_and_shipped_defaults(run):
     assert h.node.get_parameter("fixed_frame").value == "map"
 
 
-def test_trained_model_predicts_a_straight_driving_vehicle_ahead(tmp_path):
+def test_trained_model_predicts_a_straight_driving_vehicle_ahead(tmp_path, shipped_model):
     """Needs the trained shipped model: a random-init model has no notion of "ahead"."""
-    if not os.path.isfile(TRAINED_MODEL):
-        pytest.skip("tgn_ros/data/model.pt (the trained shipped model) does not exist yet")
     from tgn_ros.geometry import map_to_node_points
 
     # one vehicle eastbound on the straight west arm, far from the junction, 10 m/s
     scene = ((1, "builtin_r2_0", 60.0, 10.0),)
-    h = Harness({"model_path": TRAINED_MODEL, "map_path": make_map(tmp_path)}, domain_for_test(2))
+    h = Harness({"model_path": shipped_model, "map_path": make_map(tmp_path)}, domain_for_test(2))
     try:
         cycles = h.drive(T0, T0 + 2.0, 0.1, objects_fn=lambda t: objects_msg(t, scene))
     finally:

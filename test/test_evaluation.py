@@ -150,3 +150,135 @@ def test_real_eval_scores_interactions_as_replay_metrics_do(ci_sim_dir, tmp_path
     bands = doc["speed_bands"]["all"]
     assert sum(b["shipped"]["n"] for k, b in bands.items() if k != "all speeds") == n
     assert bands["all speeds"]["constant velocity"]["ade"] == pytest.approx(doc["metrics"]["all"]["constant velocity"]["ade"])
+
+
+def _circle_gt(radius=30.0, speed=8.0, cls="car"):
+    """Track "c" driving counter-clockwise on a circle about (0, 0) from (radius, 0), 0.1 s steps."""
+    obs = []
+    for k in range(0, 200):
+        t = 100.0 + 0.1 * k
+        a = speed * (t - 100.0) / radius
+        obs.append(ObjectObservation("c", cls, t, radius * math.cos(a), radius * math.sin(a), a + math.pi / 2))
+    return obs
+
+
+def _lane_map():
+    """A straight lane along y = 5 (x from -50 to 400) and a full circle of radius 30 about (0, 0)."""
+    from tgn_ros.scene.builtin_scene import offset_polyline
+    from tgn_ros.scene.map_format import Lane, MapData
+
+    def lane(lid, c, succ=()):
+        return Lane(lid, c, offset_polyline(c, 1.75), offset_polyline(c, -1.75), True, True, True, successors=list(succ))
+
+    a = np.linspace(0.0, 2 * math.pi, 241)
+    circle = np.stack([30.0 * np.cos(a), 30.0 * np.sin(a)], axis=1)
+    straight = np.stack([np.linspace(-50.0, 400.0, 91), np.full(91, 5.0)], axis=1)
+    return MapData("test", "map", lanes=[lane("s", straight), lane("c", circle, ["c"])], lane_graph="source")
+
+
+def test_map_based_baseline_follows_the_lane_beside_the_kinematic_ones():
+    """On a straight lane the map-based baseline is constant velocity (within 0.1 m); on a curved
+    lane it follows the curve, where constant velocity leaves it; the best of paths is never worse
+    than the most likely path."""
+    from tgn_ros.evaluation.map_baseline import MAP_BASED, MAP_BASED_BEST, map_predictor
+
+    obs = [o for o in _circle_gt()]
+    for k in range(200):
+        obs.append(ObjectObservation("1", "car", 100.0 + 0.1 * k, 10.0 * 0.1 * k, 5.0, 0.0))
+    gt = GroundTruth.build(obs)
+    preds = [_pred(102.0, ["1", "c"], gt, 0.5), _pred(102.5, ["1", "c"], gt, 0.5)]
+    s = collect_samples(preds, gt, "m", map_predictor=map_predictor(_lane_map(), 12, DT))
+    assert set(s.pred) == {"m", "constant velocity", "constant acceleration", "CTRV", MAP_BASED}
+    assert s.paths[MAP_BASED_BEST].shape[0] == 4 and s.paths[MAP_BASED_BEST].shape[2:] == (12, 2)
+    straight = np.array(s.actor_ids) == "1"
+    np.testing.assert_allclose(s.pred[MAP_BASED][straight], s.pred["constant velocity"][straight], atol=0.1)
+    err = lambda name: np.hypot(*(s.pred[name] - s.gt).transpose(2, 0, 1)).mean(axis=1)  # (S,) ADE
+    assert (err(MAP_BASED)[~straight] < 0.5).all() and (err("constant velocity")[~straight] > 3.0).all()
+    m = subset_metrics(s)
+    assert m["all"][MAP_BASED]["n"] == m["all"][MAP_BASED_BEST]["n"] == 4
+    assert m["all"][MAP_BASED_BEST]["ade"] <= m["all"][MAP_BASED]["ade"] + 1e-12
+    assert math.isnan(m["all"][MAP_BASED_BEST]["collision_rate"])
+    lines = markdown_table(m)
+    assert any(l.startswith(f"| all | {MAP_BASED_BEST} | 4 | ") for l in lines)
+    b = subset_band_metrics(s)
+    assert b["all"]["6-10"][MAP_BASED]["n"] == 2 and b["all"]["6-10"][MAP_BASED_BEST]["n"] == 2
+
+
+def test_best_of_paths_rows_hand_computed():
+    """Two paths per sample: path 0 1 m left of the true path at every step (ADE 1, FDE 1), path 1
+    3 m left but on the true end point (ADE 2.75, FDE 0): minADE 1 and minFDE 0, each on its own."""
+    from tgn_ros.evaluation.map_baseline import MAP_BASED_BEST
+
+    gt = _gt({"1": (10.0, 99.0), "2": (10.0, 99.0)})
+    s = collect_samples([_pred(102.0, ["1", "2"], gt, 0.0)], gt, "m")
+    shift = np.zeros((12, 2))
+    shift[:, 1] = 3.0
+    shift[-1, 1] = 0.0
+    s.paths = {MAP_BASED_BEST: np.stack([s.gt + [0.0, 1.0], s.gt + shift], axis=1)}  # (2, 2, 12, 2)
+    r = subset_metrics(s)["all"][MAP_BASED_BEST]
+    assert r["n"] == 2 and r["ade"] == pytest.approx(1.0) and r["fde"] == pytest.approx(0.0)
+    assert r["within_1m"] == 1.0
+    band = subset_band_metrics(s)["all"]["10-15"][MAP_BASED_BEST]
+    assert band["ade"] == pytest.approx(1.0) and band["fde"] == pytest.approx(0.0)
+    assert band["cross"] == pytest.approx(0.0, abs=1e-9)  # of the min-FDE path, at its last step
+    assert band["error_by_step"] == pytest.approx([1.0] * 12)  # the min-ADE path's steps
+
+
+def test_pedestrian_and_cyclist_samples_get_their_own_rows():
+    """Tracks of other classes: the baselines at every cycle where they are observed; a car is not one
+    of them; the class table shows map_based beside constant velocity."""
+    from tgn_ros.evaluation.map_baseline import MAP_BASED, MAP_BASED_BEST, OTHER_CLASSES, map_predictor
+    from tgn_ros.evaluation.samples import collect_class_samples
+    from tgn_ros.evaluation.subsets import class_table
+
+    obs = []
+    for k in range(200):
+        t = 100.0 + 0.1 * k
+        obs.append(ObjectObservation("p", "pedestrian", t, 100.0, -20.0 + 1.5 * 0.1 * k, math.pi / 2))
+        obs.append(ObjectObservation("car", "car", t, 10.0 * 0.1 * k, 5.0, 0.0))
+    gt = GroundTruth.build(obs)
+    mp = map_predictor(_lane_map(), 12, DT)
+    ped = collect_class_samples(gt, [101.0, 102.0, 115.0], OTHER_CLASSES["pedestrian"], DT, 12, "r", mp)
+    assert ped.actor_ids == ["p", "p", "p"] and ped.scene.tolist() == [0, 1, 2] and ped.num_scenes == 3
+    assert ped.scored.tolist() == [True, True, False]  # at 115 s the track ends within the 6 s
+    # no crosswalk: straight at constant velocity, the one path
+    np.testing.assert_allclose(ped.pred[MAP_BASED], ped.pred["constant velocity"], atol=1e-9)
+    bikes = collect_class_samples(gt, [101.0], OTHER_CLASSES["cyclist"], DT, 12, "r", mp)
+    assert len(bikes) == 0 and MAP_BASED_BEST in bikes.paths
+    lines = class_table({"pedestrian": ped, "cyclist": bikes}, ["constant velocity", MAP_BASED, MAP_BASED_BEST])
+    assert "| pedestrian | all | map_based | 2 | " in "\n".join(lines)
+    assert "| pedestrian | all | constant velocity | 2 | " in "\n".join(lines)
+    assert not any("| cyclist |" in l for l in lines)
+
+
+def test_replay_metrics_with_the_map_add_map_based_lines_and_keep_the_others(tmp_path):
+    from tgn_ros.evaluation.replay_metrics import metrics_table
+
+    gt = _gt({"1": (12.0, 99.0), "2": (0.0, 0.0)})
+    preds = [_pred(102.0, ["1", "2"], gt, 0.0, lateral=1.0)]
+    plain = compute_metrics(preds, gt, DT)
+    m = compute_metrics(preds, gt, DT, map_data=_lane_map())
+    # car 1 on the straight lane (y = 5): map_based is constant velocity there; car 2 stands
+    assert m["map_based"]["ade"] == pytest.approx(m["constant_velocity"]["ade"], abs=0.1)
+    assert m["map_based_best"]["ade"] <= m["map_based"]["ade"] + 1e-12
+    rows_plain, rows = dict(metrics_table(plain)), dict(metrics_table(m))
+    assert all(rows[k] == v for k, v in rows_plain.items())
+    assert "ADE @ 6 s (m), map_based most likely / best of paths" in rows
+    _, md = write_metrics(m, str(tmp_path))
+    text = open(md).read()
+    assert "| all | 10-15 | map_based | 1 | " in text and "| all | 10-15 | model | 1 | 1.000 / 1.000 |" in text
+
+
+def test_merge_models_keeps_the_map_based_baseline_of_the_first_model():
+    from tgn_ros.evaluation.map_baseline import MAP_BASED, MAP_BASED_BEST, map_predictor
+    from tgn_ros.jobs.real_eval import merge_models
+
+    gt = _gt({"1": (10.0, 99.0), "2": (0.0, 0.0)})
+    mp = map_predictor(_lane_map(), 12, DT)
+    a = collect_samples([_pred(102.0, ["1", "2"], gt, 0.5)], gt, "a", recording="r", map_predictor=mp)
+    b = collect_samples([_pred(102.0, ["2"], gt, 1.0)], gt, "b", recording="r")
+    m = merge_models({"a": a, "b": b})
+    assert m.actor_ids == ["2"] and set(m.pred) == {"a", "b", "constant velocity", "constant acceleration", "CTRV",
+                                                    MAP_BASED}
+    np.testing.assert_allclose(m.pred[MAP_BASED], a.pred[MAP_BASED][1:])
+    np.testing.assert_allclose(m.paths[MAP_BASED_BEST], a.paths[MAP_BASED_BEST][1:], equal_nan=True)

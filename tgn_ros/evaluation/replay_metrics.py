@@ -10,7 +10,10 @@ For the predicted actors of every cycle (``tgn_ros.evaluation.samples``):
   sizes from the observation, scenes = cycles);
 * the same three for constant velocity from the true positions at t and t - 0.5 s
   (``tgn_ros.evaluation.kinematic``), so a user sees whether the model beats it;
-* ADE / FDE and the along- / cross-track error at 6 s of both by speed band (the speed at t from
+* with the map (``compute_metrics(..., map_data=)``): the same for the map-based baseline (Autoware's
+  ``map_based_prediction`` from the same positions, ``tgn_ros.evaluation.map_baseline``): its most
+  likely path (``map_based``) and the best of its paths (``map_based_best``: minADE / minFDE);
+* ADE / FDE and the along- / cross-track error at 6 s of all of them by speed band (the speed at t from
   the true positions at t - 0.5 s and t; ``tgn_ros.evaluation.speed_bands``; ``speed_bands``);
 * interaction accuracy of actor -> actor edges against the autolabels of the true tracks
   (unlabelled edges skipped): v1 (``tgn_ros.interactions.autolabel.label_interactions``, current + 6 s
@@ -25,19 +28,21 @@ from __future__ import annotations
 import json
 import math
 import os
-from typing import Dict, List, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from ..interactions.autolabel import LABEL_VERSIONS
 from ..interactions.autolabel_v2 import LOOKAHEAD, label_version_interactions
-from ..metrics import ade_fde, classification_report, collision_rate, finite_or_none
+from ..metrics import ade_fde, classification_report, collision_rate, finite_or_none, min_ade_fde
 from ..paths import display_path
 from ..predictions import Predictions
+from ..scene.map_format import MapData
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, LightState
 from .ground_truth import GroundTruth
+from .map_baseline import MAP_BASED, MAP_BASED_BEST, MAP_BASELINES, map_predictor
 from .samples import DEFAULT_SIZE, SampleSet, collect_samples
-from .speed_bands import band_metrics, band_table, sample_errors
+from .speed_bands import band_metrics, band_table, best_path_errors, sample_errors
 
 MODEL = "model"
 REFERENCE = "constant velocity"
@@ -50,16 +55,35 @@ def trajectory_metrics(predictions: Sequence[Predictions], gt: GroundTruth) -> D
     return sample_metrics(collect_samples(predictions, gt, MODEL))
 
 
+def _map_samples(predictions: Sequence[Predictions], gt: GroundTruth, map_data: Optional[MapData]) -> SampleSet:
+    """``collect_samples`` of the model's cycles, with the map-based baseline when ``map_data`` is given."""
+    if map_data is None or not predictions:
+        return collect_samples(predictions, gt, MODEL)
+    p = predictions[0]
+    horizon = p.positions.shape[1] if p.positions.ndim == 3 else 12
+    return collect_samples(predictions, gt, MODEL, map_predictor=map_predictor(map_data, horizon, p.dt))
+
+
 def band_split(s: SampleSet) -> Dict[str, Dict[str, Dict[str, object]]]:
-    """{speed band: {"model" | "constant velocity": ``speed_bands.error_summary``}} of the scored samples."""
-    return band_metrics({name: sample_errors(s.pred[name], s.gt, s.yaw0) for name in (MODEL, REFERENCE)},
-                        s.speed, s.scored)
+    """{speed band: {"model" | "constant velocity" (| the map-based rows where ``s`` has them):
+    ``speed_bands.error_summary``}} of the scored samples."""
+    errors = {name: sample_errors(s.pred[name], s.gt, s.yaw0) for name in (MODEL, REFERENCE, MAP_BASED)
+              if name in s.pred}
+    errors.update({name: best_path_errors(p, s.gt, s.yaw0) for name, p in s.paths.items()})
+    return band_metrics(errors, s.speed, s.scored)
 
 
 def sample_metrics(s: SampleSet) -> Dict[str, Dict[str, float]]:
-    """``trajectory_metrics`` of the samples ``s``."""
+    """``trajectory_metrics`` of the samples ``s`` (and the map-based rows where ``s`` has them;
+    the best of paths without a collision rate)."""
     out = {}
-    for name in (MODEL, REFERENCE):
+    for name, paths in s.paths.items():
+        made, mfde, _, _ = min_ade_fde(paths[s.scored], s.gt[s.scored])
+        ok = np.isfinite(made)
+        out[name] = {"ade": float(made[ok].mean()) if ok.any() else float("nan"),
+                     "fde": float(mfde[ok].mean()) if ok.any() else float("nan"),
+                     "collision_rate": float("nan"), "count": int(ok.sum()), "samples": len(s)}
+    for name in [n for n in (MODEL, REFERENCE, MAP_BASED) if n in s.pred]:
         pred = s.pred[name]
         mask = np.repeat(s.scored[:, None], pred.shape[1], axis=1) if len(s) else np.zeros((0, 12), bool)
         if s.scored.any():
@@ -122,9 +146,11 @@ def interaction_reports(labels: Dict[str, Tuple[List[int], List[int]]]) -> Dict[
     return {REPORT_KEYS[v]: classification_report(t, p, INTERACTION_NAMES) for v, (t, p) in labels.items()}
 
 
-def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: float) -> Dict[str, object]:
-    """Metrics over the replayed cycles (module docstring); JSON-ready except for NaN."""
-    samples = collect_samples(predictions, gt, MODEL)
+def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: float,
+                    map_data: Optional[MapData] = None) -> Dict[str, object]:
+    """Metrics over the replayed cycles (module docstring); JSON-ready except for NaN.
+    ``map_data``: the replay's map, for the map-based baseline (``map_based``, ``map_based_best``)."""
+    samples = _map_samples(predictions, gt, map_data)
     traj = sample_metrics(samples)
     inter = interaction_reports(interaction_labels(predictions, gt, dt))
     y_light_true: List[int] = []
@@ -147,6 +173,8 @@ def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: flo
         "fde": model["fde"],
         "collision_rate": model["collision_rate"],
         "constant_velocity": {k: traj[REFERENCE][k] for k in ("ade", "fde", "collision_rate")},
+        **({"map_based": {k: traj[MAP_BASED][k] for k in ("ade", "fde", "collision_rate")},
+            "map_based_best": {k: traj[MAP_BASED_BEST][k] for k in ("ade", "fde")}} if MAP_BASED in traj else {}),
         "speed_bands": band_split(samples),
         **inter,
         "hidden_lights": classification_report(y_light_true, y_light_pred, LIGHT_CLASS_NAMES),
@@ -172,6 +200,13 @@ def metrics_table(m: Dict[str, object]) -> List[Tuple[str, str]]:
         (f"ADE @ {h} s (m), model / constant velocity", f"{_f(m['ade'])} / {_f(cv.get('ade'))}"),
         (f"FDE @ {h} s (m), model / constant velocity", f"{_f(m['fde'])} / {_f(cv.get('fde'))}"),
         ("collision rate (%), model / constant velocity", f"{_pct(m['collision_rate'])} / {_pct(cv.get('collision_rate'))}"),
+    ]
+    mb, best = m.get("map_based"), m.get("map_based_best")
+    if mb and best:
+        rows += [(f"ADE @ {h} s (m), map_based most likely / best of paths", f"{_f(mb['ade'])} / {_f(best['ade'])}"),
+                 (f"FDE @ {h} s (m), map_based most likely / best of paths", f"{_f(mb['fde'])} / {_f(best['fde'])}"),
+                 ("collision rate (%), map_based most likely", _pct(mb["collision_rate"]))]
+    rows += [
         (f"interaction accuracy ({inter['count']} edges)", _f(inter["accuracy"])),
         ("interaction macro F1", _f(inter["macro_f1"])),
         (f"hidden-light accuracy ({lights['count']} lights)", _f(lights["accuracy"])),
@@ -209,7 +244,8 @@ def write_metrics(m: Dict[str, object], out_dir: str) -> Tuple[str, str]:
         lines += ["", "By speed band (the speed at t from the true positions at t - 0.5 s and t); along-track = the "
                   "error at 6 s along the true direction of travel there (negative: short), cross-track = across it "
                   "(positive: left of the true path); CV = constant velocity on the same samples.", ""]
-        lines += band_table({"all": m["speed_bands"]}, "speed at t (m/s)", reference=REFERENCE, models=[MODEL])
+        lines += band_table({"all": m["speed_bands"]}, "speed at t (m/s)", reference=REFERENCE,
+                            models=[MODEL, *MAP_BASELINES])
     if m.get("input_error"):
         lines += ["", f"**Input bag damaged**: {m['input_error']} (metrics cover the part before the damage)"]
     with open(mpath + ".tmp", "w", encoding="utf-8") as f:

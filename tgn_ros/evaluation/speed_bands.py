@@ -6,6 +6,8 @@ lower edge included, upper edge excluded: 0-1, 1-3, 3-6, 6-10, 10-15, >= 15) and
 and model (``ALL_SPEEDS`` = every band together):
 
 * ``n``, ``ade``, ``fde`` (m) and ``error_by_step`` (T,) (the mean error at each horizon step);
+  for a predictor with several paths, its best of paths (``best_path_errors``): minADE, minFDE,
+  the steps of each sample's min-ADE path, along / cross of its min-FDE path;
 * ``along`` / ``along_abs``: signed mean / mean absolute error at the last step along the true
   direction of travel (``tgn_ros.metrics.along_cross_errors``; negative = short of the true
   position, positive = beyond it);
@@ -25,7 +27,7 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..metrics import along_cross_errors
+from ..metrics import along_cross_errors, min_ade_fde
 
 SPEED_BANDS: Tuple[Tuple[float, float], ...] = ((0.0, 1.0), (1.0, 3.0), (3.0, 6.0), (6.0, 10.0), (10.0, 15.0),
                                                 (15.0, math.inf))
@@ -62,12 +64,29 @@ def sample_errors(pred: np.ndarray, gt: np.ndarray, yaw0: Optional[np.ndarray] =
     return err, along[:, -1], cross[:, -1]
 
 
+def best_path_errors(paths: np.ndarray, gt: np.ndarray, yaw0: Optional[np.ndarray] = None
+                     ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The best of several paths: paths (S, K, T, 2) (NaN-padded), gt (S, T, 2), yaw0 (S,) ->
+    (error (S, T) of each sample's min-ADE path, along (S,) and cross (S,) at the last step of its
+    min-FDE path, final (S,) its minFDE), ``tgn_ros.metrics.min_ade_fde``; ``error_summary`` takes
+    ``final`` for the FDE.  A sample without a finite path: NaN."""
+    paths = np.asarray(paths, np.float64)
+    gt = np.asarray(gt, np.float64)
+    _, min_fde, best_ade, best_fde = min_ade_fde(paths, gt)
+    rows = np.arange(paths.shape[0])
+    pick = lambda k: np.where((k >= 0)[:, None, None], paths[rows, np.maximum(k, 0)], np.nan)  # (S, T, 2)
+    err, _, _ = sample_errors(pick(best_ade), gt, yaw0)
+    _, along, cross = sample_errors(pick(best_fde), gt, yaw0)
+    return err, along, cross, min_fde
+
+
 def error_summary(err: np.ndarray, along: np.ndarray, cross: np.ndarray, off_lane: Optional[np.ndarray] = None,
-                  off_lane_true: Optional[np.ndarray] = None) -> Dict[str, object]:
+                  off_lane_true: Optional[np.ndarray] = None, final: Optional[np.ndarray] = None) -> Dict[str, object]:
     """``{n, ade, fde, along, along_abs, cross, cross_abs, error_by_step, off_lane, off_lane_true}``
-    of the rows of ``sample_errors``' result; ``off_lane`` / ``off_lane_true`` (S,) bool: the
-    model's / the true path's last point off every vehicle lane (NaN shares without them; NaN
-    and an empty list without rows)."""
+    of the rows of ``sample_errors``' result (or ``best_path_errors``': ``final`` (S,), the error
+    at the last step that gives the FDE instead of ``err[:, -1]``); ``off_lane`` / ``off_lane_true``
+    (S,) bool: the model's / the true path's last point off every vehicle lane (NaN shares without
+    them; NaN and an empty list without rows)."""
     err = np.asarray(err, np.float64)
     n = int(err.shape[0])
     nan = float("nan")
@@ -77,7 +96,8 @@ def error_summary(err: np.ndarray, along: np.ndarray, cross: np.ndarray, off_lan
                 "error_by_step": [], "off_lane": nan, "off_lane_true": nan}
     along = np.asarray(along, np.float64)
     cross = np.asarray(cross, np.float64)
-    return {"n": n, "ade": float(err.mean()), "fde": float(err[:, -1].mean()),
+    last = err[:, -1] if final is None else np.asarray(final, np.float64)
+    return {"n": n, "ade": float(err.mean()), "fde": float(last.mean()),
             "along": float(along.mean()), "along_abs": float(np.abs(along).mean()),
             "cross": float(cross.mean()), "cross_abs": float(np.abs(cross).mean()),
             "error_by_step": err.mean(axis=0).tolist(), "off_lane": share(off_lane), "off_lane_true": share(off_lane_true)}
@@ -88,7 +108,7 @@ def band_metrics(errors: Mapping[str, Tuple[np.ndarray, np.ndarray, np.ndarray]]
                  off_lane_true: Optional[np.ndarray] = None) -> Dict[str, Dict[str, Dict[str, object]]]:
     """{band label: {model: ``error_summary``}}, ``ALL_SPEEDS`` first, then ``BAND_LABELS``.
 
-    errors: {model: ``sample_errors`` result on the same S samples}; speed (S,) m/s at t;
+    errors: {model: ``sample_errors`` (or ``best_path_errors``) result on the same S samples}; speed (S,) m/s at t;
     mask (S,) bool, the samples to score (default all); off_lane {model: (S,) bool} and
     off_lane_true (S,) bool: last points off every vehicle lane (``lane_departure.off_lane``)."""
     band = speed_band(speed)
@@ -97,9 +117,9 @@ def band_metrics(errors: Mapping[str, Tuple[np.ndarray, np.ndarray, np.ndarray]]
     pick = lambda x, rows: None if x is None else np.asarray(x, bool)[rows]
     out: Dict[str, Dict[str, Dict[str, object]]] = {}
     for label, rows in [(ALL_SPEEDS, sel)] + [(lab, sel & (band == k)) for k, lab in enumerate(BAND_LABELS)]:
-        out[label] = {model: error_summary(e[rows], a[rows], c[rows], pick(off.get(model), rows),
-                                           pick(off_lane_true, rows))
-                      for model, (e, a, c) in errors.items()}
+        out[label] = {model: error_summary(e[0][rows], e[1][rows], e[2][rows], pick(off.get(model), rows),
+                                           pick(off_lane_true, rows), e[3][rows] if len(e) > 3 else None)
+                      for model, e in errors.items()}
     return out
 
 

@@ -11,6 +11,10 @@ Subsets (of the scored samples):
   target rule of ``tgn evaluate`` (``tgn_ros.evaluation.batch_metrics``);
 * ``near element, moving``: moving and within ``ELEMENT_RADIUS`` (25 m) of a traffic element.
 
+A predictor with several paths (``SampleSet.paths``: the map-based one) gets its best of paths as a
+row of its own: minADE / minFDE (``tgn_ros.metrics.min_ade_fde``), within 1 m = minFDE <= 1 m, no
+collision rate (no single path to collide).
+
 Collision rate per subset: the share of the subset's samples whose predicted path collides with
 another predicted path of the same cycle (``tgn_ros.metrics.collision_flags``; every predicted
 actor of the cycle takes part).
@@ -21,15 +25,15 @@ with the along- and cross-track error at the last step.
 """
 from __future__ import annotations
 
-from typing import Dict, List, Mapping, Optional
+from typing import Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
-from ..metrics import ade_fde, collision_flags
+from ..metrics import ade_fde, collision_flags, min_ade_fde
 from .batch_metrics import TARGET_SPEED_CHANGE
 from .samples import SampleSet
 from .lane_departure import TRUE_PATH, off_lane
-from .speed_bands import band_metrics, sample_errors
+from .speed_bands import band_metrics, best_path_errors, sample_errors
 
 MOVING_SPEED = 1.0
 STATIONARY_RADIUS = 0.5
@@ -69,6 +73,13 @@ def subset_metrics(s: SampleSet, with_collisions: bool = True) -> Dict[str, Dict
                 ade = fde = within = cr = float("nan")
                 n = 0
             out[name][model] = {"n": int(n), "ade": ade, "fde": fde, "collision_rate": cr, "within_1m": within}
+        for model, paths in s.paths.items():
+            made, mfde, _, _ = min_ade_fde(paths[m], s.gt[m])
+            ok = np.isfinite(made)
+            out[name][model] = {"n": int(ok.sum()), "ade": float(made[ok].mean()) if ok.any() else float("nan"),
+                                "fde": float(mfde[ok].mean()) if ok.any() else float("nan"),
+                                "collision_rate": float("nan"),
+                                "within_1m": float((mfde[ok] <= STATIONARY_HIT).mean()) if ok.any() else float("nan")}
     return out
 
 
@@ -77,6 +88,7 @@ def subset_band_metrics(s: SampleSet, lane_distances: Optional[Mapping[str, np.n
     """{subset: {speed band: {model: ``speed_bands.error_summary``}}} of every model and baseline;
     ``lane_distances``: ``lane_departure.end_lane_distances`` of ``s`` (the off-lane shares)."""
     errors = {model: sample_errors(pred, s.gt, s.yaw0) for model, pred in s.pred.items()}
+    errors.update({model: best_path_errors(paths, s.gt, s.yaw0) for model, paths in s.paths.items()})
     off = off_lane(lane_distances) if lane_distances is not None else {}
     true_off = off.pop(TRUE_PATH, None)
     return {name: band_metrics(errors, s.speed, m, off or None, true_off) for name, m in subset_masks(s).items()}
@@ -102,4 +114,30 @@ def markdown_table(metrics: Dict[str, Dict[str, Dict[str, float]]], reference: s
             within = _f(100 * r["within_1m"], 1) if subset == "stationary" else ""
             lines.append(f"| {subset} | {model} | {r['n']} | {_f(r['ade'])} | {_f(r['fde'])} | {rel[0]} | {rel[1]} | "
                          f"{_f(100 * r['collision_rate'], 2)} | {within} |")
+    return lines
+
+
+CLASS_SUBSETS = ("all", "moving")
+
+
+def class_table(by_class: Mapping[str, SampleSet], models: Sequence[str],
+                reference: str = "constant velocity") -> List[str]:
+    """Markdown lines: per object class (``by_class``: row name -> its ``SampleSet``) and subset
+    (``CLASS_SUBSETS``), a row per model of ``models`` with ADE / FDE against ``reference``;
+    classes without samples are left out."""
+    lines = ["| class | subset | model | samples | ADE (m) | FDE (m) | ADE vs CV | FDE vs CV |",
+             "|---|---|---|---|---|---|---|---|"]
+    for cls, s in by_class.items():
+        metrics = subset_metrics(s, with_collisions=False)
+        for subset in CLASS_SUBSETS:
+            rows = metrics[subset]
+            ref = rows.get(reference, {})
+            for model in models:
+                r = rows.get(model)
+                if r is None or not r["n"]:
+                    continue
+                rel = [f"{100 * (r[k] / ref[k] - 1):+.1f} %" if model != reference and ref.get(k) and np.isfinite(ref[k])
+                       and np.isfinite(r[k]) else "" for k in ("ade", "fde")]
+                lines.append(f"| {cls} | {subset} | {model} | {r['n']} | {_f(r['ade'])} | {_f(r['fde'])} | {rel[0]} | "
+                             f"{rel[1]} |")
     return lines

@@ -13,7 +13,8 @@ What it does -- the code of ``tgn replay --metrics``, in this process:
    deterministic cycles every 0.5 s; every output topic written to ``OUT/demo_predictions.mcap``;
 2. ``evaluation.ground_truth.GroundTruth.from_bag`` / ``evaluation.replay_metrics``: ADE / FDE at 6 s,
    collision rate, interaction accuracy against the autolabeler on the true paths, accuracy of
-   the lights hidden in the input -> ``OUT/metrics.json``, ``OUT/metrics.md``, printed;
+   the lights hidden in the input, constant velocity and the map-based baseline (most likely path,
+   best of paths) on the demo map beside the model -> ``OUT/metrics.json``, ``OUT/metrics.md``, printed;
 3. ``OUT/demo.png`` (``tgn_ros.render``): the cycle with the most GOING / YIELDING actor-actor
    edges (ties: most actors) among those whose 6 s true future lies inside the bag, with the
    true futures from the bag; ``OUT/demo.gif`` over the replayed cycles (at most
@@ -163,7 +164,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     gt = GroundTruth.from_bag(bag, "map", m_data.light_ids())
     dt = res.predictions[0].dt if res.predictions else 0.5
-    metrics = compute_metrics(res.predictions, gt, dt)
+    metrics = compute_metrics(res.predictions, gt, dt, map_data=m_data)  # with the map-based baseline
     metrics.update(bag=bag, model=model, map=map_path, input_error=res.error or gt.error or None, realtime=False)
     jpath, mpath = write_metrics(metrics, out_dir)
     rows = metrics_table(metrics)

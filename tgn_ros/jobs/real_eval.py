@@ -8,10 +8,15 @@ when ``DIR`` already holds its bags).  Every bag under ``DIR`` with a ``<bag>.in
 and run through the node's inference path at 2 Hz (``tgn_ros.evaluation.runner``) with every
 model; the samples are the predicted actors with a full 6 s future (``tgn_ros.evaluation
 .samples``), scored on the same samples for every model and for the constant-velocity,
-constant-acceleration and CTRV baselines (``tgn_ros.evaluation.kinematic``) in one table per
-subset (``tgn_ros.evaluation.subsets``), and by speed band within every subset, the model beside
-constant velocity with the along- and cross-track error at 6 s (``tgn_ros.evaluation.speed_bands``)
-and the share of paths ending off every vehicle lane of the map (``tgn_ros.evaluation.lane_departure``).
+constant-acceleration and CTRV baselines (``tgn_ros.evaluation.kinematic``) and the map-based one
+(Autoware's ``map_based_prediction`` on the recording's map: its most likely path and the best of
+its paths, ``tgn_ros.evaluation.map_baseline``) in one table per subset
+(``tgn_ros.evaluation.subsets``), and by speed band within every subset, the model and the
+map-based baseline beside constant velocity with the along- and cross-track error at 6 s
+(``tgn_ros.evaluation.speed_bands``) and the share of paths ending off every vehicle lane of the map
+(``tgn_ros.evaluation.lane_departure``).  Pedestrians and cyclists (no model predicts them): every
+track of those classes at every cycle with a full 6 s future, the map-based baseline against
+constant velocity in rows of their own (``collect_class_samples``, ``subsets.class_table``).
 Models with different pipeline settings can see different actors: only samples that every model
 predicted are scored.
 
@@ -42,10 +47,11 @@ from msg_adapters.scenario import read_scenario
 from ..evaluation.ground_truth import GroundTruth
 from ..evaluation.replay_metrics import REPORT_KEYS, interaction_labels, interaction_reports
 from ..evaluation.runner import load_any_model, predict_record
-from ..evaluation.samples import SampleSet, collect_samples, concat
+from ..evaluation.map_baseline import MAP_BASED, MAP_BASELINES, OTHER_CLASSES, map_predictor
+from ..evaluation.samples import SampleSet, collect_class_samples, collect_samples, concat
 from ..evaluation.lane_departure import OFF_LANE_DISTANCE, end_lane_distances
 from ..evaluation.speed_bands import band_table
-from ..evaluation.subsets import SUBSETS, markdown_table, subset_band_metrics, subset_metrics
+from ..evaluation.subsets import SUBSETS, class_table, markdown_table, subset_band_metrics, subset_metrics
 from ..evaluation.kinematic import BASELINES
 from ..importers.recording import import_tafbw
 from ..metrics import finite_or_none
@@ -75,31 +81,34 @@ def _keys(s: SampleSet) -> List[Tuple[str, int, str]]:
 
 def merge_models(per_model: Dict[str, SampleSet]) -> SampleSet:
     """One ``SampleSet`` holding every model's and baseline's predictions on the samples all models
-    share (baselines from the first model's set); a sample is scored only where every model could
-    score it."""
+    share (baselines, the map-based one's paths included, from the first model's set); a sample is
+    scored only where every model could score it."""
     names = list(per_model)
     first = per_model[names[0]]
+    baselines = [b for b in first.pred if b not in names]
     index = {n: {k: i for i, k in enumerate(_keys(per_model[n]))} for n in names}
     keys = [k for k in _keys(first) if all(k in index[n] for n in names[1:])]
     out = first.select([index[names[0]][k] for k in keys])
-    pred = {b: out.pred[b] for b in BASELINES}
+    pred = {b: out.pred[b] for b in baselines}
     for n in names:
         rows = np.asarray([index[n][k] for k in keys], np.int64)
         pred[n] = per_model[n].pred[n][rows]
         out.scored &= per_model[n].scored[rows]
-    out.pred = {n: pred[n] for n in names + list(BASELINES)}
+    out.pred = {n: pred[n] for n in names + baselines}
     return out
 
 
 @dataclass
 class RealEval:
     """What ``evaluate_bags`` found: the merged trajectory ``samples``, per model its interaction
-    labels (``interaction_labels``' result summed over the recordings) and, per recording
-    (``SampleSet.recording``), its map's vehicle-lane index."""
+    labels (``interaction_labels``' result summed over the recordings), per recording
+    (``SampleSet.recording``) its map's vehicle-lane index and, per class row of
+    ``map_baseline.OTHER_CLASSES``, the baselines' samples of those tracks."""
 
     samples: SampleSet
     interactions: Dict[str, Dict[str, Tuple[List[int], List[int]]]]
     lane_indices: Dict[str, VehicleLaneIndex] = field(default_factory=dict)  # recording -> its map's lanes
+    classes: Dict[str, SampleSet] = field(default_factory=dict)  # "pedestrian" / "cyclist" -> samples
 
 
 def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True,
@@ -110,21 +119,32 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
     per_model: Dict[str, List[SampleSet]] = {n: [] for n in models}
     inter: Dict[str, Dict[str, Tuple[List[int], List[int]]]] = {n: {} for n in models}
     lanes: Dict[str, VehicleLaneIndex] = {}
+    others: Dict[str, List[SampleSet]] = {c: [] for c in OTHER_CLASSES}
     for bag in tqdm(bags, desc="real-eval", unit="bag", disable=not progress):
         rec = read_scenario(bag)
         lanes[os.path.relpath(bag)] = VehicleLaneIndex(rec.map_data)
         gt = GroundTruth.from_events(rec.events, rec.true_lights)
         elems = np.array([e.position for e in rec.map_data.elements]).reshape(-1, 2)
+        mapped = None  # the map-based baseline, once per recording (on the first model's samples)
         for name, lm in loaded.items():
             with torch.inference_mode():
                 preds = predict_record(rec, lm, fallback=fallback, history_overrides={"input_velocity": input_velocity})
-            per_model[name].append(collect_samples(preds, gt, name, elems, recording=os.path.relpath(bag)))
             dt = preds[0].dt if preds else 0.5
+            horizon = preds[0].positions.shape[1] if preds else 12
+            if mapped is None:
+                mapped = map_predictor(rec.map_data, horizon, dt)
+                for cls, names in OTHER_CLASSES.items():
+                    others[cls].append(collect_class_samples(gt, [p.stamp for p in preds], names, dt, horizon,
+                                                             os.path.relpath(bag), mapped))
+                per_model[name].append(collect_samples(preds, gt, name, elems, os.path.relpath(bag), mapped))
+            else:
+                per_model[name].append(collect_samples(preds, gt, name, elems, recording=os.path.relpath(bag)))
             for version, (y_true, y_pred) in interaction_labels(preds, gt, dt).items():
                 t, p = inter[name].setdefault(version, ([], []))
                 t.extend(y_true)
                 p.extend(y_pred)
-    return RealEval(merge_models({n: concat(v) for n, v in per_model.items()}), inter, lanes)
+    return RealEval(merge_models({n: concat(v) for n, v in per_model.items()}), inter, lanes,
+                    {c: concat(v) for c, v in others.items()})
 
 
 def interaction_table(reports: Dict[str, Dict[str, Dict[str, object]]]) -> List[str]:
@@ -204,7 +224,12 @@ def main(argv: Optional[List[str]] = None) -> int:
               "the error at 6 s along the true direction of travel there (negative: short of the true position), "
               "cross-track = across it (positive: left of the true path); ends off lane = the point at 6 s farther "
               f"than {OFF_LANE_DISTANCE:g} m from every vehicle-lane centreline of the map.", ""]
-    lines += band_table(bands, "speed at t (m/s)", models=list(models))
+    lines += band_table(bands, "speed at t (m/s)", models=list(models) + list(MAP_BASELINES))
+    lines += ["", "Pedestrians and cyclists (no model predicts them): every track of the class at every cycle with a "
+              f"full 6 s future; {MAP_BASED} (pedestrians: straight at constant velocity, and along a crosswalk "
+              "they head for where the map has one; cyclists: along the lanes they may use, else as pedestrians) "
+              "against constant velocity from the same positions.", ""]
+    lines += class_table(res.classes, ["constant velocity", *MAP_BASELINES])
     lines += ["", "Interactions: each model's published labels on its own graph's actor -> actor edges against the "
               "autolabels (v1, v2) of the recorded tracks, summed over the recordings (`tgn replay --metrics` "
               "scores the same); `marked` = edges the model labelled GOING.", ""] + interaction_table(inter)
@@ -213,10 +238,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     doc = {"split": args.split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map,
                                          "standing_speed": fallback.standing_speed}, "input_velocity": args.use_input_velocity, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
            "scored_samples": int(samples.scored.sum()), "metrics": metrics, "speed_bands": bands,
-           "interactions": inter}
+           "interactions": inter,
+           "classes": {c: subset_metrics(s, with_collisions=False) for c, s in res.classes.items()}}
     with open(os.path.join(args.out, "eval.json"), "w", encoding="utf-8") as f:
         json.dump(finite_or_none(doc), f, indent=1)
-    names = list(models) + list(BASELINES)
+    names = list(models) + list(BASELINES) + list(MAP_BASELINES)
     bar_chart(os.path.join(args.out, "fde_by_subset.png"), SUBSETS, names,
               [[metrics[s][n]["fde"] for s in SUBSETS] for n in names], ylabel="FDE @ 6 s (m)",
               title=f"Real traffic ({args.split}): FDE by subset")

@@ -8,8 +8,10 @@
 # Parameters not set here keep the defaults of params/tgn_node.yaml.
 /**:
   ros__parameters:
-    # tgn_map of the area; its traffic-light element ids must be the Lanelet2 traffic-light
-    # regulatory element ids that Autoware publishes as traffic_light_group_id
+    # the area's map: Autoware's lanelet2_map.osm itself (converted at the first start and cached, its
+    # local_x / local_y tags as the map frame; a lat/lon map needs map_origin_lat / map_origin_lon), or a
+    # tgn_map whose traffic-light element ids are the Lanelet2 traffic-light regulatory element ids that
+    # Autoware publishes as traffic_light_group_id (tgn import lanelet2 keeps them)
     map_path: ""
     # Autoware's tracker publishes in the map frame
     fixed_frame: map

@@ -16,8 +16,19 @@
     # where the TorchScript model runs: cpu | cuda | cuda:N (CUDA build of torch and a GPU, else the node
     # stops at start-up) | auto (the first GPU if torch sees one, else cpu); onnx: cpu only
     device: cpu
-    # tgn_map file (.json / .json.gz); "" = the shipped tgn_ros/data/demo_map.json.gz
+    # tgn_map file (.json / .json.gz), or a Lanelet2 map (.osm, as Autoware's lanelet2_map.osm): converted at
+    # start-up and cached (map_cache_dir), so later starts load the cached tgn_map; "" = the shipped
+    # tgn_ros/data/demo_map.json.gz
     map_path: ""
+    # a .osm map_path's lat/lon are projected (map_projection) around this origin (deg); both 0.0 = not set:
+    # the map's local_x / local_y tags (Autoware maps), and a map without them stops the node at start-up
+    map_origin_lat: 0.0
+    map_origin_lon: 0.0
+    # local_cartesian (lanelet2's LocalCartesianProjector) | utm (metres from the origin's UTM coordinates)
+    map_projection: local_cartesian
+    # folder of the converted .osm maps (keyed by the file's content hash and the projection settings);
+    # "" = next to the .osm when its folder is writable, else $XDG_CACHE_HOME/tgn_ros (~/.cache/tgn_ros)
+    map_cache_dir: ""
     # frame of every input and output (no tf2: inputs in other frames are dropped with a warning)
     fixed_frame: map
     # prediction cycles per second on the node clock (use_sim_time: true follows /clock);

@@ -142,7 +142,10 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
         model_path = prm["model_path"] or package_data_path(DEFAULT_MODEL)
         map_path = prm["map_path"] or package_data_path(DEFAULT_MAP)
         self.model_path, self.map_path = model_path, map_path
-        self.map = load_map_file(map_path, self.fixed_frame)
+        self.map_load = load_map_file(map_path, self.fixed_frame, prm)  # how: converted, cached, timed
+        self.map = self.map_load.map
+        if self.map_load.note:
+            self.get_logger().info(self.map_load.note)
         model, backend_note = load_model_file(model_path, prm)
         model_values = model_parameters(model.pipeline_config)
         self._declare([p for p in PARAMS if p.name in MODEL_PARAMS], model_values)

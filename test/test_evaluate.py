@@ -264,3 +264,38 @@ def test_calibrate_picks_the_better_rule_and_evaluate_scores_the_predicted_paths
         for k in ("precision", "recall", "f1"):
             got = doc["interactions"]["per_class"][c][k]
             assert (got is None and want[c][k] is None) or got == pytest.approx(want[c][k])
+
+
+def test_evaluate_map_based_rows_beside_the_models(trained, tmp_path, capsys):
+    """--map-based: the map-based baseline on the same actors as every model, its most likely path
+    and the best of its paths (never worse), in the table and by speed band; a scene without its map
+    is an error naming it."""
+    data, run = trained
+    out = tmp_path / "results"
+    rc = evaluate.main(["--data", str(data), "--model", f"tgn={run / 'best.pt'}", "--constvel", "--map-based",
+                        "--out", str(out), "--batch-scenes", "4", "--threads", "1"])
+    assert rc == 0
+    doc = json.loads((out / "eval.json").read_text())["results"]
+    assert set(doc) == {"constant velocity", "tgn", "map_based", "map_based, best of paths"}
+    counts = {name: r["all"]["count"] for name, r in doc.items()}
+    assert len(set(counts.values())) == 1 and counts["map_based"] > 0
+    ml, best = doc["map_based"]["all"], doc["map_based, best of paths"]["all"]
+    assert 0 < best["ade"] <= ml["ade"] + 1e-9 and best["fde"] <= ml["fde"] + 1e-9
+    assert best["cr"] is None and ml["cr"] is not None  # no single path to collide
+    bands = doc["map_based, best of paths"]["all"]["bands"]
+    assert bands["all speeds"]["fde"] == pytest.approx(best["fde"], rel=1e-9)
+    md = (out / "eval_table.md").read_text()
+    assert "| map_based, best of paths | " in md and "| all | all speeds | map_based | " in md
+    # without the map beside the bag
+    m = json.loads((data / "manifest.json").read_text())
+    moved = tmp_path / "ds"
+    moved.mkdir()
+    for e in m["scenarios"]:
+        e["bag"] = str(tmp_path / "elsewhere" / "x.mcap")
+    for f in data.iterdir():
+        if f.is_file() and f.name != "manifest.json":
+            (moved / f.name).write_bytes(f.read_bytes())
+    (moved / "manifest.json").write_text(json.dumps(m))
+    rc = evaluate.main(["--data", str(moved), "--constvel", "--map-based", "--out", str(tmp_path / "r2"),
+                        "--batch-scenes", "4", "--threads", "1"])
+    assert rc == 2 and "no map" in capsys.readouterr().err

@@ -11,21 +11,29 @@ counted as predicted IGNORING); the inferred states of lights hidden in the inpu
 band with the along- and cross-track error at 6 s (``tgn_ros.evaluation.speed_bands``; the speed at
 t is the input's current velocity, the one the constant-velocity model extrapolates) and
 classification reports (``tgn_ros.metrics``).
+
+The map-based baseline (``tgn_ros.evaluation.map_baseline``) on the same actors:
+``map_based_positions`` gives its paths from the batch's inputs (current pose and velocity, the
+observed past positions, one ``MapBasedPredictor`` per scene of its map) and
+``Accumulator.add_positions`` scores them: the most likely path as any model's, the best of paths
+(``paths=``) as minADE / minFDE without a collision rate.
 """
 from __future__ import annotations
 
 import math
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..geometry import node_to_map_points
+from ..geometry import node_to_map_points, node_to_map_vectors
 from ..interactions.interaction_decision import InteractionDecision, decide, pair_margins
 from ..interactions.path_interactions import PathInputs
 from ..metrics import classification_report, collision_flags
+from ..model.map_based import MapBasedPredictor
 from ..model.postprocess import to_predictions
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
-from .speed_bands import band_metrics, error_summary, sample_errors
+from .map_baseline import map_based_paths
+from .speed_bands import band_metrics, best_path_errors, error_summary, sample_errors
 
 TARGET_SPEED_CHANGE = 5.0  # m/s, the paper's "target" subset
 
@@ -90,6 +98,7 @@ class Accumulator:
         self.err = {"all": [], "target": []}
         self.along = {"all": [], "target": []}  # per sample, at the last step (speed_bands.sample_errors)
         self.cross = {"all": [], "target": []}
+        self.final = {"all": [], "target": []}  # per sample, the error at the last step (best of paths: minFDE)
         self.speed = {"all": [], "target": []}  # |current input velocity| (m/s)
         self.collided = {"all": 0, "target": 0}
         self.counted = {"all": 0, "target": 0}
@@ -111,28 +120,8 @@ class Accumulator:
             dropped_edge_labels: Optional[np.ndarray] = None) -> None:
         """``dropped_edge_labels`` (3,): labelled actor pairs the model's edge limits left out of its
         graph; they count as predicted IGNORING, so models on different graphs compare fairly."""
-        act = np.flatnonzero(batch.is_actor)
         positions = predicted_map_positions(batch, out)  # (N, T, 2)
-        if len(act):
-            poses = batch.node_poses[act].astype(np.float64)
-            pred = positions[act]
-            gt = node_to_map_points(batch.future[act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
-            full = batch.future_mask[act].all(axis=1)
-            pspeed, fspeed = speed_stats(batch, act)
-            target = full & (np.abs(fspeed - pspeed) >= TARGET_SPEED_CHANGE)
-            err, along, cross = sample_errors(pred, gt, poses[:, 2])  # (A, T), (A,), (A,)
-            speed = np.linalg.norm(batch.past_states[act, -1, 2:4].astype(np.float64), axis=-1)
-            sizes = batch.actor_sizes[act].astype(np.float64)
-            scenes = batch.node_scene[act]
-            collided = collision_flags(pred, sizes, scenes, yaw0=poses[:, 2]) if full.any() else None
-            for key, sel in (("all", full), ("target", target)):
-                if sel.any():
-                    self.err[key].append(err[sel])
-                    self.along[key].append(along[sel])
-                    self.cross[key].append(cross[sel])
-                    self.speed[key].append(speed[sel])
-                    self.collided[key] += int(collided[sel].sum())
-                    self.counted[key] += int(sel.sum())
+        self.add_positions(batch, positions)
         if has_interactions and batch.num_edges:
             keep = batch.edge_labels >= 0
             self.inter_true.append(batch.edge_labels[keep])
@@ -155,20 +144,54 @@ class Accumulator:
             self.light_true.append(batch.light_labels[keep])
             self.light_pred.append(np.argmax(out["light_logits"][keep], axis=1))
 
+    def add_positions(self, batch, positions: np.ndarray, paths: Optional[np.ndarray] = None) -> None:
+        """The trajectory part of ``add``: ``positions`` (N, T, 2) map-frame predictions of the
+        actor rows of ``batch``; with ``paths`` (N, K, T, 2) (NaN-padded) the best of those paths
+        instead (minADE / minFDE, ``speed_bands.best_path_errors``; no collision rate)."""
+        act = np.flatnonzero(batch.is_actor)
+        if not len(act):
+            return
+        poses = batch.node_poses[act].astype(np.float64)
+        gt = node_to_map_points(batch.future[act, :, :2].astype(np.float64), poses[:, :2], poses[:, 2])
+        full = batch.future_mask[act].all(axis=1)
+        pspeed, fspeed = speed_stats(batch, act)
+        target = full & (np.abs(fspeed - pspeed) >= TARGET_SPEED_CHANGE)
+        if paths is None:
+            pred = positions[act]
+            err, along, cross = sample_errors(pred, gt, poses[:, 2])  # (A, T), (A,), (A,)
+            final = err[:, -1]
+            sizes = batch.actor_sizes[act].astype(np.float64)
+            collided = collision_flags(pred, sizes, batch.node_scene[act], yaw0=poses[:, 2]) if full.any() else None
+        else:
+            err, along, cross, final = best_path_errors(paths[act], gt, poses[:, 2])
+            collided = None
+        speed = np.linalg.norm(batch.past_states[act, -1, 2:4].astype(np.float64), axis=-1)
+        for key, sel in (("all", full), ("target", target)):
+            if sel.any():
+                self.err[key].append(err[sel])
+                self.along[key].append(along[sel])
+                self.cross[key].append(cross[sel])
+                self.final[key].append(final[sel])
+                self.speed[key].append(speed[sel])
+                if collided is not None:
+                    self.collided[key] += int(collided[sel].sum())
+                    self.counted[key] += int(sel.sum())
+
     def result(self) -> Dict[str, object]:
         r: Dict[str, object] = {}
         for key in ("all", "target"):
             e = np.concatenate(self.err[key]) if self.err[key] else np.zeros((0, self.horizon))
             cat = lambda parts: np.concatenate(parts) if parts else np.zeros((0,))
             along, cross, speed = cat(self.along[key]), cat(self.cross[key]), cat(self.speed[key])
-            summary = error_summary(e, along, cross)
+            final = cat(self.final[key])
+            summary = error_summary(e, along, cross, final=final)
             r[key] = {"ade": float(e.mean()) if len(e) else math.nan,
-                      "fde": float(e[:, -1].mean()) if len(e) else math.nan,
+                      "fde": float(final.mean()) if len(e) else math.nan,
                       "cr": self.collided[key] / self.counted[key] if self.counted[key] else math.nan,
                       "count": int(len(e)),
                       "ade_by_horizon": e.mean(0).tolist() if len(e) else [],
                       **{k: summary[k] for k in ("along", "along_abs", "cross", "cross_abs")},
-                      "bands": {band: rows["model"] for band, rows in band_metrics({"model": (e, along, cross)},
+                      "bands": {band: rows["model"] for band, rows in band_metrics({"model": (e, along, cross, final)},
                                                                                      speed).items()}}
         if self.inter_true:
             r["interactions"] = classification_report(np.concatenate(self.inter_true),
@@ -177,3 +200,35 @@ class Accumulator:
             r["hidden_lights"] = classification_report(np.concatenate(self.light_true),
                                                        np.concatenate(self.light_pred), LIGHT_CLASS_NAMES)
         return r
+
+
+def map_based_positions(batch, predictors: Sequence[Optional[MapBasedPredictor]], dt: float
+                        ) -> Tuple[np.ndarray, np.ndarray]:
+    """The map-based baseline on the actor rows of ``batch``: (most likely (N, T, 2), paths
+    (N, K, T, 2) NaN-padded, most likely first), map frame; NaN on element rows and in scenes whose
+    ``predictors`` entry (one per scene of the batch) is None.  Inputs: each actor's current pose
+    (position, yaw), its current input velocity (the one constant velocity extrapolates) and its
+    observed past positions (``past_states`` rows 0-3, t - 2 s ... t - dt, NaN where not observed);
+    class ``vehicle`` (dataset batches carry no class: their actors are vehicles)."""
+    n = batch.num_nodes
+    steps = next((p.params.steps for p in predictors if p is not None), 0)
+    parts = []
+    for scene, pred in enumerate(predictors):
+        rows = np.flatnonzero(np.asarray(batch.is_actor, bool) & (np.asarray(batch.node_scene) == scene))
+        if pred is None or not len(rows):
+            continue
+        poses = np.asarray(batch.node_poses, np.float64)[rows]
+        past = np.asarray(batch.past_states, np.float64)[rows]
+        before = node_to_map_points(past[:, :-1, :2], poses[:, :2], poses[:, 2])  # (A, 4, 2)
+        before = np.where(past[:, :-1, 4:5] > 0, before, np.nan)
+        v = node_to_map_vectors(past[:, -1, 2:4], poses[:, 2])
+        ml, paths = map_based_paths(pred, poses[:, :2], poses[:, :2] - dt * v, before, poses[:, 2],
+                                    ["vehicle"] * len(rows), dt)
+        parts.append((rows, ml, paths))
+    k = max([1] + [p.shape[1] for _, _, p in parts])
+    most = np.full((n, steps, 2), np.nan)
+    paths = np.full((n, k, steps, 2), np.nan)
+    for rows, ml, p in parts:
+        most[rows] = ml
+        paths[rows, :p.shape[1]] = p
+    return most, paths

@@ -2,7 +2,7 @@
 
     tgn evaluate --data work_data/ds_full [--data work_data/ds_full_er] \
                  --model tgn=runs/tgn/best.pt --model rasternet=runs/rasternet/best.pt ... \
-                 [--constvel] --out results/ [--max-scenes 1500] [--split test]
+                 [--constvel] [--map-based] --out results/ [--max-scenes 1500] [--split test]
 
 Each ``--model NAME=PATH`` is a training checkpoint or an exported TorchScript file; it is run
 on the dataset (among the ``--data`` folders) whose pipeline config matches the one it was
@@ -21,7 +21,12 @@ trained with (elements as nodes vs raster channels, resolution).  Metrics
   (most frequent known light state of the validation split);
 * ADE / FDE and the along- / cross-track error at 6 s by speed band (the input's current speed,
   ``tgn_ros.evaluation.speed_bands``), all actors and target, each model beside constant
-  velocity (``--constvel``) on the same actors.
+  velocity (``--constvel``) on the same actors;
+* ``--map-based``: the map-based baseline (Autoware's ``map_based_prediction`` on each scene's map,
+  ``<bag>.map.json.gz`` beside the scene's bag; ``tgn_ros.evaluation.map_baseline``) on the same
+  actors of the first ``--data`` folder, from the inputs the models see (current pose and velocity,
+  the observed past positions): ``map_based`` (its most likely path) and ``map_based, best of
+  paths`` (minADE / minFDE), rows beside the models.
 
 Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.png``
 (``tgn_ros.render.charts``) and a few rendered scenes ``scene_*.png`` (predicted vs true paths,
@@ -60,7 +65,10 @@ import torch
 from tqdm import tqdm
 
 from ..config import PipelineConfig
-from ..evaluation.batch_metrics import Accumulator, batch_edge_labels
+from msg_adapters.scenario import map_path_for
+
+from ..evaluation.batch_metrics import Accumulator, batch_edge_labels, map_based_positions
+from ..evaluation.map_baseline import MAP_BASED, MAP_BASED_BEST, map_predictor
 from ..evaluation.speed_bands import band_table
 from ..interactions.interaction_decision import InteractionDecision
 from ..metrics import finite_or_none
@@ -75,6 +83,7 @@ from ..predictor import run_model
 from ..render.batch_scene import render_batch_scene
 from ..render.charts import horizon_curves
 from ..scene.graph_batch import collate
+from ..scene.map_format import MapFormatError, load_map
 from ..training.dataset import GraphDataset
 from ..types import LIGHT_CLASS_NAMES
 
@@ -221,6 +230,33 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
     return r, kept
 
 
+def map_based_results(ds, batch_scenes: int, max_scenes: int, horizon: int, dt: float
+                      ) -> Tuple[Dict[str, object], Dict[str, object]]:
+    """(``MAP_BASED``, ``MAP_BASED_BEST``) metrics over the first ``max_scenes`` scenes (0 = all) of
+    ``ds``, one predictor per map file (module docstring); raises ``MapFormatError`` for a scene
+    without a readable map."""
+    bags = {e["name"]: e["bag"] for e in ds.manifest["scenarios"]}
+    predictors: Dict[str, object] = {}
+
+    def predictor(scene_name: str):
+        path = map_path_for(bags[scene_name]) if scene_name in bags else ""
+        if path not in predictors:
+            if not os.path.isfile(path):
+                raise MapFormatError(f"scene {scene_name!r}: no map {path!r} beside its bag (--map-based)")
+            predictors[path] = map_predictor(load_map(path), horizon, dt)
+        return predictors[path]
+
+    most, best = Accumulator(horizon, dt=dt), Accumulator(horizon, dt=dt)
+    n = min(len(ds), max_scenes) if max_scenes else len(ds)
+    for i in tqdm(range(0, n, batch_scenes), desc=f"evaluate {MAP_BASED}", unit="batch"):
+        b = collate([ds[j] for j in range(i, min(i + batch_scenes, n))])
+        ml, paths = map_based_positions(b, [predictor(ds.scene_names[j]) for j in range(i, min(i + batch_scenes, n))],
+                                        dt)
+        most.add_positions(b, ml)
+        best.add_positions(b, ml, paths)
+    return most.result(), best.result()
+
+
 def majority_light_baseline(val_ds, test_hidden: np.ndarray) -> Tuple[str, float]:
     counts = val_ds.label_counts()["lights"] if len(val_ds) else np.ones(3)
     k = int(np.argmax(counts))
@@ -307,6 +343,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--data", action="append", required=True, help="built dataset folder(s)")
     p.add_argument("--model", action="append", default=[], help="NAME=PATH (checkpoint or exported .pt)")
     p.add_argument("--constvel", action="store_true", help="add the constant-velocity baseline")
+    p.add_argument("--map-based", action="store_true",
+                   help="add the map-based baseline (Autoware's map_based_prediction on each scene's map: its "
+                        "most likely path and the best of its paths)")
     p.add_argument("--out", required=True)
     p.add_argument("--split", default="test")
     p.add_argument("--max-scenes", type=int, default=0, help="0 = all scenes of the split")
@@ -417,6 +456,21 @@ def main(argv: Optional[List[str]] = None) -> int:
                     f" [decoder: {args.edge_probs} edge probs]"
                 render_batch_scene(b, out, map_path, os.path.join(args.out, f"scene_{safe}_{k}.png"),
                                   f"{m.name}{mode}: {scene_name}")
+    if args.map_based:
+        g = models[0].pipeline_cfg.graph if models else None
+        key = (datasets[0][0], g.actor_edge_radius, g.max_actor_neighbors) if g is not None else None
+        ds0 = loaded.get(key) if key is not None else None
+        ds0 = ds0 if ds0 is not None else GraphDataset(datasets[0][0], args.split)
+        horizon, dt = (models[0].model_cfg.horizon, models[0].model_cfg.dt) if models else (12, 0.5)
+        try:
+            results[MAP_BASED], results[MAP_BASED_BEST] = map_based_results(ds0, args.batch_scenes, args.max_scenes,
+                                                                            horizon, dt)
+        except MapFormatError as exc:
+            print(f"tgn evaluate: {exc}", file=sys.stderr)
+            return 2
+        for name in (MAP_BASED, MAP_BASED_BEST):
+            r = results[name]
+            print(f"{name}: ADE {r['all']['ade']:.3f} FDE {r['all']['fde']:.3f} | target ADE {r['target']['ade']:.3f}")
     val = GraphDataset(datasets[0][0], "val", max_samples=3000)
     baseline = majority_light_baseline(val, hidden_truth)
     path = write_outputs(results, args.out, baseline, args.split, args.edge_probs)

@@ -2,16 +2,18 @@
 
 ``encode_predicted_objects`` (message objects) and ``serialize_predicted_objects`` (the same
 content straight to CDR bytes, the node's fast path): header = prediction stamp + frame; one
-``PredictedObject`` per predicted actor with one ``PredictedPath`` (``time_step`` = ``pred.dt``,
-0.5 s, ``confidence`` 1.0: the model predicts one path).  Autoware reads ``path[i]`` as the pose at
-header stamp + ``i * time_step``, so the path holds the actor's current pose followed by the
-``T`` (12) predicted poses: ``T + 1`` poses; orientation = direction of the path segment that
-ends at the pose (steps shorter than ``min_heading_speed * dt`` keep the previous heading; the
-current pose keeps the current yaw).  UUID, existence probability, classification, shape and the
-kinematics (pose / twist / acceleration with covariance) are those of the latest tracked object
-with that track id; other tracked objects (not vehicles, parked, or not in the graph) follow with
-their kinematics and an empty ``predicted_paths``, so a planner still sees them.  An actor whose
-predicted positions are not all finite gets no path.
+``PredictedObject`` per predicted actor with its ``PredictedPath`` s (``time_step`` = ``pred.dt``,
+0.5 s): the model's actors one path of ``confidence`` 1.0, the map-based objects
+(``Predictions.path_sets``, of ``Predictions.every_object``) each of their paths, most likely
+first, confidences summing to 1.  Autoware reads ``path[i]`` as the pose at header stamp + ``i *
+time_step``, so a path holds the actor's current pose followed by the ``T`` (12) predicted poses:
+``T + 1`` poses; orientation = direction of the path segment that ends at the pose (steps
+shorter than ``min_heading_speed * dt`` keep the previous heading; the current pose keeps the
+current yaw).  UUID, existence probability, classification, shape and the kinematics (pose /
+twist / acceleration with covariance) are those of the latest tracked object with that track id;
+tracked objects without a predicted path follow with their kinematics and an empty
+``predicted_paths``, so a planner still sees them (the node gives every live track a path).  A
+path whose positions are not all finite is left out (the other paths' confidences renormalised).
 
 The node keeps the latest tracked item per track id (``remember_objects`` / ``live_objects``):
 a ``TrackedObject`` message, a ``CarriedObject`` (CDR input) or an ``ObjectObservation`` (other
@@ -31,6 +33,7 @@ from autoware_perception_msgs.msg import (ObjectClassification, PredictedObject,
                                           PredictedObjects, PredictedPath, Shape, TrackedObject)
 from std_msgs.msg import Header
 
+from tgn_ros.geometry import motion_headings
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import ObjectObservation, TrackEnd
 
@@ -40,8 +43,8 @@ from .objects import OBJECT_HEIGHT, UNKNOWN_VELOCITY_COVARIANCE, all_finite
 from .outputs import trajectory_arrays
 from .stamps import split_seconds, to_duration, to_time
 
-__all__ = ["PredictedObjects", "encode_predicted_objects", "live_objects", "predicted_path_arrays",
-           "remember_objects", "serialize_predicted_objects"]
+__all__ = ["PredictedObjects", "encode_predicted_objects", "live_objects", "object_path_arrays",
+           "predicted_path_arrays", "remember_objects", "serialize_predicted_objects"]
 
 _F32 = struct.Struct("<f")
 _CLASS = struct.Struct("<B3xf")  # label, padding, probability (4-aligned start)
@@ -51,43 +54,86 @@ _D6 = struct.Struct("<6d")
 _D3 = struct.Struct("<3d")
 
 
+def _path_poses(points: np.ndarray, start: np.ndarray, dt: float,
+                min_heading_speed: float) -> Tuple[np.ndarray, np.ndarray]:
+    """Paths as Autoware reads them: ``points`` (P, T, 2) finite predicted positions, ``start``
+    (P, 3) the current (x, y, yaw) of each path's object (NaN where not known: the path starts at
+    its first predicted position with the heading of its first segment).  Returns positions
+    (P, T + 1, 2) (current pose, then the T predicted positions) and yaw (P, T + 1) (module doc)."""
+    P, T = points.shape[:2]
+    out = np.zeros((P, T + 1, 2))
+    if P == 0 or T == 0:
+        return out, np.zeros((P, T + 1))
+    out[:, 1:] = points
+    known = np.isfinite(start).all(axis=1)
+    out[:, 0] = np.where(known[:, None], start[:, :2], points[:, 0])
+    seg = np.diff(out, axis=1)  # (P, T, 2): segment ending at path point k + 1
+    init = np.where(known, start[:, 2], np.nan)
+    yaw = np.zeros((P, T + 1))
+    yaw[:, 1:] = motion_headings(seg, min_heading_speed * float(dt), init)
+    yaw[:, 0] = np.where(known, init, yaw[:, 1])
+    return out, yaw
+
+
+def _starts(pred: Predictions, current: Mapping[str, Tuple[float, float, float]]) -> np.ndarray:
+    """(A, 3) current (x, y, yaw) per actor of ``pred`` from ``current`` (NaN where missing or not finite)."""
+    start = np.full((len(pred.actor_ids), 3), np.nan)
+    for a, aid in enumerate(pred.actor_ids):
+        cur = current.get(aid)
+        if cur is not None and all_finite(*cur):
+            start[a] = cur[:3]
+    return start
+
+
 def predicted_path_arrays(pred: Predictions, current: Mapping[str, Tuple[float, float, float]],
                           min_heading_speed: float = 0.5) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Paths of the predicted actors as Autoware reads them.
+    """The most likely path of each predicted actor as Autoware reads it.
 
     ``current``: track id -> (x, y, yaw) at the prediction stamp (actors missing here start at
     their first predicted position with the heading of their first segment).  Returns
     ``positions`` (A, T + 1, 2) (current pose, then the T predicted positions), ``yaw`` (A, T + 1)
-    along the path (module doc) and ``valid`` (A,) bool: all positions finite.
+    along the path (module doc) and ``valid`` (A,) bool: all positions finite (zeros where not).
     """
     pos, _, A, T = trajectory_arrays(pred)
-    out = np.zeros((A, T + 1, 2))
-    yaw = np.zeros((A, T + 1))
     valid = np.isfinite(pos).all(axis=(1, 2)) if A else np.zeros(0, bool)
-    if A == 0 or T == 0:
-        return out, yaw, valid
-    out[:, 1:] = np.where(valid[:, None, None], pos, 0.0)
-    init = np.full(A, np.nan)
-    for a, aid in enumerate(pred.actor_ids):
-        cur = current.get(aid)
-        if cur is not None and all_finite(*cur):
-            out[a, 0] = cur[0], cur[1]
-            init[a] = cur[2]
-        else:
-            out[a, 0] = out[a, 1]
-    seg = np.diff(out, axis=1)  # (A, T, 2): segment ending at path point k + 1
-    step = np.hypot(seg[..., 0], seg[..., 1])
-    raw = np.arctan2(seg[..., 1], seg[..., 0])
-    fast = step >= min_heading_speed * float(pred.dt)
-    steps = np.broadcast_to(np.arange(T), (A, T))
-    last = np.maximum.accumulate(np.where(fast, steps, -1), axis=1)
-    rows = np.arange(A)
-    first = np.argmax(fast, axis=1)
-    fallback = np.where(fast.any(axis=1), raw[rows, first], 0.0)
-    init = np.where(np.isfinite(init), init, fallback)
-    yaw[:, 0] = init
-    yaw[:, 1:] = np.where(last >= 0, raw[rows[:, None], np.maximum(last, 0)], init[:, None])
+    out, yaw = _path_poses(np.where(valid[:, None, None], pos, 0.0), _starts(pred, current), pred.dt,
+                           min_heading_speed)
     return out, yaw, valid
+
+
+def object_path_arrays(pred: Predictions, current: Mapping[str, Tuple[float, float, float]],
+                       min_heading_speed: float = 0.5) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every path of every predicted actor as Autoware reads it (``Predictions.paths_of``: the
+    model's one path, a map-based object's several, most likely first).  Returns ``positions``
+    (P, T + 1, 2), ``yaw`` (P, T + 1) (as ``predicted_path_arrays``), ``owner`` (P,) int64 the
+    actor row of each path and ``confidence`` (P,) (an actor's sum to 1); paths with a
+    non-finite position are left out."""
+    trajectory_arrays(pred)  # the shapes checked
+    T = pred.positions.shape[1] if pred.positions.ndim == 3 else 0
+    pts, owner, conf = [], [], []
+    for a in range(len(pred.actor_ids)):
+        paths, c = pred.paths_of(a)
+        paths, c = np.asarray(paths, np.float64).reshape(-1, T, 2), np.asarray(c, np.float64).reshape(-1)
+        ok = np.isfinite(paths).all(axis=(1, 2)) & np.isfinite(c) & (c >= 0)
+        if not ok.any():
+            continue
+        total = float(c[ok].sum())
+        pts.append(paths[ok])
+        conf.append(c[ok] / total if total > 0 else np.full(int(ok.sum()), 1.0 / int(ok.sum())))
+        owner.append(np.full(int(ok.sum()), a, np.int64))
+    if not pts:
+        return np.zeros((0, T + 1, 2)), np.zeros((0, T + 1)), np.zeros(0, np.int64), np.zeros(0)
+    owner_a = np.concatenate(owner)
+    out, yaw = _path_poses(np.concatenate(pts), _starts(pred, current)[owner_a], pred.dt, min_heading_speed)
+    return out, yaw, owner_a, np.concatenate(conf)
+
+
+def _rows_by_actor(owner: np.ndarray, count: int) -> List[List[int]]:
+    """Per actor row the indices of its paths in the arrays of ``object_path_arrays``."""
+    rows: List[List[int]] = [[] for _ in range(count)]
+    for k, a in enumerate(owner.tolist()):
+        rows[a].append(k)
+    return rows
 
 
 def _as_tracked(item: TrackedItem) -> TrackedObject:
@@ -121,24 +167,36 @@ def encode_predicted_objects(pred: Predictions, objects: Mapping[str, TrackedIte
     (other inputs; converted with ``tracked_object``); ``current``: track id -> (x, y, yaw) of the
     actors at ``pred.stamp`` (the model's current state).
     """
-    paths, yaw, valid = predicted_path_arrays(pred, current or {}, min_heading_speed)
+    paths, yaw, owner, conf = object_path_arrays(pred, current or {}, min_heading_speed)
+    rows = _rows_by_actor(owner, len(pred.actor_ids))
     out = PredictedObjects(header=Header(stamp=to_time(pred.stamp), frame_id=str(pred.frame_id)))
     step = to_duration(pred.dt)
     for tid, a in _ordered_objects(pred, objects):
         item = objects.get(tid)
-        src = _as_tracked(item) if item is not None else _placeholder(tid, paths[a, 0, 0], paths[a, 0, 1], yaw[a, 0])
+        if item is not None:
+            src = _as_tracked(item)
+        else:
+            k = rows[a][0] if rows[a] else None
+            src = _placeholder(tid, *(_actor_pose(pred, a) if k is None else (paths[k, 0, 0], paths[k, 0, 1], yaw[k, 0])))
         kin = src.kinematics
         po = PredictedObject(object_id=src.object_id, existence_probability=src.existence_probability,
                              classification=list(src.classification), shape=src.shape)
         pk = PredictedObjectKinematics(initial_pose_with_covariance=kin.pose_with_covariance,
                                        initial_twist_with_covariance=kin.twist_with_covariance,
                                        initial_acceleration_with_covariance=kin.acceleration_with_covariance)
-        if a >= 0 and valid[a]:
-            pk.predicted_paths = [PredictedPath(
-                path=[pose_from_yaw(x, y, h) for (x, y), h in zip(paths[a], yaw[a])], time_step=step, confidence=1.0)]
+        if a >= 0:
+            pk.predicted_paths = [PredictedPath(path=[pose_from_yaw(x, y, h) for (x, y), h in zip(paths[k], yaw[k])],
+                                                time_step=step, confidence=float(conf[k])) for k in rows[a]]
         po.kinematics = pk
         out.objects.append(po)
     return out
+
+
+def _actor_pose(pred: Predictions, a: int) -> Tuple[float, float, float]:
+    """(x, y, yaw) of an actor row without a finite path for its placeholder: the current pose, else zeros."""
+    if pred.current_poses is not None and np.isfinite(pred.current_poses[a]).all():
+        return tuple(float(v) for v in pred.current_poses[a])
+    return 0.0, 0.0, 0.0
 
 
 _ZERO_COV = bytes(36 * 8)
@@ -247,13 +305,14 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
     """The content of ``encode_predicted_objects`` as serialized CDR bytes (the node's fast path):
     ``deserialize_message(serialize_predicted_objects(...), PredictedObjects)`` equals the
     round trip of ``encode_predicted_objects(...)`` (``test/test_autoware.py``)."""
-    paths, yaw, valid = predicted_path_arrays(pred, current or {}, min_heading_speed)
-    A, P = paths.shape[:2]
-    poses = np.zeros((A, P, 7))
+    paths, yaw, owner, conf = object_path_arrays(pred, current or {}, min_heading_speed)
+    rows = _rows_by_actor(owner, len(pred.actor_ids))
+    N, P = paths.shape[:2]
+    poses = np.zeros((N, P, 7))
     poses[:, :, 0:2] = paths
     half = (0.5 * yaw).ravel().tolist()
-    poses[:, :, 5] = np.fromiter(map(math.sin, half), np.float64, A * P).reshape(A, P)
-    poses[:, :, 6] = np.fromiter(map(math.cos, half), np.float64, A * P).reshape(A, P)
+    poses[:, :, 5] = np.fromiter(map(math.sin, half), np.float64, N * P).reshape(N, P)
+    poses[:, :, 6] = np.fromiter(map(math.cos, half), np.float64, N * P).reshape(N, P)
     step = _TIME.pack(*split_seconds(pred.dt))
     w = CdrWriter()
     w.time(pred.stamp)
@@ -262,20 +321,22 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
     w.u32(len(order))
     for tid, a in order:
         src = objects.get(tid)
-        if src is None:
-            src = ObjectObservation(track_id=tid, object_class="unknown", stamp=0.0, x=float(paths[a, 0, 0]),
-                                    y=float(paths[a, 0, 1]), yaw=float(yaw[a, 0]))  # as _placeholder
+        if src is None:  # as _placeholder
+            k = rows[a][0] if rows[a] else None
+            x, y, h = _actor_pose(pred, a) if k is None else (paths[k, 0, 0], paths[k, 0, 1], yaw[k, 0])
+            src = ObjectObservation(track_id=tid, object_class="unknown", stamp=0.0, x=float(x), y=float(y),
+                                    yaw=float(h))
         head, tail = _WRITERS[type(src)]
         head(w, src)
-        if a >= 0 and valid[a]:
-            w.u32(1)
+        mine = rows[a] if a >= 0 else []
+        w.u32(len(mine))
+        for k in mine:
+            w.align(4)
             w.u32(P)
-            w.array(poses[a])
+            w.array(poses[k])
             w.align(4)
             w.raw(step)
-            w.raw(_F32.pack(1.0))
-        else:
-            w.u32(0)
+            w.raw(_F32.pack(float(conf[k])))
         tail(w, src)
     return w.getvalue()
 

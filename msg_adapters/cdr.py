@@ -32,7 +32,8 @@ from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, Lig
 
 from .cdr_writer import PAD, TIME, U32, CdrWriter, append_marker, header_blob, string_blob
 from .lights import LIGHT_COLOURS
-from .outputs import ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, MARKER_EDGE_COLOURS, MARKER_PATH_COLOUR, trajectory_arrays
+from .outputs import (ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, MARKER_EDGE_COLOURS, MARKER_PATH_COLOURS,
+                      MARKER_PATH_NAMESPACES, trajectory_arrays)
 from .stamps import split_seconds
 
 __all__ = ["format_probs", "serialize_interactions", "serialize_light_states", "serialize_markers",
@@ -230,7 +231,7 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
                       element_positions: Optional[Mapping[int, Tuple[float, float]]] = None,
                       actor_positions: Optional[Mapping[str, Tuple[float, float]]] = None) -> bytes:
     """Predictions -> serialized ``MarkerArray`` (content of ``encode_markers``, see there):
-    DELETEALL, a LINE_STRIP per actor path, an ARROW per GOING/YIELDING edge with known ends, a
+    DELETEALL, a LINE_STRIP per actor path (namespace per source), an ARROW per GOING/YIELDING edge with known ends, a
     TEXT_VIEW_FACING per light with a map position.  Path points come from one ``(A, T, 3)`` array.
     """
     pos = np.asarray(pred.positions, dtype=np.float64)
@@ -259,8 +260,8 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
     pts[:, :, 2] = 0.2
     pts_b = pts.tobytes()
     n_pt = T * 24
-    ns_paths = string_blob(f"{ns_prefix}/paths".encode("utf-8"))
-    path_rgba = (*MARKER_PATH_COLOUR, 0.9)
+    ns_paths = {k: string_blob(f"{ns_prefix}/{v}".encode("utf-8")) for k, v in MARKER_PATH_NAMESPACES.items()}
+    path_rgba = {k: (*v, 0.9) for k, v in MARKER_PATH_COLOURS.items()}
     node_xy: Dict[str, Tuple[float, float]] = {}
     for a, aid in enumerate(pred.actor_ids):
         current = bool(actor_positions) and aid in actor_positions
@@ -272,8 +273,9 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
             if T:
                 node_xy[str(aid)] = (float(pos[a, 0, 0]), float(pos[a, 0, 1]))
             points = pts_b[a * n_pt:(a + 1) * n_pt]
-        append_marker(buf, header, ns_paths, a, _LINE_STRIP, _ADD, _IDENTITY, (0.3, 0.0, 0.0), path_rgba,
-                       T + current, points, string_blob(str(aid).encode("utf-8")))
+        source = pred.source_of(a)
+        append_marker(buf, header, ns_paths[source], a, _LINE_STRIP, _ADD, _IDENTITY, (0.3, 0.0, 0.0),
+                       path_rgba[source], T + current, points, string_blob(str(aid).encode("utf-8")))
         n_markers += 1
     for lid, (x, y) in elements.items():
         node_xy[f"{ELEMENT_PREFIX}{lid}"] = (float(x), float(y))

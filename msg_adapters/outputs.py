@@ -9,7 +9,8 @@
 * ``encode_interactions`` / ``encode_light_states`` / ``encode_diagnostics`` ->
   ``diagnostic_msgs/DiagnosticArray`` (``DiagnosticStatus.level`` is a one-byte ``bytes``).
 * ``encode_markers`` -> ``visualization_msgs/MarkerArray`` for RViz: DELETEALL first, then a
-  LINE_STRIP per actor path, an ARROW per non-IGNORING edge (GOING green, YIELDING red), a TEXT
+  LINE_STRIP per actor path (a namespace and colour per source of the paths: the model's, the
+  map-based predictor's), an ARROW per non-IGNORING edge (GOING green, YIELDING red), a TEXT
   per light with its inferred state.
 """
 from __future__ import annotations
@@ -25,7 +26,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from tgn_ros.geometry import motion_headings
-from tgn_ros.predictions import Predictions
+from tgn_ros.predictions import MAP_BASED, MODEL, Predictions
 from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
 
 from .lights import LIGHT_COLOURS
@@ -173,7 +174,9 @@ def encode_diagnostics(name: str, level: int, message: str, values: Mapping[str,
 # ------------------------------------------------------------------------------ RViz markers
 
 # RGB of the predicted paths and of the GOING / YIELDING interaction arrows
-MARKER_PATH_COLOUR = (0.2, 0.5, 1.0)
+# per source of the paths (``Predictions.sources``): the marker namespace (after the prefix) and RGB
+MARKER_PATH_NAMESPACES = {MODEL: "paths", MAP_BASED: "map_based_paths"}
+MARKER_PATH_COLOURS = {MODEL: (0.2, 0.5, 1.0), MAP_BASED: (1.0, 0.55, 0.1)}
 MARKER_EDGE_COLOURS = {Interaction.GOING: (0.0, 0.9, 0.0), Interaction.YIELDING: (1.0, 0.0, 0.0)}
 
 
@@ -182,7 +185,9 @@ def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
                    actor_positions: Optional[Mapping[str, Tuple[float, float]]] = None) -> MarkerArray:
     """Predictions -> RViz MarkerArray.
 
-    Namespaces ``<prefix>/paths`` (LINE_STRIP per actor, id = actor index), ``<prefix>/interactions``
+    Namespaces ``<prefix>/paths`` (LINE_STRIP per actor whose paths are the model's, id = actor
+    index), ``<prefix>/map_based_paths`` (the same for the map-based predictor's actors, their
+    most likely path; ``MARKER_PATH_NAMESPACES``), ``<prefix>/interactions``
     (ARROW src -> dst per GOING/YIELDING edge, id = edge index), ``<prefix>/lights`` (TEXT per
     light, id = light id).  Arrow ends and light texts need node positions: actors use
     ``actor_positions[id]`` (current position) when given, else their first predicted position;
@@ -203,8 +208,10 @@ def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
         pts = ([Point(x=node_xy[str(aid)][0], y=node_xy[str(aid)][1], z=0.2)]
                if actor_positions and aid in actor_positions else [])
         pts += [Point(x=float(x), y=float(y), z=0.2) for x, y in pos[a]]
-        r, g, b = MARKER_PATH_COLOUR
-        out.markers.append(Marker(header=header, ns=f"{ns_prefix}/paths", id=a, type=Marker.LINE_STRIP,
+        source = pred.source_of(a)
+        r, g, b = MARKER_PATH_COLOURS[source]
+        out.markers.append(Marker(header=header, ns=f"{ns_prefix}/{MARKER_PATH_NAMESPACES[source]}", id=a,
+                                  type=Marker.LINE_STRIP,
                                   action=Marker.ADD, pose=Pose(), scale=Vector3(x=0.3, y=0.0, z=0.0),
                                   color=ColorRGBA(r=r, g=g, b=b, a=0.9), points=pts, text=str(aid)))
     for lid, (x, y) in elements.items():

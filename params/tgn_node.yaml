@@ -86,6 +86,11 @@
     max_predicted_accel: 2.0
     # constant velocity for actors whose map raster shows no vehicle lane (output.fallback_off_map)
     off_map_fallback: false
+    # comma-separated object classes the model predicts (e.g. car,truck,bus); every other tracked object,
+    # and every one the graph leaves out (parked, beyond max_actors, dropped by its filters), gets the
+    # map-based predictor's paths; "" = the model's own vehicle classes (the shipped model's:
+    # vehicle,car,truck,bus,trailer,motorcycle,passenger)
+    model_classes: ""
     # m/s: a vehicle standing (slower than this, seen one cycle before too) with no traffic element in
     # its graph is predicted to keep standing (output.fallback_standing); 0 = off
     standing_speed: 0.3

@@ -4,9 +4,12 @@ whose 3D panel draws no ``MultiDOFJointTrajectory``; RViz keeps ``~/output/marke
 ``scene_update(pred, element_positions, actor_boxes)`` -> one ``foxglove.messages.SceneUpdate``:
 a deletion of every earlier entity, then entities stamped ``pred.stamp`` in ``pred.frame_id``:
 
-* ``actor/<id>``: the predicted path as a line strip (current position, then the T predicted
-  positions), a box at the current pose (``actor_boxes``: id -> (x, y, yaw, length, width); else
-  none, and the path starts at the first predicted position) and the id as text;
+* ``actor/<id>``: for every object with paths (``Predictions.every_object``: the model's actors
+  and the map-based objects) its predicted paths as line strips (current position, then the T
+  predicted positions; the model's in blue, the map-based predictor's in orange, the most likely
+  thick, the others thin), a box at the current pose (``actor_boxes``: id -> (x, y, yaw, length,
+  width); else none, and the paths start at the first predicted position), the id as text and
+  metadata ``source`` (``model`` / ``map_based``), ``class`` and ``confidences``;
 * ``edge/<src>-><dst>``: an arrow from the source to the destination node for GOING (green) and
   YIELDING (red) edges whose two ends have a position (actors: current, else first predicted;
   ``element:<id>``: ``element_positions``);
@@ -15,7 +18,7 @@ a deletion of every earlier entity, then entities stamped ``pred.stamp`` in ``pr
 
 ``SceneWriter(path)`` writes such updates to an MCAP file (``mcap`` writer, one channel with the
 SDK's protobuf schema), a file of its own beside the rosbag2 bag (whose channels are all CDR).
-Non-finite positions are left out (an actor with any is drawn without path).
+Non-finite positions are left out (a path with any is not drawn).
 """
 from __future__ import annotations
 
@@ -23,17 +26,18 @@ import math
 from typing import Dict, Mapping, Optional, Tuple
 
 import numpy as np
-from foxglove.messages import (ArrowPrimitive, Color, CubePrimitive, LinePrimitive, LinePrimitiveLineType, Point3,
-                               Pose, Quaternion, SceneEntity, SceneEntityDeletion, SceneEntityDeletionType,
-                               SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3)
+from foxglove.messages import (ArrowPrimitive, Color, CubePrimitive, KeyValuePair, LinePrimitive,
+                               LinePrimitiveLineType, Point3, Pose, Quaternion, SceneEntity, SceneEntityDeletion,
+                               SceneEntityDeletionType, SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp,
+                               Vector3)
 from mcap.writer import CompressionType, Writer
 
-from ..predictions import Predictions
+from ..predictions import MAP_BASED, MODEL, Predictions
 from ..types import Interaction, LightState
 
 TOPIC = "/tgn_node/scene"
 ELEMENT_PREFIX = "element:"
-_PATH = (0.2, 0.5, 1.0)
+_PATHS = {MODEL: (0.2, 0.5, 1.0), MAP_BASED: (1.0, 0.55, 0.1)}  # line colour per source of the paths
 _BOX = (0.2, 0.4, 1.0)
 _EDGES = {Interaction.GOING: (0.0, 0.9, 0.0), Interaction.YIELDING: (1.0, 0.0, 0.0)}
 _LIGHTS = {LightState.RED: (1.0, 0.0, 0.0), LightState.YELLOW: (1.0, 0.85, 0.0),
@@ -62,7 +66,7 @@ def scene_update(pred: Predictions, element_positions: Optional[Mapping[int, Tup
     sec = math.floor(pred.stamp)
     stamp = Timestamp(sec=int(sec), nsec=min(999_999_999, int(round((pred.stamp - sec) * 1e9))))
     frame = str(pred.frame_id)
-    pos = np.asarray(pred.positions, dtype=np.float64)
+    pred = pred.every_object()
     boxes = dict(actor_boxes or {})
     elements = {int(k): (float(v[0]), float(v[1])) for k, v in (element_positions or {}).items()}
     node_xy: Dict[str, Tuple[float, float]] = {}
@@ -72,18 +76,20 @@ def scene_update(pred: Predictions, element_positions: Optional[Mapping[int, Tup
         box = boxes.get(aid)
         if box is not None and not _finite(*box):
             box = None
-        path = pos[a] if pos.ndim == 3 else np.zeros((0, 2))
-        path_ok = bool(len(path)) and bool(np.isfinite(path).all())
+        paths, conf = pred.paths_of(a)
+        ok = [k for k in range(len(paths)) if len(paths[k]) and np.isfinite(paths[k]).all()]
         if box is not None:
             node_xy[aid] = (float(box[0]), float(box[1]))
-        elif path_ok:
-            node_xy[aid] = (float(path[0, 0]), float(path[0, 1]))
+        elif ok:
+            node_xy[aid] = (float(paths[ok[0]][0, 0]), float(paths[ok[0]][0, 1]))
+        source = pred.source_of(a)
         lines, cubes, texts = [], [], []
-        if path_ok:
+        for rank, k in enumerate(ok):
             pts = ([Point3(x=node_xy[aid][0], y=node_xy[aid][1], z=0.2)] if box is not None else [])
-            pts += [Point3(x=float(x), y=float(y), z=0.2) for x, y in path]
-            lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=_pose(0.0, 0.0), thickness=0.3,
-                                       scale_invariant=False, points=pts, color=_color(_PATH)))
+            pts += [Point3(x=float(x), y=float(y), z=0.2) for x, y in paths[k]]
+            lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=_pose(0.0, 0.0),
+                                       thickness=0.3 if rank == 0 else 0.15, scale_invariant=False, points=pts,
+                                       color=_color(_PATHS[source], 0.9 if rank == 0 else 0.5)))
         if box is not None:
             x, y, yaw, length, width = (float(v) for v in box)
             cubes.append(CubePrimitive(pose=_pose(x, y, 0.5 * _HEIGHT, yaw),
@@ -92,8 +98,11 @@ def scene_update(pred: Predictions, element_positions: Optional[Mapping[int, Tup
             texts.append(TextPrimitive(pose=_pose(node_xy[aid][0], node_xy[aid][1], _HEIGHT + 1.0), billboard=True,
                                        font_size=14.0, scale_invariant=True, color=_color((1.0, 1.0, 1.0), 1.0),
                                        text=aid))
+        meta = [KeyValuePair(key="source", value=source),
+                KeyValuePair(key="class", value=(pred.classes[a] if pred.classes else "") or "unknown"),
+                KeyValuePair(key="confidences", value=",".join(f"{float(conf[k]):.3f}" for k in ok))]
         entities.append(SceneEntity(timestamp=stamp, frame_id=frame, id=f"actor/{aid}", lines=lines, cubes=cubes,
-                                    texts=texts))
+                                    texts=texts, metadata=meta))
     for lid, (x, y) in elements.items():
         node_xy[f"{ELEMENT_PREFIX}{lid}"] = (x, y)
     for e, (src, dst) in enumerate(zip(pred.edge_src, pred.edge_dst)):

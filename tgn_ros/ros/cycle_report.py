@@ -89,7 +89,10 @@ def input_warnings(pred: Optional[Predictions], delta: Mapping[str, int], skew: 
 def cycle_values(result: CycleResult, timings: Mapping[str, float], counters: Mapping[str, int],
                  skew: Mapping[str, float], period: float) -> Dict[str, object]:
     """The ``/diagnostics`` key-values of one cycle: stage times, period, stamp, sizes of the
-    graph and outputs, input stamp lags and every cumulative counter."""
+    graph and outputs (``actors``: the model's; ``objects_with_paths``: every object with a
+    path; ``paths.<source>.<class>``: those per source, ``model`` / ``map_based``, and object
+    class), input stamp lags and every cumulative counter (``map_based.unknown_class``: objects of
+    a class the map-based predictor does not know, predicted straight at constant velocity)."""
     pred = result.predictions
     values: Dict[str, object] = {f"time.{k}": float(v) for k, v in timings.items()}
     values["period"] = period
@@ -100,6 +103,9 @@ def cycle_values(result: CycleResult, timings: Mapping[str, float], counters: Ma
         values["edges"] = len(pred.edge_src)
         values["lights"] = len(pred.light_ids)
         values["lights_inferred"] = int(sum(pred.light_inferred))
+        counts = pred.path_counts()
+        values["objects_with_paths"] = int(sum(counts.values()))
+        values.update({f"paths.{k}": v for k, v in sorted(counts.items())})
     values["actors_dropped"] = int(sum(result.graph_dropped.values()))
     for kind, lag in sorted(skew.items()):
         values[f"{kind}.stamp_lag"] = float(lag)

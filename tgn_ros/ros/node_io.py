@@ -4,7 +4,6 @@ outputs of a cycle, as message objects or as serialized CDR bytes.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Dict, Iterable, Iterator, List, Mapping, Optional, Tuple
 
@@ -19,7 +18,7 @@ from msg_adapters.marker_cdr import decode_marker_lights_cdr, decode_marker_obje
 from msg_adapters.objects import decode_marker_objects, decode_odometry
 from msg_adapters.outputs import encode_interactions, encode_light_states, encode_markers, encode_trajectories
 
-from ..predictions import Predictions
+from ..predictions import Predictions, select_actors
 
 
 def decode_objects(msg, objects_type: str, fixed_frame: str, now: float):
@@ -49,12 +48,7 @@ def without_actor(pred: Predictions, actor_id: Optional[str]) -> Predictions:
     kept as they are (that output reads only the paths)."""
     if actor_id is None or actor_id not in pred.actor_ids:
         return pred
-    keep = np.array([a != actor_id for a in pred.actor_ids], bool)
-    return dataclasses.replace(
-        pred, actor_ids=[a for a in pred.actor_ids if a != actor_id], positions=pred.positions[keep],
-        velocities=pred.velocities[keep], fallback=[f for f, k in zip(pred.fallback, keep) if k] if pred.fallback else [],
-        current_poses=None if pred.current_poses is None else pred.current_poses[keep],
-        actor_sizes=None if pred.actor_sizes is None else pred.actor_sizes[keep])
+    return select_actors(pred, [k for k, a in enumerate(pred.actor_ids) if a != actor_id])
 
 
 def decode_lights(msg, lights_type: str, light_ids: Iterable[int], min_confidence: float, now: float):
@@ -106,29 +100,33 @@ def encode_outputs(pred: Predictions, objects: Mapping[str, tuple],
     order: the predicted paths first, so that a planner gets them before the node encodes the
     interactions, light states and RViz markers): trajectories, Autoware predicted objects
     (``objects``: the live tracked objects of ``msg_adapters.autoware_outputs``), interactions,
-    traffic lights, markers.  ``serialize``: CDR bytes (``msg_adapters.cdr``, same content as the
-    message objects), else message objects.  Paths start from the actors'
-    ``pred.current_poses`` when the Predictor set them.  ``ego_id``: the ego vehicle's track,
-    in every output under that id except the predicted objects (Autoware's objects are the
-    others around the ego: a planner would take the ego's own entry for an obstacle)."""
+    traffic lights, markers.  The paths are those of every object (``Predictions.every_object``:
+    the model's actors and the map-based objects; the predicted objects carry every path of an
+    object with its confidence, the trajectories and markers its most likely one).
+    ``serialize``: CDR bytes (``msg_adapters.cdr``, same content as the message objects), else
+    message objects.  Paths start from the objects' current poses when the Predictor set them.
+    ``ego_id``: the ego vehicle's track, in every output under that id except the predicted
+    objects (Autoware's objects are the others around the ego: a planner would take the ego's own
+    entry for an obstacle)."""
+    every = pred.every_object()
     initial_yaw = actor_xy = None
     current: Dict[str, Tuple[float, ...]] = {}
-    if pred.current_poses is not None:
-        initial_yaw = pred.current_poses[:, 2]
-        actor_xy = {a: pred.current_poses[k, :2] for k, a in enumerate(pred.actor_ids)}
-        current = {a: tuple(float(v) for v in pred.current_poses[k]) for k, a in enumerate(pred.actor_ids)}
-    others = without_actor(pred, ego_id)
+    if every.current_poses is not None:
+        initial_yaw = every.current_poses[:, 2]
+        actor_xy = {a: every.current_poses[k, :2] for k, a in enumerate(every.actor_ids)}
+        current = {a: tuple(float(v) for v in every.current_poses[k]) for k, a in enumerate(every.actor_ids)}
+    others = without_actor(every, ego_id)
     if ego_id is not None and ego_id in objects:  # the ego as a track of ~/input/objects
         objects = {tid: item for tid, item in objects.items() if tid != ego_id}
     if serialize:
-        yield cdr.serialize_trajectories(pred, initial_yaw=initial_yaw)
+        yield cdr.serialize_trajectories(every, initial_yaw=initial_yaw)
         yield serialize_predicted_objects(others, objects, current)
         yield cdr.serialize_interactions(pred)
         yield cdr.serialize_light_states(pred)
-        yield cdr.serialize_markers(pred, element_positions=element_positions, actor_positions=actor_xy)
+        yield cdr.serialize_markers(every, element_positions=element_positions, actor_positions=actor_xy)
         return
-    yield encode_trajectories(pred, initial_yaw=initial_yaw)
+    yield encode_trajectories(every, initial_yaw=initial_yaw)
     yield encode_predicted_objects(others, objects, current)
     yield encode_interactions(pred)
     yield encode_light_states(pred)
-    yield encode_markers(pred, element_positions=element_positions, actor_positions=actor_xy)
+    yield encode_markers(every, element_positions=element_positions, actor_positions=actor_xy)

@@ -249,6 +249,7 @@ def test_pedestrian_and_cyclist_samples_get_their_own_rows():
     assert "| pedestrian | all | map_based | 2 | " in "\n".join(lines)
     assert "| pedestrian | all | constant velocity | 2 | " in "\n".join(lines)
     assert not any("| cyclist |" in l for l in lines)
+    assert class_table({"cyclist": bikes}, [MAP_BASED]) == ["No cyclist track with a full 6 s future."]
 
 
 def test_replay_metrics_with_the_map_add_map_based_lines_and_keep_the_others(tmp_path):

@@ -124,7 +124,7 @@ def class_table(by_class: Mapping[str, SampleSet], models: Sequence[str],
                 reference: str = "constant velocity") -> List[str]:
     """Markdown lines: per object class (``by_class``: row name -> its ``SampleSet``) and subset
     (``CLASS_SUBSETS``), a row per model of ``models`` with ADE / FDE against ``reference``;
-    classes without samples are left out."""
+    classes without samples are left out (without any: one line saying so)."""
     lines = ["| class | subset | model | samples | ADE (m) | FDE (m) | ADE vs CV | FDE vs CV |",
              "|---|---|---|---|---|---|---|---|"]
     for cls, s in by_class.items():
@@ -140,4 +140,6 @@ def class_table(by_class: Mapping[str, SampleSet], models: Sequence[str],
                        and np.isfinite(r[k]) else "" for k in ("ade", "fde")]
                 lines.append(f"| {cls} | {subset} | {model} | {r['n']} | {_f(r['ade'])} | {_f(r['fde'])} | {rel[0]} | "
                              f"{rel[1]} |")
+    if len(lines) == 2:
+        return [f"No {' or '.join(by_class) or 'other'} track with a full 6 s future."]
     return lines

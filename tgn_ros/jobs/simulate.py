@@ -1,7 +1,12 @@
 """``tgn simulate``: SUMO scenarios (networks x densities x seeds) recorded as MCAP bags.
 
     tgn simulate --preset {ci,demo,small,full} --out work_data/sim [--seed S] [--workers 2]
-                 [--split train|val|test] [--limit N] [--occlusion F] [--occlusion-episode S]
+                 [--split train|val|test] [--limit N] [--occlusion F] [--occlusion-episode S] [--lefthand]
+
+``--lefthand``: every scenario on the left-hand twin of its network (``tgn_ros.sumo.networks
+.lefthand``: ``netconvert --lefthand``, network ``<name>_lh``) under the same scenario name, so
+its seeds (demand, occlusion, ego, stamps) are those of the right-hand scenario: give it its own
+``--out``.
 
 Output (``--out``):
 
@@ -44,7 +49,8 @@ from typing import Dict, List, Optional
 
 from tqdm import tqdm
 
-from ..sumo.networks import FREEWAY_SPECS, HIGHWAY_SPECS, build_network, get_network, networks_for_split
+from ..sumo.networks import (FREEWAY_SPECS, HIGHWAY_SPECS, LEFTHAND_SUFFIX, build_network, get_network,
+                             networks_for_split)
 from ..sumo.record import record_scenario
 from ..sumo.scenario import OcclusionSpec, ScenarioSpec
 
@@ -151,8 +157,10 @@ def _write_manifest(out_dir: str, preset: str, seed: int, entries: List[Dict]) -
 
 def simulate(preset: str, out_dir: str, seed: int = 0, workers: int = 1, split: Optional[str] = None,
              limit: Optional[int] = None, progress: bool = True,
-             occlusion: Optional[OcclusionSpec] = None) -> Dict:
+             occlusion: Optional[OcclusionSpec] = None, lefthand: bool = False) -> Dict:
     """Record every scenario of ``preset`` not yet complete under ``out_dir``; returns the manifest.
+
+    ``lefthand``: on the left-hand twins of the networks, under the same scenario names (module docstring).
 
     ``occlusion`` replaces the preset's occlusion settings (scenarios already recorded keep theirs:
     the manifest lists each scenario's setting).
@@ -160,6 +168,8 @@ def simulate(preset: str, out_dir: str, seed: int = 0, workers: int = 1, split: 
     scenarios = preset_scenarios(preset, seed)
     if occlusion is not None:
         scenarios = [replace(s, occlusion=occlusion) for s in scenarios]
+    if lefthand:
+        scenarios = [replace(s, network=s.network + LEFTHAND_SUFFIX, name=s.scenario_name) for s in scenarios]
     if split is not None:
         scenarios = [s for s in scenarios if get_network(s.network).split == split]
     if limit is not None:
@@ -236,6 +246,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                    help="fraction of lights reported UNKNOWN (overrides the preset; default 0.3)")
     p.add_argument("--occlusion-episode", type=float, default=None,
                    help="seconds between re-draws of the hidden lights (0 = fixed per scenario)")
+    p.add_argument("--lefthand", action="store_true",
+                   help="the left-hand twins of the networks (netconvert --lefthand), same scenario names and seeds")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     occ = None
@@ -247,7 +259,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         except ValueError as exc:
             p.error(str(exc))
     t0 = time.perf_counter()
-    doc = simulate(args.preset, args.out, args.seed, args.workers, args.split, args.limit, not args.no_progress, occ)
+    doc = simulate(args.preset, args.out, args.seed, args.workers, args.split, args.limit, not args.no_progress, occ,
+                   args.lefthand)
     tot = doc["totals"]
     print(f"simulate {args.preset}: {tot['complete']}/{tot['scenarios']} scenarios in {args.out} "
           f"({tot['bag_bytes'] / 1e6:.1f} MB of bags, actor-samples {tot['actor_samples']}, "

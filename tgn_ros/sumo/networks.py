@@ -15,6 +15,9 @@ Each network is built in three SUMO steps, all deterministic from the spec:
 Junction types used: ``traffic_light`` (signalized), ``allway_stop``, ``priority_stop`` (minor
 approaches stop), ``priority`` (minor approaches yield).
 
+Left-hand traffic: ``lefthand(spec)`` is the same network built with ``netconvert --lefthand``,
+named ``<name>_lh`` (``get_network`` knows every registry network's twin).
+
 ``build_network(spec, cache_dir)`` caches the result under ``cache_dir/<name>/`` keyed by the spec
 (a changed spec rebuilds); it builds into a temporary folder and renames it, so a half-built
 network is never reused.
@@ -28,7 +31,7 @@ import random
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Dict, List, Sequence, Tuple
 
 from . import SumoError, run_sumo, sumo_binary
@@ -180,9 +183,24 @@ FREEWAY_SPECS: List[NetworkSpec] = [
 NETWORKS: Dict[str, NetworkSpec] = {s.name: s for s in _SPECS + HIGHWAY_SPECS + FREEWAY_SPECS + [CI_NETWORK, DEMO_NETWORK]}
 
 
+LEFTHAND_SUFFIX = "_lh"
+
+
+def lefthand(spec: NetworkSpec) -> NetworkSpec:
+    """The left-hand twin of a network: the same nodes, edges, junction and road draws, built with
+    ``netconvert --lefthand`` (traffic keeps to the left; the map's ``driving_side`` is ``left``),
+    named ``<name>_lh``."""
+    return replace(spec, name=spec.name + LEFTHAND_SUFFIX,
+                   netconvert_options=spec.netconvert_options + ("--lefthand", "true"))
+
+
 def get_network(name: str) -> NetworkSpec:
+    """The registry network ``name``, or the ``lefthand`` twin of one for ``<name>_lh``."""
+    if name not in NETWORKS and name.endswith(LEFTHAND_SUFFIX) and name[:-len(LEFTHAND_SUFFIX)] in NETWORKS:
+        return lefthand(NETWORKS[name[:-len(LEFTHAND_SUFFIX)]])
     if name not in NETWORKS:
-        raise KeyError(f"unknown network {name!r}; known: {', '.join(sorted(NETWORKS))}")
+        raise KeyError(f"unknown network {name!r}; known: {', '.join(sorted(NETWORKS))} "
+                       f"(and their left-hand twins <name>{LEFTHAND_SUFFIX})")
     return NETWORKS[name]
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from msg_adapters.scenario import read_scenario
-from tgn_ros.scene.lanelet2_map import Lanelet2ImportError, import_lanelet2
+from tgn_ros.scene.lanelet2_map import Lanelet2CoordinatesError, Lanelet2ImportError, import_lanelet2
 from tgn_ros.importers.recording import import_track_file, local_projector
 from tgn_ros.importers.signal_phases import (approach_state, crossing_lanes, element_states, read_kml_lanes,
                                              read_signal_phases, signal_elements, turn_deg)
@@ -194,13 +194,29 @@ def _saved(m, tmp_path):
     return out
 
 
-def test_lanelet2_errors(tmp_path):
+def test_lanelet2_errors(tmp_path, capsys):
     with pytest.raises(Lanelet2ImportError, match="does not exist"):
         import_lanelet2(str(tmp_path / "missing.osm"))
     bad = tmp_path / "empty.osm"
     bad.write_text("<?xml version='1.0'?><osm version='0.6'><node id='-1' lat='49' lon='8'/></osm>")
     with pytest.raises(Lanelet2ImportError, match="no lanelets"):
         import_lanelet2(str(bad))
+    garbage = tmp_path / "garbage.osm"
+    garbage.write_text("<osm><node id='1'")
+    with pytest.raises(Lanelet2ImportError, match="garbage.osm.*not readable as OSM XML"):
+        import_lanelet2(str(garbage))
+    assert import_main(["lanelet2", str(garbage), "--out", str(tmp_path / "out.json.gz")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("tgn import: error: Lanelet2 map") and str(garbage) in err and err.count("\n") == 1
+    walkways = tmp_path / "walkways.osm"
+    write_osm(walkways, with_light=False)
+    walkways.write_text(walkways.read_text().replace("v='road'", "v='walkway'"))
+    with pytest.raises(Lanelet2ImportError, match="no vehicle lanelets"):
+        import_lanelet2(str(walkways), origin=(LAT0, LON0))
+    with pytest.raises(Lanelet2CoordinatesError, match=r"lies in lat/lon \(14 of 14 points"):
+        import_lanelet2(str(walkways), coordinates="local_tags")
+    with pytest.raises(Lanelet2ImportError, match="coordinates must be one of"):
+        import_lanelet2(str(walkways), coordinates="mgrs")
 
 
 def test_tracks_to_bag_round_trip(osm, tmp_path):

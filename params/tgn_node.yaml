@@ -91,6 +91,10 @@
     # map-based predictor's paths; "" = the model's own vehicle classes (the shipped model's:
     # vehicle,car,truck,bus,trailer,motorcycle,passenger)
     model_classes: ""
+    # which side of the road traffic keeps to: auto (the map's driving_side) | right | left (overrides the
+    # map's); on the left the model (trained on right-hand traffic) sees the scene mirrored, y -> -y, and its
+    # outputs are mirrored back into the map frame
+    driving_side: auto
     # m/s: a vehicle standing (slower than this, seen one cycle before too) with no traffic element in
     # its graph is predicted to keep standing (output.fallback_standing); 0 = off
     standing_speed: 0.3

@@ -11,6 +11,7 @@ from collections import Counter
 from typing import Dict, Iterable, List, Optional, Tuple
 
 from .config import PipelineConfig
+from .scene.driving_side import mirror_map, mirror_snapshot
 from .scene.graph_batch import GraphBatch
 from .scene.graph_builder import GraphBuilder
 from .scene.lane_index import VehicleLaneIndex
@@ -25,10 +26,13 @@ class ScenePipeline:
 
     ``ego_id``: track id of the self-driving vehicle (centre of the ego-radius filter); may be
     set later through the attribute.
+    ``mirror``: build the graph of the mirrored scene (``tgn_ros.scene.driving_side``: the map and
+    the actor histories mirrored y -> -y, ``batch.meta["mirrored"]``), the left-hand map the model
+    sees as right-hand traffic; the inputs, history buffers and snapshot stay in the real frame.
     """
 
     def __init__(self, map_data: MapData, config: PipelineConfig, fixed_frame: str = "map",
-                 ego_id: Optional[str] = None):
+                 ego_id: Optional[str] = None, mirror: bool = False):
         self.map = map_data
         self.config = config
         self.fixed_frame = fixed_frame
@@ -36,7 +40,8 @@ class ScenePipeline:
         self.lane_index = VehicleLaneIndex(map_data)
         self.history = HistoryBuffer(config.history, fixed_frame=fixed_frame, lane_index=self.lane_index)
         self.lights = LightStateBuffer(map_data.light_ids(), config.history.max_light_age)
-        self.builder = GraphBuilder(map_data, config)
+        self.mirror = bool(mirror)
+        self.builder = GraphBuilder(mirror_map(map_data) if self.mirror else map_data, config)
         self.timings: Dict[str, float] = {}
 
     # ---------------------------------------------------------------- inputs
@@ -69,7 +74,8 @@ class ScenePipeline:
 
     # ---------------------------------------------------------------- outputs
     def build(self, stamp: float) -> Tuple[GraphBatch, SceneSnapshot]:
-        """GraphBatch (one scene) at ``stamp`` and the snapshot it was built from.
+        """GraphBatch (one scene) at ``stamp`` and the snapshot it was built from (in the real
+        frame; with ``mirror`` the batch is of its mirror image).
 
         The one step that changes the buffers on the consumer's clock: tracks stale or in the
         future at ``stamp`` and light states in the future are expired first, then the
@@ -85,7 +91,8 @@ class ScenePipeline:
         self.lights.add_counts(lights.counts)
         snap = SceneSnapshot(stamp=stamp, actors=actors.actors, light_states=lights.states, ego_id=self.ego_id)
         t1 = time.perf_counter()
-        batch = self.builder.build(snap)
+        batch = self.builder.build(mirror_snapshot(snap) if self.mirror else snap)
+        batch.meta["mirrored"] = self.mirror
         t2 = time.perf_counter()
         self.timings = {"history": t1 - t0, "graph": t2 - t1}
         return batch, snap

@@ -226,7 +226,8 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
             f"model {self.predictor.model.path} ({self.predictor.backend_note}; on {self.predictor.device}), map {map_path} "
             f"({len(self.map.lanes)} lanes, {len(self.map.elements)} elements), fixed frame {self.fixed_frame!r}, "
             f"{prm['rate_hz']} Hz ({self.cycle_trigger} trigger), objects as {self.objects_type}, "
-            f"map encoder {self.predictor.map_encoder_precision}, inputs {prm['qos_reliability']} "
+            f"map encoder {self.predictor.map_encoder_precision}, driving side {self.predictor.driving_side_note}, "
+            f"inputs {prm['qos_reliability']} "
             f"depth {prm['qos_depth']}, outputs reliable {prm['output_durability']} depth {prm['output_qos_depth']}")
 
     def _declare(self, specs, defaults: Dict[str, object]) -> None:

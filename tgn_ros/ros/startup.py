@@ -109,12 +109,14 @@ def make_predictor(model: LoadedModel, backend_note: str, map_data: MapData, prm
                    model_values: Mapping[str, object], fixed_frame: str) -> Predictor:
     """The ``Predictor`` of ``model`` (of ``load_model_file``) on ``map_data``, set up from the node
     parameters ``prm``: the model's own pipeline configuration, except the ``MODEL_PARAMS``
-    parameters whose values differ from the model's (``model_values``: ``model_parameters``)."""
+    parameters whose values differ from the model's (``model_values``: ``model_parameters``);
+    ``driving_side`` (auto: the map's) decides whether the model sees the scene mirrored."""
     predictor = Predictor(model, map_data, fixed_frame=fixed_frame,
                           torch_threads=int(prm["torch_threads"]), node_bucket=int(prm["node_bucket"]),
                           edge_bucket=int(prm["edge_bucket"]),
                           map_encoder_precision=str(prm["map_encoder_precision"]),
-                          fallback=fallback_spec(prm), **startup_overrides(prm, model_values))
+                          fallback=fallback_spec(prm), driving_side=str(prm["driving_side"]),
+                          **startup_overrides(prm, model_values))
     predictor.ego_id = prm["ego_id"] or None
     predictor.backend_note = backend_note
     return predictor

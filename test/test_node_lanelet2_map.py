@@ -8,9 +8,10 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 
+import numpy as np
 import pytest
 
-from node_helpers import ROOT, domain_for_test, make_model
+from node_helpers import ROOT, T0, Harness, domain_for_test, make_model
 from test_map_cache import LAT0, LOCAL_X0, LOCAL_Y0, LON0, write_osm
 
 SAMPLES = os.path.join(os.path.dirname(ROOT), "shared", "samples", "lanelet2")
@@ -145,13 +146,45 @@ def test_the_autoware_sample_map_starts_the_node_and_loads_from_the_cache(ctx, m
               if m.get("role") == "regulatory_element" and m.get("ref") in signals}
     cache = str(tmp_path / "cache")
     first, m = _start(ctx, model_path=model, map_path=AUTOWARE_SAMPLE_MAP, map_cache_dir=cache)
-    second, m2 = _start(ctx, model_path=model, map_path=AUTOWARE_SAMPLE_MAP, map_cache_dir=cache)
-    print(f"Autoware sample map loading: first start {first.seconds:.3f} s (converted), "
-          f"second {second.seconds:.3f} s (cache)")
-    assert not first.cache_hit and second.cache_hit and "local_x / local_y tags" in first.note
-    assert second.seconds < 2.0, second.note
     ids = {l.id for l in m.lanes}
     assert lanelets <= ids and roads and {l.id for l in m.lanes if l.allows_vehicles} >= {r.get("id") for r in roads}
     assert lights and lights <= {e.id for e in m.elements}  # Autoware's traffic_light_group_id addresses them
     assert m.driving_side == "left"  # a Japanese map: traffic keeps left
-    assert m.crosswalks and m2.to_dict() == m.to_dict()
+    assert m.crosswalks and not first.cache_hit and "local_x / local_y tags" in first.note
+    # the second start (from the cache) runs cycles: two cars along the longest vehicle lane
+    lane = max((l for l in m.lanes if l.allows_vehicles), key=lambda l: _length(l.centerline))
+    assert _length(lane.centerline) > 35.0  # the cars stay on it for the 1.5 s
+    h = Harness({"model_path": model, "map_path": AUTOWARE_SAMPLE_MAP, "map_cache_dir": cache}, domain_for_test(43))
+    try:
+        second = h.node.map_load
+        cycles = h.drive(T0, T0 + 1.5, 0.1, objects_fn=lambda t: _cars_along(lane.centerline, t))
+    finally:
+        h.close()
+    print(f"Autoware sample map loading: first start {first.seconds:.3f} s (converted), "
+          f"second {second.seconds:.3f} s (cache)")
+    assert second.cache_hit and second.seconds < 2.0, second.note
+    traj = cycles[T0 + 1.5]["trajectories"]
+    assert sorted(traj.joint_names) == ["1", "2"]
+    xy = np.array([[tr.translation.x, tr.translation.y] for p in traj.points for tr in p.transforms])
+    assert len(xy) == 2 * len(traj.points) and np.isfinite(xy).all()
+    x0, y0, x1, y1 = m.bounds()
+    assert (xy[:, 0] > x0 - 100).all() and (xy[:, 0] < x1 + 100).all() and (xy[:, 1] > y0 - 100).all()
+
+
+def _length(poly):
+    return float(np.hypot(*np.diff(poly, axis=0).T).sum())
+
+
+def _cars_along(poly, t):
+    """MarkerArray at ``t``: cars 1 and 2 along ``poly`` (N, 2) at 6 m/s, 5 m and 20 m from its start at T0."""
+    from msg_adapters.objects import encode_marker_objects
+    from tgn_ros.types import ObjectObservation
+
+    s_of = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poly, axis=0).T))])
+    obs = []
+    for tid, s0 in (("1", 5.0), ("2", 20.0)):
+        s = min(s0 + 6.0 * (t - T0), s_of[-1] - 0.5)
+        x, y = np.interp(s, s_of, poly[:, 0]), np.interp(s, s_of, poly[:, 1])
+        dx, dy = np.interp(s + 0.5, s_of, poly[:, 0]) - x, np.interp(s + 0.5, s_of, poly[:, 1]) - y
+        obs.append(ObjectObservation(tid, "car", t, float(x), float(y), float(np.arctan2(dy, dx))))
+    return encode_marker_objects(obs, t, "map")

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from node_helpers import ROOT, T0, Harness, domain_for_test, make_model
-from test_map_cache import LAT0, LOCAL_X0, LOCAL_Y0, LON0, write_osm
+from test_map_cache import LAT0, LOCAL_X0, LON0, write_osm
 
 SAMPLES = os.path.join(os.path.dirname(ROOT), "shared", "samples", "lanelet2")
 AUTOWARE_SAMPLE_MAP = os.path.join(SAMPLES, "autoware_sample_map.osm")
@@ -74,7 +74,8 @@ def test_an_osm_map_path_is_converted_once_then_loaded_from_the_cache(ctx, model
     # the origin parameters: the lat/lon projected, another cache entry
     projected, m3 = _start(ctx, model_path=model, map_path=osm, map_cache_dir=cache, map_origin_lat=LAT0,
                            map_origin_lon=LON0)
-    assert not projected.cache_hit and "lat/lon projected (local_cartesian) around the origin 49.0, 8.4" in projected.note
+    assert not projected.cache_hit
+    assert "lat/lon projected (local_cartesian) around the origin 49.0, 8.4" in projected.note
     assert m3.lane_by_id()["201"].centerline[0] == pytest.approx([0.0, 0.0], abs=0.3)
 
 

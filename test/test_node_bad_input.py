@@ -159,8 +159,9 @@ def test_thousand_objects_in_one_message(feed):
     feed.step(crowd)
     out, v = feed.cycle()
     assert _count(v, "cycle_errors") == 0
-    assert _count(v, "actors") == 40  # max_actors of this node
-    assert len(out["trajectories"].joint_names) == 40
+    assert _count(v, "actors") == 40  # max_actors of this node: the model's; the others get map-based paths
+    assert _count(v, "paths.model.car") == 40 and _count(v, "paths.map_based.car") == 1000 - 40
+    assert len(out["trajectories"].joint_names) == 1000
     assert _count(v, "graph.max_actors") - _count(v0, "graph.max_actors") >= 1000 - 40
     assert _count(v, "actors_dropped") >= 1000 - 40
 

@@ -106,18 +106,21 @@ def test_ego_odometry_makes_the_ego_a_graph_node_centring_the_ego_radius_filter(
         if t == T0:
             continue
         # published like any other actor, under its ego_id: trajectories, markers, interactions
-        assert sorted(out["trajectories"].joint_names) == sorted(["ego", *near_hex]), t
-        strips = {m.text for m in out["markers"].markers if m.type == Marker.LINE_STRIP}
-        assert "ego" in strips
+        # (the far vehicles, outside the ego_radius filter, with the map-based predictor's paths)
+        assert sorted(out["trajectories"].joint_names) == sorted(["ego", *near_hex, *hex_ids(FAR)]), t
+        strips = {m.text: m.ns for m in out["markers"].markers if m.type == Marker.LINE_STRIP}
+        assert strips["ego"] == "tgn/paths" and {strips[i] for i in hex_ids(FAR)} == {"tgn/map_based_paths"}
         names = {st.name for st in out["interactions"].status}
         assert {f"ego->{i}" for i in near_hex} <= names
-        # PredictedObjects: the others around the ego; the far vehicles without paths (not in the graph)
+        # PredictedObjects: the others around the ego, every one with a path (the far ones map-based)
         objs = {uuid_hex(o.object_id): o for o in out["objects"].objects}
         assert track_uuid("ego").hex() not in objs
         assert set(objs) == set(hex_ids(NEAR | FAR))
-        assert {k for k, o in objs.items() if o.kinematics.predicted_paths} == set(near_hex)
+        assert all(o.kinematics.predicted_paths for o in objs.values())
         v = diag_values(out["diagnostics"])
         assert int(v["actors"]) == 1 + len(NEAR) and int(v["graph.ego_radius"]) >= len(FAR)
+        per_source = {src: sum(int(x) for k, x in v.items() if k.startswith(f"paths.{src}.")) for src in ("model", "map_based")}
+        assert per_source == {"model": 1 + len(NEAR), "map_based": len(FAR)}
         assert int(v["ego.observations"]) >= 1 and "ego.not_in_graph" not in v
     last = [r for r in results if r.stamp == pytest.approx(T0 + 2.0)][0]
     pred = last.predictions

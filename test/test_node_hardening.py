@@ -135,7 +135,9 @@ def test_non_finite_predictions_are_dropped_counted_and_warned(feed):
     finally:
         node.predictor.infer = real
     assert _n(v, "output.non_finite_actor") - _n(v0, "output.non_finite_actor") == 2
-    assert len(out["trajectories"].joint_names) == len(SCENE) - 2
+    # the two dropped actors keep a path: the map-based predictor's
+    assert len(out["trajectories"].joint_names) == len(SCENE)
+    assert _n(v, "paths.model.car") == len(SCENE) - 2 and _n(v, "paths.map_based.car") == 2
     assert _all_finite(out)
     st = out["diagnostics"].status[0]
     assert st.level == WARN and "non-finite outputs dropped" in st.message
@@ -226,7 +228,9 @@ def test_cycle_budget_set_at_run_time_caps_the_actors_and_is_undone(feed):
             feed.step(crowd, lights_msg)
         out, v = feed.cycle()
         st = out["diagnostics"].status[0]
-        assert _n(v, "actors") == 16 == len(out["trajectories"].joint_names)
+        assert _n(v, "actors") == 16 == _n(v, "paths.model.car")
+        # the vehicles left out of the graph keep a path: the map-based predictor's
+        assert len(out["trajectories"].joint_names) == 40 + len(SCENE) == 16 + _n(v, "paths.map_based.car")
         assert st.level == WARN and "actor cap 16 of max_actors 512" in st.message
     finally:
         assert node.set_parameters([Parameter("cycle_budget", value=0.0)])[0].successful

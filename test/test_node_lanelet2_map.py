@@ -189,3 +189,28 @@ def _cars_along(poly, t):
         dx, dy = np.interp(s + 0.5, s_of, poly[:, 0]) - x, np.interp(s + 0.5, s_of, poly[:, 1]) - y
         obs.append(ObjectObservation(tid, "car", t, float(x), float(y), float(np.arctan2(dy, dx))))
     return encode_marker_objects(obs, t, "map")
+
+
+def test_replay_with_an_osm_map_scores_its_metrics(model, tmp_path):
+    """``tgn replay BAG --map X.osm --metrics``: the metrics' ground truth reads the lights of the
+    map the node converted (the .osm itself is no tgn_map)."""
+    from msg_adapters.bag import BagWriter
+    from msg_adapters.scenario import TOPIC_OBJECTS
+    from tgn_ros.jobs.replay import main as replay_main
+    from tgn_ros.scene.map_cache import Lanelet2Settings, load_lanelet2_cached
+
+    osm = write_osm(tmp_path / "area.osm")
+    m = load_lanelet2_cached(osm, Lanelet2Settings(), cache_dir=str(tmp_path / "cache")).map
+    lane = max((l for l in m.lanes if l.allows_vehicles), key=lambda l: _length(l.centerline))
+    bag = tmp_path / "drive.mcap"
+    with BagWriter(bag) as w:
+        w.add_topic(TOPIC_OBJECTS, "visualization_msgs/msg/MarkerArray")
+        for k in range(31):  # 3 s at 10 Hz
+            t = T0 + 0.1 * k
+            w.write(TOPIC_OBJECTS, _cars_along(lane.centerline, t), int(round(t * 1e9)))
+    out = tmp_path / "out.mcap"
+    rc = replay_main([str(bag), "--out", str(out), "--model", model, "--map", osm, "--metrics",
+                      "--param", f"map_cache_dir={tmp_path / 'cache'}", "--no-progress", "--no-foxglove"])
+    assert rc == 0
+    metrics = (tmp_path / "metrics.md").read_text()
+    assert "ADE" in metrics

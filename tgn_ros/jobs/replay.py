@@ -86,8 +86,6 @@ from tgn_ros.ros.allocator import keep_freed_memory
 from tgn_ros.evaluation.ground_truth import GroundTruth
 from tgn_ros.evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
 from tgn_ros.replay.foxglove_scene import SceneWriter, scene_update
-from tgn_ros.scene.map_format import load_map
-from tgn_ros.paths import DEFAULT_MAP, package_data_path
 from tgn_ros.ros import NODE_NAME, SimTimeSession, StartupError
 
 from ..replay.inputs import INPUT_TYPE_PARAMS, NS, ReplayInputError, check_input_topics, read_info, resolve_map
@@ -106,6 +104,7 @@ class ReplayResult:
     error_cycles: int = 0
     counters: Dict[str, int] = field(default_factory=dict)
     last_stamp_ns: int = -1
+    light_ids: Tuple[int, ...] = ()  # the lights of the map the node ran on (metrics' ground truth)
 
 
 def _output_types() -> Dict[str, str]:
@@ -142,6 +141,7 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     session = SimTimeSession(params, timer=realtime)
     lock = threading.Lock()
     node = session.node
+    result.light_ids = tuple(node.map.light_ids())
     period_ns = int(round(NS / float(node.params["rate_hz"])))
     objects_trigger = session.cycle_trigger == "objects"
     objects_topic = node.objects_sub.topic_name
@@ -399,11 +399,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     if drops:
         print("replay: counters: " + ", ".join(f"{k}={v}" for k, v in drops.items()), file=sys.stderr)
     if args.metrics:
-        used_map = load_map(params["map_path"] or package_data_path(DEFAULT_MAP))
         fixed_frame = str(params.get("fixed_frame", "map"))
         # the ground truth from the recorded topic played on the node's objects input
         objects_topic = next((src for src, dst in remaps.items() if dst == TOPIC_OBJECTS), TOPIC_OBJECTS)
-        gt = GroundTruth.from_bag(bag, fixed_frame, used_map.light_ids(), objects_topic=objects_topic)
+        # the map the node loaded (a tgn_map, or a Lanelet2 .osm it converted)
+        gt = GroundTruth.from_bag(bag, fixed_frame, res.light_ids, objects_topic=objects_topic)
         dt = res.predictions[0].dt if res.predictions else 0.5
         m = compute_metrics(res.predictions, gt, dt)
         m.update(bag=bag, model=params["model_path"] or "(shipped)", map=params["map_path"] or "(shipped)",

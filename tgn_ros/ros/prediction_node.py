@@ -9,13 +9,20 @@ Topics (relative to the node name, default ``/tgn_node/...``):
                                   markers``), or Autoware TrafficLightGroupArray (``autoware``)
 * in  ``~/input/ego_odometry``    Odometry of the ego vehicle (Autoware:
                                   ``/localization/kinematic_state``): the track ``ego_id``
-* out ``~/output/trajectories``   MultiDOFJointTrajectory, every actor, ``horizon`` (12) steps
+* out ``~/output/trajectories``   MultiDOFJointTrajectory, every tracked object's most likely path,
+                                  ``horizon`` (12) steps
 * out ``~/output/interactions``   DiagnosticArray, one status per edge (label + probabilities)
 * out ``~/output/traffic_lights`` DiagnosticArray, inferred state + probabilities per light
-* out ``~/output/markers``        MarkerArray for RViz (DELETEALL first)
-* out ``~/output/objects``        Autoware PredictedObjects: one path per predicted actor, the
+* out ``~/output/markers``        MarkerArray for RViz (DELETEALL first; paths in a namespace per source)
+* out ``~/output/objects``        Autoware PredictedObjects: every tracked object with its paths (the
+                                  model's one, or the map-based predictor's with confidences), the
                                   tracked objects' UUID / class / shape / kinematics carried
                                   (``msg_adapters.autoware_outputs``); the ego left out
+
+The model predicts the vehicles of its graph (``model_classes``); every other live track (other
+classes, parked, beyond ``max_actors``, dropped by the graph filters) gets the map-based
+predictor's paths (``tgn_ros.predictor``), counted per source and class in ``/diagnostics``
+(``paths.<source>.<class>``).
 * out ``/diagnostics``            DiagnosticArray: stage timings, counts, drops by reason
 
 Every cycle publishes all six with the same header stamp and the ``fixed_frame``, each output

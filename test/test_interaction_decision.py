@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from tgn_ros.interactions.interaction_decision import (META_KEY, InteractionDecision, decide, fit_threshold, labels_at,
-                                          pair_margins, prior_threshold)
+from tgn_ros.interactions.interaction_decision import (META_KEY, PAIR_RULE, PATHS_RULE, InteractionDecision, decide,
+                                                       decide_scored, fit_precision_gate, fit_threshold, labels_at,
+                                                       pair_margins, prior_threshold)
 from tgn_ros.predictions import Predictions
 
 IGN, GO, YLD = 0, 1, 2
@@ -189,3 +190,62 @@ def test_predictions_labels_match_the_rule_on_the_string_ids():
         want = decide(s_ids, d_ids, probs, rule, actor_edge=actor)
         assert pred.edge_labels.tolist() == want.tolist()
     assert (want[~actor] == IGN).all() and (decide(s_ids, d_ids, probs, InteractionDecision(-3.0), actor)[actor] > 0).all()
+
+
+def test_fit_precision_gate_is_the_lowest_gate_precise_on_every_set():
+    """Precision >= 0.5 for GOING and for YIELDING on every set; a class a set publishes nothing of
+    is precise there; None when no gate that publishes anything reaches it."""
+    go = np.full(4, GO)
+    # set a: right at 4 and 2, wrong at 3 and 1 -> precise at >= 2 (2 of 3), not at >= 1 (2 of 4: 0.5, kept)
+    a = (np.array([4.0, 3.0, 2.0, 1.0]), go, np.array([GO, IGN, GO, IGN]))
+    assert fit_precision_gate([a]) == pytest.approx(0.0)  # 1 below the lowest: every candidate published
+    assert fit_precision_gate([a], min_precision=0.6) == pytest.approx(1.5)  # >= 2: 2 of 3
+    # set b: only its top candidate (3.5) is right -> b's 0.5 must stay out (>= 1: a 2 of 4, b 1 of 2)
+    b = (np.array([3.5, 1.0, 0.5]), go[:3], np.array([GO, IGN, IGN]))
+    assert fit_precision_gate([a, b]) == pytest.approx(0.75)
+    # YIELDING counts on its own: c's wrong YIELDING at 4.5 must be gated out (>= 5: c's right GOING only)
+    c = (np.array([5.0, 4.5]), np.array([GO, YLD]), np.array([GO, IGN]))
+    assert fit_precision_gate([a, c]) == pytest.approx(4.75)
+    # nothing precise enough: None (abstain); candidates IGNORING and -inf confidences do not count
+    wrong = (np.array([2.0, 1.0, -np.inf]), np.array([GO, IGN, GO]), np.array([IGN, GO, GO]))
+    assert fit_precision_gate([wrong]) is None and fit_precision_gate([]) is None
+    with pytest.raises(ValueError, match="same length"):
+        fit_precision_gate([(np.zeros(2), np.zeros(3, np.int64), np.zeros(2, np.int64))])
+
+
+def test_gated_and_abstaining_rules_meta_versions_and_validation():
+    """Version 2 stores the paths rule's gate and abstain; version 1 rules read ungated."""
+    gated = InteractionDecision(rule=PATHS_RULE, min_confidence=-1.25, fitted={"sets": ["a", "b"]})
+    off = InteractionDecision(0.5, rule=PAIR_RULE, abstain=True)
+    for d in (gated, off):
+        meta = d.to_meta()
+        assert meta["version"] == 2 and InteractionDecision.from_meta({META_KEY: meta}) == d
+    assert gated.gated and off.gated and not InteractionDecision(rule=PATHS_RULE).gated
+    assert "pair margin >= -1.250" in gated.describe() and "abstain" in off.describe()
+    old = {"rule": PATHS_RULE, "version": 1, "min_confidence": 3.0, "abstain": True, "fitted": {}}
+    assert InteractionDecision.from_meta({META_KEY: old}) == InteractionDecision(rule=PATHS_RULE)
+    for bad in ({"rule": PAIR_RULE, "version": 2, "threshold": 0.0, "min_confidence": 1.0},
+                {"rule": PATHS_RULE, "version": 2, "min_confidence": float("inf")},
+                {"rule": PATHS_RULE, "version": 2, "abstain": "yes"}):
+        with pytest.raises(ValueError):
+            InteractionDecision.from_meta({META_KEY: bad})
+
+
+def test_decide_scored_confidence_candidates_and_abstention():
+    """The confidence is the pair margin (equal on both edges, -inf off actor pairs); the pair rule's
+    candidates are its labels; abstaining publishes IGNORING everywhere and counts the candidates."""
+    rng = np.random.default_rng(8)
+    src, dst, probs = _random_graph(rng, a=7)
+    actor = (src != 6) & (dst != 6)  # node 6 is a traffic element
+    rule = InteractionDecision(0.0)
+    s = decide_scored(src, dst, probs, rule, actor)
+    m, _ = pair_margins(src, dst, probs, actor)
+    assert np.array_equal(s.confidence, m) and np.isneginf(s.confidence[~actor]).all()
+    assert np.array_equal(s.labels, decide(src, dst, probs, rule, actor)) and np.array_equal(s.labels, s.candidates)
+    n = int(np.sum(s.labels != IGN))
+    assert n > 0 and s.counts() == (n, 0)
+    off = decide_scored(src, dst, probs, InteractionDecision(0.0, abstain=True), actor)
+    assert (off.labels == IGN).all() and np.array_equal(off.candidates, s.labels) and off.counts() == (0, n)
+    assert (decide(src, dst, probs, InteractionDecision(0.0, abstain=True), actor) == IGN).all()
+    with pytest.raises(ValueError, match="endpoints"):
+        decide_scored(None, None, probs, rule)

@@ -27,6 +27,23 @@ construction (i GOING j <=> j YIELDING i; IGNORING both ways otherwise):
 * edges with a traffic-element endpoint (the autolabeler never labels them, so the head's
   output there is untrained) are IGNORING.
 
+Precision gate (version 2 of the stored rule): a published GOING / YIELDING must be right at
+least half of the time (``MIN_PRECISION``) on every validation set.  Every label carries a
+confidence, the pair margin above (the same number on both edges of a pair; finite on every
+actor -> actor edge with finite probabilities, -inf elsewhere), and ``decide_scored`` returns the
+rule's candidate labels beside the published ones:
+
+* ``pair_margin``: the threshold is the gate (``margin > threshold``): its labels are the
+  candidates;
+* ``predicted_paths``: with ``min_confidence`` set, a pair the paths label is published only when
+  its pair margin is ``>= min_confidence``; without it every label of the paths is published
+  (version 1 rules, stored before the gate existed, read so);
+* ``abstain``: no gate reached the precision on every validation set: every edge is IGNORING (its
+  three probabilities are still published); the candidates are the rule's labels.
+
+``tgn calibrate`` picks the gate as the lowest one whose precision is >= ``MIN_PRECISION`` on
+every validation set (``fit_precision_gate``).
+
 Why one threshold: a weighted cross-entropy with class weights w scales the model's odds by w,
 so the prior-corrected pair margin is ``margin - log(sqrt(w_GO w_YLD) / w_IGN)``; the direction
 is unchanged by any per-class offset shared by the two edges.  The correction is therefore a
@@ -41,7 +58,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -52,7 +69,9 @@ META_KEY = "interaction_decision"
 PAIR_RULE = "pair_margin"
 PATHS_RULE = "predicted_paths"
 RULES = (PAIR_RULE, PATHS_RULE)
-RULE_VERSION = 1
+RULE_VERSION = 2  # version 2: ``min_confidence`` and ``abstain`` (version 1 rules are read as ungated)
+READ_VERSIONS = (1, 2)
+MIN_PRECISION = 0.5  # a published GOING / YIELDING is right at least this often on every validation set
 _IGN, _GO, _YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)
 _EPS = 1e-12
 
@@ -60,12 +79,16 @@ _EPS = 1e-12
 @dataclass(frozen=True)
 class InteractionDecision:
     """A calibrated rule (module docstring): ``rule`` (``RULES``), ``threshold`` on the pair
-    margin (``pair_margin`` only), and a free JSON dict ``fitted`` saying how it was chosen
-    (split, data, F1 of the candidates)."""
+    margin (``pair_margin`` only), ``min_confidence``: the gate on the pair margin of the
+    ``predicted_paths`` labels (None: every label published), ``abstain``: publish no GOING /
+    YIELDING at all, and a free JSON dict ``fitted`` saying how it was chosen (split, data,
+    figures of the candidates)."""
 
     threshold: float = 0.0
     fitted: Dict[str, Any] = field(default_factory=dict)
     rule: str = PAIR_RULE
+    min_confidence: Optional[float] = None
+    abstain: bool = False
 
     def __post_init__(self):
         if self.rule not in RULES:
@@ -75,6 +98,20 @@ class InteractionDecision:
             raise ValueError(f"interaction_decision: threshold must be a finite number, got {self.threshold!r}")
         if not isinstance(self.fitted, dict):
             raise ValueError("interaction_decision: 'fitted' must be a JSON object")
+        if self.min_confidence is not None:
+            if self.rule != PATHS_RULE:
+                raise ValueError("interaction_decision: min_confidence is the predicted_paths rule's gate")
+            if not isinstance(self.min_confidence, (int, float)) or isinstance(self.min_confidence, bool) \
+                    or not math.isfinite(float(self.min_confidence)):
+                raise ValueError(f"interaction_decision: min_confidence must be a finite number, "
+                                 f"got {self.min_confidence!r}")
+        if not isinstance(self.abstain, bool):
+            raise ValueError(f"interaction_decision: abstain must be true or false, got {self.abstain!r}")
+
+    @property
+    def gated(self) -> bool:
+        """Some of the rule's labels may be withheld (the paths' gate, or ``abstain``)."""
+        return self.abstain or self.min_confidence is not None
 
     @property
     def needs_paths(self) -> bool:
@@ -83,14 +120,20 @@ class InteractionDecision:
 
     def describe(self) -> str:
         """One line for reports: the rule and its parameter."""
+        if self.abstain:
+            return f"calibrated to abstain (no {self.rule} gate reached precision {MIN_PRECISION:g} on validation)"
         if self.rule == PATHS_RULE:
-            return "calibrated (autolabeler v2 on the predicted paths)"
+            gate = "" if self.min_confidence is None else f", pair margin >= {self.min_confidence:.3f}"
+            return f"calibrated (autolabeler v2 on the predicted paths{gate})"
         return f"calibrated (threshold {self.threshold:.3f})"
 
     def to_meta(self) -> Dict[str, Any]:
         d: Dict[str, Any] = {"rule": self.rule, "version": RULE_VERSION}
         if self.rule == PAIR_RULE:
             d["threshold"] = float(self.threshold)
+        if self.min_confidence is not None:
+            d["min_confidence"] = float(self.min_confidence)
+        d["abstain"] = bool(self.abstain)
         d["fitted"] = dict(self.fitted)
         return d
 
@@ -102,12 +145,33 @@ class InteractionDecision:
         d = meta[META_KEY]
         if not isinstance(d, Mapping):
             raise ValueError(f"{META_KEY} must be a JSON object, got {type(d).__name__}")
-        if d.get("rule") not in RULES or d.get("version") != RULE_VERSION:
+        if d.get("rule") not in RULES or d.get("version") not in READ_VERSIONS:
             raise ValueError(f"{META_KEY}: unsupported rule {d.get('rule')!r} version {d.get('version')!r} "
-                             f"(this code reads {', '.join(map(repr, RULES))} version {RULE_VERSION})")
+                             f"(this code reads {', '.join(map(repr, RULES))} versions "
+                             f"{', '.join(map(str, READ_VERSIONS))})")
         if d["rule"] == PAIR_RULE and "threshold" not in d:
             raise ValueError(f"{META_KEY}: no 'threshold'")
-        return cls(threshold=d.get("threshold", 0.0), fitted=dict(d.get("fitted") or {}), rule=d["rule"])
+        gated = d["version"] >= 2
+        return cls(threshold=d.get("threshold", 0.0), fitted=dict(d.get("fitted") or {}), rule=d["rule"],
+                   min_confidence=d.get("min_confidence") if gated else None,
+                   abstain=d.get("abstain", False) if gated else False)
+
+
+class ScoredLabels(NamedTuple):
+    """``decide_scored``'s result, per edge (E,): ``labels`` int64 the published ``Interaction``;
+    ``confidence`` float64 the pair margin (module docstring; -inf on edges without one);
+    ``candidates`` int64 the rule's labels before its gate and ``abstain``."""
+
+    labels: np.ndarray
+    confidence: np.ndarray
+    candidates: np.ndarray
+
+    def counts(self) -> Tuple[int, int]:
+        """(published, abstained): edges labelled GOING or YIELDING, and edges whose candidate
+        label was one of these but were published IGNORING."""
+        lab, cand = np.asarray(self.labels), np.asarray(self.candidates)
+        published = int(np.count_nonzero(lab != _IGN))
+        return published, int(np.count_nonzero((cand != _IGN) & (lab == _IGN)))
 
 
 def argmax_labels(probs: np.ndarray) -> np.ndarray:
@@ -172,21 +236,52 @@ def pair_margins(src: Sequence, dst: Sequence, probs: np.ndarray,
     return margin, direction
 
 
-def decide(src: Sequence, dst: Sequence, probs: np.ndarray, decision: Optional[InteractionDecision],
-           actor_edge: Optional[np.ndarray] = None, paths: Optional[PathInputs] = None) -> np.ndarray:
-    """(E,) int64 ``Interaction`` per edge: argmax without a rule, else the rule's labels
-    (``paths``: required by ``predicted_paths``, whose endpoints they give)."""
+def decide(src: Optional[Sequence], dst: Optional[Sequence], probs: np.ndarray,
+           decision: Optional[InteractionDecision], actor_edge: Optional[np.ndarray] = None,
+           paths: Optional[PathInputs] = None) -> np.ndarray:
+    """(E,) int64 ``Interaction`` per edge: argmax without a rule, else the rule's published
+    labels (``decide_scored``)."""
     if decision is None:
         return argmax_labels(probs)
-    if decision.needs_paths:
+    if decision.needs_paths and not decision.gated:  # version 1 rule: no margins needed
+        return _path_labels(paths, actor_edge)
+    return decide_scored(src, dst, probs, decision, actor_edge, paths).labels
+
+
+def _path_labels(paths: Optional[PathInputs], actor_edge: Optional[np.ndarray]) -> np.ndarray:
+    if paths is None:
+        raise ValueError("interaction rule 'predicted_paths' needs the predicted paths")
+    labels = path_interactions(paths)
+    if actor_edge is not None:
+        labels = np.where(np.asarray(actor_edge, bool).reshape(-1), labels, _IGN)
+    return labels.astype(np.int64)
+
+
+def decide_scored(src: Optional[Sequence], dst: Optional[Sequence], probs: np.ndarray,
+                  decision: InteractionDecision, actor_edge: Optional[np.ndarray] = None,
+                  paths: Optional[PathInputs] = None) -> ScoredLabels:
+    """The published labels, their confidence and the rule's candidates (``ScoredLabels``,
+    module docstring).  ``paths``: required by ``predicted_paths``; its endpoint rows stand in
+    for ``src`` / ``dst`` (and ``actor_edge``) when those are None."""
+    if src is None or dst is None:
         if paths is None:
-            raise ValueError("interaction rule 'predicted_paths' needs the predicted paths")
-        labels = path_interactions(paths)
-        if actor_edge is not None:
-            labels = np.where(np.asarray(actor_edge, bool).reshape(-1), labels, _IGN)
-        return labels.astype(np.int64)
+            raise ValueError("decide_scored: the edge endpoints (src / dst, or paths) are needed")
+        src = np.asarray(paths.src_rows, np.int64).reshape(-1)
+        dst = np.asarray(paths.dst_rows, np.int64).reshape(-1)
+        if actor_edge is None:
+            actor_edge = (src >= 0) & (dst >= 0)
     margin, direction = pair_margins(src, dst, probs, actor_edge)
-    return np.where(margin > float(decision.threshold), direction, _IGN).astype(np.int64)
+    if decision.needs_paths:
+        candidates = _path_labels(paths, actor_edge)
+        keep = np.ones(margin.shape, bool) if decision.min_confidence is None \
+            else margin >= float(decision.min_confidence)
+    else:  # the threshold is the rule itself: its labels are the candidates
+        candidates = np.where(margin > float(decision.threshold), direction, _IGN).astype(np.int64)
+        keep = np.ones(margin.shape, bool)
+    if decision.abstain:
+        keep = np.zeros(margin.shape, bool)
+    labels = np.where(keep, candidates, _IGN).astype(np.int64)
+    return ScoredLabels(labels, margin, candidates)
 
 
 def labels_at(margin: np.ndarray, direction: np.ndarray, threshold: float) -> np.ndarray:
@@ -240,3 +335,40 @@ def fit_threshold(margin: np.ndarray, direction: np.ndarray, labels: np.ndarray,
     else:
         thr = 0.5 * (float(m[k - 1]) + float(m[k]))
     return thr, float(macro[k])
+
+
+def fit_precision_gate(sets: Sequence[Tuple[np.ndarray, np.ndarray, np.ndarray]],
+                       min_precision: float = MIN_PRECISION) -> Optional[float]:
+    """The lowest gate g whose published labels (a candidate published where its confidence > g)
+    have GOING and YIELDING precision >= ``min_precision`` on every set; None when no gate that
+    publishes anything reaches it (the rule abstains).
+
+    ``sets``: per validation set (``confidence`` (N,), ``candidates`` (N,), ``labels`` (N,)) of its
+    labelled edges (``labels`` >= 0 autolabels).  A class a set publishes nothing of counts as
+    precise there (no wrong label published).  The gate returned lies half-way between the lowest
+    confidence kept and the next lower candidate confidence (1 below it when there is none).
+    """
+    cands = []
+    for conf, cand, lab in sets:
+        conf = np.asarray(conf, np.float64).reshape(-1)
+        cand = np.asarray(cand, np.int64).reshape(-1)
+        lab = np.asarray(lab, np.int64).reshape(-1)
+        if not (conf.shape == cand.shape == lab.shape):
+            raise ValueError("fit_precision_gate: confidence, candidates and labels must have the same length")
+        cands.append((conf, cand, lab))
+    values = np.unique(np.concatenate([c[(k != _IGN) & np.isfinite(c)] for c, k, _ in cands] or [np.zeros(0)]))[::-1]
+    if not len(values):
+        return None
+    ok = np.ones(len(values), bool)  # ok[k]: publishing confidence >= values[k] is precise on every set
+    for conf, cand, lab in cands:
+        for cls in (_GO, _YLD):
+            sel = (cand == cls) & np.isfinite(conf)
+            c = np.sort(conf[sel])[::-1]
+            right = (lab[sel] == cls)[np.argsort(-conf[sel], kind="stable")]
+            tp = np.concatenate([[0], np.cumsum(right)])
+            n = np.searchsorted(-c, -values, side="right")  # published at each value
+            ok &= (n == 0) | (tp[n] >= min_precision * n)
+    if not ok.any():
+        return None
+    k = int(np.flatnonzero(ok)[-1])
+    return float(values[k]) - 1.0 if k == len(values) - 1 else 0.5 * (float(values[k]) + float(values[k + 1]))

@@ -95,3 +95,35 @@ def test_predictions_publish_what_their_paths_imply():
     kept, drops = drop_non_finite(pred)
     assert kept.actor_ids == ["b"] and kept.actor_sizes.shape == (1, 2) and drops["output.non_finite_actor"] == 1
     assert kept.edge_src == ["element:3"] and kept.edge_labels.tolist() == [IGN]
+
+
+def test_gated_rule_publishes_confident_pairs_counts_the_rest_and_diagnostics_report_them():
+    """A min_confidence gate on the pair margin: above it the paths' labels, below it IGNORING
+    (abstained, counted); the confidence is the same on both edges of the pair, -inf on element
+    edges; an abstaining rule publishes nothing; /diagnostics counts both per cycle."""
+    from tgn_ros.interactions.interaction_decision import pair_margins
+    from tgn_ros.ros.cycle_report import CycleResult, cycle_values
+
+    cur, pos = crossing()
+    src_ids, dst_ids = ["a", "b", "a", "element:3"], ["b", "a", "element:3", "b"]
+    probs = np.array([[0.2, 0.5, 0.3], [0.3, 0.3, 0.4], [0.9, 0.05, 0.05], [0.1, 0.8, 0.1]])
+    margin = float(pair_margins([0, 1], [1, 0], probs[:2])[0][0])
+
+    def scores(rule):
+        pred = Predictions(0.0, "map", DT, ["a", "b"], pos, np.zeros_like(pos), src_ids, dst_ids, probs, [],
+                           np.zeros((0, 3)), [], current_poses=cur, actor_sizes=None, interaction_decision=rule)
+        return pred, pred.edge_scores
+
+    for gate, want, counts in ((margin - 0.01, [GO, YLD, IGN, IGN], (2, 0)), (margin + 0.01, [IGN] * 4, (0, 2))):
+        pred, s = scores(InteractionDecision(rule=PATHS_RULE, min_confidence=gate))
+        assert s.labels.tolist() == want and pred.edge_labels.tolist() == want
+        assert s.candidates.tolist() == [GO, YLD, IGN, IGN] and s.counts() == counts
+        assert s.confidence[0] == s.confidence[1] == pytest.approx(margin) and np.isneginf(s.confidence[2:]).all()
+        values = cycle_values(CycleResult(stamp=1.0, stamp_ns=10 ** 9, predictions=pred), {}, {}, {}, 0.5)
+        assert (values["interactions.published"], values["interactions.abstained"]) == counts
+    _, s = scores(InteractionDecision(rule=PATHS_RULE, abstain=True))
+    assert s.labels.tolist() == [IGN] * 4 and s.counts() == (0, 2)
+    _, s = scores(PATHS)  # ungated: every label of the paths
+    assert s.labels.tolist() == [GO, YLD, IGN, IGN] and s.counts() == (2, 0)
+    with pytest.raises(ValueError, match="min_confidence"):
+        InteractionDecision(0.0, min_confidence=1.0)  # the pair rule's gate is its threshold

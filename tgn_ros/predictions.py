@@ -43,7 +43,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .interactions.interaction_decision import InteractionDecision, decide
+from .interactions.interaction_decision import InteractionDecision, ScoredLabels, decide_scored
 from .interactions.path_interactions import PathInputs
 from .types import LightState
 
@@ -150,16 +150,23 @@ class Predictions:
     path_sets: Dict[str, Tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     map_based: ObjectPaths = field(default_factory=ObjectPaths.empty)
     # (edge_src, edge_dst, edge_probs, interaction_decision, positions, current_poses, actor_sizes,
-    # labels) of the last edge_labels
+    # ScoredLabels) of the last edge_scores
     _labels: Optional[tuple] = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def edge_labels(self) -> np.ndarray:
         """(E,) int64 ``Interaction`` per edge (read-only): the argmax of ``edge_probs`` without a
-        calibrated rule; with one, its labels (``tgn_ros.interactions.interaction_decision``: one decision per
-        actor pair, the two directions each other's converse, edges with a traffic element
-        IGNORING).  The ``predicted_paths`` rule reads ``positions``, ``current_poses`` and
-        ``actor_sizes``; ValueError when ``current_poses`` is None.
+        calibrated rule; with one, its published labels (``tgn_ros.interactions.interaction_decision``:
+        one decision per actor pair, the two directions each other's converse, edges with a traffic
+        element IGNORING).  The ``predicted_paths`` rule reads ``positions``, ``current_poses`` and
+        ``actor_sizes``; ValueError when ``current_poses`` is None.  ``edge_scores`` holds the same
+        labels with their confidence and the rule's candidates."""
+        return self.edge_scores.labels
+
+    @property
+    def edge_scores(self) -> ScoredLabels:
+        """``ScoredLabels`` of the edges (read-only arrays; ``interaction_decision.decide_scored``):
+        without a rule the argmax labels, confidence -inf, candidates = labels.
 
         Computed once for the objects ``edge_src``, ``edge_dst``, ``edge_probs``,
         ``interaction_decision``, ``positions``, ``current_poses`` and ``actor_sizes`` hold (the
@@ -173,15 +180,18 @@ class Predictions:
         decision = self.interaction_decision
         if decision is None:
             labels = np.argmax(self.edge_probs, axis=1) if len(self.edge_probs) else np.zeros((0,), np.int64)
+            labels = np.asarray(labels, np.int64)
+            scored = ScoredLabels(labels, np.full(labels.shape, -np.inf), labels)
         elif decision.needs_paths:
-            labels = decide(None, None, self.edge_probs, decision, paths=self._path_inputs())
+            scored = decide_scored(None, None, self.edge_probs, decision, paths=self._path_inputs())
         else:
             src, dst, is_element = endpoint_codes(self.edge_src, self.edge_dst)
-            labels = decide(src, dst, self.edge_probs, decision, ~(is_element[src] | is_element[dst]))
-        labels = np.asarray(labels, np.int64)
-        labels.setflags(write=False)
-        self._labels = inputs + (labels,)
-        return labels
+            scored = decide_scored(src, dst, self.edge_probs, decision, ~(is_element[src] | is_element[dst]))
+        scored = ScoredLabels(*(np.asarray(x) for x in scored))
+        for x in scored:
+            x.setflags(write=False)
+        self._labels = inputs + (scored,)
+        return scored
 
     def _path_inputs(self) -> PathInputs:
         """The ``predicted_paths`` rule's inputs: edge endpoints as rows of ``actor_ids`` (-1 for
@@ -217,7 +227,7 @@ class Predictions:
         pos_mb = mb.most_likely(horizon)
         cur = self.current_poses if self.current_poses is not None else np.full((a, 3), np.nan)
         sizes = self.actor_sizes if self.actor_sizes is not None else np.full((a, 2), np.nan)
-        labels = self.edge_labels
+        scored = self.edge_scores
         out = dataclasses.replace(
             self, actor_ids=list(self.actor_ids) + list(mb.ids),
             positions=np.concatenate([np.asarray(self.positions, np.float64).reshape(a, horizon, 2), pos_mb]),
@@ -231,7 +241,7 @@ class Predictions:
             map_based=ObjectPaths.empty())
         # the labels of the model's edges (their endpoints are the first ``a`` rows, unchanged)
         out._labels = (out.edge_src, out.edge_dst, out.edge_probs, out.interaction_decision, out.positions,
-                       out.current_poses, out.actor_sizes, labels)
+                       out.current_poses, out.actor_sizes, scored)
         return out
 
     def path_counts(self) -> Dict[str, int]:

@@ -88,7 +88,8 @@ class Accumulator:
     ``decision``: the model's calibrated interaction rule (None = argmax).  ``collect_margins``:
     also keep, per labelled actor -> actor edge, the pair margin and direction of
     ``tgn_ros.interactions.interaction_decision.pair_margins`` with its label (``margins``, ``directions``,
-    ``margin_labels``), the argmax of its probabilities (``argmax_pred``) and the labelled pairs
+    ``margin_labels``), the argmax of its probabilities (``argmax_pred``), ``decision``'s labels
+    (``margin_decided``) and the labelled pairs
     outside the graph (``missed`` (3,)), for fitting a rule.
     ``dt``: seconds between the predicted steps (the ``predicted_paths`` rule reads them).
     """
@@ -114,6 +115,7 @@ class Accumulator:
         self.directions: List[np.ndarray] = []
         self.margin_labels: List[np.ndarray] = []
         self.argmax_pred: List[np.ndarray] = []
+        self.margin_decided: List[np.ndarray] = []  # ``decision``'s labels of the same edges as ``margins``
         self.missed = np.zeros(3, np.int64)
 
     def add(self, batch, out: Dict[str, np.ndarray], has_interactions: bool, has_lights: bool,
@@ -125,8 +127,10 @@ class Accumulator:
         if has_interactions and batch.num_edges:
             keep = batch.edge_labels >= 0
             self.inter_true.append(batch.edge_labels[keep])
-            self.inter_pred.append(batch_edge_labels(batch, out, self.decision, self.dt, positions)[keep])
+            decided = batch_edge_labels(batch, out, self.decision, self.dt, positions)[keep]
+            self.inter_pred.append(decided)
             if self.collect_margins:
+                self.margin_decided.append(decided)
                 ei = np.asarray(batch.edge_index, np.int64)
                 margin, direction = pair_margins(ei[0], ei[1], out["edge_probs"],
                                                  batch.is_actor[ei[0]] & batch.is_actor[ei[1]])

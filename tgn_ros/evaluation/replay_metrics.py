@@ -96,15 +96,16 @@ def sample_metrics(s: SampleSet) -> Dict[str, Dict[str, float]]:
     return out
 
 
-def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: Dict[str, List[int]],
-                  y_pred: Dict[str, List[int]]) -> None:
-    """Append the autolabels (per version) and the predicted labels of ``p``'s labelled actor edges."""
+def labelled_edges(p: Predictions, gt: GroundTruth, dt: float) -> Dict[str, Tuple[np.ndarray, np.ndarray]]:
+    """Per label version (``LABEL_VERSIONS``): the indices (n,) int64 of ``p``'s actor -> actor
+    edges the autolabels of the true tracks label, and those labels (n,) int64 (module docstring)."""
     a = len(p.actor_ids)
     index = {tid: i for i, tid in enumerate(p.actor_ids)}
     pairs = [(index[s], index[d], e) for e, (s, d) in enumerate(zip(p.edge_src, p.edge_dst))
              if s in index and d in index]
+    empty = np.zeros(0, np.int64)
     if not pairs:
-        return
+        return {v: (empty, empty) for v in LABEL_VERSIONS}
     horizon = p.positions.shape[1]
     steps = max(horizon, int(round(LOOKAHEAD / dt)))
     times = p.stamp + dt * np.arange(0, steps + 1)
@@ -117,15 +118,26 @@ def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: Dict[str, 
         if st is not None:
             sizes[i] = st[1], st[2]
     edges = np.array([[i for i, _, _ in pairs], [j for _, j, _ in pairs]], np.int64)
+    index_e = np.array([e for _, _, e in pairs], np.int64)
     headings = None if p.current_poses is None else np.asarray(p.current_poses, np.float64)[:, 2]
-    pl = p.edge_labels
+    out = {}
     for version in LABEL_VERSIONS:
-        labels = label_version_interactions(version, paths, pmask, sizes, edges, dt=dt, headings=headings,
-                                            horizon_steps=horizon)
-        for (_, _, e), lab in zip(pairs, labels):
-            if lab >= 0:
-                y_true[version].append(int(lab))
-                y_pred[version].append(int(pl[e]))
+        labels = np.asarray(label_version_interactions(version, paths, pmask, sizes, edges, dt=dt, headings=headings,
+                                                       horizon_steps=horizon), np.int64)
+        out[version] = (index_e[labels >= 0], labels[labels >= 0])
+    return out
+
+
+def _interactions(p: Predictions, gt: GroundTruth, dt: float, y_true: Dict[str, List[int]],
+                  y_pred: Dict[str, List[int]]) -> None:
+    """Append the autolabels (per version) and the predicted labels of ``p``'s labelled actor edges."""
+    found = labelled_edges(p, gt, dt)
+    if not any(len(e) for e, _ in found.values()):
+        return
+    pl = p.edge_labels
+    for version, (index_e, labels) in found.items():
+        y_true[version].extend(int(x) for x in labels)
+        y_pred[version].extend(int(pl[e]) for e in index_e)
 
 
 def interaction_labels(predictions: Sequence[Predictions], gt: GroundTruth,

@@ -91,8 +91,11 @@ def cycle_values(result: CycleResult, timings: Mapping[str, float], counters: Ma
     """The ``/diagnostics`` key-values of one cycle: stage times, period, stamp, sizes of the
     graph and outputs (``actors``: the model's; ``objects_with_paths``: every object with a
     path; ``paths.<source>.<class>``: those per source, ``model`` / ``map_based``, and object
-    class), input stamp lags and every cumulative counter (``map_based.unknown_class``: objects of
-    a class the map-based predictor does not know, predicted straight at constant velocity)."""
+    class), the interaction labels of the cycle (``interactions.published``: edges labelled GOING
+    or YIELDING; ``interactions.abstained``: edges the rule labelled so but its confidence gate, or
+    an abstaining rule, published IGNORING), input stamp lags and every cumulative counter
+    (``map_based.unknown_class``: objects of a class the map-based predictor does not know,
+    predicted straight at constant velocity)."""
     pred = result.predictions
     values: Dict[str, object] = {f"time.{k}": float(v) for k, v in timings.items()}
     values["period"] = period
@@ -106,6 +109,9 @@ def cycle_values(result: CycleResult, timings: Mapping[str, float], counters: Ma
         counts = pred.path_counts()
         values["objects_with_paths"] = int(sum(counts.values()))
         values.update({f"paths.{k}": v for k, v in sorted(counts.items())})
+        published, abstained = pred.edge_scores.counts()
+        values["interactions.published"] = published
+        values["interactions.abstained"] = abstained
     values["actors_dropped"] = int(sum(result.graph_dropped.values()))
     for kind, lag in sorted(skew.items()):
         values[f"{kind}.stamp_lag"] = float(lag)

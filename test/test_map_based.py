@@ -144,6 +144,11 @@ def test_bicycles_use_their_lanes_else_walk_and_unknown_classes_go_straight():
     on_bike_lane = _one(pred, [20.0, 10.0], [5.0, 0.0], cls="bicycle")
     on_road = _one(pred, [20.0, 0.0], [5.0, 0.0], cls="bicycle")
     assert on_bike_lane.rule == ["lanes"] and on_road.rule == ["pedestrian"]
+    # below the vehicles' 1.39 m/s: standing on a bicycle lane, off the bicycle lanes walking on at its speed
+    slow_on_lane = _one(pred, [20.0, 10.0], [1.0, 0.0], cls="bicycle")
+    slow_off_lane = _one(pred, [20.0, 0.0], [1.0, 0.0], cls="bicycle")
+    assert slow_on_lane.rule == ["standing"] and slow_off_lane.rule == ["pedestrian"]
+    np.testing.assert_allclose(slow_off_lane.paths[0][0], [20.0, 0.0] + T[:, None] * np.array([1.0, 0.0]))
     res = pred.predict(np.array([[20.0, 0.0], [5.0, 5.0]]), np.array([[10.0, 0.0], [1.0, 2.0]]), np.zeros(2),
                        ["car", "Animal"])
     assert res.rule == ["lanes", "unknown_class"] and res.counts()["unknown_class"] == 1

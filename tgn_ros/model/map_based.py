@@ -44,13 +44,14 @@ every crosswalk an end of which it heads for and reaches within the horizon at m
 ``min_crosswalk_user_speed`` = 1.39 m/s): a path to that end (the nearer one when both) and on
 along the crosswalk to the other end (confidence 1 each, at that speed, standing at the target once
 there); confidences normalised.  Bicycles (``bicycle_classes``): as vehicles on the lanes
-cyclists may use (``Lane.bicycles``) where one matches, else as pedestrians.  Any other class: a
+cyclists may use (``Lane.allows_bicycles``) where one matches (the standing rule too), else as
+pedestrians, whatever their speed.  Any other class: a
 straight constant-velocity path, ``MapBasedResult.rule`` ``"unknown_class"`` so a caller can count
 it.  A non-finite velocity is taken as standing, a non-finite yaw as the velocity's direction; an
 object with a non-finite position gets no path (rule ``"invalid"``).
 
 Rules (``MapBasedResult.rule``, one per object): ``lanes``, ``standing``, ``no_lane`` (a vehicle
-or bicycle on no lane: straight), ``pedestrian`` (straight and crosswalk paths; bicycles off the
+on no lane: straight), ``pedestrian`` (straight and crosswalk paths; bicycles off the
 lanes too), ``unknown_class``, ``invalid``.  Maneuvers (per path): ``lane_follow``,
 ``left_lane_change``, ``right_lane_change``, ``straight``, ``standing``, ``crosswalk``.
 """
@@ -245,21 +246,30 @@ class MapBasedPredictor:
         speed = float(np.hypot(*v))
         if not math.isfinite(yaw):
             yaw = math.atan2(v[1], v[0]) if speed > 1e-6 else 0.0
-        if cls in self.vehicle_classes or cls in self.bicycle_classes:
-            use = "vehicle" if cls in self.vehicle_classes else "bicycle"
+        if cls in self.vehicle_classes:
             if speed < self.params.min_moving_speed:
                 return self._standing(p), np.ones(1), ["standing"], "standing"
-            matches = self.graph.match(p, yaw, self.params.match_distance, self.params.match_dyaw, use,
-                                       self.params.sigma_offset, math.radians(self.params.sigma_yaw_deg))
-            matches = self._drop_duplicates(matches)
+            matches = self._matches(p, yaw, "vehicle")
             if matches:
-                return self._on_lanes(p, v, yaw, speed, matches, use, prev) + ("lanes",)
-            if use == "vehicle":
-                return self._straight(p, v), np.ones(1), ["straight"], "no_lane"
-            return self._pedestrian(p, v, yaw, speed) + ("pedestrian",)
+                return self._on_lanes(p, v, yaw, speed, matches, "vehicle", prev) + ("lanes",)
+            return self._straight(p, v), np.ones(1), ["straight"], "no_lane"
+        if cls in self.bicycle_classes:
+            # a vehicle on the lanes cyclists may use (the standing rule included), else a pedestrian
+            matches = self._matches(p, yaw, "bicycle")
+            if not matches:
+                return self._pedestrian(p, v, yaw, speed) + ("pedestrian",)
+            if speed < self.params.min_moving_speed:
+                return self._standing(p), np.ones(1), ["standing"], "standing"
+            return self._on_lanes(p, v, yaw, speed, matches, "bicycle", prev) + ("lanes",)
         if cls in self.pedestrian_classes:
             return self._pedestrian(p, v, yaw, speed) + ("pedestrian",)
         return self._straight(p, v), np.ones(1), ["straight"], "unknown_class"
+
+    def _matches(self, p, yaw, use: str) -> List[LaneMatch]:
+        """The lanes of ``use`` the object matches (module docstring, 2), best first, duplicates dropped."""
+        par = self.params
+        return self._drop_duplicates(self.graph.match(p, yaw, par.match_distance, par.match_dyaw, use,
+                                                      par.sigma_offset, math.radians(par.sigma_yaw_deg)))
 
     def _standing(self, p):
         return np.repeat(np.asarray(p, float)[None, None], self.params.steps, axis=1)

@@ -203,7 +203,7 @@ def test_calibrate_writes_a_rule_that_evaluate_and_the_node_use(trained, tmp_pat
     assert calibrate.main([str(model), "--data", str(data), "--out", str(model), "--threads", "1"]) == 2
     assert "--out must differ" in capsys.readouterr().err
     rc = calibrate.main([str(model), "--data", str(data), "--out", str(out), "--threads", "1", "--rule", "pair_margin",
-                         "--batch-scenes", "4", "--report", str(tmp_path / "cal.json")])
+                         "--objective", "f1", "--batch-scenes", "4", "--report", str(tmp_path / "cal.json")])
     assert rc == 0, capsys.readouterr().err
     rep = json.loads((tmp_path / "cal.json").read_text())
     rule = InteractionDecision.from_meta(load_model(out).meta)
@@ -228,7 +228,7 @@ def test_calibrate_writes_a_rule_that_evaluate_and_the_node_use(trained, tmp_pat
 
 
 def test_calibrate_picks_the_better_rule_and_evaluate_scores_the_predicted_paths_rule(trained, tmp_path, capsys):
-    """--rule best stores the rule with the higher validation macro F1; --rule predicted_paths
+    """--objective f1: --rule best stores the rule with the higher validation macro F1; --rule predicted_paths
     stores that rule, and tgn evaluate with it reproduces the calibration's predicted-paths row."""
     from tgn_ros.interactions.interaction_decision import PAIR_RULE, PATHS_RULE, InteractionDecision
     from tgn_ros.jobs import calibrate
@@ -243,7 +243,8 @@ def test_calibrate_picks_the_better_rule_and_evaluate_scores_the_predicted_paths
     for rule in ("best", PATHS_RULE):
         out = tmp_path / f"m_{rule}.pt"
         assert calibrate.main([str(model), "--data", str(data), "--out", str(out), "--threads", "1", "--rule", rule,
-                               "--batch-scenes", "4", "--report", str(tmp_path / f"{rule}.json")]) == 0
+                               "--objective", "f1", "--batch-scenes", "4",
+                               "--report", str(tmp_path / f"{rule}.json")]) == 0
         reps[rule] = json.loads((tmp_path / f"{rule}.json").read_text())
         assert InteractionDecision.from_meta(load_model(out).meta).rule == reps[rule]["decision"]["rule"]
     rows = reps["best"]["rows"]
@@ -299,3 +300,50 @@ def test_evaluate_map_based_rows_beside_the_models(trained, tmp_path, capsys):
     rc = evaluate.main(["--data", str(moved), "--constvel", "--map-based", "--out", str(tmp_path / "r2"),
                         "--batch-scenes", "4", "--threads", "1"])
     assert rc == 2 and "no map" in capsys.readouterr().err
+
+
+def test_calibrate_precision_objective_gates_every_set_or_abstains(trained, tmp_path):
+    """--objective precision (default) on two sets: each rule's gate keeps GOING / YIELDING precision
+    >= --min-precision on both, the stored rule is the one the report names, and tgn evaluate with it
+    reproduces the gated row; a precision no gate reaches makes the model abstain."""
+    from tgn_ros.interactions.interaction_decision import PAIR_RULE, PATHS_RULE, InteractionDecision
+    from tgn_ros.jobs import calibrate
+    from tgn_ros.jobs.export import main as export_main
+    from tgn_ros.model.export import load_model
+
+    src, run = trained
+    data = _with_pair_labels(src, tmp_path / "ds_pairs")
+    model = tmp_path / "m.pt"
+    assert export_main([str(run / "best.pt"), "--out", str(model)]) == 0
+    out = tmp_path / "m_prec.pt"
+    assert calibrate.main([str(model), "--data", str(data), "--data", str(data), "--out", str(out), "--threads", "1",
+                           "--rule", PAIR_RULE, "--min-precision", "0.3", "--batch-scenes", "4",
+                           "--report", str(tmp_path / "prec.json")]) == 0
+    rep = json.loads((tmp_path / "prec.json").read_text())
+    assert len(rep["sets"]) == 2 and rep["decision"]["fitted"]["min_precision"] == 0.3
+    rule = InteractionDecision.from_meta(load_model(out).meta)
+    gate = rep["rows"]["pair rule, precision gate"]
+    if rule.abstain:
+        assert gate["threshold"] is None and gate["marked_going"] == 0
+    else:
+        assert rule.rule == PAIR_RULE and rule.threshold == pytest.approx(gate["threshold"])
+        for s in rep["sets"].values():
+            pc = s["rows"]["pair rule, precision gate"]["per_class"]
+            assert all(pc[c]["precision"] is None or pc[c]["precision"] >= 0.3 for c in ("GOING", "YIELDING"))
+        res = tmp_path / "res"
+        assert evaluate.main(["--data", str(data), "--model", f"cal={out}", "--split", "val", "--out", str(res),
+                              "--batch-scenes", "4", "--threads", "1"]) == 0
+        pc = json.loads((res / "eval.json").read_text())["results"]["cal"]["interactions"]["per_class"]
+        one = next(iter(rep["sets"].values()))["rows"]["pair rule, precision gate"]["per_class"]  # the set given twice
+        assert pc["GOING"]["support"] == one["GOING"]["support"] == gate["per_class"]["GOING"]["support"] // 2
+        assert pc["GOING"]["recall"] == pytest.approx(one["GOING"]["recall"])
+    # precision 1.0 on labels no rule gets all right: the stored rule abstains, publishing nothing
+    off = tmp_path / "m_off.pt"
+    assert calibrate.main([str(model), "--data", str(data), "--out", str(off), "--threads", "1",
+                           "--min-precision", "1.0", "--batch-scenes", "4", "--report", str(tmp_path / "off.json")]) == 0
+    rep = json.loads((tmp_path / "off.json").read_text())
+    rule = InteractionDecision.from_meta(load_model(off).meta)
+    gates = [rep["rows"][f"{r}, precision gate"]["threshold"] for r in ("pair rule", "predicted paths")]
+    assert rule.abstain == all(g is None for g in gates)
+    if rule.abstain:
+        assert rule.rule == PATHS_RULE and rep["rows"]["predicted paths, precision gate"]["marked_going"] == 0

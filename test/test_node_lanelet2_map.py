@@ -213,4 +213,4 @@ def test_replay_with_an_osm_map_scores_its_metrics(model, tmp_path):
                       "--param", f"map_cache_dir={tmp_path / 'cache'}", "--no-progress", "--no-foxglove"])
     assert rc == 0
     metrics = (tmp_path / "metrics.md").read_text()
-    assert "ADE" in metrics
+    assert "ADE" in metrics and "map_based" in metrics  # the map-based baseline on the converted map

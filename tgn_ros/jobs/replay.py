@@ -87,6 +87,7 @@ from tgn_ros.evaluation.ground_truth import GroundTruth
 from tgn_ros.evaluation.replay_metrics import compute_metrics, metrics_table, write_metrics
 from tgn_ros.replay.foxglove_scene import SceneWriter, scene_update
 from tgn_ros.ros import NODE_NAME, SimTimeSession, StartupError
+from tgn_ros.scene.map_format import MapData
 
 from ..replay.inputs import INPUT_TYPE_PARAMS, NS, ReplayInputError, check_input_topics, read_info, resolve_map
 from ..replay.ros_args import RemapError, load_params_file, parse_remaps, remap_topics
@@ -104,7 +105,7 @@ class ReplayResult:
     error_cycles: int = 0
     counters: Dict[str, int] = field(default_factory=dict)
     last_stamp_ns: int = -1
-    light_ids: Tuple[int, ...] = ()  # the lights of the map the node ran on (metrics' ground truth)
+    map_data: Optional[MapData] = None  # the map the node ran on (a tgn_map, or a Lanelet2 .osm it converted)
 
 
 def _output_types() -> Dict[str, str]:
@@ -141,7 +142,7 @@ def replay(bag: str, out: str, params: Dict[str, object], realtime: bool = False
     session = SimTimeSession(params, timer=realtime)
     lock = threading.Lock()
     node = session.node
-    result.light_ids = tuple(node.map.light_ids())
+    result.map_data = node.map
     period_ns = int(round(NS / float(node.params["rate_hz"])))
     objects_trigger = session.cycle_trigger == "objects"
     objects_topic = node.objects_sub.topic_name
@@ -402,10 +403,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         fixed_frame = str(params.get("fixed_frame", "map"))
         # the ground truth from the recorded topic played on the node's objects input
         objects_topic = next((src for src, dst in remaps.items() if dst == TOPIC_OBJECTS), TOPIC_OBJECTS)
-        # the map the node loaded (a tgn_map, or a Lanelet2 .osm it converted)
-        gt = GroundTruth.from_bag(bag, fixed_frame, res.light_ids, objects_topic=objects_topic)
+        gt = GroundTruth.from_bag(bag, fixed_frame, res.map_data.light_ids(), objects_topic=objects_topic)
         dt = res.predictions[0].dt if res.predictions else 0.5
-        m = compute_metrics(res.predictions, gt, dt)
+        m = compute_metrics(res.predictions, gt, dt, map_data=res.map_data)  # with the map-based baseline
         m.update(bag=bag, model=params["model_path"] or "(shipped)", map=params["map_path"] or "(shipped)",
                  input_error=res.error or gt.error or None, realtime=bool(args.realtime))
         out_dir = args.metrics_out or os.path.dirname(os.path.abspath(args.out))

@@ -108,23 +108,24 @@ def object_path_arrays(pred: Predictions, current: Mapping[str, Tuple[float, flo
     (P, T + 1, 2), ``yaw`` (P, T + 1) (as ``predicted_path_arrays``), ``owner`` (P,) int64 the
     actor row of each path and ``confidence`` (P,) (an actor's sum to 1); paths with a
     non-finite position are left out."""
-    trajectory_arrays(pred)  # the shapes checked
-    T = pred.positions.shape[1] if pred.positions.ndim == 3 else 0
-    pts, owner, conf = [], [], []
-    for a in range(len(pred.actor_ids)):
-        paths, c = pred.paths_of(a)
+    pos, _, A, T = trajectory_arrays(pred)
+    multi = [a for a, aid in enumerate(pred.actor_ids) if aid in pred.path_sets]
+    single = np.setdiff1d(np.arange(A), multi) if multi else np.arange(A)
+    ok = np.isfinite(pos[single]).all(axis=(1, 2)) if len(single) else np.zeros(0, bool)
+    pts, owner, conf = [pos[single[ok]]], [single[ok].astype(np.int64)], [np.ones(int(ok.sum()))]
+    for a in multi:  # actors with several paths (or confidences of their own)
+        paths, c = pred.path_sets[pred.actor_ids[a]]
         paths, c = np.asarray(paths, np.float64).reshape(-1, T, 2), np.asarray(c, np.float64).reshape(-1)
-        ok = np.isfinite(paths).all(axis=(1, 2)) & np.isfinite(c) & (c >= 0)
-        if not ok.any():
+        good = np.isfinite(paths).all(axis=(1, 2)) & np.isfinite(c) & (c >= 0)
+        if not good.any():
             continue
-        total = float(c[ok].sum())
-        pts.append(paths[ok])
-        conf.append(c[ok] / total if total > 0 else np.full(int(ok.sum()), 1.0 / int(ok.sum())))
-        owner.append(np.full(int(ok.sum()), a, np.int64))
-    if not pts:
-        return np.zeros((0, T + 1, 2)), np.zeros((0, T + 1)), np.zeros(0, np.int64), np.zeros(0)
+        total = float(c[good].sum())
+        pts.append(paths[good])
+        conf.append(c[good] / total if total > 0 else np.full(int(good.sum()), 1.0 / int(good.sum())))
+        owner.append(np.full(int(good.sum()), a, np.int64))
     owner_a = np.concatenate(owner)
-    out, yaw = _path_poses(np.concatenate(pts), _starts(pred, current)[owner_a], pred.dt, min_heading_speed)
+    out, yaw = _path_poses(np.concatenate(pts).reshape(-1, T, 2), _starts(pred, current)[owner_a], pred.dt,
+                           min_heading_speed)
     return out, yaw, owner_a, np.concatenate(conf)
 
 

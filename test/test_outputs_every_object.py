@@ -120,3 +120,15 @@ def test_diagnostics_count_the_paths_per_source_and_class():
     assert values["actors"] == 2 and values["objects_with_paths"] == 4
     assert {k: v for k, v in values.items() if k.startswith("paths.")} == {
         "paths.model.car": 2, "paths.map_based.pedestrian": 1, "paths.map_based.car": 1}
+
+
+def test_no_actors_warning_only_when_no_object_has_a_path():
+    from tgn_ros.ros.cycle_report import input_warnings
+
+    pred = mixed()
+    only_map_based = Predictions.empty(42.5)
+    only_map_based.map_based = pred.map_based  # pedestrians only: the model has no actor
+    delta = {"objects.messages": 2, "objects.observations": 4}
+    assert input_warnings(only_map_based, delta, {}, 0.5) == []
+    (line,) = input_warnings(Predictions.empty(42.5), delta, {}, 0.5)
+    assert line.startswith("no actors although 2 objects messages with 4 observations arrived")

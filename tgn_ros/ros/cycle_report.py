@@ -64,8 +64,8 @@ def non_finite_warning(non_finite: Mapping[str, int]) -> str:
 def input_warnings(pred: Optional[Predictions], delta: Mapping[str, int], skew: Mapping[str, float],
                    max_stamp_skew: float) -> List[str]:
     """WARN lines of one cycle: input stamps off the node clock by more than ``max_stamp_skew``
-    (``skew``: input kind -> the largest lag since the last cycle), and no actors although object
-    observations (or objects messages that were rejected or failed) arrived since the last cycle,
+    (``skew``: input kind -> the largest lag since the last cycle), and no object with a path (no
+    actor and no map-based object) although object observations (or objects messages that were rejected or failed) arrived since the last cycle,
     with the drop reasons counted since then (``delta``: counter -> increase since then)."""
     out = []
     for kind, lag in sorted(skew.items()):
@@ -75,7 +75,7 @@ def input_warnings(pred: Optional[Predictions], delta: Mapping[str, int], skew: 
                        f"(max_stamp_skew {max_stamp_skew:g} s)")
     arrived = delta.get("objects.observations", 0)
     refused = delta.get("objects.message_too_large", 0) + delta.get("objects.input_errors", 0)
-    if pred is not None and not pred.actor_ids and (arrived > 0 or refused > 0):
+    if pred is not None and not pred.actor_ids and not len(pred.map_based) and (arrived > 0 or refused > 0):
         skip = ("objects.messages", "objects.observations", "objects.velocity_unknown")
         reasons = sorted(((v, k) for k, v in delta.items()
                           if v > 0 and k not in skip and k.startswith(("objects.", "graph."))),

@@ -120,6 +120,30 @@ def test_grid_traffic_lights_cycle_and_vehicles_stop_at_red():
         assert d.min() < 10.0 + 1e-6  # centreline vertices are <= 10 m apart
 
 
+def test_grid_traffic_pedestrians_walk_on_the_sidewalks_beside_the_same_vehicles():
+    from tgn_ros.scene.builtin_scene import grid_map
+    from tgn_ros.scene.grid_traffic import GridTraffic
+
+    gm = grid_map(2, 2)
+    plain, walked = GridTraffic(gm, 8, seed=5), GridTraffic(gm, 8, seed=5, n_pedestrians=6)
+    dt = 0.5
+    before = {o.track_id: o for o in walked.observations() if o.object_class == "pedestrian"}
+    for _ in range(20):
+        plain.step(dt)
+        walked.step(dt)
+        assert walked.poses() == plain.poses()  # the vehicles do not change with the pedestrians
+        peds = [o for o in walked.observations() if o.object_class == "pedestrian"]
+        assert sorted(int(o.track_id) for o in peds) == list(range(5_000_001, 5_000_007))
+        for o in peds:
+            step = math.hypot(o.x - before[o.track_id].x, o.y - before[o.track_id].y)
+            assert step <= 1.6 * dt + 1e-9  # walking speed (less where it turned back at a lane end)
+            before[o.track_id] = o
+    for p, (tid, x, y, yaw) in zip(walked.pedestrians, walked.pedestrian_poses()):
+        d = np.hypot(*(walked.lanes[p.lane].centerline - [x, y]).T)
+        assert d.min() >= GridTraffic.SIDEWALK - 1e-6  # beside its lane, not on it
+        assert abs(math.sin(yaw)) + abs(math.cos(yaw)) > 0.99  # a finite heading along the sidewalk
+
+
 def test_loglog_slope_is_the_exponent():
     from tgn_ros.bench.node_report import loglog_slope
 

@@ -1,6 +1,6 @@
 """``tgn bench-node``: cycle latency of the prediction node, measured through the node's own code.
 
-    tgn bench-node [--model M] [--vehicles 8,32,64,128] [--elements 16] [--cycles 60]
+    tgn bench-node [--model M] [--vehicles 8,32,64,128] [--pedestrians 0] [--elements 16] [--cycles 60]
                    [--warmup 10] [--threads 2] [--jit node] [--replay-bag B | --no-replay]
                    [--backend auto|torchscript|onnx|both] [--out work_data/bench/bench_node.md]
 
@@ -13,7 +13,8 @@ least ``--elements`` traffic lights (4 per junction), saved with ``map_format.sa
 Scene (``tgn_ros.scene.grid_traffic.GridTraffic``, deterministic from ``--seed``): N vehicles drive
 along the grid's lane centrelines, stop at red and yellow lights and leave at the dead ends (new
 ids enter, so N stays constant); the input omits one light per junction (the south-bound
-approach), which the model must infer.  Objects (MarkerArray, with DELETE markers for vehicles
+approach), which the model must infer; ``--pedestrians P`` adds P pedestrians walking on the sidewalks, which
+the node predicts with the map-based predictor (``tgn_ros.predictor``).  Objects (MarkerArray, with DELETE markers for vehicles
 that left) and lights are fed at ``--input-hz`` (10) as CDR bytes through the node's raw
 subscription callbacks (what DDS hands the live node);
 cycles run at every 0.5 s boundary of sim time (``/clock`` set by the session, then
@@ -127,6 +128,9 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tgn bench-node", description=__doc__.split("\n\n")[0])
     p.add_argument("--model", default="", help="exported model (default: tgn_ros/data/model.pt, else a random-init tgn_fast)")
     p.add_argument("--vehicles", type=int_list, default=[8, 32, 64, 128], help="comma-separated counts (8,32,64,128)")
+    p.add_argument("--pedestrians", type=int, default=0,
+                   help="pedestrians walking on the sidewalks besides the vehicles, predicted by the map-based "
+                        "predictor (0)")
     p.add_argument("--elements", type=int, default=16, help="traffic lights in the grid map, >= (16)")
     p.add_argument("--cycles", type=int, default=120, help="measured cycles per count (120)")
     p.add_argument("--warmup", type=int, default=10, help="warm-up cycles per count, excluded (10)")
@@ -156,8 +160,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = _parser().parse_args(argv)
-    if args.cycles < 1 or args.warmup < 1 or args.elements < 1 or args.threads < 0 or args.input_hz <= 0:
-        print("tgn bench-node: error: --cycles, --warmup, --elements must be >= 1, --threads >= 0, "
+    if (args.cycles < 1 or args.warmup < 1 or args.elements < 1 or args.threads < 0 or args.input_hz <= 0
+            or args.pedestrians < 0):
+        print("tgn bench-node: error: --cycles, --warmup, --elements must be >= 1, --threads, --pedestrians >= 0, "
               "--input-hz > 0", file=sys.stderr)
         return 2
     if args.optimize_model and args.backend != "torchscript":
@@ -213,7 +218,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                      f"edge_hidden {c.edge_hidden}, raster {c.raster_channels}x{c.raster_height}x{c.raster_width}",
             "map": f"grid_map({rows}, {cols}): {len(gm.lanes)} lanes, {len(gm.elements)} traffic lights "
                    "(one per junction hidden in the input)",
-            "scene": f"vehicles on the grid lanes, input {args.input_hz:g} Hz, cycles every 0.5 s of sim time, "
+            "scene": "vehicles on the grid lanes"
+                     + (f" and {args.pedestrians} pedestrians on the sidewalks (map-based paths)" if args.pedestrians else "")
+                     + f", input {args.input_hz:g} Hz, cycles every 0.5 s of sim time, "
                      f"{args.warmup} warm-up + {args.cycles} measured cycles per count, seed {args.seed}",
             "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
                        f"torch_threads {args.threads}, jit mode {args.jit}, "
@@ -237,12 +244,13 @@ def main(argv: Optional[List[str]] = None) -> int:
                                  input_hz=args.input_hz, startup_warmup=args.startup_warmup,
                                  gc_freeze=args.gc_freeze, optimize_model=args.optimize_model, jit=args.jit,
                                  progress=not args.no_progress, precision=args.map_encoder_precision,
-                                 backend=backend)
+                                 backend=backend, pedestrians=args.pedestrians)
                 except StartupError as exc:
                     print(f"tgn bench-node: error: {exc}", file=sys.stderr)
                     return 2
                 results.append(r)
-                print(f"bench-node: {n} vehicles ({backend}): {int(np.median(r.nodes)) if r.nodes else 0} nodes, "
+                extra = f" + {args.pedestrians} pedestrians" if args.pedestrians else ""
+                print(f"bench-node: {n} vehicles{extra} ({backend}): {int(np.median(r.nodes)) if r.nodes else 0} nodes, "
                       f"inference p50 {fmt(r.pct('inference', 50))} ms, total p50 {fmt(r.pct('total', 50))} ms, "
                       f"p95 {fmt(r.pct('total', 95))} ms, RSS {fmt(r.rss_mb, 0)} MB", file=sys.stderr)
         replay_res = None

@@ -38,7 +38,7 @@ from ..scene.map_format import load_map
 from ..types import LightState
 from .latency_report import percentile
 
-STAGES = ("history", "graph", "raster", "inference", "postprocess", "encode", "publish", "total")
+STAGES = ("history", "graph", "raster", "inference", "postprocess", "map_based", "encode", "publish", "total")
 NS = 1_000_000_000
 JIT_MODES = ("node", "profiling", "legacy", "static0")
 BACKENDS = ("torchscript", "onnx")
@@ -70,6 +70,7 @@ def set_jit_mode(mode: str) -> None:
 @dataclass
 class SizeResult:
     vehicles: int
+    pedestrians: int = 0
     cycles: List[Dict[str, float]] = field(default_factory=list)   # measured cycles: stage -> s
     warmup: List[Dict[str, float]] = field(default_factory=list)   # warm-up cycles: stage -> s
     nodes: List[int] = field(default_factory=list)
@@ -98,9 +99,10 @@ def _diag(msg) -> Dict[str, str]:
 def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int, threads: int,
              seed: int = 0, input_hz: float = 10.0, startup_warmup: int = 0, progress: bool = True,
              gc_freeze: bool = True, optimize_model: bool = False, jit: str = "node",
-             precision: str = "auto", backend: str = "torchscript") -> SizeResult:
+             precision: str = "auto", backend: str = "torchscript", pedestrians: int = 0) -> SizeResult:
     """Bench one vehicle count on a fresh node (see the module docstring); ``model`` is the file
-    for ``backend`` (a ``.onnx`` file for ``onnx``).
+    for ``backend`` (a ``.onnx`` file for ``onnx``); ``pedestrians``: that many walk on the
+    sidewalks besides the vehicles (the map-based predictor's objects).
 
     Experiments (what a change in the node would do): ``optimize_model`` swaps the node's model for
     ``load_model(path, optimize=True)`` right after start-up; ``gc_freeze`` calls ``gc.freeze()``
@@ -110,7 +112,7 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
         raise ValueError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
     if optimize_model and backend != "torchscript":
         raise ValueError("optimize_model is a TorchScript experiment")
-    res = SizeResult(vehicles, backend=backend)
+    res = SizeResult(vehicles, pedestrians=int(pedestrians), backend=backend)
     m = load_map(map_path)
     t_start = time.perf_counter()
     session = SimTimeSession({"model_path": model, "map_path": map_path, "torch_threads": int(threads),
@@ -136,7 +138,8 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
             return out
 
         node.predictor.build = build
-        topic_obj, topic_lights = sorted(session.input_topics, key=lambda t: "traffic_lights" in t)
+        topic_obj = next(t for t in session.input_topics if t.endswith("/input/objects"))
+        topic_lights = next(t for t in session.input_topics if t.endswith("/input/traffic_lights"))
         period_ns = int(round(NS / float(node.params["rate_hz"])))
         step_ns = int(round(NS / input_hz))
         positions = {int(e.id): (float(e.position[0]), float(e.position[1])) for e in m.elements}
@@ -177,7 +180,7 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
             # those tracks expire (max_track_age 1 s) before the measured scene's first cycle; keep the
             # gap below the history buffer's max_future (10 s), beyond which it drops every input
             t_ns += 2 * NS
-        traffic = GridTraffic(m, vehicles, seed=seed, t0=t_ns / NS)
+        traffic = GridTraffic(m, vehicles, seed=seed, t0=t_ns / NS, n_pedestrians=pedestrians)
         bar = tqdm(total=warmup + cycles, desc=f"bench {vehicles} vehicles", unit="cycle", disable=not progress,
                    leave=False)
 

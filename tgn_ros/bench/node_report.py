@@ -78,8 +78,9 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
     lines = ["# Node cycle benchmark (`tgn bench-node`)", ""]
     lines += [f"- {k}: {v}" for k, v in meta.items()]
     lines += ["", "Per-cycle stage times in ms, p50 / p95 over the measured cycles (after the warm-up); "
-              "`graph` includes `raster`; `total` is the node's whole cycle (build + inference + "
-              "postprocess + encode + publish + diagnostics); `feed` = one objects message (CDR bytes) through the "
+              "`graph` includes `raster`; `map_based` = the map-based paths of the objects the model does not "
+              "predict; `total` is the node's whole cycle (build + inference + postprocess + map_based + encode + "
+              "publish + diagnostics); `feed` = one objects message (CDR bytes) through the "
               "raw subscription callback (size check, decode, buffer; outside the cycle).", ""]
     head = ["vehicles"] + (["backend"] if len(backends) > 1 else []) + ["nodes", "edges"] + list(STAGES) \
         + ["feed", "RSS MB"]

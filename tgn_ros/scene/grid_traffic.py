@@ -5,7 +5,9 @@
 centrelines (lane successors by shared end points, a random movement at each junction), keep a
 7 m gap to the vehicle ahead on their lane, stop at the stop line of a red or yellow light, and
 leave at the dead ends (a new vehicle with a new id enters at a random entry lane, so N stays
-constant).  Lights cycle per junction (20 s green, 3 s yellow per axis, junctions offset).  The
+constant).  With ``n_pedestrians``, that many pedestrians walk on the sidewalks (``SIDEWALK`` m
+to the right of a random straight vehicle lane's centreline, 1.0-1.6 m/s, turning back at the
+lane's ends).  Lights cycle per junction (20 s green, 3 s yellow per axis, junctions offset).  The
 benchmarks feed it on ``builtin_scene.grid_map`` (4 lights per junction, light ids 1.. in
 junction order) and omit one light per junction (the south-bound approach, ``(id - 1) % 4 == 3``)
 from the input, which the model must infer.
@@ -34,18 +36,32 @@ class _Vehicle:
     v: float = 0.0  # current speed
 
 
-class GridTraffic:
-    """Vehicles driving on a map's vehicle lanes, lights cycling (see the module docstring).
+@dataclass
+class _Pedestrian:
+    track_id: int
+    lane: int        # the vehicle lane whose sidewalk it walks on
+    s: float         # m along that lane's centreline
+    speed: float     # m/s
+    sign: float = 1.0  # +1 along the lane's direction, -1 against it
 
-    ``step(dt)`` advances the scene; ``observations(t)`` -> ObjectObservations of every vehicle,
+
+class GridTraffic:
+    """Vehicles driving on a map's vehicle lanes, lights cycling, pedestrians on the sidewalks
+    (see the module docstring).
+
+    ``step(dt)`` advances the scene; ``observations(t)`` -> ObjectObservations of every vehicle
+    (class ``car``) and pedestrian (class ``pedestrian``, ids from ``first_id + PEDESTRIAN_IDS``),
     ``light_states(t)`` -> true state of every map light, ``ended`` -> ids that left in the last
     step.  Deterministic from ``seed``.
     """
 
     GAP = 7.0            # m, bumper to bumper-ish gap kept to the vehicle ahead on the same lane
     GREEN, YELLOW = 20.0, 3.0
+    SIDEWALK = 4.0       # m right of a lane centreline: where the pedestrians walk
+    PEDESTRIAN_IDS = 5_000_000  # pedestrian k has track id first_id + PEDESTRIAN_IDS + k
 
-    def __init__(self, map_data, n_vehicles: int, seed: int = 0, t0: float = 0.0, first_id: int = 1):
+    def __init__(self, map_data, n_vehicles: int, seed: int = 0, t0: float = 0.0, first_id: int = 1,
+                 n_pedestrians: int = 0):
         self.map = map_data
         self.rng = np.random.default_rng(seed)
         self.lanes = [l for l in map_data.lanes if l.allows_vehicles]
@@ -81,6 +97,16 @@ class GridTraffic:
                 lane = int(self.rng.integers(len(self.lanes)))
                 s = float(self.rng.uniform(0.0, self.length[lane]))
             self.vehicles.append(self._new(lane, s))
+        # the pedestrians from a generator of their own: the vehicles are the same with or without them
+        walk_rng = np.random.default_rng([int(seed), 1])
+        self.pedestrians: List[_Pedestrian] = []
+        straight = [i for i, l in enumerate(self.lanes) if l.turn is None] or list(range(len(self.lanes)))
+        for k in range(int(n_pedestrians)):
+            lane = int(straight[int(walk_rng.integers(len(straight)))])
+            self.pedestrians.append(_Pedestrian(int(first_id) + self.PEDESTRIAN_IDS + k, lane,
+                                                float(walk_rng.uniform(0.0, self.length[lane])),
+                                                float(walk_rng.uniform(1.0, 1.6)),
+                                                1.0 if walk_rng.random() < 0.5 else -1.0))
 
     def _new(self, lane: int, s: float) -> _Vehicle:
         v = _Vehicle(self.next_id, int(lane), float(s), float(self.rng.uniform(6.0, 12.0)))
@@ -110,6 +136,7 @@ class GridTraffic:
 
     def step(self, dt: float) -> None:
         self.t += dt
+        self._walk(dt)
         lights = self.light_states(self.t)
         self.ended = []
         by_lane: Dict[int, List[_Vehicle]] = {}
@@ -142,6 +169,25 @@ class GridTraffic:
                 v.s -= self.length[v.lane]
                 v.lane = int(nxt[int(self.rng.integers(len(nxt)))])
 
+    def _walk(self, dt: float) -> None:
+        """Every pedestrian ``dt`` s on along its sidewalk, turning back at the lane's ends."""
+        for p in self.pedestrians:
+            p.s += p.sign * p.speed * dt
+            end = float(self.length[p.lane])
+            if p.s > end or p.s < 0.0:
+                p.s = min(max(p.s, 0.0), end)
+                p.sign = -p.sign
+
+    def pedestrian_poses(self) -> List[Tuple[str, float, float, float]]:
+        """(track id, x, y, yaw) of every pedestrian now (``SIDEWALK`` m right of its lane)."""
+        out = []
+        for p in self.pedestrians:
+            pt, tan = along_polyline(self.lanes[p.lane].centerline, np.array([p.s]))
+            tx, ty = float(tan[0, 0]), float(tan[0, 1])
+            x, y = float(pt[0, 0]) + self.SIDEWALK * ty, float(pt[0, 1]) - self.SIDEWALK * tx
+            out.append((str(p.track_id), x, y, math.atan2(p.sign * ty, p.sign * tx)))
+        return out
+
     def poses(self) -> List[Tuple[str, float, float, float]]:
         """(track id, x, y, yaw) of every vehicle now."""
         out = []
@@ -151,7 +197,9 @@ class GridTraffic:
         return out
 
     def observations(self):
-        return [ObjectObservation(tid, "car", self.t, x, y, yaw, 4.5, 1.8) for tid, x, y, yaw in self.poses()]
+        return ([ObjectObservation(tid, "car", self.t, x, y, yaw, 4.5, 1.8) for tid, x, y, yaw in self.poses()]
+                + [ObjectObservation(tid, "pedestrian", self.t, x, y, yaw, 0.6, 0.6)
+                   for tid, x, y, yaw in self.pedestrian_poses()])
 
 
 def grid_for_elements(elements: int) -> Tuple[int, int]:

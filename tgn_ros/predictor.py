@@ -174,9 +174,15 @@ class Predictor:
 
     @property
     def map_based_predictor(self) -> MapBasedPredictor:
-        """The map-based predictor on this map (``tgn_ros.model.map_based``; built on first use):
-        the model's time grid (``history.dt``, ``history.horizon`` steps); vehicles are the
-        default vehicle classes and the model's."""
+        """The map-based predictor on this map (``tgn_ros.model.map_based``; built on first use,
+        ``load_map_based``)."""
+        return self.load_map_based()
+
+    def load_map_based(self) -> MapBasedPredictor:
+        """The map-based predictor, built now unless it is already (the map's lane graph: the node
+        builds it at start-up, not in its first cycle with an object to predict): the model's time
+        grid (``history.dt``, ``history.horizon`` steps); vehicles are the default vehicle classes
+        and the model's."""
         if self._map_based is None:
             h = self.config.history
             vehicles = tuple(dict.fromkeys(tuple(GraphSpec().vehicle_classes) + tuple(self.config.graph.vehicle_classes)))

@@ -158,6 +158,7 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
         self._declare([p for p in PARAMS if p.name in MODEL_PARAMS], model_values)
         prm.update({name: self.get_parameter(name).value for name in MODEL_PARAMS})
         self.predictor = make_predictor(model, backend_note, self.map, prm, model_values, self.fixed_frame)
+        self.predictor.load_map_based()  # the map's lane graph now, not in the first cycle that needs it
         overridden, from_model = model_config_log(prm, model_values, set(overrides))
         for line in overridden:
             self.get_logger().warning(line)

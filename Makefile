@@ -97,7 +97,8 @@ model: $(STAMP)
 	$(TGN) export runs/ft_freeway/epoch_$(FREEWAY_EPOCH).pt --out work_data/model_uncalibrated.pt
 	$(TGN) build-dataset --bags work_data/sim/val --out work_data/ds_val_v2 --resolution 1.0 --stride 1.0 --labels v2 \
 	  --workers 2 --no-report
-	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_val_v2 --out tgn_ros/data/model.pt
+	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_val_v2 --data work_data/real/ngsim \
+	  --out tgn_ros/data/model.pt
 	$(TGN) export tgn_ros/data/model.pt --format onnx --out tgn_ros/data/model.onnx
 
 # real traffic (the data is not in the repository; see results/real/README.md):

@@ -59,6 +59,29 @@ def test_internals_on_a_real_node():
             got = rclpy_compat.take_serialized(sub)
             time.sleep(0.01)
         assert isinstance(got, bytes) and got[:2] == b"\x00\x01"  # little-endian CDR
+        from rclpy.executors import MultiThreadedExecutor
+
+        ex = MultiThreadedExecutor(num_threads=2, context=ctx)
+        assert rclpy_compat.join_pool_threads(ex, 1.0) is True and ex._executor._shutdown  # the internal is there
+        ex.shutdown()
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_join_pool_threads_waits_for_running_callbacks_within_its_timeout():
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    release = threading.Event()
+    pool = ThreadPoolExecutor(2)
+    pool.submit(time.sleep, 0.2)
+    stuck = pool.submit(release.wait, 10.0)
+    queued = [pool.submit(time.sleep, 5.0) for _ in range(3)]  # behind the two: dropped
+    t0 = time.monotonic()
+    assert rclpy_compat.join_pool_threads(types.SimpleNamespace(_executor=pool), 0.5) is False  # one still runs
+    assert 0.45 < time.monotonic() - t0 < 2.0
+    assert all(f.cancelled() for f in queued) and not stuck.done()
+    release.set()
+    assert rclpy_compat.join_pool_threads(types.SimpleNamespace(_executor=pool), 2.0) is True
+    assert rclpy_compat.join_pool_threads(types.SimpleNamespace(), 1.0) is True  # nothing known to wait for

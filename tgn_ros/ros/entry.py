@@ -6,9 +6,10 @@ garbage collector and spins a two-thread ``GatedEventsExecutor`` (rclpy's ``Mult
 without its busy wait under Fast DDS, ``tgn_ros.ros.executor``; the inputs and the cycle run in
 their own callback groups) until SIGINT.
 
-Shutdown is bounded: the running cycle gets ``CYCLE_WAIT_S`` to finish, then the executor, the
-node and the context are shut down and destroyed and the process ends with ``os._exit`` after
-flushing the standard streams (rcl's log files are flushed by the context's shutdown). The
+Shutdown is bounded: the running cycle gets ``CYCLE_WAIT_S`` to finish and the executor's other
+callbacks ``THREAD_WAIT_S`` (queued ones are dropped), then the node and the context are destroyed
+(not while a callback still runs: it could touch them) and the process ends with ``os._exit``
+after flushing the standard streams (rcl's log files are flushed by the context's shutdown). The
 interpreter's own teardown is skipped: it takes about half a second with torch and ONNX Runtime
 loaded, and it joins the executor's pool threads without a time limit (rclpy 7's
 ``MultiThreadedExecutor.shutdown`` does not wait for them, so a callback still running at exit
@@ -29,10 +30,11 @@ from rclpy.executors import ExternalShutdownException
 from .allocator import freeze_startup_objects, keep_freed_memory
 from .executor import GatedEventsExecutor
 from .prediction_node import NODE_NAME, TgnNode
-from .rclpy_compat import version_note
+from .rclpy_compat import join_pool_threads, version_note
 from .startup import StartupError
 
 CYCLE_WAIT_S = 1.0
+THREAD_WAIT_S = 0.5
 EXIT_DEADLINE_S = 1.8
 
 
@@ -67,12 +69,18 @@ def main(args=None) -> int:
         faulthandler.dump_traceback_later(EXIT_DEADLINE_S, exit=True)
         if node is not None:
             node.stop(timeout=CYCLE_WAIT_S)
+        idle = True
         if executor is not None:
             executor.shutdown(timeout_sec=0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()  # also flushes and closes rcl's log files
-        rclpy.utilities.get_default_context().destroy()
+            idle = join_pool_threads(executor, THREAD_WAIT_S)
+        if idle:  # no callback left that could touch what is destroyed now
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()  # also flushes and closes rcl's log files
+            rclpy.utilities.get_default_context().destroy()
+        else:
+            rclpy.logging.get_logger(NODE_NAME).warning(
+                f"a callback still ran {THREAD_WAIT_S:g} s after shutdown: exiting without destroying the node")
     _end_process(rc)
 
 

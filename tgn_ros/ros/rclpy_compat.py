@@ -14,6 +14,9 @@ missing, so a newer rclpy changes performance or a log line, never correctness:
 * ``parameter_overrides(node)``: the ``--params-file`` / ``-p`` / ``parameter_overrides`` values
   given to the node, by name (``Node._parameter_overrides``). Fallback: ``{}`` (the node cannot
   tell given parameters from defaults, and says so).
+* ``join_pool_threads(executor, timeout)``: wait until a ``MultiThreadedExecutor``'s pool threads
+  have finished their callbacks (its ``concurrent.futures`` pool, ``executor._executor``; rclpy
+  7's ``shutdown`` does not wait for them). Fallback: True at once (nothing known to wait for).
 
 ``TESTED_MAJOR`` is the rclpy major version these internals were checked on; ``version_note()``
 is the start-up line the node logs when the installed rclpy is another one.
@@ -21,6 +24,7 @@ is the start-up line the node logs when the installed rclpy is another one.
 from __future__ import annotations
 
 import importlib.metadata
+import time
 from typing import Dict, Optional
 
 TESTED_MAJOR = 7
@@ -69,3 +73,17 @@ def parameter_overrides(node) -> Dict[str, object]:
     ``{}`` when this rclpy does not keep them where the node can read them)."""
     overrides = getattr(node, "_parameter_overrides", None)
     return overrides if isinstance(overrides, dict) else {}
+
+
+def join_pool_threads(executor, timeout: float) -> bool:
+    """Stop ``executor``'s thread pool taking work (queued callbacks are dropped) and wait up to
+    ``timeout`` s for the running callbacks to end; True when no pool thread is left running."""
+    pool = getattr(executor, "_executor", None)
+    if pool is None or not hasattr(pool, "shutdown"):
+        return True
+    pool.shutdown(wait=False, cancel_futures=True)
+    threads = list(getattr(pool, "_threads", ()))
+    deadline = time.monotonic() + timeout
+    for thread in threads:
+        thread.join(max(0.0, deadline - time.monotonic()))
+    return not any(thread.is_alive() for thread in threads)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from node_helpers import INPUT_LIGHTS, SCENE, T0, scene_observations
+from tgn_ros.jobs.whatif import map_frame_view
 from tgn_ros.model.export import load_model
 from tgn_ros.predictor import Predictor
 from tgn_ros.ros.node_params import PARAMS, model_parameters
@@ -18,6 +19,7 @@ from tgn_ros.scene.map_format import infer_driving_side
 from tgn_ros.sumo.convert_map import convert_net
 from tgn_ros.sumo.networks import CI_NETWORK, build_network, get_network, lefthand
 from tgn_ros.types import LightObservation, LightState
+from tgn_ros.whatif.counterfactual import counterfactual_outputs
 
 STAMP = T0 + 2.0
 
@@ -147,6 +149,24 @@ def test_predictions_are_in_the_real_map_frame(right_and_left):
             step = b.positions[k, 0] - [o.x, o.y]
             assert step @ [math.cos(o.yaw), math.sin(o.yaw)] > 0.5 * speed * b.dt
     assert pl.pipeline.mirror and len(pl.pipeline.history.track_ids) == len(SCENE)
+
+
+def test_whatif_on_a_left_hand_map_is_in_the_real_frame(model, right_and_left):
+    """tgn whatif's counterfactuals on the left-hand copy (the Predictor's batch, of the mirrored scene):
+    the base run is the Predictor's prediction (the mirror of the right-hand one), a flipped light
+    changes it, and the pictures draw the nodes where the tracks are."""
+    (pr, a), (pl, b) = right_and_left
+    batch, _ = pl.build(STAMP)
+    assert batch.meta["mirrored"]
+    res = counterfactual_outputs(model, batch, lights=["1:red"])
+    np.testing.assert_allclose(res.base.positions, b.positions, atol=1e-4)
+    np.testing.assert_allclose(res.base.positions, mirror_points(a.positions), atol=1e-3)
+    assert np.abs(res.perturbed.positions - res.base.positions).max() > 1e-3
+    view = map_frame_view(batch)
+    rows = [batch.node_ids.index(t) for t in b.actor_ids]
+    np.testing.assert_allclose(view.node_poses[rows, :2], b.current_poses[:, :2], atol=1e-9)
+    right_batch, _ = pr.build(STAMP)
+    assert not right_batch.meta["mirrored"] and map_frame_view(right_batch) is right_batch
 
 
 def test_driving_side_parameter_overrides_the_map(model, right_and_left):

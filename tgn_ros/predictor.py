@@ -368,9 +368,7 @@ class Predictor:
             pred.current_poses = np.asarray(batch.node_poses, np.float64)[r, :3]
             if batch.actor_sizes is not None:
                 pred.actor_sizes = np.asarray(batch.actor_sizes, np.float64)[r]
-        if batch.meta.get("mirrored"):  # the model saw the mirrored scene: back to the real map frame
-            pred.positions, pred.velocities = mirror_points(pred.positions), mirror_points(pred.velocities)
-            pred.current_poses = None if pred.current_poses is None else mirror_poses(pred.current_poses)
+        to_map_frame(pred, batch)
         pred.interaction_decision = self.interaction_decision
         t2 = time.perf_counter()
         timings.update(inference=t1 - t0, postprocess=t2 - t1)
@@ -381,6 +379,17 @@ class Predictor:
         """``run_model`` (module function) with this Predictor's model and node / edge buckets."""
         return run_model(self.model, inputs, node_bucket=self.node_bucket, edge_bucket=self.edge_bucket,
                          device=self.device)
+
+
+def to_map_frame(pred: Predictions, batch) -> Predictions:
+    """``pred`` (the model's outputs on ``batch``) in the real map frame, changed in place: when the
+    batch is of the mirrored scene (``batch.meta["mirrored"]``, a left-hand map:
+    ``tgn_ros.scene.driving_side``) its positions (A, T, 2), velocities (A, T, 2) and current poses
+    (A, 3) are mirrored back; otherwise nothing changes."""
+    if batch.meta.get("mirrored"):
+        pred.positions, pred.velocities = mirror_points(pred.positions), mirror_points(pred.velocities)
+        pred.current_poses = None if pred.current_poses is None else mirror_poses(pred.current_poses)
+    return pred
 
 
 def run_model(model, inputs: Dict[str, torch.Tensor], edge_probs: Optional[torch.Tensor] = None,

@@ -33,6 +33,7 @@ in the graph at T, T outside the bag, and unreadable bag / map / model files.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import sys
@@ -47,6 +48,7 @@ from tgn_ros.whatif import counterfactual as cf
 from tgn_ros.whatif.counterfactual import displacement
 from tgn_ros.whatif.counterfactual_specs import describe_assignment, parse_force, parse_light
 from tgn_ros.replay.inputs import read_info, resolve_map
+from tgn_ros.scene.driving_side import mirror_poses
 from tgn_ros.scene.map_format import MapFormatError
 from tgn_ros.model.export import ModelLoadError, load_model
 from tgn_ros.paths import DEFAULT_MAP, DEFAULT_MODEL, package_data_path
@@ -100,6 +102,15 @@ def build_graph(record, model, stamp: float, threads: int = 1):
     if not np.asarray(batch.is_actor).any():
         raise WhatifError(f"no actors in the graph at stamp {stamp:.3f}")
     return batch, predictor
+
+
+def map_frame_view(batch):
+    """``batch`` with its node poses (N, 3) in the real map frame, for the pictures: a left-hand map's
+    batch is of the mirrored scene (``batch.meta["mirrored"]``; the predictions come back in the map
+    frame, ``tgn_ros.predictor.to_map_frame``)."""
+    if not batch.meta.get("mirrored"):
+        return batch
+    return dataclasses.replace(batch, node_poses=mirror_poses(batch.node_poses))
 
 
 # ----------------------------------------------------------------------------- summary
@@ -213,7 +224,7 @@ def _run(args) -> int:
     for line in summary_lines(batch, res):
         print(line)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    render_whatif(batch, res, record.map_data, args.out, head)
+    render_whatif(map_frame_view(batch), res, record.map_data, args.out, head)
     print(f"wrote {args.out}")
     if joint:
         n_pairs = len({frozenset(k) for k in joint[0].assignment})
@@ -224,7 +235,8 @@ def _run(args) -> int:
             print(f"  #{n + 1} mass {ja.probability:.4f}: " + "; ".join(lines))
         print(f"  total mass of the top {len(joint)}: {sum(j.probability for j in joint):.4f}")
         jpath = args.enumerate_out or os.path.splitext(args.out)[0] + "_joint.png"
-        render_joint(batch, joint, record.map_data, jpath, head, flipped={lid for lid, _ in lights}, forces=forces)
+        render_joint(map_frame_view(batch), joint, record.map_data, jpath, head, flipped={lid for lid, _ in lights},
+                     forces=forces)
         print(f"wrote {jpath}")
     return 0
 

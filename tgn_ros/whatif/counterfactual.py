@@ -51,7 +51,7 @@ import torch
 from ..model.postprocess import to_predictions
 from ..model.tgn import force_interaction
 from ..predictions import Predictions
-from ..predictor import run_model
+from ..predictor import run_model, to_map_frame
 from ..scene.graph_batch import GraphBatch
 from ..types import Interaction, LightState, NodeType, element_node_type, ElementKind
 from .counterfactual_specs import KIND_WORDS, ForceSpec, LightSpec, as_forces, as_lights
@@ -104,7 +104,8 @@ def _edge_rows(batch: GraphBatch, i: int, j: int) -> Tuple[np.ndarray, np.ndarra
 
 def _predictions(batch, outputs, model, frame_id: str, lights: Sequence[LightSpec]) -> Predictions:
     given = {lid: state for lid, state in lights} or None
-    return to_predictions(batch, outputs, frame_id=frame_id, dt=_dt(model), light_states_input=given)[0]
+    pred = to_predictions(batch, outputs, frame_id=frame_id, dt=_dt(model), light_states_input=given)[0]
+    return to_map_frame(pred, batch)  # a left-hand map's batch is of the mirrored scene
 
 
 # ------------------------------------------------------------------------------ overrides

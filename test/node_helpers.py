@@ -41,6 +41,21 @@ def ros_domain(offset: int = 0):
             os.environ["ROS_DOMAIN_ID"] = old
 
 
+@contextlib.contextmanager
+def rclpy_context(offset: int):
+    """A private rclpy context in ``domain_for_test(offset)`` (no signal handlers) for the block."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    c = Context()
+    rclpy.init(context=c, domain_id=domain_for_test(offset), signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        yield c
+    finally:
+        rclpy.shutdown(context=c)
+
+
 def make_model(directory: str, resolution: float = 1.0, seed: int = 0) -> str:
     """Random-init scripted model via ``tgn export --random-init`` (the real export code)."""
     from tgn_ros.jobs.export import main as export_main

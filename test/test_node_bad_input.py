@@ -8,7 +8,7 @@ import torch
 
 from tgn_ros.model.device import module_device
 
-from node_helpers import (SCENE, Harness, domain_for_test, lights_msg, make_map, make_model,
+from node_helpers import (SCENE, Harness, domain_for_test, rclpy_context, lights_msg, make_map, make_model,
                           objects_msg, stamp_ns, started_feed)
 
 PERIOD = 0.5
@@ -198,14 +198,8 @@ def test_exception_in_a_cycle_is_caught_counted_and_the_next_cycle_runs(feed):
 # ------------------------------------------------------------------------------ start-up
 @pytest.fixture
 def ctx():
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.signals import SignalHandlerOptions
-
-    c = Context()
-    rclpy.init(context=c, domain_id=domain_for_test(6), signal_handler_options=SignalHandlerOptions.NO)
-    yield c
-    rclpy.shutdown(context=c)
+    with rclpy_context(6) as c:
+        yield c
 
 
 def _start(ctx, **params):

@@ -11,7 +11,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from node_helpers import ROOT, T0, Harness, domain_for_test, make_model
+from node_helpers import ROOT, T0, Harness, domain_for_test, make_model, rclpy_context
 from test_map_cache import LAT0, LOCAL_X0, LON0, write_osm
 
 SAMPLES = os.path.join(os.path.dirname(ROOT), "shared", "samples", "lanelet2")
@@ -25,14 +25,8 @@ def model(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def ctx():
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.signals import SignalHandlerOptions
-
-    c = Context()
-    rclpy.init(context=c, domain_id=domain_for_test(41), signal_handler_options=SignalHandlerOptions.NO)
-    yield c
-    rclpy.shutdown(context=c)
+    with rclpy_context(41) as c:
+        yield c
 
 
 def _start(ctx, **params):

@@ -19,6 +19,17 @@ import numpy as np
 LOCAL_RANGE = 8192.0  # m; float32 spacing at 8192 m is 2**-10 m (about 1 mm)
 
 
+def wrap_angle(a) -> np.ndarray:
+    """Angles (any shape, rad) wrapped into [-pi, pi)."""
+    return (np.asarray(a, float) + np.pi) % (2 * np.pi) - np.pi
+
+
+def arc_lengths(poly: np.ndarray) -> np.ndarray:
+    """(P, 2) polyline -> (P,) cumulative arc length from its first point."""
+    p = np.asarray(poly, float)
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
+
+
 def node_rotation(heading: np.ndarray) -> np.ndarray:
     """Rotation taking node-frame vectors to map-frame vectors.
 

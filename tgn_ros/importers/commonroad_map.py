@@ -64,6 +64,7 @@ import numpy as np
 from commonroad.common.common_lanelet import LaneletType, LineMarking, RoadUser
 from commonroad.scenario.traffic_light import TrafficLightDirection
 
+from ..geometry import wrap_angle
 from ..scene.lanelet2_map import TURN_ANGLE_DEG, heading_change, resample_polyline
 from ..scene.map_format import (ControlRegion, Crosswalk, Lane, MapData, Neighbour, TrafficElement, TurnRegion,
                                 Walkway, infer_driving_side)
@@ -275,7 +276,7 @@ class _MapConverter:
         if listed:
             return set(listed)
         dh = _end_heading(self.centre[succ]) - _end_heading(self.centre[lid])
-        return {_turn_from_angle((dh + math.pi) % (2 * math.pi) - math.pi)}
+        return {_turn_from_angle(float(wrap_angle(dh)))}
 
     def start_of(self, lid: int) -> np.ndarray:
         cl = self.centre[lid]

@@ -64,7 +64,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..config import GraphSpec
-from ..scene.lane_graph import LaneGraph, LaneMatch, ReferencePath, along_polyline, wrap_angle
+from ..geometry import wrap_angle
+from ..scene.lane_graph import LaneGraph, LaneMatch, ReferencePath, along_polyline
 from ..scene.map_format import Crosswalk, MapData
 
 LANE_FOLLOW, LEFT_CHANGE, RIGHT_CHANGE = "lane_follow", "left_lane_change", "right_lane_change"

@@ -31,6 +31,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..geometry import arc_lengths, wrap_angle
 from .map_format import Lane, MapData, Neighbour, infer_lane_graph
 
 USES = ("vehicle", "bicycle", "any")
@@ -67,17 +68,6 @@ class ReferencePath:
         i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.tangents) - 1)
         tan = self.tangents[i]
         return self.points[i] + tan * (np.asarray(s, float) - self.s[i])[:, None], tan
-
-
-def wrap_angle(a):
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(a, float) + np.pi) % (2 * np.pi) - np.pi
-
-
-def arc_lengths(poly: np.ndarray) -> np.ndarray:
-    """(P, 2) polyline -> (P,) cumulative arc length from its first point."""
-    p = np.asarray(poly, float)
-    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
 
 
 def along_polyline(polyline: np.ndarray, s: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:

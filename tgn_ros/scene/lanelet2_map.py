@@ -62,6 +62,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from ..geometry import wrap_angle
 from ..types import ElementKind
 from .map_format import (ControlRegion, Crosswalk, Lane, MapData, Neighbour, TrafficElement, TurnRegion, Walkway,
                          infer_driving_side)
@@ -136,7 +137,7 @@ def heading_change(centerline: np.ndarray) -> float:
         return 0.0
     a0 = math.atan2(d[0, 1], d[0, 0])
     a1 = math.atan2(d[-1, 1], d[-1, 0])
-    return (a1 - a0 + math.pi) % (2 * math.pi) - math.pi
+    return float(wrap_angle(a1 - a0))
 
 
 def _closest_on_polyline(poly: np.ndarray, segment: np.ndarray) -> np.ndarray:

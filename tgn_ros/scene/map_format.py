@@ -84,6 +84,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..geometry import arc_lengths
 from ..types import ElementKind
 
 MAP_FORMAT = "tgn_map"
@@ -402,7 +403,7 @@ def infer_driving_side(lanes: Sequence[Lane], default: str = "right") -> str:
     mids, heads, widths = [], [], []
     for l in road:
         cl = np.asarray(l.centerline, float)
-        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(cl, axis=0).T))])
+        s = arc_lengths(cl)
         half = 0.5 * s[-1]
         mids.append([np.interp(half, s, cl[:, 0]), np.interp(half, s, cl[:, 1])])
         k = int(np.clip(np.searchsorted(s, half), 1, len(cl) - 1))
@@ -416,7 +417,7 @@ def infer_driving_side(lanes: Sequence[Lane], default: str = "right") -> str:
     pts, owner = [], []
     for j, l in enumerate(road):
         cl = np.asarray(l.centerline, float)
-        s_ = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(cl, axis=0).T))])
+        s_ = arc_lengths(cl)
         q = np.append(np.arange(0.0, s_[-1], 5.0), s_[-1])
         pts.append(np.stack([np.interp(q, s_, cl[:, 0]), np.interp(q, s_, cl[:, 1])], axis=1))
         owner.append(np.full(len(q), j))

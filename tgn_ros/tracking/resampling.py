@@ -31,10 +31,7 @@ from typing import Tuple
 
 import numpy as np
 
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles (any shape, rad) wrapped into [-pi, pi)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi
+from ..geometry import wrap_angle
 
 
 class Timeline:

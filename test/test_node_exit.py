@@ -4,7 +4,6 @@ after its first cycle, both cycle triggers; every exit within ``EXIT_LIMIT_S`` w
 and the node leaves the ROS graph at once."""
 from __future__ import annotations
 
-import os
 import random
 import signal
 import subprocess
@@ -12,7 +11,9 @@ import sys
 import threading
 import time
 
-from node_helpers import T0, ROOT, domain_for_test, make_map, make_model, objects_msg
+from node_helpers import T0, domain_for_test, make_map, make_model, objects_msg
+
+from tgn_ros.bench.node_process import ros_env
 
 CYCLES = 20
 EXIT_LIMIT_S = 2.0
@@ -30,8 +31,7 @@ def test_twenty_sigint_exits_with_traffic_flowing(tmp_path):
 
     domain = domain_for_test(47)
     model, map_path = make_model(tmp_path), make_map(tmp_path)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = ros_env(domain)  # the benchmarks' child environment: own domain, localhost, this checkout
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     driver = Node("exit_driver", context=ctx)

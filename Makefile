@@ -90,7 +90,7 @@ model: $(STAMP)
 	$(TGN) export runs/ft_varied/epoch_$(VARIED_EPOCH).pt --out work_data/model_varied_uncalibrated.pt
 	$(TGN) calibrate work_data/model_varied_uncalibrated.pt --data work_data/ds_full --out work_data/model_varied.pt
 	$(TGN) simulate --preset freeway --out work_data/sim_freeway --workers 2
-	$(TGN) import ngsim $(NGSIM) --out work_data/real/ngsim --us101
+	$(TGN) import ngsim $(NGSIM) --out work_data/real/ngsim
 	$(TGN) build-dataset $(FREEWAY_BAGS) --out work_data/ds_freeway --resolution 1.0 --workers 2 --no-report
 	$(TGN) train --data work_data/ds_freeway --preset tgn_fast --init work_data/model_varied.pt --out runs/ft_freeway \
 	  --epochs $(FREEWAY_EPOCH) --seed 3 $(FINETUNE) $(AUGMENT2)
@@ -108,7 +108,7 @@ model: $(STAMP)
 real-eval: $(STAMP)
 	@test -n "$(TAFBW)" -a -n "$(NGSIM)" || { echo "usage: make real-eval TAFBW=<folder> NGSIM=<folder>"; exit 2; }
 	$(TGN) import tafbw $(TAFBW) --out work_data/real/tafbw
-	$(TGN) import ngsim $(NGSIM) --out work_data/real/ngsim --us101
+	$(TGN) import ngsim $(NGSIM) --out work_data/real/ngsim
 	for split in val test; do \
 	  $(TGN) real-eval --data work_data/real/tafbw --split $$split --out results/real/tafbw_$$split --no-progress && \
 	  $(TGN) real-eval --data work_data/real/ngsim --split $$split --out results/real/ngsim_$$split --no-progress \

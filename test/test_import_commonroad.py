@@ -28,7 +28,7 @@ from msg_adapters.scenario import TOPIC_OBJECTS, read_scenario
 from tgn_ros.importers.commonroad import CommonRoadImportError, import_commonroad
 from tgn_ros.importers.commonroad_map import convert_map
 from tgn_ros.importers.commonroad_scenario import light_states
-from tgn_ros.importers.ngsim import import_ngsim, ngsim_splits, obstacle_starts
+from tgn_ros.importers.ngsim import import_ngsim, ngsim_splits, obstacle_starts, shared_vehicles
 from tgn_ros.jobs import import_data
 from tgn_ros.scene.map_format import load_map
 from tgn_ros.types import ElementKind, LightState
@@ -311,7 +311,8 @@ def _car_at(oid, y, first_step=0):
 
 @pytest.fixture()
 def ngsim_root(tmp_path):
-    """An NGSIM folder: one bsd3 scenario; unverified ones that copy it, copy each other, or are new."""
+    """An NGSIM folder: one bsd3 scenario; unverified ones that copy it, copy each other, are new,
+    or share a vehicle with a held-out (Lankershim-2) scenario."""
     root = tmp_path / "ngsim"
     bsd3 = root / "bsd3" / "scenarios"
     lanker = root / "unverified" / "scenarios" / "NGSIM" / "Lankershim"
@@ -320,43 +321,60 @@ def ngsim_root(tmp_path):
     _write(bsd3, [_car_at(301, 1.0), _car_at(302, 2.5)], map_id=1, configuration_id=4, name="USA_Lanker-1_4_T-1.xml")
     # the train scenario under another name, less one vehicle (another planning problem's ego)
     _write(lanker, [_car_at(302, 2.5)], map_id=1, configuration_id=5, name="USA_Lanker-1_5_T-1.xml")
-    _write(lanker, [_car_at(303, 1.0, first_step=5), _car_at(304, 2.5, first_step=5)], map_id=1, configuration_id=6,
+    _write(lanker, [_car_at(303, 4.0, first_step=5), _car_at(304, 5.5, first_step=5)], map_id=1, configuration_id=6,
            name="USA_Lanker-1_6_T-1.xml")
-    _write(lanker, [_car_at(304, 2.5, first_step=5)], map_id=1, configuration_id=7, name="USA_Lanker-1_7_T-1.xml")
-    _write(lanker, [_car_at(305, 1.0, first_step=2)], map_id=2, configuration_id=1, name="USA_Lanker-2_1_T-1.xml")
+    _write(lanker, [_car_at(304, 5.5, first_step=5)], map_id=1, configuration_id=7, name="USA_Lanker-1_7_T-1.xml")
+    # a vehicle of the held-out USA_Lanker-2_1 in a train scenario, its clock counted from another start
+    _write(lanker, [_car_at(305, 7.0, first_step=9), _car_at(306, 8.5)], map_id=1, configuration_id=8,
+           name="USA_Lanker-1_8_T-1.xml")
+    _write(lanker, [_car_at(305, 7.0, first_step=2)], map_id=2, configuration_id=1, name="USA_Lanker-2_1_T-1.xml")
+    _write(lanker, [_car_at(307, 10.0)], map_id=2, configuration_id=2, name="USA_Lanker-2_2_T-1.xml")
+    # shares USA_Lanker-2_1's vehicle: dealt with it, to val
+    _write(lanker, [_car_at(305, 7.0, first_step=12), _car_at(308, 11.5)], map_id=2, configuration_id=3,
+           name="USA_Lanker-2_3_T-1.xml")
+    _write(lanker, [_car_at(309, 13.0)], map_id=2, configuration_id=4, name="USA_Lanker-2_4_T-1.xml")
     return root
 
 
 def test_obstacle_starts_reads_where_and_when_each_obstacle_starts(ngsim_root):
     path = ngsim_root / "unverified" / "scenarios" / "NGSIM" / "Lankershim" / "USA_Lanker-1_6_T-1.xml"
-    assert obstacle_starts(str(path)) == frozenset({(5.0, 1.0, 5), (5.0, 2.5, 5)})
+    assert obstacle_starts(str(path)) == frozenset({(5.0, 4.0, 5), (5.0, 5.5, 5)})
 
 
-def test_ngsim_splits_leave_out_copies_of_train_and_of_each_other(ngsim_root):
+def test_ngsim_splits_leave_out_copies_and_keep_every_vehicle_in_one_split(ngsim_root):
     lines = []
     splits = ngsim_splits(str(ngsim_root), log=lines.append)
     names = {k: [os.path.basename(p) for p in v] for k, v in splits.items()}
-    assert names == {"train": ["USA_Lanker-1_4_T-1.xml"], "val": ["USA_Lanker-1_6_T-1.xml"],
-                     "test": ["USA_Lanker-2_1_T-1.xml"]}
-    assert any("USA_Lanker-1_5_T-1.xml left out, a copy of the train scenario USA_Lanker-1_4_T-1.xml" in s
-               for s in lines)
+    # held out dealt alternately by number, USA_Lanker-2_3 together with USA_Lanker-2_1
+    assert names == {"train": ["USA_Lanker-1_4_T-1.xml", "USA_Lanker-1_6_T-1.xml"],
+                     "val": ["USA_Lanker-2_1_T-1.xml", "USA_Lanker-2_3_T-1.xml"],
+                     "test": ["USA_Lanker-2_2_T-1.xml", "USA_Lanker-2_4_T-1.xml"]}
+    assert any("USA_Lanker-1_5_T-1.xml left out, a copy of USA_Lanker-1_4_T-1.xml" in s for s in lines)
     assert any("USA_Lanker-1_7_T-1.xml left out, a copy of USA_Lanker-1_6_T-1.xml" in s for s in lines)
+    assert any("USA_Lanker-1_8_T-1.xml left out, 1 of its vehicles are in val / test" in s for s in lines)
+
+
+def test_shared_vehicles_needs_a_share_of_the_track():
+    track = frozenset((k, 0) for k in range(20))
+    assert shared_vehicles([track], [frozenset((k, 0) for k in range(10, 40))]) == 1
+    assert shared_vehicles([track], [frozenset((k, 0) for k in range(17, 40))]) == 0  # 3 points
+    assert shared_vehicles([track], [frozenset((k, 1) for k in range(20))]) == 0
 
 
 def test_ngsim_reimport_removes_recordings_no_longer_in_the_split(ngsim_root, tmp_path):
     out = tmp_path / "out"
     val = out / "val"
     val.mkdir(parents=True)
-    # an earlier import that still held the copy, and a bag of the user's own beside it
-    for name, dataset in (("USA_Lanker-1_7_T-1", "NGSIM (CommonRoad)"), ("mine", "CommonRoad")):
+    # an earlier import that held a scenario that now trains, and a bag of the user's own beside it
+    for name, dataset in (("USA_Lanker-1_6_T-1", "NGSIM (CommonRoad)"), ("mine", "CommonRoad")):
         (val / f"{name}.mcap").write_bytes(b"")
         (val / f"{name}.map.json.gz").write_bytes(b"")
         (val / f"{name}.mcap.info.json").write_text(json.dumps(
             {"format": "tgn_imported_recording", "dataset": dataset, "map_file": f"{name}.map.json.gz"}))
     lines = []
     infos = import_ngsim(str(ngsim_root), str(out), splits=("val",), log=lines.append)
-    assert [d["name"] for d in infos] == ["USA_Lanker-1_6_T-1"]
-    assert sorted(os.listdir(val)) == sorted(["USA_Lanker-1_6_T-1.mcap", "USA_Lanker-1_6_T-1.mcap.info.json",
-                                              "USA_Lanker-1_6_T-1.map.json.gz", "mine.mcap",
-                                              "mine.mcap.info.json", "mine.map.json.gz"])
-    assert any("removed USA_Lanker-1_7_T-1" in s for s in lines)
+    assert [d["name"] for d in infos] == ["USA_Lanker-2_1_T-1", "USA_Lanker-2_3_T-1"]
+    assert sorted(os.listdir(val)) == sorted([f"USA_Lanker-2_{k}_T-1{ext}" for k in (1, 3)
+                                              for ext in (".mcap", ".mcap.info.json", ".map.json.gz")]
+                                             + ["mine.mcap", "mine.mcap.info.json", "mine.map.json.gz"])
+    assert any("removed USA_Lanker-1_6_T-1" in s for s in lines)

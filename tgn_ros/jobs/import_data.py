@@ -6,7 +6,7 @@
                       --origin LAT,LON] [--objects-type markers|odometry] [--start-stamp S]
     tgn import tafbw DATASET_DIR --out DIR [--only k729_2022-03-16 ...] [--objects-type ...]
     tgn import commonroad SCENARIO.xml [...] --out DIR [--split S]
-    tgn import ngsim NGSIM_DIR --out DIR [--splits train val test] [--us101]
+    tgn import ngsim NGSIM_DIR --out DIR [--splits train val test]
 
 The bags carry the node's input topics (``msg_adapters.recording``) and a ``<bag>.info.json``
 that names the map, so ``tgn replay BAG --metrics`` and ``tgn build-dataset --bags DIR`` work on
@@ -71,7 +71,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("root")
     p.add_argument("--out", required=True)
     p.add_argument("--splits", nargs="*", default=["train", "val", "test"])
-    p.add_argument("--us101", action="store_true", help="also the unverified US-101 scenarios (val)")
     p.add_argument("--objects-type", choices=("markers", "odometry"), default="markers")
     p = sub.add_parser("commonroad", help="CommonRoad scenario XML -> map + input bag")
     p.add_argument("xml", nargs="+")
@@ -120,7 +119,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             print(f"tgn import: {len(infos)} recordings -> {args.out}")
         elif args.kind == "ngsim":
             infos = import_ngsim(args.root, args.out, splits=args.splits, objects_type=args.objects_type,
-                                 us101=args.us101, log=lambda s: print(f"tgn import: {s}", file=sys.stderr))
+                                 log=lambda s: print(f"tgn import: {s}", file=sys.stderr))
             print(f"tgn import: {len(infos)} scenarios -> {args.out}")
         elif args.kind == "commonroad":
             for path in args.xml:

@@ -20,6 +20,7 @@ with: ``msg_adapters.cdr_writer``.
 """
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
@@ -27,6 +28,7 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from tgn_ros.geometry import motion_headings
+from tgn_ros.interactions.label_display import CONFIDENCE_KEY, arrow_alpha, published_confidences
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
 
@@ -134,6 +136,7 @@ def _keyvalues_blob(keys: Sequence[bytes], values: Sequence[str]) -> bytes:
 
 
 _INTERACTION_KEYS = tuple(n.encode() for n in INTERACTION_NAMES)
+_PUBLISHED_KEYS = _INTERACTION_KEYS + (CONFIDENCE_KEY.encode(),)  # an edge published GOING / YIELDING
 _INTERACTION_MSG = tuple(string_blob(n.encode()) for n in INTERACTION_NAMES)
 
 
@@ -147,9 +150,39 @@ def _tail_template(keys: Sequence[bytes]) -> Tuple[np.ndarray, List[int]]:
 _INTERACTION_TAIL = _tail_template(_INTERACTION_KEYS)
 
 
+@functools.lru_cache(maxsize=None)
+def _published_tail(length: int) -> Tuple[np.ndarray, List[int], int]:
+    """Tail bytes of an edge published GOING / YIELDING: the three probabilities of 6 characters
+    and a confidence of ``length``; the offsets where each probability's text starts, and the
+    offset of the confidence's."""
+    tpl = np.frombuffer(_keyvalues_blob(_PUBLISHED_KEYS, ["@@@@@@"] * 3 + ["#" * length]), np.uint8).copy()
+    at = np.nonzero(tpl == ord("@"))[0]
+    return tpl, [int(i) for i in at[::6]], int(np.nonzero(tpl == ord("#"))[0][0])
+
+
+def _fill_published_tails(tail_list: List[bytes], digits: np.ndarray, confidences: Mapping[int, str]) -> None:
+    """Put the tails of the published edges ``confidences`` (edge -> confidence text) into
+    ``tail_list``, their probabilities from ``digits`` (E, 3, 6) ASCII: one template per length
+    of the confidence text, filled for all its edges at once."""
+    by_length: Dict[int, List[int]] = {}
+    for e, text in confidences.items():
+        by_length.setdefault(len(text), []).append(e)
+    for length, edges in by_length.items():
+        tpl, at, conf_at = _published_tail(length)
+        rows = np.broadcast_to(tpl, (len(edges), tpl.size)).copy()
+        for j, start in enumerate(at):
+            rows[:, start:start + 6] = digits[edges, j]
+        text = "".join(confidences[e] for e in edges).encode("ascii")
+        rows[:, conf_at:conf_at + length] = np.frombuffer(text, np.uint8).reshape(len(edges), length)
+        b, n = rows.tobytes(), tpl.size
+        for k, e in enumerate(edges):
+            tail_list[e] = b[k * n:(k + 1) * n]
+
+
 def serialize_interactions(pred: Predictions) -> bytes:
     """Predictions -> serialized ``DiagnosticArray`` (content of ``encode_interactions``): per edge
-    level OK, name ``"src->dst"``, message = label, values = the three probabilities (``%.4f``).
+    level OK, name ``"src->dst"``, message = label, values = the three probabilities (``%.4f``)
+    and, on an edge published GOING / YIELDING, its confidence (``label_display.published_confidences``).
 
     Raises ``ValueError`` when ``edge_src`` / ``edge_dst`` / ``edge_probs`` differ in length.
     """
@@ -180,9 +213,15 @@ def serialize_interactions(pred: Predictions) -> bytes:
         tails[:, start:start + 6] = d[:, j]
     tail_b, n = tails.tobytes(), tpl.size
     tail_list = [tail_b[e * n:(e + 1) * n] for e in range(E)]
-    for e in sorted({i // 3 for i in odd}):
+    confidences = published_confidences(pred.edge_scores)
+    odd_edges = {i // 3 for i in odd}
+    _fill_published_tails(tail_list, d, {e: t for e, t in confidences.items() if e not in odd_edges})
+    for e in sorted(odd_edges):  # a probability of another length: the general writer
         texts = [odd.get(3 * e + j) or digits[3 * e + j].tobytes().decode("ascii") for j in range(3)]
-        tail_list[e] = _keyvalues_blob(_INTERACTION_KEYS, texts)
+        if e in confidences:
+            tail_list[e] = _keyvalues_blob(_PUBLISHED_KEYS, texts + [confidences[e]])
+        else:
+            tail_list[e] = _keyvalues_blob(_INTERACTION_KEYS, texts)
     buf = w.buf
     level = bytes([LEVEL_OK])
     u32, pads = U32.pack, PAD
@@ -231,8 +270,9 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
                       element_positions: Optional[Mapping[int, Tuple[float, float]]] = None,
                       actor_positions: Optional[Mapping[str, Tuple[float, float]]] = None) -> bytes:
     """Predictions -> serialized ``MarkerArray`` (content of ``encode_markers``, see there):
-    DELETEALL, a LINE_STRIP per actor path (namespace per source), an ARROW per GOING/YIELDING edge with known ends, a
-    TEXT_VIEW_FACING per light with a map position.  Path points come from one ``(A, T, 3)`` array.
+    DELETEALL, a LINE_STRIP per actor path (namespace per source), an ARROW per GOING/YIELDING edge with known ends
+    (alpha ``arrow_alpha`` of its label's confidence), a TEXT_VIEW_FACING per light with a map
+    position.  Path points come from one ``(A, T, 3)`` array.
     """
     pos = np.asarray(pred.positions, dtype=np.float64)
     A = len(pred.actor_ids)
@@ -241,12 +281,14 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
     T = pos.shape[1]
     header = header_blob(pred.stamp, pred.frame_id)
     elements = {int(k): v for k, v in (element_positions or {}).items()}
-    labels = pred.edge_labels
+    scored = pred.edge_scores
+    labels = scored.labels
     E = len(pred.edge_src)
     if len(pred.edge_dst) != E or len(labels) != E:
         raise ValueError(f"Predictions edge_src ({E}), edge_dst ({len(pred.edge_dst)}) and edge_probs "
                          f"({len(labels)} rows) must have one entry per edge")
     arrows = np.nonzero(labels != Interaction.IGNORING)[0]
+    alphas = arrow_alpha(scored.confidence)
 
     w = CdrWriter()
     buf = w.buf
@@ -289,7 +331,8 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
         label = Interaction(int(labels[e]))
         (x0, y0), (x1, y1) = node_xy[src], node_xy[dst]
         append_marker(buf, header, ns_arrows, e, _ARROW, _ADD, _IDENTITY, (0.2, 0.6, 0.6),
-                       (*MARKER_EDGE_COLOURS[label], 0.9), 2, struct.pack("<6d", x0, y0, 0.5, x1, y1, 0.5),
+                       (*MARKER_EDGE_COLOURS[label], float(alphas[e])), 2,
+                       struct.pack("<6d", x0, y0, 0.5, x1, y1, 0.5),
                        string_blob(f"{src}->{dst} {label.name}".encode("utf-8")))
         n_markers += 1
 

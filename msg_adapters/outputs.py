@@ -7,11 +7,13 @@
   predicted velocities with ``min_heading_speed`` (slower steps keep the previous heading; slow
   steps before the first fast one take ``initial_yaw``, per actor, e.g. the current yaw).
 * ``encode_interactions`` / ``encode_light_states`` / ``encode_diagnostics`` ->
-  ``diagnostic_msgs/DiagnosticArray`` (``DiagnosticStatus.level`` is a one-byte ``bytes``).
+  ``diagnostic_msgs/DiagnosticArray`` (``DiagnosticStatus.level`` is a one-byte ``bytes``); an
+  edge published GOING / YIELDING also carries its label's confidence (key ``confidence``).
 * ``encode_markers`` -> ``visualization_msgs/MarkerArray`` for RViz: DELETEALL first, then a
   LINE_STRIP per actor path (a namespace and colour per source of the paths: the model's, the
-  map-based predictor's), an ARROW per non-IGNORING edge (GOING green, YIELDING red), a TEXT
-  per light with its inferred state.
+  map-based predictor's), an ARROW per non-IGNORING edge (GOING green, YIELDING red, its alpha
+  from the label's confidence: ``tgn_ros.interactions.label_display``), a TEXT per light with its
+  inferred state.
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from tgn_ros.geometry import motion_headings
+from tgn_ros.interactions.label_display import CONFIDENCE_KEY, arrow_alpha, published_confidences
 from tgn_ros.predictions import MAP_BASED, MODEL, Predictions
 from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
 
@@ -137,13 +140,18 @@ def _status(name: str, level: int, message: str, values: Mapping[str, object]) -
 
 
 def encode_interactions(pred: Predictions) -> DiagnosticArray:
-    """One DiagnosticStatus per edge: name ``"src->dst"``, message = label, values = probabilities."""
+    """One DiagnosticStatus per edge: name ``"src->dst"``, message = label, values = the three
+    probabilities (keys ``INTERACTION_NAMES``), then on an edge published GOING / YIELDING its
+    label's confidence (key ``CONFIDENCE_KEY``: ``tgn_ros.interactions.label_display``)."""
     out = DiagnosticArray(header=_header(pred.stamp, pred.frame_id))
     probs = np.asarray(pred.edge_probs, dtype=np.float64).reshape(-1, 3)
     labels = pred.edge_labels
+    confidences = published_confidences(pred.edge_scores)
     for e, (src, dst) in enumerate(zip(pred.edge_src, pred.edge_dst)):
         st = _status(f"{src}->{dst}", LEVEL_OK, INTERACTION_NAMES[int(labels[e])], {})
         st.values = [KeyValue(key=n, value=_prob(p)) for n, p in zip(INTERACTION_NAMES, probs[e])]
+        if e in confidences:
+            st.values.append(KeyValue(key=CONFIDENCE_KEY, value=confidences[e]))
         out.status.append(st)
     return out
 
@@ -188,7 +196,8 @@ def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
     Namespaces ``<prefix>/paths`` (LINE_STRIP per actor whose paths are the model's, id = actor
     index), ``<prefix>/map_based_paths`` (the same for the map-based predictor's actors, their
     most likely path; ``MARKER_PATH_NAMESPACES``), ``<prefix>/interactions``
-    (ARROW src -> dst per GOING/YIELDING edge, id = edge index), ``<prefix>/lights`` (TEXT per
+    (ARROW src -> dst per GOING/YIELDING edge, id = edge index, alpha ``arrow_alpha`` of the
+    label's confidence), ``<prefix>/lights`` (TEXT per
     light, id = light id).  Arrow ends and light texts need node positions: actors use
     ``actor_positions[id]`` (current position) when given, else their first predicted position;
     ``element:<id>`` nodes and lights use ``element_positions[id]`` (from the map).  Edges or
@@ -216,7 +225,8 @@ def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
                                   color=ColorRGBA(r=r, g=g, b=b, a=0.9), points=pts, text=str(aid)))
     for lid, (x, y) in elements.items():
         node_xy[f"{ELEMENT_PREFIX}{lid}"] = (float(x), float(y))
-    labels = pred.edge_labels
+    scored = pred.edge_scores
+    labels, alphas = scored.labels, arrow_alpha(scored.confidence)
     for e, (src, dst) in enumerate(zip(pred.edge_src, pred.edge_dst)):
         label = Interaction(int(labels[e]))
         if label == Interaction.IGNORING or src not in node_xy or dst not in node_xy:
@@ -225,7 +235,7 @@ def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
         r, g, b = MARKER_EDGE_COLOURS[label]
         out.markers.append(Marker(header=header, ns=f"{ns_prefix}/interactions", id=e, type=Marker.ARROW,
                                   action=Marker.ADD, pose=Pose(), scale=Vector3(x=0.2, y=0.6, z=0.6),
-                                  color=ColorRGBA(r=r, g=g, b=b, a=0.9),
+                                  color=ColorRGBA(r=r, g=g, b=b, a=float(alphas[e])),
                                   points=[Point(x=x0, y=y0, z=0.5), Point(x=x1, y=y1, z=0.5)],
                                   text=f"{src}->{dst} {label.name}"))
     for lid, state, inferred in zip(pred.light_ids, pred.light_states, pred.light_inferred):

@@ -18,6 +18,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from node_helpers import small_predictions
 from msg_adapters import cdr, cdr_writer
 from msg_adapters.outputs import encode_interactions, encode_light_states, encode_markers, encode_trajectories
+from tgn_ros.interactions.interaction_decision import InteractionDecision
 from tgn_ros.predictions import Predictions
 from tgn_ros.types import Interaction, LightState
 
@@ -98,7 +99,21 @@ CASES = {
     "scene": _scene,
     "scene_frame_a": lambda: _scene(7, 2, seed=5, frame_id="a", stamp=-0.25),
     "scene_frame_abcde": lambda: _scene(11, 3, seed=6, frame_id="abcde"),
+    "scene_pair_rule": lambda: _with_rule(_scene(14, 2, seed=8)),
 }
+
+
+def _with_rule(p):
+    """A calibrated pair rule whose threshold lets negative pair margins through: published labels
+    carry their confidence (texts of 6 and 7 characters), arrows its alpha."""
+    p.interaction_decision = InteractionDecision(-1.5)
+    return p
+
+
+def test_pair_rule_scene_publishes_confidences_of_several_lengths():
+    scored = CASES["scene_pair_rule"]().edge_scores
+    conf = scored.confidence[scored.labels != Interaction.IGNORING]
+    assert len(conf) >= 4 and len({len(f"{c:.4f}") % 4 for c in conf}) >= 2
 
 
 @pytest.fixture(params=sorted(CASES))
@@ -188,6 +203,10 @@ def test_odd_probabilities_and_ids():
     assert_same(cdr.serialize_interactions(p), encode_interactions(p), DiagnosticArray)
     assert_same(cdr.serialize_markers(p, element_positions={7: (1.0, 2.0)}),
                 encode_markers(p, element_positions={7: (1.0, 2.0)}), MarkerArray)
+    p.interaction_decision = InteractionDecision(0.0)  # a -> bé published, with a "-0.0000" probability
+    assert p.edge_labels.tolist() == [Interaction.GOING, Interaction.IGNORING, Interaction.IGNORING]
+    back = assert_same(cdr.serialize_interactions(p), encode_interactions(p), DiagnosticArray)
+    assert [kv.key for kv in back.status[0].values] == ["IGNORING", "GOING", "YIELDING", "confidence"]
     p.light_probs = np.array([[float("inf"), -1.0, 0.06125], [1.0, 0.0, 0.0]])
     assert_same(cdr.serialize_light_states(p), encode_light_states(p), DiagnosticArray)
 

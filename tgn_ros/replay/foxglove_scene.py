@@ -12,7 +12,10 @@ a deletion of every earlier entity, then entities stamped ``pred.stamp`` in ``pr
   metadata ``source`` (``model`` / ``map_based``), ``class`` and ``confidences``;
 * ``edge/<src>-><dst>``: an arrow from the source to the destination node for GOING (green) and
   YIELDING (red) edges whose two ends have a position (actors: current, else first predicted;
-  ``element:<id>``: ``element_positions``);
+  ``element:<id>``: ``element_positions``), its alpha from the label's confidence
+  (``tgn_ros.interactions.label_display``, the rule of the RViz markers), metadata ``label`` and,
+  where the label has a finite confidence, ``confidence`` (the pair margin, ``%.4f``: the value
+  of ``~/output/interactions``); IGNORING edges (abstained ones included) have no arrow;
 * ``light/<id>``: a sphere at the light coloured by its inferred state and the state name as text
   (``?`` appended when the model inferred it).
 
@@ -32,6 +35,7 @@ from foxglove.messages import (ArrowPrimitive, Color, CubePrimitive, KeyValuePai
                                Vector3)
 from mcap.writer import CompressionType, Writer
 
+from ..interactions.label_display import CONFIDENCE_KEY, arrow_alpha, published_confidences
 from ..predictions import MAP_BASED, MODEL, Predictions
 from ..types import Interaction, LightState
 
@@ -105,8 +109,11 @@ def scene_update(pred: Predictions, element_positions: Optional[Mapping[int, Tup
                                     texts=texts, metadata=meta))
     for lid, (x, y) in elements.items():
         node_xy[f"{ELEMENT_PREFIX}{lid}"] = (x, y)
+    scored = pred.edge_scores
+    alphas = arrow_alpha(scored.confidence)
+    confidences = published_confidences(scored)
     for e, (src, dst) in enumerate(zip(pred.edge_src, pred.edge_dst)):
-        label = Interaction(int(pred.edge_labels[e]))
+        label = Interaction(int(scored.labels[e]))
         if label == Interaction.IGNORING or src not in node_xy or dst not in node_xy:
             continue
         (x0, y0), (x1, y1) = node_xy[src], node_xy[dst]
@@ -115,8 +122,13 @@ def scene_update(pred: Predictions, element_positions: Optional[Mapping[int, Tup
             continue
         head = min(1.5, 0.3 * length)
         arrow = ArrowPrimitive(pose=_pose(x0, y0, 0.5, math.atan2(y1 - y0, x1 - x0)), shaft_length=length - head,
-                               shaft_diameter=0.2, head_length=head, head_diameter=0.6, color=_color(_EDGES[label]))
-        entities.append(SceneEntity(timestamp=stamp, frame_id=frame, id=f"edge/{src}->{dst}", arrows=[arrow]))
+                               shaft_diameter=0.2, head_length=head, head_diameter=0.6,
+                               color=_color(_EDGES[label], float(alphas[e])))
+        meta = [KeyValuePair(key="label", value=label.name)]
+        if e in confidences:
+            meta.append(KeyValuePair(key=CONFIDENCE_KEY, value=confidences[e]))
+        entities.append(SceneEntity(timestamp=stamp, frame_id=frame, id=f"edge/{src}->{dst}", arrows=[arrow],
+                                    metadata=meta))
     for lid, state, inferred in zip(pred.light_ids, pred.light_states, pred.light_inferred):
         if int(lid) not in elements:
             continue

@@ -2,7 +2,7 @@
 
     tgn build-dataset --bags work_data/sim [MORE_FOLDERS ...] --out work_data/dataset [--stride 0.5]
                       [--stride-for GLOB=SECONDS ...] [--include GLOB ...] [--resolution 0.5] [--elements-in-raster] [--labels v1|v2]
-                      [--workers 2] [--no-report]
+                      [--workers 2] [--ray off|auto|on] [--no-report]
 
 Every bag (``*.mcap`` under the ``--bags`` folders whose name matches an ``--include`` pattern,
 when given; its split, network and seed come from the scenario info
@@ -15,20 +15,19 @@ exported models.  ``--labels``: the interaction autolabeler (``tgn_ros.interacti
 ``--stride-for GLOB=SECONDS``: bags whose file name matches GLOB are sampled every SECONDS instead
 of ``--stride`` (first matching pattern wins), so that a few short recordings can give as many
 scenes as they hold beside long simulated ones; each scenario's stride is in its manifest entry.
+``--workers N`` local processes build N bags at a time; ``--ray auto`` runs one Ray task per bag
+where Ray is installed (``tgn_ros.training.parallel``); the shards are the same either way.
 """
 from __future__ import annotations
 
 import argparse
 import fnmatch
 import glob
-import hashlib
 import json
-import multiprocessing as mp
 import os
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -39,9 +38,11 @@ from msg_adapters.scenario import read_scenario
 from .. import __version__
 from ..config import HistorySpec, PipelineConfig, RasterSpec
 from ..interactions.autolabel import LABEL_VERSIONS
+from ..scene.map_cache import file_sha256
 from ..training.dataset import build_scenario_samples
 from ..training.dataset_report import write_report
 from ..training.dataset_shards import pack_sample, write_shard
+from ..training.parallel import RAY_CHOICES, RayUnavailable, resolve_engine, run_tasks
 
 MANIFEST = "manifest.json"
 
@@ -56,16 +57,10 @@ def _code_version() -> str:
     return f"{__version__}+{rev}" if rev else __version__
 
 
-def _file_digest(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:16]
-
-
-def _build_one(bag: str, out_dir: str, config_dict: Dict, stride: float, labels: str = "v1") -> Dict:
-    """Worker: one bag -> one shard; returns its manifest entry."""
+def _build_one(bag: str, out_dir: str, config_dict: Dict, stride: float, labels: str = "v1",
+               split: Optional[str] = None) -> Dict:
+    """Worker: one bag -> one shard; returns its manifest entry (``split``: instead of the
+    scenario info's)."""
     config = PipelineConfig.from_dict(config_dict)
     t0 = time.perf_counter()
     record = read_scenario(bag)
@@ -81,7 +76,7 @@ def _build_one(bag: str, out_dir: str, config_dict: Dict, stride: float, labels:
     write_shard(os.path.join(out_dir, shard), samples, {"bag": os.path.basename(bag), "name": record.name})
     return {
         "name": record.name, "bag": os.path.abspath(bag), "bag_bytes": os.path.getsize(bag),
-        "bag_sha256": _file_digest(bag), "split": str(record.info.get("split", "train")),
+        "bag_sha256": file_sha256(bag)[:16], "split": split or str(record.info.get("split", "train")),
         "network": record.info.get("network"), "seed": record.info.get("seed"),
         "shard": shard, "stride": float(stride), "samples": len(samples), "actor_samples": actors,
         "actor_samples_full_future": full, "interaction_counts": inter.tolist(),
@@ -119,12 +114,18 @@ def parse_stride_for(text: str) -> Tuple[str, float]:
 
 
 def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, workers: int,
-          progress: bool = True, labels: str = "v1", stride_for: Sequence[Tuple[str, float]] = ()) -> Dict:
+          progress: bool = True, labels: str = "v1", stride_for: Sequence[Tuple[str, float]] = (),
+          splits: Optional[Dict[str, str]] = None, engine: str = "local") -> Dict:
     """Build (or resume) a dataset; returns the manifest.  ``labels``: "v1" | "v2" autolabeler
     (stored in the manifest params only for v2, so v1 manifests stay as they were); ``stride_for``:
-    (glob, seconds) per-bag strides (``bag_stride``; in the params only when given)."""
+    (glob, seconds) per-bag strides (``bag_stride``; in the params only when given); ``splits``:
+    bag path -> split, instead of each scenario info's (a shard does not depend on its split, so a
+    resumed build only relabels its entries); ``engine``: ``local`` (``workers`` processes) or
+    ``ray`` (one Ray task per bag, ``training.parallel``).  The shards and the manifest entries
+    (but their ``seconds``) do not depend on ``workers`` or ``engine``."""
     if labels not in LABEL_VERSIONS:
         raise ValueError(f"labels must be one of {LABEL_VERSIONS}, got {labels!r}")
+    split_of = {os.path.abspath(b): s for b, s in (splits or {}).items()}
     os.makedirs(out_dir, exist_ok=True)
     params = {"stride": stride, "pipeline_config": config.to_dict()}
     if labels != "v1":
@@ -139,6 +140,9 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
         if old.get("params") == params:
             done = {e["bag"]: e for e in old.get("scenarios", [])
                     if os.path.isfile(os.path.join(out_dir, e["shard"]))}
+    for key, e in done.items():
+        if key in split_of:
+            e["split"] = split_of[key]
     todo = [b for b in bags if os.path.abspath(b) not in done]
     entries = dict(done)
 
@@ -156,23 +160,13 @@ def build(bags: List[str], out_dir: str, config: PipelineConfig, stride: float, 
     bar = tqdm(total=len(bags), initial=len(bags) - len(todo), desc="build-dataset", unit="bag",
                disable=not progress)
     t0 = time.perf_counter()
-    if workers <= 1:
-        for b in todo:
-            e = _build_one(b, out_dir, config.to_dict(), bag_stride(b, stride, stride_for), labels)
-            entries[e["bag"]] = e
-            save(False)
-            bar.update(1)
-            bar.set_postfix(samples=sum(x["samples"] for x in entries.values()))
-    else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            futs = {ex.submit(_build_one, b, out_dir, config.to_dict(), bag_stride(b, stride, stride_for), labels): b
-                    for b in todo}
-            for fut in as_completed(futs):
-                e = fut.result()
-                entries[e["bag"]] = e
-                save(False)
-                bar.update(1)
-                bar.set_postfix(samples=sum(x["samples"] for x in entries.values()))
+    jobs = [(b, out_dir, config.to_dict(), bag_stride(b, stride, stride_for), labels, split_of.get(os.path.abspath(b)))
+            for b in todo]
+    for e in run_tasks(_build_one, jobs, workers, engine):
+        entries[e["bag"]] = e
+        save(False)
+        bar.update(1)
+        bar.set_postfix(samples=sum(x["samples"] for x in entries.values()))
     bar.close()
     manifest = save(True)
     manifest["build_seconds"] = round(time.perf_counter() - t0, 1)
@@ -206,7 +200,10 @@ def main(argv: Optional[List[str]] = None) -> int:
                    help="traffic elements as raster channels instead of graph nodes (Table 3 row 2)")
     p.add_argument("--labels", choices=("v1", "v2"), default="v1",
                    help="interaction autolabeler (tgn_ros.interactions.autolabel; v2: gap window, 12 s look-ahead, stop rule)")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2, help="local worker processes (one bag each at a time)")
+    p.add_argument("--ray", choices=RAY_CHOICES, default="off",
+                   help="run the bags as Ray tasks (tgn_ros.training.parallel): auto = where Ray is installed, "
+                        "else local workers; the output folder must be shared by the cluster's machines")
     p.add_argument("--no-report", action="store_true", help="skip the Markdown/PNG report")
     args = p.parse_args(argv)
     bags = select_bags(args.bags, args.include)
@@ -219,8 +216,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     except ValueError as e:
         print(f"tgn build-dataset: {e}", file=sys.stderr)
         return 2
+    try:
+        engine = resolve_engine(args.ray, log=lambda m: print(f"tgn build-dataset: {m}", file=sys.stderr))
+    except RayUnavailable as e:
+        print(f"tgn build-dataset: error: {e}", file=sys.stderr)
+        return 2
     config = _pipeline_config(args)
-    manifest = build(bags, args.out, config, args.stride, args.workers, labels=args.labels, stride_for=stride_for)
+    manifest = build(bags, args.out, config, args.stride, args.workers, labels=args.labels, stride_for=stride_for,
+                     engine=engine)
     total = {k: sum(e[k] for e in manifest["scenarios"]) for k in ("samples", "actor_samples")}
     by_split: Dict[str, int] = {}
     for e in manifest["scenarios"]:

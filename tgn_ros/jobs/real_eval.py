@@ -165,6 +165,54 @@ def interaction_table(reports: Dict[str, Dict[str, Dict[str, object]]]) -> List[
     return lines
 
 
+def write_real_eval(out: str, res: RealEval, models: Dict[str, str], bags: Sequence[str], data: str, split: str,
+                    fallback: FallbackSpec, input_velocity: bool, wall: float) -> Tuple[List[str], Dict[str, object]]:
+    """The tables of ``tgn real-eval`` (module docstring) of ``evaluate_bags``' result ``res``:
+    writes ``out/eval_table.md``, ``out/eval.json`` and ``out/fde_by_subset.png``; returns the
+    Markdown lines and the JSON document.  ``data``: the folder the bag paths are written relative
+    to; ``wall``: seconds the evaluation took (in the header line)."""
+    samples = res.samples
+    metrics = subset_metrics(samples)
+    bands = subset_band_metrics(samples, end_lane_distances(samples, res.lane_indices))
+    inter = {name: interaction_reports(labels) for name, labels in res.interactions.items()}
+    os.makedirs(out, exist_ok=True)
+    lines = [f"# Real traffic: {split} split", "",
+             f"{len(bags)} recordings, {int(samples.scored.sum())} scored samples (predicted actors with a full "
+             f"6 s future), kinematic fallback: max_predicted_accel {fallback.max_accel:g} m/s^2, off-map "
+             f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s; velocities "
+             f"{'from the input where it carries them' if input_velocity else 'estimated from the positions'}; "
+             f"{wall:.0f} s.", ""] + markdown_table(metrics)
+    lines += ["", "By speed band: the speed at t from the true positions at t - 0.5 s and t (the velocity constant "
+              "velocity extrapolates), lower edge included; CV = constant velocity on the same samples; along-track = "
+              "the error at 6 s along the true direction of travel there (negative: short of the true position), "
+              "cross-track = across it (positive: left of the true path); ends off lane = the point at 6 s farther "
+              f"than {OFF_LANE_DISTANCE:g} m from every vehicle-lane centreline of the map.", ""]
+    lines += band_table(bands, "speed at t (m/s)", models=list(models) + list(MAP_BASELINES))
+    lines += ["", "Pedestrians and cyclists (no model predicts them): every track of the class at every cycle with a "
+              f"full 6 s future; {MAP_BASED} (pedestrians: straight at constant velocity, and along a crosswalk "
+              "they head for where the map has one; cyclists: along the lanes they may use, else as pedestrians) "
+              "against constant velocity from the same positions.", ""]
+    lines += class_table(res.classes, ["constant velocity", *MAP_BASELINES])
+    lines += ["", "Interactions: each model's published labels on its own graph's actor -> actor edges against the "
+              "autolabels (v1, v2) of the recorded tracks, summed over the recordings (`tgn replay --metrics` "
+              "scores the same); `marked` = edges the model labelled GOING.", ""] + interaction_table(inter)
+    with open(os.path.join(out, "eval_table.md"), "w", encoding="utf-8") as f:
+        f.write("\n".join(lines) + "\n")
+    doc = {"split": split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map,
+                                         "standing_speed": fallback.standing_speed},
+           "input_velocity": input_velocity, "bags": [os.path.relpath(b, data) for b in bags], "models": models,
+           "scored_samples": int(samples.scored.sum()), "metrics": metrics, "speed_bands": bands,
+           "interactions": inter,
+           "classes": {c: subset_metrics(s, with_collisions=False) for c, s in res.classes.items()}}
+    with open(os.path.join(out, "eval.json"), "w", encoding="utf-8") as f:
+        json.dump(finite_or_none(doc), f, indent=1)
+    names = list(models) + list(BASELINES) + list(MAP_BASELINES)
+    bar_chart(os.path.join(out, "fde_by_subset.png"), SUBSETS, names,
+              [[metrics[s][n]["fde"] for s in SUBSETS] for n in names], ylabel="FDE @ 6 s (m)",
+              title=f"Real traffic ({split}): FDE by subset")
+    return lines, doc
+
+
 def _model_arg(text: str) -> Tuple[str, str]:
     if "=" in text:
         name, path = text.split("=", 1)
@@ -207,44 +255,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                             standing_speed=args.standing_speed)
     res = evaluate_bags(bags, models, progress=not args.no_progress, fallback=fallback,
                         input_velocity=args.use_input_velocity)
-    samples = res.samples
-    metrics = subset_metrics(samples)
-    bands = subset_band_metrics(samples, end_lane_distances(samples, res.lane_indices))
-    inter = {name: interaction_reports(labels) for name, labels in res.interactions.items()}
-    wall = time.perf_counter() - t0
-    os.makedirs(args.out, exist_ok=True)
-    lines = [f"# Real traffic: {args.split} split", "",
-             f"{len(bags)} recordings, {int(samples.scored.sum())} scored samples (predicted actors with a full "
-             f"6 s future), kinematic fallback: max_predicted_accel {fallback.max_accel:g} m/s^2, off-map "
-             f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s; velocities "
-             f"{'from the input where it carries them' if args.use_input_velocity else 'estimated from the positions'}; "
-             f"{wall:.0f} s.", ""] + markdown_table(metrics)
-    lines += ["", "By speed band: the speed at t from the true positions at t - 0.5 s and t (the velocity constant "
-              "velocity extrapolates), lower edge included; CV = constant velocity on the same samples; along-track = "
-              "the error at 6 s along the true direction of travel there (negative: short of the true position), "
-              "cross-track = across it (positive: left of the true path); ends off lane = the point at 6 s farther "
-              f"than {OFF_LANE_DISTANCE:g} m from every vehicle-lane centreline of the map.", ""]
-    lines += band_table(bands, "speed at t (m/s)", models=list(models) + list(MAP_BASELINES))
-    lines += ["", "Pedestrians and cyclists (no model predicts them): every track of the class at every cycle with a "
-              f"full 6 s future; {MAP_BASED} (pedestrians: straight at constant velocity, and along a crosswalk "
-              "they head for where the map has one; cyclists: along the lanes they may use, else as pedestrians) "
-              "against constant velocity from the same positions.", ""]
-    lines += class_table(res.classes, ["constant velocity", *MAP_BASELINES])
-    lines += ["", "Interactions: each model's published labels on its own graph's actor -> actor edges against the "
-              "autolabels (v1, v2) of the recorded tracks, summed over the recordings (`tgn replay --metrics` "
-              "scores the same); `marked` = edges the model labelled GOING.", ""] + interaction_table(inter)
-    with open(os.path.join(args.out, "eval_table.md"), "w", encoding="utf-8") as f:
-        f.write("\n".join(lines) + "\n")
-    doc = {"split": args.split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map,
-                                         "standing_speed": fallback.standing_speed}, "input_velocity": args.use_input_velocity, "bags": [os.path.relpath(b, args.data) for b in bags], "models": models,
-           "scored_samples": int(samples.scored.sum()), "metrics": metrics, "speed_bands": bands,
-           "interactions": inter,
-           "classes": {c: subset_metrics(s, with_collisions=False) for c, s in res.classes.items()}}
-    with open(os.path.join(args.out, "eval.json"), "w", encoding="utf-8") as f:
-        json.dump(finite_or_none(doc), f, indent=1)
-    names = list(models) + list(BASELINES) + list(MAP_BASELINES)
-    bar_chart(os.path.join(args.out, "fde_by_subset.png"), SUBSETS, names,
-              [[metrics[s][n]["fde"] for s in SUBSETS] for n in names], ylabel="FDE @ 6 s (m)",
-              title=f"Real traffic ({args.split}): FDE by subset")
+    lines, _ = write_real_eval(args.out, res, models, bags, args.data, args.split, fallback,
+                               args.use_input_velocity, time.perf_counter() - t0)
     print("\n".join(lines))
     return 0

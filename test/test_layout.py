@@ -139,6 +139,7 @@ LAYERS = [
     {"evaluation", "sumo", "whatif", "replay"},
     {"importers", "render"},
     {"training"},
+    {"adaptation"},
     {"ros"},
     {"jobs"},
     {"bench"},
@@ -147,7 +148,8 @@ LAYERS = [
 # rooms that run inside the node process: none of them may reach an offline stage
 NODE_ROOMS = {"tgn_ros", "types", "config", "geometry", "paths", "metrics", "scene", "tracking", "interactions",
               "pipeline", "predictions", "model", "predictor", "msg_adapters", "ros"}
-OFFLINE_ROOMS = {"evaluation", "sumo", "whatif", "replay", "importers", "render", "training", "jobs", "bench", "cli"}
+OFFLINE_ROOMS = {"evaluation", "sumo", "whatif", "replay", "importers", "render", "training", "adaptation", "jobs", "bench",
+                 "cli"}
 
 
 def _room(module: str) -> str:

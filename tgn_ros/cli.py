@@ -19,6 +19,7 @@ SUBCOMMANDS = {
     "ablations": ("tgn_ros.jobs.ablations", "train + evaluate every Table 3 row and baseline on one budget"),
     "export": ("tgn_ros.jobs.export", "export a checkpoint to TorchScript"),
     "real-eval": ("tgn_ros.jobs.real_eval", "score models against kinematic baselines on imported real recordings"),
+    "adapt": ("tgn_ros.jobs.adapt", "fine-tune the model on a site's own recordings and score it on held-out ones"),
     "replay": ("tgn_ros.jobs.replay", "replay an MCAP bag through the node"),
     "whatif": ("tgn_ros.jobs.whatif", "counterfactual predictions (force interactions / lights)"),
     "demo": ("tgn_ros.jobs.demo", "replay the shipped demo bag through the node: predictions, metrics, picture"),

@@ -3,9 +3,10 @@
 ``encode_predicted_objects`` (message objects) and ``serialize_predicted_objects`` (the same
 content straight to CDR bytes, the node's fast path): header = prediction stamp + frame; one
 ``PredictedObject`` per predicted actor with its ``PredictedPath`` s (``time_step`` = ``pred.dt``,
-0.5 s): the model's actors one path of ``confidence`` 1.0, the map-based objects
-(``Predictions.path_sets``, of ``Predictions.every_object``) each of their paths, most likely
-first, confidences summing to 1.  Autoware reads ``path[i]`` as the pose at header stamp + ``i *
+0.5 s): a single-path model's actors one path of ``confidence`` 1.0; a K-mode model's actors
+(their modes of probability > 0) and the map-based objects (``Predictions.path_sets``, of
+``Predictions.every_object``) each of their paths, most likely first, confidences summing to 1.
+Autoware reads ``path[i]`` as the pose at header stamp + ``i *
 time_step``, so a path holds the actor's current pose followed by the ``T`` (12) predicted poses:
 ``T + 1`` poses; orientation = direction of the path segment that ends at the pose (steps
 shorter than ``min_heading_speed * dt`` keep the previous heading; the current pose keeps the
@@ -103,18 +104,19 @@ def predicted_path_arrays(pred: Predictions, current: Mapping[str, Tuple[float, 
 
 def object_path_arrays(pred: Predictions, current: Mapping[str, Tuple[float, float, float]],
                        min_heading_speed: float = 0.5) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Every path of every predicted actor as Autoware reads it (``Predictions.paths_of``: the
-    model's one path, a map-based object's several, most likely first).  Returns ``positions``
-    (P, T + 1, 2), ``yaw`` (P, T + 1) (as ``predicted_path_arrays``), ``owner`` (P,) int64 the
+    """Every path of every predicted actor as Autoware reads it (``Predictions.paths_of``: a
+    K-mode model's modes and a map-based object's paths, most likely first; else the one
+    path).  Returns ``positions`` (P, T + 1, 2), ``yaw`` (P, T + 1) (as ``predicted_path_arrays``), ``owner`` (P,) int64 the
     actor row of each path and ``confidence`` (P,) (an actor's sum to 1); paths with a
     non-finite position are left out."""
     pos, _, A, T = trajectory_arrays(pred)
-    multi = [a for a, aid in enumerate(pred.actor_ids) if aid in pred.path_sets]
+    multi = [a for a, aid in enumerate(pred.actor_ids)
+             if aid in pred.path_sets or pred.mode_positions is not None]
     single = np.setdiff1d(np.arange(A), multi) if multi else np.arange(A)
     ok = np.isfinite(pos[single]).all(axis=(1, 2)) if len(single) else np.zeros(0, bool)
     pts, owner, conf = [pos[single[ok]]], [single[ok].astype(np.int64)], [np.ones(int(ok.sum()))]
     for a in multi:  # actors with several paths (or confidences of their own)
-        paths, c = pred.path_sets[pred.actor_ids[a]]
+        paths, c = pred.paths_of(a)
         paths, c = np.asarray(paths, np.float64).reshape(-1, T, 2), np.asarray(c, np.float64).reshape(-1)
         good = np.isfinite(paths).all(axis=(1, 2)) & np.isfinite(c) & (c >= 0)
         if not good.any():

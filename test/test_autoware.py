@@ -276,6 +276,37 @@ def test_serialized_predicted_objects_equal_the_message_objects(n, seed):
     assert len(got.objects) == len(set(ids) | set(objects))
 
 
+def test_predicted_objects_hold_every_mode_of_a_k_mode_model_most_likely_first():
+    """K = 3 modes per actor (``Predictions.mode_positions`` / ``mode_probs``): through
+    ``every_object`` each object has its 3 paths (CDR bytes = message objects), confidences
+    summing to 1 in descending order, the first path the most likely; an actor the kinematic
+    fallback replaced (probabilities 1, 0, 0) has one path of confidence 1."""
+    objects = _objects_for(["7", "8"])
+    ids = list(objects)[:2] + ["obs"]
+    pred = _predictions(ids, seed=4)
+    rng = np.random.default_rng(4)
+    modes = pred.positions[:, None] + rng.normal(0.0, 2.0, (3, 3, 1, 2)) * np.arange(1, 13)[None, None, :, None] / 12
+    modes[:, 0] = pred.positions
+    pred.mode_positions = modes
+    pred.mode_probs = np.array([[0.5, 0.3, 0.2], [0.6, 0.25, 0.15], [1.0, 0.0, 0.0]])
+    every = pred.every_object()
+    current = {ids[0]: (0.5, -0.5, 0.25)}
+    data = serialize_predicted_objects(every, objects, current)
+    got_msg = deserialize_message(data, PredictedObjects)
+    assert got_msg == roundtrip(encode_predicted_objects(every, objects, current))
+    got = {uuid_hex(o.object_id): o for o in got_msg.objects}
+    for a, tid in enumerate(ids):
+        paths = got[tid if len(tid) == 32 else track_uuid(tid).hex()].kinematics.predicted_paths
+        want = [c for c in pred.mode_probs[a] if c > 0]
+        assert [p.confidence for p in paths] == pytest.approx(want)
+        assert sum(p.confidence for p in paths) == pytest.approx(1.0)
+        for k, path in enumerate(paths):
+            assert len(path.path) == 13
+            xy = np.array([[q.position.x, q.position.y] for q in path.path[1:]])
+            np.testing.assert_allclose(xy, modes[a, k])
+    assert len(got[track_uuid("obs").hex()].kinematics.predicted_paths) == 1
+
+
 def test_message_types_are_the_autoware_ones():
     from msg_adapters.bag_schemas import type_string
 

@@ -109,6 +109,38 @@ def test_init_set_swaps_the_decoder_and_keeps_the_trained_encoder(tiny_dataset, 
               progress=False)
 
 
+def test_modes_fine_tune_from_a_single_path_checkpoint(tiny_dataset, tmp_path, capsys):
+    """``--init SINGLE --modes 3``: every shared weight loaded, each mode's output layer a copy of
+    the single head, mode 0 without an offset; a training epoch logs the mode loss and the best
+    of three paths (never worse than the most likely one); --modes on a K-mode model stops."""
+    a = tmp_path / "a"
+    assert train(tiny_train_config(tiny_dataset, a, epochs=1), progress=False)["done"]
+    init = load_checkpoint(a / "best.pt")["model_state"]
+    b = tmp_path / "b"
+    capsys.readouterr()
+    assert train(tiny_train_config(tiny_dataset, b, epochs=1, init=str(a / "best.pt"), modes=3, lr=0.0),
+                 progress=False)["done"]
+    assert "--modes 3 from the single-path" in capsys.readouterr().out
+    got = load_checkpoint(b / "last.pt")
+    assert got["model_config"].modes == 3
+    state = got["model_state"]
+    for k, v in init.items():
+        if k.startswith("decoder.head.2."):
+            assert torch.equal(state[k], v.repeat(3, *([1] * (v.dim() - 1)))), k
+        elif "running_" not in k and "num_batches_tracked" not in k:
+            assert torch.equal(state[k], v), k
+    assert torch.equal(state["decoder.mode_embed"][0], torch.zeros_like(state["decoder.mode_embed"][0]))
+    assert float(state["decoder.mode_embed"][1:].abs().max()) > 0
+    c = tmp_path / "c"
+    assert train(tiny_train_config(tiny_dataset, c, epochs=1, init=str(a / "best.pt"), modes=3), progress=False)["done"]
+    head, row = [line.split(",") for line in (c / "log.csv").read_text().splitlines()]
+    log = dict(zip(head, row))
+    assert math.isfinite(float(log["train_mode"])) and float(log["train_mode"]) > 0
+    assert float(log["val_min_ade"]) <= float(log["val_ade"]) + 1e-6
+    with pytest.raises(SystemExit, match="starts from a single-path model only"):
+        train(tiny_train_config(tiny_dataset, tmp_path / "d", init=str(c / "last.pt"), modes=2), progress=False)
+
+
 def test_torchrun_two_processes_gloo(tiny_dataset, tmp_path):
     torchrun = os.path.join(os.path.dirname(sys.executable), "torchrun")
     assert os.path.exists(torchrun), f"{torchrun} is missing (torch, in requirements.txt, installs it)"

@@ -27,13 +27,21 @@ Shapes (A actors, T horizon steps = 12, E edges, L light nodes):
 * ``path_sets``        actor id -> (paths (K, T, 2), confidences (K,)): the actors with several paths
                        (or a confidence of their own), most likely first, confidences summing to 1;
                        ``positions`` holds the first; an actor not in it has the one path ``positions[a]``
+* ``mode_positions``   (A, K, T, 2) float64 map-frame positions of every mode of a K-mode model's
+                       actors (K > 1), most likely first, ``positions`` = mode 0; None for a
+                       single-path model (its one path is ``positions``)
+* ``mode_probs``       (A, K) float64 the modes' probabilities, descending, each row summing to 1;
+                       a mode of probability 0 is no path (an actor the kinematic fallback
+                       replaced has one: ``tgn_ros.model.kinematic_fallback``); None with ``mode_positions``
 * ``map_based``        ``ObjectPaths``: the live tracked objects the model does not predict (other
                        classes, parked, beyond ``max_actors``, dropped by the graph filters or for a
                        non-finite output), with the map-based predictor's paths (``Predictor.predict``)
 
-The actors (``actor_ids``, ``positions``, ...) are the model's; the metrics read them.  The
-outputs read ``every_object()``: the actors followed by the ``map_based`` objects as actors of
-source ``MAP_BASED`` (their most likely path in ``positions``, all of them in ``path_sets``).
+The actors (``actor_ids``, ``positions``, ...) are the model's; the metrics read them (``paths_of``:
+an actor's paths and confidences, whichever holds them).  The outputs read ``every_object()``:
+the actors followed by the ``map_based`` objects as actors of source ``MAP_BASED`` (their most
+likely path in ``positions``, all of them in ``path_sets``), the modes of a K-mode model's actors
+in ``path_sets`` too.
 """
 from __future__ import annotations
 
@@ -149,6 +157,8 @@ class Predictions:
     sources: List[str] = field(default_factory=list)
     path_sets: Dict[str, Tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     map_based: ObjectPaths = field(default_factory=ObjectPaths.empty)
+    mode_positions: Optional[np.ndarray] = None
+    mode_probs: Optional[np.ndarray] = None
     # (edge_src, edge_dst, edge_probs, interaction_decision, positions, current_poses, actor_sizes,
     # ScoredLabels) of the last edge_scores
     _labels: Optional[tuple] = field(default=None, init=False, repr=False, compare=False)
@@ -208,21 +218,38 @@ class Predictions:
         return self.sources[a] if self.sources else MODEL
 
     def paths_of(self, a: int) -> Tuple[np.ndarray, np.ndarray]:
-        """Actor row ``a``'s paths (K, T, 2) and confidences (K,), most likely first."""
+        """Actor row ``a``'s paths (K, T, 2) and confidences (K,), most likely first: its
+        ``path_sets`` entry, else its modes of probability > 0, else its one path ``positions[a]``."""
         got = self.path_sets.get(self.actor_ids[a])
         if got is not None:
             return got
+        if self.mode_positions is not None:
+            keep = np.flatnonzero(self.mode_probs[a] > 0)
+            return self.mode_positions[a, keep], self.mode_probs[a, keep]
         return np.asarray(self.positions, np.float64)[a:a + 1], np.ones(1)
+
+    def mode_arrays(self) -> Tuple[np.ndarray, np.ndarray]:
+        """Every actor's paths as arrays: ``(paths (A, K, T, 2), confidences (A, K))``, most
+        likely first; K = 1 (``positions``, confidence 1) for a single-path model, and a mode of
+        probability 0 is NaN (no path, as ``tgn_ros.metrics.min_ade_fde`` reads it)."""
+        pos = np.asarray(self.positions, np.float64)
+        if self.mode_positions is None:
+            return pos[:, None], np.ones((pos.shape[0], 1))
+        paths = np.where((self.mode_probs > 0)[:, :, None, None], self.mode_positions, np.nan)
+        return paths, np.asarray(self.mode_probs, np.float64)
 
     def every_object(self) -> "Predictions":
         """The actors followed by the ``map_based`` objects as actors of source ``MAP_BASED``:
         their most likely path in ``positions``, its velocities from the displacements, their
-        current poses, sizes, classes and every path in ``path_sets``; ``map_based`` empty.  The
-        edges are the model's and keep its labels.  ``self`` when ``map_based`` is empty."""
+        current poses, sizes, classes and every path in ``path_sets``; ``map_based`` empty; the
+        modes of the model's actors (``paths_of``) in ``path_sets`` too, ``mode_positions`` None.
+        The edges are the model's and keep its labels.  ``self`` when ``map_based`` is empty and
+        there are no modes."""
         mb = self.map_based
-        if not len(mb):
+        if not len(mb) and self.mode_positions is None:
             return self
         a = len(self.actor_ids)
+        modes = {self.actor_ids[k]: self.paths_of(k) for k in range(a)} if self.mode_positions is not None else {}
         horizon = self.positions.shape[1] if self.positions.ndim == 3 else mb.paths[0].shape[1]
         pos_mb = mb.most_likely(horizon)
         cur = self.current_poses if self.current_poses is not None else np.full((a, 3), np.nan)
@@ -237,8 +264,8 @@ class Predictions:
             current_poses=np.concatenate([cur, mb.current_poses]), actor_sizes=np.concatenate([sizes, mb.sizes]),
             classes=(list(self.classes) if self.classes else [""] * a) + list(mb.classes),
             sources=[self.source_of(k) for k in range(a)] + [MAP_BASED] * len(mb),
-            path_sets={**self.path_sets, **{i: (p, c) for i, p, c in zip(mb.ids, mb.paths, mb.confidences)}},
-            map_based=ObjectPaths.empty())
+            path_sets={**modes, **self.path_sets, **{i: (p, c) for i, p, c in zip(mb.ids, mb.paths, mb.confidences)}},
+            map_based=ObjectPaths.empty(), mode_positions=None, mode_probs=None)
         # the labels of the model's edges (their endpoints are the first ``a`` rows, unchanged)
         out._labels = (out.edge_src, out.edge_dst, out.edge_probs, out.interaction_decision, out.positions,
                        out.current_poses, out.actor_sizes, scored)
@@ -276,11 +303,13 @@ class Predictions:
 
 
 def drop_non_finite(pred: Predictions):
-    """``pred`` without what holds NaN/inf: actors whose positions or velocities (A, T, 2) are not
-    all finite (and their edges), edges whose probabilities (E, 3) are not, lights whose
+    """``pred`` without what holds NaN/inf: actors whose positions or velocities (A, T, 2), or
+    modes (``mode_positions`` / ``mode_probs``), are not all finite (and their edges), edges whose probabilities (E, 3) are not, lights whose
     probabilities (L, 3) are not.  Returns ``(predictions, {"output.non_finite_<what>": n})``."""
     ok_a = (np.isfinite(pred.positions).all(axis=(1, 2)) & np.isfinite(pred.velocities).all(axis=(1, 2))
             if len(pred.actor_ids) else np.ones((0,), bool))
+    if pred.mode_positions is not None and len(pred.actor_ids):  # and every mode (A, K, T, 2), (A, K)
+        ok_a = ok_a & np.isfinite(pred.mode_positions).all(axis=(1, 2, 3)) & np.isfinite(pred.mode_probs).all(axis=1)
     ok_e = np.isfinite(pred.edge_probs).all(axis=1) if len(pred.edge_src) else np.ones((0,), bool)
     ok_l = np.isfinite(pred.light_probs).all(axis=1) if len(pred.light_ids) else np.ones((0,), bool)
     if ok_a.all() and ok_e.all() and ok_l.all():
@@ -310,4 +339,6 @@ def select_actors(pred: Predictions, keep: Sequence[int]) -> Predictions:
         actor_sizes=pred.actor_sizes[k] if pred.actor_sizes is not None else None,
         classes=[pred.classes[i] for i in k] if pred.classes else [],
         sources=[pred.sources[i] for i in k] if pred.sources else [],
-        path_sets={i: pred.path_sets[i] for i in ids if i in pred.path_sets})
+        path_sets={i: pred.path_sets[i] for i in ids if i in pred.path_sets},
+        mode_positions=None if pred.mode_positions is None else pred.mode_positions[k],
+        mode_probs=None if pred.mode_probs is None else pred.mode_probs[k])

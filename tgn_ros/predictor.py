@@ -26,10 +26,10 @@ from .config import GraphSpec, PipelineConfig
 from .interactions.interaction_decision import InteractionDecision
 from .model.device import module_device
 from .model.export import LoadedModel
-from .model.kinematic_fallback import FallbackSpec, apply_fallback, reason_names
+from .model.kinematic_fallback import FallbackSpec, apply_fallback, apply_mode_fallback, reason_names
 from .model.map_based import MapBasedParams, MapBasedPredictor
 from .model.onnx_runtime import OnnxModule
-from .model.postprocess import to_predictions
+from .model.postprocess import sorted_modes, to_predictions
 from .model.precision import set_map_encoder_precision
 from .pipeline import ScenePipeline
 from .predictions import ObjectPaths, Predictions, drop_non_finite
@@ -356,9 +356,16 @@ class Predictor:
             outputs = self.run_model(batch.to_tensors())
         t1 = time.perf_counter()
         outputs = dict(outputs)
-        outputs["traj"], reason = apply_fallback(outputs["traj"].numpy(), batch.past_states, batch.rasters,
-                                                 batch.is_actor, self.config.history.dt, self.fallback,
-                                                 batch.edge_index)
+        if "mode_traj" in outputs:  # K modes: sorted, every mode through the fallback, traj = the first
+            modes, probs = sorted_modes(outputs)
+            outputs["mode_traj"], outputs["mode_probs"], reason = apply_mode_fallback(
+                modes, probs, batch.past_states, batch.rasters, batch.is_actor, self.config.history.dt,
+                self.fallback, batch.edge_index)
+            outputs["traj"] = outputs["mode_traj"][:, 0]
+        else:
+            outputs["traj"], reason = apply_fallback(outputs["traj"].numpy(), batch.past_states, batch.rasters,
+                                                     batch.is_actor, self.config.history.dt, self.fallback,
+                                                     batch.edge_index)
         pred = to_predictions(batch, outputs, frame_id=self.fixed_frame, dt=self.config.history.dt)[0]
         if reason.any():
             pred.fallback = reason_names(reason[np.asarray(batch.is_actor, bool)])
@@ -384,10 +391,12 @@ class Predictor:
 def to_map_frame(pred: Predictions, batch) -> Predictions:
     """``pred`` (the model's outputs on ``batch``) in the real map frame, changed in place: when the
     batch is of the mirrored scene (``batch.meta["mirrored"]``, a left-hand map:
-    ``tgn_ros.scene.driving_side``) its positions (A, T, 2), velocities (A, T, 2) and current poses
-    (A, 3) are mirrored back; otherwise nothing changes."""
+    ``tgn_ros.scene.driving_side``) its positions (A, T, 2), velocities (A, T, 2), modes
+    (A, K, T, 2) and current poses (A, 3) are mirrored back; otherwise nothing changes."""
     if batch.meta.get("mirrored"):
         pred.positions, pred.velocities = mirror_points(pred.positions), mirror_points(pred.velocities)
+        if pred.mode_positions is not None:
+            pred.mode_positions = mirror_points(pred.mode_positions)
         pred.current_poses = None if pred.current_poses is None else mirror_poses(pred.current_poses)
     return pred
 
@@ -409,7 +418,8 @@ def run_model(model, inputs: Dict[str, torch.Tensor], edge_probs: Optional[torch
     and the TorchScript executor settings.
 
     Returns the model's outputs for the N real nodes and E real edges: ``traj`` (N, T, 4),
-    ``light_logits`` (N, 3), ``edge_logits`` / ``edge_probs`` (E, 3).
+    ``light_logits`` (N, 3), ``edge_logits`` / ``edge_probs`` (E, 3), and from a K-mode model
+    ``mode_traj`` (N, K, T, 4) / ``mode_logits`` (N, K) (``tgn_ros.model.tgn``).
     """
     module = getattr(model, "module", model)
     overridden = edge_probs is not None or node_type_override is not None
@@ -450,5 +460,8 @@ def run_model(model, inputs: Dict[str, torch.Tensor], edge_probs: Optional[torch
         out = {k: v.cpu() for k, v in out.items()}
     if not pad_n and not pad_e:
         return out
-    return {k: (v[:n] if k in ("traj", "light_logits") else v[:e] if k in ("edge_logits", "edge_probs") else v)
+    return {k: (v[:n] if k in NODE_OUTPUTS else v[:e] if k in ("edge_logits", "edge_probs") else v)
             for k, v in out.items()}
+
+
+NODE_OUTPUTS = ("traj", "light_logits", "mode_traj", "mode_logits")  # the model outputs with a row per node

@@ -29,6 +29,12 @@
   linearly to 0 in the last, ``constant`` = P in every epoch.  Whether a batch is teacher-forced is
   drawn from (seed, epoch, step), so a resumed run draws the same.  With ``--teacher-forcing`` the
   epoch log has a ``train_teacher_forced`` column (the share of forced batches).
+* Several futures: ``--modes K`` (K > 1) trains a K-mode model (``ModelConfig.modes``, winner-takes-all
+  loss: ``tgn_ros.model.losses``).  With ``--init`` of a single-path model the K-mode model
+  starts from it (``tgn_ros.training.mode_init.modes_from_single``: every shared weight loaded,
+  each mode's head a copy of the single head, mode start offsets of std ``--mode-noise`` for
+  modes 1..K-1, equal mode logits: at step 0 the most likely path is the single-path model's).
+  Validation (``best.pt``) ranks by the most likely path's ADE; the epoch log adds ``val_min_ade``.
 * ``--detach-edge-probs``: sets ``ModelConfig.detach_edge_probs`` (stop-gradient from the
   trajectory loss into the interaction head) for a new run.
 * Progress: tqdm with loss parts and the last validation ADE; ``log.csv`` per epoch.
@@ -56,7 +62,7 @@ from tqdm import tqdm
 
 from ..config import PipelineConfig
 from ..geometry import node_to_map_points
-from ..metrics import ade_fde
+from ..metrics import ade_fde, min_ade_fde
 from ..model.config import parse_overrides, preset
 from ..model.export import ModelLoadError, load_checkpoint, load_model, save_checkpoint
 from ..model.losses import class_weights_from_counts, loss_from_batch
@@ -65,6 +71,7 @@ from ..model.teacher_forcing import TEACHER_FORCING_SCHEDULES, teacher_forced_ou
 from ..scene.graph_batch import collate as collate_batch
 from ..training.augment import drop_elements, drop_states, jitter_states
 from ..training.dataset import GraphDataset, manifest_hash
+from ..training.mode_init import modes_from_single
 from ..types import NodeType
 
 
@@ -102,6 +109,8 @@ class TrainConfig:
     detach_edge_probs: bool = False  # ModelConfig.detach_edge_probs: no trajectory gradient into f_ip
     teacher_forcing: float = 0.0    # share of batches whose decoder gets the autolabels one-hot (first epoch)
     teacher_forcing_schedule: str = "linear"  # "linear": decays to 0 by the last epoch; "constant"
+    modes: int = 0                  # K futures per actor (ModelConfig.modes); 0 = the preset's / --init model's
+    mode_noise: float = 0.05        # std of the mode start offsets when --init is a single-path model
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.teacher_forcing <= 1.0:
@@ -109,6 +118,8 @@ class TrainConfig:
         if self.teacher_forcing_schedule not in TEACHER_FORCING_SCHEDULES:
             raise ValueError(f"TrainConfig.teacher_forcing_schedule must be one of {TEACHER_FORCING_SCHEDULES}, "
                              f"got {self.teacher_forcing_schedule!r}")
+        if self.modes < 0 or self.mode_noise < 0:
+            raise ValueError(f"TrainConfig.modes and mode_noise must be >= 0, got {self.modes}, {self.mode_noise}")
 
 
 def train_pipeline(cfg: "TrainConfig", manifest: Dict[str, object]):
@@ -178,9 +189,11 @@ def mask_lights(batch, rng: np.random.Generator, prob: float) -> int:
 
 
 def evaluate_ade(model, dataset, batch_scenes: int = 16, collate=None) -> Dict[str, float]:
-    """Mean ADE / FDE (m, map frame) over actors with a full future, in ``dataset``."""
+    """Mean ADE / FDE (m, map frame) of the (most likely) path over actors with a full future, in
+    ``dataset``; a K-mode model adds ``min_ade`` (the best of its K paths, ``min_ade_fde``)."""
     collate = collate or collate_batch
     errs_a, errs_f, count = 0.0, 0.0, 0
+    min_sum, min_count = 0.0, 0
     model.eval()
     with torch.inference_mode():
         for i in range(0, len(dataset), batch_scenes):
@@ -197,9 +210,22 @@ def evaluate_ade(model, dataset, batch_scenes: int = 16, collate=None) -> Dict[s
                 errs_a += a * n
                 errs_f += f * n
                 count += n
+            if "mode_traj" in out:
+                full = b.future_mask[act].all(axis=1)
+                mt = out["mode_traj"][act][full, :, :, :2].numpy().astype(np.float64)  # (A', K, T, 2)
+                k = mt.shape[1]
+                rep = np.repeat(poses[full], k, axis=0)
+                paths = node_to_map_points(mt.reshape(-1, mt.shape[2], 2), rep[:, :2], rep[:, 2]).reshape(mt.shape)
+                m_ade = min_ade_fde(paths, gt[full])[0]
+                m_ade = m_ade[np.isfinite(m_ade)]
+                min_sum += float(m_ade.sum())
+                min_count += len(m_ade)
     model.train()
-    return {"ade": errs_a / count if count else math.nan, "fde": errs_f / count if count else math.nan,
-            "count": count}
+    out_d = {"ade": errs_a / count if count else math.nan, "fde": errs_f / count if count else math.nan,
+             "count": count}
+    if min_count:
+        out_d["min_ade"] = min_sum / min_count
+    return out_d
 
 
 def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
@@ -254,6 +280,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
             overrides.update(edge_hidden=cfg.edge_hidden)
         if cfg.detach_edge_probs:
             overrides.update(detach_edge_probs=True)
+        if cfg.modes:
+            overrides.update(modes=cfg.modes)
         if cfg.init:
             mcfg, state = init_weights(cfg.init)
             if mcfg.raster_channels != pipe.raster.channels or mcfg.raster_height != pipe.raster.height \
@@ -269,8 +297,24 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                     raise SystemExit(f"tgn train: --init-set: {exc}") from None
             if cfg.detach_edge_probs:
                 mcfg = mcfg.replace(detach_edge_probs=True)
+            from_single = False
+            if cfg.modes and cfg.modes != mcfg.modes:
+                if mcfg.modes != 1:
+                    raise SystemExit(f"tgn train: --init {cfg.init} has {mcfg.modes} modes; --modes {cfg.modes} "
+                                     "starts from a single-path model only")
+                from_single = cfg.modes > 1
+                try:
+                    mcfg = mcfg.replace(modes=cfg.modes)
+                except ValueError as exc:
+                    raise SystemExit(f"tgn train: --modes: {exc}") from None
             model = build_model(mcfg)
-            if cfg.init_set:
+            if from_single:
+                fresh = modes_from_single(model, state, cfg.mode_noise, cfg.seed)
+                if rank == 0:
+                    print(f"tgn train: --modes {cfg.modes} from the single-path {cfg.init}: {len(fresh)} of "
+                          f"{len(model.state_dict())} tensors newly initialised ({', '.join(fresh[:8])}"
+                          f"{', ...' if len(fresh) > 8 else ''}), mode offsets std {cfg.mode_noise}")
+            elif cfg.init_set:
                 fresh = load_matching(model, state)
                 if rank == 0:
                     print(f"tgn train: --init-set {cfg.init_set}: {len(fresh)} of {len(model.state_dict())} tensors "
@@ -391,10 +435,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
             with open(log_path, "a", newline="") as f:
                 w = csv.writer(f)
                 if new:
-                    w.writerow(["epoch", "steps", "seconds"] + [f"train_{k}" for k in sorted(sums)] + ["val_ade", "val_fde"])
+                    w.writerow(["epoch", "steps", "seconds"] + [f"train_{k}" for k in sorted(sums)] + ["val_ade", "val_fde"]
+                               + (["val_min_ade"] if mcfg.modes > 1 else []))
                 w.writerow([epoch + 1, step, round(time.monotonic() - t_start, 1)]
                            + [round(sums[k] / max(nsum, 1), 5) for k in sorted(sums)]
-                           + [round(val["ade"], 4), round(val.get("fde", math.nan), 4)])
+                           + [round(val["ade"], 4), round(val.get("fde", math.nan), 4)]
+                           + ([round(val.get("min_ade", math.nan), 4)] if mcfg.modes > 1 else []))
             if cfg.keep_epochs:
                 save_checkpoint(os.path.join(cfg.out, f"epoch_{epoch + 1}.pt"), model, mcfg, pipe, mhash,
                                 epoch=epoch + 1, extra={"train_config": dataclasses.asdict(cfg), "val": val})

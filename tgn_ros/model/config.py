@@ -31,6 +31,12 @@ Flag semantics (Table 3 columns):
   loss covers positions only.  Edge features still use the true current velocity at t=0 and
   the finite-difference velocities in the decoder when ``edge_velocity`` is True (row 3).
 * ``edge_velocity`` False (row 4): edge features are the 2-d relative position only.
+* ``modes`` K > 1 (TrafficGraphNet with the "recgraph" decoder only): the decoder rolls out K
+  futures per actor and scores them (``tgn_ros.model.decoders``); the outputs add ``mode_traj``
+  (N, K, T, 4) and ``mode_logits`` (N, K), ``traj`` is the most likely mode's.  Trained with a
+  winner-takes-all trajectory loss plus a mode cross-entropy weighted by ``mode_loss_weight``
+  (``tgn_ros.model.losses``).  ``to_dict`` leaves both fields out when K = 1 (the metadata of a
+  single-path model stays as it was; a missing field reads as the default, K = 1).
 """
 from __future__ import annotations
 
@@ -80,6 +86,9 @@ class ModelConfig:
     traj_loss_weight: float = 1.0
     interaction_loss_weight: float = 1.0
     light_loss_weight: float = 1.0
+    # K futures per actor (1 = the single-path decoder; module docstring)
+    modes: int = 1
+    mode_loss_weight: float = 1.0      # weight of the mode cross-entropy (K > 1)
 
     def __post_init__(self) -> None:
         self.validate()
@@ -95,7 +104,7 @@ class ModelConfig:
         if self.decoder not in DECODERS:
             bad("decoder", f"must be one of {DECODERS}")
         for name in ("hidden", "edge_hidden", "history", "horizon", "raster_channels",
-                     "raster_height", "raster_width", "cnn_layers", "cnn_channels"):
+                     "raster_height", "raster_width", "cnn_layers", "cnn_channels", "modes"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 bad(name, "must be a positive int")
@@ -106,7 +115,9 @@ class ModelConfig:
         for name in ("dt", "pos_scale", "vel_scale", "huber_delta"):
             if not float(getattr(self, name)) > 0:
                 bad(name, "must be > 0")
-        for name in ("traj_loss_weight", "interaction_loss_weight", "light_loss_weight"):
+        if self.modes > 1 and (self.model_kind != "tgn" or self.decoder != "recgraph"):
+            bad("modes", "K > 1 needs model_kind 'tgn' with decoder 'recgraph'")
+        for name in ("traj_loss_weight", "interaction_loss_weight", "light_loss_weight", "mode_loss_weight"):
             if not float(getattr(self, name)) >= 0:
                 bad(name, "must be >= 0")
         for name in ("interaction_weights", "light_weights"):
@@ -122,6 +133,8 @@ class ModelConfig:
         d = dataclasses.asdict(self)
         d["interaction_weights"] = list(self.interaction_weights)
         d["light_weights"] = list(self.light_weights)
+        if self.modes == 1:  # a single-path model's metadata as before the field existed
+            del d["modes"], d["mode_loss_weight"]
         return d
 
     @classmethod

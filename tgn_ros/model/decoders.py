@@ -18,6 +18,15 @@ and ``v_k = (p_k - p_{k-1}) / dt`` (no velocity, hence no kinematic prior, in th
 Every decoder has ``forward(h, s0, node_poses (N, 3), edge_index (2, E), probs (E, 3),
 is_element (N,)) -> (N, horizon, 4)``; the graph-free ones ignore the graph arguments.
 ``graph_decoder`` picks TrafficGraphNet's decoder, ``plain_decoder`` a baseline's (no graph).
+
+K modes (``cfg.modes`` > 1, RecurrentGraphDecoder only): ``forward`` returns (N, K, horizon, 4).
+The graph is rolled out K times at once, as K copies of it side by side (node i of mode m is
+row m N + i; mode m's edges join mode m's nodes, so an actor's mode m interacts with the mode m
+of its neighbours); the GRU, the GNN blocks and the head's first layer are shared, each mode has
+its own learned start offset ``mode_embed`` (K, hidden) added to h and its own output layer (the
+head's last Linear has K * D outputs, mode m reads columns m D .. m D + D).  ``ModeScorer``
+gives one logit per mode from h and the mode's positions.  With K = 1 the module, its
+parameters and its arithmetic are those of the single-path decoder.
 """
 from __future__ import annotations
 
@@ -102,8 +111,14 @@ class RecurrentGraphDecoder(nn.Module):
         self.blocks = nn.ModuleList(blocks[:-1])
         self.last = nn.ModuleList(blocks[-1:])
         self.gru = nn.GRUCell(4, cfg.hidden)
-        self.head = mlp(cfg.hidden, cfg.hidden, cfg.state_dim)
+        self.modes = int(cfg.modes)
+        self.head = mlp(cfg.hidden, cfg.hidden, cfg.modes * cfg.state_dim)
         small_init_(self.head[2])
+        if self.modes > 1:
+            # each mode's start offset of the hidden state (K, hidden): distinct rollouts from the start
+            self.mode_embed = nn.Parameter(0.1 * torch.randn(self.modes, cfg.hidden))
+        else:  # never read (TorchScript compiles rollout_modes too); not in the state dict
+            self.register_buffer("mode_embed", torch.zeros(1, cfg.hidden), persistent=False)
         register_state_transition(self, cfg)
         self.horizon = cfg.horizon
         self.edge_velocity = cfg.edge_velocity
@@ -112,20 +127,33 @@ class RecurrentGraphDecoder(nn.Module):
 
     def forward(self, h: Tensor, s0: Tensor, node_poses: Tensor, edge_index: Tensor, probs: Tensor,
                 is_element: Tensor) -> Tensor:
+        """(N, T, 4) futures, or (N, K, T, 4) with K modes (module docstring)."""
+        k = self.modes
+        n = h.shape[0]
+        if k > 1:  # the graph K times side by side: node i of mode m is row m N + i
+            shift = torch.arange(k, dtype=edge_index.dtype, device=edge_index.device) * n
+            edge_index = edge_index.repeat(1, k) + shift.repeat_interleave(edge_index.shape[1]).unsqueeze(0)
+            h = (h.unsqueeze(0) + self.mode_embed.to(h.dtype).unsqueeze(1)).reshape(k * n, h.shape[1])
+            s0, node_poses, probs, is_element = s0.repeat(k, 1), node_poses.repeat(k, 1), probs.repeat(k, 1), \
+                is_element.repeat(k)
         src = edge_index[0]
         dst = edge_index[1]
-        n = h.shape[0]
         frames = edge_frames(node_poses, edge_index, self.pos_scale, self.vel_scale)
         mid: List[StepWeights] = []
         for block in self.blocks:
-            mid.append(block.prepare(probs, dst, n))
+            mid.append(block.prepare(probs, dst, k * n))
         last: List[StepWeights] = []
         for block in self.last:
-            last.append(block.prepare(probs, dst, n))
+            last.append(block.prepare(probs, dst, k * n))
         w1_t = self.head[0].weight.t()
         b1 = self.head[0].bias
-        w2_b = self.head[2].weight.t().matmul(self.step_b)  # head output layer -> state update
-        b2_b = self.head[2].bias.matmul(self.step_b)
+        if k > 1:  # per mode its output layer folded into the state update: (K, hidden, 4), (K, 1, 4)
+            d = self.head[2].weight.shape[0] // k
+            w2_b = self.head[2].weight.reshape(k, d, w1_t.shape[1]).transpose(1, 2).matmul(self.step_b)
+            b2_b = self.head[2].bias.reshape(k, 1, d).matmul(self.step_b)
+        else:
+            w2_b = self.head[2].weight.t().matmul(self.step_b)  # head output layer -> state update
+            b2_b = self.head[2].bias.matmul(self.step_b)
         fixed = is_element.unsqueeze(1)
         s = s0
         out: List[Tensor] = []
@@ -136,9 +164,55 @@ class RecurrentGraphDecoder(nn.Module):
             for w in last:
                 h = step_block_nodes(w, e, h, src, dst)
             h = self.gru(s * self.state_scale, h)
-            s = torch.addmm(torch.addmm(b2_b, s, self.step_a), torch.relu(torch.addmm(b1, h, w1_t)), w2_b)
+            if k > 1:
+                hidden = torch.relu(torch.addmm(b1, h, w1_t)).reshape(k, n, w1_t.shape[1])
+                s = torch.baddbmm(b2_b + s.matmul(self.step_a).reshape(k, n, 4), hidden, w2_b).reshape(k * n, 4)
+            else:
+                s = torch.addmm(torch.addmm(b2_b, s, self.step_a), torch.relu(torch.addmm(b1, h, w1_t)), w2_b)
             out.append(s)
+        if k > 1:
+            return torch.stack(out, dim=1).reshape(k, n, self.horizon, 4).transpose(0, 1)
         return torch.stack(out, dim=1)
+
+
+class ModeScorer(nn.Module):
+    """One logit per mode: a 2-layer MLP on [h, the mode's positions / pos_scale].
+
+    forward(h (N, hidden), mode_traj (N, K, T, 4)) -> (N, K).  The output layer starts at zero,
+    so a new scorer gives every mode the same logit."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.net = mlp(cfg.hidden + 2 * cfg.horizon, cfg.hidden, 1)
+        with torch.no_grad():
+            self.net[2].weight.zero_()
+            self.net[2].bias.zero_()
+        self.pos_scale = float(cfg.pos_scale)
+
+    def forward(self, h: Tensor, mode_traj: Tensor) -> Tensor:
+        n, k = mode_traj.shape[0], mode_traj.shape[1]
+        pos = mode_traj[:, :, :, 0:2].reshape(n, k, 2 * mode_traj.shape[2]) / self.pos_scale
+        x = torch.cat((h.unsqueeze(1).expand(n, k, h.shape[1]), pos), dim=2)
+        return self.net(x).squeeze(2)
+
+
+class NoModeScorer(nn.Module):
+    """A single-path model's scorer: logit 0 for its one mode, (N, 1)."""
+
+    def forward(self, h: Tensor, mode_traj: Tensor) -> Tensor:
+        return torch.zeros((h.shape[0], 1), dtype=h.dtype, device=h.device)
+
+
+def mode_scorer(cfg: ModelConfig) -> nn.Module:
+    """``ModeScorer`` with K > 1 modes, else ``NoModeScorer`` (no parameters)."""
+    return ModeScorer(cfg) if cfg.modes > 1 else NoModeScorer()
+
+
+def most_likely(mode_traj: Tensor, mode_logits: Tensor) -> Tensor:
+    """(N, T, 4): each node's mode of the largest logit (the first on a tie) of mode_traj
+    (N, K, T, 4), mode_logits (N, K)."""
+    best = torch.argmax(mode_logits, dim=1)
+    return mode_traj[torch.arange(mode_traj.shape[0], device=mode_traj.device), best]
 
 
 class RNNDecoder(nn.Module):

@@ -21,7 +21,14 @@ Applied to the model's node-frame output (``traj`` (N, T, 4)) by every consumer 
   A standing actor with a light, stop or yield sign in its graph keeps the model's prediction.
 
 The fallback is constant velocity in the actor's node frame: p_k = v0 t_k, v_k = v0.  Elements are
-never changed.  ``Predictions.fallback`` names the reason per actor ("" when the model's
+never changed.
+
+Several modes (a K-mode model: ``apply_mode_fallback`` on (N, K, T, 4) futures and their (N, K)
+probabilities): the checks read every mode (``implausible`` when any of an actor's modes leaves the
+envelope or is not finite), and an actor that falls back has one future: every mode is replaced
+by the constant-velocity path, with probability 1 on the first and 0 on the others (the consumers
+of the modes drop the modes of probability 0: ``Predictions.paths_of``).  A single mode (K = 1)
+is the single-path case exactly.  ``Predictions.fallback`` names the reason per actor ("" when the model's
 prediction is used), and the node counts them in ``/diagnostics``.
 """
 from __future__ import annotations
@@ -61,10 +68,11 @@ def element_neighbours(edge_index: np.ndarray, is_actor: np.ndarray) -> np.ndarr
 
 def fallback_reasons(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndarray, is_actor: np.ndarray,
                      dt: float, spec: FallbackSpec, edge_index: Optional[np.ndarray] = None) -> np.ndarray:
-    """(N,) index into ``REASONS`` per node: traj (N, T, 4), past_states (N, H, 6), rasters
+    """(N,) index into ``REASONS`` per node: traj (N, T, 4) (or (N, K, T, 4): every mode checked),
+    past_states (N, H, 6), rasters
     (N, C, H', W') uint8, is_actor (N,) bool, edge_index (2, E) of the model's graph (needed by the
     ``standing`` check; ValueError without it when the check is on)."""
-    n, horizon = traj.shape[:2]
+    n, horizon = traj.shape[0], traj.shape[-2]
     reason = np.zeros(n, np.int64)
     if n == 0 or not spec.active:
         return reason
@@ -82,8 +90,10 @@ def fallback_reasons(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndar
         v0 = speed.astype(np.float64)
         t = dt * np.arange(1, horizon + 1)
         reach = v0[:, None] * t[None, :] + 0.5 * spec.max_accel * t[None, :] ** 2 + spec.margin
-        dist = np.hypot(traj[:, :, 0], traj[:, :, 1])
-        bad = actor & ((dist > reach).any(axis=1) | ~np.isfinite(traj).all(axis=(1, 2))) & (reason == 0)
+        paths = np.asarray(traj).reshape(n, -1, horizon, traj.shape[-1])  # (N, K, T, 4), K = 1 for (N, T, 4)
+        dist = np.hypot(paths[:, :, :, 0], paths[:, :, :, 1])
+        bad = actor & ((dist > reach[:, None, :]).any(axis=(1, 2)) | ~np.isfinite(paths).all(axis=(1, 2, 3))) \
+            & (reason == 0)
         reason[bad] = 1
     return reason
 
@@ -109,6 +119,25 @@ def apply_fallback(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndarra
     rows = np.flatnonzero(reason)
     out[rows] = constant_velocity_traj(past_states[rows], traj.shape[1], dt)
     return out.astype(traj.dtype), reason
+
+
+def apply_mode_fallback(mode_traj: np.ndarray, mode_probs: np.ndarray, past_states: np.ndarray,
+                        rasters: np.ndarray, is_actor: np.ndarray, dt: float, spec: FallbackSpec,
+                        edge_index: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``apply_fallback`` on K modes (module docstring): mode_traj (N, K, T, 4), mode_probs (N, K)
+    -> (mode_traj with every mode of a fallback actor the constant-velocity path, mode_probs with
+    (1, 0, ..., 0) for those actors, reason (N,))."""
+    mode_traj = np.asarray(mode_traj)
+    reason = fallback_reasons(mode_traj, past_states, rasters, is_actor, dt, spec, edge_index)
+    if not reason.any():
+        return mode_traj, mode_probs, reason
+    rows = np.flatnonzero(reason)
+    out = np.array(mode_traj, dtype=np.float64, copy=True)
+    out[rows] = constant_velocity_traj(past_states[rows], mode_traj.shape[2], dt)[:, None]
+    probs = np.array(mode_probs, dtype=np.float64, copy=True)
+    probs[rows] = 0.0
+    probs[rows, 0] = 1.0
+    return out.astype(mode_traj.dtype), probs, reason
 
 
 def reason_names(reason: np.ndarray) -> List[str]:

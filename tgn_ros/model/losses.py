@@ -18,6 +18,13 @@ Typical training step::
   labels of lights whose input state was hidden (the paper's semi-supervised setting) or keep
   them (simulation knows their truth).
 
+* Modes (``cfg.modes`` K > 1, outputs ``mode_traj`` (N, K, T, 4) and ``mode_logits`` (N, K)):
+  winner-takes-all.  Per node the winner is the mode with the smallest ADE (mean position error
+  over the observed steps; elements: to standing still; the first mode on a tie) and the
+  trajectory part is the Huber above on the winner's future alone; the ``mode`` part is the CE of
+  ``mode_logits`` towards the winner over the actors with an observed future step, times
+  ``cfg.mode_loss_weight``.  ``winning_modes`` gives the winners.
+
 The weighted CE is normalised like ``torch.nn.functional.cross_entropy(weight=...)``: sum of
 w[label] * CE / sum of w[label]; a batch without valid labels gives exactly 0 (never NaN).
 Each part is multiplied by its ``cfg.*_loss_weight``.
@@ -81,9 +88,25 @@ def trajectory_loss(traj: Tensor, future: Tensor, future_mask: Tensor, is_elemen
     return per.sum() / count
 
 
+def winning_modes(mode_traj: Tensor, future: Tensor, future_mask: Tensor, is_element: Tensor) -> Tensor:
+    """(N,) int64: per node the mode of ``mode_traj`` (N, K, T, 4) with the smallest ADE (mean
+    position error over the steps of ``future_mask`` (N, T); elements: all steps, to zeros) to
+    ``future`` (N, T, 4); 0 for a node without a step to compare (the first mode on a tie)."""
+    with torch.no_grad():
+        element = is_element.bool().unsqueeze(1)
+        mask = future_mask.bool() | element                                                   # (N, T)
+        target = torch.where((future_mask.bool() & ~element).unsqueeze(2), future[:, :, 0:2].to(mode_traj.dtype),
+                             torch.zeros_like(mode_traj[:, 0, :, 0:2]))                       # (N, T, 2)
+        dist = torch.linalg.vector_norm(mode_traj[:, :, :, 0:2] - target.unsqueeze(1), dim=3)  # (N, K, T)
+        dist = torch.where(mask.unsqueeze(1), dist, torch.zeros_like(dist))
+        ade = dist.sum(dim=2) / mask.sum(dim=1, keepdim=True).clamp(min=1).to(dist.dtype)    # (N, K)
+        return torch.argmin(torch.nan_to_num(ade, nan=float("inf")), dim=1)
+
+
 def total_loss(outputs: Dict[str, Tensor], future: Tensor, future_mask: Tensor, is_element: Tensor,
                edge_labels: Tensor, light_labels: Tensor, cfg: ModelConfig) -> Tuple[Tensor, Dict[str, Tensor]]:
-    """-> (scalar loss, {"traj", "interaction", "light", "total"} detached parts).
+    """-> (scalar loss, {"traj", "interaction", "light", "total"} detached parts, and "mode" with
+    K > 1 modes).
 
     outputs: the model's dict; future (N, T, 4); future_mask (N, T) bool; is_element (N,) bool;
     edge_labels (E,) int64 (-1 ignore); light_labels (N,) int64 (-1 ignore).
@@ -97,6 +120,16 @@ def total_loss(outputs: Dict[str, Tensor], future: Tensor, future_mask: Tensor, 
         raise ValueError(f"edge_labels must be ({outputs['edge_logits'].shape[0]},), got {tuple(edge_labels.shape)}")
     if light_labels.shape != outputs["light_logits"].shape[:1]:
         raise ValueError(f"light_labels must be ({outputs['light_logits'].shape[0]},), got {tuple(light_labels.shape)}")
+    l_mode = None
+    if cfg.modes > 1:
+        mode_traj, mode_logits = outputs["mode_traj"], outputs["mode_logits"]
+        if mode_traj.shape[1] != cfg.modes or mode_logits.shape != mode_traj.shape[:2]:
+            raise ValueError(f"mode_traj / mode_logits must be (N, {cfg.modes}, T, 4) / (N, {cfg.modes}), got "
+                             f"{tuple(mode_traj.shape)} / {tuple(mode_logits.shape)}")
+        win = winning_modes(mode_traj, future, future_mask, is_element)
+        traj = mode_traj[torch.arange(mode_traj.shape[0], device=win.device), win]
+        scored = torch.where(future_mask.bool().any(dim=1) & ~is_element.bool(), win, torch.full_like(win, -1))
+        l_mode = weighted_ce(mode_logits, scored, torch.ones(cfg.modes))
     l_traj = trajectory_loss(traj, future, future_mask, is_element, cfg.state_dim, float(cfg.huber_delta))
     zero = traj.sum() * 0.0
     if cfg.typed_interactions and cfg.model_kind == "tgn":
@@ -109,8 +142,12 @@ def total_loss(outputs: Dict[str, Tensor], future: Tensor, future_mask: Tensor, 
         l_light = zero
     loss = (cfg.traj_loss_weight * l_traj + cfg.interaction_loss_weight * l_int
             + cfg.light_loss_weight * l_light)
+    if l_mode is not None:
+        loss = loss + cfg.mode_loss_weight * l_mode
     parts = {"traj": l_traj.detach(), "interaction": l_int.detach(), "light": l_light.detach(),
              "total": loss.detach()}
+    if l_mode is not None:
+        parts["mode"] = l_mode.detach()
     return loss, parts
 
 

@@ -7,7 +7,9 @@ File format: an ONNX model (opset ``ONNX_OPSET``) with
   tensors of ``GraphBatch.to_tensors()``; N and E are dynamic axes (any graph size, including a
   single node and no edges);
 * outputs ``traj`` (N, horizon, 4), ``edge_logits`` (E, 3), ``edge_probs`` (E, 3),
-  ``light_logits`` (N, 3) — the dict the scripted module's ``forward`` returns, by name;
+  ``light_logits`` (N, 3), and for a K-mode model (``ModelConfig.modes`` > 1) ``mode_traj``
+  (N, K, horizon, 4) and ``mode_logits`` (N, K) — the dict the scripted module's ``forward``
+  returns, by name (``output_names``);
 * ``metadata_props[META_KEY]``: the same ``meta.json`` text the TorchScript export stores
   (``tgn_ros.model.export.build_meta``: model config, pipeline config, class names, ...), so
   the node rasterizes what the model expects, and ``onnx_opset``.
@@ -53,22 +55,30 @@ ONNX_OPSET = 17
 META_KEY = "tgn_ros.meta"
 INPUT_NAMES = ("node_types", "node_poses", "past_states", "rasters", "edge_index")
 OUTPUT_NAMES = ("traj", "edge_logits", "edge_probs", "light_logits")
+MODE_OUTPUT_NAMES = ("mode_traj", "mode_logits")  # a K-mode model's outputs besides OUTPUT_NAMES
 DYNAMIC_AXES = {"node_types": {0: "N"}, "node_poses": {0: "N"}, "past_states": {0: "N"}, "rasters": {0: "N"},
                 "edge_index": {1: "E"}, "traj": {0: "N"}, "edge_logits": {0: "E"}, "edge_probs": {0: "E"},
-                "light_logits": {0: "N"}}
+                "light_logits": {0: "N"}, "mode_traj": {0: "N"}, "mode_logits": {0: "N"}}
+
+
+def output_names(cfg: ModelConfig) -> Tuple[str, ...]:
+    """The ONNX outputs of a model of ``cfg``, in order: ``OUTPUT_NAMES``, then
+    ``MODE_OUTPUT_NAMES`` with K > 1 modes."""
+    return OUTPUT_NAMES + (MODE_OUTPUT_NAMES if cfg.modes > 1 else ())
 
 
 class _OutputTuple(nn.Module):
-    """``model``'s forward with the output dict as a tuple in ``OUTPUT_NAMES`` order."""
+    """``model``'s forward with the output dict as a tuple in ``names`` order."""
 
-    def __init__(self, model: nn.Module):
+    def __init__(self, model: nn.Module, names: Tuple[str, ...]):
         super().__init__()
         self.model = model
+        self.names = names
 
     def forward(self, node_types: Tensor, node_poses: Tensor, past_states: Tensor, rasters: Tensor,
                 edge_index: Tensor) -> Tuple[Tensor, ...]:
         out = self.model(node_types, node_poses, past_states, rasters, edge_index)
-        return tuple(out[k] for k in OUTPUT_NAMES)
+        return tuple(out[k] for k in self.names)
 
 
 def _index_add_symbolic(g, self, dim, index, source, alpha=None):
@@ -127,14 +137,16 @@ def example_inputs(cfg: ModelConfig, n_actors: int = 3, n_elements: int = 2, see
 def onnx_bytes(model: nn.Module, cfg: ModelConfig) -> bytes:
     """The traced ONNX model of ``model`` (see the module docstring), without metadata."""
     x = example_inputs(cfg)
+    names = output_names(cfg)
     buf = io.BytesIO()
     with _export_mode(model), warnings.catch_warnings(), torch.no_grad():
         # expected warnings: the legacy exporter's deprecation, the tracer's note on every Python
         # branch on a shape (the input checks), torch's index_add note (replaced, see above)
         warnings.simplefilter("ignore")
-        torch.onnx.export(_OutputTuple(model).eval(), tuple(x[k] for k in INPUT_NAMES), buf, dynamo=False,
-                          input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES),
-                          dynamic_axes=DYNAMIC_AXES, opset_version=ONNX_OPSET, do_constant_folding=True)
+        torch.onnx.export(_OutputTuple(model, names).eval(), tuple(x[k] for k in INPUT_NAMES), buf, dynamo=False,
+                          input_names=list(INPUT_NAMES), output_names=list(names),
+                          dynamic_axes={k: v for k, v in DYNAMIC_AXES.items() if k in INPUT_NAMES + names},
+                          opset_version=ONNX_OPSET, do_constant_folding=True)
     return buf.getvalue()
 
 

@@ -4,7 +4,8 @@
 does, whose ``module`` is an ``OnnxModule``: called with the tensors of
 ``GraphBatch.to_tensors()`` (by name) it returns the same output dict as the scripted module
 (``traj`` (N, horizon, 4), ``edge_logits`` / ``edge_probs`` (E, 3), ``light_logits`` (N, 3),
-float32 torch tensors), so ``Predictor.run_model`` is the one inference path of both backends.
+and a K-mode model's ``mode_traj`` (N, K, horizon, 4) / ``mode_logits`` (N, K); float32 torch
+tensors), so ``Predictor.run_model`` is the one inference path of both backends.
 
 ``onnx_model_path``: the node's rule for ``inference_backend: onnx``: ``model_path`` itself
 when it ends in ``.onnx``, else the ``.onnx`` file beside it with the same stem
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Dict
+from typing import Dict, Tuple
 
 import numpy as np
 import torch
@@ -22,7 +23,7 @@ from torch import Tensor
 
 from .base import check_inputs
 from .export import LoadedModel, ModelLoadError, PathLike, validate_meta
-from .onnx_export import INPUT_NAMES, META_KEY, OUTPUT_NAMES
+from .onnx_export import INPUT_NAMES, META_KEY, output_names
 
 _DTYPES = {"node_types": np.float32, "node_poses": np.float32, "past_states": np.float32,
            "edge_index": np.int64}
@@ -43,9 +44,11 @@ class OnnxModule:
     the exported graph takes no float rasters) else ValueError.
     """
 
-    def __init__(self, session, history: int, channels: int, height: int, width: int):
+    def __init__(self, session, history: int, channels: int, height: int, width: int,
+                 outputs: Tuple[str, ...]):
         self.session = session
         self.history, self.channels, self.height, self.width = history, channels, height, width
+        self.outputs = tuple(outputs)  # the output names (``onnx_export.output_names``)
 
     def eval(self) -> "OnnxModule":
         return self
@@ -65,8 +68,8 @@ class OnnxModule:
             else:
                 arr = arr.astype(_DTYPES[name], copy=False)
             feeds[name] = np.ascontiguousarray(arr)
-        outs = self.session.run(list(OUTPUT_NAMES), feeds)
-        return {name: torch.from_numpy(np.asarray(v)) for name, v in zip(OUTPUT_NAMES, outs)}
+        outs = self.session.run(list(self.outputs), feeds)
+        return {name: torch.from_numpy(np.asarray(v)) for name, v in zip(self.outputs, outs)}
 
 
 def load_onnx_model(path: PathLike, threads: int = 1) -> LoadedModel:
@@ -112,8 +115,9 @@ def load_onnx_model(path: PathLike, threads: int = 1) -> LoadedModel:
         raise ModelLoadError(f"ONNX model file {path}: {exc}") from None
     ins = [i.name for i in session.get_inputs()]
     outs = [o.name for o in session.get_outputs()]
-    if sorted(ins) != sorted(INPUT_NAMES) or sorted(outs) != sorted(OUTPUT_NAMES):
+    want = output_names(cfg)
+    if sorted(ins) != sorted(INPUT_NAMES) or sorted(outs) != sorted(want):
         raise ModelLoadError(f"ONNX model file {path}: inputs {ins} / outputs {outs}, expected "
-                             f"{list(INPUT_NAMES)} / {list(OUTPUT_NAMES)}")
-    module = OnnxModule(session, cfg.history, cfg.raster_channels, cfg.raster_height, cfg.raster_width)
+                             f"{list(INPUT_NAMES)} / {list(want)}")
+    module = OnnxModule(session, cfg.history, cfg.raster_channels, cfg.raster_height, cfg.raster_width, want)
     return LoadedModel(module=module, meta=meta, model_config=cfg, pipeline_config=pipe, path=path)

@@ -8,11 +8,18 @@ per scene of the ``GraphBatch``:
 * every edge of the scene: source / destination node ids and ``edge_probs`` (E, 3);
 * every traffic-light node (node type RED / GREEN / YELLOW / UNKNOWN light): its map id, the
   light head's softmax (L, 3) and the input state — from ``light_states_input[scene][id]`` when
-  given, else read back from the node type the model saw.
+  given, else read back from the node type the model saw;
+* a K-mode model (K > 1): when ``outputs`` holds ``mode_traj`` (N, K, T, 4) and ``mode_probs``
+  (N, K) (``sorted_modes``: most likely first), every mode in the map frame
+  (``Predictions.mode_positions`` / ``mode_probs``); ``traj`` is then the first mode.
+
+``sorted_modes(outputs)``: the model's modes as probabilities (softmax of ``mode_logits``) sorted
+most likely first (the order of the logits, the model's mode order on a tie, so the first is the
+model's ``traj``); a single-path model gives its one path with probability 1.
 """
 from __future__ import annotations
 
-from typing import List, Mapping, Optional, Sequence, Union
+from typing import List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -43,6 +50,23 @@ def _softmax(x: np.ndarray) -> np.ndarray:
     return e / e.sum(axis=1, keepdims=True)
 
 
+def sorted_modes(outputs: Mapping[str, object]) -> Tuple[np.ndarray, np.ndarray]:
+    """(mode_traj (N, K, T, 4) in ``traj``'s dtype, mode_probs (N, K) float64): the model's modes
+    most likely first, probabilities summing to 1 (module docstring); (N, 1, T, 4) and ones for
+    outputs without ``mode_traj`` (a single-path model)."""
+    traj = _np(outputs["traj"])
+    if "mode_traj" not in outputs:
+        return traj[:, None], np.ones((traj.shape[0], 1))
+    modes = _np(outputs["mode_traj"])
+    logits = _np(outputs["mode_logits"])
+    if modes.ndim != 4 or logits.shape != modes.shape[:2] or modes.shape[0] != traj.shape[0]:
+        raise ValueError(f"outputs['mode_traj'] / ['mode_logits'] must be (N, K, T, 4) / (N, K), got "
+                         f"{modes.shape} / {logits.shape}")
+    order = np.argsort(-logits, axis=1, kind="stable")
+    rows = np.arange(modes.shape[0])[:, None]
+    return modes[rows, order], _softmax(logits)[rows, order]
+
+
 def to_predictions(batch: GraphBatch, outputs: Mapping[str, object], frame_id: str = "map", dt: float = 0.5,
                    light_states_input: Optional[Union[Mapping[int, LightState],
                                                       Sequence[Optional[Mapping[int, LightState]]]]] = None
@@ -50,7 +74,8 @@ def to_predictions(batch: GraphBatch, outputs: Mapping[str, object], frame_id: s
     """One ``Predictions`` per scene of ``batch`` (see the module docstring).
 
     outputs: the model's dict (torch tensors or arrays): ``traj`` (N, T, 4), ``edge_probs``
-    (E, 3), ``light_logits`` (N, 3).  ``light_states_input``: per scene a dict map light id ->
+    (E, 3), ``light_logits`` (N, 3), and optionally ``mode_traj`` (N, K, T, 4) with ``mode_probs``
+    (N, K) (``sorted_modes``; used when K > 1).  ``light_states_input``: per scene a dict map light id ->
     input ``LightState`` (a single dict is accepted for a one-scene batch); ids missing from
     it, or None, fall back to the node type.
     """
@@ -79,6 +104,17 @@ def to_predictions(batch: GraphBatch, outputs: Mapping[str, object], frame_id: s
     horizon = traj.shape[1]
     poses = np.asarray(batch.node_poses, np.float64)
     pos_map = node_to_map_points(traj[:, :, 0:2], poses[:, 0:2], poses[:, 2]) if n else np.zeros((0, horizon, 2))
+    modes_map = mode_probs = None
+    if "mode_probs" in outputs and _np(outputs["mode_probs"]).shape[1:] != (1,):
+        modes = _np(outputs["mode_traj"]).astype(np.float64)
+        mode_probs = _np(outputs["mode_probs"]).astype(np.float64)
+        k = mode_probs.shape[1] if mode_probs.ndim == 2 else -1
+        if modes.shape != (n, k, horizon, 4) or mode_probs.shape != (n, k):
+            raise ValueError(f"outputs['mode_traj'] / ['mode_probs'] must be ({n}, K, {horizon}, 4) / ({n}, K), got "
+                             f"{modes.shape} / {mode_probs.shape}")
+        rep = np.repeat(poses, k, axis=0)
+        modes_map = node_to_map_points(modes[:, :, :, 0:2].reshape(n * k, horizon, 2), rep[:, 0:2],
+                                       rep[:, 2]).reshape(n, k, horizon, 2) if n else np.zeros((0, k, horizon, 2))
     vel_map = node_to_map_vectors(traj[:, :, 2:4], poses[:, 2]) if n else np.zeros((0, horizon, 2))
     node_type = np.argmax(np.asarray(batch.node_types), axis=1) if n else np.zeros((0,), np.int64)
     is_light = np.isin(node_type, list(_TYPE_TO_LIGHT))
@@ -105,5 +141,7 @@ def to_predictions(batch: GraphBatch, outputs: Mapping[str, object], frame_id: s
             edge_src=[ids[k] for k in edge_index[0, edges]], edge_dst=[ids[k] for k in edge_index[1, edges]],
             edge_probs=edge_probs[edges],
             light_ids=light_ids, light_probs=light_probs[lights], light_input=light_input,
+            mode_positions=None if modes_map is None else modes_map[actors],
+            mode_probs=None if mode_probs is None else mode_probs[actors],
         ))
     return out

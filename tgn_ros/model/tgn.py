@@ -13,6 +13,11 @@ node_types (N, 7) one-hot, node_poses (N, 3), past_states (N, T, 6) node frame, 
                    caller's override in ``decode``
 * ``light_logits`` (N, 3) RED / YELLOW / GREEN logits (f_tl) for every node (the loss and the
                    postprocessing use light nodes only); zeros without light prediction
+* with K = ``cfg.modes`` > 1 also ``mode_traj`` (N, K, horizon, 4), every mode's future (mode
+                   order as the decoder made them, not sorted), and ``mode_logits`` (N, K); then
+                   ``traj`` is the mode of the largest logit (``decoders.most_likely``), so every
+                   reader of ``traj`` (the losses' interaction part, the path-based interaction
+                   labels, the single-path outputs) sees the most likely future.
 
 Decoders (``cfg.decoder``: recgraph, rnn, mlp) are in ``tgn_ros.model.decoders``; the shared
 input checks and node encoding step in ``tgn_ros.model.base``; ``tgn_ros.model.registry``
@@ -36,7 +41,7 @@ from torch import Tensor, nn
 from .base import NUM_INTERACTIONS, NUM_LIGHT_CLASSES, EncodedModel
 from .blocks import GNNBlock, edge_features, mlp
 from .config import ModelConfig
-from .decoders import graph_decoder
+from .decoders import graph_decoder, mode_scorer, most_likely
 
 
 # ------------------------------------------------------------------------------ interaction
@@ -98,6 +103,8 @@ class TrafficGraphNet(EncodedModel):
             self.interaction = NoInteraction()
         self.light_head = LightHead(cfg.hidden) if cfg.light_prediction else NoLightHead()
         self.decoder = graph_decoder(cfg)
+        self.mode_scorer = mode_scorer(cfg)
+        self.modes = int(cfg.modes)
         self.detach_edge_probs = cfg.detach_edge_probs
 
     def predict(self, h: Tensor, s0: Tensor, is_element: Tensor, node_poses: Tensor, edge_index: Tensor,
@@ -115,6 +122,10 @@ class TrafficGraphNet(EncodedModel):
                 raise ValueError("edge_probs override must be (E, 3)")
             probs = edge_probs.to(h.dtype)
         traj = self.decoder(h, s0, node_poses, edge_index, probs, is_element)
+        if self.modes > 1:
+            mode_logits = self.mode_scorer(h, traj)
+            return {"traj": most_likely(traj, mode_logits), "edge_logits": edge_logits, "edge_probs": probs,
+                    "light_logits": light_logits, "mode_traj": traj, "mode_logits": mode_logits}
         return {"traj": traj, "edge_logits": edge_logits, "edge_probs": probs, "light_logits": light_logits}
 
 

@@ -1,0 +1,302 @@
+"""K-mode decoder (ModelConfig.modes): rollout, scripting, winner-takes-all loss, start from a
+single-path model, sorted probabilities and the kinematic fallback on every mode."""
+import numpy as np
+import pytest
+import torch
+
+from test_model import make_inputs, small
+from tgn_ros.model import losses
+from tgn_ros.model.config import ModelConfig
+from tgn_ros.model.decoders import RecurrentGraphDecoder
+from tgn_ros.model.export import export_model, load_model
+from tgn_ros.model.kinematic_fallback import FallbackSpec, apply_fallback, apply_mode_fallback
+from tgn_ros.model.onnx_export import example_inputs, export_onnx
+from tgn_ros.model.onnx_runtime import load_onnx_model
+from tgn_ros.model.postprocess import sorted_modes
+from tgn_ros.model.registry import build_model
+from tgn_ros.training.mode_init import modes_from_single
+
+torch.set_num_threads(1)
+pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
+
+
+def test_config_modes_round_trip_and_checks():
+    one = small()
+    assert one.modes == 1 and "modes" not in one.to_dict() and "mode_loss_weight" not in one.to_dict()
+    six = small(modes=6, mode_loss_weight=0.5)
+    d = six.to_dict()
+    assert d["modes"] == 6 and d["mode_loss_weight"] == 0.5
+    assert ModelConfig.from_dict(d) == six and ModelConfig.from_dict(one.to_dict()) == one
+    with pytest.raises(ValueError, match="modes"):
+        small(modes=3, decoder="rnn")
+    with pytest.raises(ValueError, match="modes"):
+        small("rasternet", modes=3)
+    with pytest.raises(ValueError, match="modes"):
+        small(modes=0)
+
+
+@pytest.mark.parametrize("graph", [(4, 2, True), (3, 0, False)])
+def test_each_mode_is_a_single_path_rollout_with_its_own_offset_and_output_layer(graph):
+    """Mode m of the K-mode rollout is the single-path decoder run with h + mode_embed[m] and
+    the head's output rows of mode m (float64: only the order of operations differs)."""
+    torch.manual_seed(5)
+    torch.set_default_dtype(torch.float64)
+    try:
+        cfg = small(modes=3)
+        dec = RecurrentGraphDecoder(cfg, typed=True)
+        one = RecurrentGraphDecoder(cfg.replace(modes=1), typed=True)
+    finally:
+        torch.set_default_dtype(torch.float32)
+    for p in dec.head[2].parameters():  # a real rollout, not the small init
+        torch.nn.init.normal_(p, std=0.3)
+    x = {k: v.double() if v.is_floating_point() else v for k, v in make_inputs(*graph).items()}
+    n, ei = x["node_types"].shape[0], x["edge_index"]
+    h = torch.randn(n, cfg.hidden, dtype=torch.float64)
+    s0 = x["past_states"][:, -1, 0:4]
+    probs = torch.softmax(torch.randn(ei.shape[1], 3, dtype=torch.float64), 1)
+    is_element = x["node_types"][:, 0] < 0.5
+    got = dec(h, s0, x["node_poses"], ei, probs, is_element)
+    assert got.shape == (n, 3, cfg.horizon, 4)
+    d = cfg.state_dim
+    for m in range(3):
+        state = {k: v for k, v in dec.state_dict().items() if k in one.state_dict()}
+        state["head.2.weight"] = dec.head[2].weight[m * d:(m + 1) * d]
+        state["head.2.bias"] = dec.head[2].bias[m * d:(m + 1) * d]
+        one.load_state_dict(state)
+        ref = one(h + dec.mode_embed[m], s0, x["node_poses"], ei, probs, is_element)
+        torch.testing.assert_close(got[:, m], ref, rtol=1e-9, atol=1e-9)
+    assert not torch.allclose(got[:, 0], got[:, 1])
+
+
+def test_k_mode_model_scripts_and_traj_is_the_most_likely_mode():
+    torch.manual_seed(0)
+    cfg = small(modes=3)
+    model = build_model(cfg).eval()
+    with torch.no_grad():  # scorer output layer off zero: distinct logits
+        torch.nn.init.normal_(model.mode_scorer.net[2].weight, std=1.0)
+    scripted = torch.jit.script(model)
+    for graph in [(4, 2, True), (1, 0, False), (0, 0, False)]:
+        x = make_inputs(*graph)
+        n = graph[0] + graph[1]
+        with torch.no_grad():
+            a, b = model(**x), scripted(**x)
+        assert set(a) == {"traj", "edge_logits", "edge_probs", "light_logits", "mode_traj", "mode_logits"}
+        assert a["mode_traj"].shape == (n, 3, cfg.horizon, 4) and a["mode_logits"].shape == (n, 3)
+        for k in a:
+            torch.testing.assert_close(a[k], b[k], rtol=1e-5, atol=1e-5)
+        if n:
+            best = a["mode_logits"].argmax(1)
+            torch.testing.assert_close(a["traj"], a["mode_traj"][torch.arange(n), best], rtol=0, atol=0)
+            assert len(set(best.tolist())) >= 1 and torch.isfinite(a["mode_traj"]).all()
+
+
+def _future(n=3, t=12):
+    future = torch.zeros(n, t, 4)
+    future[:, :, 1] = torch.arange(1, t + 1, dtype=torch.float32) * 2.0  # 4 m/s straight ahead
+    return future
+
+
+def test_winner_takes_all_picks_the_closest_mode_and_trains_it_alone():
+    n, t, k = 3, 12, 3
+    future = _future(n, t)
+    mask = torch.ones(n, t, dtype=torch.bool)
+    mask[2, 6:] = False                                  # node 2: only its first 6 steps known
+    modes = future.unsqueeze(1).repeat(1, k, 1, 1).clone()
+    modes[:, 0, :, 0] += 3.0                             # mode 0: 3 m to the side everywhere
+    modes[:, 1, :, 0] += 1.0                             # mode 1: 1 m to the side
+    modes[:, 2, :, 0] += torch.linspace(0, 4, t)         # mode 2: drifts to 4 m (mean 2 m)
+    modes[0, 2, :, 0] = future[0, :, 0] + 0.5            # node 0: mode 2 is the closest
+    modes[2, 0, 6:, 0] = 0.0                             # node 2: mode 0 right where nothing is known
+    modes[2, 0, :6, 0] = future[2, :6, 0] + 0.1          # ... and 0.1 m off where it is
+    modes.requires_grad_(True)
+    is_element = torch.zeros(n, dtype=torch.bool)
+    win = losses.winning_modes(modes, future, mask, is_element)
+    assert win.tolist() == [2, 1, 0]
+    cfg = small(modes=k, interaction_prediction=False, light_prediction=False)
+    logits = torch.tensor([[0.0, 1.0, 2.0], [3.0, 0.0, 0.0], [0.0, 0.0, 0.0]], requires_grad=True)
+    most = modes.detach()[torch.arange(n), logits.detach().argmax(1)]
+    out = {"traj": most, "mode_traj": modes, "mode_logits": logits, "edge_logits": torch.zeros(0, 3),
+           "light_logits": torch.zeros(n, 3)}
+    loss, parts = losses.total_loss(out, future, mask, is_element, torch.zeros(0, dtype=torch.int64),
+                                    torch.full((n,), -1, dtype=torch.int64), cfg)
+    ref_traj = losses.trajectory_loss(modes.detach()[torch.arange(n), win], future, mask, is_element, 4,
+                                      float(cfg.huber_delta))
+    ref_mode = torch.nn.functional.cross_entropy(logits.detach(), win)
+    torch.testing.assert_close(parts["traj"], ref_traj)
+    torch.testing.assert_close(parts["mode"], ref_mode)
+    torch.testing.assert_close(parts["total"], ref_traj + ref_mode)
+    loss.backward()
+    g = modes.grad.abs().sum(dim=(2, 3))                 # (N, K): only the winners get a gradient
+    for i in range(n):
+        assert g[i, win[i]] > 0 and all(g[i, m] == 0 for m in range(k) if m != win[i]), (i, g[i])
+    assert (logits.grad.sum(1).abs() < 1e-6).all() and logits.grad[0, 2] < 0  # CE pulls the winner up
+
+
+def test_mode_loss_skips_elements_and_unobserved_actors():
+    n, k = 3, 2
+    future = _future(n)
+    mask = torch.ones(n, 12, dtype=torch.bool)
+    mask[1] = False                                      # node 1: no future at all
+    is_element = torch.tensor([False, False, True])
+    modes = future.unsqueeze(1).repeat(1, k, 1, 1).clone()
+    modes[:, 1] += 5.0
+    cfg = small(modes=k, interaction_prediction=False, light_prediction=False)
+    logits = torch.tensor([[0.0, 0.0], [5.0, -5.0], [-5.0, 5.0]])
+    out = {"traj": modes[:, 0], "mode_traj": modes, "mode_logits": logits, "edge_logits": torch.zeros(0, 3),
+           "light_logits": torch.zeros(n, 3)}
+    _, parts = losses.total_loss(out, future, mask, is_element, torch.zeros(0, dtype=torch.int64),
+                                 torch.full((n,), -1, dtype=torch.int64), cfg)
+    # only node 0 (an actor with a future) is scored: CE of equal logits = log 2
+    assert float(parts["mode"]) == pytest.approx(np.log(2.0), abs=1e-6)
+    with pytest.raises(ValueError, match="mode_traj"):
+        losses.total_loss(dict(out, mode_logits=logits[:, :1]), future, mask, is_element,
+                          torch.zeros(0, dtype=torch.int64), torch.full((n,), -1, dtype=torch.int64), cfg)
+
+
+def test_k_modes_start_from_the_single_path_model():
+    """modes_from_single: mode 0 is the single-path prediction, the logits are equal (so the most
+    likely path is mode 0's), the other modes start near it and apart from it; without noise
+    every mode is the single path."""
+    torch.manual_seed(1)
+    single = build_model(small()).eval()
+    for p in single.decoder.head[2].parameters():
+        torch.nn.init.normal_(p, std=0.05)
+    k_model = build_model(small(modes=3)).eval()
+    fresh = modes_from_single(k_model, single.state_dict(), noise=0.05, seed=0)
+    assert fresh and all(name.startswith("mode_scorer.") for name in fresh)
+    x = make_inputs(4, 2, True)
+    with torch.no_grad():
+        ref = single(**x)["traj"]
+        out = k_model(**x)
+    torch.testing.assert_close(out["mode_traj"][:, 0], ref, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(out["traj"], out["mode_traj"][:, 0], rtol=0, atol=0)
+    assert torch.equal(out["mode_logits"], torch.zeros_like(out["mode_logits"]))
+    gap = (out["mode_traj"][:4, 1:] - out["mode_traj"][:4, :1]).norm(dim=-1).amax()
+    assert 1e-4 < float(gap) < 5.0, float(gap)
+    modes_from_single(k_model, single.state_dict(), noise=0.0)
+    with torch.no_grad():
+        same = k_model(**x)["mode_traj"]
+    for m in range(3):
+        torch.testing.assert_close(same[:, m], ref, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="no modes"):
+        modes_from_single(single, single.state_dict())
+
+
+def test_sorted_modes_are_probabilities_most_likely_first():
+    rng = np.random.default_rng(0)
+    modes = rng.normal(size=(4, 3, 12, 4)).astype(np.float32)
+    logits = np.array([[0.0, 2.0, 1.0], [1.0, 1.0, 1.0], [-3.0, 5.0, 5.0], [0.5, 0.1, 0.2]], np.float32)
+    traj = modes[np.arange(4), np.argmax(logits, axis=1)]
+    got, probs = sorted_modes({"traj": traj, "mode_traj": modes, "mode_logits": logits})
+    np.testing.assert_allclose(probs.sum(axis=1), 1.0, atol=1e-12)
+    assert (np.diff(probs, axis=1) <= 0).all()
+    assert np.argsort(-logits[0]).tolist() == [1, 2, 0]
+    np.testing.assert_array_equal(got[0], modes[0, [1, 2, 0]])
+    np.testing.assert_array_equal(got[:, 0], traj)  # the first mode is the model's traj (ties: first)
+    np.testing.assert_allclose(probs[1], 1 / 3)
+    single, ones = sorted_modes({"traj": traj})
+    assert single.shape == (4, 1, 12, 4) and (ones == 1).all()
+    with pytest.raises(ValueError, match="mode_logits"):
+        sorted_modes({"traj": traj, "mode_traj": modes, "mode_logits": logits[:, :2]})
+
+
+def test_fallback_replaces_every_mode_and_leaves_one():
+    dt, t = 0.5, 0.5 * np.arange(1, 13)
+    past = np.zeros((3, 5, 6), np.float32)
+    past[:, :, 4:6] = 1.0
+    past[:, -1, 3] = 10.0
+    rasters = np.zeros((3, 7, 8, 8), np.uint8)
+    rasters[:, 6, 4, 4] = 255
+    modes = np.zeros((3, 2, 12, 4), np.float32)
+    modes[:, :, :, 1] = 10.0 * t
+    modes[1, 1, :, 1] = 10.0 * t + 0.5 * 3.0 * t ** 2     # actor 1's second mode: beyond 2 m/s^2
+    probs = np.array([[0.7, 0.3], [0.6, 0.4], [0.5, 0.5]])
+    spec = FallbackSpec(max_accel=2.0, standing_speed=0.0)
+    out, p, reason = apply_mode_fallback(modes, probs, past, rasters, np.array([True, True, False]), dt, spec)
+    assert reason.tolist() == [0, 1, 0]
+    np.testing.assert_array_equal(out[[0, 2]], modes[[0, 2]])
+    np.testing.assert_allclose(out[1, :, :, 1], np.broadcast_to(10.0 * t, (2, 12)), rtol=1e-6)
+    np.testing.assert_array_equal(p[1], [1.0, 0.0])
+    np.testing.assert_array_equal(p[[0, 2]], probs[[0, 2]])
+    # one mode: the single-path fallback exactly
+    one, r1 = apply_fallback(modes[:, 1], past, rasters, np.ones(3, bool), dt, spec)
+    one_k, _, r_k = apply_mode_fallback(modes[:, 1:], np.ones((3, 1)), past, rasters, np.ones(3, bool), dt, spec)
+    np.testing.assert_array_equal(one_k[:, 0], one)
+    assert r1.tolist() == r_k.tolist() == [0, 1, 0]
+
+
+def _k_model_files(tmp_path, k=3):
+    """A small random K-mode model exported as TorchScript and ONNX, with distinct mode logits."""
+    from test_onnx import small as onnx_small
+    cfg, pipe = onnx_small(modes=k)
+    torch.manual_seed(2)
+    model = build_model(cfg).eval()
+    with torch.no_grad():
+        torch.nn.init.normal_(model.mode_scorer.net[2].weight, std=1.0)
+        torch.nn.init.normal_(model.decoder.head[2].weight, std=0.05)
+    pt = export_model(model, cfg, pipe, tmp_path / "model.pt", extra_meta={"manifest_hash": "m"})
+    onnx_path = export_onnx(model, cfg, pipe, tmp_path / "model.onnx", meta=load_model(pt).meta)
+    return model, cfg, load_model(pt), load_onnx_model(onnx_path)
+
+
+def test_torchscript_and_onnx_give_the_eager_modes(tmp_path):
+    model, cfg, ts, ox = _k_model_files(tmp_path)
+    assert ts.model_config.modes == 3 and ox.model_config.modes == 3
+    for n_a, n_e in ((1, 0), (3, 2), (9, 4)):
+        x = example_inputs(cfg, n_a, n_e, seed=7 * n_a + n_e)
+        with torch.no_grad():
+            ref = model(**x)
+            got_ts = ts.module(**x)
+        got_ox = ox.module(**x)
+        for got in (got_ts, got_ox):
+            assert set(got) == set(ref)
+            for k, v in ref.items():
+                assert got[k].shape == v.shape, k
+                if not v.numel():
+                    continue
+                scale = max(1.0, float(v.abs().max()) / 50.0) if "traj" in k else 1.0
+                assert float((got[k] - v).abs().max()) <= 1e-5 * scale, (n_a, n_e, k)
+
+
+def test_predictor_returns_sorted_modes_and_objects_carry_every_mode(tmp_path):
+    """The Predictor (TorchScript and ONNX, padded graphs): K modes per actor, probabilities
+    descending and summing to 1, ``positions`` the first mode; every_object hands them on as
+    path sets; an actor the fallback replaces has one path of probability 1."""
+    from node_helpers import T0, make_map, scene_observations
+    from tgn_ros.predictor import Predictor
+    from tgn_ros.scene.map_format import load_map
+
+    _, cfg, ts, ox = _k_model_files(tmp_path)
+    m = load_map(make_map(tmp_path))
+    preds = {}
+    for name, lm in (("ts", ts), ("onnx", ox)):
+        p = Predictor(lm, m, torch_threads=1, fallback=FallbackSpec(max_accel=0.0, standing_speed=0.0))
+        for k in range(21):
+            p.pipeline.add_objects(scene_observations(T0 + 0.1 * k))
+        preds[name] = pred = p.step(T0 + 2.0).predictions
+        a = len(pred.actor_ids)
+        assert a >= 2 and pred.mode_positions.shape == (a, 3, cfg.horizon, 2) and pred.mode_probs.shape == (a, 3)
+        np.testing.assert_allclose(pred.mode_probs.sum(axis=1), 1.0, atol=1e-9)
+        assert (np.diff(pred.mode_probs, axis=1) <= 0).all() and (pred.mode_probs[:, 0] < 0.999).all()
+        np.testing.assert_array_equal(pred.positions, pred.mode_positions[:, 0])
+        every = pred.every_object()
+        assert every.mode_positions is None
+        for r, aid in enumerate(pred.actor_ids):
+            paths, conf = every.path_sets[aid]
+            np.testing.assert_array_equal(paths, pred.mode_positions[r])
+            np.testing.assert_array_equal(conf, pred.mode_probs[r])
+    np.testing.assert_allclose(preds["onnx"].mode_positions, preds["ts"].mode_positions, atol=1e-4)
+    np.testing.assert_allclose(preds["onnx"].mode_probs, preds["ts"].mode_probs, atol=1e-5)
+    # an envelope no learned path fits (no margin, 1e-6 m/s^2): replaced actors have one path
+    p = Predictor(ts, m, torch_threads=1, fallback=FallbackSpec(max_accel=1e-6, margin=0.0, standing_speed=0.0))
+    for k in range(21):
+        p.pipeline.add_objects(scene_observations(T0 + 0.1 * k))
+    pred = p.step(T0 + 2.0).predictions
+    assert "implausible" in pred.fallback
+    for r, why in enumerate(pred.fallback):
+        paths, conf = pred.paths_of(r)
+        if why:
+            assert paths.shape == (1, cfg.horizon, 2) and conf.tolist() == [1.0]
+            np.testing.assert_array_equal(paths[0], pred.positions[r])
+        else:
+            assert paths.shape == (3, cfg.horizon, 2)

@@ -1,0 +1,55 @@
+"""A K-mode model started from a single-path one (``tgn train --init SINGLE --modes K``).
+
+``modes_from_single(model, state, noise, seed)`` loads the single-path state dict ``state`` into
+the K-mode TrafficGraphNet ``model`` (``ModelConfig.modes`` K > 1, same config otherwise):
+
+* every tensor both models have with the same name and shape (encoder, interaction GNN and
+  head, light head, the decoder's GNN blocks, GRU and the head's first layer) is copied (a
+  tensor whose shape differs, e.g. after ``--init-set``, is left as built);
+* the head's output layer (D outputs) is tiled K times, so every mode's output layer is the
+  single head's;
+* the mode start offsets ``mode_embed`` (K, hidden): mode 0 gets zeros (its rollout is the
+  single-path model's rollout), modes 1..K-1 get Gaussian noise of std ``noise`` (drawn from
+  ``seed``) -- the symmetry breaking: without it the K rollouts are equal, the winner of the
+  winner-takes-all loss is always mode 0 and the other modes never learn.  0.05 moves a
+  rollout's hidden state by a few per cent of its typical size (LayerNorm'ed node embeddings,
+  O(1) entries), enough for the modes to win different samples from the first steps on;
+* the mode scorer is left as built: its output layer is zero, so every mode starts with the same
+  logit and the most likely mode (the first on a tie) is mode 0, the single-path prediction.
+
+Returns the names of the model's tensors left as built (the mode scorer's, and any whose shape
+differs from ``state``'s), sorted.
+"""
+from __future__ import annotations
+
+from typing import Dict, List
+
+import torch
+from torch import Tensor, nn
+
+HEAD_OUT = ("decoder.head.2.weight", "decoder.head.2.bias")
+MODE_EMBED = "decoder.mode_embed"
+
+
+def modes_from_single(model: nn.Module, state: Dict[str, Tensor], noise: float = 0.05, seed: int = 0) -> List[str]:
+    """Load ``state`` (a single-path TrafficGraphNet's) into the K-mode ``model`` (module docstring)."""
+    own = model.state_dict()
+    if MODE_EMBED not in own:
+        raise ValueError("modes_from_single: the model has no modes (ModelConfig.modes must be > 1)")
+    k = int(own[MODE_EMBED].shape[0])
+    if noise < 0:
+        raise ValueError(f"modes_from_single: noise must be >= 0, got {noise}")
+    use = {}
+    for name, t in state.items():
+        if name not in own:
+            continue
+        if name in HEAD_OUT:
+            t = t.repeat(k, *([1] * (t.dim() - 1)))  # (D, hidden) -> (K D, hidden); (D,) -> (K D,)
+        if tuple(own[name].shape) == tuple(t.shape):  # else left as built (``--init-set`` changed it)
+            use[name] = t
+    g = torch.Generator().manual_seed(int(seed))
+    embed = torch.randn(own[MODE_EMBED].shape, generator=g, dtype=torch.float64) * float(noise)
+    embed[0] = 0.0
+    use[MODE_EMBED] = embed.to(own[MODE_EMBED].dtype)
+    model.load_state_dict(use, strict=False)
+    return sorted(n for n in own if n not in use)

@@ -126,10 +126,12 @@ def test_adapt_runs_resumes_and_records_what_it_adapted_on(site, tmp_path, capsy
     assert [r.split(",")[0] for r in log[1:]] == ["1", "2"]  # epoch 1 was not trained again
     meta = load_model(str(out / "model.pt")).meta["extra"]["adaptation"]
     assert meta["recordings"] == {"train": ["rec_0", "rec_1", "rec_3"], "val": ["rec_2"], "test": ["rec_4"]}
-    assert meta["init"] == "tiny.pt" and meta["chosen_epoch"] in (0, 1, 2) and len(meta["recording_sha256"]) == 5
+    assert meta["init"] == "tiny.pt" and len(meta["recording_sha256"]) == 5
     assert load_onnx_model(str(out / "model.onnx")).meta["extra"]["adaptation"]["recordings"] == meta["recordings"]
     report = json.loads((out / "report.json").read_text())
     assert len(report["val"]) == 3 and report["chosen_epoch"] == meta["chosen_epoch"]
+    assert meta["chosen_epoch"] == best_epoch([v["ade"] for v in report["val"]])
+    assert meta["val_ade"] == report["val"][meta["chosen_epoch"]]["ade"]
     rows = report["test"]["metrics"]["all"]
     assert {"adapted", "initial", "constant velocity", "map_based"} <= set(rows) and rows["adapted"]["n"] > 0
     assert "moving" in report["test"]["speed_bands"]
@@ -146,6 +148,21 @@ def test_adapt_runs_resumes_and_records_what_it_adapted_on(site, tmp_path, capsy
     # other settings in the same folder are refused
     assert adapt_main(base + ["--epochs", "2", "--seed", "1"]) == 2
     assert "other settings (seed)" in capsys.readouterr().err
+
+
+def test_an_epoch_worse_than_the_initial_model_on_val_is_not_kept(site, tmp_path, capsys):
+    data, model = site
+    out = tmp_path / "out"
+    args = [str(data), "--out", str(out), "--init", model, "--lr", "5", "--patience", "1", "--epochs", "3",
+            "--stop-after", "export"] + FAST[2:]
+    assert adapt_main(args) == 0
+    assert "[train] epoch 0 chosen" in capsys.readouterr().err
+    log = (out / "train" / "log.csv").read_text().splitlines()
+    assert len(log) == 2  # one epoch, worse on val: stopped (patience 1)
+    init, adapted = load_model(model).module.state_dict(), load_model(str(out / "model_uncalibrated.pt")).module.state_dict()
+    assert all(bool((init[k] == adapted[k]).all()) for k in init)
+    assert load_model(str(out / "model_uncalibrated.pt")).meta["extra"]["adaptation"]["chosen_epoch"] == 0
+    assert not (out / "model.pt").exists()  # --stop-after export
 
 
 def test_two_local_workers_build_the_same_shards_as_one(site, tmp_path):

@@ -32,6 +32,7 @@ from msg_adapters.scenario import read_scenario
 from ..config import PipelineConfig
 from ..scene.map_cache import file_sha256
 from ..scene.map_format import MapFormatError
+from ..training.parallel import run_tasks
 
 SPAN_SLACK = 0.1  # s: a track may fall this short of sample_seconds (one 10 Hz frame)
 TAFBW_MARKER = "recorded_trackfiles"  # the TAF-BW dataset layout (tgn_ros.importers.recording)
@@ -72,10 +73,15 @@ def is_tafbw_folder(path: str) -> bool:
     return any(os.path.isdir(os.path.join(path, *sub, TAFBW_MARKER)) for sub in ((), ("datasets",)))
 
 
-def _check_one(bag: str, need: float, map_digest: Optional[str], digests: Dict[str, str]
-               ) -> Tuple[str, Optional[Recording], Optional[str]]:
-    """(name, Recording, None) or (name, None, problem) for one bag; ``digests``: map path ->
-    sha256 cache.  ``name``: the recording's name, the bag's stem where the bag cannot be read."""
+def _check_one(index: int, bag: str, need: float, map_digest: Optional[str]
+               ) -> Tuple[int, str, Optional[Recording], Optional[str]]:
+    """(index, name, Recording, None) or (index, name, None, problem) for one bag (a worker task).
+    ``name``: the recording's name, the bag's stem where the bag cannot be read."""
+    return (index, *_check_bag(bag, need, map_digest))
+
+
+def _check_bag(bag: str, need: float, map_digest: Optional[str]) -> Tuple[str, Optional[Recording], Optional[str]]:
+    """(name, Recording, None) or (name, None, problem) for one bag."""
     stem = os.path.splitext(os.path.basename(bag))[0]
     try:
         rec = read_scenario(bag)
@@ -84,17 +90,16 @@ def _check_one(bag: str, need: float, map_digest: Optional[str], digests: Dict[s
     except (MapFormatError, FileNotFoundError, OSError) as exc:
         return stem, None, f"its map cannot be read: {exc}"
     map_path = os.path.abspath(str(rec.info.get("map_path")))
-    if map_path not in digests:
-        digests[map_path] = file_digest(map_path)
+    map_sha = file_digest(map_path)
     if not rec.tracks:
         return rec.name, None, "no ground truth: the bag holds no object tracks"
     longest = max(float(t[-1] - t[0]) for t, _ in rec.tracks.values())
     if longest < need - SPAN_SLACK:
         return rec.name, None, (f"too short: its longest track spans {longest:.1f} s, one sample needs {need:g} s "
                                 "(history + horizon)")
-    if map_digest is not None and digests[map_path] != map_digest:
+    if map_digest is not None and map_sha != map_digest:
         return rec.name, None, f"recorded on another map ({map_path}) than the one given"
-    return rec.name, Recording(rec.name, os.path.abspath(bag), map_path, digests[map_path], longest,
+    return rec.name, Recording(rec.name, os.path.abspath(bag), map_path, map_sha, longest,
                                len(rec.tracks), str(rec.info.get("split") or "")), None
 
 
@@ -106,19 +111,24 @@ def excluded(name: str, bag: str, patterns: Sequence[str]) -> bool:
 
 def read_recordings(bags: Sequence[str], config: PipelineConfig, map_file: Optional[str] = None,
                     progress: bool = True, log: Optional[Callable[[str], None]] = None,
-                    exclude: Sequence[str] = ()) -> List[Recording]:
+                    exclude: Sequence[str] = (), workers: int = 1, engine: str = "local") -> List[Recording]:
     """Every bag checked (module docstring), in the order given; ``AdaptInputError`` listing
     each unusable recording.  ``map_file``: the site's map (every recording must be on it);
-    ``exclude``: fnmatch patterns of recordings (names or bag stems) left out unchecked."""
+    ``exclude``: fnmatch patterns of recordings (names or bag stems) left out; ``workers`` /
+    ``engine``: where the bags are read (``tgn_ros.training.parallel.run_tasks``)."""
     if not bags:
         raise AdaptInputError("no recordings (*.mcap bags) found")
     need = sample_seconds(config)
     map_digest = file_digest(map_file) if map_file else None
-    digests: Dict[str, str] = {}
+    results = {}
+    jobs = [(i, bag, need, map_digest) for i, bag in enumerate(bags)]
+    for i, name, rec, problem in tqdm(run_tasks(_check_one, jobs, workers, engine), total=len(jobs),
+                                      desc="check recordings", unit="bag", disable=not progress):
+        results[i] = (name, rec, problem)
     found: List[Recording] = []
     problems: List[str] = []
-    for bag in tqdm(bags, desc="check recordings", unit="bag", disable=not progress):
-        name, rec, problem = _check_one(bag, need, map_digest, digests)
+    for i, bag in enumerate(bags):
+        name, rec, problem = results[i]
         if excluded(name, bag, exclude):
             if log is not None:
                 log(f"recording {name} left out (--exclude)")

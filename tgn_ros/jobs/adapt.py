@@ -116,14 +116,15 @@ def train_command(cfg: TrainConfig) -> str:
 
 
 def _val_history(cfg: TrainConfig, val0: Dict[str, float]) -> List[Dict[str, float]]:
-    """[epoch 0 (the initial model), epoch 1, ...] validation ADE / FDE from the run's log.csv."""
-    rows = [dict(val0)]
+    """[epoch 0 (the initial model), epoch 1, ...] validation ADE / FDE from the run's log.csv (an
+    epoch logged twice, after an interruption between its log line and its checkpoint: the last)."""
+    by_epoch: Dict[int, Dict[str, float]] = {}
     path = os.path.join(cfg.out, "log.csv")
     if os.path.isfile(path):
         with open(path, newline="") as f:
             for r in csv.DictReader(f):
-                rows.append({"ade": float(r["val_ade"]), "fde": float(r["val_fde"])})
-    return rows
+                by_epoch[int(r["epoch"])] = {"ade": float(r["val_ade"]), "fde": float(r["val_fde"])}
+    return [dict(val0)] + [by_epoch[k] for k in sorted(by_epoch)]
 
 
 def _initial_val(cfg: TrainConfig) -> Dict[str, float]:
@@ -190,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
         data = rec_dir
     t0 = time.perf_counter()
     recs = read_recordings(select_bags([data]), init_pipe, map_file=args.map, progress=progress, log=_say,
-                           exclude=args.exclude)
+                           exclude=args.exclude, workers=args.workers, engine=engine)
     by_name: Dict[str, Recording] = {r.name: r for r in recs}
     split = split_recordings(list(by_name), args.val, args.test, args.split_rule,
                              {r.name: r.info_split for r in recs})
@@ -277,6 +278,8 @@ def run(args: argparse.Namespace) -> int:
         extra = dict(meta.get("extra") or {}, manifest_hash=meta["manifest_hash"], adaptation=adaptation)
         export_model(model, mcfg, pipe, uncal, extra_meta=extra)
         stages.finish("export", time.perf_counter() - t0, source=os.path.relpath(src, out) if chosen else src)
+    if args.stop_after == "export":
+        return 0
     if stages.done("calibrate"):
         _say("[calibrate] complete, skipped")
     else:
@@ -291,6 +294,8 @@ def run(args: argparse.Namespace) -> int:
             os.replace(model_pt + ".tmp", model_pt)
             facts = {"calibrated": False, "reason": str(exc)}
         stages.finish("calibrate", time.perf_counter() - t0, **facts)
+    if args.stop_after == "calibrate":
+        return 0
     if stages.done("onnx"):
         _say("[onnx] complete, skipped")
     else:
@@ -301,7 +306,7 @@ def run(args: argparse.Namespace) -> int:
         if not diff <= ONNX_CHECK_TOL:
             raise AdaptInputError(f"{model_onnx}: ONNX outputs differ from the model's by {diff:.3g}")
         stages.finish("onnx", time.perf_counter() - t0, max_abs_diff=diff)
-    if args.stop_after in ("export", "calibrate", "onnx"):
+    if args.stop_after == "onnx":
         return 0
 
     # 5. the test recordings: the adapted and the initial model, CV and map_based, then the report
@@ -364,7 +369,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--class-weight-power", type=float, default=d.class_weight_power)
     p.add_argument("--max-val-samples", type=int, default=d.max_val_samples)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=2, help="local processes building the dataset")
+    p.add_argument("--workers", type=int, default=2, help="local processes reading the recordings and building the dataset")
     p.add_argument("--ray", choices=RAY_CHOICES, default="off",
                    help="build the dataset as Ray tasks: auto = where Ray is installed, else local workers")
     p.add_argument("--loader-workers", type=int, default=1, help="training data loader processes")

@@ -14,7 +14,7 @@ from tgn_ros.adaptation.recipe import best_epoch, should_stop
 from tgn_ros.adaptation.recordings import AdaptInputError
 from tgn_ros.adaptation.split import split_recordings
 from tgn_ros.config import PipelineConfig, RasterSpec
-from tgn_ros.jobs.adapt import main as adapt_main
+from tgn_ros.jobs.adapt import dataset_pipeline, main as adapt_main
 from tgn_ros.jobs.build_dataset import build
 from tgn_ros.jobs.train import TrainConfig, train
 from tgn_ros.model.export import load_model
@@ -103,7 +103,10 @@ def test_bad_input_is_an_error_naming_the_recording_before_training(site, tmp_pa
 def test_adapt_runs_resumes_and_records_what_it_adapted_on(site, tmp_path, capsys):
     data, model = site
     out = tmp_path / "out"
-    base = [str(data), "--out", str(out), "--init", model, "--test", "rec_4"] + FAST
+    m, _ = write_site_map(str(tmp_path))  # scenes from elsewhere, built at the model's pipeline
+    others = [write_recording(str(tmp_path), f"other_{i}", m, index=i) for i in range(2)]
+    build(others, str(tmp_path / "mix"), dataset_pipeline(load_model(model).pipeline_config), 0.5, 1, progress=False)
+    base = [str(data), "--out", str(out), "--init", model, "--test", "rec_4", "--mix", str(tmp_path / "mix")] + FAST
     # dataset only, then one epoch trained by `tgn train` with the written command (as torchrun would)
     assert adapt_main(base + ["--epochs", "2", "--stop-after", "dataset"]) == 0
     assert not (out / "train").exists()
@@ -122,6 +125,9 @@ def test_adapt_runs_resumes_and_records_what_it_adapted_on(site, tmp_path, capsy
     assert adapt_main(base + ["--epochs", "2"]) == 0
     err = capsys.readouterr().err
     assert "[dataset] complete, skipped" in err and "report:" in err
+    mixed = json.loads((out / "stages.json").read_text())["stages"]["dataset"]["mix"]
+    trained = json.loads((out / "train" / "train_config.json").read_text())["train_samples"]
+    assert mixed["mixed_samples"] > 0 and trained == mixed["site_train_samples"] + mixed["mixed_samples"]
     log = (out / "train" / "log.csv").read_text().splitlines()
     assert [r.split(",")[0] for r in log[1:]] == ["1", "2"]  # epoch 1 was not trained again
     meta = load_model(str(out / "model.pt")).meta["extra"]["adaptation"]

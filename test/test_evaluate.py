@@ -347,3 +347,37 @@ def test_calibrate_precision_objective_gates_every_set_or_abstains(trained, tmp_
     assert rule.abstain == all(g is None for g in gates)
     if rule.abstain:
         assert rule.rule == PATHS_RULE and rep["rows"]["predicted paths, precision gate"]["marked_going"] == 0
+
+
+def test_evaluate_scores_several_futures_for_every_predictor(trained, tmp_path):
+    """A K = 3 model (fine-tuned from the single-path one) with its modes, the single-path model,
+    constant velocity (K = 1) and map_based (its paths and confidences): minADE_K / minFDE_K never
+    above the most likely path's ADE / FDE, miss rate and brier-minFDE, the path deviation at 1, 2,
+    3 and 5 s, and the table of several futures."""
+    data, run = trained
+    k_run = tmp_path / "k3"
+    assert train(TrainConfig(data=str(data), out=str(k_run), epochs=1, batch_scenes=4, workers=0, threads=1,
+                             max_train_samples=8, max_val_samples=4, init=str(run / "best.pt"), modes=3),
+                 progress=False)["done"]
+    out = tmp_path / "results"
+    rc = evaluate.main(["--data", str(data), "--model", f"tgn={run / 'best.pt'}", "--model", f"k3={k_run / 'best.pt'}",
+                        "--constvel", "--map-based", "--out", str(out), "--batch-scenes", "4", "--threads", "1"])
+    assert rc == 0
+    doc = json.loads((out / "eval.json").read_text())["results"]
+    mm = {name: r["all"]["multimodal"] for name, r in doc.items()}
+    assert mm["k3"]["k"] == 3 and mm["tgn"]["k"] == 1 and mm["constant velocity"]["k"] == 1
+    assert mm["map_based, best of paths"]["k"] >= 1
+    for name, r in mm.items():
+        assert r["count"] == doc[name]["all"]["count"] > 0, name
+        assert r["ade"] == pytest.approx(doc[name]["all"]["ade"], rel=1e-6) or name == "map_based, best of paths"
+        assert r["min_ade"] <= r["ade"] + 1e-9 and r["min_fde"] <= r["fde"] + 1e-9, name
+        assert 0.0 <= r["miss_rate"] <= 1.0 and r["brier_min_fde"] >= r["min_fde"] - 1e-9, name
+        assert set(r["deviation"]) == {"1s", "2s", "3s", "5s"}
+        if r["deviation_count"]:
+            d = [r["deviation"][h] for h in ("1s", "2s", "3s", "5s")]
+            assert all(x >= 0 for x in d), name
+    one = mm["tgn"]
+    assert one["min_ade"] == pytest.approx(one["ade"]) and one["brier_min_fde"] == pytest.approx(one["fde"])
+    assert mm["k3"]["brier_min_fde"] > mm["k3"]["min_fde"]  # confidences below 1
+    md = (out / "eval_table.md").read_text()
+    assert "Several futures" in md and "| k3 | 3 | " in md and "| map_based | " in md

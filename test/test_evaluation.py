@@ -93,6 +93,30 @@ def test_concat_and_merge_keep_cycles_aligned_across_models():
     assert set(m.pred) == {"a", "b", "constant velocity", "constant acceleration", "CTRV"}
 
 
+def test_merge_models_keeps_every_models_modes():
+    """A K-mode model's modes (``best_of(name)`` paths with confidences) survive ``merge_models``
+    and ``concat``, on the shared samples, and give its own best-of-paths row."""
+    from tgn_ros.evaluation.samples import best_of
+    from tgn_ros.evaluation.subsets import subset_metrics
+    from tgn_ros.jobs.real_eval import merge_models
+
+    gt = _gt({"1": (10.0, 99.0), "2": (0.0, 0.0)})
+    preds = []
+    for t in (102.0, 102.5):
+        p = _pred(t, ["1", "2"], gt, 2.0)
+        p.mode_positions = np.stack([p.positions, p.positions - [2.0, 0.0]], axis=1)
+        p.mode_probs = np.array([[0.7, 0.3], [0.9, 0.1]])
+        preds.append(p)
+    single = [_pred(102.5, ["1", "2"], gt, 1.0)]
+    sk = concat([collect_samples(preds, gt, "k2", recording="r")])
+    s1 = concat([collect_samples([Predictions.empty(102.0)] + single, gt, "one", recording="r")])
+    m = merge_models({"one": s1, "k2": sk})
+    assert len(m) == 2 and m.paths[best_of("k2")].shape == (2, 2, 12, 2)
+    np.testing.assert_allclose(m.confidences[best_of("k2")], [[0.7, 0.3], [0.9, 0.1]])
+    rows = subset_metrics(m)["all"]
+    assert rows[best_of("k2")]["ade"] == pytest.approx(0.0, abs=1e-9) and rows["k2"]["ade"] == pytest.approx(2.0)
+
+
 def test_subsets_by_speed_band_with_constant_velocity_beside():
     """Car 1 at 12 m/s, car 2 standing, car 3 at 12 m/s braking to a stop at 104 s: predicted 1 m to
     the left of every true path; constant velocity overshoots the braking car."""
@@ -150,6 +174,10 @@ def test_real_eval_scores_interactions_as_replay_metrics_do(ci_sim_dir, tmp_path
     bands = doc["speed_bands"]["all"]
     assert sum(b["shipped"]["n"] for k, b in bands.items() if k != "all speeds") == n
     assert bands["all speeds"]["constant velocity"]["ade"] == pytest.approx(doc["metrics"]["all"]["constant velocity"]["ade"])
+    several = doc["multimodal"]                                             # several futures: K = 1 each here
+    assert several["shipped"]["k"] == 1 and several["shipped"]["count"] == n
+    assert several["shipped"]["min_ade"] == pytest.approx(doc["metrics"]["all"]["shipped"]["ade"])
+    assert "Several futures" in table and f"| shipped | 1 | {n} | " in table
 
 
 def _circle_gt(radius=30.0, speed=8.0, cls="car"):
@@ -283,3 +311,28 @@ def test_merge_models_keeps_the_map_based_baseline_of_the_first_model():
                                                     MAP_BASED}
     np.testing.assert_allclose(m.pred[MAP_BASED], a.pred[MAP_BASED][1:])
     np.testing.assert_allclose(m.paths[MAP_BASED_BEST], a.paths[MAP_BASED_BEST][1:], equal_nan=True)
+
+
+def test_replay_metrics_score_every_mode_of_a_k_mode_model(tmp_path):
+    """Predictions with K = 2 modes: the most likely path 3 m to the side (0.6), the other on the
+    truth (0.4): ADE 3 m, minADE 0, no miss, brier-minFDE 0.6^2, deviation 0 for the moving car
+    only; constant velocity K = 1 beside; the table of several futures in metrics.md."""
+    gt = _gt({"1": (12.0, 99.0), "2": (0.0, 0.0)})
+    p = _pred(102.0, ["1", "2"], gt, 0.0)
+    truth = p.positions.copy()
+    p.positions[:, :, 1] += 3.0
+    p.mode_positions = np.stack([p.positions, truth], axis=1)
+    p.mode_probs = np.array([[0.6, 0.4], [0.6, 0.4]])
+    m = compute_metrics([p], gt, DT)
+    assert m["ade"] == pytest.approx(3.0) and m["model_best"]["ade"] == pytest.approx(0.0, abs=1e-9)
+    mm = m["multimodal"]["model"]
+    assert mm["k"] == 2 and mm["count"] == 2
+    assert mm["ade"] == pytest.approx(3.0) and mm["min_ade"] == pytest.approx(0.0, abs=1e-9)
+    assert mm["miss_rate"] == 0.0 and mm["brier_min_fde"] == pytest.approx(0.36)
+    assert mm["deviation_count"] == 1 and mm["deviation"]["5s"] == pytest.approx(0.0, abs=1e-9)
+    cv = m["multimodal"]["constant velocity"]
+    assert cv["k"] == 1 and cv["min_ade"] == pytest.approx(cv["ade"]) and cv["brier_min_fde"] == pytest.approx(cv["fde"])
+    _, md = write_metrics(m, str(tmp_path))
+    text = open(md).read()
+    assert "Several futures" in text and "| model | 2 | 2 | 3.000 | 3.000 | 0.000 | 0.000 | 0.0 | 0.360 |" in text
+    assert "| ADE / FDE @ 6 s (m), model best of its modes | 0.000 / 0.000 |" in text

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from tgn_ros.metrics import (actor_discs, ade_fde, classification_report, collision_rate,
-                             finite_or_none, min_ade_fde, trajectory_headings)
+                             finite_or_none, min_ade_fde, multimodal_errors, path_deviation,
+                             trajectory_headings)
 
 
 def test_ade_fde_hand_computed_and_incomplete_actor_excluded():
@@ -133,3 +134,52 @@ def test_min_ade_fde_hand_computed_each_minimum_on_its_own():
         min_ade_fde(paths[:, :, :, :1], gt)
     with pytest.raises(ValueError):
         min_ade_fde(paths, gt[:2])
+
+
+def _straight(a=1, t=12, speed=2.0, dt=0.5):
+    """(a, t, 2) true futures: straight along x at ``speed`` m/s."""
+    x = speed * dt * np.arange(1, t + 1)
+    return np.stack([np.stack([x, np.zeros(t)], axis=1)] * a)
+
+
+def test_multimodal_errors_hand_computed():
+    gt = _straight(2)
+    paths = np.repeat(gt[:, None], 3, axis=1).copy()
+    paths[0, 0, :, 1] = 3.0             # actor 0: 3 m to the side (0.7), 1 m to the side (0.3), no path
+    paths[0, 1, :, 1] = 1.0
+    paths[0, 2] = np.nan
+    paths[1, :, :, 1] = [[2.5], [2.5], [4.0]]  # actor 1: every path 2.5 m or more off: a miss
+    conf = np.array([[0.7, 0.3, 0.5], [0.2, 0.2, 0.1]])  # actor 0's third (NaN) path is no path
+    got = multimodal_errors(paths, conf, gt)
+    assert got["min_ade"].tolist() == pytest.approx([1.0, 2.5])
+    assert got["min_fde"].tolist() == pytest.approx([1.0, 2.5])
+    assert got["miss"].tolist() == [0.0, 1.0]
+    assert got["best_confidence"].tolist() == pytest.approx([0.3, 0.4])   # renormalised over real paths
+    assert got["brier_min_fde"].tolist() == pytest.approx([1.0 + 0.7 ** 2, 2.5 + 0.6 ** 2])
+    # a zero confidence is no path; one path of confidence 1 = single-path FDE, no Brier term
+    one = multimodal_errors(paths[:, 1:2], np.ones((2, 1)), gt)
+    assert one["brier_min_fde"].tolist() == pytest.approx(one["min_fde"].tolist())
+    none = multimodal_errors(paths, np.zeros((2, 3)), gt)
+    assert np.isnan(none["miss"]).all() and np.isnan(none["brier_min_fde"]).all()
+    with pytest.raises(ValueError, match="confidences"):
+        multimodal_errors(paths, conf[:, :2], gt)
+
+
+def test_path_deviation_takes_the_best_path_per_horizon():
+    gt = _straight(1)
+    paths = np.repeat(gt[:, None], 2, axis=1).copy()
+    paths[0, 0, :, 1] = 0.5                              # 0.5 m off everywhere
+    paths[0, 1, :, 1] = 0.2 * np.arange(1, 13)           # drifting: 0.2 m per step
+    got = path_deviation(paths, gt, 0.5)                 # horizons 1, 2, 3, 5 s = 2, 4, 6, 10 steps
+    assert got.shape == (1, 4)
+    drift = [0.2 * np.mean(np.arange(1, n + 1)) for n in (2, 4, 6, 10)]
+    assert got[0].tolist() == pytest.approx([min(0.5, d) for d in drift])
+    assert got[0, 0] == pytest.approx(0.3) and got[0, 3] == pytest.approx(0.5)
+    # a horizon beyond the prediction, a path broken before the horizon, an unknown truth
+    assert np.isnan(path_deviation(paths, gt, 0.5, horizons=(7.0,))).all()
+    broken = paths.copy()
+    broken[0, 0, 3] = np.nan
+    assert path_deviation(broken, gt, 0.5)[0].tolist() == pytest.approx([0.3, 0.5, 0.7, 1.1])
+    g2 = gt.copy()
+    g2[0, 1] = np.nan
+    assert np.isnan(path_deviation(paths, g2, 0.5)).all()

@@ -12,7 +12,15 @@ Used by ``tgn replay --metrics`` and by model evaluation, so both report the sam
 * ``along_cross_errors``: the displacement error split along and across the true direction of
   travel (signed: ahead / behind the true position, left / right of the true path).
 * ``min_ade_fde``: the best of several predicted paths per actor (minADE / minFDE over its K
-  paths, each minimum taken on its own), for predictors with more than one path (``map_based``).
+  paths, each minimum taken on its own), for predictors with more than one path (``map_based``,
+  a K-mode model).
+* ``multimodal_errors``: the field's metrics of K paths with confidences per actor (Waymo /
+  Argoverse / nuScenes): minADE_K, minFDE_K, miss (no path within ``MISS_THRESHOLD`` m of the
+  truth at the last step, 6 s) and brier-minFDE (minFDE + (1 - p)^2, p the confidence of the
+  minFDE path, Argoverse 2).
+* ``path_deviation``: Autoware ``perception_online_evaluator``'s predicted-path deviation: per
+  object the path with the smallest mean error over the steps up to each horizon of
+  ``DEVIATION_HORIZONS`` (1, 2, 3, 5 s); it scores objects faster than ``MOVING_SPEED`` (1 m/s).
 """
 from __future__ import annotations
 
@@ -24,6 +32,9 @@ import numpy as np
 from .geometry import motion_headings
 
 MIN_MOTION = 0.05  # m: displacement below which a predicted step gives no heading
+MISS_THRESHOLD = 2.0  # m: a miss when no path is this close to the truth at the last step
+DEVIATION_HORIZONS = (1.0, 2.0, 3.0, 5.0)  # s: perception_online_evaluator's path deviation horizons
+MOVING_SPEED = 1.0  # m/s: the objects the path deviation scores are faster
 
 
 def ade_fde(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> Tuple[float, float, int]:
@@ -78,6 +89,67 @@ def min_ade_fde(paths: np.ndarray, gt: np.ndarray) -> Tuple[np.ndarray, np.ndarr
     has = ok.any(axis=1)
     return (np.where(has, ade[rows, best_ade], np.nan), np.where(has, fde[rows, best_fde], np.nan),
             np.where(has, best_ade, -1).astype(np.int64), np.where(has, best_fde, -1).astype(np.int64))
+
+
+def multimodal_errors(paths: np.ndarray, confidences: np.ndarray, gt: np.ndarray,
+                      miss_threshold: float = MISS_THRESHOLD) -> Dict[str, np.ndarray]:
+    """Per actor the metrics of its K paths with confidences against the true future.
+
+    paths (A, K, T, 2) map-frame positions (a path with a non-finite point, or of confidence 0 or
+    NaN, is no path), confidences (A, K) >= 0 (renormalised over each actor's paths), gt (A, T, 2).
+    Returns (A,) float64 arrays: ``min_ade``, ``min_fde`` (``min_ade_fde``), ``miss`` 1.0 when
+    ``min_fde`` > ``miss_threshold`` else 0.0, ``brier_min_fde`` = min_fde + (1 - p)^2 with p the
+    confidence of the minFDE path, ``best_confidence`` = that p; all NaN for an actor without a
+    path or with a non-finite ``gt``.  Example: gt ends at (10, 0); paths ending at (10, 3) with
+    0.7 and (10, 1) with 0.3: min_fde 1.0, miss 0, brier 1.0 + 0.7^2 = 1.49.
+    """
+    p = np.asarray(paths, np.float64)
+    c = np.asarray(confidences, np.float64)
+    if p.ndim != 4 or c.shape != p.shape[:2]:
+        raise ValueError(f"multimodal_errors: expected paths (A, K, T, 2) and confidences (A, K), got "
+                         f"{p.shape}, {c.shape}")
+    usable = np.isfinite(c) & (c > 0) & np.isfinite(p).all(axis=(2, 3))
+    p = np.where(usable[:, :, None, None], p, np.nan)
+    min_ade, min_fde, _, best = min_ade_fde(p, gt)
+    has = best >= 0
+    total = np.where(usable, c, 0.0).sum(axis=1)
+    conf = np.where(has, np.where(usable, c, 0.0)[np.arange(len(best)), np.maximum(best, 0)]
+                    / np.where(total > 0, total, 1.0), np.nan)
+    miss = np.where(has, (min_fde > float(miss_threshold)).astype(np.float64), np.nan)
+    return {"min_ade": min_ade, "min_fde": min_fde, "miss": miss, "brier_min_fde": min_fde + (1.0 - conf) ** 2,
+            "best_confidence": conf}
+
+
+def path_deviation(paths: np.ndarray, gt: np.ndarray, dt: float,
+                   horizons: Sequence[float] = DEVIATION_HORIZONS) -> np.ndarray:
+    """Autoware ``perception_online_evaluator``'s predicted-path deviation per object and horizon.
+
+    paths (A, K, T, 2) map-frame positions at t + (k + 1) ``dt`` (a path with a non-finite point
+    up to a horizon is no path there), gt (A, T, 2).  Returns (A, H) float64: for horizon h the
+    smallest over the paths of the mean L2 error over the steps k with (k + 1) dt <= h; NaN where
+    no path, where ``gt`` is not finite on those steps, or where h is beyond the horizon T dt.
+    The caller keeps the objects faster than ``MOVING_SPEED``, as the evaluator does.
+    """
+    p = np.asarray(paths, np.float64)
+    g = np.asarray(gt, np.float64)
+    if p.ndim != 4 or p.shape[3] != 2 or g.shape != (p.shape[0], p.shape[2], 2):
+        raise ValueError(f"path_deviation: expected paths (A, K, T, 2) and gt (A, T, 2), got {p.shape}, {g.shape}")
+    a, k, t = p.shape[:3]
+    out = np.full((a, len(horizons)), np.nan)
+    if k == 0 or t == 0:
+        return out
+    err = np.linalg.norm(p - g[:, None], axis=-1)  # (A, K, T)
+    gt_ok = np.isfinite(g).all(axis=2)  # (A, T)
+    for j, h in enumerate(horizons):
+        n = int(np.floor(float(h) / float(dt) + 1e-9))
+        if n < 1 or n > t:
+            continue
+        e = err[:, :, :n]
+        ok = np.isfinite(e).all(axis=2)  # (A, K)
+        mean = np.where(ok, np.where(ok[..., None], e, 0.0).mean(axis=2), np.inf)
+        best = mean.min(axis=1)
+        out[:, j] = np.where(ok.any(axis=1) & gt_ok[:, :n].all(axis=1), best, np.nan)
+    return out
 
 
 def trajectory_headings(positions: np.ndarray, yaw0: Optional[np.ndarray] = None) -> np.ndarray:

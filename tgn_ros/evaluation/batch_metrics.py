@@ -12,11 +12,17 @@ band with the along- and cross-track error at 6 s (``tgn_ros.evaluation.speed_ba
 t is the input's current velocity, the one the constant-velocity model extrapolates) and
 classification reports (``tgn_ros.metrics``).
 
+Every model also gets the metrics of several futures (``tgn_ros.evaluation.multimodal``:
+minADE_K / minFDE_K, miss rate, brier-minFDE, Autoware's path deviation; ``result()["all"]
+["multimodal"]``): a K-mode model's modes (``out["mode_traj"]`` / ``out["mode_probs"]``, sorted:
+``tgn_ros.model.postprocess.sorted_modes``), any other its one path (K = 1).
+
 The map-based baseline (``tgn_ros.evaluation.map_baseline``) on the same actors:
 ``map_based_positions`` gives its paths from the batch's inputs (current pose and velocity, the
 observed past positions, one ``MapBasedPredictor`` per scene of its map) and
 ``Accumulator.add_positions`` scores them: the most likely path as any model's, the best of paths
-(``paths=``) as minADE / minFDE without a collision rate.
+(``paths=``) as minADE / minFDE without a collision rate (and with ``confidences=`` the metrics of
+several futures on every path).
 """
 from __future__ import annotations
 
@@ -33,6 +39,7 @@ from ..model.map_based import MapBasedPredictor
 from ..model.postprocess import to_predictions
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES
 from .map_baseline import map_based_paths
+from .multimodal import multimodal_summary
 from .speed_bands import band_metrics, best_path_errors, error_summary, sample_errors
 
 TARGET_SPEED_CHANGE = 5.0  # m/s, the paper's "target" subset
@@ -82,6 +89,27 @@ def predicted_map_positions(batch, out: Dict[str, np.ndarray]) -> np.ndarray:
     return pos
 
 
+def predicted_map_modes(batch, out: Dict[str, np.ndarray]) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """(paths (N, K, T, 2) float64 map frame, confidences (N, K)) of the actor rows of ``batch``
+    (zeros on element rows) from a K-mode model's sorted outputs (``mode_traj`` / ``mode_probs``)
+    through ``to_predictions``; None for outputs without them."""
+    if "mode_probs" not in out:
+        return None
+    probs = np.asarray(out["mode_probs"], np.float64)
+    n, k = probs.shape
+    paths = np.zeros((n, k, np.asarray(out["traj"]).shape[1], 2))
+    conf = np.zeros((n, k))
+    scene = np.asarray(batch.node_scene, np.int64)
+    is_actor = np.asarray(batch.is_actor, bool)
+    for s, p in enumerate(to_predictions(batch, out)):
+        rows = np.flatnonzero((scene == s) & is_actor)
+        if p.mode_positions is None:  # K = 1 modes: the one path
+            paths[rows, 0], conf[rows, 0] = p.positions, 1.0
+        else:
+            paths[rows], conf[rows] = p.mode_positions, p.mode_probs
+    return paths, conf
+
+
 class Accumulator:
     """Running sums of one model's metrics over the test scenes.
 
@@ -117,13 +145,17 @@ class Accumulator:
         self.argmax_pred: List[np.ndarray] = []
         self.margin_decided: List[np.ndarray] = []  # ``decision``'s labels of the same edges as ``margins``
         self.missed = np.zeros(3, np.int64)
+        # per actor with a full future: paths (K, T, 2), confidences (K,), true future, speed at t
+        self.mm: List[Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
     def add(self, batch, out: Dict[str, np.ndarray], has_interactions: bool, has_lights: bool,
             dropped_edge_labels: Optional[np.ndarray] = None) -> None:
         """``dropped_edge_labels`` (3,): labelled actor pairs the model's edge limits left out of its
         graph; they count as predicted IGNORING, so models on different graphs compare fairly."""
         positions = predicted_map_positions(batch, out)  # (N, T, 2)
-        self.add_positions(batch, positions)
+        modes = predicted_map_modes(batch, out)
+        self.add_positions(batch, positions, confidences=None if modes is None else modes[1],
+                           mode_paths=None if modes is None else modes[0])
         if has_interactions and batch.num_edges:
             keep = batch.edge_labels >= 0
             self.inter_true.append(batch.edge_labels[keep])
@@ -148,10 +180,13 @@ class Accumulator:
             self.light_true.append(batch.light_labels[keep])
             self.light_pred.append(np.argmax(out["light_logits"][keep], axis=1))
 
-    def add_positions(self, batch, positions: np.ndarray, paths: Optional[np.ndarray] = None) -> None:
+    def add_positions(self, batch, positions: np.ndarray, paths: Optional[np.ndarray] = None,
+                      confidences: Optional[np.ndarray] = None, mode_paths: Optional[np.ndarray] = None) -> None:
         """The trajectory part of ``add``: ``positions`` (N, T, 2) map-frame predictions of the
         actor rows of ``batch``; with ``paths`` (N, K, T, 2) (NaN-padded) the best of those paths
-        instead (minADE / minFDE, ``speed_bands.best_path_errors``; no collision rate)."""
+        instead (minADE / minFDE, ``speed_bands.best_path_errors``; no collision rate).  The metrics
+        of several futures read ``mode_paths`` (N, K, T, 2), else ``paths``, else ``positions``
+        (K = 1), with ``confidences`` (N, K) (default 1 for K = 1, else equal)."""
         act = np.flatnonzero(batch.is_actor)
         if not len(act):
             return
@@ -170,6 +205,11 @@ class Accumulator:
             err, along, cross, final = best_path_errors(paths[act], gt, poses[:, 2])
             collided = None
         speed = np.linalg.norm(batch.past_states[act, -1, 2:4].astype(np.float64), axis=-1)
+        several = mode_paths if mode_paths is not None else paths
+        several = positions[:, None] if several is None else several
+        conf = confidences if confidences is not None else np.full(several.shape[:2], 1.0 / several.shape[1])
+        if full.any():
+            self.mm.append((several[act][full], conf[act][full], gt[full], speed[full]))
         for key, sel in (("all", full), ("target", target)):
             if sel.any():
                 self.err[key].append(err[sel])
@@ -197,6 +237,13 @@ class Accumulator:
                       **{k: summary[k] for k in ("along", "along_abs", "cross", "cross_abs")},
                       "bands": {band: rows["model"] for band, rows in band_metrics({"model": (e, along, cross, final)},
                                                                                      speed).items()}}
+        if self.mm:
+            k = max(p.shape[1] for p, _, _, _ in self.mm)
+            pad = lambda x, fill: np.concatenate([x, np.full((x.shape[0], k - x.shape[1]) + x.shape[2:], fill)], axis=1)
+            r["all"]["multimodal"] = multimodal_summary(
+                np.concatenate([pad(p, np.nan) for p, _, _, _ in self.mm]),
+                np.concatenate([pad(c, 0.0) for _, c, _, _ in self.mm]),
+                np.concatenate([g for _, _, g, _ in self.mm]), np.concatenate([v for _, _, _, v in self.mm]), self.dt)
         if self.inter_true:
             r["interactions"] = classification_report(np.concatenate(self.inter_true),
                                                       np.concatenate(self.inter_pred), INTERACTION_NAMES)
@@ -207,9 +254,9 @@ class Accumulator:
 
 
 def map_based_positions(batch, predictors: Sequence[Optional[MapBasedPredictor]], dt: float
-                        ) -> Tuple[np.ndarray, np.ndarray]:
+                        ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The map-based baseline on the actor rows of ``batch``: (most likely (N, T, 2), paths
-    (N, K, T, 2) NaN-padded, most likely first), map frame; NaN on element rows and in scenes whose
+    (N, K, T, 2) NaN-padded, most likely first, their confidences (N, K), 0 on the padding), map frame; NaN on element rows and in scenes whose
     ``predictors`` entry (one per scene of the batch) is None.  Inputs: each actor's current pose
     (position, yaw), its current input velocity (the one constant velocity extrapolates) and its
     observed past positions (``past_states`` rows 0-3, t - 2 s ... t - dt, NaN where not observed);
@@ -226,13 +273,15 @@ def map_based_positions(batch, predictors: Sequence[Optional[MapBasedPredictor]]
         before = node_to_map_points(past[:, :-1, :2], poses[:, :2], poses[:, 2])  # (A, 4, 2)
         before = np.where(past[:, :-1, 4:5] > 0, before, np.nan)
         v = node_to_map_vectors(past[:, -1, 2:4], poses[:, 2])
-        ml, paths = map_based_paths(pred, poses[:, :2], poses[:, :2] - dt * v, before, poses[:, 2],
-                                    ["vehicle"] * len(rows), dt)
-        parts.append((rows, ml, paths))
-    k = max([1] + [p.shape[1] for _, _, p in parts])
+        ml, paths, conf = map_based_paths(pred, poses[:, :2], poses[:, :2] - dt * v, before, poses[:, 2],
+                                          ["vehicle"] * len(rows), dt)
+        parts.append((rows, ml, paths, conf))
+    k = max([1] + [p.shape[1] for _, _, p, _ in parts])
     most = np.full((n, steps, 2), np.nan)
     paths = np.full((n, k, steps, 2), np.nan)
-    for rows, ml, p in parts:
+    confidences = np.zeros((n, k))
+    for rows, ml, p, c in parts:
         most[rows] = ml
         paths[rows, :p.shape[1]] = p
-    return most, paths
+        confidences[rows, :c.shape[1]] = c
+    return most, paths, confidences

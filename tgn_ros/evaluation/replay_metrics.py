@@ -21,7 +21,11 @@ For the predicted actors of every cycle (``tgn_ros.evaluation.samples``):
   current pose and heading + the ``LOOKAHEAD`` window where the recording has the tracks;
   ``interactions_v2``), the same predicted labels scored against both;
 * hidden-light state accuracy: lights that were UNKNOWN in the input, predicted state vs the true
-  state at the cycle stamp.
+  state at the cycle stamp;
+* several futures (``multimodal``, ``tgn_ros.evaluation.multimodal``): the model (a K-mode model's
+  modes, else K = 1), constant velocity (K = 1) and, with the map, ``map_based`` (its paths and
+  confidences): minADE_K / minFDE_K, miss rate, brier-minFDE, Autoware's path deviation at 1, 2, 3,
+  5 s; a K-mode model also gets ``model_best`` (minADE / minFDE of its modes) beside ``map_based_best``.
 """
 from __future__ import annotations
 
@@ -41,7 +45,8 @@ from ..scene.map_format import MapData
 from ..types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, LightState
 from .ground_truth import GroundTruth
 from .map_baseline import MAP_BASED, MAP_BASED_BEST, MAP_BASELINES, map_predictor
-from .samples import DEFAULT_SIZE, SampleSet, collect_samples
+from .multimodal import multimodal_rows, sample_multimodal
+from .samples import DEFAULT_SIZE, SampleSet, best_of, collect_samples
 from .speed_bands import band_metrics, band_table, best_path_errors, sample_errors
 
 MODEL = "model"
@@ -187,7 +192,9 @@ def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: flo
         "constant_velocity": {k: traj[REFERENCE][k] for k in ("ade", "fde", "collision_rate")},
         **({"map_based": {k: traj[MAP_BASED][k] for k in ("ade", "fde", "collision_rate")},
             "map_based_best": {k: traj[MAP_BASED_BEST][k] for k in ("ade", "fde")}} if MAP_BASED in traj else {}),
+        **({"model_best": {k: traj[best_of(MODEL)][k] for k in ("ade", "fde")}} if best_of(MODEL) in traj else {}),
         "speed_bands": band_split(samples),
+        "multimodal": sample_multimodal(samples, dt),
         **inter,
         "hidden_lights": classification_report(y_light_true, y_light_pred, LIGHT_CLASS_NAMES),
     }
@@ -218,6 +225,9 @@ def metrics_table(m: Dict[str, object]) -> List[Tuple[str, str]]:
         rows += [(f"ADE @ {h} s (m), map_based most likely / best of paths", f"{_f(mb['ade'])} / {_f(best['ade'])}"),
                  (f"FDE @ {h} s (m), map_based most likely / best of paths", f"{_f(mb['fde'])} / {_f(best['fde'])}"),
                  ("collision rate (%), map_based most likely", _pct(mb["collision_rate"]))]
+    best = m.get("model_best")
+    if best:
+        rows += [(f"ADE / FDE @ {h} s (m), model best of its modes", f"{_f(best['ade'])} / {_f(best['fde'])}")]
     rows += [
         (f"interaction accuracy ({inter['count']} edges)", _f(inter["accuracy"])),
         ("interaction macro F1", _f(inter["macro_f1"])),
@@ -258,6 +268,13 @@ def write_metrics(m: Dict[str, object], out_dir: str) -> Tuple[str, str]:
                   "(positive: left of the true path); CV = constant velocity on the same samples.", ""]
         lines += band_table({"all": m["speed_bands"]}, "speed at t (m/s)", reference=REFERENCE,
                             models=[MODEL, *MAP_BASELINES])
+    if m.get("multimodal"):
+        lines += ["", "Several futures (samples with a full 6 s future): K paths per actor with confidences "
+                  "(constant velocity K = 1); minADE_K / minFDE_K the best of the K, miss rate = no path within 2 m "
+                  "at 6 s, brier-minFDE = minFDE + (1 - its confidence)^2, deviation = Autoware "
+                  "perception_online_evaluator's (per actor faster than 1 m/s the path with the smallest mean "
+                  "error up to 1, 2, 3, 5 s).", ""]
+        lines += multimodal_rows(m["multimodal"])
     if m.get("input_error"):
         lines += ["", f"**Input bag damaged**: {m['input_error']} (metrics cover the part before the damage)"]
     with open(mpath + ".tmp", "w", encoding="utf-8") as f:

@@ -12,7 +12,8 @@ baseline of ``tgn_ros.evaluation.kinematic`` from the true positions at t, t - d
 a ``MapBasedPredictor`` also ``map_baseline.MAP_BASED``, the map-based baseline's most likely path
 from the same positions, the ones of the 2 s before t and the observed heading), ``paths``
 {name: (S, K, T, 2)} the predictors with several paths (``map_baseline.MAP_BASED_BEST``: every
-map-based path, most likely first, NaN-padded),
+map-based path, most likely first, NaN-padded; ``best_of(model name)``: a K-mode model's modes),
+``confidences`` {the same names: (S, K)} their confidences (0 on the padding, each row summing to 1),
 ``speed`` (S,) at t (from t - dt to t), ``speed_change`` (S,) |mean future speed - mean past
 speed over the 2 s history|, ``max_displacement`` (S,) the farthest the true future gets from the
 position at t, ``element_distance`` (S,) to the nearest traffic element (inf without one),
@@ -54,6 +55,7 @@ class SampleSet:
     recording: List[str] = field(default_factory=list)
     num_scenes: int = 0
     paths: Dict[str, np.ndarray] = field(default_factory=dict)
+    confidences: Dict[str, np.ndarray] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.scene.shape[0])
@@ -64,7 +66,7 @@ class SampleSet:
         z = np.zeros((0,))
         return cls(np.zeros((0,), np.int64), [], np.zeros((0,), bool), np.zeros((0, horizon, 2)),
                    {n: np.zeros((0, horizon, 2)) for n in names}, np.zeros((0, 2)), z, z, z, z, z, [], num_scenes,
-                   {n: np.zeros((0, 1, horizon, 2)) for n in path_names})
+                   {n: np.zeros((0, 1, horizon, 2)) for n in path_names}, {n: np.zeros((0, 1)) for n in path_names})
 
     def select(self, idx: np.ndarray) -> "SampleSet":
         """The rows ``idx`` (K,) of every field, predictions included."""
@@ -98,14 +100,17 @@ def concat(sets: Sequence[SampleSet], offset_scenes: bool = True) -> SampleSet:
                      cat("scored"), cat("gt"), {n: np.concatenate([s.pred[n] for s, _ in kept]) for n in names},
                      cat("sizes"), cat("yaw0"), cat("speed"), cat("speed_change"), cat("max_displacement"),
                      cat("element_distance"), [r for s, _ in kept for r in s.recording], total,
-                     {n: pad_paths([s.paths[n] for s, _ in kept]) for n in kept[0][0].paths})
+                     {n: pad_paths([s.paths[n] for s, _ in kept]) for n in kept[0][0].paths},
+                     {n: pad_paths([s.confidences[n] for s, _ in kept], 0.0) for n in kept[0][0].confidences})
 
 
 def _cycle_part(gt: GroundTruth, ids: Sequence[str], stamp: float, dt: float, horizon: int, cycle: int,
                 num_scenes: int, recording: str, elems: np.ndarray, model: Optional[Tuple[str, np.ndarray]],
-                map_predictor: Optional[MapBasedPredictor]) -> SampleSet:
+                map_predictor: Optional[MapBasedPredictor],
+                modes: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> SampleSet:
     """The rows of the actors ``ids`` of one cycle at ``stamp`` (module docstring); ``model``:
-    (name, (A, T, 2) its predictions), or None (baselines only)."""
+    (name, (A, T, 2) its predictions), or None (baselines only); ``modes``: a K-mode model's
+    (paths (A, K, T, 2), confidences (A, K)), ``Predictions.mode_arrays``."""
     a = len(ids)
     fut_t = stamp + dt * np.arange(1, horizon + 1)
     past_t = stamp - dt * np.arange(4, -1, -1)  # t - 2 s ... t
@@ -127,11 +132,14 @@ def _cycle_part(gt: GroundTruth, ids: Sequence[str], stamp: float, dt: float, ho
     p2 = np.where(ok2[:, None], past[:, 2], p1)
     pred = {} if model is None else {model[0]: np.asarray(model[1], float)}
     pred.update(kinematic_predictions(p0, p1, p2, ok2, horizon, dt))
-    paths = {}
+    paths, confidences = {}, {}
+    if model is not None and modes is not None:
+        paths[best_of(model[0])], confidences[best_of(model[0])] = (np.asarray(m, float) for m in modes)
     if map_predictor is not None:
         before = np.where(pmask[:, :4, None], past[:, :4], np.nan)  # t - 2 s ... t - dt
         classes = [gt.classes.get(tid, "") for tid in ids]
-        pred[MAP_BASED], paths[MAP_BASED_BEST] = map_based_paths(map_predictor, p0, p1, before, yaw0, classes, dt)
+        pred[MAP_BASED], paths[MAP_BASED_BEST], confidences[MAP_BASED_BEST] = map_based_paths(
+            map_predictor, p0, p1, before, yaw0, classes, dt)
     scored = fmask.all(axis=1)
     if model is not None:
         scored &= np.isfinite(pred[model[0]]).all(axis=(1, 2))
@@ -148,7 +156,12 @@ def _cycle_part(gt: GroundTruth, ids: Sequence[str], stamp: float, dt: float, ho
     else:
         ed = np.full(a, np.inf)
     return SampleSet(np.full(a, cycle), list(ids), scored, fut, pred, sizes, yaw0, speed,
-                     np.abs(fut_speed - past_speed), max_disp, ed, [recording] * a, num_scenes, paths)
+                     np.abs(fut_speed - past_speed), max_disp, ed, [recording] * a, num_scenes, paths, confidences)
+
+
+def best_of(name: str) -> str:
+    """The ``SampleSet.paths`` name of a predictor's best of paths (``map_baseline.MAP_BASED_BEST``'s form)."""
+    return f"{name}, best of paths"
 
 
 def _names(model_name: Optional[str], map_predictor: Optional[MapBasedPredictor]) -> List[str]:
@@ -169,10 +182,19 @@ def collect_samples(predictions: Sequence[Predictions], gt: GroundTruth, model_n
             continue
         horizon = p.positions.shape[1]
         parts.append(_cycle_part(gt, p.actor_ids, p.stamp, p.dt, horizon, c, len(predictions), recording, elems,
-                                 (model_name, p.positions), map_predictor))
+                                 (model_name, p.positions), map_predictor,
+                                 p.mode_arrays() if p.mode_positions is not None else None))
     if not parts:
         return SampleSet.empty(_names(model_name, map_predictor), horizon, len(predictions),
                                [MAP_BASED_BEST] if map_predictor is not None else [])
+    if len({tuple(sorted(s.paths)) for s in parts}) > 1:  # cycles with modes and without (all fell back)
+        k = max(s.paths[best_of(model_name)].shape[1] for s in parts if best_of(model_name) in s.paths)
+        for s in parts:
+            if best_of(model_name) not in s.paths:
+                a = len(s)
+                s.paths[best_of(model_name)] = np.concatenate(
+                    [s.pred[model_name][:, None], np.full((a, k - 1, horizon, 2), np.nan)], axis=1)
+                s.confidences[best_of(model_name)] = np.concatenate([np.ones((a, 1)), np.zeros((a, k - 1))], axis=1)
     return concat(parts, offset_scenes=False)
 
 

@@ -26,7 +26,12 @@ trained with (elements as nodes vs raster channels, resolution).  Metrics
   ``<bag>.map.json.gz`` beside the scene's bag; ``tgn_ros.evaluation.map_baseline``) on the same
   actors of the first ``--data`` folder, from the inputs the models see (current pose and velocity,
   the observed past positions): ``map_based`` (its most likely path) and ``map_based, best of
-  paths`` (minADE / minFDE), rows beside the models.
+  paths`` (minADE / minFDE), rows beside the models;
+* several futures (``tgn_ros.evaluation.multimodal``): per model (a K-mode model's modes, sorted and
+  through the kinematic fallback; any other K = 1), constant velocity (K = 1) and ``map_based``
+  (its paths and confidences): most likely ADE / FDE, minADE_K / minFDE_K, miss rate (no path
+  within 2 m at 6 s), brier-minFDE and Autoware's ``perception_online_evaluator`` path deviation
+  at 1, 2, 3 and 5 s (objects above 1 m/s); ``eval.json`` ``<model>.all.multimodal``.
 
 Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.png``
 (``tgn_ros.render.charts``) and a few rendered scenes ``scene_*.png`` (predicted vs true paths,
@@ -69,14 +74,16 @@ from msg_adapters.scenario import map_path_for
 
 from ..evaluation.batch_metrics import Accumulator, batch_edge_labels, map_based_positions
 from ..evaluation.map_baseline import MAP_BASED, MAP_BASED_BEST, map_predictor
+from ..evaluation.multimodal import multimodal_rows
 from ..evaluation.speed_bands import band_table
 from ..interactions.interaction_decision import InteractionDecision
 from ..metrics import finite_or_none
 from ..model.config import preset
 from ..model.device import module_device, resolve_device
 from ..model.export import ModelLoadError, load_model, model_from_checkpoint
-from ..model.kinematic_fallback import FallbackSpec, apply_fallback
+from ..model.kinematic_fallback import FallbackSpec, apply_fallback, apply_mode_fallback
 from ..model.onnx_runtime import load_onnx_model
+from ..model.postprocess import sorted_modes
 from ..model.precision import PRECISIONS, set_map_encoder_precision
 from ..model.registry import build_model
 from ..predictor import run_model
@@ -215,8 +222,15 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
                                          hard_edge_probs(out["edge_probs"],
                                                          batch_edge_labels(b, out, m.decision, m.model_cfg.dt)))
                 forced = run_model(m.module, tensors, edge_probs=probs, device=device)
-                out["traj"] = forced["traj"].numpy()  # interaction / light columns: the model's own
-            if m.model_cfg.model_kind != "constvel":
+                for key in ("traj", "mode_traj", "mode_logits"):  # interaction / light columns: the model's own
+                    if key in forced:
+                        out[key] = forced[key].numpy()
+            if "mode_traj" in out:  # K modes: sorted, every mode through the fallback, traj = the first
+                modes, mode_probs = sorted_modes(out)
+                out["mode_traj"], out["mode_probs"], _ = apply_mode_fallback(
+                    modes, mode_probs, b.past_states, b.rasters, b.is_actor, m.model_cfg.dt, fallback, b.edge_index)
+                out["traj"] = out["mode_traj"][:, 0]
+            elif m.model_cfg.model_kind != "constvel":
                 out["traj"], _ = apply_fallback(out["traj"], b.past_states, b.rasters, b.is_actor,
                                                 m.model_cfg.dt, fallback, b.edge_index)
             acc.add(b, out, has_i, has_l, dropped)
@@ -250,10 +264,10 @@ def map_based_results(ds, batch_scenes: int, max_scenes: int, horizon: int, dt: 
     n = min(len(ds), max_scenes) if max_scenes else len(ds)
     for i in tqdm(range(0, n, batch_scenes), desc=f"evaluate {MAP_BASED}", unit="batch"):
         b = collate([ds[j] for j in range(i, min(i + batch_scenes, n))])
-        ml, paths = map_based_positions(b, [predictor(ds.scene_names[j]) for j in range(i, min(i + batch_scenes, n))],
-                                        dt)
+        ml, paths, conf = map_based_positions(b, [predictor(ds.scene_names[j])
+                                                  for j in range(i, min(i + batch_scenes, n))], dt)
         most.add_positions(b, ml)
-        best.add_positions(b, ml, paths)
+        best.add_positions(b, ml, paths, confidences=conf)
     return most.result(), best.result()
 
 
@@ -329,6 +343,16 @@ def write_outputs(results: Dict[str, Dict[str, object]], out_dir: str, baseline:
                "extrapolates), lower edge included; CV = constant velocity on the same actors (with `--constvel`); "
                "along-track = the error at 6 s along the true direction of travel there (negative: short of the "
                "true position), cross-track = across it (positive: left of the true path).", ""] + bands
+    several = {name: r["all"].get("multimodal") for name, r in results.items() if name != MAP_BASED}
+    if MAP_BASED_BEST in several:  # map_based with every path and its confidence
+        several = {(MAP_BASED if name == MAP_BASED_BEST else name): v for name, v in several.items()}
+    if any(several.values()):
+        md += ["", "Several futures (actors with a full 6 s future): K paths per actor with confidences (a "
+               "single-path model and constant velocity K = 1); ADE / FDE of the most likely path, minADE_K / "
+               "minFDE_K the best of the K, miss rate = no path within 2 m of the truth at 6 s, brier-minFDE = "
+               "minFDE + (1 - its confidence)^2, deviation = Autoware perception_online_evaluator's: per actor "
+               "faster than 1 m/s the path with the smallest mean error up to 1, 2, 3, 5 s.", ""]
+        md += multimodal_rows(several)
     path = os.path.join(out_dir, "eval_table.md")
     with open(path, "w") as f:
         f.write("\n".join(md) + "\n")

@@ -25,6 +25,11 @@ autolabels of the recorded tracks, v1 and v2 (``tgn_ros.evaluation.replay_metric
 .interaction_labels``, what ``tgn replay --metrics`` scores), summed over the recordings: GOING /
 YIELDING precision / recall / F1 and how many pairs were labelled and marked.
 
+Several futures (``tgn_ros.evaluation.multimodal``) on all scored samples: every model (a K-mode
+model's modes, also as a ``<name>, best of paths`` row in the subset tables; any other K = 1), the
+kinematic baselines (K = 1) and ``map_based`` (its paths and confidences): minADE_K / minFDE_K,
+miss rate, brier-minFDE and Autoware's path deviation at 1, 2, 3, 5 s (``eval.json`` ``multimodal``).
+
 Writes ``OUT/eval_table.md``, ``OUT/eval.json`` and ``OUT/fde_by_subset.png``.
 """
 from __future__ import annotations
@@ -48,7 +53,8 @@ from ..evaluation.ground_truth import GroundTruth
 from ..evaluation.replay_metrics import REPORT_KEYS, interaction_labels, interaction_reports
 from ..evaluation.runner import load_any_model, predict_record
 from ..evaluation.map_baseline import MAP_BASED, MAP_BASELINES, OTHER_CLASSES, map_predictor
-from ..evaluation.samples import SampleSet, collect_class_samples, collect_samples, concat
+from ..evaluation.multimodal import multimodal_rows, sample_multimodal
+from ..evaluation.samples import SampleSet, best_of, collect_class_samples, collect_samples, concat
 from ..evaluation.lane_departure import OFF_LANE_DISTANCE, end_lane_distances
 from ..evaluation.speed_bands import band_table
 from ..evaluation.subsets import SUBSETS, class_table, markdown_table, subset_band_metrics, subset_metrics
@@ -94,6 +100,9 @@ def merge_models(per_model: Dict[str, SampleSet]) -> SampleSet:
         rows = np.asarray([index[n][k] for k in keys], np.int64)
         pred[n] = per_model[n].pred[n][rows]
         out.scored &= per_model[n].scored[rows]
+        if best_of(n) in per_model[n].paths:  # a K-mode model's modes
+            out.paths[best_of(n)] = per_model[n].paths[best_of(n)][rows]
+            out.confidences[best_of(n)] = per_model[n].confidences[best_of(n)][rows]
     out.pred = {n: pred[n] for n in names + baselines}
     return out
 
@@ -109,6 +118,7 @@ class RealEval:
     interactions: Dict[str, Dict[str, Tuple[List[int], List[int]]]]
     lane_indices: Dict[str, VehicleLaneIndex] = field(default_factory=dict)  # recording -> its map's lanes
     classes: Dict[str, SampleSet] = field(default_factory=dict)  # "pedestrian" / "cyclist" -> samples
+    dt: float = 0.5  # s between the predicted steps
 
 
 def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True,
@@ -144,7 +154,7 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
                 t.extend(y_true)
                 p.extend(y_pred)
     return RealEval(merge_models({n: concat(v) for n, v in per_model.items()}), inter, lanes,
-                    {c: concat(v) for c, v in others.items()})
+                    {c: concat(v) for c, v in others.items()}, dt if bags else 0.5)
 
 
 def interaction_table(reports: Dict[str, Dict[str, Dict[str, object]]]) -> List[str]:
@@ -196,13 +206,19 @@ def write_real_eval(out: str, res: RealEval, models: Dict[str, str], bags: Seque
     lines += ["", "Interactions: each model's published labels on its own graph's actor -> actor edges against the "
               "autolabels (v1, v2) of the recorded tracks, summed over the recordings (`tgn replay --metrics` "
               "scores the same); `marked` = edges the model labelled GOING.", ""] + interaction_table(inter)
+    several = sample_multimodal(samples, res.dt)
+    lines += ["", "Several futures (all scored samples): K paths per actor with confidences (single-path models and "
+              "the kinematic baselines K = 1); minADE_K / minFDE_K the best of the K, miss rate = no path within 2 m "
+              "at 6 s, brier-minFDE = minFDE + (1 - its confidence)^2, deviation = Autoware "
+              "perception_online_evaluator's (per actor faster than 1 m/s the path with the smallest mean error up "
+              "to 1, 2, 3, 5 s).", ""] + multimodal_rows(several)
     with open(os.path.join(out, "eval_table.md"), "w", encoding="utf-8") as f:
         f.write("\n".join(lines) + "\n")
     doc = {"split": split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map,
                                          "standing_speed": fallback.standing_speed},
            "input_velocity": input_velocity, "bags": [os.path.relpath(b, data) for b in bags], "models": models,
            "scored_samples": int(samples.scored.sum()), "metrics": metrics, "speed_bands": bands,
-           "interactions": inter,
+           "interactions": inter, "multimodal": several,
            "classes": {c: subset_metrics(s, with_collisions=False) for c, s in res.classes.items()}}
     with open(os.path.join(out, "eval.json"), "w", encoding="utf-8") as f:
         json.dump(finite_or_none(doc), f, indent=1)

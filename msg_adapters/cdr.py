@@ -34,8 +34,8 @@ from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, Lig
 
 from .cdr_writer import PAD, TIME, U32, CdrWriter, append_marker, header_blob, string_blob
 from .lights import LIGHT_COLOURS
-from .outputs import (ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, MARKER_EDGE_COLOURS, MARKER_PATH_COLOURS,
-                      MARKER_PATH_NAMESPACES, trajectory_arrays)
+from .outputs import (ELEMENT_PREFIX, HARDWARE_ID, LEVEL_OK, MARKER_EDGE_COLOURS, MARKER_OTHER_PATHS,
+                      MARKER_PATH_COLOURS, MARKER_PATH_NAMESPACES, other_paths, trajectory_arrays)
 from .stamps import split_seconds
 
 __all__ = ["format_probs", "serialize_interactions", "serialize_light_states", "serialize_markers",
@@ -318,6 +318,18 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
         source = pred.source_of(a)
         append_marker(buf, header, ns_paths[source], a, _LINE_STRIP, _ADD, _IDENTITY, (0.3, 0.0, 0.0),
                        path_rgba[source], T + current, points, string_blob(str(aid).encode("utf-8")))
+        n_markers += 1
+    ns_other = string_blob(f"{ns_prefix}/{MARKER_OTHER_PATHS}".encode("utf-8"))
+    for m, (a, path, alpha) in enumerate(other_paths(pred)):  # an actor's paths after its most likely one
+        aid = pred.actor_ids[a]
+        current = bool(actor_positions) and aid in actor_positions
+        xyz = np.empty((T, 3))
+        xyz[:, 0:2] = path
+        xyz[:, 2] = 0.2
+        points = (_POINT.pack(*map(float, actor_positions[aid]), 0.2) if current else b"") + xyz.tobytes()
+        append_marker(buf, header, ns_other, m, _LINE_STRIP, _ADD, _IDENTITY, (0.15, 0.0, 0.0),
+                       (*MARKER_PATH_COLOURS[pred.source_of(a)], alpha), T + current, points,
+                       string_blob(str(aid).encode("utf-8")))
         n_markers += 1
     for lid, (x, y) in elements.items():
         node_xy[f"{ELEMENT_PREFIX}{lid}"] = (float(x), float(y))

@@ -11,7 +11,9 @@
   edge published GOING / YIELDING also carries its label's confidence (key ``confidence``).
 * ``encode_markers`` -> ``visualization_msgs/MarkerArray`` for RViz: DELETEALL first, then a
   LINE_STRIP per actor path (a namespace and colour per source of the paths: the model's, the
-  map-based predictor's), an ARROW per non-IGNORING edge (GOING green, YIELDING red, its alpha
+  map-based predictor's; the most likely path of each actor, and in ``<prefix>/other_paths`` the
+  others of an actor with several: ``other_paths``, thinner, opacity from the confidence:
+  ``tgn_ros.predictions.path_alpha``), an ARROW per non-IGNORING edge (GOING green, YIELDING red, its alpha
   from the label's confidence: ``tgn_ros.interactions.label_display``), a TEXT per light with its
   inferred state.
 """
@@ -29,7 +31,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from tgn_ros.geometry import motion_headings
 from tgn_ros.interactions.label_display import CONFIDENCE_KEY, arrow_alpha, published_confidences
-from tgn_ros.predictions import MAP_BASED, MODEL, Predictions
+from tgn_ros.predictions import MAP_BASED, MODEL, Predictions, path_alpha
 from tgn_ros.types import INTERACTION_NAMES, LIGHT_CLASS_NAMES, Interaction, LightState
 
 from .lights import LIGHT_COLOURS
@@ -186,6 +188,23 @@ def encode_diagnostics(name: str, level: int, message: str, values: Mapping[str,
 MARKER_PATH_NAMESPACES = {MODEL: "paths", MAP_BASED: "map_based_paths"}
 MARKER_PATH_COLOURS = {MODEL: (0.2, 0.5, 1.0), MAP_BASED: (1.0, 0.55, 0.1)}
 MARKER_EDGE_COLOURS = {Interaction.GOING: (0.0, 0.9, 0.0), Interaction.YIELDING: (1.0, 0.0, 0.0)}
+MARKER_OTHER_PATHS = "other_paths"  # namespace of the paths after an actor's most likely one
+
+
+def other_paths(pred: Predictions) -> List[Tuple[int, np.ndarray, float]]:
+    """(actor row, path (T, 2), opacity ``path_alpha`` of its confidence) of every path after the
+    first (most likely) of each actor with several (``Predictions.paths_of``: a K-mode model's
+    modes, a map-based object's paths), finite paths only, in actor then path order."""
+    out: List[Tuple[int, np.ndarray, float]] = []
+    for a in range(len(pred.actor_ids)):
+        if pred.actor_ids[a] not in pred.path_sets and pred.mode_positions is None:
+            continue
+        paths, conf = pred.paths_of(a)
+        for k in range(1, len(conf)):
+            path = np.asarray(paths[k], np.float64)
+            if np.isfinite(path).all() and np.isfinite(conf[k]):
+                out.append((a, path, float(path_alpha(conf[k]))))
+    return out
 
 
 def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
@@ -223,6 +242,15 @@ def encode_markers(pred: Predictions, ns_prefix: str = "tgn",
                                   type=Marker.LINE_STRIP,
                                   action=Marker.ADD, pose=Pose(), scale=Vector3(x=0.3, y=0.0, z=0.0),
                                   color=ColorRGBA(r=r, g=g, b=b, a=0.9), points=pts, text=str(aid)))
+    for m, (a, path, alpha) in enumerate(other_paths(pred)):
+        aid = pred.actor_ids[a]
+        pts = ([Point(x=node_xy[str(aid)][0], y=node_xy[str(aid)][1], z=0.2)]
+               if actor_positions and aid in actor_positions else [])
+        pts += [Point(x=float(x), y=float(y), z=0.2) for x, y in path]
+        r, g, b = MARKER_PATH_COLOURS[pred.source_of(a)]
+        out.markers.append(Marker(header=header, ns=f"{ns_prefix}/{MARKER_OTHER_PATHS}", id=m, type=Marker.LINE_STRIP,
+                                  action=Marker.ADD, pose=Pose(), scale=Vector3(x=0.15, y=0.0, z=0.0),
+                                  color=ColorRGBA(r=r, g=g, b=b, a=alpha), points=pts, text=str(aid)))
     for lid, (x, y) in elements.items():
         node_xy[f"{ELEMENT_PREFIX}{lid}"] = (float(x), float(y))
     scored = pred.edge_scores

@@ -177,6 +177,27 @@ def test_markers(pred):
                 MarkerArray)
 
 
+def test_markers_draw_every_mode_with_its_confidence_as_opacity():
+    """Actors with several paths (a K-mode model's modes; after every_object, the path sets): the
+    most likely in ``tgn/paths`` as before, the others in ``tgn/other_paths``, thinner, alpha
+    0.2 + 0.7 confidence; CDR bytes = message objects; a mode of probability 0 is not drawn."""
+    p = _small()
+    T = p.positions.shape[1]
+    p.mode_positions = np.stack([p.positions, p.positions + 1.0, p.positions - 1.0], axis=1)
+    p.mode_probs = np.array([[0.5, 0.3, 0.2], [1.0, 0.0, 0.0]])
+    elements, actors = _positions(p)
+    for q in (p, p.every_object()):
+        back = assert_same(cdr.serialize_markers(q, element_positions=elements, actor_positions=actors),
+                           encode_markers(q, element_positions=elements, actor_positions=actors), MarkerArray)
+        other = [m for m in back.markers if m.ns == "tgn/other_paths"]
+        assert [m.text for m in other] == [p.actor_ids[0]] * 2 and [m.id for m in other] == [0, 1]
+        assert [round(m.color.a, 6) for m in other] == [round(0.2 + 0.7 * 0.3, 6), round(0.2 + 0.7 * 0.2, 6)]
+        assert other[0].scale.x == 0.15 and len(other[0].points) == T + (p.actor_ids[0] in actors)
+        np.testing.assert_allclose([[pt.x, pt.y] for pt in other[0].points[-T:]], p.positions[0] + 1.0)
+        paths = [m for m in back.markers if m.ns == "tgn/paths"]
+        assert len(paths) == 2 and all(m.color.a == pytest.approx(0.9) for m in paths)
+
+
 def test_marker_defaults_match_the_message_class():
     """Every Marker field written (texture, uv_coordinates, mesh_file, ...) has the class default."""
     back = deserialize_message(cdr.serialize_markers(_small(), element_positions={7: (0.0, 1.0)}), MarkerArray)

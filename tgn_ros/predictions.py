@@ -102,6 +102,13 @@ class ObjectPaths:
                            [self.rules[i] for i in k])
 
 
+def path_alpha(confidence):
+    """The opacity a path of ``confidence`` (scalar or array, in [0, 1]) is drawn with in the RViz
+    markers and the Foxglove scene: 0.2 + 0.7 c, so a certain path (a single-path model's) is 0.9
+    and an unlikely one stays visible."""
+    return 0.2 + 0.7 * np.clip(np.asarray(confidence, np.float64), 0.0, 1.0)
+
+
 def path_velocities(current_xy: np.ndarray, positions: np.ndarray, dt: float) -> np.ndarray:
     """(A, T, 2) velocities of paths ``positions`` (A, T, 2) that start at ``current_xy`` (A, 2):
     the displacement over each step / ``dt`` (the first step from the current position)."""

@@ -7,7 +7,8 @@ a deletion of every earlier entity, then entities stamped ``pred.stamp`` in ``pr
 * ``actor/<id>``: for every object with paths (``Predictions.every_object``: the model's actors
   and the map-based objects) its predicted paths as line strips (current position, then the T
   predicted positions; the model's in blue, the map-based predictor's in orange, the most likely
-  thick, the others thin), a box at the current pose (``actor_boxes``: id -> (x, y, yaw, length,
+  thick, the others thin, each path's opacity from its confidence: ``predictions.path_alpha``;
+  a K-mode model's actors have K paths), a box at the current pose (``actor_boxes``: id -> (x, y, yaw, length,
   width); else none, and the paths start at the first predicted position), the id as text and
   metadata ``source`` (``model`` / ``map_based``), ``class`` and ``confidences``;
 * ``edge/<src>-><dst>``: an arrow from the source to the destination node for GOING (green) and
@@ -36,7 +37,7 @@ from foxglove.messages import (ArrowPrimitive, Color, CubePrimitive, KeyValuePai
 from mcap.writer import CompressionType, Writer
 
 from ..interactions.label_display import CONFIDENCE_KEY, arrow_alpha, published_confidences
-from ..predictions import MAP_BASED, MODEL, Predictions
+from ..predictions import MAP_BASED, MODEL, Predictions, path_alpha
 from ..types import Interaction, LightState
 
 TOPIC = "/tgn_node/scene"
@@ -93,7 +94,7 @@ def scene_update(pred: Predictions, element_positions: Optional[Mapping[int, Tup
             pts += [Point3(x=float(x), y=float(y), z=0.2) for x, y in paths[k]]
             lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=_pose(0.0, 0.0),
                                        thickness=0.3 if rank == 0 else 0.15, scale_invariant=False, points=pts,
-                                       color=_color(_PATHS[source], 0.9 if rank == 0 else 0.5)))
+                                       color=_color(_PATHS[source], float(path_alpha(conf[k])))))
         if box is not None:
             x, y, yaw, length, width = (float(v) for v in box)
             cubes.append(CubePrimitive(pose=_pose(x, y, 0.5 * _HEIGHT, yaw),

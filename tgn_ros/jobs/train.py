@@ -70,7 +70,7 @@ from ..model.registry import build_model
 from ..model.teacher_forcing import TEACHER_FORCING_SCHEDULES, teacher_forced_outputs, teacher_forcing_share
 from ..scene.graph_batch import collate as collate_batch
 from ..training.augment import drop_elements, drop_states, jitter_states
-from ..training.dataset import GraphDataset, manifest_hash
+from ..training.dataset import GraphDataset, manifest_hash, parse_repeat
 from ..training.mode_init import modes_from_single
 from ..types import NodeType
 
@@ -111,6 +111,7 @@ class TrainConfig:
     teacher_forcing_schedule: str = "linear"  # "linear": decays to 0 by the last epoch; "constant"
     modes: int = 0                  # K futures per actor (ModelConfig.modes); 0 = the preset's / --init model's
     mode_noise: float = 0.05        # std of the mode start offsets when --init is a single-path model
+    repeat: str = ""                # "GLOB=K[;GLOB=K]": training scenes of scenarios named GLOB drawn K times per epoch
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.teacher_forcing <= 1.0:
@@ -120,6 +121,7 @@ class TrainConfig:
                              f"got {self.teacher_forcing_schedule!r}")
         if self.modes < 0 or self.mode_noise < 0:
             raise ValueError(f"TrainConfig.modes and mode_noise must be >= 0, got {self.modes}, {self.mode_noise}")
+        parse_repeat(self.repeat)  # ValueError naming a bad item before any data is read
 
 
 def train_pipeline(cfg: "TrainConfig", manifest: Dict[str, object]):
@@ -240,7 +242,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         raise SystemExit(f"tgn train: dataset {cfg.data!r} has no manifest.json (run `tgn build-dataset` first)")
     with open(manifest_path) as f:
         pipe = train_pipeline(cfg, json.load(f))
-    train_ds = GraphDataset(cfg.data, "train", max_samples=cfg.max_train_samples or None, graph=pipe.graph)
+    train_ds = GraphDataset(cfg.data, "train", max_samples=cfg.max_train_samples or None, graph=pipe.graph,
+                            repeat=parse_repeat(cfg.repeat))
     val_ds = GraphDataset(cfg.data, "val", max_samples=cfg.max_val_samples or None, graph=pipe.graph)
     if not len(train_ds):
         raise SystemExit(f"tgn train: dataset {cfg.data!r} has no training samples")

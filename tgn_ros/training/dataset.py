@@ -22,10 +22,11 @@ resumable scenario by scenario and the dataset is rebuilt bit-for-bit from the s
 """
 from __future__ import annotations
 
+import fnmatch
 import hashlib
 import json
 import os
-from typing import Dict, Iterator, List, Optional, Tuple
+from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -163,6 +164,32 @@ def manifest_hash(manifest: Dict[str, object]) -> str:
 
 
 # ----------------------------------------------------------------------------- loading
+def parse_repeat(text: str) -> List[Tuple[str, int]]:
+    """``"GLOB=K[;GLOB=K]"`` -> [(GLOB, K)]: the scenes of scenarios whose name matches GLOB
+    (fnmatch) are drawn K times per epoch (K >= 1); ValueError naming a bad item."""
+    out = []
+    for item in (t.strip() for t in str(text).split(";")):
+        if not item:
+            continue
+        glob_, sep, k = item.rpartition("=")
+        try:
+            times = int(k)
+        except ValueError:
+            times = 0
+        if not sep or not glob_ or times < 1:
+            raise ValueError(f"repeat {item!r}: expected GLOB=K with an integer K >= 1")
+        out.append((glob_, times))
+    return out
+
+
+def repeat_count(name: str, repeat: Sequence[Tuple[str, int]]) -> int:
+    """How many times the scenes of scenario ``name`` are drawn (the first matching pattern; 1)."""
+    for glob_, times in repeat:
+        if fnmatch.fnmatch(name, glob_):
+            return int(times)
+    return 1
+
+
 class GraphDataset:
     """Labelled samples of one split of a built dataset, for ``torch.utils.data.DataLoader``.
 
@@ -171,7 +198,7 @@ class GraphDataset:
     """
 
     def __init__(self, root: str, split: str, max_samples: Optional[int] = None,
-                 graph: Optional[GraphSpec] = None):
+                 graph: Optional[GraphSpec] = None, repeat: Sequence[Tuple[str, int]] = ()):
         path = os.path.join(root, "manifest.json")
         if not os.path.isfile(path):
             raise FileNotFoundError(f"dataset {root!r}: no manifest.json (run `tgn build-dataset` first)")
@@ -186,8 +213,9 @@ class GraphDataset:
             if entry.get("split") != split or not entry.get("shard"):
                 continue
             doc = read_shard(os.path.join(root, entry["shard"]))
-            self.samples.extend(doc["samples"])
-            self.scene_names.extend([entry["name"]] * len(doc["samples"]))
+            times = repeat_count(str(entry["name"]), repeat)
+            self.samples.extend(list(doc["samples"]) * times)
+            self.scene_names.extend([entry["name"]] * (len(doc["samples"]) * times))
             if max_samples is not None and len(self.samples) >= max_samples:
                 self.samples = self.samples[:max_samples]
                 self.scene_names = self.scene_names[:max_samples]

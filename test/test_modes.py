@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from test_model import make_inputs, small
+from test_model import block_reference, make_inputs, small
 from tgn_ros.model import losses
+from tgn_ros.model.blocks import edge_features
 from tgn_ros.model.config import ModelConfig
 from tgn_ros.model.decoders import RecurrentGraphDecoder
 from tgn_ros.model.export import export_model, load_model
@@ -35,27 +36,33 @@ def test_config_modes_round_trip_and_checks():
         small(modes=0)
 
 
-@pytest.mark.parametrize("graph", [(4, 2, True), (3, 0, False)])
-def test_each_mode_is_a_single_path_rollout_with_its_own_offset_and_output_layer(graph):
-    """Mode m of the K-mode rollout is the single-path decoder run with h + mode_embed[m] and
-    the head's output rows of mode m (float64: only the order of operations differs)."""
-    torch.manual_seed(5)
+def _decoders(seed, graph, rollout):
+    """(cfg, K = 3 RecurrentGraphDecoder, single-path one, its inputs (h, s0, node_poses,
+    edge_index, probs, is_element)) in float64, the output layers drawn off the small init."""
+    torch.manual_seed(seed)
     torch.set_default_dtype(torch.float64)
     try:
-        cfg = small(modes=3)
+        cfg = small(modes=3, mode_rollout=rollout)
         dec = RecurrentGraphDecoder(cfg, typed=True)
         one = RecurrentGraphDecoder(cfg.replace(modes=1), typed=True)
     finally:
         torch.set_default_dtype(torch.float32)
-    for p in dec.head[2].parameters():  # a real rollout, not the small init
-        torch.nn.init.normal_(p, std=0.3)
+    for p in list(dec.head[2].parameters()) + ([dec.mode_out_weight, dec.mode_out_bias] if dec.shared else []):
+        torch.nn.init.normal_(p, std=0.3)  # a real rollout, not the small init
     x = {k: v.double() if v.is_floating_point() else v for k, v in make_inputs(*graph).items()}
     n, ei = x["node_types"].shape[0], x["edge_index"]
     h = torch.randn(n, cfg.hidden, dtype=torch.float64)
-    s0 = x["past_states"][:, -1, 0:4]
     probs = torch.softmax(torch.randn(ei.shape[1], 3, dtype=torch.float64), 1)
-    is_element = x["node_types"][:, 0] < 0.5
-    got = dec(h, s0, x["node_poses"], ei, probs, is_element)
+    return cfg, dec, one, (h, x["past_states"][:, -1, 0:4], x["node_poses"], ei, probs, x["node_types"][:, 0] < 0.5)
+
+
+@pytest.mark.parametrize("graph", [(4, 2, True), (3, 0, False)])
+def test_each_mode_is_a_single_path_rollout_with_its_own_offset_and_output_layer(graph):
+    """Mode m of the K-mode rollout is the single-path decoder run with h + mode_embed[m] and
+    the head's output rows of mode m (float64: only the order of operations differs)."""
+    cfg, dec, one, (h, s0, poses, ei, probs, is_element) = _decoders(5, graph, "joint")
+    n = h.shape[0]
+    got = dec(h, s0, poses, ei, probs, is_element)
     assert got.shape == (n, 3, cfg.horizon, 4)
     d = cfg.state_dim
     for m in range(3):
@@ -63,14 +70,47 @@ def test_each_mode_is_a_single_path_rollout_with_its_own_offset_and_output_layer
         state["head.2.weight"] = dec.head[2].weight[m * d:(m + 1) * d]
         state["head.2.bias"] = dec.head[2].bias[m * d:(m + 1) * d]
         one.load_state_dict(state)
-        ref = one(h + dec.mode_embed[m], s0, x["node_poses"], ei, probs, is_element)
+        ref = one(h + dec.mode_embed[m], s0, poses, ei, probs, is_element)
         torch.testing.assert_close(got[:, m], ref, rtol=1e-9, atol=1e-9)
     assert not torch.allclose(got[:, 0], got[:, 1])
 
 
-def test_k_mode_model_scripts_and_traj_is_the_most_likely_mode():
+@pytest.mark.parametrize("graph", [(4, 2, True), (3, 0, False)])
+def test_shared_rollout_is_the_single_path_one_and_its_modes_read_its_activations(graph):
+    """mode_rollout "shared": row 0 is the single-path decoder's rollout (same weights), mode m
+    integrates the state update with its own output layer on that rollout's hidden activations
+    of every step (per-step definition, float64)."""
+    cfg, dec, one, (h, s0, poses, ei, probs, is_element) = _decoders(6, graph, "shared")
+    n = h.shape[0]
+    one.load_state_dict({k: v for k, v in dec.state_dict().items() if k in one.state_dict()})
+    got = dec(h, s0, poses, ei, probs, is_element)
+    assert got.shape == (n, 4, cfg.horizon, 4)
+    torch.testing.assert_close(got[:, 0], one(h, s0, poses, ei, probs, is_element), rtol=1e-12, atol=1e-12)
+    dt, ps, vs = float(cfg.dt), float(cfg.pos_scale), float(cfg.vel_scale)
+
+    def step(s, d):  # the decoders module docstring's state update, with velocity
+        vel = s[:, 2:4] + d[:, 2:4] * vs
+        return torch.cat([s[:, 0:2] + 0.5 * dt * (s[:, 2:4] + vel) + d[:, 0:2] * ps, vel], 1)
+
+    s, hk, ref = s0, h, []
+    sm = [s0] * 3
+    for _ in range(cfg.horizon):
+        e = edge_features(poses, torch.where(is_element.unsqueeze(1), s0, s), ei, ps, vs, True)
+        for block in list(dec.blocks) + list(dec.last):
+            e, hk = block_reference(block, e, hk, ei[0], ei[1], probs)
+        hk = dec.gru(torch.cat([s[:, 0:2] / ps, s[:, 2:4] / vs], 1), hk)
+        act = torch.relu(dec.head[0](hk))
+        w, b = dec.mode_out_weight.reshape(3, 4, -1), dec.mode_out_bias.reshape(3, 4)
+        sm = [step(sm[m], act @ w[m].t() + b[m]) for m in range(3)]
+        ref.append(torch.stack(sm, 1))
+        s = step(s, dec.head[2](act))
+    torch.testing.assert_close(got[:, 1:], torch.stack(ref, 2), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("rollout", ["joint", "shared"])
+def test_k_mode_model_scripts_and_traj_is_the_most_likely_mode(rollout):
     torch.manual_seed(0)
-    cfg = small(modes=3)
+    cfg = small(modes=3, mode_rollout=rollout)
     model = build_model(cfg).eval()
     with torch.no_grad():  # scorer output layer off zero: distinct logits
         torch.nn.init.normal_(model.mode_scorer.net[2].weight, std=1.0)
@@ -80,7 +120,8 @@ def test_k_mode_model_scripts_and_traj_is_the_most_likely_mode():
         n = graph[0] + graph[1]
         with torch.no_grad():
             a, b = model(**x), scripted(**x)
-        assert set(a) == {"traj", "edge_logits", "edge_probs", "light_logits", "mode_traj", "mode_logits"}
+        assert set(a) == {"traj", "edge_logits", "edge_probs", "light_logits", "mode_traj", "mode_logits"} \
+            | ({"base_traj"} if rollout == "shared" else set())
         assert a["mode_traj"].shape == (n, 3, cfg.horizon, 4) and a["mode_logits"].shape == (n, 3)
         for k in a:
             torch.testing.assert_close(a[k], b[k], rtol=1e-5, atol=1e-5)
@@ -132,6 +173,25 @@ def test_winner_takes_all_picks_the_closest_mode_and_trains_it_alone():
     assert (logits.grad.sum(1).abs() < 1e-6).all() and logits.grad[0, 2] < 0  # CE pulls the winner up
 
 
+def test_shared_rollout_path_is_trained_as_a_single_path():
+    torch.manual_seed(0)
+    cfg = small(modes=3, mode_rollout="shared")
+    model = build_model(cfg).train()
+    x = make_inputs(3, 1, True)
+    out = model(**x)
+    n, e = 4, x["edge_index"].shape[1]
+    future, mask = _future(n), torch.ones(n, 12, dtype=torch.bool)
+    is_element = torch.tensor([False, False, False, True])
+    args = (future, mask, is_element, torch.full((e,), -1, dtype=torch.int64), torch.full((n,), -1, dtype=torch.int64))
+    loss, parts = losses.total_loss(out, *args, cfg)
+    ref = losses.trajectory_loss(out["base_traj"], future, mask, is_element, 4, float(cfg.huber_delta))
+    torch.testing.assert_close(parts["base"], ref.detach())
+    torch.testing.assert_close(parts["total"], parts["traj"] + parts["mode"] + parts["base"]
+                               + parts["interaction"] + parts["light"])
+    loss.backward()
+    assert model.decoder.mode_out_weight.grad.abs().sum() > 0 and model.decoder.head[2].weight.grad.abs().sum() > 0
+
+
 def test_mode_loss_skips_elements_and_unobserved_actors():
     n, k = 3, 2
     future = _future(n)
@@ -153,7 +213,8 @@ def test_mode_loss_skips_elements_and_unobserved_actors():
                           torch.zeros(0, dtype=torch.int64), torch.full((n,), -1, dtype=torch.int64), cfg)
 
 
-def test_k_modes_start_from_the_single_path_model():
+@pytest.mark.parametrize("rollout", ["joint", "shared"])
+def test_k_modes_start_from_the_single_path_model(rollout):
     """modes_from_single: mode 0 is the single-path prediction, the logits are equal (so the most
     likely path is mode 0's), the other modes start near it and apart from it; without noise
     every mode is the single path."""
@@ -161,7 +222,7 @@ def test_k_modes_start_from_the_single_path_model():
     single = build_model(small()).eval()
     for p in single.decoder.head[2].parameters():
         torch.nn.init.normal_(p, std=0.05)
-    k_model = build_model(small(modes=3)).eval()
+    k_model = build_model(small(modes=3, mode_rollout=rollout)).eval()
     fresh = modes_from_single(k_model, single.state_dict(), noise=0.05, seed=0)
     assert fresh and all(name.startswith("mode_scorer.") for name in fresh)
     x = make_inputs(4, 2, True)
@@ -169,6 +230,8 @@ def test_k_modes_start_from_the_single_path_model():
         ref = single(**x)["traj"]
         out = k_model(**x)
     torch.testing.assert_close(out["mode_traj"][:, 0], ref, rtol=1e-5, atol=1e-5)
+    if rollout == "shared":
+        torch.testing.assert_close(out["base_traj"], ref, rtol=0, atol=0)
     torch.testing.assert_close(out["traj"], out["mode_traj"][:, 0], rtol=0, atol=0)
     assert torch.equal(out["mode_logits"], torch.zeros_like(out["mode_logits"]))
     gap = (out["mode_traj"][:4, 1:] - out["mode_traj"][:4, :1]).norm(dim=-1).amax()
@@ -225,22 +288,25 @@ def test_fallback_replaces_every_mode_and_leaves_one():
     assert r1.tolist() == r_k.tolist() == [0, 1, 0]
 
 
-def _k_model_files(tmp_path, k=3):
+def _k_model_files(tmp_path, k=3, rollout="joint"):
     """A small random K-mode model exported as TorchScript and ONNX, with distinct mode logits."""
     from test_onnx import small as onnx_small
-    cfg, pipe = onnx_small(modes=k)
+    cfg, pipe = onnx_small(modes=k, mode_rollout=rollout)
     torch.manual_seed(2)
     model = build_model(cfg).eval()
     with torch.no_grad():
         torch.nn.init.normal_(model.mode_scorer.net[2].weight, std=1.0)
         torch.nn.init.normal_(model.decoder.head[2].weight, std=0.05)
+        if rollout == "shared":
+            torch.nn.init.normal_(model.decoder.mode_out_weight, std=0.05)
     pt = export_model(model, cfg, pipe, tmp_path / "model.pt", extra_meta={"manifest_hash": "m"})
     onnx_path = export_onnx(model, cfg, pipe, tmp_path / "model.onnx", meta=load_model(pt).meta)
     return model, cfg, load_model(pt), load_onnx_model(onnx_path)
 
 
-def test_torchscript_and_onnx_give_the_eager_modes(tmp_path):
-    model, cfg, ts, ox = _k_model_files(tmp_path)
+@pytest.mark.parametrize("rollout", ["joint", "shared"])
+def test_torchscript_and_onnx_give_the_eager_modes(tmp_path, rollout):
+    model, cfg, ts, ox = _k_model_files(tmp_path, rollout=rollout)
     assert ts.model_config.modes == 3 and ox.model_config.modes == 3
     for n_a, n_e in ((1, 0), (3, 2), (9, 4)):
         x = example_inputs(cfg, n_a, n_e, seed=7 * n_a + n_e)
@@ -248,9 +314,11 @@ def test_torchscript_and_onnx_give_the_eager_modes(tmp_path):
             ref = model(**x)
             got_ts = ts.module(**x)
         got_ox = ox.module(**x)
+        assert set(got_ts) == set(ref) and set(got_ox) == set(ref) - {"base_traj"}  # ONNX: what inference reads
         for got in (got_ts, got_ox):
-            assert set(got) == set(ref)
             for k, v in ref.items():
+                if k not in got:
+                    continue
                 assert got[k].shape == v.shape, k
                 if not v.numel():
                     continue
@@ -258,7 +326,8 @@ def test_torchscript_and_onnx_give_the_eager_modes(tmp_path):
                 assert float((got[k] - v).abs().max()) <= 1e-5 * scale, (n_a, n_e, k)
 
 
-def test_predictor_returns_sorted_modes_and_objects_carry_every_mode(tmp_path):
+@pytest.mark.parametrize("rollout", ["joint", "shared"])
+def test_predictor_returns_sorted_modes_and_objects_carry_every_mode(tmp_path, rollout):
     """The Predictor (TorchScript and ONNX, padded graphs): K modes per actor, probabilities
     descending and summing to 1, ``positions`` the first mode; every_object hands them on as
     path sets; an actor the fallback replaces has one path of probability 1."""
@@ -266,7 +335,7 @@ def test_predictor_returns_sorted_modes_and_objects_carry_every_mode(tmp_path):
     from tgn_ros.predictor import Predictor
     from tgn_ros.scene.map_format import load_map
 
-    _, cfg, ts, ox = _k_model_files(tmp_path)
+    _, cfg, ts, ox = _k_model_files(tmp_path, rollout=rollout)
     m = load_map(make_map(tmp_path))
     preds = {}
     for name, lm in (("ts", ts), ("onnx", ox)):

@@ -137,6 +137,14 @@ def test_modes_fine_tune_from_a_single_path_checkpoint(tiny_dataset, tmp_path, c
     log = dict(zip(head, row))
     assert math.isfinite(float(log["train_mode"])) and float(log["train_mode"]) > 0
     assert float(log["val_min_ade"]) <= float(log["val_ade"]) + 1e-6
+    # the shared rollout: the single head kept, its output layer copied into every mode's
+    e = tmp_path / "e"
+    assert train(tiny_train_config(tiny_dataset, e, epochs=1, init=str(a / "best.pt"), modes=3, lr=0.0,
+                                   init_set="mode_rollout=shared"), progress=False)["done"]
+    st = load_checkpoint(e / "last.pt")["model_state"]
+    w = init["decoder.head.2.weight"]
+    assert torch.equal(st["decoder.head.2.weight"], w) and torch.equal(st["decoder.mode_out_weight"][:w.shape[0]], w)
+    assert not torch.equal(st["decoder.mode_out_weight"][w.shape[0]:], w.repeat(2, 1))
     with pytest.raises(SystemExit, match="starts from a single-path model only"):
         train(tiny_train_config(tiny_dataset, tmp_path / "d", init=str(c / "last.pt"), modes=2), progress=False)
 

@@ -464,4 +464,4 @@ def run_model(model, inputs: Dict[str, torch.Tensor], edge_probs: Optional[torch
             for k, v in out.items()}
 
 
-NODE_OUTPUTS = ("traj", "light_logits", "mode_traj", "mode_logits")  # the model outputs with a row per node
+NODE_OUTPUTS = ("traj", "light_logits", "mode_traj", "mode_logits", "base_traj")  # the model outputs with a row per node

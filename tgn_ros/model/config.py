@@ -35,8 +35,11 @@ Flag semantics (Table 3 columns):
   futures per actor and scores them (``tgn_ros.model.decoders``); the outputs add ``mode_traj``
   (N, K, T, 4) and ``mode_logits`` (N, K), ``traj`` is the most likely mode's.  Trained with a
   winner-takes-all trajectory loss plus a mode cross-entropy weighted by ``mode_loss_weight``
-  (``tgn_ros.model.losses``).  ``to_dict`` leaves both fields out when K = 1 (the metadata of a
-  single-path model stays as it was; a missing field reads as the default, K = 1).
+  (``tgn_ros.model.losses``).  ``mode_rollout`` "joint": the graph rolled out once per mode (each
+  mode's states feed its own message passing; K times the decoder's cost); "shared": one rollout
+  (the single-path decoder's, its path trained as a single path too) whose hidden states K mode
+  heads read (about the single-path cost).  ``to_dict`` leaves the mode fields out when K = 1 (the
+  metadata of a single-path model stays as it was; a missing field reads as the default, K = 1).
 """
 from __future__ import annotations
 
@@ -48,6 +51,7 @@ from ..config import PipelineConfig, RasterSpec
 
 MODEL_KINDS = ("tgn", "rasternet", "spagnn", "constvel")
 DECODERS = ("recgraph", "rnn", "mlp")
+MODE_ROLLOUTS = ("joint", "shared")  # how a K-mode RecurrentGraphDecoder rolls out (module docstring)
 
 
 @dataclass(frozen=True)
@@ -89,6 +93,7 @@ class ModelConfig:
     # K futures per actor (1 = the single-path decoder; module docstring)
     modes: int = 1
     mode_loss_weight: float = 1.0      # weight of the mode cross-entropy (K > 1)
+    mode_rollout: str = "joint"        # MODE_ROLLOUTS: K rollouts side by side, or one shared
 
     def __post_init__(self) -> None:
         self.validate()
@@ -115,6 +120,8 @@ class ModelConfig:
         for name in ("dt", "pos_scale", "vel_scale", "huber_delta"):
             if not float(getattr(self, name)) > 0:
                 bad(name, "must be > 0")
+        if self.mode_rollout not in MODE_ROLLOUTS:
+            bad("mode_rollout", f"must be one of {MODE_ROLLOUTS}")
         if self.modes > 1 and (self.model_kind != "tgn" or self.decoder != "recgraph"):
             bad("modes", "K > 1 needs model_kind 'tgn' with decoder 'recgraph'")
         for name in ("traj_loss_weight", "interaction_loss_weight", "light_loss_weight", "mode_loss_weight"):
@@ -134,7 +141,7 @@ class ModelConfig:
         d["interaction_weights"] = list(self.interaction_weights)
         d["light_weights"] = list(self.light_weights)
         if self.modes == 1:  # a single-path model's metadata as before the field existed
-            del d["modes"], d["mode_loss_weight"]
+            del d["modes"], d["mode_loss_weight"], d["mode_rollout"]
         return d
 
     @classmethod

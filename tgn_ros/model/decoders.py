@@ -19,14 +19,22 @@ Every decoder has ``forward(h, s0, node_poses (N, 3), edge_index (2, E), probs (
 is_element (N,)) -> (N, horizon, 4)``; the graph-free ones ignore the graph arguments.
 ``graph_decoder`` picks TrafficGraphNet's decoder, ``plain_decoder`` a baseline's (no graph).
 
-K modes (``cfg.modes`` > 1, RecurrentGraphDecoder only): ``forward`` returns (N, K, horizon, 4).
-The graph is rolled out K times at once, as K copies of it side by side (node i of mode m is
-row m N + i; mode m's edges join mode m's nodes, so an actor's mode m interacts with the mode m
-of its neighbours); the GRU, the GNN blocks and the head's first layer are shared, each mode has
-its own learned start offset ``mode_embed`` (K, hidden) added to h and its own output layer (the
-head's last Linear has K * D outputs, mode m reads columns m D .. m D + D).  ``ModeScorer``
-gives one logit per mode from h and the mode's positions.  With K = 1 the module, its
-parameters and its arithmetic are those of the single-path decoder.
+K modes (``cfg.modes`` > 1, RecurrentGraphDecoder only), ``cfg.mode_rollout``:
+
+* "joint": ``forward`` returns (N, K, horizon, 4).  The graph is rolled out K times at once, as K
+  copies of it side by side (node i of mode m is row m N + i; mode m's edges join mode m's
+  nodes, so an actor's mode m interacts with the mode m of its neighbours); the GRU, the GNN
+  blocks and the head's first layer are shared, each mode has its own learned start offset
+  ``mode_embed`` (K, hidden) added to h and its own output layer (the head's last Linear has
+  K * D outputs, mode m reads rows m D .. m D + D).  K times the single-path cost.
+* "shared": ``forward`` returns (N, 1 + K, horizon, 4): row 0 the single-path rollout (head,
+  message passing and state feedback exactly as with K = 1), rows 1.. the K modes, each
+  integrated from the same state update with its own output layer (``mode_out_weight``
+  (K D, hidden), ``mode_out_bias`` (K D,)) on the rollout's hidden activations of every step:
+  the modes do not feed back into the rollout, so the cost is about the single path's.
+
+``ModeScorer`` gives one logit per mode from h and the mode's positions.  With K = 1 the module,
+its parameters and its arithmetic are those of the single-path decoder.
 """
 from __future__ import annotations
 
@@ -112,13 +120,24 @@ class RecurrentGraphDecoder(nn.Module):
         self.last = nn.ModuleList(blocks[-1:])
         self.gru = nn.GRUCell(4, cfg.hidden)
         self.modes = int(cfg.modes)
-        self.head = mlp(cfg.hidden, cfg.hidden, cfg.modes * cfg.state_dim)
+        self.shared = self.modes > 1 and cfg.mode_rollout == "shared"
+        self.copies = 1 if self.shared else self.modes  # copies of the graph rolled out
+        self.head = mlp(cfg.hidden, cfg.hidden, self.copies * cfg.state_dim)
         small_init_(self.head[2])
-        if self.modes > 1:
-            # each mode's start offset of the hidden state (K, hidden): distinct rollouts from the start
+        # what the other rollouts read, else never read and not in the state dict (TorchScript
+        # compiles every branch)
+        if self.copies > 1:  # each mode's start offset of the hidden state (K, hidden)
             self.mode_embed = nn.Parameter(0.1 * torch.randn(self.modes, cfg.hidden))
-        else:  # never read (TorchScript compiles rollout_modes too); not in the state dict
+        else:
             self.register_buffer("mode_embed", torch.zeros(1, cfg.hidden), persistent=False)
+        if self.shared:  # the K modes' output layers, initialised like the head's
+            out = nn.Linear(cfg.hidden, self.modes * cfg.state_dim)
+            small_init_(out)
+            self.mode_out_weight = nn.Parameter(out.weight.detach().clone())
+            self.mode_out_bias = nn.Parameter(out.bias.detach().clone())
+        else:
+            self.register_buffer("mode_out_weight", torch.zeros(0, cfg.hidden), persistent=False)
+            self.register_buffer("mode_out_bias", torch.zeros(0), persistent=False)
         register_state_transition(self, cfg)
         self.horizon = cfg.horizon
         self.edge_velocity = cfg.edge_velocity
@@ -127,8 +146,9 @@ class RecurrentGraphDecoder(nn.Module):
 
     def forward(self, h: Tensor, s0: Tensor, node_poses: Tensor, edge_index: Tensor, probs: Tensor,
                 is_element: Tensor) -> Tensor:
-        """(N, T, 4) futures, or (N, K, T, 4) with K modes (module docstring)."""
-        k = self.modes
+        """(N, T, 4) futures; with K modes (N, K, T, 4) ("joint") or (N, 1 + K, T, 4) ("shared"),
+        module docstring."""
+        k = self.copies
         n = h.shape[0]
         if k > 1:  # the graph K times side by side: node i of mode m is row m N + i
             shift = torch.arange(k, dtype=edge_index.dtype, device=edge_index.device) * n
@@ -154,6 +174,15 @@ class RecurrentGraphDecoder(nn.Module):
         else:
             w2_b = self.head[2].weight.t().matmul(self.step_b)  # head output layer -> state update
             b2_b = self.head[2].bias.matmul(self.step_b)
+        km = self.modes
+        if self.shared:  # the modes' output layers folded into the state update, (K, hidden, 4), (K, 1, 4)
+            dm = self.mode_out_weight.shape[0] // km
+            wm_b = self.mode_out_weight.reshape(km, dm, w1_t.shape[1]).transpose(1, 2).matmul(self.step_b)
+            bm_b = self.mode_out_bias.reshape(km, 1, dm).matmul(self.step_b)
+            sm = s0.unsqueeze(0).repeat(km, 1, 1)  # (K, N, 4)
+        else:
+            wm_b = bm_b = sm = s0.new_zeros((0,))
+        modes: List[Tensor] = []
         fixed = is_element.unsqueeze(1)
         s = s0
         out: List[Tensor] = []
@@ -168,10 +197,17 @@ class RecurrentGraphDecoder(nn.Module):
                 hidden = torch.relu(torch.addmm(b1, h, w1_t)).reshape(k, n, w1_t.shape[1])
                 s = torch.baddbmm(b2_b + s.matmul(self.step_a).reshape(k, n, 4), hidden, w2_b).reshape(k * n, 4)
             else:
-                s = torch.addmm(torch.addmm(b2_b, s, self.step_a), torch.relu(torch.addmm(b1, h, w1_t)), w2_b)
+                hidden = torch.relu(torch.addmm(b1, h, w1_t))
+                if self.shared:  # every mode from the previous state of its own, the rollout's activations
+                    sm = torch.baddbmm(bm_b + sm.matmul(self.step_a), hidden.unsqueeze(0).expand(km, n, hidden.shape[1]),
+                                       wm_b)
+                    modes.append(sm)
+                s = torch.addmm(torch.addmm(b2_b, s, self.step_a), hidden, w2_b)
             out.append(s)
         if k > 1:
             return torch.stack(out, dim=1).reshape(k, n, self.horizon, 4).transpose(0, 1)
+        if self.shared:
+            return torch.cat((torch.stack(out, dim=1).unsqueeze(1), torch.stack(modes, dim=2).transpose(0, 1)), dim=1)
         return torch.stack(out, dim=1)
 
 

@@ -23,7 +23,9 @@ Typical training step::
   over the observed steps; elements: to standing still; the first mode on a tie) and the
   trajectory part is the Huber above on the winner's future alone; the ``mode`` part is the CE of
   ``mode_logits`` towards the winner over the actors with an observed future step, times
-  ``cfg.mode_loss_weight``.  ``winning_modes`` gives the winners.
+  ``cfg.mode_loss_weight``.  ``winning_modes`` gives the winners.  A shared rollout's own path
+  (``base_traj``, ``cfg.mode_rollout`` "shared") gets the Huber of a single path too (part
+  ``base``, times ``cfg.traj_loss_weight``), so the rollout the modes read stays the single-path one.
 
 The weighted CE is normalised like ``torch.nn.functional.cross_entropy(weight=...)``: sum of
 w[label] * CE / sum of w[label]; a batch without valid labels gives exactly 0 (never NaN).
@@ -142,12 +144,19 @@ def total_loss(outputs: Dict[str, Tensor], future: Tensor, future_mask: Tensor, 
         l_light = zero
     loss = (cfg.traj_loss_weight * l_traj + cfg.interaction_loss_weight * l_int
             + cfg.light_loss_weight * l_light)
+    l_base = None
+    if "base_traj" in outputs:
+        l_base = trajectory_loss(outputs["base_traj"], future, future_mask, is_element, cfg.state_dim,
+                                 float(cfg.huber_delta))
+        loss = loss + cfg.traj_loss_weight * l_base
     if l_mode is not None:
         loss = loss + cfg.mode_loss_weight * l_mode
     parts = {"traj": l_traj.detach(), "interaction": l_int.detach(), "light": l_light.detach(),
              "total": loss.detach()}
     if l_mode is not None:
         parts["mode"] = l_mode.detach()
+    if l_base is not None:
+        parts["base"] = l_base.detach()
     return loss, parts
 
 

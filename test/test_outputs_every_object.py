@@ -79,10 +79,13 @@ def test_every_output_holds_every_object(serialize):
     xy = np.array([[q.position.x, q.position.y] for q in ped[1].path])
     np.testing.assert_allclose(xy, np.vstack([[5.0, 5.0], pred.map_based.paths[0][1]]))
     assert [round(p.confidence, 6) for p in got[track_uuid("car").hex()]] == [1.0]
-    # markers: the model's paths and the map-based ones in their own namespaces
-    ns = {m.text: m.ns for m in markers.markers if m.ns.endswith("paths")}
+    # markers: the model's paths and the map-based ones in their own namespaces, the paths after an
+    # object's most likely one in tgn/other_paths (the pedestrian's second, opacity from its 0.3)
+    ns = {m.text: m.ns for m in markers.markers if m.ns.endswith("paths") and m.ns != "tgn/other_paths"}
     assert ns == {"car": "tgn/paths", "ego": "tgn/paths", "ped": "tgn/map_based_paths",
                   "parked": "tgn/map_based_paths"}
+    other = [m for m in markers.markers if m.ns == "tgn/other_paths"]
+    assert [m.text for m in other] == ["ped"] and other[0].color.a == pytest.approx(0.2 + 0.7 * 0.3)
 
 
 def test_serialized_predicted_objects_with_several_paths_equal_the_message_objects():

@@ -108,7 +108,8 @@ def test_ego_odometry_makes_the_ego_a_graph_node_centring_the_ego_radius_filter(
         # published like any other actor, under its ego_id: trajectories, markers, interactions
         # (the far vehicles, outside the ego_radius filter, with the map-based predictor's paths)
         assert sorted(out["trajectories"].joint_names) == sorted(["ego", *near_hex, *hex_ids(FAR)]), t
-        strips = {m.text: m.ns for m in out["markers"].markers if m.type == Marker.LINE_STRIP}
+        strips = {m.text: m.ns for m in out["markers"].markers  # (the most likely paths)
+                  if m.type == Marker.LINE_STRIP and m.ns != "tgn/other_paths"}
         assert strips["ego"] == "tgn/paths" and {strips[i] for i in hex_ids(FAR)} == {"tgn/map_based_paths"}
         names = {st.name for st in out["interactions"].status}
         assert {f"ego->{i}" for i in near_hex} <= names

@@ -74,7 +74,7 @@ def test_the_model_predicts_three_cars_and_the_map_based_predictor_the_others(ru
     assert int(v["map_based.unknown_class"]) >= len(cycles) - 1  # the animal, every cycle it is tracked
     assert int(v["graph.max_actors"]) >= 1 and int(v["objects.parked"]) >= 1
     # the markers name the source: the pedestrian, cyclist, parked car and animal in the map-based namespace
-    ns = {m.text: m.ns for m in last["markers"].markers if m.ns.endswith("paths")}
+    ns = {m.text: m.ns for m in last["markers"].markers if m.ns.endswith("paths") and m.ns != "tgn/other_paths"}
     assert {ns[t] for t in (PED, BIKE, PARKED, ANIMAL)} == {"tgn/map_based_paths"}
     assert sorted(ns[str(s[0])] for s in SCENE) == ["tgn/map_based_paths"] + ["tgn/paths"] * 3
     assert sorted(last["trajectories"].joint_names) == sorted([str(s[0]) for s in SCENE] + [PED, BIKE, PARKED, ANIMAL])

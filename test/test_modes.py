@@ -1,5 +1,7 @@
 """K-mode decoder (ModelConfig.modes): rollout, scripting, winner-takes-all loss, start from a
 single-path model, sorted probabilities and the kinematic fallback on every mode."""
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -369,3 +371,38 @@ def test_predictor_returns_sorted_modes_and_objects_carry_every_mode(tmp_path, r
             np.testing.assert_array_equal(paths[0], pred.positions[r])
         else:
             assert paths.shape == (3, cfg.horizon, 2)
+
+
+def test_modes_are_mirrored_back_on_a_left_hand_map_and_dropped_when_not_finite(tmp_path):
+    """driving_side left (the model sees the mirrored scene): every mode comes back in the real
+    map frame like the most likely path (mode 0 = positions); an actor with a non-finite mode is
+    dropped with its modes (``drop_non_finite``), the others keep theirs."""
+    from node_helpers import T0, make_map, scene_observations
+    from tgn_ros.predictions import drop_non_finite
+    from tgn_ros.predictor import Predictor
+    from tgn_ros.scene.map_format import load_map
+
+    _, cfg, ts, _ = _k_model_files(tmp_path)
+    m = load_map(make_map(tmp_path))
+    preds = {}
+    for side in ("right", "left"):
+        p = Predictor(ts, m, torch_threads=1, driving_side=side, fallback=FallbackSpec(max_accel=0.0, standing_speed=0.0))
+        assert p.mirror == (side == "left")
+        for k in range(21):
+            p.pipeline.add_objects(scene_observations(T0 + 0.1 * k))
+        preds[side] = p.step(T0 + 2.0).predictions
+    left = preds["left"]
+    np.testing.assert_array_equal(left.mode_positions[:, 0], left.positions)
+    # every mode's first step lies nearer the actor's real position than its mirror image (y -> -y)
+    cur = left.current_poses[:, None, :2]
+    far = np.abs(left.current_poses[:, 1]) > 10.0
+    assert far.any()
+    real = np.linalg.norm(left.mode_positions[:, :, 0] - cur, axis=-1)[far]
+    image = np.linalg.norm(left.mode_positions[:, :, 0] - cur * [1.0, -1.0], axis=-1)[far]
+    assert (real < image).all()
+    bad = dataclasses.replace(left, mode_positions=left.mode_positions.copy())
+    bad.mode_positions[1, 2, 5, 0] = np.nan
+    kept, drops = drop_non_finite(bad)
+    assert drops["output.non_finite_actor"] == 1 and kept.actor_ids == [left.actor_ids[0]] + left.actor_ids[2:]
+    np.testing.assert_array_equal(kept.mode_positions, left.mode_positions[[0] + list(range(2, len(left.actor_ids)))])
+    np.testing.assert_array_equal(kept.mode_probs[0], left.mode_probs[0])

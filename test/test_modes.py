@@ -194,6 +194,21 @@ def test_shared_rollout_path_is_trained_as_a_single_path():
     assert model.decoder.mode_out_weight.grad.abs().sum() > 0 and model.decoder.head[2].weight.grad.abs().sum() > 0
 
 
+def test_mode_loss_trains_the_scorer_not_the_paths():
+    """The mode cross-entropy alone: gradients reach the scorer and the encoder, not the decoder
+    (the scorer reads the paths detached)."""
+    torch.manual_seed(0)
+    cfg = small(modes=3)
+    model = build_model(cfg).train()
+    with torch.no_grad():
+        torch.nn.init.normal_(model.mode_scorer.net[2].weight, std=1.0)
+    out = model(**make_inputs(3, 1, True))
+    torch.nn.functional.cross_entropy(out["mode_logits"], torch.tensor([0, 1, 2, 0])).backward()
+    assert model.mode_scorer.net[0].weight.grad.abs().sum() > 0
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.encoder.parameters())
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in model.decoder.parameters())
+
+
 def test_mode_loss_skips_elements_and_unobserved_actors():
     n, k = 3, 2
     future = _future(n)

@@ -214,8 +214,9 @@ class RecurrentGraphDecoder(nn.Module):
 class ModeScorer(nn.Module):
     """One logit per mode: a 2-layer MLP on [h, the mode's positions / pos_scale].
 
-    forward(h (N, hidden), mode_traj (N, K, T, 4)) -> (N, K).  The output layer starts at zero,
-    so a new scorer gives every mode the same logit."""
+    forward(h (N, hidden), mode_traj (N, K, T, 4)) -> (N, K).  The positions are read detached:
+    the mode loss trains the scorer (and through h the encoder), it does not move the paths.  The
+    output layer starts at zero, so a new scorer gives every mode the same logit."""
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -227,7 +228,7 @@ class ModeScorer(nn.Module):
 
     def forward(self, h: Tensor, mode_traj: Tensor) -> Tensor:
         n, k = mode_traj.shape[0], mode_traj.shape[1]
-        pos = mode_traj[:, :, :, 0:2].reshape(n, k, 2 * mode_traj.shape[2]) / self.pos_scale
+        pos = mode_traj[:, :, :, 0:2].detach().reshape(n, k, 2 * mode_traj.shape[2]) / self.pos_scale
         x = torch.cat((h.unsqueeze(1).expand(n, k, h.shape[1]), pos), dim=2)
         return self.net(x).squeeze(2)
 

@@ -145,6 +145,8 @@ def test_modes_fine_tune_from_a_single_path_checkpoint(tiny_dataset, tmp_path, c
     w = init["decoder.head.2.weight"]
     assert torch.equal(st["decoder.head.2.weight"], w) and torch.equal(st["decoder.mode_out_weight"][:w.shape[0]], w)
     assert not torch.equal(st["decoder.mode_out_weight"][w.shape[0]:], w.repeat(2, 1))
+    with pytest.raises(SystemExit, match="has 3 modes, not --modes 2"):  # resuming asks for the same K
+        train(tiny_train_config(tiny_dataset, c, epochs=2, init=str(a / "best.pt"), modes=2), progress=False)
     with pytest.raises(SystemExit, match="starts from a single-path model only"):
         train(tiny_train_config(tiny_dataset, tmp_path / "d", init=str(c / "last.pt"), modes=2), progress=False)
 

@@ -266,6 +266,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
         if float(power) != float(cfg.class_weight_power):
             raise SystemExit(f"tgn train: {last} was trained with --class-weight-power {power}, not "
                              f"{cfg.class_weight_power}; use the same or another --out")
+        if cfg.modes and cfg.modes != mcfg.modes:
+            raise SystemExit(f"tgn train: {last} has {mcfg.modes} modes, not --modes {cfg.modes}; use another --out")
         model = build_model(mcfg)
         model.load_state_dict(ckpt["model_state"])
         start_epoch, start_step = int(ckpt.get("epoch", 0)), int(ckpt.get("step", 0))

@@ -8,8 +8,9 @@ draws, in the map frame:
 * actors as oriented boxes with their ids, at ``actors_now[id] = (x, y, yaw)`` or
   ``(x, y, yaw, length, width)`` (default size 4.5 x 1.8 m); without ``actors_now`` an actor sits
   at its first predicted position minus one step of predicted velocity, oriented along it;
-* predicted paths (orange, from the current position through the ``(A, T, 2)`` predictions)
-  and true future paths (blue, ``truth[id] = (T, 2)``; NaN rows = unknown, left out);
+* predicted paths (orange, from the current position through the ``(A, T, 2)`` predictions;
+  an actor with several paths, a K-mode model's, ``Predictions.paths_of``, also its others,
+  thinner, their opacity from the confidence: ``predictions.path_alpha``) and true future paths (blue, ``truth[id] = (T, 2)``; NaN rows = unknown, left out);
 * interaction arrows of the actor -> actor edges, src -> dst, coloured by the predicted label:
   GOING green ("src goes before dst"), YIELDING red ("src yields to dst"); IGNORING edges and
   edges with a traffic element are not drawn (interactions are labelled between actors only);
@@ -33,7 +34,7 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..predictions import Predictions
+from ..predictions import Predictions, path_alpha
 from ..scene.map_format import MapData
 from ..types import ElementKind, Interaction, LightState
 from .backend import pyplot
@@ -166,6 +167,12 @@ def _draw_dynamic(ax, m: MapData, pred: Predictions, truth, sc: _Scene) -> List[
             p = np.vstack([np.array(pose[:2])[None], pos[a]])
             arts += ax.plot(p[:, 0], p[:, 1], color=PRED_COLOUR, lw=1.6, ls="--", zorder=4)
             arts += ax.plot(pos[a, :, 0], pos[a, :, 1], ".", color=PRED_COLOUR, ms=2.5, zorder=4)
+            if pred.mode_positions is not None or aid in pred.path_sets:  # the other paths, by confidence
+                paths, conf = pred.paths_of(a)
+                for k in range(1, len(conf)):
+                    q = np.vstack([np.array(pose[:2])[None], np.asarray(paths[k], float)])
+                    arts += ax.plot(q[:, 0], q[:, 1], color=PRED_COLOUR, lw=1.0, ls="--",
+                                    alpha=float(path_alpha(conf[k])), zorder=4)
         arts.append(ax.add_patch(Polygon(_box(*pose), closed=True, facecolor="0.25", edgecolor="k", lw=0.6,
                                          alpha=0.9, zorder=5)))
         arts.append(ax.text(pose[0], pose[1] + max(pose[4], 1.8) * 0.9 + 0.6, str(aid), fontsize=6.5, ha="center",

@@ -145,7 +145,7 @@ def test_build_dataset_labels_option_and_label_report(ci_bag, tmp_path, monkeypa
 
     calls = []
     real = build_dataset._build_one
-    monkeypatch.setattr(build_dataset, "_build_one", lambda *a: calls.append(a[-1]) or real(*a))
+    monkeypatch.setattr(build_dataset, "_build_one", lambda *a: calls.append(a[4]) or real(*a))  # a[4]: labels
     cfg = PipelineConfig(raster=RasterSpec(resolution=2.0))
     out = tmp_path / "ds"
     m2 = build([str(ci_bag)], str(out), cfg, stride=2.0, workers=1, progress=False, labels="v2")

@@ -70,3 +70,50 @@ def test_standing_actors_without_an_element_neighbour_keep_standing():
     assert not fallback_reasons(traj, past, rasters, is_actor, DT, FallbackSpec(standing_speed=0.0), edges).any()
     with pytest.raises(ValueError, match="edge_index"):
         fallback_reasons(traj, past, rasters, is_actor, DT, spec)
+
+
+def _arc(speed, radius, straight_steps=0):
+    """(12, 4) node-frame path at ``speed`` along +y: ``straight_steps`` straight, then a turn of
+    ``radius`` to the right (radius 0 = straight on)."""
+    s = speed * T
+    pos = np.zeros((12, 2))
+    for k, d in enumerate(s):
+        d0 = speed * DT * straight_steps
+        if radius <= 0 or d <= d0:
+            pos[k] = (0.0, d)
+        else:
+            a = (d - d0) / radius
+            pos[k] = (radius * (1 - np.cos(a)), d0 + radius * np.sin(a))
+    out = np.zeros((12, 4), np.float32)
+    out[:, :2] = pos
+    return out
+
+
+def test_lateral_accel_of_a_turn_at_speed():
+    from tgn_ros.model.kinematic_fallback import lateral_accel
+    paths = np.stack([_arc(12.0, 0.0), _arc(12.0, 20.0, 2), _arc(5.0, 10.0, 2), _arc(1.0, 0.5)])[:, None]
+    v0 = np.array([[0.0, 12.0], [0.0, 12.0], [0.0, 5.0], [0.0, 1.0]])
+    acc = lateral_accel(paths, v0, DT)[:, 0]
+    assert acc[0] < 1e-9
+    assert 5.0 < acc[1] < 9.0                      # v^2 / r = 7.2 m/s^2, sampled every 0.5 s
+    assert 1.5 < acc[2] < 3.0                      # 2.5 m/s^2: a turn at town speed
+    assert acc[3] == 0.0                           # below TURN_CHECK_SPEED: no heading to check
+    bad = paths.copy()
+    bad[0, 0, 5, 0] = np.nan
+    assert np.isinf(lateral_accel(bad, v0, DT)[0, 0])
+
+
+def test_sharp_turns_at_speed_fall_back_and_town_turns_stay():
+    past, rasters = _inputs([12.0, 12.0, 5.0])
+    traj = np.stack([_arc(12.0, 0.0), _arc(12.0, 20.0, 2), _arc(5.0, 10.0, 2)])
+    spec = FallbackSpec(max_accel=0.0, max_lateral_accel=4.0, standing_speed=0.0)
+    out, reason = apply_fallback(traj, past, rasters, np.ones(3, bool), DT, spec)
+    assert reason.tolist() == [0, 1, 0]
+    np.testing.assert_allclose(out[1, :, 1], 12.0 * T, rtol=1e-6)
+    np.testing.assert_allclose(out[[0, 2]], traj[[0, 2]])
+    # off by default: the same turn stays
+    assert not fallback_reasons(traj, past, rasters, np.ones(3, bool), DT,
+                                FallbackSpec(max_accel=0.0, standing_speed=0.0)).any()
+    # any mode of a K-mode future counts
+    modes = np.stack([traj[[0, 0, 2]], traj[[0, 1, 2]]], axis=1)  # (3, 2, 12, 4)
+    assert fallback_reasons(modes, past, rasters, np.ones(3, bool), DT, spec).tolist() == [0, 1, 0]

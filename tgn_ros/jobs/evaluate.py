@@ -386,6 +386,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--max-predicted-accel", type=float, default=FallbackSpec.max_accel,
                    help="kinematic fallback envelope (m/s^2, 0 = off; default: the node's "
                         "max_predicted_accel), tgn_ros.model.kinematic_fallback")
+    p.add_argument("--max-lateral-accel", type=float, default=FallbackSpec.max_lateral_accel,
+                   help="m/s^2: paths turning harder than this fall back to constant velocity (0 = off; default: "
+                        "the node's max_lateral_accel)")
     p.add_argument("--off-map-fallback", action="store_true",
                    help="constant velocity where the raster shows no vehicle lane (the node's off_map_fallback)")
     p.add_argument("--standing-speed", type=float, default=FallbackSpec.standing_speed,
@@ -447,8 +450,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             break
         if ds is None:
             return 2
-        fallback = FallbackSpec(max_accel=args.max_predicted_accel, off_map=args.off_map_fallback,
-                                standing_speed=args.standing_speed)
+        fallback = FallbackSpec(max_accel=args.max_predicted_accel, max_lateral_accel=args.max_lateral_accel,
+                                off_map=args.off_map_fallback, standing_speed=args.standing_speed)
         key = cache_key(m, d, args.split, args.max_scenes, m.precision, args.edge_probs, fallback)
         cached = os.path.join(args.out, "cache", f"{key}.json")
         if args.resume and os.path.isfile(cached):

@@ -188,7 +188,8 @@ def write_real_eval(out: str, res: RealEval, models: Dict[str, str], bags: Seque
     os.makedirs(out, exist_ok=True)
     lines = [f"# Real traffic: {split} split", "",
              f"{len(bags)} recordings, {int(samples.scored.sum())} scored samples (predicted actors with a full "
-             f"6 s future), kinematic fallback: max_predicted_accel {fallback.max_accel:g} m/s^2, off-map "
+             f"6 s future), kinematic fallback: max_predicted_accel {fallback.max_accel:g} m/s^2, "
+             f"max_lateral_accel {fallback.max_lateral_accel:g} m/s^2, off-map "
              f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s; velocities "
              f"{'from the input where it carries them' if input_velocity else 'estimated from the positions'}; "
              f"{wall:.0f} s.", ""] + markdown_table(metrics)
@@ -214,7 +215,8 @@ def write_real_eval(out: str, res: RealEval, models: Dict[str, str], bags: Seque
               "to 1, 2, 3, 5 s).", ""] + multimodal_rows(several)
     with open(os.path.join(out, "eval_table.md"), "w", encoding="utf-8") as f:
         f.write("\n".join(lines) + "\n")
-    doc = {"split": split, "fallback": {"max_predicted_accel": fallback.max_accel, "off_map": fallback.off_map,
+    doc = {"split": split, "fallback": {"max_predicted_accel": fallback.max_accel,
+                                         "max_lateral_accel": fallback.max_lateral_accel, "off_map": fallback.off_map,
                                          "standing_speed": fallback.standing_speed},
            "input_velocity": input_velocity, "bags": [os.path.relpath(b, data) for b in bags], "models": models,
            "scored_samples": int(samples.scored.sum()), "metrics": metrics, "speed_bands": bands,
@@ -247,6 +249,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--max-predicted-accel", type=float, default=FallbackSpec.max_accel,
                     help="kinematic fallback envelope (m/s^2, 0 = off; the node's max_predicted_accel)")
+    ap.add_argument("--max-lateral-accel", type=float, default=FallbackSpec.max_lateral_accel,
+                    help="m/s^2: paths turning harder than this fall back to constant velocity (0 = off; the "
+                         "node's max_lateral_accel)")
     ap.add_argument("--off-map-fallback", action="store_true",
                     help="constant velocity where the map shows no vehicle lane (the node's off_map_fallback)")
     ap.add_argument("--standing-speed", type=float, default=FallbackSpec.standing_speed,
@@ -267,8 +272,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 1
     models = dict(args.model) or {"shipped": package_data_path(DEFAULT_MODEL)}
     t0 = time.perf_counter()
-    fallback = FallbackSpec(max_accel=args.max_predicted_accel, off_map=args.off_map_fallback,
-                            standing_speed=args.standing_speed)
+    fallback = FallbackSpec(max_accel=args.max_predicted_accel, max_lateral_accel=args.max_lateral_accel,
+                            off_map=args.off_map_fallback, standing_speed=args.standing_speed)
     res = evaluate_bags(bags, models, progress=not args.no_progress, fallback=fallback,
                         input_velocity=args.use_input_velocity)
     lines, _ = write_real_eval(args.out, res, models, bags, args.data, args.split, fallback,

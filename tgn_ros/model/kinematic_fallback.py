@@ -11,7 +11,11 @@ Applied to the model's node-frame output (``traj`` (N, T, 4)) by every consumer 
   input velocity has v0 = 0 (the history cannot estimate it yet), so its envelope is that of a
   standing car: real trackers start many tracks on standing cars, and with a tracker velocity in
   the input (Odometry, Autoware) and the node's ``use_input_velocity`` v0 is known from the first
-  observation;
+  observation; and when it turns harder than a vehicle at its speed can, v |d psi / dt| >
+  ``max_lateral_accel`` (m/s^2; 0 = no check) at some step, with psi the heading of the path's
+  step velocities (p_k - p_{k-1}) / dt (the current velocity first) and v the lower speed of the
+  two steps, counted only above ``TURN_CHECK_SPEED``: a full turn at a junction at 12 m/s where
+  real drivers go straight (``lateral_accel``);
 * ``off_map``: its map raster has no vehicle motion path (channel ``VEHICLE_PATHS``): the map does
   not cover where it drives, so the map-based prediction has nothing to go on;
 * ``standing``: it stands (current speed estimate below ``standing_speed``, m/s; 0 = no check;
@@ -38,20 +42,24 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
+from ..geometry import wrap_angle
+
 VEHICLE_PATHS = 6  # index of "vehicle_motion_paths" in config.MAP_CHANNELS
+TURN_CHECK_SPEED = 2.0  # m/s: steps slower than this carry no heading to check (``lateral_accel``)
 REASONS = ("", "implausible", "off_map", "standing")
 
 
 @dataclass(frozen=True)
 class FallbackSpec:
     max_accel: float = 2.0      # m/s^2 envelope of a plausible path; 0 = no plausibility check
+    max_lateral_accel: float = 0.0  # m/s^2: a path turning harder than this is implausible; 0 = no check
     margin: float = 1.0         # m added to the envelope
     off_map: bool = False       # constant velocity where the raster shows no vehicle lane
     standing_speed: float = 0.3  # m/s: standing actors without an element neighbour keep standing; 0 = off
 
     @property
     def active(self) -> bool:
-        return self.max_accel > 0 or self.off_map or self.standing_speed > 0
+        return self.max_accel > 0 or self.max_lateral_accel > 0 or self.off_map or self.standing_speed > 0
 
 
 def element_neighbours(edge_index: np.ndarray, is_actor: np.ndarray) -> np.ndarray:
@@ -64,6 +72,24 @@ def element_neighbours(edge_index: np.ndarray, is_actor: np.ndarray) -> np.ndarr
         out[src[~is_actor[dst]]] = True
         out[dst[~is_actor[src]]] = True
     return out
+
+
+def lateral_accel(paths: np.ndarray, v0: np.ndarray, dt: float) -> np.ndarray:
+    """(N, K) the largest lateral acceleration v |d psi / dt| (m/s^2) along each of K node-frame
+    paths (N, K, T, >=2) positions from the current one at the origin, v0 (N, 2) the current
+    velocity (module docstring: ``max_lateral_accel``); steps below ``TURN_CHECK_SPEED`` count 0,
+    a non-finite one inf."""
+    n, k, horizon = paths.shape[:3]
+    pos = np.concatenate([np.zeros((n, k, 1, 2)), np.asarray(paths[..., :2], np.float64)], axis=2)
+    vel = np.concatenate([np.broadcast_to(np.asarray(v0, np.float64)[:, None, None, :], (n, k, 1, 2)),
+                          np.diff(pos, axis=2) / dt], axis=2)  # (N, K, T + 1, 2)
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    turn = np.abs(wrap_angle(np.diff(np.arctan2(vel[..., 1], vel[..., 0]), axis=2)))
+    slow = np.minimum(speed[..., 1:], speed[..., :-1])
+    with np.errstate(invalid="ignore"):
+        acc = np.where(slow > TURN_CHECK_SPEED, slow * turn / dt, 0.0)
+    acc[~(np.isfinite(slow) & np.isfinite(turn))] = np.inf  # a non-finite path is never plausible
+    return acc.max(axis=2) if horizon else np.zeros((n, k))
 
 
 def fallback_reasons(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndarray, is_actor: np.ndarray,
@@ -95,6 +121,10 @@ def fallback_reasons(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndar
         bad = actor & ((dist > reach[:, None, :]).any(axis=(1, 2)) | ~np.isfinite(paths).all(axis=(1, 2, 3))) \
             & (reason == 0)
         reason[bad] = 1
+    if spec.max_lateral_accel > 0:
+        paths = np.asarray(traj).reshape(n, -1, horizon, traj.shape[-1])
+        turns = (lateral_accel(paths, past_states[:, -1, 2:4], dt) > spec.max_lateral_accel).any(axis=1)
+        reason[actor & turns & (reason == 0)] = 1
     return reason
 
 

@@ -127,6 +127,9 @@ PARAMS = (
     ParamSpec("max_predicted_accel", FallbackSpec.max_accel, "m/s^2: a predicted path that gets farther than a "
               "vehicle accelerating at this rate is replaced by constant velocity (output.fallback_implausible); "
               "0 = off", 0.0, 100.0),
+    ParamSpec("max_lateral_accel", FallbackSpec.max_lateral_accel, "m/s^2: a predicted path that turns harder "
+              "than this at its speed (v |d heading / dt|) is replaced by constant velocity "
+              "(output.fallback_implausible); 0 = off", 0.0, 100.0),
     ParamSpec("standing_speed", FallbackSpec.standing_speed, "m/s: a vehicle standing (slower than this, seen "
               "one cycle before too) with no traffic element in its graph is predicted to keep standing "
               "(output.fallback_standing); 0 = off", 0.0, 10.0),
@@ -160,7 +163,7 @@ MODEL_PARAMS = {
 RUNTIME_PARAMS = frozenset({
     "rate_hz", "ego_id", "element_actor_radius", "ego_radius", "max_actors", "position_margin",
     "max_object_size", "max_speed", "max_objects_per_message", "max_stamp_skew", "cycle_budget",
-    "max_predicted_accel", "off_map_fallback", "standing_speed", "objects_backlog_window",
+    "max_predicted_accel", "max_lateral_accel", "off_map_fallback", "standing_speed", "objects_backlog_window",
 })
 
 
@@ -173,9 +176,10 @@ def invalid_choice(prm: Mapping[str, object]) -> Optional[str]:
 
 
 def fallback_spec(prm: Mapping[str, object]) -> FallbackSpec:
-    """The kinematic fallback of the node parameters ``max_predicted_accel`` / ``off_map_fallback`` /
-    ``standing_speed``."""
-    return FallbackSpec(max_accel=float(prm["max_predicted_accel"]), off_map=bool(prm["off_map_fallback"]),
+    """The kinematic fallback of the node parameters ``max_predicted_accel`` / ``max_lateral_accel`` /
+    ``off_map_fallback`` / ``standing_speed``."""
+    return FallbackSpec(max_accel=float(prm["max_predicted_accel"]),
+                        max_lateral_accel=float(prm["max_lateral_accel"]), off_map=bool(prm["off_map_fallback"]),
                         standing_speed=float(prm["standing_speed"]))
 
 

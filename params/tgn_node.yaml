@@ -86,7 +86,7 @@
     max_predicted_accel: 2.0
     # m/s^2: a predicted path that turns harder than this at its speed (v |d heading / dt|) is replaced
     # by constant velocity (counted: output.fallback_implausible); 0 = off
-    max_lateral_accel: 0.0
+    max_lateral_accel: 2.0
     # constant velocity for actors whose map raster shows no vehicle lane (output.fallback_off_map)
     off_map_fallback: false
     # comma-separated object classes the model predicts (e.g. car,truck,bus); every other tracked object,

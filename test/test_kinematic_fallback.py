@@ -31,7 +31,7 @@ def test_implausible_paths_fall_back_to_constant_velocity():
     np.testing.assert_allclose(out[2, :, 1], 10.0 * T, rtol=1e-6)
     np.testing.assert_allclose(out[2, :, 3], 10.0)
     # off: nothing changes
-    same, none = apply_fallback(traj, past, rasters, np.ones(3, bool), DT, FallbackSpec(max_accel=0.0, standing_speed=0.0))
+    same, none = apply_fallback(traj, past, rasters, np.ones(3, bool), DT, FallbackSpec(max_accel=0.0, max_lateral_accel=0.0, standing_speed=0.0))
     assert not none.any() and same is traj
 
 
@@ -105,15 +105,17 @@ def test_lateral_accel_of_a_turn_at_speed():
 
 def test_sharp_turns_at_speed_fall_back_and_town_turns_stay():
     past, rasters = _inputs([12.0, 12.0, 5.0])
-    traj = np.stack([_arc(12.0, 0.0), _arc(12.0, 20.0, 2), _arc(5.0, 10.0, 2)])
+    traj = np.stack([_arc(12.0, 0.0), _arc(12.0, 20.0, 2), _arc(5.0, 15.0, 2)])  # 7.2 and 1.7 m/s^2
     spec = FallbackSpec(max_accel=0.0, max_lateral_accel=4.0, standing_speed=0.0)
     out, reason = apply_fallback(traj, past, rasters, np.ones(3, bool), DT, spec)
     assert reason.tolist() == [0, 1, 0]
     np.testing.assert_allclose(out[1, :, 1], 12.0 * T, rtol=1e-6)
     np.testing.assert_allclose(out[[0, 2]], traj[[0, 2]])
-    # off by default: the same turn stays
+    # off (0): the same turn stays; the default (2 m/s^2) catches it too
     assert not fallback_reasons(traj, past, rasters, np.ones(3, bool), DT,
-                                FallbackSpec(max_accel=0.0, standing_speed=0.0)).any()
+                                FallbackSpec(max_accel=0.0, max_lateral_accel=0.0, standing_speed=0.0)).any()
+    assert fallback_reasons(traj, past, rasters, np.ones(3, bool), DT,
+                            FallbackSpec(max_accel=0.0, standing_speed=0.0)).tolist() == [0, 1, 0]
     # any mode of a K-mode future counts
     modes = np.stack([traj[[0, 0, 2]], traj[[0, 1, 2]]], axis=1)  # (3, 2, 12, 4)
     assert fallback_reasons(modes, past, rasters, np.ones(3, bool), DT, spec).tolist() == [0, 1, 0]

@@ -356,7 +356,7 @@ def test_predictor_returns_sorted_modes_and_objects_carry_every_mode(tmp_path, r
     m = load_map(make_map(tmp_path))
     preds = {}
     for name, lm in (("ts", ts), ("onnx", ox)):
-        p = Predictor(lm, m, torch_threads=1, fallback=FallbackSpec(max_accel=0.0, standing_speed=0.0))
+        p = Predictor(lm, m, torch_threads=1, fallback=FallbackSpec(max_accel=0.0, max_lateral_accel=0.0, standing_speed=0.0))
         for k in range(21):
             p.pipeline.add_objects(scene_observations(T0 + 0.1 * k))
         preds[name] = pred = p.step(T0 + 2.0).predictions
@@ -401,7 +401,7 @@ def test_modes_are_mirrored_back_on_a_left_hand_map_and_dropped_when_not_finite(
     m = load_map(make_map(tmp_path))
     preds = {}
     for side in ("right", "left"):
-        p = Predictor(ts, m, torch_threads=1, driving_side=side, fallback=FallbackSpec(max_accel=0.0, standing_speed=0.0))
+        p = Predictor(ts, m, torch_threads=1, driving_side=side, fallback=FallbackSpec(max_accel=0.0, max_lateral_accel=0.0, standing_speed=0.0))
         assert p.mirror == (side == "left")
         for k in range(21):
             p.pipeline.add_objects(scene_observations(T0 + 0.1 * k))

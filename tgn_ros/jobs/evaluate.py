@@ -147,7 +147,7 @@ def code_digest() -> str:
 
 
 def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, precision: str,
-              edge_probs: str = "predicted", fallback: FallbackSpec = FallbackSpec(max_accel=0.0, off_map=False)
+              edge_probs: str = "predicted", fallback: FallbackSpec = FallbackSpec(max_accel=0.0, max_lateral_accel=0.0, off_map=False)
               ) -> str:
     """Hex digest of everything a model's metrics depend on (see the module docstring);
     ``precision`` = the map-encoder precision in effect."""
@@ -193,7 +193,7 @@ def hard_edge_probs(predicted: np.ndarray, labels: Optional[np.ndarray] = None) 
 
 def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
               edge_probs: str = "predicted", accumulator: Optional[Accumulator] = None,
-              fallback: FallbackSpec = FallbackSpec(max_accel=0.0, off_map=False)
+              fallback: FallbackSpec = FallbackSpec(max_accel=0.0, max_lateral_accel=0.0, off_map=False)
               ) -> Tuple[Dict[str, object], list]:
     """Metrics of one model over the first ``max_scenes`` scenes (0 = all); ``edge_probs``
     "oracle" / "hard": what the typed decoder gets instead of its own probabilities (module docstring).

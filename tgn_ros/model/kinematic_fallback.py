@@ -52,7 +52,7 @@ REASONS = ("", "implausible", "off_map", "standing")
 @dataclass(frozen=True)
 class FallbackSpec:
     max_accel: float = 2.0      # m/s^2 envelope of a plausible path; 0 = no plausibility check
-    max_lateral_accel: float = 0.0  # m/s^2: a path turning harder than this is implausible; 0 = no check
+    max_lateral_accel: float = 2.0  # m/s^2: a path turning harder than this is implausible; 0 = no check
     margin: float = 1.0         # m added to the envelope
     off_map: bool = False       # constant velocity where the raster shows no vehicle lane
     standing_speed: float = 0.3  # m/s: standing actors without an element neighbour keep standing; 0 = off

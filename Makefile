@@ -72,8 +72,12 @@ FREEWAY_EPOCH := 2
 VARIED_DIRS := work_data/sim/train work_data/sim/val work_data/sim_varied
 VARIED_INCLUDE := --include '*__medium__s1.mcap' --include '*__halts.mcap' --include 'hw_*.mcap'
 VARIED_BAGS := --bags $(VARIED_DIRS) $(VARIED_INCLUDE)
+# the 11 BSD-3 NGSIM scenarios that trained the shipped model (the train split of `tgn import ngsim`
+# holds 45 now; training on all of them was tried and not shipped: results/real/README.md)
+BSD3_NGSIM := USA_Lanker-1_4_T-1 USA_Peach-3_1_T-1 USA_US101-11_4_T-1 USA_US101-15_1_T-1 USA_US101-17_1_T-1 \
+  USA_US101-1_1_T-1 USA_US101-1_2_T-1 USA_US101-24_2_T-1 USA_US101-5_1_T-1 USA_US101-6_1_T-1 USA_US101-8_1_T-1
 FREEWAY_BAGS := --bags $(VARIED_DIRS) work_data/sim_freeway work_data/real/ngsim/train $(VARIED_INCLUDE) \
-  --include 'fw_*__s1.mcap' --include 'USA_*.mcap' --stride 2.0 --stride-for 'fw_*=4.0' --stride-for 'USA_*=0.1'
+  --include 'fw_*__s1.mcap' $(foreach s,$(BSD3_NGSIM),--include '$(s).mcap') --stride 2.0 --stride-for 'fw_*=4.0' --stride-for 'USA_*=0.1'
 model: $(STAMP)
 	@test -n "$(NGSIM)" || { echo "usage: make model NGSIM=<NGSIM CommonRoad folder> (its bsd3/ scenarios train the model)"; exit 2; }
 	$(TGN) simulate --preset full --out work_data/sim --workers 2

@@ -4,7 +4,8 @@
 command line's ``--ros-args``, creates a ``TgnNode``, freezes the start-up objects for the
 garbage collector and spins a two-thread ``GatedEventsExecutor`` (rclpy's ``MultiThreadedExecutor``
 without its busy wait under Fast DDS, ``tgn_ros.ros.executor``; the inputs and the cycle run in
-their own callback groups) until SIGINT.
+their own callback groups) until SIGINT. A SIGINT that arrives while the node still starts exits
+the same way (exit code 0).
 
 Shutdown is bounded: the running cycle gets ``CYCLE_WAIT_S`` to finish and the executor's other
 callbacks ``THREAD_WAIT_S`` (queued ones are dropped), then the node and the context are destroyed
@@ -65,6 +66,11 @@ def main(args=None) -> int:
     except StartupError as exc:
         rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
         rc = 1
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGINT during start-up: rclpy's handler shut the context down, so creating the executor
+        # (or a subscription) failed on it; that is a requested exit, not an error
     finally:
         faulthandler.dump_traceback_later(EXIT_DEADLINE_S, exit=True)
         if node is not None:

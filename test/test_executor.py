@@ -88,3 +88,30 @@ def test_gated_executor_is_never_busier_than_the_stock_one():
     assert len(stock_got) == len(gated_got) == 1
     assert gated_cpu <= stock_cpu + 0.1 * WINDOW_S, (
         f"gated executor {gated_cpu:.3f} s CPU, stock {stock_cpu:.3f} s in {WINDOW_S} s")
+
+
+def test_an_executor_on_a_context_already_shut_down_raises_and_is_collected_quietly():
+    """SIGINT during the node's start-up shuts the context down before the executor exists: its
+    constructor raises, and the half-built object must not print an 'Exception ignored' traceback
+    when it is collected (rclpy's Executor.__del__ reads an attribute its __init__ sets last)."""
+    import gc
+    import sys
+
+    import pytest
+    import rclpy
+    from rclpy.context import Context
+
+    from tgn_ros.ros.executor import GatedEventsExecutor
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_for_test(71))
+    rclpy.shutdown(context=ctx)
+    unraisable = []
+    old, sys.unraisablehook = sys.unraisablehook, unraisable.append
+    try:
+        with pytest.raises(Exception, match="context is not valid"):
+            GatedEventsExecutor(num_threads=2, context=ctx)
+        gc.collect()
+    finally:
+        sys.unraisablehook = old
+    assert unraisable == []

@@ -58,9 +58,10 @@ def main(args=None) -> int:
     try:
         node = TgnNode()
         freeze_startup_objects()
-        executor = GatedEventsExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
+        if rclpy.ok():  # else SIGINT arrived during start-up: nothing to spin
+            executor = GatedEventsExecutor(num_threads=2)
+            executor.add_node(node)
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:

@@ -32,6 +32,9 @@ class GatedEventsExecutor(MultiThreadedExecutor):
     is queued (module docstring)."""
 
     def __init__(self, num_threads: Optional[int] = None, *, context=None) -> None:
+        # rclpy's Executor.__del__ reads _sigint_gc, which its __init__ sets last: an executor
+        # whose construction fails (a context shut down by SIGINT) is then collected quietly
+        self._sigint_gc = None
         super().__init__(num_threads, context=context)
         self._event_owner: Dict[EventHandler, Optional[object]] = {}
 

@@ -103,6 +103,7 @@ def fallback_reasons(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndar
     if n == 0 or not spec.active:
         return reason
     actor = np.asarray(is_actor, bool)
+    paths = np.asarray(traj).reshape(n, -1, horizon, traj.shape[-1])  # (N, K, T, 4), K = 1 for (N, T, 4)
     speed = np.hypot(past_states[:, -1, 2], past_states[:, -1, 3])  # current speed estimate (N,)
     if spec.standing_speed > 0:
         if edge_index is None:
@@ -116,13 +117,11 @@ def fallback_reasons(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndar
         v0 = speed.astype(np.float64)
         t = dt * np.arange(1, horizon + 1)
         reach = v0[:, None] * t[None, :] + 0.5 * spec.max_accel * t[None, :] ** 2 + spec.margin
-        paths = np.asarray(traj).reshape(n, -1, horizon, traj.shape[-1])  # (N, K, T, 4), K = 1 for (N, T, 4)
         dist = np.hypot(paths[:, :, :, 0], paths[:, :, :, 1])
         bad = actor & ((dist > reach[:, None, :]).any(axis=(1, 2)) | ~np.isfinite(paths).all(axis=(1, 2, 3))) \
             & (reason == 0)
         reason[bad] = 1
     if spec.max_lateral_accel > 0:
-        paths = np.asarray(traj).reshape(n, -1, horizon, traj.shape[-1])
         turns = (lateral_accel(paths, past_states[:, -1, 2:4], dt) > spec.max_lateral_accel).any(axis=1)
         reason[actor & turns & (reason == 0)] = 1
     return reason

@@ -6,7 +6,7 @@ import pytest
 
 from tgn_ros.config import PipelineConfig, RasterSpec
 from tgn_ros.tracking.recording import interpolate_track
-from tgn_ros.training.dataset import GraphDataset, parse_repeat, repeat_count
+from tgn_ros.training.dataset import GraphDataset, first_match, parse_repeat
 from tgn_ros.training.dataset_shards import pack_sample, unpack_sample
 from tgn_ros.geometry import node_to_map_points
 from tgn_ros.scene.graph_batch import collate
@@ -145,8 +145,8 @@ def test_repeat_draws_matching_scenarios_k_times(dataset):
     other = GraphDataset(str(out), entry["split"], repeat=parse_repeat("no_such_*=5"))
     assert len(once) > 0 and len(thrice) == 3 * len(once) and len(other) == len(once)
     assert np.array_equal(thrice[len(once)].future, once[0].future)
-    assert repeat_count("USA_US101-1_1_T-1", parse_repeat("USA_*=4;*=2")) == 4
-    assert repeat_count("grid", parse_repeat("USA_*=4")) == 1
+    assert first_match("USA_US101-1_1_T-1", parse_repeat("USA_*=4;*=2"), 1) == 4
+    assert first_match("grid", parse_repeat("USA_*=4"), 1) == 1
     for bad in ("USA_*", "USA_*=0", "=3", "USA_*=x"):
         with pytest.raises(ValueError, match="GLOB=K"):
             parse_repeat(bad)

@@ -39,7 +39,7 @@ from .. import __version__
 from ..config import HistorySpec, PipelineConfig, RasterSpec
 from ..interactions.autolabel import LABEL_VERSIONS
 from ..scene.map_cache import file_sha256
-from ..training.dataset import build_scenario_samples
+from ..training.dataset import build_scenario_samples, first_match
 from ..training.dataset_report import write_report
 from ..training.dataset_shards import pack_sample, write_shard
 from ..training.parallel import RAY_CHOICES, RayUnavailable, resolve_engine, run_tasks
@@ -92,11 +92,7 @@ def _pipeline_config(args) -> PipelineConfig:
 def bag_stride(bag: str, stride: float, stride_for: Sequence[Tuple[str, float]] = ()) -> float:
     """Seconds between samples of ``bag``: that of the first ``stride_for`` (glob, seconds) pattern
     its file name matches, else ``stride``."""
-    name = os.path.basename(bag)
-    for pattern, seconds in stride_for:
-        if fnmatch.fnmatch(name, pattern):
-            return float(seconds)
-    return float(stride)
+    return float(first_match(os.path.basename(bag), stride_for, stride))
 
 
 def parse_stride_for(text: str) -> Tuple[str, float]:

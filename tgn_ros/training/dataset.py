@@ -182,12 +182,14 @@ def parse_repeat(text: str) -> List[Tuple[str, int]]:
     return out
 
 
-def repeat_count(name: str, repeat: Sequence[Tuple[str, int]]) -> int:
-    """How many times the scenes of scenario ``name`` are drawn (the first matching pattern; 1)."""
-    for glob_, times in repeat:
+def first_match(name: str, rules: Sequence[Tuple[str, object]], default):
+    """The value of the first (fnmatch glob, value) rule whose glob matches ``name``, else
+    ``default``: how many times a scenario's scenes are drawn (``parse_repeat``), a bag's stride
+    (``tgn build-dataset --stride-for``)."""
+    for glob_, value in rules:
         if fnmatch.fnmatch(name, glob_):
-            return int(times)
-    return 1
+            return value
+    return default
 
 
 class GraphDataset:
@@ -213,7 +215,7 @@ class GraphDataset:
             if entry.get("split") != split or not entry.get("shard"):
                 continue
             doc = read_shard(os.path.join(root, entry["shard"]))
-            times = repeat_count(str(entry["name"]), repeat)
+            times = int(first_match(str(entry["name"]), repeat, 1))
             self.samples.extend(list(doc["samples"]) * times)
             self.scene_names.extend([entry["name"]] * (len(doc["samples"]) * times))
             if max_samples is not None and len(self.samples) >= max_samples:

@@ -25,7 +25,7 @@ import json
 import os
 import re
 import xml.etree.ElementTree as ET
-from typing import Callable, Dict, FrozenSet, List, Optional, Set, Tuple
+from typing import Callable, Dict, FrozenSet, List, Optional, Set, Tuple, Union
 
 from .commonroad import import_commonroad
 from .recording import INFO_FORMAT
@@ -43,11 +43,16 @@ SHARED_MIN_POINTS = 5
 Start = Tuple[float, float, int]
 
 
-def obstacle_starts(path: str) -> FrozenSet[Start]:
-    """The (x, y, time step) where each dynamic obstacle of a CommonRoad scenario file starts, x / y
-    rounded to 0.1 m: what identifies a recording's tracks across files."""
+def _scenario_root(source: Union[str, ET.Element]) -> ET.Element:
+    """The XML root of a CommonRoad scenario: ``source`` is its file or its parsed root."""
+    return source if isinstance(source, ET.Element) else ET.parse(source).getroot()
+
+
+def obstacle_starts(source: Union[str, ET.Element]) -> FrozenSet[Start]:
+    """The (x, y, time step) where each dynamic obstacle of a CommonRoad scenario (file or parsed
+    root) starts, x / y rounded to 0.1 m: what identifies a recording's tracks across files."""
     starts = set()
-    for obstacle in ET.parse(path).getroot().iter("dynamicObstacle"):
+    for obstacle in _scenario_root(source).iter("dynamicObstacle"):
         x = obstacle.find("initialState/position/point/x")
         y = obstacle.find("initialState/position/point/y")
         t = obstacle.find("initialState/time/exact")
@@ -56,11 +61,11 @@ def obstacle_starts(path: str) -> FrozenSet[Start]:
     return frozenset(starts)
 
 
-def vehicle_points(path: str) -> List[FrozenSet[Tuple[int, int]]]:
-    """Per dynamic obstacle of a scenario file, the set of its positions on a 0.1 m grid (time left
-    out: scenarios cut from one recording count time from their own start)."""
+def vehicle_points(source: Union[str, ET.Element]) -> List[FrozenSet[Tuple[int, int]]]:
+    """Per dynamic obstacle of a scenario (file or parsed root), the set of its positions on a
+    0.1 m grid (time left out: scenarios cut from one recording count time from their own start)."""
     out = []
-    for obstacle in ET.parse(path).getroot().iter("dynamicObstacle"):
+    for obstacle in _scenario_root(source).iter("dynamicObstacle"):
         pts = set()
         for state in list(obstacle.iter("initialState")) + list(obstacle.iter("state")):
             x = state.find("position/point/x")
@@ -124,7 +129,11 @@ def ngsim_splits(root: str, log: Callable[[str], None] = lambda _msg: None) -> D
                   if os.path.basename(p) not in bsd3_names]
     held = [p for p in unverified if _HELD_OUT.match(os.path.basename(p))]
     rest = bsd3 + [p for p in unverified if p not in held]
-    starts = {p: obstacle_starts(p) for p in held + rest}
+    starts: Dict[str, FrozenSet[Start]] = {}
+    points: Dict[str, List[FrozenSet[Tuple[int, int]]]] = {}
+    for p in held + rest:  # each file parsed once for both
+        root = ET.parse(p).getroot()
+        starts[p], points[p] = obstacle_starts(root), vehicle_points(root)
     held = _keep_one_of_each_copy(held, starts, [], log, "held out")
     held_starts = {os.path.basename(p): starts[p] for p in held}
     train = []
@@ -135,7 +144,6 @@ def ngsim_splits(root: str, log: Callable[[str], None] = lambda _msg: None) -> D
         else:
             train.append(p)
     train = _keep_one_of_each_copy(train, starts, bsd3, log, "train")
-    points = {p: vehicle_points(p) for p in held + train}
     # held-out scenarios that share a vehicle are dealt together (union-find over the pairs)
     group = {p: p for p in held}
 

@@ -58,10 +58,9 @@ def main(args=None) -> int:
     try:
         node = TgnNode()
         freeze_startup_objects()
-        if rclpy.ok():  # else SIGINT arrived during start-up: nothing to spin
-            executor = GatedEventsExecutor(num_threads=2)
-            executor.add_node(node)
-            executor.spin()
+        executor = GatedEventsExecutor(num_threads=2)
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:

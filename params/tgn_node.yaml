@@ -87,6 +87,9 @@
     # m/s^2: a predicted path that turns harder than this at its speed (v |d heading / dt|) is replaced
     # by constant velocity (counted: output.fallback_implausible); 0 = off
     max_lateral_accel: 2.0
+    # blend the model's paths with constant velocity by the speed-dependent weights fitted on validation
+    # and stored in the model (tgn fit-cv-blend); false = the model's own paths
+    cv_blend: true
     # constant velocity for actors whose map raster shows no vehicle lane (output.fallback_off_map)
     off_map_fallback: false
     # comma-separated object classes the model predicts (e.g. car,truck,bus); every other tracked object,

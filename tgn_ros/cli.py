@@ -16,6 +16,7 @@ SUBCOMMANDS = {
     "train": ("tgn_ros.jobs.train", "train TrafficGraphNet / ablations / baselines"),
     "evaluate": ("tgn_ros.jobs.evaluate", "evaluate models on held-out networks"),
     "calibrate": ("tgn_ros.jobs.calibrate", "fit an exported model's interaction decision rule on validation data"),
+    "fit-cv-blend": ("tgn_ros.jobs.fit_cv_blend", "fit an exported model's blend with constant velocity on validation recordings"),
     "ablations": ("tgn_ros.jobs.ablations", "train + evaluate every Table 3 row and baseline on one budget"),
     "export": ("tgn_ros.jobs.export", "export a checkpoint to TorchScript"),
     "real-eval": ("tgn_ros.jobs.real_eval", "score models against kinematic baselines on imported real recordings"),

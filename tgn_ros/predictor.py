@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Union
 
 import numpy as np
 import torch
@@ -26,10 +26,12 @@ from .config import GraphSpec, PipelineConfig
 from .interactions.interaction_decision import InteractionDecision
 from .model.device import module_device
 from .model.export import LoadedModel
-from .model.kinematic_fallback import FallbackSpec, apply_fallback, apply_mode_fallback, reason_names
+from .model.cv_blend import CVBlend
+from .model.kinematic_fallback import FallbackSpec, reason_names
 from .model.map_based import MapBasedParams, MapBasedPredictor
 from .model.onnx_runtime import OnnxModule
-from .model.postprocess import sorted_modes, to_predictions
+from .model.path_checks import checked_paths
+from .model.postprocess import to_predictions
 from .model.precision import set_map_encoder_precision
 from .pipeline import ScenePipeline
 from .predictions import ObjectPaths, Predictions, drop_non_finite
@@ -129,6 +131,9 @@ class Predictor:
     auto; the library default float32 is the reference evaluation's).
     ``fallback``: when the output of an actor is replaced by constant velocity
     (``tgn_ros.model.kinematic_fallback``; ``Predictions.fallback`` names the reason).
+    ``cv_blend``: True = blend the paths with constant velocity by the weights of the model's
+    metadata (``tgn_ros.model.cv_blend``; a model without them is not blended); False = the model's
+    paths; a ``CVBlend`` = those weights.
     ``driving_side``: auto (the map's), right or left; on a left-hand side the model sees the
     mirrored scene and its outputs are mirrored back (``tgn_ros.scene.driving_side``; the side in
     effect and why: ``driving_side``, ``mirror``, ``driving_side_note``).
@@ -140,7 +145,8 @@ class Predictor:
                  torch_threads: int = 1, graph_overrides: Optional[Dict[str, object]] = None,
                  history_overrides: Optional[Dict[str, object]] = None, node_bucket: int = 16,
                  edge_bucket: int = 128, map_encoder_precision: str = "float32",
-                 fallback: FallbackSpec = FallbackSpec(), driving_side: str = "auto"):
+                 fallback: FallbackSpec = FallbackSpec(), driving_side: str = "auto",
+                 cv_blend: Union[bool, CVBlend] = True):
         cfg = model.pipeline_config
         if graph_overrides or history_overrides:
             d = cfg.to_dict()
@@ -166,6 +172,9 @@ class Predictor:
         self.input_bounds: Optional[InputBounds] = None  # None: the pipeline's default bounds
         self._base_counters: Counter = Counter()  # counters of the pipelines replaced by reset
         self.fallback = fallback
+        # the constant-velocity blend in effect (None: none)
+        self.cv_blend: Optional[CVBlend] = (cv_blend if isinstance(cv_blend, CVBlend) else
+                                            CVBlend.from_meta(model.meta) if cv_blend else None)
         # the calibrated interaction rule of the model's metadata (None: argmax labels)
         self.interaction_decision = InteractionDecision.from_meta(model.meta)
         # the inference backend in effect, and why (the node's start-up: tgn_ros.model.backend)
@@ -355,17 +364,8 @@ class Predictor:
         with torch.inference_mode(), torch.jit.optimized_execution(False):
             outputs = self.run_model(batch.to_tensors())
         t1 = time.perf_counter()
-        outputs = dict(outputs)
-        if "mode_traj" in outputs:  # K modes: sorted, every mode through the fallback, traj = the first
-            modes, probs = sorted_modes(outputs)
-            outputs["mode_traj"], outputs["mode_probs"], reason = apply_mode_fallback(
-                modes, probs, batch.past_states, batch.rasters, batch.is_actor, self.config.history.dt,
-                self.fallback, batch.edge_index)
-            outputs["traj"] = outputs["mode_traj"][:, 0]
-        else:
-            outputs["traj"], reason = apply_fallback(outputs["traj"].numpy(), batch.past_states, batch.rasters,
-                                                     batch.is_actor, self.config.history.dt, self.fallback,
-                                                     batch.edge_index)
+        outputs, reason = checked_paths(outputs, batch.past_states, batch.rasters, batch.is_actor,
+                                        batch.edge_index, self.config.history.dt, self.fallback, self.cv_blend)
         pred = to_predictions(batch, outputs, frame_id=self.fixed_frame, dt=self.config.history.dt)[0]
         if reason.any():
             pred.fallback = reason_names(reason[np.asarray(batch.is_actor, bool)])

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Union
 
 import numpy as np
 
+from ..model.cv_blend import CVBlend
 from ..model.export import LoadedModel, ModelLoadError, load_model, model_from_checkpoint
 from ..model.kinematic_fallback import FallbackSpec
 from ..predictions import Predictions
@@ -44,14 +45,16 @@ def cycle_stamps(record: ScenarioRecord, period: float) -> np.ndarray:
 
 def predict_record(record: ScenarioRecord, model: LoadedModel, period: float = 0.5,
                    predictor: Optional[Predictor] = None, fallback: FallbackSpec = FallbackSpec(),
-                   history_overrides: Optional[Dict[str, object]] = None) -> List[Predictions]:
+                   history_overrides: Optional[Dict[str, object]] = None, cv_blend: Union[bool, CVBlend] = True
+                   ) -> List[Predictions]:
     """``Predictions`` of every cycle of ``record`` (module docstring), through the node's output
     checks (``Predictor.step``: current poses, non-finite outputs dropped); ``fallback``: the
     kinematic fallback of the Predictor (``tgn_ros.model.kinematic_fallback``);
-    ``history_overrides``: HistorySpec fields (the node's start-up overrides, e.g. ``input_velocity``)."""
+    ``history_overrides``: HistorySpec fields (the node's start-up overrides, e.g. ``input_velocity``);
+    ``cv_blend``: the Predictor's (the model's constant-velocity blend, ``tgn_ros.model.cv_blend``)."""
     pred = predictor or Predictor(model, record.map_data, fixed_frame=record.map_data.frame_id or "map",
                                   torch_threads=0, node_bucket=1, edge_bucket=1, fallback=fallback,
-                                  history_overrides=history_overrides)
+                                  history_overrides=history_overrides, cv_blend=cv_blend)
     ego = record.info.get("ego_track_id")
     pred.ego_id = str(ego) if ego is not None else None
     return [pred.step(t).predictions for t in record.replay(pred, cycle_stamps(record, period))]

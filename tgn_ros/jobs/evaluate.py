@@ -33,6 +33,10 @@ trained with (elements as nodes vs raster channels, resolution).  Metrics
   within 2 m at 6 s), brier-minFDE and Autoware's ``perception_online_evaluator`` path deviation
   at 1, 2, 3 and 5 s (objects above 1 m/s); ``eval.json`` ``<model>.all.multimodal``.
 
+A model's paths go through ``tgn_ros.model.path_checks`` as in the node: the kinematic fallback of
+the flags (off by default here), then the constant-velocity blend of its metadata
+(``tgn_ros.model.cv_blend``; ``--no-cv-blend``: the model's own paths).
+
 Writes ``eval_table.md`` / ``eval_table.csv`` / ``eval.json``, ``ade_by_horizon.png``
 (``tgn_ros.render.charts``) and a few rendered scenes ``scene_*.png`` (predicted vs true paths,
 predicted interaction arrows; ``tgn_ros.render.batch_scene``).
@@ -81,9 +85,10 @@ from ..metrics import finite_or_none
 from ..model.config import preset
 from ..model.device import module_device, resolve_device
 from ..model.export import ModelLoadError, load_model, model_from_checkpoint
-from ..model.kinematic_fallback import FallbackSpec, apply_fallback, apply_mode_fallback
+from ..model.cv_blend import CVBlend
+from ..model.kinematic_fallback import FallbackSpec
 from ..model.onnx_runtime import load_onnx_model
-from ..model.postprocess import sorted_modes
+from ..model.path_checks import checked_paths
 from ..model.precision import PRECISIONS, set_map_encoder_precision
 from ..model.registry import build_model
 from ..predictor import run_model
@@ -101,10 +106,11 @@ class EvalModel:
     """A model to evaluate: a torch module (eager or scripted) with its configs."""
 
     def __init__(self, name: str, module, model_cfg, pipeline_cfg: PipelineConfig, path: str,
-                 decision: Optional[InteractionDecision] = None):
+                 decision: Optional[InteractionDecision] = None, cv_blend: Optional[CVBlend] = None):
         self.name, self.module, self.model_cfg, self.pipeline_cfg, self.path = name, module, model_cfg, pipeline_cfg, path
         self.precision = "float32"  # map encoder precision in effect (tgn_ros.model.precision)
         self.decision = decision  # calibrated interaction rule from the metadata, None = argmax
+        self.cv_blend = cv_blend  # constant-velocity blend from the metadata (tgn_ros.model.cv_blend), None = none
 
 
 def load_eval_model(name: str, path: str, device: torch.device = torch.device("cpu")) -> EvalModel:
@@ -115,7 +121,7 @@ def load_eval_model(name: str, path: str, device: torch.device = torch.device("c
             raise ModelLoadError(f"{path}: ONNX Runtime runs on the CPU only (--device cpu)")
         lm = load_onnx_model(path)
         return EvalModel(name, lm.module, lm.model_config, lm.pipeline_config, path,
-                         InteractionDecision.from_meta(lm.meta))
+                         InteractionDecision.from_meta(lm.meta), CVBlend.from_meta(lm.meta))
     try:
         module, ckpt = model_from_checkpoint(path)
         return EvalModel(name, module.to(device), ckpt["model_config"], ckpt["pipeline_config"], path)
@@ -125,7 +131,7 @@ def load_eval_model(name: str, path: str, device: torch.device = torch.device("c
         except ModelLoadError:
             raise first from None
         return EvalModel(name, lm.module, lm.model_config, lm.pipeline_config, path,
-                         InteractionDecision.from_meta(lm.meta))
+                         InteractionDecision.from_meta(lm.meta), CVBlend.from_meta(lm.meta))
 
 
 @functools.lru_cache(maxsize=1)
@@ -161,6 +167,7 @@ def cache_key(m: EvalModel, dataset_dir: str, split: str, max_scenes: int, preci
     h.update(json.dumps([m.name, m.model_cfg.to_dict() if hasattr(m.model_cfg, "to_dict") else str(m.model_cfg),
                          m.pipeline_cfg.to_dict(), split, int(max_scenes), precision]
                         + ([] if edge_probs == "predicted" else [edge_probs])
+                        + ([] if m.cv_blend is not None else ["no cv_blend"])
                         + ([] if not fallback.active else [dataclasses.asdict(fallback)]),
                         sort_keys=True, default=str).encode())
     return h.hexdigest()[:20]
@@ -225,14 +232,9 @@ def evaluate_model(m: EvalModel, dataset, batch_scenes: int, max_scenes: int,
                 for key in ("traj", "mode_traj", "mode_logits"):  # interaction / light columns: the model's own
                     if key in forced:
                         out[key] = forced[key].numpy()
-            if "mode_traj" in out:  # K modes: sorted, every mode through the fallback, traj = the first
-                modes, mode_probs = sorted_modes(out)
-                out["mode_traj"], out["mode_probs"], _ = apply_mode_fallback(
-                    modes, mode_probs, b.past_states, b.rasters, b.is_actor, m.model_cfg.dt, fallback, b.edge_index)
-                out["traj"] = out["mode_traj"][:, 0]
-            elif m.model_cfg.model_kind != "constvel":
-                out["traj"], _ = apply_fallback(out["traj"], b.past_states, b.rasters, b.is_actor,
-                                                m.model_cfg.dt, fallback, b.edge_index)
+            if m.model_cfg.model_kind != "constvel":
+                out, _ = checked_paths(out, b.past_states, b.rasters, b.is_actor, b.edge_index, m.model_cfg.dt,
+                                       fallback, m.cv_blend)
             acc.add(b, out, has_i, has_l, dropped)
             if len(kept) < 3 and b.num_edges and (b.edge_labels > 0).any():
                 first = int(b.node_scene[b.edge_index[0, int(np.argmax(b.edge_labels > 0))]])
@@ -394,6 +396,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--standing-speed", type=float, default=FallbackSpec.standing_speed,
                    help="m/s: standing actors without an element in their graph keep standing (0 = off; default: "
                         "the node's standing_speed), tgn_ros.model.kinematic_fallback")
+    p.add_argument("--no-cv-blend", action="store_true",
+                   help="the models' own paths, without the constant-velocity blend of their metadata "
+                        "(tgn_ros.model.cv_blend; the node's cv_blend false)")
     p.add_argument("--edge-probs", choices=EDGE_PROBS, default="predicted",
                    help="oracle: the typed decoder gets the autolabelled interactions, hard: the one-hot of its "
                         "own (a diagnostic for the validation split; module docstring)")
@@ -424,6 +429,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                   "ONNX files do not hold (use the TorchScript file)", file=sys.stderr)
             return 2
         models.append(load_eval_model(name, path, device))
+        if args.no_cv_blend:
+            models[-1].cv_blend = None
         used = set_map_encoder_precision(models[-1].module, args.map_encoder_precision)
         models[-1].precision = used
         if used != "float32":

@@ -61,6 +61,7 @@ from ..evaluation.subsets import SUBSETS, class_table, markdown_table, subset_ba
 from ..evaluation.kinematic import BASELINES
 from ..importers.recording import import_tafbw
 from ..metrics import finite_or_none
+from ..model.cv_blend import CVBlend
 from ..model.kinematic_fallback import FallbackSpec
 from ..render.charts import bar_chart
 from ..scene.lane_index import VehicleLaneIndex
@@ -119,12 +120,15 @@ class RealEval:
     lane_indices: Dict[str, VehicleLaneIndex] = field(default_factory=dict)  # recording -> its map's lanes
     classes: Dict[str, SampleSet] = field(default_factory=dict)  # "pedestrian" / "cyclist" -> samples
     dt: float = 0.5  # s between the predicted steps
+    cv_blends: Dict[str, str] = field(default_factory=dict)  # model -> its constant-velocity blend in effect
 
 
 def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True,
-                  fallback: FallbackSpec = FallbackSpec(), input_velocity: bool = False) -> RealEval:
+                  fallback: FallbackSpec = FallbackSpec(), input_velocity: bool = False, cv_blend: bool = True
+                  ) -> RealEval:
     """Every bag through every model (module docstring).
-    ``input_velocity``: the node's ``use_input_velocity`` (``HistorySpec.input_velocity``)."""
+    ``input_velocity``: the node's ``use_input_velocity`` (``HistorySpec.input_velocity``);
+    ``cv_blend``: the node's ``cv_blend`` (each model's constant-velocity blend, where it has one)."""
     loaded = {name: load_any_model(path) for name, path in models.items()}
     per_model: Dict[str, List[SampleSet]] = {n: [] for n in models}
     inter: Dict[str, Dict[str, Tuple[List[int], List[int]]]] = {n: {} for n in models}
@@ -138,7 +142,8 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
         mapped = None  # the map-based baseline, once per recording (on the first model's samples)
         for name, lm in loaded.items():
             with torch.inference_mode():
-                preds = predict_record(rec, lm, fallback=fallback, history_overrides={"input_velocity": input_velocity})
+                preds = predict_record(rec, lm, fallback=fallback, history_overrides={"input_velocity": input_velocity},
+                                       cv_blend=cv_blend)
             dt = preds[0].dt if preds else 0.5
             horizon = preds[0].positions.shape[1] if preds else 12
             if mapped is None:
@@ -153,8 +158,10 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
                 t, p = inter[name].setdefault(version, ([], []))
                 t.extend(y_true)
                 p.extend(y_pred)
+    blends = {n: (b.describe() if cv_blend and (b := CVBlend.from_meta(lm.meta)) else "none")
+              for n, lm in loaded.items()}
     return RealEval(merge_models({n: concat(v) for n, v in per_model.items()}), inter, lanes,
-                    {c: concat(v) for c, v in others.items()}, dt if bags else 0.5)
+                    {c: concat(v) for c, v in others.items()}, dt if bags else 0.5, blends)
 
 
 def interaction_table(reports: Dict[str, Dict[str, Dict[str, object]]]) -> List[str]:
@@ -192,7 +199,11 @@ def write_real_eval(out: str, res: RealEval, models: Dict[str, str], bags: Seque
              f"max_lateral_accel {fallback.max_lateral_accel:g} m/s^2, off-map "
              f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s; velocities "
              f"{'from the input where it carries them' if input_velocity else 'estimated from the positions'}; "
-             f"{wall:.0f} s.", ""] + markdown_table(metrics)
+             f"{wall:.0f} s.", ""]
+    if res.cv_blends:
+        lines += ["Constant-velocity blend (the model's share of each path by current speed, "
+                  "`tgn_ros.model.cv_blend`): " + "; ".join(f"{n}: {b}" for n, b in res.cv_blends.items()) + ".", ""]
+    lines += markdown_table(metrics)
     lines += ["", "By speed band: the speed at t from the true positions at t - 0.5 s and t (the velocity constant "
               "velocity extrapolates), lower edge included; CV = constant velocity on the same samples; along-track = "
               "the error at 6 s along the true direction of travel there (negative: short of the true position), "
@@ -260,6 +271,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--use-input-velocity", action="store_true",
                     help="use the tracker's velocity where the bags carry one (the node's use_input_velocity; "
                          "default: estimated from the positions)")
+    ap.add_argument("--no-cv-blend", action="store_true",
+                    help="the models' own paths, without the constant-velocity blend of their metadata (the "
+                         "node's cv_blend false)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     torch.set_num_threads(max(1, args.threads))
@@ -275,7 +289,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     fallback = FallbackSpec(max_accel=args.max_predicted_accel, max_lateral_accel=args.max_lateral_accel,
                             off_map=args.off_map_fallback, standing_speed=args.standing_speed)
     res = evaluate_bags(bags, models, progress=not args.no_progress, fallback=fallback,
-                        input_velocity=args.use_input_velocity)
+                        input_velocity=args.use_input_velocity, cv_blend=not args.no_cv_blend)
     lines, _ = write_real_eval(args.out, res, models, bags, args.data, args.split, fallback,
                                args.use_input_velocity, time.perf_counter() - t0)
     print("\n".join(lines))

@@ -137,6 +137,9 @@ PARAMS = (
               "car,truck,bus); every other tracked object, and every one the graph leaves out (parked, beyond "
               "max_actors, dropped by its filters), gets the map-based predictor's paths; empty = the model's own "
               "vehicle classes (the shipped model's: " + ",".join(GraphSpec.vehicle_classes) + ")"),
+    ParamSpec("cv_blend", True, "blend the model's paths with constant velocity by the speed-dependent weights "
+              "fitted on validation and stored in the model (tgn fit-cv-blend); false = the model's own paths; "
+              "a model without weights is not blended"),
     ParamSpec("off_map_fallback", FallbackSpec.off_map, "constant velocity for actors whose map raster shows "
               "no vehicle lane (output.fallback_off_map)"),
     ParamSpec("driving_side", "auto", "which side of the road traffic keeps to: auto (the map's driving_side), "

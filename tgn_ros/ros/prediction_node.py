@@ -235,6 +235,7 @@ class TgnNode(InputCallbacks, RuntimeParameters, TriggeredCycles, Node):
             f"({len(self.map.lanes)} lanes, {len(self.map.elements)} elements), fixed frame {self.fixed_frame!r}, "
             f"{prm['rate_hz']} Hz ({self.cycle_trigger} trigger), objects as {self.objects_type}, "
             f"map encoder {self.predictor.map_encoder_precision}, driving side {self.predictor.driving_side_note}, "
+            f"constant-velocity blend {self.predictor.cv_blend.describe() if self.predictor.cv_blend else 'off'}, "
             f"inputs {prm['qos_reliability']} "
             f"depth {prm['qos_depth']}, outputs reliable {prm['output_durability']} depth {prm['output_qos_depth']}")
 

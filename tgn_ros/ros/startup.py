@@ -116,6 +116,7 @@ def make_predictor(model: LoadedModel, backend_note: str, map_data: MapData, prm
                           edge_bucket=int(prm["edge_bucket"]),
                           map_encoder_precision=str(prm["map_encoder_precision"]),
                           fallback=fallback_spec(prm), driving_side=str(prm["driving_side"]),
+                          cv_blend=bool(prm["cv_blend"]),
                           **startup_overrides(prm, model_values))
     predictor.ego_id = prm["ego_id"] or None
     predictor.backend_note = backend_note

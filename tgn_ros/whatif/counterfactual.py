@@ -48,6 +48,9 @@ from typing import Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple, 
 import numpy as np
 import torch
 
+from ..model.cv_blend import CVBlend
+from ..model.kinematic_fallback import FallbackSpec
+from ..model.path_checks import checked_paths
 from ..model.postprocess import to_predictions
 from ..model.tgn import force_interaction
 from ..predictions import Predictions
@@ -102,8 +105,16 @@ def _edge_rows(batch: GraphBatch, i: int, j: int) -> Tuple[np.ndarray, np.ndarra
     return np.flatnonzero((src == i) & (dst == j)), np.flatnonzero((src == j) & (dst == i))
 
 
+# the counterfactuals show what the model makes of the changed inputs: no kinematic fallback
+_NO_FALLBACK = FallbackSpec(max_accel=0.0, max_lateral_accel=0.0, off_map=False, standing_speed=0.0)
+
+
 def _predictions(batch, outputs, model, frame_id: str, lights: Sequence[LightSpec]) -> Predictions:
+    """The run's ``Predictions`` in the map frame, its paths through the model's constant-velocity
+    blend (``tgn_ros.model.cv_blend``, from a ``LoadedModel``'s metadata) as in the node."""
     given = {lid: state for lid, state in lights} or None
+    outputs, _ = checked_paths(outputs, batch.past_states, batch.rasters, batch.is_actor, batch.edge_index,
+                               _dt(model), _NO_FALLBACK, CVBlend.from_meta(getattr(model, "meta", None)))
     pred = to_predictions(batch, outputs, frame_id=frame_id, dt=_dt(model), light_states_input=given)[0]
     return to_map_frame(pred, batch)  # a left-hand map's batch is of the mirrored scene
 

@@ -65,7 +65,8 @@ FINETUNE := --lr 3e-4 --keep-epochs $(TRAIN) --threads 1
 # mixed with one medium-density scenario per train network), then FREEWAY_EPOCH epochs on that data
 # plus wide freeway-like SUMO traffic (the freeway preset) and the BSD-3 NGSIM scenarios (real
 # US-101 traffic that may train the shipped model; NGSIM=<NGSIM CommonRoad folder>); epochs were
-# picked on validation (results/real/README.md); export, interaction rule fitted on the validation split
+# picked on validation (results/real/README.md); export, interaction rule fitted on the validation split,
+# blend with constant velocity fitted on NGSIM val
 #   make model NGSIM=<NGSIM CommonRoad folder>
 VARIED_EPOCH := 5
 FREEWAY_EPOCH := 2
@@ -102,7 +103,8 @@ model: $(STAMP)
 	$(TGN) build-dataset --bags work_data/sim/val --out work_data/ds_val_v2 --resolution 1.0 --stride 1.0 --labels v2 \
 	  --workers 2 --no-report
 	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_val_v2 --data work_data/real/ngsim \
-	  --out tgn_ros/data/model.pt
+	  --out work_data/model_calibrated.pt
+	$(TGN) fit-cv-blend work_data/model_calibrated.pt --data work_data/real/ngsim --out tgn_ros/data/model.pt
 	$(TGN) export tgn_ros/data/model.pt --format onnx --out tgn_ros/data/model.onnx
 
 # real traffic (the data is not in the repository; see results/real/README.md):

@@ -17,6 +17,7 @@ from tgn_ros.config import PipelineConfig, RasterSpec
 from tgn_ros.jobs.adapt import dataset_pipeline, main as adapt_main
 from tgn_ros.jobs.build_dataset import build
 from tgn_ros.jobs.train import TrainConfig, train
+from tgn_ros.model.cv_blend import CVBlend
 from tgn_ros.model.export import load_model
 from tgn_ros.model.onnx_runtime import load_onnx_model
 from tgn_ros.training.dataset_shards import read_shard
@@ -134,6 +135,10 @@ def test_adapt_runs_resumes_and_records_what_it_adapted_on(site, tmp_path, capsy
     assert meta["recordings"] == {"train": ["rec_0", "rec_1", "rec_3"], "val": ["rec_2"], "test": ["rec_4"]}
     assert meta["init"] == "tiny.pt" and len(meta["recording_sha256"]) == 5
     assert load_onnx_model(str(out / "model.onnx")).meta["extra"]["adaptation"]["recordings"] == meta["recordings"]
+    # the blend with constant velocity, fitted on the val recording, is in both files
+    blend = json.loads((out / "stages.json").read_text())["stages"]["blend"]
+    assert blend["blended"] and CVBlend.from_meta(load_model(str(out / "model.pt")).meta).fitted["sets"] == ["val"]
+    assert CVBlend.from_meta(load_onnx_model(str(out / "model.onnx")).meta) == CVBlend.from_meta(blend)
     report = json.loads((out / "report.json").read_text())
     assert len(report["val"]) == 3 and report["chosen_epoch"] == meta["chosen_epoch"]
     assert meta["chosen_epoch"] == best_epoch([v["ade"] for v in report["val"]])
@@ -148,7 +153,7 @@ def test_adapt_runs_resumes_and_records_what_it_adapted_on(site, tmp_path, capsy
     stamp = os.path.getmtime(out / "model.pt")
     assert adapt_main(base + ["--epochs", "2"]) == 0
     err = capsys.readouterr().err
-    for stage in ("dataset", "train", "export", "calibrate", "onnx", "evaluate"):
+    for stage in ("dataset", "train", "export", "calibrate", "blend", "onnx", "evaluate"):
         assert f"[{stage}] complete, skipped" in err
     assert os.path.getmtime(out / "model.pt") == stamp
     # other settings in the same folder are refused

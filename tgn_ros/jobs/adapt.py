@@ -25,7 +25,8 @@ recorded object tracks are the ground truth), or a TAF-BW dataset folder (import
    then goes on from its checkpoints);
 5. ``export``: TorchScript with the metadata of what it was adapted on (``meta.json``'s
    ``extra.adaptation``), ``calibrate``: ``tgn calibrate`` on the val recordings (``DIR/model.pt``),
-   ``onnx``: ``tgn export --format onnx``'s export and check (``DIR/model.onnx``);
+   ``blend``: ``tgn fit-cv-blend`` on the val recordings (the model's speed-dependent blend with
+   constant velocity, ``tgn_ros.model.cv_blend``, replacing the initial model's), ``onnx``: ``tgn export --format onnx``'s export and check (``DIR/model.onnx``);
 6. ``evaluate``: ``tgn real-eval``'s runner and tables on the test recordings, the adapted and
    the initial model beside constant velocity and ``map_based`` (``DIR/eval/``), then
    ``DIR/report.md``, ``DIR/report.json`` and the plots (``tgn_ros.adaptation.report``).
@@ -70,10 +71,11 @@ from ..training.parallel import RAY_CHOICES, RayUnavailable, resolve_engine
 from .build_dataset import build, select_bags
 from .calibrate import calibrate
 from .export import ONNX_CHECK_TOL, check_onnx
+from .fit_cv_blend import bag_set, fit_into
 from .real_eval import evaluate_bags, write_real_eval
 from .train import TrainConfig, evaluate_ade, init_weights, train, train_pipeline
 
-STAGES = ("import", "check", "dataset", "train", "export", "calibrate", "onnx", "evaluate")
+STAGES = ("import", "check", "dataset", "train", "export", "calibrate", "blend", "onnx", "evaluate")
 PRESET_NAME = "adapt"  # the training run's name (tgn train --preset; --init gives the model)
 
 
@@ -295,6 +297,22 @@ def run(args: argparse.Namespace) -> int:
             facts = {"calibrated": False, "reason": str(exc)}
         stages.finish("calibrate", time.perf_counter() - t0, **facts)
     if args.stop_after == "calibrate":
+        return 0
+    if stages.done("blend"):
+        _say("[blend] complete, skipped")
+    else:
+        t0 = time.perf_counter()
+        _say("[blend] the constant-velocity blend on the val recordings")
+        val_bags = [by_name[n].bag for n in sorted(split) if split[n] == "val"]
+        try:
+            blend = fit_into(model_pt, [bag_set("val", val_bags, load_any_model(model_pt))], model_pt + ".blend.pt")
+            os.replace(model_pt + ".blend.pt", model_pt)
+            facts = {"blended": True, "cv_blend": blend.to_meta()}
+        except ValueError as exc:  # e.g. no scored sample on the val recordings
+            _say(f"warning: no blend ({exc}); the model's own paths are published")
+            facts = {"blended": False, "reason": str(exc)}
+        stages.finish("blend", time.perf_counter() - t0, **facts)
+    if args.stop_after == "blend":
         return 0
     if stages.done("onnx"):
         _say("[onnx] complete, skipped")

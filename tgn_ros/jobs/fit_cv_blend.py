@@ -79,6 +79,12 @@ def recording_set(name: str, data: str, split: str, lm) -> BlendSet:
     bags = find_bags(data, split)
     if not bags:
         raise ValueError(f"{data}: no recordings with split {split!r} (tgn import)")
+    return bag_set(name, bags, lm)
+
+
+def bag_set(name: str, bags: Sequence[str], lm) -> BlendSet:
+    """The ``BlendSet`` of the recordings ``bags`` (each with its side map) through model ``lm``;
+    ValueError when none has a scored sample."""
     zero = CVBlend((0.0,), (0.0,))
     parts = []
     for bag in bags:
@@ -96,7 +102,7 @@ def recording_set(name: str, data: str, split: str, lm) -> BlendSet:
         parts.append(s.select(np.flatnonzero(s.scored & c.scored)))
     s = concat(parts)
     if not len(s):
-        raise ValueError(f"{data}: no scored samples in the {split!r} recordings")
+        raise ValueError(f"{name}: no scored samples in its recordings")
     cv_node = np.asarray(s.pred["cv_node"], np.float64)
     dt = lm.pipeline_config.history.dt
     node_speed = np.linalg.norm(cv_node[:, 1] - cv_node[:, 0], axis=-1) / dt
@@ -147,6 +153,22 @@ def fit_blend(sets: Sequence[BlendSet], step: float = 0.05, min_samples: int = 2
         if not changed:
             break
     return CVBlend(knots, tuple(weights))
+
+
+def fit_into(model_path: str, sets: Sequence[BlendSet], out: str, step: float = 0.05, min_samples: int = 20,
+             split: str = "val") -> CVBlend:
+    """Fit the blend on ``sets`` (``fit_blend``) and write ``out``: the model at ``model_path`` with
+    it in ``meta.json["cv_blend"]``, ``fitted`` saying on what and how well; returns it."""
+    blend = fit_blend(sets, step, min_samples)
+    fitted = {"split": split, "sets": [s.name for s in sets], "samples": [int(len(s.gt)) for s in sets],
+              "objective": "mean over (set, speed band) of ADE / constant-velocity ADE",
+              "min_samples": min_samples, "step": step,
+              "score_model": objective(sets, CVBlend((0.0,), (1.0,)), min_samples),
+              "score_blend": objective(sets, blend, min_samples),
+              "band_scores": band_scores(sets, blend, min_samples)}
+    blend = CVBlend(blend.speeds, blend.weights, finite_or_none(fitted))
+    write_meta(model_path, out, {META_KEY: blend.to_meta()})
+    return blend
 
 
 def set_rows(sets: Sequence[BlendSet], blend: CVBlend) -> List[Dict[str, object]]:
@@ -200,22 +222,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         lm = load_any_model(args.model)
         sets = [recording_set(os.path.basename(os.path.normpath(d)), d, args.split, lm) for d in args.data]
-        blend = fit_blend(sets, args.step, args.min_samples)
-        scores = band_scores(sets, blend, args.min_samples)
-        fitted = {"split": args.split, "sets": [s.name for s in sets], "samples": [int(len(s.gt)) for s in sets],
-                  "objective": "mean over (set, speed band) of ADE / constant-velocity ADE",
-                  "min_samples": args.min_samples, "step": args.step,
-                  "score_model": objective(sets, CVBlend((0.0,), (1.0,)), args.min_samples),
-                  "score_blend": objective(sets, blend, args.min_samples), "band_scores": scores}
-        blend = CVBlend(blend.speeds, blend.weights, finite_or_none(fitted))
-        write_meta(args.model, args.out, {META_KEY: blend.to_meta()})
+        blend = fit_into(args.model, sets, args.out, args.step, args.min_samples, args.split)
     except (ModelLoadError, ValueError, OSError) as exc:
         print(f"tgn fit-cv-blend: {exc}", file=sys.stderr)
         return 1
     rows = set_rows(sets, blend)
     print(f"cv_blend: {blend.describe()}")
-    print(f"score (mean ADE / CV over the set-band cells): model {fitted['score_model']:.3f}, "
-          f"blend {fitted['score_blend']:.3f}")
+    print(f"score (mean ADE / CV over the set-band cells): model {blend.fitted['score_model']:.3f}, "
+          f"blend {blend.fitted['score_blend']:.3f}")
     print("\n".join(format_rows(rows)))
     print(f"wrote {args.out}")
     if args.report:

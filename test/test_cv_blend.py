@@ -74,7 +74,8 @@ def test_checked_paths_blends_the_model_paths_only():
          "mode_logits": np.zeros((2, 2), np.float32)}
     mk, reason_k = checked_paths(k, past, rasters, np.ones(2, bool), None, DT, spec, CVBlend((0.0,), (0.25,)))
     assert reason_k.tolist() == [0, 1]
-    np.testing.assert_allclose(mk["mode_traj"][0, 1], out["traj"][0])
+    np.testing.assert_allclose(mk["mode_traj"][0, 0], out["traj"][0])  # the most likely mode blended
+    np.testing.assert_allclose(mk["mode_traj"][0, 1], traj[0])          # the other one the model's
     np.testing.assert_allclose(mk["traj"], mk["mode_traj"][:, 0])
     np.testing.assert_allclose(mk["mode_probs"][1], [1.0, 0.0])
 

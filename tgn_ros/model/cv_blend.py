@@ -9,9 +9,11 @@ drivers do not take).  ``CVBlend`` keeps, per actor, the share w(v) of the model
 
 with v = |v0| the actor's current speed estimate (``past_states[:, -1, 2:4]``, the kinematic
 fallback's) and w piecewise linear in v through the knots (``speeds``, ``weights``), constant
-beyond the first and the last.  w = 1 everywhere is the model; w = 0 is CV.  Every mode of a
-K-mode future is blended the same way; element nodes and the actors the kinematic fallback
-replaced (their paths are not the model's) are never changed.
+beyond the first and the last.  w = 1 everywhere is the model; w = 0 is CV.  Of a K-mode future
+the most likely mode is blended (``model.path_checks``); the other modes stay the model's: they
+are there to cover what the most likely one misses, and blending them too took a 6-mode model's
+minADE_6 on NGSIM val from 2.30 to 2.81 m (``results/real/README.md``).  Element nodes and the
+actors the kinematic fallback replaced (their paths are not the model's) are never changed.
 
 The weights are fitted per model on validation recordings (``tgn fit-cv-blend``) and stored in
 the model's metadata under ``"cv_blend"``; the node (``cv_blend`` parameter), ``tgn replay``,

@@ -8,7 +8,7 @@ fallback, constant-velocity blend.
 2. the kinematic fallback (``kinematic_fallback``: every mode checked, constant velocity for the
    actors it does not trust);
 3. the constant-velocity blend of the model's metadata (``cv_blend``; None: none) on the actors
-   the fallback left to the model;
+   the fallback left to the model, of a K-mode model on its most likely mode only;
 4. ``traj`` = the first (most likely) mode.
 
 Node-frame arrays throughout: ``traj`` (N, T, 4), ``mode_traj`` (N, K, T, 4), ``mode_probs`` (N, K).
@@ -40,7 +40,9 @@ def checked_paths(outputs: Mapping[str, object], past_states: np.ndarray, raster
         modes, probs = sorted_modes(out)
         modes, out["mode_probs"], reason = apply_mode_fallback(modes, probs, past_states, rasters, is_actor, dt,
                                                                fallback, edge_index)
-        out["mode_traj"] = apply_cv_blend(modes, past_states, _own(is_actor, reason), dt, blend)
+        modes = np.array(modes, copy=True)  # the most likely mode blended, the others the model's
+        modes[:, 0] = apply_cv_blend(modes[:, 0], past_states, _own(is_actor, reason), dt, blend)
+        out["mode_traj"] = modes
         out["traj"] = out["mode_traj"][:, 0]
     else:
         traj = out["traj"]

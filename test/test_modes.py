@@ -13,6 +13,7 @@ from tgn_ros.model.config import ModelConfig
 from tgn_ros.model.decoders import RecurrentGraphDecoder
 from tgn_ros.model.export import export_model, load_model
 from tgn_ros.model.kinematic_fallback import FallbackSpec, apply_fallback, apply_mode_fallback
+from tgn_ros.jobs.export import ONNX_CHECK_TOL, check_onnx
 from tgn_ros.model.onnx_export import example_inputs, export_onnx
 from tgn_ros.model.onnx_runtime import load_onnx_model
 from tgn_ros.model.postprocess import sorted_modes
@@ -325,6 +326,8 @@ def _k_model_files(tmp_path, k=3, rollout="joint"):
 def test_torchscript_and_onnx_give_the_eager_modes(tmp_path, rollout):
     model, cfg, ts, ox = _k_model_files(tmp_path, rollout=rollout)
     assert ts.model_config.modes == 3 and ox.model_config.modes == 3
+    # tgn export's check compares the ONNX outputs only (a shared rollout's base_traj is not one)
+    assert check_onnx(model, cfg, ox) <= ONNX_CHECK_TOL
     for n_a, n_e in ((1, 0), (3, 2), (9, 4)):
         x = example_inputs(cfg, n_a, n_e, seed=7 * n_a + n_e)
         with torch.no_grad():

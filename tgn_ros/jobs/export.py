@@ -30,7 +30,7 @@ import torch
 from ..config import PipelineConfig, RasterSpec
 from ..model.config import PRESETS, parse_overrides, pipeline_for, preset
 from ..model.export import ModelLoadError, export_model, load_model
-from ..model.onnx_export import eager_from_file, example_inputs, export_onnx
+from ..model.onnx_export import eager_from_file, example_inputs, export_onnx, output_names
 from ..model.onnx_runtime import load_onnx_model
 from ..model.registry import build_model
 from ..predictor import run_model
@@ -40,15 +40,17 @@ FORMATS = ("torchscript", "onnx")
 
 
 def check_onnx(model, cfg, loaded) -> float:
-    """Max |eager - ONNX| over the outputs on two small graphs (5 nodes with edges; one node,
-    no edges)."""
+    """Max |eager - ONNX| over the ONNX outputs (``onnx_export.output_names``; not the eager
+    model's training-only ones, e.g. a shared K-mode rollout's ``base_traj``) on two small graphs
+    (5 nodes with edges; one node, no edges)."""
     worst = 0.0
     for n_actors, n_elements in ((3, 2), (1, 0)):
         x = example_inputs(cfg, n_actors, n_elements, seed=1)
         with torch.no_grad():
             ref = model.eval()(**x)
         got = run_model(loaded, x)
-        for k, v in ref.items():
+        for k in output_names(cfg):
+            v = ref[k]
             if v.numel():
                 worst = max(worst, float((v - got[k]).abs().max()))
     return worst

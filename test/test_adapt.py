@@ -18,7 +18,7 @@ from tgn_ros.jobs.adapt import dataset_pipeline, main as adapt_main
 from tgn_ros.jobs.build_dataset import build
 from tgn_ros.jobs.train import TrainConfig, train
 from tgn_ros.model.cv_blend import CVBlend
-from tgn_ros.model.export import load_model
+from tgn_ros.model.export import load_model, write_meta
 from tgn_ros.model.onnx_runtime import load_onnx_model
 from tgn_ros.training.dataset_shards import read_shard
 from tgn_ros.training.parallel import RAY_MISSING, RayUnavailable, resolve_engine
@@ -135,10 +135,10 @@ def test_adapt_runs_resumes_and_records_what_it_adapted_on(site, tmp_path, capsy
     assert meta["recordings"] == {"train": ["rec_0", "rec_1", "rec_3"], "val": ["rec_2"], "test": ["rec_4"]}
     assert meta["init"] == "tiny.pt" and len(meta["recording_sha256"]) == 5
     assert load_onnx_model(str(out / "model.onnx")).meta["extra"]["adaptation"]["recordings"] == meta["recordings"]
-    # the blend with constant velocity, fitted on the val recording, is in both files
+    # one val recording holds too few samples to fit a blend on, and the initial model has none
     blend = json.loads((out / "stages.json").read_text())["stages"]["blend"]
-    assert blend["blended"] and CVBlend.from_meta(load_model(str(out / "model.pt")).meta).fitted["sets"] == ["val"]
-    assert CVBlend.from_meta(load_onnx_model(str(out / "model.onnx")).meta) == CVBlend.from_meta(blend)
+    assert blend["blended"] is False and "too few" in blend["reason"]
+    assert CVBlend.from_meta(load_model(str(out / "model.pt")).meta) is None
     report = json.loads((out / "report.json").read_text())
     assert len(report["val"]) == 3 and report["chosen_epoch"] == meta["chosen_epoch"]
     assert meta["chosen_epoch"] == best_epoch([v["ade"] for v in report["val"]])
@@ -162,11 +162,12 @@ def test_adapt_runs_resumes_and_records_what_it_adapted_on(site, tmp_path, capsy
 
 
 def test_an_epoch_worse_than_the_initial_model_on_val_is_not_kept(site, tmp_path, capsys):
-    data, model = site
+    data, tiny = site
+    blend = CVBlend((1.0, 10.0), (0.9, 0.2))
+    model = str(write_meta(tiny, tmp_path / "tiny_blend.pt", {"cv_blend": blend.to_meta()}))
     out = tmp_path / "out"
-    args = [str(data), "--out", str(out), "--init", model, "--lr", "5", "--patience", "1", "--epochs", "3",
-            "--stop-after", "export"] + FAST[2:]
-    assert adapt_main(args) == 0
+    head = [str(data), "--out", str(out), "--init", model, "--lr", "5", "--patience", "1", "--epochs", "3"]
+    assert adapt_main(head + ["--stop-after", "export"] + FAST[2:]) == 0
     assert "[train] epoch 0 chosen" in capsys.readouterr().err
     log = (out / "train" / "log.csv").read_text().splitlines()
     assert len(log) == 2  # one epoch, worse on val: stopped (patience 1)
@@ -174,6 +175,12 @@ def test_an_epoch_worse_than_the_initial_model_on_val_is_not_kept(site, tmp_path
     assert all(bool((init[k] == adapted[k]).all()) for k in init)
     assert load_model(str(out / "model_uncalibrated.pt")).meta["extra"]["adaptation"]["chosen_epoch"] == 0
     assert not (out / "model.pt").exists()  # --stop-after export
+    # too few val samples to fit a blend on: the initial model's is kept, in both files
+    assert adapt_main(head + ["--stop-after", "onnx"] + FAST[2:]) == 0
+    assert "the initial model's is kept" in capsys.readouterr().err
+    assert json.loads((out / "stages.json").read_text())["stages"]["blend"]["blended"] == "initial"
+    assert CVBlend.from_meta(load_model(str(out / "model.pt")).meta) == blend
+    assert CVBlend.from_meta(load_onnx_model(str(out / "model.onnx")).meta) == blend
 
 
 def test_two_local_workers_build_the_same_shards_as_one(site, tmp_path):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from adapt_helpers import tiny_model, write_recording, write_site_map
-from tgn_ros.jobs.fit_cv_blend import BlendSet, band_scores, fit_blend, main as fit_main, objective
+from tgn_ros.jobs.fit_cv_blend import BlendSet, band_scores, fit_blend, fit_into, main as fit_main, objective
 from tgn_ros.model.cv_blend import CVBlend, apply_cv_blend, knots_for_bands
 from tgn_ros.model.export import load_model
 from tgn_ros.model.kinematic_fallback import FallbackSpec
@@ -103,6 +103,8 @@ def test_fit_keeps_the_model_where_it_wins_and_constant_velocity_where_it_loses(
     scores = band_scores(sets, blend, 20)
     assert set(scores) == {"a / 1-3", "b / 10-15"} and all(v < 1.0 for v in scores.values())
     assert band_scores(sets, blend, 41) == {}      # too few samples in every cell
+    with pytest.raises(ValueError, match="too few"):
+        fit_into("unused.pt", sets, "unused_out.pt", min_samples=41)
 
 
 def test_fit_cv_blend_job_writes_the_blend_the_predictor_applies(tmp_path):

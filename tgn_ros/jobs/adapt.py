@@ -26,7 +26,8 @@ recorded object tracks are the ground truth), or a TAF-BW dataset folder (import
 5. ``export``: TorchScript with the metadata of what it was adapted on (``meta.json``'s
    ``extra.adaptation``), ``calibrate``: ``tgn calibrate`` on the val recordings (``DIR/model.pt``),
    ``blend``: ``tgn fit-cv-blend`` on the val recordings (the model's speed-dependent blend with
-   constant velocity, ``tgn_ros.model.cv_blend``, replacing the initial model's), ``onnx``: ``tgn export --format onnx``'s export and check (``DIR/model.onnx``);
+   constant velocity, ``tgn_ros.model.cv_blend``; the initial model's where the val recordings are
+   too few to fit one), ``onnx``: ``tgn export --format onnx``'s export and check (``DIR/model.onnx``);
 6. ``evaluate``: ``tgn real-eval``'s runner and tables on the test recordings, the adapted and
    the initial model beside constant velocity and ``map_based`` (``DIR/eval/``), then
    ``DIR/report.md``, ``DIR/report.json`` and the plots (``tgn_ros.adaptation.report``).
@@ -60,7 +61,9 @@ from ..adaptation.stages import StageLog
 from ..config import GraphSpec, PipelineConfig
 from ..evaluation.runner import load_any_model
 from ..importers.recording import import_tafbw
-from ..model.export import ModelLoadError, export_model
+from ..model.cv_blend import META_KEY as CV_BLEND_KEY
+from ..model.cv_blend import CVBlend
+from ..model.export import ModelLoadError, export_model, write_meta
 from ..model.kinematic_fallback import FallbackSpec
 from ..model.onnx_export import eager_from_file, export_onnx
 from ..model.onnx_runtime import load_onnx_model
@@ -306,11 +309,17 @@ def run(args: argparse.Namespace) -> int:
         val_bags = [by_name[n].bag for n in sorted(split) if split[n] == "val"]
         try:
             blend = fit_into(model_pt, [bag_set("val", val_bags, load_any_model(model_pt))], model_pt + ".blend.pt")
-            os.replace(model_pt + ".blend.pt", model_pt)
             facts = {"blended": True, "cv_blend": blend.to_meta()}
-        except ValueError as exc:  # e.g. no scored sample on the val recordings
-            _say(f"warning: no blend ({exc}); the model's own paths are published")
-            facts = {"blended": False, "reason": str(exc)}
+        except ValueError as exc:  # too few val samples: the initial model's blend, if it has one
+            blend = CVBlend.from_meta(load_any_model(init).meta)
+            if blend is not None:
+                write_meta(model_pt, model_pt + ".blend.pt", {CV_BLEND_KEY: blend.to_meta()})
+            _say(f"warning: no blend fitted ({exc}); "
+                 + (f"the initial model's is kept ({blend.describe()})" if blend else "the model's own paths are published"))
+            facts = {"blended": "initial" if blend else False, "reason": str(exc),
+                     "cv_blend": blend.to_meta() if blend else None}
+        if blend is not None:
+            os.replace(model_pt + ".blend.pt", model_pt)
         stages.finish("blend", time.perf_counter() - t0, **facts)
     if args.stop_after == "blend":
         return 0

@@ -158,7 +158,11 @@ def fit_blend(sets: Sequence[BlendSet], step: float = 0.05, min_samples: int = 2
 def fit_into(model_path: str, sets: Sequence[BlendSet], out: str, step: float = 0.05, min_samples: int = 20,
              split: str = "val") -> CVBlend:
     """Fit the blend on ``sets`` (``fit_blend``) and write ``out``: the model at ``model_path`` with
-    it in ``meta.json["cv_blend"]``, ``fitted`` saying on what and how well; returns it."""
+    it in ``meta.json["cv_blend"]``, ``fitted`` saying on what and how well; returns it.
+    ValueError when no (set, speed band) has ``min_samples`` samples (nothing to fit on)."""
+    if not band_scores(sets, CVBlend((0.0,), (1.0,)), min_samples):
+        raise ValueError(f"no speed band of {', '.join(s.name for s in sets)} has {min_samples} scored samples "
+                         f"({', '.join(str(len(s.gt)) for s in sets)} in all): too few to fit a blend on")
     blend = fit_blend(sets, step, min_samples)
     fitted = {"split": split, "sets": [s.name for s in sets], "samples": [int(len(s.gt)) for s in sets],
               "objective": "mean over (set, speed band) of ADE / constant-velocity ADE",

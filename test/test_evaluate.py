@@ -381,3 +381,33 @@ def test_evaluate_scores_several_futures_for_every_predictor(trained, tmp_path):
     assert mm["k3"]["brier_min_fde"] > mm["k3"]["min_fde"]  # confidences below 1
     md = (out / "eval_table.md").read_text()
     assert "Several futures" in md and "| k3 | 3 | " in md and "| map_based | " in md
+
+
+def test_calibrate_labels_picks_the_recordings_autolabel_versions(trained, tmp_path, monkeypatch):
+    """--labels v2: a recording folder gives its v2 set only, so a v1 set no gate makes precise
+    enough does not make the model abstain; both (default) keeps the two."""
+    from tgn_ros.jobs import calibrate
+    from tgn_ros.jobs.export import main as export_main
+    from tgn_ros.model.export import load_model
+    from tgn_ros.interactions.interaction_decision import InteractionDecision
+
+    _, run = trained
+    model = tmp_path / "m.pt"
+    assert export_main([str(run / "best.pt"), "--out", str(model)]) == 0
+    n = 40
+    margin = np.linspace(0.1, 4.0, n)
+    going = np.arange(n) >= 20                        # v2: the confident half is GOING, as predicted
+    pred = np.where(going, 1, 0).astype(np.int64)
+    v1 = calibrate.LabelledEdges("recs (v1)", np.where(going, 0, 1).astype(np.int64), margin, pred, pred, pred, 1)
+    v2 = calibrate.LabelledEdges("recs (v2)", pred.copy(), margin, pred, pred, pred, 1)
+    monkeypatch.setattr(calibrate, "recording_edges", lambda lm, d, split: [v1, v2])
+    recs = tmp_path / "recs"
+    recs.mkdir()
+    both = calibrate.calibrate(str(model), [str(recs)], str(tmp_path / "both.pt"))
+    only = calibrate.calibrate(str(model), [str(recs)], str(tmp_path / "v2.pt"), labels="v2")
+    assert set(both["sets"]) == {"recs (v1)", "recs (v2)"} and set(only["sets"]) == {"recs (v2)"}
+    assert InteractionDecision.from_meta(load_model(tmp_path / "both.pt").meta).abstain
+    rule = InteractionDecision.from_meta(load_model(tmp_path / "v2.pt").meta)
+    assert not rule.abstain and rule.fitted["recording_labels"] == "v2"
+    with pytest.raises(ValueError):
+        calibrate.calibrate(str(model), [str(recs)], str(tmp_path / "x.pt"), labels="v3")

@@ -1,13 +1,14 @@
 """``tgn calibrate``: fit the interaction decision rule of an exported model on validation data.
 
     tgn calibrate MODEL --data DATA [--data DATA ...] --out MODEL_OUT [--split val] [--max-scenes 0]
-                  [--rule best|pair_margin|predicted_paths] [--objective precision|f1]
+                  [--rule best|pair_margin|predicted_paths] [--objective precision|f1] [--labels both|v1|v2]
                   [--min-precision 0.5] [--batch-scenes 16] [--threads 0] [--report REPORT.json]
 
 Each ``--data`` is a validation set: a built dataset folder (``manifest.json``; one set, its
 interaction labels those it was built with), a folder of imported recordings (``tgn import``:
 the bags whose ``<bag>.info.json`` split is ``--split``) or one recording (``BAG.mcap`` with its
-side map); a recording folder or bag gives two sets, its v1 and its v2 autolabels.
+side map); a recording folder or bag gives two sets, its v1 and its v2 autolabels (``--labels v1``
+/ ``v2``: only those).
 
 Datasets run through ``tgn evaluate``'s ``evaluate_model`` (the same inference and the same
 labelled pairs: the model's graph plus the labelled pairs its edge limits removed, counted as
@@ -72,6 +73,7 @@ from .real_eval import find_bags
 
 RULE_CHOICES = ("best", PAIR_RULE, PATHS_RULE)
 OBJECTIVES = ("precision", "f1")
+LABEL_CHOICES = ("both",) + tuple(LABEL_VERSIONS)  # --labels: the recordings' autolabel versions used
 _IGN = int(Interaction.IGNORING)
 
 
@@ -210,7 +212,7 @@ def _mean_recall(sets: Sequence[LabelledEdges], rule: str, gate: Optional[float]
 
 def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split: str = "val", max_scenes: int = 0,
               batch_scenes: int = 16, rule: str = "best", objective: str = "precision",
-              min_precision: float = MIN_PRECISION) -> Dict[str, object]:
+              min_precision: float = MIN_PRECISION, labels: str = "both") -> Dict[str, object]:
     """Fit, write ``out``; returns the report (see the module docstring).  ValueError when the
     model has no interaction head, a dataset does not fit the model, the sets have no GOING /
     YIELDING labels, or ``rule`` / ``objective`` is not one of ``RULE_CHOICES`` / ``OBJECTIVES``."""
@@ -218,6 +220,8 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
         raise ValueError(f"rule must be one of {RULE_CHOICES}, got {rule!r}")
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    if labels not in LABEL_CHOICES:
+        raise ValueError(f"labels must be one of {LABEL_CHOICES}, got {labels!r}")
     if not (0.0 < min_precision <= 1.0):
         raise ValueError(f"min_precision must be in (0, 1], got {min_precision!r}")
     datas = [data] if isinstance(data, str) else list(data)
@@ -234,7 +238,8 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
         if os.path.isfile(os.path.join(d, "manifest.json")):
             sets.append(dataset_edges(lm, d, split, max_scenes, batch_scenes))
         else:
-            sets.extend(recording_edges(lm, d, split))
+            sets.extend(e for e, version in zip(recording_edges(lm, d, split), LABEL_VERSIONS)
+                        if labels in ("both", version))
     seen: Dict[str, int] = {}
     for e in sets:  # one name per set (the same folder given twice: "name #2")
         seen[e.name] = seen.get(e.name, 0) + 1
@@ -275,7 +280,7 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
               "sets": [e.name for e in sets], "scenes": int(pooled.scenes), "labelled_edges": int(len(pooled.labels)),
               "objective": ("GOING / YIELDING precision >= %g on every set, then recall" % min_precision
                             if objective == "precision" else "GOING / YIELDING macro F1"),
-              "chosen_by": rule, "min_precision": min_precision,
+              "chosen_by": rule, "min_precision": min_precision, "recording_labels": labels,
               "macro_f1": (rows[f"{'pair rule' if chosen == PAIR_RULE else 'predicted paths'}, precision gate"]
                            ["going_yielding_macro_f1"] if objective == "precision"
                            else f1 if chosen == PAIR_RULE else f1_paths),
@@ -333,6 +338,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                    help="precision (default): the lowest gate precise enough on every set; f1: the pooled macro F1")
     p.add_argument("--min-precision", type=float, default=MIN_PRECISION,
                    help="GOING / YIELDING precision every set must reach (--objective precision)")
+    p.add_argument("--labels", default="both", choices=LABEL_CHOICES,
+                   help="which autolabels of the recordings are validation sets: v1, v2 or both (default; "
+                        "a dataset's sets are its own labels)")
     p.add_argument("--batch-scenes", type=int, default=16)
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--report", default="", help="also write the report as JSON here")
@@ -349,7 +357,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         torch.set_num_threads(args.threads)
     try:
         rep = calibrate(args.model, args.data, args.out, args.split, args.max_scenes, args.batch_scenes, args.rule,
-                        args.objective, args.min_precision)
+                        args.objective, args.min_precision, args.labels)
     except (ModelLoadError, ValueError) as exc:
         print(f"tgn calibrate: {exc}", file=sys.stderr)
         return 2

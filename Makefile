@@ -103,7 +103,7 @@ model: $(STAMP)
 	$(TGN) build-dataset --bags work_data/sim/val --out work_data/ds_val_v2 --resolution 1.0 --stride 1.0 --labels v2 \
 	  --workers 2 --no-report
 	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_val_v2 --data work_data/real/ngsim \
-	  --out work_data/model_calibrated.pt
+	  --labels v2 --out work_data/model_calibrated.pt
 	$(TGN) fit-cv-blend work_data/model_calibrated.pt --data work_data/real/ngsim --out tgn_ros/data/model.pt
 	$(TGN) export tgn_ros/data/model.pt --format onnx --out tgn_ros/data/model.onnx
 

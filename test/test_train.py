@@ -80,6 +80,37 @@ def test_resume_refuses_other_edge_limits_or_weight_power(tiny_dataset, tmp_path
                  progress=False)["resumed"]
 
 
+def test_encoder_lr_scale_moves_the_encoder_less_and_must_match_on_resume(tiny_dataset, tmp_path):
+    """--encoder-lr-scale: the encoder's parameter group learns at lr x scale (a tiny scale leaves
+    it almost where it started while the rest moves); a resume with another scale is refused."""
+    from tgn_ros.jobs.train import param_groups
+    from tgn_ros.model.registry import build_model
+    from tgn_ros.model.config import preset
+    from tgn_ros.config import PipelineConfig
+
+    model = build_model(preset("tgn_fast", PipelineConfig()))
+    one = param_groups(model, 1e-3)
+    two = param_groups(model, 1e-3, 0.1)
+    assert len(one) == 1 and [g["lr"] for g in two] == [pytest.approx(1e-4), 1e-3]
+    assert sum(p.numel() for g in two for p in g["params"]) == sum(p.numel() for p in one[0]["params"])
+    assert {id(p) for p in two[0]["params"]} == {id(p) for n, p in model.named_parameters() if n.startswith("encoder.")}
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError):
+            param_groups(model, 1e-3, bad)
+    out = tmp_path / "r"
+    init = tmp_path / "init"
+    train(tiny_train_config(tiny_dataset, init, epochs=1), progress=False)
+    start = load_checkpoint(str(init / "last.pt"))["model_state"]
+    train(tiny_train_config(tiny_dataset, out, epochs=1, init=str(init / "last.pt"), encoder_lr_scale=1e-6, lr=1e-2),
+          progress=False)
+    end = load_checkpoint(str(out / "last.pt"))["model_state"]
+    moved = {k: float((end[k].float() - start[k].float()).abs().max()) for k in start if start[k].is_floating_point()}
+    assert max(v for k, v in moved.items() if k.startswith("encoder.") and "running" not in k) < 1e-4
+    assert max(v for k, v in moved.items() if k.startswith("decoder.")) > 1e-3
+    with pytest.raises(SystemExit, match="encoder-lr-scale"):
+        train(tiny_train_config(tiny_dataset, out, epochs=2, init=str(init / "last.pt"), lr=1e-2), progress=False)
+
+
 def test_resume_refuses_another_preset(tiny_dataset, tmp_path):
     train(tiny_train_config(tiny_dataset, tmp_path, epochs=1), progress=False)
     with pytest.raises(SystemExit):

@@ -21,6 +21,7 @@ class AdaptRecipe:
     epochs: int = 6                 # at most this many epochs
     patience: int = 2               # stop after this many epochs without a better val ADE (0 = never)
     lr: float = 3e-4
+    encoder_lr_scale: float = 1.0   # the encoder learns at lr x this (tgn train --encoder-lr-scale)
     batch_scenes: int = 16
     stride: float = 0.5             # s between samples of a recording
     element_drop_prob: float = 0.7  # tgn_ros.training.augment (AUGMENT2)
@@ -38,6 +39,8 @@ class AdaptRecipe:
             raise ValueError(f"patience must be >= 0, got {self.patience}")
         if not (self.lr > 0 and math.isfinite(self.lr)):
             raise ValueError(f"lr must be finite and > 0, got {self.lr}")
+        if not (self.encoder_lr_scale > 0 and math.isfinite(self.encoder_lr_scale)):
+            raise ValueError(f"encoder lr scale must be finite and > 0, got {self.encoder_lr_scale}")
         if not 0.0 <= self.mix_share < 1.0:
             raise ValueError(f"mix share must be in [0, 1), got {self.mix_share}")
         if not (self.stride > 0 and math.isfinite(self.stride)):

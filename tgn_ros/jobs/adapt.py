@@ -100,7 +100,8 @@ def train_config(out: str, init: str, recipe: AdaptRecipe, pipe: PipelineConfig,
                  loader_workers: int, epochs: int) -> TrainConfig:
     """The ``tgn train`` configuration of the train stage (``epochs``: train up to this epoch)."""
     return TrainConfig(data=os.path.join(out, "train_data"), out=os.path.join(out, "train"), preset=PRESET_NAME,
-                       epochs=epochs, batch_scenes=recipe.batch_scenes, lr=recipe.lr, seed=seed,
+                       epochs=epochs, batch_scenes=recipe.batch_scenes, lr=recipe.lr,
+                       encoder_lr_scale=recipe.encoder_lr_scale, seed=seed,
                        workers=loader_workers, threads=threads, init=init, max_val_samples=recipe.max_val_samples,
                        element_drop_prob=recipe.element_drop_prob, state_noise_pos=recipe.state_noise_pos,
                        state_noise_vel=recipe.state_noise_vel, state_drop_prob=recipe.state_drop_prob,
@@ -165,7 +166,8 @@ def run(args: argparse.Namespace) -> int:
     out = os.path.abspath(args.out)
     init = os.path.abspath(args.init or package_data_path(DEFAULT_MODEL))
     initial_name = "shipped" if args.init is None else "initial"
-    recipe = AdaptRecipe(epochs=args.epochs, patience=args.patience, lr=args.lr, batch_scenes=args.batch_scenes,
+    recipe = AdaptRecipe(epochs=args.epochs, patience=args.patience, lr=args.lr,
+                         encoder_lr_scale=args.encoder_lr_scale, batch_scenes=args.batch_scenes,
                          stride=args.stride, element_drop_prob=args.element_drop_prob,
                          state_noise_pos=args.state_noise_pos, state_noise_vel=args.state_noise_vel,
                          state_drop_prob=args.state_drop_prob, class_weight_power=args.class_weight_power,
@@ -387,6 +389,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--patience", type=int, default=d.patience,
                    help="stop after this many epochs without a better val ADE (0 = never)")
     p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--encoder-lr-scale", type=float, default=d.encoder_lr_scale,
+                   help="the encoder learns at --lr x this (1 = the same)")
     p.add_argument("--batch-scenes", type=int, default=d.batch_scenes)
     p.add_argument("--stride", type=float, default=d.stride, help="seconds between samples of a recording")
     p.add_argument("--element-drop-prob", type=float, default=d.element_drop_prob)

@@ -17,6 +17,8 @@
   preset then only names the run.  ``--init-set "FIELD=VALUE[;...]"`` changes that model config
   first (e.g. ``decoder=mlp``: another decoder on the trained encoder); the tensors whose name and
   shape the new model has are loaded, the others start as built (their count is printed).
+  ``--encoder-lr-scale S``: the encoder (map CNN and state embeddings) learns at S x ``--lr``
+  (``param_groups``; fine-tuning with S < 1 moves what the model sees less than what it predicts).
 * Augmentations (``tgn_ros.training.augment``, off by default): ``--element-drop-prob`` scenes without
   traffic elements, ``--state-noise-pos`` / ``--state-noise-vel`` tracker noise,
   ``--state-drop-prob`` gaps in the past; drawn from (seed, epoch, step), so a run is repeatable.
@@ -112,6 +114,7 @@ class TrainConfig:
     modes: int = 0                  # K futures per actor (ModelConfig.modes); 0 = the preset's / --init model's
     mode_noise: float = 0.05        # std of the mode start offsets when --init is a single-path model
     repeat: str = ""                # "GLOB=K[;GLOB=K]": training scenes of scenarios named GLOB drawn K times per epoch
+    encoder_lr_scale: float = 1.0   # the encoder's learning rate = lr x this (fine-tuning: < 1 keeps it closer)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.teacher_forcing <= 1.0:
@@ -122,6 +125,20 @@ class TrainConfig:
         if self.modes < 0 or self.mode_noise < 0:
             raise ValueError(f"TrainConfig.modes and mode_noise must be >= 0, got {self.modes}, {self.mode_noise}")
         parse_repeat(self.repeat)  # ValueError naming a bad item before any data is read
+
+
+def param_groups(model: torch.nn.Module, lr: float, encoder_lr_scale: float = 1.0) -> List[Dict[str, object]]:
+    """The optimizer's parameter groups of the trainable parameters: one at ``lr``, or with
+    ``encoder_lr_scale`` != 1 the encoder's (``model.encoder``) at ``lr * encoder_lr_scale`` and
+    the rest at ``lr``.  ValueError for a scale that is not finite and > 0."""
+    if not (encoder_lr_scale > 0 and math.isfinite(encoder_lr_scale)):
+        raise ValueError(f"encoder_lr_scale must be finite and > 0, got {encoder_lr_scale}")
+    named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
+    if encoder_lr_scale == 1.0:
+        return [{"params": [p for _, p in named], "lr": lr}]
+    enc = [p for n, p in named if n.startswith("encoder.")]
+    rest = [p for n, p in named if not n.startswith("encoder.")]
+    return [g for g in ({"params": enc, "lr": lr * encoder_lr_scale}, {"params": rest, "lr": lr}) if g["params"]]
 
 
 def train_pipeline(cfg: "TrainConfig", manifest: Dict[str, object]):
@@ -268,6 +285,10 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                              f"{cfg.class_weight_power}; use the same or another --out")
         if cfg.modes and cfg.modes != mcfg.modes:
             raise SystemExit(f"tgn train: {last} has {mcfg.modes} modes, not --modes {cfg.modes}; use another --out")
+        scale = extra.get("train_config", {}).get("encoder_lr_scale", 1.0)
+        if float(scale) != float(cfg.encoder_lr_scale):
+            raise SystemExit(f"tgn train: {last} was trained with --encoder-lr-scale {scale}, not "
+                             f"{cfg.encoder_lr_scale}; use the same or another --out")
         model = build_model(mcfg)
         model.load_state_dict(ckpt["model_state"])
         start_epoch, start_step = int(ckpt.get("epoch", 0)), int(ckpt.get("step", 0))
@@ -346,7 +367,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
             save_checkpoint(os.path.join(cfg.out, "best.pt"), model, mcfg, pipe, mhash, epoch=cfg.epochs,
                             extra={"train_config": dataclasses.asdict(cfg)})
         return {"done": True, "epochs": cfg.epochs, "note": "no trainable parameters"}
-    opt = torch.optim.Adam(trainable, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.Adam(param_groups(model, cfg.lr, cfg.encoder_lr_scale), lr=cfg.lr,
+                           weight_decay=cfg.weight_decay)
     if ckpt is not None and "optimizer_state" in ckpt:
         opt.load_state_dict(ckpt["optimizer_state"])
     ddp_model = model

@@ -21,7 +21,7 @@ class AdaptRecipe:
     epochs: int = 6                 # at most this many epochs
     patience: int = 2               # stop after this many epochs without a better val ADE (0 = never)
     lr: float = 3e-4
-    encoder_lr_scale: float = 1.0   # the encoder learns at lr x this (tgn train --encoder-lr-scale)
+    encoder_lr_scale: float = 0.1   # the encoder learns at lr x this (tgn train --encoder-lr-scale; chosen on validation)
     batch_scenes: int = 16
     stride: float = 0.5             # s between samples of a recording
     element_drop_prob: float = 0.7  # tgn_ros.training.augment (AUGMENT2)

@@ -120,7 +120,8 @@ def test_adapt_runs_resumes_and_records_what_it_adapted_on(site, tmp_path, capsy
     cfg = TrainConfig(data=flags["--data"], out=flags["--out"], preset=flags["--preset"], epochs=1,
                       batch_scenes=4, lr=3e-4, workers=0, threads=1, init=model, class_weight_power=0.5,
                       element_drop_prob=0.7, state_noise_pos=0.3, state_noise_vel=1.0, state_drop_prob=0.1,
-                      actor_edge_radius=0.0, max_actor_neighbors=0)
+                      actor_edge_radius=0.0, max_actor_neighbors=0,
+                      encoder_lr_scale=float(flags["--encoder-lr-scale"]))
     assert train(cfg, progress=False)["done"]
     capsys.readouterr()
     assert adapt_main(base + ["--epochs", "2"]) == 0

@@ -42,7 +42,7 @@ from msg_adapters.scenario import read_scenario
 from ..evaluation.ground_truth import GroundTruth
 from ..evaluation.runner import load_any_model, predict_record
 from ..evaluation.samples import collect_samples, concat
-from ..evaluation.speed_bands import BAND_LABELS, SPEED_BANDS, speed_band
+from ..evaluation.speed_bands import BAND_LABELS, SPEED_BANDS, sample_errors, speed_band
 from ..metrics import finite_or_none
 from ..model.cv_blend import META_KEY, CVBlend, knots_for_bands
 from ..model.export import ModelLoadError, write_meta
@@ -111,11 +111,11 @@ def bag_set(name: str, bags: Sequence[str], lm) -> BlendSet:
 
 
 def _ade(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
-    """(S,) mean displacement error over the horizon of pred, gt (S, T, 2)."""
-    return np.linalg.norm(pred - gt, axis=-1).mean(axis=1)
+    """(S,) mean displacement error over the horizon of pred, gt (S, T, 2) (``speed_bands.sample_errors``)."""
+    return sample_errors(pred, gt)[0].mean(axis=1)
 
 
-def band_scores(sets: Sequence[BlendSet], blend: CVBlend, min_samples: int) -> Dict[str, Dict[str, float]]:
+def band_scores(sets: Sequence[BlendSet], blend: CVBlend, min_samples: int) -> Dict[str, float]:
     """"set / band" -> ratio of the blend's ADE to constant velocity's, for the (set, band) cells
     with at least ``min_samples`` samples."""
     out = {}
@@ -186,8 +186,9 @@ def set_rows(sets: Sequence[BlendSet], blend: CVBlend) -> List[Dict[str, object]
                 continue
             row: Dict[str, object] = {"set": st.name, "band": label, "n": int(sel.sum())}
             for name, p in paths.items():
-                row[f"{name}_ade"] = float(_ade(p[sel], st.gt[sel]).mean())
-                row[f"{name}_fde"] = float(np.linalg.norm(p[sel, -1] - st.gt[sel, -1], axis=-1).mean())
+                err = sample_errors(p[sel], st.gt[sel])[0]
+                row[f"{name}_ade"] = float(err.mean(axis=1).mean())
+                row[f"{name}_fde"] = float(err[:, -1].mean())
             rows.append(row)
     return rows
 

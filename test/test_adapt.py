@@ -157,6 +157,15 @@ def test_adapt_runs_resumes_and_records_what_it_adapted_on(site, tmp_path, capsy
     for stage in ("dataset", "train", "export", "calibrate", "blend", "onnx", "evaluate"):
         assert f"[{stage}] complete, skipped" in err
     assert os.path.getmtime(out / "model.pt") == stamp
+    # a model stage that runs again makes the ones after it run again (the ONNX file, the evaluation)
+    log = json.loads((out / "stages.json").read_text())
+    del log["stages"]["blend"]
+    (out / "stages.json").write_text(json.dumps(log))
+    assert adapt_main(base + ["--epochs", "2"]) == 0
+    err = capsys.readouterr().err
+    assert "[calibrate] complete, skipped" in err and "[blend] complete, skipped" not in err
+    assert "[onnx] complete, skipped" not in err and "[evaluate] complete, skipped" not in err
+    assert {"blend", "onnx", "evaluate"} <= set(json.loads((out / "stages.json").read_text())["stages"])
     # other settings in the same folder are refused
     assert adapt_main(base + ["--epochs", "2", "--seed", "1"]) == 2
     assert "other settings (seed)" in capsys.readouterr().err

@@ -5,8 +5,8 @@ complete and goes on where it stopped.
 ``StageLog.open(out, settings)`` reads the log; a log made with other ``settings`` (the
 recordings and their split, the initial model, the recipe, the seed) is an ``AdaptInputError``
 naming the settings that differ (a run must not continue on other inputs: use another ``--out``).
-``done(stage)`` / ``finish(stage, seconds, **facts)`` read and record a stage; every write is
-atomic.
+``done(stage)`` / ``finish(stage, seconds, **facts)`` read and record a stage; ``forget(*stages)``
+drops stages made from an output that a stage run since has replaced; every write is atomic.
 """
 from __future__ import annotations
 
@@ -53,6 +53,13 @@ class StageLog:
     def finish(self, stage: str, seconds: float, **facts) -> None:
         self.stages[stage] = dict(facts, done=True, seconds=round(float(seconds), 1))
         self._save()
+
+    def forget(self, *stages: str) -> None:
+        """Drop ``stages`` (they run again): their inputs were made anew."""
+        if any(s in self.stages for s in stages):
+            for s in stages:
+                self.stages.pop(s, None)
+            self._save()
 
     def _save(self) -> None:
         os.makedirs(self.out, exist_ok=True)

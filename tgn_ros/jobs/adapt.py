@@ -79,6 +79,8 @@ from .real_eval import evaluate_bags, write_real_eval
 from .train import TrainConfig, evaluate_ade, init_weights, train, train_pipeline
 
 STAGES = ("import", "check", "dataset", "train", "export", "calibrate", "blend", "onnx", "evaluate")
+# the stages that read the model file, in order: one that runs makes the ones after it run again
+MODEL_STAGES = ("export", "calibrate", "blend", "onnx", "evaluate")
 PRESET_NAME = "adapt"  # the training run's name (tgn train --preset; --init gives the model)
 
 
@@ -108,6 +110,13 @@ def train_config(out: str, init: str, recipe: AdaptRecipe, pipe: PipelineConfig,
                        class_weight_power=recipe.class_weight_power,
                        actor_edge_radius=float(pipe.graph.actor_edge_radius),
                        max_actor_neighbors=int(pipe.graph.max_actor_neighbors))
+
+
+def _finish_model_stage(stages: StageLog, name: str, seconds: float, **facts) -> None:
+    """Record model stage ``name`` and drop the ones after it (``MODEL_STAGES``): they read what it
+    has just written (e.g. an ONNX file exported before the blend stage ran)."""
+    stages.finish(name, seconds, **facts)
+    stages.forget(*MODEL_STAGES[MODEL_STAGES.index(name) + 1:])
 
 
 def train_command(cfg: TrainConfig) -> str:
@@ -284,7 +293,8 @@ def run(args: argparse.Namespace) -> int:
         model, mcfg, pipe, meta = eager_from_file(src)
         extra = dict(meta.get("extra") or {}, manifest_hash=meta["manifest_hash"], adaptation=adaptation)
         export_model(model, mcfg, pipe, uncal, extra_meta=extra)
-        stages.finish("export", time.perf_counter() - t0, source=os.path.relpath(src, out) if chosen else src)
+        _finish_model_stage(stages, "export", time.perf_counter() - t0,
+                            source=os.path.relpath(src, out) if chosen else src)
     if args.stop_after == "export":
         return 0
     if stages.done("calibrate"):
@@ -300,7 +310,7 @@ def run(args: argparse.Namespace) -> int:
             shutil.copyfile(uncal, model_pt + ".tmp")
             os.replace(model_pt + ".tmp", model_pt)
             facts = {"calibrated": False, "reason": str(exc)}
-        stages.finish("calibrate", time.perf_counter() - t0, **facts)
+        _finish_model_stage(stages, "calibrate", time.perf_counter() - t0, **facts)
     if args.stop_after == "calibrate":
         return 0
     if stages.done("blend"):
@@ -322,7 +332,7 @@ def run(args: argparse.Namespace) -> int:
                      "cv_blend": blend.to_meta() if blend else None}
         if blend is not None:
             os.replace(model_pt + ".blend.pt", model_pt)
-        stages.finish("blend", time.perf_counter() - t0, **facts)
+        _finish_model_stage(stages, "blend", time.perf_counter() - t0, **facts)
     if args.stop_after == "blend":
         return 0
     if stages.done("onnx"):
@@ -334,7 +344,7 @@ def run(args: argparse.Namespace) -> int:
         diff = check_onnx(model, mcfg, load_onnx_model(model_onnx))
         if not diff <= ONNX_CHECK_TOL:
             raise AdaptInputError(f"{model_onnx}: ONNX outputs differ from the model's by {diff:.3g}")
-        stages.finish("onnx", time.perf_counter() - t0, max_abs_diff=diff)
+        _finish_model_stage(stages, "onnx", time.perf_counter() - t0, max_abs_diff=diff)
     if args.stop_after == "onnx":
         return 0
 

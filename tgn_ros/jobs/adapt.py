@@ -183,7 +183,9 @@ def run(args: argparse.Namespace) -> int:
                          mix_share=args.mix_share, max_val_samples=args.max_val_samples)
     engine = resolve_engine(args.ray, log=_say)
     try:
-        init_pipe = load_any_model(init).pipeline_config
+        init_lm = load_any_model(init)
+        init_pipe, init_meta = init_lm.pipeline_config, init_lm.meta
+        del init_lm  # its configuration and metadata are what the later stages read
     except ModelLoadError as exc:
         raise AdaptInputError(f"--init {init}: {exc}") from None
     progress = not args.no_progress
@@ -323,7 +325,7 @@ def run(args: argparse.Namespace) -> int:
             blend = fit_into(model_pt, [bag_set("val", val_bags, load_any_model(model_pt))], model_pt + ".blend.pt")
             facts = {"blended": True, "cv_blend": blend.to_meta()}
         except ValueError as exc:  # too few val samples: the initial model's blend, if it has one
-            blend = CVBlend.from_meta(load_any_model(init).meta)
+            blend = CVBlend.from_meta(init_meta)
             if blend is not None:
                 write_meta(model_pt, model_pt + ".blend.pt", {CV_BLEND_KEY: blend.to_meta()})
             _say(f"warning: no blend fitted ({exc}); "

@@ -40,6 +40,7 @@ import torch
 from msg_adapters.scenario import read_scenario
 
 from ..evaluation.ground_truth import GroundTruth
+from ..evaluation.replay_metrics import REFERENCE
 from ..evaluation.runner import load_any_model, predict_record
 from ..evaluation.samples import collect_samples, concat
 from ..evaluation.speed_bands import BAND_LABELS, SPEED_BANDS, sample_errors, speed_band
@@ -47,8 +48,6 @@ from ..metrics import finite_or_none
 from ..model.cv_blend import META_KEY, CVBlend, knots_for_bands
 from ..model.export import ModelLoadError, write_meta
 from .real_eval import find_bags
-
-CV_NAME = "constant velocity"
 
 
 @dataclass
@@ -107,7 +106,7 @@ def bag_set(name: str, bags: Sequence[str], lm) -> BlendSet:
     dt = lm.pipeline_config.history.dt
     node_speed = np.linalg.norm(cv_node[:, 1] - cv_node[:, 0], axis=-1) / dt
     return BlendSet(name, np.asarray(s.gt, np.float64), np.asarray(s.pred["model"], np.float64), cv_node,
-                    np.asarray(s.pred[CV_NAME], np.float64), node_speed, speed_band(s.speed))
+                    np.asarray(s.pred[REFERENCE], np.float64), node_speed, speed_band(s.speed))
 
 
 def _ade(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:

@@ -110,7 +110,24 @@ def test_shared_rollout_is_the_single_path_one_and_its_modes_read_its_activation
     torch.testing.assert_close(got[:, 1:], torch.stack(ref, 2), rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.parametrize("rollout", ["joint", "shared"])
+@pytest.mark.parametrize("graph", [(4, 2, True), (3, 0, False)])
+def test_anchored_rollout_is_the_shared_one_with_its_path_as_mode_0(graph):
+    """mode_rollout "anchored" with K modes: the "shared" rollout with K - 1 mode heads, the same
+    weights, rows for rows: mode 0 the rollout's own path, then the K - 1 modes."""
+    cfg, dec, _, (h, s0, poses, ei, probs, is_element) = _decoders(7, graph, "anchored")
+    assert dec.mode_heads == 2 and dec.mode_out_weight.shape[0] == 2 * cfg.state_dim
+    torch.set_default_dtype(torch.float64)
+    try:
+        shared = RecurrentGraphDecoder(cfg.replace(modes=2, mode_rollout="shared"), typed=True)
+    finally:
+        torch.set_default_dtype(torch.float32)
+    shared.load_state_dict(dec.state_dict())
+    got = dec(h, s0, poses, ei, probs, is_element)
+    assert got.shape == (h.shape[0], 3, cfg.horizon, 4)
+    torch.testing.assert_close(got, shared(h, s0, poses, ei, probs, is_element), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("rollout", ["joint", "shared", "anchored"])
 def test_k_mode_model_scripts_and_traj_is_the_most_likely_mode(rollout):
     torch.manual_seed(0)
     cfg = small(modes=3, mode_rollout=rollout)
@@ -124,7 +141,7 @@ def test_k_mode_model_scripts_and_traj_is_the_most_likely_mode(rollout):
         with torch.no_grad():
             a, b = model(**x), scripted(**x)
         assert set(a) == {"traj", "edge_logits", "edge_probs", "light_logits", "mode_traj", "mode_logits"} \
-            | ({"base_traj"} if rollout == "shared" else set())
+            | ({"base_traj"} if rollout in ("shared", "anchored") else set())
         assert a["mode_traj"].shape == (n, 3, cfg.horizon, 4) and a["mode_logits"].shape == (n, 3)
         for k in a:
             torch.testing.assert_close(a[k], b[k], rtol=1e-5, atol=1e-5)
@@ -231,7 +248,7 @@ def test_mode_loss_skips_elements_and_unobserved_actors():
                           torch.zeros(0, dtype=torch.int64), torch.full((n,), -1, dtype=torch.int64), cfg)
 
 
-@pytest.mark.parametrize("rollout", ["joint", "shared"])
+@pytest.mark.parametrize("rollout", ["joint", "shared", "anchored"])
 def test_k_modes_start_from_the_single_path_model(rollout):
     """modes_from_single: mode 0 is the single-path prediction, the logits are equal (so the most
     likely path is mode 0's), the other modes start near it and apart from it; without noise
@@ -248,8 +265,10 @@ def test_k_modes_start_from_the_single_path_model(rollout):
         ref = single(**x)["traj"]
         out = k_model(**x)
     torch.testing.assert_close(out["mode_traj"][:, 0], ref, rtol=1e-5, atol=1e-5)
-    if rollout == "shared":
+    if rollout in ("shared", "anchored"):
         torch.testing.assert_close(out["base_traj"], ref, rtol=0, atol=0)
+    if rollout == "anchored":  # mode 0 is the rollout's own path
+        torch.testing.assert_close(out["mode_traj"][:, 0], out["base_traj"], rtol=0, atol=0)
     torch.testing.assert_close(out["traj"], out["mode_traj"][:, 0], rtol=0, atol=0)
     assert torch.equal(out["mode_logits"], torch.zeros_like(out["mode_logits"]))
     gap = (out["mode_traj"][:4, 1:] - out["mode_traj"][:4, :1]).norm(dim=-1).amax()
@@ -315,14 +334,14 @@ def _k_model_files(tmp_path, k=3, rollout="joint"):
     with torch.no_grad():
         torch.nn.init.normal_(model.mode_scorer.net[2].weight, std=1.0)
         torch.nn.init.normal_(model.decoder.head[2].weight, std=0.05)
-        if rollout == "shared":
+        if rollout in ("shared", "anchored"):
             torch.nn.init.normal_(model.decoder.mode_out_weight, std=0.05)
     pt = export_model(model, cfg, pipe, tmp_path / "model.pt", extra_meta={"manifest_hash": "m"})
     onnx_path = export_onnx(model, cfg, pipe, tmp_path / "model.onnx", meta=load_model(pt).meta)
     return model, cfg, load_model(pt), load_onnx_model(onnx_path)
 
 
-@pytest.mark.parametrize("rollout", ["joint", "shared"])
+@pytest.mark.parametrize("rollout", ["joint", "shared", "anchored"])
 def test_torchscript_and_onnx_give_the_eager_modes(tmp_path, rollout):
     model, cfg, ts, ox = _k_model_files(tmp_path, rollout=rollout)
     assert ts.model_config.modes == 3 and ox.model_config.modes == 3

@@ -180,6 +180,24 @@ def test_modes_fine_tune_from_a_single_path_checkpoint(tiny_dataset, tmp_path, c
         train(tiny_train_config(tiny_dataset, c, epochs=2, init=str(a / "best.pt"), modes=2), progress=False)
     with pytest.raises(SystemExit, match="starts from a single-path model only"):
         train(tiny_train_config(tiny_dataset, tmp_path / "d", init=str(c / "last.pt"), modes=2), progress=False)
+    # anchored and frozen: only the modes' output layers and the scorer move, mode 0 stays the single path
+    f = tmp_path / "f"
+    capsys.readouterr()
+    assert train(tiny_train_config(tiny_dataset, f, epochs=1, init=str(a / "best.pt"), modes=3, lr=1e-2,
+                                   init_set="mode_rollout=anchored", freeze_base=True), progress=False)["done"]
+    assert "--freeze-base: 6 tensors train" in capsys.readouterr().out
+    st = load_checkpoint(f / "last.pt")["model_state"]
+    assert st["decoder.mode_out_weight"].shape[0] == 2 * w.shape[0]  # K - 1 mode heads
+    for k, v in init.items():  # BatchNorm statistics included
+        assert torch.equal(st[k], v), k
+    assert not torch.equal(st["decoder.mode_out_weight"], w.repeat(2, 1))
+    assert float(st["mode_scorer.net.2.weight"].abs().max()) > 0
+    with pytest.raises(SystemExit, match="without --freeze-base"):
+        train(tiny_train_config(tiny_dataset, c, epochs=2, init=str(a / "best.pt"), modes=3, freeze_base=True),
+              progress=False)
+    with pytest.raises(SystemExit, match="--freeze-base: .*no mode output layers"):
+        train(tiny_train_config(tiny_dataset, tmp_path / "g", epochs=1, init=str(a / "best.pt"), modes=3,
+                                freeze_base=True), progress=False)
 
 
 def test_torchrun_two_processes_gloo(tiny_dataset, tmp_path):

@@ -37,6 +37,10 @@
   each mode's head a copy of the single head, mode start offsets of std ``--mode-noise`` for
   modes 1..K-1, equal mode logits: at step 0 the most likely path is the single-path model's).
   Validation (``best.pt``) ranks by the most likely path's ADE; the epoch log adds ``val_min_ade``.
+  ``--freeze-base`` (a shared or anchored rollout): only the modes' output layers and the mode
+  scorer train, everything else (BatchNorm statistics included) keeps the ``--init`` model's
+  weights (``mode_init.freeze_to_modes``): with ``--init-set mode_rollout=anchored`` mode 0 stays
+  the single-path model's path and the other K - 1 modes learn the futures it misses.
 * ``--detach-edge-probs``: sets ``ModelConfig.detach_edge_probs`` (stop-gradient from the
   trajectory loss into the interaction head) for a new run.
 * Progress: tqdm with loss parts and the last validation ADE; ``log.csv`` per epoch.
@@ -73,7 +77,7 @@ from ..model.teacher_forcing import TEACHER_FORCING_SCHEDULES, teacher_forced_ou
 from ..scene.graph_batch import collate as collate_batch
 from ..training.augment import drop_elements, drop_states, jitter_states
 from ..training.dataset import GraphDataset, manifest_hash, parse_repeat
-from ..training.mode_init import modes_from_single
+from ..training.mode_init import freeze_to_modes, frozen_norms_eval, modes_from_single
 from ..types import NodeType
 
 
@@ -115,6 +119,7 @@ class TrainConfig:
     mode_noise: float = 0.05        # std of the mode start offsets when --init is a single-path model
     repeat: str = ""                # "GLOB=K[;GLOB=K]": training scenes of scenarios named GLOB drawn K times per epoch
     encoder_lr_scale: float = 1.0   # the encoder's learning rate = lr x this (fine-tuning: < 1 keeps it closer)
+    freeze_base: bool = False       # only the modes' output layers and the mode scorer train (mode_init.freeze_to_modes)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.teacher_forcing <= 1.0:
@@ -285,6 +290,10 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                              f"{cfg.class_weight_power}; use the same or another --out")
         if cfg.modes and cfg.modes != mcfg.modes:
             raise SystemExit(f"tgn train: {last} has {mcfg.modes} modes, not --modes {cfg.modes}; use another --out")
+        frozen = bool(extra.get("train_config", {}).get("freeze_base", False))
+        if frozen != cfg.freeze_base:
+            raise SystemExit(f"tgn train: {last} was trained {'with' if frozen else 'without'} --freeze-base; "
+                             "use the same or another --out")
         scale = extra.get("train_config", {}).get("encoder_lr_scale", 1.0)
         if float(scale) != float(cfg.encoder_lr_scale):
             raise SystemExit(f"tgn train: {last} was trained with --encoder-lr-scale {scale}, not "
@@ -359,6 +368,13 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                              f"{cfg.preset!r} does not read edge probabilities)")
         if world > 1:
             raise SystemExit("tgn train: --teacher-forcing runs on one process (no torchrun)")
+    if cfg.freeze_base:
+        try:
+            kept = freeze_to_modes(model)
+        except ValueError as exc:
+            raise SystemExit(f"tgn train: --freeze-base: {exc}") from None
+        if rank == 0 and not resumed:
+            print(f"tgn train: --freeze-base: {len(kept)} tensors train ({', '.join(kept)})")
     trainable = [p for p in model.parameters() if p.requires_grad]
     if not trainable:  # constant velocity: nothing to learn, export-ready as is
         if rank == 0:
@@ -398,6 +414,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
     log_path = os.path.join(cfg.out, "log.csv")
     model.train()
     for epoch in range(start_epoch, cfg.epochs):
+        model.train()  # evaluate_ade leaves it so too; the frozen BatchNorm statistics stay
+        frozen_norms_eval(model)
         batches = _batches(len(train_ds), cfg.batch_scenes, cfg.seed, epoch, world, rank)
         skip = start_step if epoch == start_epoch else 0
         loader = torch.utils.data.DataLoader(

@@ -38,7 +38,9 @@ Flag semantics (Table 3 columns):
   (``tgn_ros.model.losses``).  ``mode_rollout`` "joint": the graph rolled out once per mode (each
   mode's states feed its own message passing; K times the decoder's cost); "shared": one rollout
   (the single-path decoder's, its path trained as a single path too) whose hidden states K mode
-  heads read (about the single-path cost).  ``to_dict`` leaves the mode fields out when K = 1 (the
+  heads read (about the single-path cost); "anchored": the shared rollout whose own path is mode
+  0 and K - 1 mode heads the others (a model started from a single-path one keeps that path as
+  one of its K futures).  ``to_dict`` leaves the mode fields out when K = 1 (the
   metadata of a single-path model stays as it was; a missing field reads as the default, K = 1).
 """
 from __future__ import annotations
@@ -51,7 +53,7 @@ from ..config import PipelineConfig, RasterSpec
 
 MODEL_KINDS = ("tgn", "rasternet", "spagnn", "constvel")
 DECODERS = ("recgraph", "rnn", "mlp")
-MODE_ROLLOUTS = ("joint", "shared")  # how a K-mode RecurrentGraphDecoder rolls out (module docstring)
+MODE_ROLLOUTS = ("joint", "shared", "anchored")  # how a K-mode RecurrentGraphDecoder rolls out (module docstring)
 
 
 @dataclass(frozen=True)
@@ -93,7 +95,7 @@ class ModelConfig:
     # K futures per actor (1 = the single-path decoder; module docstring)
     modes: int = 1
     mode_loss_weight: float = 1.0      # weight of the mode cross-entropy (K > 1)
-    mode_rollout: str = "joint"        # MODE_ROLLOUTS: K rollouts side by side, or one shared
+    mode_rollout: str = "joint"        # MODE_ROLLOUTS: K rollouts side by side, one shared, or shared with its path as mode 0
 
     def __post_init__(self) -> None:
         self.validate()

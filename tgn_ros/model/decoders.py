@@ -32,6 +32,8 @@ K modes (``cfg.modes`` > 1, RecurrentGraphDecoder only), ``cfg.mode_rollout``:
   integrated from the same state update with its own output layer (``mode_out_weight``
   (K D, hidden), ``mode_out_bias`` (K D,)) on the rollout's hidden activations of every step:
   the modes do not feed back into the rollout, so the cost is about the single path's.
+* "anchored": as "shared" with K - 1 mode output layers: ``forward`` returns (N, K, horizon, 4),
+  row 0 the rollout's own path (mode 0), rows 1.. the K - 1 modes.
 
 ``ModeScorer`` gives one logit per mode from h and the mode's positions.  With K = 1 the module,
 its parameters and its arithmetic are those of the single-path decoder.
@@ -120,7 +122,9 @@ class RecurrentGraphDecoder(nn.Module):
         self.last = nn.ModuleList(blocks[-1:])
         self.gru = nn.GRUCell(4, cfg.hidden)
         self.modes = int(cfg.modes)
-        self.shared = self.modes > 1 and cfg.mode_rollout == "shared"
+        self.shared = self.modes > 1 and cfg.mode_rollout in ("shared", "anchored")
+        # output layers of modes beside the rollout's own path: K, or K - 1 when that path is mode 0
+        self.mode_heads = self.modes - 1 if self.modes > 1 and cfg.mode_rollout == "anchored" else self.modes
         self.copies = 1 if self.shared else self.modes  # copies of the graph rolled out
         self.head = mlp(cfg.hidden, cfg.hidden, self.copies * cfg.state_dim)
         small_init_(self.head[2])
@@ -131,7 +135,7 @@ class RecurrentGraphDecoder(nn.Module):
         else:
             self.register_buffer("mode_embed", torch.zeros(1, cfg.hidden), persistent=False)
         if self.shared:  # the K modes' output layers, initialised like the head's
-            out = nn.Linear(cfg.hidden, self.modes * cfg.state_dim)
+            out = nn.Linear(cfg.hidden, self.mode_heads * cfg.state_dim)
             small_init_(out)
             self.mode_out_weight = nn.Parameter(out.weight.detach().clone())
             self.mode_out_bias = nn.Parameter(out.bias.detach().clone())
@@ -146,8 +150,8 @@ class RecurrentGraphDecoder(nn.Module):
 
     def forward(self, h: Tensor, s0: Tensor, node_poses: Tensor, edge_index: Tensor, probs: Tensor,
                 is_element: Tensor) -> Tensor:
-        """(N, T, 4) futures; with K modes (N, K, T, 4) ("joint") or (N, 1 + K, T, 4) ("shared"),
-        module docstring."""
+        """(N, T, 4) futures; with K modes (N, K, T, 4) ("joint", "anchored") or (N, 1 + K, T, 4)
+        ("shared"), module docstring."""
         k = self.copies
         n = h.shape[0]
         if k > 1:  # the graph K times side by side: node i of mode m is row m N + i
@@ -174,7 +178,7 @@ class RecurrentGraphDecoder(nn.Module):
         else:
             w2_b = self.head[2].weight.t().matmul(self.step_b)  # head output layer -> state update
             b2_b = self.head[2].bias.matmul(self.step_b)
-        km = self.modes
+        km = self.mode_heads
         if self.shared:  # the modes' output layers folded into the state update, (K, hidden, 4), (K, 1, 4)
             dm = self.mode_out_weight.shape[0] // km
             wm_b = self.mode_out_weight.reshape(km, dm, w1_t.shape[1]).transpose(1, 2).matmul(self.step_b)

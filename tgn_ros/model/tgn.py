@@ -19,7 +19,8 @@ node_types (N, 7) one-hot, node_poses (N, 3), past_states (N, T, 6) node frame, 
                    reader of ``traj`` (the losses' interaction part, the path-based interaction
                    labels, the single-path outputs) sees the most likely future; with
                    ``cfg.mode_rollout`` "shared" also ``base_traj`` (N, horizon, 4), the shared
-                   rollout's own path (trained as a single path; the outputs do not read it).
+                   rollout's own path (trained as a single path; the outputs do not read it);
+                   "anchored": the same, and that path is also mode 0 of ``mode_traj``.
 
 Decoders (``cfg.decoder``: recgraph, rnn, mlp) are in ``tgn_ros.model.decoders``; the shared
 input checks and node encoding step in ``tgn_ros.model.base``; ``tgn_ros.model.registry``
@@ -107,7 +108,8 @@ class TrafficGraphNet(EncodedModel):
         self.decoder = graph_decoder(cfg)
         self.mode_scorer = mode_scorer(cfg)
         self.modes = int(cfg.modes)
-        self.shared_modes = self.modes > 1 and cfg.mode_rollout == "shared"
+        self.shared_modes = self.modes > 1 and cfg.mode_rollout in ("shared", "anchored")
+        self.anchored = self.modes > 1 and cfg.mode_rollout == "anchored"
         self.detach_edge_probs = cfg.detach_edge_probs
 
     def predict(self, h: Tensor, s0: Tensor, is_element: Tensor, node_poses: Tensor, edge_index: Tensor,
@@ -127,7 +129,7 @@ class TrafficGraphNet(EncodedModel):
         traj = self.decoder(h, s0, node_poses, edge_index, probs, is_element)
         if self.modes > 1:
             base = traj[:, 0]
-            if self.shared_modes:  # (N, 1 + K, T, 4): the shared rollout's own path, then the modes
+            if self.shared_modes and not self.anchored:  # (N, 1 + K, T, 4): the rollout's own path, then the modes
                 traj = traj[:, 1:]
             mode_logits = self.mode_scorer(h, traj)
             out = {"traj": most_likely(traj, mode_logits), "edge_logits": edge_logits, "edge_probs": probs,

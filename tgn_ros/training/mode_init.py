@@ -19,6 +19,8 @@ the K-mode TrafficGraphNet ``model`` (``ModelConfig.modes`` K > 1, same config o
   (``mode_out_weight`` / ``mode_out_bias``) are K copies of the single head's output layer,
   modes 1..K-1 with Gaussian noise of std ``noise`` times the std of that layer's weights added
   to their weights (mode 0 exact);
+* an "anchored" rollout: the rollout's own path is mode 0 (the single-path model's); the K - 1
+  mode output layers are copies of the single head's output layer, each with that noise;
 * the mode scorer is left as built: its output layer is zero, so every mode starts with the same
   logit and the most likely mode (the first on a tie) is mode 0, the single-path prediction.
 
@@ -61,11 +63,13 @@ def modes_from_single(model: nn.Module, state: Dict[str, Tensor], noise: float =
             use[name] = t
     g = torch.Generator().manual_seed(int(seed))
     if shared:  # the modes' output layers: copies of the single head's, noise on modes 1..K-1
-        w, b = (_tiled(state[n], k) for n in HEAD_OUT)
+        heads = int(model.decoder.mode_heads)  # K, or K - 1 when the rollout's own path is mode 0
+        w, b = (_tiled(state[n], heads) for n in HEAD_OUT)
         if tuple(w.shape) == tuple(own[MODE_OUT[0]].shape):
-            d = w.shape[0] // k
+            d = w.shape[0] // heads
             jitter = torch.randn(w.shape, generator=g, dtype=torch.float64) * float(noise) * float(w.std())
-            jitter[:d] = 0.0
+            if heads == k:  # "shared": mode 0 exact
+                jitter[:d] = 0.0
             use[MODE_OUT[0]], use[MODE_OUT[1]] = (w.double() + jitter).to(w.dtype), b
     else:
         embed = torch.randn(own[MODE_EMBED].shape, generator=g, dtype=torch.float64) * float(noise)
@@ -73,3 +77,34 @@ def modes_from_single(model: nn.Module, state: Dict[str, Tensor], noise: float =
         use[MODE_EMBED] = embed.to(own[MODE_EMBED].dtype)
     model.load_state_dict(use, strict=False)
     return sorted(n for n in own if n not in use)
+
+
+MODE_PARAMS = MODE_OUT + ("mode_scorer.",)
+
+
+def freeze_to_modes(model: nn.Module) -> List[str]:
+    """Freeze every parameter of a shared-rollout K-mode model but the modes' output layers and
+    the mode scorer (``tgn train --freeze-base``): the encoder, interaction GNN, light head and
+    rollout keep the ``--init`` model's weights, so an "anchored" model's mode 0 stays that
+    model's path.  Returns the names left trainable, sorted.  ValueError for a model without
+    mode output layers."""
+    names = [n for n, _ in model.named_parameters()]
+    if MODE_OUT[0] not in names:
+        raise ValueError("freeze_to_modes: the model has no mode output layers (mode_rollout shared or anchored, K > 1)")
+    keep = []
+    for n, p in model.named_parameters():
+        p.requires_grad_(n in MODE_OUT or n.startswith(MODE_PARAMS[2]))
+        if p.requires_grad:
+            keep.append(n)
+    return sorted(keep)
+
+
+def frozen_norms_eval(model: nn.Module) -> int:
+    """Put every normalisation layer without a trainable parameter in eval mode (after
+    ``model.train()``), so its running statistics stay the frozen model's.  Returns how many."""
+    count = 0
+    for m in model.modules():
+        if isinstance(m, nn.modules.batchnorm._BatchNorm) and not any(p.requires_grad for p in m.parameters()):
+            m.eval()
+            count += 1
+    return count

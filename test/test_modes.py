@@ -300,7 +300,7 @@ def test_sorted_modes_are_probabilities_most_likely_first():
         sorted_modes({"traj": traj, "mode_traj": modes, "mode_logits": logits[:, :2]})
 
 
-def test_fallback_replaces_every_mode_and_leaves_one():
+def test_per_actor_fallback_replaces_every_mode_and_leaves_one():
     dt, t = 0.5, 0.5 * np.arange(1, 13)
     past = np.zeros((3, 5, 6), np.float32)
     past[:, :, 4:6] = 1.0
@@ -311,7 +311,7 @@ def test_fallback_replaces_every_mode_and_leaves_one():
     modes[:, :, :, 1] = 10.0 * t
     modes[1, 1, :, 1] = 10.0 * t + 0.5 * 3.0 * t ** 2     # actor 1's second mode: beyond 2 m/s^2
     probs = np.array([[0.7, 0.3], [0.6, 0.4], [0.5, 0.5]])
-    spec = FallbackSpec(max_accel=2.0, standing_speed=0.0)
+    spec = FallbackSpec(max_accel=2.0, standing_speed=0.0, per_mode=False)
     out, p, reason = apply_mode_fallback(modes, probs, past, rasters, np.array([True, True, False]), dt, spec)
     assert reason.tolist() == [0, 1, 0]
     np.testing.assert_array_equal(out[[0, 2]], modes[[0, 2]])
@@ -323,6 +323,44 @@ def test_fallback_replaces_every_mode_and_leaves_one():
     one_k, _, r_k = apply_mode_fallback(modes[:, 1:], np.ones((3, 1)), past, rasters, np.ones(3, bool), dt, spec)
     np.testing.assert_array_equal(one_k[:, 0], one)
     assert r1.tolist() == r_k.tolist() == [0, 1, 0]
+
+
+def test_per_mode_fallback_drops_failing_modes_and_falls_back_on_the_most_likely():
+    """FallbackSpec.per_mode: a failing second mode is dropped (probability 0, the rest renormalised,
+    moved last), a failing most likely mode sends the actor to constant velocity."""
+    dt, t = 0.5, 0.5 * np.arange(1, 13)
+    past = np.zeros((3, 5, 6), np.float32)
+    past[:, :, 4:6] = 1.0
+    past[:, -1, 3] = 10.0
+    rasters = np.zeros((3, 7, 8, 8), np.uint8)
+    modes = np.zeros((3, 3, 12, 4), np.float32)
+    modes[:, :, :, 1] = 10.0 * t
+    modes[:, 2, :, 1] = 9.0 * t
+    fast = 10.0 * t + 0.5 * 3.0 * t ** 2  # beyond 2 m/s^2
+    modes[0, 1, :, 1] = fast       # actor 0: its second mode fails
+    modes[1, 0, :, 1] = fast       # actor 1: its most likely mode fails
+    probs = np.array([[0.5, 0.3, 0.2], [0.6, 0.3, 0.1], [0.4, 0.4, 0.2]])
+    spec = FallbackSpec(max_accel=2.0, standing_speed=0.0, per_mode=True)
+    out, p, reason = apply_mode_fallback(modes, probs, past, rasters, np.ones(3, bool), dt, spec)
+    assert reason.tolist() == [0, 1, 0]
+    np.testing.assert_allclose(p[0], [0.5 / 0.7, 0.2 / 0.7, 0.0])
+    np.testing.assert_array_equal(out[0, :2], modes[0, [0, 2]])
+    np.testing.assert_allclose(out[0, 2, :, 1], 10.0 * t, rtol=1e-6)  # the dropped mode: no NaN
+    np.testing.assert_allclose(out[1, :, :, 1], np.broadcast_to(10.0 * t, (3, 12)), rtol=1e-6)
+    np.testing.assert_array_equal(p[1], [1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(out[2], modes[2])
+    np.testing.assert_array_equal(p[2], probs[2])
+    # per actor: actor 0 falls back too
+    _, p_a, r_a = apply_mode_fallback(modes, probs, past, rasters, np.ones(3, bool), dt,
+                                      FallbackSpec(max_accel=2.0, standing_speed=0.0, per_mode=False))
+    assert r_a.tolist() == [1, 1, 0] and p_a[0].tolist() == [1.0, 0.0, 0.0]
+    # the standing check reads the graph per mode: an element neighbour keeps every mode
+    slow = past.copy()
+    slow[:, -1, 3] = 0.1
+    ei = np.array([[0, 2], [2, 0]])  # actor 0 <-> node 2 (an element)
+    still, _, r_s = apply_mode_fallback(modes[:, :, :1] * 0, probs, slow, rasters, np.array([True, True, False]), dt,
+                                        FallbackSpec(max_accel=0.0, max_lateral_accel=0.0, per_mode=True), ei)
+    assert r_s.tolist() == [0, 3, 0]
 
 
 def _k_model_files(tmp_path, k=3, rollout="joint"):

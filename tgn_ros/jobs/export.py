@@ -2,6 +2,7 @@
 
     tgn export CHECKPOINT --out model.pt
     tgn export CHECKPOINT_OR_MODEL --format onnx --out model.onnx
+    tgn export CHECKPOINT_OR_MODEL --set anchor_logit=3 --out model.pt   # config fields that keep the weights
     tgn export --random-init --config tgn --out model.pt [--seed 0] [--resolution 0.5]
                [--pipeline-config pipeline.json] [--set edge_hidden=32 ...] [--format onnx]
 
@@ -70,7 +71,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                     help="raster m/px for --random-init (default: the pipeline's, 0.2 = 200x200)")
     ap.add_argument("--pipeline-config", default=None, help="PipelineConfig JSON for --random-init")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="override a ModelConfig field for --random-init (repeatable)")
+                    help="override a ModelConfig field (repeatable); with CHECKPOINT_OR_MODEL only fields that keep the tensors")
     ap.add_argument("--manifest-hash", default="", help="training data manifest hash to record (--random-init)")
     args = ap.parse_args(argv)
     try:
@@ -105,6 +106,15 @@ def main(argv: Optional[List[str]] = None) -> int:
                 raise ValueError("CHECKPOINT_OR_MODEL is required unless --random-init is given")
             model, cfg, pipe, meta = eager_from_file(args.checkpoint)
             extra = dict(meta.get("extra") or {}, manifest_hash=meta["manifest_hash"])
+            if args.set:  # config fields that keep the weights (e.g. anchor_logit): the same tensors, strictly
+                cfg = cfg.replace(**parse_overrides(args.set))
+                state = model.state_dict()
+                model = build_model(cfg)
+                try:
+                    model.load_state_dict(state)
+                except RuntimeError as exc:
+                    raise ValueError(f"--set {' '.join(args.set)} changes the model's tensors: {exc}") from None
+                model.eval()
         if args.format == "onnx":
             out = export_onnx(model, cfg, pipe, args.out, extra_meta=extra, meta=meta)
             loaded = load_onnx_model(out)  # round-trip check: what we wrote must load and match

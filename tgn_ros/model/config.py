@@ -40,12 +40,14 @@ Flag semantics (Table 3 columns):
   (the single-path decoder's, its path trained as a single path too) whose hidden states K mode
   heads read (about the single-path cost); "anchored": the shared rollout whose own path is mode
   0 and K - 1 mode heads the others (a model started from a single-path one keeps that path as
-  one of its K futures).  ``to_dict`` leaves the mode fields out when K = 1 (the
+  one of its K futures), ``anchor_logit`` added to that mode's logit (chosen after training, on
+  validation: how much more the rollout's own path is trusted than the scorer says).  ``to_dict`` leaves the mode fields out when K = 1 (the
   metadata of a single-path model stays as it was; a missing field reads as the default, K = 1).
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, fields
 from typing import Any, Dict, Sequence, Tuple
 
@@ -96,6 +98,7 @@ class ModelConfig:
     modes: int = 1
     mode_loss_weight: float = 1.0      # weight of the mode cross-entropy (K > 1)
     mode_rollout: str = "joint"        # MODE_ROLLOUTS: K rollouts side by side, one shared, or shared with its path as mode 0
+    anchor_logit: float = 0.0          # "anchored": added to mode 0's logit (a prior for the rollout's own path)
 
     def __post_init__(self) -> None:
         self.validate()
@@ -124,6 +127,8 @@ class ModelConfig:
                 bad(name, "must be > 0")
         if self.mode_rollout not in MODE_ROLLOUTS:
             bad("mode_rollout", f"must be one of {MODE_ROLLOUTS}")
+        if not math.isfinite(float(self.anchor_logit)):
+            bad("anchor_logit", "must be finite")
         if self.modes > 1 and (self.model_kind != "tgn" or self.decoder != "recgraph"):
             bad("modes", "K > 1 needs model_kind 'tgn' with decoder 'recgraph'")
         for name in ("traj_loss_weight", "interaction_loss_weight", "light_loss_weight", "mode_loss_weight"):
@@ -143,7 +148,7 @@ class ModelConfig:
         d["interaction_weights"] = list(self.interaction_weights)
         d["light_weights"] = list(self.light_weights)
         if self.modes == 1:  # a single-path model's metadata as before the field existed
-            del d["modes"], d["mode_loss_weight"], d["mode_rollout"]
+            del d["modes"], d["mode_loss_weight"], d["mode_rollout"], d["anchor_logit"]
         return d
 
     @classmethod

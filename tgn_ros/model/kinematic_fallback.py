@@ -27,11 +27,19 @@ Applied to the model's node-frame output (``traj`` (N, T, 4)) by every consumer 
 The fallback is constant velocity in the actor's node frame: p_k = v0 t_k, v_k = v0.  Elements are
 never changed.
 
-Several modes (a K-mode model: ``apply_mode_fallback`` on (N, K, T, 4) futures and their (N, K)
-probabilities): the checks read every mode (``implausible`` when any of an actor's modes leaves the
-envelope or is not finite), and an actor that falls back has one future: every mode is replaced
-by the constant-velocity path, with probability 1 on the first and 0 on the others (the consumers
-of the modes drop the modes of probability 0: ``Predictions.paths_of``).  A single mode (K = 1)
+Several modes (a K-mode model: ``apply_mode_fallback`` on (N, K, T, 4) futures, most likely
+first, and their (N, K) probabilities), ``per_mode`` (node parameter ``mode_fallback``):
+
+* True ("mode", the default): the checks read each mode on its own; an actor whose most likely
+  mode fails falls back, the failing other modes of an actor that does not are dropped
+  (probability 0, the others renormalised, order kept).  So the most likely path is what a
+  single-path model with that path would publish.
+* False ("actor"): ``implausible`` when any of an actor's modes leaves the envelope, turns too
+  hard or is not finite.
+
+An actor that falls back has one future: every mode is replaced by the constant-velocity path,
+with probability 1 on the first and 0 on the others (the consumers of the modes drop the modes of
+probability 0: ``Predictions.paths_of``).  A single mode (K = 1)
 is the single-path case exactly.  ``Predictions.fallback`` names the reason per actor ("" when the model's
 prediction is used), and the node counts them in ``/diagnostics``.
 """
@@ -47,6 +55,7 @@ from ..geometry import wrap_angle
 VEHICLE_PATHS = 6  # index of "vehicle_motion_paths" in config.MAP_CHANNELS
 TURN_CHECK_SPEED = 2.0  # m/s: steps slower than this carry no heading to check (``lateral_accel``)
 REASONS = ("", "implausible", "off_map", "standing")
+MODE_FALLBACKS = ("actor", "mode")  # FallbackSpec.per_mode False / True, by name (node parameter mode_fallback)
 
 
 @dataclass(frozen=True)
@@ -56,10 +65,16 @@ class FallbackSpec:
     margin: float = 1.0         # m added to the envelope
     off_map: bool = False       # constant velocity where the raster shows no vehicle lane
     standing_speed: float = 0.3  # m/s: standing actors without an element neighbour keep standing; 0 = off
+    per_mode: bool = True       # K modes: the checks per mode, failing modes dropped (``apply_mode_fallback``)
 
     @property
     def active(self) -> bool:
         return self.max_accel > 0 or self.max_lateral_accel > 0 or self.off_map or self.standing_speed > 0
+
+
+def mode_fallback_name(spec: "FallbackSpec") -> str:
+    """``MODE_FALLBACKS`` name of ``spec.per_mode``."""
+    return MODE_FALLBACKS[int(bool(spec.per_mode))]
 
 
 def element_neighbours(edge_index: np.ndarray, is_actor: np.ndarray) -> np.ndarray:
@@ -153,20 +168,48 @@ def apply_fallback(traj: np.ndarray, past_states: np.ndarray, rasters: np.ndarra
 def apply_mode_fallback(mode_traj: np.ndarray, mode_probs: np.ndarray, past_states: np.ndarray,
                         rasters: np.ndarray, is_actor: np.ndarray, dt: float, spec: FallbackSpec,
                         edge_index: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``apply_fallback`` on K modes (module docstring): mode_traj (N, K, T, 4), mode_probs (N, K)
-    -> (mode_traj with every mode of a fallback actor the constant-velocity path, mode_probs with
-    (1, 0, ..., 0) for those actors, reason (N,))."""
+    """``apply_fallback`` on K modes (module docstring): mode_traj (N, K, T, 4) most likely first,
+    mode_probs (N, K) -> (mode_traj with every mode of a fallback actor the constant-velocity path,
+    mode_probs with (1, 0, ..., 0) for those actors, reason (N,)).  ``spec.per_mode``: an actor
+    falls back when its most likely mode fails a check; its other modes that fail are dropped
+    (probability 0, constant-velocity path, the rest renormalised and kept in order)."""
     mode_traj = np.asarray(mode_traj)
-    reason = fallback_reasons(mode_traj, past_states, rasters, is_actor, dt, spec, edge_index)
-    if not reason.any():
+    if spec.per_mode and mode_traj.shape[1] > 1:
+        n, k = mode_traj.shape[:2]
+        each = fallback_reasons(mode_traj.reshape(n * k, 1, *mode_traj.shape[2:]), np.repeat(past_states, k, axis=0),
+                                np.repeat(rasters, k, axis=0), np.repeat(is_actor, k), dt, spec,
+                                None if edge_index is None else _repeat_edges(edge_index, n, k)).reshape(n, k)
+        reason = each[:, 0]
+        drop = (each != 0) & (reason == 0)[:, None]
+    else:
+        reason = fallback_reasons(mode_traj, past_states, rasters, is_actor, dt, spec, edge_index)
+        drop = np.zeros(mode_traj.shape[:2], bool)
+    if not reason.any() and not drop.any():
         return mode_traj, mode_probs, reason
-    rows = np.flatnonzero(reason)
     out = np.array(mode_traj, dtype=np.float64, copy=True)
-    out[rows] = constant_velocity_traj(past_states[rows], mode_traj.shape[2], dt)[:, None]
     probs = np.array(mode_probs, dtype=np.float64, copy=True)
+    cv = constant_velocity_traj(past_states, mode_traj.shape[2], dt)
+    rows = np.flatnonzero(reason)
+    out[rows] = cv[rows][:, None]
     probs[rows] = 0.0
     probs[rows, 0] = 1.0
+    if drop.any():
+        r, m = np.nonzero(drop)
+        out[r, m] = cv[r]
+        probs[r, m] = 0.0
+        probs[r] /= probs[r].sum(axis=1, keepdims=True)  # the most likely mode stays, so the sum is > 0
+        order = np.argsort(-probs, axis=1, kind="stable")  # the dropped modes last
+        rr = np.arange(out.shape[0])[:, None]
+        out, probs = out[rr, order], probs[rr, order]
     return out.astype(mode_traj.dtype), probs, reason
+
+
+def _repeat_edges(edge_index: np.ndarray, n: int, k: int) -> np.ndarray:
+    """(2, E K) the graph (2, E) of n nodes for the n K rows of K modes per node (row i K + m is
+    mode m of node i): every mode of a node has the node's edges to the same mode of its neighbours."""
+    ei = np.asarray(edge_index, np.int64).reshape(2, -1)
+    m = np.arange(k, dtype=np.int64)
+    return (ei[:, :, None] * k + m[None, None, :]).reshape(2, -1)
 
 
 def reason_names(reason: np.ndarray) -> List[str]:

@@ -110,6 +110,9 @@ class TrafficGraphNet(EncodedModel):
         self.modes = int(cfg.modes)
         self.shared_modes = self.modes > 1 and cfg.mode_rollout in ("shared", "anchored")
         self.anchored = self.modes > 1 and cfg.mode_rollout == "anchored"
+        anchor = torch.zeros(self.modes)
+        anchor[0] = float(cfg.anchor_logit) if self.anchored else 0.0
+        self.register_buffer("anchor_logits", anchor, persistent=False)  # (K,) added to the mode logits
         self.detach_edge_probs = cfg.detach_edge_probs
 
     def predict(self, h: Tensor, s0: Tensor, is_element: Tensor, node_poses: Tensor, edge_index: Tensor,
@@ -132,6 +135,8 @@ class TrafficGraphNet(EncodedModel):
             if self.shared_modes and not self.anchored:  # (N, 1 + K, T, 4): the rollout's own path, then the modes
                 traj = traj[:, 1:]
             mode_logits = self.mode_scorer(h, traj)
+            if self.anchored:
+                mode_logits = mode_logits + self.anchor_logits.to(mode_logits.dtype)
             out = {"traj": most_likely(traj, mode_logits), "edge_logits": edge_logits, "edge_probs": probs,
                    "light_logits": light_logits, "mode_traj": traj, "mode_logits": mode_logits}
             if self.shared_modes:

@@ -104,7 +104,19 @@ model: $(STAMP)
 	  --workers 2 --no-report
 	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_val_v2 --data work_data/real/ngsim \
 	  --labels v2 --out work_data/model_calibrated.pt
-	$(TGN) fit-cv-blend work_data/model_calibrated.pt --data work_data/real/ngsim --out tgn_ros/data/model.pt
+	$(TGN) fit-cv-blend work_data/model_calibrated.pt --data work_data/real/ngsim --out work_data/model_single.pt
+	$(TGN) build-dataset --bags work_data/sim/train work_data/sim/val work_data/sim_varied work_data/sim_freeway \
+	  work_data/real/ngsim/train work_data/real/ngsim/val --include '*__medium__s1.mcap' --include '*__halts.mcap' \
+	  --include 'hw_*.mcap' --include 'fw_*__s1.mcap' --include 'USA_*.mcap' --stride 2.0 --stride-for 'fw_*=4.0' \
+	  --stride-for 'USA_*=0.1' --resolution 1.0 --workers 2 --no-report --out work_data/ds_mix
+	$(TGN) train --data work_data/ds_mix --preset tgn_fast --init work_data/model_single.pt --modes 6 \
+	  --init-set mode_rollout=anchored --freeze-base --out runs/k6a --epochs 8 --seed 5 --lr 1e-3 --keep-epochs \
+	  --batch-scenes 16 --max-val-samples 300 --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5 \
+	  --threads 2 $(AUGMENT2)
+	$(TGN) export runs/k6a/epoch_8.pt --set anchor_logit=3 --out work_data/model_k6a_uncalibrated.pt
+	$(TGN) calibrate work_data/model_k6a_uncalibrated.pt --data work_data/ds_val_v2 --data work_data/real/ngsim \
+	  --labels v2 --out work_data/model_k6a_calibrated.pt
+	$(TGN) fit-cv-blend work_data/model_k6a_calibrated.pt --data work_data/real/ngsim --out tgn_ros/data/model.pt
 	$(TGN) export tgn_ros/data/model.pt --format onnx --out tgn_ros/data/model.onnx
 
 # real traffic (the data is not in the repository; see results/real/README.md):

@@ -174,10 +174,12 @@ def test_real_eval_scores_interactions_as_replay_metrics_do(ci_sim_dir, tmp_path
     bands = doc["speed_bands"]["all"]
     assert sum(b["shipped"]["n"] for k, b in bands.items() if k != "all speeds") == n
     assert bands["all speeds"]["constant velocity"]["ade"] == pytest.approx(doc["metrics"]["all"]["constant velocity"]["ade"])
-    several = doc["multimodal"]                                             # several futures: K = 1 each here
-    assert several["shipped"]["k"] == 1 and several["shipped"]["count"] == n
-    assert several["shipped"]["min_ade"] == pytest.approx(doc["metrics"]["all"]["shipped"]["ade"])
-    assert "Several futures" in table and f"| shipped | 1 | {n} | " in table
+    several = doc["multimodal"]                                             # several futures: the shipped model's K
+    k = load_any_model(package_data_path(DEFAULT_MODEL)).model_config.modes
+    assert several["shipped"]["k"] == k and several["shipped"]["count"] == n
+    assert several["shipped"]["min_ade"] <= doc["metrics"]["all"]["shipped"]["ade"] + 1e-9
+    assert several["shipped"]["ade"] == pytest.approx(doc["metrics"]["all"]["shipped"]["ade"])
+    assert "Several futures" in table and f"| shipped | {k} | {n} | " in table
 
 
 def _circle_gt(radius=30.0, speed=8.0, cls="car"):

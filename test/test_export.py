@@ -263,4 +263,5 @@ def test_shipped_model_weights_fit_this_code(shipped_model, tmp_path):
         ref = shipped.module(**x)
         for out in (model(**x), again.module(**x)):
             for k in ref:
-                torch.testing.assert_close(out[k], ref[k], rtol=1e-6, atol=1e-6)
+                tol = 1e-5 if k == "mode_traj" else 1e-6  # K modes: float32 order of operations
+                torch.testing.assert_close(out[k], ref[k], rtol=tol, atol=tol)

@@ -434,18 +434,23 @@ def test_predictor_returns_sorted_modes_and_objects_carry_every_mode(tmp_path, r
     np.testing.assert_allclose(preds["onnx"].mode_positions, preds["ts"].mode_positions, atol=1e-4)
     np.testing.assert_allclose(preds["onnx"].mode_probs, preds["ts"].mode_probs, atol=1e-5)
     # an envelope no learned path fits (no margin, 1e-6 m/s^2): replaced actors have one path
-    p = Predictor(ts, m, torch_threads=1, fallback=FallbackSpec(max_accel=1e-6, margin=0.0, standing_speed=0.0))
-    for k in range(21):
-        p.pipeline.add_objects(scene_observations(T0 + 0.1 * k))
-    pred = p.step(T0 + 2.0).predictions
-    assert "implausible" in pred.fallback
-    for r, why in enumerate(pred.fallback):
-        paths, conf = pred.paths_of(r)
-        if why:
-            assert paths.shape == (1, cfg.horizon, 2) and conf.tolist() == [1.0]
-            np.testing.assert_array_equal(paths[0], pred.positions[r])
-        else:
-            assert paths.shape == (3, cfg.horizon, 2)
+    for per_mode in (False, True):  # per mode: an actor keeps the modes that pass, confidences renormalised
+        p = Predictor(ts, m, torch_threads=1, fallback=FallbackSpec(max_accel=1e-6, margin=0.0, standing_speed=0.0,
+                                                                    per_mode=per_mode))
+        for k in range(21):
+            p.pipeline.add_objects(scene_observations(T0 + 0.1 * k))
+        pred = p.step(T0 + 2.0).predictions
+        assert "implausible" in pred.fallback
+        for r, why in enumerate(pred.fallback):
+            paths, conf = pred.paths_of(r)
+            if why:
+                assert paths.shape == (1, cfg.horizon, 2) and conf.tolist() == [1.0]
+                np.testing.assert_array_equal(paths[0], pred.positions[r])
+            elif not per_mode:
+                assert paths.shape == (3, cfg.horizon, 2)
+            else:
+                assert 1 <= paths.shape[0] <= 3 and conf.sum() == pytest.approx(1.0) and (np.diff(conf) <= 0).all()
+                np.testing.assert_array_equal(paths[0], pred.positions[r])
 
 
 def test_modes_are_mirrored_back_on_a_left_hand_map_and_dropped_when_not_finite(tmp_path):

@@ -34,13 +34,17 @@ def small(name="tgn", **kw):
 
 
 def assert_outputs_match(ref, got, what=""):
-    assert set(got) == set(ref), what
+    """ONNX outputs ``got`` against TorchScript's ``ref``: the same outputs (a shared rollout's
+    training-only ``base_traj`` is not an ONNX output), within float32 tolerances."""
+    assert set(got) == set(ref) - {"base_traj"}, what
     for k, v in ref.items():
+        if k == "base_traj":
+            continue
         assert got[k].shape == v.shape and got[k].dtype == torch.float32, (what, k)
         assert bool(torch.isfinite(got[k]).all()), (what, k)
         if v.numel():
-            tol = TRAJ_TOL * max(1.0, float(v.abs().max()) / TRAJ_SCALE) if k == "traj" else PROB_TOL
-            if k in ("edge_logits", "light_logits"):
+            tol = TRAJ_TOL * max(1.0, float(v.abs().max()) / TRAJ_SCALE) if k in ("traj", "mode_traj") else PROB_TOL
+            if k in ("edge_logits", "light_logits", "mode_logits"):
                 tol = 1e-4 * max(1.0, float(v.abs().max()))  # logits: relative to their size
             diff = float((v - got[k]).abs().max())
             assert diff <= tol, f"{what} {k}: max |TorchScript - ONNX| = {diff:.3g} > {tol:g}"

@@ -87,10 +87,10 @@
     # m/s^2: a predicted path that turns harder than this at its speed (v |d heading / dt|) is replaced
     # by constant velocity (counted: output.fallback_implausible); 0 = off
     max_lateral_accel: 2.0
-    # a K-mode model's checks: actor = constant velocity for a vehicle when any of its modes fails
-    # max_predicted_accel / max_lateral_accel; mode = its failing modes dropped (the others
-    # renormalised) and constant velocity when its most likely one fails
-    mode_fallback: mode
+    # a K-mode model: a vehicle gets constant velocity when its most likely mode fails the checks above
+    # or this many of its modes do (1 = any, 0 = the most likely alone); the failing modes of the
+    # others are dropped (the rest renormalised)
+    mode_fallback_votes: 2
     # blend the model's paths with constant velocity by the speed-dependent weights fitted on validation
     # and stored in the model (tgn fit-cv-blend); false = the model's own paths
     cv_blend: true

@@ -311,7 +311,7 @@ def test_per_actor_fallback_replaces_every_mode_and_leaves_one():
     modes[:, :, :, 1] = 10.0 * t
     modes[1, 1, :, 1] = 10.0 * t + 0.5 * 3.0 * t ** 2     # actor 1's second mode: beyond 2 m/s^2
     probs = np.array([[0.7, 0.3], [0.6, 0.4], [0.5, 0.5]])
-    spec = FallbackSpec(max_accel=2.0, standing_speed=0.0, per_mode=False)
+    spec = FallbackSpec(max_accel=2.0, standing_speed=0.0, mode_votes=1)
     out, p, reason = apply_mode_fallback(modes, probs, past, rasters, np.array([True, True, False]), dt, spec)
     assert reason.tolist() == [0, 1, 0]
     np.testing.assert_array_equal(out[[0, 2]], modes[[0, 2]])
@@ -325,9 +325,9 @@ def test_per_actor_fallback_replaces_every_mode_and_leaves_one():
     assert r1.tolist() == r_k.tolist() == [0, 1, 0]
 
 
-def test_per_mode_fallback_drops_failing_modes_and_falls_back_on_the_most_likely():
-    """FallbackSpec.per_mode: a failing second mode is dropped (probability 0, the rest renormalised,
-    moved last), a failing most likely mode sends the actor to constant velocity."""
+def test_mode_fallback_drops_failing_modes_and_counts_their_votes():
+    """A failing second mode is dropped (probability 0, the rest renormalised, moved last), a failing
+    most likely mode sends the actor to constant velocity, and so do ``mode_votes`` failing modes."""
     dt, t = 0.5, 0.5 * np.arange(1, 13)
     past = np.zeros((3, 5, 6), np.float32)
     past[:, :, 4:6] = 1.0
@@ -340,7 +340,7 @@ def test_per_mode_fallback_drops_failing_modes_and_falls_back_on_the_most_likely
     modes[0, 1, :, 1] = fast       # actor 0: its second mode fails
     modes[1, 0, :, 1] = fast       # actor 1: its most likely mode fails
     probs = np.array([[0.5, 0.3, 0.2], [0.6, 0.3, 0.1], [0.4, 0.4, 0.2]])
-    spec = FallbackSpec(max_accel=2.0, standing_speed=0.0, per_mode=True)
+    spec = FallbackSpec(max_accel=2.0, standing_speed=0.0, mode_votes=2)
     out, p, reason = apply_mode_fallback(modes, probs, past, rasters, np.ones(3, bool), dt, spec)
     assert reason.tolist() == [0, 1, 0]
     np.testing.assert_allclose(p[0], [0.5 / 0.7, 0.2 / 0.7, 0.0])
@@ -350,16 +350,24 @@ def test_per_mode_fallback_drops_failing_modes_and_falls_back_on_the_most_likely
     np.testing.assert_array_equal(p[1], [1.0, 0.0, 0.0])
     np.testing.assert_array_equal(out[2], modes[2])
     np.testing.assert_array_equal(p[2], probs[2])
-    # per actor: actor 0 falls back too
+    # one vote: actor 0 falls back too
     _, p_a, r_a = apply_mode_fallback(modes, probs, past, rasters, np.ones(3, bool), dt,
-                                      FallbackSpec(max_accel=2.0, standing_speed=0.0, per_mode=False))
+                                      FallbackSpec(max_accel=2.0, standing_speed=0.0, mode_votes=1))
     assert r_a.tolist() == [1, 1, 0] and p_a[0].tolist() == [1.0, 0.0, 0.0]
+    # two of actor 2's other modes fail: two votes send it to constant velocity, none (0) only drops them
+    two = modes.copy()
+    two[2, 1:, :, 1] = fast
+    _, p2, r2 = apply_mode_fallback(two, probs, past, rasters, np.ones(3, bool), dt, spec)
+    assert r2.tolist() == [0, 1, 1] and p2[2].tolist() == [1.0, 0.0, 0.0]
+    _, p0, r0 = apply_mode_fallback(two, probs, past, rasters, np.ones(3, bool), dt,
+                                    FallbackSpec(max_accel=2.0, standing_speed=0.0, mode_votes=0))
+    assert r0.tolist() == [0, 1, 0] and p0[2].tolist() == [1.0, 0.0, 0.0] and p0[0].tolist() == p[0].tolist()
     # the standing check reads the graph per mode: an element neighbour keeps every mode
     slow = past.copy()
     slow[:, -1, 3] = 0.1
     ei = np.array([[0, 2], [2, 0]])  # actor 0 <-> node 2 (an element)
     still, _, r_s = apply_mode_fallback(modes[:, :, :1] * 0, probs, slow, rasters, np.array([True, True, False]), dt,
-                                        FallbackSpec(max_accel=0.0, max_lateral_accel=0.0, per_mode=True), ei)
+                                        FallbackSpec(max_accel=0.0, max_lateral_accel=0.0), ei)
     assert r_s.tolist() == [0, 3, 0]
 
 
@@ -434,9 +442,9 @@ def test_predictor_returns_sorted_modes_and_objects_carry_every_mode(tmp_path, r
     np.testing.assert_allclose(preds["onnx"].mode_positions, preds["ts"].mode_positions, atol=1e-4)
     np.testing.assert_allclose(preds["onnx"].mode_probs, preds["ts"].mode_probs, atol=1e-5)
     # an envelope no learned path fits (no margin, 1e-6 m/s^2): replaced actors have one path
-    for per_mode in (False, True):  # per mode: an actor keeps the modes that pass, confidences renormalised
+    for votes in (1, 0):  # no votes: an actor keeps the modes that pass, confidences renormalised
         p = Predictor(ts, m, torch_threads=1, fallback=FallbackSpec(max_accel=1e-6, margin=0.0, standing_speed=0.0,
-                                                                    per_mode=per_mode))
+                                                                    mode_votes=votes))
         for k in range(21):
             p.pipeline.add_objects(scene_observations(T0 + 0.1 * k))
         pred = p.step(T0 + 2.0).predictions
@@ -446,7 +454,7 @@ def test_predictor_returns_sorted_modes_and_objects_carry_every_mode(tmp_path, r
             if why:
                 assert paths.shape == (1, cfg.horizon, 2) and conf.tolist() == [1.0]
                 np.testing.assert_array_equal(paths[0], pred.positions[r])
-            elif not per_mode:
+            elif votes == 1:
                 assert paths.shape == (3, cfg.horizon, 2)
             else:
                 assert 1 <= paths.shape[0] <= 3 and conf.sum() == pytest.approx(1.0) and (np.diff(conf) <= 0).all()

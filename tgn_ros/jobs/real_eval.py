@@ -62,7 +62,7 @@ from ..evaluation.kinematic import BASELINES
 from ..importers.recording import import_tafbw
 from ..metrics import finite_or_none
 from ..model.cv_blend import CVBlend
-from ..model.kinematic_fallback import MODE_FALLBACKS, FallbackSpec, mode_fallback_name
+from ..model.kinematic_fallback import FallbackSpec
 from ..render.charts import bar_chart
 from ..scene.lane_index import VehicleLaneIndex
 from ..paths import DEFAULT_MODEL, package_data_path
@@ -197,8 +197,8 @@ def write_real_eval(out: str, res: RealEval, models: Dict[str, str], bags: Seque
              f"{len(bags)} recordings, {int(samples.scored.sum())} scored samples (predicted actors with a full "
              f"6 s future), kinematic fallback: max_predicted_accel {fallback.max_accel:g} m/s^2, "
              f"max_lateral_accel {fallback.max_lateral_accel:g} m/s^2, off-map "
-             f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s, mode_fallback "
-             f"{mode_fallback_name(fallback)}; velocities "
+             f"{'on' if fallback.off_map else 'off'}, standing_speed {fallback.standing_speed:g} m/s, "
+             f"mode_fallback_votes {fallback.mode_votes}; velocities "
              f"{'from the input where it carries them' if input_velocity else 'estimated from the positions'}; "
              f"{wall:.0f} s.", ""]
     if res.cv_blends:
@@ -230,7 +230,7 @@ def write_real_eval(out: str, res: RealEval, models: Dict[str, str], bags: Seque
     doc = {"split": split, "fallback": {"max_predicted_accel": fallback.max_accel,
                                          "max_lateral_accel": fallback.max_lateral_accel, "off_map": fallback.off_map,
                                          "standing_speed": fallback.standing_speed,
-                                         "mode_fallback": mode_fallback_name(fallback)},
+                                         "mode_fallback_votes": fallback.mode_votes},
            "input_velocity": input_velocity, "bags": [os.path.relpath(b, data) for b in bags], "models": models,
            "scored_samples": int(samples.scored.sum()), "metrics": metrics, "speed_bands": bands,
            "interactions": inter, "multimodal": several,
@@ -270,10 +270,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--standing-speed", type=float, default=FallbackSpec.standing_speed,
                     help="m/s: standing vehicles without an element in their graph keep standing (0 = off; the "
                          "node's standing_speed)")
-    ap.add_argument("--mode-fallback", choices=MODE_FALLBACKS, default=mode_fallback_name(FallbackSpec()),
-                    help="K-mode models: 'actor' = constant velocity for an actor when any of its modes fails a "
-                         "check, 'mode' = its failing modes dropped, constant velocity when its most likely one "
-                         "fails (the node's mode_fallback)")
+    ap.add_argument("--mode-fallback-votes", type=int, default=FallbackSpec.mode_votes,
+                    help="K-mode models: a vehicle falls back to constant velocity when its most likely mode fails a "
+                         "check or this many of its modes do (1 = any; 0 = the most likely alone); the failing modes "
+                         "of the others are dropped (the node's mode_fallback_votes)")
     ap.add_argument("--use-input-velocity", action="store_true",
                     help="use the tracker's velocity where the bags carry one (the node's use_input_velocity; "
                          "default: estimated from the positions)")
@@ -294,7 +294,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     t0 = time.perf_counter()
     fallback = FallbackSpec(max_accel=args.max_predicted_accel, max_lateral_accel=args.max_lateral_accel,
                             off_map=args.off_map_fallback, standing_speed=args.standing_speed,
-                            per_mode=args.mode_fallback == "mode")
+                            mode_votes=max(0, args.mode_fallback_votes))
     res = evaluate_bags(bags, models, progress=not args.no_progress, fallback=fallback,
                         input_velocity=args.use_input_velocity, cv_blend=not args.no_cv_blend)
     lines, _ = write_real_eval(args.out, res, models, bags, args.data, args.split, fallback,

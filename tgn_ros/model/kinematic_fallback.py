@@ -28,14 +28,11 @@ The fallback is constant velocity in the actor's node frame: p_k = v0 t_k, v_k =
 never changed.
 
 Several modes (a K-mode model: ``apply_mode_fallback`` on (N, K, T, 4) futures, most likely
-first, and their (N, K) probabilities), ``per_mode`` (node parameter ``mode_fallback``):
-
-* True ("mode", the default): the checks read each mode on its own; an actor whose most likely
-  mode fails falls back, the failing other modes of an actor that does not are dropped
-  (probability 0, the others renormalised, order kept).  So the most likely path is what a
-  single-path model with that path would publish.
-* False ("actor"): ``implausible`` when any of an actor's modes leaves the envelope, turns too
-  hard or is not finite.
+first, and their (N, K) probabilities): the checks read each mode on its own.  An actor falls
+back when its most likely mode fails, or when at least ``mode_votes`` of its modes fail (node
+parameter ``mode_fallback_votes``; 1: any failing mode, 0: the most likely alone decides); the
+failing modes of an actor that does not fall back are dropped (probability 0, the others
+renormalised, order kept).  Modes that fail the checks mark a scene the model is unsure of.
 
 An actor that falls back has one future: every mode is replaced by the constant-velocity path,
 with probability 1 on the first and 0 on the others (the consumers of the modes drop the modes of
@@ -55,7 +52,6 @@ from ..geometry import wrap_angle
 VEHICLE_PATHS = 6  # index of "vehicle_motion_paths" in config.MAP_CHANNELS
 TURN_CHECK_SPEED = 2.0  # m/s: steps slower than this carry no heading to check (``lateral_accel``)
 REASONS = ("", "implausible", "off_map", "standing")
-MODE_FALLBACKS = ("actor", "mode")  # FallbackSpec.per_mode False / True, by name (node parameter mode_fallback)
 
 
 @dataclass(frozen=True)
@@ -65,16 +61,11 @@ class FallbackSpec:
     margin: float = 1.0         # m added to the envelope
     off_map: bool = False       # constant velocity where the raster shows no vehicle lane
     standing_speed: float = 0.3  # m/s: standing actors without an element neighbour keep standing; 0 = off
-    per_mode: bool = True       # K modes: the checks per mode, failing modes dropped (``apply_mode_fallback``)
+    mode_votes: int = 2         # K modes: this many failing modes send the actor to the fallback (0 = only the most likely)
 
     @property
     def active(self) -> bool:
         return self.max_accel > 0 or self.max_lateral_accel > 0 or self.off_map or self.standing_speed > 0
-
-
-def mode_fallback_name(spec: "FallbackSpec") -> str:
-    """``MODE_FALLBACKS`` name of ``spec.per_mode``."""
-    return MODE_FALLBACKS[int(bool(spec.per_mode))]
 
 
 def element_neighbours(edge_index: np.ndarray, is_actor: np.ndarray) -> np.ndarray:
@@ -170,16 +161,19 @@ def apply_mode_fallback(mode_traj: np.ndarray, mode_probs: np.ndarray, past_stat
                         edge_index: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``apply_fallback`` on K modes (module docstring): mode_traj (N, K, T, 4) most likely first,
     mode_probs (N, K) -> (mode_traj with every mode of a fallback actor the constant-velocity path,
-    mode_probs with (1, 0, ..., 0) for those actors, reason (N,)).  ``spec.per_mode``: an actor
-    falls back when its most likely mode fails a check; its other modes that fail are dropped
-    (probability 0, constant-velocity path, the rest renormalised and kept in order)."""
+    mode_probs with (1, 0, ..., 0) for those actors, reason (N,)).  An actor falls back when its
+    most likely mode fails a check or at least ``spec.mode_votes`` (> 0) of its modes do
+    (reason ``implausible``); the failing modes of the others are dropped (probability 0,
+    constant-velocity path, the rest renormalised and kept in order)."""
     mode_traj = np.asarray(mode_traj)
-    if spec.per_mode and mode_traj.shape[1] > 1:
-        n, k = mode_traj.shape[:2]
+    n, k = mode_traj.shape[:2]
+    if k > 1:
         each = fallback_reasons(mode_traj.reshape(n * k, 1, *mode_traj.shape[2:]), np.repeat(past_states, k, axis=0),
                                 np.repeat(rasters, k, axis=0), np.repeat(is_actor, k), dt, spec,
                                 None if edge_index is None else _repeat_edges(edge_index, n, k)).reshape(n, k)
-        reason = each[:, 0]
+        reason = each[:, 0].copy()
+        if spec.mode_votes > 0:
+            reason[(reason == 0) & ((each != 0).sum(axis=1) >= spec.mode_votes)] = 1
         drop = (each != 0) & (reason == 0)[:, None]
     else:
         reason = fallback_reasons(mode_traj, past_states, rasters, is_actor, dt, spec, edge_index)

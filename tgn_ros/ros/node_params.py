@@ -16,7 +16,7 @@ from typing import AbstractSet, Dict, List, Mapping, Optional, Tuple
 from msg_adapters.node_types import LIGHT_MESSAGE_TYPES, OBJECT_MESSAGE_TYPES
 
 from ..config import GraphSpec, HistorySpec, PipelineConfig
-from ..model.kinematic_fallback import MODE_FALLBACKS, FallbackSpec, mode_fallback_name
+from ..model.kinematic_fallback import FallbackSpec
 from ..model.precision import PRECISIONS
 from ..scene.driving_side import DRIVING_SIDE_CHOICES
 from ..scene.lanelet2_map import PROJECTIONS
@@ -133,10 +133,10 @@ PARAMS = (
     ParamSpec("standing_speed", FallbackSpec.standing_speed, "m/s: a vehicle standing (slower than this, seen "
               "one cycle before too) with no traffic element in its graph is predicted to keep standing "
               "(output.fallback_standing); 0 = off", 0.0, 10.0),
-    ParamSpec("mode_fallback", mode_fallback_name(FallbackSpec()), "a K-mode model's checks: actor = constant "
-              "velocity for a vehicle when any of its modes fails max_predicted_accel / max_lateral_accel, mode = "
-              "its failing modes dropped (the others renormalised) and constant velocity when its most likely "
-              "one fails", choices=MODE_FALLBACKS),
+    ParamSpec("mode_fallback_votes", FallbackSpec.mode_votes, "a K-mode model: a vehicle gets constant velocity "
+              "when its most likely mode fails max_predicted_accel / max_lateral_accel or this many of its modes "
+              "do (1 = any, 0 = the most likely alone); the failing modes of the others are dropped (the rest "
+              "renormalised)", 0, 64),
     ParamSpec("model_classes", "", "comma-separated object classes the model predicts (its graph's actors, e.g. "
               "car,truck,bus); every other tracked object, and every one the graph leaves out (parked, beyond "
               "max_actors, dropped by its filters), gets the map-based predictor's paths; empty = the model's own "
@@ -171,7 +171,7 @@ RUNTIME_PARAMS = frozenset({
     "rate_hz", "ego_id", "element_actor_radius", "ego_radius", "max_actors", "position_margin",
     "max_object_size", "max_speed", "max_objects_per_message", "max_stamp_skew", "cycle_budget",
     "max_predicted_accel", "max_lateral_accel", "off_map_fallback", "standing_speed", "objects_backlog_window",
-    "mode_fallback",
+    "mode_fallback_votes",
 })
 
 
@@ -185,10 +185,10 @@ def invalid_choice(prm: Mapping[str, object]) -> Optional[str]:
 
 def fallback_spec(prm: Mapping[str, object]) -> FallbackSpec:
     """The kinematic fallback of the node parameters ``max_predicted_accel`` / ``max_lateral_accel`` /
-    ``off_map_fallback`` / ``standing_speed`` / ``mode_fallback``."""
+    ``off_map_fallback`` / ``standing_speed`` / ``mode_fallback_votes``."""
     return FallbackSpec(max_accel=float(prm["max_predicted_accel"]),
                         max_lateral_accel=float(prm["max_lateral_accel"]), off_map=bool(prm["off_map_fallback"]),
-                        standing_speed=float(prm["standing_speed"]), per_mode=prm["mode_fallback"] == "mode")
+                        standing_speed=float(prm["standing_speed"]), mode_votes=int(prm["mode_fallback_votes"]))
 
 
 def input_bounds(map_data: MapData, prm: Mapping[str, object]) -> InputBounds:

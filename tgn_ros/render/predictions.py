@@ -224,7 +224,8 @@ def _draw_dynamic(ax, m: MapData, pred: Predictions, truth, sc: _Scene) -> List[
 def _legend(ax, m: Optional[MapData] = None) -> None:
     from matplotlib.lines import Line2D  # heavy (see .backend)
 
-    h = [Line2D([], [], color=PRED_COLOUR, ls="--", lw=1.6, label="predicted path"),
+    h = [Line2D([], [], color=PRED_COLOUR, ls="--", lw=1.6, label="predicted path (most likely)"),
+         Line2D([], [], color=PRED_COLOUR, ls="--", lw=1.0, alpha=0.4, label="other paths (opacity = confidence)"),
          Line2D([], [], color=TRUE_COLOUR, lw=1.6, label="true future"),
          Line2D([], [], color=EDGE_COLOURS[Interaction.GOING], lw=1.3, marker=">", label="i -> j GOING (i first)"),
          Line2D([], [], color=EDGE_COLOURS[Interaction.YIELDING], lw=1.3, marker=">",

@@ -115,16 +115,20 @@ def object_path_arrays(pred: Predictions, current: Mapping[str, Tuple[float, flo
     single = np.setdiff1d(np.arange(A), multi) if multi else np.arange(A)
     ok = np.isfinite(pos[single]).all(axis=(1, 2)) if len(single) else np.zeros(0, bool)
     pts, owner, conf = [pos[single[ok]]], [single[ok].astype(np.int64)], [np.ones(int(ok.sum()))]
-    for a in multi:  # actors with several paths (or confidences of their own)
-        paths, c = pred.paths_of(a)
-        paths, c = np.asarray(paths, np.float64).reshape(-1, T, 2), np.asarray(c, np.float64).reshape(-1)
+    if multi:  # actors with several paths (or confidences of their own), all at once
+        sets = [pred.paths_of(a) for a in multi]
+        counts = np.array([len(np.asarray(c).reshape(-1)) for _, c in sets], np.int64)
+        paths = np.concatenate([np.asarray(p, np.float64).reshape(-1, T, 2) for p, _ in sets])
+        c = np.concatenate([np.asarray(c, np.float64).reshape(-1) for _, c in sets])
+        who = np.repeat(np.asarray(multi, np.int64), counts)
         good = np.isfinite(paths).all(axis=(1, 2)) & np.isfinite(c) & (c >= 0)
-        if not good.any():
-            continue
-        total = float(c[good].sum())
+        total = np.bincount(who[good], weights=c[good], minlength=A)
+        n_good = np.bincount(who[good], minlength=A)
+        w = who[good]
+        conf.append(np.where(total[w] > 0, c[good] / np.where(total[w] > 0, total[w], 1.0),
+                             1.0 / np.maximum(n_good[w], 1)))
         pts.append(paths[good])
-        conf.append(c[good] / total if total > 0 else np.full(int(good.sum()), 1.0 / int(good.sum())))
-        owner.append(np.full(int(good.sum()), a, np.int64))
+        owner.append(w)
     owner_a = np.concatenate(owner)
     out, yaw = _path_poses(np.concatenate(pts).reshape(-1, T, 2), _starts(pred, current)[owner_a], pred.dt,
                            min_heading_speed)
@@ -317,6 +321,9 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
     poses[:, :, 5] = np.fromiter(map(math.sin, half), np.float64, N * P).reshape(N, P)
     poses[:, :, 6] = np.fromiter(map(math.cos, half), np.float64, N * P).reshape(N, P)
     step = _TIME.pack(*split_seconds(pred.dt))
+    count = struct.pack("<I", P)
+    pose_b, n_pose = poses.tobytes(), P * 7 * 8
+    conf_b = [_F32.pack(c) for c in conf.tolist()]
     w = CdrWriter()
     w.time(pred.stamp)
     w.string(str(pred.frame_id))
@@ -333,13 +340,15 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
         head(w, src)
         mine = rows[a] if a >= 0 else []
         w.u32(len(mine))
-        for k in mine:
+        buf = w.buf
+        for k in mine:  # PredictedPath: pose sequence (8-aligned doubles), time_step, confidence
             w.align(4)
-            w.u32(P)
-            w.array(poses[k])
-            w.align(4)
-            w.raw(step)
-            w.raw(_F32.pack(float(conf[k])))
+            buf += count
+            if (len(buf) - 4) % 8:
+                buf += b"\x00\x00\x00\x00"
+            buf += pose_b[k * n_pose:(k + 1) * n_pose]
+            buf += step
+            buf += conf_b[k]
         tail(w, src)
     return w.getvalue()
 

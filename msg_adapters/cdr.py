@@ -320,16 +320,22 @@ def serialize_markers(pred: Predictions, ns_prefix: str = "tgn",
                        path_rgba[source], T + current, points, string_blob(str(aid).encode("utf-8")))
         n_markers += 1
     ns_other = string_blob(f"{ns_prefix}/{MARKER_OTHER_PATHS}".encode("utf-8"))
-    for m, (a, path, alpha) in enumerate(other_paths(pred)):  # an actor's paths after its most likely one
-        aid = pred.actor_ids[a]
-        current = bool(actor_positions) and aid in actor_positions
-        xyz = np.empty((T, 3))
-        xyz[:, 0:2] = path
-        xyz[:, 2] = 0.2
-        points = (_POINT.pack(*map(float, actor_positions[aid]), 0.2) if current else b"") + xyz.tobytes()
+    others = other_paths(pred)  # an actor's paths after its most likely one
+    if others:
+        xyz = np.empty((len(others), T, 3))
+        xyz[:, :, 0:2] = np.stack([path for _, path, _ in others])
+        xyz[:, :, 2] = 0.2
+        xyz_b = xyz.tobytes()
+    per_actor: Dict[int, Tuple[bytes, int, Tuple[float, float, float], bytes]] = {}  # start point, its count, RGB, text
+    for m, (a, _, alpha) in enumerate(others):
+        if a not in per_actor:
+            aid = pred.actor_ids[a]
+            current = bool(actor_positions) and aid in actor_positions
+            per_actor[a] = (_POINT.pack(*map(float, actor_positions[aid]), 0.2) if current else b"", int(current),
+                            MARKER_PATH_COLOURS[pred.source_of(a)], string_blob(str(aid).encode("utf-8")))
+        start, n_start, rgb, text = per_actor[a]
         append_marker(buf, header, ns_other, m, _LINE_STRIP, _ADD, _IDENTITY, (0.15, 0.0, 0.0),
-                       (*MARKER_PATH_COLOURS[pred.source_of(a)], alpha), T + current, points,
-                       string_blob(str(aid).encode("utf-8")))
+                       (*rgb, alpha), T + n_start, start + xyz_b[m * n_pt:(m + 1) * n_pt], text)
         n_markers += 1
     for lid, (x, y) in elements.items():
         node_xy[f"{ELEMENT_PREFIX}{lid}"] = (float(x), float(y))

@@ -200,10 +200,13 @@ def other_paths(pred: Predictions) -> List[Tuple[int, np.ndarray, float]]:
         if pred.actor_ids[a] not in pred.path_sets and pred.mode_positions is None:
             continue
         paths, conf = pred.paths_of(a)
-        for k in range(1, len(conf)):
-            path = np.asarray(paths[k], np.float64)
-            if np.isfinite(path).all() and np.isfinite(conf[k]):
-                out.append((a, path, float(path_alpha(conf[k]))))
+        if len(conf) < 2:
+            continue
+        rest = np.asarray(paths[1:], np.float64)
+        c = np.asarray(conf[1:], np.float64)
+        ok = np.isfinite(rest).all(axis=(1, 2)) & np.isfinite(c)
+        alpha = path_alpha(c).tolist()
+        out.extend((a, rest[k], alpha[k]) for k in np.flatnonzero(ok).tolist())
     return out
 
 

@@ -42,7 +42,7 @@ prediction is used), and the node counts them in ``/diagnostics``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import List, Optional, Tuple
 
 import numpy as np
@@ -168,10 +168,14 @@ def apply_mode_fallback(mode_traj: np.ndarray, mode_probs: np.ndarray, past_stat
     mode_traj = np.asarray(mode_traj)
     n, k = mode_traj.shape[:2]
     if k > 1:
+        # per actor: the standing and off-map checks; per mode: the path checks (rows i K + m)
+        reason = fallback_reasons(mode_traj[:, :1], past_states, rasters, is_actor, dt,
+                                  replace(spec, max_accel=0.0, max_lateral_accel=0.0), edge_index)
+        paths_only = replace(spec, off_map=False, standing_speed=0.0)
         each = fallback_reasons(mode_traj.reshape(n * k, 1, *mode_traj.shape[2:]), np.repeat(past_states, k, axis=0),
-                                np.repeat(rasters, k, axis=0), np.repeat(is_actor, k), dt, spec,
-                                None if edge_index is None else _repeat_edges(edge_index, n, k)).reshape(n, k)
-        reason = each[:, 0].copy()
+                                rasters[:0], np.repeat(is_actor, k), dt, paths_only).reshape(n, k)
+        reason[(reason == 0) & (each[:, 0] != 0)] = 1
+        each[reason != 0] = 0
         if spec.mode_votes > 0:
             reason[(reason == 0) & ((each != 0).sum(axis=1) >= spec.mode_votes)] = 1
         drop = (each != 0) & (reason == 0)[:, None]
@@ -196,14 +200,6 @@ def apply_mode_fallback(mode_traj: np.ndarray, mode_probs: np.ndarray, past_stat
         rr = np.arange(out.shape[0])[:, None]
         out, probs = out[rr, order], probs[rr, order]
     return out.astype(mode_traj.dtype), probs, reason
-
-
-def _repeat_edges(edge_index: np.ndarray, n: int, k: int) -> np.ndarray:
-    """(2, E K) the graph (2, E) of n nodes for the n K rows of K modes per node (row i K + m is
-    mode m of node i): every mode of a node has the node's edges to the same mode of its neighbours."""
-    ei = np.asarray(edge_index, np.int64).reshape(2, -1)
-    m = np.arange(k, dtype=np.int64)
-    return (ei[:, :, None] * k + m[None, None, :]).reshape(2, -1)
 
 
 def reason_names(reason: np.ndarray) -> List[str]:

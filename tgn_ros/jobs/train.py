@@ -412,9 +412,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Dict[str, object]:
                                    "last_val_ade": float(val["ade"])})
 
     log_path = os.path.join(cfg.out, "log.csv")
-    model.train()
     for epoch in range(start_epoch, cfg.epochs):
-        model.train()  # evaluate_ade leaves it so too; the frozen BatchNorm statistics stay
+        model.train()  # (evaluate_ade leaves it so too) but the frozen BatchNorm layers keep their statistics
         frozen_norms_eval(model)
         batches = _batches(len(train_ds), cfg.batch_scenes, cfg.seed, epoch, world, rank)
         skip = start_step if epoch == start_epoch else 0

@@ -79,7 +79,7 @@ def modes_from_single(model: nn.Module, state: Dict[str, Tensor], noise: float =
     return sorted(n for n in own if n not in use)
 
 
-MODE_PARAMS = MODE_OUT + ("mode_scorer.",)
+SCORER = "mode_scorer."  # prefix of the mode scorer's parameters
 
 
 def freeze_to_modes(model: nn.Module) -> List[str]:
@@ -93,7 +93,7 @@ def freeze_to_modes(model: nn.Module) -> List[str]:
         raise ValueError("freeze_to_modes: the model has no mode output layers (mode_rollout shared or anchored, K > 1)")
     keep = []
     for n, p in model.named_parameters():
-        p.requires_grad_(n in MODE_OUT or n.startswith(MODE_PARAMS[2]))
+        p.requires_grad_(n in MODE_OUT or n.startswith(SCORER))
         if p.requires_grad:
             keep.append(n)
     return sorted(keep)

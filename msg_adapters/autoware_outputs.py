@@ -39,7 +39,7 @@ from tgn_ros.predictions import Predictions
 from tgn_ros.types import ObjectObservation, TrackEnd
 
 from .autoware import CLASS_LABELS, CarriedObject, TrackedItem, pose_from_yaw, track_uuid, tracked_object
-from .cdr_writer import CdrWriter
+from .cdr_writer import PAD, U32, CdrWriter
 from .objects import OBJECT_HEIGHT, UNKNOWN_VELOCITY_COVARIANCE, all_finite
 from .outputs import trajectory_arrays
 from .stamps import split_seconds, to_duration, to_time
@@ -321,7 +321,7 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
     poses[:, :, 5] = np.fromiter(map(math.sin, half), np.float64, N * P).reshape(N, P)
     poses[:, :, 6] = np.fromiter(map(math.cos, half), np.float64, N * P).reshape(N, P)
     step = _TIME.pack(*split_seconds(pred.dt))
-    count = struct.pack("<I", P)
+    count = U32.pack(P)
     pose_b, n_pose = poses.tobytes(), P * 7 * 8
     conf_b = [_F32.pack(c) for c in conf.tolist()]
     w = CdrWriter()
@@ -344,8 +344,7 @@ def serialize_predicted_objects(pred: Predictions, objects: Mapping[str, Tracked
         for k in mine:  # PredictedPath: pose sequence (8-aligned doubles), time_step, confidence
             w.align(4)
             buf += count
-            if (len(buf) - 4) % 8:
-                buf += b"\x00\x00\x00\x00"
+            buf += PAD[-(len(buf) - 4) % 8]
             buf += pose_b[k * n_pose:(k + 1) * n_pose]
             buf += step
             buf += conf_b[k]

@@ -103,7 +103,7 @@ model: $(STAMP)
 	$(TGN) build-dataset --bags work_data/sim/val --out work_data/ds_val_v2 --resolution 1.0 --stride 1.0 --labels v2 \
 	  --workers 2 --no-report
 	$(TGN) calibrate work_data/model_uncalibrated.pt --data work_data/ds_val_v2 --data work_data/real/ngsim \
-	  --labels v2 --out work_data/model_calibrated.pt
+	  --labels v2 --rule predicted_paths --out work_data/model_calibrated.pt
 	$(TGN) fit-cv-blend work_data/model_calibrated.pt --data work_data/real/ngsim --out work_data/model_single.pt
 	$(TGN) build-dataset --bags work_data/sim/train work_data/sim/val work_data/sim_varied work_data/sim_freeway \
 	  work_data/real/ngsim/train work_data/real/ngsim/val --include '*__medium__s1.mcap' --include '*__halts.mcap' \
@@ -115,7 +115,7 @@ model: $(STAMP)
 	  --threads 2 $(AUGMENT2)
 	$(TGN) export runs/k6a/epoch_8.pt --set anchor_logit=3 --out work_data/model_k6a_uncalibrated.pt
 	$(TGN) calibrate work_data/model_k6a_uncalibrated.pt --data work_data/ds_val_v2 --data work_data/real/ngsim \
-	  --labels v2 --out work_data/model_k6a_calibrated.pt
+	  --labels v2 --rule predicted_paths --out work_data/model_k6a_calibrated.pt
 	$(TGN) fit-cv-blend work_data/model_k6a_calibrated.pt --data work_data/real/ngsim --out tgn_ros/data/model.pt
 	$(TGN) export tgn_ros/data/model.pt --format onnx --out tgn_ros/data/model.onnx
 

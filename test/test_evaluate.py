@@ -343,7 +343,8 @@ def test_calibrate_precision_objective_gates_every_set_or_abstains(trained, tmp_
                            "--min-precision", "1.0", "--batch-scenes", "4", "--report", str(tmp_path / "off.json")]) == 0
     rep = json.loads((tmp_path / "off.json").read_text())
     rule = InteractionDecision.from_meta(load_model(off).meta)
-    gates = [rep["rows"][f"{r}, precision gate"]["threshold"] for r in ("pair rule", "predicted paths")]
+    gates = [rep["rows"][f"{r}, precision gate"]["threshold"] for r in ("pair rule", "predicted paths",
+                                                                         "predicted modes")]
     assert rule.abstain == all(g is None for g in gates)
     if rule.abstain:
         assert rule.rule == PATHS_RULE and rep["rows"]["predicted paths, precision gate"]["marked_going"] == 0
@@ -383,6 +384,43 @@ def test_evaluate_scores_several_futures_for_every_predictor(trained, tmp_path):
     assert "Several futures" in md and "| k3 | 3 | " in md and "| map_based | " in md
 
 
+def test_calibrate_modes_rule_on_a_k_mode_model_and_evaluate_reproduces_it(trained, tmp_path):
+    """A K = 3 model: --rule predicted_modes stores the modes rule (ungated with --objective f1,
+    gated with the precision objective), and tgn evaluate with it reproduces the calibration's rows."""
+    from tgn_ros.interactions.interaction_decision import MODES_RULE, InteractionDecision
+    from tgn_ros.jobs import calibrate
+    from tgn_ros.jobs.export import main as export_main
+    from tgn_ros.model.export import load_model
+
+    src, run = trained
+    data = _with_pair_labels(src, tmp_path / "ds_pairs")
+    k_run = tmp_path / "k3"
+    assert train(TrainConfig(data=str(data), out=str(k_run), epochs=1, batch_scenes=4, workers=0, threads=1,
+                             max_train_samples=8, max_val_samples=4, init=str(run / "best.pt"), modes=3),
+                 progress=False)["done"]
+    model = tmp_path / "k3.pt"
+    assert export_main([str(k_run / "best.pt"), "--out", str(model)]) == 0
+    for objective, row in (("f1", "predicted modes (autolabeler v2)"), ("precision", "predicted modes, precision gate")):
+        out = tmp_path / f"k3_{objective}.pt"
+        assert calibrate.main([str(model), "--data", str(data), "--out", str(out), "--threads", "1", "--rule",
+                               MODES_RULE, "--objective", objective, "--min-precision", "0.2", "--batch-scenes", "4",
+                               "--report", str(tmp_path / f"{objective}.json")]) == 0
+        rep = json.loads((tmp_path / f"{objective}.json").read_text())
+        rule = InteractionDecision.from_meta(load_model(out).meta)
+        assert rule.rule == MODES_RULE and rule.needs_modes
+        assert (rule.min_confidence is None) == (objective == "f1" or rule.abstain)
+        res = tmp_path / f"res_{objective}"
+        assert evaluate.main(["--data", str(data), "--model", f"cal={out}", "--split", "val", "--out", str(res),
+                              "--batch-scenes", "4", "--threads", "1"]) == 0
+        doc = json.loads((res / "eval.json").read_text())["results"]["cal"]
+        want = rep["rows"][row]["per_class"]
+        for c in ("IGNORING", "GOING", "YIELDING"):
+            assert doc["interactions"]["per_class"][c]["support"] == want[c]["support"]
+            for k in ("precision", "recall", "f1"):
+                got = doc["interactions"]["per_class"][c][k]
+                assert (got is None and want[c][k] is None) or got == pytest.approx(want[c][k])
+
+
 def test_calibrate_labels_picks_the_recordings_autolabel_versions(trained, tmp_path, monkeypatch):
     """--labels v2: a recording folder gives its v2 set only, so a v1 set no gate makes precise
     enough does not make the model abstain; both (default) keeps the two."""
@@ -398,8 +436,9 @@ def test_calibrate_labels_picks_the_recordings_autolabel_versions(trained, tmp_p
     margin = np.linspace(0.1, 4.0, n)
     going = np.arange(n) >= 20                        # v2: the confident half is GOING, as predicted
     pred = np.where(going, 1, 0).astype(np.int64)
-    v1 = calibrate.LabelledEdges("recs (v1)", np.where(going, 0, 1).astype(np.int64), margin, pred, pred, pred, 1)
-    v2 = calibrate.LabelledEdges("recs (v2)", pred.copy(), margin, pred, pred, pred, 1)
+    v1 = calibrate.LabelledEdges("recs (v1)", np.where(going, 0, 1).astype(np.int64), margin, pred, pred, pred, pred,
+                                 margin, 1)
+    v2 = calibrate.LabelledEdges("recs (v2)", pred.copy(), margin, pred, pred, pred, pred, margin, 1)
     monkeypatch.setattr(calibrate, "recording_edges", lambda lm, d, split: [v1, v2])
     recs = tmp_path / "recs"
     recs.mkdir()

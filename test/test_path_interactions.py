@@ -127,3 +127,63 @@ def test_gated_rule_publishes_confident_pairs_counts_the_rest_and_diagnostics_re
     assert s.labels.tolist() == [GO, YLD, IGN, IGN] and s.counts() == (2, 0)
     with pytest.raises(ValueError, match="min_confidence"):
         InteractionDecision(0.0, min_confidence=1.0)  # the pair rule's gate is its threshold
+
+
+def test_modes_weigh_every_pair_of_modes_by_their_probabilities():
+    """mode_interactions: a's likely mode (0.7) passes before b, its other mode (0.3) arrives after
+    b: p_going 0.7 / p_yielding 0.3 on a -> b, swapped on b -> a; modes of probability 0 and
+    element edges count for nothing; one mode per actor gives the predicted-paths labels."""
+    from tgn_ros.interactions.path_interactions import mode_interactions
+
+    cur, pos = crossing()  # a at the origin after 2.0 s, b after 2.75 s
+    slow = straight(cur[0][:2], 0.0, np.full(T, 6.0))  # a after 3.33 s: b goes first (gap 0.58 s)
+    modes = np.full((2, 3, T, 2), np.nan)
+    modes[0, 0], modes[0, 1], modes[1, 0] = pos[0], slow, pos[1]
+    probs = np.array([[0.7, 0.3, 0.0], [1.0, 0.0, 0.0]])
+    src, dst = np.array([0, 1, 0]), np.array([1, 0, -1])
+    inputs = PathInputs(src, dst, cur, pos, None, DT, modes, probs)
+    p_go, p_yld = mode_interactions(inputs, modes, probs)
+    assert p_go == pytest.approx([0.7, 0.3, 0.0]) and p_yld == pytest.approx([0.3, 0.7, 0.0])
+    one_go, one_yld = mode_interactions(inputs, pos[:, None], np.ones((2, 1)))
+    assert one_go.tolist() == [1.0, 0.0, 0.0] and one_yld.tolist() == [0.0, 1.0, 0.0]
+    assert path_interactions(inputs).tolist() == [GO, YLD, IGN]
+    with pytest.raises(ValueError, match="modes"):
+        mode_interactions(inputs, modes[:1], probs[:1])
+
+
+def test_modes_rule_labels_the_likelier_order_with_the_modes_log_odds_in_its_confidence():
+    """The predicted_modes rule: the direction with the larger mode probability, its confidence the
+    pair margin plus logit(that probability) on both edges of the pair, a gate on it; a
+    single-path Predictions (no modes) labels as predicted_paths; the rule round-trips through
+    the metadata."""
+    from tgn_ros.interactions.interaction_decision import MODES_RULE, pair_margins
+
+    cur, pos = crossing()
+    slow = straight(cur[0][:2], 0.0, np.full(T, 6.0))
+    probs = np.array([[0.2, 0.5, 0.3], [0.3, 0.3, 0.4], [0.9, 0.05, 0.05]])
+    margin = float(pair_margins([0, 1], [1, 0], probs[:2])[0][0])
+    mode_pos = np.stack([np.stack([pos[0], slow]), np.stack([pos[1], pos[1]])])  # (2, 2, T, 2)
+
+    def scores(rule, a_probs=(0.3, 0.7)):
+        pred = Predictions(0.0, "map", DT, ["a", "b"], pos, np.zeros_like(pos), ["a", "b", "a"],
+                           ["b", "a", "element:3"], probs, [], np.zeros((0, 3)), [], current_poses=cur,
+                           actor_sizes=None, interaction_decision=rule, mode_positions=mode_pos,
+                           mode_probs=np.array([a_probs, (1.0, 0.0)]))
+        return pred.edge_scores
+
+    rule = InteractionDecision(rule=MODES_RULE)
+    assert rule.needs_paths and rule.needs_modes and not PATHS.needs_modes
+    assert InteractionDecision.from_meta({META_KEY: rule.to_meta()}) == rule
+    s = scores(rule)  # a's likelier mode (0.7, listed second here) arrives after b: a yields
+    assert s.labels.tolist() == [YLD, GO, IGN]
+    want = margin + math.log(0.7 / 0.3)
+    assert s.confidence[0] == pytest.approx(want) and s.confidence[1] == pytest.approx(want)
+    assert np.isneginf(s.confidence[2])
+    assert scores(rule, (0.8, 0.2)).labels.tolist() == [GO, YLD, IGN]
+    gated = scores(InteractionDecision(rule=MODES_RULE, min_confidence=want + 0.01))
+    assert gated.labels.tolist() == [IGN] * 3 and gated.candidates.tolist() == [YLD, GO, IGN]
+    assert gated.counts() == (0, 2)
+    single = Predictions(0.0, "map", DT, ["a", "b"], pos, np.zeros_like(pos), ["a", "b"], ["b", "a"], probs[:2], [],
+                         np.zeros((0, 3)), [], current_poses=cur, interaction_decision=rule)
+    assert single.edge_labels.tolist() == [GO, YLD]
+    assert InteractionDecision(rule=MODES_RULE, min_confidence=1.0).describe().endswith("confidence >= 1.000)")

@@ -167,7 +167,7 @@ class Predictions:
     mode_positions: Optional[np.ndarray] = None
     mode_probs: Optional[np.ndarray] = None
     # (edge_src, edge_dst, edge_probs, interaction_decision, positions, current_poses, actor_sizes,
-    # ScoredLabels) of the last edge_scores
+    # mode_positions, mode_probs, ScoredLabels) of the last edge_scores
     _labels: Optional[tuple] = field(default=None, init=False, repr=False, compare=False)
 
     @property
@@ -176,7 +176,7 @@ class Predictions:
         calibrated rule; with one, its published labels (``tgn_ros.interactions.interaction_decision``:
         one decision per actor pair, the two directions each other's converse, edges with a traffic
         element IGNORING).  The ``predicted_paths`` rule reads ``positions``, ``current_poses`` and
-        ``actor_sizes``; ValueError when ``current_poses`` is None.  ``edge_scores`` holds the same
+        ``actor_sizes`` (``predicted_modes`` the modes too); ValueError when ``current_poses`` is None.  ``edge_scores`` holds the same
         labels with their confidence and the rule's candidates."""
         return self.edge_scores.labels
 
@@ -186,11 +186,12 @@ class Predictions:
         without a rule the argmax labels, confidence -inf, candidates = labels.
 
         Computed once for the objects ``edge_src``, ``edge_dst``, ``edge_probs``,
-        ``interaction_decision``, ``positions``, ``current_poses`` and ``actor_sizes`` hold (the
+        ``interaction_decision``, ``positions``, ``current_poses``, ``actor_sizes``, ``mode_positions``
+        and ``mode_probs`` hold (the
         outputs read it several times a cycle): assigning any of them a new object computes it
         again; changing an array in place does not."""
         inputs = (self.edge_src, self.edge_dst, self.edge_probs, self.interaction_decision, self.positions,
-                  self.current_poses, self.actor_sizes)
+                  self.current_poses, self.actor_sizes, self.mode_positions, self.mode_probs)
         cached = self._labels
         if cached is not None and all(a is b for a, b in zip(cached[:-1], inputs)):
             return cached[-1]
@@ -211,14 +212,16 @@ class Predictions:
         return scored
 
     def _path_inputs(self) -> PathInputs:
-        """The ``predicted_paths`` rule's inputs: edge endpoints as rows of ``actor_ids`` (-1 for
-        traffic elements and ids that are not actors)."""
+        """The inputs of the rules that read the paths (``predicted_paths``, ``predicted_modes``):
+        edge endpoints as rows of ``actor_ids`` (-1 for traffic elements and ids that are not
+        actors), the modes of a K-mode model (a mode of probability 0 is no path)."""
         if self.current_poses is None:
-            raise ValueError("Predictions: the predicted_paths interaction rule needs current_poses")
+            raise ValueError("Predictions: the interaction rules that read the paths need current_poses")
         src, dst, keys = _codes(self.edge_src, self.edge_dst)
         row = {str(a): k for k, a in enumerate(self.actor_ids)}
         key_row = np.array([row.get(k, -1) for k in keys], np.int64)
-        return PathInputs(key_row[src], key_row[dst], self.current_poses, self.positions, self.actor_sizes, self.dt)
+        return PathInputs(key_row[src], key_row[dst], self.current_poses, self.positions, self.actor_sizes, self.dt,
+                          self.mode_positions, self.mode_probs)
 
     def source_of(self, a: int) -> str:
         """Who made the paths of actor row ``a`` (``MODEL`` when ``sources`` is empty)."""

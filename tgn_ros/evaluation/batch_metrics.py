@@ -32,7 +32,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..geometry import node_to_map_points, node_to_map_vectors
-from ..interactions.interaction_decision import InteractionDecision, decide, pair_margins
+from ..interactions.interaction_decision import MODES_RULE, InteractionDecision, decide, decide_scored, pair_margins
 from ..interactions.path_interactions import PathInputs
 from ..metrics import classification_report, collision_flags
 from ..model.map_based import MapBasedPredictor
@@ -43,6 +43,7 @@ from .multimodal import multimodal_summary
 from .speed_bands import band_metrics, best_path_errors, error_summary, sample_errors
 
 TARGET_SPEED_CHANGE = 5.0  # m/s, the paper's "target" subset
+_UNGATED_MODES = InteractionDecision(rule=MODES_RULE)  # the candidates ``collect_margins`` keeps
 
 
 def speed_stats(batch, rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -59,22 +60,33 @@ def speed_stats(batch, rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
 
 
 def batch_edge_labels(batch, out: Dict[str, np.ndarray], decision: Optional[InteractionDecision],
-                      dt: float, positions: Optional[np.ndarray] = None) -> np.ndarray:
+                      dt: float, positions: Optional[np.ndarray] = None,
+                      modes: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> np.ndarray:
     """(E,) the model's interaction decision on every edge of ``batch`` from its outputs ``out``
-    (``edge_probs``, and ``traj`` with steps of ``dt`` s for the ``predicted_paths`` rule):
-    ``decision``'s rule (actor -> actor edges; edges with an element IGNORING), or the argmax
-    without one.  ``positions``: ``predicted_map_positions(batch, out)`` when the caller has it."""
+    (``edge_probs``, and ``traj`` / ``mode_traj`` with steps of ``dt`` s for the rules that read
+    the paths): ``decision``'s rule (actor -> actor edges; edges with an element IGNORING), or the
+    argmax without one.  ``positions`` / ``modes``: ``predicted_map_positions(batch, out)`` /
+    ``predicted_map_modes(batch, out)`` when the caller has them."""
     ei = np.asarray(batch.edge_index, np.int64)
     actor_edge = batch.is_actor[ei[0]] & batch.is_actor[ei[1]] if ei.shape[1] else np.zeros((0,), bool)
     paths = None
     if decision is not None and decision.needs_paths:
-        act = np.flatnonzero(batch.is_actor)
-        row = np.full(batch.num_nodes, -1, np.int64)
-        row[act] = np.arange(len(act))
-        pos = predicted_map_positions(batch, out) if positions is None else positions
-        paths = PathInputs(row[ei[0]], row[ei[1]], np.asarray(batch.node_poses, np.float64)[act], pos[act],
-                           None if batch.actor_sizes is None else batch.actor_sizes[act], dt)
+        paths = batch_path_inputs(batch, out, dt, positions, modes if decision.needs_modes else None)
     return decide(ei[0], ei[1], out["edge_probs"], decision, actor_edge, paths)
+
+
+def batch_path_inputs(batch, out: Dict[str, np.ndarray], dt: float, positions: Optional[np.ndarray] = None,
+                      modes: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> PathInputs:
+    """The ``PathInputs`` of ``batch``'s edges (endpoints as actor rows, -1 for elements): the
+    predicted map-frame paths, and ``modes`` (``predicted_map_modes``, rows of every node) when given."""
+    ei = np.asarray(batch.edge_index, np.int64)
+    act = np.flatnonzero(batch.is_actor)
+    row = np.full(batch.num_nodes, -1, np.int64)
+    row[act] = np.arange(len(act))
+    pos = predicted_map_positions(batch, out) if positions is None else positions
+    return PathInputs(row[ei[0]], row[ei[1]], np.asarray(batch.node_poses, np.float64)[act], pos[act],
+                      None if batch.actor_sizes is None else batch.actor_sizes[act], dt,
+                      None if modes is None else modes[0][act], None if modes is None else modes[1][act])
 
 
 def predicted_map_positions(batch, out: Dict[str, np.ndarray]) -> np.ndarray:
@@ -117,8 +129,8 @@ class Accumulator:
     also keep, per labelled actor -> actor edge, the pair margin and direction of
     ``tgn_ros.interactions.interaction_decision.pair_margins`` with its label (``margins``, ``directions``,
     ``margin_labels``), the argmax of its probabilities (``argmax_pred``), ``decision``'s labels
-    (``margin_decided``) and the labelled pairs
-    outside the graph (``missed`` (3,)), for fitting a rule.
+    (``margin_decided``), the ``predicted_modes`` rule's candidates and confidence (``mode_candidates``,
+    ``mode_confidence``) and the labelled pairs outside the graph (``missed`` (3,)), for fitting a rule.
     ``dt``: seconds between the predicted steps (the ``predicted_paths`` rule reads them).
     """
 
@@ -144,6 +156,8 @@ class Accumulator:
         self.margin_labels: List[np.ndarray] = []
         self.argmax_pred: List[np.ndarray] = []
         self.margin_decided: List[np.ndarray] = []  # ``decision``'s labels of the same edges as ``margins``
+        self.mode_candidates: List[np.ndarray] = []  # the ungated ``predicted_modes`` labels of the same edges
+        self.mode_confidence: List[np.ndarray] = []  # and their confidence
         self.missed = np.zeros(3, np.int64)
         # per actor with a full future: paths (K, T, 2), confidences (K,), true future, speed at t
         self.mm: List[Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -159,11 +173,16 @@ class Accumulator:
         if has_interactions and batch.num_edges:
             keep = batch.edge_labels >= 0
             self.inter_true.append(batch.edge_labels[keep])
-            decided = batch_edge_labels(batch, out, self.decision, self.dt, positions)[keep]
+            decided = batch_edge_labels(batch, out, self.decision, self.dt, positions, modes)[keep]
             self.inter_pred.append(decided)
             if self.collect_margins:
                 self.margin_decided.append(decided)
                 ei = np.asarray(batch.edge_index, np.int64)
+                scored = decide_scored(ei[0], ei[1], out["edge_probs"], _UNGATED_MODES,
+                                       batch.is_actor[ei[0]] & batch.is_actor[ei[1]],
+                                       batch_path_inputs(batch, out, self.dt, positions, modes))
+                self.mode_candidates.append(scored.candidates[keep])
+                self.mode_confidence.append(scored.confidence[keep])
                 margin, direction = pair_margins(ei[0], ei[1], out["edge_probs"],
                                                  batch.is_actor[ei[0]] & batch.is_actor[ei[1]])
                 self.margins.append(margin[keep])

@@ -3,11 +3,18 @@
 Without a rule (models whose metadata has no ``"interaction_decision"``) every edge takes the
 argmax of its own probabilities (``argmax_labels``).  A calibrated rule (``InteractionDecision``,
 stored in an exported model's ``meta.json`` by ``tgn calibrate``, which picks it on the
-validation split) is one of two:
+validation split) is one of three:
 
 ``"predicted_paths"``: the labels the interaction autolabeler v2 gives the model's predicted
 paths (``tgn_ros.interactions.path_interactions``): what the published paths imply.  ``decide`` needs the
 paths (``PathInputs``) for it.
+
+``"predicted_modes"``: the same labels on every pair of the two actors' modes, weighted by the
+modes' probabilities (``path_interactions.mode_interactions``: ``p_going`` / ``p_yielding``, the
+probability that i goes first / gives way); the pair is labelled in the direction of the larger
+one (IGNORING when both are 0 or equal).  A single-path model's one path is its only mode
+(probability 1): the rule then gives the ``predicted_paths`` labels.  ``decide`` needs the paths
+with their modes (``PathInputs.mode_positions`` / ``mode_probs``; without them the one path).
 
 ``"pair_margin"``: decides once per unordered actor pair {i, j} from the interaction head's
 probabilities on both directed edges, so the two labels are each other's converse by
@@ -38,6 +45,11 @@ rule's candidate labels beside the published ones:
 * ``predicted_paths``: with ``min_confidence`` set, a pair the paths label is published only when
   its pair margin is ``>= min_confidence``; without it every label of the paths is published
   (version 1 rules, stored before the gate existed, read so);
+* ``predicted_modes``: the confidence is the pair margin plus the log-odds of the modes' label,
+  ``margin + logit(max(p_going, p_yielding))`` (the probability clipped to [1e-6, 1 - 1e-6]; a
+  product of the two experts' odds: a pair is published only when the head says it interacts
+  and the modes agree on who goes); a label is published when it is ``>= min_confidence``
+  (every label without it);
 * ``abstain``: no gate reached the precision on every validation set: every edge is IGNORING (its
   three probabilities are still published); the candidates are the rule's labels.
 
@@ -63,24 +75,27 @@ from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tup
 import numpy as np
 
 from ..types import Interaction
-from .path_interactions import PathInputs, path_interactions
+from .path_interactions import PathInputs, mode_interactions, path_interactions
 
 META_KEY = "interaction_decision"
 PAIR_RULE = "pair_margin"
 PATHS_RULE = "predicted_paths"
-RULES = (PAIR_RULE, PATHS_RULE)
+MODES_RULE = "predicted_modes"
+RULES = (PAIR_RULE, PATHS_RULE, MODES_RULE)
+PATH_RULES = (PATHS_RULE, MODES_RULE)  # the rules that read the predicted paths
 RULE_VERSION = 2  # version 2: ``min_confidence`` and ``abstain`` (version 1 rules are read as ungated)
 READ_VERSIONS = (1, 2)
 MIN_PRECISION = 0.5  # a published GOING / YIELDING is right at least this often on every validation set
 _IGN, _GO, _YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)
 _EPS = 1e-12
+_MODE_EPS = 1e-6  # the modes' probability is clipped to [_MODE_EPS, 1 - _MODE_EPS] before its logit
 
 
 @dataclass(frozen=True)
 class InteractionDecision:
     """A calibrated rule (module docstring): ``rule`` (``RULES``), ``threshold`` on the pair
-    margin (``pair_margin`` only), ``min_confidence``: the gate on the pair margin of the
-    ``predicted_paths`` labels (None: every label published), ``abstain``: publish no GOING /
+    margin (``pair_margin`` only), ``min_confidence``: the gate on the confidence of the
+    ``predicted_paths`` / ``predicted_modes`` labels (None: every label published), ``abstain``: publish no GOING /
     YIELDING at all, and a free JSON dict ``fitted`` saying how it was chosen (split, data,
     figures of the candidates)."""
 
@@ -99,8 +114,9 @@ class InteractionDecision:
         if not isinstance(self.fitted, dict):
             raise ValueError("interaction_decision: 'fitted' must be a JSON object")
         if self.min_confidence is not None:
-            if self.rule != PATHS_RULE:
-                raise ValueError("interaction_decision: min_confidence is the predicted_paths rule's gate")
+            if self.rule not in PATH_RULES:
+                raise ValueError("interaction_decision: min_confidence is the gate of the rules "
+                                 f"{', '.join(PATH_RULES)}")
             if not isinstance(self.min_confidence, (int, float)) or isinstance(self.min_confidence, bool) \
                     or not math.isfinite(float(self.min_confidence)):
                 raise ValueError(f"interaction_decision: min_confidence must be a finite number, "
@@ -116,7 +132,12 @@ class InteractionDecision:
     @property
     def needs_paths(self) -> bool:
         """``decide`` needs the predicted paths (``PathInputs``)."""
-        return self.rule == PATHS_RULE
+        return self.rule in PATH_RULES
+
+    @property
+    def needs_modes(self) -> bool:
+        """``decide`` reads the paths' modes (``PathInputs.mode_positions`` / ``mode_probs``)."""
+        return self.rule == MODES_RULE
 
     def describe(self) -> str:
         """One line for reports: the rule and its parameter."""
@@ -125,6 +146,9 @@ class InteractionDecision:
         if self.rule == PATHS_RULE:
             gate = "" if self.min_confidence is None else f", pair margin >= {self.min_confidence:.3f}"
             return f"calibrated (autolabeler v2 on the predicted paths{gate})"
+        if self.rule == MODES_RULE:
+            gate = "" if self.min_confidence is None else f", confidence >= {self.min_confidence:.3f}"
+            return f"calibrated (autolabeler v2 on every pair of modes, weighted by their probabilities{gate})"
         return f"calibrated (threshold {self.threshold:.3f})"
 
     def to_meta(self) -> Dict[str, Any]:
@@ -159,7 +183,8 @@ class InteractionDecision:
 
 class ScoredLabels(NamedTuple):
     """``decide_scored``'s result, per edge (E,): ``labels`` int64 the published ``Interaction``;
-    ``confidence`` float64 the pair margin (module docstring; -inf on edges without one);
+    ``confidence`` float64 the pair margin, with the modes' log-odds added for ``predicted_modes``
+    (module docstring; -inf on edges without one);
     ``candidates`` int64 the rule's labels before its gate and ``abstain``."""
 
     labels: np.ndarray
@@ -243,7 +268,7 @@ def decide(src: Optional[Sequence], dst: Optional[Sequence], probs: np.ndarray,
     labels (``decide_scored``)."""
     if decision is None:
         return argmax_labels(probs)
-    if decision.needs_paths and not decision.gated:  # version 1 rule: no margins needed
+    if decision.rule == PATHS_RULE and not decision.gated:  # version 1 rule: no margins needed
         return _path_labels(paths, actor_edge)
     return decide_scored(src, dst, probs, decision, actor_edge, paths).labels
 
@@ -255,6 +280,23 @@ def _path_labels(paths: Optional[PathInputs], actor_edge: Optional[np.ndarray]) 
     if actor_edge is not None:
         labels = np.where(np.asarray(actor_edge, bool).reshape(-1), labels, _IGN)
     return labels.astype(np.int64)
+
+
+def mode_labels(paths: Optional[PathInputs], actor_edge: Optional[np.ndarray]) -> Tuple[np.ndarray, np.ndarray]:
+    """The ``predicted_modes`` rule's labels (E,) int64 and the probability (E,) float64 of each
+    edge's label under the modes (``mode_interactions``; 0 on IGNORING edges)."""
+    if paths is None:
+        raise ValueError("interaction rule 'predicted_modes' needs the predicted paths")
+    if paths.mode_positions is None:  # one path per actor: its only mode
+        k_n = np.asarray(paths.positions).shape[0]
+        modes, probs = np.asarray(paths.positions, np.float64)[:, None], np.ones((k_n, 1))
+    else:
+        modes, probs = paths.mode_positions, paths.mode_probs
+    p_go, p_yld = mode_interactions(paths, modes, probs)
+    labels = np.where(p_go > p_yld, _GO, np.where(p_yld > p_go, _YLD, _IGN)).astype(np.int64)
+    if actor_edge is not None:
+        labels = np.where(np.asarray(actor_edge, bool).reshape(-1), labels, _IGN)
+    return labels, np.where(labels != _IGN, np.maximum(p_go, p_yld), 0.0)
 
 
 def decide_scored(src: Optional[Sequence], dst: Optional[Sequence], probs: np.ndarray,
@@ -271,7 +313,13 @@ def decide_scored(src: Optional[Sequence], dst: Optional[Sequence], probs: np.nd
         if actor_edge is None:
             actor_edge = (src >= 0) & (dst >= 0)
     margin, direction = pair_margins(src, dst, probs, actor_edge)
-    if decision.needs_paths:
+    if decision.needs_modes:
+        candidates, p_label = mode_labels(paths, actor_edge)
+        p_label = np.clip(p_label, _MODE_EPS, 1.0 - _MODE_EPS)
+        margin = margin + np.log(p_label) - np.log1p(-p_label)
+        keep = np.ones(margin.shape, bool) if decision.min_confidence is None \
+            else margin >= float(decision.min_confidence)
+    elif decision.needs_paths:
         candidates = _path_labels(paths, actor_edge)
         keep = np.ones(margin.shape, bool) if decision.min_confidence is None \
             else margin >= float(decision.min_confidence)

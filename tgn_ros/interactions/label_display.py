@@ -6,7 +6,8 @@ scene's metadata, and its arrow's opacity in the RViz markers and the Foxglove s
 The confidence of a label is its pair margin (``ScoredLabels.confidence``, ``interaction_decision``:
 the log-odds of the pair interacting, GOING or YIELDING, against IGNORING), so ``sigmoid(confidence)``
 is the head's probability that the pair interacts (with one directed edge exactly
-``p(GOING) + p(YIELDING)``).
+``p(GOING) + p(YIELDING)``); the ``predicted_modes`` rule adds the modes' log-odds of the label
+to it, a log-odds as well.
 
 * ``published_confidences``: edge index -> ``f"{confidence:.4f}"`` of every edge published GOING /
   YIELDING whose confidence is a finite number (labels without a calibrated rule, the argmax,

@@ -18,7 +18,7 @@ Shapes: K actors, T predicted steps, E edges.  No ROS or torch imports.
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -26,7 +26,8 @@ from ..types import Interaction
 from .autolabel_v2 import label_interactions_v2
 
 DEFAULT_SIZE = (4.5, 1.8)  # (length, width) m of an actor without a usable size
-_IGN = int(Interaction.IGNORING)
+MIN_MODE_PAIR_PROB = 0.01  # mode pairs less likely than this are not labelled (``mode_interactions``)
+_IGN, _GO, _YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)
 
 
 class PathInputs(NamedTuple):
@@ -38,6 +39,10 @@ class PathInputs(NamedTuple):
     * ``positions`` (K, T, 2) float64 predicted map-frame positions at now + (k + 1) * dt
     * ``sizes`` (K, 2) (length, width) m, or None (``DEFAULT_SIZE`` for every actor)
     * ``dt`` (s) between predicted steps
+    * ``mode_positions`` (K, M, T, 2) float64 every actor's M modes (most likely first, ``positions``
+      the first; NaN where a mode is no path) and ``mode_probs`` (K, M) their probabilities, or
+      None (a single-path model: ``positions`` is each actor's one mode); the ``predicted_modes``
+      rule reads them (``mode_interactions``)
     """
 
     src_rows: np.ndarray
@@ -46,6 +51,8 @@ class PathInputs(NamedTuple):
     positions: np.ndarray
     sizes: object
     dt: float
+    mode_positions: Optional[np.ndarray] = None
+    mode_probs: Optional[np.ndarray] = None
 
 
 def path_interactions(inputs: PathInputs) -> np.ndarray:
@@ -78,3 +85,62 @@ def path_interactions(inputs: PathInputs) -> np.ndarray:
                                    horizon=pos.shape[1] * float(inputs.dt))
     out[actor_edge] = np.where(labels >= 0, labels, _IGN)
     return out
+
+
+def mode_interactions(inputs: PathInputs, mode_positions: np.ndarray, mode_probs: np.ndarray,
+                      min_pair_prob: float = MIN_MODE_PAIR_PROB) -> Tuple[np.ndarray, np.ndarray]:
+    """The mode-weighted probabilities (``p_going``, ``p_yielding``), each (E,) float64, that an
+    edge's source goes before / yields to its destination, from every pair of the two actors' modes.
+
+    ``mode_positions`` (K, M, T, 2) map-frame positions of the M modes of every actor (``inputs.
+    positions`` is not read), ``mode_probs`` (K, M) their probabilities (rows summing to 1; a mode
+    of probability 0 is no path).  For an actor -> actor edge (i, j): the autolabeler v2 labels
+    the pair on every mode pair (a, b) as ``path_interactions`` labels it on one path each, and
+
+        p_going[e]    = sum over (a, b) of p_i(a) p_j(b) [i GOING j on (a, b)]
+        p_yielding[e] = sum over (a, b) of p_i(a) p_j(b) [i YIELDING j on (a, b)]
+
+    (unlabelled mode pairs count for neither; so do mode pairs of joint probability p_i(a) p_j(b)
+    below ``min_pair_prob``, which bounds the cost: at most 1 / ``min_pair_prob`` pairs per edge
+    are labelled, and what they leave out is below that probability each).  The reverse edge's
+    two values are these swapped,
+    so a decision made from them is consistent.  Edges with a traffic-element endpoint, self-edges
+    and endpoints without finite modes: 0 and 0.
+    """
+    src = np.asarray(inputs.src_rows, np.int64).reshape(-1)
+    dst = np.asarray(inputs.dst_rows, np.int64).reshape(-1)
+    if src.shape != dst.shape:
+        raise ValueError(f"mode_interactions: {len(src)} sources and {len(dst)} destinations")
+    modes = np.asarray(mode_positions, np.float64)
+    probs = np.asarray(mode_probs, np.float64)
+    k_n = np.asarray(inputs.current).reshape(-1, 3).shape[0]
+    if modes.ndim != 4 or modes.shape[0] != k_n or modes.shape[3] != 2 or probs.shape != modes.shape[:2]:
+        raise ValueError(f"mode_interactions: modes must be ({k_n}, M, T, 2) with probabilities ({k_n}, M), "
+                         f"got {modes.shape} and {probs.shape}")
+    p_go, p_yld = np.zeros(src.shape), np.zeros(src.shape)
+    m_n = modes.shape[1]
+    weight = np.where(np.isfinite(probs) & (probs > 0) & np.isfinite(modes).all(axis=(2, 3)), probs, 0.0)
+    edge = np.flatnonzero((src >= 0) & (dst >= 0) & (src < k_n) & (dst < k_n) & (src != dst))
+    if not len(edge) or m_n == 0:
+        return p_go, p_yld
+    # every pair (a, b) of the endpoints' modes (mode a of actor k: row k * M + a)
+    a_idx, b_idx = np.meshgrid(np.arange(m_n), np.arange(m_n), indexing="ij")
+    a_idx, b_idx = a_idx.reshape(-1), b_idx.reshape(-1)
+    e_rep = np.repeat(edge, m_n * m_n)
+    a_rep, b_rep = np.tile(a_idx, len(edge)), np.tile(b_idx, len(edge))
+    w = weight[src[e_rep], a_rep] * weight[dst[e_rep], b_rep]
+    live = (w > 0) & (w >= min_pair_prob)
+    e_rep, a_rep, b_rep, w = e_rep[live], a_rep[live], b_rep[live], w[live]
+    if not len(e_rep):
+        return p_go, p_yld
+    # the modes the remaining pairs use become actors of their own; an edge becomes one edge per pair
+    used, rows = np.unique(np.concatenate([src[e_rep] * m_n + a_rep, dst[e_rep] * m_n + b_rep]), return_inverse=True)
+    rows = rows.reshape(2, -1)
+    actor = used // m_n
+    cur = np.asarray(inputs.current, np.float64).reshape(-1, 3)[actor]
+    sizes = None if inputs.sizes is None else np.asarray(inputs.sizes, np.float64).reshape(k_n, 2)[actor]
+    flat = PathInputs(rows[0], rows[1], cur, modes.reshape(k_n * m_n, modes.shape[2], 2)[used], sizes, inputs.dt)
+    labels = path_interactions(flat)
+    p_go += np.bincount(e_rep, weights=w * (labels == _GO), minlength=len(src))
+    p_yld += np.bincount(e_rep, weights=w * (labels == _YLD), minlength=len(src))
+    return p_go, p_yld

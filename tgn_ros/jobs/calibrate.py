@@ -1,7 +1,7 @@
 """``tgn calibrate``: fit the interaction decision rule of an exported model on validation data.
 
     tgn calibrate MODEL --data DATA [--data DATA ...] --out MODEL_OUT [--split val] [--max-scenes 0]
-                  [--rule best|pair_margin|predicted_paths] [--objective precision|f1] [--labels both|v1|v2]
+                  [--rule best|pair_margin|predicted_paths|predicted_modes] [--objective precision|f1] [--labels both|v1|v2]
                   [--min-precision 0.5] [--batch-scenes 16] [--threads 0] [--report REPORT.json]
 
 Each ``--data`` is a validation set: a built dataset folder (``manifest.json``; one set, its
@@ -15,19 +15,21 @@ labelled pairs: the model's graph plus the labelled pairs its edge limits remove
 IGNORING); recordings through the node's inference path at 2 Hz (``evaluation.runner
 .predict_record``), their labelled actor -> actor edges those ``tgn real-eval`` / ``tgn replay
 --metrics`` score (``evaluation.replay_metrics.labelled_edges``).  On every labelled edge it
-keeps the candidates of the two rules of ``tgn_ros.interactions.interaction_decision`` -- the
-pair rule's direction and the ``predicted_paths`` labels (the autolabeler v2 on the model's
-predicted paths) -- and their confidence, the pair margin.
+keeps the candidates of the three rules of ``tgn_ros.interactions.interaction_decision`` -- the
+pair rule's direction, the ``predicted_paths`` labels (the autolabeler v2 on the model's
+predicted paths) and the ``predicted_modes`` labels (the same on every pair of modes, weighted by
+their probabilities) -- and their confidence (the pair margin; for the modes, the pair margin
+plus the modes' log-odds).
 
 ``--objective precision`` (default; the rule's version 2): a published GOING / YIELDING must be
-right at least ``--min-precision`` of the time on *every* set.  For each rule the gate on the pair
-margin is the lowest one that reaches it (``fit_precision_gate``: the pair rule's threshold, the
-predicted-paths rule's ``min_confidence``); ``--rule best`` stores the rule whose gate keeps the
-higher mean GOING / YIELDING recall over the sets; when neither rule has a gate that publishes
-anything, the model abstains (``abstain``: every edge IGNORING, the probabilities still
+right at least ``--min-precision`` of the time on *every* set.  For each rule the gate on its
+confidence is the lowest one that reaches it (``fit_precision_gate``: the pair rule's threshold,
+the path rules' ``min_confidence``); ``--rule best`` stores the rule whose gate keeps the highest
+mean GOING / YIELDING recall over the sets (ties: the paths, then the pair rule, then the modes);
+when no rule has a gate that publishes anything, the model abstains (``abstain``: every edge IGNORING, the probabilities still
 published).  ``--objective f1``: the earlier rule, fitted on the pooled sets -- the pair rule's
-threshold maximising the GOING / YIELDING macro F1, the predicted-paths rule ungated, ``best`` the
-higher macro F1.
+threshold maximising the GOING / YIELDING macro F1, the path rules ungated, ``best`` the
+highest macro F1.
 
 MODEL_OUT is MODEL with ``meta.json["interaction_decision"]`` added (replaced if MODEL had one);
 the weights are unchanged.  The node, ``tgn replay`` / ``tgn demo``, ``tgn evaluate`` and ``tgn
@@ -35,8 +37,8 @@ real-eval`` then label interactions with the rule (one decision per actor pair).
 
 Printed (and with ``--report`` written as JSON): GOING / YIELDING precision / recall / F1, labelled
 and marked counts, pooled (``rows``) and per set (``sets``), for the argmax, the pair rule at
-threshold 0, prior-corrected, F1-fitted and precision-gated, and the predicted-paths rule ungated
-and precision-gated.  Fit on validation only; score the test splits once afterwards.
+threshold 0, prior-corrected, F1-fitted and precision-gated, and the predicted-paths and
+predicted-modes rules ungated and precision-gated.  Fit on validation only; score the test splits once afterwards.
 """
 from __future__ import annotations
 
@@ -60,9 +62,9 @@ from ..evaluation.ground_truth import GroundTruth
 from ..evaluation.replay_metrics import labelled_edges
 from ..evaluation.runner import predict_record
 from ..interactions.autolabel import LABEL_VERSIONS
-from ..interactions.interaction_decision import (META_KEY, MIN_PRECISION, PAIR_RULE, PATHS_RULE, InteractionDecision,
-                                                 fit_precision_gate, fit_threshold, labels_at, pair_margins,
-                                                 prior_threshold)
+from ..interactions.interaction_decision import (META_KEY, MIN_PRECISION, MODES_RULE, PAIR_RULE, PATHS_RULE,
+                                                 InteractionDecision, fit_precision_gate, fit_threshold, labels_at,
+                                                 pair_margins, prior_threshold)
 from ..metrics import classification_report, finite_or_none
 from ..model.export import ModelLoadError, load_model, write_meta
 from ..predictions import endpoint_codes
@@ -71,7 +73,8 @@ from ..types import INTERACTION_NAMES, Interaction
 from .evaluate import EvalModel, evaluate_model, same_pipeline
 from .real_eval import find_bags
 
-RULE_CHOICES = ("best", PAIR_RULE, PATHS_RULE)
+RULE_CHOICES = ("best", PAIR_RULE, PATHS_RULE, MODES_RULE)
+_RULE_ROWS = {PAIR_RULE: "pair rule", PATHS_RULE: "predicted paths", MODES_RULE: "predicted modes"}
 OBJECTIVES = ("precision", "f1")
 LABEL_CHOICES = ("both",) + tuple(LABEL_VERSIONS)  # --labels: the recordings' autolabel versions used
 _IGN = int(Interaction.IGNORING)
@@ -81,7 +84,8 @@ _IGN = int(Interaction.IGNORING)
 class LabelledEdges:
     """One validation set's labelled edges (N,): autolabels ``labels``, the pair rule's ``margin``
     (its confidence, -inf for pairs outside the graph) and ``direction``, the ``predicted_paths``
-    candidates ``paths`` and the head's ``argmax``."""
+    candidates ``paths``, the head's ``argmax``, the ``predicted_modes`` candidates ``modes`` and
+    their confidence ``mode_conf``."""
 
     name: str
     labels: np.ndarray
@@ -89,12 +93,15 @@ class LabelledEdges:
     direction: np.ndarray
     paths: np.ndarray
     argmax: np.ndarray
+    modes: np.ndarray
+    mode_conf: np.ndarray
     scenes: int = 0
+
+    FIELDS = ("labels", "margin", "direction", "paths", "argmax", "modes", "mode_conf")
 
     @classmethod
     def concat(cls, name: str, parts: Sequence["LabelledEdges"]) -> "LabelledEdges":
-        cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ("labels", "margin", "direction", "paths",
-                                                                             "argmax")}
+        cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in cls.FIELDS}
         return cls(name, scenes=int(sum(p.scenes for p in parts)), **cat)
 
 
@@ -142,6 +149,8 @@ def dataset_edges(lm, data: str, split: str, max_scenes: int, batch_scenes: int)
                          np.concatenate([cat(acc.directions, np.int64), none]),
                          np.concatenate([cat(acc.margin_decided, np.int64), none]),
                          np.concatenate([cat(acc.argmax_pred, np.int64), none]),
+                         np.concatenate([cat(acc.mode_candidates, np.int64), none]),
+                         np.concatenate([cat(acc.mode_confidence, np.float64), np.full(len(missed), -np.inf)]),
                          scenes=min(len(ds), max_scenes) if max_scenes else len(ds))
 
 
@@ -152,6 +161,7 @@ def recording_edges(lm, data: str, split: str) -> List[LabelledEdges]:
     if not bags:
         raise ValueError(f"{data!r}: no recordings with split {split!r} (tgn import writes <bag>.info.json)")
     ungated = InteractionDecision(rule=PATHS_RULE)
+    ungated_modes = InteractionDecision(rule=MODES_RULE)
     parts: Dict[str, List[LabelledEdges]] = {v: [] for v in LABEL_VERSIONS}
     for bag in bags:
         rec = read_scenario(bag)
@@ -161,21 +171,24 @@ def recording_edges(lm, data: str, split: str) -> List[LabelledEdges]:
         for p in preds:
             if not len(p.actor_ids):
                 continue
-            p.interaction_decision = ungated
-            scored = p.edge_scores
             found = labelled_edges(p, gt, p.dt)
             if not any(len(e) for e, _ in found.values()):
                 continue
+            p.interaction_decision = ungated_modes
+            by_modes = p.edge_scores
+            p.interaction_decision = ungated
+            scored = p.edge_scores
             src, dst, is_element = endpoint_codes(p.edge_src, p.edge_dst)
             _, direction = pair_margins(src, dst, p.edge_probs, ~(is_element[src] | is_element[dst]))
             argmax = np.argmax(p.edge_probs, axis=1).astype(np.int64) if len(p.edge_probs) else np.zeros(0, np.int64)
             for version, (index, labels) in found.items():
                 parts[version].append(LabelledEdges("", labels, scored.confidence[index], direction[index],
-                                                    scored.candidates[index], argmax[index], scenes=1))
+                                                    scored.candidates[index], argmax[index],
+                                                    by_modes.candidates[index], by_modes.confidence[index], scenes=1))
     name = os.path.basename(os.path.normpath(data))
     return [LabelledEdges.concat(f"{name} ({v})", parts[v]) if parts[v] else
             LabelledEdges(f"{name} ({v})", *(np.zeros(0, t) for t in (np.int64, np.float64, np.int64, np.int64,
-                                                                      np.int64)))
+                                                                      np.int64, np.int64, np.float64)))
             for v in LABEL_VERSIONS]
 
 
@@ -185,6 +198,8 @@ def _gated(e: LabelledEdges, rule: str, gate: Optional[float]) -> np.ndarray:
         return np.zeros_like(e.labels)
     if rule == PAIR_RULE:
         return labels_at(e.margin, e.direction, gate)
+    if rule == MODES_RULE:
+        return np.where(e.mode_conf >= gate, e.modes, _IGN).astype(np.int64)
     return np.where(e.margin >= gate, e.paths, _IGN).astype(np.int64)
 
 
@@ -195,8 +210,10 @@ def _set_rows(e: LabelledEdges, thr_f1: float, t_prior: float, gates: Dict[str, 
                     ("pair rule, fitted", thr_f1)):
         rows[name] = {"threshold": t, **_report(e.labels, labels_at(e.margin, e.direction, t))}
     rows["predicted paths (autolabeler v2)"] = {"threshold": None, **_report(e.labels, e.paths)}
-    for rule, name in ((PAIR_RULE, "pair rule, precision gate"), (PATHS_RULE, "predicted paths, precision gate")):
-        rows[name] = {"threshold": gates[rule], **_report(e.labels, _gated(e, rule, gates[rule]))}
+    rows["predicted modes (autolabeler v2)"] = {"threshold": None, **_report(e.labels, e.modes)}
+    for rule in (PAIR_RULE, PATHS_RULE, MODES_RULE):
+        rows[f"{_RULE_ROWS[rule]}, precision gate"] = {"threshold": gates[rule],
+                                                       **_report(e.labels, _gated(e, rule, gates[rule]))}
     return rows
 
 
@@ -254,18 +271,22 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
     t_prior = prior_threshold(cfg.interaction_weights)
     gates = {PAIR_RULE: fit_precision_gate([(e.margin, np.where(np.isfinite(e.margin), e.direction, _IGN), e.labels)
                                             for e in sets], min_precision),
-             PATHS_RULE: fit_precision_gate([(e.margin, e.paths, e.labels) for e in sets], min_precision)}
+             PATHS_RULE: fit_precision_gate([(e.margin, e.paths, e.labels) for e in sets], min_precision),
+             MODES_RULE: fit_precision_gate([(e.mode_conf, e.modes, e.labels) for e in sets], min_precision)}
     rows = _set_rows(pooled, thr, t_prior, gates)
     per_set = {e.name: {"scenes": e.scenes, "labelled_edges": int(len(e.labels)),
                         "rows": _set_rows(e, thr, t_prior, gates)} for e in sets}
     f1_paths = rows["predicted paths (autolabeler v2)"]["going_yielding_macro_f1"]
-    recall = {r: _mean_recall(sets, r, gates[r]) for r in (PAIR_RULE, PATHS_RULE)}
+    f1_modes = rows["predicted modes (autolabeler v2)"]["going_yielding_macro_f1"]
+    recall = {r: _mean_recall(sets, r, gates[r]) for r in (PAIR_RULE, PATHS_RULE, MODES_RULE)}
     if objective == "f1":
-        chosen = (PATHS_RULE if math.isfinite(f1_paths) and f1_paths > f1 else PAIR_RULE) if rule == "best" else rule
+        f1s = {PAIR_RULE: f1, PATHS_RULE: f1_paths, MODES_RULE: f1_modes}
+        chosen = max((r for r in (PAIR_RULE, PATHS_RULE, MODES_RULE) if math.isfinite(f1s[r])),
+                     key=lambda r: f1s[r], default=PAIR_RULE) if rule == "best" else rule
         decision_args = {"threshold": thr if chosen == PAIR_RULE else 0.0}
     else:
         if rule == "best":
-            usable = [r for r in (PATHS_RULE, PAIR_RULE) if gates[r] is not None]
+            usable = [r for r in (PATHS_RULE, PAIR_RULE, MODES_RULE) if gates[r] is not None]
             chosen = max(usable, key=lambda r: recall[r]) if usable else PATHS_RULE
         else:
             chosen = rule
@@ -281,12 +302,15 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
               "objective": ("GOING / YIELDING precision >= %g on every set, then recall" % min_precision
                             if objective == "precision" else "GOING / YIELDING macro F1"),
               "chosen_by": rule, "min_precision": min_precision, "recording_labels": labels,
-              "macro_f1": (rows[f"{'pair rule' if chosen == PAIR_RULE else 'predicted paths'}, precision gate"]
-                           ["going_yielding_macro_f1"] if objective == "precision"
-                           else f1 if chosen == PAIR_RULE else f1_paths),
+              "macro_f1": (rows[f"{_RULE_ROWS[chosen]}, precision gate"]["going_yielding_macro_f1"]
+                           if objective == "precision"
+                           else {PAIR_RULE: f1, PATHS_RULE: f1_paths, MODES_RULE: f1_modes}[chosen]),
               "pair_margin_threshold": thr, "pair_margin_macro_f1": f1, "predicted_paths_macro_f1": f1_paths,
+              "predicted_modes_macro_f1": f1_modes,
               "pair_margin_precision_gate": gates[PAIR_RULE], "predicted_paths_precision_gate": gates[PATHS_RULE],
+              "predicted_modes_precision_gate": gates[MODES_RULE],
               "pair_margin_gated_recall": recall[PAIR_RULE], "predicted_paths_gated_recall": recall[PATHS_RULE],
+              "predicted_modes_gated_recall": recall[MODES_RULE],
               "argmax_macro_f1": rows["argmax"]["going_yielding_macro_f1"], "prior_threshold": t_prior,
               "prior_macro_f1": rows["pair rule, prior-corrected"]["going_yielding_macro_f1"]}
     decision = InteractionDecision(fitted=finite_or_none(fitted), rule=chosen, **decision_args)
@@ -333,7 +357,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--split", default="val", help="split to fit on (validation; never the test split)")
     p.add_argument("--max-scenes", type=int, default=0, help="0 = all scenes of a dataset's split")
     p.add_argument("--rule", default="best", choices=RULE_CHOICES,
-                   help="rule to store: the better of the two on the sets (default), or this one")
+                   help="rule to store: the best of the three on the sets (default), or this one")
     p.add_argument("--objective", default="precision", choices=OBJECTIVES,
                    help="precision (default): the lowest gate precise enough on every set; f1: the pooled macro F1")
     p.add_argument("--min-precision", type=float, default=MIN_PRECISION,

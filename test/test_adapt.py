@@ -1,6 +1,8 @@
 """``tgn adapt``: the split by recording, the checks before any training, a whole run of a tiny
 model on tiny synthetic recordings, resuming, the dataset build on 1 and 2 local workers, the
 Ray switch and the mixing of other datasets."""
+import importlib
+import importlib.util
 import json
 import os
 import re
@@ -206,6 +208,27 @@ def test_two_local_workers_build_the_same_shards_as_one(site, tmp_path):
         a = (tmp_path / "one" / e["shard"]).read_bytes()
         assert a == (tmp_path / "two" / e["shard"]).read_bytes(), e["shard"]
         assert len(read_shard(str(tmp_path / "one" / e["shard"]))["samples"]) == e["samples"] > 0
+
+
+def test_ray_tasks_build_the_same_shards_as_one_local_worker(site, tmp_path):
+    """The Ray engine (where Ray is installed: the optional extra; skipped otherwise): one task
+    per recording on a local Ray instance gives the shards and entries of one local worker."""
+    if importlib.util.find_spec("ray") is None:
+        pytest.skip("Ray not installed")
+    ray = importlib.import_module("ray")
+    data, _ = site
+    bags = sorted(str(p) for p in data.glob("*.mcap"))[:3]
+    config = PipelineConfig(raster=RasterSpec(resolution=4.0))
+    one = build(bags, str(tmp_path / "one"), config, 1.0, workers=1, progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+    try:
+        on_ray = build(bags, str(tmp_path / "ray"), config, 1.0, workers=1, progress=False, engine="ray")
+    finally:
+        ray.shutdown()
+    strip = lambda m: [{k: v for k, v in e.items() if k != "seconds"} for e in m["scenarios"]]
+    assert strip(one) == strip(on_ray) and len(one["scenarios"]) == 3
+    for e in one["scenarios"]:
+        assert (tmp_path / "one" / e["shard"]).read_bytes() == (tmp_path / "ray" / e["shard"]).read_bytes(), e["shard"]
 
 
 def test_ray_is_optional():

@@ -114,9 +114,9 @@ model: $(STAMP)
 	  --batch-scenes 16 --max-val-samples 300 --actor-edge-radius 80 --max-actor-neighbors 8 --class-weight-power 0.5 \
 	  --threads 2 $(AUGMENT2)
 	$(TGN) export runs/k6a/epoch_8.pt --set anchor_logit=3 --out work_data/model_k6a_uncalibrated.pt
-	$(TGN) calibrate work_data/model_k6a_uncalibrated.pt --data work_data/ds_val_v2 --data work_data/real/ngsim \
-	  --labels v2 --rule predicted_paths --out work_data/model_k6a_calibrated.pt
-	$(TGN) fit-cv-blend work_data/model_k6a_calibrated.pt --data work_data/real/ngsim --out tgn_ros/data/model.pt
+	$(TGN) fit-cv-blend work_data/model_k6a_uncalibrated.pt --data work_data/real/ngsim --out work_data/model_k6a_blend.pt
+	$(TGN) calibrate work_data/model_k6a_blend.pt --data work_data/ds_val_v2 --data work_data/real/ngsim \
+	  --labels v2 --out tgn_ros/data/model.pt
 	$(TGN) export tgn_ros/data/model.pt --format onnx --out tgn_ros/data/model.onnx
 
 # real traffic (the data is not in the repository; see results/real/README.md):

@@ -400,16 +400,20 @@ def test_calibrate_modes_rule_on_a_k_mode_model_and_evaluate_reproduces_it(train
                  progress=False)["done"]
     model = tmp_path / "k3.pt"
     assert export_main([str(k_run / "best.pt"), "--out", str(model)]) == 0
-    for objective, row in (("f1", "predicted modes (autolabeler v2)"), ("precision", "predicted modes, precision gate")):
-        out = tmp_path / f"k3_{objective}.pt"
+    for objective, pairs, row in (("f1", "off", "predicted modes (autolabeler v2)"),
+                                  ("precision", "off", "predicted modes, precision gate"),
+                                  ("precision", "on", "predicted modes, precision gate, element pairs")):
+        out = tmp_path / f"k3_{objective}_{pairs}.pt"
+        report = tmp_path / f"{objective}_{pairs}.json"
         assert calibrate.main([str(model), "--data", str(data), "--out", str(out), "--threads", "1", "--rule",
                                MODES_RULE, "--objective", objective, "--min-precision", "0.2", "--batch-scenes", "4",
-                               "--report", str(tmp_path / f"{objective}.json")]) == 0
-        rep = json.loads((tmp_path / f"{objective}.json").read_text())
+                               "--element-pairs", pairs, "--report", str(report)]) == 0
+        rep = json.loads(report.read_text())
         rule = InteractionDecision.from_meta(load_model(out).meta)
         assert rule.rule == MODES_RULE and rule.needs_modes
         assert (rule.min_confidence is None) == (objective == "f1" or rule.abstain)
-        res = tmp_path / f"res_{objective}"
+        assert rule.element_pairs == (pairs == "on" and not rule.abstain)
+        res = tmp_path / f"res_{objective}_{pairs}"
         assert evaluate.main(["--data", str(data), "--model", f"cal={out}", "--split", "val", "--out", str(res),
                               "--batch-scenes", "4", "--threads", "1"]) == 0
         doc = json.loads((res / "eval.json").read_text())["results"]["cal"]
@@ -419,6 +423,43 @@ def test_calibrate_modes_rule_on_a_k_mode_model_and_evaluate_reproduces_it(train
             for k in ("precision", "recall", "f1"):
                 got = doc["interactions"]["per_class"][c][k]
                 assert (got is None and want[c][k] is None) or got == pytest.approx(want[c][k])
+
+
+def test_calibrate_element_pairs_keep_the_pairs_a_traffic_element_regulates(trained, tmp_path, monkeypatch):
+    """--element-pairs auto: where the confident wrong labels are between vehicles without a traffic
+    element neighbour, the rule restricted to element pairs reaches the precision and is stored
+    (version 3); off: the unrestricted rule, whose gate must then lie above every wrong label."""
+    from tgn_ros.interactions.interaction_decision import PATHS_RULE, InteractionDecision
+    from tgn_ros.jobs import calibrate
+    from tgn_ros.jobs.export import main as export_main
+    from tgn_ros.model.export import load_model
+
+    _, run = trained
+    model = tmp_path / "m.pt"
+    assert export_main([str(run / "best.pt"), "--out", str(model)]) == 0
+    n = 40
+    margin = np.linspace(0.1, 4.0, n)
+    regulated = np.arange(n) % 3 == 0                  # every third pair has an element neighbour each
+    cand = np.ones(n, np.int64)                         # every pair a GOING candidate, right only where
+    labels = np.where(regulated, 1, 0).astype(np.int64)  # an element regulates it (the top pair among them)
+    e = calibrate.LabelledEdges("recs (v2)", labels, margin, cand, cand, cand, cand, margin, regulated, 1)
+    empty = calibrate.LabelledEdges("recs (v1)", *(np.zeros(0, t) for t in (np.int64, np.float64, np.int64, np.int64,
+                                                                           np.int64, np.int64, np.float64, bool)))
+    monkeypatch.setattr(calibrate, "recording_edges", lambda lm, d, split: [empty, e])
+    recs = tmp_path / "recs"
+    recs.mkdir()
+    got = {}
+    for pairs in ("auto", "off"):
+        rep = calibrate.calibrate(str(model), [str(recs)], str(tmp_path / f"{pairs}.pt"), rule=PATHS_RULE,
+                                  labels="v2", element_pairs=pairs)
+        got[pairs] = (InteractionDecision.from_meta(load_model(tmp_path / f"{pairs}.pt").meta), rep)
+    auto, rep = got["auto"]
+    assert auto.element_pairs and not auto.abstain and auto.to_meta()["version"] == 3
+    row = rep["rows"]["predicted paths, precision gate, element pairs"]
+    assert row["marked_going"] == regulated.sum() and row["per_class"]["GOING"]["precision"] == 1.0
+    off, rep = got["off"]  # the top 4 pairs hold 2 right ones; below them precision stays under 0.5
+    assert not off.element_pairs and margin[-5] < off.min_confidence < margin[-4]
+    assert rep["rows"]["predicted paths, precision gate"]["marked_going"] == 4
 
 
 def test_calibrate_labels_picks_the_recordings_autolabel_versions(trained, tmp_path, monkeypatch):
@@ -436,9 +477,10 @@ def test_calibrate_labels_picks_the_recordings_autolabel_versions(trained, tmp_p
     margin = np.linspace(0.1, 4.0, n)
     going = np.arange(n) >= 20                        # v2: the confident half is GOING, as predicted
     pred = np.where(going, 1, 0).astype(np.int64)
+    none = np.zeros(n, bool)  # no pair with an element neighbour: the element-pair variants publish nothing
     v1 = calibrate.LabelledEdges("recs (v1)", np.where(going, 0, 1).astype(np.int64), margin, pred, pred, pred, pred,
-                                 margin, 1)
-    v2 = calibrate.LabelledEdges("recs (v2)", pred.copy(), margin, pred, pred, pred, pred, margin, 1)
+                                 margin, none, 1)
+    v2 = calibrate.LabelledEdges("recs (v2)", pred.copy(), margin, pred, pred, pred, pred, margin, none, 1)
     monkeypatch.setattr(calibrate, "recording_edges", lambda lm, d, split: [v1, v2])
     recs = tmp_path / "recs"
     recs.mkdir()

@@ -187,3 +187,34 @@ def test_modes_rule_labels_the_likelier_order_with_the_modes_log_odds_in_its_con
                          np.zeros((0, 3)), [], current_poses=cur, interaction_decision=rule)
     assert single.edge_labels.tolist() == [GO, YLD]
     assert InteractionDecision(rule=MODES_RULE, min_confidence=1.0).describe().endswith("confidence >= 1.000)")
+
+
+def test_element_pairs_publish_only_pairs_that_a_traffic_element_regulates():
+    """element_pairs: a label is published only where both vehicles have an element neighbour
+    (the others abstain, counted); stored as version 3, read back; a version 2 reader's rule keeps
+    every pair; the mask itself on codes."""
+    from tgn_ros.interactions.interaction_decision import element_pair_mask
+
+    # codes: 0 a, 1 b, 2 c (actors), 3 an element; a and b have an edge to / from it, c has none
+    src, dst, is_el = np.array([0, 1, 0, 3, 1, 2]), np.array([1, 0, 2, 0, 3, 0]), np.array([0, 0, 0, 1], bool)
+    assert element_pair_mask(src, dst, is_el).tolist() == [True, True, False, False, False, False]
+    cur, pos = crossing(c_speeds=np.full(T, 8.0))  # c drives north ahead of b: it crosses a's path too
+    probs = np.tile([0.2, 0.5, 0.3], (6, 1))
+    ids = (["a", "b", "a", "c", "element:3", "b"], ["b", "a", "c", "a", "a", "element:3"])
+
+    def scores(rule):
+        return Predictions(0.0, "map", DT, ["a", "b", "c"], pos, np.zeros_like(pos), *ids, probs, [],
+                           np.zeros((0, 3)), [], current_poses=cur, interaction_decision=rule).edge_scores
+
+    free = scores(PATHS)
+    assert free.labels[:4].tolist() == [GO, YLD, YLD, GO]  # c reaches the crossing before a
+    rule = InteractionDecision(rule=PATHS_RULE, element_pairs=True)
+    s = scores(rule)
+    assert s.labels.tolist() == [GO, YLD, IGN, IGN, IGN, IGN] and s.counts() == (2, 0)  # a-c: not a candidate
+    meta = rule.to_meta()
+    assert meta["version"] == 3 and meta["element_pairs"] is True
+    assert InteractionDecision.from_meta({META_KEY: meta}) == rule and rule.gated
+    assert "traffic element" in rule.describe()
+    assert "element_pairs" not in PATHS.to_meta() and PATHS.to_meta()["version"] == 2
+    with pytest.raises(ValueError, match="element_pair"):
+        decide(np.array([0, 1]), np.array([1, 0]), probs[:2], InteractionDecision(0.0, element_pairs=True))

@@ -51,7 +51,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .interactions.interaction_decision import InteractionDecision, ScoredLabels, decide_scored
+from .interactions.interaction_decision import InteractionDecision, ScoredLabels, decide_scored, element_pair_mask
 from .interactions.path_interactions import PathInputs
 from .types import LightState
 
@@ -200,11 +200,15 @@ class Predictions:
             labels = np.argmax(self.edge_probs, axis=1) if len(self.edge_probs) else np.zeros((0,), np.int64)
             labels = np.asarray(labels, np.int64)
             scored = ScoredLabels(labels, np.full(labels.shape, -np.inf), labels)
-        elif decision.needs_paths:
-            scored = decide_scored(None, None, self.edge_probs, decision, paths=self._path_inputs())
         else:
             src, dst, is_element = endpoint_codes(self.edge_src, self.edge_dst)
-            scored = decide_scored(src, dst, self.edge_probs, decision, ~(is_element[src] | is_element[dst]))
+            pairs = element_pair_mask(src, dst, is_element) if decision.element_pairs else None
+            if decision.needs_paths:
+                scored = decide_scored(None, None, self.edge_probs, decision, paths=self._path_inputs(),
+                                       element_pair=pairs)
+            else:
+                scored = decide_scored(src, dst, self.edge_probs, decision, ~(is_element[src] | is_element[dst]),
+                                       element_pair=pairs)
         scored = ScoredLabels(*(np.asarray(x) for x in scored))
         for x in scored:
             x.setflags(write=False)

@@ -32,7 +32,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..geometry import node_to_map_points, node_to_map_vectors
-from ..interactions.interaction_decision import MODES_RULE, InteractionDecision, decide, decide_scored, pair_margins
+from ..interactions.interaction_decision import (MODES_RULE, InteractionDecision, decide, decide_scored,
+                                                 element_pair_mask, pair_margins)
 from ..interactions.path_interactions import PathInputs
 from ..metrics import classification_report, collision_flags
 from ..model.map_based import MapBasedPredictor
@@ -72,7 +73,14 @@ def batch_edge_labels(batch, out: Dict[str, np.ndarray], decision: Optional[Inte
     paths = None
     if decision is not None and decision.needs_paths:
         paths = batch_path_inputs(batch, out, dt, positions, modes if decision.needs_modes else None)
-    return decide(ei[0], ei[1], out["edge_probs"], decision, actor_edge, paths)
+    pairs = batch_element_pairs(batch) if decision is not None and decision.element_pairs else None
+    return decide(ei[0], ei[1], out["edge_probs"], decision, actor_edge, paths, pairs)
+
+
+def batch_element_pairs(batch) -> np.ndarray:
+    """(E,) bool ``element_pair_mask`` of ``batch``'s edges (node indices as codes)."""
+    ei = np.asarray(batch.edge_index, np.int64)
+    return element_pair_mask(ei[0], ei[1], ~np.asarray(batch.is_actor, bool))
 
 
 def batch_path_inputs(batch, out: Dict[str, np.ndarray], dt: float, positions: Optional[np.ndarray] = None,
@@ -130,7 +138,8 @@ class Accumulator:
     ``tgn_ros.interactions.interaction_decision.pair_margins`` with its label (``margins``, ``directions``,
     ``margin_labels``), the argmax of its probabilities (``argmax_pred``), ``decision``'s labels
     (``margin_decided``), the ``predicted_modes`` rule's candidates and confidence (``mode_candidates``,
-    ``mode_confidence``) and the labelled pairs outside the graph (``missed`` (3,)), for fitting a rule.
+    ``mode_confidence``), whether both vehicles have an element neighbour (``element_pairs``) and the
+    labelled pairs outside the graph (``missed`` (3,)), for fitting a rule.
     ``dt``: seconds between the predicted steps (the ``predicted_paths`` rule reads them).
     """
 
@@ -158,6 +167,7 @@ class Accumulator:
         self.margin_decided: List[np.ndarray] = []  # ``decision``'s labels of the same edges as ``margins``
         self.mode_candidates: List[np.ndarray] = []  # the ungated ``predicted_modes`` labels of the same edges
         self.mode_confidence: List[np.ndarray] = []  # and their confidence
+        self.element_pairs: List[np.ndarray] = []  # ``element_pair_mask`` of the same edges
         self.missed = np.zeros(3, np.int64)
         # per actor with a full future: paths (K, T, 2), confidences (K,), true future, speed at t
         self.mm: List[Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -183,6 +193,7 @@ class Accumulator:
                                        batch_path_inputs(batch, out, self.dt, positions, modes))
                 self.mode_candidates.append(scored.candidates[keep])
                 self.mode_confidence.append(scored.confidence[keep])
+                self.element_pairs.append(batch_element_pairs(batch)[keep])
                 margin, direction = pair_margins(ei[0], ei[1], out["edge_probs"],
                                                  batch.is_actor[ei[0]] & batch.is_actor[ei[1]])
                 self.margins.append(margin[keep])

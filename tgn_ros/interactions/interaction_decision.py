@@ -53,6 +53,13 @@ rule's candidate labels beside the published ones:
 * ``abstain``: no gate reached the precision on every validation set: every edge is IGNORING (its
   three probabilities are still published); the candidates are the rule's labels.
 
+Element pairs (``element_pairs``, version 3 of the stored rule): with it, a label is published
+only for a pair whose two vehicles each have a traffic element (light, stop or yield sign) among
+their graph neighbours (``element_pair_mask``); the rule does not label the other pairs at all
+(IGNORING, no candidates; the path rules then analyse the element pairs only).  The
+interactions the rules find between vehicles that no element regulates (free merges, junctions
+without signs in the map) are the ones real validation data showed them to get wrong.
+
 ``tgn calibrate`` picks the gate as the lowest one whose precision is >= ``MIN_PRECISION`` on
 every validation set (``fit_precision_gate``).
 
@@ -84,7 +91,8 @@ MODES_RULE = "predicted_modes"
 RULES = (PAIR_RULE, PATHS_RULE, MODES_RULE)
 PATH_RULES = (PATHS_RULE, MODES_RULE)  # the rules that read the predicted paths
 RULE_VERSION = 2  # version 2: ``min_confidence`` and ``abstain`` (version 1 rules are read as ungated)
-READ_VERSIONS = (1, 2)
+ELEMENT_PAIRS_VERSION = 3  # version 3: ``element_pairs`` (written only for rules that use it)
+READ_VERSIONS = (1, 2, 3)
 MIN_PRECISION = 0.5  # a published GOING / YIELDING is right at least this often on every validation set
 _IGN, _GO, _YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)
 _EPS = 1e-12
@@ -96,7 +104,8 @@ class InteractionDecision:
     """A calibrated rule (module docstring): ``rule`` (``RULES``), ``threshold`` on the pair
     margin (``pair_margin`` only), ``min_confidence``: the gate on the confidence of the
     ``predicted_paths`` / ``predicted_modes`` labels (None: every label published), ``abstain``: publish no GOING /
-    YIELDING at all, and a free JSON dict ``fitted`` saying how it was chosen (split, data,
+    YIELDING at all, ``element_pairs``: publish only pairs of vehicles with a traffic element
+    neighbour each, and a free JSON dict ``fitted`` saying how it was chosen (split, data,
     figures of the candidates)."""
 
     threshold: float = 0.0
@@ -104,6 +113,7 @@ class InteractionDecision:
     rule: str = PAIR_RULE
     min_confidence: Optional[float] = None
     abstain: bool = False
+    element_pairs: bool = False
 
     def __post_init__(self):
         if self.rule not in RULES:
@@ -123,11 +133,13 @@ class InteractionDecision:
                                  f"got {self.min_confidence!r}")
         if not isinstance(self.abstain, bool):
             raise ValueError(f"interaction_decision: abstain must be true or false, got {self.abstain!r}")
+        if not isinstance(self.element_pairs, bool):
+            raise ValueError(f"interaction_decision: element_pairs must be true or false, got {self.element_pairs!r}")
 
     @property
     def gated(self) -> bool:
-        """Some of the rule's labels may be withheld (the paths' gate, or ``abstain``)."""
-        return self.abstain or self.min_confidence is not None
+        """Some of the rule's labels may be withheld (the paths' gate, ``element_pairs`` or ``abstain``)."""
+        return self.abstain or self.min_confidence is not None or self.element_pairs
 
     @property
     def needs_paths(self) -> bool:
@@ -140,7 +152,13 @@ class InteractionDecision:
         return self.rule == MODES_RULE
 
     def describe(self) -> str:
-        """One line for reports: the rule and its parameter."""
+        """One line for reports: the rule and its parameters."""
+        text = self._describe_rule()
+        if self.element_pairs and not self.abstain:
+            text = text[:-1] + "; pairs with a traffic element neighbour each)"
+        return text
+
+    def _describe_rule(self) -> str:
         if self.abstain:
             return f"calibrated to abstain (no {self.rule} gate reached precision {MIN_PRECISION:g} on validation)"
         if self.rule == PATHS_RULE:
@@ -152,12 +170,15 @@ class InteractionDecision:
         return f"calibrated (threshold {self.threshold:.3f})"
 
     def to_meta(self) -> Dict[str, Any]:
-        d: Dict[str, Any] = {"rule": self.rule, "version": RULE_VERSION}
+        d: Dict[str, Any] = {"rule": self.rule,
+                             "version": ELEMENT_PAIRS_VERSION if self.element_pairs else RULE_VERSION}
         if self.rule == PAIR_RULE:
             d["threshold"] = float(self.threshold)
         if self.min_confidence is not None:
             d["min_confidence"] = float(self.min_confidence)
         d["abstain"] = bool(self.abstain)
+        if self.element_pairs:
+            d["element_pairs"] = True
         d["fitted"] = dict(self.fitted)
         return d
 
@@ -178,7 +199,8 @@ class InteractionDecision:
         gated = d["version"] >= 2
         return cls(threshold=d.get("threshold", 0.0), fitted=dict(d.get("fitted") or {}), rule=d["rule"],
                    min_confidence=d.get("min_confidence") if gated else None,
-                   abstain=d.get("abstain", False) if gated else False)
+                   abstain=d.get("abstain", False) if gated else False,
+                   element_pairs=d.get("element_pairs", False) if d["version"] >= ELEMENT_PAIRS_VERSION else False)
 
 
 class ScoredLabels(NamedTuple):
@@ -261,16 +283,30 @@ def pair_margins(src: Sequence, dst: Sequence, probs: np.ndarray,
     return margin, direction
 
 
+def element_pair_mask(src: np.ndarray, dst: np.ndarray, is_element: np.ndarray) -> np.ndarray:
+    """(E,) bool: both endpoints of the edge are actors with a traffic element among their graph
+    neighbours (an edge to or from an element).  ``src`` / ``dst`` (E,) node codes, ``is_element``
+    (K,) bool per code."""
+    src = np.asarray(src, np.int64).reshape(-1)
+    dst = np.asarray(dst, np.int64).reshape(-1)
+    is_element = np.asarray(is_element, bool).reshape(-1)
+    near = np.zeros(is_element.shape, bool)
+    near[src[is_element[dst]]] = True
+    near[dst[is_element[src]]] = True
+    near &= ~is_element
+    return near[src] & near[dst]
+
+
 def decide(src: Optional[Sequence], dst: Optional[Sequence], probs: np.ndarray,
            decision: Optional[InteractionDecision], actor_edge: Optional[np.ndarray] = None,
-           paths: Optional[PathInputs] = None) -> np.ndarray:
+           paths: Optional[PathInputs] = None, element_pair: Optional[np.ndarray] = None) -> np.ndarray:
     """(E,) int64 ``Interaction`` per edge: argmax without a rule, else the rule's published
     labels (``decide_scored``)."""
     if decision is None:
         return argmax_labels(probs)
     if decision.rule == PATHS_RULE and not decision.gated:  # version 1 rule: no margins needed
         return _path_labels(paths, actor_edge)
-    return decide_scored(src, dst, probs, decision, actor_edge, paths).labels
+    return decide_scored(src, dst, probs, decision, actor_edge, paths, element_pair).labels
 
 
 def _path_labels(paths: Optional[PathInputs], actor_edge: Optional[np.ndarray]) -> np.ndarray:
@@ -301,10 +337,11 @@ def mode_labels(paths: Optional[PathInputs], actor_edge: Optional[np.ndarray]) -
 
 def decide_scored(src: Optional[Sequence], dst: Optional[Sequence], probs: np.ndarray,
                   decision: InteractionDecision, actor_edge: Optional[np.ndarray] = None,
-                  paths: Optional[PathInputs] = None) -> ScoredLabels:
+                  paths: Optional[PathInputs] = None, element_pair: Optional[np.ndarray] = None) -> ScoredLabels:
     """The published labels, their confidence and the rule's candidates (``ScoredLabels``,
     module docstring).  ``paths``: required by ``predicted_paths``; its endpoint rows stand in
-    for ``src`` / ``dst`` (and ``actor_edge``) when those are None."""
+    for ``src`` / ``dst`` (and ``actor_edge``) when those are None.  ``element_pair`` (E,) bool
+    (``element_pair_mask``): required by a rule with ``element_pairs``."""
     if src is None or dst is None:
         if paths is None:
             raise ValueError("decide_scored: the edge endpoints (src / dst, or paths) are needed")
@@ -313,6 +350,13 @@ def decide_scored(src: Optional[Sequence], dst: Optional[Sequence], probs: np.nd
         if actor_edge is None:
             actor_edge = (src >= 0) & (dst >= 0)
     margin, direction = pair_margins(src, dst, probs, actor_edge)
+    if decision.element_pairs:
+        if element_pair is None:
+            raise ValueError("interaction rule with element_pairs needs the edges' element_pair mask")
+        element_pair = np.asarray(element_pair, bool).reshape(-1)
+        if paths is not None:  # the path rules label the element pairs only
+            paths = paths._replace(src_rows=np.where(element_pair, paths.src_rows, -1),
+                                   dst_rows=np.where(element_pair, paths.dst_rows, -1))
     if decision.needs_modes:
         candidates, p_label = mode_labels(paths, actor_edge)
         p_label = np.clip(p_label, _MODE_EPS, 1.0 - _MODE_EPS)
@@ -326,6 +370,8 @@ def decide_scored(src: Optional[Sequence], dst: Optional[Sequence], probs: np.nd
     else:  # the threshold is the rule itself: its labels are the candidates
         candidates = np.where(margin > float(decision.threshold), direction, _IGN).astype(np.int64)
         keep = np.ones(margin.shape, bool)
+    if decision.element_pairs:
+        candidates = np.where(element_pair, candidates, _IGN).astype(np.int64)
     if decision.abstain:
         keep = np.zeros(margin.shape, bool)
     labels = np.where(keep, candidates, _IGN).astype(np.int64)

@@ -2,7 +2,8 @@
 
     tgn calibrate MODEL --data DATA [--data DATA ...] --out MODEL_OUT [--split val] [--max-scenes 0]
                   [--rule best|pair_margin|predicted_paths|predicted_modes] [--objective precision|f1] [--labels both|v1|v2]
-                  [--min-precision 0.5] [--batch-scenes 16] [--threads 0] [--report REPORT.json]
+                  [--min-precision 0.5] [--element-pairs auto|on|off] [--batch-scenes 16] [--threads 0]
+                  [--report REPORT.json]
 
 Each ``--data`` is a validation set: a built dataset folder (``manifest.json``; one set, its
 interaction labels those it was built with), a folder of imported recordings (``tgn import``:
@@ -26,7 +27,10 @@ right at least ``--min-precision`` of the time on *every* set.  For each rule th
 confidence is the lowest one that reaches it (``fit_precision_gate``: the pair rule's threshold,
 the path rules' ``min_confidence``); ``--rule best`` stores the rule whose gate keeps the highest
 mean GOING / YIELDING recall over the sets (ties: the paths, then the pair rule, then the modes);
-when no rule has a gate that publishes anything, the model abstains (``abstain``: every edge IGNORING, the probabilities still
+with ``--element-pairs auto`` (default) each rule is also fitted on the pairs whose two vehicles
+have a traffic element neighbour each (the rule's ``element_pairs``; ``on`` / ``off``: only with
+/ without), and the best of all these is stored; when no rule has a gate that publishes anything,
+the model abstains (``abstain``: every edge IGNORING, the probabilities still
 published).  ``--objective f1``: the earlier rule, fitted on the pooled sets -- the pair rule's
 threshold maximising the GOING / YIELDING macro F1, the path rules ungated, ``best`` the
 highest macro F1.
@@ -63,8 +67,8 @@ from ..evaluation.replay_metrics import labelled_edges
 from ..evaluation.runner import predict_record
 from ..interactions.autolabel import LABEL_VERSIONS
 from ..interactions.interaction_decision import (META_KEY, MIN_PRECISION, MODES_RULE, PAIR_RULE, PATHS_RULE,
-                                                 InteractionDecision, fit_precision_gate, fit_threshold, labels_at,
-                                                 pair_margins, prior_threshold)
+                                                 InteractionDecision, element_pair_mask, fit_precision_gate,
+                                                 fit_threshold, labels_at, pair_margins, prior_threshold)
 from ..metrics import classification_report, finite_or_none
 from ..model.export import ModelLoadError, load_model, write_meta
 from ..predictions import endpoint_codes
@@ -74,7 +78,11 @@ from .evaluate import EvalModel, evaluate_model, same_pipeline
 from .real_eval import find_bags
 
 RULE_CHOICES = ("best", PAIR_RULE, PATHS_RULE, MODES_RULE)
+ELEMENT_PAIR_CHOICES = ("auto", "on", "off")  # --element-pairs: the rule's element_pairs picked, or set
 _RULE_ROWS = {PAIR_RULE: "pair rule", PATHS_RULE: "predicted paths", MODES_RULE: "predicted modes"}
+_ON = {True: "on", False: "off"}
+# (rule, element_pairs) in the order ties are broken (``--rule best``)
+_VARIANTS = tuple((r, ep) for ep in (False, True) for r in (PATHS_RULE, PAIR_RULE, MODES_RULE))
 OBJECTIVES = ("precision", "f1")
 LABEL_CHOICES = ("both",) + tuple(LABEL_VERSIONS)  # --labels: the recordings' autolabel versions used
 _IGN = int(Interaction.IGNORING)
@@ -84,8 +92,9 @@ _IGN = int(Interaction.IGNORING)
 class LabelledEdges:
     """One validation set's labelled edges (N,): autolabels ``labels``, the pair rule's ``margin``
     (its confidence, -inf for pairs outside the graph) and ``direction``, the ``predicted_paths``
-    candidates ``paths``, the head's ``argmax``, the ``predicted_modes`` candidates ``modes`` and
-    their confidence ``mode_conf``."""
+    candidates ``paths``, the head's ``argmax``, the ``predicted_modes`` candidates ``modes``,
+    their confidence ``mode_conf`` and ``element_pair`` (both vehicles have a traffic element
+    neighbour: ``interaction_decision.element_pair_mask``)."""
 
     name: str
     labels: np.ndarray
@@ -95,9 +104,10 @@ class LabelledEdges:
     argmax: np.ndarray
     modes: np.ndarray
     mode_conf: np.ndarray
+    element_pair: np.ndarray
     scenes: int = 0
 
-    FIELDS = ("labels", "margin", "direction", "paths", "argmax", "modes", "mode_conf")
+    FIELDS = ("labels", "margin", "direction", "paths", "argmax", "modes", "mode_conf", "element_pair")
 
     @classmethod
     def concat(cls, name: str, parts: Sequence["LabelledEdges"]) -> "LabelledEdges":
@@ -151,6 +161,7 @@ def dataset_edges(lm, data: str, split: str, max_scenes: int, batch_scenes: int)
                          np.concatenate([cat(acc.argmax_pred, np.int64), none]),
                          np.concatenate([cat(acc.mode_candidates, np.int64), none]),
                          np.concatenate([cat(acc.mode_confidence, np.float64), np.full(len(missed), -np.inf)]),
+                         np.concatenate([cat(acc.element_pairs, bool), np.zeros(len(missed), bool)]),
                          scenes=min(len(ds), max_scenes) if max_scenes else len(ds))
 
 
@@ -180,30 +191,46 @@ def recording_edges(lm, data: str, split: str) -> List[LabelledEdges]:
             scored = p.edge_scores
             src, dst, is_element = endpoint_codes(p.edge_src, p.edge_dst)
             _, direction = pair_margins(src, dst, p.edge_probs, ~(is_element[src] | is_element[dst]))
+            pairs = element_pair_mask(src, dst, is_element)
             argmax = np.argmax(p.edge_probs, axis=1).astype(np.int64) if len(p.edge_probs) else np.zeros(0, np.int64)
             for version, (index, labels) in found.items():
                 parts[version].append(LabelledEdges("", labels, scored.confidence[index], direction[index],
                                                     scored.candidates[index], argmax[index],
-                                                    by_modes.candidates[index], by_modes.confidence[index], scenes=1))
+                                                    by_modes.candidates[index], by_modes.confidence[index],
+                                                    pairs[index], scenes=1))
     name = os.path.basename(os.path.normpath(data))
     return [LabelledEdges.concat(f"{name} ({v})", parts[v]) if parts[v] else
             LabelledEdges(f"{name} ({v})", *(np.zeros(0, t) for t in (np.int64, np.float64, np.int64, np.int64,
-                                                                      np.int64, np.int64, np.float64)))
+                                                                      np.int64, np.int64, np.float64, bool)))
             for v in LABEL_VERSIONS]
 
 
-def _gated(e: LabelledEdges, rule: str, gate: Optional[float]) -> np.ndarray:
-    """(N,) the labels ``rule`` publishes on ``e`` with the pair-margin ``gate`` (None: abstains)."""
+def _scored(e: LabelledEdges, rule: str, element_pairs: bool = False) -> Tuple[np.ndarray, np.ndarray]:
+    """(confidence (N,), candidates (N,)) of ``rule`` on ``e``; with ``element_pairs`` the pairs
+    without a traffic element neighbour each are no candidates."""
+    if rule == PAIR_RULE:
+        conf, cand = e.margin, np.where(np.isfinite(e.margin), e.direction, _IGN)
+    elif rule == MODES_RULE:
+        conf, cand = e.mode_conf, e.modes
+    else:
+        conf, cand = e.margin, e.paths
+    if element_pairs:
+        cand = np.where(e.element_pair, cand, _IGN)
+    return conf, np.asarray(cand, np.int64)
+
+
+def _gated(e: LabelledEdges, rule: str, gate: Optional[float], element_pairs: bool = False) -> np.ndarray:
+    """(N,) the labels ``rule`` publishes on ``e`` with ``gate`` on its confidence (None: abstains)."""
     if gate is None:
         return np.zeros_like(e.labels)
-    if rule == PAIR_RULE:
+    if rule == PAIR_RULE and not element_pairs:
         return labels_at(e.margin, e.direction, gate)
-    if rule == MODES_RULE:
-        return np.where(e.mode_conf >= gate, e.modes, _IGN).astype(np.int64)
-    return np.where(e.margin >= gate, e.paths, _IGN).astype(np.int64)
+    conf, cand = _scored(e, rule, element_pairs)
+    keep = conf > gate if rule == PAIR_RULE else conf >= gate
+    return np.where(keep, cand, _IGN).astype(np.int64)
 
 
-def _set_rows(e: LabelledEdges, thr_f1: float, t_prior: float, gates: Dict[str, Optional[float]]
+def _set_rows(e: LabelledEdges, thr_f1: float, t_prior: float, gates: Dict[Tuple[str, bool], Optional[float]]
               ) -> Dict[str, Dict[str, object]]:
     rows = {"argmax": {"threshold": None, **_report(e.labels, e.argmax)}}
     for name, t in (("pair rule, threshold 0", 0.0), ("pair rule, prior-corrected", t_prior),
@@ -211,25 +238,30 @@ def _set_rows(e: LabelledEdges, thr_f1: float, t_prior: float, gates: Dict[str, 
         rows[name] = {"threshold": t, **_report(e.labels, labels_at(e.margin, e.direction, t))}
     rows["predicted paths (autolabeler v2)"] = {"threshold": None, **_report(e.labels, e.paths)}
     rows["predicted modes (autolabeler v2)"] = {"threshold": None, **_report(e.labels, e.modes)}
-    for rule in (PAIR_RULE, PATHS_RULE, MODES_RULE):
-        rows[f"{_RULE_ROWS[rule]}, precision gate"] = {"threshold": gates[rule],
-                                                       **_report(e.labels, _gated(e, rule, gates[rule]))}
+    for rule, pairs in _VARIANTS:
+        rows[_row_name(rule, pairs)] = {"threshold": gates[rule, pairs],
+                                        **_report(e.labels, _gated(e, rule, gates[rule, pairs], pairs))}
     return rows
 
 
-def _mean_recall(sets: Sequence[LabelledEdges], rule: str, gate: Optional[float]) -> float:
+def _row_name(rule: str, element_pairs: bool) -> str:
+    return f"{_RULE_ROWS[rule]}, precision gate{', element pairs' if element_pairs else ''}"
+
+
+def _mean_recall(sets: Sequence[LabelledEdges], rule: str, gate: Optional[float], element_pairs: bool = False) -> float:
     """Mean over the sets with GOING / YIELDING labels of their GOING / YIELDING recall."""
     rec = []
     for e in sets:
         pos = e.labels != _IGN
         if pos.any():
-            rec.append(float(np.mean(_gated(e, rule, gate)[pos] == e.labels[pos])))
+            rec.append(float(np.mean(_gated(e, rule, gate, element_pairs)[pos] == e.labels[pos])))
     return float(np.mean(rec)) if rec else 0.0
 
 
 def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split: str = "val", max_scenes: int = 0,
               batch_scenes: int = 16, rule: str = "best", objective: str = "precision",
-              min_precision: float = MIN_PRECISION, labels: str = "both") -> Dict[str, object]:
+              min_precision: float = MIN_PRECISION, labels: str = "both", element_pairs: str = "auto"
+              ) -> Dict[str, object]:
     """Fit, write ``out``; returns the report (see the module docstring).  ValueError when the
     model has no interaction head, a dataset does not fit the model, the sets have no GOING /
     YIELDING labels, or ``rule`` / ``objective`` is not one of ``RULE_CHOICES`` / ``OBJECTIVES``."""
@@ -239,6 +271,8 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if labels not in LABEL_CHOICES:
         raise ValueError(f"labels must be one of {LABEL_CHOICES}, got {labels!r}")
+    if element_pairs not in ELEMENT_PAIR_CHOICES:
+        raise ValueError(f"element_pairs must be one of {ELEMENT_PAIR_CHOICES}, got {element_pairs!r}")
     if not (0.0 < min_precision <= 1.0):
         raise ValueError(f"min_precision must be in (0, 1], got {min_precision!r}")
     datas = [data] if isinstance(data, str) else list(data)
@@ -269,32 +303,30 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
     missed = np.bincount(pooled.labels[~fin], minlength=3)[:3]
     thr, f1 = fit_threshold(pooled.margin[fin], pooled.direction[fin], pooled.labels[fin], missed)
     t_prior = prior_threshold(cfg.interaction_weights)
-    gates = {PAIR_RULE: fit_precision_gate([(e.margin, np.where(np.isfinite(e.margin), e.direction, _IGN), e.labels)
-                                            for e in sets], min_precision),
-             PATHS_RULE: fit_precision_gate([(e.margin, e.paths, e.labels) for e in sets], min_precision),
-             MODES_RULE: fit_precision_gate([(e.mode_conf, e.modes, e.labels) for e in sets], min_precision)}
+    gates = {(r, ep): fit_precision_gate([(*_scored(e, r, ep), e.labels) for e in sets], min_precision)
+             for r, ep in _VARIANTS}
     rows = _set_rows(pooled, thr, t_prior, gates)
     per_set = {e.name: {"scenes": e.scenes, "labelled_edges": int(len(e.labels)),
                         "rows": _set_rows(e, thr, t_prior, gates)} for e in sets}
     f1_paths = rows["predicted paths (autolabeler v2)"]["going_yielding_macro_f1"]
     f1_modes = rows["predicted modes (autolabeler v2)"]["going_yielding_macro_f1"]
-    recall = {r: _mean_recall(sets, r, gates[r]) for r in (PAIR_RULE, PATHS_RULE, MODES_RULE)}
+    recall = {v: _mean_recall(sets, v[0], gates[v], v[1]) for v in _VARIANTS}
     if objective == "f1":
         f1s = {PAIR_RULE: f1, PATHS_RULE: f1_paths, MODES_RULE: f1_modes}
         chosen = max((r for r in (PAIR_RULE, PATHS_RULE, MODES_RULE) if math.isfinite(f1s[r])),
                      key=lambda r: f1s[r], default=PAIR_RULE) if rule == "best" else rule
         decision_args = {"threshold": thr if chosen == PAIR_RULE else 0.0}
+        pairs = False
     else:
-        if rule == "best":
-            usable = [r for r in (PATHS_RULE, PAIR_RULE, MODES_RULE) if gates[r] is not None]
-            chosen = max(usable, key=lambda r: recall[r]) if usable else PATHS_RULE
-        else:
-            chosen = rule
-        gate = gates[chosen]
+        allowed = [v for v in _VARIANTS if (rule == "best" or v[0] == rule) and element_pairs in ("auto", _ON[v[1]])]
+        usable = [v for v in allowed if gates[v] is not None]
+        chosen, pairs = max(usable, key=lambda v: recall[v]) if usable else allowed[0]
+        gate = gates[chosen, pairs]
         if chosen == PAIR_RULE:
             decision_args = {"threshold": gate if gate is not None else thr, "abstain": gate is None}
         else:
             decision_args = {"min_confidence": gate, "abstain": gate is None}
+        decision_args["element_pairs"] = pairs and gate is not None
     fitted = {"split": split, "data": [os.path.basename(os.path.normpath(d)) for d in datas],
               "dataset_manifest_sha256": ",".join(_manifest_digest(d) for d in datas
                                                   if os.path.isfile(os.path.join(d, "manifest.json"))),
@@ -302,15 +334,14 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
               "objective": ("GOING / YIELDING precision >= %g on every set, then recall" % min_precision
                             if objective == "precision" else "GOING / YIELDING macro F1"),
               "chosen_by": rule, "min_precision": min_precision, "recording_labels": labels,
-              "macro_f1": (rows[f"{_RULE_ROWS[chosen]}, precision gate"]["going_yielding_macro_f1"]
+              "macro_f1": (rows[_row_name(chosen, pairs)]["going_yielding_macro_f1"]
                            if objective == "precision"
                            else {PAIR_RULE: f1, PATHS_RULE: f1_paths, MODES_RULE: f1_modes}[chosen]),
               "pair_margin_threshold": thr, "pair_margin_macro_f1": f1, "predicted_paths_macro_f1": f1_paths,
               "predicted_modes_macro_f1": f1_modes,
-              "pair_margin_precision_gate": gates[PAIR_RULE], "predicted_paths_precision_gate": gates[PATHS_RULE],
-              "predicted_modes_precision_gate": gates[MODES_RULE],
-              "pair_margin_gated_recall": recall[PAIR_RULE], "predicted_paths_gated_recall": recall[PATHS_RULE],
-              "predicted_modes_gated_recall": recall[MODES_RULE],
+              **{f"{r}_precision_gate{'_element_pairs' if ep else ''}": gates[r, ep] for r, ep in _VARIANTS},
+              **{f"{r}_gated_recall{'_element_pairs' if ep else ''}": recall[r, ep] for r, ep in _VARIANTS},
+              "element_pairs_choice": element_pairs,
               "argmax_macro_f1": rows["argmax"]["going_yielding_macro_f1"], "prior_threshold": t_prior,
               "prior_macro_f1": rows["pair rule, prior-corrected"]["going_yielding_macro_f1"]}
     decision = InteractionDecision(fitted=finite_or_none(fitted), rule=chosen, **decision_args)
@@ -365,6 +396,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--labels", default="both", choices=LABEL_CHOICES,
                    help="which autolabels of the recordings are validation sets: v1, v2 or both (default; "
                         "a dataset's sets are its own labels)")
+    p.add_argument("--element-pairs", default="auto", choices=ELEMENT_PAIR_CHOICES,
+                   help="publish only pairs of vehicles with a traffic element neighbour each: auto (default: "
+                        "where it keeps the higher recall), on, off (--objective precision)")
     p.add_argument("--batch-scenes", type=int, default=16)
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--report", default="", help="also write the report as JSON here")
@@ -381,7 +415,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         torch.set_num_threads(args.threads)
     try:
         rep = calibrate(args.model, args.data, args.out, args.split, args.max_scenes, args.batch_scenes, args.rule,
-                        args.objective, args.min_precision, args.labels)
+                        args.objective, args.min_precision, args.labels, args.element_pairs)
     except (ModelLoadError, ValueError) as exc:
         print(f"tgn calibrate: {exc}", file=sys.stderr)
         return 2

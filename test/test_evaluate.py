@@ -27,6 +27,15 @@ def trained(ci_bag, tmp_path_factory):
     return data, run
 
 
+def _same_per_class(got_per_class, want_per_class):
+    """tgn evaluate's per-class interaction figures equal a calibration report row's."""
+    for c in ("IGNORING", "GOING", "YIELDING"):
+        assert got_per_class[c]["support"] == want_per_class[c]["support"]
+        for k in ("precision", "recall", "f1"):
+            got, want = got_per_class[c][k], want_per_class[c][k]
+            assert (got is None and want is None) or got == pytest.approx(want)
+
+
 def test_evaluate_writes_comparable_table(trained, tmp_path):
     data, run = trained
     out = tmp_path / "results"
@@ -259,12 +268,7 @@ def test_calibrate_picks_the_better_rule_and_evaluate_scores_the_predicted_paths
                           "--out", str(res), "--batch-scenes", "4", "--threads", "1"]) == 0
     doc = json.loads((res / "eval.json").read_text())["results"]["paths"]
     assert "predicted paths" in doc["interaction_rule"]
-    want = rows["predicted paths (autolabeler v2)"]["per_class"]
-    for c in ("IGNORING", "GOING", "YIELDING"):
-        assert doc["interactions"]["per_class"][c]["support"] == want[c]["support"]
-        for k in ("precision", "recall", "f1"):
-            got = doc["interactions"]["per_class"][c][k]
-            assert (got is None and want[c][k] is None) or got == pytest.approx(want[c][k])
+    _same_per_class(doc["interactions"]["per_class"], rows["predicted paths (autolabeler v2)"]["per_class"])
 
 
 def test_evaluate_map_based_rows_beside_the_models(trained, tmp_path, capsys):
@@ -417,12 +421,7 @@ def test_calibrate_modes_rule_on_a_k_mode_model_and_evaluate_reproduces_it(train
         assert evaluate.main(["--data", str(data), "--model", f"cal={out}", "--split", "val", "--out", str(res),
                               "--batch-scenes", "4", "--threads", "1"]) == 0
         doc = json.loads((res / "eval.json").read_text())["results"]["cal"]
-        want = rep["rows"][row]["per_class"]
-        for c in ("IGNORING", "GOING", "YIELDING"):
-            assert doc["interactions"]["per_class"][c]["support"] == want[c]["support"]
-            for k in ("precision", "recall", "f1"):
-                got = doc["interactions"]["per_class"][c][k]
-                assert (got is None and want[c][k] is None) or got == pytest.approx(want[c][k])
+        _same_per_class(doc["interactions"]["per_class"], rep["rows"][row]["per_class"])
 
 
 def test_calibrate_element_pairs_keep_the_pairs_a_traffic_element_regulates(trained, tmp_path, monkeypatch):

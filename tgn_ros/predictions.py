@@ -137,8 +137,12 @@ def endpoint_codes(edge_src: Sequence, edge_dst: Sequence) -> Tuple[np.ndarray, 
     codes of ``np.unique`` over the ids as strings, so the pair rule's order is that of the ids),
     ``is_element[k]``: id k is a traffic element (``ELEMENT_PREFIX``)."""
     s, d, keys = _codes(edge_src, edge_dst)
-    is_element = np.fromiter((k.startswith(ELEMENT_PREFIX) for k in keys), bool, len(keys))
-    return s, d, is_element
+    return s, d, _element_keys(keys)
+
+
+def _element_keys(keys: List[str]) -> np.ndarray:
+    """(K,) bool: node id ``keys[k]`` is a traffic element (``ELEMENT_PREFIX``)."""
+    return np.fromiter((k.startswith(ELEMENT_PREFIX) for k in keys), bool, len(keys))
 
 
 @dataclass
@@ -200,32 +204,33 @@ class Predictions:
             labels = np.argmax(self.edge_probs, axis=1) if len(self.edge_probs) else np.zeros((0,), np.int64)
             labels = np.asarray(labels, np.int64)
             scored = ScoredLabels(labels, np.full(labels.shape, -np.inf), labels)
+        elif decision.needs_paths:
+            paths, pairs = self._path_inputs(decision.element_pairs)
+            scored = decide_scored(None, None, self.edge_probs, decision, paths=paths, element_pair=pairs)
         else:
             src, dst, is_element = endpoint_codes(self.edge_src, self.edge_dst)
             pairs = element_pair_mask(src, dst, is_element) if decision.element_pairs else None
-            if decision.needs_paths:
-                scored = decide_scored(None, None, self.edge_probs, decision, paths=self._path_inputs(),
-                                       element_pair=pairs)
-            else:
-                scored = decide_scored(src, dst, self.edge_probs, decision, ~(is_element[src] | is_element[dst]),
-                                       element_pair=pairs)
+            scored = decide_scored(src, dst, self.edge_probs, decision, ~(is_element[src] | is_element[dst]),
+                                   element_pair=pairs)
         scored = ScoredLabels(*(np.asarray(x) for x in scored))
         for x in scored:
             x.setflags(write=False)
         self._labels = inputs + (scored,)
         return scored
 
-    def _path_inputs(self) -> PathInputs:
+    def _path_inputs(self, element_pairs: bool = False) -> Tuple[PathInputs, Optional[np.ndarray]]:
         """The inputs of the rules that read the paths (``predicted_paths``, ``predicted_modes``):
         edge endpoints as rows of ``actor_ids`` (-1 for traffic elements and ids that are not
-        actors), the modes of a K-mode model (a mode of probability 0 is no path)."""
+        actors), the modes of a K-mode model (a mode of probability 0 is no path); with
+        ``element_pairs`` the edges' ``element_pair_mask`` too (else None)."""
         if self.current_poses is None:
             raise ValueError("Predictions: the interaction rules that read the paths need current_poses")
         src, dst, keys = _codes(self.edge_src, self.edge_dst)
         row = {str(a): k for k, a in enumerate(self.actor_ids)}
         key_row = np.array([row.get(k, -1) for k in keys], np.int64)
+        pairs = element_pair_mask(src, dst, _element_keys(keys)) if element_pairs else None
         return PathInputs(key_row[src], key_row[dst], self.current_poses, self.positions, self.actor_sizes, self.dt,
-                          self.mode_positions, self.mode_probs)
+                          self.mode_positions, self.mode_probs), pairs
 
     def source_of(self, a: int) -> str:
         """Who made the paths of actor row ``a`` (``MODEL`` when ``sources`` is empty)."""

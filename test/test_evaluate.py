@@ -448,17 +448,20 @@ def test_calibrate_element_pairs_keep_the_pairs_a_traffic_element_regulates(trai
     recs = tmp_path / "recs"
     recs.mkdir()
     got = {}
-    for pairs in ("auto", "off"):
-        rep = calibrate.calibrate(str(model), [str(recs)], str(tmp_path / f"{pairs}.pt"), rule=PATHS_RULE,
-                                  labels="v2", element_pairs=pairs)
-        got[pairs] = (InteractionDecision.from_meta(load_model(tmp_path / f"{pairs}.pt").meta), rep)
-    auto, rep = got["auto"]
+    for pairs, confidence in (("auto", 0.95), ("off", 0.0), ("off", 0.95)):
+        out = tmp_path / f"{pairs}_{confidence}.pt"
+        rep = calibrate.calibrate(str(model), [str(recs)], str(out), rule=PATHS_RULE, labels="v2", element_pairs=pairs,
+                                  precision_confidence=confidence)
+        got[pairs, confidence] = (InteractionDecision.from_meta(load_model(out).meta), rep)
+    auto, rep = got["auto", 0.95]  # 14 of 14 right: precise with 95 % confidence
     assert auto.element_pairs and not auto.abstain and auto.to_meta()["version"] == 3
     row = rep["rows"]["predicted paths, precision gate, element pairs"]
     assert row["marked_going"] == regulated.sum() and row["per_class"]["GOING"]["precision"] == 1.0
-    off, rep = got["off"]  # the top 4 pairs hold 2 right ones; below them precision stays under 0.5
+    off, rep = got["off", 0.0]  # the top 4 pairs hold 2 right ones; below them precision stays under 0.5
     assert not off.element_pairs and margin[-5] < off.min_confidence < margin[-4]
     assert rep["rows"]["predicted paths, precision gate"]["marked_going"] == 4
+    sure, rep = got["off", 0.95]  # 2 of 4 (or 1 of 1) right is no precision of 0.5 with 95 % confidence
+    assert sure.abstain and rep["decision"]["fitted"]["precision_confidence"] == 0.95
 
 
 def test_calibrate_labels_picks_the_recordings_autolabel_versions(trained, tmp_path, monkeypatch):

@@ -249,3 +249,23 @@ def test_decide_scored_confidence_candidates_and_abstention():
     assert (decide(src, dst, probs, InteractionDecision(0.0, abstain=True), actor) == IGN).all()
     with pytest.raises(ValueError, match="endpoints"):
         decide_scored(None, None, probs, rule)
+
+
+def test_precision_gate_with_confidence_needs_more_than_lucky_labels():
+    """fit_precision_gate with z > 0 judges a set's precision by its Wilson lower bound: 2 right of
+    the top 3 pass the point estimate, not 95 % confidence; 45 of the top 60 pass both."""
+    from tgn_ros.interactions.interaction_decision import fit_precision_gate, wilson_lower_bound
+
+    assert wilson_lower_bound(np.array([0, 5, 50]), np.array([0, 10, 100]), 1.96) == pytest.approx(
+        [1.0, 0.2366, 0.4038], abs=1e-4)
+    conf = np.linspace(10.0, 0.0, 100)
+    cand = np.ones(100, np.int64)
+    few = np.zeros(100, np.int64)
+    few[[0, 2]] = 1  # 2 of the top 3
+    assert fit_precision_gate([(conf, cand, few)], 0.5) is not None
+    assert fit_precision_gate([(conf, cand, few)], 0.5, z=1.96) is None
+    many = np.zeros(100, np.int64)
+    many[:60] = np.where(np.arange(60) % 4 == 3, 0, 1)  # 45 of the top 60 right, none below
+    gate = fit_precision_gate([(conf, cand, many)], 0.5, z=1.96)
+    kept = conf > gate
+    assert gate is not None and kept.sum() >= 60 and wilson_lower_bound(many[kept].sum(), kept.sum(), 1.96) >= 0.5

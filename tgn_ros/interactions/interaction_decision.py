@@ -61,7 +61,9 @@ interactions the rules find between vehicles that no element regulates (free mer
 without signs in the map) are the ones real validation data showed them to get wrong.
 
 ``tgn calibrate`` picks the gate as the lowest one whose precision is >= ``MIN_PRECISION`` on
-every validation set (``fit_precision_gate``).
+every validation set (``fit_precision_gate``), by default with 95 % confidence (the lower end of
+the precision's Wilson interval; ``PRECISION_Z``): the lowest gate whose point estimate reaches it
+sits on the bound, and new data land below it about half of the time.
 
 Why one threshold: a weighted cross-entropy with class weights w scales the model's odds by w,
 so the prior-corrected pair margin is ``margin - log(sqrt(w_GO w_YLD) / w_IGN)``; the direction
@@ -94,6 +96,7 @@ RULE_VERSION = 2  # version 2: ``min_confidence`` and ``abstain`` (version 1 rul
 ELEMENT_PAIRS_VERSION = 3  # version 3: ``element_pairs`` (written only for rules that use it)
 READ_VERSIONS = (1, 2, 3)
 MIN_PRECISION = 0.5  # a published GOING / YIELDING is right at least this often on every validation set
+PRECISION_Z = 1.96  # ... with this confidence (normal quantile; 95 %): ``fit_precision_gate``'s default in tgn calibrate
 _IGN, _GO, _YLD = int(Interaction.IGNORING), int(Interaction.GOING), int(Interaction.YIELDING)
 _EPS = 1e-12
 _MODE_EPS = 1e-6  # the modes' probability is clipped to [_MODE_EPS, 1 - _MODE_EPS] before its logit
@@ -431,8 +434,20 @@ def fit_threshold(margin: np.ndarray, direction: np.ndarray, labels: np.ndarray,
     return thr, float(macro[k])
 
 
+def wilson_lower_bound(right: np.ndarray, n: np.ndarray, z: float) -> np.ndarray:
+    """Lower end of the Wilson score interval of a precision ``right / n`` (elementwise; ``z`` the
+    normal quantile of the confidence, 1.96 for 95 %); 1 where ``n`` is 0 (nothing published)."""
+    right = np.asarray(right, np.float64)
+    n = np.asarray(n, np.float64)
+    safe = np.maximum(n, 1.0)
+    p = right / safe
+    z2 = z * z
+    lb = (p + z2 / (2 * safe) - z * np.sqrt(p * (1 - p) / safe + z2 / (4 * safe * safe))) / (1 + z2 / safe)
+    return np.where(n > 0, lb, 1.0)
+
+
 def fit_precision_gate(sets: Sequence[Tuple[np.ndarray, np.ndarray, np.ndarray]],
-                       min_precision: float = MIN_PRECISION) -> Optional[float]:
+                       min_precision: float = MIN_PRECISION, z: float = 0.0) -> Optional[float]:
     """The lowest gate g whose published labels (a candidate published where its confidence > g)
     have GOING and YIELDING precision >= ``min_precision`` on every set; None when no gate that
     publishes anything reaches it (the rule abstains).
@@ -441,6 +456,9 @@ def fit_precision_gate(sets: Sequence[Tuple[np.ndarray, np.ndarray, np.ndarray]]
     labelled edges (``labels`` >= 0 autolabels).  A class a set publishes nothing of counts as
     precise there (no wrong label published).  The gate returned lies half-way between the lowest
     confidence kept and the next lower candidate confidence (1 below it when there is none).
+    ``z`` > 0: the precision counts by the lower end of its Wilson score interval
+    (``wilson_lower_bound``; ``z`` = 1.96: 95 % confidence), so a set's few lucky labels or a
+    precision that sits on ``min_precision`` do not pass; 0: by the point estimate.
     """
     cands = []
     for conf, cand, lab in sets:
@@ -461,7 +479,10 @@ def fit_precision_gate(sets: Sequence[Tuple[np.ndarray, np.ndarray, np.ndarray]]
             right = (lab[sel] == cls)[np.argsort(-conf[sel], kind="stable")]
             tp = np.concatenate([[0], np.cumsum(right)])
             n = np.searchsorted(-c, -values, side="right")  # published at each value
-            ok &= (n == 0) | (tp[n] >= min_precision * n)
+            if z > 0:  # the precision's lower confidence bound must reach it
+                ok &= (n == 0) | (wilson_lower_bound(tp[n], n, z) >= min_precision)
+            else:
+                ok &= (n == 0) | (tp[n] >= min_precision * n)
     if not ok.any():
         return None
     k = int(np.flatnonzero(ok)[-1])

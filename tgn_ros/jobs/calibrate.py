@@ -2,7 +2,8 @@
 
     tgn calibrate MODEL --data DATA [--data DATA ...] --out MODEL_OUT [--split val] [--max-scenes 0]
                   [--rule best|pair_margin|predicted_paths|predicted_modes] [--objective precision|f1] [--labels both|v1|v2]
-                  [--min-precision 0.5] [--element-pairs auto|on|off] [--batch-scenes 16] [--threads 0]
+                  [--min-precision 0.5] [--precision-confidence 0.95] [--element-pairs auto|on|off]
+                  [--batch-scenes 16] [--threads 0]
                   [--report REPORT.json]
 
 Each ``--data`` is a validation set: a built dataset folder (``manifest.json``; one set, its
@@ -23,7 +24,9 @@ their probabilities) -- and their confidence (the pair margin; for the modes, th
 plus the modes' log-odds).
 
 ``--objective precision`` (default; the rule's version 2): a published GOING / YIELDING must be
-right at least ``--min-precision`` of the time on *every* set.  For each rule the gate on its
+right at least ``--min-precision`` of the time on *every* set, with ``--precision-confidence``
+(default 0.95: the lower end of the precision's Wilson interval must reach it; 0: the point
+estimate).  For each rule the gate on its
 confidence is the lowest one that reaches it (``fit_precision_gate``: the pair rule's threshold,
 the path rules' ``min_confidence``); ``--rule best`` stores the rule whose gate keeps the highest
 mean GOING / YIELDING recall over the sets (ties: the paths, then the pair rule, then the modes);
@@ -53,6 +56,7 @@ import math
 import os
 import sys
 from dataclasses import dataclass
+from statistics import NormalDist
 from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -78,7 +82,8 @@ from .evaluate import EvalModel, evaluate_model, same_pipeline
 from .real_eval import find_bags
 
 RULE_CHOICES = ("best", PAIR_RULE, PATHS_RULE, MODES_RULE)
-ELEMENT_PAIR_CHOICES = ("auto", "on", "off")  # --element-pairs: the rule's element_pairs picked, or set
+ELEMENT_PAIR_CHOICES = ("auto", "on", "off")
+DEFAULT_CONFIDENCE = 0.95  # --precision-confidence: the precision's Wilson lower bound must reach --min-precision  # --element-pairs: the rule's element_pairs picked, or set
 _RULE_ROWS = {PAIR_RULE: "pair rule", PATHS_RULE: "predicted paths", MODES_RULE: "predicted modes"}
 _ON = {True: "on", False: "off"}
 # (rule, element_pairs) in the order ties are broken (``--rule best``)
@@ -260,8 +265,8 @@ def _mean_recall(sets: Sequence[LabelledEdges], rule: str, gate: Optional[float]
 
 def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split: str = "val", max_scenes: int = 0,
               batch_scenes: int = 16, rule: str = "best", objective: str = "precision",
-              min_precision: float = MIN_PRECISION, labels: str = "both", element_pairs: str = "auto"
-              ) -> Dict[str, object]:
+              min_precision: float = MIN_PRECISION, labels: str = "both", element_pairs: str = "auto",
+              precision_confidence: float = DEFAULT_CONFIDENCE) -> Dict[str, object]:
     """Fit, write ``out``; returns the report (see the module docstring).  ValueError when the
     model has no interaction head, a dataset does not fit the model, the sets have no GOING /
     YIELDING labels, or ``rule`` / ``objective`` is not one of ``RULE_CHOICES`` / ``OBJECTIVES``."""
@@ -271,6 +276,8 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if labels not in LABEL_CHOICES:
         raise ValueError(f"labels must be one of {LABEL_CHOICES}, got {labels!r}")
+    if not (0.0 <= precision_confidence < 1.0):
+        raise ValueError(f"precision_confidence must be in [0, 1), got {precision_confidence!r}")
     if element_pairs not in ELEMENT_PAIR_CHOICES:
         raise ValueError(f"element_pairs must be one of {ELEMENT_PAIR_CHOICES}, got {element_pairs!r}")
     if not (0.0 < min_precision <= 1.0):
@@ -303,7 +310,8 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
     missed = np.bincount(pooled.labels[~fin], minlength=3)[:3]
     thr, f1 = fit_threshold(pooled.margin[fin], pooled.direction[fin], pooled.labels[fin], missed)
     t_prior = prior_threshold(cfg.interaction_weights)
-    gates = {(r, ep): fit_precision_gate([(*_scored(e, r, ep), e.labels) for e in sets], min_precision)
+    z = float(NormalDist().inv_cdf(0.5 + 0.5 * precision_confidence)) if precision_confidence > 0 else 0.0
+    gates = {(r, ep): fit_precision_gate([(*_scored(e, r, ep), e.labels) for e in sets], min_precision, z)
              for r, ep in _VARIANTS}
     rows = _set_rows(pooled, thr, t_prior, gates)
     per_set = {e.name: {"scenes": e.scenes, "labelled_edges": int(len(e.labels)),
@@ -331,9 +339,11 @@ def calibrate(model_path: str, data: Union[str, Sequence[str]], out: str, split:
               "dataset_manifest_sha256": ",".join(_manifest_digest(d) for d in datas
                                                   if os.path.isfile(os.path.join(d, "manifest.json"))),
               "sets": [e.name for e in sets], "scenes": int(pooled.scenes), "labelled_edges": int(len(pooled.labels)),
-              "objective": ("GOING / YIELDING precision >= %g on every set, then recall" % min_precision
+              "objective": (("GOING / YIELDING precision >= %g on every set%s, then recall"
+                             % (min_precision, f" ({precision_confidence:.0%} confidence)" if z else ""))
                             if objective == "precision" else "GOING / YIELDING macro F1"),
-              "chosen_by": rule, "min_precision": min_precision, "recording_labels": labels,
+              "chosen_by": rule, "min_precision": min_precision, "precision_confidence": precision_confidence,
+              "recording_labels": labels,
               "macro_f1": (rows[_row_name(chosen, pairs)]["going_yielding_macro_f1"]
                            if objective == "precision"
                            else {PAIR_RULE: f1, PATHS_RULE: f1_paths, MODES_RULE: f1_modes}[chosen]),
@@ -359,7 +369,7 @@ def _rows_table(rows: Dict[str, Dict[str, object]]) -> List[str]:
     for name, r in rows.items():
         pc = r["per_class"]
         prf = [" / ".join(f(pc[c][k]) for k in ("precision", "recall", "f1")) for c in ("GOING", "YIELDING")]
-        thr = "abstains" if name.endswith("precision gate") and r["threshold"] is None else f(r["threshold"])
+        thr = "abstains" if "precision gate" in name and r["threshold"] is None else f(r["threshold"])
         lines.append(f"| {name} | {thr} | {r['labelled_going']} / {r['marked_going']} | {prf[0]} | {prf[1]} | "
                      f"{f(r['going_yielding_macro_f1'])} |")
     return lines
@@ -396,6 +406,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--labels", default="both", choices=LABEL_CHOICES,
                    help="which autolabels of the recordings are validation sets: v1, v2 or both (default; "
                         "a dataset's sets are its own labels)")
+    p.add_argument("--precision-confidence", type=float, default=DEFAULT_CONFIDENCE,
+                   help="the confidence with which every set's precision must reach --min-precision (the lower "
+                        "end of its Wilson interval; default 0.95; 0 = the point estimate)")
     p.add_argument("--element-pairs", default="auto", choices=ELEMENT_PAIR_CHOICES,
                    help="publish only pairs of vehicles with a traffic element neighbour each: auto (default: "
                         "where it keeps the higher recall), on, off (--objective precision)")
@@ -415,7 +428,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         torch.set_num_threads(args.threads)
     try:
         rep = calibrate(args.model, args.data, args.out, args.split, args.max_scenes, args.batch_scenes, args.rule,
-                        args.objective, args.min_precision, args.labels, args.element_pairs)
+                        args.objective, args.min_precision, args.labels, args.element_pairs,
+                        args.precision_confidence)
     except (ModelLoadError, ValueError) as exc:
         print(f"tgn calibrate: {exc}", file=sys.stderr)
         return 2

@@ -142,13 +142,13 @@ def test_modes_weigh_every_pair_of_modes_by_their_probabilities():
     probs = np.array([[0.7, 0.3, 0.0], [1.0, 0.0, 0.0]])
     src, dst = np.array([0, 1, 0]), np.array([1, 0, -1])
     inputs = PathInputs(src, dst, cur, pos, None, DT, modes, probs)
-    p_go, p_yld = mode_interactions(inputs, modes, probs)
+    p_go, p_yld = mode_interactions(inputs)
     assert p_go == pytest.approx([0.7, 0.3, 0.0]) and p_yld == pytest.approx([0.3, 0.7, 0.0])
-    one_go, one_yld = mode_interactions(inputs, pos[:, None], np.ones((2, 1)))
+    one_go, one_yld = mode_interactions(inputs._replace(mode_positions=None, mode_probs=None))
     assert one_go.tolist() == [1.0, 0.0, 0.0] and one_yld.tolist() == [0.0, 1.0, 0.0]
     assert path_interactions(inputs).tolist() == [GO, YLD, IGN]
     with pytest.raises(ValueError, match="modes"):
-        mode_interactions(inputs, modes[:1], probs[:1])
+        mode_interactions(inputs._replace(mode_positions=modes[:1], mode_probs=probs[:1]))
 
 
 def test_modes_rule_labels_the_likelier_order_with_the_modes_log_odds_in_its_confidence():

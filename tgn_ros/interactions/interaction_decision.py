@@ -326,12 +326,7 @@ def mode_labels(paths: Optional[PathInputs], actor_edge: Optional[np.ndarray]) -
     edge's label under the modes (``mode_interactions``; 0 on IGNORING edges)."""
     if paths is None:
         raise ValueError("interaction rule 'predicted_modes' needs the predicted paths")
-    if paths.mode_positions is None:  # one path per actor: its only mode
-        k_n = np.asarray(paths.positions).shape[0]
-        modes, probs = np.asarray(paths.positions, np.float64)[:, None], np.ones((k_n, 1))
-    else:
-        modes, probs = paths.mode_positions, paths.mode_probs
-    p_go, p_yld = mode_interactions(paths, modes, probs)
+    p_go, p_yld = mode_interactions(paths)
     labels = np.where(p_go > p_yld, _GO, np.where(p_yld > p_go, _YLD, _IGN)).astype(np.int64)
     if actor_edge is not None:
         labels = np.where(np.asarray(actor_edge, bool).reshape(-1), labels, _IGN)

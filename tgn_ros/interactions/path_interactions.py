@@ -87,14 +87,13 @@ def path_interactions(inputs: PathInputs) -> np.ndarray:
     return out
 
 
-def mode_interactions(inputs: PathInputs, mode_positions: np.ndarray, mode_probs: np.ndarray,
-                      min_pair_prob: float = MIN_MODE_PAIR_PROB) -> Tuple[np.ndarray, np.ndarray]:
+def mode_interactions(inputs: PathInputs, min_pair_prob: float = MIN_MODE_PAIR_PROB) -> Tuple[np.ndarray, np.ndarray]:
     """The mode-weighted probabilities (``p_going``, ``p_yielding``), each (E,) float64, that an
     edge's source goes before / yields to its destination, from every pair of the two actors' modes.
 
-    ``mode_positions`` (K, M, T, 2) map-frame positions of the M modes of every actor (``inputs.
-    positions`` is not read), ``mode_probs`` (K, M) their probabilities (rows summing to 1; a mode
-    of probability 0 is no path).  For an actor -> actor edge (i, j): the autolabeler v2 labels
+    The modes are ``inputs.mode_positions`` (K, M, T, 2) with ``inputs.mode_probs`` (K, M) (rows
+    summing to 1; a mode of probability 0 is no path); without them each actor's one path
+    ``inputs.positions`` is its only mode.  For an actor -> actor edge (i, j): the autolabeler v2 labels
     the pair on every mode pair (a, b) as ``path_interactions`` labels it on one path each, and
 
         p_going[e]    = sum over (a, b) of p_i(a) p_j(b) [i GOING j on (a, b)]
@@ -103,17 +102,19 @@ def mode_interactions(inputs: PathInputs, mode_positions: np.ndarray, mode_probs
     (unlabelled mode pairs count for neither; so do mode pairs of joint probability p_i(a) p_j(b)
     below ``min_pair_prob``, which bounds the cost: at most 1 / ``min_pair_prob`` pairs per edge
     are labelled, and what they leave out is below that probability each).  The reverse edge's
-    two values are these swapped,
-    so a decision made from them is consistent.  Edges with a traffic-element endpoint, self-edges
+    two values are these swapped, so a decision made from them is consistent.  Edges with a traffic-element endpoint, self-edges
     and endpoints without finite modes: 0 and 0.
     """
     src = np.asarray(inputs.src_rows, np.int64).reshape(-1)
     dst = np.asarray(inputs.dst_rows, np.int64).reshape(-1)
     if src.shape != dst.shape:
         raise ValueError(f"mode_interactions: {len(src)} sources and {len(dst)} destinations")
-    modes = np.asarray(mode_positions, np.float64)
-    probs = np.asarray(mode_probs, np.float64)
     k_n = np.asarray(inputs.current).reshape(-1, 3).shape[0]
+    if inputs.mode_positions is None:  # one path per actor: its only mode
+        modes, probs = np.asarray(inputs.positions, np.float64)[:, None], np.ones((k_n, 1))
+    else:
+        modes = np.asarray(inputs.mode_positions, np.float64)
+        probs = np.asarray(inputs.mode_probs, np.float64)
     if modes.ndim != 4 or modes.shape[0] != k_n or modes.shape[3] != 2 or probs.shape != modes.shape[:2]:
         raise ValueError(f"mode_interactions: modes must be ({k_n}, M, T, 2) with probabilities ({k_n}, M), "
                          f"got {modes.shape} and {probs.shape}")

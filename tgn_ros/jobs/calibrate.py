@@ -82,8 +82,8 @@ from .evaluate import EvalModel, evaluate_model, same_pipeline
 from .real_eval import find_bags
 
 RULE_CHOICES = ("best", PAIR_RULE, PATHS_RULE, MODES_RULE)
-ELEMENT_PAIR_CHOICES = ("auto", "on", "off")
-DEFAULT_CONFIDENCE = 0.95  # --precision-confidence: the precision's Wilson lower bound must reach --min-precision  # --element-pairs: the rule's element_pairs picked, or set
+ELEMENT_PAIR_CHOICES = ("auto", "on", "off")  # --element-pairs: the rule's element_pairs picked, or set
+DEFAULT_CONFIDENCE = 0.95  # --precision-confidence: the precision's Wilson lower bound must reach --min-precision
 _RULE_ROWS = {PAIR_RULE: "pair rule", PATHS_RULE: "predicted paths", MODES_RULE: "predicted modes"}
 _ON = {True: "on", False: "off"}
 # (rule, element_pairs) in the order ties are broken (``--rule best``)
@@ -228,8 +228,6 @@ def _gated(e: LabelledEdges, rule: str, gate: Optional[float], element_pairs: bo
     """(N,) the labels ``rule`` publishes on ``e`` with ``gate`` on its confidence (None: abstains)."""
     if gate is None:
         return np.zeros_like(e.labels)
-    if rule == PAIR_RULE and not element_pairs:
-        return labels_at(e.margin, e.direction, gate)
     conf, cand = _scored(e, rule, element_pairs)
     keep = conf > gate if rule == PAIR_RULE else conf >= gate
     return np.where(keep, cand, _IGN).astype(np.int64)

@@ -338,3 +338,55 @@ def test_waits_match_the_per_actor_reference():
                 np.testing.assert_array_equal(w_pos[a], want[0])
                 assert (head[a], t_s[a], t_e[a]) == tuple(want[1:])
     assert n_wait > 30
+
+
+def test_pairs_out_of_reach_and_reverse_edges_get_the_full_analysis_labels():
+    """Without diagnostics the analysis skips pairs whose paths never come within reach, labels
+    one edge per unordered pair (its reverse the converse) and finds rule 3's tight conflicts
+    from the corridor analysis' distances; the labels equal the full analysis' (which runs every
+    rule on every edge when diagnostics are asked for) on random scenes with crossings, waits,
+    gaps, duplicate and self edges, narrow and wide actors, pairs near and far."""
+    rng = np.random.default_rng(23)
+    seen = {IGN: 0, GO: 0, YLD: 0, -1: 0}
+    for trial in range(40):
+        a_n = int(rng.integers(2, 16))
+        pos = random_tracks(rng, a_n, 12.0, float(rng.choice([10.0, 40.0, 120.0])), 0.6, 2, (2, 10), 0.8)
+        valid = rng.random((a_n, T)) > 0.1
+        valid[rng.random(a_n) < 0.1, 1:] = False  # actors with one valid position
+        sizes = np.stack([rng.uniform(0.5, 12.0, a_n), rng.choice([0.3, 0.6, 1.8, 2.6], a_n)], axis=1)
+        e = np.array([(i, j) for i in range(a_n) for j in range(a_n) if rng.random() < 0.7] + [(0, 1), (0, 1)]).T
+        yaw = None if trial % 3 == 0 else rng.uniform(-math.pi, math.pi, a_n)
+        fast = label_interactions_v2(pos, valid, sizes, e, DT, headings=yaw)
+        full = label_interactions_v2(pos, valid, sizes, e, DT, headings=yaw, diagnostics={})
+        np.testing.assert_array_equal(fast, full)
+        for v in fast.tolist():
+            seen[v] += 1
+    assert min(seen.values()) > 20, seen
+
+
+def test_tight_conflicts_from_the_corridor_analysis_equal_an_analysis_at_the_conflict_distance():
+    """``analyse_pairs(..., tight_tolerance=d)`` flags the pairs that an analysis at tolerance d
+    finds in conflict (finite entry times both ways), on random scenes with near misses,
+    crossings and actors narrower than d."""
+    from tgn_ros.interactions.autolabel import analyse_pairs
+    rng = np.random.default_rng(29)
+    n_tight = n_loose = 0
+    for _ in range(30):
+        a_n = int(rng.integers(2, 14))
+        pos = random_tracks(rng, a_n, 10.0, 15.0, 0.3, 1, (2, 6), 0.8)
+        valid = rng.random((a_n, T)) > 0.1
+        sizes = np.stack([np.full(a_n, 4.5), rng.choice([0.2, 0.8, 1.8, 2.6], a_n)], axis=1)
+        e = np.array([(i, j) for i in range(a_n) for j in range(a_n)]).T
+        for d in (0.5, 1.2):
+            args = (pos, valid, sizes, e, DT)
+            rest = (math.radians(30.0), 0.05, 0.5, 1.0)
+            lab, times, tight = analyse_pairs(*args, None, *rest, d)
+            want = np.all(np.isfinite(analyse_pairs(*args, d, *rest)[1]), axis=1)
+            np.testing.assert_array_equal(tight, want)
+            lab0, times0 = analyse_pairs(*args, None, *rest)
+            np.testing.assert_array_equal(lab, lab0)
+            np.testing.assert_array_equal(times, times0)
+            near = np.all(np.isfinite(times0), axis=1)
+            n_tight += int(tight.sum())
+            n_loose += int((near & ~tight).sum())
+    assert n_tight > 50 and n_loose > 50, (n_tight, n_loose)

@@ -98,10 +98,14 @@ def conflict_times(positions: np.ndarray, mask: np.ndarray, sizes: np.ndarray, e
 
 
 def analyse_pairs(positions, mask, sizes, edges, dt, tolerance, follow_angle, tie_time,
-                  min_path_length, heading_arc):
+                  min_path_length, heading_arc, tight_tolerance=None):
     """v1's rules 1-5 (module docstring) on every edge: labels (E,) int64 and corridor entry
     times (E, 2) (s; NaN without a conflict), for ``label_interactions``, ``conflict_times``
-    and v2 (``tgn_ros.interactions.autolabel_v2``)."""
+    and v2 (``tgn_ros.interactions.autolabel_v2``).
+
+    With ``tight_tolerance`` (m) a third result, (E,) bool: the two paths come within it (what
+    this analysis at ``tolerance=tight_tolerance`` reports as finite entry times), from the same
+    segment distances."""
     pos = np.asarray(positions, dtype=np.float64)
     msk = np.asarray(mask, dtype=bool)
     siz = np.asarray(sizes, dtype=np.float64)
@@ -125,10 +129,12 @@ def analyse_pairs(positions, mask, sizes, edges, dt, tolerance, follow_angle, ti
         raise ValueError("label_interactions: sizes[:, 1] (width) must be finite and > 0")
     if tolerance is not None and not (math.isfinite(tolerance) and tolerance >= 0):
         raise ValueError(f"label_interactions: tolerance must be finite and >= 0, got {tolerance!r}")
+    if tight_tolerance is not None and not (math.isfinite(tight_tolerance) and tight_tolerance >= 0):
+        raise ValueError(f"label_interactions: tight_tolerance must be finite and >= 0, got {tight_tolerance!r}")
     out = np.full((e_n,), -1, np.int64)
     times = np.full((e_n, 2), np.nan)
     if e_n == 0 or t_n < 2:
-        return out, times
+        return (out, times) if tight_tolerance is None else (out, times, np.zeros((e_n,), bool))
 
     # ---- compressed paths: valid points first (time order kept), tail padded with the last one
     valid = msk & np.all(np.isfinite(pos), axis=2)
@@ -160,6 +166,7 @@ def analyse_pairs(positions, mask, sizes, edges, dt, tolerance, follow_angle, ti
     n_p = ukey.shape[0]
     pair_lab = np.full((n_p,), -1, np.int64)  # label of pu towards pv
     pair_t = np.full((n_p, 2), np.nan)         # entry times of pu, pv
+    pair_tight = np.zeros((n_p,), bool)        # within tight_tolerance
     ok = (pu != pv) & usable[pu] & usable[pv]
     pair_lab[ok] = _IGN
     if tolerance is None:
@@ -167,15 +174,17 @@ def analyse_pairs(positions, mask, sizes, edges, dt, tolerance, follow_angle, ti
     else:
         tol_p = np.full((n_p,), float(tolerance))
 
-    # path bounding boxes
+    # path bounding boxes (within the larger of the two tolerances: the tests below tell them apart)
+    tight_p = None if tight_tolerance is None else np.full((n_p,), float(tight_tolerance))
+    box_p = tol_p if tight_p is None else np.maximum(tol_p, tight_p)
     bmin = pc.min(axis=1)
     bmax = pc.max(axis=1)
-    cand = ok & np.all(bmin[pu] - tol_p[:, None] <= bmax[pv], axis=1) & \
-        np.all(bmin[pv] - tol_p[:, None] <= bmax[pu], axis=1)
+    cand = ok & np.all(bmin[pu] - box_p[:, None] <= bmax[pv], axis=1) & \
+        np.all(bmin[pv] - box_p[:, None] <= bmax[pu], axis=1)
     cp = np.flatnonzero(cand)
     if cp.size:
         _label_candidates(cp, pu, pv, tol_p, pc, tc, seg, seg_len, cum, has_heading,
-                          follow_angle, tie_time, heading_arc, pair_lab, pair_t)
+                          follow_angle, tie_time, heading_arc, pair_lab, pair_t, tight_p, pair_tight)
 
     # ---- back to directed edges
     lab = pair_lab[inv]
@@ -184,12 +193,19 @@ def analyse_pairs(positions, mask, sizes, edges, dt, tolerance, follow_angle, ti
     out[:] = lab
     pt = pair_t[inv]
     times[:] = np.where((i_e == lo_e)[:, None], pt, pt[:, ::-1])
-    return out, times
+    return (out, times) if tight_tolerance is None else (out, times, pair_tight[inv])
+
+
+def _boxes_within(smin_u, smax_u, smin_v, smax_v, t):
+    """Segment-pair boxes within tolerance ``t`` (broadcast) of each other, in both axes."""
+    return ((smin_u[..., 0] - t <= smax_v[..., 0]) & (smin_v[..., 0] - t <= smax_u[..., 0]) &
+            (smin_u[..., 1] - t <= smax_v[..., 1]) & (smin_v[..., 1] - t <= smax_u[..., 1]))
 
 
 def _label_candidates(cp, pu, pv, tol_p, pc, tc, seg, seg_len, cum, has_heading,
-                      follow_angle, tie_time, heading_arc, pair_lab, pair_t):
-    """Fill pair_lab for candidate pairs cp (indices into the unordered-pair arrays)."""
+                      follow_angle, tie_time, heading_arc, pair_lab, pair_t, tight_p=None, pair_tight=None):
+    """Fill pair_lab for candidate pairs cp (indices into the unordered-pair arrays); with
+    ``tight_p`` (pairs' tight tolerances) also ``pair_tight``: a segment pair within it."""
     u = pu[cp]
     v = pv[cp]
     tol = tol_p[cp]
@@ -198,11 +214,10 @@ def _label_candidates(cp, pu, pv, tol_p, pc, tc, seg, seg_len, cum, has_heading,
     smin = np.minimum(p0, p1)  # (A, S, 2)
     smax = np.maximum(p0, p1)
     # segment-pair bounding boxes (C, S, S)
-    t3 = tol[:, None, None]
-    near = (smin[u][:, :, None, 0] - t3 <= smax[v][:, None, :, 0]) & \
-           (smin[v][:, None, :, 0] - t3 <= smax[u][:, :, None, 0]) & \
-           (smin[u][:, :, None, 1] - t3 <= smax[v][:, None, :, 1]) & \
-           (smin[v][:, None, :, 1] - t3 <= smax[u][:, :, None, 1])
+    box = tol if tight_p is None else np.maximum(tol, tight_p[cp])
+    su_min, su_max = smin[u][:, :, None], smax[u][:, :, None]
+    sv_min, sv_max = smin[v][:, None, :], smax[v][:, None, :]
+    near = _boxes_within(su_min, su_max, sv_min, sv_max, box[:, None, None])
     c_idx, a_idx, b_idx = np.nonzero(near)
     if c_idx.size == 0:
         return
@@ -214,7 +229,15 @@ def _label_candidates(cp, pu, pv, tol_p, pc, tc, seg, seg_len, cum, has_heading,
     b0 = p0[vv, b_idx]
     db = seg[vv, b_idx]
     dist, sa, sb = segment_distance(a0, da, b0, db)
-    close = dist <= tt
+    if tight_p is None:
+        close = dist <= tt
+    else:  # each tolerance with its own box test, as a separate analysis at it would run them
+        s_u = (smin[uu, a_idx], smax[uu, a_idx])
+        s_v = (smin[vv, b_idx], smax[vv, b_idx])
+        t_t = tight_p[cp][c_idx]
+        tight = _boxes_within(*s_u, *s_v, t_t) & (dist <= t_t)
+        pair_tight[cp[np.unique(c_idx[tight])]] = True
+        close = _boxes_within(*s_u, *s_v, tt) & (dist <= tt)
     if not close.any():
         return
     c_idx, a_idx, b_idx = c_idx[close], a_idx[close], b_idx[close]

@@ -26,11 +26,12 @@ def point_segment(p, s0, d):
 def segment_distance(a0, da, b0, db):
     """Exact 2-D segment-segment distance (N,) and parameters (sa, sb) of a closest pair."""
     n = a0.shape[0]
-    d1, t1 = point_segment(a0, b0, db)          # a0 -> b: sa 0, sb t1
-    d2, t2 = point_segment(a0 + da, b0, db)     # a1 -> b: sa 1, sb t2
-    d3, t3 = point_segment(b0, a0, da)          # b0 -> a: sa t3, sb 0
-    d4, t4 = point_segment(b0 + db, a0, da)     # b1 -> a: sa t4, sb 1
-    d = np.stack([d1, d2, d3, d4])
+    # the four end-point distances in one call: a0 -> b, a1 -> b (sa 0 / 1, sb t1 / t2), b0 -> a,
+    # b1 -> a (sa t3 / t4, sb 0 / 1)
+    d_all, t_all = point_segment(np.concatenate([a0, a0 + da, b0, b0 + db]), np.concatenate([b0, b0, a0, a0]),
+                                 np.concatenate([db, db, da, da]))
+    d = d_all.reshape(4, n)
+    t1, t2, t3, t4 = t_all.reshape(4, n)
     k = np.argmin(d, axis=0)
     r = np.arange(n)
     sa = np.stack([np.zeros(n), np.ones(n), t3, t4])[k, r]

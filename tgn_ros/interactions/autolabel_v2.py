@@ -7,7 +7,7 @@ the following test) and the segment geometry of ``tgn_ros.interactions.autolabel
 from __future__ import annotations
 
 import math
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -92,18 +92,68 @@ def label_interactions_v2(positions: np.ndarray, mask: np.ndarray, sizes: np.nda
     edg = np.asarray(edges)
     args = (dt, horizon, gap_window, ambiguous_factor, conflict_distance, follow_angle, tie_time, min_path_length,
             stop_speed, stop_time, stop_distance)
-    now = None if headings is None or diagnostics is not None else _following_now(pos, msk, sizes, edg, headings,
-                                                                                   follow_angle)
-    if now is None or not now.any():
+    if diagnostics is not None or not _well_formed(pos, msk, sizes, edg):
+        # the full analysis on every edge (it fills the diagnostics, and reports malformed inputs)
         return _label_v2(pos, msk, sizes, edg, headings, *args, diagnostics)
-    # rule 1 makes the pairs in one lane now IGNORING whatever the rest finds (-1 when unusable):
-    # the rules run on the other edges only (each pair is labelled independently of the others)
+    # Each pair is labelled independently of the others, so the analysis runs only where its
+    # outcome is open, with the labels the full analysis gives (test_autolabel_v2 compares them):
+    # * rule 1 makes the pairs in one lane now IGNORING whatever the rest finds;
+    # * pairs whose paths never come within reach of each other (``_within_reach``) get rule 5;
+    # * of the rest, one edge per unordered pair is analysed and its reverse takes the converse
+    #   (rules 2-5 decide per unordered pair).
+    # Edges with an unusable endpoint (fewer than two valid positions) are -1 either way.
     out = np.full((edg.shape[1],), -1, np.int64)
-    out[~now] = _label_v2(pos, msk, sizes, edg[:, ~now], headings, *args, None)
+    edg = edg.astype(np.int64)
     n_valid = (msk & np.all(np.isfinite(pos), axis=2)).sum(axis=1)
-    i_n, j_n = edg[:, now].astype(np.int64)
-    out[now] = np.where((n_valid[i_n] >= 2) & (n_valid[j_n] >= 2), _IGN, -1)
+    i_e, j_e = edg
+    usable = (n_valid[i_e] >= 2) & (n_valid[j_e] >= 2)
+    open_, steps = _within_reach(pos, msk, sizes, i_e, j_e, dt, stop_speed, stop_distance)
+    if headings is not None:
+        now = _following_now(pos, msk, sizes, edg, headings, follow_angle)
+        if now is None:  # headings of the wrong size: the full analysis reports them
+            return _label_v2(pos, msk, sizes, edg, headings, *args, None)
+        open_ &= ~now
+    out[usable & ~open_] = _IGN
+    sel = np.flatnonzero(open_)
+    if not len(sel):
+        return out
+    a_n = pos.shape[0]
+    lo, hi = np.minimum(i_e[sel], j_e[sel]), np.maximum(i_e[sel], j_e[sel])
+    _, first, inv = np.unique(lo * a_n + hi, return_index=True, return_inverse=True)
+    lab = _label_v2(pos, msk, sizes, edg[:, sel[first]], headings, *args, None, steps)[inv.reshape(-1)]
+    flip = (i_e[sel] != i_e[sel[first]][inv.reshape(-1)]) & (lab > _IGN)  # the reverse of the analysed edge
+    out[sel] = np.where(flip, np.where(lab == _GO, _YLD, _GO), lab)
     return out
+
+
+def _well_formed(pos, msk, sizes, edg) -> bool:
+    """The shapes and indices ``label_interactions_v2`` needs (``analyse_pairs`` reports the others)."""
+    siz = np.asarray(sizes)
+    a_n = pos.shape[0] if pos.ndim == 3 else -1
+    return bool(pos.ndim == 3 and pos.shape[2] == 2 and pos.shape[1] >= 2 and msk.shape == pos.shape[:2]
+                and siz.shape == (a_n, 2) and np.all(np.isfinite(siz[:, 1])) and np.all(siz[:, 1] > 0)
+                and edg.ndim == 2 and edg.shape[0] == 2 and edg.size and np.issubdtype(edg.dtype, np.integer)
+                and edg.min() >= 0 and edg.max() < a_n)
+
+
+def _within_reach(pos, msk, sizes, i_e, j_e, dt, stop_speed, stop_distance) -> Tuple[np.ndarray, tuple]:
+    """(E,) bool, and the actors' ``_packed_steps`` it used: the bounding boxes of the two actors' valid positions come within the corridor
+    tolerance (mean width) of each other, or within it plus ``stop_distance`` where one of the two
+    has a step slower than ``stop_speed`` (a possible wait of rule 2).  Pairs outside reach have no
+    corridor entry (rules 3, 4 and v1's following need one within the tolerance) and no stop-rule
+    hit (the ray of ``stop_distance`` from a wait position must come within the tolerance of the
+    other path), so the rules give them IGNORING."""
+    valid = msk & np.all(np.isfinite(pos), axis=2)
+    steps = _packed_steps(pos, valid, dt, stop_speed)
+    packed, _, count, _, _, slow = steps
+    live = (count >= 1)[:, None]  # the packed positions are valid ones there (the last repeated)
+    b_min = np.where(live, packed.min(axis=1), np.inf)
+    b_max = np.where(live, packed.max(axis=1), -np.inf)
+    may_wait = slow.any(axis=1)
+    siz = np.asarray(sizes, np.float64)
+    # slack of 1 mm over the tolerances: the boxes test is a superset of the rules' own tests
+    reach = 0.5 * (siz[i_e, 1] + siz[j_e, 1]) + np.where(may_wait[i_e] | may_wait[j_e], float(stop_distance), 0.0) + 1e-3
+    return np.all((b_min[i_e] - reach[:, None] <= b_max[j_e]) & (b_min[j_e] - reach[:, None] <= b_max[i_e]), axis=1), steps
 
 
 def _following_now(pos, msk, sizes, edg, headings, follow_angle) -> Optional[np.ndarray]:
@@ -125,12 +175,15 @@ def _following_now(pos, msk, sizes, edg, headings, follow_angle) -> Optional[np.
 
 
 def _label_v2(pos, msk, sizes, edg, headings, dt, horizon, gap_window, ambiguous_factor, conflict_distance,
-              follow_angle, tie_time, min_path_length, stop_speed, stop_time, stop_distance, diagnostics):
-    """``label_interactions_v2`` on every edge of ``edg`` (its docstring)."""
-    # v1 analysis on the look-ahead window: corridor entry times (mean-width tolerance), following
-    lab_w, t_w = analyse_pairs(pos, msk, sizes, edg, dt, None, follow_angle, tie_time, min_path_length, 1.0)
+              follow_angle, tie_time, min_path_length, stop_speed, stop_time, stop_distance, diagnostics, steps=None):
+    """``label_interactions_v2`` on every edge of ``edg`` (its docstring); ``steps``: the actors'
+    ``_packed_steps`` when the caller has them."""
     if not (math.isfinite(conflict_distance) and conflict_distance >= 0):
         raise ValueError(f"label_interactions_v2: conflict_distance must be finite and >= 0, got {conflict_distance!r}")
+    # v1 analysis on the look-ahead window: corridor entry times (mean-width tolerance), following,
+    # and rule 3's tight conflict (the paths within ``conflict_distance``) from the same distances
+    lab_w, t_w, tight = analyse_pairs(pos, msk, sizes, edg, dt, None, follow_angle, tie_time, min_path_length, 1.0,
+                                      conflict_distance)
     for name, val in (("gap_window", gap_window), ("ambiguous_factor", ambiguous_factor), ("horizon", horizon),
                       ("stop_speed", stop_speed), ("stop_time", stop_time), ("stop_distance", stop_distance)):
         if not (math.isfinite(val) and val > 0):
@@ -146,17 +199,10 @@ def _label_v2(pos, msk, sizes, edg, headings, dt, horizon, gap_window, ambiguous
     usable = lab_w >= 0
     t_i, t_j = t_w[:, 0], t_w[:, 1]
     near = np.isfinite(t_i) & np.isfinite(t_j)
-    # rule 3's tight conflict counts only where the corridors meet (``c = tight & near``), so the
-    # second analysis runs on those edges alone (pairs are analysed independently of each other)
-    t_c = np.full((e_n, 2), np.nan)
-    if near.any():
-        _, t_c[near] = analyse_pairs(pos, msk, sizes, edg[:, near], dt, conflict_distance, follow_angle, tie_time,
-                                     min_path_length, 1.0)
     gap = np.where(near, np.abs(t_i - t_j), np.inf)
     first = np.where(near, np.minimum(t_i, t_j), np.inf)
     order_lab = np.where(t_i < t_j, _GO, _YLD)  # i towards j when i arrives first
     following = near & (lab_w == _IGN) & (gap > tie_time)  # v1 rule 4 (ties are not following)
-    tight = np.isfinite(t_c[:, 0]) & np.isfinite(t_c[:, 1])
     tol = 0.5 * (siz[i_e, 1] + siz[j_e, 1])
 
     valid = msk & np.all(np.isfinite(pos), axis=2)
@@ -167,7 +213,7 @@ def _label_v2(pos, msk, sizes, edg, headings, dt, horizon, gap_window, ambiguous
         yaw = None
     length = _path_length(pos, valid)
     waits = _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_time, stop_distance,
-                       follow_angle, min_path_length, length)  # (E, 2): i waits for j, j waits for i
+                       follow_angle, min_path_length, length, steps)  # (E, 2): i waits for j, j waits for i
 
     win, amb = float(gap_window), float(gap_window) * float(ambiguous_factor)
     lab = np.full((e_n,), _IGN, np.int64)
@@ -243,9 +289,10 @@ def _same_lane_now(cur, cur_valid, yaw, i_e, j_e, tol, follow_angle):
 
 
 def _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_time, stop_distance,
-               follow_angle, min_path_length, length=None):
+               follow_angle, min_path_length, length=None, steps=None):
     """(E, 2) bool: [e, 0] i waits before j's path while j passes; [e, 1] j waits for i (rule 2).
-    ``length`` (A,): ``_path_length(pos, valid)`` when the caller has it.
+    ``length`` (A,): ``_path_length(pos, valid)``, ``steps``: ``_packed_steps(pos, valid, dt,
+    stop_speed)``, when the caller has them.
 
     Waits: ``_waits``.  The ray of
     ``stop_distance`` ahead of a waiter's wait position is tested against every segment between
@@ -255,28 +302,23 @@ def _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_tim
     a_n, t_n = valid.shape
     if t_n < 2 or e_n == 0:
         return out
-    packed, p_times, count, seg, sl, slow = _packed_steps(pos, valid, dt, stop_speed)
+    packed, p_times, count, seg, sl, slow = _packed_steps(pos, valid, dt, stop_speed) if steps is None else steps
     seg_ok = np.arange(t_n - 1)[None, :] < (count - 1)[:, None]
     moving = seg_ok & (sl > 1e-6)
     has_wait, w_pos, w_head, w_start, w_end = _waits(packed, p_times, count, sl, slow, yaw, horizon, stop_time)
     if not has_wait.any():
         return out
-    w_dir = np.zeros((a_n, 2))
-    for a in np.flatnonzero(has_wait):
-        w_dir[a] = stop_distance * np.array([math.cos(w_head[a]), math.sin(w_head[a])])
+    w_dir = np.where(has_wait[:, None], stop_distance * np.stack([np.cos(w_head), np.sin(w_head)], axis=1), 0.0)
     if length is None:
         length = _path_length(pos, valid)
     passes = (count >= 2) & moving.any(axis=1) & (length >= min_path_length)
     seg_h = np.arctan2(seg[..., 1], seg[..., 0])
-    k_n = t_n - 1
     # boxes of the rays (waiters) and of the paths (within tol of each other or no hit)
     r_min = np.minimum(w_pos, w_pos + w_dir)
     r_max = np.maximum(w_pos, w_pos + w_dir)
-    ok_pts = np.arange(t_n)[None, :] < count[:, None]
-    big = np.where(ok_pts[..., None], packed, np.nan)
-    with np.errstate(invalid="ignore"):
-        p_min = np.nanmin(np.where(passes[:, None, None], big, 0.0), axis=1)
-        p_max = np.nanmax(np.where(passes[:, None, None], big, 0.0), axis=1)
+    # (the packed positions of an actor that passes are valid ones, its last repeated)
+    p_min = np.where(passes[:, None], packed.min(axis=1), 0.0)
+    p_max = np.where(passes[:, None], packed.max(axis=1), 0.0)
     for col, waiter, other in ((0, i_e, j_e), (1, j_e, i_e)):
         reach = np.all((r_min[waiter] - tol[:, None] <= p_max[other]) & (p_min[other] - tol[:, None] <= r_max[waiter]),
                        axis=1)
@@ -284,16 +326,24 @@ def _stop_rule(pos, valid, yaw, tol, i_e, j_e, dt, horizon, stop_speed, stop_tim
         if not len(sel):
             continue
         a, b = waiter[sel], other[sel]
-        r0 = np.repeat(w_pos[a], k_n, axis=0)
-        rd = np.repeat(w_dir[a], k_n, axis=0)
-        dist, _, sb = segment_distance(r0, rd, packed[b, :-1].reshape(-1, 2), seg[b].reshape(-1, 2))
-        dist, sb = dist.reshape(-1, k_n), sb.reshape(-1, k_n)
         tb = p_times[b]
-        t_hit = tb[:, :-1] + sb * (tb[:, 1:] - tb[:, :-1])
         dh = np.abs((seg_h[b] - w_head[a][:, None] + np.pi) % (2 * np.pi) - np.pi)
-        hit = (moving[b] & (dist <= tol[sel][:, None]) & (t_hit >= w_start[a][:, None])
-               & (t_hit <= w_end[a][:, None]) & (dh > follow_angle))
-        out[sel, col] = hit.any(axis=1)
+        # the distances are needed only for moving segments at a crossing heading whose time span
+        # meets the wait and whose box comes within the tolerance of the ray's (1 um of slack
+        # against rounding: a hit always passes these)
+        t_sel = tol[sel][:, None] + 1e-6
+        s0, s1 = packed[b, :-1], packed[b, 1:]
+        cand = (moving[b] & (dh > follow_angle) & (tb[:, 1:] >= w_start[a][:, None] - 1e-9)
+                & (tb[:, :-1] <= w_end[a][:, None] + 1e-9)
+                & np.all((np.minimum(s0, s1) - t_sel[..., None] <= r_max[a][:, None])
+                         & (r_min[a][:, None] - t_sel[..., None] <= np.maximum(s0, s1)), axis=2))
+        e_k, k_k = np.nonzero(cand)
+        if not len(e_k):
+            continue
+        dist, _, sb = segment_distance(w_pos[a[e_k]], w_dir[a[e_k]], s0[e_k, k_k], seg[b[e_k], k_k])
+        t_hit = tb[e_k, k_k] + sb * (tb[e_k, k_k + 1] - tb[e_k, k_k])
+        hit = (dist <= tol[sel][e_k]) & (t_hit >= w_start[a[e_k]]) & (t_hit <= w_end[a[e_k]])
+        out[sel[np.unique(e_k[hit])], col] = True
     return out
 
 
@@ -356,16 +406,12 @@ def _waits(packed, p_times, count, step, slow, yaw, horizon, stop_time):
             break
         back[live] += step[rows[live], (k - i)[live]]
         q_idx[live & (back >= 2.0)] = (k - i)[live & (back >= 2.0)]
-    head = np.zeros(a_n)
     yaw_ok = np.zeros(a_n, bool) if yaw is None else np.isfinite(yaw)
-    for a in np.flatnonzero(has):
-        if q_idx[a] >= 0:
-            q = packed[a, q_idx[a]]
-            head[a] = math.atan2(w_pos[a, 1] - q[1], w_pos[a, 0] - q[0])
-        elif yaw_ok[a]:
-            head[a] = float(yaw[a])
-        else:
-            has[a] = False
+    q = packed[rows, np.maximum(q_idx, 0)]
+    chord = np.arctan2(w_pos[:, 1] - q[:, 1], w_pos[:, 0] - q[:, 0])
+    driven = has & (q_idx >= 0)
+    head = np.where(driven, chord, np.where(has & yaw_ok, np.zeros(a_n) if yaw is None else yaw, 0.0))
+    has &= driven | yaw_ok
     return has, w_pos, head, best_s, best_e
 
 

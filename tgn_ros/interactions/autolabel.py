@@ -244,8 +244,10 @@ def _label_candidates(cp, pu, pv, tol_p, pc, tc, seg, seg_len, cum, has_heading,
     uu, vv, tt = uu[close], vv[close], tt[close]
     a0, da, b0, db, sa, sb = a0[close], da[close], b0[close], db[close], sa[close], sb[close]
     # corridor entry: first parameter on each segment within tol of the other segment
-    ea = capsule_entry(a0, da, b0, db, sa, tt)
-    eb = capsule_entry(b0, db, a0, da, sb, tt)
+    n_close = a0.shape[0]
+    e_ab = capsule_entry(np.concatenate([a0, b0]), np.concatenate([da, db]), np.concatenate([b0, a0]),
+                         np.concatenate([db, da]), np.concatenate([sa, sb]), np.concatenate([tt, tt]))
+    ea, eb = e_ab[:n_close], e_ab[n_close:]
     time_u = tc[uu, a_idx] + ea * (tc[uu, a_idx + 1] - tc[uu, a_idx])
     time_v = tc[vv, b_idx] + eb * (tc[vv, b_idx + 1] - tc[vv, b_idx])
     arc_u = cum[uu, a_idx] + ea * seg_len[uu, a_idx]

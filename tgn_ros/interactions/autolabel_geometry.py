@@ -57,21 +57,25 @@ def capsule_entry(a0, da, b0, db, s_star, tol):
     into each along the line is solved in closed form and the earliest one in [0, 1] is
     taken.  ``s_star`` (a parameter known to be within tol) is the fallback against rounding.
     """
-    best = np.full(s_star.shape, np.inf)
+    n = s_star.shape[0]
     aa = np.einsum("ij,ij->i", da, da)
     t2 = tol * tol
-    for c in (b0, b0 + db):  # the two end disks
-        w = a0 - c
-        bq = np.einsum("ij,ij->i", da, w)
-        cq = np.einsum("ij,ij->i", w, w) - t2
-        disc = bq * bq - aa * cq
-        moving = aa > 0
-        root = np.sqrt(np.maximum(disc, 0.0))
-        safe = np.where(moving, aa, 1.0)
-        s_in = np.where(moving, (-bq - root) / safe, np.where(cq <= 0, -np.inf, np.inf))
-        s_out = np.where(moving, (-bq + root) / safe, np.where(cq <= 0, np.inf, -np.inf))
-        hit = (disc >= 0) & (s_out >= 0) & (s_in <= 1)
-        best = np.where(hit, np.minimum(best, np.maximum(s_in, 0.0)), best)
+    # the two end disks (centres b0 and b0 + db) at once: rows [0, n) and [n, 2n)
+    w = np.concatenate([a0 - b0, a0 - (b0 + db)])
+    da2, aa2, t22 = np.concatenate([da, da]), np.concatenate([aa, aa]), np.concatenate([t2, t2]) if np.ndim(t2) else t2
+    bq = np.einsum("ij,ij->i", da2, w)
+    cq = np.einsum("ij,ij->i", w, w) - t22
+    disc = bq * bq - aa2 * cq
+    moving = aa2 > 0
+    root = np.sqrt(np.maximum(disc, 0.0))
+    safe = np.where(moving, aa2, 1.0)
+    s_in = np.where(moving, (-bq - root) / safe, np.where(cq <= 0, -np.inf, np.inf))
+    s_out = np.where(moving, (-bq + root) / safe, np.where(cq <= 0, np.inf, -np.inf))
+    hit = ((disc >= 0) & (s_out >= 0) & (s_in <= 1)).reshape(2, n)
+    s_in = np.maximum(s_in, 0.0).reshape(2, n)
+    best = np.full(s_star.shape, np.inf)
+    for k in range(2):  # the order of the minimum taken one disk after the other
+        best = np.where(hit[k], np.minimum(best, s_in[k]), best)
     # the band: 0 <= along <= |db|, |across| <= tol, both linear in s
     lb = np.hypot(db[:, 0], db[:, 1])
     ok_b = lb > 0
@@ -114,9 +118,10 @@ def argmin_per_group(group, value, n_groups):
 def path_heading(pc, cum, actor, arc, half):
     """Heading (N,) of the chord over [arc - half, arc + half] (clamped) along each path."""
     length = cum[actor, -1]
-    pa = point_at(pc, cum, actor, np.clip(arc - half, 0.0, length))
-    pb = point_at(pc, cum, actor, np.clip(arc + half, 0.0, length))
-    d = pb - pa
+    n = actor.shape[0]
+    ends = point_at(pc, cum, np.concatenate([actor, actor]),
+                    np.concatenate([np.clip(arc - half, 0.0, length), np.clip(arc + half, 0.0, length)]))
+    d = ends[n:] - ends[:n]
     return np.arctan2(d[:, 1], d[:, 0])
 
 

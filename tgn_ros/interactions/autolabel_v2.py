@@ -377,23 +377,25 @@ def _waits(packed, p_times, count, step, slow, yaw, horizon, stop_time):
     without a heading at their wait (no 2 m driven before it, no finite yaw) have no wait."""
     a_n, t_n = p_times.shape
     rows = np.arange(a_n)
-    run_start = np.full(a_n, -1, np.int64)
     best_k = np.full(a_n, -1, np.int64)
     best_s = np.zeros(a_n)
     best_e = np.zeros(a_n)
-    for j in range(t_n):  # column t_n - 1 closes the runs that reach the last step
-        s_j = slow[:, j] if j < t_n - 1 else np.zeros(a_n, bool)
-        ending = (run_start >= 0) & ~s_j
-        if ending.any():
-            r = rows[ending]
-            t_s = p_times[r, run_start[r]]
-            t_e = p_times[r, j]
-            dur = t_e - t_s
-            better = (dur >= stop_time) & (t_s <= horizon) & ((best_k[r] < 0) | (dur > best_e[r] - best_s[r]))
-            r = r[better]
-            best_k[r], best_s[r], best_e[r] = run_start[r], t_s[better], t_e[better]
-            run_start[ending] = -1
-        run_start[s_j & (run_start < 0)] = j
+    # the runs of slow steps: a run starting at step j starts at position j and ends at the
+    # position after its last step (column t_n - 1 closes the runs that reach the last step);
+    # in row-major order each row's starts and ends alternate, so they pair up
+    edge = np.diff(np.pad(slow, ((0, 0), (1, 1))).astype(np.int8), axis=1)  # (A, T)
+    r_s, c_s = np.nonzero(edge == 1)
+    _, c_e = np.nonzero(edge == -1)
+    t_s, t_e = p_times[r_s, c_s], p_times[r_s, c_e]
+    dur = t_e - t_s
+    ok = (dur >= stop_time) & (t_s <= horizon)
+    if ok.any():
+        r_s, c_s, t_s, t_e, dur = r_s[ok], c_s[ok], t_s[ok], t_e[ok], dur[ok]
+        order = np.lexsort((c_s, -dur, r_s))  # per actor the longest run, the first of equal ones
+        first = np.ones(len(order), bool)
+        first[1:] = r_s[order][1:] != r_s[order][:-1]
+        pick = order[first]
+        best_k[r_s[pick]], best_s[r_s[pick]], best_e[r_s[pick]] = c_s[pick], t_s[pick], t_e[pick]
     has = (best_k >= 0) & (count >= 2)
     k = np.maximum(best_k, 0)
     w_pos = packed[rows, k]

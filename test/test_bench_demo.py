@@ -65,7 +65,9 @@ def test_bench_node_writes_a_table_with_a_row_per_count(model, tmp_path, capsys)
         total_p50 = float(cells[3 + STAGES.index("total")].split("/")[0])
         infer_p50 = float(cells[3 + STAGES.index("inference")].split("/")[0])
         assert 0 < infer_p50 < total_p50
-    _, enc = table(["vehicles", "edges", "GOING/YIELDING"])
+    enc_head, enc = table(["vehicles", "edges", "GOING/YIELDING"])
+    assert enc_head[3] == "labels"  # the interaction labels per cycle: p50 / p95 ms
+    assert all(float(r[3].split(" / ")[0]) <= float(r[3].split(" / ")[1]) for r in enc)
     # cells "objects / cdr" ms per output
     assert [r[0] for r in enc] == ["4", "8"] and all(float(v) >= 0 for r in enc for c in r[3:] for v in c.split(" / "))
     assert all(len(c.split(" / ")) == 2 for r in enc for c in r[3:])

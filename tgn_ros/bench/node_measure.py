@@ -11,7 +11,7 @@ import os
 import resource
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
@@ -83,6 +83,7 @@ class SizeResult:
     rss_mb: float = float("nan")
     errors: int = 0
     labelled: List[int] = field(default_factory=list)              # non-IGNORING edges per cycle
+    labels: List[float] = field(default_factory=list)              # s per cycle: the labels re-computed
     encoders: Dict[str, float] = field(default_factory=dict)       # encoder -> s (last cycle, re-run)
     precision: str = ""                                            # map encoder precision in effect
     backend: str = "torchscript"                                   # node parameter inference_backend
@@ -200,6 +201,7 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
             if i >= warmup:
                 if r.predictions is not None:
                     res.labelled.append(int(np.count_nonzero(r.predictions.edge_labels)))
+                    res.labels.append(time_labels(r.predictions))
                     last[0] = r.predictions
                 a, e = int(d.get("actors", 0)), int(d.get("elements", 0))
                 res.actors.append(a)
@@ -218,6 +220,15 @@ def run_size(model: str, map_path: str, vehicles: int, cycles: int, warmup: int,
             gc.unfreeze()
     res.rss_mb = rss_mb()
     return res
+
+
+def time_labels(pred) -> float:
+    """Seconds the cycle's interaction labels take (``Predictions.edge_scores`` on a copy of
+    ``pred`` without its computed labels: the decision rule of the node's model, run once)."""
+    fresh = replace(pred)
+    t0 = time.perf_counter()
+    fresh.edge_scores
+    return time.perf_counter() - t0
 
 
 def time_encoders(pred, element_positions: Dict[int, Tuple[float, float]], reps: int = 3) -> Dict[str, float]:

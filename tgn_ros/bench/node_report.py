@@ -102,13 +102,17 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
     lines += ["", "Encode split (ms, `objects / cdr`): the last measured cycle's predictions re-encoded "
               "outside the node (best of 3): rclpy message objects + `serialize_message` "
               "(`serialize_outputs: false`) / the numpy CDR serializers of `msg_adapters.cdr` (default); "
-              "`GOING/YIELDING` = median non-IGNORING edges per cycle (each becomes an RViz arrow marker).", "",
-              "| vehicles | edges | GOING/YIELDING | trajectories | interactions | traffic_lights | markers |",
-              "|---|---|---|---|---|---|---|"]
+              "`GOING/YIELDING` = median non-IGNORING edges per cycle (each becomes an RViz arrow marker); "
+              "`labels` = the interaction labels of every measured cycle computed again outside the node "
+              "(the model's decision rule, once per cycle; part of `encode`), p50 / p95.", "",
+              "| vehicles | edges | GOING/YIELDING | labels | trajectories | interactions | traffic_lights | markers |",
+              "|---|---|---|---|---|---|---|---|"]
     for r in results:
         enc = r.encoders
+        lab = (f"{fmt(1000 * float(np.percentile(r.labels, 50)), 2)} / {fmt(1000 * float(np.percentile(r.labels, 95)), 2)}"
+               if r.labels else "n/a")
         lines.append(f"| {r.vehicles} | {int(np.median(r.edges)) if r.edges else 'n/a'} | "
-                     f"{int(np.median(r.labelled)) if r.labelled else 'n/a'} | "
+                     f"{int(np.median(r.labelled)) if r.labelled else 'n/a'} | {lab} | "
                      + " | ".join(f"{fmt(1000 * enc[k], 2)} / {fmt(1000 * enc[k + '.cdr'], 2)}"
                                   if k in enc and k + ".cdr" in enc else "n/a"
                                   for k in ("trajectories", "interactions", "traffic_lights", "markers")) + " |")

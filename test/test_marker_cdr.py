@@ -78,11 +78,15 @@ def test_cdr_decode_is_faster_than_deserialising():
 
     obs = [ObjectObservation(str(i), "car", 5.0, float(i), 1.0, 0.0) for i in range(256)]
     data = serialize_message(encode_marker_objects(obs, 5.0, "map"))
-    t0 = time.perf_counter()
-    for _ in range(3):
-        decode_marker_objects(deserialize_message(data, MarkerArray), "map")
-    t1 = time.perf_counter()
-    for _ in range(3):
-        decode_marker_objects_cdr(data, "map")
-    t2 = time.perf_counter()
-    assert (t2 - t1) < 0.5 * (t1 - t0), f"cdr {t2 - t1:.4f} s vs deserialise {t1 - t0:.4f} s"
+
+    def best(fn, reps=5):  # the fastest of a few runs: what the code costs, not what the machine did meanwhile
+        out = math.inf
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            fn()
+            out = min(out, time.perf_counter() - t0)
+        return out
+
+    slow = best(lambda: decode_marker_objects(deserialize_message(data, MarkerArray), "map"))
+    fast = best(lambda: decode_marker_objects_cdr(data, "map"))
+    assert fast < 0.5 * slow, f"cdr {fast:.4f} s vs deserialise {slow:.4f} s"

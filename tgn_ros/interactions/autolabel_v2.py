@@ -92,6 +92,7 @@ def label_interactions_v2(positions: np.ndarray, mask: np.ndarray, sizes: np.nda
     edg = np.asarray(edges)
     args = (dt, horizon, gap_window, ambiguous_factor, conflict_distance, follow_angle, tie_time, min_path_length,
             stop_speed, stop_time, stop_distance)
+    _check_parameters(horizon, gap_window, ambiguous_factor, conflict_distance, stop_speed, stop_time, stop_distance)
     if diagnostics is not None or not _well_formed(pos, msk, sizes, edg):
         # the full analysis on every edge (it fills the diagnostics, and reports malformed inputs)
         return _label_v2(pos, msk, sizes, edg, headings, *args, diagnostics)
@@ -124,6 +125,17 @@ def label_interactions_v2(positions: np.ndarray, mask: np.ndarray, sizes: np.nda
     flip = (i_e[sel] != i_e[sel[first]][inv.reshape(-1)]) & (lab > _IGN)  # the reverse of the analysed edge
     out[sel] = np.where(flip, np.where(lab == _GO, _YLD, _GO), lab)
     return out
+
+
+def _check_parameters(horizon, gap_window, ambiguous_factor, conflict_distance, stop_speed, stop_time,
+                      stop_distance) -> None:
+    """ValueError for a rule parameter out of its range."""
+    if not (math.isfinite(conflict_distance) and conflict_distance >= 0):
+        raise ValueError(f"label_interactions_v2: conflict_distance must be finite and >= 0, got {conflict_distance!r}")
+    for name, val in (("gap_window", gap_window), ("ambiguous_factor", ambiguous_factor), ("horizon", horizon),
+                      ("stop_speed", stop_speed), ("stop_time", stop_time), ("stop_distance", stop_distance)):
+        if not (math.isfinite(val) and val > 0):
+            raise ValueError(f"label_interactions_v2: {name} must be finite and > 0, got {val!r}")
 
 
 def _well_formed(pos, msk, sizes, edg) -> bool:
@@ -178,16 +190,11 @@ def _label_v2(pos, msk, sizes, edg, headings, dt, horizon, gap_window, ambiguous
               follow_angle, tie_time, min_path_length, stop_speed, stop_time, stop_distance, diagnostics, steps=None):
     """``label_interactions_v2`` on every edge of ``edg`` (its docstring); ``steps``: the actors'
     ``_packed_steps`` when the caller has them."""
-    if not (math.isfinite(conflict_distance) and conflict_distance >= 0):
-        raise ValueError(f"label_interactions_v2: conflict_distance must be finite and >= 0, got {conflict_distance!r}")
+    _check_parameters(horizon, gap_window, ambiguous_factor, conflict_distance, stop_speed, stop_time, stop_distance)
     # v1 analysis on the look-ahead window: corridor entry times (mean-width tolerance), following,
     # and rule 3's tight conflict (the paths within ``conflict_distance``) from the same distances
     lab_w, t_w, tight = analyse_pairs(pos, msk, sizes, edg, dt, None, follow_angle, tie_time, min_path_length, 1.0,
                                       conflict_distance)
-    for name, val in (("gap_window", gap_window), ("ambiguous_factor", ambiguous_factor), ("horizon", horizon),
-                      ("stop_speed", stop_speed), ("stop_time", stop_time), ("stop_distance", stop_distance)):
-        if not (math.isfinite(val) and val > 0):
-            raise ValueError(f"label_interactions_v2: {name} must be finite and > 0, got {val!r}")
     e_n = edg.shape[1]
     out = np.full((e_n,), -1, np.int64)
     if e_n == 0 or pos.shape[1] < 2:

@@ -38,8 +38,9 @@ def test_twenty_sigint_exits_with_traffic_flowing(tmp_path):
     driver = Node("exit_driver", context=ctx)
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     pub = driver.create_publisher(MarkerArray, "/tgn_node/input/objects", qos)
-    outputs = []
-    driver.create_subscription(MultiDOFJointTrajectory, "/tgn_node/output/trajectories", outputs.append, qos)
+    outputs = []  # the source timestamps (ns, system clock) of the paths received
+    driver.create_subscription(MultiDOFJointTrajectory, "/tgn_node/output/trajectories",
+                               lambda msg, info: outputs.append(info["source_timestamp"]), qos)
     stop = threading.Event()
 
     def traffic():
@@ -64,10 +65,13 @@ def test_twenty_sigint_exits_with_traffic_flowing(tmp_path):
                    "-p", f"map_path:={map_path}", "-p", f"cycle_trigger:={trigger}",
                    "-p", "inference_backend:=torchscript"]
             n_out = len(outputs)
+            launched_ns = time.time_ns()
             proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
             try:
                 deadline = time.monotonic() + 60.0
-                while len(outputs) == n_out:
+                # this run's first cycle: paths published after its launch (a late delivery of the
+                # previous run's last ones does not count)
+                while not any(t > launched_ns for t in outputs[n_out:]):
                     assert proc.poll() is None, f"run {i}: the node exited early: {proc.stderr.read()[-2000:]!r}"
                     assert time.monotonic() < deadline, f"run {i}: no cycle within 60 s"
                     time.sleep(0.02)

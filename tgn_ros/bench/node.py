@@ -23,8 +23,9 @@ cycles run at every 0.5 s boundary of sim time (``/clock`` set by the session, t
 Per cycle it records the stage times the node publishes on ``/diagnostics`` (``time.history``,
 ``time.graph``, ``time.inference``, ``time.postprocess``, ``time.encode``, ``time.publish``,
 ``time.total``) plus the raster part of ``graph`` (the graph builder's own timing, read from the
-batch the node built), the node / edge counts and the wall time of feeding one objects message
-(size check, decode from the bytes, buffer; not part of the cycle).  The first ``--warmup`` cycles are reported separately
+batch the node built), the node / edge counts, the time of the cycle's interaction labels computed
+again outside the node (``node_measure.time_labels``: part of ``encode`` in the node) and the wall
+time of feeding one objects message (size check, decode from the bytes, buffer; not part of the cycle).  The first ``--warmup`` cycles are reported separately
 (first cycle, and the slowest of the rest), the next ``--cycles`` give p50 / p95.  RSS after each
 size (``/proc/self/status`` VmRSS) and the peak (``getrusage`` ``ru_maxrss``) are reported.
 

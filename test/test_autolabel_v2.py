@@ -390,3 +390,35 @@ def test_tight_conflicts_from_the_corridor_analysis_equal_an_analysis_at_the_con
             n_tight += int(tight.sum())
             n_loose += int((near & ~tight).sum())
     assert n_tight > 50 and n_loose > 50, (n_tight, n_loose)
+
+
+def test_the_two_directions_of_a_pair_get_converse_labels():
+    """Rule 1 (one lane now) judges a pair once, in the rear actor's frame: (i, j) and (j, i) get
+    converse labels also where the two yaws differ and the lateral offset lies within the
+    corridor in one actor's frame and outside it in the other's (the case that made them differ),
+    and on random scenes of close pairs with waits and crossings."""
+    conv = {IGN: IGN, GO: YLD, YLD: GO, -1: -1}
+    # j 6 m ahead of i and 1.2 m to the side of i's heading, turned 20 degrees towards i's lane: the
+    # offset is 1.2 m in i's frame (within the 1.8 m corridor), 3.2 m in j's
+    h_j = math.radians(20.0)
+    i_path = const((0.0, 0.0), 0.0, 8.0)
+    j_path = const((6.0, -1.2), h_j, 2.0)
+    yaw = np.array([0.0, h_j])
+    assert pair_labels(i_path, j_path, headings=yaw) == [IGN, IGN]  # i is behind: its frame
+    assert pair_labels(j_path, i_path, headings=yaw[::-1]) == [IGN, IGN]
+    rng = np.random.default_rng(31)
+    checked = labelled = 0
+    for _ in range(40):
+        a_n = int(rng.integers(2, 10))
+        pos = random_tracks(rng, a_n, 10.0, 8.0, 0.5, 1, (2, 8), 0.8)
+        base = rng.uniform(-math.pi, math.pi)
+        yaw = base + rng.uniform(-0.5, 0.5, a_n)  # similar yaws: rule 1 is in play
+        valid = rng.random((a_n, T)) > 0.1
+        e = np.array([(i, j) for i in range(a_n) for j in range(a_n) if i != j]).T
+        lab = label_interactions_v2(pos, valid, np.tile([4.5, 1.8], (a_n, 1)), e, DT, headings=yaw)
+        at = {(int(i), int(j)): int(v) for i, j, v in zip(e[0], e[1], lab)}
+        for (i, j), v in at.items():
+            assert at[(j, i)] == conv[v], ((i, j), v, at[(j, i)])
+            checked += 1
+            labelled += v in (GO, YLD)
+    assert checked > 500 and labelled > 20, (checked, labelled)

@@ -286,11 +286,18 @@ def _path_length(pos, valid):
 
 
 def _same_lane_now(cur, cur_valid, yaw, i_e, j_e, tol, follow_angle):
-    """(E,) True where i and j are now in the same lane, one ahead of the other (rule 1)."""
+    """(E,) True where i and j are now in the same lane, one ahead of the other (rule 1); the
+    same for (i, j) and (j, i)."""
     d = cur[j_e] - cur[i_e]
-    dh = np.abs((yaw[i_e] - yaw[j_e] + np.pi) % (2 * np.pi) - np.pi)
-    c, s = np.cos(yaw[i_e]), np.sin(yaw[i_e])
-    lat = np.abs(-d[:, 0] * s + d[:, 1] * c)  # lateral offset in i's frame (j ahead or behind)
+    lo, hi = np.minimum(i_e, j_e), np.maximum(i_e, j_e)  # the same arithmetic for both directions
+    dh = np.abs((yaw[lo] - yaw[hi] + np.pi) % (2 * np.pi) - np.pi)
+    c_i, s_i, c_j, s_j = np.cos(yaw[i_e]), np.sin(yaw[i_e]), np.cos(yaw[j_e]), np.sin(yaw[j_e])
+    # the lateral offset in the rear actor's frame: i is behind when j lies ahead along the pair's
+    # mean direction (u_i + u_j); side by side (exactly across it) the larger of the two offsets
+    ahead = d[:, 0] * (c_i + c_j) + d[:, 1] * (s_i + s_j)
+    lat_i = np.abs(-d[:, 0] * s_i + d[:, 1] * c_i)
+    lat_j = np.abs(-d[:, 0] * s_j + d[:, 1] * c_j)
+    lat = np.where(ahead > 0, lat_i, np.where(ahead < 0, lat_j, np.maximum(lat_i, lat_j)))
     ok = cur_valid[i_e] & cur_valid[j_e] & np.all(np.isfinite(d), axis=1) & np.isfinite(dh)
     return ok & (dh <= follow_angle) & (lat <= tol) & (i_e != j_e)
 

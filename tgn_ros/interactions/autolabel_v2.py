@@ -189,7 +189,8 @@ def _following_now(pos, msk, sizes, edg, headings, follow_angle) -> Optional[np.
 def _label_v2(pos, msk, sizes, edg, headings, dt, horizon, gap_window, ambiguous_factor, conflict_distance,
               follow_angle, tie_time, min_path_length, stop_speed, stop_time, stop_distance, diagnostics, steps=None):
     """``label_interactions_v2`` on every edge of ``edg`` (its docstring); ``steps``: the actors'
-    ``_packed_steps`` when the caller has them."""
+    ``_packed_steps``, given by the caller that has them and has already taken the edges of rule
+    1's pairs in one lane now out of ``edg``."""
     _check_parameters(horizon, gap_window, ambiguous_factor, conflict_distance, stop_speed, stop_time, stop_distance)
     # v1 analysis on the look-ahead window: corridor entry times (mean-width tolerance), following,
     # and rule 3's tight conflict (the paths within ``conflict_distance``) from the same distances
@@ -215,7 +216,8 @@ def _label_v2(pos, msk, sizes, edg, headings, dt, horizon, gap_window, ambiguous
     valid = msk & np.all(np.isfinite(pos), axis=2)
     if headings is not None:
         yaw = np.asarray(headings, np.float64).reshape(a_n)
-        following |= _same_lane_now(pos[:, 0], valid[:, 0], yaw, i_e, j_e, tol, follow_angle)
+        if steps is None:  # (with ``steps`` the caller has taken the pairs in one lane out already)
+            following |= _same_lane_now(pos[:, 0], valid[:, 0], yaw, i_e, j_e, tol, follow_angle)
     else:
         yaw = None
     length = _path_length(pos, valid)

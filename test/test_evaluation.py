@@ -169,6 +169,9 @@ def test_real_eval_scores_interactions_as_replay_metrics_do(ci_sim_dir, tmp_path
         assert got[key]["confusion"] == want[key]["confusion"]
     table = (out / "eval_table.md").read_text()
     assert "| shipped | v1 |" in table and "| shipped | v2 |" in table
+    rev = doc["reverse_pairs"]["shipped"]                                  # both directions' labels converses
+    assert rev == want["reverse_pairs"] and rev["pairs"] > 0 and rev["converse"] == rev["pairs"]
+    assert f"shipped: {rev['pairs']} of {rev['pairs']}." in table
     n = doc["scored_samples"]
     assert f"| all | all speeds | shipped | {n} |" in table                  # the band table, CV beside
     bands = doc["speed_bands"]["all"]
@@ -338,3 +341,27 @@ def test_replay_metrics_score_every_mode_of_a_k_mode_model(tmp_path):
     text = open(md).read()
     assert "Several futures" in text and "| model | 2 | 2 | 3.000 | 3.000 | 0.000 | 0.000 | 0.0 | 0.360 |" in text
     assert "| ADE / FDE @ 6 s (m), model best of its modes | 0.000 / 0.000 |" in text
+
+
+def test_reverse_pair_counts_find_labels_that_are_not_converses():
+    """``reverse_pair_counts``: pairs with an edge each way, once per cycle (elements and self-edges
+    left out), and the ones whose published labels are converses; the metrics table reports it."""
+    from tgn_ros.evaluation.replay_metrics import metrics_table, reverse_pair_counts, reverse_pairs
+    from tgn_ros.predictions import Predictions
+
+    def pred(src, dst, labels):
+        probs = np.eye(3)[labels]  # no rule: the argmax labels are these
+        return Predictions(0.0, "map", 0.5, ["a", "b", "c"], np.zeros((3, 12, 2)), np.zeros((3, 12, 2)),
+                           src, dst, probs, [], np.zeros((0, 3)), [])
+
+    ok = pred(["a", "b", "a", "c", "a", "light:1", "a"], ["b", "a", "c", "a", "a", "a", "light:1"], [1, 2, 0, 0, 1, 1, 2])
+    bad = pred(["b", "c", "c", "b"], ["c", "b", "a", "a"], [1, 1, 2, 0])  # b-c both GOING; c -> a without a reverse
+    assert reverse_pair_counts([ok]) == (2, 2)
+    assert reverse_pair_counts([bad]) == (1, 0)
+    assert reverse_pair_counts([ok, bad]) == (3, 2) and reverse_pairs((3, 2))["share"] == pytest.approx(2 / 3)
+    assert reverse_pairs((0, 0))["share"] is None
+    m = {"cycles": 1, "actor_samples": 0, "actors_with_full_future": 0, "horizon_s": 6.0, "ade": 1.0, "fde": 2.0,
+         "collision_rate": 0.0, "reverse_pairs": reverse_pairs((3, 2)),
+         "interactions": {"count": 0, "accuracy": None, "macro_f1": None, "per_class": {}},
+         "hidden_lights": {"count": 0, "accuracy": None}}
+    assert dict(metrics_table(m))["reverse-pair consistency (3 pairs with an edge each way)"] == "66.67 %"

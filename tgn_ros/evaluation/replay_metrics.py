@@ -20,6 +20,9 @@ For the predicted actors of every cycle (``tgn_ros.evaluation.samples``):
   future; ``interactions``) and v2 (``tgn_ros.interactions.autolabel_v2.label_interactions_v2``, the
   current pose and heading + the ``LOOKAHEAD`` window where the recording has the tracks;
   ``interactions_v2``), the same predicted labels scored against both;
+* reverse-pair consistency (``reverse_pairs``): of the actor pairs with an edge each way, the
+  share whose two published labels are converses (i GOING j <=> j YIELDING i, IGNORING both ways),
+  as the decision rules promise;
 * hidden-light state accuracy: lights that were UNKNOWN in the input, predicted state vs the true
   state at the cycle stamp;
 * several futures (``multimodal``, ``tgn_ros.evaluation.multimodal``): the model (a K-mode model's
@@ -157,6 +160,35 @@ def interaction_labels(predictions: Sequence[Predictions], gt: GroundTruth,
     return {v: (y_true[v], y_pred[v]) for v in LABEL_VERSIONS}
 
 
+_CONVERSE = np.array([0, 2, 1], np.int64)  # Interaction -> its converse (IGNORING, GOING, YIELDING)
+
+
+def reverse_pair_counts(predictions: Sequence[Predictions]) -> Tuple[int, int]:
+    """(pairs, converse) over the cycles: actor pairs with an edge each way (traffic elements and
+    self-edges left out; a pair once per cycle), and of those the ones whose published labels
+    (``Predictions.edge_labels``) are each other's converse."""
+    pairs = converse = 0
+    for p in predictions:
+        actors = set(p.actor_ids)
+        at = {(s, d): e for e, (s, d) in enumerate(zip(p.edge_src, p.edge_dst)) if s in actors and d in actors and s != d}
+        if not at:
+            continue
+        fwd = [(e, at[(d, s)]) for (s, d), e in at.items() if (d, s) in at and e < at[(d, s)]]
+        if not fwd:
+            continue
+        lab = np.asarray(p.edge_labels, np.int64)
+        e, r = np.array(fwd, np.int64).T
+        pairs += len(e)
+        converse += int(np.count_nonzero(lab[r] == _CONVERSE[lab[e]]))
+    return pairs, converse
+
+
+def reverse_pairs(counts: Tuple[int, int]) -> Dict[str, object]:
+    """``{"pairs", "converse", "share"}`` of ``reverse_pair_counts``' result (share None without pairs)."""
+    n, k = counts
+    return {"pairs": int(n), "converse": int(k), "share": (k / n) if n else None}
+
+
 def interaction_reports(labels: Dict[str, Tuple[List[int], List[int]]]) -> Dict[str, Dict[str, object]]:
     """``classification_report`` per label version of ``interaction_labels``' result, keyed as in
     ``compute_metrics`` (``REPORT_KEYS``)."""
@@ -196,6 +228,7 @@ def compute_metrics(predictions: Sequence[Predictions], gt: GroundTruth, dt: flo
         "speed_bands": band_split(samples),
         "multimodal": sample_multimodal(samples, dt),
         **inter,
+        "reverse_pairs": reverse_pairs(reverse_pair_counts(predictions)),
         "hidden_lights": classification_report(y_light_true, y_light_pred, LIGHT_CLASS_NAMES),
     }
 
@@ -228,8 +261,11 @@ def metrics_table(m: Dict[str, object]) -> List[Tuple[str, str]]:
     best = m.get("model_best")
     if best:
         rows += [(f"ADE / FDE @ {h} s (m), model best of its modes", f"{_f(best['ade'])} / {_f(best['fde'])}")]
+    rev = m.get("reverse_pairs")
     rows += [
         (f"interaction accuracy ({inter['count']} edges)", _f(inter["accuracy"])),
+        *([(f"reverse-pair consistency ({rev['pairs']} pairs with an edge each way)",
+            f"{_pct(rev['share'] if rev['share'] is not None else float('nan'))} %")] if rev else []),
         ("interaction macro F1", _f(inter["macro_f1"])),
         (f"hidden-light accuracy ({lights['count']} lights)", _f(lights["accuracy"])),
     ]

@@ -23,7 +23,8 @@ predicted are scored.
 Interactions: every model's published labels on its own graph's actor -> actor edges against the
 autolabels of the recorded tracks, v1 and v2 (``tgn_ros.evaluation.replay_metrics
 .interaction_labels``, what ``tgn replay --metrics`` scores), summed over the recordings: GOING /
-YIELDING precision / recall / F1 and how many pairs were labelled and marked.
+YIELDING precision / recall / F1 and how many pairs were labelled and marked; and the
+reverse-pair consistency of the published labels (``replay_metrics.reverse_pair_counts``).
 
 Several futures (``tgn_ros.evaluation.multimodal``) on all scored samples: every model (a K-mode
 model's modes, also as a ``<name>, best of paths`` row in the subset tables; any other K = 1), the
@@ -50,7 +51,8 @@ from tqdm import tqdm
 from msg_adapters.scenario import read_scenario
 
 from ..evaluation.ground_truth import GroundTruth
-from ..evaluation.replay_metrics import REPORT_KEYS, interaction_labels, interaction_reports
+from ..evaluation.replay_metrics import (REPORT_KEYS, interaction_labels, interaction_reports, reverse_pair_counts,
+                                        reverse_pairs)
 from ..evaluation.runner import load_any_model, predict_record
 from ..evaluation.map_baseline import MAP_BASED, MAP_BASELINES, OTHER_CLASSES, map_predictor
 from ..evaluation.multimodal import multimodal_rows, sample_multimodal
@@ -121,6 +123,7 @@ class RealEval:
     classes: Dict[str, SampleSet] = field(default_factory=dict)  # "pedestrian" / "cyclist" -> samples
     dt: float = 0.5  # s between the predicted steps
     cv_blends: Dict[str, str] = field(default_factory=dict)  # model -> its constant-velocity blend in effect
+    reverse_pairs: Dict[str, Tuple[int, int]] = field(default_factory=dict)  # model -> reverse_pair_counts summed
 
 
 def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = True,
@@ -132,6 +135,7 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
     loaded = {name: load_any_model(path) for name, path in models.items()}
     per_model: Dict[str, List[SampleSet]] = {n: [] for n in models}
     inter: Dict[str, Dict[str, Tuple[List[int], List[int]]]] = {n: {} for n in models}
+    reverse: Dict[str, Tuple[int, int]] = {n: (0, 0) for n in models}
     lanes: Dict[str, VehicleLaneIndex] = {}
     others: Dict[str, List[SampleSet]] = {c: [] for c in OTHER_CLASSES}
     for bag in tqdm(bags, desc="real-eval", unit="bag", disable=not progress):
@@ -158,10 +162,11 @@ def evaluate_bags(bags: Sequence[str], models: Dict[str, str], progress: bool = 
                 t, p = inter[name].setdefault(version, ([], []))
                 t.extend(y_true)
                 p.extend(y_pred)
+            reverse[name] = tuple(a + b for a, b in zip(reverse[name], reverse_pair_counts(preds)))
     blends = {n: (b.describe() if cv_blend and (b := CVBlend.from_meta(lm.meta)) else "none")
               for n, lm in loaded.items()}
     return RealEval(merge_models({n: concat(v) for n, v in per_model.items()}), inter, lanes,
-                    {c: concat(v) for c, v in others.items()}, dt if bags else 0.5, blends)
+                    {c: concat(v) for c, v in others.items()}, dt if bags else 0.5, blends, reverse)
 
 
 def interaction_table(reports: Dict[str, Dict[str, Dict[str, object]]]) -> List[str]:
@@ -219,6 +224,11 @@ def write_real_eval(out: str, res: RealEval, models: Dict[str, str], bags: Seque
     lines += ["", "Interactions: each model's published labels on its own graph's actor -> actor edges against the "
               "autolabels (v1, v2) of the recorded tracks, summed over the recordings (`tgn replay --metrics` "
               "scores the same); `marked` = edges the model labelled GOING.", ""] + interaction_table(inter)
+    rev = {n: reverse_pairs(c) for n, c in res.reverse_pairs.items()}
+    if rev:
+        lines += ["", "Reverse-pair consistency (actor pairs with an edge each way whose two published labels are "
+                  "converses, i GOING j <=> j YIELDING i): " + "; ".join(
+                      f"{n}: {r['converse']} of {r['pairs']}" for n, r in rev.items()) + "."]
     several = sample_multimodal(samples, res.dt)
     lines += ["", "Several futures (all scored samples): K paths per actor with confidences (single-path models and "
               "the kinematic baselines K = 1); minADE_K / minFDE_K the best of the K, miss rate = no path within 2 m "
@@ -233,7 +243,7 @@ def write_real_eval(out: str, res: RealEval, models: Dict[str, str], bags: Seque
                                          "mode_fallback_votes": fallback.mode_votes},
            "input_velocity": input_velocity, "bags": [os.path.relpath(b, data) for b in bags], "models": models,
            "scored_samples": int(samples.scored.sum()), "metrics": metrics, "speed_bands": bands,
-           "interactions": inter, "multimodal": several,
+           "interactions": inter, "reverse_pairs": rev, "multimodal": several,
            "classes": {c: subset_metrics(s, with_collisions=False) for c, s in res.classes.items()}}
     with open(os.path.join(out, "eval.json"), "w", encoding="utf-8") as f:
         json.dump(finite_or_none(doc), f, indent=1)

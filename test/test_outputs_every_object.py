@@ -135,3 +135,20 @@ def test_no_actors_warning_only_when_no_object_has_a_path():
     assert input_warnings(only_map_based, delta, {}, 0.5) == []
     (line,) = input_warnings(Predictions.empty(42.5), delta, {}, 0.5)
     assert line.startswith("no actors although 2 objects messages with 4 observations arrived")
+
+
+def test_the_paths_are_encoded_before_the_labels_are_computed():
+    """``every_object`` leaves the labels to the first output that reads them: the trajectories and
+    the predicted objects are encoded without them, the interactions output computes them once, and
+    the markers of every object read the same labels."""
+    pred = mixed()
+    outputs = encode_outputs(pred, tracked(), {}, True, ego_id="ego")
+    next(outputs)  # trajectories
+    next(outputs)  # predicted objects
+    assert pred._labels is None  # no label computed yet
+    next(outputs)  # interactions
+    scored = pred._labels[-1]
+    assert pred.every_object().edge_scores is scored  # every object's labels are the actors'
+    assert scored.labels.tolist() == [1]  # argmax GOING (no calibrated rule)
+    list(outputs)
+    assert pred._labels[-1] is scored  # not computed again for the markers

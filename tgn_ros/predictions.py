@@ -173,6 +173,8 @@ class Predictions:
     # (edge_src, edge_dst, edge_probs, interaction_decision, positions, current_poses, actor_sizes,
     # mode_positions, mode_probs, ScoredLabels) of the last edge_scores
     _labels: Optional[tuple] = field(default=None, init=False, repr=False, compare=False)
+    # the Predictions whose edges these are (``every_object``): its labels are these edges' labels
+    _labels_of: Optional["Predictions"] = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def edge_labels(self) -> np.ndarray:
@@ -194,6 +196,10 @@ class Predictions:
         and ``mode_probs`` hold (the
         outputs read it several times a cycle): assigning any of them a new object computes it
         again; changing an array in place does not."""
+        parent = self._labels_of
+        if parent is not None and all(getattr(self, n) is getattr(parent, n)
+                                      for n in ("edge_src", "edge_dst", "edge_probs", "interaction_decision")):
+            return parent.edge_scores  # computed when first read (the outputs read the paths first)
         inputs = (self.edge_src, self.edge_dst, self.edge_probs, self.interaction_decision, self.positions,
                   self.current_poses, self.actor_sizes, self.mode_positions, self.mode_probs)
         cached = self._labels
@@ -262,8 +268,9 @@ class Predictions:
         their most likely path in ``positions``, its velocities from the displacements, their
         current poses, sizes, classes and every path in ``path_sets``; ``map_based`` empty; the
         modes of the model's actors (``paths_of``) in ``path_sets`` too, ``mode_positions`` None.
-        The edges are the model's and keep its labels.  ``self`` when ``map_based`` is empty and
-        there are no modes."""
+        The edges are the model's and keep its labels (``self``'s ``edge_scores``, computed when
+        first read from either, so an output of the paths alone does not wait for them).  ``self``
+        when ``map_based`` is empty and there are no modes."""
         mb = self.map_based
         if not len(mb) and self.mode_positions is None:
             return self
@@ -273,7 +280,6 @@ class Predictions:
         pos_mb = mb.most_likely(horizon)
         cur = self.current_poses if self.current_poses is not None else np.full((a, 3), np.nan)
         sizes = self.actor_sizes if self.actor_sizes is not None else np.full((a, 2), np.nan)
-        scored = self.edge_scores
         out = dataclasses.replace(
             self, actor_ids=list(self.actor_ids) + list(mb.ids),
             positions=np.concatenate([np.asarray(self.positions, np.float64).reshape(a, horizon, 2), pos_mb]),
@@ -285,9 +291,9 @@ class Predictions:
             sources=[self.source_of(k) for k in range(a)] + [MAP_BASED] * len(mb),
             path_sets={**modes, **self.path_sets, **{i: (p, c) for i, p, c in zip(mb.ids, mb.paths, mb.confidences)}},
             map_based=ObjectPaths.empty(), mode_positions=None, mode_probs=None)
-        # the labels of the model's edges (their endpoints are the first ``a`` rows, unchanged)
-        out._labels = (out.edge_src, out.edge_dst, out.edge_probs, out.interaction_decision, out.positions,
-                       out.current_poses, out.actor_sizes, scored)
+        # the labels of the model's edges (their endpoints are the first ``a`` rows, unchanged): self's,
+        # computed when an output first reads them
+        out._labels_of = self
         return out
 
     def path_counts(self) -> Dict[str, int]:

@@ -76,6 +76,7 @@ def test_bench_node_writes_a_table_with_a_row_per_count(model, tmp_path, capsys)
     assert any(l.startswith("| peak RSS <= 1.5 GB |") and ("PASS" in l or "MISS" in l) for l in lines)
     assert any("replay >= 20x real time | skipped" in l for l in lines)
     assert any("64 vehicles + 16 elements" in l and "not measured" in l for l in lines)
+    assert any("| 64 vehicles: interaction labels p50 <= 2 ms per cycle | not measured" in l for l in lines)
     assert any("| 128 vehicles: total p95 <= 30 ms | not measured (needs --vehicles 128) |" in l for l in lines)
     assert any("256 vehicles + 32 elements: total p95 <= 50 ms | not measured" in l for l in lines)
 

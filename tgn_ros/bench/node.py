@@ -58,6 +58,7 @@ side-by-side table of the inference and total times; the goals and the replay sp
 those of the backend ``auto`` picks for ``--model``.
 
 Goals (printed PASS / MISS beside the figures): 64 vehicles + 16 elements <= 50 ms p95 total,
+the interaction labels at 64 vehicles <= 2 ms per cycle (p50),
 cost about linear in nodes (log-log slope of p50 total vs nodes <= 1.25), replay >= 20x real
 time, peak RSS <= 1.5 GB.
 

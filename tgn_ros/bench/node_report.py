@@ -19,6 +19,7 @@ GOAL_P95_MS = 50.0
 GOAL_SLOPE = 1.25
 GOAL_REPLAY_X = 20.0
 GOAL_RSS_MB = 1536.0
+GOAL_LABELS_MS = 2.0  # interaction labels per cycle at GOAL_VEHICLES (p50)
 # city-scale goals: (vehicles, at least this many elements, total p95 ms)
 GOAL_CITY = ((128, 0, 30.0), (256, 32, 50.0))
 
@@ -145,6 +146,14 @@ def report(results: List[SizeResult], replay_res: Optional[Dict[str, object]], m
     else:
         lines.append(f"| {GOAL_VEHICLES} vehicles + {GOAL_ELEMENTS} elements: total p95 <= {GOAL_P95_MS:g} ms "
                      f"| not measured (needs --vehicles {GOAL_VEHICLES} and --elements >= {GOAL_ELEMENTS}) | n/a |")
+    if goal and goal[0].labels:
+        v = 1000.0 * float(np.percentile(goal[0].labels, 50))
+        verdict["labels_64"] = (v, v <= GOAL_LABELS_MS)
+        lines.append(f"| {GOAL_VEHICLES} vehicles: interaction labels p50 <= {GOAL_LABELS_MS:g} ms per cycle "
+                     f"| {fmt(v, 2)} ms | {_pf(v <= GOAL_LABELS_MS)} |")
+    else:
+        lines.append(f"| {GOAL_VEHICLES} vehicles: interaction labels p50 <= {GOAL_LABELS_MS:g} ms per cycle "
+                     f"| not measured (needs --vehicles {GOAL_VEHICLES}) | n/a |")
     for n, elements, limit in GOAL_CITY:
         r = next((r for r in results if r.vehicles == n), None)
         name = f"{n} vehicles" + (f" + {elements} elements" if elements else "") + f": total p95 <= {limit:g} ms"

@@ -170,7 +170,8 @@ def reverse_pair_counts(predictions: Sequence[Predictions]) -> Tuple[int, int]:
     pairs = converse = 0
     for p in predictions:
         actors = set(p.actor_ids)
-        at = {(s, d): e for e, (s, d) in enumerate(zip(p.edge_src, p.edge_dst)) if s in actors and d in actors and s != d}
+        at = {(s, d): e for e, (s, d) in enumerate(zip(p.edge_src, p.edge_dst))
+              if s in actors and d in actors and s != d}
         if not at:
             continue
         fwd = [(e, at[(d, s)]) for (s, d), e in at.items() if (d, s) in at and e < at[(d, s)]]

@@ -149,8 +149,9 @@ def _well_formed(pos, msk, sizes, edg) -> bool:
 
 
 def _within_reach(pos, msk, sizes, i_e, j_e, dt, stop_speed, stop_distance) -> Tuple[np.ndarray, tuple]:
-    """(E,) bool, and the actors' ``_packed_steps`` it used: the bounding boxes of the two actors' valid positions come within the corridor
-    tolerance (mean width) of each other, or within it plus ``stop_distance`` where one of the two
+    """(E,) bool, and the actors' ``_packed_steps`` it used: the bounding boxes of the two actors'
+    valid positions come within the corridor tolerance (mean width) of each other, or within it
+    plus ``stop_distance`` where one of the two
     has a step slower than ``stop_speed`` (a possible wait of rule 2).  Pairs outside reach have no
     corridor entry (rules 3, 4 and v1's following need one within the tolerance) and no stop-rule
     hit (the ray of ``stop_distance`` from a wait position must come within the tolerance of the
@@ -164,8 +165,9 @@ def _within_reach(pos, msk, sizes, i_e, j_e, dt, stop_speed, stop_distance) -> T
     may_wait = slow.any(axis=1)
     siz = np.asarray(sizes, np.float64)
     # slack of 1 mm over the tolerances: the boxes test is a superset of the rules' own tests
-    reach = 0.5 * (siz[i_e, 1] + siz[j_e, 1]) + np.where(may_wait[i_e] | may_wait[j_e], float(stop_distance), 0.0) + 1e-3
-    return np.all((b_min[i_e] - reach[:, None] <= b_max[j_e]) & (b_min[j_e] - reach[:, None] <= b_max[i_e]), axis=1), steps
+    ray = np.where(may_wait[i_e] | may_wait[j_e], float(stop_distance), 0.0)
+    reach = (0.5 * (siz[i_e, 1] + siz[j_e, 1]) + ray + 1e-3)[:, None]
+    return np.all((b_min[i_e] - reach <= b_max[j_e]) & (b_min[j_e] - reach <= b_max[i_e]), axis=1), steps
 
 
 def _following_now(pos, msk, sizes, edg, headings, follow_angle) -> Optional[np.ndarray]:

@@ -171,14 +171,10 @@ def _within_reach(pos, msk, sizes, i_e, j_e, dt, stop_speed, stop_distance) -> T
 
 
 def _following_now(pos, msk, sizes, edg, headings, follow_angle) -> Optional[np.ndarray]:
-    """(E,) bool rule 1's same-lane-now test, or None where the inputs are malformed (the
-    labeller then reports them)."""
+    """(E,) bool rule 1's same-lane-now test on inputs ``_well_formed`` accepted, or None where
+    ``headings`` is not one per actor (the labeller then reports it)."""
     siz = np.asarray(sizes, np.float64)
-    a_n = pos.shape[0] if pos.ndim == 3 else -1
-    if (pos.ndim != 3 or pos.shape[2] != 2 or pos.shape[1] < 1 or msk.shape != pos.shape[:2]
-            or siz.shape != (a_n, 2) or edg.ndim != 2 or edg.shape[0] != 2 or not edg.size
-            or not np.issubdtype(edg.dtype, np.integer) or edg.min() < 0 or edg.max() >= a_n):
-        return None
+    a_n = pos.shape[0]
     yaw = np.asarray(headings, np.float64)
     if yaw.size != a_n:
         return None

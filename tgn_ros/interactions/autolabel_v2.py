@@ -105,10 +105,10 @@ def label_interactions_v2(positions: np.ndarray, mask: np.ndarray, sizes: np.nda
     # Edges with an unusable endpoint (fewer than two valid positions) are -1 either way.
     out = np.full((edg.shape[1],), -1, np.int64)
     edg = edg.astype(np.int64)
-    n_valid = (msk & np.all(np.isfinite(pos), axis=2)).sum(axis=1)
     i_e, j_e = edg
-    usable = (n_valid[i_e] >= 2) & (n_valid[j_e] >= 2)
     open_, steps = _within_reach(pos, msk, sizes, i_e, j_e, dt, stop_speed, stop_distance)
+    n_valid = steps[2]  # valid positions per actor (``_packed_steps``' count)
+    usable = (n_valid[i_e] >= 2) & (n_valid[j_e] >= 2)
     if headings is not None:
         now = _following_now(pos, msk, sizes, edg, headings, follow_angle)
         if now is None:  # headings of the wrong size: the full analysis reports them
